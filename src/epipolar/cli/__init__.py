@@ -1,0 +1,76 @@
+"""The ``epipolar`` command line: a thin layer over the library.
+
+Every command lives in its own module of this package and is registered below. Errors the
+library raises on purpose (:class:`epipolar.EpipolarError`) become ``error: <message>`` and
+exit code 1; usage errors exit 2; anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import click
+
+from ..errors import EpipolarError
+
+CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
+
+
+@click.group(context_settings=CONTEXT)
+@click.version_option(package_name="epipolar", prog_name="epipolar")
+@click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
+def cli(verbose: int) -> None:
+    """Calibrate cameras you can trust, then measure the world in metres.
+
+    \b
+    Start here:
+      epipolar board chessboard:9x6:25mm -o board.pdf        print a target
+      epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/
+      epipolar undistort --camera camera.json photos/*.jpg -o undistorted/
+      epipolar demo                                           the whole job on synthetic data
+
+    Lengths always carry a unit (25mm, 2.5cm, 0.025m). Run any command with --help for
+    examples.
+    """
+    level = logging.WARNING - 10 * min(verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+
+
+def _register() -> None:
+    from . import board, calibrate, camera_io, demo, render, undistort
+
+    for module in (board, calibrate, undistort, camera_io, render, demo):
+        for command in module.COMMANDS:
+            cli.add_command(command)
+
+
+_register()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI in-process and return its exit code (tests call this directly)."""
+    try:
+        result = cli.main(args=argv, prog_name="epipolar", standalone_mode=False)
+    except click.exceptions.UsageError as exc:
+        exc.show()
+        return 2
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        return 130
+    except click.exceptions.ClickException as exc:
+        exc.show()
+        return exc.exit_code
+    except EpipolarError as exc:
+        click.echo(f"error: {exc}", err=True)
+        return 1
+    except BrokenPipeError:
+        return 1
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        return 130
+    return result if isinstance(result, int) else 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,64 @@
+"""Pieces shared by the CLI commands: parameter types, the console, progress bars."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+
+import click
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+from ..board import Board, parse_board
+from ..errors import EpipolarError
+from ..units import parse_length
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+class BoardType(click.ParamType):
+    """``--board SPEC``: a board spec string or a YAML/JSON board file."""
+
+    name = "SPEC"
+
+    def convert(self, value, param, ctx) -> Board:
+        if isinstance(value, Board):
+            return value
+        try:
+            return parse_board(value)
+        except EpipolarError as exc:
+            self.fail(str(exc), param, ctx)
+
+
+class LengthType(click.ParamType):
+    """A length with a unit, e.g. ``25mm``; converted to metres."""
+
+    name = "LENGTH"
+
+    def convert(self, value, param, ctx) -> float:
+        if isinstance(value, float):
+            return value
+        try:
+            return parse_length(value, name=f"--{param.name.replace('_', '-')}" if param else "length")
+        except EpipolarError as exc:
+            self.fail(str(exc), param, ctx)
+
+
+BOARD = BoardType()
+LENGTH = LengthType()
+
+
+@contextlib.contextmanager
+def progress_bar(description: str, total: int, *, enabled: bool = True) -> Iterator:
+    """A rich progress bar on stderr; yields ``advance(n=1)``. Silent when not a terminal."""
+    if not enabled or total <= 0:
+        yield lambda *a, **k: None
+        return
+    progress = Progress(
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+        console=err_console, transient=True,
+    )
+    with progress:
+        task = progress.add_task(description, total=total)
+        yield lambda n=1, **k: progress.advance(task, n)
