@@ -285,6 +285,46 @@ class Board:
         out[inside] = vals
         return out
 
+    def dark_rectangles(self) -> np.ndarray:
+        """(M, 4) black axis-aligned rectangles ``x0, y0, x1, y1`` of the pattern, metres.
+
+        For vector output (PDF, SVG): chessboard squares, ChArUco black squares and the black
+        cells of each marker (border included). Empty for circle grids.
+        """
+        s = self.pitch_m
+        rects = []
+        if self.kind is BoardKind.CIRCLES:
+            return np.zeros((0, 4))
+        x0, y0, x1, y1 = self.extent_m()
+        n_cols, n_rows = round((x1 - x0) / s), round((y1 - y0) / s)
+        if self.kind is BoardKind.CHESSBOARD:
+            for j in range(n_rows):
+                for i in range(n_cols):
+                    if (i + j) % 2 == 0:
+                        rects.append((x0 + i * s, y0 + j * s, x0 + (i + 1) * s, y0 + (j + 1) * s))
+            return np.array(rects, dtype=np.float64)
+        black, marker_of_square, bits = self._charuco_layout()
+        origins = self._marker_origins()
+        for j in range(self.rows):
+            for i in range(self.cols):
+                if black[j, i]:
+                    rects.append((i * s, j * s, (i + 1) * s, (j + 1) * s))
+        n_cells = bits.shape[1]
+        cell = self.marker_m / n_cells
+        for k, (ox, oy) in enumerate(origins):
+            for v in range(n_cells):
+                for u in range(n_cells):
+                    if bits[k, v, u] < 0.5:
+                        rects.append((ox + u * cell, oy + v * cell, ox + (u + 1) * cell, oy + (v + 1) * cell))
+        return np.array(rects, dtype=np.float64)
+
+    def dark_circles(self) -> np.ndarray:
+        """(M, 3) black circles ``cx, cy, radius`` of a circle grid, metres (empty otherwise)."""
+        if self.kind is not BoardKind.CIRCLES:
+            return np.zeros((0, 3))
+        pts = self.points_board
+        return np.column_stack([pts[:, 0], pts[:, 1], np.full(len(pts), self.circle_diameter_m / 2)])
+
     def _charuco_layout(self):
         key = "layout"
         if key not in self._cache:
