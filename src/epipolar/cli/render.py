@@ -1,3 +1,75 @@
-"""Placeholder: filled in by its own change."""
+"""``epipolar render``: synthetic calibration images with known truth."""
 
-COMMANDS: list = []
+from __future__ import annotations
+
+import click
+
+from ..camera import ImageSize, LensModel
+from ..errors import EpipolarError
+from ..synth import RenderOptions, demo_camera, render_calibration_set
+from ._common import BOARD, progress_bar
+
+
+class ImageSizeType(click.ParamType):
+    """``--size WxH``, e.g. ``1280x960``."""
+
+    name = "WxH"
+
+    def convert(self, value, param, ctx) -> ImageSize:
+        if isinstance(value, ImageSize):
+            return value
+        try:
+            return ImageSize.parse(value)
+        except EpipolarError as exc:
+            self.fail(str(exc), param, ctx)
+
+
+@click.command()
+@click.option("--board", "board", type=BOARD, required=True, help="Board spec or board file.")
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), required=True,
+              help="Folder for the images and truth.json (created if missing).")
+@click.option("--model", type=click.Choice([m.value for m in LensModel]), default=LensModel.STANDARD.value,
+              show_default=True, help="Lens model of the demo camera.")
+@click.option("--views", type=click.IntRange(min=1), default=20, show_default=True, help="Number of views.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the poses, background, lighting and noise.")
+@click.option("--size", "image_size", type=ImageSizeType(), default="1280x960", show_default=True,
+              help="Image size, width x height.")
+@click.option("--noise", type=click.FloatRange(min=0, max=255), default=1.0, show_default=True,
+              help="Gaussian noise, grey levels (0..255).")
+@click.option("--blur", type=click.FloatRange(min=0, max=50), default=0.0, show_default=True,
+              help="Gaussian blur, pixels.")
+@click.option("--supersample", type=click.IntRange(1, 16), default=4, show_default=True,
+              help="Anti-aliasing samples per pixel along each axis.")
+@click.option("--partial", is_flag=True, help="Allow views that show only part of the board.")
+def render(board, out_dir, model, views, seed, image_size, noise, blur, supersample, partial) -> None:
+    """Render synthetic calibration images through a known camera, with the truth.
+
+    Writes view_000.png, view_001.png, ... and truth.json (the camera, the board, each
+    view's pose and the true pixel position of every visible board point), so a
+    calibration or a detector can be checked against known answers.
+
+    \b
+    Examples:
+      epipolar render --board chessboard:9x6:25mm -o synth/
+      epipolar render --board charuco:5x7:40mm:30mm:DICT_5X5_100 -o synth/ --partial
+      epipolar render --board circles:4x11:20mm:asym -o synth/ --model fisheye
+      epipolar render --board chessboard:9x6:25mm -o synth/ --size 640x480 --views 5 --noise 0
+
+    \b
+    Then calibrate and compare with truth.json:
+      epipolar calibrate --board chessboard:9x6:25mm -o camera.json synth/
+    """
+    camera = demo_camera(LensModel(model), image_size=image_size)
+    options = RenderOptions(supersample=supersample, blur_sigma_px=blur, noise_sigma=noise)
+    with progress_bar("rendering", views) as advance:
+        result = render_calibration_set(camera, board, out_dir, n_views=views, seed=seed, options=options,
+                                        fully_visible=not partial, progress=lambda view: advance())
+    first, last = result.views[0].name, result.views[-1].name
+    files = first if len(result.views) == 1 else f"{first} ... {last}"
+    click.echo(f"wrote {len(result.views)} views of {board.spec} through a {model} {image_size} camera "
+               f"to {result.folder}: {files}")
+    click.echo(f"wrote the truth (camera, poses, corners) to {result.truth_path}")
+
+
+COMMANDS = [render]

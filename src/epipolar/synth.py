@@ -1,0 +1,911 @@
+"""Synthetic ground truth: calibration-target images rendered through a known camera.
+
+The renderer works backwards, from pixels to the board: every supersample position of
+every pixel is turned into a ray by the camera's own un-projection (OpenCV's
+``undistortPoints``, ``cv2.fisheye.undistortPoints`` for fisheye lenses), the ray is
+intersected with the board plane, and the board's exact pattern (``Board.intensity``) is
+read there. Averaging the supersamples of a pixel is a box filter over the pixel's area,
+so edges land where the geometry puts them and detected corners agree with the truth
+(``board_corners_px``, OpenCV's own projection) to a few hundredths of a pixel.
+
+Two things keep it fast without giving up exactness:
+
+* The expensive un-projection is done once per camera, on the grid of pixel *corners*, and
+  cached; a supersample's ray is the bilinear interpolation of its pixel's four corner
+  rays. The rays change smoothly over a pixel, so the interpolation error is below
+  0.001 px (``tests/test_synth.py`` measures it).
+* Only pixels near an edge are supersampled. The pattern is first read at the pixel
+  corners; a pixel whose corners, and whose neighbours' corners, all read the same is
+  uniform. This misses only features thinner than about one pixel, which no detector can
+  use anyway (``RenderOptions(adaptive=False)`` supersamples every pixel).
+
+Everything random (background texture, lighting direction, noise) comes from the
+``numpy.random.Generator`` passed in, so a seed fixes every pixel.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import enum
+import json
+import logging
+import math
+import os
+import re
+import secrets
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .board import Board, BoardKind, parse_board
+from .camera import CameraModel, ImageSize, LensModel
+from .errors import FileFormatError, InputError
+from .geometry import Pose, rotation_about
+
+__all__ = [
+    "TRUTH_FORMAT", "Background", "RenderOptions", "SyntheticSet", "SyntheticView", "board_corners_px",
+    "demo_camera", "load_truth", "random_board_poses", "render_board", "render_calibration_set",
+]
+
+log = logging.getLogger(__name__)
+
+TRUTH_FORMAT = "epipolar.synth-truth/1"
+
+# The printed sheet is white out to this many quiet zones beyond the pattern's extent.
+_SHEET_MARGIN_QUIET_ZONES = 1.5
+# A ray is trusted when projecting it back lands within this distance of its pixel. Rays
+# OpenCV un-projects properly come back within 1e-12 px; outside a fisheye's field (where
+# undistortPoints clamps or gives up) they come back tens of pixels away.
+_ROUND_TRIP_TOL_PX = 1e-3
+_RAY_CACHE_SIZE = 8  # cameras; 15 MB each at 1280x960
+_CHUNK_SAMPLES = 1 << 20  # supersamples processed at once: bounds memory at ~100 MB
+
+
+class Background(enum.StrEnum):
+    """What the camera sees around the board sheet."""
+
+    FLAT = "flat"
+    TEXTURE = "texture"
+
+
+def _check_number(value, name: str, *, low: float | None = None, high: float | None = None,
+                  low_open: bool = False, high_open: bool = False) -> float:
+    """``value`` as a finite float within the bounds, or an InputError naming ``name``."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    too_low = low is not None and (number <= low if low_open else number < low)
+    too_high = high is not None and (number >= high if high_open else number > high)
+    if isinstance(value, bool) or not math.isfinite(number) or too_low or too_high:
+        lo = "" if low is None else ("(" if low_open else "[") + f"{low:g}"
+        hi = "" if high is None else f"{high:g}" + (")" if high_open else "]")
+        expected = f"a number in {lo}, {hi}" if low is not None and high is not None else (
+            f"a number {'>' if low_open else '>='} {low:g}" if low is not None else "a finite number")
+        raise InputError(f"{name}: expected {expected}, got {value!r}")
+    return number
+
+
+def _check_type(value, expected: type, name: str):
+    if not isinstance(value, expected):
+        raise InputError(f"{name}: expected a {expected.__name__}, got {type(value).__name__}")
+    return value
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """How a synthetic view is rendered.
+
+    Attributes
+    ----------
+    supersample : int
+        Samples per pixel along each axis (box-filter anti-aliasing); 4 means 16 per pixel.
+    blur_sigma_px : float
+        Gaussian blur applied to the anti-aliased image, standard deviation in pixels.
+    noise_sigma : float
+        Gaussian noise added last, standard deviation in grey levels (0..255).
+    black_level, white_level : float
+        Grey levels of reflectance 0 (ink) and 1 (paper).
+    lighting_gradient : float
+        Fractional brightness change across the image, in a random direction
+        (0.3: one side 30 % brighter than the other).
+    vignetting : float
+        Fractional darkening at the image corner farthest from the principal point,
+        growing with the square of the distance from it.
+    background : Background or str
+        ``"flat"`` (uniform grey) or ``"texture"`` (seeded random texture).
+    background_reflectance : float
+        Mean reflectance of the background, 0..1.
+    adaptive : bool
+        Supersample only near edges (exact for every feature wider than about a pixel).
+    """
+
+    supersample: int = 4
+    blur_sigma_px: float = 0.0
+    noise_sigma: float = 0.0
+    black_level: float = 25.0
+    white_level: float = 225.0
+    lighting_gradient: float = 0.0
+    vignetting: float = 0.0
+    background: Background = Background.TEXTURE
+    background_reflectance: float = 0.45
+    adaptive: bool = True
+
+    def __post_init__(self) -> None:
+        s = self.supersample
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 1 <= s <= 16:
+            raise InputError(f"RenderOptions.supersample: expected an integer from 1 to 16, got {s!r}")
+        object.__setattr__(self, "supersample", int(s))
+        for name, low, high, high_open in (
+            ("blur_sigma_px", 0.0, 50.0, False), ("noise_sigma", 0.0, 255.0, False),
+            ("black_level", 0.0, 255.0, False), ("white_level", 0.0, 255.0, False),
+            ("lighting_gradient", 0.0, 1.0, False), ("vignetting", 0.0, 1.0, True),
+            ("background_reflectance", 0.0, 1.0, False),
+        ):
+            value = _check_number(getattr(self, name), f"RenderOptions.{name}", low=low, high=high,
+                                  high_open=high_open)
+            object.__setattr__(self, name, value)
+        if self.white_level <= self.black_level:
+            raise InputError(
+                f"RenderOptions.white_level: must be above black_level ({self.black_level:g}), "
+                f"got {self.white_level:g}"
+            )
+        try:
+            object.__setattr__(self, "background", Background(str(self.background).lower()))
+        except ValueError:
+            raise InputError(
+                f"RenderOptions.background: expected one of {', '.join(b.value for b in Background)}, "
+                f"got {self.background!r}"
+            ) from None
+        object.__setattr__(self, "adaptive", bool(self.adaptive))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["background"] = self.background.value
+        return d
+
+
+# --- rays --------------------------------------------------------------------------------
+_ray_cache: OrderedDict = OrderedDict()
+_ray_lock = threading.Lock()
+
+
+def _camera_key(camera: CameraModel) -> tuple:
+    return (camera.model.value, camera.image_size.cv, camera.K.tobytes(), camera.dist.tobytes())
+
+
+def _ray_map(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+    """Unit rays through the pixel corners, and whether each is trustworthy (cached).
+
+    Returns
+    -------
+    rays : (H+1, W+1, 3) float32 ndarray
+        ``rays[i, j]`` is the unit ray, camera frame, through pixel position
+        ``(j - 0.5, i - 0.5)``: the top-left corner of pixel ``(j, i)``.
+    valid : (H+1, W+1) bool ndarray
+        False where the lens model cannot un-project (outside a fisheye's field); those
+        rays are zero.
+    """
+    key = _camera_key(camera)
+    with _ray_lock:
+        if key in _ray_cache:
+            _ray_cache.move_to_end(key)
+            return _ray_cache[key]
+    w, h = camera.image_size.cv
+    ys, xs = np.mgrid[0 : h + 1, 0 : w + 1].astype(np.float64) - 0.5
+    corners_px = np.column_stack([xs.ravel(), ys.ravel()])
+    # OpenCV releases the GIL: un-project the rows in a few threads.
+    n_jobs = max(1, min(8, os.cpu_count() or 1, len(corners_px) // 50_000))
+    parts = np.array_split(corners_px, n_jobs)
+    if n_jobs == 1:
+        rays = _unproject_checked(camera, corners_px)
+    else:
+        with ThreadPoolExecutor(n_jobs) as pool:
+            rays = np.concatenate(list(pool.map(lambda part: _unproject_checked(camera, part), parts)))
+    valid = rays[:, 2] > 0
+    result = (rays.astype(np.float32).reshape(h + 1, w + 1, 3), valid.reshape(h + 1, w + 1))
+    for arr in result:
+        arr.setflags(write=False)
+    with _ray_lock:
+        _ray_cache[key] = result
+        while len(_ray_cache) > _RAY_CACHE_SIZE:
+            _ray_cache.popitem(last=False)
+    return result
+
+
+def _unproject_checked(camera: CameraModel, pixels: np.ndarray) -> np.ndarray:
+    """(N, 3) unit rays through (N, 2) pixels; zero where the model cannot un-project."""
+    xy = camera.normalize(pixels)
+    valid = np.all(np.isfinite(xy), axis=1) & np.all(np.abs(xy) < 1e6, axis=1)
+    # Keep only rays that project back onto their pixel: undistortPoints returns clamped or
+    # unconverged values where the model has no inverse (fisheye beyond its field).
+    back = camera.project(np.column_stack([xy[valid], np.ones(int(valid.sum()))]))
+    valid[np.flatnonzero(valid)] = np.linalg.norm(back - pixels[valid], axis=1) < _ROUND_TRIP_TOL_PX
+    rays = np.zeros((len(xy), 3), dtype=np.float64)
+    rays[valid, :2] = xy[valid]
+    rays[valid, 2] = 1.0
+    rays[valid] /= np.linalg.norm(rays[valid], axis=1, keepdims=True)
+    return rays
+
+
+def _sample_weights(supersample: int) -> np.ndarray:
+    """(s*s, 4) bilinear weights of the corners (top-left, top-right, bottom-left,
+    bottom-right) for the supersample positions ``((k + 0.5)/s - 0.5)`` of a pixel."""
+    u = (np.arange(supersample) + 0.5) / supersample  # from the pixel's top-left corner
+    uy, ux = np.meshgrid(u, u, indexing="ij")
+    ux, uy = ux.ravel(), uy.ravel()
+    return np.column_stack([(1 - ux) * (1 - uy), ux * (1 - uy), (1 - ux) * uy, ux * uy])
+
+
+def _sheet_rect(board: Board) -> tuple[float, float, float, float]:
+    x0, y0, x1, y1 = board.extent_m()
+    m = _SHEET_MARGIN_QUIET_ZONES * board.quiet_zone_m
+    return (x0 - m, y0 - m, x1 + m, y1 + m)
+
+
+class _Scene:
+    """One board at one pose, seen along board-frame rays: what reflectance a ray finds."""
+
+    def __init__(self, board: Board, cam_from_board: Pose) -> None:
+        self.board = board
+        self.board_from_cam_R = cam_from_board.R.T
+        self.origin_b = -cam_from_board.R.T @ cam_from_board.t  # camera centre, board frame
+        self.sheet = _sheet_rect(board)
+        # The board's z axis points into it, away from a camera that sees its front.
+        self.front = self.origin_b[2] < 0
+
+    def reflectance(self, rays_b: np.ndarray) -> np.ndarray:
+        """(...,) reflectance along (..., 3) board-frame rays; -1 where the sheet is missed."""
+        o = self.origin_b
+        dz = rays_b[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = -o[2] / dz
+        hit = np.isfinite(lam) & (lam > 0)
+        lam = np.where(hit, lam, 0.0)
+        x = o[0] + lam * rays_b[..., 0]
+        y = o[1] + lam * rays_b[..., 1]
+        sx0, sy0, sx1, sy1 = self.sheet
+        hit &= (x >= sx0) & (x < sx1) & (y >= sy0) & (y < sy1)
+        out = np.full(hit.shape, -1.0, dtype=np.float32)
+        if self.front:
+            out[hit] = self.board.intensity(x[hit], y[hit])
+        else:
+            out[hit] = 1.0  # the back of the sheet is blank paper
+        return out
+
+
+def _background(size: ImageSize, options: RenderOptions, rng: np.random.Generator) -> np.ndarray:
+    """(H, W) float32 background reflectance: flat, or smooth noise over a few scales."""
+    w, h = size.cv
+    mean = options.background_reflectance
+    if options.background is Background.FLAT:
+        return np.full((h, w), mean, dtype=np.float32)
+    texture = np.zeros((h, w), dtype=np.float32)
+    for scale_px, weight in ((96.0, 1.0), (24.0, 0.6), (6.0, 0.25)):
+        gh, gw = math.ceil(h / scale_px) + 2, math.ceil(w / scale_px) + 2
+        coarse = rng.standard_normal((gh, gw)).astype(np.float32)
+        big = cv2.resize(coarse, (round(gw * scale_px), round(gh * scale_px)), interpolation=cv2.INTER_CUBIC)
+        texture += weight * big[:h, :w]
+    texture /= max(float(texture.std()), 1e-6)
+    return np.clip(mean + 0.15 * texture, 0.02, 0.98)
+
+
+def _lighting(camera: CameraModel, options: RenderOptions, rng: np.random.Generator) -> np.ndarray | None:
+    """(H, W) float32 multiplicative illumination, or None when uniform."""
+    if options.lighting_gradient == 0 and options.vignetting == 0:
+        return None
+    w, h = camera.image_size.cv
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    light = np.ones((h, w), dtype=np.float32)
+    if options.lighting_gradient > 0:
+        phi = rng.uniform(0.0, 2 * np.pi)
+        c, s = math.cos(phi), math.sin(phi)
+        span = abs(c) * (w - 1) + abs(s) * (h - 1)
+        light *= 1.0 + options.lighting_gradient * ((xs - (w - 1) / 2) * c + (ys - (h - 1) / 2) * s) / span
+    if options.vignetting > 0:
+        cx, cy = camera.cx, camera.cy
+        r2 = (xs - cx) ** 2 + (ys - cy) ** 2
+        r2_max = max((x - cx) ** 2 + (y - cy) ** 2 for x in (-0.5, w - 0.5) for y in (-0.5, h - 0.5))
+        light *= 1.0 - options.vignetting * r2 / r2_max
+    return light
+
+
+def render_board(camera: CameraModel, board: Board, cam_from_board: Pose, *,
+                 options: RenderOptions = RenderOptions(), rng: np.random.Generator | None = None) -> np.ndarray:
+    """Render what ``camera`` sees of ``board`` at ``cam_from_board``.
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The camera, any lens model.
+    board : Board
+        The target; it is printed on a white sheet reaching 1.5 quiet zones
+        (``board.quiet_zone_m``) beyond its pattern.
+    cam_from_board : Pose
+        Board pose, metres (``docs/conventions.md``).
+    options : RenderOptions
+        Anti-aliasing, blur, noise, levels, lighting and background.
+    rng : numpy.random.Generator, optional
+        Source of the background texture, lighting direction and noise. None means a
+        generator seeded with 0, so the result is always reproducible.
+
+    Returns
+    -------
+    (H, W) uint8 ndarray
+        Grey image; pixel ``(x, y)`` is ``image[y, x]``.
+
+    Raises
+    ------
+    InputError
+        If an argument has the wrong type.
+
+    Notes
+    -----
+    Rays that miss the board plane, hit it behind the camera, miss the sheet, or lie
+    outside the lens' field (where the model cannot be inverted) show the background.
+    """
+    _check_type(camera, CameraModel, "camera")
+    _check_type(board, Board, "board")
+    _check_type(cam_from_board, Pose, "cam_from_board")
+    _check_type(options, RenderOptions, "options")
+    if rng is None:
+        rng = np.random.default_rng(0)
+    _check_type(rng, np.random.Generator, "rng")
+
+    w, h = camera.image_size.cv
+    rays, ray_ok = _ray_map(camera)
+    scene = _Scene(board, cam_from_board)
+    pixel_ok = ray_ok[:-1, :-1] & ray_ok[1:, :-1] & ray_ok[:-1, 1:] & ray_ok[1:, 1:]
+
+    # Reflectance at the pixel corners decides which pixels need supersampling.
+    rays_b = rays.reshape(-1, 3).astype(np.float64) @ scene.board_from_cam_R.T
+    corner = np.full(ray_ok.size, -1.0, dtype=np.float32)
+    ok = ray_ok.ravel()
+    corner[ok] = scene.reflectance(rays_b[ok])
+    corner = corner.reshape(h + 1, w + 1)
+    c00, c01, c10, c11 = corner[:-1, :-1], corner[:-1, 1:], corner[1:, :-1], corner[1:, 1:]
+    if options.adaptive and options.supersample > 1:
+        mixed = (c00 != c01) | (c00 != c10) | (c00 != c11)
+        # A feature can cross a pixel between its corners; it then shows in a neighbour.
+        mixed = cv2.dilate(mixed.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    else:  # every pixel sampled (with one sample, at its centre)
+        mixed = np.ones((h, w), dtype=bool)
+    mixed &= pixel_ok
+
+    background = _background(camera.image_size, options, rng)
+    refl = np.where(pixel_ok & (c00 >= 0), c00, background)
+    idx = np.argwhere(mixed)
+    if len(idx):
+        total, n_bg = _supersample(rays_b.reshape(h + 1, w + 1, 3), idx, scene, options.supersample)
+        rows, cols = idx[:, 0], idx[:, 1]
+        refl[rows, cols] = (total + n_bg * background[rows, cols]) / options.supersample**2
+    log.debug("rendered %s: %d of %d pixels supersampled", board.spec, len(idx), w * h)
+
+    grey = options.black_level + (options.white_level - options.black_level) * refl
+    light = _lighting(camera, options, rng)
+    if light is not None:
+        grey *= light
+    if options.blur_sigma_px > 0:
+        grey = cv2.GaussianBlur(grey, (0, 0), options.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
+    if options.noise_sigma > 0:
+        grey += rng.normal(0.0, options.noise_sigma, grey.shape).astype(np.float32)
+    return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
+
+
+def _supersample(rays_b: np.ndarray, idx: np.ndarray, scene: _Scene, s: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sum of sheet reflectance and count of background samples over each listed pixel.
+
+    ``rays_b`` is the (H+1, W+1, 3) corner-ray grid in the board frame, ``idx`` (M, 2) the
+    (row, col) of the pixels. With ``s == 1`` the one sample is the pixel centre.
+    """
+    weights = _sample_weights(s)  # (S, 4)
+    total = np.empty(len(idx), dtype=np.float64)
+    n_bg = np.empty(len(idx), dtype=np.float64)
+    step = max(1, _CHUNK_SAMPLES // len(weights))
+    for start in range(0, len(idx), step):
+        r, c = idx[start : start + step, 0], idx[start : start + step, 1]
+        corners = np.stack([rays_b[r, c], rays_b[r, c + 1], rays_b[r + 1, c], rays_b[r + 1, c + 1]], axis=1)
+        samples = np.einsum("sk,mkc->msc", weights, corners)  # (m, S, 3)
+        value = scene.reflectance(samples)
+        on_sheet = value >= 0
+        total[start : start + step] = np.where(on_sheet, value, 0.0).sum(axis=1)
+        n_bg[start : start + step] = (~on_sheet).sum(axis=1)
+    return total, n_bg
+
+
+# --- truth -------------------------------------------------------------------------------
+def _visible(camera: CameraModel, points_b: np.ndarray, cam_from_board: Pose, *,
+             margin_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) mask of board-frame points the camera sees in its image, and their (N, 2) pixels.
+
+    Seen means: in front of the camera, on the front of the board, projected at least
+    ``margin_px`` inside the image, and inside the lens' field (the pixel un-projects back
+    onto the point's ray, which fails where a fisheye model folds over or is clamped).
+    """
+    n = len(points_b)
+    px = np.full((n, 2), np.nan)
+    seen = np.zeros(n, dtype=bool)
+    points_cam = cam_from_board.apply(points_b)
+    facing = (-cam_from_board.R.T @ cam_from_board.t)[2] < 0
+    front = points_cam[:, 2] > 0
+    if not facing or not np.any(front):
+        return seen, px
+    px[front] = camera.project_from(points_b[front], cam_from_board)
+    w, h = camera.image_size.cv
+    inside = front.copy()
+    inside[front] = (
+        np.all(np.isfinite(px[front]), axis=1)
+        & (px[front, 0] >= -0.5 + margin_px) & (px[front, 0] <= w - 0.5 - margin_px)
+        & (px[front, 1] >= -0.5 + margin_px) & (px[front, 1] <= h - 0.5 - margin_px)
+    )
+    if np.any(inside):
+        xy = camera.normalize(px[inside])
+        ray = np.column_stack([xy, np.ones(len(xy))])
+        ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+        truth = points_cam[inside] / np.linalg.norm(points_cam[inside], axis=1, keepdims=True)
+        angle = np.linalg.norm(np.cross(ray, truth), axis=1)
+        seen[inside] = np.all(np.isfinite(xy), axis=1) & (angle * camera.fx < 1e-2)
+    return seen, px
+
+
+def board_corners_px(camera: CameraModel, board: Board, cam_from_board: Pose, *,
+                     margin_px: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The true image positions of the board points the camera sees.
+
+    Parameters
+    ----------
+    camera : CameraModel
+    board : Board
+    cam_from_board : Pose
+        Board pose, metres.
+    margin_px : float
+        Keep only points at least this far inside the image border, pixels.
+
+    Returns
+    -------
+    ids : (N,) int ndarray
+        Board point indices (``board.points_board`` rows; ChArUco corner ids).
+    corners_px : (N, 2) float ndarray
+        Their projections (``CameraModel.project_from``), pixels.
+
+    Raises
+    ------
+    InputError
+        If an argument has the wrong type or ``margin_px`` is negative.
+    """
+    _check_type(camera, CameraModel, "camera")
+    _check_type(board, Board, "board")
+    _check_type(cam_from_board, Pose, "cam_from_board")
+    margin_px = _check_number(margin_px, "margin_px", low=0.0)
+    seen, px = _visible(camera, board.points_board, cam_from_board, margin_px=margin_px)
+    ids = np.flatnonzero(seen)
+    return ids, px[ids]
+
+
+def _outline_board(board: Board, *, per_side: int = 16) -> np.ndarray:
+    """(4 * per_side, 3) points around the pattern plus its quiet zone, board frame."""
+    x0, y0, x1, y1 = board.extent_m()
+    q = board.quiet_zone_m
+    x0, y0, x1, y1 = x0 - q, y0 - q, x1 + q, y1 + q
+    t = np.linspace(0.0, 1.0, per_side, endpoint=False)
+    xs = np.concatenate([x0 + t * (x1 - x0), np.full(per_side, x1), x1 - t * (x1 - x0), np.full(per_side, x0)])
+    ys = np.concatenate([np.full(per_side, y0), y0 + t * (y1 - y0), np.full(per_side, y1), y1 - t * (y1 - y0)])
+    return np.column_stack([xs, ys, np.zeros_like(xs)])
+
+
+def _default_distances(camera: CameraModel, board: Board) -> tuple[float, float]:
+    """Distances at which the board (with quiet zone) spans 70 % and 20 % of the image width."""
+    x0, y0, x1, y1 = board.extent_m()
+    side_m = max(x1 - x0, y1 - y0) + 2 * board.quiet_zone_m
+    w = camera.image_size.width
+    return camera.fx * side_m / (0.7 * w), camera.fx * side_m / (0.2 * w)
+
+
+def _rotation_to(direction: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking +z to the unit vector ``direction``."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, direction)
+    s = np.linalg.norm(axis)
+    if s < 1e-12:
+        return np.eye(3)
+    return rotation_about(axis, math.atan2(s, float(direction @ z)))
+
+
+def random_board_poses(camera: CameraModel, board: Board, n: int, *, rng: np.random.Generator,
+                       distance_m: float | tuple[float, float] | None = None, max_tilt_deg: float = 50.0,
+                       max_roll_deg: float = 20.0, fully_visible: bool = True,
+                       margin_px: float = 20.0) -> list[Pose]:
+    """Varied board poses that the camera sees, for calibration data sets.
+
+    The board's centre is aimed at points spread over the whole image (a shuffled 3x3 grid
+    of cells, so corners are covered), at distances spread log-uniformly over
+    ``distance_m``, facing the camera, then tilted by up to ``max_tilt_deg`` about a random
+    axis in the board plane (both board axes get tilts) and rolled by up to
+    ``max_roll_deg`` about its normal. Candidates are drawn until one is visible.
+
+    Parameters
+    ----------
+    camera : CameraModel
+    board : Board
+    n : int
+        Number of poses.
+    rng : numpy.random.Generator
+    distance_m : float or (float, float), optional
+        Distance (range) from the camera to the board's centre, metres. Default: the range
+        over which the board, quiet zone included, spans 70 % to 20 % of the image width.
+    max_tilt_deg : float
+        Largest angle between the board's normal and the line of sight to its centre, degrees.
+    max_roll_deg : float
+        Largest rotation about the board's normal, degrees.
+    fully_visible : bool
+        True: every board point at least ``margin_px`` inside the image, and the pattern's
+        quiet zone inside the image. False: the centre may be aimed up to 25 % beyond the
+        image border and a pose needs only a quarter of its points (at least 4) seen.
+    margin_px : float
+        Required distance of the board points from the image border, pixels.
+
+    Returns
+    -------
+    list of Pose
+        ``cam_from_board`` poses, metres.
+
+    Raises
+    ------
+    InputError
+        On bad arguments, or when no visible pose is found (board too large or too far).
+    """
+    _check_type(camera, CameraModel, "camera")
+    _check_type(board, Board, "board")
+    _check_type(rng, np.random.Generator, "rng")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InputError(f"n: expected a positive number of poses, got {n!r}")
+    if distance_m is None:
+        d_near, d_far = _default_distances(camera, board)
+    elif np.ndim(distance_m) == 0:
+        d_near = d_far = _check_number(distance_m, "distance_m", low=0.0, low_open=True)
+    elif np.shape(distance_m) == (2,):
+        d_near = _check_number(distance_m[0], "distance_m[0]", low=0.0, low_open=True)
+        d_far = _check_number(distance_m[1], "distance_m[1]", low=d_near)
+    else:
+        raise InputError(f"distance_m: expected a distance or a (near, far) pair in metres, got {distance_m!r}")
+    max_tilt = math.radians(_check_number(max_tilt_deg, "max_tilt_deg", low=0.0, high=85.0))
+    max_roll = math.radians(_check_number(max_roll_deg, "max_roll_deg", low=0.0, high=180.0))
+    margin_px = _check_number(margin_px, "margin_px", low=0.0)
+
+    w, h = camera.image_size.cv
+    x0, y0, x1, y1 = board.extent_m()
+    centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    points_b = board.points_board
+    outline_b = _outline_board(board)
+    reach = 0.0 if fully_visible else 0.25
+    need = len(points_b) if fully_visible else max(4, math.ceil(0.25 * len(points_b)))
+    tries_per_pose = 400
+    poses: list[Pose] = []
+    cells = []
+    while len(poses) < n:
+        if not cells:
+            cells = list(rng.permutation(9))
+        cell = int(cells.pop())
+        for attempt in range(tries_per_pose):
+            if attempt < tries_per_pose // 2:  # aim into this cell, then anywhere
+                u = (cell % 3 + rng.uniform()) / 3
+                v = (cell // 3 + rng.uniform()) / 3
+            else:
+                u, v = rng.uniform(size=2)
+            target_px = np.array([(-reach + (1 + 2 * reach) * u) * w - 0.5, (-reach + (1 + 2 * reach) * v) * h - 0.5])
+            direction = _unproject_checked(camera, target_px.reshape(1, 2))[0]
+            if direction[2] <= 0:  # outside the lens' field
+                continue
+            distance = math.exp(rng.uniform(math.log(d_near), math.log(d_far)))
+            tilt = max_tilt * math.sqrt(rng.uniform())  # uniform over the disc of tilts
+            tilt_axis = rng.uniform(0, 2 * np.pi)
+            roll = rng.uniform(-max_roll, max_roll)
+            R = (_rotation_to(direction)
+                 @ rotation_about([math.cos(tilt_axis), math.sin(tilt_axis), 0.0], tilt)
+                 @ rotation_about([0.0, 0.0, 1.0], roll))
+            pose = Pose(R, distance * direction - R @ centre_b)
+            seen, _ = _visible(camera, points_b, pose, margin_px=margin_px)
+            if seen.sum() < need:
+                continue
+            if fully_visible and not _visible(camera, outline_b, pose, margin_px=0.0)[0].all():
+                continue
+            poses.append(pose)
+            break
+        else:
+            raise InputError(
+                f"random_board_poses: found no pose in which the camera sees the board "
+                f"({board.describe()}) at {d_near:.3g}-{d_far:.3g} m after {tries_per_pose} tries; "
+                "give a distance_m range that fits it in the image"
+            )
+    return poses
+
+
+def demo_camera(model: LensModel | str = LensModel.STANDARD, *,
+                image_size: ImageSize = ImageSize(1280, 960)) -> CameraModel:
+    """A realistic camera of the given lens model, for demos and tests.
+
+    Parameters
+    ----------
+    model : LensModel or str
+        ``standard`` (a typical machine-vision lens with barrel distortion), ``rational``,
+        ``thin-prism`` and ``tilted`` (the same lens with those models' extra terms),
+        ``fisheye`` (Kannala-Brandt, about 170 degrees across the image width; the image
+        corners lie outside its field).
+    image_size : ImageSize
+        Image size; focal lengths and principal point scale with the width.
+
+    Returns
+    -------
+    CameraModel
+
+    Raises
+    ------
+    InputError
+        If ``model`` or ``image_size`` is not valid.
+    """
+    model = LensModel.parse(model) if not isinstance(model, LensModel) else model
+    _check_type(image_size, ImageSize, "image_size")
+    w, h = image_size.cv
+    scale = w / 1280
+    if model is LensModel.FISHEYE:
+        f = 1.05 * w / np.pi  # r = f * theta_d: theta_d = pi/2 about 15 px inside the side edges
+        K = np.array([[f, 0.0, (w - 1) / 2 + 2.0 * scale], [0.0, f * 1.001, (h - 1) / 2 - 1.5 * scale], [0, 0, 1]])
+        return CameraModel(image_size, model, K, np.array([0.02, -0.01, 0.003, -0.0005]))
+    K = np.array([[1000.0 * scale, 0.0, (w - 1) / 2 + 7.0 * scale],
+                  [0.0, 999.0 * scale, (h - 1) / 2 - 5.0 * scale], [0, 0, 1]])
+    dist = {
+        LensModel.STANDARD: [-0.28, 0.09, 4e-4, -3e-4, -0.012],
+        # (1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6): barrel, like the above
+        LensModel.RATIONAL: [0.45, -0.08, 4e-4, -3e-4, 0.005, 0.74, 0.02, 0.004],
+        LensModel.THIN_PRISM: [0.45, -0.08, 4e-4, -3e-4, 0.005, 0.74, 0.02, 0.004, 1e-3, -2e-4, -6e-4, 1e-4],
+        LensModel.TILTED: [0.45, -0.08, 4e-4, -3e-4, 0.005, 0.74, 0.02, 0.004, 1e-3, -2e-4, -6e-4, 1e-4,
+                           0.004, -0.003],
+    }[model]
+    return CameraModel(image_size, model, K, np.array(dist))
+
+
+# --- data sets ---------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class SyntheticView:
+    """One rendered view and its truth.
+
+    Attributes
+    ----------
+    name : str
+        Image file name inside the set's folder, e.g. ``view_000.png``.
+    cam_from_board : Pose
+        Board pose, metres.
+    ids : (N,) int ndarray
+        Board points seen (``board.points_board`` rows; ChArUco corner ids).
+    corners_px : (N, 2) float ndarray
+        Their true image positions, pixels.
+    """
+
+    name: str
+    cam_from_board: Pose
+    ids: np.ndarray = field(repr=False)
+    corners_px: np.ndarray = field(repr=False)
+
+    def to_dict(self) -> dict:
+        return {"file": self.name, "cam_from_board": self.cam_from_board.to_dict(),
+                "ids": [int(i) for i in self.ids], "corners_px": np.asarray(self.corners_px).tolist()}
+
+
+@dataclass(frozen=True, eq=False)
+class SyntheticSet:
+    """A folder of rendered views with the camera, board and poses that made them.
+
+    Attributes
+    ----------
+    camera : CameraModel
+    board : Board
+    views : tuple of SyntheticView
+    options : RenderOptions
+    seed : int
+    folder : Path
+        Where the images and ``truth.json`` are.
+    """
+
+    camera: CameraModel
+    board: Board
+    views: tuple[SyntheticView, ...]
+    options: RenderOptions
+    seed: int
+    folder: Path
+
+    @property
+    def image_paths(self) -> list[Path]:
+        return [self.folder / v.name for v in self.views]
+
+    @property
+    def truth_path(self) -> Path:
+        return self.folder / "truth.json"
+
+    def to_dict(self) -> dict:
+        cam = self.camera
+        return {
+            "format": TRUTH_FORMAT,
+            "camera": {"image_size": list(cam.image_size.cv), "model": cam.model.value,
+                       "K": cam.K.tolist(), "dist": cam.dist.tolist()},
+            "board": self.board.to_dict(),
+            "options": self.options.to_dict(),
+            "seed": self.seed,
+            "views": [v.to_dict() for v in self.views],
+        }
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, then rename it into place."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    try:
+        with open(tmp, "xb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _to_json(data: dict) -> str:
+    """Indented JSON with each innermost list of numbers on one line."""
+    text = json.dumps(data, indent=1)
+    return re.sub(r"\[\s+([^\[\]{}\"]*?)\s+\]", lambda m: "[" + " ".join(m.group(1).split()) + "]", text) + "\n"
+
+
+def render_calibration_set(camera: CameraModel, board: Board, out_dir: str | os.PathLike, *,
+                           n_views: int | None = None, seed: int = 0,
+                           options: RenderOptions = RenderOptions(), poses: Sequence[Pose] | None = None,
+                           fully_visible: bool = True,
+                           progress: Callable[[SyntheticView], None] | None = None) -> SyntheticSet:
+    """Render a calibration data set: ``view_000.png``, ... and ``truth.json`` in ``out_dir``.
+
+    Parameters
+    ----------
+    camera : CameraModel
+    board : Board
+    out_dir : path
+        Folder to write into; created if missing. Files are written atomically.
+    n_views : int, optional
+        Number of views (default 20, or ``len(poses)``).
+    seed : int
+        Seeds the poses (``np.random.default_rng([seed, 0])``) and each view's texture,
+        lighting and noise (``np.random.default_rng([seed, 1, index])``): the same seed gives
+        the same files.
+    options : RenderOptions
+    poses : sequence of Pose, optional
+        ``cam_from_board`` of each view; default :func:`random_board_poses`.
+    fully_visible : bool
+        Passed to :func:`random_board_poses`; False allows partly visible boards.
+    progress : callable, optional
+        Called with each view once its image is written.
+
+    Returns
+    -------
+    SyntheticSet
+
+    Raises
+    ------
+    InputError
+        On bad arguments, or if ``out_dir`` cannot be written.
+    """
+    _check_type(camera, CameraModel, "camera")
+    _check_type(board, Board, "board")
+    _check_type(options, RenderOptions, "options")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
+    if n_views is not None and (isinstance(n_views, bool) or not isinstance(n_views, (int, np.integer))
+                                or n_views < 1):
+        raise InputError(f"n_views: expected a positive number of views, got {n_views!r}")
+    if poses is None:
+        poses = random_board_poses(camera, board, 20 if n_views is None else int(n_views),
+                                   rng=np.random.default_rng([int(seed), 0]), fully_visible=fully_visible)
+    else:
+        poses = list(poses)
+        for i, pose in enumerate(poses):
+            _check_type(pose, Pose, f"poses[{i}]")
+        if n_views is not None and n_views != len(poses):
+            raise InputError(f"n_views: {n_views} does not match the {len(poses)} poses given")
+        if not poses:
+            raise InputError("poses: expected at least one pose, got none")
+    folder = Path(out_dir)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"out_dir {str(folder)!r}: cannot create it ({exc.strerror})") from None
+
+    views = []
+    for index, pose in enumerate(poses):
+        image = render_board(camera, board, pose, options=options,
+                             rng=np.random.default_rng([int(seed), 1, index]))
+        name = f"view_{index:03d}.png"
+        ok, png = cv2.imencode(".png", image)
+        if not ok:  # pragma: no cover - encoding a uint8 grey image does not fail
+            raise RuntimeError("cv2.imencode failed on a uint8 image")
+        try:
+            _write_atomic(folder / name, png.tobytes())
+        except OSError as exc:
+            raise InputError(f"out_dir {str(folder)!r}: cannot write {name} ({exc.strerror})") from None
+        ids, corners = board_corners_px(camera, board, pose)
+        view = SyntheticView(name, pose, ids, corners)
+        views.append(view)
+        if progress is not None:
+            progress(view)
+    result = SyntheticSet(camera, board, tuple(views), options, int(seed), folder)
+    try:
+        _write_atomic(result.truth_path, _to_json(result.to_dict()).encode())
+    except OSError as exc:
+        raise InputError(f"out_dir {str(folder)!r}: cannot write truth.json ({exc.strerror})") from None
+    return result
+
+
+def _board_from_dict(data: dict, where: str) -> Board:
+    spec = data.get("spec")
+    if not isinstance(spec, str):
+        raise FileFormatError(f"{where}: 'board' has no 'spec' string")
+    board = parse_board(spec)
+    if board.kind is BoardKind.CIRCLES and data.get("diameter_m") is not None:
+        diameter = float(data["diameter_m"])
+        if not math.isclose(diameter, board.circle_diameter_m, rel_tol=1e-12):
+            board = Board(board.kind, board.cols, board.rows, board.pitch_m, asymmetric=board.asymmetric,
+                          diameter_m=diameter)
+    return board
+
+
+def load_truth(path: str | os.PathLike) -> SyntheticSet:
+    """Read a set written by :func:`render_calibration_set`.
+
+    Parameters
+    ----------
+    path : path
+        The ``truth.json`` file, or the folder holding it.
+
+    Returns
+    -------
+    SyntheticSet
+
+    Raises
+    ------
+    InputError
+        If the file cannot be read.
+    FileFormatError
+        If it is not a truth file of this format.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "truth.json"
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(f"truth file {str(path)!r}: cannot read it ({exc.strerror})") from None
+    where = f"truth file {str(path)!r}"
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise FileFormatError(f"{where}: not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != TRUTH_FORMAT:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise FileFormatError(f"{where}: expected format {TRUTH_FORMAT!r}, got {found!r}")
+    try:
+        cam = data["camera"]
+        camera = CameraModel(ImageSize(*cam["image_size"]), LensModel(cam["model"]), np.array(cam["K"]),
+                             np.array(cam["dist"]))
+        board = _board_from_dict(data["board"], where)
+        options = RenderOptions(**data["options"])
+        views = tuple(
+            SyntheticView(v["file"], Pose.from_dict(v["cam_from_board"]), np.asarray(v["ids"], dtype=np.int64),
+                          np.asarray(v["corners_px"], dtype=np.float64).reshape(-1, 2))
+            for v in data["views"]
+        )
+        seed = int(data["seed"])
+    except KeyError as exc:
+        raise FileFormatError(f"{where}: missing field {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:  # includes InputError from the value types
+        raise FileFormatError(f"{where}: {exc}") from None
+    return SyntheticSet(camera, board, views, options, seed, path.parent)
