@@ -109,3 +109,561 @@ class MonoCalibration:
     @property
     def n_used(self) -> int:
         return sum(v.used for v in self.views)
+
+
+# =========================================================================================
+# The solver
+# =========================================================================================
+
+import logging  # noqa: E402
+import math  # noqa: E402
+from collections.abc import Callable, Sequence  # noqa: E402
+
+import cv2  # noqa: E402
+
+from .camera import ImageSize, LensModel  # noqa: E402
+from .detection import Detection  # noqa: E402
+from .errors import CalibrationError, InputError  # noqa: E402
+from .geometry import tilt_angle  # noqa: E402
+from .quality import Severity, verdict_of  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class VerdictThresholds:
+    """The numbers behind the verdict words (pixels, degrees, fractions).
+
+    ``rms_good_px`` / ``rms_usable_px``: fit RMS limits for good and usable (raise them for
+    4K images, where the same angular error spans more pixels). ``recommended_views``: fewer
+    is a warning. ``min_tilt_deg``: 90th-percentile board tilt below which the set is called
+    frontoparallel. ``holdout_ratio``: held-out RMS over fit RMS above which the model is
+    over-fitted. ``max_focal_rel_std``: relative std of fx above which the focal length is
+    called undetermined. ``corner_region``: size of each image-corner region, as a fraction
+    of width and height, that should hold corners.
+    """
+
+    rms_good_px: float = 0.5
+    rms_usable_px: float = 1.0
+    recommended_views: int = 10
+    min_tilt_deg: float = 15.0
+    holdout_ratio: float = 1.5
+    max_focal_rel_std: float = 0.01
+    blur_limit_px: float = 4.0
+    corner_region: float = 0.2
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """How to calibrate one camera.
+
+    Attributes
+    ----------
+    model : LensModel
+    holdout_folds : int
+        k of the k-fold cross-validation (k = number of views when there are fewer).
+    corner_outlier_sigma : float
+        A corner whose residual exceeds this many robust sigmas is dropped.
+    view_outlier_factor : float
+        A view whose RMS exceeds this multiple of the median view RMS is dropped.
+    fix_aspect_ratio, fix_principal_point, zero_tangent_dist : bool
+        OpenCV's constraints, in words.
+    thresholds : VerdictThresholds
+    """
+
+    model: LensModel = LensModel.STANDARD
+    holdout_folds: int = 10
+    corner_outlier_sigma: float = 5.0
+    view_outlier_factor: float = 3.0
+    fix_aspect_ratio: bool = False
+    fix_principal_point: bool = False
+    zero_tangent_dist: bool = False
+    thresholds: VerdictThresholds = field(default_factory=VerdictThresholds)
+
+
+@dataclass
+class _Fit:
+    K: np.ndarray
+    dist: np.ndarray
+    poses: list[Pose]
+    rms_px: float
+
+
+_MIN_POINTS = {"chessboard": 4, "charuco": 6, "circles": 4}
+
+
+def _criteria():
+    return (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+
+
+def _pinhole_flags(options: CalibrationOptions) -> int:
+    flags = options.model.cv_flags
+    if options.fix_aspect_ratio:
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    if options.fix_principal_point:
+        flags |= cv2.CALIB_FIX_PRINCIPAL_POINT
+    if options.zero_tangent_dist:
+        flags |= cv2.CALIB_ZERO_TANGENT_DIST
+    return flags
+
+
+def _free_intrinsics(options: CalibrationOptions) -> np.ndarray:
+    """Mask over [fx, fy, cx, cy, dist...] of the parameters the solver estimates."""
+    model = options.model
+    free = np.ones(4 + model.n_dist, dtype=bool)
+    if options.fix_principal_point:
+        free[2:4] = False
+    if options.zero_tangent_dist and model is not LensModel.FISHEYE:
+        free[4 + 2 : 4 + 4] = False
+    return free
+
+
+def _project(model: LensModel, obj: np.ndarray, pose: Pose, K: np.ndarray, dist: np.ndarray, *, jacobian=False):
+    pts = obj.reshape(-1, 1, 3)
+    if model is LensModel.FISHEYE:
+        px, J = cv2.fisheye.projectPoints(pts, pose.rvec.reshape(3, 1), pose.t.reshape(3, 1), K, dist.reshape(4, 1))
+        if not jacobian:
+            return px.reshape(-1, 2)
+        # fisheye columns: f(2) c(2) k(4) rvec(3) t(3) alpha(1) -> ours: intrinsics(8), pose(6)
+        return px.reshape(-1, 2), J[:, :8], J[:, 8:14]
+    px, J = cv2.projectPoints(pts, pose.rvec, pose.t, K, dist)
+    if not jacobian:
+        return px.reshape(-1, 2)
+    return px.reshape(-1, 2), J[:, 6 : 10 + len(dist)], J[:, :6]
+
+
+def _solve(model, objs, imgs, size: ImageSize, options: CalibrationOptions, init: _Fit | None = None) -> _Fit:
+    """One nonlinear least-squares calibration (OpenCV), from ``init`` when given."""
+    if model is LensModel.FISHEYE:
+        return _solve_fisheye(objs, imgs, size, init)
+    flags = _pinhole_flags(options)
+    K0 = dist0 = None
+    if init is not None:
+        flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+        K0, dist0 = init.K.copy(), init.dist.copy()
+    try:
+        rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(
+            [o.astype(np.float32) for o in objs], [i.astype(np.float32) for i in imgs], size.cv, K0, dist0,
+            flags=flags, criteria=_criteria())
+    except cv2.error as exc:
+        raise CalibrationError(f"OpenCV could not calibrate these views: {exc.err}") from None
+    dist = np.asarray(dist, dtype=np.float64).reshape(-1)[: model.n_dist]
+    poses = [Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs)]
+    return _Fit(np.asarray(K, dtype=np.float64), dist, poses, float(rms))
+
+
+def _fisheye_once(objs, imgs, size, K0, D0, flags):
+    rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
+        [o.reshape(-1, 1, 3).astype(np.float64) for o in objs], [i.reshape(-1, 1, 2).astype(np.float64) for i in imgs],
+        size.cv, K0, D0, flags=flags, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12))
+    poses = [Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs)]
+    return _Fit(np.asarray(K, dtype=np.float64), np.asarray(D, dtype=np.float64).reshape(4), poses, float(rms))
+
+
+def _solve_fisheye(objs, imgs, size: ImageSize, init: _Fit | None) -> _Fit:
+    """``cv2.fisheye.calibrate`` with the starting guesses it needs and will not make itself.
+
+    Without a guess it fails in its extrinsic initialisation on real lenses. We start from
+    the principal point at the image centre and several focal lengths (equidistant lenses
+    of 90° to 220° across the diagonal) and keep the best converged solution.
+    """
+    flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
+    if init is not None:
+        try:
+            return _fisheye_once(objs, imgs, size, init.K.copy(), init.dist.copy().reshape(4, 1), flags)
+        except cv2.error:
+            pass
+    half_diag = 0.5 * math.hypot(*size.cv)
+    best: _Fit | None = None
+    last_error = None
+    for fov_deg in (180.0, 120.0, 220.0, 90.0, 150.0):
+        f = half_diag / math.radians(fov_deg / 2)
+        K0 = np.array([[f, 0, (size.width - 1) / 2], [0, f, (size.height - 1) / 2], [0, 0, 1]])
+        try:
+            fit = _fisheye_once(objs, imgs, size, K0, np.zeros((4, 1)), flags)
+        except cv2.error as exc:
+            last_error = exc
+            continue
+        if np.isfinite(fit.rms_px) and (best is None or fit.rms_px < best.rms_px - 1e-9):
+            best = fit
+        if best is not None and best.rms_px < 1.0:
+            break
+    if best is None:
+        raise CalibrationError(
+            "the fisheye solver did not converge from any starting focal length "
+            f"(OpenCV: {getattr(last_error, 'err', last_error)}); check that the views show a flat board "
+            "and that the lens is really a fisheye (else use --model standard or rational)")
+    return best
+
+
+def _residuals(model, objs, imgs, fit: _Fit) -> list[np.ndarray]:
+    return [img - _project(model, obj, pose, fit.K, fit.dist) for obj, img, pose in zip(objs, imgs, fit.poses)]
+
+
+def _covariance(model, objs, fit: _Fit, residuals, free: np.ndarray, *, fix_aspect: bool) -> np.ndarray:
+    """Covariance of [fx, fy, cx, cy, dist...] from the Gauss-Newton normal equations.
+
+    The poses are eliminated with the Schur complement; sigma² is the residual variance
+    with the degrees of freedom of the fit (2N - parameters). Fixed parameters get 0.
+    """
+    n_int = 4 + model.n_dist
+    idx = np.nonzero(free)[0]
+    A = np.zeros((len(idx), len(idx)))
+    ssr = 0.0
+    n_obs = 0
+    for obj, pose, res in zip(objs, fit.poses, residuals):
+        _, J_int, J_pose = _project(model, obj, pose, fit.K, fit.dist, jacobian=True)
+        J_int = J_int[:, :n_int].copy()
+        if fix_aspect:  # fx = a * fy: one focal parameter
+            J_int[:, 1] += J_int[:, 0] * fit.K[0, 0] / fit.K[1, 1]
+            J_int[:, 0] = 0.0
+        Ji = J_int[:, idx]
+        C = J_pose.T @ J_pose
+        B = Ji.T @ J_pose
+        try:
+            A += Ji.T @ Ji - B @ np.linalg.solve(C, B.T)
+        except np.linalg.LinAlgError:
+            A += Ji.T @ Ji
+        ssr += float(np.sum(res**2))
+        n_obs += res.size
+    n_params = len(idx) + 6 * len(objs) - (1 if fix_aspect else 0)
+    dof = max(n_obs - n_params, 1)
+    sigma2 = ssr / dof
+    cov = np.zeros((n_int, n_int))
+    keep = np.ones(len(idx), dtype=bool)
+    if fix_aspect:
+        keep[np.nonzero(idx == 0)[0]] = False
+    sub = A[np.ix_(keep, keep)]
+    try:
+        inv = np.linalg.inv(sub) * sigma2
+    except np.linalg.LinAlgError:
+        inv = np.full(sub.shape, np.inf)
+    cov_idx = idx[keep]
+    cov[np.ix_(cov_idx, cov_idx)] = inv
+    if fix_aspect:  # fx = (fx/fy) * fy
+        r = fit.K[0, 0] / fit.K[1, 1]
+        cov[0, 0] = r * r * cov[1, 1]
+    return cov
+
+
+def _pose_view(model, K, dist, obj, img) -> Pose | None:
+    """Pose of a held-out view with fixed intrinsics (solvePnP)."""
+    try:
+        if model is LensModel.FISHEYE:
+            ok, rvec, tvec = cv2.fisheye.solvePnP(obj.reshape(-1, 1, 3), img.reshape(-1, 1, 2), K, dist.reshape(4, 1))
+        else:
+            ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+    except cv2.error:
+        return None
+    if not ok:
+        return None
+    pose = Pose.from_rvec_tvec(rvec, tvec)
+    if model is not LensModel.FISHEYE:
+        rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec.copy(), tvec.copy())
+        pose = Pose.from_rvec_tvec(rvec, tvec)
+    return pose
+
+
+def _folds(n: int, k: int) -> list[np.ndarray]:
+    k = max(2, min(k, n))
+    return [np.arange(i, n, k) for i in range(k)]
+
+
+def _crossvalidate(model, objs, imgs, size, options, full: _Fit):
+    """k-fold: intrinsics from the other folds, each held-out view posed by solvePnP."""
+    n = len(objs)
+    if n < 4:
+        return None, None
+    sq, cnt, thetas = 0.0, 0, []
+    for hold in _folds(n, options.holdout_folds):
+        train = [i for i in range(n) if i not in set(hold.tolist())]
+        try:
+            fit = _solve(model, [objs[i] for i in train], [imgs[i] for i in train], size, options, init=full)
+        except CalibrationError:
+            continue
+        thetas.append(np.concatenate([[fit.K[0, 0], fit.K[1, 1], fit.K[0, 2], fit.K[1, 2]], fit.dist]))
+        for i in hold:
+            pose = _pose_view(model, fit.K, fit.dist, objs[i], imgs[i])
+            if pose is None:
+                continue
+            r = imgs[i] - _project(model, objs[i], pose, fit.K, fit.dist)
+            sq += float(np.sum(r**2))
+            cnt += len(r)
+    if cnt == 0 or len(thetas) < 2:
+        return None, None
+    T = np.array(thetas)
+    k = len(T)
+    jack_std = np.sqrt((k - 1) / k * np.sum((T - T.mean(axis=0)) ** 2, axis=0))
+    return math.sqrt(sq / cnt), jack_std
+
+
+def _coverage(points: np.ndarray, size: ImageSize, *, cells=(10, 10)) -> float:
+    if len(points) == 0:
+        return 0.0
+    gx = np.clip((points[:, 0] + 0.5) / size.width * cells[0], 0, cells[0] - 1).astype(int)
+    gy = np.clip((points[:, 1] + 0.5) / size.height * cells[1], 0, cells[1] - 1).astype(int)
+    return len(set(zip(gx.tolist(), gy.tolist()))) / (cells[0] * cells[1])
+
+
+def calibrate_camera(
+    detections: Sequence[Detection],
+    board: Board,
+    *,
+    options: CalibrationOptions = CalibrationOptions(),
+    progress: Callable[[str], None] | None = None,
+) -> MonoCalibration:
+    """Calibrate one camera from board detections (Zhang's method, OpenCV's LM solver).
+
+    Views and corners whose residuals are outliers are dropped and reported, then the
+    solve repeats. Quality travels with the result: RMS, per-view RMS, parameter standard
+    deviations (the larger of the formal Gauss–Newton estimate and the jackknife over the
+    cross-validation folds, so a set whose views disagree cannot claim a precision it
+    lacks), held-out RMS, coverage, tilt spread, a verdict and its reasons.
+
+    Parameters
+    ----------
+    detections : sequence of Detection
+        One per input image, found or not (those not found are listed with their reason).
+    board : Board
+    options : CalibrationOptions
+    progress : callable, optional
+        Called with a short description of each stage.
+
+    Returns
+    -------
+    MonoCalibration
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than 3 views with a detected board, or the solver fails.
+    InputError
+        Detections of different image sizes.
+    """
+    say = progress or (lambda msg: None)
+    model = LensModel(options.model)
+    th = options.thresholds
+    usable = [d for d in detections if d.found and len(d.ids) >= _MIN_POINTS[board.kind.value]]
+    if len(usable) < 3:
+        counts: dict[str, int] = {}
+        for d in detections:
+            if not d.found:
+                counts[d.status.value] = counts.get(d.status.value, 0) + 1
+        detail = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
+        raise CalibrationError(
+            f"need at least 3 views with a detected board, got {len(usable)} of {len(detections)} images"
+            + (f" ({detail})" if detail else "")
+            + (f"; first reason: {next(d.reason for d in detections if not d.found and d.reason)}"
+               if any(not d.found and d.reason for d in detections) else ""))
+    sizes = {d.image_size for d in usable}
+    if len(sizes) != 1:
+        raise InputError(f"detections come from images of different sizes: {', '.join(sorted(map(str, sizes)))}")
+    size = usable[0].image_size
+    objs_all = [board.points_board[d.ids] for d in usable]
+    imgs_all = [d.corners_px.astype(np.float64) for d in usable]
+    inlier = [np.ones(len(d.ids), dtype=bool) for d in usable]
+    view_used = np.ones(len(usable), dtype=bool)
+    drop_reason: dict[int, str] = {}
+
+    fit = None
+    for _ in range(5):
+        sel = np.nonzero(view_used)[0]
+        say(f"solving with {len(sel)} views")
+        fit = _solve(model, [objs_all[i][inlier[i]] for i in sel], [imgs_all[i][inlier[i]] for i in sel], size,
+                     options, init=None)
+        # residuals of every corner of the used views (outliers included) under this fit
+        res = {i: imgs_all[i] - _project(model, objs_all[i], fit.poses[k], fit.K, fit.dist) for k, i in enumerate(sel)}
+        inl_sq = np.concatenate([np.sum(res[i][inlier[i]] ** 2, axis=1) for i in sel])
+        sigma = math.sqrt(float(np.median(inl_sq)) / math.log(4.0))  # per-axis sigma of a 2-D Gaussian
+        limit = max(options.corner_outlier_sigma * sigma, 0.3)
+        changed = False
+        for i in sel:
+            new = np.linalg.norm(res[i], axis=1) <= limit
+            if new.sum() >= _MIN_POINTS[board.kind.value] and not np.array_equal(new, inlier[i]):
+                inlier[i] = new
+                changed = True
+        view_rms = {i: math.sqrt(float(np.mean(np.sum(res[i][inlier[i]] ** 2, axis=1)))) for i in sel}
+        med = float(np.median(list(view_rms.values())))
+        worst = max(sel, key=lambda i: view_rms[i])
+        if (view_rms[worst] > options.view_outlier_factor * med and view_rms[worst] > 0.3 and len(sel) > 3
+                and (~view_used).sum() < max(1, len(usable) // 5)):
+            view_used[worst] = False
+            drop_reason[worst] = (f"dropped as an outlier: its RMS {view_rms[worst]:.2f} px is "
+                                  f"{view_rms[worst] / med:.1f}x the median view ({med:.2f} px); the board may have "
+                                  "moved or bent, or the view is blurred")
+            changed = True
+        if not changed:
+            break
+    assert fit is not None
+    sel = np.nonzero(view_used)[0]
+    objs = [objs_all[i][inlier[i]] for i in sel]
+    imgs = [imgs_all[i][inlier[i]] for i in sel]
+    residuals = _residuals(model, objs, imgs, fit)
+    all_res = np.concatenate(residuals)
+    rms = math.sqrt(float(np.mean(np.sum(all_res**2, axis=1))))
+
+    say("estimating uncertainty")
+    free = _free_intrinsics(options)
+    cov = _covariance(model, objs, fit, residuals, free, fix_aspect=options.fix_aspect_ratio)
+    formal_std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    say("cross-validating")
+    holdout_rms, jack_std = _crossvalidate(model, objs, imgs, size, options, fit)
+    if jack_std is not None:
+        std = np.maximum(formal_std, np.where(np.concatenate([free[:4], free[4:]]), jack_std, 0.0))
+        std_method = "max(formal, jackknife)"
+    else:
+        std, std_method = formal_std, "formal"
+    K_std = np.zeros((3, 3))
+    K_std[0, 0], K_std[1, 1], K_std[0, 2], K_std[1, 2] = std[:4]
+    dist_std = std[4:]
+
+    camera = CameraModel(size, model, fit.K, fit.dist)
+    # --- per-view results -------------------------------------------------------------
+    views: list[ViewResult] = []
+    pose_of = {i: fit.poses[k] for k, i in enumerate(sel)}
+    tilts = []
+    used_points = []
+    k_of = {i: k for k, i in enumerate(sel)}
+    for d in detections:
+        if d not in usable:
+            views.append(ViewResult(d.name, False, d.reason or d.status.value, n_corners=len(d.ids),
+                                    detector=d.detector, sharpness_px=d.sharpness_px,
+                                    corners_px=d.corners_px if len(d.ids) else None, ids=d.ids if len(d.ids) else None))
+            continue
+        i = usable.index(d)
+        if not view_used[i]:
+            views.append(ViewResult(d.name, False, drop_reason.get(i), n_corners=len(d.ids), detector=d.detector,
+                                    sharpness_px=d.sharpness_px, corners_px=d.corners_px, ids=d.ids,
+                                    inlier=inlier[i]))
+            continue
+        pose = pose_of[i]
+        r_all = imgs_all[i] - _project(model, objs_all[i], pose, fit.K, fit.dist)
+        r_in = residuals[k_of[i]]
+        tilt = math.degrees(tilt_angle(pose))
+        tilts.append(tilt)
+        used_points.append(imgs_all[i][inlier[i]])
+        n_out = int((~inlier[i]).sum())
+        note = d.reason
+        if n_out:
+            extra = f"{n_out} corner(s) dropped as outliers (residual > {limit:.2f} px)"
+            note = extra if note is None else f"{note}; {extra}"
+        views.append(ViewResult(d.name, True, note, math.sqrt(float(np.mean(np.sum(r_in**2, axis=1)))),
+                                len(d.ids), n_out, pose, tilt, d.detector, d.sharpness_px, d.corners_px, d.ids,
+                                r_all, inlier[i]))
+    pts = np.concatenate(used_points)
+    coverage = _coverage(pts, size)
+    tilts_arr = np.array(tilts)
+    tilt_spread = float(tilts_arr.max() - tilts_arr.min()) if len(tilts_arr) else 0.0
+
+    reasons = _judge(camera, views, pts, all_res, rms, holdout_rms, K_std, tilts_arr, th, model, size,
+                     n_images=len(detections))
+    verdict = verdict_of(reasons)
+    return MonoCalibration(camera, board, K_std, dist_std, rms, holdout_rms, tuple(views), coverage, tilt_spread,
+                           verdict, tuple(reasons), std_method)
+
+
+def _judge(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_std, tilts, th: VerdictThresholds,
+           model: LensModel, size: ImageSize, *, n_images: int) -> list[Reason]:
+    """The plain-language findings behind the verdict."""
+    R: list[Reason] = []
+    used = [v for v in views if v.used]
+    n = len(used)
+    # 1. fit quality
+    if rms > th.rms_usable_px:
+        R.append(Reason("rms-high", Severity.PROBLEM,
+                        f"reprojection RMS {rms:.2f} px is above {th.rms_usable_px:g} px: corners are not where the model "
+                        "puts them (blur, a bent or badly printed board, wrong board spec, or a model too weak for the lens)"))
+    elif rms > th.rms_good_px:
+        R.append(Reason("rms-fair", Severity.WARNING,
+                        f"reprojection RMS {rms:.2f} px is above {th.rms_good_px:g} px (acceptable up to "
+                        f"{th.rms_usable_px:g} px; at 4K you may accept more with --rms-good/--rms-usable)"))
+    # 2. number of views
+    if n < th.recommended_views:
+        R.append(Reason("few-views", Severity.WARNING,
+                        f"only {n} views were usable; 10–20 views with the board at varied angles, distances and "
+                        "positions are needed before the intrinsics can be trusted"))
+    # 3. frontoparallel
+    fx_rel = K_std[0, 0] / camera.fx
+    p90 = float(np.percentile(tilts, 90)) if len(tilts) else 0.0
+    if p90 < th.min_tilt_deg:
+        sev = Severity.PROBLEM if fx_rel > th.max_focal_rel_std else Severity.WARNING
+        R.append(Reason("frontoparallel", sev,
+                        f"the board was nearly facing the camera in every view (90 % of views tilted less than "
+                        f"{p90:.0f}°): the focal length is then poorly determined (fx ± {K_std[0, 0]:.1f} px, "
+                        f"{100 * fx_rel:.1f} %); add views with the board tilted 30–45° left, right, up and down"))
+    elif fx_rel > th.max_focal_rel_std:
+        sev = Severity.PROBLEM if fx_rel > 5 * th.max_focal_rel_std else Severity.WARNING
+        R.append(Reason("focal-uncertain", sev,
+                        f"the focal length is uncertain: fx = {camera.fx:.1f} ± {K_std[0, 0]:.1f} px "
+                        f"({100 * fx_rel:.1f} %); add views at other angles and distances"))
+    # 4. coverage of the image corners
+    c = th.corner_region
+    w, h = size.cv
+    regions = {"top-left": (0, 0), "top-right": (1, 0), "bottom-left": (0, 1), "bottom-right": (1, 1)}
+    empty = []
+    for name, (rx, ry) in regions.items():
+        inx = pts[:, 0] < c * w if rx == 0 else pts[:, 0] > (1 - c) * w
+        iny = pts[:, 1] < c * h if ry == 0 else pts[:, 1] > (1 - c) * h
+        if not np.any(inx & iny):
+            empty.append(name)
+    if empty:
+        R.append(Reason("corners-uncovered", Severity.WARNING,
+                        f"no board corners reached the {', '.join(empty)} of the image: the distortion there is "
+                        "extrapolated; add views with the board near those corners"))
+    # 5. structured residuals
+    cxy = np.array([camera.cx, camera.cy])
+    rad = np.linalg.norm(pts - cxy, axis=1) / (0.5 * math.hypot(w, h))
+    norms2 = np.sum(all_res**2, axis=1)
+    inner, outer = rad < 0.5, rad > 0.75
+    if outer.sum() >= 20 and inner.sum() >= 20:
+        rin, rout = math.sqrt(float(norms2[inner].mean())), math.sqrt(float(norms2[outer].mean()))
+        radial = np.sum(all_res[outer] * (pts[outer] - cxy), axis=1) / np.maximum(
+            np.linalg.norm(pts[outer] - cxy, axis=1), 1e-9)
+        t_stat = abs(radial.mean()) / (radial.std(ddof=1) / math.sqrt(len(radial)) + 1e-12)
+        if (rout > 2.0 * rin and rout > 0.3) or (t_stat > 6 and abs(radial.mean()) > 0.15):
+            better = {"standard": "rational", "rational": "thin-prism", "thin-prism": "tilted"}.get(model.value)
+            hint = f"; try --model {better}" if better else ""
+            R.append(Reason("residuals-structured", Severity.WARNING,
+                            f"residuals grow towards the edge of the image ({rout:.2f} px RMS beyond 75 % of the radius "
+                            f"against {rin:.2f} px in the centre, mean radial {radial.mean():+.2f} px): the distortion "
+                            f"model is too weak for this lens{hint}"))
+    # 6. blur
+    blurred = [v for v in used if v.sharpness_px is not None and v.sharpness_px > th.blur_limit_px]
+    if blurred:
+        names = ", ".join(Path_name(v.name) for v in blurred[:5]) + (" …" if len(blurred) > 5 else "")
+        R.append(Reason("blurred-views", Severity.WARNING,
+                        f"{len(blurred)} view(s) are blurred (edge width above {th.blur_limit_px:g} px): {names}; "
+                        "hold the board still, use more light or a shorter exposure"))
+    # 7. over-fitting
+    if holdout_rms is not None and holdout_rms > th.holdout_ratio * rms and holdout_rms - rms > 0.05:
+        sev = Severity.PROBLEM if holdout_rms > 3 * rms else Severity.WARNING
+        R.append(Reason("overfit", sev,
+                        f"on views left out of the fit the RMS is {holdout_rms:.2f} px against {rms:.2f} px on the views "
+                        "fitted: the model is over-fitted to too few views; add views or use a simpler model"))
+    if holdout_rms is None:
+        R.append(Reason("no-holdout", Severity.WARNING,
+                        "too few views to cross-validate: nothing checks the intrinsics on views they were not fitted to"))
+    # 8. dropped material (information)
+    dropped = [v for v in views if not v.used]
+    if dropped:
+        R.append(Reason("views-skipped", Severity.INFO,
+                        f"{len(dropped)} of {n_images} images were not used (see views for each reason)"))
+    n_out = sum(v.n_outliers for v in used)
+    if n_out:
+        R.append(Reason("corners-dropped", Severity.INFO, f"{n_out} corner(s) were dropped as outliers"))
+    exif = [v for v in views if v.reason and "EXIF" in v.reason]
+    if exif:
+        R.append(Reason("exif-orientation", Severity.INFO,
+                        f"{len(exif)} image(s) carry an EXIF rotation that was not applied: the calibration is for the "
+                        "pixels as stored; rotate images the same way before using this camera file on them"))
+    if not R or all(r.severity is Severity.INFO for r in R):
+        R.insert(0, Reason("ok", Severity.INFO,
+                           f"RMS {rms:.2f} px" + (f", held-out {holdout_rms:.2f} px" if holdout_rms else "")
+                           + f" over {n} views covering {100 * _coverage(pts, size):.0f} % of the image"))
+    return R
+
+
+def Path_name(name: str) -> str:
+    import os
+
+    return os.path.basename(name)

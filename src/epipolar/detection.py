@@ -586,7 +586,12 @@ def detect_images(
             if progress:
                 progress(det)
     elif todo:
-        with ProcessPoolExecutor(max_workers=min(n_workers, len(todo)), initializer=_worker_init) as pool:
+        # never fork a process that has run OpenCV's threads: the child can inherit a held lock
+        import multiprocessing
+
+        method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+        with ProcessPoolExecutor(max_workers=min(n_workers, len(todo)), initializer=_worker_init,
+                                 mp_context=multiprocessing.get_context(method)) as pool:
             futures = {pool.submit(_detect_file, names[i], board, options): i for i in todo}
             for fut in as_completed(futures):
                 i = futures[fut]
