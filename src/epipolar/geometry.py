@@ -106,7 +106,7 @@ def look_at(eye, target, *, up=(0.0, -1.0, 0.0)) -> Pose:
     eye = np.asarray(eye, dtype=np.float64)
     z = np.asarray(target, dtype=np.float64) - eye
     z /= np.linalg.norm(z)
-    x = np.cross(z, -np.asarray(up, dtype=np.float64))
+    x = np.cross(-np.asarray(up, dtype=np.float64), z)
     if np.linalg.norm(x) < 1e-9:
         raise InputError("look_at: the view direction is parallel to 'up'")
     x /= np.linalg.norm(x)

@@ -7,9 +7,16 @@ from collections.abc import Iterator
 
 import click
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeRemainingColumn,
+)
 
 from ..board import Board, parse_board
+from ..camera import ImageSize
 from ..errors import EpipolarError
 from ..units import parse_length
 
@@ -45,14 +52,29 @@ class LengthType(click.ParamType):
             self.fail(str(exc), param, ctx)
 
 
+class ImageSizeType(click.ParamType):
+    """``WxH``, e.g. ``1280x720``."""
+
+    name = "WxH"
+
+    def convert(self, value, param, ctx) -> ImageSize:
+        if isinstance(value, ImageSize):
+            return value
+        try:
+            return ImageSize.parse(value)
+        except EpipolarError as exc:
+            self.fail(str(exc), param, ctx)
+
+
 BOARD = BoardType()
+IMAGE_SIZE = ImageSizeType()
 LENGTH = LengthType()
 
 
 @contextlib.contextmanager
 def progress_bar(description: str, total: int, *, enabled: bool = True) -> Iterator:
     """A rich progress bar on stderr; yields ``advance(n=1)``. Silent when not a terminal."""
-    if not enabled or total <= 0:
+    if not enabled or total <= 0 or not err_console.is_terminal:
         yield lambda *a, **k: None
         return
     progress = Progress(
@@ -62,3 +84,13 @@ def progress_bar(description: str, total: int, *, enabled: bool = True) -> Itera
     with progress:
         task = progress.add_task(description, total=total)
         yield lambda n=1, **k: progress.advance(task, n)
+
+
+@contextlib.contextmanager
+def status(message: str) -> Iterator:
+    """A spinner on stderr with a changing message; yields ``update(text)``. Silent when not a terminal."""
+    if not err_console.is_terminal:
+        yield lambda text: None
+        return
+    with err_console.status(message) as st:
+        yield lambda text: st.update(text)

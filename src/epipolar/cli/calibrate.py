@@ -1,3 +1,145 @@
-"""Placeholder: filled in by its own change."""
+"""``epipolar calibrate``: one camera from photos of a board."""
 
-COMMANDS: list = []
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import click
+from rich.table import Table
+
+from ..calibration import CalibrationOptions, MonoCalibration, VerdictThresholds, calibrate_camera
+from ..camera import LensModel
+from ..detection import DetectOptions, detect_images
+from ..io import save_camera
+from ..quality import Severity, Verdict
+from ..sources import collect_images
+from ._common import BOARD, console, err_console, progress_bar, status
+
+VERDICT_STYLE = {"good": "bold green", "usable": "bold yellow", "poor": "bold red"}
+SEVERITY_MARK = {Severity.INFO: "[dim]·[/]", Severity.WARNING: "[yellow]![/]", Severity.PROBLEM: "[red]✗[/]"}
+
+
+def calibration_summary(calib: MonoCalibration) -> dict:
+    """The machine-readable summary printed by ``--json``."""
+    cam = calib.camera
+    return {
+        "verdict": calib.verdict.value,
+        "reasons": [r.to_dict() for r in calib.reasons],
+        "model": cam.model.value,
+        "image_size": list(cam.image_size.cv),
+        "fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy, "skew": cam.skew,
+        "fx_std": calib.K_std[0, 0], "fy_std": calib.K_std[1, 1], "cx_std": calib.K_std[0, 2], "cy_std": calib.K_std[1, 2],
+        "dist": dict(zip(cam.model.dist_names, cam.dist.tolist())),
+        "dist_std": dict(zip(cam.model.dist_names, calib.dist_std.tolist())),
+        "rms_px": calib.rms_px, "holdout_rms_px": calib.holdout_rms_px,
+        "views_used": calib.n_used, "views_total": len(calib.views),
+        "coverage": calib.coverage, "tilt_spread_deg": calib.tilt_spread_deg, "std_method": calib.std_method,
+        "views": [{"file": v.name, "used": v.used, "rms_px": v.rms_px, "reason": v.reason} for v in calib.views],
+    }
+
+
+def print_summary(calib: MonoCalibration, output: Path) -> None:
+    cam = calib.camera
+    t = Table(title=f"{cam.model} camera, {cam.image_size} px, board {calib.board.spec}", show_edge=False)
+    t.add_column("parameter")
+    t.add_column("value", justify="right")
+    t.add_column("± 1 std", justify="right")
+    t.add_column("unit")
+    for name, value, std in (("fx", cam.fx, calib.K_std[0, 0]), ("fy", cam.fy, calib.K_std[1, 1]),
+                             ("cx", cam.cx, calib.K_std[0, 2]), ("cy", cam.cy, calib.K_std[1, 2])):
+        t.add_row(name, f"{value:.2f}", f"{std:.2f}", "px")
+    t.add_row("skew", f"{cam.skew:.2f}", "fixed", "px")
+    for name, value, std in zip(cam.model.dist_names, cam.dist, calib.dist_std):
+        t.add_row(name, f"{value:+.5f}", f"{std:.5f}" if std > 0 else "fixed", "")
+    t.add_row("RMS", f"{calib.rms_px:.3f}", "", "px")
+    t.add_row("held-out RMS", "n/a" if calib.holdout_rms_px is None else f"{calib.holdout_rms_px:.3f}", "", "px")
+    t.add_row("views used", f"{calib.n_used} of {len(calib.views)}", "", "")
+    t.add_row("coverage", f"{100 * calib.coverage:.0f}", "", "% of image")
+    t.add_row("tilt spread", f"{calib.tilt_spread_deg:.0f}", "", "deg")
+    console.print(t)
+    skipped = [v for v in calib.views if not v.used]
+    if skipped:
+        console.print(f"[bold]not used[/] ({len(skipped)}):")
+        for v in skipped[:20]:
+            console.print(f"  {os.path.basename(v.name)}: {v.reason}", markup=False, highlight=False)
+        if len(skipped) > 20:
+            console.print(f"  … and {len(skipped) - 20} more (see {output})")
+    console.print(f"verdict: [{VERDICT_STYLE[calib.verdict.value]}]{calib.verdict.value}[/]")
+    for r in calib.reasons:
+        console.print(f"  {SEVERITY_MARK[r.severity]} ", end="")
+        console.print(r.message, markup=False, highlight=False)
+    console.print(f"wrote {output}")
+
+
+@click.command()
+@click.option("--board", "board", type=BOARD, required=True,
+              help="Board spec (chessboard:9x6:25mm counts INNER corners) or board file.")
+@click.argument("images", nargs=-1, required=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera file to write (JSON).")
+@click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
+              help="standard (k1 k2 p1 p2 k3), rational (8), thin-prism (12), tilted (14), fisheye (Kannala-Brandt).")
+@click.option("--fix-aspect-ratio", is_flag=True, help="Constrain fx/fy to its initial value (square pixels).")
+@click.option("--fix-principal-point", is_flag=True, help="Keep the principal point at the image centre.")
+@click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
+@click.option("--folds", type=click.IntRange(min=2), default=10, show_default=True,
+              help="k of the k-fold cross-validation behind the held-out RMS.")
+@click.option("--rms-good", type=click.FloatRange(min=0, min_open=True), default=0.5, show_default=True,
+              help="RMS (px) below which the fit counts as good.")
+@click.option("--rms-usable", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="RMS (px) below which the fit counts as usable (raise it for 4K images).")
+@click.option("--fail-on", type=click.Choice(["poor", "usable"]), default=None,
+              help="Exit with code 3 when the verdict is this bad or worse (for scripts).")
+@click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary instead of the table.")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Processes for detection (default: all cores).")
+@click.option("--no-cache", is_flag=True, help="Do not read or write the detection cache beside the output.")
+def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_point, zero_tangent, folds,
+              rms_good, rms_usable, fail_on, as_json, workers, no_cache) -> int:
+    """Calibrate one camera from photos of a board.
+
+    IMAGES are files, folders or glob patterns. Every image gets an outcome: used, or
+    not used with the reason (unreadable, other size, duplicate, no board, partly out of
+    view, wrong board size, blurred, outlier). Detections are cached beside the output
+    (OUTPUT.detections.jsonl), so an interrupted run resumes without redoing them.
+
+    Lengths in the result are metres: the square size in --board must carry its unit.
+
+    \b
+    Examples:
+      epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/
+      epipolar calibrate --board chessboard:9x6:24.23mm --model fisheye -o fisheye.json 'left*.jpg'
+      epipolar calibrate --board charuco:5x7:40mm:30mm:DICT_5X5_100 -o camera.json shots/
+      epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --json --fail-on poor
+
+    \b
+    Exit codes: 0 done, 1 error (message says why), 2 usage, 3 verdict at or below --fail-on.
+    """
+    out = Path(output)
+    paths = collect_images(images)
+    cache = None if no_cache else out.with_name(out.stem + ".detections.jsonl")
+    with progress_bar(f"detecting {board.kind}", len(paths), enabled=not as_json) as advance:
+        detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
+                                   progress=lambda d: advance())
+    options = CalibrationOptions(
+        model=LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
+        fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent,
+        thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
+    if as_json:
+        calib = calibrate_camera(detections, board, options=options)
+    else:
+        with status("calibrating") as update:
+            calib = calibrate_camera(detections, board, options=options, progress=update)
+    save_camera(out, calib)
+    if as_json:
+        click.echo(json.dumps(calibration_summary(calib), indent=2))
+    else:
+        print_summary(calib, out)
+    if fail_on is not None and calib.verdict.rank >= Verdict(fail_on).rank:
+        if not as_json:
+            err_console.print(f"verdict {calib.verdict} fails --fail-on {fail_on}")
+        return 3
+    return 0
+
+
+COMMANDS = [calibrate]

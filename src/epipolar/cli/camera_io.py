@@ -7,29 +7,20 @@ from pathlib import Path
 import click
 
 from ..camera import CameraModel, ImageSize, LensModel
-from ..errors import EpipolarError
 from ..io import (
-    export_opencv_yaml, export_ros_yaml, import_opencv_yaml, import_ros_yaml, load_camera_file, save_camera,
+    export_opencv_yaml,
+    export_ros_yaml,
+    import_opencv_yaml,
+    import_ros_yaml,
+    load_camera_file,
+    save_camera,
 )
+from ._common import IMAGE_SIZE
 
 FORMATS = ("opencv", "ros")
 
 
-class ImageSizeType(click.ParamType):
-    """``--image-size WxH``, e.g. ``1280x720``."""
 
-    name = "WxH"
-
-    def convert(self, value, param, ctx) -> ImageSize:
-        if isinstance(value, ImageSize):
-            return value
-        try:
-            return ImageSize.parse(value)
-        except EpipolarError as exc:
-            self.fail(str(exc), param, ctx)
-
-
-IMAGE_SIZE = ImageSizeType()
 FILE = click.Path(dir_okay=False, path_type=Path)
 
 

@@ -1,3 +1,89 @@
-"""Placeholder: filled in by its own change."""
+"""``epipolar demo``: the whole job on the built-in synthetic world, against known truth."""
 
-COMMANDS: list = []
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+from rich.table import Table
+
+from ..board import parse_board
+from ..calibration import CalibrationOptions, calibrate_camera
+from ..camera import ImageSize, LensModel
+from ..detection import detect_images
+from ..io import save_camera
+from ..synth import RenderOptions, demo_camera, render_calibration_set
+from ._common import console, progress_bar, status
+from .calibrate import print_summary
+
+
+@click.command()
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="demo-output", show_default=True,
+              help="Folder for the rendered images and the results.")
+@click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
+              help="Lens model of the synthetic camera (and of the calibration).")
+@click.option("--views", type=click.IntRange(min=3), default=20, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True)
+def demo(out_dir, model, views, seed) -> int:
+    """Render a synthetic calibration set, calibrate it, and compare with the truth.
+
+    Nothing outside this package is needed: the images come from epipolar's own
+    renderer (anti-aliased, with noise, blur and uneven light), through a camera whose
+    parameters are known exactly.
+
+    \b
+    Examples:
+      epipolar demo
+      epipolar demo --model fisheye --out demo-fisheye
+    """
+    out = Path(out_dir)
+    lens = LensModel(model)
+    camera = demo_camera(lens, image_size=ImageSize(1280, 960))
+    board = parse_board("chessboard:9x6:30mm")
+    options = RenderOptions(noise_sigma=1.5, blur_sigma_px=0.6, lighting_gradient=0.3, vignetting=0.2)
+    t0 = time.perf_counter()
+    with progress_bar("rendering", views) as advance:
+        synthetic = render_calibration_set(camera, board, out / "mono", n_views=views, seed=seed, options=options,
+                                           progress=lambda v: advance())
+    t_render = time.perf_counter() - t0
+    paths = [synthetic.folder / v.name for v in synthetic.views]
+    t0 = time.perf_counter()
+    with progress_bar("detecting", len(paths)) as advance:
+        detections = detect_images(paths, board, cache=out / "camera.detections.jsonl", progress=lambda d: advance())
+    with status("calibrating"):
+        calib = calibrate_camera(detections, board, options=CalibrationOptions(model=lens))
+    t_cal = time.perf_counter() - t0
+    save_camera(out / "camera.json", calib)
+    console.print(f"[bold]1. Single camera[/]: {views} synthetic views of {board.describe()} through a known "
+                  f"{lens} {camera.image_size} camera (rendered in {t_render:.1f} s, detected and calibrated in "
+                  f"{t_cal:.1f} s)")
+    print_summary(calib, out / "camera.json")
+
+    est = calib.camera
+    t = Table(title="recovered against truth", show_edge=False)
+    for col in ("parameter", "truth", "recovered", "± 1 std", "error", "error / std"):
+        t.add_column(col, justify="right" if col != "parameter" else "left")
+    rows = [("fx", camera.fx, est.fx, calib.K_std[0, 0]), ("fy", camera.fy, est.fy, calib.K_std[1, 1]),
+            ("cx", camera.cx, est.cx, calib.K_std[0, 2]), ("cy", camera.cy, est.cy, calib.K_std[1, 2])]
+    rows += [(n, a, b, s) for n, a, b, s in zip(lens.dist_names, camera.dist, est.dist, calib.dist_std)]
+    for name, truth, value, std in rows:
+        ratio = (value - truth) / std if std > 0 else math.nan
+        fmt = ".2f" if name in ("fx", "fy", "cx", "cy") else "+.5f"
+        t.add_row(name, f"{truth:{fmt}}", f"{value:{fmt}}", f"{std:.5f}" if fmt != ".2f" else f"{std:.2f}",
+                  f"{value - truth:+.4f}", f"{ratio:+.1f}")
+    console.print(t)
+    # what matters in the end: where the calibrated model puts rays, against the true model
+    w, h = camera.image_size.cv
+    grid = np.stack(np.meshgrid(np.linspace(0, w - 1, 33), np.linspace(0, h - 1, 25)), axis=-1).reshape(-1, 2)
+    rays = camera.unproject(grid)
+    ok = rays[:, 2] > 0.2
+    err = np.linalg.norm(est.project(rays[ok]) - grid[ok], axis=1)
+    console.print(f"re-projection of true rays through the recovered model: mean {err.mean():.3f} px, "
+                  f"max {err.max():.3f} px over the image")
+    return 0
+
+
+COMMANDS = [demo]

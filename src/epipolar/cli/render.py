@@ -4,24 +4,9 @@ from __future__ import annotations
 
 import click
 
-from ..camera import ImageSize, LensModel
-from ..errors import EpipolarError
+from ..camera import LensModel
 from ..synth import RenderOptions, demo_camera, render_calibration_set
-from ._common import BOARD, progress_bar
-
-
-class ImageSizeType(click.ParamType):
-    """``--size WxH``, e.g. ``1280x960``."""
-
-    name = "WxH"
-
-    def convert(self, value, param, ctx) -> ImageSize:
-        if isinstance(value, ImageSize):
-            return value
-        try:
-            return ImageSize.parse(value)
-        except EpipolarError as exc:
-            self.fail(str(exc), param, ctx)
+from ._common import BOARD, IMAGE_SIZE, progress_bar
 
 
 @click.command()
@@ -33,7 +18,7 @@ class ImageSizeType(click.ParamType):
 @click.option("--views", type=click.IntRange(min=1), default=20, show_default=True, help="Number of views.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the poses, background, lighting and noise.")
-@click.option("--size", "image_size", type=ImageSizeType(), default="1280x960", show_default=True,
+@click.option("--size", "image_size", type=IMAGE_SIZE, default="1280x960", show_default=True,
               help="Image size, width x height.")
 @click.option("--noise", type=click.FloatRange(min=0, max=255), default=1.0, show_default=True,
               help="Gaussian noise, grey levels (0..255).")

@@ -1,3 +1,71 @@
-"""Placeholder: filled in by its own change."""
+"""``epipolar undistort``: straighten images with a camera file."""
 
-COMMANDS: list = []
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import cv2
+
+from ..errors import InputError
+from ..io import atomic_write_bytes, load_camera, save_camera
+from ..sources import collect_images, read_image
+from ..undistort import Undistorter
+from ._common import progress_bar
+
+
+@click.command()
+@click.option("--camera", "camera_path", type=click.Path(dir_okay=False), required=True,
+              help="Camera file (camera.json) from 'epipolar calibrate' or 'epipolar import-camera'.")
+@click.argument("images", nargs=-1, required=True)
+@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), required=True,
+              help="Folder for the undistorted images (created if missing).")
+@click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+              help="0: crop to valid pixels only; 1: keep every source pixel (black borders).")
+def undistort(camera_path, images, out_dir, alpha) -> int:
+    """Remove lens distortion from images, using a calibrated camera.
+
+    Each image is written to OUT under its own name. The undistorted camera (a pinhole
+    model with no distortion, the K that goes with the new images) is written to
+    OUT/camera_undistorted.json.
+
+    \b
+    Examples:
+      epipolar undistort --camera camera.json photos/*.jpg -o straight/
+      epipolar undistort --camera camera.json photos/ -o straight/ --alpha 1
+    """
+    camera = load_camera(camera_path)
+    und = Undistorter(camera, alpha=alpha)
+    paths = collect_images(images)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    failed = []
+    with progress_bar("undistorting", len(paths)) as advance:
+        for p in paths:
+            r = read_image(p, color=True)
+            advance()
+            if r.image is None:
+                failed.append(f"{p}: {r.error}")
+                continue
+            try:
+                straight = und(r.image)
+            except InputError as exc:
+                failed.append(f"{p}: {exc}")
+                continue
+            ext = p.suffix.lower() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff") else ".png"
+            ok, data = cv2.imencode(ext, straight)
+            if not ok:
+                failed.append(f"{p}: could not encode the result as {ext}")
+                continue
+            atomic_write_bytes(out / (p.stem + ext), data.tobytes())
+    save_camera(out / "camera_undistorted.json", und.camera_out)
+    done = len(paths) - len(failed)
+    click.echo(f"wrote {done} undistorted image(s) to {out}/ and their camera to {out / 'camera_undistorted.json'}")
+    for line in failed:
+        click.echo(f"skipped {line}", err=True)
+    if done == 0:
+        raise InputError("no image could be undistorted (see the reasons above)")
+    return 0
+
+
+COMMANDS = [undistort]
