@@ -47,15 +47,19 @@ from .board import Board, BoardKind, parse_board
 from .camera import CameraModel, ImageSize, LensModel
 from .errors import FileFormatError, InputError
 from .geometry import Pose, rotation_about
+from .stereo import StereoRig
 
 __all__ = [
-    "TRUTH_FORMAT", "Background", "RenderOptions", "SyntheticSet", "SyntheticView", "board_corners_px",
-    "demo_camera", "load_truth", "random_board_poses", "render_board", "render_calibration_set",
+    "STEREO_TRUTH_FORMAT", "TRUTH_FORMAT", "Background", "RenderOptions", "SyntheticSet", "SyntheticStereoPair",
+    "SyntheticStereoSet", "SyntheticView", "board_corners_px", "demo_camera", "demo_rig", "load_stereo_truth",
+    "load_truth", "random_board_poses", "random_stereo_board_poses", "render_board", "render_calibration_set",
+    "render_stereo_set",
 ]
 
 log = logging.getLogger(__name__)
 
 TRUTH_FORMAT = "epipolar.synth-truth/1"
+STEREO_TRUTH_FORMAT = "epipolar.synth-stereo-truth/1"
 
 # The printed sheet is white out to this many quiet zones beyond the pattern's extent.
 _SHEET_MARGIN_QUIET_ZONES = 1.5
@@ -728,16 +732,24 @@ class SyntheticSet:
         return self.folder / "truth.json"
 
     def to_dict(self) -> dict:
-        cam = self.camera
         return {
             "format": TRUTH_FORMAT,
-            "camera": {"image_size": list(cam.image_size.cv), "model": cam.model.value,
-                       "K": cam.K.tolist(), "dist": cam.dist.tolist()},
+            "camera": _camera_to_dict(self.camera),
             "board": self.board.to_dict(),
             "options": self.options.to_dict(),
             "seed": self.seed,
             "views": [v.to_dict() for v in self.views],
         }
+
+
+def _camera_to_dict(cam: CameraModel) -> dict:
+    return {"image_size": list(cam.image_size.cv), "model": cam.model.value, "K": cam.K.tolist(),
+            "dist": cam.dist.tolist()}
+
+
+def _camera_from_dict(cam: dict) -> CameraModel:
+    return CameraModel(ImageSize(*cam["image_size"]), LensModel(cam["model"]), np.array(cam["K"]),
+                       np.array(cam["dist"]))
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
@@ -858,6 +870,27 @@ def _board_from_dict(data: dict, where: str) -> Board:
     return board
 
 
+def _read_truth_json(path: str | os.PathLike, fmt: str) -> tuple[Path, dict, str]:
+    """The truth file's path (``truth.json`` inside a folder), its JSON object of format
+    ``fmt``, and how messages name it."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "truth.json"
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise InputError(f"truth file {str(path)!r}: cannot read it ({exc.strerror})") from None
+    where = f"truth file {str(path)!r}"
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise FileFormatError(f"{where}: not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise FileFormatError(f"{where}: expected format {fmt!r}, got {found!r}")
+    return path, data, where
+
+
 def load_truth(path: str | os.PathLike) -> SyntheticSet:
     """Read a set written by :func:`render_calibration_set`.
 
@@ -877,25 +910,9 @@ def load_truth(path: str | os.PathLike) -> SyntheticSet:
     FileFormatError
         If it is not a truth file of this format.
     """
-    path = Path(path)
-    if path.is_dir():
-        path = path / "truth.json"
+    path, data, where = _read_truth_json(path, TRUTH_FORMAT)
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise InputError(f"truth file {str(path)!r}: cannot read it ({exc.strerror})") from None
-    where = f"truth file {str(path)!r}"
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise FileFormatError(f"{where}: not valid JSON: {exc}") from None
-    if not isinstance(data, dict) or data.get("format") != TRUTH_FORMAT:
-        found = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise FileFormatError(f"{where}: expected format {TRUTH_FORMAT!r}, got {found!r}")
-    try:
-        cam = data["camera"]
-        camera = CameraModel(ImageSize(*cam["image_size"]), LensModel(cam["model"]), np.array(cam["K"]),
-                             np.array(cam["dist"]))
+        camera = _camera_from_dict(data["camera"])
         board = _board_from_dict(data["board"], where)
         options = RenderOptions(**data["options"])
         views = tuple(
@@ -909,3 +926,364 @@ def load_truth(path: str | os.PathLike) -> SyntheticSet:
     except (TypeError, ValueError) as exc:  # includes InputError from the value types
         raise FileFormatError(f"{where}: {exc}") from None
     return SyntheticSet(camera, board, views, options, seed, path.parent)
+
+
+# --- stereo --------------------------------------------------------------------------------
+# The demo rig's right camera: a lens of the same make with its own small differences.
+_RIGHT_FOCAL_FACTOR = (1.006, 1.0055)  # fx, fy relative to the left camera
+_RIGHT_CENTRE_SHIFT_PX = (-6.0, 4.0)  # cx, cy shift at 1280 px width
+_RIGHT_DIST = {
+    LensModel.STANDARD: [-0.27, 0.085, -2e-4, 5e-4, -0.010],
+    LensModel.FISHEYE: [0.018, -0.008, 0.0025, -0.0004],
+}
+_RIG_ROTATION_AXIS = (0.3, -0.8, 0.5)  # right_from_left rotation axis (normalised), a mix of all three
+_RIG_ROTATION_DEG = 1.0
+_RIG_CENTRE_DIRECTION = (1.0, 0.015, -0.01)  # right camera centre in the left frame (normalised)
+
+
+def demo_rig(model: LensModel | str = LensModel.STANDARD, *, image_size: ImageSize = ImageSize(1280, 960),
+             baseline_m: float = 0.12) -> StereoRig:
+    """A realistic stereo rig of two different cameras, for demos and tests.
+
+    The left camera is :func:`demo_camera`. The right one has focal lengths 0.6 % and
+    0.55 % longer, a principal point moved by (-6, +4) px (at 1280 px width) and its own
+    distortion coefficients. It sits ``baseline_m`` to the right of the left camera (with
+    a slight drop and step back: 1.5 % and 1 % of the baseline), rotated by 1.0° about an
+    axis mixing x, y and z, so ``right_from_left.t`` has a negative x component
+    (``docs/conventions.md``) and rectification has real work to do.
+
+    Parameters
+    ----------
+    model : LensModel or str
+        Lens model of both cameras.
+    image_size : ImageSize
+        Image size of both cameras.
+    baseline_m : float
+        Distance between the optical centres, metres.
+
+    Returns
+    -------
+    StereoRig
+
+    Raises
+    ------
+    InputError
+        If ``model``, ``image_size`` or ``baseline_m`` is not valid.
+    """
+    left = demo_camera(model, image_size=image_size)
+    baseline_m = _check_number(baseline_m, "baseline_m", low=0.0, low_open=True)
+    scale = image_size.width / 1280
+    K = left.K.copy()
+    K[0, 0] *= _RIGHT_FOCAL_FACTOR[0]
+    K[1, 1] *= _RIGHT_FOCAL_FACTOR[1]
+    K[0, 2] += _RIGHT_CENTRE_SHIFT_PX[0] * scale
+    K[1, 2] += _RIGHT_CENTRE_SHIFT_PX[1] * scale
+    if left.model in _RIGHT_DIST:
+        dist = np.array(_RIGHT_DIST[left.model])
+    else:  # the rational family: each coefficient a few per cent off, its own decentring
+        factors = 1.0 + 0.03 * (-1.0) ** np.arange(left.dist.size)
+        dist = left.dist * factors
+        dist[2:4] = [-2e-4, 5e-4]
+    right = CameraModel(image_size, left.model, K, dist)
+    R = rotation_about(_RIG_ROTATION_AXIS, math.radians(_RIG_ROTATION_DEG))
+    direction = np.asarray(_RIG_CENTRE_DIRECTION) / np.linalg.norm(_RIG_CENTRE_DIRECTION)
+    centre_right_in_left = baseline_m * direction
+    return StereoRig(left, right, Pose(R, -R @ centre_right_in_left))
+
+
+def _default_stereo_distances(rig: StereoRig, board: Board) -> tuple[float, float]:
+    """Distances at which both cameras see the whole board comfortably.
+
+    Near: the board (with quiet zone) spans at most 60 % of the image width and the shift
+    between the views (about f·baseline/Z) is at most 25 % of it. Far: the board spans
+    20 % of the width, or twice the near distance if that is farther.
+    """
+    x0, y0, x1, y1 = board.extent_m()
+    side_m = max(x1 - x0, y1 - y0) + 2 * board.quiet_zone_m
+    f = max(rig.left.fx, rig.right.fx)
+    w = min(rig.left.image_size.width, rig.right.image_size.width)
+    near = max(f * side_m / (0.6 * w), f * rig.baseline_m / (0.25 * w))
+    return near, max(f * side_m / (0.2 * w), 2 * near)
+
+
+def random_stereo_board_poses(rig: StereoRig, board: Board, n: int, *, rng: np.random.Generator,
+                              distance_m: float | tuple[float, float] | None = None,
+                              max_tilt_deg: float = 45.0, max_roll_deg: float = 20.0,
+                              fully_visible: bool = True, margin_px: float = 20.0) -> list[Pose]:
+    """Varied board poses that both cameras of a rig see.
+
+    Candidates come from :func:`random_board_poses` for the left camera (spread over its
+    image) and are kept when the right camera sees the board as well, by the same rule.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    board : Board
+    n : int
+        Number of poses.
+    rng : numpy.random.Generator
+    distance_m : float or (float, float), optional
+        Distance (range) from the left camera to the board's centre, metres. Default: near
+        enough to fill the images, far enough that the shift between the two views stays
+        below a quarter of the image width.
+    max_tilt_deg, max_roll_deg, fully_visible, margin_px
+        As for :func:`random_board_poses`, applied to both cameras.
+
+    Returns
+    -------
+    list of Pose
+        ``left_from_board`` poses, metres.
+
+    Raises
+    ------
+    InputError
+        On bad arguments, or when no pose seen by both cameras is found.
+    """
+    _check_type(rig, StereoRig, "rig")
+    _check_type(board, Board, "board")
+    _check_type(rng, np.random.Generator, "rng")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InputError(f"n: expected a positive number of poses, got {n!r}")
+    margin_px = _check_number(margin_px, "margin_px", low=0.0)
+    if distance_m is None:
+        distance_m = _default_stereo_distances(rig, board)
+    points_b = board.points_board
+    outline_b = _outline_board(board)
+    need = len(points_b) if fully_visible else max(4, math.ceil(0.25 * len(points_b)))
+    tries_per_pose = 200
+    poses: list[Pose] = []
+    while len(poses) < n:
+        for _ in range(tries_per_pose):
+            left_from_board = random_board_poses(
+                rig.left, board, 1, rng=rng, distance_m=distance_m, max_tilt_deg=max_tilt_deg,
+                max_roll_deg=max_roll_deg, fully_visible=fully_visible, margin_px=margin_px)[0]
+            right_from_board = rig.right_from_left @ left_from_board
+            seen, _ = _visible(rig.right, points_b, right_from_board, margin_px=margin_px)
+            if seen.sum() < need:
+                continue
+            if fully_visible and not _visible(rig.right, outline_b, right_from_board, margin_px=0.0)[0].all():
+                continue
+            poses.append(left_from_board)
+            break
+        else:
+            raise InputError(
+                f"random_stereo_board_poses: found no pose in which both cameras see the board "
+                f"({board.describe()}) after {tries_per_pose} tries; give a distance_m range at which "
+                f"it fits in both images (baseline {rig.baseline_m:.3g} m)"
+            )
+    return poses
+
+
+@dataclass(frozen=True, eq=False)
+class SyntheticStereoPair:
+    """One rendered stereo pair and its truth.
+
+    Attributes
+    ----------
+    left_from_board : Pose
+        Board pose in the left camera frame, metres.
+    left, right : SyntheticView
+        Each view's file, board pose in that camera's frame (the right one is
+        ``right_from_left @ left_from_board``), and the true corners it sees.
+    """
+
+    left_from_board: Pose
+    left: SyntheticView
+    right: SyntheticView
+
+    def to_dict(self) -> dict:
+        def view(v: SyntheticView) -> dict:
+            d = v.to_dict()
+            del d["cam_from_board"]  # follows from left_from_board and the rig
+            return d
+
+        return {"left_from_board": self.left_from_board.to_dict(), "left": view(self.left),
+                "right": view(self.right)}
+
+
+@dataclass(frozen=True, eq=False)
+class SyntheticStereoSet:
+    """A folder of rendered stereo pairs with the rig, board and poses that made them.
+
+    Attributes
+    ----------
+    rig : StereoRig
+    board : Board
+    pairs : tuple of SyntheticStereoPair
+    options : RenderOptions
+    seed : int
+    folder : Path
+        Where the images and ``truth.json`` are.
+    """
+
+    rig: StereoRig
+    board: Board
+    pairs: tuple[SyntheticStereoPair, ...]
+    options: RenderOptions
+    seed: int
+    folder: Path
+
+    @property
+    def left_paths(self) -> list[Path]:
+        return [self.folder / p.left.name for p in self.pairs]
+
+    @property
+    def right_paths(self) -> list[Path]:
+        return [self.folder / p.right.name for p in self.pairs]
+
+    @property
+    def truth_path(self) -> Path:
+        return self.folder / "truth.json"
+
+    def to_dict(self) -> dict:
+        return {
+            "format": STEREO_TRUTH_FORMAT,
+            "left_camera": _camera_to_dict(self.rig.left),
+            "right_camera": _camera_to_dict(self.rig.right),
+            "right_from_left": self.rig.right_from_left.to_dict(),
+            "baseline_m": self.rig.baseline_m,
+            "board": self.board.to_dict(),
+            "options": self.options.to_dict(),
+            "seed": self.seed,
+            "pairs": [p.to_dict() for p in self.pairs],
+        }
+
+
+def _stereo_pair(rig: StereoRig, board: Board, index: int, left_from_board: Pose) -> SyntheticStereoPair:
+    right_from_board = rig.right_from_left @ left_from_board
+    views = []
+    for side, camera, pose in (("left", rig.left, left_from_board), ("right", rig.right, right_from_board)):
+        ids, corners = board_corners_px(camera, board, pose)
+        views.append(SyntheticView(f"{side}_{index:03d}.png", pose, ids, corners))
+    return SyntheticStereoPair(left_from_board, *views)
+
+
+def render_stereo_set(rig: StereoRig, board: Board, out_dir: str | os.PathLike, *, n_pairs: int | None = None,
+                      seed: int = 0, options: RenderOptions = RenderOptions(), poses: Sequence[Pose] | None = None,
+                      fully_visible: bool = True,
+                      progress: Callable[[SyntheticStereoPair], None] | None = None) -> SyntheticStereoSet:
+    """Render a stereo calibration set: ``left_000.png``, ``right_000.png``, ... and ``truth.json``.
+
+    Each pair shows the board at one pose through both cameras of ``rig``; the right view
+    is rendered at ``right_from_left @ left_from_board``. The background texture, lighting
+    and noise are drawn per image: only the board is a consistent 3-D scene.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    board : Board
+    out_dir : path
+        Folder to write into; created if missing. Files are written atomically.
+    n_pairs : int, optional
+        Number of pairs (default 15, or ``len(poses)``).
+    seed : int
+        Seeds the poses (``np.random.default_rng([seed, 2])``) and each image's texture,
+        lighting and noise (``[seed, 1, index, 0]`` left, ``[seed, 1, index, 1]`` right):
+        the same seed gives the same files.
+    options : RenderOptions
+    poses : sequence of Pose, optional
+        ``left_from_board`` of each pair; default :func:`random_stereo_board_poses`.
+    fully_visible : bool
+        Passed to :func:`random_stereo_board_poses`; False allows partly visible boards.
+    progress : callable, optional
+        Called with each pair once its images are written.
+
+    Returns
+    -------
+    SyntheticStereoSet
+
+    Raises
+    ------
+    InputError
+        On bad arguments, or if ``out_dir`` cannot be written.
+    """
+    _check_type(rig, StereoRig, "rig")
+    _check_type(board, Board, "board")
+    _check_type(options, RenderOptions, "options")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
+    if n_pairs is not None and (isinstance(n_pairs, bool) or not isinstance(n_pairs, (int, np.integer))
+                                or n_pairs < 1):
+        raise InputError(f"n_pairs: expected a positive number of pairs, got {n_pairs!r}")
+    if poses is None:
+        poses = random_stereo_board_poses(rig, board, 15 if n_pairs is None else int(n_pairs),
+                                          rng=np.random.default_rng([int(seed), 2]), fully_visible=fully_visible)
+    else:
+        poses = list(poses)
+        for i, pose in enumerate(poses):
+            _check_type(pose, Pose, f"poses[{i}]")
+        if n_pairs is not None and n_pairs != len(poses):
+            raise InputError(f"n_pairs: {n_pairs} does not match the {len(poses)} poses given")
+        if not poses:
+            raise InputError("poses: expected at least one pose, got none")
+    folder = Path(out_dir)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"out_dir {str(folder)!r}: cannot create it ({exc.strerror})") from None
+
+    pairs = []
+    for index, left_from_board in enumerate(poses):
+        pair = _stereo_pair(rig, board, index, left_from_board)
+        for side, camera, view in ((0, rig.left, pair.left), (1, rig.right, pair.right)):
+            image = render_board(camera, board, view.cam_from_board, options=options,
+                                 rng=np.random.default_rng([int(seed), 1, index, side]))
+            ok, png = cv2.imencode(".png", image)
+            if not ok:  # pragma: no cover - encoding a uint8 grey image does not fail
+                raise RuntimeError("cv2.imencode failed on a uint8 image")
+            try:
+                _write_atomic(folder / view.name, png.tobytes())
+            except OSError as exc:
+                raise InputError(f"out_dir {str(folder)!r}: cannot write {view.name} ({exc.strerror})") from None
+        pairs.append(pair)
+        if progress is not None:
+            progress(pair)
+    result = SyntheticStereoSet(rig, board, tuple(pairs), options, int(seed), folder)
+    try:
+        _write_atomic(result.truth_path, _to_json(result.to_dict()).encode())
+    except OSError as exc:
+        raise InputError(f"out_dir {str(folder)!r}: cannot write truth.json ({exc.strerror})") from None
+    return result
+
+
+def load_stereo_truth(path: str | os.PathLike) -> SyntheticStereoSet:
+    """Read a set written by :func:`render_stereo_set`.
+
+    Parameters
+    ----------
+    path : path
+        The ``truth.json`` file, or the folder holding it.
+
+    Returns
+    -------
+    SyntheticStereoSet
+        Each view's ``cam_from_board`` is rebuilt from ``left_from_board`` and the rig.
+
+    Raises
+    ------
+    InputError
+        If the file cannot be read.
+    FileFormatError
+        If it is not a stereo truth file of this format.
+    """
+    path, data, where = _read_truth_json(path, STEREO_TRUTH_FORMAT)
+    try:
+        rig = StereoRig(_camera_from_dict(data["left_camera"]), _camera_from_dict(data["right_camera"]),
+                        Pose.from_dict(data["right_from_left"]))
+        board = _board_from_dict(data["board"], where)
+        options = RenderOptions(**data["options"])
+        pairs = []
+        for p in data["pairs"]:
+            left_from_board = Pose.from_dict(p["left_from_board"])
+            views = [
+                SyntheticView(v["file"], pose, np.asarray(v["ids"], dtype=np.int64),
+                              np.asarray(v["corners_px"], dtype=np.float64).reshape(-1, 2))
+                for v, pose in ((p["left"], left_from_board), (p["right"], rig.right_from_left @ left_from_board))
+            ]
+            pairs.append(SyntheticStereoPair(left_from_board, *views))
+        seed = int(data["seed"])
+    except KeyError as exc:
+        raise FileFormatError(f"{where}: missing field {exc.args[0]!r}") from None
+    except (TypeError, ValueError) as exc:  # includes InputError from the value types
+        raise FileFormatError(f"{where}: {exc}") from None
+    return SyntheticStereoSet(rig, board, tuple(pairs), options, seed, path.parent)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import click
 
 from ..camera import LensModel
-from ..synth import RenderOptions, demo_camera, render_calibration_set
-from ._common import BOARD, IMAGE_SIZE, progress_bar
+from ..synth import RenderOptions, demo_camera, demo_rig, render_calibration_set, render_stereo_set
+from ._common import BOARD, IMAGE_SIZE, LENGTH, progress_bar
 
 
 @click.command()
@@ -15,7 +17,8 @@ from ._common import BOARD, IMAGE_SIZE, progress_bar
               help="Folder for the images and truth.json (created if missing).")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default=LensModel.STANDARD.value,
               show_default=True, help="Lens model of the demo camera.")
-@click.option("--views", type=click.IntRange(min=1), default=20, show_default=True, help="Number of views.")
+@click.option("--views", type=click.IntRange(min=1), default=20, show_default=True,
+              help="Number of views (of pairs with --stereo).")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the poses, background, lighting and noise.")
 @click.option("--size", "image_size", type=IMAGE_SIZE, default="1280x960", show_default=True,
@@ -27,7 +30,13 @@ from ._common import BOARD, IMAGE_SIZE, progress_bar
 @click.option("--supersample", type=click.IntRange(1, 16), default=4, show_default=True,
               help="Anti-aliasing samples per pixel along each axis.")
 @click.option("--partial", is_flag=True, help="Allow views that show only part of the board.")
-def render(board, out_dir, model, views, seed, image_size, noise, blur, supersample, partial) -> None:
+@click.option("--stereo", is_flag=True,
+              help="Render stereo pairs through a demo rig of two different cameras "
+                   "(left_000.png, right_000.png, ...).")
+@click.option("--baseline", "baseline_m", type=LENGTH, default=None,
+              help="Distance between the rig's cameras, with a unit (needs --stereo).  [default: 12cm]")
+def render(board, out_dir, model, views, seed, image_size, noise, blur, supersample, partial, stereo,
+           baseline_m) -> None:
     """Render synthetic calibration images through a known camera, with the truth.
 
     Writes view_000.png, view_001.png, ... and truth.json (the camera, the board, each
@@ -40,13 +49,23 @@ def render(board, out_dir, model, views, seed, image_size, noise, blur, supersam
       epipolar render --board charuco:5x7:40mm:30mm:DICT_5X5_100 -o synth/ --partial
       epipolar render --board circles:4x11:20mm:asym -o synth/ --model fisheye
       epipolar render --board chessboard:9x6:25mm -o synth/ --size 640x480 --views 5 --noise 0
+      epipolar render --board chessboard:9x6:25mm -o stereo/ --stereo --baseline 12cm --views 15
 
     \b
     Then calibrate and compare with truth.json:
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json synth/
+
+    With --stereo, truth.json holds both cameras, right_from_left, and for each pair the
+    board pose in the left camera and the true corners in each view.
     """
-    camera = demo_camera(LensModel(model), image_size=image_size)
     options = RenderOptions(supersample=supersample, blur_sigma_px=blur, noise_sigma=noise)
+    if stereo:
+        _render_stereo(board, out_dir, model, views, seed, image_size, options, partial,
+                       0.12 if baseline_m is None else baseline_m)
+        return
+    if baseline_m is not None:
+        raise click.UsageError("--baseline needs --stereo")
+    camera = demo_camera(LensModel(model), image_size=image_size)
     with progress_bar("rendering", views) as advance:
         result = render_calibration_set(camera, board, out_dir, n_views=views, seed=seed, options=options,
                                         fully_visible=not partial, progress=lambda view: advance())
@@ -55,6 +74,22 @@ def render(board, out_dir, model, views, seed, image_size, noise, blur, supersam
     click.echo(f"wrote {len(result.views)} views of {board.spec} through a {model} {image_size} camera "
                f"to {result.folder}: {files}")
     click.echo(f"wrote the truth (camera, poses, corners) to {result.truth_path}")
+
+
+
+def _render_stereo(board, out_dir, model, n_pairs, seed, image_size, options, partial, baseline_m) -> None:
+    rig = demo_rig(LensModel(model), image_size=image_size, baseline_m=baseline_m)
+    with progress_bar("rendering", n_pairs) as advance:
+        result = render_stereo_set(rig, board, out_dir, n_pairs=n_pairs, seed=seed, options=options,
+                                   fully_visible=not partial, progress=lambda pair: advance())
+    first, last = result.pairs[0], result.pairs[-1]
+    files = f"{first.left.name} {first.right.name}"
+    if len(result.pairs) > 1:
+        files += f" ... {last.left.name} {last.right.name}"
+    click.echo(f"wrote {len(result.pairs)} stereo pairs of {board.spec} through a {model} {image_size} rig "
+               f"(baseline {1000 * rig.baseline_m:.4g} mm, {math.degrees(rig.right_from_left.angle):.2f}° "
+               f"between the cameras) to {result.folder}: {files}")
+    click.echo(f"wrote the truth (both cameras, right_from_left, poses, corners) to {result.truth_path}")
 
 
 COMMANDS = [render]
