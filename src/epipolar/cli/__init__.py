@@ -38,9 +38,9 @@ def cli(verbose: int) -> None:
 
 
 def _register() -> None:
-    from . import board, calibrate, camera_io, demo, render, undistort
+    from . import board, calibrate, calibrate_stereo, camera_io, demo, rectify, render, rig_io, undistort
 
-    for module in (board, calibrate, undistort, camera_io, render, demo):
+    for module in (board, calibrate, calibrate_stereo, undistort, rectify, camera_io, rig_io, render, demo):
         for command in module.COMMANDS:
             cli.add_command(command)
 

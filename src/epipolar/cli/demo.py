@@ -14,10 +14,18 @@ from ..board import parse_board
 from ..calibration import CalibrationOptions, calibrate_camera
 from ..camera import ImageSize, LensModel
 from ..detection import detect_images
-from ..io import save_camera
-from ..synth import RenderOptions, demo_camera, render_calibration_set
+from ..io import save_camera, save_rig
+from ..stereo import StereoOptions, calibrate_stereo
+from ..synth import (
+    RenderOptions,
+    demo_camera,
+    demo_rig,
+    render_calibration_set,
+    render_stereo_set,
+)
 from ._common import console, progress_bar, status
 from .calibrate import print_summary
+from .calibrate_stereo import print_stereo_summary
 
 
 @click.command()
@@ -27,7 +35,9 @@ from .calibrate import print_summary
               help="Lens model of the synthetic camera (and of the calibration).")
 @click.option("--views", type=click.IntRange(min=3), default=20, show_default=True)
 @click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True)
-def demo(out_dir, model, views, seed) -> int:
+@click.option("--pairs", type=click.IntRange(min=0), default=12, show_default=True,
+              help="Stereo pairs for the rig part (0 skips it).")
+def demo(out_dir, model, views, seed, pairs) -> int:
     """Render a synthetic calibration set, calibrate it, and compare with the truth.
 
     Nothing outside this package is needed: the images come from epipolar's own
@@ -83,7 +93,43 @@ def demo(out_dir, model, views, seed) -> int:
     err = np.linalg.norm(est.project(rays[ok]) - grid[ok], axis=1)
     console.print(f"re-projection of true rays through the recovered model: mean {err.mean():.3f} px, "
                   f"max {err.max():.3f} px over the image")
+    if pairs:
+        _demo_stereo(out, lens, board, options, pairs, seed)
     return 0
+
+
+def _demo_stereo(out: Path, lens: LensModel, board, options: RenderOptions, n_pairs: int, seed: int) -> None:
+    """Part 2: a synthetic rig of two different cameras, calibrated and compared with the truth."""
+    rig_true = demo_rig(lens, image_size=ImageSize(1280, 960), baseline_m=0.12)
+    t0 = time.perf_counter()
+    with progress_bar("rendering pairs", n_pairs) as advance:
+        stereo_set = render_stereo_set(rig_true, board, out / "stereo", n_pairs=n_pairs, seed=seed + 100,
+                                       options=options, progress=lambda p: advance())
+    t_render = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    dets = {}
+    for side in ("left", "right"):
+        paths = [stereo_set.folder / getattr(p, side).name for p in stereo_set.pairs]
+        dets[side] = detect_images(paths, board, cache=out / f"rig.{side}.detections.jsonl")
+    with status("calibrating the rig"):
+        calib = calibrate_stereo(dets["left"], dets["right"], board, options=StereoOptions(model=lens))
+    t_cal = time.perf_counter() - t0
+    save_rig(out / "rig.json", calib)
+    console.print()
+    console.print(f"[bold]2. Stereo rig[/]: {n_pairs} synthetic pairs through two different {lens} cameras "
+                  f"(rendered in {t_render:.1f} s, detected and calibrated in {t_cal:.1f} s)")
+    print_stereo_summary(calib, out / "rig.json")
+    est = calib.rig.right_from_left
+    true = rig_true.right_from_left
+    rot_err_deg = math.degrees((est @ true.inverse()).angle)
+    t = Table(title="rig recovered against truth", show_edge=False)
+    for col in ("figure", "truth", "recovered", "± 1 std", "error"):
+        t.add_column(col, justify="right" if col != "figure" else "left")
+    t.add_row("baseline", f"{1000 * rig_true.baseline_m:.3f} mm", f"{1000 * calib.rig.baseline_m:.3f} mm",
+              f"{1000 * calib.baseline_std_m:.3f} mm", f"{1000 * (calib.rig.baseline_m - rig_true.baseline_m):+.3f} mm")
+    t.add_row("rotation", f"{math.degrees(true.angle):.4f}°", f"{math.degrees(est.angle):.4f}°",
+              f"{calib.rotation_std_deg:.4f}°", f"{rot_err_deg:.4f}° (angle of est · true⁻¹)")
+    console.print(t)
 
 
 COMMANDS = [demo]

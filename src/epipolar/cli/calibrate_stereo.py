@@ -1,0 +1,213 @@
+"""``epipolar calibrate-stereo``: a stereo rig from pairs of board photos."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import click
+from rich.table import Table
+
+from ..camera import LensModel
+from ..detection import DetectOptions, detect_images
+from ..errors import InputError
+from ..io import load_camera, save_rig
+from ..pairs import PairLayout, extract_pairs, pair_files, pair_side_by_side, pair_videos
+from ..quality import Verdict
+from ..sources import IMAGE_SUFFIXES
+from ..stereo import IntrinsicsMode, StereoCalibration, StereoOptions, StereoThresholds, calibrate_stereo
+from ._common import BOARD, LENGTH, console, err_console, progress_bar, status
+from .calibrate import SEVERITY_MARK, VERDICT_STYLE
+
+INTRINSICS_HELP = {
+    "refine": "start from each camera's own calibration and refine everything together (default)",
+    "fixed": "keep each camera's own calibration; solve only for the pose between them",
+    "same-focal": "refine, with one focal length for both (two identical cameras and lenses only)",
+}
+
+
+def _is_video(path: str) -> bool:
+    p = Path(path)
+    return p.is_file() and p.suffix.lower() not in IMAGE_SUFFIXES
+
+
+def stereo_summary(calib: StereoCalibration) -> dict:
+    """The machine-readable summary printed by ``--json``."""
+    rig = calib.rig
+    return {
+        "verdict": calib.verdict.value,
+        "reasons": [r.to_dict() for r in calib.reasons],
+        "baseline_m": rig.baseline_m, "baseline_std_m": calib.baseline_std_m,
+        "t_right_from_left_m": rig.right_from_left.t.tolist(),
+        "rotation_deg": float(rig.right_from_left.angle * 180 / 3.141592653589793),
+        "rotation_std_deg": calib.rotation_std_deg,
+        "rms_px": calib.rms_px,
+        "epipolar_error_px": calib.epipolar_error_px.to_dict(),
+        "vertical_error_px": calib.vertical_error_px.to_dict(),
+        "pairs_used": calib.n_used, "pairs_total": len(calib.pairs),
+        "depth_uncertainty": [{"range_m": d.range_m, "sigma_m": d.sigma_m} for d in calib.depth_uncertainty],
+        "pairs": [{"left": p.left_name, "right": p.right_name, "used": p.used, "reason": p.reason,
+                   "rms_px": p.rms_px} for p in calib.pairs],
+    }
+
+
+def print_stereo_summary(calib: StereoCalibration, output: Path) -> None:
+    rig = calib.rig
+    t = Table(title=f"stereo rig: {rig.left.model} cameras, {rig.left.image_size} px", show_edge=False)
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    t.add_column("± 1 std", justify="right")
+    tx, ty, tz = rig.right_from_left.t
+    t.add_row("baseline", f"{1000 * rig.baseline_m:.2f} mm", f"{1000 * calib.baseline_std_m:.2f} mm")
+    t.add_row("t right_from_left", f"({1000 * tx:.1f}, {1000 * ty:.1f}, {1000 * tz:.1f}) mm", "")
+    t.add_row("rotation", f"{rig.right_from_left.angle * 57.29577951308232:.3f}°", f"{calib.rotation_std_deg:.3f}°")
+    for side, cam in (("left", rig.left), ("right", rig.right)):
+        t.add_row(f"{side} fx fy", f"{cam.fx:.2f} {cam.fy:.2f} px", "")
+        t.add_row(f"{side} cx cy", f"{cam.cx:.2f} {cam.cy:.2f} px", "")
+    t.add_row("stereo RMS", f"{calib.rms_px:.3f} px", "")
+    e, v = calib.epipolar_error_px, calib.vertical_error_px
+    t.add_row("epipolar error", f"mean {e.mean:.3f}, p95 {e.p95:.3f} px", "")
+    t.add_row("rectified |Δy|", f"median {v.median:.3f}, p95 {v.p95:.3f} px", "")
+    t.add_row("pairs used", f"{calib.n_used} of {len(calib.pairs)}", "")
+    console.print(t)
+    if calib.depth_uncertainty:
+        d = Table(title=f"depth uncertainty (disparity noise {calib.disparity_sigma_px:g} px assumed)",
+                  show_edge=False)
+        for col in ("range", "disparity", "± depth", "from disparity", "from calibration"):
+            d.add_column(col, justify="right")
+        for row in calib.depth_uncertainty:
+            d.add_row(f"{row.range_m:g} m", f"{row.disparity_px:.1f} px", _length(row.sigma_m),
+                      _length(row.sigma_disparity_m), _length(row.sigma_calibration_m))
+        console.print(d)
+    skipped = [p for p in calib.pairs if not p.used]
+    if skipped:
+        console.print(f"[bold]pairs not used[/] ({len(skipped)}):")
+        for p in skipped[:20]:
+            console.print(f"  {os.path.basename(p.left_name)} / {os.path.basename(p.right_name)}: {p.reason}",
+                          markup=False, highlight=False)
+    console.print(f"verdict: [{VERDICT_STYLE[calib.verdict.value]}]{calib.verdict.value}[/]")
+    for r in calib.reasons:
+        console.print(f"  {SEVERITY_MARK[r.severity]} ", end="")
+        console.print(r.message, markup=False, highlight=False)
+    console.print(f"wrote {output}")
+
+
+def _length(m: float) -> str:
+    return f"{1000 * m:.1f} mm" if m < 1 else f"{m:.2f} m"
+
+
+@click.command("calibrate-stereo")
+@click.option("--board", "board", type=BOARD, required=True, help="Board spec (chessboard counts INNER corners).")
+@click.option("--left", "left", multiple=True, required=True,
+              help="Left images: files, folders or globs (repeatable); a video file; or side-by-side images with --split sbs.")
+@click.option("--right", "right", multiple=True, help="Right images (same forms); not used with --split sbs.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Rig file to write (JSON).")
+@click.option("--split", type=click.Choice(["sbs"]), default=None,
+              help="Each --left image holds both views side by side (left view in the left half).")
+@click.option("--every", type=click.IntRange(min=1), default=15, show_default=True,
+              help="With two videos: use every n-th frame pair.")
+@click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True)
+@click.option("--intrinsics", type=click.Choice([m.value for m in IntrinsicsMode]), default="refine",
+              show_default=True, help="; ".join(f"{k}: {v}" for k, v in INTRINSICS_HELP.items()))
+@click.option("--left-camera", type=click.Path(dir_okay=False), default=None,
+              help="Use this camera file for the left camera, fixed (skips its mono calibration).")
+@click.option("--right-camera", type=click.Path(dir_okay=False), default=None,
+              help="Use this camera file for the right camera, fixed.")
+@click.option("--expect-baseline", type=LENGTH, default=None,
+              help="The baseline you built, e.g. 40cm; a solved baseline more than 5 %% off is a problem.")
+@click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+              help="Rectification: 0 keeps valid pixels only, 1 keeps every source pixel.")
+@click.option("--fail-on", type=click.Choice(["poor", "usable"]), default=None,
+              help="Exit with code 3 when the verdict is this bad or worse.")
+@click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary instead of the table.")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Processes for detection.")
+@click.option("--no-cache", is_flag=True, help="Do not read or write the detection caches beside the output.")
+def calibrate_stereo_cmd(board, left, right, output, split, every, model, intrinsics, left_camera, right_camera,
+                         expect_baseline, alpha, fail_on, as_json, workers, no_cache) -> int:
+    """Calibrate a stereo rig from pairs of board photos, and check that it holds together.
+
+    Each camera is calibrated on its own first (or taken from --left-camera/--right-camera,
+    fixed), then the pose between them is solved. Pairs are matched by the number in the
+    file names (left01.jpg with right01.jpg), else by sorted order. Pairs whose relative
+    pose disagrees with the rest are dropped and reported. The result says, in plain words,
+    how far to trust the rig: stereo RMS, epipolar error, rectified vertical error (the
+    error that breaks depth), the spread of the per-pair poses, the baseline, and depth
+    uncertainty versus range.
+
+    \b
+    Examples:
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left 'left*.jpg' --right 'right*.jpg'
+      epipolar calibrate-stereo --board chessboard:9x6:24.23mm --model fisheye -o rig.json \\
+          --left imgs/left*.jpg --right imgs/right*.jpg
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left sbs/ --split sbs
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left L.mp4 --right R.mp4 --every 30
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left L/ --right R/ \\
+          --left-camera left.json --right-camera right.json --expect-baseline 40cm --fail-on poor
+
+    \b
+    Exit codes: 0 done, 1 error, 2 usage, 3 verdict at or below --fail-on.
+    """
+    out = Path(output)
+    frames_dir = out.with_name(out.stem + ".frames")
+    if split == "sbs":
+        if right:
+            raise click.UsageError("--split sbs takes the images with --left only (each holds both views)")
+        pairs = pair_side_by_side(list(left))
+    else:
+        if not right:
+            raise click.UsageError("give the right images with --right (or --split sbs for side-by-side images)")
+        if len(left) == 1 and len(right) == 1 and _is_video(left[0]) and _is_video(right[0]):
+            with status("reading the videos"):
+                pairs = extract_pairs(pair_videos(left[0], right[0], every_n=every), frames_dir)
+            if not pairs:
+                raise InputError(f"no frame pairs could be read from {left[0]} and {right[0]}")
+        else:
+            pairs = pair_files(list(left), list(right))
+    if any(p.layout is PairLayout.SIDE_BY_SIDE for p in pairs):
+        pairs = _split_to_files(pairs, frames_dir)
+    left_paths = [p.left_path for p in pairs]
+    right_paths = [p.right_path for p in pairs]
+    detections = {}
+    for side, paths in (("left", left_paths), ("right", right_paths)):
+        cache = None if no_cache else out.with_name(f"{out.stem}.{side}.detections.jsonl")
+        with progress_bar(f"detecting ({side})", len(paths), enabled=not as_json) as advance:
+            detections[side] = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
+                                             progress=lambda d: advance())
+    options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
+                            expect_baseline_m=expect_baseline, thresholds=StereoThresholds())
+    cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
+    with status("calibrating the rig") as update:
+        calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,
+                                 left_camera=cams["left"], right_camera=cams["right"], progress=update)
+    save_rig(out, calib)
+    if as_json:
+        click.echo(json.dumps(stereo_summary(calib), indent=2))
+    else:
+        print_stereo_summary(calib, out)
+    if fail_on is not None and calib.verdict.rank >= Verdict(fail_on).rank:
+        if not as_json:
+            err_console.print(f"verdict {calib.verdict} fails --fail-on {fail_on}")
+        return 3
+    return 0
+
+
+def _split_to_files(pairs, folder: Path):
+    """Side-by-side images become left/right files (so detection caches and reports name them)."""
+    import cv2
+
+    from ..io import atomic_write_bytes
+    from ..pairs import StereoPair
+
+    out = []
+    for k, pair in enumerate(pairs):
+        left_img, right_img = pair.load()
+        paths = []
+        for side, img in (("left", left_img), ("right", right_img)):
+            ok, data = cv2.imencode(".png", img)
+            paths.append(atomic_write_bytes(folder / f"{side}_{k:06d}.png", data.tobytes()))
+        out.append(StereoPair(paths[0], paths[1], PairLayout.FILES, k))
+    return out
+
+
+COMMANDS = [calibrate_stereo_cmd]
