@@ -129,7 +129,7 @@ def test_undistort_refuses_other_sizes(tmp_path, capsys):
 
 
 def test_demo_recovers_the_truth(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path), "--views", "8", "--seed", "2"]) == 0
+    assert main(["demo", "--out", str(tmp_path), "--views", "8", "--seed", "2", "--pairs", "4"]) == 0
     text = capsys.readouterr().out
     assert "recovered against truth" in text
     calib = load_calibration(tmp_path / "camera.json")
@@ -137,6 +137,12 @@ def test_demo_recovers_the_truth(tmp_path, capsys):
     # 8 rendered views with noise and blur: focal length within 0.5 %, principal point within 5 px
     assert_allclose(calib.camera.fx, truth.fx, rtol=5e-3)
     assert_allclose([calib.camera.cx, calib.camera.cy], [truth.cx, truth.cy], atol=5)
+    from epipolar.io import load_rig
+    from epipolar.synth import demo_rig
+
+    # 4 rendered pairs of a 120 mm rig: the baseline within 1 mm (its std is ~0.1 mm)
+    assert load_rig(tmp_path / "rig.json").baseline_m == pytest.approx(demo_rig().baseline_m, abs=1e-3)
+    assert "rig recovered against truth" in text
 
 
 def test_version_help_and_unknown_command(capsys):

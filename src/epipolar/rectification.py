@@ -201,6 +201,7 @@ def rectify_calibrated(rig: StereoRig, *, alpha: float = 0.0, image_size: ImageS
         R1, R2, P1, P2, Q = cv2.fisheye.stereoRectify(
             left.K, left.dist.reshape(4, 1), right.K, right.dist.reshape(4, 1), left.image_size.cv, R, T,
             flags=cv2.CALIB_ZERO_DISPARITY, newImageSize=size.cv, balance=alpha, fov_scale=1.0)
+        P1, P2, Q = _fisheye_projections(left, right, size, np.asarray(R2) @ T.reshape(3), np.asarray(P1))
         roi1 = roi2 = (0, 0, size.width, size.height)
     else:
         R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
@@ -215,6 +216,31 @@ def rectify_calibrated(rig: StereoRig, *, alpha: float = 0.0, image_size: ImageS
 # =========================================================================================
 # Mapping points
 # =========================================================================================
+def _fisheye_projections(left: CameraModel, right: CameraModel, size: ImageSize, t_rect: np.ndarray,
+                         P1_cv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P1, P2, Q of a fisheye rig, built from the rectified baseline ourselves.
+
+    ``cv2.fisheye.stereoRectify`` picks its new focal length from the image border; for a
+    lens whose image circle lies inside the frame (the corners see nothing) the border
+    points un-distort to infinity and the focal comes out near zero (0.001 px on the
+    fisheye set in ../shared/data). It also puts a vertical rig's baseline in P2[0, 3].
+    We keep its focal and centre when they are sane and otherwise use the cameras' own
+    focal length (an equidistant lens has that scale at its centre) and the image centre.
+    """
+    f_cam = 0.5 * (min(left.fx, left.fy) + min(right.fx, right.fy))
+    f, cx, cy = float(P1_cv[0, 0]), float(P1_cv[0, 2]), float(P1_cv[1, 2])
+    inside = -0.5 <= cx <= size.width - 0.5 and -0.5 <= cy <= size.height - 0.5
+    if not (0.2 * f_cam <= f <= 5.0 * f_cam) or not inside:
+        f, cx, cy = f_cam, (size.width - 1) / 2.0, (size.height - 1) / 2.0
+    P1 = np.array([[f, 0.0, cx, 0.0], [0.0, f, cy, 0.0], [0.0, 0.0, 1.0, 0.0]])
+    P2 = P1.copy()
+    vertical = abs(t_rect[1]) > abs(t_rect[0])
+    b = float(t_rect[1] if vertical else t_rect[0])
+    P2[1 if vertical else 0, 3] = f * b
+    Q = np.array([[1.0, 0.0, 0.0, -cx], [0.0, 1.0, 0.0, -cy], [0.0, 0.0, 0.0, f], [0.0, 0.0, -1.0 / b, 0.0]])
+    return P1, P2, Q
+
+
 def rectify_points(camera: CameraModel | None, R: np.ndarray, P: np.ndarray, pixels) -> np.ndarray:
     """Map (N, 2) raw pixels of ``camera`` into its rectified image (``R1, P1`` or ``R2, P2``).
 
