@@ -28,6 +28,8 @@ def cli(verbose: int) -> None:
       epipolar board chessboard:9x6:25mm -o board.pdf        print a target
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/
       epipolar undistort --camera camera.json photos/*.jpg -o undistorted/
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left 'L*.jpg' --right 'R*.jpg'
+      epipolar rectify --rig rig.json left.jpg right.jpg -o rectified/
       epipolar demo                                           the whole job on synthetic data
 
     Lengths always carry a unit (25mm, 2.5cm, 0.025m). Run any command with --help for
@@ -38,7 +40,9 @@ def cli(verbose: int) -> None:
 
 
 def _register() -> None:
-    from . import board, calibrate, calibrate_stereo, camera_io, demo, rectify, render, rig_io, undistort
+    from . import (
+        board, calibrate, calibrate_stereo, camera_io, demo, rectify, render, rig_io, undistort,
+    )
 
     for module in (board, calibrate, calibrate_stereo, undistort, rectify, camera_io, rig_io, render, demo):
         for command in module.COMMANDS:
