@@ -17,9 +17,10 @@ from .board import Board, BoardKind, parse_board
 from .camera import CameraModel, ImageSize, LensModel
 from .errors import CalibrationError, EpipolarError, FileFormatError, InputError
 from .geometry import Pose
+from .stereo import StereoRig
 from .units import parse_length
 
 __all__ = [
     "Board", "BoardKind", "CalibrationError", "CameraModel", "EpipolarError", "FileFormatError",
-    "ImageSize", "InputError", "LensModel", "Pose", "__version__", "parse_board", "parse_length",
+    "ImageSize", "InputError", "LensModel", "Pose", "StereoRig", "__version__", "parse_board", "parse_length",
 ]

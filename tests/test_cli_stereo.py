@@ -1,0 +1,79 @@
+"""calibrate-stereo in-process, on a rendered synthetic rig."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from epipolar.board import parse_board
+from epipolar.camera import ImageSize
+from epipolar.cli import main
+from epipolar.io import load_rig, load_stereo_calibration
+from epipolar.synth import RenderOptions, demo_rig, render_stereo_set
+
+BOARD = "chessboard:9x6:20mm"
+
+
+@pytest.fixture(scope="module")
+def stereo_set(tmp_path_factory):
+    rig = demo_rig("standard", image_size=ImageSize(640, 480), baseline_m=0.12)
+    return render_stereo_set(rig, parse_board(BOARD), tmp_path_factory.mktemp("stereo"), n_pairs=8, seed=5,
+                             options=RenderOptions(noise_sigma=1.0))
+
+
+def _args(stereo_set, out, *extra):
+    folder = stereo_set.folder
+    return ["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(folder / "left_*.png"),
+            "--right", str(folder / "right_*.png"), *extra]
+
+
+def test_calibrate_stereo_recovers_the_rig(stereo_set, tmp_path, capsys):
+    out = tmp_path / "rig.json"
+    assert main(_args(stereo_set, out, "--expect-baseline", "12cm")) == 0
+    text = capsys.readouterr().out
+    assert "rectified |Δy|" in text and "depth uncertainty" in text and "verdict:" in text
+    calib = load_stereo_calibration(out)
+    # 8 pairs with ~0.1 px corner noise at 640x480: the baseline within 1 mm of 120 mm
+    assert calib.rig.baseline_m == pytest.approx(0.12, abs=1e-3)
+    assert calib.vertical_error_px.median < 0.2
+    assert load_rig(out).right_from_left.t[0] < 0  # right camera to the right: t_x negative
+    assert (tmp_path / "rig.left.detections.jsonl").is_file()
+
+
+def test_calibrate_stereo_json_and_fail_on(stereo_set, tmp_path, capsys):
+    out = tmp_path / "rig.json"
+    # a baseline 30 % off what was built is a problem, and --fail-on poor turns it into exit 3
+    assert main(_args(stereo_set, out, "--json", "--expect-baseline", "17cm", "--fail-on", "poor")) == 3
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["verdict"] == "poor"
+    assert "baseline-mismatch" in [r["code"] for r in summary["reasons"]]
+    assert summary["pairs_total"] == 8
+
+
+def test_side_by_side_input(stereo_set, tmp_path, capsys):
+    sbs = tmp_path / "sbs"
+    sbs.mkdir()
+    for pair in stereo_set.pairs:
+        left = cv2.imread(str(stereo_set.folder / pair.left.name), cv2.IMREAD_GRAYSCALE)
+        right = cv2.imread(str(stereo_set.folder / pair.right.name), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(sbs / pair.left.name.replace("left", "pair")), np.hstack([left, right]))
+    out = tmp_path / "rig.json"
+    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(sbs), "--split", "sbs",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["baseline_m"] == pytest.approx(0.12, abs=1e-3)
+    assert (tmp_path / "rig.frames").is_dir()  # the split views are kept beside the output
+
+
+def test_stereo_input_errors(stereo_set, tmp_path, capsys):
+    out = tmp_path / "rig.json"
+    folder = stereo_set.folder
+    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(folder / "left_*.png"),
+                 "--right", str(folder / "right_00[0-5].png")]) == 1
+    assert "left has 8 images, right 6" in capsys.readouterr().err
+    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(folder)]) == 2
+    assert "--right" in capsys.readouterr().err
+    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(folder), "--right",
+                 str(folder), "--split", "sbs"]) == 2
+    assert "--left only" in capsys.readouterr().err
