@@ -25,7 +25,8 @@ def _worker(argv: list[str]) -> None:
     import cv2
     import numpy as np
 
-    method, image_path, cols, rows, reps, cap_s = argv[0], argv[1], int(argv[2]), int(argv[3]), int(argv[4]), float(argv[5])
+    method, image_path = argv[0], argv[1]
+    cols, rows, reps, cap_s = int(argv[2]), int(argv[3]), int(argv[4]), float(argv[5])
     cv2.setNumThreads(1)
     gray = np.load(image_path)
     print("ready", flush=True)

@@ -13,6 +13,8 @@ Nothing here uses epipolar, so the baseline cannot inherit its behaviour.
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -81,22 +83,29 @@ class TutorialFit:
 
 
 def _loo_rms(objs, imgs, solve, pose_and_project) -> tuple[float | None, int]:
-    sq, count, failed = 0.0, 0, 0
-    for i in range(len(objs)):
+    """Leave-one-out RMS over all held-out corners, and the number of folds that failed.
+
+    The folds run on threads: OpenCV releases the GIL inside its solvers.
+    """
+    def fold(i: int) -> np.ndarray | None:
         train = [k for k in range(len(objs)) if k != i]
         try:
             K, dist = solve([objs[k] for k in train], [imgs[k] for k in train])
             proj = pose_and_project(objs[i], imgs[i], K, dist)
         except cv2.error:
-            failed += 1
-            continue
+            return None
         if proj is None:
-            failed += 1
-            continue
-        r = imgs[i].reshape(-1, 2) - proj.reshape(-1, 2)
-        sq += float(np.sum(r**2))
-        count += len(r)
-    return (math.sqrt(sq / count) if count else None), failed
+            return None
+        return imgs[i].reshape(-1, 2) - proj.reshape(-1, 2)
+
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        residuals = list(pool.map(fold, range(len(objs))))
+    done = [r for r in residuals if r is not None]
+    failed = len(residuals) - len(done)
+    if not done:
+        return None, failed
+    r = np.concatenate(done)
+    return math.sqrt(float(np.mean(np.sum(r**2, axis=1)))), failed
 
 
 def calibrate_pinhole(objs: list[np.ndarray], imgs: list[np.ndarray], size: tuple[int, int], *,
@@ -160,15 +169,6 @@ def calibrate_fisheye(objs: list[np.ndarray], imgs: list[np.ndarray], size: tupl
         return TutorialFit(math.nan, np.zeros((3, 3)), np.zeros(4), None, 0, error=msg)
     loo, failed = _loo_rms(objs, imgs, solve, pose_and_project)
     return TutorialFit(float(rms), K, D.ravel(), loo, failed)
-
-
-@dataclass(frozen=True)
-class CharucoResult:
-    n_found: int
-    n_corners: list[int]
-    objs: list[np.ndarray]
-    imgs: list[np.ndarray]
-    size: tuple[int, int]
 
 
 def charuco_board(squares: tuple[int, int], square: float, marker: float, dictionary: int, *, legacy: bool):

@@ -108,3 +108,12 @@ def test_bad_board_files(tmp_path):
     (tmp_path / "kind.yaml").write_text("type: hexagon\ncols: 5\nrows: 7\nsquare: 4cm\n")
     with pytest.raises(FileFormatError, match="hexagon"):
         parse_board(str(tmp_path / "kind.yaml"))
+
+
+def test_board_pickles_after_its_opencv_objects_were_built():
+    import pickle
+
+    # detect_images sends the board to worker processes; a used ChArUco board must still pickle
+    b = parse_board("charuco:5x7:40mm:30mm:DICT_5X5_100")
+    b.cv_charuco()
+    assert pickle.loads(pickle.dumps(b)) == b

@@ -115,6 +115,12 @@ class Board:
         if kind is BoardKind.CIRCLES and self.diameter_m is not None and self.diameter_m >= self.min_spacing_m:
             raise InputError("board: the circle diameter must be smaller than the distance between circles")
 
+    def __getstate__(self) -> dict:
+        # the cache holds OpenCV objects (CharucoBoard) that cannot be pickled; workers rebuild it
+        state = self.__dict__.copy()
+        state["_cache"] = {}
+        return state
+
     # --- spec -------------------------------------------------------------------------
     @property
     def spec(self) -> str:
