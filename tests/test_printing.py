@@ -309,8 +309,11 @@ def test_files_are_written_atomically(tmp_path):
     save_board_sheet(parse_board(CHESS), path)
     assert path.read_text().startswith("<?xml")
     assert [p.name for p in tmp_path.iterdir()] == ["board.svg"]  # no temporary file left
-    with pytest.raises(InputError, match=r"cannot write it \(No such file or directory\)"):
-        save_board_sheet(parse_board(CHESS), tmp_path / "missing" / "board.svg")
+    save_board_sheet(parse_board(CHESS), tmp_path / "new" / "board.svg")  # missing folders are made
+    assert (tmp_path / "new" / "board.svg").is_file()
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(InputError, match="cannot write"):
+        save_board_sheet(parse_board(CHESS), tmp_path / "afile" / "board.svg")
 
 
 # --- CLI ------------------------------------------------------------------------------

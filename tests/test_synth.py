@@ -526,22 +526,13 @@ def test_render_calibration_set_errors(tmp_path, monkeypatch):
             raise PermissionError(13, "Permission denied")
         return original(path, data)
 
-    original = synth._write_atomic
+    original = synth.atomic_write_bytes
     for name in ("view_000.png", "truth.json"):
-        monkeypatch.setattr(synth, "_write_atomic", functools.partial(refuse, name=name))
+        monkeypatch.setattr(synth, "atomic_write_bytes", functools.partial(refuse, name=name))
         with pytest.raises(InputError, match=f"cannot write {name} \\(Permission denied\\)"):
             render_calibration_set(cam, CHESS, tmp_path / "out", poses=[pose])
     assert not list((tmp_path / "out").glob(".*.tmp"))
 
-
-def test_atomic_write_leaves_no_temporary_file(tmp_path, monkeypatch):
-    def fail(src, dst):
-        raise OSError(28, "No space left on device")
-
-    monkeypatch.setattr(synth.os, "replace", fail)
-    with pytest.raises(OSError, match="No space left"):
-        synth._write_atomic(tmp_path / "x.png", b"data")
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_load_truth_errors(tmp_path):

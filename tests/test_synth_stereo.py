@@ -267,9 +267,9 @@ def test_render_stereo_set_errors(tmp_path, monkeypatch):
             raise PermissionError(13, "Permission denied")
         return original(path, data)
 
-    original = synth._write_atomic
+    original = synth.atomic_write_bytes
     for name in ("left_000.png", "right_000.png", "truth.json"):
-        monkeypatch.setattr(synth, "_write_atomic", functools.partial(refuse, name=name))
+        monkeypatch.setattr(synth, "atomic_write_bytes", functools.partial(refuse, name=name))
         with pytest.raises(InputError, match=f"cannot write {name} \\(Permission denied\\)"):
             render_stereo_set(r, CHESS, tmp_path / "out", poses=[pose])
     assert not list((tmp_path / "out").glob(".*.tmp"))

@@ -28,7 +28,6 @@ import io
 import math
 import operator
 import os
-import secrets
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from xml.sax.saxutils import escape
@@ -37,6 +36,7 @@ import numpy as np
 
 from .board import Board, BoardKind
 from .errors import InputError
+from .io import atomic_write_bytes
 from .units import format_length
 
 __all__ = ["MAX_DPI", "MIN_DPI", "Paper", "SheetLayout", "layout_sheet", "save_board_sheet"]
@@ -682,19 +682,6 @@ def _png_bytes(board: Board, layout: SheetLayout, items: _Items, dpi: int) -> by
     return buffer.getvalue()
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, then rename it into place."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise InputError(f"output {str(path)!r}: cannot write it ({exc.strerror})") from None
-
-
 def save_board_sheet(board: Board, path: str | os.PathLike, *, paper: Paper | str = Paper.A4,
                      dpi: int = 300) -> SheetLayout:
     """Write a printable sheet with the board at its exact size: PDF, SVG or PNG.
@@ -741,6 +728,6 @@ def save_board_sheet(board: Board, path: str | os.PathLike, *, paper: Paper | st
         data = _svg_bytes(board, layout, items)
     else:
         data = _png_bytes(board, layout, items, dpi)
-    _write_atomic(path, data)
+    atomic_write_bytes(path, data)
     return layout
 

@@ -25,14 +25,12 @@ Everything random (background texture, lighting direction, noise) comes from the
 
 from __future__ import annotations
 
-import contextlib
 import enum
 import json
 import logging
 import math
 import os
 import re
-import secrets
 import threading
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
@@ -47,6 +45,7 @@ from .board import Board, BoardKind, parse_board
 from .camera import CameraModel, ImageSize, LensModel
 from .errors import FileFormatError, InputError
 from .geometry import Pose, rotation_about
+from .io import atomic_write_bytes
 from .stereo import StereoRig
 
 __all__ = [
@@ -752,17 +751,32 @@ def _camera_from_dict(cam: dict) -> CameraModel:
                        np.array(cam["dist"]))
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, then rename it into place."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+def _set_poses(seed, n, poses, n_name: str, what: str, generate: Callable[[int], list[Pose]], *,
+               default: int = 20) -> list[Pose]:
+    """Validate the seed, the count and the given poses of a data set, or generate the poses."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
+    if n is not None and (isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1):
+        raise InputError(f"{n_name}: expected a positive number of {what}, got {n!r}")
+    if poses is None:
+        return generate(default if n is None else int(n))
+    poses = list(poses)
+    for i, pose in enumerate(poses):
+        _check_type(pose, Pose, f"poses[{i}]")
+    if n is not None and n != len(poses):
+        raise InputError(f"{n_name}: {n} does not match the {len(poses)} poses given")
+    if not poses:
+        raise InputError("poses: expected at least one pose, got none")
+    return poses
+
+
+def _output_folder(out_dir) -> Path:
+    folder = Path(out_dir)
     try:
-        with open(tmp, "xb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"out_dir {str(folder)!r}: cannot create it ({exc.strerror})") from None
+    return folder
 
 
 def _to_json(data: dict) -> str:
@@ -810,27 +824,9 @@ def render_calibration_set(camera: CameraModel, board: Board, out_dir: str | os.
     _check_type(camera, CameraModel, "camera")
     _check_type(board, Board, "board")
     _check_type(options, RenderOptions, "options")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
-    if n_views is not None and (isinstance(n_views, bool) or not isinstance(n_views, (int, np.integer))
-                                or n_views < 1):
-        raise InputError(f"n_views: expected a positive number of views, got {n_views!r}")
-    if poses is None:
-        poses = random_board_poses(camera, board, 20 if n_views is None else int(n_views),
-                                   rng=np.random.default_rng([int(seed), 0]), fully_visible=fully_visible)
-    else:
-        poses = list(poses)
-        for i, pose in enumerate(poses):
-            _check_type(pose, Pose, f"poses[{i}]")
-        if n_views is not None and n_views != len(poses):
-            raise InputError(f"n_views: {n_views} does not match the {len(poses)} poses given")
-        if not poses:
-            raise InputError("poses: expected at least one pose, got none")
-    folder = Path(out_dir)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"out_dir {str(folder)!r}: cannot create it ({exc.strerror})") from None
+    poses = _set_poses(seed, n_views, poses, "n_views", "views", lambda n: random_board_poses(
+        camera, board, n, rng=np.random.default_rng([int(seed), 0]), fully_visible=fully_visible))
+    folder = _output_folder(out_dir)
 
     views = []
     for index, pose in enumerate(poses):
@@ -841,7 +837,7 @@ def render_calibration_set(camera: CameraModel, board: Board, out_dir: str | os.
         if not ok:  # pragma: no cover - encoding a uint8 grey image does not fail
             raise RuntimeError("cv2.imencode failed on a uint8 image")
         try:
-            _write_atomic(folder / name, png.tobytes())
+            atomic_write_bytes(folder / name, png.tobytes())
         except OSError as exc:
             raise InputError(f"out_dir {str(folder)!r}: cannot write {name} ({exc.strerror})") from None
         ids, corners = board_corners_px(camera, board, pose)
@@ -851,7 +847,7 @@ def render_calibration_set(camera: CameraModel, board: Board, out_dir: str | os.
             progress(view)
     result = SyntheticSet(camera, board, tuple(views), options, int(seed), folder)
     try:
-        _write_atomic(result.truth_path, _to_json(result.to_dict()).encode())
+        atomic_write_bytes(result.truth_path, _to_json(result.to_dict()).encode())
     except OSError as exc:
         raise InputError(f"out_dir {str(folder)!r}: cannot write truth.json ({exc.strerror})") from None
     return result
@@ -1200,27 +1196,9 @@ def render_stereo_set(rig: StereoRig, board: Board, out_dir: str | os.PathLike, 
     _check_type(rig, StereoRig, "rig")
     _check_type(board, Board, "board")
     _check_type(options, RenderOptions, "options")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
-    if n_pairs is not None and (isinstance(n_pairs, bool) or not isinstance(n_pairs, (int, np.integer))
-                                or n_pairs < 1):
-        raise InputError(f"n_pairs: expected a positive number of pairs, got {n_pairs!r}")
-    if poses is None:
-        poses = random_stereo_board_poses(rig, board, 15 if n_pairs is None else int(n_pairs),
-                                          rng=np.random.default_rng([int(seed), 2]), fully_visible=fully_visible)
-    else:
-        poses = list(poses)
-        for i, pose in enumerate(poses):
-            _check_type(pose, Pose, f"poses[{i}]")
-        if n_pairs is not None and n_pairs != len(poses):
-            raise InputError(f"n_pairs: {n_pairs} does not match the {len(poses)} poses given")
-        if not poses:
-            raise InputError("poses: expected at least one pose, got none")
-    folder = Path(out_dir)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"out_dir {str(folder)!r}: cannot create it ({exc.strerror})") from None
+    poses = _set_poses(seed, n_pairs, poses, "n_pairs", "pairs", lambda n: random_stereo_board_poses(
+        rig, board, n, rng=np.random.default_rng([int(seed), 2]), fully_visible=fully_visible), default=15)
+    folder = _output_folder(out_dir)
 
     pairs = []
     for index, left_from_board in enumerate(poses):
@@ -1232,7 +1210,7 @@ def render_stereo_set(rig: StereoRig, board: Board, out_dir: str | os.PathLike, 
             if not ok:  # pragma: no cover - encoding a uint8 grey image does not fail
                 raise RuntimeError("cv2.imencode failed on a uint8 image")
             try:
-                _write_atomic(folder / view.name, png.tobytes())
+                atomic_write_bytes(folder / view.name, png.tobytes())
             except OSError as exc:
                 raise InputError(f"out_dir {str(folder)!r}: cannot write {view.name} ({exc.strerror})") from None
         pairs.append(pair)
@@ -1240,7 +1218,7 @@ def render_stereo_set(rig: StereoRig, board: Board, out_dir: str | os.PathLike, 
             progress(pair)
     result = SyntheticStereoSet(rig, board, tuple(pairs), options, int(seed), folder)
     try:
-        _write_atomic(result.truth_path, _to_json(result.to_dict()).encode())
+        atomic_write_bytes(result.truth_path, _to_json(result.to_dict()).encode())
     except OSError as exc:
         raise InputError(f"out_dir {str(folder)!r}: cannot write truth.json ({exc.strerror})") from None
     return result

@@ -66,11 +66,16 @@ def print_summary(calib: MonoCalibration, output: Path) -> None:
             console.print(f"  {os.path.basename(v.name)}: {v.reason}", markup=False, highlight=False)
         if len(skipped) > 20:
             console.print(f"  … and {len(skipped) - 20} more (see {output})")
-    console.print(f"verdict: [{VERDICT_STYLE[calib.verdict.value]}]{calib.verdict.value}[/]")
-    for r in calib.reasons:
+    print_verdict(calib.verdict, calib.reasons)
+    console.print(f"wrote {output}")
+
+
+def print_verdict(verdict: Verdict, reasons) -> None:
+    """The verdict word, then each reason with its severity mark, in plain text."""
+    console.print(f"verdict: [{VERDICT_STYLE[verdict.value]}]{verdict.value}[/]")
+    for r in reasons:
         console.print(f"  {SEVERITY_MARK[r.severity]} ", end="")
         console.print(r.message, markup=False, highlight=False)
-    console.print(f"wrote {output}")
 
 
 @click.command()

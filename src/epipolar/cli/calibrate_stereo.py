@@ -18,7 +18,7 @@ from ..quality import Verdict
 from ..sources import IMAGE_SUFFIXES
 from ..stereo import IntrinsicsMode, StereoCalibration, StereoOptions, StereoThresholds, calibrate_stereo
 from ._common import BOARD, LENGTH, console, err_console, progress_bar, status
-from .calibrate import SEVERITY_MARK, VERDICT_STYLE
+from .calibrate import print_verdict
 
 INTRINSICS_HELP = {
     "refine": "start from each camera's own calibration and refine everything together (default)",
@@ -86,10 +86,7 @@ def print_stereo_summary(calib: StereoCalibration, output: Path) -> None:
         for p in skipped[:20]:
             console.print(f"  {os.path.basename(p.left_name)} / {os.path.basename(p.right_name)}: {p.reason}",
                           markup=False, highlight=False)
-    console.print(f"verdict: [{VERDICT_STYLE[calib.verdict.value]}]{calib.verdict.value}[/]")
-    for r in calib.reasons:
-        console.print(f"  {SEVERITY_MARK[r.severity]} ", end="")
-        console.print(r.message, markup=False, highlight=False)
+    print_verdict(calib.verdict, calib.reasons)
     console.print(f"wrote {output}")
 
 
