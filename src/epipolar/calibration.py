@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .board import Board
-from .camera import CameraModel
+from .camera import CameraModel, LensModel
+from .errors import InputError
 from .geometry import Pose
 from .quality import Reason, Verdict
 
@@ -80,7 +82,7 @@ class MonoCalibration:
     views : tuple of ViewResult
         Every input image, used or not.
     coverage : float
-        Fraction of the image (cells of a 8x6 grid ... see ``calibrate_camera``) that corners reached.
+        Fraction of the cells of a 10x10 grid over the image that corners of the used views reached.
     tilt_spread_deg : float
         Spread of the board tilt angles over the used views.
     verdict : Verdict
@@ -116,14 +118,14 @@ class MonoCalibration:
 # =========================================================================================
 
 import logging  # noqa: E402
-import math  # noqa: E402
+import os  # noqa: E402
 from collections.abc import Callable, Sequence  # noqa: E402
 
 import cv2  # noqa: E402
 
-from .camera import ImageSize, LensModel  # noqa: E402
+from .camera import ImageSize  # noqa: E402
 from .detection import Detection  # noqa: E402
-from .errors import CalibrationError, InputError  # noqa: E402
+from .errors import CalibrationError  # noqa: E402
 from .geometry import tilt_angle  # noqa: E402
 from .quality import Severity, verdict_of  # noqa: E402
 
@@ -167,8 +169,16 @@ class CalibrationOptions:
     view_outlier_factor : float
         A view whose RMS exceeds this multiple of the median view RMS is dropped.
     fix_aspect_ratio, fix_principal_point, zero_tangent_dist : bool
-        OpenCV's constraints, in words.
+        OpenCV's constraints, in words. ``fix_aspect_ratio`` keeps fx/fy at 1 (OpenCV's
+        default ratio when no guess is given); the fisheye model cannot fix it, and has no
+        tangential terms for ``zero_tangent_dist`` to fix.
     thresholds : VerdictThresholds
+
+    Raises
+    ------
+    InputError
+        On an unknown model, fewer than 2 folds, non-positive outlier factors, or
+        ``fix_aspect_ratio`` with the fisheye model.
     """
 
     model: LensModel = LensModel.STANDARD
@@ -180,6 +190,20 @@ class CalibrationOptions:
     zero_tangent_dist: bool = False
     thresholds: VerdictThresholds = field(default_factory=VerdictThresholds)
 
+    def __post_init__(self) -> None:
+        model = self.model if isinstance(self.model, LensModel) else LensModel.parse(self.model)
+        object.__setattr__(self, "model", model)
+        folds = self.holdout_folds
+        if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
+            raise InputError(f"holdout_folds: expected an integer of at least 2, got {self.holdout_folds!r}")
+        for name in ("corner_outlier_sigma", "view_outlier_factor"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InputError(f"{name}: expected a positive number, got {value!r}")
+        if self.fix_aspect_ratio and model is LensModel.FISHEYE:
+            raise InputError("fix_aspect_ratio: the fisheye model (cv2.fisheye) cannot fix the aspect ratio; "
+                             "leave it free or use a pinhole model")
+
 
 @dataclass
 class _Fit:
@@ -190,6 +214,7 @@ class _Fit:
 
 
 _MIN_POINTS = {"chessboard": 4, "charuco": 6, "circles": 4}
+_MAX_ROUNDS = 8  # solve / drop-outliers rounds
 
 
 def _criteria():
@@ -233,9 +258,48 @@ def _project(model: LensModel, obj: np.ndarray, pose: Pose, K: np.ndarray, dist:
 
 
 def _solve(model, objs, imgs, size: ImageSize, options: CalibrationOptions, init: _Fit | None = None) -> _Fit:
-    """One nonlinear least-squares calibration (OpenCV), from ``init`` when given."""
+    """One nonlinear least-squares calibration (OpenCV), from ``init`` when given.
+
+    Without ``init``, OpenCV's own start (poses from homographies that ignore distortion)
+    can leave a strongly distorted lens in a local minimum with an RMS several times the
+    noise, which the outlier rejection would then misread as bad views. So each solve is
+    restarted from its own result until the RMS stops falling (the restart re-poses every
+    view with the distortion found), and the rational, thin-prism and tilted models are
+    also started from the standard model's solution; the best fit is kept.
+    """
     if model is LensModel.FISHEYE:
-        return _solve_fisheye(objs, imgs, size, init)
+        return _solve_fisheye(objs, imgs, size, init, fix_principal_point=options.fix_principal_point)
+    if init is not None:
+        return _solve_pinhole(model, objs, imgs, size, options, init)
+    fits, error = [], None
+    for start in ("opencv", "standard") if model is not LensModel.STANDARD else ("opencv",):
+        try:
+            if start == "opencv":
+                fit = _solve_pinhole(model, objs, imgs, size, options, None)
+            else:
+                simple = _solve(LensModel.STANDARD, objs, imgs, size, replace(options, model=LensModel.STANDARD))
+                dist0 = np.zeros(model.n_dist)
+                dist0[:5] = simple.dist
+                fit = _solve_pinhole(model, objs, imgs, size, options,
+                                     _Fit(simple.K, dist0, simple.poses, simple.rms_px))
+            for _ in range(3):
+                try:
+                    again = _solve_pinhole(model, objs, imgs, size, options, fit)
+                except CalibrationError:  # e.g. a principal point outside the image: keep the fit
+                    break
+                if not again.rms_px < fit.rms_px * (1 - 1e-4):
+                    break
+                fit = again
+            fits.append(fit)
+        except CalibrationError as exc:
+            error = exc
+    if not fits:
+        assert error is not None
+        raise error
+    return min(fits, key=lambda f: f.rms_px if np.isfinite(f.rms_px) else np.inf)
+
+
+def _solve_pinhole(model, objs, imgs, size: ImageSize, options: CalibrationOptions, init: _Fit | None) -> _Fit:
     flags = _pinhole_flags(options)
     K0 = dist0 = None
     if init is not None:
@@ -260,7 +324,7 @@ def _fisheye_once(objs, imgs, size, K0, D0, flags):
     return _Fit(np.asarray(K, dtype=np.float64), np.asarray(D, dtype=np.float64).reshape(4), poses, float(rms))
 
 
-def _solve_fisheye(objs, imgs, size: ImageSize, init: _Fit | None) -> _Fit:
+def _solve_fisheye(objs, imgs, size: ImageSize, init: _Fit | None, *, fix_principal_point: bool = False) -> _Fit:
     """``cv2.fisheye.calibrate`` with the starting guesses it needs and will not make itself.
 
     Without a guess it fails in its extrinsic initialisation on real lenses. We start from
@@ -268,6 +332,8 @@ def _solve_fisheye(objs, imgs, size: ImageSize, init: _Fit | None) -> _Fit:
     of 90° to 220° across the diagonal) and keep the best converged solution.
     """
     flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
+    if fix_principal_point:  # at the image centre, as OpenCV's pinhole solver does
+        flags |= cv2.fisheye.CALIB_FIX_PRINCIPAL_POINT
     if init is not None:
         try:
             return _fisheye_once(objs, imgs, size, init.K.copy(), init.dist.copy().reshape(4, 1), flags)
@@ -347,21 +413,54 @@ def _covariance(model, objs, fit: _Fit, residuals, free: np.ndarray, *, fix_aspe
 
 
 def _pose_view(model, K, dist, obj, img) -> Pose | None:
-    """Pose of a held-out view with fixed intrinsics (solvePnP)."""
-    try:
-        if model is LensModel.FISHEYE:
-            ok, rvec, tvec = cv2.fisheye.solvePnP(obj.reshape(-1, 1, 3), img.reshape(-1, 1, 2), K, dist.reshape(4, 1))
-        else:
-            ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
-    except cv2.error:
-        return None
-    if not ok:
-        return None
-    pose = Pose.from_rvec_tvec(rvec, tvec)
-    if model is not LensModel.FISHEYE:
-        rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec.copy(), tvec.copy())
-        pose = Pose.from_rvec_tvec(rvec, tvec)
-    return pose
+    """Pose of a view with fixed intrinsics, refined on the pixel error (None if none is found).
+
+    Two starts: OpenCV's solvePnP, and IPPE (exact for a flat board) on the points
+    undistorted to convergence. solvePnP alone undistorts with a few fixed iterations, which
+    near the rim of a strongly distorted image can start it in a wrong minimum; a held-out
+    view posed there would make a sound model look over-fitted.
+    """
+    pts = img.reshape(-1, 1, 2).astype(np.float64)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    starts = []
+    for start in ("opencv", "ippe"):
+        try:
+            if start == "opencv" and model is LensModel.FISHEYE:
+                ok, rvec, tvec = cv2.fisheye.solvePnP(obj.reshape(-1, 1, 3), pts, K, dist.reshape(4, 1))
+            elif start == "opencv":
+                ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+            else:
+                xy = (cv2.fisheye.undistortPoints(pts, K, dist.reshape(4, 1), criteria=crit)
+                      if model is LensModel.FISHEYE else cv2.undistortPoints(pts, K, dist, criteria=crit))
+                ok, rvec, tvec = cv2.solvePnP(obj, xy, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
+        except cv2.error:
+            continue
+        if ok and np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
+            starts.append(Pose.from_rvec_tvec(rvec, tvec))
+    best, best_ssr = None, np.inf
+    for pose in starts:
+        pose, ssr = _refine_pose(model, K, dist, obj, img, pose)
+        if ssr < best_ssr:
+            best, best_ssr = pose, ssr
+    return best
+
+
+def _refine_pose(model, K, dist, obj, img, pose: Pose) -> tuple[Pose, float]:
+    """Gauss-Newton on the pixel error over the pose alone; returns the pose and its sum of squares."""
+    best = pose
+    best_ssr = float(np.sum((img - _project(model, obj, best, K, dist)) ** 2))
+    for _ in range(20):
+        px, _, J_pose = _project(model, obj, best, K, dist, jacobian=True)
+        step = np.linalg.lstsq(J_pose, (img - px).reshape(-1), rcond=None)[0]
+        trial = Pose.from_rvec_tvec(best.rvec.reshape(3) + step[:3], best.t + step[3:])
+        ssr = float(np.sum((img - _project(model, obj, trial, K, dist)) ** 2))
+        if not ssr < best_ssr:
+            break
+        converged = best_ssr - ssr <= 1e-10 * best_ssr
+        best, best_ssr = trial, ssr
+        if converged:
+            break
+    return best, (best_ssr if np.isfinite(best_ssr) else np.inf)
 
 
 def _folds(n: int, k: int) -> list[np.ndarray]:
@@ -370,17 +469,33 @@ def _folds(n: int, k: int) -> list[np.ndarray]:
 
 
 def _crossvalidate(model, objs, imgs, size, options, full: _Fit):
-    """k-fold: intrinsics from the other folds, each held-out view posed by solvePnP."""
+    """k-fold: intrinsics from the other folds, each held-out view posed with them (:func:`_pose_view`).
+
+    Each fold starts from the full solution. OpenCV re-poses every view from that start, and
+    with a strongly distorted lens this can end in a worse minimum than the start itself
+    (the full solution's own sum of squares over the training views bounds the fold's
+    optimum); such a fold is solved again from scratch and the better fit kept.
+    """
     n = len(objs)
     if n < 4:
         return None, None
+    full_ssr = [float(np.sum(r**2)) for r in _residuals(model, objs, imgs, full)]
     sq, cnt, thetas = 0.0, 0, []
     for hold in _folds(n, options.holdout_folds):
         train = [i for i in range(n) if i not in set(hold.tolist())]
-        try:
-            fit = _solve(model, [objs[i] for i in train], [imgs[i] for i in train], size, options, init=full)
-        except CalibrationError:
+        train_objs, train_imgs = [objs[i] for i in train], [imgs[i] for i in train]
+        bound_rms = math.sqrt(sum(full_ssr[i] for i in train) / sum(len(objs[i]) for i in train))
+        fits = []
+        for init in (full, None):
+            try:
+                fits.append(_solve(model, train_objs, train_imgs, size, options, init=init))
+            except CalibrationError:
+                continue
+            if fits[-1].rms_px <= bound_rms * (1 + 1e-3):
+                break
+        if not fits:
             continue
+        fit = min(fits, key=lambda f: f.rms_px if np.isfinite(f.rms_px) else np.inf)
         thetas.append(np.concatenate([[fit.K[0, 0], fit.K[1, 1], fit.K[0, 2], fit.K[1, 2]], fit.dist]))
         for i in hold:
             pose = _pose_view(model, fit.K, fit.dist, objs[i], imgs[i])
@@ -443,7 +558,12 @@ def calibrate_camera(
     say = progress or (lambda msg: None)
     model = LensModel(options.model)
     th = options.thresholds
-    usable = [d for d in detections if d.found and len(d.ids) >= _MIN_POINTS[board.kind.value]]
+    min_points = _MIN_POINTS[board.kind.value]
+    # indices, not Detections: two of them may compare equal (same file given twice), and their
+    # dataclass equality compares arrays
+    usable_at = [j for j, d in enumerate(detections) if d.found and len(d.ids) >= min_points]
+    usable = [detections[j] for j in usable_at]
+    slot = {j: i for i, j in enumerate(usable_at)}
     if len(usable) < 3:
         counts: dict[str, int] = {}
         for d in detections:
@@ -465,36 +585,76 @@ def calibrate_camera(
     view_used = np.ones(len(usable), dtype=bool)
     drop_reason: dict[int, str] = {}
 
-    fit = None
-    for _ in range(5):
+    # Never drop more than 20 % of the views, nor below 3: with fewer views the "outlier" may be the truth.
+    max_dropped = min(len(usable) // 5, len(usable) - 3)
+
+    def solve_selection() -> _Fit:
         sel = np.nonzero(view_used)[0]
         say(f"solving with {len(sel)} views")
-        fit = _solve(model, [objs_all[i][inlier[i]] for i in sel], [imgs_all[i][inlier[i]] for i in sel], size,
-                     options, init=None)
+        return _solve(model, [objs_all[i][inlier[i]] for i in sel], [imgs_all[i][inlier[i]] for i in sel], size,
+                      options, init=None)
+
+    def is_bad(rms_inliers: float, n_far: int, n: int, median_rms: float) -> bool:
+        # a view is an outlier when its inlier corners fit much worse than the others', or when most
+        # of its corners are outliers (then what is left of it is a few points that happen to fit)
+        return (rms_inliers > options.view_outlier_factor * median_rms and rms_inliers > 0.3) or n_far > 0.5 * n
+
+    limit = 0.0
+    changed = readmitted = False
+    for _ in range(_MAX_ROUNDS):
+        sel = np.nonzero(view_used)[0]
+        fit = solve_selection()
         # residuals of every corner of the used views (outliers included) under this fit
         res = {i: imgs_all[i] - _project(model, objs_all[i], fit.poses[k], fit.K, fit.dist) for k, i in enumerate(sel)}
         inl_sq = np.concatenate([np.sum(res[i][inlier[i]] ** 2, axis=1) for i in sel])
         sigma = math.sqrt(float(np.median(inl_sq)) / math.log(4.0))  # per-axis sigma of a 2-D Gaussian
         limit = max(options.corner_outlier_sigma * sigma, 0.3)
         changed = False
+        n_far = {}
         for i in sel:
-            new = np.linalg.norm(res[i], axis=1) <= limit
-            if new.sum() >= _MIN_POINTS[board.kind.value] and not np.array_equal(new, inlier[i]):
+            dist_px = np.linalg.norm(res[i], axis=1)
+            n_far[i] = int((dist_px > limit).sum())
+            # a dropped corner comes back only well inside the limit, so that corners near it
+            # do not flip in and out from one round to the next
+            new = np.where(inlier[i], dist_px <= limit, dist_px <= 0.8 * limit)
+            if new.sum() >= min_points and not np.array_equal(new, inlier[i]):
                 inlier[i] = new
                 changed = True
         view_rms = {i: math.sqrt(float(np.mean(np.sum(res[i][inlier[i]] ** 2, axis=1)))) for i in sel}
+        all_rms = {i: math.sqrt(float(np.mean(np.sum(res[i] ** 2, axis=1)))) for i in sel}
         med = float(np.median(list(view_rms.values())))
-        worst = max(sel, key=lambda i: view_rms[i])
-        if (view_rms[worst] > options.view_outlier_factor * med and view_rms[worst] > 0.3 and len(sel) > 3
-                and (~view_used).sum() < max(1, len(usable) // 5)):
+        bad = [i for i in sel if is_bad(view_rms[i], n_far[i], len(res[i]), med)]
+        if bad and (~view_used).sum() < max_dropped:
+            worst = max(bad, key=lambda i: all_rms[i])
             view_used[worst] = False
-            drop_reason[worst] = (f"dropped as an outlier: its RMS {view_rms[worst]:.2f} px is "
-                                  f"{view_rms[worst] / med:.1f}x the median view ({med:.2f} px); the board may have "
-                                  "moved or bent, or the view is blurred")
+            if n_far[worst] > 0.5 * len(res[worst]):
+                drop_reason[worst] = (
+                    f"dropped as an outlier: {n_far[worst]} of its {len(res[worst])} corners are more than "
+                    f"{limit:.2f} px from where the model puts them (RMS {all_rms[worst]:.2f} px); the corners may "
+                    "not belong to this board or camera, or the board moved or bent")
+            else:
+                drop_reason[worst] = (
+                    f"dropped as an outlier: its RMS {view_rms[worst]:.2f} px is {view_rms[worst] / med:.1f}x the "
+                    f"median view ({med:.2f} px); the board may have moved or bent, or the view is blurred")
             changed = True
+        if not changed and not readmitted:
+            # a view dropped while the fit was still pulled by worse ones may fit the final model:
+            # pose it with these intrinsics and take it back if it passes the same test (once)
+            readmitted = True
+            for i in np.nonzero(~view_used)[0]:
+                pose = _pose_view(model, fit.K, fit.dist, objs_all[i], imgs_all[i])
+                if pose is None:
+                    continue
+                r = np.linalg.norm(imgs_all[i] - _project(model, objs_all[i], pose, fit.K, fit.dist), axis=1)
+                near = r <= limit if (r <= limit).sum() >= min_points else np.ones(len(r), dtype=bool)
+                if not is_bad(math.sqrt(float(np.mean(r[near] ** 2))), int((r > limit).sum()), len(r), med):
+                    view_used[i], inlier[i] = True, near
+                    del drop_reason[i]
+                    changed = True
         if not changed:
             break
-    assert fit is not None
+    if changed:  # the rounds ran out: the last fit predates the last change of selection
+        fit = solve_selection()
     sel = np.nonzero(view_used)[0]
     objs = [objs_all[i][inlier[i]] for i in sel]
     imgs = [imgs_all[i][inlier[i]] for i in sel]
@@ -524,13 +684,18 @@ def calibrate_camera(
     tilts = []
     used_points = []
     k_of = {i: k for k, i in enumerate(sel)}
-    for d in detections:
-        if d not in usable:
-            views.append(ViewResult(d.name, False, d.reason or d.status.value, n_corners=len(d.ids),
+    for j, d in enumerate(detections):
+        if j not in slot:
+            if d.found:
+                why = f"only {len(d.ids)} board point(s) detected, fewer than the {min_points} a view needs"
+                why = why if d.reason is None else f"{d.reason}; {why}"
+            else:
+                why = d.reason or d.status.value
+            views.append(ViewResult(d.name, False, why, n_corners=len(d.ids),
                                     detector=d.detector, sharpness_px=d.sharpness_px,
                                     corners_px=d.corners_px if len(d.ids) else None, ids=d.ids if len(d.ids) else None))
             continue
-        i = usable.index(d)
+        i = slot[j]
         if not view_used[i]:
             views.append(ViewResult(d.name, False, drop_reason.get(i), n_corners=len(d.ids), detector=d.detector,
                                     sharpness_px=d.sharpness_px, corners_px=d.corners_px, ids=d.ids,
@@ -555,16 +720,64 @@ def calibrate_camera(
     tilts_arr = np.array(tilts)
     tilt_spread = float(tilts_arr.max() - tilts_arr.min()) if len(tilts_arr) else 0.0
 
+    # Where the rejected material lies: a model too weak for the lens leaves its largest residuals
+    # towards the image edge, where the outlier rejection would drop them and hide the misfit.
+    # Dropped views are posed with the final intrinsics so that their corners count too.
+    rejected = []
+    for i in range(len(usable)):
+        pose = pose_of[i] if view_used[i] else _pose_view(model, fit.K, fit.dist, objs_all[i], imgs_all[i])
+        if pose is not None:
+            far = np.linalg.norm(imgs_all[i] - _project(model, objs_all[i], pose, fit.K, fit.dist), axis=1) > limit
+            rejected.append((imgs_all[i], far))
+    smooth = _smooth_residuals(objs, residuals, board.min_spacing_m)
     reasons = _judge(camera, views, pts, all_res, rms, holdout_rms, K_std, tilts_arr, th, model, size,
-                     n_images=len(detections))
+                     n_images=len(detections), rejected=rejected, smooth=smooth)
     verdict = verdict_of(reasons)
     return MonoCalibration(camera, board, K_std, dist_std, rms, holdout_rms, tuple(views), coverage, tilt_spread,
                            verdict, tuple(reasons), std_method)
 
 
+def _smooth_residuals(objs, residuals, spacing_m: float) -> tuple[float, float] | None:
+    """(smooth, noise): RMS of the part of the residuals that is smooth across the board, and of the rest, px.
+
+    Independent corner noise of variance s² per axis gives second differences along a row
+    of board points, ``r_a - 2 r_b + r_c``, a variance of 6 s²; a smooth residual field (a
+    lens model too weak, a board that is not flat) nearly cancels in them. So
+    E|r_a - 2 r_b + r_c|² / 6 estimates the noise variance, and what is left of E|r|² the
+    smooth part's. None when no three neighbouring points lie in a row.
+    """
+    second_sq = 0.0
+    n_triples = 0
+    total_sq = 0.0
+    n_points = 0
+    quantum = spacing_m / 1000
+    for obj, res in zip(objs, residuals):
+        xy = obj[:, :2]
+        where = {tuple(k): j for j, k in enumerate(np.round(xy / quantum).astype(np.int64).tolist())}
+        gap = np.linalg.norm(xy[:, None] - xy[None, :], axis=2)
+        for a, b in zip(*np.nonzero(np.abs(gap - spacing_m) <= 0.01 * spacing_m)):
+            c = where.get(tuple(np.round((2 * xy[b] - xy[a]) / quantum).astype(np.int64).tolist()))
+            if c is not None and a < c:
+                second_sq += float(np.sum((res[a] - 2 * res[b] + res[c]) ** 2))
+                n_triples += 1
+        total_sq += float(np.sum(res**2))
+        n_points += len(res)
+    if n_triples == 0:
+        return None
+    noise_sq = second_sq / (6 * n_triples)
+    return math.sqrt(max(total_sq / n_points - noise_sq, 0.0)), math.sqrt(noise_sq)
+
+
 def _judge(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_std, tilts, th: VerdictThresholds,
-           model: LensModel, size: ImageSize, *, n_images: int) -> list[Reason]:
-    """The plain-language findings behind the verdict."""
+           model: LensModel, size: ImageSize, *, n_images: int,
+           rejected: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+           smooth: tuple[float, float] | None = None) -> list[Reason]:
+    """The plain-language findings behind the verdict.
+
+    ``rejected`` holds, per view, its (N, 2) corners and an (N,) mask of those farther from
+    the final model than the outlier limit (dropped views included); ``smooth`` is
+    :func:`_smooth_residuals`' (smooth, noise) RMS pair.
+    """
     R: list[Reason] = []
     used = [v for v in views if v.used]
     n = len(used)
@@ -611,26 +824,49 @@ def _judge(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_std, ti
                         f"no board corners reached the {', '.join(empty)} of the image: the distortion there is "
                         "extrapolated; add views with the board near those corners"))
     # 5. structured residuals
+    # radii relative to the farthest corner from the principal point (at most the half diagonal):
+    # a barrel or fisheye lens may never put a corner in the image corners
     cxy = np.array([camera.cx, camera.cy])
-    rad = np.linalg.norm(pts - cxy, axis=1) / (0.5 * math.hypot(w, h))
+    rad_px = np.linalg.norm(pts - cxy, axis=1)
+    r_ref = max(min(float(rad_px.max()), 0.5 * math.hypot(w, h)), 1.0)
+    rad = rad_px / r_ref
     norms2 = np.sum(all_res**2, axis=1)
     inner, outer = rad < 0.5, rad > 0.75
+    finding = None
     if outer.sum() >= 20 and inner.sum() >= 20:
         rin, rout = math.sqrt(float(norms2[inner].mean())), math.sqrt(float(norms2[outer].mean()))
         radial = np.sum(all_res[outer] * (pts[outer] - cxy), axis=1) / np.maximum(
             np.linalg.norm(pts[outer] - cxy, axis=1), 1e-9)
         t_stat = abs(radial.mean()) / (radial.std(ddof=1) / math.sqrt(len(radial)) + 1e-12)
         if (rout > 2.0 * rin and rout > 0.3) or (t_stat > 6 and abs(radial.mean()) > 0.15):
-            better = {"standard": "rational", "rational": "thin-prism", "thin-prism": "tilted"}.get(model.value)
-            hint = f"; try --model {better}" if better else ""
-            R.append(Reason("residuals-structured", Severity.WARNING,
-                            f"residuals grow towards the edge of the image ({rout:.2f} px RMS beyond 75 % of the radius "
-                            f"against {rin:.2f} px in the centre, mean radial {radial.mean():+.2f} px): the distortion "
-                            f"model is too weak for this lens{hint}"))
+            finding = (f"residuals grow towards the edge of the image ({rout:.2f} px RMS beyond 75 % of the radius "
+                       f"the corners reach, against {rin:.2f} px in the centre, mean radial {radial.mean():+.2f} px)")
+    # the same misfit after the outlier rejection dropped it: the rejected corners are the ones
+    # farthest from the principal point (a bad view near the edge looks alike; the advice is the same)
+    n_in = n_in_far = n_out = n_out_far = 0
+    for corners, far in rejected:
+        r = np.linalg.norm(corners - cxy, axis=1) / r_ref
+        n_in, n_in_far = n_in + int((r < 0.5).sum()), n_in_far + int((far & (r < 0.5)).sum())
+        n_out, n_out_far = n_out + int((r > 0.75).sum()), n_out_far + int((far & (r > 0.75)).sum())
+    n_far = sum(int(far.sum()) for _, far in rejected)
+    rate_in, rate_out = n_in_far / max(n_in, 1), n_out_far / max(n_out, 1)
+    if finding is None and n_far >= 10 and n_out_far >= 0.8 * n_far and rate_out > 5 * rate_in:
+        finding = (f"{n_out_far} of the {n_far} corners that do not fit the model lie beyond 75 % of the radius the "
+                   f"corners reach ({100 * rate_out:.0f} % of the corners there, {100 * rate_in:.0f} % in the centre) "
+                   "and were dropped as outliers")
+    if finding is None and smooth is not None and smooth[0] > max(0.2, smooth[1]):
+        finding = (f"the residuals vary smoothly across the board: {smooth[0]:.2f} px RMS of them is shared by "
+                   f"neighbouring corners, against {smooth[1]:.2f} px of corner noise (a board that is not flat "
+                   "does this too)")
+    if finding is not None:
+        better = {"standard": "rational", "rational": "thin-prism", "thin-prism": "tilted"}.get(model.value)
+        hint = f"; try --model {better}" if better else ""
+        R.append(Reason("residuals-structured", Severity.WARNING,
+                        f"{finding}: the distortion model is too weak for this lens{hint}"))
     # 6. blur
     blurred = [v for v in used if v.sharpness_px is not None and v.sharpness_px > th.blur_limit_px]
     if blurred:
-        names = ", ".join(Path_name(v.name) for v in blurred[:5]) + (" …" if len(blurred) > 5 else "")
+        names = ", ".join(_basename(v.name) for v in blurred[:5]) + (" …" if len(blurred) > 5 else "")
         R.append(Reason("blurred-views", Severity.WARNING,
                         f"{len(blurred)} view(s) are blurred (edge width above {th.blur_limit_px:g} px): {names}; "
                         "hold the board still, use more light or a shorter exposure"))
@@ -663,7 +899,5 @@ def _judge(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_std, ti
     return R
 
 
-def Path_name(name: str) -> str:
-    import os
-
+def _basename(name: str) -> str:
     return os.path.basename(name)
