@@ -5,7 +5,9 @@ EPS+COUNT, 30, 0.001) + ``calibrateCamera`` (default model). Fisheye: the same d
 and ``cv2.fisheye.calibrate`` from a user's focal-length guess. ChArUco: OpenCV's
 ``CharucoDetector`` on the full-resolution image + ``calibrateCamera``. Held-out error is
 leave-one-out: intrinsics from n-1 views, the held-out view posed by ``solvePnP`` with
-them, RMS over all held-out corners.
+them, RMS over all held-out corners. Stereo: each camera calibrated alone as above, then
+``stereoCalibrate`` (``cv2.fisheye.stereoCalibrate``) with ``CALIB_FIX_INTRINSIC`` on the
+pairs with the board found in both views.
 
 Nothing here uses epipolar, so the baseline cannot inherit its behaviour.
 """
@@ -138,7 +140,7 @@ FISHEYE_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-6)
 
 
 def calibrate_fisheye(objs: list[np.ndarray], imgs: list[np.ndarray], size: tuple[int, int], *,
-                      f_guess_px: float | None) -> TutorialFit:
+                      f_guess_px: float | None, holdout: bool = True) -> TutorialFit:
     """``cv2.fisheye.calibrate`` from K = [[f, 0, w/2], [0, f, h/2]] (None: no guess), then leave-one-out."""
     objs = [o.reshape(-1, 1, 3).astype(np.float64) for o in objs]
     imgs = [i.reshape(-1, 1, 2).astype(np.float64) for i in imgs]
@@ -167,8 +169,65 @@ def calibrate_fisheye(objs: list[np.ndarray], imgs: list[np.ndarray], size: tupl
     except cv2.error as exc:
         msg = (exc.err or str(exc)).strip().splitlines()[0]
         return TutorialFit(math.nan, np.zeros((3, 3)), np.zeros(4), None, 0, error=msg)
-    loo, failed = _loo_rms(objs, imgs, solve, pose_and_project)
+    loo, failed = _loo_rms(objs, imgs, solve, pose_and_project) if holdout else (None, 0)
     return TutorialFit(float(rms), K, D.ravel(), loo, failed)
+
+
+def _cv_error(exc: cv2.error) -> str:
+    return (exc.err or str(exc)).strip().splitlines()[0]
+
+
+@dataclass(frozen=True)
+class TutorialStereo:
+    """``stereoCalibrate`` with the intrinsics fixed: its RMS and R, T (``right_from_left``)."""
+
+    left: TutorialFit
+    right: TutorialFit
+    n_pairs: int
+    rms_px: float = math.nan
+    R: np.ndarray | None = None
+    T: np.ndarray | None = None  # (3,), in the unit of the object points
+    error: str | None = None
+
+
+def calibrate_stereo_pinhole(objp: np.ndarray, left: list[np.ndarray], right: list[np.ndarray],
+                             pairs: list[tuple[int, int]], size: tuple[int, int]) -> TutorialStereo:
+    """``calibrateCamera`` on each camera's found views, then ``stereoCalibrate(CALIB_FIX_INTRINSIC)``.
+
+    ``left``/``right`` are each camera's refined corners (found views only); ``pairs`` the
+    (left index, right index) of the views that form a pair.
+    """
+    fit_l = calibrate_pinhole([objp] * len(left), left, size, holdout=False)
+    fit_r = calibrate_pinhole([objp] * len(right), right, size, holdout=False)
+    try:
+        rms, _, _, _, _, R, T, _, _ = cv2.stereoCalibrate(
+            [objp] * len(pairs), [left[i] for i, _ in pairs], [right[j] for _, j in pairs], fit_l.K, fit_l.dist,
+            fit_r.K, fit_r.dist, size, flags=cv2.CALIB_FIX_INTRINSIC)
+    except cv2.error as exc:
+        return TutorialStereo(fit_l, fit_r, len(pairs), error=_cv_error(exc))
+    return TutorialStereo(fit_l, fit_r, len(pairs), float(rms), R, T.ravel())
+
+
+def calibrate_stereo_fisheye(objp: np.ndarray, left: list[np.ndarray], right: list[np.ndarray],
+                             pairs: list[tuple[int, int]], size: tuple[int, int], *,
+                             f_guess_px: float) -> TutorialStereo:
+    """``fisheye.calibrate`` (from the focal guess) on each camera, then ``fisheye.stereoCalibrate``
+    with ``CALIB_FIX_INTRINSIC``; an OpenCV error is kept as text."""
+    fit_l = calibrate_fisheye([objp] * len(left), left, size, f_guess_px=f_guess_px, holdout=False)
+    fit_r = calibrate_fisheye([objp] * len(right), right, size, f_guess_px=f_guess_px, holdout=False)
+    if fit_l.error or fit_r.error:
+        return TutorialStereo(fit_l, fit_r, len(pairs), error=fit_l.error or fit_r.error)
+    obj = objp.reshape(-1, 1, 3).astype(np.float64)
+    try:
+        out = cv2.fisheye.stereoCalibrate(
+            [obj] * len(pairs), [left[i].reshape(-1, 1, 2).astype(np.float64) for i, _ in pairs],
+            [right[j].reshape(-1, 1, 2).astype(np.float64) for _, j in pairs], fit_l.K, fit_l.dist.reshape(4, 1),
+            fit_r.K, fit_r.dist.reshape(4, 1), size, flags=cv2.fisheye.CALIB_FIX_INTRINSIC,
+            criteria=FISHEYE_CRITERIA)
+    except cv2.error as exc:
+        return TutorialStereo(fit_l, fit_r, len(pairs), error=_cv_error(exc))
+    rms, R, T = out[0], out[5], out[6]
+    return TutorialStereo(fit_l, fit_r, len(pairs), float(rms), np.asarray(R), np.asarray(T).ravel())
 
 
 def charuco_board(squares: tuple[int, int], square: float, marker: float, dictionary: int, *, legacy: bool):
