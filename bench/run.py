@@ -1252,10 +1252,9 @@ def section_stereo_synth(ctx: Context, key: str, *, n_seeds: int = 10, n_pairs: 
         f"closer in rotation than plain OpenCV's (fixed intrinsics) on the same points. Depth: observed ÷ predicted "
         f"total σ is {ratios}. The table's calibration part is {_len(cal_near[1])} predicted against "
         f"{_len(cal_near[0])} observed at {ranges[0]:g} m and {_len(cal_far[1])} against {_len(cal_far[0])} at "
-        f"{ranges[-1]:g} m: the table's part grows linearly with range (relative focal and baseline std)"
-        + (", the observed one faster than linearly (a small disparity offset from the rotation and principal-point "
-           "errors grows with the square of the range)" if cal_far[0] / cal_near[0] > 1.5 * ranges[-1] / ranges[0]
-           else "")
+        f"{ranges[-1]:g} m (the table's part is the jackknife spread of the depth of an on-axis point "
+        f"triangulated by rigs re-solved without groups of pairs: observed ÷ predicted "
+        f"{cal_near[0] / cal_near[1]:.2f} near, {cal_far[0] / cal_far[1]:.2f} far)"
         + (f"; at {ranges[-1]:g} m the disparity noise dominates both." if depth_noise_far > max(cal_far) else "."))
     return out + [""]
 

@@ -118,10 +118,13 @@ def test_synthetic_round_trip(world, calibrated):
     r = calibrated
     assert r.intrinsics_mode == IntrinsicsMode.REFINE == StereoOptions().intrinsics
     assert r.n_used == N_PAIRS and all(p.used for p in r.pairs)
-    # 0.15 px noise: baseline error std 0.17 mm (Monte Carlo), and the reported baseline_std_m
-    # (pair spread / sqrt(n)) is conservative by about 4x; allow 3 reported sigmas, at most 1 mm
+    # 0.15 px noise: baseline error std 0.17 mm (Monte Carlo); the jackknife baseline_std_m is
+    # honest (error/std 0.86 RMS over 10 seeds, bench stereo.synth): 4 reported sigmas, at most 1 mm
     error_m = abs(r.rig.baseline_m - np.linalg.norm(truth.t))
-    assert error_m < min(3 * r.baseline_std_m, 1e-3)
+    assert r.std_method == "jackknife"
+    assert error_m < min(4 * r.baseline_std_m, 1e-3)
+    # and it is not the 4-9x inflated per-pair scatter: well under a millimetre for this rig
+    assert r.baseline_std_m < 0.5e-3
     assert_allclose(r.rig.right_from_left.t, truth.t, atol=1.5e-3)
     # rotation errors were 0.036° RMS, 0.067° at worst: 0.15° is above 4 sigma
     assert _rotation_error_deg(r.rig.right_from_left, truth) < 0.15

@@ -154,8 +154,11 @@ class StereoCalibration:
     intrinsics_mode : str
         The :class:`IntrinsicsMode` the solve used (``fixed`` for given cameras).
     std_method : str
-        How ``baseline_std_m``/``rotation_std_deg`` were obtained: ``pair-spread`` is the
-        scatter of the per-pair relative poses divided by sqrt(n).
+        How ``baseline_std_m``/``rotation_std_deg`` (and the calibration part of
+        ``depth_uncertainty``) were obtained: ``jackknife`` re-solves the rig with groups of
+        pairs left out (up to 10 groups) and takes the delete-a-group jackknife spread;
+        ``pair-spread`` (fallback, fewer than 4 pairs) is the scatter of the per-pair relative
+        poses divided by sqrt(n).
     pose_spread_deg, pose_spread_m : float
         That scatter itself (RMS over the pairs used): rotation, degrees; translation, metres.
     pose_spread_ratio : float
@@ -215,7 +218,7 @@ from .detection import Detection
 from .errors import CalibrationError, InputError
 from .geometry import as_points
 from .quality import Severity, verdict_of
-from .rectification import rectified_offsets, rectify_calibrated
+from .rectification import rectified_offsets, rectify_calibrated, rectify_points
 
 log = logging.getLogger(__name__)
 
@@ -994,8 +997,84 @@ def calibrate_stereo(
         keep.pop(worst)
     rig = StereoRig(solve.left, solve.right, solve.right_from_left)
     say("checking the rig")
-    return _evaluate(rig, pairs, keep, solve.left_from_board, dropped, why, left, right, options,
-                     mono_l, mono_r, mode, given=given)
+    calib = _evaluate(rig, pairs, keep, solve.left_from_board, dropped, why, left, right, options,
+                      mono_l, mono_r, mode, given=given)
+    say("estimating the rig's uncertainty")
+    return _jackknife(calib, pairs, keep, cam_l, cam_r, mode, mono_opts, solve, options)
+
+
+def _jackknife(calib: StereoCalibration, pairs: _Pairs, keep: list[int], cam_l: CameraModel, cam_r: CameraModel,
+               mode: IntrinsicsMode, mono_opts: CalibrationOptions, solve: _Solve, options: StereoOptions,
+               *, max_groups: int = 10) -> StereoCalibration:
+    """Baseline, rotation and depth uncertainty from re-solving without groups of pairs.
+
+    The per-pair pose scatter overstates the uncertainty of the joint solve (each pair's own
+    pose is much noisier than the rig fitted to all of them: 9x on synthetic rigs). Here the
+    rig is re-solved k times, each time without one group of pairs, and the delete-a-group
+    jackknife variance ``(k-1)/k · Σ(θ_g - θ̄)²`` is taken for the baseline, the rotation,
+    and the depth of a point on the left optical axis at each range of the table, seen by
+    the main rig and triangulated by each re-solved one. That last figure carries the
+    calibration's whole effect on depth (focal length, baseline and the convergence angle,
+    which shifts every disparity), not just the first two.
+    """
+    import dataclasses
+
+    n = len(keep)
+    k = min(n, max_groups)
+    if n < 4:
+        return calib
+    ranges = np.asarray(options.ranges_m, dtype=np.float64)
+    points = np.column_stack([np.zeros_like(ranges), np.zeros_like(ranges), ranges])
+    rig = calib.rig
+    left_px = rig.left.project(points)
+    right_px = rig.right.project_from(points, rig.right_from_left)
+    baselines, rvecs, depths = [], [], []
+    for g in range(k):
+        rest = [keep[i] for i in range(n) if i % k != g]
+        sub = _subset(pairs, rest)
+        poses0 = [_pnp(cam_l, o, p) for o, p in zip(sub.objs, sub.left_px)]
+        if any(p is None for p in poses0):
+            continue
+        try:
+            fold = _solve_stereo(sub, cam_l, cam_r, mode, mono_opts, solve.right_from_left, poses0)
+            fold_rig = StereoRig(fold.left, fold.right, fold.right_from_left)
+            depths.append(_triangulated_depth(fold_rig, left_px, right_px, options.alpha))
+        except (CalibrationError, InputError, np.linalg.LinAlgError):
+            continue
+        baselines.append(fold_rig.baseline_m)
+        rvecs.append(Pose(fold.right_from_left.R @ rig.right_from_left.R.T, np.zeros(3)).rvec)
+    if len(baselines) < 3:
+        return calib
+    m = len(baselines)
+    c = (m - 1) / m
+
+    def spread(values: np.ndarray) -> np.ndarray:
+        return np.sqrt(c * np.sum((values - values.mean(axis=0)) ** 2, axis=0))
+
+    b_std = float(spread(np.array(baselines)))
+    r_std = math.degrees(math.sqrt(float(np.sum(spread(np.array(rvecs)) ** 2))))
+    z_std = spread(np.array(depths))
+    if mode is IntrinsicsMode.FIXED:  # the folds do not see the focal length's own uncertainty
+        rel_f = [float(mc.K_std[0, 0]) / mc.camera.fx for mc in (calib.left_calibration, calib.right_calibration)
+                 if mc is not None]
+        f_rel = math.sqrt(float(np.mean(np.square(rel_f)))) if rel_f else 0.0
+        z_std = np.hypot(z_std, ranges * f_rel)
+    rows = tuple(dataclasses.replace(row, sigma_calibration_m=float(zs), sigma_m=math.hypot(row.sigma_disparity_m, zs))
+                 for row, zs in zip(calib.depth_uncertainty, z_std))
+    return dataclasses.replace(calib, baseline_std_m=b_std, rotation_std_deg=r_std, depth_uncertainty=rows,
+                               std_method="jackknife")
+
+
+def _triangulated_depth(rig: StereoRig, left_px: np.ndarray, right_px: np.ndarray, alpha: float) -> np.ndarray:
+    """Depth (metres, left camera z) of matched raw pixels through ``rig``'s own rectification and Q."""
+    rect = rectify_calibrated(rig, alpha=alpha)
+    a = rectify_points(rig.left, rect.R1, rect.P1, left_px)
+    b = rectify_points(rig.right, rect.R2, rect.P2, right_px)
+    k = 1 if rect.vertical else 0
+    d = a[:, k] - b[:, k]
+    h = np.column_stack([a[:, 0], a[:, 1], d, np.ones(len(d))]) @ rect.Q.T
+    pts_rect = h[:, :3] / h[:, 3:4]
+    return (pts_rect @ rect.R1)[:, 2]  # back to the left camera frame: R1 is rect_left_from_left
 
 
 def _few_pairs_message(n: int, n_input: int, why: dict[int, str]) -> str:
