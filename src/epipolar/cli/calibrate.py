@@ -136,13 +136,18 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
         with status("calibrating") as update:
             calib = calibrate_camera(detections, board, options=options, progress=update)
     save_camera(out, calib)
+    return finish(calib, out, as_json=as_json, fail_on=fail_on, summary=calibration_summary, show=print_summary)
+
+
+def finish(result, output: Path, *, as_json: bool, fail_on: str | None, summary, show) -> int:
+    """Print a result (JSON summary or tables) and turn its verdict into the exit code."""
     if as_json:
-        click.echo(json.dumps(calibration_summary(calib), indent=2))
+        click.echo(json.dumps(summary(result), indent=2))
     else:
-        print_summary(calib, out)
-    if fail_on is not None and calib.verdict.rank >= Verdict(fail_on).rank:
+        show(result, output)
+    if fail_on is not None and result.verdict.rank >= Verdict(fail_on).rank:
         if not as_json:
-            err_console.print(f"verdict {calib.verdict} fails --fail-on {fail_on}")
+            err_console.print(f"verdict {result.verdict} fails --fail-on {fail_on}")
         return 3
     return 0
 

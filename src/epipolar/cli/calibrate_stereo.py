@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -14,11 +13,10 @@ from ..detection import DetectOptions, detect_images
 from ..errors import InputError
 from ..io import load_camera, save_rig
 from ..pairs import PairLayout, extract_pairs, pair_files, pair_side_by_side, pair_videos
-from ..quality import Verdict
 from ..sources import IMAGE_SUFFIXES
 from ..stereo import IntrinsicsMode, StereoCalibration, StereoOptions, StereoThresholds, calibrate_stereo
-from ._common import BOARD, LENGTH, console, err_console, progress_bar, status
-from .calibrate import print_verdict
+from ._common import BOARD, LENGTH, console, progress_bar, status
+from .calibrate import finish, print_verdict
 
 INTRINSICS_HELP = {
     "refine": "start from each camera's own calibration and refine everything together (default)",
@@ -178,15 +176,7 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, intrin
         calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,
                                  left_camera=cams["left"], right_camera=cams["right"], progress=update)
     save_rig(out, calib)
-    if as_json:
-        click.echo(json.dumps(stereo_summary(calib), indent=2))
-    else:
-        print_stereo_summary(calib, out)
-    if fail_on is not None and calib.verdict.rank >= Verdict(fail_on).rank:
-        if not as_json:
-            err_console.print(f"verdict {calib.verdict} fails --fail-on {fail_on}")
-        return 3
-    return 0
+    return finish(calib, out, as_json=as_json, fail_on=fail_on, summary=stereo_summary, show=print_stereo_summary)
 
 
 def _split_to_files(pairs, folder: Path):
