@@ -42,6 +42,7 @@ from epipolar.board import Board, parse_board
 from epipolar.calibration import CalibrationOptions, MonoCalibration, calibrate_camera
 from epipolar.camera import CameraModel, ImageSize, LensModel
 from epipolar.detection import (
+    _grid_spacing, _half_windows, _subpix,
     Detection,
     DetectionStatus,
     DetectOptions,
@@ -610,24 +611,10 @@ def _reference_corners(gray: np.ndarray, board: Board,
     ok, c = cv2.findChessboardCorners(gray, board.pattern_size, None)
     if not ok:
         return None
-    pts = c.reshape(-1, 2).astype(np.float32)
+    pts = c.reshape(-1, 2).astype(np.float64)
     cols, rows = board.pattern_size
-    g = pts.reshape(rows, cols, 2)
-    d = np.full((rows, cols), np.inf)
-    dx = np.linalg.norm(np.diff(g, axis=1), axis=2)
-    dy = np.linalg.norm(np.diff(g, axis=0), axis=2)
-    d[:, :-1] = np.minimum(d[:, :-1], dx)
-    d[:, 1:] = np.minimum(d[:, 1:], dx)
-    d[:-1, :] = np.minimum(d[:-1, :], dy)
-    d[1:, :] = np.minimum(d[1:, :], dy)
-    half = np.clip(np.round(options.window_fraction * d.ravel()), 2, options.max_half_window_px).astype(int)
-    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
-    for w in np.unique(half):
-        sel = np.nonzero(half == w)[0]
-        p = pts[sel].reshape(-1, 1, 2).copy()
-        cv2.cornerSubPix(gray, p, (int(w), int(w)), (-1, -1), crit)
-        pts[sel] = p.reshape(-1, 2)
-    return pts.astype(np.float64), half
+    half = _half_windows(_grid_spacing(pts, cols, rows), options.window_fraction, options)
+    return _subpix(gray, pts, half), half
 
 
 def section_detect_accuracy(ctx: Context, key: str) -> list[str]:

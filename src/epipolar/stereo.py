@@ -213,6 +213,7 @@ from scipy.optimize import least_squares
 
 from .board import Board
 from .calibration import CalibrationOptions, calibrate_camera
+from .calibration import _pinhole_flags as mono_flags
 from .camera import ImageSize, LensModel
 from .detection import Detection
 from .errors import CalibrationError, InputError
@@ -591,15 +592,9 @@ def _residuals(camera: CameraModel, obj: np.ndarray, px: np.ndarray, cam_from_bo
 def _pinhole_flags(mode: IntrinsicsMode, mono: CalibrationOptions) -> int:
     if mode is IntrinsicsMode.FIXED:
         return cv2.CALIB_FIX_INTRINSIC | mono.model.cv_flags
-    flags = cv2.CALIB_USE_INTRINSIC_GUESS | mono.model.cv_flags
+    flags = cv2.CALIB_USE_INTRINSIC_GUESS | mono_flags(mono)  # the mono constraints hold in the joint solve
     if mode is IntrinsicsMode.SAME_FOCAL:
         flags |= cv2.CALIB_SAME_FOCAL_LENGTH
-    if mono.fix_aspect_ratio:
-        flags |= cv2.CALIB_FIX_ASPECT_RATIO
-    if mono.fix_principal_point:
-        flags |= cv2.CALIB_FIX_PRINCIPAL_POINT
-    if mono.zero_tangent_dist:
-        flags |= cv2.CALIB_ZERO_TANGENT_DIST
     return flags
 
 
