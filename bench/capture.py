@@ -7,20 +7,17 @@ from pathlib import Path
 
 import numpy as np
 
-from epipolar.board import parse_board
-from epipolar.calibration import calibrate_camera
-from epipolar.camera import ImageSize
-from epipolar.capture import (
-    Capture,
-    Session,
-    render_sweep_video,
-    run_capture,
-    single_reader,
-)
-from epipolar.detection import detect_board
-from epipolar.errors import CalibrationError
-from epipolar.sources import VideoSource
-from epipolar.synth import demo_camera
+from epipolar.calibration.capture import Capture, run_capture
+from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.session import Session
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import CalibrationError
+from epipolar.detection.detect import detect_board
+from epipolar.sources.frames import VideoSource
+from epipolar.sources.live import single_reader
+from epipolar.synth.cameras import demo_camera
+from epipolar.synth.sweeps import render_sweep_video
+from epipolar.targets.board import parse_board
 
 SWEEP_BOARD = "chessboard:9x6:25mm"
 

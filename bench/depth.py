@@ -17,13 +17,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from epipolar.camera import ImageSize
-from epipolar.depth import StereoDepth, depth_from_disparity
-from epipolar.disparity import DisparityMatcher, DisparityOptions
-from epipolar.evaluation import evaluate_disparity, middlebury_scenes
-from epipolar.rectification import rectify_calibrated
-from epipolar.scene import depth_scene, plane_scene, rectified_depth, render_scene
-from epipolar.synth import demo_rig
+from epipolar.core.camera import ImageSize
+from epipolar.depth.disparity import DisparityMatcher, DisparityOptions
+from epipolar.depth.evaluation import evaluate_disparity
+from epipolar.depth.stereo_depth import StereoDepth, depth_from_disparity
+from epipolar.io.middlebury import middlebury_scenes
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.synth.cameras import demo_rig
+from epipolar.synth.scenes import depth_scene, plane_scene
+from epipolar.synth.trace import rectified_depth, render_scene
 
 
 def baseline_sgbm(num_disparities: int, min_disparity: int = 0, channels: int = 3):
@@ -164,7 +166,8 @@ def section_planes(ctx, key: str, *, cmd, num, table, met) -> list[str]:
 
 def run_cycles(rig, rect, folder: Path, n_frames: int) -> dict:
     """``epipolar run`` as the vehicle runs it, from two image folders: per-cycle seconds."""
-    from epipolar.runmode import RunMode, RunOptions, open_pairs
+    from epipolar.apps.runmode import RunMode, RunOptions
+    from epipolar.sources.readers import open_pairs
 
     times = []
     options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", max_cycles=n_frames)
@@ -229,9 +232,9 @@ def section_runmode(ctx, key: str, *, cmd, num, table, met) -> list[str]:
 
 def section_health(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     """The calibration health check on the synthetic depth scene: the true rig, and rig files off by 0.3°."""
-    from epipolar.geometry import Pose, rotation_about
-    from epipolar.health import check_pair
-    from epipolar.stereo import StereoRig
+    from epipolar.calibration.health import check_pair
+    from epipolar.core.geometry import Pose, rotation_about
+    from epipolar.stereo.rig import StereoRig
 
     lines = ["### 5d. Calibration health check: rig files off by 0.3°, same images", ""]
     rows = []

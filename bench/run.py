@@ -41,30 +41,23 @@ import tracking as tracking_bench
 import tutorial
 
 from epipolar import synth
-from epipolar.board import Board, parse_board
-from epipolar.calibration import CalibrationOptions, MonoCalibration, calibrate_camera
-from epipolar.camera import CameraModel, ImageSize, LensModel
-from epipolar.detection import (
-    _grid_spacing, _half_windows, _subpix,
-    Detection,
-    DetectionStatus,
-    DetectOptions,
-    detect_board,
-    detect_images,
-)
-from epipolar.errors import EpipolarError
-from epipolar.geometry import Pose
-from epipolar.pairs import StereoPair, pair_files
-from epipolar.quality import Severity, Verdict
-from epipolar.rectification import rectify_points
-from epipolar.sources import natural_key, read_image
-from epipolar.stereo import (
-    StereoCalibration,
-    StereoOptions,
-    StereoRig,
-    calibrate_stereo,
-    check_stereo,
-)
+from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.stereo import calibrate_stereo
+from epipolar.calibration.stereo_types import StereoCalibration, StereoOptions
+from epipolar.calibration.stereo_verdict import check_stereo
+from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import EpipolarError
+from epipolar.core.geometry import Pose
+from epipolar.core.quality import Severity, Verdict
+from epipolar.detection.common import grid_spacing, half_windows, subpix
+from epipolar.detection.detect import detect_board, detect_images
+from epipolar.detection.types import Detection, DetectionStatus, DetectOptions
+from epipolar.sources.images import natural_key, read_image
+from epipolar.sources.pairs import StereoPair, pair_files
+from epipolar.stereo.rectification import rectify_points
+from epipolar.stereo.rig import StereoRig
+from epipolar.targets.board import Board, parse_board
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data"
@@ -616,8 +609,8 @@ def _reference_corners(gray: np.ndarray, board: Board,
         return None
     pts = c.reshape(-1, 2).astype(np.float64)
     cols, rows = board.pattern_size
-    half = _half_windows(_grid_spacing(pts, cols, rows), options.window_fraction, options)
-    return _subpix(gray, pts, half), half
+    half = half_windows(grid_spacing(pts, cols, rows), options.window_fraction, options)
+    return subpix(gray, pts, half), half
 
 
 def section_detect_accuracy(ctx: Context, key: str) -> list[str]:

@@ -16,12 +16,17 @@ import cv2
 import numpy as np
 from depth import baseline_sgbm
 
-from epipolar.camera import ImageSize
-from epipolar.geometry import Pose, rotation_about
-from epipolar.markers import detect_markers, estimate_marker_pose, triangulate_marker
-from epipolar.rectification import rectify_calibrated
-from epipolar.synth import RenderOptions, demo_rig, render_ball_sequence, render_marker
-from epipolar.tracking import COLORS, Tracker, TrackOptions
+from epipolar.core.camera import ImageSize
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.detection.markers import detect_markers
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.synth.ball import render_ball_sequence
+from epipolar.synth.cameras import demo_rig
+from epipolar.synth.markers import render_marker
+from epipolar.synth.options import RenderOptions
+from epipolar.tracking.color import COLORS
+from epipolar.tracking.markers import estimate_marker_pose, triangulate_marker
+from epipolar.tracking.tracker import Tracker, TrackOptions
 
 SIZE = ImageSize(640, 480)
 BASELINE_M = 0.40

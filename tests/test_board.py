@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from epipolar.board import BoardKind, parse_board
-from epipolar.errors import FileFormatError, InputError
+from epipolar.core.errors import FileFormatError, InputError
+from epipolar.targets.board import BoardKind, parse_board
 
 
 def test_chessboard_spec_counts_inner_corners():

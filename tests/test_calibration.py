@@ -13,19 +13,29 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import data_dir
 from numpy.testing import assert_array_equal
 
-from epipolar import CalibrationError, CameraModel, ImageSize, InputError, LensModel, Pose, parse_board
-from epipolar.board import Board
-from epipolar.calibration import CalibrationOptions, MonoCalibration, calibrate_camera
-from epipolar.detection import Detection, DetectionStatus, detect_images
-from epipolar.geometry import rotation_about, tilt_angle
-from epipolar.quality import Severity, Verdict
-from epipolar.synth import (
-    RenderOptions, board_corners_px, demo_camera, random_board_poses, render_calibration_set,
+from epipolar import (
+    CalibrationError,
+    CameraModel,
+    ImageSize,
+    InputError,
+    LensModel,
+    Pose,
+    parse_board,
 )
-
-from conftest import data_dir
+from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.core.geometry import rotation_about, tilt_angle
+from epipolar.core.quality import Severity, Verdict
+from epipolar.detection.detect import detect_images
+from epipolar.detection.types import Detection, DetectionStatus
+from epipolar.synth.boards import board_corners_px, random_board_poses
+from epipolar.synth.calibration_sets import render_calibration_set
+from epipolar.synth.cameras import demo_camera
+from epipolar.synth.options import RenderOptions
+from epipolar.targets.board import Board
 
 SIZE = ImageSize(640, 480)
 CHESS = parse_board("chessboard:9x6:20mm")

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from epipolar.camera import CameraModel, ImageSize, LensModel
-from epipolar.errors import InputError
-from epipolar.geometry import Pose, look_at, rotation_about, tilt_angle
-from epipolar.synth import demo_camera
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import InputError
+from epipolar.core.geometry import Pose, look_at, rotation_about, tilt_angle
+from epipolar.synth.cameras import demo_camera
 
 
 @pytest.mark.parametrize("model", list(LensModel))

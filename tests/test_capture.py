@@ -10,28 +10,23 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from epipolar.board import parse_board
-from epipolar.camera import ImageSize
-from epipolar.capture import (
-    Capture,
-    CaptureOptions,
-    KeepRule,
-    Session,
-    Target,
-    advice,
-    render_sweep_video,
-    run_capture,
-    single_reader,
-    view_features,
-)
-from epipolar.capture_sources import StereoSource, open_capture_source
-from epipolar.capture_web import CaptureServer, check_port
+from epipolar.apps.capture_web import CaptureServer, check_port
+from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
+from epipolar.calibration.capture_rules import KeepRule, Target, advice, view_features
+from epipolar.calibration.session import Session
 from epipolar.cli import main
-from epipolar.detection import detect_board
-from epipolar.errors import FileFormatError, InputError
-from epipolar.io import load_camera
-from epipolar.sources import Frame, Source, VideoSource
-from epipolar.synth import demo_camera, render_board
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import FileFormatError, InputError
+from epipolar.detection.detect import detect_board
+from epipolar.io.camera_file import load_camera
+from epipolar.sources.devices import open_capture_source
+from epipolar.sources.frames import Frame, Source, VideoSource
+from epipolar.sources.live import single_reader
+from epipolar.sources.stereo import StereoSource
+from epipolar.synth.boards import render_board
+from epipolar.synth.cameras import demo_camera
+from epipolar.synth.sweeps import render_sweep_video
+from epipolar.targets.board import parse_board
 
 BOARD = parse_board("chessboard:9x6:25mm")
 
@@ -82,7 +77,7 @@ def test_capture_covers_the_image_and_calibrates_near_truth(captured, sweep):
 
 def test_rule_refuses_moving_and_blurred_frames():
     cam = demo_camera(image_size=ImageSize(640, 480))
-    from epipolar.synth import random_board_poses
+    from epipolar.synth.boards import random_board_poses
 
     pose = random_board_poses(cam, BOARD, 1, rng=np.random.default_rng(3))[0]
     img = render_board(cam, BOARD, pose)
@@ -113,7 +108,7 @@ def test_rule_refuses_moving_and_blurred_frames():
 def test_session_manifest_round_trip_drop_and_resume(tmp_path):
     cam = demo_camera(image_size=ImageSize(320, 240))
     img = np.full((240, 320), 128, np.uint8)
-    from epipolar.capture import ViewFeatures
+    from epipolar.calibration.capture_rules import ViewFeatures
 
     s = Session.create(tmp_path / "s", BOARD, ["cam"], target=Target.parse("0.2px"))
     f = ViewFeatures(0.1, 0.2, 0.3, 0.4, (1, 2))
@@ -128,7 +123,7 @@ def test_session_manifest_round_trip_drop_and_resume(tmp_path):
     assert [v.features[0] for v in back.views] == [f, f]
     assert [p.name for p in back.image_paths()] == ["view_0000.png", "view_0001.png"]
     # a kept image whose manifest entry was never written (crash between the two writes) is adopted
-    from epipolar.synth import random_board_poses
+    from epipolar.synth.boards import random_board_poses
 
     pose = random_board_poses(cam, BOARD, 1, rng=np.random.default_rng(1))[0]
     import cv2
@@ -159,7 +154,7 @@ def test_target_parse():
 
 
 def test_advice_words():
-    from epipolar.capture import ViewFeatures
+    from epipolar.calibration.capture_rules import ViewFeatures
 
     assert "middle" in advice([])
     assert advice([ViewFeatures(0.5, 0.5, 0.3, 0.0)]) == "move the board to the top-left, facing the camera"
@@ -170,7 +165,7 @@ def test_advice_words():
 def test_board_never_found_says_what_it_sees(tmp_path):
     cam = demo_camera(image_size=ImageSize(320, 240))
     other = parse_board("chessboard:7x5:25mm")
-    from epipolar.synth import random_board_poses
+    from epipolar.synth.boards import random_board_poses
 
     pose = random_board_poses(cam, other, 1, rng=np.random.default_rng(2))[0]
     img = render_board(cam, other, pose)
@@ -249,8 +244,8 @@ STEREO_SIZE = ImageSize(320, 240)
 
 @pytest.fixture(scope="module")
 def stereo_sweep(tmp_path_factory):
-    from epipolar.capture import render_stereo_sweep_videos
-    from epipolar.synth import demo_rig
+    from epipolar.synth.cameras import demo_rig
+    from epipolar.synth.sweeps import render_stereo_sweep_videos
 
     d = tmp_path_factory.mktemp("stereo")
     rig = demo_rig(image_size=STEREO_SIZE)
@@ -259,7 +254,7 @@ def stereo_sweep(tmp_path_factory):
 
 
 def test_cli_stereo_capture_keeps_pairs_still_and_whole_in_both(stereo_sweep, tmp_path, capsys):
-    from epipolar.io import load_rig
+    from epipolar.io.rig_file import load_rig
 
     out = tmp_path / "rig-session"
     code = main(["capture", "--board", BOARD.spec, "--left", str(stereo_sweep.left_path),
@@ -306,7 +301,7 @@ def test_stereo_source_records_time_offsets(stereo_sweep):
 
 
 def test_stereo_pair_needs_the_board_whole_and_still_in_both_views(stereo_sweep, tmp_path):
-    from epipolar.synth import board_corners_px
+    from epipolar.synth.boards import board_corners_px
 
     rig, pose = stereo_sweep.rig, stereo_sweep.poses[0]
     left = render_board(rig.left, BOARD, pose)
@@ -374,7 +369,7 @@ def _fake_source(images, target):
 @pytest.fixture(scope="module")
 def board_image():
     cam = demo_camera(image_size=STEREO_SIZE)
-    from epipolar.synth import random_board_poses
+    from epipolar.synth.boards import random_board_poses
 
     return render_board(cam, BOARD, random_board_poses(cam, BOARD, 1, rng=np.random.default_rng(5))[0])
 
@@ -418,7 +413,7 @@ def test_cli_reports_a_stopped_camera(board_image, tmp_path, capsys, monkeypatch
 def test_running_calibration_never_blocks_the_frames(captured, board_image, monkeypatch):
     import threading
 
-    import epipolar.capture as capture_mod
+    import epipolar.calibration.capture as capture_mod
 
     gate, started = threading.Event(), threading.Event()
     real = capture_mod.calibrate_camera

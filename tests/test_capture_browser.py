@@ -16,12 +16,14 @@ import numpy as np
 import pytest
 from conftest import chromium_driver
 
-from epipolar.board import parse_board
-from epipolar.camera import ImageSize
-from epipolar.capture import Capture, Session, run_capture
-from epipolar.capture_web import CaptureServer
-from epipolar.sources import Frame
-from epipolar.synth import demo_camera, random_board_poses, render_board
+from epipolar.apps.capture_web import CaptureServer
+from epipolar.calibration.capture import Capture, run_capture
+from epipolar.calibration.session import Session
+from epipolar.core.camera import ImageSize
+from epipolar.sources.frames import Frame
+from epipolar.synth.boards import random_board_poses, render_board
+from epipolar.synth.cameras import demo_camera
+from epipolar.targets.board import parse_board
 
 BOARD = parse_board("chessboard:9x6:25mm")
 

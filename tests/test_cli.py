@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from epipolar.camera import ImageSize
 from epipolar.cli import main
-from epipolar.io import load_calibration, load_camera
-from epipolar.synth import RenderOptions, demo_camera, render_calibration_set
+from epipolar.core.camera import ImageSize
+from epipolar.io.camera_file import load_calibration, load_camera
+from epipolar.synth.calibration_sets import render_calibration_set
+from epipolar.synth.cameras import demo_camera
+from epipolar.synth.options import RenderOptions
 
 BOARD = "chessboard:9x6:20mm"
 
@@ -19,7 +21,7 @@ BOARD = "chessboard:9x6:20mm"
 def synthetic(tmp_path_factory):
     folder = tmp_path_factory.mktemp("synth")
     camera = demo_camera("standard", image_size=ImageSize(640, 480))
-    from epipolar.board import parse_board
+    from epipolar.targets.board import parse_board
 
     return render_calibration_set(camera, parse_board(BOARD), folder, n_views=12, seed=3,
                                   options=RenderOptions(noise_sigma=1.0))
@@ -93,7 +95,7 @@ def test_calibrate_errors_are_one_line(tmp_path, capsys):
 
 def test_undistort_straightens_lines(synthetic, tmp_path, capsys):
     cam_file = tmp_path / "truth_camera.json"
-    from epipolar.io import save_camera
+    from epipolar.io.camera_file import save_camera
 
     save_camera(cam_file, synthetic.camera)
     out = tmp_path / "straight"
@@ -117,7 +119,7 @@ def test_undistort_straightens_lines(synthetic, tmp_path, capsys):
 
 
 def test_undistort_refuses_other_sizes(tmp_path, capsys):
-    from epipolar.io import save_camera
+    from epipolar.io.camera_file import save_camera
 
     cam_file = tmp_path / "camera.json"
     save_camera(cam_file, demo_camera("standard", image_size=ImageSize(640, 480)))
@@ -137,8 +139,8 @@ def test_demo_recovers_the_truth(tmp_path, capsys):
     # 8 rendered views with noise and blur: focal length within 0.5 %, principal point within 5 px
     assert_allclose(calib.camera.fx, truth.fx, rtol=5e-3)
     assert_allclose([calib.camera.cx, calib.camera.cy], [truth.cx, truth.cy], atol=5)
-    from epipolar.io import load_rig
-    from epipolar.synth import demo_rig
+    from epipolar.io.rig_file import load_rig
+    from epipolar.synth.cameras import demo_rig
 
     # 4 rendered pairs of a 120 mm rig: the baseline within 1 mm (its std is ~0.1 mm)
     assert load_rig(tmp_path / "rig.json").baseline_m == pytest.approx(demo_rig().baseline_m, abs=1e-3)

@@ -9,15 +9,17 @@ import cv2
 import numpy as np
 import pytest
 
-from epipolar import depthio
-from epipolar.camera import ImageSize
 from epipolar.cli import main
-from epipolar.geometry import Pose, rotation_about
-from epipolar.io import save_rig
-from epipolar.rectification import rectify_calibrated, rectify_uncalibrated
-from epipolar.scene import depth_scene, rectified_depth, render_scene
-from epipolar.stereo import StereoRig
-from epipolar.synth import demo_rig
+from epipolar.core.camera import ImageSize
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.io import depth_files as depthio
+from epipolar.io.rig_file import save_rig
+from epipolar.stereo.hartley import rectify_uncalibrated
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.stereo.rig import StereoRig
+from epipolar.synth.cameras import demo_rig
+from epipolar.synth.scenes import depth_scene
+from epipolar.synth.trace import rectified_depth, render_scene
 
 
 @pytest.fixture(scope="module")

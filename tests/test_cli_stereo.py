@@ -6,11 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
-from epipolar.board import parse_board
-from epipolar.camera import ImageSize
 from epipolar.cli import main
-from epipolar.io import load_rig, load_stereo_calibration
-from epipolar.synth import RenderOptions, demo_rig, render_stereo_set
+from epipolar.core.camera import ImageSize
+from epipolar.io.rig_file import load_rig, load_stereo_calibration
+from epipolar.synth.cameras import demo_rig
+from epipolar.synth.options import RenderOptions
+from epipolar.synth.stereo_sets import render_stereo_set
+from epipolar.targets.board import parse_board
 
 BOARD = "chessboard:9x6:20mm"
 

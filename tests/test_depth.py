@@ -7,19 +7,21 @@ import math
 import numpy as np
 import pytest
 
-from epipolar.camera import ImageSize
-from epipolar.depth import (
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import InputError
+from epipolar.depth.disparity import DisparityOptions
+from epipolar.depth.stereo_depth import (
     StereoDepth,
     depth_from_disparity,
     depth_sigma,
     point_cloud,
     points_from_disparity,
 )
-from epipolar.disparity import DisparityOptions
-from epipolar.errors import InputError
-from epipolar.rectification import rectify_calibrated, rectify_uncalibrated
-from epipolar.scene import depth_scene, plane_scene, rectified_depth, rectified_panel_index, render_scene
-from epipolar.synth import demo_rig
+from epipolar.stereo.hartley import rectify_uncalibrated
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.synth.cameras import demo_rig
+from epipolar.synth.scenes import depth_scene, plane_scene
+from epipolar.synth.trace import rectified_depth, rectified_panel_index, render_scene
 
 SIZE = ImageSize(640, 480)
 
@@ -74,11 +76,11 @@ def test_negative_or_zero_disparity_has_no_depth(rect):
 
 
 def test_middlebury_style_q_uses_doffs():
-    from epipolar.camera import CameraModel
-    from epipolar.geometry import Pose
-    from epipolar.io import rig_from_dict, rig_to_dict  # noqa: F401  (the import path is part of the API)
-    from epipolar.rectification import Rectification, RectifyMethod
-    from epipolar.stereo import StereoRig
+    from epipolar.core.camera import CameraModel
+    from epipolar.core.geometry import Pose
+    from epipolar.io.rig_file import rig_from_dict, rig_to_dict  # noqa: F401  (the import path is part of the API)
+    from epipolar.stereo.rectification import Rectification, RectifyMethod
+    from epipolar.stereo.rig import StereoRig
 
     f, cx0, cx1, cy, doffs, b = 1000.0, 300.0, 340.0, 200.0, 40.0, 0.2
     size = ImageSize(640, 400)

@@ -9,9 +9,9 @@ import pytest
 from conftest import data_dir
 from numpy.testing import assert_allclose, assert_array_equal
 
-from epipolar.depthio import (
-    _nice_ticks,
-    colorize,
+from epipolar.core.errors import FileFormatError, InputError
+from epipolar.depth.colour import colorize, nice_ticks
+from epipolar.io.depth_files import (
     read_depth_png,
     read_disparity,
     read_pfm,
@@ -20,7 +20,6 @@ from epipolar.depthio import (
     write_pfm,
     write_ply,
 )
-from epipolar.errors import FileFormatError, InputError
 
 
 def _png(path, array):
@@ -409,7 +408,7 @@ def test_colorize_argument_errors():
 @pytest.mark.parametrize(("vmin", "vmax"), [(0, 1), (8, 65), (-3, 3), (0.3, 7.7), (0, 255), (1000, 65535),
                                             (1e-9, 2e-9), (1.234, 1.235)])
 def test_tick_values_are_four_to_six_inside_the_range(vmin, vmax):
-    ticks = _nice_ticks(vmin, vmax)
+    ticks = nice_ticks(vmin, vmax)
     span = vmax - vmin
     assert 4 <= len(ticks) <= 6
     assert ticks.min() >= vmin - 1e-9 * span and ticks.max() <= vmax + 1e-9 * span

@@ -15,13 +15,24 @@ import pytest
 from conftest import data_dir
 from numpy.testing import assert_allclose, assert_array_equal
 
-from epipolar import ImageSize, LensModel, Pose, detection, parse_board
-from epipolar.detection import (
-    DETECTOR_VERSION, Detection, DetectionCache, DetectionStatus, DetectOptions, check_set, detect_board,
+from epipolar import ImageSize, LensModel, Pose, parse_board
+from epipolar.core.geometry import rotation_about
+from epipolar.detection import charuco, common, detect
+from epipolar.detection.detect import (
+    DetectionCache,
+    check_set,
+    detect_board,
     detect_images,
 )
-from epipolar.geometry import rotation_about
-from epipolar.synth import RenderOptions, board_corners_px, demo_camera, random_board_poses, render_board
+from epipolar.detection.types import (
+    DETECTOR_VERSION,
+    Detection,
+    DetectionStatus,
+    DetectOptions,
+)
+from epipolar.synth.boards import board_corners_px, random_board_poses, render_board
+from epipolar.synth.cameras import demo_camera
+from epipolar.synth.options import RenderOptions
 
 SMALL = ImageSize(640, 480)
 MEDIUM = ImageSize(960, 720)
@@ -232,7 +243,7 @@ def test_image_without_a_board(rng):
 def test_pixel_noise_is_no_board(rng):
     # mostly pixel noise: the classic detector is skipped, SB alone finds nothing
     noise = rng.integers(0, 256, (480, 640), dtype=np.uint8)
-    assert detection._noise_dominated(noise) and not detection._noise_dominated(shapes_image(rng))
+    assert common.noise_dominated(noise) and not common.noise_dominated(shapes_image(rng))
     assert detect_board(noise, CHESS).status is Status.NO_BOARD
 
 
@@ -322,11 +333,11 @@ def test_charuco_corner_started_off_the_junction_is_put_back_or_dropped():
     image = render("standard", CHARUCO.spec, pose, MEDIUM)
     ids, truth = board_corners_px(camera("standard", MEDIUM), CHARUCO, pose)
     det = detect_board(image, CHARUCO)
-    spacing = detection._charuco_spacing(CHARUCO, det.ids, det.corners_px)  # ~24 px
+    spacing = charuco.charuco_spacing(CHARUCO, det.ids, det.corners_px)  # ~24 px
     k = 7
     off = det.corners_px.copy()
     off[k] += [0.12 * spacing[k], 0.05 * spacing[k]]
-    corners, kept, n_dropped = detection._check_charuco(image, CHARUCO, det.ids, off)
+    corners, kept, n_dropped = charuco.check_charuco_corners(image, CHARUCO, det.ids, off)
     assert n_dropped == 0
     assert_array_equal(kept, det.ids)
     row = {int(i): n for n, i in enumerate(ids)}
@@ -336,7 +347,7 @@ def test_charuco_corner_started_off_the_junction_is_put_back_or_dropped():
     x, y = np.round(det.corners_px[k]).astype(int)
     covered = cv2.circle(image.copy(), (int(x), int(y)), int(0.14 * spacing[k]), 128, -1)
     off[k] = det.corners_px[k] + [0.3 * spacing[k], 0.0]
-    corners, kept, n_dropped = detection._check_charuco(covered, CHARUCO, det.ids, off)
+    corners, kept, n_dropped = charuco.check_charuco_corners(covered, CHARUCO, det.ids, off)
     assert n_dropped == 1 and det.ids[k] not in kept and len(corners) == len(kept)
 
 
@@ -445,13 +456,13 @@ def test_parallel_detection_keeps_order_and_equals_serial(image_set):
 
 def counting(monkeypatch) -> list[str]:
     calls: list[str] = []
-    real = detection._detect_file
+    real = detect.detect_file
 
     def spy(path, board, options):
         calls.append(path)
         return real(path, board, options)
 
-    monkeypatch.setattr(detection, "_detect_file", spy)
+    monkeypatch.setattr(detect, "detect_file", spy)
     return calls
 
 

@@ -7,9 +7,11 @@ import math
 import cv2
 import numpy as np
 import pytest
+from conftest import data_dir
 
-from epipolar.camera import ImageSize
-from epipolar.disparity import (
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import InputError
+from epipolar.depth.disparity import (
     DisparityMatcher,
     DisparityOptions,
     LRCheck,
@@ -19,14 +21,11 @@ from epipolar.disparity import (
     compute_disparity,
     disparity_for_depth,
     disparity_range,
-    fill_holes,
-    refine_disparity,
 )
-from epipolar.errors import InputError
-from epipolar.rectification import rectify_calibrated, rectify_uncalibrated
-from epipolar.synth import demo_rig
-
-from conftest import data_dir
+from epipolar.depth.refine import fill_holes, refine_disparity
+from epipolar.stereo.hartley import rectify_uncalibrated
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.synth.cameras import demo_rig
 
 
 def _texture(shape, rng, *, n_waves=40):
@@ -248,7 +247,8 @@ def test_options_must_be_options():
 # --- real data ------------------------------------------------------------------------------
 @pytest.mark.realdata
 def test_middlebury_beats_plain_sgbm_by_filling_its_holes():
-    from epipolar.evaluation import evaluate_disparity, middlebury_scenes
+    from epipolar.depth.evaluation import evaluate_disparity
+    from epipolar.io.middlebury import middlebury_scenes
 
     scenes = middlebury_scenes(data_dir("middlebury"))
     ours, plain = [], []

@@ -10,15 +10,10 @@ from conftest import data_dir
 from numpy.testing import assert_array_equal
 
 from epipolar.cli import main
-from epipolar.depthio import write_pfm
-from epipolar.errors import FileFormatError, InputError
-from epipolar.evaluation import (
-    DisparityScores,
-    evaluate_disparity,
-    load_middlebury_scene,
-    middlebury_scenes,
-    read_mask,
-)
+from epipolar.core.errors import FileFormatError, InputError
+from epipolar.depth.evaluation import DisparityScores, evaluate_disparity
+from epipolar.io.depth_files import write_pfm
+from epipolar.io.middlebury import load_middlebury_scene, middlebury_scenes, read_mask
 
 
 def _png(path, array):

@@ -7,14 +7,20 @@ import math
 import numpy as np
 import pytest
 
-from epipolar.camera import ImageSize
-from epipolar.errors import InputError
-from epipolar.geometry import Pose, rotation_about
-from epipolar.health import HealthMonitor, HealthOptions, HealthState, check_pair
-from epipolar.rectification import rectify_calibrated
-from epipolar.scene import depth_scene, render_scene
-from epipolar.stereo import StereoRig
-from epipolar.synth import demo_rig
+from epipolar.calibration.health import (
+    HealthMonitor,
+    HealthOptions,
+    HealthState,
+    check_pair,
+)
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import InputError
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.stereo.rig import StereoRig
+from epipolar.synth.cameras import demo_rig
+from epipolar.synth.scenes import depth_scene
+from epipolar.synth.trace import render_scene
 
 
 @pytest.fixture(scope="module")

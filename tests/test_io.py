@@ -17,18 +17,27 @@ import yaml
 from numpy.testing import assert_allclose, assert_array_equal
 
 import epipolar
-from epipolar.board import parse_board
-from epipolar.calibration import MonoCalibration, ViewResult
-from epipolar.camera import CameraModel, ImageSize, LensModel
+from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.cli import main
-from epipolar.errors import FileFormatError, InputError
-from epipolar.geometry import Pose, tilt_angle
-from epipolar.io import (
-    CAMERA_FORMAT, atomic_write_bytes, atomic_write_text, calibration_from_dict, camera_from_dict, camera_to_dict,
-    export_opencv_yaml, export_ros_yaml, has_calibration_record, import_opencv_yaml, import_ros_yaml,
-    load_calibration, load_camera, load_camera_file, save_camera,
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import FileFormatError, InputError
+from epipolar.core.files import atomic_write_bytes, atomic_write_text
+from epipolar.core.geometry import Pose, tilt_angle
+from epipolar.core.quality import Reason, Severity, Verdict
+from epipolar.io.camera_file import (
+    CAMERA_FORMAT,
+    calibration_from_dict,
+    camera_from_dict,
+    camera_to_dict,
+    has_calibration_record,
+    load_calibration,
+    load_camera,
+    load_camera_file,
+    save_camera,
 )
-from epipolar.quality import Reason, Severity, Verdict
+from epipolar.io.opencv import export_opencv_yaml, import_opencv_yaml
+from epipolar.io.ros import export_ros_yaml, import_ros_yaml
+from epipolar.targets.board import parse_board
 
 # JSON floats are written with repr() and OpenCV's with %.17g; both read back bit for bit,
 # so the round trips are checked exactly.
@@ -250,7 +259,7 @@ def test_atomic_write_keeps_old_file_when_replace_fails(tmp_path, monkeypatch):
     def refuse(src, dst):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr("epipolar.io.os.replace", refuse)
+    monkeypatch.setattr("epipolar.core.files.os.replace", refuse)
     with pytest.raises(InputError, match=r"cannot write '.*camera\.json': Permission denied"):
         atomic_write_text(path, "new")
     assert path.read_text() == "old"

@@ -10,20 +10,22 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from epipolar.camera import ImageSize
 from epipolar.cli import main
-from epipolar.errors import InputError
-from epipolar.geometry import Pose, rotation_about
-from epipolar.io import save_camera, save_rig
-from epipolar.markers import (
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import InputError
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.detection.markers import (
     MarkerDetection,
     detect_markers,
-    estimate_marker_pose,
     marker_corners_m,
     parse_dictionary,
-    triangulate_marker,
 )
-from epipolar.synth import RenderOptions, demo_rig, render_marker
+from epipolar.io.camera_file import save_camera
+from epipolar.io.rig_file import save_rig
+from epipolar.synth.cameras import demo_rig
+from epipolar.synth.markers import render_marker
+from epipolar.synth.options import RenderOptions
+from epipolar.tracking.markers import estimate_marker_pose, triangulate_marker
 
 SIZE_M = 0.10
 DICT = "DICT_4X4_50"

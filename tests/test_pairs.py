@@ -10,10 +10,15 @@ import pytest
 from conftest import data_dir
 
 from epipolar import ImageSize, InputError
-from epipolar.pairs import (
-    FramePair, PairLayout, StereoPair, VideoPairs, extract_pairs, file_number, pair_files, pair_side_by_side,
-    pair_videos, split_side_by_side,
+from epipolar.sources.pairs import (
+    PairLayout,
+    StereoPair,
+    file_number,
+    pair_files,
+    pair_side_by_side,
+    split_side_by_side,
 )
+from epipolar.sources.videos import FramePair, VideoPairs, extract_pairs, pair_videos
 
 
 def _png(path, value: int = 100, shape=(24, 32)):

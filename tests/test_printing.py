@@ -12,11 +12,18 @@ import pytest
 from numpy.testing import assert_allclose
 from PIL import Image
 
-from epipolar.board import parse_board
 from epipolar.cli import main
-from epipolar.errors import InputError
-from epipolar.printing import (MAX_DPI, MIN_DPI, MIN_QUIET_ZONE_FRACTION, PT_PER_M, Paper, layout_sheet,
-                               save_board_sheet)
+from epipolar.core.errors import InputError
+from epipolar.targets.board import parse_board
+from epipolar.targets.printing import (
+    MAX_DPI,
+    MIN_DPI,
+    MIN_QUIET_ZONE_FRACTION,
+    PT_PER_M,
+    Paper,
+    layout_sheet,
+    save_board_sheet,
+)
 
 SVG = "{http://www.w3.org/2000/svg}"
 CHESS = "chessboard:9x6:25mm"

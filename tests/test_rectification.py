@@ -16,28 +16,29 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from epipolar import io as eio
-from epipolar.board import parse_board
-from epipolar.camera import CameraModel, ImageSize, LensModel
 from epipolar.cli import main
-from epipolar.detection import detect_board
-from epipolar.errors import CalibrationError, FileFormatError, InputError
-from epipolar.geometry import Pose, rotation_about
-from epipolar.rectification import (
-    MAPS_FORMAT,
-    Rectifier,
-    RectifyMethod,
-    _fit,
-    _mutual_ratio_matches,
-    draw_rectified_pair,
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import CalibrationError, FileFormatError, InputError
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.detection.detect import detect_board
+from epipolar.stereo.features import (
     match_features,
+    mutual_ratio_matches,
     rectified_feature_offsets,
+)
+from epipolar.stereo.hartley import fit_rectified_window, rectify_uncalibrated
+from epipolar.stereo.rectification import (
+    RectifyMethod,
     rectified_offsets,
     rectify_calibrated,
     rectify_points,
-    rectify_uncalibrated,
 )
-from epipolar.stereo import StereoRig
-from epipolar.synth import RenderOptions, demo_camera, render_board
+from epipolar.stereo.rectifier import MAPS_FORMAT, Rectifier, draw_rectified_pair
+from epipolar.stereo.rig import StereoRig
+from epipolar.synth.boards import render_board
+from epipolar.synth.cameras import demo_camera
+from epipolar.synth.options import RenderOptions
+from epipolar.targets.board import parse_board
 
 SIZE = ImageSize(640, 480)
 THETA = np.radians(0.5)  # the right camera knocked by 0.5° after calibration
@@ -361,7 +362,7 @@ def test_hartley_input_errors(rng, monkeypatch):
 
 def test_fit_refuses_homographies_without_a_common_area():
     with pytest.raises(CalibrationError, match="no area that both images cover"):
-        _fit(np.array([10.0, 0, 5, 100]), np.array([0.0, 0, 100, 100]), SIZE, 0.0)
+        fit_rectified_window(np.array([10.0, 0, 5, 100]), np.array([0.0, 0, 100, 100]), SIZE, 0.0)
 
 
 # =========================================================================================
@@ -390,7 +391,7 @@ def test_mutual_ratio_matching_agrees_with_opencv(rng):
     base = rng.normal(0, 1, (60, 16)).astype(np.float32)
     d1 = base[rng.permutation(60)[:50]] + rng.normal(0, 0.3, (50, 16)).astype(np.float32)
     d2 = base[rng.permutation(60)[:45]] + rng.normal(0, 0.3, (45, 16)).astype(np.float32)
-    i, j = _mutual_ratio_matches(d1, d2, 0.75, rows_per_chunk=7)
+    i, j = mutual_ratio_matches(d1, d2, 0.75, rows_per_chunk=7)
     bf = cv2.BFMatcher(cv2.NORM_L2)
     fwd = {p[0].queryIdx: p[0].trainIdx for p in bf.knnMatch(d1, d2, k=2) if p[0].distance < 0.75 * p[1].distance}
     bwd = {p[0].queryIdx: p[0].trainIdx for p in bf.knnMatch(d2, d1, k=2) if p[0].distance < 0.75 * p[1].distance}

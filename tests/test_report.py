@@ -14,27 +14,23 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from epipolar import plots
-from epipolar.board import parse_board
-from epipolar.camera import CameraModel, ImageSize, LensModel
 from epipolar.cli import main
-from epipolar.errors import InputError
-from epipolar.io import load_calibration, load_stereo_calibration, save_camera, save_rig
-from epipolar.report import (
-    camera_report,
-    depth_report,
-    matched_corners,
-    rig_report,
-    write_report,
-)
-from epipolar.scene import depth_scene, render_scene
-from epipolar.synth import (
-    RenderOptions,
-    demo_camera,
-    demo_rig,
-    render_calibration_set,
-    render_stereo_set,
-)
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import InputError
+from epipolar.io.camera_file import load_calibration, save_camera
+from epipolar.io.rig_file import load_stereo_calibration, save_rig
+from epipolar.report import plots
+from epipolar.report.camera import camera_report
+from epipolar.report.depth import depth_report
+from epipolar.report.html import write_report
+from epipolar.report.rig import matched_corners, rig_report
+from epipolar.synth.calibration_sets import render_calibration_set
+from epipolar.synth.cameras import demo_camera, demo_rig
+from epipolar.synth.options import RenderOptions
+from epipolar.synth.scenes import depth_scene
+from epipolar.synth.stereo_sets import render_stereo_set
+from epipolar.synth.trace import render_scene
+from epipolar.targets.board import parse_board
 
 BOARD = "chessboard:9x6:20mm"
 _BUILT: dict = {}
@@ -152,12 +148,12 @@ def test_histograms_measure_what_the_calibration_reports(reports):
     calib = load_stereo_calibration(reports["root"] / "rig.json")
     matched = matched_corners(calib)
     assert len(matched) == calib.n_used
-    from epipolar.rectification import rectified_offsets
-    from epipolar.report import _epipolar_distances
+    from epipolar.stereo.epipolar import epipolar_distances
+    from epipolar.stereo.rectification import rectified_offsets
 
     lp, rp = np.vstack([m[1] for m in matched]), np.vstack([m[2] for m in matched])
     vert = np.abs(rectified_offsets(calib.rig, calib.rectification, lp, rp))
-    epi = _epipolar_distances(calib.rig, lp, rp)
+    epi = epipolar_distances(calib.rig, lp, rp)
     # the same corners and the same measures as the calibration's summary; it may drop outlier corners,
     # which moves a median of ~0.05 px by far less than 0.02 px
     assert_allclose(np.median(vert), calib.vertical_error_px.median, atol=0.02)

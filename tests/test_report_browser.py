@@ -7,7 +7,6 @@ says which is missing.
 
 from __future__ import annotations
 
-
 import cv2
 import pytest
 from conftest import chromium_driver

@@ -15,46 +15,43 @@ import yaml
 from conftest import data_dir
 from numpy.testing import assert_allclose
 
-from epipolar.board import parse_board
-from epipolar.calibration import MonoCalibration, ViewResult
-from epipolar.camera import CameraModel, ImageSize, LensModel
+from epipolar.calibration.stereo_types import (
+    DepthUncertainty,
+    ErrorStats,
+    PairResult,
+    StereoCalibration,
+)
+from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.cli import main
-from epipolar.errors import FileFormatError, InputError
-from epipolar.geometry import Pose, rotation_about
-from epipolar.io import (
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import FileFormatError, InputError
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.core.quality import Reason, Severity, Verdict
+from epipolar.io.camera_file import load_camera, save_camera
+from epipolar.io.kalibr import export_kalibr_camchain
+from epipolar.io.kitti import import_kitti
+from epipolar.io.middlebury import import_middlebury
+from epipolar.io.opencv import export_opencv_stereo, import_opencv_stereo
+from epipolar.io.rig_file import (
     RIG_FORMAT,
-    export_kalibr_camchain,
-    export_opencv_stereo,
-    export_ros_stereo,
     has_stereo_record,
-    import_kitti,
-    import_middlebury,
-    import_opencv_stereo,
-    import_ros_yaml,
-    load_camera,
     load_rig,
     load_rig_file,
     load_stereo_calibration,
     rig_from_dict,
     rig_to_dict,
-    save_camera,
     save_rig,
     stereo_calibration_from_dict,
 )
-from epipolar.quality import Reason, Severity, Verdict
-from epipolar.rectification import (
+from epipolar.io.ros import export_ros_stereo, import_ros_yaml
+from epipolar.stereo.rectification import (
     Rectification,
     RectifyMethod,
     rectify_calibrated,
     rectify_points,
 )
-from epipolar.stereo import (
-    DepthUncertainty,
-    ErrorStats,
-    PairResult,
-    StereoCalibration,
-    StereoRig,
-)
+from epipolar.stereo.rig import StereoRig
+from epipolar.targets.board import parse_board
 
 # JSON floats are written with repr(), OpenCV's with %.17g and PyYAML's with repr(): all read
 # back bit for bit, so round trips are checked exactly.

@@ -17,34 +17,31 @@ import cv2
 import numpy as np
 import pytest
 
-from epipolar.camera import ImageSize
+from epipolar.apps.run_options import parse_period, parse_rows
+from epipolar.apps.runmode import RunMode, RunOptions, time_cycles
+from epipolar.apps.triggers import lines_trigger, period_trigger
 from epipolar.cli import main
-from epipolar.errors import FileFormatError, InputError
-from epipolar.geometry import Pose, rotation_about
-from epipolar.io import save_rig
-from epipolar.rectification import rectify_calibrated
-from epipolar.units import parse_range
-from epipolar.runmode import (
-    ArrayPairReader,
-    DistancesReport,
-    RunMode,
-    RunOptions,
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import FileFormatError, InputError
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.core.units import parse_range
+from epipolar.depth.sectors import (
     SectorDistance,
-    Status,
     empty_sectors,
-    lines_trigger,
-    parse_period,
-
-    parse_rows,
-    period_trigger,
-    read_distances,
     sector_distances,
     sector_edges_deg,
-    time_cycles,
+)
+from epipolar.io.distances import (
+    DistancesReport,
+    Status,
+    read_distances,
     write_distances,
 )
-from epipolar.stereo import StereoRig
-from epipolar.synth import demo_rig
+from epipolar.io.rig_file import save_rig
+from epipolar.sources.readers import ArrayPairReader
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.stereo.rig import StereoRig
+from epipolar.synth.cameras import demo_rig
 
 SIZE = ImageSize(320, 240)
 PLANE_M = 3.0
@@ -203,8 +200,8 @@ def test_the_row_band_leaves_out_the_rows_outside_it(world):
 
 
 def test_distances_on_a_plane_at_a_known_depth_within_their_uncertainty(world, tmp_path):
-    from epipolar.depth import StereoDepth
-    from epipolar.disparity import DisparityOptions
+    from epipolar.depth.disparity import DisparityOptions
+    from epipolar.depth.stereo_depth import StereoDepth
 
     engine = StereoDepth(world.rig, world.rect, options=DisparityOptions.preset("fast"), near_m=1.0, far_m=10.0)
     frame = engine(world.left, world.right)
@@ -665,7 +662,7 @@ def test_cli_with_the_real_health_monitor(world, tmp_path, capsys):
 def test_stream_pairs_come_from_the_capture_layer(tmp_path):
     """Two videos are read in step by the capture layer's StereoSource: offsets are recorded,
     and a camera index that does not exist says which ones do."""
-    from epipolar.runmode import StreamPairReader, open_pairs
+    from epipolar.sources.readers import StreamPairReader, open_pairs
 
     rng = np.random.default_rng(3)
     frames = [rng.integers(0, 255, (48, 64, 3), dtype=np.uint8) for _ in range(3)]

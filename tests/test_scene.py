@@ -18,16 +18,46 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from epipolar import CameraModel, FileFormatError, ImageSize, InputError, LensModel, Pose
-from epipolar.geometry import rotation_about
-from epipolar.rectification import Rectification, Rectifier, RectifyMethod, rectify_calibrated
-from epipolar.scene import (
-    SCENE_FORMAT, DepthScene, Panel, SyntheticDepthPair, depth_scene, feature_for, load_depth_scene, plane_scene,
-    rectified_depth, rectified_disparity, rectified_panel_index, render_scene, render_stereo_scene, scene_depth,
+from epipolar import (
+    CameraModel,
+    FileFormatError,
+    ImageSize,
+    InputError,
+    LensModel,
+    Pose,
+)
+from epipolar.core.geometry import rotation_about
+from epipolar.stereo.rectification import (
+    Rectification,
+    RectifyMethod,
+    rectify_calibrated,
+)
+from epipolar.stereo.rectifier import Rectifier
+from epipolar.stereo.rig import StereoRig
+from epipolar.synth.cameras import demo_camera, demo_rig
+from epipolar.synth.depth_sets import (
+    SyntheticDepthPair,
+    load_depth_scene,
+    render_stereo_scene,
+)
+from epipolar.synth.options import RenderOptions
+from epipolar.synth.rays import ray_map
+from epipolar.synth.scenes import (
+    SCENE_FORMAT,
+    DepthScene,
+    Panel,
+    depth_scene,
+    feature_for,
+    plane_scene,
+)
+from epipolar.synth.trace import (
+    rectified_depth,
+    rectified_disparity,
+    rectified_panel_index,
+    render_scene,
+    scene_depth,
     scene_panel_index,
 )
-from epipolar.stereo import StereoRig
-from epipolar.synth import RenderOptions, _ray_map, demo_camera, demo_rig
 
 SMALL = ImageSize(640, 480)
 TINY = ImageSize(320, 240)
@@ -100,7 +130,7 @@ def test_fronto_parallel_plane_depth_through_distorted_cameras(model):
     seen = np.isfinite(depth)
     if model == "fisheye":  # outside the image circle, and beyond 80 degrees, nothing
         assert 0.7 < seen.mean() < 0.95
-        _, valid = _ray_map(cam)
+        _, valid = ray_map(cam)
         assert not np.any(seen & ~valid[:-1, :-1] & ~valid[1:, 1:])
     else:
         assert seen.all()
@@ -372,7 +402,7 @@ def test_fisheye_pixels_outside_the_field_are_black():
     cam = demo_camera("fisheye", image_size=TINY)
     s = plane_scene(cam, 3.0)
     image = render_scene(cam, s)
-    _, valid = _ray_map(cam)
+    _, valid = ray_map(cam)
     outside = ~(valid[:-1, :-1] & valid[1:, :-1] & valid[:-1, 1:] & valid[1:, 1:])
     assert outside.any() and np.all(image[outside] == 0)
     assert np.all(np.isnan(scene_depth(cam, s)[outside & ~valid[:-1, :-1]]))

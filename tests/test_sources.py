@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from epipolar.errors import InputError
-from epipolar.sources import ImageFilesSource, VideoSource, collect_images, open_source, read_image
+from epipolar.core.errors import InputError
+from epipolar.sources.frames import ImageFilesSource, VideoSource, open_source
+from epipolar.sources.images import collect_images, read_image
 
 
 def _png(path, value=100, shape=(40, 60)):

@@ -20,24 +20,25 @@ import pytest
 from conftest import data_dir
 from numpy.testing import assert_allclose
 
-from epipolar.board import parse_board
-from epipolar.calibration import CalibrationOptions
-from epipolar.camera import CameraModel, ImageSize, LensModel
-from epipolar.detection import Detection, DetectionStatus, detect_images
-from epipolar.errors import CalibrationError, InputError
-from epipolar.geometry import Pose, rotation_about
-from epipolar.quality import Severity, Verdict
-from epipolar.sources import natural_key
-from epipolar.stereo import (
+from epipolar.calibration.stereo import calibrate_stereo
+from epipolar.calibration.stereo_types import (
     IntrinsicsMode,
     StereoCalibration,
     StereoOptions,
-    StereoRig,
-    calibrate_stereo,
-    check_rectification,
-    check_stereo,
 )
-from epipolar.synth import board_corners_px, demo_camera, random_board_poses
+from epipolar.calibration.stereo_verdict import check_rectification, check_stereo
+from epipolar.calibration.types import CalibrationOptions
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import CalibrationError, InputError
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.core.quality import Severity, Verdict
+from epipolar.detection.detect import detect_images
+from epipolar.detection.types import Detection, DetectionStatus
+from epipolar.sources.images import natural_key
+from epipolar.stereo.rig import StereoRig
+from epipolar.synth.boards import board_corners_px, random_board_poses
+from epipolar.synth.cameras import demo_camera
+from epipolar.targets.board import parse_board
 
 SIZE = ImageSize(960, 720)
 BOARD = parse_board("chessboard:9x6:40mm")
@@ -168,15 +169,17 @@ def test_modes_and_given_cameras(world, calibrated):
 
 def test_opencv_and_own_solver_agree_on_pinhole(world):
     """The fisheye path's joint LM, run on a pinhole rig, reaches OpenCV's stereoCalibrate optimum."""
-    import epipolar.stereo as S
+    from epipolar.calibration.stereo_bundle import bundle_adjust_rig
+    from epipolar.calibration.stereo_pairs import collect_pairs
+    from epipolar.calibration.stereo_poses import pose_from_points, solve_stereo
 
     left, right, truth, lefts, rights, _ = world
-    pairs, _ = S._collect_pairs(lefts, rights, BOARD, None, None, None, None)
-    poses = [S._pnp(left, o, p) for o, p in zip(pairs.objs, pairs.left_px)]
+    pairs, _ = collect_pairs(lefts, rights, BOARD, None, None, None, None)
+    poses = [pose_from_points(left, o, p) for o, p in zip(pairs.objs, pairs.left_px)]
     mono = CalibrationOptions()
-    ocv = S._solve_stereo(pairs, left, right, IntrinsicsMode.REFINE, mono, truth, poses)
+    ocv = solve_stereo(pairs, left, right, IntrinsicsMode.REFINE, mono, truth, poses)
     free = np.ones(9, dtype=bool)
-    own = S._bundle(LensModel.STANDARD, pairs.objs, pairs.left_px, pairs.right_px, left, right, truth, poses,
+    own = bundle_adjust_rig(LensModel.STANDARD, pairs.objs, pairs.left_px, pairs.right_px, left, right, truth, poses,
                     free_left=free, free_right=free, same_focal=False)
     assert_allclose(own.right_from_left.t, ocv.right_from_left.t, atol=1e-6)
     assert_allclose(own.left.K, ocv.left.K, atol=1e-3)

@@ -11,14 +11,29 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from epipolar import Board, BoardKind, CameraModel, FileFormatError, ImageSize, InputError, LensModel, Pose
-from epipolar import parse_board, synth
-from epipolar.cli import main
-from epipolar.geometry import rotation_about, tilt_angle
-from epipolar.synth import (
-    TRUTH_FORMAT, RenderOptions, SyntheticSet, board_corners_px, demo_camera, load_truth,
-    random_board_poses, render_board, render_calibration_set,
+from epipolar import (
+    Board,
+    BoardKind,
+    CameraModel,
+    FileFormatError,
+    ImageSize,
+    InputError,
+    LensModel,
+    Pose,
+    parse_board,
 )
+from epipolar.cli import main
+from epipolar.core.geometry import rotation_about, tilt_angle
+from epipolar.synth import calibration_sets
+from epipolar.synth.boards import board_corners_px, random_board_poses, render_board
+from epipolar.synth.calibration_sets import (
+    SyntheticSet,
+    load_truth,
+    render_calibration_set,
+)
+from epipolar.synth.cameras import demo_camera
+from epipolar.synth.options import TRUTH_FORMAT, RenderOptions
+from epipolar.synth.rays import ray_map
 
 SMALL = ImageSize(640, 480)
 CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 1e-3)
@@ -195,7 +210,7 @@ def test_render_matches_opencv_board_image_pixel_for_pixel():
 @pytest.mark.parametrize("model", ["standard", "fisheye"])
 def test_interpolated_rays_match_exact_unprojection(model, rng):
     cam = camera(model)
-    rays, valid = synth._ray_map(cam)
+    rays, valid = ray_map(cam)
     w, h = cam.image_size.cv
     px = rng.uniform([0, 0], [w - 1, h - 1], size=(5000, 2))
     col, row = np.floor(px[:, 0] + 0.5).astype(int), np.floor(px[:, 1] + 0.5).astype(int)
@@ -235,7 +250,7 @@ def test_supersample_one_samples_pixel_centres():
 # --- geometry of the truth and of the field -------------------------------------------------
 def test_fisheye_outside_the_field_is_background():
     cam = camera("fisheye")
-    rays, valid = synth._ray_map(cam)
+    rays, valid = ray_map(cam)
     r_px = np.hypot(*(np.mgrid[0 : cam.image_size.height + 1, 0 : cam.image_size.width + 1][::-1]
                       - 0.5 - np.array([cam.cx, cam.cy])[:, None, None]))
     # undistortPoints clamps the distorted angle to 90 degrees: beyond r = f*pi/2 it returns
@@ -364,11 +379,11 @@ def test_demo_cameras_are_realistic(model):
     if model is LensModel.FISHEYE:
         # about 170 degrees across; the corners fall outside the field
         assert 160 < big.fov_deg()[0] < 180
-        assert not synth._ray_map(small)[1][0, 0]
+        assert not ray_map(small)[1][0, 0]
     else:
         assert 65 < big.fov_deg()[0] < 80
         # distortion monotonic out to the image corners: the whole image un-projects
-        assert synth._ray_map(small)[1].all()
+        assert ray_map(small)[1].all()
 
 
 @pytest.mark.parametrize("model", ["rational", "thin-prism", "tilted"])
@@ -526,9 +541,9 @@ def test_render_calibration_set_errors(tmp_path, monkeypatch):
             raise PermissionError(13, "Permission denied")
         return original(path, data)
 
-    original = synth.atomic_write_bytes
+    original = calibration_sets.atomic_write_bytes
     for name in ("view_000.png", "truth.json"):
-        monkeypatch.setattr(synth, "atomic_write_bytes", functools.partial(refuse, name=name))
+        monkeypatch.setattr(calibration_sets, "atomic_write_bytes", functools.partial(refuse, name=name))
         with pytest.raises(InputError, match=f"cannot write {name} \\(Permission denied\\)"):
             render_calibration_set(cam, CHESS, tmp_path / "out", poses=[pose])
     assert not list((tmp_path / "out").glob(".*.tmp"))

@@ -11,13 +11,27 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from epipolar import FileFormatError, ImageSize, InputError, LensModel, Pose, parse_board, synth
+from epipolar import (
+    FileFormatError,
+    ImageSize,
+    InputError,
+    LensModel,
+    Pose,
+    parse_board,
+)
 from epipolar.cli import main
-from epipolar.detection import detect_board
-from epipolar.stereo import StereoRig
-from epipolar.synth import (
-    STEREO_TRUTH_FORMAT, RenderOptions, SyntheticStereoSet, board_corners_px, demo_rig, load_stereo_truth,
-    random_stereo_board_poses, render_calibration_set, render_stereo_set,
+from epipolar.detection.detect import detect_board
+from epipolar.stereo.rig import StereoRig
+from epipolar.synth import stereo_sets
+from epipolar.synth.boards import board_corners_px
+from epipolar.synth.calibration_sets import render_calibration_set
+from epipolar.synth.cameras import demo_camera, demo_rig
+from epipolar.synth.options import STEREO_TRUTH_FORMAT, RenderOptions
+from epipolar.synth.stereo_sets import (
+    SyntheticStereoSet,
+    load_stereo_truth,
+    random_stereo_board_poses,
+    render_stereo_set,
 )
 
 SMALL = ImageSize(640, 480)
@@ -73,7 +87,7 @@ def test_demo_rig_cameras_differ():
     # (-6, +4) px at 1280 px width is (-3, +2) px at 640.
     assert_allclose([r.right.cx - r.left.cx, r.right.cy - r.left.cy], [-3.0, 2.0], rtol=0, atol=1e-12)
     assert not np.allclose(r.right.dist, r.left.dist)
-    left = synth.demo_camera(image_size=SMALL)  # the left camera is the mono demo camera
+    left = demo_camera(image_size=SMALL)  # the left camera is the mono demo camera
     assert_allclose(r.left.K, left.K, rtol=0, atol=0)
     assert_allclose(r.left.dist, left.dist, rtol=0, atol=0)
     for model in LensModel:
@@ -267,9 +281,9 @@ def test_render_stereo_set_errors(tmp_path, monkeypatch):
             raise PermissionError(13, "Permission denied")
         return original(path, data)
 
-    original = synth.atomic_write_bytes
+    original = stereo_sets.atomic_write_bytes
     for name in ("left_000.png", "right_000.png", "truth.json"):
-        monkeypatch.setattr(synth, "atomic_write_bytes", functools.partial(refuse, name=name))
+        monkeypatch.setattr(stereo_sets, "atomic_write_bytes", functools.partial(refuse, name=name))
         with pytest.raises(InputError, match=f"cannot write {name} \\(Permission denied\\)"):
             render_stereo_set(r, CHESS, tmp_path / "out", poses=[pose])
     assert not list((tmp_path / "out").glob(".*.tmp"))

@@ -10,27 +10,18 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from epipolar.camera import ImageSize
 from epipolar.cli import main
-from epipolar.errors import FileFormatError, InputError
-from epipolar.io import save_rig
-from epipolar.synth import demo_rig, render_ball, render_ball_sequence
-from epipolar.tracking import (
-    ColorRange,
-    ConstantVelocityFilter,
-    TrackCsvWriter,
-    Tracker,
-    TrackOptions,
-    TrackState,
-    centroid_sigma_px,
-    detect_blobs,
-    parse_color,
-    parse_udp_address,
-    pick_color,
-    read_track_csv,
-    track_pairs,
-    triangulate_points,
-)
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import FileFormatError, InputError
+from epipolar.io.rig_file import save_rig
+from epipolar.io.tracks import TrackCsvWriter, parse_udp_address, read_track_csv
+from epipolar.stereo.triangulation import triangulate_points
+from epipolar.synth.ball import render_ball, render_ball_sequence
+from epipolar.synth.cameras import demo_rig
+from epipolar.tracking.blobs import centroid_sigma_px, detect_blobs
+from epipolar.tracking.color import ColorRange, parse_color, pick_color
+from epipolar.tracking.filter import ConstantVelocityFilter
+from epipolar.tracking.tracker import Tracker, TrackOptions, TrackState, track_pairs
 
 SIZE = ImageSize(640, 480)
 N_FRAMES = 24

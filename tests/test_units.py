@@ -1,8 +1,8 @@
 import pytest
 from numpy.testing import assert_allclose
 
-from epipolar.errors import InputError
-from epipolar.units import format_length, parse_length
+from epipolar.core.errors import InputError
+from epipolar.core.units import format_length, parse_length
 
 
 @pytest.mark.parametrize("text, metres", [("25mm", 0.025), ("2.5cm", 0.025), ("0.025m", 0.025), ("1in", 0.0254),

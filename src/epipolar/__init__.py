@@ -1,26 +1,35 @@
 """epipolar: camera calibration and stereo 3-D measurement you can trust.
 
 Metric units end to end, honest uncertainty, and diagnostics that say in plain words when
-a step went wrong. See ``docs/conventions.md`` for frames, units and names.
+a step went wrong. See ``docs/conventions.md`` for frames, units and names, and
+``docs/architecture.md`` for where each stage lives.
+
+The package is loaded lazily: ``import epipolar`` is cheap, and each name below loads its
+module (and what that module needs: OpenCV, SciPy, matplotlib) on first use.
+
+>>> import epipolar
+>>> board = epipolar.parse_board("chessboard:9x6:25mm")
+>>> board.pitch_m
+0.025
 """
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
+import lazy_loader as _lazy
 
-try:
-    __version__ = version("epipolar")
-except PackageNotFoundError:  # running from a source tree without an install
-    __version__ = "0.0.0+unknown"
+from epipolar import _compat
 
-from .board import Board, BoardKind, parse_board
-from .camera import CameraModel, ImageSize, LensModel
-from .errors import CalibrationError, EpipolarError, FileFormatError, InputError
-from .geometry import Pose
-from .stereo import StereoRig
-from .units import parse_length
+_getattr, __dir__, __all__ = _lazy.attach_stub(__name__, __file__)
+__all__ = [*__all__, "__version__"]
 
-__all__ = [
-    "Board", "BoardKind", "CalibrationError", "CameraModel", "EpipolarError", "FileFormatError",
-    "ImageSize", "InputError", "LensModel", "Pose", "StereoRig", "__version__", "parse_board", "parse_length",
-]
+
+def __getattr__(name: str):
+    if name == "__version__":
+        from epipolar.core.version import __version__
+
+        globals()["__version__"] = __version__
+        return __version__
+    return _getattr(name)
+
+
+_compat.install()

@@ -12,7 +12,7 @@ import sys
 
 import click
 
-from ..errors import EpipolarError
+from epipolar.core.errors import EpipolarError
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 

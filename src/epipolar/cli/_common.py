@@ -15,10 +15,10 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from ..board import Board, parse_board
-from ..camera import ImageSize
-from ..errors import EpipolarError
-from ..units import parse_length, parse_range
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import EpipolarError
+from epipolar.core.units import parse_length, parse_range
+from epipolar.targets.board import Board, parse_board
 
 console = Console()
 err_console = Console(stderr=True)
@@ -132,8 +132,8 @@ def status(message: str) -> Iterator:
 
 def read_color(path: str, what: str):
     """An image file as stored, colour; InputError naming it when it cannot be read."""
-    from ..errors import InputError
-    from ..sources import read_image
+    from epipolar.core.errors import InputError
+    from epipolar.sources.images import read_image
 
     r = read_image(path, color=True)
     if r.image is None:
@@ -143,7 +143,7 @@ def read_color(path: str, what: str):
 
 def read_pair(left: str, right: str | None, split: str | None):
     """``(left_image, right_image)`` from two files, or one side-by-side file with ``split='sbs'``."""
-    from ..errors import InputError
+    from epipolar.core.errors import InputError
 
     if split == "sbs":
         if right is not None:

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import click
 
-from ..board import Board
-from ..printing import MAX_DPI, MIN_DPI, Paper, save_board_sheet
-from ..units import format_length
-from ._common import BOARD
+from epipolar.cli._common import BOARD
+from epipolar.core.units import format_length
+from epipolar.targets.board import Board
+from epipolar.targets.printing import MAX_DPI, MIN_DPI, Paper, save_board_sheet
 
 
 @click.command("board")

@@ -9,18 +9,19 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from ..calibration import (
+from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.types import (
     CalibrationOptions,
     MonoCalibration,
     VerdictThresholds,
-    calibrate_camera,
 )
-from ..camera import LensModel
-from ..detection import DetectOptions, detect_images
-from ..io import save_camera
-from ..quality import Severity, Verdict
-from ..sources import collect_images
-from ._common import BOARD, console, err_console, progress_bar, status
+from epipolar.cli._common import BOARD, console, err_console, progress_bar, status
+from epipolar.core.camera import LensModel
+from epipolar.core.quality import Severity, Verdict
+from epipolar.detection.detect import detect_images
+from epipolar.detection.types import DetectOptions
+from epipolar.io.camera_file import save_camera
+from epipolar.sources.images import collect_images
 
 VERDICT_STYLE = {"good": "bold green", "usable": "bold yellow", "poor": "bold red"}
 SEVERITY_MARK = {Severity.INFO: "[dim]·[/]", Severity.WARNING: "[yellow]![/]", Severity.PROBLEM: "[red]✗[/]"}
@@ -145,9 +146,7 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
             calib = calibrate_camera(detections, board, options=options, progress=update)
     save_camera(out, calib)
     if report_path is not None:
-        from ..report import (
-            camera_report,  # matplotlib loads only when a report is asked for
-        )
+        from epipolar.report.camera import camera_report
 
         written = write_report_of(report_path, camera_report(calib, title=f"Camera report: {out.name}"))
     code = finish(calib, out, as_json=as_json, fail_on=fail_on, summary=calibration_summary, show=print_summary)
@@ -158,7 +157,7 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
 
 def session_images(images) -> list[Path] | None:
     """The kept images of a capture session when IMAGES is one session folder, else None."""
-    from ..capture import Session, session_folder
+    from epipolar.calibration.session import Session, session_folder
 
     folder = session_folder(images[0]) if len(images) == 1 else None
     return None if folder is None else Session.open(folder).image_paths()
@@ -166,7 +165,7 @@ def session_images(images) -> list[Path] | None:
 
 def write_report_of(path, html: str) -> Path:
     """Write the report of ``--report``; returns its path."""
-    from ..report import write_report
+    from epipolar.report.html import write_report
 
     return write_report(path, html)
 

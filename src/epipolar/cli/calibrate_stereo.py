@@ -8,15 +8,24 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from ..camera import LensModel
-from ..detection import DetectOptions, detect_images
-from ..errors import InputError
-from ..io import load_camera, save_rig
-from ..pairs import PairLayout, extract_pairs, pair_files, pair_side_by_side, pair_videos
-from ..sources import IMAGE_SUFFIXES
-from ..stereo import IntrinsicsMode, StereoCalibration, StereoOptions, StereoThresholds, calibrate_stereo
-from ._common import BOARD, LENGTH, console, progress_bar, status
-from .calibrate import finish, print_verdict, write_report_of
+from epipolar.calibration.stereo import calibrate_stereo
+from epipolar.calibration.stereo_types import (
+    IntrinsicsMode,
+    StereoCalibration,
+    StereoOptions,
+    StereoThresholds,
+)
+from epipolar.cli._common import BOARD, LENGTH, console, progress_bar, status
+from epipolar.cli.calibrate import finish, print_verdict, write_report_of
+from epipolar.core.camera import LensModel
+from epipolar.core.errors import InputError
+from epipolar.detection.detect import detect_images
+from epipolar.detection.types import DetectOptions
+from epipolar.io.camera_file import load_camera
+from epipolar.io.rig_file import save_rig
+from epipolar.sources.images import IMAGE_SUFFIXES
+from epipolar.sources.pairs import PairLayout, pair_files, pair_side_by_side
+from epipolar.sources.videos import extract_pairs, pair_videos
 
 INTRINSICS_HELP = {
     "refine": "start from each camera's own calibration and refine everything together (default)",
@@ -179,7 +188,9 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, intrin
                                  left_camera=cams["left"], right_camera=cams["right"], progress=update)
     save_rig(out, calib)
     if report_path is not None:
-        from ..report import rig_report  # matplotlib loads only when a report is asked for
+        from epipolar.report.rig import (
+            rig_report,  # matplotlib loads only when a report is asked for
+        )
 
         written = write_report_of(report_path, rig_report(calib, title=f"Stereo rig report: {out.name}"))
     code = finish(calib, out, as_json=as_json, fail_on=fail_on, summary=stereo_summary, show=print_stereo_summary)
@@ -192,8 +203,8 @@ def _split_to_files(pairs, folder: Path):
     """Side-by-side images become left/right files (so detection caches and reports name them)."""
     import cv2
 
-    from ..io import atomic_write_bytes
-    from ..pairs import StereoPair
+    from epipolar.core.files import atomic_write_bytes
+    from epipolar.sources.pairs import StereoPair
 
     out = []
     for k, pair in enumerate(pairs):

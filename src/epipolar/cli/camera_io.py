@@ -6,19 +6,13 @@ from pathlib import Path
 
 import click
 
-from ..camera import CameraModel, ImageSize, LensModel
-from ..io import (
-    export_opencv_yaml,
-    export_ros_yaml,
-    import_opencv_yaml,
-    import_ros_yaml,
-    load_camera_file,
-    save_camera,
-)
-from ._common import IMAGE_SIZE
+from epipolar.cli._common import IMAGE_SIZE
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.io.camera_file import load_camera_file, save_camera
+from epipolar.io.opencv import export_opencv_yaml, import_opencv_yaml
+from epipolar.io.ros import export_ros_yaml, import_ros_yaml
 
 FORMATS = ("opencv", "ros")
-
 
 
 FILE = click.Path(dir_okay=False, path_type=Path)

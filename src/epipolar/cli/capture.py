@@ -6,26 +6,19 @@ import time
 
 import click
 
-from ..calibration import calibrate_camera
-from ..capture import (
-    Capture,
-    CaptureOptions,
-    Session,
-    Target,
-    run_capture,
-    single_reader,
-    stereo_reader,
-)
-from ..capture_sources import (
-    CameraSettings,
-    SideBySideSource,
-    StereoSource,
-    open_capture_source,
-)
-from ..detection import DetectOptions, detect_images
-from ..errors import CalibrationError, InputError
-from ..io import save_camera, save_rig
-from ._common import BOARD, console, err_console
+from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
+from epipolar.calibration.capture_rules import Target
+from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.session import Session
+from epipolar.cli._common import BOARD, console, err_console
+from epipolar.core.errors import CalibrationError, InputError
+from epipolar.detection.detect import detect_images
+from epipolar.detection.types import DetectOptions
+from epipolar.io.camera_file import save_camera
+from epipolar.io.rig_file import save_rig
+from epipolar.sources.devices import CameraSettings, open_capture_source
+from epipolar.sources.live import single_reader, stereo_reader
+from epipolar.sources.stereo import SideBySideSource, StereoSource
 
 
 class TargetType(click.ParamType):
@@ -57,7 +50,7 @@ def calibrate_session(session: Session, *, progress=None):
         dets = detect_images(session.image_paths(), board, options=DetectOptions(), workers=1)
         calib = calibrate_camera(dets, board)
         return save_camera(session.folder / "camera.json", calib), calib
-    from ..stereo import calibrate_stereo
+    from epipolar.calibration.stereo import calibrate_stereo
 
     left = detect_images(session.image_paths("left"), board, options=DetectOptions(), workers=1)
     right = detect_images(session.image_paths("right"), board, options=DetectOptions(), workers=1)
@@ -143,7 +136,7 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
     why = "interrupted"
     try:
         if ui:
-            from ..capture_web import CaptureServer
+            from epipolar.apps.capture_web import CaptureServer
 
             server = CaptureServer(cap, host=host, port=port, allow_remote=allow_remote).start()
             console.print(f"live view at {server.url} (Finish on the page, or Ctrl-C, ends the capture)")

@@ -6,9 +6,9 @@ import json
 
 import click
 
-from ..health import HealthOptions, check_pair
-from ..io import load_rig_file
-from ._common import read_pair
+from epipolar.calibration.health import HealthOptions, check_pair
+from epipolar.cli._common import read_pair
+from epipolar.io.rig_file import load_rig_file
 
 
 @click.command()

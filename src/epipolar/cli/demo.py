@@ -11,26 +11,28 @@ import click
 import numpy as np
 from rich.table import Table
 
-from ..board import parse_board
-from ..calibration import CalibrationOptions, calibrate_camera
-from ..camera import ImageSize, LensModel
-from ..detection import detect_images
-from ..io import save_camera, save_rig
-from ..depth import StereoDepth
-from ..rectification import rectify_calibrated
-from ..scene import depth_scene, rectified_depth, rectified_panel_index, render_stereo_scene
-from ..stereo import StereoCalibration, StereoOptions, calibrate_stereo
-from ..synth import (
-    RenderOptions,
-    demo_camera,
-    demo_rig,
-    render_ball_sequence,
-    render_calibration_set,
-    render_stereo_set,
-)
-from ._common import console, progress_bar, status
-from .calibrate import print_summary
-from .calibrate_stereo import print_stereo_summary
+from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.stereo import calibrate_stereo
+from epipolar.calibration.stereo_types import StereoCalibration, StereoOptions
+from epipolar.calibration.types import CalibrationOptions
+from epipolar.cli._common import console, progress_bar, status
+from epipolar.cli.calibrate import print_summary
+from epipolar.cli.calibrate_stereo import print_stereo_summary
+from epipolar.core.camera import ImageSize, LensModel
+from epipolar.depth.stereo_depth import StereoDepth
+from epipolar.detection.detect import detect_images
+from epipolar.io.camera_file import save_camera
+from epipolar.io.rig_file import save_rig
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.synth.ball import render_ball_sequence
+from epipolar.synth.calibration_sets import render_calibration_set
+from epipolar.synth.cameras import demo_camera, demo_rig
+from epipolar.synth.depth_sets import render_stereo_scene
+from epipolar.synth.options import RenderOptions
+from epipolar.synth.scenes import depth_scene
+from epipolar.synth.stereo_sets import render_stereo_set
+from epipolar.synth.trace import rectified_depth, rectified_panel_index
+from epipolar.targets.board import parse_board
 
 
 @click.command()
@@ -197,8 +199,10 @@ def _demo_depth(out: Path, rig_true, calib: StereoCalibration | None, options: R
 
 def _demo_run_cycle(out: Path, rig, rect, calib, pair, scene) -> None:
     """Part 4: one run-mode cycle on the same pair: the distances file the vehicle would read."""
-    from ..health import HealthMonitor
-    from ..runmode import ArrayPairReader, RunMode, RunOptions, sector_distances
+    from epipolar.apps.runmode import RunMode, RunOptions
+    from epipolar.calibration.health import HealthMonitor
+    from epipolar.depth.sectors import sector_distances
+    from epipolar.sources.readers import ArrayPairReader
 
     options = RunOptions(near_m=0.8, far_m=20.0)
     run = RunMode(rig, out / "distances.txt", ArrayPairReader([(pair.left_image, pair.right_image)], name="demo"),
@@ -228,7 +232,8 @@ def _demo_run_cycle(out: Path, rig, rect, calib, pair, scene) -> None:
 
 def _demo_tracking(out: Path, lens: LensModel, seed: int, n_frames: int = 30) -> None:
     """Part 5: a red 4 cm ball moving from 2 to 3 m, tracked in 3-D, against its true path."""
-    from ..tracking import TrackCsvWriter, Tracker, track_pairs
+    from epipolar.io.tracks import TrackCsvWriter
+    from epipolar.tracking.tracker import Tracker, track_pairs
 
     rig = demo_rig(lens, image_size=ImageSize(640, 480), baseline_m=0.40)
     t0 = time.perf_counter()

@@ -11,13 +11,21 @@ import click
 import cv2
 import numpy as np
 
-from .. import depthio
-from ..depth import StereoDepth, point_cloud
-from ..disparity import DisparityOptions, LRCheck, Matcher, Preset, SgbmMode
-from ..errors import InputError
-from ..io import atomic_write_bytes, atomic_write_text, load_rig_file
-from ..rectification import rectify_calibrated
-from ._common import LENGTH, RANGE, read_pair
+from epipolar.cli._common import LENGTH, RANGE, read_pair
+from epipolar.core.errors import InputError
+from epipolar.core.files import atomic_write_bytes, atomic_write_text
+from epipolar.depth.colour import colorize
+from epipolar.depth.disparity import (
+    DisparityOptions,
+    LRCheck,
+    Matcher,
+    Preset,
+    SgbmMode,
+)
+from epipolar.depth.stereo_depth import StereoDepth, point_cloud
+from epipolar.io import depth_files as depthio
+from epipolar.io.rig_file import load_rig_file
+from epipolar.stereo.rectification import rectify_calibrated
 
 DEFAULT_RANGE = (0.5, 20.0)
 
@@ -169,7 +177,7 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
     d_lo = options.min_disparity if disparities is not None else engine.options.min_disparity
     d_hi = d_lo + engine.options.num_disparities
     written.append(_png(out / "disparity_color.png",
-                        depthio.colorize(dmap.disparity, vmin=float(d_lo), vmax=float(d_hi), label="disparity",
+                        colorize(dmap.disparity, vmin=float(d_lo), vmax=float(d_hi), label="disparity",
                                          unit="px")))
     z = frame.depth_m[np.isfinite(frame.depth_m)]
     z_lo, z_hi = (near_m, far_m) if near_m is not None and math.isfinite(far_m) else (
@@ -177,7 +185,7 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
     if not z_hi > z_lo:
         z_hi = z_lo + 1.0
     written.append(_png(out / "depth_color.png",
-                        depthio.colorize(frame.depth_m, vmin=z_lo, vmax=z_hi, label="depth", unit="m")))
+                        colorize(frame.depth_m, vmin=z_lo, vmax=z_hi, label="depth", unit="m")))
     if dmap.confidence is not None:
         written.append(_png(out / "confidence.png", np.round(dmap.confidence * 255).astype(np.uint8)))
 
@@ -203,8 +211,11 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     if report_path is not None:
-        from ..report import depth_report, write_report  # matplotlib loads only when a report is asked for
-        from ..runmode import sector_distances
+        from epipolar.depth.sectors import sector_distances
+        from epipolar.report.depth import depth_report
+        from epipolar.report.html import (
+            write_report,  # matplotlib loads only when a report is asked for
+        )
 
         sectors = sector_distances(frame, sigma_fn=engine.sigma_at)
         written_report = write_report(report_path, depth_report(frame, summary, sectors=sectors,

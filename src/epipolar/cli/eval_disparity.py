@@ -9,10 +9,11 @@ from pathlib import Path
 import click
 from rich.table import Table
 
-from ..depthio import read_disparity
-from ..errors import InputError
-from ..evaluation import DisparityScores, evaluate_disparity, read_mask
-from ._common import console
+from epipolar.cli._common import console
+from epipolar.core.errors import InputError
+from epipolar.depth.evaluation import DisparityScores, evaluate_disparity
+from epipolar.io.depth_files import read_disparity
+from epipolar.io.middlebury import read_mask
 
 
 def _parse_thresholds(ctx, param, value: str) -> tuple[float, ...]:

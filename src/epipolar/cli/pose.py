@@ -10,20 +10,17 @@ import sys
 
 import click
 
-from ..calibration import MonoCalibration
-from ..errors import InputError
-from ..io import load_camera_file, load_rig_file
-from ..markers import (
-    detect_markers,
-    estimate_marker_pose,
-    parse_dictionary,
-    triangulate_marker,
-)
-from ..runmode import open_pairs
-from ..sources import open_source
-from ..tracking import UdpSender
-from ._common import LENGTH
-from .track import UDP
+from epipolar.calibration.types import MonoCalibration
+from epipolar.cli._common import LENGTH
+from epipolar.cli.track import UDP
+from epipolar.core.errors import InputError
+from epipolar.detection.markers import detect_markers, parse_dictionary
+from epipolar.io.camera_file import load_camera_file
+from epipolar.io.rig_file import load_rig_file
+from epipolar.io.tracks import UdpSender
+from epipolar.sources.frames import open_source
+from epipolar.sources.readers import open_pairs
+from epipolar.tracking.markers import estimate_marker_pose, triangulate_marker
 
 POSE_COLUMNS = ("frame", "time_s", "marker_id", "x_m", "y_m", "z_m", "sigma_m", "state", "rx_rad", "ry_rad",
                 "rz_rad", "rotation_sigma_deg", "reprojection_px", "alternative_px", "ambiguity", "method")

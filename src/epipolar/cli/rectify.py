@@ -8,20 +8,19 @@ import click
 import cv2
 import numpy as np
 
-from ..camera import ImageSize
-from ..errors import InputError
-from ..io import atomic_write_bytes, load_rig_file
-from ..rectification import (
+from epipolar.cli._common import read_pair
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import InputError
+from epipolar.core.files import atomic_write_bytes
+from epipolar.io.rig_file import load_rig_file
+from epipolar.stereo.features import match_features, rectified_feature_offsets
+from epipolar.stereo.hartley import rectify_uncalibrated
+from epipolar.stereo.rectification import (
     Rectification,
-    Rectifier,
     RectifyMethod,
-    draw_rectified_pair,
-    match_features,
-    rectified_feature_offsets,
     rectify_calibrated,
-    rectify_uncalibrated,
 )
-from ._common import read_pair
+from epipolar.stereo.rectifier import Rectifier, draw_rectified_pair
 
 #: Median offset across the epipolar lines above which the check warns, pixels. A good
 #: rectification leaves a few tenths of a pixel (feature noise); a rig that moved shows pixels.

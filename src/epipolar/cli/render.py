@@ -6,9 +6,12 @@ import math
 
 import click
 
-from ..camera import LensModel
-from ..synth import RenderOptions, demo_camera, demo_rig, render_calibration_set, render_stereo_set
-from ._common import BOARD, IMAGE_SIZE, LENGTH, progress_bar
+from epipolar.cli._common import BOARD, IMAGE_SIZE, LENGTH, progress_bar
+from epipolar.core.camera import LensModel
+from epipolar.synth.calibration_sets import render_calibration_set
+from epipolar.synth.cameras import demo_camera, demo_rig
+from epipolar.synth.options import RenderOptions
+from epipolar.synth.stereo_sets import render_stereo_set
 
 
 @click.command()
@@ -74,7 +77,6 @@ def render(board, out_dir, model, views, seed, image_size, noise, blur, supersam
     click.echo(f"wrote {len(result.views)} views of {board.spec} through a {model} {image_size} camera "
                f"to {result.folder}: {files}")
     click.echo(f"wrote the truth (camera, poses, corners) to {result.truth_path}")
-
 
 
 def _render_stereo(board, out_dir, model, n_pairs, seed, image_size, options, partial, baseline_m) -> None:

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import click
 
-from ..errors import FileFormatError
-from ..io import load_camera_file, load_rig_file
-from ._common import console
+from epipolar.cli._common import console
+from epipolar.core.errors import FileFormatError
+from epipolar.io.camera_file import load_camera_file
+from epipolar.io.rig_file import load_rig_file
 
 
 def _kind(path: Path) -> str:
@@ -48,11 +49,9 @@ def report(file, images, output) -> int:
       epipolar report camera.json -o camera.html
       epipolar report rig.json --images photos/ -o rig.html
     """
-    from ..report import (  # matplotlib loads only here
-        camera_report,
-        rig_report,
-        write_report,
-    )
+    from epipolar.report.camera import camera_report
+    from epipolar.report.html import write_report
+    from epipolar.report.rig import rig_report
 
     path = Path(file)
     if _kind(path) == "rig":

@@ -6,22 +6,18 @@ from pathlib import Path
 
 import click
 
-from ..camera import ImageSize, LensModel
-from ..errors import EpipolarError
-from ..io import (
-    export_kalibr_camchain,
-    export_opencv_stereo,
-    export_ros_stereo,
-    import_kitti,
-    import_middlebury,
-    import_opencv_stereo,
-    load_rig_file,
-    save_rig,
-)
-from ..rectification import Rectification
-from ..stereo import StereoRig
-from ..units import parse_length
-from ._common import IMAGE_SIZE
+from epipolar.cli._common import IMAGE_SIZE
+from epipolar.core.camera import ImageSize, LensModel
+from epipolar.core.errors import EpipolarError
+from epipolar.core.units import parse_length
+from epipolar.io.kalibr import export_kalibr_camchain
+from epipolar.io.kitti import import_kitti
+from epipolar.io.middlebury import import_middlebury
+from epipolar.io.opencv import export_opencv_stereo, import_opencv_stereo
+from epipolar.io.rig_file import load_rig_file, save_rig
+from epipolar.io.ros import export_ros_stereo
+from epipolar.stereo.rectification import Rectification
+from epipolar.stereo.rig import StereoRig
 
 IMPORT_FORMATS = ("opencv", "middlebury", "kitti")
 EXPORT_FORMATS = ("opencv", "ros", "kalibr")

@@ -8,23 +8,16 @@ import sys
 
 import click
 
-from ..disparity import Preset
-from ..errors import InputError
-from ..io import load_rig_file
-from ..rectification import rectify_calibrated
-from ..runmode import (
-    CycleResult,
-    RunMode,
-    RunOptions,
-    ShowKind,
-    continuous_trigger,
-    lines_trigger,
-    open_pairs,
-    parse_period,
-    parse_rows,
-    period_trigger,
-)
-from ._common import RANGE, ParsedType
+from epipolar.apps.run_options import parse_period, parse_rows
+from epipolar.apps.runmode import CycleResult, RunMode, RunOptions
+from epipolar.apps.show import ShowKind
+from epipolar.apps.triggers import continuous_trigger, lines_trigger, period_trigger
+from epipolar.cli._common import RANGE, ParsedType
+from epipolar.core.errors import InputError
+from epipolar.depth.disparity import Preset
+from epipolar.io.rig_file import load_rig_file
+from epipolar.sources.readers import open_pairs
+from epipolar.stereo.rectification import rectify_calibrated
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +30,7 @@ def _monitor(rig, rect, calibration, enabled: bool):
     if not enabled:
         return None
     try:
-        from ..health import HealthMonitor
+        from epipolar.calibration.health import HealthMonitor
     except ImportError:
         click.echo("warning: the calibration health check is not available in this version; running without it "
                    "(--no-health hides this)", err=True)

@@ -10,23 +10,15 @@ from pathlib import Path
 import click
 import cv2
 
-from ..errors import InputError
-from ..io import atomic_write_bytes, load_rig_file
-from ..runmode import StreamPairReader, open_pairs
-from ..sources import read_image
-from ..tracking import (
-    COLORS,
-    TrackCsvWriter,
-    Tracker,
-    TrackOptions,
-    TrackPoint,
-    UdpSender,
-    draw_track,
-    parse_color,
-    parse_udp_address,
-    pick_color,
-)
-from ._common import RANGE, ParsedType
+from epipolar.cli._common import RANGE, ParsedType
+from epipolar.core.errors import InputError
+from epipolar.core.files import atomic_write_bytes
+from epipolar.io.rig_file import load_rig_file
+from epipolar.io.tracks import TrackCsvWriter, UdpSender, parse_udp_address
+from epipolar.sources.images import read_image
+from epipolar.sources.readers import StreamPairReader, open_pairs
+from epipolar.tracking.color import COLORS, parse_color, pick_color
+from epipolar.tracking.tracker import Tracker, TrackOptions, TrackPoint, draw_track
 
 
 def _parse_roi(text: str) -> tuple[int, int, int, int]:

@@ -7,11 +7,12 @@ from pathlib import Path
 import click
 import cv2
 
-from ..errors import InputError
-from ..io import atomic_write_bytes, load_camera, save_camera
-from ..sources import collect_images, read_image
-from ..undistort import Undistorter
-from ._common import progress_bar
+from epipolar.cli._common import progress_bar
+from epipolar.core.errors import InputError
+from epipolar.core.files import atomic_write_bytes
+from epipolar.io.camera_file import load_camera, save_camera
+from epipolar.sources.images import collect_images, read_image
+from epipolar.stereo.undistort import Undistorter
 
 
 @click.command()

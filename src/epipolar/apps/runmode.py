@@ -1,0 +1,605 @@
+"""Run mode: the stereo distance sensor of a vehicle, one cycle per signal.
+
+A **cycle** acquires a stereo pair, rectifies it, computes disparity and depth
+(:class:`~epipolar.depth.StereoDepth`), reduces the depth to the distance of the nearest
+obstacle in each of a few horizontal **sectors** (:func:`sector_distances`), and writes
+the result to a small text file that the navigation software reads
+(:func:`write_distances`). :class:`RunMode` runs cycles on a trigger (a line on standard
+input, a fixed period, or as fast as it can), keeps the file valid through every failure,
+and checks the calibration now and then with a health monitor.
+
+Sectors
+-------
+The horizontal field of view of the rectified left camera, from the left edge of the
+image (``x = -0.5``) to the right edge (``x = W - 0.5``), is split into ``n_sectors``
+equal **angles**; column ``x`` looks along ``atan((x - cx) / f)`` (``f = P1[0, 0]``,
+``cx = P1[0, 2]``; negative is left) and belongs to the sector its centre falls in.
+A sector's distance is the horizontal range ``sqrt(X² + Z²)`` (``X = (x - cx)·Z/f``) at a
+low percentile (5 % by default) of the pixels in that sector that have a measured depth,
+within a band of rows (``rows``, fractions of the image height, to leave the ground or
+the sky out). A low percentile, not the minimum, so that a few wrong pixels cannot set it.
+A vertical rig is handled alike: its rectified images keep their orientation, so columns
+still look left and right.
+
+The file
+--------
+Rewritten atomically every cycle (a temporary file in the same folder, then
+``os.replace``), so a reader always sees a whole file. UTF-8 text; every header line
+starts with ``#`` and is ``# key: value``; every other line is one sector::
+
+    # format: epipolar.distances/1
+    # time: 2026-02-01T10:15:30.123Z
+    # cycle: 42
+    # rig: rig.json
+    # status: ok
+    # detail: -
+    # health: vertical offset 0.12 px (median of 212 matches)
+    # data_cycle: 42
+    # data_time: 2026-02-01T10:15:30.041Z
+    # data_age_s: 0.000
+    # cycle_ms: 83.1
+    # range_m: 1.000 10.000
+    # rows: 0.300 0.900
+    # percentile: 5.0
+    # sectors: 9
+    # columns: index angle_from_deg angle_to_deg distance_m sigma_m valid_fraction
+    0 -34.244 -26.634 4.112 0.131 0.642
+    1 -26.634 -19.024 nan nan 0.004
+    ...
+
+- ``time``: when the file was written (UTC, milliseconds); ``cycle``: the cycle that wrote
+  it (1, 2, ...; 0 for the file written at start-up, before any cycle).
+- ``status``: ``ok``; ``calibration-suspect`` (the distances are fresh but the health
+  check says the calibration no longer fits the cameras; ``detail`` gives its figure);
+  ``stale`` (this cycle failed: the sector lines are those of cycle ``data_cycle``,
+  measured at ``data_time``, ``data_age_s`` seconds before ``time``; ``detail`` says why);
+  ``no-data`` (nothing good measured yet: every distance is ``nan``; ``detail`` says why).
+- ``detail`` and ``health`` are one line of plain words, ``-`` when there is nothing to
+  say; ``data_cycle``/``data_time`` are ``-`` and ``data_age_s`` ``nan`` without data.
+- ``cycle_ms``: acquisition to the report being ready (the file's own write is not in it).
+- ``range_m``: the working range, near and far, metres; ``rows``: the row band used;
+  ``percentile``: the percentile that gives a sector's distance.
+- Sector lines: ``index`` from 0 (leftmost), the sector's angles in degrees, the distance
+  and its one-sigma uncertainty in metres with 3 decimals (``nan``: unknown, too few
+  measured pixels; never 0 or infinite), and the fraction of the sector's pixels in the
+  row band that have a measured depth.
+
+In a shell, ``awk '!/^#/ {print $1, $4}' distances.txt`` lists the distances and
+``awk '/^# status:/ {print $3}'`` the status; in Python ``line.split()`` does the same, or
+:func:`read_distances`. The same report as JSON, one line per cycle, goes to the
+``--jsonl`` file (:meth:`DistancesReport.to_dict`).
+
+Uncertainty
+-----------
+``sigma_m`` combines two parts in quadrature. The **model** part is the depth standard
+deviation of the pixel that gives the distance (``sigma_fn`` of its depth, usually
+:meth:`StereoDepth.sigma_at`, else the frame's ``sigma_m``), scaled to range by ``r/Z``.
+The **sampling** part is the spread of the percentile itself, from the order statistics
+(distribution-free): the rank of the ``p`` quantile among ``n`` values has a standard
+deviation of ``sqrt(n·p·(1 - p))`` ranks, widened by ``sqrt(25)`` because neighbouring
+pixels are not independent (the matching window spans about 5x5 pixels); the values at
+the ranks one such deviation either side give the sigma (half their difference).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+import cv2
+import numpy as np
+
+from epipolar.apps.run_options import parse_rows
+from epipolar.apps.show import ShowKind, render_show
+from epipolar.apps.triggers import continuous_trigger
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import EpipolarError, InputError
+from epipolar.core.files import atomic_write_bytes
+from epipolar.depth.disparity import DisparityOptions
+from epipolar.depth.sectors import (
+    SectorDistance,
+    check_n_sectors,
+    empty_sectors,
+    sector_distances,
+)
+from epipolar.depth.stereo_depth import DepthFrame, StereoDepth
+from epipolar.io.distances import DistancesReport, Status, one_line, write_distances
+from epipolar.sources.readers import AcquiredPair, ArrayPairReader, PairReader, utc_ms
+from epipolar.stereo.rectification import Rectification
+
+if TYPE_CHECKING:
+    from epipolar.calibration.stereo_types import StereoCalibration
+    from epipolar.stereo.rig import StereoRig
+
+__all__ = [
+    "CycleResult", "EXIT_INTERRUPTED", "EXIT_SOURCE_FAILED", "HealthMonitorLike", "RunMode", "RunOptions",
+    "RunSummary", "time_cycles",
+]
+
+
+log = logging.getLogger(__name__)
+
+
+# The loop
+class HealthMonitorLike(Protocol):
+    """What the loop needs of a calibration health monitor (:class:`epipolar.health.HealthMonitor`)."""
+
+    def update(self, left_raw: np.ndarray, right_raw: np.ndarray) -> Any:
+        """Check one raw pair; returns an object with ``.status`` and ``.summary``."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How a run measures and what it writes besides the distances file.
+
+    Attributes
+    ----------
+    n_sectors : int
+    percentile : float
+    rows : (float, float)
+        Row band, fractions of the image height.
+    min_valid_fraction : float
+    near_m, far_m : float
+        Working range, metres: sets the disparity range.
+    preset : str
+        Disparity preset (``fast``, ``balanced``, ``quality``).
+    health_every : int
+        Check the calibration on the first good cycle and then every this many good cycles.
+    retry : int
+        Failed cycles in a row tolerated before the run stops (each failed cycle is
+        followed by another attempt after ``retry_delay_s``; 0: stop at the first failure).
+    retry_delay_s : float
+    max_cycles : int or None
+    jsonl : path or None
+        Append each report as one JSON line.
+    show : tuple of ShowKind
+    show_dir : path or None
+        Folder for the pictures (``edges.png``, ``disparity.png``, ``distance.png``).
+    """
+
+    n_sectors: int = 9
+    percentile: float = 5.0
+    rows: tuple[float, float] = (0.0, 1.0)
+    min_valid_fraction: float = 0.02
+    near_m: float = 1.0
+    far_m: float = 10.0
+    preset: str = "fast"
+    health_every: int = 10
+    retry: int = 0
+    retry_delay_s: float = 1.0
+    max_cycles: int | None = None
+    jsonl: str | os.PathLike | None = None
+    show: tuple[ShowKind, ...] = ()
+    show_dir: str | os.PathLike | None = None
+
+    def __post_init__(self) -> None:
+        check_n_sectors(self.n_sectors)
+        parse_rows(f"{self.rows[0]}..{self.rows[1]}")
+        if not (0 <= self.percentile <= 100):
+            raise InputError(f"percentile: expected 0..100, got {self.percentile!r}")
+        if not (0 < self.near_m < self.far_m):
+            raise InputError(f"range: need 0 < near < far, got {self.near_m} m .. {self.far_m} m")
+        for name in ("health_every", "retry"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if name == "health_every" else 0):
+                raise InputError(f"{name}: expected a whole number {'>= 1' if name == 'health_every' else '>= 0'}, "
+                                 f"got {value!r}")
+        if self.max_cycles is not None and (isinstance(self.max_cycles, bool) or not isinstance(self.max_cycles, int)
+                                            or self.max_cycles < 1):
+            raise InputError(f"max_cycles: expected a whole number >= 1, got {self.max_cycles!r}")
+        if not (math.isfinite(self.retry_delay_s) and self.retry_delay_s >= 0):
+            raise InputError(f"retry_delay_s: expected a non-negative number of seconds, got {self.retry_delay_s!r}")
+        object.__setattr__(self, "show", tuple(ShowKind(s) for s in self.show))
+
+
+@dataclass(frozen=True)
+class CycleResult:
+    """What one cycle did.
+
+    Attributes
+    ----------
+    cycle : int
+    report : DistancesReport
+        As written to the file.
+    ok : bool
+        True when the cycle measured (status ok or calibration-suspect).
+    ended : bool
+        True when the source had ended (no pair was read).
+    message : str
+        Why the cycle failed or what ended ('' for a good cycle).
+    timings_ms : dict of str to float
+        ``acquire``, ``rectify``, ``match``, ``depth``, ``health``, ``sectors``, ``write``
+        (the distances file and the JSON line), ``show``, and ``cycle`` (acquisition to
+        the distances file written).
+    """
+
+    cycle: int
+    report: DistancesReport
+    ok: bool
+    ended: bool
+    message: str
+    timings_ms: dict
+
+    @property
+    def cycle_ms(self) -> float:
+        return float(self.timings_ms.get("cycle", math.nan))
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """How a run ended.
+
+    Attributes
+    ----------
+    cycles, good_cycles, failed_cycles : int
+    exit_code : int
+        0: a normal end (cycles done, the trigger ended, the source ended after a good
+        cycle); 3: the source failed (the file says stale or no-data); 130: interrupted.
+    reason : str
+        ``max-cycles``, ``trigger-ended``, ``source-ended``, ``source-failed``, ``interrupted``.
+    message : str
+        The final message, in plain words.
+    """
+
+    cycles: int
+    good_cycles: int
+    failed_cycles: int
+    exit_code: int
+    reason: str
+    message: str
+
+
+EXIT_SOURCE_FAILED = 3
+
+EXIT_INTERRUPTED = 130
+
+
+class RunMode:
+    """The run loop: cycles on a trigger, the distances file kept valid through failures.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    out : path
+        The distances file.
+    source : PairReader or callable returning one
+        A callable (``lambda: open_pairs(...)``) lets the run open the source as a cycle
+        (a camera that is not there yet is a failed cycle, not a crash) and open it again
+        after a device failure.
+    rect : Rectification, optional
+        Default: Bouguet's from the rig.
+    calibration : StereoCalibration, optional
+        Its depth uncertainty goes into the sigmas.
+    options : RunOptions, optional
+    monitor : HealthMonitorLike, optional
+        Calibration health monitor; None: no health check.
+    rig_path : str
+        What the file's ``rig`` line says.
+    sleep : callable
+        Waits between retries (tests pass a no-op).
+
+    Examples
+    --------
+    >>> run = RunMode(rig, "distances.txt", lambda: open_pairs("0", "1"))       # doctest: +SKIP
+    >>> summary = run.run(period_trigger(0.5))                                  # doctest: +SKIP
+    """
+
+    def __init__(self, rig: StereoRig, out: str | os.PathLike, source: PairReader | Callable[[], PairReader], *,
+                 rect: Rectification | None = None, calibration: StereoCalibration | None = None,
+                 options: RunOptions | None = None, monitor: HealthMonitorLike | None = None, rig_path: str = "",
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        from epipolar.stereo.rectification import rectify_calibrated
+
+        self.options = RunOptions() if options is None else options
+        if not isinstance(self.options, RunOptions):
+            raise InputError(f"options: expected RunOptions, got {type(self.options).__name__}")
+        if monitor is not None and not callable(getattr(monitor, "update", None)):
+            raise InputError(f"monitor: expected an object with update(left, right), got {type(monitor).__name__}")
+        self.rig = rig
+        self.rect = rectify_calibrated(rig) if rect is None else rect
+        o = self.options
+        self.engine = StereoDepth(rig, self.rect, options=DisparityOptions.preset(o.preset), near_m=o.near_m,
+                                  far_m=o.far_m, calibration=calibration)
+        self.out = Path(out)
+        self.monitor = monitor
+        self.rig_path = str(rig_path)
+        self._sleep = sleep
+        self._open: Callable[[], PairReader] | None
+        if isinstance(source, PairReader):
+            self._open, self._reader = None, source
+        elif callable(source):
+            self._open, self._reader = source, None
+        else:
+            raise InputError(f"source: expected a PairReader or a function that opens one, got "
+                             f"{type(source).__name__}")
+        self.cycle_count = 0
+        self.good_cycles = 0
+        self._last_good: DistancesReport | None = None
+        self._health_text = "" if monitor is not None else "not checked"
+        self._health_suspect = False
+        self._good_since_health: int | None = None  # None: never checked
+
+    # --- one cycle ------------------------------------------------------------------------
+    def _report(self, *, cycle: int, status: Status, detail: str, cycle_ms: float,
+                data: DistancesReport | None = None, sectors=None, data_time=None) -> DistancesReport:
+        o = self.options
+        if data is not None:
+            sectors, data_cycle, data_time = data.sectors, data.data_cycle, data.data_time
+        elif sectors is not None:
+            data_cycle = cycle
+        else:
+            sectors, data_cycle, data_time = empty_sectors(self.rect, o.n_sectors), None, None
+        return DistancesReport(time=utc_ms(), cycle=cycle, rig=self.rig_path, status=status, detail=detail,
+                               health=self._health_text, data_cycle=data_cycle, data_time=data_time,
+                               cycle_ms=cycle_ms, near_m=o.near_m, far_m=o.far_m, rows=o.rows,
+                               percentile=float(o.percentile), sectors=sectors)
+
+    def write_startup(self) -> DistancesReport:
+        """Write the start-up file (cycle 0, ``no-data``), so no earlier run's file is taken as fresh."""
+        report = self._report(cycle=0, status=Status.NO_DATA, detail="waiting for the first cycle", cycle_ms=math.nan)
+        write_distances(self.out, report)
+        return report
+
+    def _check_size(self, pair: AcquiredPair) -> None:
+        for side, image, camera in (("left", pair.left, self.rig.left), ("right", pair.right, self.rig.right)):
+            if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
+                raise InputError(f"{pair.name}: the {side} image is not an image")
+            if image.dtype != np.uint8:
+                raise InputError(f"{pair.name}: the {side} image is {image.dtype}, expected 8-bit")
+            if ImageSize.of(image) != camera.image_size:
+                raise InputError(f"{pair.name}: the {side} image is {ImageSize.of(image)} but the rig's {side} camera "
+                                 f"is {camera.image_size}")
+
+    def _health(self, pair: AcquiredPair) -> None:
+        due = self._good_since_health is None or self._good_since_health >= self.options.health_every
+        if self.monitor is None or not due:
+            if self._good_since_health is not None:
+                self._good_since_health += 1
+            return
+        self._good_since_health = 1
+        try:
+            status = self.monitor.update(pair.left, pair.right)
+        except EpipolarError as exc:
+            self._health_text = one_line(f"health check failed: {exc}")
+            self._health_suspect = False
+            log.warning("calibration health check failed: %s", exc)
+            return
+        word = str(getattr(status, "status", "unknown"))
+        summary = one_line(getattr(status, "summary", "") or word)
+        self._health_text = summary
+        suspect = word == "calibration-suspect"
+        if suspect:
+            log.warning("calibration suspect: %s", summary)
+        elif self._health_suspect:
+            log.warning("calibration health back to %s: %s", word, summary)
+        self._health_suspect = suspect
+
+    def cycle(self) -> CycleResult:
+        """Run one cycle: acquire, measure, write. Failures are reported, not raised.
+
+        Raises
+        ------
+        InputError
+            Only when the distances file (or the JSON lines file, or a picture) cannot be
+            written: then there is no way to tell the navigation software anything.
+        """
+        self.cycle_count += 1
+        n = self.cycle_count
+        t0 = time.perf_counter()
+        times = {}
+        frame = pair = None
+        message, ended = "", False
+        try:
+            if self._reader is None:
+                self._reader = self._open()
+            pair = self._reader.read()
+            times["acquire"] = 1e3 * (time.perf_counter() - t0)
+            if pair is None:
+                ended = True
+                message = f"the source ended ({self._reader.name})"
+            else:
+                self._check_size(pair)
+                frame = self.engine(pair.left, pair.right)
+                times.update({k: 1e3 * frame.time_s[k] for k in ("rectify", "match", "depth")})
+        except EpipolarError as exc:
+            message = one_line(exc)
+            times.setdefault("acquire", 1e3 * (time.perf_counter() - t0))
+            if self._reader is not None and self._reader.live and self._open is not None:
+                self._reader.close()  # a device is opened again on the next attempt
+                self._reader = None
+
+        if frame is not None:
+            t = time.perf_counter()
+            self._health(pair)
+            times["health"] = 1e3 * (time.perf_counter() - t)
+            t = time.perf_counter()
+            o = self.options
+            sectors = sector_distances(frame, n_sectors=o.n_sectors, percentile=o.percentile, rows=o.rows,
+                                       min_valid_fraction=o.min_valid_fraction, sigma_fn=self.engine.sigma_at)
+            times["sectors"] = 1e3 * (time.perf_counter() - t)
+            status = Status.CALIBRATION_SUSPECT if self._health_suspect else Status.OK
+            detail = self._health_text if self._health_suspect else ""
+            report = self._report(cycle=n, status=status, detail=detail, cycle_ms=1e3 * (time.perf_counter() - t0),
+                                  sectors=sectors, data_time=pair.time)
+            self._last_good = report
+            self.good_cycles += 1
+        elif self._last_good is not None:
+            age = (utc_ms() - self._last_good.data_time).total_seconds()
+            detail = f"{message}; distances from cycle {self._last_good.data_cycle}, {age:.1f} s old"
+            report = self._report(cycle=n, status=Status.STALE, detail=detail,
+                                  cycle_ms=1e3 * (time.perf_counter() - t0), data=self._last_good)
+        else:
+            report = self._report(cycle=n, status=Status.NO_DATA, detail=message,
+                                  cycle_ms=1e3 * (time.perf_counter() - t0))
+
+        t = time.perf_counter()
+        write_distances(self.out, report)
+        if self.options.jsonl is not None:
+            _append_line(self.options.jsonl, json.dumps(report.to_dict(), allow_nan=False))
+        times["write"] = 1e3 * (time.perf_counter() - t)
+        times["cycle"] = 1e3 * (time.perf_counter() - t0)
+        if frame is not None and self.options.show:
+            t = time.perf_counter()
+            self._show(frame, report.sectors)
+            times["show"] = 1e3 * (time.perf_counter() - t)
+
+        ok = frame is not None
+        if ok:
+            nearest = report.nearest
+            log.info("cycle %d: %s, %.0f ms, nearest %s", n, report.status, times["cycle"],
+                     f"{nearest.distance_m:.2f} m" if nearest else "unknown")
+        elif ended:
+            log.info("cycle %d: %s", n, message)
+        else:
+            log.warning("cycle %d: %s; the distances file says %s", n, message, report.status)
+        return CycleResult(n, report, ok, ended, message, times)
+
+    def _show(self, frame: DepthFrame, sectors: Sequence[SectorDistance]) -> None:
+        folder = Path(self.options.show_dir if self.options.show_dir is not None else self.out.parent)
+        for kind in self.options.show:
+            image = render_show(kind, frame, sectors, rows=self.options.rows)
+            ok, data = cv2.imencode(".png", image)
+            if not ok:  # pragma: no cover - encoding a uint8 image does not fail
+                raise InputError(f"could not encode {kind}.png")
+            atomic_write_bytes(folder / f"{kind.value}.png", data.tobytes())
+
+    # --- the loop -------------------------------------------------------------------------
+    def run(self, trigger: Iterable | None = None, *,
+            on_cycle: Callable[[CycleResult], None] | None = None) -> RunSummary:
+        """Run cycles, one per item of ``trigger`` (default: continuously), until an end.
+
+        The run ends when ``max_cycles`` are done, the trigger ends (end of input, a line
+        ``quit``), the source ends (exit 0 after a good cycle, else 3), the source fails
+        more than ``retry`` times in a row (3), or Ctrl-C (130). After a failed cycle the
+        next attempt comes after ``retry_delay_s`` without waiting for the trigger. The
+        start-up file (``no-data``) is written first.
+
+        Parameters
+        ----------
+        trigger : iterable, optional
+            :func:`lines_trigger`, :func:`period_trigger`, :func:`continuous_trigger` (default).
+        on_cycle : callable, optional
+            Called with each :class:`CycleResult` (the CLI prints its line there).
+
+        Returns
+        -------
+        RunSummary
+        """
+        o = self.options
+        ticks = iter(continuous_trigger() if trigger is None else trigger)
+        failed_in_row = failed = 0
+        reason = message = ""
+        code = 0
+        try:
+            self.write_startup()
+            while True:
+                if o.max_cycles is not None and self.cycle_count >= o.max_cycles:
+                    reason, message = "max-cycles", f"done: {self.cycle_count} cycle{'s' * (self.cycle_count != 1)}"
+                    break
+                if failed_in_row == 0:
+                    try:
+                        next(ticks)
+                    except StopIteration:
+                        reason = "trigger-ended"
+                        message = f"the trigger ended after {self.cycle_count} cycle{'s' * (self.cycle_count != 1)}"
+                        break
+                else:
+                    self._sleep(o.retry_delay_s)
+                result = self.cycle()
+                if on_cycle is not None:
+                    on_cycle(result)
+                if result.ok:
+                    failed_in_row = 0
+                    continue
+                if result.ended:  # a finite source: trying again would not help
+                    before = self.cycle_count - 1
+                    if self.good_cycles > 0:
+                        reason, message = "source-ended", f"source ended after {before} cycle{'s' * (before != 1)}"
+                    else:
+                        reason, code = "source-failed", EXIT_SOURCE_FAILED
+                        message = (f"stopped after {self.cycle_count} cycle{'s' * (self.cycle_count != 1)}: {result.message} before any good "
+                                   f"cycle; the distances file says {result.report.status}")
+                    break
+                failed += 1
+                failed_in_row += 1
+                if failed_in_row > o.retry:
+                    reason, code = "source-failed", EXIT_SOURCE_FAILED
+                    tries = f" ({failed_in_row} attempts in a row)" if failed_in_row > 1 else ""
+                    message = (f"stopped after {self.cycle_count} cycle{'s' * (self.cycle_count != 1)}: {result.message}{tries}; "
+                               f"the distances file says {result.report.status}")
+                    break
+                log.info("retrying in %g s (attempt %d of %d)", o.retry_delay_s, failed_in_row, o.retry)
+        except KeyboardInterrupt:
+            reason, code = "interrupted", EXIT_INTERRUPTED
+            message = f"interrupted after {self.cycle_count} cycles; the distances file is left as it was"
+        finally:
+            if self._reader is not None:
+                self._reader.close()
+                if self._open is not None:
+                    self._reader = None
+        return RunSummary(self.cycle_count, self.good_cycles, failed, code, reason, message)
+
+
+def _append_line(path: str | os.PathLike, line: str) -> None:
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        with open(p, "a", encoding="utf-8") as f:
+            f.write(line + "\n")
+            f.flush()
+    except OSError as exc:
+        raise InputError(f"cannot append to {str(p)!r}: {exc.strerror or exc}") from None
+
+
+# For benchmarks
+def time_cycles(rig: StereoRig, pairs: Sequence[tuple[np.ndarray, np.ndarray]], out: str | os.PathLike, *,
+                n_cycles: int = 10, rect: Rectification | None = None, options: RunOptions | None = None,
+                monitor: HealthMonitorLike | None = None) -> list[dict]:
+    """Run ``n_cycles`` cycles on pairs in memory (repeated as needed) and return each cycle's timings.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    pairs : sequence of (left, right) raw images
+    out : path
+        The distances file the cycles write.
+    n_cycles : int
+    rect, options, monitor
+        As for :class:`RunMode` (``options.max_cycles`` is replaced by ``n_cycles``).
+
+    Returns
+    -------
+    list of dict
+        :attr:`CycleResult.timings_ms` of each cycle, milliseconds (``cycle``: acquisition
+        to the distances file written).
+
+    Raises
+    ------
+    InputError
+        If ``pairs`` is empty, or a cycle fails (the message says why).
+    """
+    if not pairs:
+        raise InputError("time_cycles: no pairs given")
+    options = dataclasses.replace(RunOptions() if options is None else options, max_cycles=int(n_cycles))
+    run = RunMode(rig, out, ArrayPairReader(pairs, repeat=True, name="benchmark"), rect=rect, options=options,
+                  monitor=monitor, rig_path="benchmark")
+    timings: list[dict] = []
+    failures: list[str] = []
+
+    def keep(result: CycleResult) -> None:
+        timings.append(result.timings_ms)
+        if not result.ok:
+            failures.append(result.message)
+
+    run.run(on_cycle=keep)
+    if failures:
+        raise InputError(f"time_cycles: a cycle failed: {failures[0]}")
+    return timings

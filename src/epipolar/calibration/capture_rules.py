@@ -1,0 +1,329 @@
+"""What guided capture keeps and what it asks for next: features of a view (ROS camera_calibration's),
+the keep rule, the stop target, coverage of the image and advice in words.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from epipolar.calibration.types import MonoCalibration
+from epipolar.core.errors import InputError
+from epipolar.core.units import parse_length
+from epipolar.detection.types import Detection
+from epipolar.targets.board import Board
+
+__all__ = [
+    "advice", "board_motion", "Coverage", "coverage_of", "FrameOutcome", "GRID_CELLS", "KeepRule", "Target",
+    "view_features", "ViewFeatures",
+]
+
+
+GRID_CELLS = 4  # image coverage grid (cells per side) of the keep rule and the advice
+
+
+@dataclass(frozen=True)
+class ViewFeatures:
+    """Where a board view sits, normalised to 0..1 as ROS ``camera_calibration`` computes it.
+
+    Attributes
+    ----------
+    x, y : float
+        Mean corner position, relative to the range the board's centre can take.
+    size : float
+        ``sqrt(board quad area / image area)``.
+    skew : float
+        ``min(1, 2 |90° - angle at the top-right outer corner|)`` (radians): 0 for a
+        frontoparallel board, growing with tilt.
+    cells : tuple of int
+        Cells of the 4x4 image grid (``row * 4 + col``) that the corners reach.
+    """
+
+    x: float
+    y: float
+    size: float
+    skew: float
+    cells: tuple[int, ...] = ()
+
+    def vector(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.size, self.skew])
+
+    def distance(self, other: ViewFeatures) -> float:
+        """L1 distance on (x, y, size, skew), ROS's measure of novelty."""
+        return float(np.abs(self.vector() - other.vector()).sum())
+
+    def to_dict(self) -> dict:
+        return {"x": round(self.x, 5), "y": round(self.y, 5), "size": round(self.size, 5),
+                "skew": round(self.skew, 5), "cells": list(self.cells)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ViewFeatures:
+        return cls(float(d["x"]), float(d["y"]), float(d["size"]), float(d["skew"]),
+                   tuple(int(c) for c in d.get("cells", ())))
+
+
+def _outer_corners(det: Detection, board: Board) -> np.ndarray | None:
+    """The four outer board corners (up-left, up-right, down-right, down-left) of a detection."""
+    cols, rows = board.pattern_size
+    pos = {int(i): p for i, p in zip(det.ids, det.corners_px)}
+    wanted = [0, cols - 1, rows * cols - 1, (rows - 1) * cols]
+    if board.kind.value == "charuco":
+        cols, rows = board.cols - 1, board.rows - 1
+        wanted = [0, cols - 1, rows * cols - 1, (rows - 1) * cols]
+    if not all(w in pos for w in wanted):
+        return None
+    return np.array([pos[w] for w in wanted], dtype=np.float64)
+
+
+def _angle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+    ab, cb = a - b, c - b
+    cos = float(ab @ cb / max(np.linalg.norm(ab) * np.linalg.norm(cb), 1e-12))
+    return math.acos(max(-1.0, min(1.0, cos)))
+
+
+def view_features(det: Detection, board: Board) -> ViewFeatures | None:
+    """The :class:`ViewFeatures` of a found board (None when its outer corners are not seen).
+
+    Parameters
+    ----------
+    det : Detection
+        A detection with its ``image_size``.
+    board : Board
+
+    Returns
+    -------
+    ViewFeatures or None
+    """
+    if not det.found or det.image_size is None:
+        return None
+    quad = _outer_corners(det, board)
+    if quad is None:
+        return None
+    w, h = det.image_size.cv
+    ul, ur, dr, dl = quad
+    a, b = dr - ul, dl - ur
+    area = abs(float(a[0] * b[1] - a[1] * b[0])) / 2.0
+    border = math.sqrt(area)
+    xs, ys = det.corners_px[:, 0], det.corners_px[:, 1]
+    px = min(1.0, max(0.0, (float(xs.mean()) - border / 2) / max(w - border, 1.0)))
+    py = min(1.0, max(0.0, (float(ys.mean()) - border / 2) / max(h - border, 1.0)))
+    size = math.sqrt(area / (w * h))
+    skew = min(1.0, 2.0 * abs(math.pi / 2 - _angle(ul, ur, dr)))
+    gx = np.clip(((xs + 0.5) / w * GRID_CELLS).astype(int), 0, GRID_CELLS - 1)
+    gy = np.clip(((ys + 0.5) / h * GRID_CELLS).astype(int), 0, GRID_CELLS - 1)
+    cells = tuple(sorted(set((gy * GRID_CELLS + gx).tolist())))
+    return ViewFeatures(px, py, size, skew, cells)
+
+
+@dataclass(frozen=True)
+class KeepRule:
+    """When a frame is kept (module docstring).
+
+    Attributes
+    ----------
+    min_distance : float
+        L1 distance on (x, y, size, skew) a view must exceed from every kept view (ROS: 0.2).
+    use_coverage : bool
+        Also keep a view that reaches an image cell (4x4 grid) no kept view reached.
+    max_motion_px : float
+        Largest mean corner motion since the previous frame, full-resolution pixels.
+    max_sharpness_px : float
+        Largest edge width (``Detection.sharpness_px``) of a kept view, pixels.
+    min_fraction : float
+        Fraction of the board's points that must be found (1: the whole board).
+    """
+
+    min_distance: float = 0.2
+    use_coverage: bool = True
+    max_motion_px: float = 1.5
+    max_sharpness_px: float = 3.0
+    min_fraction: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("min_distance", "max_motion_px", "max_sharpness_px"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(f"KeepRule.{name}: expected a number of at least 0, got {v!r}")
+        if not (isinstance(self.min_fraction, (int, float)) and 0 < self.min_fraction <= 1):
+            raise InputError(f"KeepRule.min_fraction: expected a number in (0, 1], got {self.min_fraction!r}")
+
+
+@dataclass(frozen=True)
+class FrameOutcome:
+    """What happened to one frame (pair) of the stream.
+
+    Attributes
+    ----------
+    index : int
+        Frame index in the stream.
+    kept : bool
+    reason : str
+        In plain words: why kept ("new: ...") or why not.
+    code : str
+        One word: ``kept``, ``no-board``, ``partial``, ``blurred``, ``moving``, ``not-new``.
+    features : tuple of ViewFeatures or None
+        One per camera, when the board was found in all of them.
+    motion_px : float or None
+        Mean corner motion since the previous frame (largest over the cameras).
+    view : int or None
+        Index of the kept view in the session, when kept.
+    """
+
+    index: int
+    kept: bool
+    reason: str
+    code: str
+    features: tuple[ViewFeatures, ...] | None = None
+    motion_px: float | None = None
+    view: int | None = None
+
+
+def board_motion(prev: Detection | None, cur: Detection) -> float | None:
+    """Mean motion of the corners both detections share, pixels (None without a previous one)."""
+    if prev is None or not prev.found:
+        return None
+    a = {int(i): p for i, p in zip(prev.ids, prev.corners_px)}
+    d = [np.linalg.norm(p - a[int(i)]) for i, p in zip(cur.ids, cur.corners_px) if int(i) in a]
+    return float(np.mean(d)) if len(d) >= 4 else None
+
+
+@dataclass(frozen=True)
+class Target:
+    """When the calibration is good enough.
+
+    Either a pixel target (the largest std of fx, fy, cx, cy) or a depth target: the error
+    at ``range_m`` that the focal uncertainty causes, ``range_m * std(f) / f`` (a relative
+    focal error scales every metric distance measured at that range).
+
+    Attributes
+    ----------
+    std_px : float or None
+    depth_error_m : float or None
+    range_m : float or None
+    """
+
+    std_px: float | None = None
+    depth_error_m: float | None = None
+    range_m: float | None = None
+
+    def __post_init__(self) -> None:
+        if (self.std_px is None) == (self.depth_error_m is None):
+            raise InputError("Target: give either std_px or depth_error_m (with range_m)")
+        if self.depth_error_m is not None and (self.range_m is None or self.range_m <= 0):
+            raise InputError("Target: a depth target needs a positive range_m")
+        for v in (self.std_px, self.depth_error_m):
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise InputError(f"Target: expected a positive number, got {v!r}")
+
+    @classmethod
+    def parse(cls, text: str) -> Target:
+        """``0.2px`` (intrinsics std) or ``1cm@2m`` (depth error at a range).
+
+        Raises
+        ------
+        InputError
+            When the text is neither form.
+        """
+        s = str(text).strip().replace(" ", "")
+        m = re.fullmatch(r"([0-9]*\.?[0-9]+(?:e-?\d+)?)px", s)
+        if m:
+            return cls(std_px=float(m.group(1)))
+        if "@" in s:
+            err, rng = s.split("@", 1)
+            return cls(depth_error_m=parse_length(err, name="--target error"), range_m=parse_length(rng, name="--target range"))
+        raise InputError(f"--target: expected a pixel std like 0.2px or a depth error at a range like 1cm@2m, got {text!r}")
+
+    def measure(self, calib: MonoCalibration) -> float:
+        """The figure this target is judged on: px, or metres of depth error."""
+        K, S = calib.camera.K, calib.K_std
+        if self.std_px is not None:
+            return float(max(S[0, 0], S[1, 1], S[0, 2], S[1, 2]))
+        rel = max(S[0, 0] / K[0, 0], S[1, 1] / K[1, 1])
+        return float(self.range_m * rel)
+
+    @property
+    def limit(self) -> float:
+        return float(self.std_px if self.std_px is not None else self.depth_error_m)
+
+    def describe(self) -> str:
+        if self.std_px is not None:
+            return f"intrinsics std ≤ {self.std_px:g} px"
+        return f"depth error ≤ {100 * self.depth_error_m:g} cm at {self.range_m:g} m"
+
+    def to_dict(self) -> dict:
+        return {"std_px": self.std_px, "depth_error_m": self.depth_error_m, "range_m": self.range_m}
+
+
+@dataclass(frozen=True)
+class Coverage:
+    """How much of each feature's range the kept views cover, 0..1 (fraction of bins filled).
+
+    Attributes
+    ----------
+    x, y : float
+        Bins of 5 over the normalised position.
+    size : float
+        Bins of 4 over size 0.1..0.5.
+    tilt : float
+        Bins of 4 over skew 0..0.8.
+    image : float
+        Cells of the 4x4 image grid reached by corners.
+    """
+
+    x: float
+    y: float
+    size: float
+    tilt: float
+    image: float
+
+    def to_dict(self) -> dict:
+        return {"x": self.x, "y": self.y, "size": self.size, "tilt": self.tilt, "image": self.image}
+
+
+def _bins(values: Sequence[float], lo: float, hi: float, n: int) -> set[int]:
+    return {min(n - 1, max(0, int((v - lo) / (hi - lo) * n))) for v in values}
+
+
+def coverage_of(features: Sequence[ViewFeatures]) -> Coverage:
+    """The :class:`Coverage` bars of a set of views."""
+    cells = {c for f in features for c in f.cells}
+    return Coverage(len(_bins([f.x for f in features], 0, 1, 5)) / 5, len(_bins([f.y for f in features], 0, 1, 5)) / 5,
+                    len(_bins([f.size for f in features], 0.1, 0.5, 4)) / 4,
+                    len(_bins([f.skew for f in features], 0.0, 0.8, 4)) / 4, len(cells) / GRID_CELLS ** 2)
+
+
+_PLACE = {(0, 0): "top-left", (1, 0): "top", (2, 0): "top-right", (0, 1): "left", (1, 1): "centre",
+          (2, 1): "right", (0, 2): "bottom-left", (1, 2): "bottom", (2, 2): "bottom-right"}
+
+_TILTED = 0.25  # skew above which a view counts as tilted
+
+
+def advice(features: Sequence[ViewFeatures]) -> str:
+    """Where to put the board next, in words: the least covered place and tilt.
+
+    Corners of the image first, then edges, then the centre; each wants a flat and a tilted
+    view. Then sizes: nearer or farther.
+    """
+    if not features:
+        return "hold the board still in the middle of the view, facing the camera"
+    seen = {}
+    for f in features:
+        key = (min(2, int(f.x * 3)), min(2, int(f.y * 3)))
+        seen.setdefault(key, set()).add(f.skew > _TILTED)
+    order = [(0, 0), (2, 0), (2, 2), (0, 2), (1, 0), (2, 1), (1, 2), (0, 1), (1, 1)]
+    for tilted in (False, True):
+        for cell in order:
+            if tilted not in seen.get(cell, set()):
+                return f"move the board to the {_PLACE[cell]}" + (", tilted" if tilted else ", facing the camera")
+    sizes = [f.size for f in features]
+    if max(sizes) < 0.5:
+        return "bring the board closer, so it fills more of the view"
+    if min(sizes) > 0.3:
+        return "move the board farther away"
+    if max(f.skew for f in features) < 0.5:
+        return "tilt the board more (about 40°), at any place"
+    return "coverage is complete: keep holding still views anywhere until the target is met"

@@ -1,0 +1,315 @@
+"""Calibration health: is the rig still the one its file describes? Checked on ordinary images.
+
+A stereo rig drifts: a camera is knocked, a mount flexes with heat. Its calibration file
+does not know, and the depth quietly goes wrong (the vehicle project in
+``../shared/MISSION.md`` failed exactly this way). The check needs no board: features are
+matched between the raw left and right images, wrong matches are removed with a
+fundamental matrix fitted to these images alone (so the check does not trust the rig it
+checks), and the rest are mapped through the rig's rectification. On a healthy rig the
+survivors lie on the same rectified row, a few tenths of a pixel apart; on a rig that
+moved since calibration they are pixels apart.
+
+:class:`HealthMonitor` keeps a short history of such checks in run mode and says
+``calibration-suspect`` when the vertical offset over its recent checks exceeds a threshold
+(default 1 px) anywhere in the image, with the figures (median, worst, trend); :func:`check_pair` is the same
+check on one pair (``epipolar check``).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from epipolar.core.errors import InputError
+from epipolar.stereo.features import consistent_rectified_matches, match_features
+from epipolar.stereo.rectification import Rectification, rectify_calibrated
+
+if TYPE_CHECKING:
+    from epipolar.calibration.stereo_types import StereoCalibration
+    from epipolar.stereo.rig import StereoRig
+
+__all__ = ["check_pair", "HealthCheck", "HealthMonitor", "HealthOptions", "HealthState", "HealthStatus"]
+
+
+class HealthState(enum.StrEnum):
+    """``ok``, ``calibration-suspect``, or ``unknown`` (too few matches to tell)."""
+
+    OK = "ok"
+    SUSPECT = "calibration-suspect"
+    UNKNOWN = "unknown"
+
+
+@dataclass(frozen=True)
+class HealthOptions:
+    """Knobs of the health check.
+
+    Attributes
+    ----------
+    threshold_px : float
+        Median |vertical offset| above which the rig is suspect, rectified pixels.
+    match_threshold_px : float
+        Largest distance of a match from the epipolar line of the fundamental matrix fitted
+        to the images themselves (removes wrong matches).
+    min_matches : int
+        Fewest surviving matches for a verdict (fewer: ``unknown``).
+    history : int
+        Checks kept for the median and the trend.
+    max_features : int
+        SIFT features per image.
+    """
+
+    threshold_px: float = 1.0
+    match_threshold_px: float = 1.0
+    min_matches: int = 20
+    history: int = 20
+    max_features: int = 1500
+
+    def __post_init__(self) -> None:
+        for name in ("threshold_px", "match_threshold_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise InputError(f"{name}: expected a positive number of pixels, got {value!r}")
+        for name, low in (("min_matches", 8), ("history", 1), ("max_features", 8)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise InputError(f"{name}: expected a whole number of at least {low}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class HealthCheck:
+    """One pair checked.
+
+    Attributes
+    ----------
+    n_matches : int
+        Features matched between the raw images.
+    n_consistent : int
+        Of those, consistent with a fundamental matrix of these images (the matches used).
+    offsets_px : (N,) ndarray
+        Signed rectified vertical offsets of the matches used (``y_right - y_left``; x for a
+        vertical rig).
+    positions_px : (N, 2) ndarray
+        Where those matches are in the rectified left image.
+    """
+
+    n_matches: int
+    n_consistent: int
+    offsets_px: np.ndarray = field(repr=False)
+    positions_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+
+    @property
+    def median_abs_px(self) -> float:
+        return float(np.median(np.abs(self.offsets_px))) if len(self.offsets_px) else float("nan")
+
+    @property
+    def median_px(self) -> float:
+        return float(np.median(self.offsets_px)) if len(self.offsets_px) else float("nan")
+
+    @property
+    def survived_fraction(self) -> float:
+        return self.n_consistent / self.n_matches if self.n_matches else 0.0
+
+
+@dataclass(frozen=True)
+class HealthStatus:
+    """The verdict over the recent checks.
+
+    Attributes
+    ----------
+    state : HealthState
+    vertical_px : float
+        Median |vertical offset| over the matches of the recent checks, rectified pixels
+        (NaN when unknown).
+    worst_px : float
+        The largest |vertical offset| anywhere over the part of the image the matches cover,
+        from a fit of ``a + b·x + c·y`` to them (a pitch shows as ``a``, a roll as ``b``, a
+        focal-length change of one camera as ``c``). This is what the threshold is applied
+        to: a roll of 0.3° leaves a median of 0.8 px at 640 px width but 1.7 px at the sides.
+    signed_px : float
+        Median signed offset (a constant shift, as from a pitch of one camera).
+    trend_px_per_check : float
+        Slope of the per-check median |offset| over the recent checks (NaN with fewer than 3).
+    survived_fraction : float
+        Fraction of matches consistent with the images' own epipolar geometry, recent checks.
+    n_matches : int
+        Matches used over the recent checks.
+    n_checks : int
+    threshold_px : float
+    calibration_vertical_px : float
+        The rig file's own median vertical error at calibration (NaN if it holds no record).
+    """
+
+    state: HealthState
+    vertical_px: float
+    worst_px: float
+    signed_px: float
+    trend_px_per_check: float
+    survived_fraction: float
+    n_matches: int
+    n_checks: int
+    threshold_px: float
+    calibration_vertical_px: float = float("nan")
+
+    @property
+    def status(self) -> str:
+        """The state as the word written in distances files: ``ok``, ``calibration-suspect``, ``unknown``."""
+        return self.state.value
+
+    @property
+    def suspect(self) -> bool:
+        return self.state is HealthState.SUSPECT
+
+    @property
+    def summary(self) -> str:
+        """One line with the figures, in plain words."""
+        if self.state is HealthState.UNKNOWN:
+            return (f"not enough matched features to check the calibration ({self.n_matches} over "
+                    f"{self.n_checks} check{'s' if self.n_checks != 1 else ''})")
+        parts = [f"vertical disparity {self.vertical_px:.2f} px median, up to {self.worst_px:.2f} px across the "
+                 f"image ({self.n_matches} matches in {self.n_checks} check{'s' if self.n_checks != 1 else ''}, "
+                 f"threshold {self.threshold_px:g} px"]
+        if math.isfinite(self.calibration_vertical_px) and self.calibration_vertical_px > 0:
+            parts.append(f"; median {self.vertical_px / self.calibration_vertical_px:.1f}x the "
+                         f"{self.calibration_vertical_px:.2f} px at calibration")
+        parts.append(")")
+        if math.isfinite(self.trend_px_per_check):
+            parts.append(f", trend {self.trend_px_per_check:+.3f} px per check")
+        parts.append(f", {100 * self.survived_fraction:.0f}% of matches consistent")
+        if self.state is HealthState.SUSPECT:
+            parts.append(": the rig has probably moved since it was calibrated; recalibrate")
+        return "".join(parts)
+
+    def to_dict(self) -> dict:
+        def num(x: float):
+            return None if not math.isfinite(x) else round(float(x), 4)
+
+        return {"status": self.status, "vertical_px": num(self.vertical_px), "worst_px": num(self.worst_px),
+                "signed_px": num(self.signed_px),
+                "trend_px_per_check": num(self.trend_px_per_check),
+                "survived_fraction": num(self.survived_fraction), "n_matches": self.n_matches,
+                "n_checks": self.n_checks, "threshold_px": self.threshold_px,
+                "calibration_vertical_px": num(self.calibration_vertical_px), "summary": self.summary}
+
+
+def _check(rig: StereoRig, rect: Rectification, left: np.ndarray, right: np.ndarray,
+           options: HealthOptions) -> HealthCheck:
+    a, b = match_features(left, right, max_features=options.max_features)
+    ra, rb = consistent_rectified_matches(a, b, rect, rig.left, rig.right, threshold_px=options.match_threshold_px)
+    k = 0 if rect.vertical else 1
+    return HealthCheck(len(a), len(ra), rb[:, k] - ra[:, k], ra)
+
+
+def _field_fit(checks: list[HealthCheck]) -> tuple[float, float]:
+    """Fit ``offset = a + b·x + c·y`` (a pitch, a roll, a focal-length change of one camera)
+    robustly to the matches; returns the largest and the RMS |offset| of the fit over the
+    box the matches cover (NaN with too few)."""
+    offsets = np.concatenate([c.offsets_px for c in checks]) if checks else np.zeros(0)
+    if len(offsets) < 8:
+        return float("nan"), float("nan")
+    xy = np.concatenate([c.positions_px for c in checks])
+    A = np.column_stack([np.ones(len(xy)), xy])
+    keep = np.ones(len(xy), bool)
+    for _ in range(3):
+        coef, *_ = np.linalg.lstsq(A[keep], offsets[keep], rcond=None)
+        r = offsets - A @ coef
+        mad = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep]))) + 1e-3
+        keep = np.abs(r) < 4 * mad
+        if keep.sum() < 8:
+            return float("nan"), float("nan")
+    lo, hi = np.percentile(xy[keep], 2, axis=0), np.percentile(xy[keep], 98, axis=0)
+    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 9), np.linspace(lo[1], hi[1], 9))
+    fitted = coef[0] + coef[1] * gx + coef[2] * gy
+    return float(np.max(np.abs(fitted))), float(np.sqrt(np.mean(fitted**2)))
+
+
+class HealthMonitor:
+    """Watches a rig's rectification on the images it is used on.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    rect : Rectification, optional
+        Default: Bouguet's, ``alpha`` 0.
+    options : HealthOptions, optional
+    calibration : StereoCalibration, optional
+        Its vertical error at calibration is quoted beside the figure.
+
+    Examples
+    --------
+    >>> monitor = HealthMonitor(rig, rect)          # doctest: +SKIP
+    >>> status = monitor.update(left_raw, right_raw)  # doctest: +SKIP
+    >>> status.status, status.summary                # doctest: +SKIP
+    """
+
+    def __init__(self, rig: StereoRig, rect: Rectification | None = None, options: HealthOptions | None = None, *,
+                 calibration: StereoCalibration | None = None) -> None:
+        self.rig = rig
+        self.rectification = rectify_calibrated(rig) if rect is None else rect
+        if not isinstance(self.rectification, Rectification):
+            raise InputError(f"rect: expected a Rectification, got {type(rect).__name__}")
+        self.options = HealthOptions() if options is None else options
+        if not isinstance(self.options, HealthOptions):
+            raise InputError(f"options: expected HealthOptions, got {type(options).__name__}")
+        self.calibration_vertical_px = (float(calibration.vertical_error_px.median)
+                                        if calibration is not None else float("nan"))
+        self.checks: deque[HealthCheck] = deque(maxlen=self.options.history)
+        self.n_updates = 0
+
+    def update(self, left: np.ndarray, right: np.ndarray) -> HealthStatus:
+        """Check one raw pair, add it to the history, and return the verdict.
+
+        Raises
+        ------
+        InputError
+            If an image is not 8-bit or not the rig's size.
+        """
+        for name, image, cam in (("left", left, self.rig.left), ("right", right, self.rig.right)):
+            if not isinstance(image, np.ndarray) or image.ndim not in (2, 3):
+                raise InputError(f"{name} image: expected an image array, got {type(image).__name__}")
+            if (image.shape[1], image.shape[0]) != cam.image_size.cv:
+                raise InputError(f"{name} image is {image.shape[1]}x{image.shape[0]} but the rig's {name} camera is "
+                                 f"{cam.image_size}")
+        self.checks.append(_check(self.rig, self.rectification, left, right, self.options))
+        self.n_updates += 1
+        return self.status
+
+    @property
+    def status(self) -> HealthStatus:
+        """The verdict over the checks so far (``unknown`` before any)."""
+        o = self.options
+        checks = list(self.checks)
+        offsets = np.concatenate([c.offsets_px for c in checks]) if checks else np.zeros(0)
+        n_matched = sum(c.n_matches for c in checks)
+        survived = sum(c.n_consistent for c in checks) / n_matched if n_matched else 0.0
+        per_check = np.array([c.median_abs_px for c in checks if c.n_consistent >= max(8, o.min_matches // 4)])
+        trend = float("nan")
+        if len(per_check) >= 3:
+            trend = float(np.polyfit(np.arange(len(per_check), dtype=float), per_check, 1)[0])
+        worst, _rms = _field_fit(checks)
+        if len(offsets) < o.min_matches or not math.isfinite(worst):
+            return HealthStatus(HealthState.UNKNOWN, float("nan"), float("nan"), float("nan"), trend, survived,
+                                len(offsets), len(checks), o.threshold_px, self.calibration_vertical_px)
+        vertical = float(np.median(np.abs(offsets)))
+        state = HealthState.SUSPECT if max(worst, vertical) > o.threshold_px else HealthState.OK
+        return HealthStatus(state, vertical, worst, float(np.median(offsets)), trend, survived, len(offsets),
+                            len(checks), o.threshold_px, self.calibration_vertical_px)
+
+
+def check_pair(rig: StereoRig, left: np.ndarray, right: np.ndarray, *, rect: Rectification | None = None,
+               options: HealthOptions | None = None,
+               calibration: StereoCalibration | None = None) -> tuple[HealthStatus, HealthCheck]:
+    """The health check on one raw pair: ``(status, check)``.
+
+    Raises
+    ------
+    InputError
+        If an image is not 8-bit or not the rig's size.
+    """
+    monitor = HealthMonitor(rig, rect, options, calibration=calibration)
+    status = monitor.update(left, right)
+    return status, monitor.checks[-1]

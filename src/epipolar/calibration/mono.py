@@ -1,0 +1,551 @@
+"""Single-camera calibration: result types (the solver follows in this module).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from epipolar.calibration.mono_verdict import (
+    corner_coverage,
+    judge_camera,
+    smooth_residuals,
+)
+from epipolar.calibration.types import CalibrationOptions, MonoCalibration, ViewResult
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import CalibrationError, InputError
+from epipolar.core.geometry import Pose, tilt_angle
+from epipolar.core.quality import verdict_of
+from epipolar.detection.types import Detection
+from epipolar.targets.board import Board
+
+__all__ = ["calibrate_camera", "pinhole_flags"]
+
+
+@dataclass
+class _Fit:
+    K: np.ndarray
+    dist: np.ndarray
+    poses: list[Pose]
+    rms_px: float
+
+
+_MIN_POINTS = {"chessboard": 4, "charuco": 6, "circles": 4}
+
+_MAX_ROUNDS = 8  # solve / drop-outliers rounds
+
+
+def _criteria():
+    return (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+
+
+def pinhole_flags(options: CalibrationOptions) -> int:
+    flags = options.model.cv_flags
+    if options.fix_aspect_ratio:
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    if options.fix_principal_point:
+        flags |= cv2.CALIB_FIX_PRINCIPAL_POINT
+    if options.zero_tangent_dist:
+        flags |= cv2.CALIB_ZERO_TANGENT_DIST
+    return flags
+
+
+def _free_intrinsics(options: CalibrationOptions) -> np.ndarray:
+    """Mask over [fx, fy, cx, cy, dist...] of the parameters the solver estimates."""
+    model = options.model
+    free = np.ones(4 + model.n_dist, dtype=bool)
+    if options.fix_principal_point:
+        free[2:4] = False
+    if options.zero_tangent_dist and model is not LensModel.FISHEYE:
+        free[4 + 2 : 4 + 4] = False
+    return free
+
+
+def _project(model: LensModel, obj: np.ndarray, pose: Pose, K: np.ndarray, dist: np.ndarray, *, jacobian=False):
+    pts = obj.reshape(-1, 1, 3)
+    if model is LensModel.FISHEYE:
+        px, J = cv2.fisheye.projectPoints(pts, pose.rvec.reshape(3, 1), pose.t.reshape(3, 1), K, dist.reshape(4, 1))
+        if not jacobian:
+            return px.reshape(-1, 2)
+        # fisheye columns: f(2) c(2) k(4) rvec(3) t(3) alpha(1) -> ours: intrinsics(8), pose(6)
+        return px.reshape(-1, 2), J[:, :8], J[:, 8:14]
+    px, J = cv2.projectPoints(pts, pose.rvec, pose.t, K, dist)
+    if not jacobian:
+        return px.reshape(-1, 2)
+    return px.reshape(-1, 2), J[:, 6 : 10 + len(dist)], J[:, :6]
+
+
+def _solve(model, objs, imgs, size: ImageSize, options: CalibrationOptions, init: _Fit | None = None) -> _Fit:
+    """One nonlinear least-squares calibration (OpenCV), from ``init`` when given.
+
+    Without ``init``, OpenCV's own start (poses from homographies that ignore distortion)
+    can leave a strongly distorted lens in a local minimum with an RMS several times the
+    noise, which the outlier rejection would then misread as bad views. So each solve is
+    restarted from its own result until the RMS stops falling (the restart re-poses every
+    view with the distortion found), and the rational, thin-prism and tilted models are
+    also started from the standard model's solution; the best fit is kept.
+    """
+    if model is LensModel.FISHEYE:
+        return _solve_fisheye(objs, imgs, size, init, fix_principal_point=options.fix_principal_point)
+    if init is not None:
+        return _solve_pinhole(model, objs, imgs, size, options, init)
+    fits, error = [], None
+    for start in ("opencv", "standard") if model is not LensModel.STANDARD else ("opencv",):
+        try:
+            if start == "opencv":
+                fit = _solve_pinhole(model, objs, imgs, size, options, None)
+            else:
+                simple = _solve(LensModel.STANDARD, objs, imgs, size, replace(options, model=LensModel.STANDARD))
+                dist0 = np.zeros(model.n_dist)
+                dist0[:5] = simple.dist
+                fit = _solve_pinhole(model, objs, imgs, size, options,
+                                     _Fit(simple.K, dist0, simple.poses, simple.rms_px))
+            for _ in range(3):
+                try:
+                    again = _solve_pinhole(model, objs, imgs, size, options, fit)
+                except CalibrationError:  # e.g. a principal point outside the image: keep the fit
+                    break
+                if not again.rms_px < fit.rms_px * (1 - 1e-4):
+                    break
+                fit = again
+            fits.append(fit)
+        except CalibrationError as exc:
+            error = exc
+    if not fits:
+        assert error is not None
+        raise error
+    return min(fits, key=lambda f: f.rms_px if np.isfinite(f.rms_px) else np.inf)
+
+
+def _solve_pinhole(model, objs, imgs, size: ImageSize, options: CalibrationOptions, init: _Fit | None) -> _Fit:
+    flags = pinhole_flags(options)
+    K0 = dist0 = None
+    if init is not None:
+        flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+        K0, dist0 = init.K.copy(), init.dist.copy()
+    try:
+        rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(
+            [o.astype(np.float32) for o in objs], [i.astype(np.float32) for i in imgs], size.cv, K0, dist0,
+            flags=flags, criteria=_criteria())
+    except cv2.error as exc:
+        raise CalibrationError(f"OpenCV could not calibrate these views: {exc.err}") from None
+    dist = np.asarray(dist, dtype=np.float64).reshape(-1)[: model.n_dist]
+    poses = [Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs)]
+    return _Fit(np.asarray(K, dtype=np.float64), dist, poses, float(rms))
+
+
+def _fisheye_once(objs, imgs, size, K0, D0, flags):
+    rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
+        [o.reshape(-1, 1, 3).astype(np.float64) for o in objs], [i.reshape(-1, 1, 2).astype(np.float64) for i in imgs],
+        size.cv, K0, D0, flags=flags, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12))
+    poses = [Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs)]
+    return _Fit(np.asarray(K, dtype=np.float64), np.asarray(D, dtype=np.float64).reshape(4), poses, float(rms))
+
+
+def _solve_fisheye(objs, imgs, size: ImageSize, init: _Fit | None, *, fix_principal_point: bool = False) -> _Fit:
+    """``cv2.fisheye.calibrate`` with the starting guesses it needs and will not make itself.
+
+    Without a guess it fails in its extrinsic initialisation on real lenses. We start from
+    the principal point at the image centre and several focal lengths (equidistant lenses
+    of 90° to 220° across the diagonal) and keep the best converged solution.
+    """
+    flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
+    if fix_principal_point:  # at the image centre, as OpenCV's pinhole solver does
+        flags |= cv2.fisheye.CALIB_FIX_PRINCIPAL_POINT
+    if init is not None:
+        try:
+            return _fisheye_once(objs, imgs, size, init.K.copy(), init.dist.copy().reshape(4, 1), flags)
+        except cv2.error:
+            pass
+    half_diag = 0.5 * math.hypot(*size.cv)
+    best: _Fit | None = None
+    last_error = None
+    for fov_deg in (180.0, 120.0, 220.0, 90.0, 150.0):
+        f = half_diag / math.radians(fov_deg / 2)
+        K0 = np.array([[f, 0, (size.width - 1) / 2], [0, f, (size.height - 1) / 2], [0, 0, 1]])
+        try:
+            fit = _fisheye_once(objs, imgs, size, K0, np.zeros((4, 1)), flags)
+        except cv2.error as exc:
+            last_error = exc
+            continue
+        if np.isfinite(fit.rms_px) and (best is None or fit.rms_px < best.rms_px - 1e-9):
+            best = fit
+        if best is not None and best.rms_px < 1.0:
+            break
+    if best is None:
+        raise CalibrationError(
+            "the fisheye solver did not converge from any starting focal length "
+            f"(OpenCV: {getattr(last_error, 'err', last_error)}); check that the views show a flat board "
+            "and that the lens is really a fisheye (else use --model standard or rational)")
+    return best
+
+
+def _residuals(model, objs, imgs, fit: _Fit) -> list[np.ndarray]:
+    return [img - _project(model, obj, pose, fit.K, fit.dist) for obj, img, pose in zip(objs, imgs, fit.poses)]
+
+
+def _covariance(model, objs, fit: _Fit, residuals, free: np.ndarray, *, fix_aspect: bool) -> np.ndarray:
+    """Covariance of [fx, fy, cx, cy, dist...] from the Gauss-Newton normal equations.
+
+    The poses are eliminated with the Schur complement; sigma² is the residual variance
+    with the degrees of freedom of the fit (2N - parameters). Fixed parameters get 0.
+    """
+    n_int = 4 + model.n_dist
+    idx = np.nonzero(free)[0]
+    A = np.zeros((len(idx), len(idx)))
+    ssr = 0.0
+    n_obs = 0
+    for obj, pose, res in zip(objs, fit.poses, residuals):
+        _, J_int, J_pose = _project(model, obj, pose, fit.K, fit.dist, jacobian=True)
+        J_int = J_int[:, :n_int].copy()
+        if fix_aspect:  # fx = a * fy: one focal parameter
+            J_int[:, 1] += J_int[:, 0] * fit.K[0, 0] / fit.K[1, 1]
+            J_int[:, 0] = 0.0
+        Ji = J_int[:, idx]
+        C = J_pose.T @ J_pose
+        B = Ji.T @ J_pose
+        try:
+            A += Ji.T @ Ji - B @ np.linalg.solve(C, B.T)
+        except np.linalg.LinAlgError:
+            A += Ji.T @ Ji
+        ssr += float(np.sum(res**2))
+        n_obs += res.size
+    n_params = len(idx) + 6 * len(objs) - (1 if fix_aspect else 0)
+    dof = max(n_obs - n_params, 1)
+    sigma2 = ssr / dof
+    cov = np.zeros((n_int, n_int))
+    keep = np.ones(len(idx), dtype=bool)
+    if fix_aspect:
+        keep[np.nonzero(idx == 0)[0]] = False
+    sub = A[np.ix_(keep, keep)]
+    try:
+        inv = np.linalg.inv(sub) * sigma2
+    except np.linalg.LinAlgError:
+        inv = np.full(sub.shape, np.inf)
+    cov_idx = idx[keep]
+    cov[np.ix_(cov_idx, cov_idx)] = inv
+    if fix_aspect:  # fx = (fx/fy) * fy
+        r = fit.K[0, 0] / fit.K[1, 1]
+        cov[0, 0] = r * r * cov[1, 1]
+    return cov
+
+
+def _pose_view(model, K, dist, obj, img) -> Pose | None:
+    """Pose of a view with fixed intrinsics, refined on the pixel error (None if none is found).
+
+    Two starts: OpenCV's solvePnP, and IPPE (exact for a flat board) on the points
+    undistorted to convergence. solvePnP alone undistorts with a few fixed iterations, which
+    near the rim of a strongly distorted image can start it in a wrong minimum; a held-out
+    view posed there would make a sound model look over-fitted.
+    """
+    pts = img.reshape(-1, 1, 2).astype(np.float64)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+    starts = []
+    for start in ("opencv", "ippe"):
+        try:
+            if start == "opencv" and model is LensModel.FISHEYE:
+                ok, rvec, tvec = cv2.fisheye.solvePnP(obj.reshape(-1, 1, 3), pts, K, dist.reshape(4, 1))
+            elif start == "opencv":
+                ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+            else:
+                xy = (cv2.fisheye.undistortPoints(pts, K, dist.reshape(4, 1), criteria=crit)
+                      if model is LensModel.FISHEYE else cv2.undistortPoints(pts, K, dist, criteria=crit))
+                ok, rvec, tvec = cv2.solvePnP(obj, xy, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
+        except cv2.error:
+            continue
+        if ok and np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
+            starts.append(Pose.from_rvec_tvec(rvec, tvec))
+    best, best_ssr = None, np.inf
+    for pose in starts:
+        pose, ssr = _refine_pose(model, K, dist, obj, img, pose)
+        if ssr < best_ssr:
+            best, best_ssr = pose, ssr
+    return best
+
+
+def _refine_pose(model, K, dist, obj, img, pose: Pose) -> tuple[Pose, float]:
+    """Gauss-Newton on the pixel error over the pose alone; returns the pose and its sum of squares."""
+    best = pose
+    best_ssr = float(np.sum((img - _project(model, obj, best, K, dist)) ** 2))
+    for _ in range(20):
+        px, _, J_pose = _project(model, obj, best, K, dist, jacobian=True)
+        step = np.linalg.lstsq(J_pose, (img - px).reshape(-1), rcond=None)[0]
+        trial = Pose.from_rvec_tvec(best.rvec.reshape(3) + step[:3], best.t + step[3:])
+        ssr = float(np.sum((img - _project(model, obj, trial, K, dist)) ** 2))
+        if not ssr < best_ssr:
+            break
+        converged = best_ssr - ssr <= 1e-10 * best_ssr
+        best, best_ssr = trial, ssr
+        if converged:
+            break
+    return best, (best_ssr if np.isfinite(best_ssr) else np.inf)
+
+
+def _folds(n: int, k: int) -> list[np.ndarray]:
+    k = max(2, min(k, n))
+    return [np.arange(i, n, k) for i in range(k)]
+
+
+def _crossvalidate(model, objs, imgs, size, options, full: _Fit):
+    """k-fold: intrinsics from the other folds, each held-out view posed with them (:func:`_pose_view`).
+
+    Each fold starts from the full solution. OpenCV re-poses every view from that start, and
+    with a strongly distorted lens this can end in a worse minimum than the start itself
+    (the full solution's own sum of squares over the training views bounds the fold's
+    optimum); such a fold is solved again from scratch and the better fit kept.
+    """
+    n = len(objs)
+    if n < 4:
+        return None, None
+    full_ssr = [float(np.sum(r**2)) for r in _residuals(model, objs, imgs, full)]
+    sq, cnt, thetas = 0.0, 0, []
+    for hold in _folds(n, options.holdout_folds):
+        train = [i for i in range(n) if i not in set(hold.tolist())]
+        train_objs, train_imgs = [objs[i] for i in train], [imgs[i] for i in train]
+        bound_rms = math.sqrt(sum(full_ssr[i] for i in train) / sum(len(objs[i]) for i in train))
+        fits = []
+        for init in (full, None):
+            try:
+                fits.append(_solve(model, train_objs, train_imgs, size, options, init=init))
+            except CalibrationError:
+                continue
+            if fits[-1].rms_px <= bound_rms * (1 + 1e-3):
+                break
+        if not fits:
+            continue
+        fit = min(fits, key=lambda f: f.rms_px if np.isfinite(f.rms_px) else np.inf)
+        thetas.append(np.concatenate([[fit.K[0, 0], fit.K[1, 1], fit.K[0, 2], fit.K[1, 2]], fit.dist]))
+        for i in hold:
+            pose = _pose_view(model, fit.K, fit.dist, objs[i], imgs[i])
+            if pose is None:
+                continue
+            r = imgs[i] - _project(model, objs[i], pose, fit.K, fit.dist)
+            sq += float(np.sum(r**2))
+            cnt += len(r)
+    if cnt == 0 or len(thetas) < 2:
+        return None, None
+    T = np.array(thetas)
+    k = len(T)
+    jack_std = np.sqrt((k - 1) / k * np.sum((T - T.mean(axis=0)) ** 2, axis=0))
+    return math.sqrt(sq / cnt), jack_std
+
+
+def calibrate_camera(
+    detections: Sequence[Detection],
+    board: Board,
+    *,
+    options: CalibrationOptions = CalibrationOptions(),
+    progress: Callable[[str], None] | None = None,
+) -> MonoCalibration:
+    """Calibrate one camera from board detections (Zhang's method, OpenCV's LM solver).
+
+    Views and corners whose residuals are outliers are dropped and reported, then the
+    solve repeats. Quality travels with the result: RMS, per-view RMS, parameter standard
+    deviations (the larger of the formal Gauss–Newton estimate and the jackknife over the
+    cross-validation folds, so a set whose views disagree cannot claim a precision it
+    lacks), held-out RMS, coverage, tilt spread, a verdict and its reasons.
+
+    Parameters
+    ----------
+    detections : sequence of Detection
+        One per input image, found or not (those not found are listed with their reason).
+    board : Board
+    options : CalibrationOptions
+    progress : callable, optional
+        Called with a short description of each stage.
+
+    Returns
+    -------
+    MonoCalibration
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than 3 views with a detected board, or the solver fails.
+    InputError
+        Detections of different image sizes.
+    """
+    say = progress or (lambda msg: None)
+    model = LensModel(options.model)
+    th = options.thresholds
+    min_points = _MIN_POINTS[board.kind.value]
+    # indices, not Detections: two of them may compare equal (same file given twice), and their
+    # dataclass equality compares arrays
+    usable_at = [j for j, d in enumerate(detections) if d.found and len(d.ids) >= min_points]
+    usable = [detections[j] for j in usable_at]
+    slot = {j: i for i, j in enumerate(usable_at)}
+    if len(usable) < 3:
+        counts: dict[str, int] = {}
+        for d in detections:
+            if not d.found:
+                counts[d.status.value] = counts.get(d.status.value, 0) + 1
+        detail = ", ".join(f"{v} {k}" for k, v in sorted(counts.items()))
+        raise CalibrationError(
+            f"need at least 3 views with a detected board, got {len(usable)} of {len(detections)} images"
+            + (f" ({detail})" if detail else "")
+            + (f"; first reason: {next(d.reason for d in detections if not d.found and d.reason)}"
+               if any(not d.found and d.reason for d in detections) else ""))
+    sizes = {d.image_size for d in usable}
+    if len(sizes) != 1:
+        raise InputError(f"detections come from images of different sizes: {', '.join(sorted(map(str, sizes)))}")
+    size = usable[0].image_size
+    objs_all = [board.points_board[d.ids] for d in usable]
+    imgs_all = [d.corners_px.astype(np.float64) for d in usable]
+    inlier = [np.ones(len(d.ids), dtype=bool) for d in usable]
+    view_used = np.ones(len(usable), dtype=bool)
+    drop_reason: dict[int, str] = {}
+
+    # Never drop more than 20 % of the views, nor below 3: with fewer views the "outlier" may be the truth.
+    max_dropped = min(len(usable) // 5, len(usable) - 3)
+
+    def solve_selection() -> _Fit:
+        sel = np.nonzero(view_used)[0]
+        say(f"solving with {len(sel)} views")
+        return _solve(model, [objs_all[i][inlier[i]] for i in sel], [imgs_all[i][inlier[i]] for i in sel], size,
+                      options, init=None)
+
+    def is_bad(rms_inliers: float, n_far: int, n: int, median_rms: float) -> bool:
+        # a view is an outlier when its inlier corners fit much worse than the others', or when most
+        # of its corners are outliers (then what is left of it is a few points that happen to fit)
+        return (rms_inliers > options.view_outlier_factor * median_rms and rms_inliers > 0.3) or n_far > 0.5 * n
+
+    limit = 0.0
+    changed = readmitted = False
+    for _ in range(_MAX_ROUNDS):
+        sel = np.nonzero(view_used)[0]
+        fit = solve_selection()
+        # residuals of every corner of the used views (outliers included) under this fit
+        res = {i: imgs_all[i] - _project(model, objs_all[i], fit.poses[k], fit.K, fit.dist) for k, i in enumerate(sel)}
+        inl_sq = np.concatenate([np.sum(res[i][inlier[i]] ** 2, axis=1) for i in sel])
+        sigma = math.sqrt(float(np.median(inl_sq)) / math.log(4.0))  # per-axis sigma of a 2-D Gaussian
+        limit = max(options.corner_outlier_sigma * sigma, 0.3)
+        changed = False
+        n_far = {}
+        for i in sel:
+            dist_px = np.linalg.norm(res[i], axis=1)
+            n_far[i] = int((dist_px > limit).sum())
+            # a dropped corner comes back only well inside the limit, so that corners near it
+            # do not flip in and out from one round to the next
+            new = np.where(inlier[i], dist_px <= limit, dist_px <= 0.8 * limit)
+            if new.sum() >= min_points and not np.array_equal(new, inlier[i]):
+                inlier[i] = new
+                changed = True
+        view_rms = {i: math.sqrt(float(np.mean(np.sum(res[i][inlier[i]] ** 2, axis=1)))) for i in sel}
+        all_rms = {i: math.sqrt(float(np.mean(np.sum(res[i] ** 2, axis=1)))) for i in sel}
+        med = float(np.median(list(view_rms.values())))
+        bad = [i for i in sel if is_bad(view_rms[i], n_far[i], len(res[i]), med)]
+        if bad and (~view_used).sum() < max_dropped:
+            worst = max(bad, key=lambda i: all_rms[i])
+            view_used[worst] = False
+            if n_far[worst] > 0.5 * len(res[worst]):
+                drop_reason[worst] = (
+                    f"dropped as an outlier: {n_far[worst]} of its {len(res[worst])} corners are more than "
+                    f"{limit:.2f} px from where the model puts them (RMS {all_rms[worst]:.2f} px); the corners may "
+                    "not belong to this board or camera, or the board moved or bent")
+            else:
+                drop_reason[worst] = (
+                    f"dropped as an outlier: its RMS {view_rms[worst]:.2f} px is {view_rms[worst] / med:.1f}x the "
+                    f"median view ({med:.2f} px); the board may have moved or bent, or the view is blurred")
+            changed = True
+        if not changed and not readmitted:
+            # a view dropped while the fit was still pulled by worse ones may fit the final model:
+            # pose it with these intrinsics and take it back if it passes the same test (once)
+            readmitted = True
+            for i in np.nonzero(~view_used)[0]:
+                pose = _pose_view(model, fit.K, fit.dist, objs_all[i], imgs_all[i])
+                if pose is None:
+                    continue
+                r = np.linalg.norm(imgs_all[i] - _project(model, objs_all[i], pose, fit.K, fit.dist), axis=1)
+                near = r <= limit if (r <= limit).sum() >= min_points else np.ones(len(r), dtype=bool)
+                if not is_bad(math.sqrt(float(np.mean(r[near] ** 2))), int((r > limit).sum()), len(r), med):
+                    view_used[i], inlier[i] = True, near
+                    del drop_reason[i]
+                    changed = True
+        if not changed:
+            break
+    if changed:  # the rounds ran out: the last fit predates the last change of selection
+        fit = solve_selection()
+    sel = np.nonzero(view_used)[0]
+    objs = [objs_all[i][inlier[i]] for i in sel]
+    imgs = [imgs_all[i][inlier[i]] for i in sel]
+    residuals = _residuals(model, objs, imgs, fit)
+    all_res = np.concatenate(residuals)
+    rms = math.sqrt(float(np.mean(np.sum(all_res**2, axis=1))))
+
+    say("estimating uncertainty")
+    free = _free_intrinsics(options)
+    cov = _covariance(model, objs, fit, residuals, free, fix_aspect=options.fix_aspect_ratio)
+    formal_std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    say("cross-validating")
+    holdout_rms, jack_std = _crossvalidate(model, objs, imgs, size, options, fit)
+    if jack_std is not None:
+        std = np.maximum(formal_std, np.where(np.concatenate([free[:4], free[4:]]), jack_std, 0.0))
+        std_method = "max(formal, jackknife)"
+    else:
+        std, std_method = formal_std, "formal"
+    K_std = np.zeros((3, 3))
+    K_std[0, 0], K_std[1, 1], K_std[0, 2], K_std[1, 2] = std[:4]
+    dist_std = std[4:]
+
+    camera = CameraModel(size, model, fit.K, fit.dist)
+    # --- per-view results -------------------------------------------------------------
+    views: list[ViewResult] = []
+    pose_of = {i: fit.poses[k] for k, i in enumerate(sel)}
+    tilts = []
+    used_points = []
+    k_of = {i: k for k, i in enumerate(sel)}
+    for j, d in enumerate(detections):
+        if j not in slot:
+            if d.found:
+                why = f"only {len(d.ids)} board point(s) detected, fewer than the {min_points} a view needs"
+                why = why if d.reason is None else f"{d.reason}; {why}"
+            else:
+                why = d.reason or d.status.value
+            views.append(ViewResult(d.name, False, why, n_corners=len(d.ids),
+                                    detector=d.detector, sharpness_px=d.sharpness_px,
+                                    corners_px=d.corners_px if len(d.ids) else None, ids=d.ids if len(d.ids) else None))
+            continue
+        i = slot[j]
+        if not view_used[i]:
+            views.append(ViewResult(d.name, False, drop_reason.get(i), n_corners=len(d.ids), detector=d.detector,
+                                    sharpness_px=d.sharpness_px, corners_px=d.corners_px, ids=d.ids,
+                                    inlier=inlier[i]))
+            continue
+        pose = pose_of[i]
+        r_all = imgs_all[i] - _project(model, objs_all[i], pose, fit.K, fit.dist)
+        r_in = residuals[k_of[i]]
+        tilt = math.degrees(tilt_angle(pose))
+        tilts.append(tilt)
+        used_points.append(imgs_all[i][inlier[i]])
+        n_out = int((~inlier[i]).sum())
+        note = d.reason
+        if n_out:
+            extra = f"{n_out} corner(s) dropped as outliers (residual > {limit:.2f} px)"
+            note = extra if note is None else f"{note}; {extra}"
+        views.append(ViewResult(d.name, True, note, math.sqrt(float(np.mean(np.sum(r_in**2, axis=1)))),
+                                len(d.ids), n_out, pose, tilt, d.detector, d.sharpness_px, d.corners_px, d.ids,
+                                r_all, inlier[i]))
+    pts = np.concatenate(used_points)
+    coverage = corner_coverage(pts, size)
+    tilts_arr = np.array(tilts)
+    tilt_spread = float(tilts_arr.max() - tilts_arr.min()) if len(tilts_arr) else 0.0
+
+    # Where the rejected material lies: a model too weak for the lens leaves its largest residuals
+    # towards the image edge, where the outlier rejection would drop them and hide the misfit.
+    # Dropped views are posed with the final intrinsics so that their corners count too.
+    rejected = []
+    for i in range(len(usable)):
+        pose = pose_of[i] if view_used[i] else _pose_view(model, fit.K, fit.dist, objs_all[i], imgs_all[i])
+        if pose is not None:
+            far = np.linalg.norm(imgs_all[i] - _project(model, objs_all[i], pose, fit.K, fit.dist), axis=1) > limit
+            rejected.append((imgs_all[i], far))
+    smooth = smooth_residuals(objs, residuals, board.min_spacing_m)
+    reasons = judge_camera(camera, views, pts, all_res, rms, holdout_rms, K_std, tilts_arr, th, model, size,
+                     n_images=len(detections), rejected=rejected, smooth=smooth)
+    verdict = verdict_of(reasons)
+    return MonoCalibration(camera, board, K_std, dist_std, rms, holdout_rms, tuple(views), coverage, tilt_spread,
+                           verdict, tuple(reasons), std_method)

@@ -1,0 +1,191 @@
+"""The verdict on a camera calibration: too few or too similar views, frontoparallel sets, uncovered
+corners, residuals that grow towards the edge, blur and over-fitting, in plain words.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from epipolar.calibration.types import VerdictThresholds
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.quality import Reason, Severity
+
+__all__ = ["corner_coverage", "judge_camera", "smooth_residuals"]
+
+
+def corner_coverage(points: np.ndarray, size: ImageSize, *, cells=(10, 10)) -> float:
+    if len(points) == 0:
+        return 0.0
+    gx = np.clip((points[:, 0] + 0.5) / size.width * cells[0], 0, cells[0] - 1).astype(int)
+    gy = np.clip((points[:, 1] + 0.5) / size.height * cells[1], 0, cells[1] - 1).astype(int)
+    return len(set(zip(gx.tolist(), gy.tolist()))) / (cells[0] * cells[1])
+
+
+def smooth_residuals(objs, residuals, spacing_m: float) -> tuple[float, float] | None:
+    """(smooth, noise): RMS of the part of the residuals that is smooth across the board, and of the rest, px.
+
+    Independent corner noise of variance s² per axis gives second differences along a row
+    of board points, ``r_a - 2 r_b + r_c``, a variance of 6 s²; a smooth residual field (a
+    lens model too weak, a board that is not flat) nearly cancels in them. So
+    E|r_a - 2 r_b + r_c|² / 6 estimates the noise variance, and what is left of E|r|² the
+    smooth part's. None when no three neighbouring points lie in a row.
+    """
+    second_sq = 0.0
+    n_triples = 0
+    total_sq = 0.0
+    n_points = 0
+    quantum = spacing_m / 1000
+    for obj, res in zip(objs, residuals):
+        xy = obj[:, :2]
+        where = {tuple(k): j for j, k in enumerate(np.round(xy / quantum).astype(np.int64).tolist())}
+        gap = np.linalg.norm(xy[:, None] - xy[None, :], axis=2)
+        for a, b in zip(*np.nonzero(np.abs(gap - spacing_m) <= 0.01 * spacing_m)):
+            c = where.get(tuple(np.round((2 * xy[b] - xy[a]) / quantum).astype(np.int64).tolist()))
+            if c is not None and a < c:
+                second_sq += float(np.sum((res[a] - 2 * res[b] + res[c]) ** 2))
+                n_triples += 1
+        total_sq += float(np.sum(res**2))
+        n_points += len(res)
+    if n_triples == 0:
+        return None
+    noise_sq = second_sq / (6 * n_triples)
+    return math.sqrt(max(total_sq / n_points - noise_sq, 0.0)), math.sqrt(noise_sq)
+
+
+def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_std, tilts, th: VerdictThresholds,
+           model: LensModel, size: ImageSize, *, n_images: int,
+           rejected: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+           smooth: tuple[float, float] | None = None) -> list[Reason]:
+    """The plain-language findings behind the verdict.
+
+    ``rejected`` holds, per view, its (N, 2) corners and an (N,) mask of those farther from
+    the final model than the outlier limit (dropped views included); ``smooth`` is
+    :func:`_smooth_residuals`' (smooth, noise) RMS pair.
+    """
+    R: list[Reason] = []
+    used = [v for v in views if v.used]
+    n = len(used)
+    # 1. fit quality
+    if rms > th.rms_usable_px:
+        R.append(Reason("rms-high", Severity.PROBLEM,
+                        f"reprojection RMS {rms:.2f} px is above {th.rms_usable_px:g} px: corners are not where the model "
+                        "puts them (blur, a bent or badly printed board, wrong board spec, or a model too weak for the lens)"))
+    elif rms > th.rms_good_px:
+        R.append(Reason("rms-fair", Severity.WARNING,
+                        f"reprojection RMS {rms:.2f} px is above {th.rms_good_px:g} px (acceptable up to "
+                        f"{th.rms_usable_px:g} px; at 4K you may accept more with --rms-good/--rms-usable)"))
+    # 2. number of views
+    if n < th.recommended_views:
+        R.append(Reason("few-views", Severity.WARNING,
+                        f"only {n} views were usable; 10–20 views with the board at varied angles, distances and "
+                        "positions are needed before the intrinsics can be trusted"))
+    # 3. frontoparallel
+    fx_rel = K_std[0, 0] / camera.fx
+    p90 = float(np.percentile(tilts, 90)) if len(tilts) else 0.0
+    if p90 < th.min_tilt_deg:
+        sev = Severity.PROBLEM if fx_rel > th.max_focal_rel_std else Severity.WARNING
+        R.append(Reason("frontoparallel", sev,
+                        f"the board was nearly facing the camera in every view (90 % of views tilted less than "
+                        f"{p90:.0f}°): the focal length is then poorly determined (fx ± {K_std[0, 0]:.1f} px, "
+                        f"{100 * fx_rel:.1f} %); add views with the board tilted 30–45° left, right, up and down"))
+    elif fx_rel > th.max_focal_rel_std:
+        sev = Severity.PROBLEM if fx_rel > 5 * th.max_focal_rel_std else Severity.WARNING
+        R.append(Reason("focal-uncertain", sev,
+                        f"the focal length is uncertain: fx = {camera.fx:.1f} ± {K_std[0, 0]:.1f} px "
+                        f"({100 * fx_rel:.1f} %); add views at other angles and distances"))
+    # 4. coverage of the image corners
+    c = th.corner_region
+    w, h = size.cv
+    regions = {"top-left": (0, 0), "top-right": (1, 0), "bottom-left": (0, 1), "bottom-right": (1, 1)}
+    empty = []
+    for name, (rx, ry) in regions.items():
+        inx = pts[:, 0] < c * w if rx == 0 else pts[:, 0] > (1 - c) * w
+        iny = pts[:, 1] < c * h if ry == 0 else pts[:, 1] > (1 - c) * h
+        if not np.any(inx & iny):
+            empty.append(name)
+    if empty:
+        R.append(Reason("corners-uncovered", Severity.WARNING,
+                        f"no board corners reached the {', '.join(empty)} of the image: the distortion there is "
+                        "extrapolated; add views with the board near those corners"))
+    # 5. structured residuals
+    # radii relative to the farthest corner from the principal point (at most the half diagonal):
+    # a barrel or fisheye lens may never put a corner in the image corners
+    cxy = np.array([camera.cx, camera.cy])
+    rad_px = np.linalg.norm(pts - cxy, axis=1)
+    r_ref = max(min(float(rad_px.max()), 0.5 * math.hypot(w, h)), 1.0)
+    rad = rad_px / r_ref
+    norms2 = np.sum(all_res**2, axis=1)
+    inner, outer = rad < 0.5, rad > 0.75
+    finding = None
+    if outer.sum() >= 20 and inner.sum() >= 20:
+        rin, rout = math.sqrt(float(norms2[inner].mean())), math.sqrt(float(norms2[outer].mean()))
+        radial = np.sum(all_res[outer] * (pts[outer] - cxy), axis=1) / np.maximum(
+            np.linalg.norm(pts[outer] - cxy, axis=1), 1e-9)
+        t_stat = abs(radial.mean()) / (radial.std(ddof=1) / math.sqrt(len(radial)) + 1e-12)
+        if (rout > 2.0 * rin and rout > 0.3) or (t_stat > 6 and abs(radial.mean()) > 0.15):
+            finding = (f"residuals grow towards the edge of the image ({rout:.2f} px RMS beyond 75 % of the radius "
+                       f"the corners reach, against {rin:.2f} px in the centre, mean radial {radial.mean():+.2f} px)")
+    # the same misfit after the outlier rejection dropped it: the rejected corners are the ones
+    # farthest from the principal point (a bad view near the edge looks alike; the advice is the same)
+    n_in = n_in_far = n_out = n_out_far = 0
+    for corners, far in rejected:
+        r = np.linalg.norm(corners - cxy, axis=1) / r_ref
+        n_in, n_in_far = n_in + int((r < 0.5).sum()), n_in_far + int((far & (r < 0.5)).sum())
+        n_out, n_out_far = n_out + int((r > 0.75).sum()), n_out_far + int((far & (r > 0.75)).sum())
+    n_far = sum(int(far.sum()) for _, far in rejected)
+    rate_in, rate_out = n_in_far / max(n_in, 1), n_out_far / max(n_out, 1)
+    if finding is None and n_far >= 10 and n_out_far >= 0.8 * n_far and rate_out > 5 * rate_in:
+        finding = (f"{n_out_far} of the {n_far} corners that do not fit the model lie beyond 75 % of the radius the "
+                   f"corners reach ({100 * rate_out:.0f} % of the corners there, {100 * rate_in:.0f} % in the centre) "
+                   "and were dropped as outliers")
+    if finding is None and smooth is not None and smooth[0] > max(0.2, smooth[1]):
+        finding = (f"the residuals vary smoothly across the board: {smooth[0]:.2f} px RMS of them is shared by "
+                   f"neighbouring corners, against {smooth[1]:.2f} px of corner noise (a board that is not flat "
+                   "does this too)")
+    if finding is not None:
+        better = {"standard": "rational", "rational": "thin-prism", "thin-prism": "tilted"}.get(model.value)
+        hint = f"; try --model {better}" if better else ""
+        R.append(Reason("residuals-structured", Severity.WARNING,
+                        f"{finding}: the distortion model is too weak for this lens{hint}"))
+    # 6. blur
+    blurred = [v for v in used if v.sharpness_px is not None and v.sharpness_px > th.blur_limit_px]
+    if blurred:
+        names = ", ".join(_basename(v.name) for v in blurred[:5]) + (" …" if len(blurred) > 5 else "")
+        R.append(Reason("blurred-views", Severity.WARNING,
+                        f"{len(blurred)} view(s) are blurred (edge width above {th.blur_limit_px:g} px): {names}; "
+                        "hold the board still, use more light or a shorter exposure"))
+    # 7. over-fitting
+    if holdout_rms is not None and holdout_rms > th.holdout_ratio * rms and holdout_rms - rms > 0.05:
+        sev = Severity.PROBLEM if holdout_rms > 3 * rms else Severity.WARNING
+        R.append(Reason("overfit", sev,
+                        f"on views left out of the fit the RMS is {holdout_rms:.2f} px against {rms:.2f} px on the views "
+                        "fitted: the model is over-fitted to too few views; add views or use a simpler model"))
+    if holdout_rms is None:
+        R.append(Reason("no-holdout", Severity.WARNING,
+                        "too few views to cross-validate: nothing checks the intrinsics on views they were not fitted to"))
+    # 8. dropped material (information)
+    dropped = [v for v in views if not v.used]
+    if dropped:
+        R.append(Reason("views-skipped", Severity.INFO,
+                        f"{len(dropped)} of {n_images} images were not used (see views for each reason)"))
+    n_out = sum(v.n_outliers for v in used)
+    if n_out:
+        R.append(Reason("corners-dropped", Severity.INFO, f"{n_out} corner(s) were dropped as outliers"))
+    exif = [v for v in views if v.reason and "EXIF" in v.reason]
+    if exif:
+        R.append(Reason("exif-orientation", Severity.INFO,
+                        f"{len(exif)} image(s) carry an EXIF rotation that was not applied: the calibration is for the "
+                        "pixels as stored; rotate images the same way before using this camera file on them"))
+    if not R or all(r.severity is Severity.INFO for r in R):
+        R.insert(0, Reason("ok", Severity.INFO,
+                           f"RMS {rms:.2f} px" + (f", held-out {holdout_rms:.2f} px" if holdout_rms else "")
+                           + f" over {n} views covering {100 * corner_coverage(pts, size):.0f} % of the image"))
+    return R
+
+
+def _basename(name: str) -> str:
+    return os.path.basename(name)

@@ -1,0 +1,190 @@
+"""One camera's calibration: its options, the thresholds behind its verdict, and the result with
+per-view outcomes, standard deviations and reasons.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from epipolar.core.camera import CameraModel, LensModel
+from epipolar.core.errors import InputError
+from epipolar.core.geometry import Pose
+from epipolar.core.quality import Reason, Verdict
+from epipolar.targets.board import Board
+
+__all__ = ["CalibrationOptions", "MonoCalibration", "VerdictThresholds", "ViewResult"]
+
+
+@dataclass(frozen=True)
+class ViewResult:
+    """What happened to one input image in a calibration.
+
+    Attributes
+    ----------
+    name : str
+        The image's path as given.
+    used : bool
+        Whether the view took part in the final solve.
+    reason : str or None
+        Why it was not used (not found, dropped as an outlier, ...), or a note.
+    rms_px : float or None
+        Reprojection RMS of this view's corners under the final model.
+    n_corners : int
+        Corners detected; ``n_outliers`` of them were dropped.
+    cam_from_board : Pose or None
+        The board's pose (metres) when the view was used.
+    tilt_deg : float or None
+        Angle between board normal and optical axis.
+    detector : str or None
+        Which detector found the board.
+    sharpness_px : float or None
+        Edge width of the board's edges (10-90 % rise), pixels: large means blurred.
+    corners_px : (N, 2) ndarray or None
+        The detected corners; ``ids`` gives each one's board point index.
+    ids : (N,) ndarray or None
+    residuals_px : (N, 2) ndarray or None
+        Detected minus reprojected, for used views.
+    inlier : (N,) bool ndarray or None
+        False for corners dropped as outliers.
+    """
+
+    name: str
+    used: bool
+    reason: str | None = None
+    rms_px: float | None = None
+    n_corners: int = 0
+    n_outliers: int = 0
+    cam_from_board: Pose | None = None
+    tilt_deg: float | None = None
+    detector: str | None = None
+    sharpness_px: float | None = None
+    corners_px: np.ndarray | None = field(default=None, repr=False)
+    ids: np.ndarray | None = field(default=None, repr=False)
+    residuals_px: np.ndarray | None = field(default=None, repr=False)
+    inlier: np.ndarray | None = field(default=None, repr=False)
+
+
+@dataclass(frozen=True)
+class MonoCalibration:
+    """A calibrated camera with the evidence for trusting it.
+
+    Attributes
+    ----------
+    camera : CameraModel
+    board : Board
+    K_std : (3, 3) ndarray
+        One standard deviation of each entry of ``K`` (0 where fixed).
+    dist_std : (n,) ndarray
+        One standard deviation of each distortion coefficient (0 where fixed).
+    rms_px : float
+        Reprojection RMS over the corners used.
+    holdout_rms_px : float or None
+        RMS on views held out of the fit (k-fold), None when too few views.
+    views : tuple of ViewResult
+        Every input image, used or not.
+    coverage : float
+        Fraction of the cells of a 10x10 grid over the image that corners of the used views reached.
+    tilt_spread_deg : float
+        Spread of the board tilt angles over the used views.
+    verdict : Verdict
+    reasons : tuple of Reason
+    std_method : str
+        How ``K_std``/``dist_std`` were obtained (``"formal"``, ``"jackknife"``, or ``"max(formal, jackknife)"``).
+    """
+
+    camera: CameraModel
+    board: Board
+    K_std: np.ndarray
+    dist_std: np.ndarray
+    rms_px: float
+    holdout_rms_px: float | None
+    views: tuple[ViewResult, ...]
+    coverage: float
+    tilt_spread_deg: float
+    verdict: Verdict
+    reasons: tuple[Reason, ...]
+    std_method: str = "formal"
+
+    @property
+    def used_views(self) -> tuple[ViewResult, ...]:
+        return tuple(v for v in self.views if v.used)
+
+    @property
+    def n_used(self) -> int:
+        return sum(v.used for v in self.views)
+
+
+@dataclass(frozen=True)
+class VerdictThresholds:
+    """The numbers behind the verdict words (pixels, degrees, fractions).
+
+    ``rms_good_px`` / ``rms_usable_px``: fit RMS limits for good and usable (raise them for
+    4K images, where the same angular error spans more pixels). ``recommended_views``: fewer
+    is a warning. ``min_tilt_deg``: 90th-percentile board tilt below which the set is called
+    frontoparallel. ``holdout_ratio``: held-out RMS over fit RMS above which the model is
+    over-fitted. ``max_focal_rel_std``: relative std of fx above which the focal length is
+    called undetermined. ``corner_region``: size of each image-corner region, as a fraction
+    of width and height, that should hold corners.
+    """
+
+    rms_good_px: float = 0.5
+    rms_usable_px: float = 1.0
+    recommended_views: int = 10
+    min_tilt_deg: float = 15.0
+    holdout_ratio: float = 1.5
+    max_focal_rel_std: float = 0.01
+    blur_limit_px: float = 4.0
+    corner_region: float = 0.2
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """How to calibrate one camera.
+
+    Attributes
+    ----------
+    model : LensModel
+    holdout_folds : int
+        k of the k-fold cross-validation (k = number of views when there are fewer).
+    corner_outlier_sigma : float
+        A corner whose residual exceeds this many robust sigmas is dropped.
+    view_outlier_factor : float
+        A view whose RMS exceeds this multiple of the median view RMS is dropped.
+    fix_aspect_ratio, fix_principal_point, zero_tangent_dist : bool
+        OpenCV's constraints, in words. ``fix_aspect_ratio`` keeps fx/fy at 1 (OpenCV's
+        default ratio when no guess is given); the fisheye model cannot fix it, and has no
+        tangential terms for ``zero_tangent_dist`` to fix.
+    thresholds : VerdictThresholds
+
+    Raises
+    ------
+    InputError
+        On an unknown model, fewer than 2 folds, non-positive outlier factors, or
+        ``fix_aspect_ratio`` with the fisheye model.
+    """
+
+    model: LensModel = LensModel.STANDARD
+    holdout_folds: int = 10
+    corner_outlier_sigma: float = 5.0
+    view_outlier_factor: float = 3.0
+    fix_aspect_ratio: bool = False
+    fix_principal_point: bool = False
+    zero_tangent_dist: bool = False
+    thresholds: VerdictThresholds = field(default_factory=VerdictThresholds)
+
+    def __post_init__(self) -> None:
+        model = self.model if isinstance(self.model, LensModel) else LensModel.parse(self.model)
+        object.__setattr__(self, "model", model)
+        folds = self.holdout_folds
+        if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
+            raise InputError(f"holdout_folds: expected an integer of at least 2, got {self.holdout_folds!r}")
+        for name in ("corner_outlier_sigma", "view_outlier_factor"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise InputError(f"{name}: expected a positive number, got {value!r}")
+        if self.fix_aspect_ratio and model is LensModel.FISHEYE:
+            raise InputError("fix_aspect_ratio: the fisheye model (cv2.fisheye) cannot fix the aspect ratio; "
+                             "leave it free or use a pinhole model")

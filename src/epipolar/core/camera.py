@@ -1,0 +1,221 @@
+"""Camera model value types: ``ImageSize``, ``LensModel`` and ``CameraModel``.
+
+A ``CameraModel`` is what a calibration produces and what every later stage (stereo rigs,
+rectification, tracking) consumes: intrinsics ``K``, distortion ``dist`` and the image size
+they are valid for. It projects and un-projects points with OpenCV's own functions, so the
+numbers mean exactly what they mean in OpenCV.
+"""
+
+from __future__ import annotations
+
+import enum
+import re
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from epipolar.core.errors import InputError
+from epipolar.core.geometry import Pose, as_points
+
+__all__ = ["CameraModel", "ImageSize", "LensModel"]
+
+
+@dataclass(frozen=True, order=True)
+class ImageSize:
+    """Image size in pixels, ``width`` first (the OpenCV order), never numpy's (h, w)."""
+
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if int(v) != v or v <= 0:
+                raise InputError(f"ImageSize.{name}: must be a positive integer, got {v!r}")
+            object.__setattr__(self, name, int(v))
+
+    @classmethod
+    def parse(cls, text: str) -> ImageSize:
+        """From ``"640x480"``."""
+        m = re.fullmatch(r"\s*(\d+)\s*[xX×]\s*(\d+)\s*", str(text))
+        if m is None:
+            raise InputError(f"image size: expected WIDTHxHEIGHT such as 640x480, got {text!r}")
+        return cls(int(m.group(1)), int(m.group(2)))
+
+    @classmethod
+    def of(cls, image: np.ndarray) -> ImageSize:
+        """The size of a numpy image (``shape`` is (h, w[, c]))."""
+        return cls(int(image.shape[1]), int(image.shape[0]))
+
+    @property
+    def cv(self) -> tuple[int, int]:
+        """``(width, height)`` for OpenCV calls."""
+        return (self.width, self.height)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(height, width)`` for numpy arrays."""
+        return (self.height, self.width)
+
+    def __str__(self) -> str:
+        return f"{self.width}x{self.height}"
+
+
+class LensModel(enum.StrEnum):
+    """Which projection and distortion model a camera uses (see docs/conventions.md)."""
+
+    STANDARD = "standard"
+    RATIONAL = "rational"
+    THIN_PRISM = "thin-prism"
+    TILTED = "tilted"
+    FISHEYE = "fisheye"
+
+    @property
+    def n_dist(self) -> int:
+        """Number of distortion coefficients stored in ``dist``."""
+        return {"standard": 5, "rational": 8, "thin-prism": 12, "tilted": 14, "fisheye": 4}[self.value]
+
+    @property
+    def cv_flags(self) -> int:
+        """``calibrateCamera`` flags that select the model (pinhole models only)."""
+        return {
+            "standard": 0,
+            "rational": cv2.CALIB_RATIONAL_MODEL,
+            "thin-prism": cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL,
+            "tilted": cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL | cv2.CALIB_TILTED_MODEL,
+            "fisheye": 0,
+        }[self.value]
+
+    @property
+    def dist_names(self) -> tuple[str, ...]:
+        if self is LensModel.FISHEYE:
+            return ("k1", "k2", "k3", "k4")
+        names = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tau_x", "tau_y")
+        return names[: self.n_dist]
+
+    @classmethod
+    def parse(cls, text: str) -> LensModel:
+        try:
+            return cls(str(text).strip().lower())
+        except ValueError:
+            raise InputError(
+                f"model: unknown lens model {text!r}; choose one of " + ", ".join(m.value for m in cls)
+            ) from None
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """A calibrated camera: intrinsics, distortion and the image size they belong to.
+
+    Attributes
+    ----------
+    image_size : ImageSize
+    model : LensModel
+    K : (3, 3) ndarray
+        Intrinsic matrix, pixels.
+    dist : (n,) ndarray
+        Distortion coefficients in OpenCV's order for ``model`` (``model.n_dist`` of them).
+    """
+
+    image_size: ImageSize
+    model: LensModel
+    K: np.ndarray
+    dist: np.ndarray
+
+    def __post_init__(self) -> None:
+        model = LensModel(self.model)
+        K = np.asarray(self.K, dtype=np.float64)
+        if K.shape != (3, 3):
+            raise InputError(f"CameraModel.K: expected a 3x3 matrix, got shape {K.shape}")
+        if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]) or K[1, 0] != 0:
+            raise InputError(f"CameraModel.K: not an intrinsic matrix [[fx, s, cx], [0, fy, cy], [0, 0, 1]]: {K.tolist()}")
+        dist = np.asarray(self.dist, dtype=np.float64).reshape(-1)
+        if dist.size > model.n_dist or (model is LensModel.FISHEYE and dist.size != 4):
+            raise InputError(f"CameraModel.dist: the {model} model has {model.n_dist} coefficients, got {dist.size}")
+        if dist.size < model.n_dist:
+            dist = np.concatenate([dist, np.zeros(model.n_dist - dist.size)])
+        if not np.all(np.isfinite(dist)):
+            raise InputError("CameraModel.dist: contains NaN or infinite values")
+        object.__setattr__(self, "model", model)
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "dist", dist)
+        if not isinstance(self.image_size, ImageSize):
+            object.__setattr__(self, "image_size", ImageSize(*self.image_size))
+
+    # --- named parameters -------------------------------------------------------------
+    @property
+    def fx(self) -> float:
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self) -> float:
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self) -> float:
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self) -> float:
+        return float(self.K[1, 2])
+
+    @property
+    def skew(self) -> float:
+        return float(self.K[0, 1])
+
+    @property
+    def is_fisheye(self) -> bool:
+        return self.model is LensModel.FISHEYE
+
+    def fov_deg(self) -> tuple[float, float]:
+        """Horizontal and vertical field of view through the image centre lines, degrees."""
+        w, h = self.image_size.cv
+        edges = np.array([[-0.5, self.cy], [w - 0.5, self.cy], [self.cx, -0.5], [self.cx, h - 0.5]])
+        rays = self.unproject(edges)
+        ang = np.degrees(np.arctan2(rays[:, :2], rays[:, 2:3]))
+        return float(ang[1, 0] - ang[0, 0]), float(ang[3, 1] - ang[2, 1])
+
+    # --- projection -----------------------------------------------------------------------
+    def project(self, points_cam) -> np.ndarray:
+        """Project (N, 3) points in the camera frame (metres) to (N, 2) pixels."""
+        pts = as_points(points_cam, dim=3, name="points_cam")
+        return self.project_from(pts, Pose.identity())
+
+    def project_from(self, points_b, cam_from_b: Pose) -> np.ndarray:
+        """Project (N, 3) points given in frame b through ``cam_from_b`` to (N, 2) pixels."""
+        pts = as_points(points_b, dim=3, name="points_b").reshape(-1, 1, 3)
+        if pts.shape[0] == 0:
+            return np.zeros((0, 2))
+        rvec, tvec = cam_from_b.rvec.reshape(3, 1), cam_from_b.t.reshape(3, 1)
+        if self.is_fisheye:
+            px, _ = cv2.fisheye.projectPoints(pts, rvec, tvec, self.K, self.dist.reshape(4, 1))
+        else:
+            px, _ = cv2.projectPoints(pts, rvec, tvec, self.K, self.dist)
+        return px.reshape(-1, 2)
+
+    def normalize(self, pixels) -> np.ndarray:
+        """Undistort (N, 2) pixels to (N, 2) normalised image coordinates ``(x/z, y/z)``."""
+        px = as_points(pixels, dim=2, name="pixels").reshape(-1, 1, 2)
+        if px.shape[0] == 0:
+            return np.zeros((0, 2))
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+        if self.is_fisheye:
+            out = cv2.fisheye.undistortPoints(px, self.K, self.dist.reshape(4, 1), criteria=crit)
+        else:
+            out = cv2.undistortPoints(px, self.K, self.dist, criteria=crit)
+        return out.reshape(-1, 2)
+
+    def unproject(self, pixels) -> np.ndarray:
+        """(N, 2) pixels to (N, 3) unit-length rays in the camera frame."""
+        xy = self.normalize(pixels)
+        rays = np.column_stack([xy, np.ones(len(xy))])
+        return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+
+    def scaled(self, factor: float) -> CameraModel:
+        """The same camera for images resized by ``factor`` (pixel-centre convention kept)."""
+        K = self.K.copy()
+        K[:2, :2] *= factor
+        K[:2, 2] = (K[:2, 2] + 0.5) * factor - 0.5
+        size = ImageSize(round(self.image_size.width * factor), round(self.image_size.height * factor))
+        return CameraModel(size, self.model, K, self.dist.copy())

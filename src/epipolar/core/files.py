@@ -1,0 +1,89 @@
+"""Files written atomically: a temporary file in the same folder, flushed, then renamed over the target.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+import stat
+from pathlib import Path
+
+from epipolar.core.errors import FileFormatError, InputError
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "PathLike", "read_text_file"]
+
+
+PathLike = str | os.PathLike
+
+
+def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` so that readers see the old file or the new one, never half.
+
+    The bytes go to a temporary file in the same folder, are flushed to disk, and replace
+    ``path`` with :func:`os.replace`. Missing parent folders are created. An existing file's
+    permissions are kept; a new file gets the usual ones (``0o666`` less the umask).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    data : bytes
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    InputError
+        If the folder cannot be created or the file cannot be written (the message names
+        the path and says why); the old file, if any, is then left untouched.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"cannot write {str(path)!r}: it is a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot write {str(path)!r}: cannot create its folder ({exc.strerror or exc})") from None
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    created = False
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+        created = True
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        with contextlib.suppress(OSError):
+            os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))  # keep an existing file's permissions
+        os.replace(tmp, path)
+    except BaseException as exc:
+        if created:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+        raise
+    return path
+
+
+def atomic_write_text(path: PathLike, text: str, *, encoding: str = "utf-8") -> Path:
+    """:func:`atomic_write_bytes` for text (no newline translation)."""
+    return atomic_write_bytes(path, text.encode(encoding))
+
+
+def read_text_file(path: PathLike, what: str) -> str:
+    """The text of a file, or an InputError (missing, a folder) / FileFormatError (not text)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{what} {str(path)!r}: no such file")
+    if path.is_dir():
+        raise InputError(f"{what} {str(path)!r}: is a folder, not a file")
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{what} {str(path)!r}: not a text file (it is not UTF-8)") from None
+    except OSError as exc:
+        raise InputError(f"{what} {str(path)!r}: cannot read it ({exc.strerror or exc})") from None

@@ -1,0 +1,122 @@
+"""Poses, rotations and small geometric helpers (pure NumPy + OpenCV's Rodrigues).
+
+Poses follow ``docs/conventions.md``: ``cam_from_board`` maps board points into the camera.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from epipolar.core.errors import InputError
+
+__all__ = ["as_points", "look_at", "Pose", "rotation_about", "tilt_angle"]
+
+
+def as_points(points, *, dim: int, name: str) -> np.ndarray:
+    """Coerce ``points`` to a float64 ``(N, dim)`` array or raise an InputError naming it."""
+    arr = np.asarray(points, dtype=np.float64)
+    if arr.ndim == 1 and arr.size == dim:
+        arr = arr.reshape(1, dim)
+    if arr.ndim == 3 and arr.shape[1] == 1:  # OpenCV's (N, 1, dim)
+        arr = arr.reshape(-1, arr.shape[2])
+    if arr.ndim != 2 or arr.shape[1] != dim:
+        raise InputError(f"{name}: expected an (N, {dim}) array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: contains NaN or infinite values")
+    return arr
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid transform ``a_from_b``: ``p_a = R @ p_b + t``.
+
+    Attributes
+    ----------
+    R : (3, 3) ndarray
+        Rotation matrix.
+    t : (3,) ndarray
+        Translation, metres.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+
+    def __post_init__(self) -> None:
+        R = np.asarray(self.R, dtype=np.float64).reshape(3, 3)
+        t = np.asarray(self.t, dtype=np.float64).reshape(3)
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise InputError("Pose.R: not a rotation matrix (R @ R.T != I or det(R) < 0)")
+        object.__setattr__(self, "R", R)
+        object.__setattr__(self, "t", t)
+
+    @classmethod
+    def identity(cls) -> Pose:
+        return cls(np.eye(3), np.zeros(3))
+
+    @classmethod
+    def from_rvec_tvec(cls, rvec, tvec) -> Pose:
+        """From OpenCV's Rodrigues vector and translation."""
+        R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+        return cls(R, np.asarray(tvec, dtype=np.float64).reshape(3))
+
+    @property
+    def rvec(self) -> np.ndarray:
+        """The rotation as a Rodrigues vector, (3,), radians."""
+        return cv2.Rodrigues(self.R)[0].reshape(3)
+
+    @property
+    def angle(self) -> float:
+        """Rotation angle, radians."""
+        return float(np.linalg.norm(self.rvec))
+
+    def inverse(self) -> Pose:
+        """``b_from_a`` from ``a_from_b``."""
+        return Pose(self.R.T, -self.R.T @ self.t)
+
+    def __matmul__(self, other: Pose) -> Pose:
+        """Compose: ``(a_from_b @ b_from_c) == a_from_c``."""
+        return Pose(self.R @ other.R, self.R @ other.t + self.t)
+
+    def apply(self, points_b) -> np.ndarray:
+        """Map (N, 3) points from frame b to frame a."""
+        pts = as_points(points_b, dim=3, name="points_b")
+        return pts @ self.R.T + self.t
+
+    def to_dict(self) -> dict:
+        return {"R": self.R.tolist(), "t": self.t.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Pose:
+        return cls(np.asarray(data["R"], dtype=np.float64), np.asarray(data["t"], dtype=np.float64))
+
+
+def rotation_about(axis, angle: float) -> np.ndarray:
+    """Rotation matrix of ``angle`` radians about ``axis`` (3,)."""
+    axis = np.asarray(axis, dtype=np.float64).reshape(3)
+    axis = axis / np.linalg.norm(axis)
+    return cv2.Rodrigues(axis * angle)[0]
+
+
+def look_at(eye, target, *, up=(0.0, -1.0, 0.0)) -> Pose:
+    """``world_from_cam`` for a camera at ``eye`` looking at ``target`` (z forward, y down).
+
+    ``up`` is the world direction that should appear up in the image.
+    """
+    eye = np.asarray(eye, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(-np.asarray(up, dtype=np.float64), z)
+    if np.linalg.norm(x) < 1e-9:
+        raise InputError("look_at: the view direction is parallel to 'up'")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return Pose(np.column_stack([x, y, z]), eye)
+
+
+def tilt_angle(cam_from_board: Pose) -> float:
+    """Angle between the board normal and the camera's optical axis, radians (0 = frontoparallel)."""
+    normal_cam = cam_from_board.R[:, 2]
+    return float(np.arccos(np.clip(abs(normal_cam[2]), 0.0, 1.0)))

@@ -1,0 +1,366 @@
+"""Depth, 3-D points and their uncertainty, from a rectified rig and a disparity image.
+
+Everything here is in the **rectified left camera frame** (``rect_left``, see
+``docs/conventions.md``): x right, y down, z forward, metres. Depth is that frame's z.
+
+Metric values come from the rectification's ``Q`` only: ``[X Y Z W]ᵀ = Q · [x y d 1]ᵀ``.
+For a Bouguet rectification that is ``Z = f·B/d``; for an imported already-rectified data
+set (Middlebury, KITTI) ``Q`` carries ``doffs`` and gives ``Z = f·B/(d + doffs)``. A
+Hartley (uncalibrated) rectification has no metric ``Q`` and is refused: there is no
+guessed Q.
+
+:class:`StereoDepth` is the whole step for one raw pair — rectify, match, refine, depth,
+uncertainty — set up once (maps, matcher) and called per pair, as run mode does.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from epipolar.core.errors import InputError
+from epipolar.depth.disparity import (
+    DisparityMap,
+    DisparityMatcher,
+    DisparityOptions,
+    disparity_range,
+)
+from epipolar.stereo.rectification import Rectification
+from epipolar.stereo.rectifier import Rectifier
+
+if TYPE_CHECKING:
+    from epipolar.calibration.stereo_types import StereoCalibration
+    from epipolar.stereo.rig import StereoRig
+
+__all__ = [
+    "DEFAULT_DISPARITY_SIGMA_PX", "depth_from_disparity", "depth_sigma", "DepthFrame", "point_cloud",
+    "points_from_disparity", "StereoDepth",
+]
+
+
+DEFAULT_DISPARITY_SIGMA_PX = 0.25  # assumed matching noise when nothing better is known
+
+
+def _metric_q(rect: Rectification) -> np.ndarray:
+    if not isinstance(rect, Rectification):
+        raise InputError(f"rect: expected a Rectification, got {type(rect).__name__}")
+    if not rect.has_metric_depth:
+        raise InputError("this rectification has no metric Q (Hartley's uncalibrated method knows no scale, and a Q "
+                         "is never guessed): calibrate the rig to get depth in metres")
+    return np.asarray(rect.Q, dtype=np.float64)
+
+
+def _check_disparity(disparity, rect: Rectification) -> np.ndarray:
+    if isinstance(disparity, DisparityMap):
+        disparity = disparity.disparity
+    d = np.asarray(disparity)
+    if d.ndim != 2 or not np.issubdtype(d.dtype, np.floating):
+        raise InputError(f"disparity: expected an (H, W) float array, got {d.dtype} of shape {d.shape}")
+    if (d.shape[1], d.shape[0]) != rect.image_size.cv:
+        raise InputError(f"disparity is {d.shape[1]}x{d.shape[0]} but the rectification is {rect.image_size}")
+    return d
+
+
+def points_from_disparity(disparity, rect: Rectification) -> np.ndarray:
+    """3-D points, (H, W, 3) float32, metres, rectified left frame; NaN where there is no disparity.
+
+    ``[X Y Z W] = Q · [x y d 1]``, then divided by ``W``; points at or beyond infinity
+    (``W <= 0``) are NaN.
+
+    Parameters
+    ----------
+    disparity : (H, W) float ndarray or DisparityMap
+        Pixels; NaN where missing. Pass :meth:`DisparityMap.measured_only` to leave filled
+        holes out.
+    rect : Rectification
+        With a metric ``Q``.
+
+    Raises
+    ------
+    InputError
+        If the rectification has no metric ``Q`` or the sizes differ.
+    """
+    Q = _metric_q(rect)
+    d = _check_disparity(disparity, rect).astype(np.float64)
+    h, w = d.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    hom = [Q[i, 0] * xs + Q[i, 1] * ys + Q[i, 2] * d + Q[i, 3] for i in range(4)]
+    W = hom[3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        points = np.stack([hom[0] / W, hom[1] / W, hom[2] / W], axis=-1)
+    bad = ~(np.isfinite(d) & (W > 0))
+    points[bad] = np.nan
+    return points.astype(np.float32)
+
+
+def depth_from_disparity(disparity, rect: Rectification) -> np.ndarray:
+    """Depth (z in the rectified left frame), (H, W) float32 metres; NaN where there is none.
+
+    Raises
+    ------
+    InputError
+        If the rectification has no metric ``Q`` or the sizes differ.
+
+    Examples
+    --------
+    >>> depth = depth_from_disparity(result.measured_only(), rect)   # doctest: +SKIP
+    """
+    Q = _metric_q(rect)
+    d = _check_disparity(disparity, rect)
+    if not Q[2, :3].any() and not Q[3, :2].any():
+        # Every rectification's Q: Z = Q23 / (Q32·d + Q33), no pixel position needed.
+        W = d.astype(np.float32) * np.float32(Q[3, 2])
+        W += np.float32(Q[3, 3])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = np.float32(Q[2, 3]) / W
+        z[~(W > 0)] = np.nan  # NaN disparity gives NaN W, which fails the test too
+        return z
+    d = d.astype(np.float64)
+    h, w = d.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    Z = Q[2, 0] * xs + Q[2, 1] * ys + Q[2, 2] * d + Q[2, 3]
+    W = Q[3, 0] * xs + Q[3, 1] * ys + Q[3, 2] * d + Q[3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = Z / W
+    z[~(np.isfinite(d) & (W > 0))] = np.nan
+    return z.astype(np.float32)
+
+
+def _focal_baseline(rect: Rectification) -> float:
+    """``f·B`` (pixels · metres): ``Z = Q23 / (Q32·d + Q33)`` gives ``|dZ/dd| = Z²·|Q32 / Q23|``."""
+    Q = _metric_q(rect)
+    return float(abs(Q[2, 3] / Q[3, 2]))
+
+
+def depth_sigma(rect: Rectification, depth_m, *, disparity_sigma_px: float = DEFAULT_DISPARITY_SIGMA_PX,
+                calibration_rel_sigma: float = 0.0, calibration_quad_sigma: float = 0.0) -> np.ndarray:
+    """One standard deviation of depth at ``depth_m``, metres.
+
+    ``σ_Z = hypot(Z²·σ_d / (f·B), σ_cal(Z))``: the matching noise ``σ_d`` (pixels) through the
+    slope of ``Z(d)``, and the calibration's own uncertainty
+    ``σ_cal(Z) = hypot(a·Z, b·Z²)``: ``a`` (relative) is what scales every depth alike (focal
+    length, baseline length), ``b`` (per metre) what acts like a disparity offset (a small
+    error in the cameras' relative yaw or principal points).
+
+    Parameters
+    ----------
+    rect : Rectification
+    depth_m : float or ndarray
+        Depths, metres (NaN passes through).
+    disparity_sigma_px : float
+    calibration_rel_sigma : float
+        ``a`` above.
+    calibration_quad_sigma : float
+        ``b`` above, 1/m. :class:`StereoDepth` fits ``a`` and ``b`` to a calibration's
+        :attr:`~epipolar.stereo.StereoCalibration.depth_uncertainty` table.
+
+    Returns
+    -------
+    ndarray or float, like ``depth_m``
+    """
+    fB = _focal_baseline(rect)
+    for name, value in (("disparity_sigma_px", disparity_sigma_px), ("calibration_rel_sigma", calibration_rel_sigma),
+                        ("calibration_quad_sigma", calibration_quad_sigma)):
+        if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise InputError(f"{name}: expected a non-negative number, got {value!r}")
+    z = np.asarray(depth_m, dtype=np.float64)
+    calibration = np.hypot(z * calibration_rel_sigma, z * z * calibration_quad_sigma)
+    sigma = np.hypot(z * z * disparity_sigma_px / fB, calibration)
+    return sigma.astype(np.float32) if sigma.ndim else float(sigma)
+
+
+def _calibration_sigma(calibration: StereoCalibration | None) -> tuple[float, float]:
+    """``(a, b)`` of ``σ_cal(Z) = hypot(a·Z, b·Z²)`` fitted (non-negative least squares on σ²)
+    to a calibration's depth-uncertainty table; zeros without one."""
+    if calibration is None or not calibration.depth_uncertainty:
+        return 0.0, 0.0
+    rows = [(row.range_m, row.sigma_calibration_m) for row in calibration.depth_uncertainty
+            if row.range_m > 0 and math.isfinite(row.sigma_calibration_m) and row.sigma_calibration_m > 0]
+    if not rows:
+        return 0.0, 0.0
+    z, s = np.array(rows).T
+    from scipy.optimize import nnls
+
+    # Relative residuals: each range counts alike, not just the farthest.
+    coef, _ = nnls(np.column_stack([z**2, z**4]) / s[:, None] ** 2, np.ones(len(z)))
+    return float(math.sqrt(coef[0])), float(math.sqrt(coef[1]))
+
+
+@dataclass(frozen=True)
+class DepthFrame:
+    """One pair turned into depth.
+
+    Attributes
+    ----------
+    left_rect, right_rect : ndarray
+        The rectified images (as given when the input was already rectified).
+    disparity : DisparityMap
+    depth_m : (H, W) float32 ndarray
+        Depth of the **measured** pixels, metres; NaN elsewhere (filled holes carry no depth).
+    sigma_m : (H, W) float32 ndarray
+        One standard deviation of ``depth_m`` (computed when first asked for).
+    rectification : Rectification
+    time_s : dict of str to float
+        Seconds per stage: ``rectify``, ``match`` (the whole disparity step), ``depth``, ``total``.
+    """
+
+    left_rect: np.ndarray = field(repr=False)
+    right_rect: np.ndarray = field(repr=False)
+    disparity: DisparityMap = field(repr=False)
+    depth_m: np.ndarray = field(repr=False)
+    sigma_fn: Callable[[np.ndarray], np.ndarray] = field(repr=False)
+    rectification: Rectification = field(repr=False)
+    time_s: dict = field(default_factory=dict)
+
+    @functools.cached_property
+    def sigma_m(self) -> np.ndarray:
+        return self.sigma_fn(self.depth_m)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(H, W) bool: pixels with a measured depth."""
+        return np.isfinite(self.depth_m)
+
+    @property
+    def valid_fraction(self) -> float:
+        return float(self.valid.mean()) if self.depth_m.size else 0.0
+
+    def points(self) -> np.ndarray:
+        """(H, W, 3) float32 points of the measured pixels, metres, rectified left frame."""
+        return points_from_disparity(self.disparity.measured_only(), self.rectification)
+
+
+def point_cloud(frame: DepthFrame, *, colors: np.ndarray | None = None, near_m: float = 0.0,
+                far_m: float = math.inf) -> tuple[np.ndarray, np.ndarray | None]:
+    """The measured points of a frame within a range, as ``(points (N, 3), colors (N, 3) RGB or None)``.
+
+    Parameters
+    ----------
+    frame : DepthFrame
+    colors : (H, W, 3) BGR or (H, W) grey uint8 ndarray, optional
+        Default: the rectified left image.
+    near_m, far_m : float
+        Keep points whose depth lies in ``[near_m, far_m]``.
+    """
+    if not 0 <= near_m < far_m:
+        raise InputError(f"range: need 0 <= near < far, got {near_m} .. {far_m} m")
+    points = frame.points()
+    keep = np.isfinite(points[:, :, 2]) & (points[:, :, 2] >= near_m) & (points[:, :, 2] <= far_m)
+    image = frame.left_rect if colors is None else colors
+    rgb = None
+    if image is not None:
+        image = np.asarray(image)
+        if image.shape[:2] != keep.shape:
+            raise InputError(f"colors: image is {image.shape[1]}x{image.shape[0]}, the depth {keep.shape[1]}x{keep.shape[0]}")
+        if image.ndim == 2:
+            rgb = np.repeat(image[keep][:, None], 3, axis=1).astype(np.uint8)
+        else:
+            rgb = image[keep][:, 2::-1].astype(np.uint8)
+    return points[keep].reshape(-1, 3), rgb
+
+
+def _is_identity_rectification(rect: Rectification, rig: StereoRig) -> bool:
+    """True for an imported rectified data set: the maps would copy the images unchanged."""
+    for R, cam, P in ((rect.R1, rig.left, rect.P1), (rect.R2, rig.right, rect.P2)):
+        if not np.allclose(R, np.eye(3), atol=1e-12) or np.any(cam.dist != 0) or cam.model.value == "fisheye":
+            return False
+        if not np.allclose(P[:3, :3], cam.K, atol=1e-9) or cam.image_size != rect.image_size:
+            return False
+    return True
+
+
+class StereoDepth:
+    """Raw pair in, depth out: rectification maps and matcher built once, reused per pair.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    rect : Rectification, optional
+        Default: Bouguet's (``alpha`` 0). Must have a metric ``Q``.
+    options : DisparityOptions, optional
+        Default: the ``balanced`` preset. Its disparity range is replaced when a working
+        range is given.
+    near_m, far_m : float, optional
+        Working range, metres: sets the disparity range (:func:`disparity_range`). Without
+        it the options' own range is used.
+    calibration : StereoCalibration, optional
+        Its depth uncertainty's calibration part goes into ``sigma_m``; its
+        ``disparity_sigma_px`` is the matching noise unless one is given.
+    disparity_sigma_px : float, optional
+
+    Examples
+    --------
+    >>> engine = StereoDepth(rig, rect, near_m=1.0, far_m=10.0)   # doctest: +SKIP
+    >>> frame = engine(left_raw, right_raw)                        # doctest: +SKIP
+    >>> np.nanmedian(frame.depth_m)                                # doctest: +SKIP
+    """
+
+    def __init__(self, rig: StereoRig, rect: Rectification | None = None, *,
+                 options: DisparityOptions | None = None, near_m: float | None = None, far_m: float | None = None,
+                 calibration: StereoCalibration | None = None, disparity_sigma_px: float | None = None) -> None:
+        from epipolar.stereo.rectification import rectify_calibrated
+
+        rect = rectify_calibrated(rig) if rect is None else rect
+        _metric_q(rect)
+        options = DisparityOptions.preset() if options is None else options
+        if (near_m is None) != (far_m is None):
+            raise InputError("working range: give both near_m and far_m, or neither")
+        if near_m is not None:
+            options = options.with_range(*disparity_range(rect, near_m, far_m))
+        self.rig = rig
+        self.rectification = rect
+        self.options = options
+        self.near_m, self.far_m = near_m, far_m
+        self.passthrough = _is_identity_rectification(rect, rig)
+        self.rectifier = None if self.passthrough else Rectifier(rect, rig.left, rig.right)
+        self.matcher = DisparityMatcher(options, vertical=rect.vertical)
+        if disparity_sigma_px is None:
+            disparity_sigma_px = (calibration.disparity_sigma_px if calibration is not None
+                                  else DEFAULT_DISPARITY_SIGMA_PX)
+        self.disparity_sigma_px = float(disparity_sigma_px)
+        self.calibration_rel_sigma, self.calibration_quad_sigma = _calibration_sigma(calibration)
+
+    def sigma_at(self, depth_m):
+        """One standard deviation of a depth measured by this engine, metres (see :func:`depth_sigma`)."""
+        return depth_sigma(self.rectification, depth_m, disparity_sigma_px=self.disparity_sigma_px,
+                           calibration_rel_sigma=self.calibration_rel_sigma,
+                           calibration_quad_sigma=self.calibration_quad_sigma)
+
+    def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rectified pair (unchanged for an imported rectified data set)."""
+        if self.passthrough:
+            for name, image in (("left", left), ("right", right)):
+                size = (image.shape[1], image.shape[0]) if isinstance(image, np.ndarray) and image.ndim >= 2 else None
+                if size != self.rectification.image_size.cv:
+                    raise InputError(f"{name} image is {size[0]}x{size[1] if size else '?'} but the rig's images are "
+                                     f"{self.rectification.image_size}" if size else
+                                     f"{name} image: expected an image array, got {type(image).__name__}")
+            return left, right
+        return self.rectifier(left, right)
+
+    def __call__(self, left: np.ndarray, right: np.ndarray, *, rectified: bool = False) -> DepthFrame:
+        """Depth of one raw pair (or an already rectified one, with ``rectified=True``).
+
+        Raises
+        ------
+        InputError
+            If an image does not have the rig's size or is not 8-bit.
+        """
+        t0 = time.perf_counter()
+        if rectified:
+            left_rect, right_rect = left, right
+        else:
+            left_rect, right_rect = self.rectify(left, right)
+        t1 = time.perf_counter()
+        disparity = self.matcher(left_rect, right_rect)
+        t2 = time.perf_counter()
+        depth = depth_from_disparity(disparity.measured_only(), self.rectification)
+        t3 = time.perf_counter()
+        times = {"rectify": t1 - t0, "match": t2 - t1, "depth": t3 - t2, "total": t3 - t0}
+        return DepthFrame(left_rect, right_rect, disparity, depth, self.sigma_at, self.rectification, times)

@@ -1,0 +1,440 @@
+"""File formats, all in one place: the epipolar camera and rig files, OpenCV, ROS and Kalibr YAML,
+Middlebury and KITTI calibrations, atomic writes.
+
+The camera file (``camera.json``) is versioned JSON in metres and pixels::
+
+    {
+      "format": "epipolar.camera/1",
+      "software": {"name": "epipolar", "version": "0.1.0"},
+      "created": "2026-01-31T12:00:00Z",
+      "image_size": [1280, 720],
+      "model": "standard",
+      "dist_names": ["k1", "k2", "p1", "p2", "k3"],
+      "K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]],
+      "dist": [k1, k2, p1, p2, k3],
+      ... and, when the file comes from a calibration, its record:
+      "K_std", "dist_std", "rms_px", "holdout_rms_px", "coverage", "tilt_spread_deg",
+      "std_method", "verdict", "reasons", "board", "views"
+    }
+
+Floats that are NaN or infinite are written as ``null``. Readers accept any ``1.x`` file and
+ignore fields they do not know; a new major version means a reader must not guess.
+
+Every reader validates what it reads and names the field that is wrong, so a damaged or
+hand-edited file gives "field 'K': has 2 rows, expected 3" rather than a traceback.
+Reading errors are :class:`~epipolar.errors.FileFormatError`; a missing file is an
+:class:`~epipolar.errors.InputError`.
+
+:func:`camera_to_dict`, :func:`camera_from_dict` and :func:`calibration_from_dict` are the
+building blocks for other files that embed a camera as the camera file does (the stereo rig
+file).
+
+The rig file (``rig.json``, ``"format": "epipolar.rig/1"``) holds both cameras as the camera
+file does (``left``, ``right``, each with its mono calibration record when it has one),
+``right_from_left`` ``{R, t}`` in metres, ``baseline_m``, ``E``, ``F`` and, when there is
+one, the ``rectification`` ``{method, image_size, R1, R2, P1, P2, Q, alpha, vertical,
+roi_left, roi_right, H1, H2, ...}``. A stereo calibration adds its record: ``rms_px``,
+``epipolar_error_px`` and ``vertical_error_px`` ``{mean, median, p95, max}``, ``pairs``,
+``baseline_std_m``, ``rotation_std_deg`` (and how: ``std_method``, ``pose_spread_deg``,
+``pose_spread_m``, ``pose_spread_ratio``), ``intrinsics_mode``, ``disparity_sigma_px``, ``depth_uncertainty``
+(rows of ``{range_m, sigma_m, sigma_disparity_m, sigma_calibration_m, disparity_px}``),
+``verdict`` and ``reasons``. An imported rig (OpenCV, Middlebury, KITTI) has no record.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from epipolar.core.version import __version__
+from epipolar.calibration.types import MonoCalibration, ViewResult
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import EpipolarError, FileFormatError, InputError
+from epipolar.core.files import PathLike, atomic_write_text, read_text_file
+from epipolar.core.geometry import Pose
+from epipolar.core.quality import Reason, Severity, Verdict
+from epipolar.io.fields import (
+    bad_field,
+    check_format,
+    check_intrinsics,
+    dumps,
+    field_array,
+    field_integer,
+    field_number,
+    field_string,
+    jsonable,
+    now_utc,
+    require_field,
+)
+from epipolar.targets.board import Board, parse_board
+
+__all__ = [
+    "CALIBRATION_FIELDS", "calibration_from_dict", "CAMERA_FORMAT", "camera_from_dict", "camera_to_dict",
+    "field_pose", "has_calibration_record", "load_calibration", "load_camera", "load_camera_file",
+    "reason_from_dict", "save_camera", "split_calibration",
+]
+
+
+CAMERA_FORMAT = "epipolar.camera/1"
+
+#: Fields of the calibration record; a camera file holds all of them or none.
+CALIBRATION_FIELDS = (
+    "K_std", "dist_std", "rms_px", "holdout_rms_px", "coverage", "tilt_spread_deg", "verdict", "reasons",
+    "board", "views",
+)
+
+
+def split_calibration(obj, caller: str) -> tuple[CameraModel, MonoCalibration | None]:
+    if isinstance(obj, MonoCalibration):
+        return obj.camera, obj
+    if isinstance(obj, CameraModel):
+        return obj, None
+    raise InputError(f"{caller}: expected a CameraModel or a MonoCalibration, got {type(obj).__name__}")
+
+
+def _points_or_none(a) -> np.ndarray | None:
+    return None if a is None else np.asarray(a, dtype=np.float64).reshape(-1, 2)
+
+
+def _view_to_dict(view: ViewResult) -> dict:
+    pose = view.cam_from_board
+    return {
+        "file": str(view.name),  # a Path is welcome too
+        "used": view.used,
+        "reason": view.reason,
+        "rms_px": view.rms_px,
+        "n_corners": view.n_corners,
+        "n_outliers": view.n_outliers,
+        "cam_from_board": pose.to_dict() if pose is not None else None,
+        "tilt_deg": view.tilt_deg,
+        "detector": view.detector,
+        "sharpness_px": view.sharpness_px,
+        "corners_px": _points_or_none(view.corners_px),
+        "ids": None if view.ids is None else np.asarray(view.ids).reshape(-1),
+        "residuals_px": _points_or_none(view.residuals_px),
+        "inlier": None if view.inlier is None else np.asarray(view.inlier, dtype=bool).reshape(-1),
+    }
+
+
+def camera_to_dict(obj: CameraModel | MonoCalibration) -> dict:
+    """The camera file's content as plain JSON values.
+
+    Parameters
+    ----------
+    obj : CameraModel or MonoCalibration
+        A calibration also writes its record (uncertainties, quality figures, every view).
+
+    Returns
+    -------
+    dict
+        Ready for ``json.dumps``: lists, not arrays; NaN and inf as None.
+
+    Raises
+    ------
+    InputError
+        If ``obj`` is neither a CameraModel nor a MonoCalibration.
+    """
+    camera, calibration = split_calibration(obj, "camera_to_dict")
+    data: dict = {
+        "format": CAMERA_FORMAT,
+        "software": {"name": "epipolar", "version": __version__},
+        "created": now_utc(),
+        "image_size": [camera.image_size.width, camera.image_size.height],
+        "model": camera.model,
+        "dist_names": list(camera.model.dist_names),
+        "K": camera.K,
+        "dist": camera.dist,
+    }
+    if calibration is not None:
+        c = calibration
+        data.update({
+            "K_std": np.asarray(c.K_std, dtype=np.float64).reshape(3, 3),
+            "dist_std": np.asarray(c.dist_std, dtype=np.float64).reshape(-1),
+            "rms_px": c.rms_px,
+            "holdout_rms_px": c.holdout_rms_px,
+            "coverage": c.coverage,
+            "tilt_spread_deg": c.tilt_spread_deg,
+            "std_method": c.std_method,
+            "verdict": c.verdict,
+            "reasons": [r.to_dict() for r in c.reasons],
+            "board": c.board.spec,
+            "views": [_view_to_dict(v) for v in c.views],
+        })
+    return jsonable(data)
+
+
+def save_camera(path: PathLike, obj: CameraModel | MonoCalibration) -> Path:
+    """Write a camera file (atomically; parent folders are created).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Usually ``camera.json``.
+    obj : CameraModel or MonoCalibration
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        If ``obj`` is not a camera or the file cannot be written.
+    """
+    return atomic_write_text(path, dumps(camera_to_dict(obj)) + "\n")
+
+
+def camera_from_dict(data, *, where: str) -> CameraModel:
+    """The camera model from a camera file's content (the calibration record is not read).
+
+    Parameters
+    ----------
+    data : dict
+        As :func:`camera_to_dict` makes it. ``format`` is checked when present (files must
+        carry it; embedded cameras may leave it out).
+    where : str
+        What is being read, for messages, e.g. ``"camera file 'camera.json'"``.
+
+    Returns
+    -------
+    CameraModel
+
+    Raises
+    ------
+    FileFormatError
+        Naming the field that is missing or wrong.
+    """
+    if not isinstance(data, dict):
+        raise FileFormatError(f"{where}: expected a JSON object with the camera's fields, got {type(data).__name__}")
+    check_format(data, where, required=False)
+
+    size = require_field(data, "image_size", where)
+    if not isinstance(size, list) or len(size) != 2:
+        raise bad_field(where, "image_size", f"expected [width, height] in pixels, got {size!r}")
+    w = field_integer(size[0], "image_size", where, minimum=1)
+    h = field_integer(size[1], "image_size", where, minimum=1)
+
+    model_name = require_field(data, "model", where)
+    try:
+        model = LensModel.parse(field_string(model_name, "model", where))
+    except InputError:
+        raise bad_field(where, "model", f"unknown lens model {model_name!r}; expected one of "
+                   + ", ".join(m.value for m in LensModel)) from None
+
+    K = field_array(require_field(data, "K", where), "K", where, shape=(3, 3))
+    check_intrinsics(K, "K", where)
+
+    dist = field_array(require_field(data, "dist", where), "dist", where, shape=(None,))
+    if dist.size != model.n_dist:
+        raise bad_field(where, "dist", f"has {dist.size} coefficients but the {model} model has {model.n_dist} "
+                   f"({', '.join(model.dist_names)})")
+
+    if "dist_names" in data and data["dist_names"] != list(model.dist_names):
+        raise bad_field(where, "dist_names", f"{data['dist_names']!r} does not match the {model} model's "
+                   f"{list(model.dist_names)!r}")
+    return CameraModel(ImageSize(w, h), model, K, dist)
+
+
+def has_calibration_record(data: dict) -> bool:
+    """Whether a camera file's content holds a calibration record (not only the model)."""
+    return isinstance(data, dict) and any(key in data for key in CALIBRATION_FIELDS)
+
+
+def field_pose(value, field: str, where: str) -> Pose | None:
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise bad_field(where, field, f"expected {{'R': 3x3, 't': [x, y, z]}} or null, got {value!r}")
+    R = field_array(require_field(value, "R", where, f"{field}."), f"{field}.R", where, shape=(3, 3))
+    t = field_array(require_field(value, "t", where, f"{field}."), f"{field}.t", where, shape=(3,))
+    try:
+        return Pose(R, t)
+    except InputError:
+        raise bad_field(where, f"{field}.R", "not a rotation matrix (R @ R.T != I or det(R) < 0)") from None
+
+
+def _view_from_dict(value, field: str, where: str) -> ViewResult:
+    if not isinstance(value, dict):
+        raise bad_field(where, field, f"expected an object describing one view, got {value!r}")
+    name = field_string(require_field(value, "file", where, f"{field}."), f"{field}.file", where)
+    used = require_field(value, "used", where, f"{field}.")
+    if not isinstance(used, bool):
+        raise bad_field(where, f"{field}.used", f"expected true or false, got {used!r}")
+
+    def optional_number(key: str) -> float | None:
+        return field_number(value.get(key), f"{field}.{key}", where, nullable=True)
+
+    corners = value.get("corners_px")
+    corners = None if corners is None else field_array(corners, f"{field}.corners_px", where, shape=(None, 2),
+                                                 null_is_nan=True)
+    residuals = value.get("residuals_px")
+    residuals = None if residuals is None else field_array(residuals, f"{field}.residuals_px", where,
+                                                     shape=(None, 2), null_is_nan=True)
+    ids = value.get("ids")
+    if ids is not None:
+        if not isinstance(ids, list):
+            raise bad_field(where, f"{field}.ids", f"expected a list of integers or null, got {ids!r}")
+        ids = np.array([field_integer(i, f"{field}.ids", where) for i in ids], dtype=np.int32)
+    inlier = value.get("inlier")
+    if inlier is not None:
+        if not isinstance(inlier, list) or not all(isinstance(b, bool) for b in inlier):
+            raise bad_field(where, f"{field}.inlier", f"expected a list of true/false or null, got {inlier!r}")
+        inlier = np.array(inlier, dtype=bool)
+    if corners is not None:
+        for key, arr in (("ids", ids), ("residuals_px", residuals), ("inlier", inlier)):
+            if arr is not None and len(arr) != len(corners):
+                raise bad_field(where, f"{field}.{key}", f"has {len(arr)} entries but corners_px has {len(corners)}")
+    return ViewResult(
+        name=name,
+        used=used,
+        reason=field_string(value.get("reason"), f"{field}.reason", where, nullable=True),
+        rms_px=optional_number("rms_px"),
+        n_corners=field_integer(value.get("n_corners", 0), f"{field}.n_corners", where),
+        n_outliers=field_integer(value.get("n_outliers", 0), f"{field}.n_outliers", where),
+        cam_from_board=field_pose(value.get("cam_from_board"), f"{field}.cam_from_board", where),
+        tilt_deg=optional_number("tilt_deg"),
+        detector=field_string(value.get("detector"), f"{field}.detector", where, nullable=True),
+        sharpness_px=optional_number("sharpness_px"),
+        corners_px=corners,
+        ids=ids,
+        residuals_px=residuals,
+        inlier=inlier,
+    )
+
+
+def reason_from_dict(value, field: str, where: str) -> Reason:
+    if not isinstance(value, dict):
+        raise bad_field(where, field, f"expected {{'code', 'severity', 'message'}}, got {value!r}")
+    code = field_string(require_field(value, "code", where, f"{field}."), f"{field}.code", where)
+    severity = field_string(require_field(value, "severity", where, f"{field}."), f"{field}.severity", where)
+    message = field_string(require_field(value, "message", where, f"{field}."), f"{field}.message", where)
+    if severity not in {s.value for s in Severity}:
+        raise bad_field(where, f"{field}.severity", f"unknown severity {severity!r}; expected one of "
+                   + ", ".join(s.value for s in Severity))
+    return Reason(code, Severity(severity), message)
+
+
+def _board(value, where: str) -> Board:
+    spec = field_string(value, "board", where)
+    if spec.strip().lower().endswith((".yaml", ".yml", ".json")):
+        raise bad_field(where, "board", f"expected a board spec such as 'chessboard:9x6:25mm', got a file name {spec!r}")
+    try:
+        return parse_board(spec)
+    except EpipolarError as exc:
+        raise bad_field(where, "board", str(exc)) from None
+
+
+def calibration_from_dict(data, *, where: str) -> MonoCalibration:
+    """A calibration from a camera file's content: the model and its calibration record.
+
+    Parameters
+    ----------
+    data : dict
+        As :func:`camera_to_dict` makes it from a MonoCalibration.
+    where : str
+        What is being read, for messages.
+
+    Returns
+    -------
+    MonoCalibration
+
+    Raises
+    ------
+    FileFormatError
+        If the content holds no calibration record (only a camera model, e.g. imported
+        from OpenCV or ROS), or naming the field that is missing or wrong.
+    """
+    camera = camera_from_dict(data, where=where)
+    if not has_calibration_record(data):
+        raise FileFormatError(
+            f"{where}: holds only a camera model, no calibration record (no rms_px, views, ...); it was "
+            "imported or saved from a CameraModel. Use load_camera, or calibrate to get the record"
+        )
+    n = camera.model.n_dist
+    K_std = field_array(require_field(data, "K_std", where), "K_std", where, shape=(3, 3), null_is_nan=True)
+    dist_std = field_array(require_field(data, "dist_std", where), "dist_std", where, shape=(n,), null_is_nan=True)
+    verdict = field_string(require_field(data, "verdict", where), "verdict", where)
+    if verdict not in {v.value for v in Verdict}:
+        raise bad_field(where, "verdict", f"unknown verdict {verdict!r}; expected one of "
+                   + ", ".join(v.value for v in Verdict))
+    reasons = require_field(data, "reasons", where)
+    if not isinstance(reasons, list):
+        raise bad_field(where, "reasons", f"expected a list, got {reasons!r}")
+    views = require_field(data, "views", where)
+    if not isinstance(views, list):
+        raise bad_field(where, "views", f"expected a list, got {views!r}")
+    return MonoCalibration(
+        camera=camera,
+        board=_board(require_field(data, "board", where), where),
+        K_std=K_std,
+        dist_std=dist_std,
+        rms_px=field_number(require_field(data, "rms_px", where), "rms_px", where, null_is_nan=True),
+        holdout_rms_px=field_number(require_field(data, "holdout_rms_px", where), "holdout_rms_px", where, nullable=True),
+        views=tuple(_view_from_dict(v, f"views[{i}]", where) for i, v in enumerate(views)),
+        coverage=field_number(require_field(data, "coverage", where), "coverage", where, null_is_nan=True),
+        tilt_spread_deg=field_number(require_field(data, "tilt_spread_deg", where), "tilt_spread_deg", where, null_is_nan=True),
+        verdict=Verdict(verdict),
+        reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
+        std_method=field_string(data.get("std_method", "formal"), "std_method", where),
+    )
+
+
+def _read_camera_json(path: PathLike) -> tuple[dict, str]:
+    where = f"camera file {str(path)!r}"
+    text = read_text_file(path, "camera file")
+    if not text.strip():
+        raise FileFormatError(f"{where}: the file is empty")
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        hint = ""
+        if text.lstrip().startswith("%YAML") or "camera_matrix" in text:
+            hint = "; if it is an OpenCV or ROS YAML file, import it with `epipolar import-camera`"
+        raise FileFormatError(f"{where}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}){hint}") \
+            from None
+    if not isinstance(data, dict):
+        raise FileFormatError(f"{where}: expected a JSON object with the camera's fields, got a {type(data).__name__}")
+    check_format(data, where, required=True)
+    return data, where
+
+
+def load_camera(path: PathLike) -> CameraModel:
+    """Read the camera model from a camera file (with or without a calibration record).
+
+    Only the model's fields are read: a calibration record a newer release wrote
+    differently does not stop the camera from loading.
+
+    Raises
+    ------
+    InputError
+        If the file does not exist.
+    FileFormatError
+        If it is not a camera file, or naming the field that is missing or wrong.
+    """
+    data, where = _read_camera_json(path)
+    return camera_from_dict(data, where=where)
+
+
+def load_calibration(path: PathLike) -> MonoCalibration:
+    """Read a calibration (the camera model and its record) from a camera file.
+
+    Raises
+    ------
+    InputError
+        If the file does not exist.
+    FileFormatError
+        If the file holds no calibration record (an imported camera), is not a camera
+        file, or naming the field that is missing or wrong.
+    """
+    data, where = _read_camera_json(path)
+    return calibration_from_dict(data, where=where)
+
+
+def load_camera_file(path: PathLike) -> CameraModel | MonoCalibration:
+    """Whatever a camera file holds: a MonoCalibration if it has a calibration record, else a CameraModel."""
+    data, where = _read_camera_json(path)
+    if has_calibration_record(data):
+        return calibration_from_dict(data, where=where)
+    return camera_from_dict(data, where=where)

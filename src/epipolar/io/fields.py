@@ -1,0 +1,228 @@
+"""Reading and writing the project's JSON files: compact JSON, and field checks that name the file,
+the field, what was expected and what came.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+from datetime import UTC, datetime
+
+import numpy as np
+
+from epipolar.core.version import __version__
+from epipolar.core.errors import FileFormatError
+
+__all__ = [
+    "bad_field", "check_format", "check_intrinsics", "describe_format", "dumps", "field_array", "field_bool",
+    "field_integer", "field_list", "field_matrix_or_null", "field_number", "field_object", "field_string",
+    "FORMAT_NOUNS", "is_number", "jsonable", "now_utc", "OTHER_FORMATS", "require_field", "shape_text",
+]
+
+
+CAMERA_KIND, CAMERA_MAJOR = "epipolar.camera", 1
+
+RIG_KIND, RIG_MAJOR = "epipolar.rig", 1
+
+FORMAT_NOUNS = {CAMERA_KIND: "camera file", RIG_KIND: "stereo rig file"}
+
+#: What other epipolar formats are, for "this is a ..., not a camera file".
+OTHER_FORMATS = {"epipolar.camera": "a camera file", "epipolar.rig": "a stereo rig file",
+                  "epipolar.stereo": "a stereo rig file"}
+
+
+def jsonable(obj):
+    """Plain JSON values from numpy arrays, enums and floats (NaN and inf become None)."""
+    if obj is None or isinstance(obj, bool):
+        return obj
+    if isinstance(obj, enum.Enum):
+        return obj.value
+    if isinstance(obj, str):
+        return str(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    raise TypeError(f"cannot write a value of type {type(obj).__name__!r} to JSON")
+
+
+def dumps(obj, level: int = 0) -> str:
+    """JSON with objects and nested lists indented, and lists of plain values on one line."""
+    pad, inner = "  " * level, "  " * (level + 1)
+    if isinstance(obj, dict):
+        if not obj:
+            return "{}"
+        items = (f"{inner}{json.dumps(k, ensure_ascii=False)}: {dumps(v, level + 1)}" for k, v in obj.items())
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    if isinstance(obj, list) and any(isinstance(v, (dict, list)) for v in obj):
+        return "[\n" + ",\n".join(inner + dumps(v, level + 1) for v in obj) + "\n" + pad + "]"
+    return json.dumps(obj, ensure_ascii=False, allow_nan=False)
+
+
+def now_utc() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
+def bad_field(where: str, field: str, message: str) -> FileFormatError:
+    return FileFormatError(f"{where}: field {field!r}: {message}")
+
+
+def require_field(data: dict, key: str, where: str, prefix: str = ""):
+    if key not in data:
+        raise FileFormatError(f"{where}: missing field {prefix + key!r}")
+    return data[key]
+
+
+def is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def field_number(value, field: str, where: str, *, nullable: bool = False, null_is_nan: bool = False) -> float | None:
+    """A float from a JSON number; ``null`` -> None (``nullable``) or NaN (``null_is_nan``)."""
+    if value is None and (nullable or null_is_nan):
+        return math.nan if null_is_nan else None
+    if not is_number(value):
+        raise bad_field(where, field, f"expected a number, got {value!r}")
+    return float(value)
+
+
+def field_integer(value, field: str, where: str, *, minimum: int = 0) -> int:
+    if not is_number(value) or not math.isfinite(value) or int(value) != value:
+        raise bad_field(where, field, f"expected an integer, got {value!r}")
+    if value < minimum:
+        raise bad_field(where, field, f"must be at least {minimum}, got {value!r}")
+    return int(value)
+
+
+def field_string(value, field: str, where: str, *, nullable: bool = False) -> str | None:
+    if value is None and nullable:
+        return None
+    if not isinstance(value, str):
+        raise bad_field(where, field, f"expected a string, got {value!r}")
+    return value
+
+
+def shape_text(shape: tuple[int | None, ...]) -> str:
+    return "x".join("N" if n is None else str(n) for n in shape)
+
+
+def field_array(value, field: str, where: str, *, shape: tuple[int | None, ...], null_is_nan: bool = False) -> np.ndarray:
+    """A float64 array of ``shape`` (None = any length) from nested JSON lists.
+
+    ``null`` entries are NaN when ``null_is_nan``, else an error (they stand for NaN or
+    inf, which a matrix such as K cannot hold).
+    """
+    what = f"a {shape_text(shape)} array" if len(shape) > 1 else f"a list of {shape_text(shape)} numbers"
+
+    def walk(v, depth: int, index: str):
+        if depth == len(shape):
+            if v is None and null_is_nan:
+                return math.nan
+            if not is_number(v):
+                found = "null (NaN or infinite when written)" if v is None else repr(v)
+                raise bad_field(where, field, f"entry {index} is {found}, not a number")
+            if not math.isfinite(v) and not null_is_nan:
+                raise bad_field(where, field, f"entry {index} is {v!r}, not a finite number")
+            return float(v)
+        if not isinstance(v, list):
+            raise bad_field(where, field, f"expected {what}, got {v!r}" if depth == 0 else
+                       f"entry {index} is {v!r}, expected a list ({what})")
+        n = shape[depth]
+        if n is not None and len(v) != n:
+            unit = "rows" if depth == 0 and len(shape) > 1 else "entries"
+            at = "" if depth == 0 else f"entry {index} "
+            raise bad_field(where, field, f"{at}has {len(v)} {unit}, expected {n} ({what})")
+        return [walk(x, depth + 1, f"{index}[{i}]") for i, x in enumerate(v)]
+
+    out = np.asarray(walk(value, 0, ""), dtype=np.float64)
+    if out.size == 0:
+        out = out.reshape(tuple(0 if n is None else n for n in shape))
+    return out
+
+
+def check_intrinsics(K: np.ndarray, field: str, where: str) -> None:
+    """fx, fy > 0 and the [[fx, s, cx], [0, fy, cy], [0, 0, 1]] layout, naming the field."""
+    if not np.all(np.isfinite(K)):
+        raise bad_field(where, field, "contains NaN or infinite values")
+    for name, value in (("fx", K[0, 0]), ("fy", K[1, 1])):
+        if value <= 0:
+            raise bad_field(where, field, f"the focal length {name} must be positive, got {value:g}")
+    if K[1, 0] != 0 or not np.allclose(K[2], [0.0, 0.0, 1.0]):
+        raise bad_field(where, field, "not an intrinsic matrix [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]: "
+                   f"{K.tolist()}")
+
+
+def describe_format(fmt) -> str:
+    kind = str(fmt).split("/")[0]
+    if kind in OTHER_FORMATS:
+        return OTHER_FORMATS[kind]
+    if kind.startswith("epipolar."):
+        return f"an epipolar {kind[len('epipolar.'):]!r} file"
+    return "some other file"
+
+
+def check_format(data: dict, where: str, *, required: bool, kind: str = CAMERA_KIND,
+                  major: int = CAMERA_MAJOR) -> None:
+    """Check ``format``: an epipolar file of ``kind`` (camera or rig) and a major version this reader knows."""
+    expected, noun = f"{kind}/{major}", FORMAT_NOUNS[kind]
+    if "format" not in data:
+        if not required:
+            return
+        hint = ""
+        if {"camera_matrix", "cameraMatrix", "image_width", "M1", "R", "T"} & set(data):
+            command = "import-camera" if kind == CAMERA_KIND else "import-rig"
+            hint = f"; it looks like an OpenCV or ROS calibration: import it with `epipolar {command}`"
+        raise FileFormatError(f"{where}: not an epipolar {noun}: no 'format' field "
+                              f"(expected {expected!r}){hint}")
+    fmt = data["format"]
+    found, _, version = str(fmt).partition("/")
+    if not isinstance(fmt, str) or found != kind:
+        hint = ""
+        if kind == CAMERA_KIND and found in ("epipolar.rig", "epipolar.stereo"):
+            hint = (" (it holds two cameras, under 'left' and 'right': pass it where a rig is expected, "
+                    "or read it with load_rig)")
+        elif kind == RIG_KIND and found == CAMERA_KIND:
+            hint = (" (a rig file holds two cameras and right_from_left: `epipolar calibrate-stereo` "
+                    "or `epipolar import-rig` makes one)")
+        raise FileFormatError(f"{where}: this is {describe_format(fmt)} (format {fmt!r}), not a {noun}; "
+                              f"expected format {expected!r}{hint}")
+    found_major = version.split(".")[0]
+    if not found_major.isdigit():
+        raise bad_field(where, "format", f"cannot read the version in {fmt!r}; expected {expected!r}")
+    if int(found_major) > major:
+        raise FileFormatError(f"{where}: format {fmt!r} is newer than this epipolar ({__version__}) reads "
+                              f"({expected!r}); upgrade epipolar to read it")
+    if int(found_major) < major:
+        raise FileFormatError(f"{where}: format {fmt!r} is older than any epipolar release; expected {expected!r}")
+
+
+def field_bool(value, field: str, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise bad_field(where, field, f"expected true or false, got {value!r}")
+    return value
+
+
+def field_object(value, field: str, where: str, what: str) -> dict:
+    if not isinstance(value, dict):
+        raise bad_field(where, field, f"expected {what}, got {value!r}")
+    return value
+
+
+def field_list(value, field: str, where: str) -> list:
+    if not isinstance(value, list):
+        raise bad_field(where, field, f"expected a list, got {value!r}")
+    return value
+
+
+def field_matrix_or_null(value, field: str, where: str, shape: tuple[int, int]) -> np.ndarray | None:
+    return None if value is None else field_array(value, field, where, shape=shape)

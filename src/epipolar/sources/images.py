@@ -1,0 +1,130 @@
+"""Image files: read as stored (EXIF orientation never applied), and files, folders and globs
+expanded into a list of images in natural order.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from epipolar.core.errors import InputError
+
+__all__ = ["collect_images", "EXIF_ROTATION", "IMAGE_SUFFIXES", "ImageRead", "natural_key", "read_image"]
+
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp", ".jp2")
+
+EXIF_ROTATION = {3: "rotate 180°", 6: "rotate 90° clockwise", 8: "rotate 90° counter-clockwise",
+                 2: "mirror", 4: "mirror vertically", 5: "transpose", 7: "transverse"}
+
+
+@dataclass(frozen=True)
+class ImageRead:
+    """The outcome of reading one image file.
+
+    Attributes
+    ----------
+    path : str
+    image : (H, W) uint8 ndarray or None
+        Grey image as stored, None when unreadable.
+    error : str or None
+        Why it could not be read.
+    exif_orientation : int or None
+        The file's EXIF orientation tag when it asks for a rotation or flip (not applied).
+    sha1 : str or None
+        Digest of the file's bytes, to spot duplicates.
+    """
+
+    path: str
+    image: np.ndarray | None = field(repr=False)
+    error: str | None = None
+    exif_orientation: int | None = None
+    sha1: str | None = None
+
+
+def _exif_orientation(data: bytes) -> int | None:
+    if not (data[:2] == b"\xff\xd8" or data[:4] in (b"II*\x00", b"MM\x00*")):
+        return None
+    try:
+        import io
+
+        from PIL import Image
+
+        with Image.open(io.BytesIO(data)) as im:
+            value = im.getexif().get(0x0112)
+    except Exception:  # a broken EXIF block is not our problem: the pixels may still be fine
+        return None
+    return int(value) if value and int(value) != 1 else None
+
+
+def read_image(path: str | os.PathLike, *, color: bool = False) -> ImageRead:
+    """Read an image file as stored (no EXIF rotation), grey unless ``color``.
+
+    Never raises for a bad file: an unreadable, empty or truncated file comes back with
+    ``image=None`` and ``error`` saying why.
+    """
+    p = str(path)
+    try:
+        data = Path(p).read_bytes()
+    except OSError as exc:
+        return ImageRead(p, None, f"cannot read the file ({exc.strerror})")
+    if not data:
+        return ImageRead(p, None, "the file is empty")
+    digest = hashlib.sha1(data).hexdigest()
+    if data[:2] == b"\xff\xd8" and b"\xff\xd9" not in data[-1024:]:
+        return ImageRead(p, None, "the JPEG file is truncated (no end-of-image marker)", sha1=digest)
+    flags = (cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE) | cv2.IMREAD_IGNORE_ORIENTATION
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
+    if image is None or image.size == 0:
+        return ImageRead(p, None, "not an image OpenCV can decode (unknown format or corrupt)", sha1=digest)
+    if image.dtype != np.uint8:
+        image = cv2.convertScaleAbs(image, alpha=255.0 / max(float(image.max()), 1.0))
+    return ImageRead(p, image, None, _exif_orientation(data), digest)
+
+
+def collect_images(inputs: Sequence[str | os.PathLike]) -> list[Path]:
+    """Expand files, folders and glob patterns into a list of image paths.
+
+    Folders give their image files in natural (number-aware) order; the order of the
+    arguments is kept. A path that matches nothing is an error.
+
+    Raises
+    ------
+    InputError
+        If an argument names nothing, or nothing at all was found.
+    """
+    out: list[Path] = []
+    for item in inputs:
+        s = str(item)
+        p = Path(s)
+        if p.is_dir():
+            files = [f for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES]
+            if not files:
+                raise InputError(f"{s}: the folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
+            out.extend(sorted(files, key=natural_key))
+        elif p.is_file():
+            out.append(p)
+        elif glob.has_magic(s):
+            matches = sorted((Path(m) for m in glob.glob(s) if Path(m).is_file()), key=natural_key)
+            if not matches:
+                raise InputError(f"{s}: the pattern matches no files")
+            out.extend(matches)
+        else:
+            raise InputError(f"{s}: no such file or folder")
+    if not out:
+        raise InputError("no images given")
+    return out
+
+
+def natural_key(path: Path) -> tuple:
+    """Sort key that orders ``img2`` before ``img10``."""
+    import re
+
+    return tuple(int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name))

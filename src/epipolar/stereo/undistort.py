@@ -1,0 +1,73 @@
+"""Undistorting images with a calibrated camera (maps computed once, then reused).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.errors import InputError
+
+__all__ = ["Undistorter"]
+
+
+@dataclass(frozen=True)
+class Undistorter:
+    """Remaps images of ``camera`` to a distortion-free pinhole camera.
+
+    Parameters
+    ----------
+    camera : CameraModel
+    alpha : float
+        0 keeps only valid pixels (no black borders), 1 keeps every source pixel
+        (OpenCV's ``getOptimalNewCameraMatrix`` alpha; fisheye: its ``balance``).
+
+    Attributes
+    ----------
+    camera_out : CameraModel
+        The undistorted camera: a ``standard`` model with zero distortion.
+
+    Examples
+    --------
+    >>> und = Undistorter(camera, alpha=0.0)          # doctest: +SKIP
+    >>> straight = und(image)                          # doctest: +SKIP
+    """
+
+    camera: CameraModel
+    alpha: float = 0.0
+    camera_out: CameraModel = field(init=False)
+    _maps: tuple = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.alpha <= 1.0:
+            raise InputError(f"alpha: must be between 0 and 1, got {self.alpha}")
+        cam = self.camera
+        size = cam.image_size.cv
+        if cam.is_fisheye:
+            K_new = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(
+                cam.K, cam.dist.reshape(4, 1), size, np.eye(3), balance=self.alpha)
+            m1, m2 = cv2.fisheye.initUndistortRectifyMap(cam.K, cam.dist.reshape(4, 1), np.eye(3), K_new, size,
+                                                         cv2.CV_16SC2)
+        else:
+            K_new, _ = cv2.getOptimalNewCameraMatrix(cam.K, cam.dist, size, self.alpha, size)
+            m1, m2 = cv2.initUndistortRectifyMap(cam.K, cam.dist, None, K_new, size, cv2.CV_16SC2)
+        K_new = np.asarray(K_new, dtype=np.float64)
+        K_new[0, 1] = 0.0
+        object.__setattr__(self, "camera_out", CameraModel(cam.image_size, LensModel.STANDARD, K_new, np.zeros(5)))
+        object.__setattr__(self, "_maps", (m1, m2))
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        """Undistort one image of the camera's size.
+
+        Raises
+        ------
+        InputError
+            If the image size differs from the camera's.
+        """
+        got = ImageSize.of(image)
+        if got != self.camera.image_size:
+            raise InputError(f"image is {got} but the camera was calibrated at {self.camera.image_size}")
+        return cv2.remap(image, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
