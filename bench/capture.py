@@ -51,14 +51,15 @@ def section_sweep(ctx, key: str, *, cmd, num, table, met) -> list[str]:
         try:
             c = calibrate_camera(picked, board)
         except CalibrationError:
-            rows.append([("every frame" if k == 1 else f"1 frame in {k}"), f"0 of {len(picked)}", "–", "–", "–", "–", "–", "not calibrated", cmd(key)])
+            rows.append([("every frame" if k == 1 else f"1 frame in {k}"), f"0 of {len(picked)}",
+                         "–", "–", "–", "–", "–", "not calibrated", cmd(key)])
             continue
         e = _errors(c.camera, truth)
         worst = max(abs(x) for x in e)
         if worst <= worst_ours and (needed is None or c.n_used < needed[1]):
             needed = (k, c.n_used)
-        rows.append([("every frame" if k == 1 else f"1 frame in {k}"), f"{c.n_used} of {len(picked)}", *[num(x, 2) for x in e], num(worst, 2),
-                     c.verdict.value, cmd(key)])
+        rows.append([("every frame" if k == 1 else f"1 frame in {k}"), f"{c.n_used} of {len(picked)}",
+                     *[num(x, 2) for x in e], num(worst, 2), c.verdict.value, cmd(key)])
     lines += table(["capture", "views used", "fx err px", "fy err px", "cx err px", "cy err px", "worst px",
                     "verdict", "command"], rows)
     still = int(np.sum(sweep.still))

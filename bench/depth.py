@@ -77,8 +77,8 @@ def section_middlebury(ctx, key: str, *, cmd, num, table, skipped, met) -> list[
             return d
 
         # Interleave the timings so that load changes hit both alike.
-        tb, db = _timed(lambda: baseline_disparity(sgbm, scene.left, scene.right), ctx.reps)
-        to, do = _timed(lambda: matcher(scene.left, scene.right), ctx.reps)
+        tb, db = _timed(lambda: baseline_disparity(sgbm, scene.left, scene.right), ctx.reps)  # noqa: B023 (called here)
+        to, do = _timed(lambda: matcher(scene.left, scene.right), ctx.reps)  # noqa: B023 (called here)
         tw, dw = _timed(plain_wls, ctx.reps)
         sb = evaluate_disparity(db, scene.disparity, mask=scene.mask)
         so = evaluate_disparity(do.disparity, scene.disparity, mask=scene.mask)
@@ -222,7 +222,8 @@ def section_runmode(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     lines += ["", ("Cycles per second = cycles completed over wall time, the first cycle (which builds the maps "
                    "and the matcher) left out. A cycle, as `epipolar run --preset fast --range 1m..10m --no-health` "
                    "runs it: read both grey PNG files of the synthetic depth scene (40 frames; the next pair is "
-                   "decoded in a second thread while this one is measured), rectify (cached maps), SGBM 3-way + one sub-pixel refinement step, depth "
+                   "decoded in a second thread while this one is measured), rectify (cached maps), SGBM 3-way + one "
+                   "sub-pixel refinement step, depth "
                    "from Q, 9 sector distances, the distances file replaced atomically. Plain SGBM is timed on the "
                    "same rectified grey pair, 20 runs after a warm-up. The calibration health check (SIFT matching, "
                    "every 10th cycle by default) is left out: it costs 0.2-0.6 s at 320x240 when it runs. "

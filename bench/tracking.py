@@ -14,8 +14,8 @@ import time
 
 import cv2
 import numpy as np
-from depth import baseline_sgbm
 
+from depth import baseline_sgbm
 from epipolar.core.camera import ImageSize
 from epipolar.core.geometry import Pose, rotation_about
 from epipolar.detection.markers import detect_markers

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import data_dir
 from numpy.testing import assert_array_equal
 
+from conftest import data_dir
 from epipolar import (
     CalibrationError,
     CameraModel,

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import chromium_driver
 
+from conftest import chromium_driver
 from epipolar.apps.capture_web import CaptureServer
 from epipolar.calibration.capture import Capture, run_capture
 from epipolar.calibration.session import Session

@@ -6,9 +6,9 @@ import struct
 import cv2
 import numpy as np
 import pytest
-from conftest import data_dir
 from numpy.testing import assert_allclose, assert_array_equal
 
+from conftest import data_dir
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.depth.colour import colorize, nice_ticks
 from epipolar.io.depth_files import (
@@ -422,7 +422,7 @@ def test_middlebury_pfm_values_are_disparities_not_255_times(tmp_path):
     assert d.shape == (496, 718)
     known = d[np.isfinite(d)]
     assert 0.7 * d.size < known.size < d.size  # some pixels are unknown (inf in the file)
-    assert 8 <= known.min() and known.max() <= 65  # calib.txt vmin=8, vmax=65
+    assert known.min() >= 8 and known.max() <= 65  # calib.txt vmin=8, vmax=65
     # the trap the docstring warns about: OpenCV applies the scale 0.003922 and is 255x off
     trap = cv2.imread(str(scene / "disp0GT.pfm"), cv2.IMREAD_UNCHANGED)
     ratio = np.nanmedian(trap[np.isfinite(d)] / known)

@@ -12,9 +12,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import data_dir
 from numpy.testing import assert_allclose, assert_array_equal
 
+from conftest import data_dir
 from epipolar import ImageSize, LensModel, Pose, parse_board
 from epipolar.core.geometry import rotation_about
 from epipolar.detection import charuco, common, detect

@@ -7,8 +7,8 @@ import math
 import cv2
 import numpy as np
 import pytest
-from conftest import data_dir
 
+from conftest import data_dir
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
 from epipolar.depth.disparity import (
@@ -223,7 +223,7 @@ def test_wls_gives_a_confidence_map(rng):
     left, right = _shifted_pair(6.0, rng)
     result = compute_disparity(left, right, DisparityOptions(wls=True))
     assert result.confidence is not None and result.confidence.shape == left.shape
-    assert 0.0 <= result.confidence.min() and result.confidence.max() <= 1.0
+    assert result.confidence.min() >= 0.0 and result.confidence.max() <= 1.0
     assert abs(np.nanmedian(result.measured_only()) - 6.0) < 0.02
 
 

@@ -6,9 +6,9 @@ import math
 import cv2
 import numpy as np
 import pytest
-from conftest import data_dir
 from numpy.testing import assert_array_equal
 
+from conftest import data_dir
 from epipolar.cli import main
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.depth.evaluation import DisparityScores, evaluate_disparity

@@ -7,8 +7,8 @@ import logging
 import cv2
 import numpy as np
 import pytest
-from conftest import data_dir
 
+from conftest import data_dir
 from epipolar import ImageSize, InputError
 from epipolar.sources.pairs import (
     PairLayout,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import cv2
 import pytest
+
 from conftest import chromium_driver
 from test_report import built
 

@@ -12,9 +12,9 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from conftest import data_dir
 from numpy.testing import assert_allclose
 
+from conftest import data_dir
 from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,

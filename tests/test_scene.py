@@ -420,7 +420,7 @@ def test_panel_frame_and_texture():
     assert abs(ground.x_axis @ ground.normal) < 1e-12 and abs(ground.x_axis[0]) == pytest.approx(1.0)
     u = np.linspace(-1, 1, 1001)
     t = p.texture(u, np.zeros_like(u))
-    assert t.dtype == np.float32 and 0.075 <= t.min() and t.max() <= 0.925
+    assert t.dtype == np.float32 and t.min() >= 0.075 and t.max() <= 0.925
     # smooth: neighbouring 2 mm steps (a tenth of a feature) change it little
     assert np.abs(np.diff(t)).max() < 0.15
     assert_array_equal(t, dataclasses.replace(p, centre=(9.0, 9.0, 9.0)).texture(u, np.zeros_like(u)))

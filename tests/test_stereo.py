@@ -17,9 +17,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import data_dir
 from numpy.testing import assert_allclose
 
+from conftest import data_dir
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.stereo_types import (
     IntrinsicsMode,

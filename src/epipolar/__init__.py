@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import lazy_loader as _lazy
 
-from epipolar import _compat
+from epipolar._compat import install as _install_compat
 
 _getattr, __dir__, __all__ = _lazy.attach_stub(__name__, __file__)
 __all__ = [*__all__, "__version__"]
@@ -32,4 +32,4 @@ def __getattr__(name: str):
     return _getattr(name)
 
 
-_compat.install()
+_install_compat()

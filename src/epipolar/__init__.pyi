@@ -50,9 +50,9 @@ from .io.rig_file import load_stereo_calibration as load_stereo_calibration
 from .io.rig_file import save_rig as save_rig
 from .sources.images import collect_images as collect_images
 from .sources.images import read_image as read_image
+from .stereo.hartley import rectify_uncalibrated as rectify_uncalibrated
 from .stereo.rectification import Rectification as Rectification
 from .stereo.rectification import rectify_calibrated as rectify_calibrated
-from .stereo.hartley import rectify_uncalibrated as rectify_uncalibrated
 from .stereo.rectifier import Rectifier as Rectifier
 from .stereo.rig import StereoRig as StereoRig
 from .stereo.triangulation import triangulate_points as triangulate_points

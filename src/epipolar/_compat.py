@@ -20,7 +20,7 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["MOVED", "install", "moved_attribute", "with_moved_names"]
+__all__ = ["MOVED", "install", "moved_attribute"]
 
 #: old module -> {new module: names}
 MOVED: dict[str, dict[str, tuple[str, ...]]] = {
@@ -252,7 +252,17 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
     },
 }
 
-_PACKAGES = ('epipolar.stereo', 'epipolar.tracking', 'epipolar.io', 'epipolar.sources', 'epipolar.detection', 'epipolar.calibration', 'epipolar.depth', 'epipolar.synth', 'epipolar.report')
+_PACKAGES = frozenset((
+    "epipolar.stereo",
+    "epipolar.tracking",
+    "epipolar.io",
+    "epipolar.sources",
+    "epipolar.detection",
+    "epipolar.calibration",
+    "epipolar.depth",
+    "epipolar.synth",
+    "epipolar.report",
+))
 
 
 def _where(old: str, name: str) -> str | None:

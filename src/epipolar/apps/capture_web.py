@@ -81,7 +81,8 @@ function show(s) {
       (s.uncertainty_unit === 'm' ? (100 * s.uncertainty).toFixed(2) + ' cm' : s.uncertainty.toFixed(2) + ' px');
   $('target').textContent = s.target ? '(target: ' + s.target + ')' : '';
   $('last').textContent = s.last ? ('frame ' + s.last.index + ': ' + s.last.reason) : '';
-  $('state').textContent = s.finished ? 'finished: the session is saved' : (s.done ? 'target met' : (s.calibrating ? 'calibrating…' : ''));
+  $('state').textContent = s.finished ? 'finished: the session is saved'
+    : (s.done ? 'target met' : (s.calibrating ? 'calibrating…' : ''));
   $('warning').textContent = s.warning || '';
 }
 function tick() {

@@ -101,6 +101,7 @@ from epipolar.apps.run_options import parse_rows
 from epipolar.apps.show import ShowKind, render_show
 from epipolar.apps.triggers import continuous_trigger
 from epipolar.core.camera import ImageSize
+from epipolar.core.checks import check_int
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.core.files import atomic_write_bytes
 from epipolar.depth.disparity import DisparityOptions
@@ -189,12 +190,10 @@ class RunOptions:
             raise InputError(f"range: need 0 < near < far, got {self.near_m} m .. {self.far_m} m")
         for name in ("health_every", "retry"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if name == "health_every" else 0):
-                raise InputError(f"{name}: expected a whole number {'>= 1' if name == 'health_every' else '>= 0'}, "
-                                 f"got {value!r}")
-        if self.max_cycles is not None and (isinstance(self.max_cycles, bool) or not isinstance(self.max_cycles, int)
-                                            or self.max_cycles < 1):
-            raise InputError(f"max_cycles: expected a whole number >= 1, got {self.max_cycles!r}")
+            low = 1 if name == "health_every" else 0
+            check_int(value, name, low=low, what=f"a whole number >= {low}")
+        if self.max_cycles is not None:
+            check_int(self.max_cycles, "max_cycles", low=1, what="a whole number >= 1")
         if not (math.isfinite(self.retry_delay_s) and self.retry_delay_s >= 0):
             raise InputError(f"retry_delay_s: expected a non-negative number of seconds, got {self.retry_delay_s!r}")
         object.__setattr__(self, "show", tuple(ShowKind(s) for s in self.show))
@@ -525,8 +524,8 @@ class RunMode:
                         reason, message = "source-ended", f"source ended after {before} cycle{'s' * (before != 1)}"
                     else:
                         reason, code = "source-failed", EXIT_SOURCE_FAILED
-                        message = (f"stopped after {self.cycle_count} cycle{'s' * (self.cycle_count != 1)}: {result.message} before any good "
-                                   f"cycle; the distances file says {result.report.status}")
+                        message = (f"stopped after {self.cycle_count} cycle{'s' * (self.cycle_count != 1)}: "
+                                   f"{result.message} before any good cycle; the distances file says {result.report.status}")
                     break
                 failed += 1
                 failed_in_row += 1

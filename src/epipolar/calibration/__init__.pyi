@@ -1,115 +1,89 @@
 from . import capture as capture
-from .capture import (
-    Capture as Capture,
-    CaptureOptions as CaptureOptions,
-    CaptureStatus as CaptureStatus,
-    run_capture as run_capture,
-)
 from . import capture_rules as capture_rules
-from .capture_rules import (
-    advice as advice,
-    board_motion as board_motion,
-    Coverage as Coverage,
-    coverage_of as coverage_of,
-    FrameOutcome as FrameOutcome,
-    GRID_CELLS as GRID_CELLS,
-    KeepRule as KeepRule,
-    Target as Target,
-    view_features as view_features,
-    ViewFeatures as ViewFeatures,
-)
 from . import health as health
-from .health import (
-    check_pair as check_pair,
-    HealthCheck as HealthCheck,
-    HealthMonitor as HealthMonitor,
-    HealthOptions as HealthOptions,
-    HealthState as HealthState,
-    HealthStatus as HealthStatus,
-)
 from . import mono as mono
-from .mono import (
-    calibrate_camera as calibrate_camera,
-    pinhole_flags as pinhole_flags,
-)
 from . import mono_verdict as mono_verdict
-from .mono_verdict import (
-    corner_coverage as corner_coverage,
-    judge_camera as judge_camera,
-    smooth_residuals as smooth_residuals,
-)
 from . import session as session
-from .session import (
-    FORMAT as FORMAT,
-    FORMAT_VERSION as FORMAT_VERSION,
-    KeptView as KeptView,
-    MANIFEST as MANIFEST,
-    now_text as now_text,
-    Session as Session,
-    session_folder as session_folder,
-)
 from . import stereo as stereo
-from .stereo import (
-    calibrate_stereo as calibrate_stereo,
-    triangulated_depth as triangulated_depth,
-)
 from . import stereo_bundle as stereo_bundle
-from .stereo_bundle import (
-    bundle_adjust_rig as bundle_adjust_rig,
-    camera_from_vector as camera_from_vector,
-    compose_jacobian as compose_jacobian,
-    intrinsics_vector as intrinsics_vector,
-    n_intrinsics as n_intrinsics,
-    pose_vector as pose_vector,
-    project_with_jacobian as project_with_jacobian,
-    StereoSolve as StereoSolve,
-    vector_pose as vector_pose,
-)
 from . import stereo_pairs as stereo_pairs
-from .stereo_pairs import (
-    collect_pairs as collect_pairs,
-    few_pairs_message as few_pairs_message,
-    pairs_image_size as pairs_image_size,
-    StereoPairs as StereoPairs,
-    subset_pairs as subset_pairs,
-)
 from . import stereo_poses as stereo_poses
-from .stereo_poses import (
-    CHI2_6_MEDIAN as CHI2_6_MEDIAN,
-    free_intrinsics_mask as free_intrinsics_mask,
-    median_pose as median_pose,
-    pose_covariance as pose_covariance,
-    pose_deviation as pose_deviation,
-    pose_from_points as pose_from_points,
-    pose_mahalanobis as pose_mahalanobis,
-    pose_residuals as pose_residuals,
-    relative_pose_covariance as relative_pose_covariance,
-    relative_poses as relative_poses,
-    solve_stereo as solve_stereo,
-    stereo_pinhole_flags as stereo_pinhole_flags,
-)
 from . import stereo_types as stereo_types
-from .stereo_types import (
-    DepthUncertainty as DepthUncertainty,
-    ErrorStats as ErrorStats,
-    IntrinsicsMode as IntrinsicsMode,
-    PairResult as PairResult,
-    positive_number as positive_number,
-    StereoCalibration as StereoCalibration,
-    StereoOptions as StereoOptions,
-    StereoThresholds as StereoThresholds,
-)
 from . import stereo_verdict as stereo_verdict
-from .stereo_verdict import (
-    check_rectification as check_rectification,
-    check_stereo as check_stereo,
-    depth_table as depth_table,
-    evaluate_rig as evaluate_rig,
-)
 from . import types as types
-from .types import (
-    CalibrationOptions as CalibrationOptions,
-    MonoCalibration as MonoCalibration,
-    VerdictThresholds as VerdictThresholds,
-    ViewResult as ViewResult,
-)
+from .capture import Capture as Capture
+from .capture import CaptureOptions as CaptureOptions
+from .capture import CaptureStatus as CaptureStatus
+from .capture import run_capture as run_capture
+from .capture_rules import GRID_CELLS as GRID_CELLS
+from .capture_rules import Coverage as Coverage
+from .capture_rules import FrameOutcome as FrameOutcome
+from .capture_rules import KeepRule as KeepRule
+from .capture_rules import Target as Target
+from .capture_rules import ViewFeatures as ViewFeatures
+from .capture_rules import advice as advice
+from .capture_rules import board_motion as board_motion
+from .capture_rules import coverage_of as coverage_of
+from .capture_rules import view_features as view_features
+from .health import HealthCheck as HealthCheck
+from .health import HealthMonitor as HealthMonitor
+from .health import HealthOptions as HealthOptions
+from .health import HealthState as HealthState
+from .health import HealthStatus as HealthStatus
+from .health import check_pair as check_pair
+from .mono import calibrate_camera as calibrate_camera
+from .mono import pinhole_flags as pinhole_flags
+from .mono_verdict import corner_coverage as corner_coverage
+from .mono_verdict import judge_camera as judge_camera
+from .mono_verdict import smooth_residuals as smooth_residuals
+from .session import FORMAT as FORMAT
+from .session import FORMAT_VERSION as FORMAT_VERSION
+from .session import MANIFEST as MANIFEST
+from .session import KeptView as KeptView
+from .session import Session as Session
+from .session import now_text as now_text
+from .session import session_folder as session_folder
+from .stereo import calibrate_stereo as calibrate_stereo
+from .stereo import triangulated_depth as triangulated_depth
+from .stereo_bundle import StereoSolve as StereoSolve
+from .stereo_bundle import bundle_adjust_rig as bundle_adjust_rig
+from .stereo_bundle import camera_from_vector as camera_from_vector
+from .stereo_bundle import compose_jacobian as compose_jacobian
+from .stereo_bundle import intrinsics_vector as intrinsics_vector
+from .stereo_bundle import n_intrinsics as n_intrinsics
+from .stereo_bundle import pose_vector as pose_vector
+from .stereo_bundle import project_with_jacobian as project_with_jacobian
+from .stereo_bundle import vector_pose as vector_pose
+from .stereo_pairs import StereoPairs as StereoPairs
+from .stereo_pairs import collect_pairs as collect_pairs
+from .stereo_pairs import few_pairs_message as few_pairs_message
+from .stereo_pairs import pairs_image_size as pairs_image_size
+from .stereo_pairs import subset_pairs as subset_pairs
+from .stereo_poses import CHI2_6_MEDIAN as CHI2_6_MEDIAN
+from .stereo_poses import free_intrinsics_mask as free_intrinsics_mask
+from .stereo_poses import median_pose as median_pose
+from .stereo_poses import pose_covariance as pose_covariance
+from .stereo_poses import pose_deviation as pose_deviation
+from .stereo_poses import pose_from_points as pose_from_points
+from .stereo_poses import pose_mahalanobis as pose_mahalanobis
+from .stereo_poses import pose_residuals as pose_residuals
+from .stereo_poses import relative_pose_covariance as relative_pose_covariance
+from .stereo_poses import relative_poses as relative_poses
+from .stereo_poses import solve_stereo as solve_stereo
+from .stereo_poses import stereo_pinhole_flags as stereo_pinhole_flags
+from .stereo_types import DepthUncertainty as DepthUncertainty
+from .stereo_types import ErrorStats as ErrorStats
+from .stereo_types import IntrinsicsMode as IntrinsicsMode
+from .stereo_types import PairResult as PairResult
+from .stereo_types import StereoCalibration as StereoCalibration
+from .stereo_types import StereoOptions as StereoOptions
+from .stereo_types import StereoThresholds as StereoThresholds
+from .stereo_types import positive_number as positive_number
+from .stereo_verdict import check_rectification as check_rectification
+from .stereo_verdict import check_stereo as check_stereo
+from .stereo_verdict import depth_table as depth_table
+from .stereo_verdict import evaluate_rig as evaluate_rig
+from .types import CalibrationOptions as CalibrationOptions
+from .types import MonoCalibration as MonoCalibration
+from .types import VerdictThresholds as VerdictThresholds
+from .types import ViewResult as ViewResult

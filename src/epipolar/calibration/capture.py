@@ -50,6 +50,7 @@ from epipolar.calibration.capture_rules import (
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import KeptView, Session
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.core.checks import check_int
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_board
 from epipolar.detection.types import Detection, DetectionStatus, DetectOptions
@@ -91,8 +92,7 @@ class CaptureOptions:
     def __post_init__(self) -> None:
         for name, low in (("calibrate_every", 1), ("min_views", 3)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                raise InputError(f"CaptureOptions.{name}: expected an integer of at least {low}, got {v!r}")
+            check_int(v, f"CaptureOptions.{name}", low=low)
         if not (math.isfinite(self.never_found_s) and self.never_found_s > 0):
             raise InputError(f"CaptureOptions.never_found_s: expected a positive number, got {self.never_found_s!r}")
 
@@ -160,7 +160,8 @@ def _what_is_seen(detections: Sequence[Detection]) -> str:
         return "no frames"
     words = {DetectionStatus.NO_BOARD: "nothing like a board", DetectionStatus.PARTIAL: "a partial board",
              DetectionStatus.WRONG_BOARD: "a board of other dimensions", DetectionStatus.WRONG_LAYOUT: "another board layout",
-             DetectionStatus.BLURRED: "nothing sharp (blurred, out of focus or covered)", DetectionStatus.TOO_FEW_POINTS: "too few board points"}
+             DetectionStatus.BLURRED: "nothing sharp (blurred, out of focus or covered)",
+             DetectionStatus.TOO_FEW_POINTS: "too few board points"}
     top = max(counts, key=counts.get)
     text = f"{words.get(top, top.value)} in {counts[top]} of {len(detections)} frames"
     if top in example:

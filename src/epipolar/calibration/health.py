@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
 from epipolar.stereo.features import consistent_rectified_matches, match_features
 from epipolar.stereo.rectification import Rectification, rectify_calibrated
@@ -72,12 +73,10 @@ class HealthOptions:
     def __post_init__(self) -> None:
         for name in ("threshold_px", "match_threshold_px"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise InputError(f"{name}: expected a positive number of pixels, got {value!r}")
+            check_real(value, name, low=0.0, low_open=True, what="a positive number of pixels")
         for name, low in (("min_matches", 8), ("history", 1), ("max_features", 8)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise InputError(f"{name}: expected a whole number of at least {low}, got {value!r}")
+            check_int(value, name, low=low, what=f"a whole number of at least {low}")
 
 
 @dataclass(frozen=True)

@@ -109,7 +109,8 @@ def calibrate_stereo(
     pre, why = collect_pairs(left, right, board, None, None, None, None)
     if len(pre.index) < 3:
         raise CalibrationError(few_pairs_message(len(pre.index), len(left), why))
-    size_l, size_r = pairs_image_size([left[i] for i in pre.index], "left"), pairs_image_size([right[i] for i in pre.index], "right")
+    size_l = pairs_image_size([left[i] for i in pre.index], "left")
+    size_r = pairs_image_size([right[i] for i in pre.index], "right")
     if size_l != size_r:
         raise InputError(f"the left images are {size_l} and the right images {size_r}: a stereo pair needs two "
                          "images of the same size")

@@ -5,13 +5,13 @@
 from __future__ import annotations
 
 import enum
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
 from epipolar.core.camera import LensModel
+from epipolar.core.checks import check_real
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Verdict
@@ -212,10 +212,7 @@ class StereoThresholds:
 
 
 def positive_number(value, name: str, *, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
-        raise InputError(f"{name}: expected a {'non-negative' if allow_zero else 'positive'} number, got {value!r}")
-    return float(value)
+    return check_real(value, name, low=0.0, low_open=not allow_zero)
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from epipolar.core.camera import CameraModel, LensModel
+from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Verdict
@@ -178,9 +179,7 @@ class CalibrationOptions:
     def __post_init__(self) -> None:
         model = self.model if isinstance(self.model, LensModel) else LensModel.parse(self.model)
         object.__setattr__(self, "model", model)
-        folds = self.holdout_folds
-        if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
-            raise InputError(f"holdout_folds: expected an integer of at least 2, got {self.holdout_folds!r}")
+        check_int(self.holdout_folds, "holdout_folds", low=2)
         for name in ("corner_outlier_sigma", "view_outlier_factor"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):

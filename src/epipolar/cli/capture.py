@@ -36,7 +36,9 @@ class TargetType(click.ParamType):
 def _progress_line(capture: Capture, out) -> str:
     s = capture.status()
     c = s.coverage
-    bar = lambda v: "█" * round(8 * v) + "·" * (8 - round(8 * v))
+    def bar(v: float) -> str:
+        return "█" * round(8 * v) + "·" * (8 - round(8 * v))
+
     unc = "–" if s.uncertainty is None else (f"{s.uncertainty:.2f} px" if s.uncertainty_unit == "px"
                                             else f"{100 * s.uncertainty:.2f} cm")
     return (f"frame {out.index:5d}  kept {s.kept:3d}  X {bar(c.x)} Y {bar(c.y)} size {bar(c.size)} tilt {bar(c.tilt)}"

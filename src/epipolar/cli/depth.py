@@ -129,7 +129,7 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
         left_img, right_img = (cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) if im.ndim == 3 else im
                                for im in (left_img, right_img))
 
-    overrides = {k: v for k, v in dict(matcher=matcher, mode=mode, block_size=block_size,
+    overrides = {k: v for k, v in dict(matcher=matcher, mode=mode, block_size=block_size,  # noqa: C408
                                        uniqueness_ratio=uniqueness_ratio, p1=p1, p2=p2, lr_check=lr_check,
                                        disp12_max_diff=disp12_max_diff, pre_filter_cap=pre_filter_cap,
                                        texture_threshold=texture_threshold,
@@ -226,7 +226,7 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
     if as_json:
         click.echo(json.dumps(summary, indent=2))
         return 0
-    click.echo(f"disparity {d_lo}..{d_hi} px ({'range %g..%g m' % (near_m, far_m) if near_m is not None else 'as given'}),"
+    click.echo(f"disparity {d_lo}..{d_hi} px ({f'range {near_m:g}..{far_m:g} m' if near_m is not None else 'as given'}),"
                f" {100 * dmap.measured_fraction:.1f}% of pixels measured, {100 * float(dmap.filled.mean()):.1f}% filled")
     if z.size:
         st = summary["depth_m"]

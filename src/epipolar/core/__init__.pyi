@@ -1,45 +1,40 @@
 from . import camera as camera
-from .camera import (
-    CameraModel as CameraModel,
-    ImageSize as ImageSize,
-    LensModel as LensModel,
-)
+from . import checks as checks
 from . import errors as errors
-from .errors import (
-    CalibrationError as CalibrationError,
-    EpipolarError as EpipolarError,
-    FileFormatError as FileFormatError,
-    InputError as InputError,
-)
 from . import files as files
-from .files import (
-    atomic_write_bytes as atomic_write_bytes,
-    atomic_write_text as atomic_write_text,
-    PathLike as PathLike,
-    read_text_file as read_text_file,
-)
 from . import geometry as geometry
-from .geometry import (
-    as_points as as_points,
-    look_at as look_at,
-    Pose as Pose,
-    rotation_about as rotation_about,
-    tilt_angle as tilt_angle,
-)
 from . import quality as quality
-from .quality import (
-    Reason as Reason,
-    Severity as Severity,
-    Verdict as Verdict,
-    verdict_of as verdict_of,
-)
 from . import units as units
-from .units import (
-    format_length as format_length,
-    parse_length as parse_length,
-    parse_range as parse_range,
-)
 from . import version as version
+from .camera import CameraModel as CameraModel
+from .camera import ImageSize as ImageSize
+from .camera import LensModel as LensModel
+from .checks import check_2d as check_2d
+from .checks import check_int as check_int
+from .checks import check_real as check_real
+from .checks import describe_value as describe_value
+from .checks import is_int as is_int
+from .checks import is_real as is_real
+from .errors import CalibrationError as CalibrationError
+from .errors import EpipolarError as EpipolarError
+from .errors import FileFormatError as FileFormatError
+from .errors import InputError as InputError
+from .files import PathLike as PathLike
+from .files import atomic_write_bytes as atomic_write_bytes
+from .files import atomic_write_text as atomic_write_text
+from .files import read_text_file as read_text_file
+from .geometry import Pose as Pose
+from .geometry import as_points as as_points
+from .geometry import look_at as look_at
+from .geometry import rotation_about as rotation_about
+from .geometry import tilt_angle as tilt_angle
+from .quality import Reason as Reason
+from .quality import Severity as Severity
+from .quality import Verdict as Verdict
+from .quality import verdict_of as verdict_of
+from .units import format_length as format_length
+from .units import parse_length as parse_length
+from .units import parse_range as parse_range
 from .version import (
     __version__ as __version__,
 )

@@ -8,8 +8,8 @@ import math
 import cv2
 import numpy as np
 
+from epipolar.core.checks import check_2d
 from epipolar.core.errors import InputError
-from epipolar.io.depth_files import check_2d
 
 __all__ = ["colorize", "nice_ticks"]
 

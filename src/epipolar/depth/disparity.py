@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from epipolar.core.checks import check_int, describe_value, is_real
 from epipolar.core.errors import InputError
 from epipolar.depth.refine import fill_holes, refine_disparity
 
@@ -166,8 +167,7 @@ class DisparityOptions:
                      "speckle_range", "disp12_max_diff", "pre_filter_cap", "texture_threshold",
                      "refine_iterations", "refine_window"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise InputError(f"{name}: expected a whole number, got {value!r}")
+            check_int(value, name, what="a whole number")
         if self.block_size < 1 or self.block_size % 2 == 0:
             raise InputError(f"block_size: must be odd and positive, got {self.block_size}")
         if self.matcher is Matcher.BM and not 5 <= self.block_size <= 255:
@@ -181,9 +181,8 @@ class DisparityOptions:
             raise InputError(f"pre_filter_cap: must be 1..63, got {self.pre_filter_cap}")
         for name in ("p1", "p2"):
             value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, np.integer))
-                                      or value < 0):
-                raise InputError(f"{name}: expected a non-negative whole number or None, got {value!r}")
+            if value is not None:
+                check_int(value, name, low=0, what="a non-negative whole number or None")
         if self.p1 is not None and self.p2 is not None and self.p2 <= self.p1:
             raise InputError(f"p2 ({self.p2}) must be larger than p1 ({self.p1})")
         for name in ("lr_tolerance_px", "wls_lambda", "wls_sigma"):
@@ -340,8 +339,8 @@ def disparity_range(rect: Rectification, near_m: float, far_m: float, *, margin_
     (6, 80)
     """
     for name, value in (("near_m", near_m), ("far_m", far_m)):
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or math.isnan(value):
-            raise InputError(f"{name}: expected a number of metres, got {value!r}")
+        if not is_real(value) or math.isnan(value):
+            raise InputError(f"{name}: expected a number of metres, got {describe_value(value)}")
     if not 0 < near_m < far_m:
         raise InputError(f"working range: need 0 < near < far, got {near_m} m .. {far_m} m")
     Q = _check_q(rect)

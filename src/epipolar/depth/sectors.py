@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
 from epipolar.depth.stereo_depth import DepthFrame
 from epipolar.stereo.rectification import Rectification
@@ -88,10 +89,7 @@ def focal_centre(rect: Rectification) -> tuple[float, float]:
 
 
 def check_n_sectors(n_sectors) -> int:
-    if isinstance(n_sectors, bool) or not isinstance(n_sectors, (int, np.integer)) or not (
-            1 <= n_sectors <= _MAX_SECTORS):
-        raise InputError(f"sectors: expected a whole number from 1 to {_MAX_SECTORS}, got {n_sectors!r}")
-    return int(n_sectors)
+    return check_int(n_sectors, "sectors", low=1, high=_MAX_SECTORS, what=f"a whole number from 1 to {_MAX_SECTORS}")
 
 
 def sector_edges_deg(rect: Rectification, n_sectors: int = 9, *, width: int | None = None) -> np.ndarray:
@@ -208,12 +206,8 @@ def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectificatio
     h, w = depth.shape
     if w != rect.image_size.width or h != rect.image_size.height:
         raise InputError(f"depth is {w}x{h} but the rectification is {rect.image_size}")
-    if isinstance(percentile, bool) or not isinstance(percentile, (int, float, np.floating)) or not (
-            0.0 <= percentile <= 100.0):
-        raise InputError(f"percentile: expected a number from 0 to 100, got {percentile!r}")
-    if isinstance(min_valid_fraction, bool) or not isinstance(min_valid_fraction, (int, float, np.floating)) or not (
-            0.0 <= min_valid_fraction <= 1.0):
-        raise InputError(f"min_valid_fraction: expected a fraction from 0 to 1, got {min_valid_fraction!r}")
+    check_real(percentile, "percentile", low=0.0, high=100.0)
+    check_real(min_valid_fraction, "min_valid_fraction", low=0.0, high=1.0, what="a fraction from 0 to 1")
     if sigma_fn is not None and not callable(sigma_fn):
         raise InputError(f"sigma_fn: expected a function of depth, got {type(sigma_fn).__name__}")
     f, cx = focal_centre(rect)

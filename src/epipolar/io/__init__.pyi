@@ -1,135 +1,116 @@
 from . import camera_file as camera_file
-from .camera_file import (
-    CALIBRATION_FIELDS as CALIBRATION_FIELDS,
-    calibration_from_dict as calibration_from_dict,
-    CAMERA_FORMAT as CAMERA_FORMAT,
-    camera_from_dict as camera_from_dict,
-    camera_to_dict as camera_to_dict,
-    field_pose as field_pose,
-    has_calibration_record as has_calibration_record,
-    load_calibration as load_calibration,
-    load_camera as load_camera,
-    load_camera_file as load_camera_file,
-    reason_from_dict as reason_from_dict,
-    save_camera as save_camera,
-    split_calibration as split_calibration,
-)
 from . import depth_files as depth_files
-from .depth_files import (
-    check_2d as check_2d,
-    check_input_file as check_input_file,
-    DEPTH_PNG_MAX_M as DEPTH_PNG_MAX_M,
-    info_txt_ndisp as info_txt_ndisp,
-    info_txt_scale as info_txt_scale,
-    PathLike as PathLike,
-    read_depth_png as read_depth_png,
-    read_disparity as read_disparity,
-    read_input_bytes as read_input_bytes,
-    read_pfm as read_pfm,
-    read_ply as read_ply,
-    read_single_channel_image as read_single_channel_image,
-    write_depth_png as write_depth_png,
-    write_pfm as write_pfm,
-    write_ply as write_ply,
-)
 from . import distances as distances
-from .distances import (
-    DISTANCES_FORMAT as DISTANCES_FORMAT,
-    DistancesReport as DistancesReport,
-    one_line as one_line,
-    read_distances as read_distances,
-    Status as Status,
-    time_text as time_text,
-    write_distances as write_distances,
-)
 from . import fields as fields
-from .fields import (
-    bad_field as bad_field,
-    check_format as check_format,
-    check_intrinsics as check_intrinsics,
-    describe_format as describe_format,
-    dumps as dumps,
-    field_array as field_array,
-    field_bool as field_bool,
-    field_integer as field_integer,
-    field_list as field_list,
-    field_matrix_or_null as field_matrix_or_null,
-    field_number as field_number,
-    field_object as field_object,
-    field_string as field_string,
-    FORMAT_NOUNS as FORMAT_NOUNS,
-    is_number as is_number,
-    jsonable as jsonable,
-    now_utc as now_utc,
-    OTHER_FORMATS as OTHER_FORMATS,
-    require_field as require_field,
-    shape_text as shape_text,
-)
 from . import kalibr as kalibr
+from . import kitti as kitti
+from . import middlebury as middlebury
+from . import opencv as opencv
+from . import rig_file as rig_file
+from . import ros as ros
+from . import tracks as tracks
+from .camera_file import CALIBRATION_FIELDS as CALIBRATION_FIELDS
+from .camera_file import CAMERA_FORMAT as CAMERA_FORMAT
+from .camera_file import calibration_from_dict as calibration_from_dict
+from .camera_file import camera_from_dict as camera_from_dict
+from .camera_file import camera_to_dict as camera_to_dict
+from .camera_file import field_pose as field_pose
+from .camera_file import has_calibration_record as has_calibration_record
+from .camera_file import load_calibration as load_calibration
+from .camera_file import load_camera as load_camera
+from .camera_file import load_camera_file as load_camera_file
+from .camera_file import reason_from_dict as reason_from_dict
+from .camera_file import save_camera as save_camera
+from .camera_file import split_calibration as split_calibration
+from .depth_files import DEPTH_PNG_MAX_M as DEPTH_PNG_MAX_M
+from .depth_files import PathLike as PathLike
+from .depth_files import check_input_file as check_input_file
+from .depth_files import info_txt_ndisp as info_txt_ndisp
+from .depth_files import info_txt_scale as info_txt_scale
+from .depth_files import read_depth_png as read_depth_png
+from .depth_files import read_disparity as read_disparity
+from .depth_files import read_input_bytes as read_input_bytes
+from .depth_files import read_pfm as read_pfm
+from .depth_files import read_ply as read_ply
+from .depth_files import read_single_channel_image as read_single_channel_image
+from .depth_files import write_depth_png as write_depth_png
+from .depth_files import write_pfm as write_pfm
+from .depth_files import write_ply as write_ply
+from .distances import DISTANCES_FORMAT as DISTANCES_FORMAT
+from .distances import DistancesReport as DistancesReport
+from .distances import Status as Status
+from .distances import one_line as one_line
+from .distances import read_distances as read_distances
+from .distances import time_text as time_text
+from .distances import write_distances as write_distances
+from .fields import FORMAT_NOUNS as FORMAT_NOUNS
+from .fields import OTHER_FORMATS as OTHER_FORMATS
+from .fields import bad_field as bad_field
+from .fields import check_format as check_format
+from .fields import check_intrinsics as check_intrinsics
+from .fields import describe_format as describe_format
+from .fields import dumps as dumps
+from .fields import field_array as field_array
+from .fields import field_bool as field_bool
+from .fields import field_integer as field_integer
+from .fields import field_list as field_list
+from .fields import field_matrix_or_null as field_matrix_or_null
+from .fields import field_number as field_number
+from .fields import field_object as field_object
+from .fields import field_string as field_string
+from .fields import is_number as is_number
+from .fields import jsonable as jsonable
+from .fields import now_utc as now_utc
+from .fields import require_field as require_field
+from .fields import shape_text as shape_text
 from .kalibr import (
     export_kalibr_camchain as export_kalibr_camchain,
 )
-from . import kitti as kitti
 from .kitti import (
     import_kitti as import_kitti,
 )
-from . import middlebury as middlebury
-from .middlebury import (
-    GroundTruthScene as GroundTruthScene,
-    import_middlebury as import_middlebury,
-    load_middlebury_scene as load_middlebury_scene,
-    middlebury_scenes as middlebury_scenes,
-    read_mask as read_mask,
-)
-from . import opencv as opencv
-from .opencv import (
-    check_count as check_count,
-    cv_image_size as cv_image_size,
-    cv_matrix as cv_matrix,
-    cv_number as cv_number,
-    export_opencv_stereo as export_opencv_stereo,
-    export_opencv_yaml as export_opencv_yaml,
-    first_key as first_key,
-    FISHEYE_NAMES as FISHEYE_NAMES,
-    import_opencv_stereo as import_opencv_stereo,
-    import_opencv_yaml as import_opencv_yaml,
-    MODEL_BY_COUNT as MODEL_BY_COUNT,
-    model_hint as model_hint,
-    open_filestorage as open_filestorage,
-    refuse_epipolar_file as refuse_epipolar_file,
-    ROS_MODELS as ROS_MODELS,
-)
-from . import rig_file as rig_file
-from .rig_file import (
-    check_rectification_fields as check_rectification_fields,
-    export_parts as export_parts,
-    has_stereo_record as has_stereo_record,
-    load_rig as load_rig,
-    load_rig_file as load_rig_file,
-    load_stereo_calibration as load_stereo_calibration,
-    rectification_from_dict as rectification_from_dict,
-    rectified_baseline_axis as rectified_baseline_axis,
-    RIG_FORMAT as RIG_FORMAT,
-    rig_from_dict as rig_from_dict,
-    rig_rectification as rig_rectification,
-    rig_to_dict as rig_to_dict,
-    same_camera as same_camera,
-    save_rig as save_rig,
-    split_rig as split_rig,
-    stereo_calibration_from_dict as stereo_calibration_from_dict,
-)
-from . import ros as ros
-from .ros import (
-    export_ros_stereo as export_ros_stereo,
-    export_ros_yaml as export_ros_yaml,
-    import_ros_yaml as import_ros_yaml,
-    ros_text as ros_text,
-)
-from . import tracks as tracks
-from .tracks import (
-    parse_udp_address as parse_udp_address,
-    read_track_csv as read_track_csv,
-    TRACK_COLUMNS as TRACK_COLUMNS,
-    TrackCsvWriter as TrackCsvWriter,
-    UdpSender as UdpSender,
-)
+from .middlebury import GroundTruthScene as GroundTruthScene
+from .middlebury import import_middlebury as import_middlebury
+from .middlebury import load_middlebury_scene as load_middlebury_scene
+from .middlebury import middlebury_scenes as middlebury_scenes
+from .middlebury import read_mask as read_mask
+from .opencv import FISHEYE_NAMES as FISHEYE_NAMES
+from .opencv import MODEL_BY_COUNT as MODEL_BY_COUNT
+from .opencv import ROS_MODELS as ROS_MODELS
+from .opencv import check_count as check_count
+from .opencv import cv_image_size as cv_image_size
+from .opencv import cv_matrix as cv_matrix
+from .opencv import cv_number as cv_number
+from .opencv import export_opencv_stereo as export_opencv_stereo
+from .opencv import export_opencv_yaml as export_opencv_yaml
+from .opencv import first_key as first_key
+from .opencv import import_opencv_stereo as import_opencv_stereo
+from .opencv import import_opencv_yaml as import_opencv_yaml
+from .opencv import model_hint as model_hint
+from .opencv import open_filestorage as open_filestorage
+from .opencv import refuse_epipolar_file as refuse_epipolar_file
+from .rig_file import RIG_FORMAT as RIG_FORMAT
+from .rig_file import check_rectification_fields as check_rectification_fields
+from .rig_file import export_parts as export_parts
+from .rig_file import has_stereo_record as has_stereo_record
+from .rig_file import load_rig as load_rig
+from .rig_file import load_rig_file as load_rig_file
+from .rig_file import load_stereo_calibration as load_stereo_calibration
+from .rig_file import rectification_from_dict as rectification_from_dict
+from .rig_file import rectified_baseline_axis as rectified_baseline_axis
+from .rig_file import rig_from_dict as rig_from_dict
+from .rig_file import rig_rectification as rig_rectification
+from .rig_file import rig_to_dict as rig_to_dict
+from .rig_file import same_camera as same_camera
+from .rig_file import save_rig as save_rig
+from .rig_file import split_rig as split_rig
+from .rig_file import stereo_calibration_from_dict as stereo_calibration_from_dict
+from .ros import export_ros_stereo as export_ros_stereo
+from .ros import export_ros_yaml as export_ros_yaml
+from .ros import import_ros_yaml as import_ros_yaml
+from .ros import ros_text as ros_text
+from .tracks import TRACK_COLUMNS as TRACK_COLUMNS
+from .tracks import TrackCsvWriter as TrackCsvWriter
+from .tracks import UdpSender as UdpSender
+from .tracks import parse_udp_address as parse_udp_address
+from .tracks import read_track_csv as read_track_csv

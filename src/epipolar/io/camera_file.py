@@ -48,13 +48,13 @@ from pathlib import Path
 
 import numpy as np
 
-from epipolar.core.version import __version__
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
 from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Severity, Verdict
+from epipolar.core.version import __version__
 from epipolar.io.fields import (
     bad_field,
     check_format,

@@ -33,12 +33,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from epipolar.core.version import __version__
+from epipolar.core.checks import check_2d
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import atomic_write_bytes
+from epipolar.core.version import __version__
 
 __all__ = [
-    "check_2d", "check_input_file", "DEPTH_PNG_MAX_M", "info_txt_ndisp", "info_txt_scale", "PathLike",
+    "check_input_file", "DEPTH_PNG_MAX_M", "info_txt_ndisp", "info_txt_scale", "PathLike",
     "read_depth_png", "read_disparity", "read_input_bytes", "read_pfm", "read_ply",
     "read_single_channel_image", "write_depth_png", "write_pfm", "write_ply",
 ]
@@ -100,20 +101,6 @@ def read_single_channel_image(path: PathLike, what: str) -> np.ndarray:
     if image.dtype not in (np.uint8, np.uint16):
         raise FileFormatError(f"{where}: holds {image.dtype} pixels; expected an 8- or 16-bit integer image")
     return image
-
-
-def check_2d(array, name: str) -> np.ndarray:
-    """``array`` as a real-valued 2-D ndarray ((H, W, 1) is taken as (H, W)), or an InputError."""
-    a = np.asarray(array)
-    if a.ndim == 3 and a.shape[2] == 1:
-        a = a[..., 0]
-    if a.ndim != 2:
-        raise InputError(f"{name} must be a 2-D array (H, W), got shape {a.shape}")
-    if a.size == 0:
-        raise InputError(f"{name} is empty (shape {a.shape})")
-    if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer) or a.dtype == bool):
-        raise InputError(f"{name} must hold real numbers, got dtype {a.dtype}")
-    return a
 
 
 _PFM_HEADER = re.compile(rb"\A(P[Ff])\s+(\d+)\s+(\d+)\s+(\S+)(\r?\n|\s)")
@@ -616,7 +603,7 @@ def read_ply(path: PathLike) -> tuple[np.ndarray, np.ndarray | None]:
     if fmt == "ascii":
         lines = body.decode("ascii", errors="replace").splitlines()
         skip = 0
-        for name, n_rows, _ in elements[:index]:
+        for _name, n_rows, _ in elements[:index]:
             skip += n_rows
         rows = [ln.split() for ln in lines[skip:skip + count]]
         if len(rows) < count:

@@ -11,8 +11,8 @@ from datetime import UTC, datetime
 
 import numpy as np
 
-from epipolar.core.version import __version__
 from epipolar.core.errors import FileFormatError
+from epipolar.core.version import __version__
 
 __all__ = [
     "bad_field", "check_format", "check_intrinsics", "describe_format", "dumps", "field_array", "field_bool",

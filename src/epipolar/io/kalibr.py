@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from epipolar.core.version import __version__
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.core.camera import CameraModel, LensModel
 from epipolar.core.errors import InputError
 from epipolar.core.files import PathLike, atomic_write_text
+from epipolar.core.version import __version__
 from epipolar.io.rig_file import split_rig
 from epipolar.stereo.rig import StereoRig
 

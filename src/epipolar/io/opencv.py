@@ -10,7 +10,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from epipolar.core.version import __version__
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
@@ -18,6 +17,7 @@ from epipolar.core.errors import EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
 from epipolar.core.geometry import Pose
 from epipolar.core.units import parse_length
+from epipolar.core.version import __version__
 from epipolar.io.camera_file import split_calibration
 from epipolar.io.fields import check_intrinsics, is_number, now_utc
 from epipolar.io.rig_file import (
@@ -117,7 +117,7 @@ def cv_number(node) -> float | None:
 def cv_matrix(fs, key: str, where: str) -> np.ndarray:
     """A matrix node (``!!opencv-matrix``) or a plain list of numbers, as float64."""
     node = fs.getNode(key)
-    if node.isMap() and "dt" not in node.keys() and "data" in node.keys():
+    if node.isMap() and "dt" not in node.keys() and "data" in node.keys():  # noqa: SIM118 (a cv2.FileNode)
         raise FileFormatError(f"{where}: {key!r} is a ROS-style matrix (rows, cols, data without dt); "
                               "this looks like a ROS camera_info file: import it with --format ros")
     if node.isSeq():
@@ -233,7 +233,8 @@ def import_opencv_yaml(path: PathLike, *, image_size: ImageSize | None = None,
     text = read_text_file(path, "OpenCV file")
     fs = open_filestorage(text, where)
     try:
-        refuse_epipolar_file(fs.getNode("format").string() if "format" in fs.root().keys() else None, where)
+        refuse_epipolar_file(fs.getNode("format").string() if "format" in fs.root().keys() else None,  # noqa: SIM118
+                             where)
         k_key = first_key(fs, _CV_K_KEYS)
         if k_key is None:
             raise FileFormatError(f"{where}: no camera matrix; looked for " + ", ".join(_CV_K_KEYS))

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from epipolar.core.version import __version__
 from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
@@ -22,6 +21,7 @@ from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
 from epipolar.core.quality import Verdict
+from epipolar.core.version import __version__
 from epipolar.io.camera_file import (
     calibration_from_dict,
     camera_from_dict,

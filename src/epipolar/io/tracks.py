@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io as _io
 import json
@@ -170,10 +171,9 @@ class UdpSender:
 
     def send(self, message: TrackPoint | dict) -> None:
         data = message.to_dict() if isinstance(message, TrackPoint) else message
-        try:
+        # nobody listening, a full buffer: a datagram may be lost, the track goes on
+        with contextlib.suppress(OSError):
             self._socket.sendto(json.dumps(data, separators=(",", ":")).encode(), self._sockaddr)
-        except OSError:  # nobody listening, a full buffer: a datagram may be lost, the track goes on
-            pass
 
     def close(self) -> None:
         self._socket.close()

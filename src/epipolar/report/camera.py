@@ -80,7 +80,9 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
     camera = obj.camera if calib is not None else obj
     if not isinstance(camera, CameraModel):
         raise InputError(f"camera_report: expected a MonoCalibration or a CameraModel, got {type(obj).__name__}")
-    sid = lambda name: f"{prefix}{name}"
+    def sid(name: str) -> str:
+        return f"{prefix}{name}"
+
     parts, nav = [], []
 
     def add(name: str, title: str, body: str) -> None:
@@ -138,7 +140,7 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
                                                "(arrows)."))
     outlines = plots.board_outlines_cam(calib)
     far = max([float(np.max(o[:, 2])) for o in outlines] + [0.1])
-    frustum = plots._frustum(camera, 0.3 * far)
+    frustum = plots.frustum_lines(camera, 0.3 * far)
     lines = [(o, "#2b7bba") for o in outlines] + [(s, "#222222") for s in frustum]
     add("poses", "Board poses", img(plots.plot_board_poses(calib), "board poses in 3-D",
                                      "The board of each used view in the camera frame (metres, z forward); the "

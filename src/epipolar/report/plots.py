@@ -277,7 +277,7 @@ def board_outlines_cam(calib: MonoCalibration) -> list[np.ndarray]:
     return out
 
 
-def _frustum(camera: CameraModel, depth_m: float, cam_from_this: Pose | None = None) -> list[np.ndarray]:
+def frustum_lines(camera: CameraModel, depth_m: float, cam_from_this: Pose | None = None) -> list[np.ndarray]:
     """Line strips (k, 3) of a camera's viewing pyramid, in the frame of ``cam_from_this`` inverted."""
     w, h = camera.image_size.width, camera.image_size.height
     px = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], dtype=np.float64)
@@ -316,7 +316,7 @@ def plot_board_poses(calib: MonoCalibration) -> bytes:
     """3-D view of the board poses relative to the camera (camera frame, metres)."""
     outlines = board_outlines_cam(calib)
     far = max([float(np.max(o[:, 2])) for o in outlines] + [0.1])
-    frustum = _frustum(calib.camera, 0.3 * far)
+    frustum = frustum_lines(calib.camera, 0.3 * far)
     allpts = np.vstack(outlines + frustum) if outlines else np.vstack(frustum)
     fig = _figure(6.4, 5.2)
     ax = _axes3d(fig, allpts)
@@ -391,8 +391,8 @@ def plot_error_histogram(values, *, title: str, xlabel: str, limit_px: float | N
 def plot_rig(left: CameraModel, right: CameraModel, right_from_left: Pose) -> bytes:
     """The two cameras of a rig in the left camera's frame (top view and side view), metres."""
     b = float(np.linalg.norm(right_from_left.t)) or 0.1
-    left_strips = _frustum(left, 0.6 * b)
-    right_strips = _frustum(right, 0.6 * b, cam_from_this=right_from_left)
+    left_strips = frustum_lines(left, 0.6 * b)
+    right_strips = frustum_lines(right, 0.6 * b, cam_from_this=right_from_left)
     centre_r = -right_from_left.R.T @ right_from_left.t
     fig = _figure(6.4, 3.0)
     for k, (i, j, name) in enumerate(((0, 2, "top view: x right, z forward"), (0, 1, "front view: x right, y down"))):

@@ -8,6 +8,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 
+from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 from epipolar.sources.frames import Frame, Source
 
@@ -48,8 +49,7 @@ class FrameReader:
                  end_message: str = "the source has no more frames",
                  failed: Callable[[], Sequence[int]] | None = None, max_misses: int = 30,
                  timeout_s: float = 5.0, retry_s: float = 0.02) -> None:
-        if isinstance(max_misses, bool) or not isinstance(max_misses, int) or max_misses < 1:
-            raise InputError(f"max_misses: expected an integer of at least 1, got {max_misses!r}")
+        check_int(max_misses, "max_misses", low=1)
         for name, v in (("timeout_s", timeout_s), ("retry_s", retry_s)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise InputError(f"{name}: expected a number of at least 0, got {v!r}")

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import ImageSize
+from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
 from epipolar.sources.pairs import PairLayout, StereoPair
 
@@ -228,18 +229,13 @@ def pair_videos(left_video: str | os.PathLike, right_video: str | os.PathLike, *
         If a video is missing, unreadable or empty, the two frame sizes differ (both are
         named), or a sampling argument is invalid.
     """
-    if isinstance(every_n, bool) or not isinstance(every_n, (int, np.integer)) or every_n < 1:
-        raise InputError(f"every_n: expected a positive whole number of frames, got {every_n!r}")
+    check_int(every_n, "every_n", low=1, what="a positive whole number of frames")
     if every_s is not None:
         if every_n != 1:
             raise InputError(f"give every_n or every_s, not both (got every_n={every_n}, every_s={every_s})")
-        if isinstance(every_s, bool) or not isinstance(every_s, (int, float)) or not (
-                math.isfinite(every_s) and every_s > 0):
-            raise InputError(f"every_s: expected a positive number of seconds, got {every_s!r}")
-        every_s = float(every_s)
-    if max_pairs is not None and (isinstance(max_pairs, bool) or not isinstance(max_pairs, (int, np.integer))
-                                  or max_pairs < 1):
-        raise InputError(f"max_pairs: expected a positive number of pairs, got {max_pairs!r}")
+        every_s = check_real(every_s, "every_s", low=0.0, low_open=True, what="a positive number of seconds")
+    if max_pairs is not None:
+        check_int(max_pairs, "max_pairs", low=1, what="a positive number of pairs")
     return VideoPairs(left_video, right_video, every_n=int(every_n), every_s=every_s,
                       max_pairs=None if max_pairs is None else int(max_pairs), color=bool(color))
 

@@ -1,119 +1,95 @@
 from . import ball as ball
-from .ball import (
-    ball_trajectory as ball_trajectory,
-    BALL_TRUTH_FORMAT as BALL_TRUTH_FORMAT,
-    BallSequence as BallSequence,
-    render_ball as render_ball,
-    render_ball_sequence as render_ball_sequence,
-)
 from . import boards as boards
-from .boards import (
-    background_image as background_image,
-    board_corners_px as board_corners_px,
-    CHUNK_SAMPLES as CHUNK_SAMPLES,
-    default_distances as default_distances,
-    lighting as lighting,
-    outline_board as outline_board,
-    plane_hits as plane_hits,
-    random_board_poses as random_board_poses,
-    render_board as render_board,
-    rotation_to as rotation_to,
-    SHEET_MARGIN_QUIET_ZONES as SHEET_MARGIN_QUIET_ZONES,
-    sheet_rect as sheet_rect,
-    supersample as supersample,
-    visible_points as visible_points,
-)
 from . import calibration_sets as calibration_sets
-from .calibration_sets import (
-    load_truth as load_truth,
-    output_folder as output_folder,
-    read_truth_json as read_truth_json,
-    render_calibration_set as render_calibration_set,
-    set_poses as set_poses,
-    SyntheticSet as SyntheticSet,
-    SyntheticView as SyntheticView,
-    to_json as to_json,
-    truth_board_from_dict as truth_board_from_dict,
-    truth_camera_from_dict as truth_camera_from_dict,
-    truth_camera_to_dict as truth_camera_to_dict,
-)
 from . import cameras as cameras
-from .cameras import (
-    demo_camera as demo_camera,
-    demo_rig as demo_rig,
-)
 from . import depth_sets as depth_sets
-from .depth_sets import (
-    load_depth_scene as load_depth_scene,
-    png_bytes as png_bytes,
-    render_stereo_scene as render_stereo_scene,
-    SyntheticDepthPair as SyntheticDepthPair,
-)
 from . import markers as markers
-from .markers import (
-    render_marker as render_marker,
-    render_reflectance as render_reflectance,
-)
 from . import options as options
-from .options import (
-    Background as Background,
-    check_number as check_number,
-    check_type as check_type,
-    RenderOptions as RenderOptions,
-    STEREO_TRUTH_FORMAT as STEREO_TRUTH_FORMAT,
-    TRUTH_FORMAT as TRUTH_FORMAT,
-)
 from . import rays as rays
-from .rays import (
-    camera_key as camera_key,
-    RAY_CACHE_SIZE as RAY_CACHE_SIZE,
-    ray_map as ray_map,
-    ROUND_TRIP_TOL_PX as ROUND_TRIP_TOL_PX,
-    sample_weights as sample_weights,
-    unproject_checked as unproject_checked,
-)
 from . import scenes as scenes
-from .scenes import (
-    CENTRE_CACHE_SIZE as CENTRE_CACHE_SIZE,
-    check_seed as check_seed,
-    check_unit_vector as check_unit_vector,
-    check_vector as check_vector,
-    CHUNK_RAYS as CHUNK_RAYS,
-    DEFAULT_OPTIONS as DEFAULT_OPTIONS,
-    depth_scene as depth_scene,
-    DepthScene as DepthScene,
-    feature_for as feature_for,
-    frozen_array as frozen_array,
-    left_camera_of as left_camera_of,
-    MAX_PANELS as MAX_PANELS,
-    Panel as Panel,
-    plane_scene as plane_scene,
-    SCENE_FORMAT as SCENE_FORMAT,
-    texture as texture,
-    waves as waves,
-)
 from . import stereo_sets as stereo_sets
-from .stereo_sets import (
-    load_stereo_truth as load_stereo_truth,
-    random_stereo_board_poses as random_stereo_board_poses,
-    render_stereo_set as render_stereo_set,
-    SyntheticStereoPair as SyntheticStereoPair,
-    SyntheticStereoSet as SyntheticStereoSet,
-)
 from . import sweeps as sweeps
-from .sweeps import (
-    render_stereo_sweep_videos as render_stereo_sweep_videos,
-    render_sweep_video as render_sweep_video,
-    StereoSweepTruth as StereoSweepTruth,
-    SweepTruth as SweepTruth,
-)
 from . import trace as trace
-from .trace import (
-    check_pose as check_pose,
-    rectified_depth as rectified_depth,
-    rectified_disparity as rectified_disparity,
-    rectified_panel_index as rectified_panel_index,
-    render_scene as render_scene,
-    scene_depth as scene_depth,
-    scene_panel_index as scene_panel_index,
-)
+from .ball import BALL_TRUTH_FORMAT as BALL_TRUTH_FORMAT
+from .ball import BallSequence as BallSequence
+from .ball import ball_trajectory as ball_trajectory
+from .ball import render_ball as render_ball
+from .ball import render_ball_sequence as render_ball_sequence
+from .boards import CHUNK_SAMPLES as CHUNK_SAMPLES
+from .boards import SHEET_MARGIN_QUIET_ZONES as SHEET_MARGIN_QUIET_ZONES
+from .boards import background_image as background_image
+from .boards import board_corners_px as board_corners_px
+from .boards import default_distances as default_distances
+from .boards import lighting as lighting
+from .boards import outline_board as outline_board
+from .boards import plane_hits as plane_hits
+from .boards import random_board_poses as random_board_poses
+from .boards import render_board as render_board
+from .boards import rotation_to as rotation_to
+from .boards import sheet_rect as sheet_rect
+from .boards import supersample as supersample
+from .boards import visible_points as visible_points
+from .calibration_sets import SyntheticSet as SyntheticSet
+from .calibration_sets import SyntheticView as SyntheticView
+from .calibration_sets import load_truth as load_truth
+from .calibration_sets import output_folder as output_folder
+from .calibration_sets import read_truth_json as read_truth_json
+from .calibration_sets import render_calibration_set as render_calibration_set
+from .calibration_sets import set_poses as set_poses
+from .calibration_sets import to_json as to_json
+from .calibration_sets import truth_board_from_dict as truth_board_from_dict
+from .calibration_sets import truth_camera_from_dict as truth_camera_from_dict
+from .calibration_sets import truth_camera_to_dict as truth_camera_to_dict
+from .cameras import demo_camera as demo_camera
+from .cameras import demo_rig as demo_rig
+from .depth_sets import SyntheticDepthPair as SyntheticDepthPair
+from .depth_sets import load_depth_scene as load_depth_scene
+from .depth_sets import png_bytes as png_bytes
+from .depth_sets import render_stereo_scene as render_stereo_scene
+from .markers import render_marker as render_marker
+from .markers import render_reflectance as render_reflectance
+from .options import STEREO_TRUTH_FORMAT as STEREO_TRUTH_FORMAT
+from .options import TRUTH_FORMAT as TRUTH_FORMAT
+from .options import Background as Background
+from .options import RenderOptions as RenderOptions
+from .options import check_number as check_number
+from .options import check_type as check_type
+from .rays import RAY_CACHE_SIZE as RAY_CACHE_SIZE
+from .rays import ROUND_TRIP_TOL_PX as ROUND_TRIP_TOL_PX
+from .rays import camera_key as camera_key
+from .rays import ray_map as ray_map
+from .rays import sample_weights as sample_weights
+from .rays import unproject_checked as unproject_checked
+from .scenes import CENTRE_CACHE_SIZE as CENTRE_CACHE_SIZE
+from .scenes import CHUNK_RAYS as CHUNK_RAYS
+from .scenes import DEFAULT_OPTIONS as DEFAULT_OPTIONS
+from .scenes import MAX_PANELS as MAX_PANELS
+from .scenes import SCENE_FORMAT as SCENE_FORMAT
+from .scenes import DepthScene as DepthScene
+from .scenes import Panel as Panel
+from .scenes import check_seed as check_seed
+from .scenes import check_unit_vector as check_unit_vector
+from .scenes import check_vector as check_vector
+from .scenes import depth_scene as depth_scene
+from .scenes import feature_for as feature_for
+from .scenes import frozen_array as frozen_array
+from .scenes import left_camera_of as left_camera_of
+from .scenes import plane_scene as plane_scene
+from .scenes import texture as texture
+from .scenes import waves as waves
+from .stereo_sets import SyntheticStereoPair as SyntheticStereoPair
+from .stereo_sets import SyntheticStereoSet as SyntheticStereoSet
+from .stereo_sets import load_stereo_truth as load_stereo_truth
+from .stereo_sets import random_stereo_board_poses as random_stereo_board_poses
+from .stereo_sets import render_stereo_set as render_stereo_set
+from .sweeps import StereoSweepTruth as StereoSweepTruth
+from .sweeps import SweepTruth as SweepTruth
+from .sweeps import render_stereo_sweep_videos as render_stereo_sweep_videos
+from .sweeps import render_sweep_video as render_sweep_video
+from .trace import check_pose as check_pose
+from .trace import rectified_depth as rectified_depth
+from .trace import rectified_disparity as rectified_disparity
+from .trace import rectified_panel_index as rectified_panel_index
+from .trace import render_scene as render_scene
+from .trace import scene_depth as scene_depth
+from .trace import scene_panel_index as scene_panel_index

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel
+from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 from epipolar.core.files import atomic_write_bytes
 from epipolar.stereo.rig import StereoRig
@@ -70,8 +71,7 @@ def ball_trajectory(n_frames: int, *, fps: float = 30.0, near_m: float = 2.0, fa
     InputError
         On bad arguments.
     """
-    if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 2:
-        raise InputError(f"n_frames: expected an integer of at least 2, got {n_frames!r}")
+    check_int(n_frames, "n_frames", low=2)
     fps = check_number(fps, "fps", low=0.0, low_open=True)
     near_m = check_number(near_m, "near_m", low=0.0, low_open=True)
     far_m = check_number(far_m, "far_m", low=0.0, low_open=True)
@@ -139,8 +139,7 @@ def render_ball(camera: CameraModel, centre_cam, radius_m: float, background: np
     bg = np.asarray(background)
     if bg.shape != (h, w, 3):
         raise InputError(f"background: expected a {w}x{h} colour image (shape {(h, w, 3)}), got shape {bg.shape}")
-    if isinstance(supersample, bool) or not isinstance(supersample, (int, np.integer)) or not 1 <= supersample <= 16:
-        raise InputError(f"supersample: expected an integer from 1 to 16, got {supersample!r}")
+    check_int(supersample, "supersample", low=1, high=16)
     try:
         color = np.array([float(c) for c in color_bgr], dtype=np.float64)
     except (TypeError, ValueError):
@@ -305,8 +304,7 @@ def render_ball_sequence(rig: StereoRig, *, n_frames: int = 30, fps: float = 30.
     for name, hidden in (("hidden_left", hidden_left), ("hidden_right", hidden_right)):
         mask = np.ones(n, dtype=bool)
         for i in hidden:
-            if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < n:
-                raise InputError(f"{name}: expected frame numbers from 0 to {n - 1}, got {i!r}")
+            check_int(i, name, low=0, high=n - 1, what=f"frame numbers from 0 to {n - 1}")
             mask[int(i)] = False
         visible.append(mask)
     scene = plane_scene(rig, background_m, seed=seed)

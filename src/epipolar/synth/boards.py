@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize
+from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose, rotation_about
 from epipolar.synth.options import Background, RenderOptions, check_number, check_type
@@ -375,8 +376,7 @@ def random_board_poses(camera: CameraModel, board: Board, n: int, *, rng: np.ran
     check_type(camera, CameraModel, "camera")
     check_type(board, Board, "board")
     check_type(rng, np.random.Generator, "rng")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise InputError(f"n: expected a positive number of poses, got {n!r}")
+    check_int(n, "n", low=1, what="a positive number of poses")
     if distance_m is None:
         d_near, d_far = default_distances(camera, board)
     elif np.ndim(distance_m) == 0:

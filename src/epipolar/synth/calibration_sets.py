@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.checks import check_int
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import atomic_write_bytes
 from epipolar.core.geometry import Pose
@@ -109,10 +110,9 @@ def truth_camera_from_dict(cam: dict) -> CameraModel:
 def set_poses(seed, n, poses, n_name: str, what: str, generate: Callable[[int], list[Pose]], *,
                default: int = 20) -> list[Pose]:
     """Validate the seed, the count and the given poses of a data set, or generate the poses."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise InputError(f"seed: expected a non-negative integer, got {seed!r}")
-    if n is not None and (isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1):
-        raise InputError(f"{n_name}: expected a positive number of {what}, got {n!r}")
+    check_int(seed, "seed", low=0, what="a non-negative integer")
+    if n is not None:
+        check_int(n, n_name, low=1, what=f"a positive number of {what}")
     if poses is None:
         return generate(default if n is None else int(n))
     poses = list(poses)

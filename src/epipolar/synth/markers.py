@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel
+from epipolar.core.checks import describe_value, is_int
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 from epipolar.synth.boards import background_image, lighting, plane_hits, supersample
@@ -98,8 +99,8 @@ def render_marker(camera: CameraModel, dictionary: str, marker_id: int, size_m: 
     quiet = check_number(quiet_zone_modules, "quiet_zone_modules", low=0.0)
     name, dic = parse_dictionary(dictionary)
     n_ids = int(dic.bytesList.shape[0])
-    if isinstance(marker_id, bool) or not isinstance(marker_id, (int, np.integer)) or not 0 <= marker_id < n_ids:
-        raise InputError(f"marker_id: {name} has ids 0 to {n_ids - 1}, got {marker_id!r}")
+    if not is_int(marker_id) or not 0 <= marker_id < n_ids:
+        raise InputError(f"marker_id: {name} has ids 0 to {n_ids - 1}, got {describe_value(marker_id)}")
     n = int(dic.markerSize) + 2
     bits = (cv2.aruco.generateImageMarker(dic, int(marker_id), n, borderBits=1) > 127).astype(np.float32)
     if rng is None:

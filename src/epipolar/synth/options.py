@@ -7,8 +7,7 @@ import enum
 import math
 from dataclasses import asdict, dataclass
 
-import numpy as np
-
+from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 
 __all__ = [
@@ -93,9 +92,7 @@ class RenderOptions:
 
     def __post_init__(self) -> None:
         s = self.supersample
-        if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or not 1 <= s <= 16:
-            raise InputError(f"RenderOptions.supersample: expected an integer from 1 to 16, got {s!r}")
-        object.__setattr__(self, "supersample", int(s))
+        object.__setattr__(self, "supersample", check_int(s, "RenderOptions.supersample", low=1, high=16))
         for name, low, high, high_open in (
             ("blur_sigma_px", 0.0, 50.0, False), ("noise_sigma", 0.0, 255.0, False),
             ("black_level", 0.0, 255.0, False), ("white_level", 0.0, 255.0, False),

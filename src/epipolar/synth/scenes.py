@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from epipolar.core.camera import CameraModel
+from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose, rotation_about
 from epipolar.stereo.rectification import Rectification, rectify_calibrated
@@ -92,9 +93,7 @@ def check_unit_vector(value, name: str) -> np.ndarray:
 
 
 def check_seed(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise InputError(f"{name}: expected a non-negative integer, got {value!r}")
-    return int(value)
+    return check_int(value, name, low=0, what="a non-negative integer")
 
 
 def frozen_array(a: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from epipolar.core.checks import check_int
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import atomic_write_bytes
 from epipolar.core.geometry import Pose
@@ -99,8 +100,7 @@ def random_stereo_board_poses(rig: StereoRig, board: Board, n: int, *, rng: np.r
     check_type(rig, StereoRig, "rig")
     check_type(board, Board, "board")
     check_type(rng, np.random.Generator, "rng")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise InputError(f"n: expected a positive number of poses, got {n!r}")
+    check_int(n, "n", low=1, what="a positive number of poses")
     margin_px = check_number(margin_px, "margin_px", low=0.0)
     if distance_m is None:
         distance_m = _default_stereo_distances(rig, board)

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize
+from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose, rotation_about
 from epipolar.targets.board import Board
@@ -91,8 +92,7 @@ def _sweep_poses(stops: Sequence[Pose], hold_frames: int, move_frames: int) -> t
 
 def _check_counts(**counts) -> None:
     for name, v in counts.items():
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise InputError(f"{name}: expected an integer of at least 1, got {v!r}")
+        check_int(v, name, low=1)
 
 
 def _video_writer(path: Path, fps: float, size: ImageSize) -> cv2.VideoWriter:

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import ImageSize
+from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 
 __all__ = ["check_color_image", "ColorRange", "COLORS", "H_MAX", "parse_color", "pick_color"]
@@ -45,9 +46,7 @@ class ColorRange:
         for name, top in (("hue_low", H_MAX - 1), ("hue_high", H_MAX - 1), ("sat_low", 255), ("sat_high", 255),
                           ("val_low", 255), ("val_high", 255)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v <= top:
-                raise InputError(f"ColorRange.{name}: expected an integer from 0 to {top}, got {v!r}")
-            object.__setattr__(self, name, int(v))
+            object.__setattr__(self, name, check_int(v, f"ColorRange.{name}", low=0, high=top))
         for what, lo, hi in (("saturation", self.sat_low, self.sat_high), ("value", self.val_low, self.val_high)):
             if lo > hi:
                 raise InputError(f"ColorRange: the {what} range {lo}-{hi} is empty (low above high)")
@@ -165,7 +164,9 @@ def pick_color(image: np.ndarray, roi, *, margin_hue: int = 5, margin_sv: int = 
         h_hi = math.ceil(centre + hi_off + margin_hue) % H_MAX
     s_lo, s_hi = np.percentile(hsv[:, 1], [5, 95])
     v_lo, v_hi = np.percentile(hsv[:, 2], [5, 95])
-    clip = lambda v: int(min(255, max(0, round(v))))
+    def clip(v: float) -> int:
+        return int(min(255, max(0, round(v))))
+
     return ColorRange(h_lo, h_hi, clip(s_lo - margin_sv), clip(s_hi + margin_sv), clip(v_lo - margin_sv),
                       clip(v_hi + margin_sv))
 

@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize
+from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
 from epipolar.stereo.epipolar import epipolar_distances_normalized
 from epipolar.stereo.rig import StereoRig
@@ -120,14 +121,10 @@ class TrackOptions:
         object.__setattr__(self, "color", parse_color(self.color))
         for name, low in (("min_area_px", 1), ("max_candidates", 1), ("clean_px", 0)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise InputError(f"TrackOptions.{name}: expected an integer of at least {low}, got {v!r}")
+            check_int(v, f"TrackOptions.{name}", low=low)
         for name in ("gate_px", "gate_sigmas", "accel_sigma_m_s2", "max_gap_s", "floor_sigma_px", "near_m", "far_m"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not (
-                    math.isfinite(float(v)) and float(v) > 0):
-                raise InputError(f"TrackOptions.{name}: expected a positive number, got {v!r}")
-            object.__setattr__(self, name, float(v))
+            object.__setattr__(self, name, check_real(v, f"TrackOptions.{name}", low=0.0, low_open=True))
         if self.far_m <= self.near_m:
             raise InputError(f"TrackOptions: far_m ({self.far_m:g}) must be beyond near_m ({self.near_m:g})")
 

@@ -1,0 +1,162 @@
+"""What every benchmark section shares: the run's context, detection caches, and table formatting.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import statistics
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+import tutorial
+from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.detection.detect import detect_images
+from epipolar.detection.types import Detection
+from epipolar.sources.images import natural_key
+from epipolar.targets.board import Board
+
+REPO = Path(__file__).resolve().parents[1]
+
+DEFAULT_DATA = REPO.parent / "shared" / "data"
+
+RUNNER = "bench/run.py"
+
+
+
+@dataclass
+class Context:
+    data: Path
+    reps: int
+    cap_s: float
+    tmp: Path
+    # detections made by one part and reused by a later one (mono and stereo share two data sets):
+    # {("epipolar" | "tutorial", board spec, resolved paths): list[Detection] | TutorialDetections}
+    detections: dict = dataclasses.field(default_factory=dict)
+
+
+
+def cache_key(kind: str, board: Board, paths) -> tuple:
+    return (kind, board.spec, tuple(str(Path(p).resolve()) for p in paths))
+
+
+
+def detect_cached(ctx: Context, paths, board: Board) -> list[Detection]:
+    """``detect_images``, reusing an earlier part's result on the same files."""
+    key = cache_key("epipolar", board, paths)
+    if key not in ctx.detections:
+        ctx.detections[key] = detect_images([str(p) for p in paths], board)
+    return ctx.detections[key]
+
+
+
+def tutorial_detect_cached(ctx: Context, paths, board: Board) -> tutorial.TutorialDetections:
+    """``tutorial.detect_chessboards``, reusing an earlier part's result on the same files."""
+    key = cache_key("tutorial", board, paths)
+    if key not in ctx.detections:
+        ctx.detections[key] = tutorial.detect_chessboards([str(p) for p in paths], board.pattern_size)
+    return ctx.detections[key]
+
+
+
+def cmd(key: str) -> str:
+    return f"`{RUNNER} --only {key}`"
+
+
+
+def num(x: float | None, nd: int = 3) -> str:
+    """A number with ``nd`` decimals, "–" when missing."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    if math.isinf(x):
+        return "∞"
+    return f"{x:.{nd}f}"
+
+
+
+def ms(seconds: float, cap_s: float) -> str:
+    if math.isinf(seconds):
+        return f"> {cap_s:g} s"
+    return f"{1000 * seconds:.0f}"
+
+
+
+def times_x(ratio: float) -> str:
+    """A ratio as "12×" / "1.3×"."""
+    if not math.isfinite(ratio):
+        return "–"
+    return f"{ratio:.0f}×" if ratio >= 10 else f"{ratio:.1f}×"
+
+
+
+def met(ok: bool | None) -> str:
+    return "–" if ok is None else ("yes" if ok else "**no**")
+
+
+
+def table(header: list[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return out
+
+
+
+def images(folder: Path, pattern: str) -> list[Path]:
+    return sorted(folder.glob(pattern), key=natural_key)
+
+
+
+def skipped(what: str, path: Path) -> list[str]:
+    return [f"_Skipped: data set `{what}` not found at `{path}`._", ""]
+
+
+
+@contextlib.contextmanager
+def single_threaded():
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
+
+
+
+def median_max(values: list[float]) -> tuple[float, float]:
+    """Median and max, where ``inf`` stands for a run stopped at the cap."""
+    v = sorted(values)
+    return (statistics.median(v) if v else math.nan), (v[-1] if v else math.nan)
+
+
+
+def epipolar_objs_imgs(dets: list[Detection], board: Board) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    found = [d for d in dets if d.found]
+    objs = [board.points_board[d.ids].astype(np.float32) for d in found]
+    imgs = [d.corners_px.astype(np.float32).reshape(-1, 1, 2) for d in found]
+    return objs, imgs
+
+
+
+def folds_label(cal: MonoCalibration, options: CalibrationOptions) -> str:
+    k = max(2, min(options.holdout_folds, cal.n_used))
+    return "leave-one-out" if k == cal.n_used else f"{k}-fold"
+
+
+
+def ratio_x(value: float | None, base: float | None) -> str:
+    if value is None or not base:
+        return "–"
+    r = value / base
+    if r >= 10:
+        return f"{r:.0f}×"
+    return f"{r:.2g}×" if r < 0.1 else f"{r:.2f}×"
+
+
+
+def short_error(message: str) -> str:
+    """OpenCV's error text without its leading '>' and its '(expected: ...)' tail."""
+    return message.lstrip("> ").split(" (expected")[0].strip()[:90]
