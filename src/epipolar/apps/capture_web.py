@@ -1,7 +1,7 @@
 """The capture's live view: a local web page (aiohttp) with the image, coverage, advice and buttons.
 
 The server runs in a background thread with its own event loop; the capture loop feeds a
-:class:`~epipolar.capture.Capture` in another thread, and the page reads it:
+:class:`~epipolar.calibration.capture.Capture` in another thread, and the page reads it:
 
 - ``GET /`` the page; ``GET /frame.jpg`` the latest frame(s), corners drawn, as JPEG;
 - ``GET /status.json`` counts, coverage bars, advice, verdict, uncertainty;

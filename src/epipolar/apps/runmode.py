@@ -1,7 +1,7 @@
 """Run mode: the stereo distance sensor of a vehicle, one cycle per signal.
 
 A **cycle** acquires a stereo pair, rectifies it, computes disparity and depth
-(:class:`~epipolar.depth.StereoDepth`), reduces the depth to the distance of the nearest
+(:class:`~epipolar.depth.stereo_depth.StereoDepth`), reduces the depth to the distance of the nearest
 obstacle in each of a few horizontal **sectors** (:func:`sector_distances`), and writes
 the result to a small text file that the navigation software reads
 (:func:`write_distances`). :class:`RunMode` runs cycles on a trigger (a line on standard
@@ -131,7 +131,7 @@ log = logging.getLogger(__name__)
 
 # The loop
 class HealthMonitorLike(Protocol):
-    """What the loop needs of a calibration health monitor (:class:`epipolar.health.HealthMonitor`)."""
+    """What the loop needs of a calibration health monitor (:class:`epipolar.calibration.health.HealthMonitor`)."""
 
     def update(self, left_raw: np.ndarray, right_raw: np.ndarray) -> Any:
         """Check one raw pair; returns an object with ``.status`` and ``.summary``."""

@@ -465,7 +465,7 @@ def run_capture(capture: Capture, read: Callable[[], dict[str, Frame] | None], *
     capture : Capture
     read : callable
         Returns the next frames (one per camera), or None at the end of the stream; raises
-        :class:`~epipolar.capture_sources.DeviceStoppedError` when a live device stops
+        :class:`~epipolar.sources.devices.DeviceStoppedError` when a live device stops
         delivering frames. A :class:`FrameReader` (:func:`single_reader`,
         :func:`stereo_reader`) also says what its end means.
     max_frames : int, optional

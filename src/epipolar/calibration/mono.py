@@ -1,4 +1,6 @@
-"""Single-camera calibration: result types (the solver follows in this module).
+"""Single-camera calibration: Zhang's method through OpenCV (``calibrateCamera``,
+``cv2.fisheye.calibrate``), outlier views and corners dropped and the solve repeated, the
+covariance of the parameters, k-fold held-out residuals and the verdict.
 """
 
 from __future__ import annotations

@@ -1,8 +1,6 @@
-"""Stereo rigs: the rig value type and stereo calibration results (the solver follows).
-
-A :class:`StereoRig` is two cameras and ``right_from_left``. A :class:`StereoCalibration`
-is a rig with the evidence for trusting it: RMS, epipolar error, rectified vertical
-error, per-pair results, depth uncertainty versus range, a verdict and its reasons.
+"""Stereo calibration: each camera alone, then the rig (``stereoCalibrate`` for pinhole
+models, a joint LM for fisheye), pairs that disagree dropped and the solve repeated, then
+the quality figures, the rectification and the jackknife of the rig's uncertainty.
 """
 
 from __future__ import annotations

@@ -1,13 +1,11 @@
-"""How good is a disparity map: scores against ground truth, and the Middlebury scenes to score on.
+"""How good is a disparity map: scores against ground truth (the Middlebury measures).
 
 :func:`evaluate_disparity` gives the Middlebury measures: **bad-t**, the fraction of
 evaluated pixels whose disparity is off by more than ``t`` pixels, counting a pixel without
 an estimate as bad (``bad``) or leaving such pixels out (``bad_estimated``), with the mean
 absolute and RMS error over the pixels that have one, and the density of estimates.
 
-:func:`load_middlebury_scene` reads one scene folder in any of the layouts Middlebury used
-from 2001 to 2014, with the disparity encoding each one needs (PFM, or PNG x16, x4, x2),
-into a :class:`GroundTruthScene`; :func:`middlebury_scenes` reads every scene under a folder.
+:func:`epipolar.io.middlebury.load_middlebury_scene` reads the scenes to score on.
 
 References
 ----------

@@ -158,7 +158,7 @@ def depth_sigma(rect: Rectification, depth_m, *, disparity_sigma_px: float = DEF
         ``a`` above.
     calibration_quad_sigma : float
         ``b`` above, 1/m. :class:`StereoDepth` fits ``a`` and ``b`` to a calibration's
-        :attr:`~epipolar.stereo.StereoCalibration.depth_uncertainty` table.
+        :attr:`~epipolar.calibration.stereo_types.StereoCalibration.depth_uncertainty` table.
 
     Returns
     -------

@@ -1,5 +1,4 @@
-"""File formats, all in one place: the epipolar camera and rig files, OpenCV, ROS and Kalibr YAML,
-Middlebury and KITTI calibrations, atomic writes.
+"""The camera file (``epipolar.camera/1``): a camera and, from a calibration, its record.
 
 The camera file (``camera.json``) is versioned JSON in metres and pixels::
 
@@ -22,23 +21,15 @@ ignore fields they do not know; a new major version means a reader must not gues
 
 Every reader validates what it reads and names the field that is wrong, so a damaged or
 hand-edited file gives "field 'K': has 2 rows, expected 3" rather than a traceback.
-Reading errors are :class:`~epipolar.errors.FileFormatError`; a missing file is an
-:class:`~epipolar.errors.InputError`.
+Reading errors are :class:`~epipolar.core.errors.FileFormatError`; a missing file is an
+:class:`~epipolar.core.errors.InputError`.
 
 :func:`camera_to_dict`, :func:`camera_from_dict` and :func:`calibration_from_dict` are the
 building blocks for other files that embed a camera as the camera file does (the stereo rig
 file).
 
-The rig file (``rig.json``, ``"format": "epipolar.rig/1"``) holds both cameras as the camera
-file does (``left``, ``right``, each with its mono calibration record when it has one),
-``right_from_left`` ``{R, t}`` in metres, ``baseline_m``, ``E``, ``F`` and, when there is
-one, the ``rectification`` ``{method, image_size, R1, R2, P1, P2, Q, alpha, vertical,
-roi_left, roi_right, H1, H2, ...}``. A stereo calibration adds its record: ``rms_px``,
-``epipolar_error_px`` and ``vertical_error_px`` ``{mean, median, p95, max}``, ``pairs``,
-``baseline_std_m``, ``rotation_std_deg`` (and how: ``std_method``, ``pose_spread_deg``,
-``pose_spread_m``, ``pose_spread_ratio``), ``intrinsics_mode``, ``disparity_sigma_px``, ``depth_uncertainty``
-(rows of ``{range_m, sigma_m, sigma_disparity_m, sigma_calibration_m, disparity_px}``),
-``verdict`` and ``reasons``. An imported rig (OpenCV, Middlebury, KITTI) has no record.
+The rig file is :mod:`epipolar.io.rig_file`; foreign formats are :mod:`epipolar.io.opencv`,
+:mod:`epipolar.io.ros`, :mod:`epipolar.io.kalibr`, :mod:`epipolar.io.middlebury` and :mod:`epipolar.io.kitti`.
 """
 
 from __future__ import annotations

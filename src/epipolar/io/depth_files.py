@@ -1,4 +1,4 @@
-"""File formats for stereo results: disparity maps, depth maps, point clouds, false-colour images.
+"""File formats for stereo results: disparity maps, depth maps and point clouds.
 
 - **PFM** (:func:`read_pfm`, :func:`write_pfm`): float32 images, Middlebury's format for
   ground truth. ``inf`` marks unknown pixels.
@@ -9,17 +9,15 @@
   0 = invalid (as RealSense, Azure Kinect and TUM RGB-D write them, up to 65.535 m).
 - **PLY** (:func:`write_ply`, :func:`read_ply`): point clouds in metres, optionally
   coloured, optionally thinned to one point per voxel.
-- :func:`colorize`: a false-colour image with a labelled colour bar, for looking at
-  disparity or depth.
 
 In-memory conventions: disparity in pixels and depth in metres as float32, with NaN where
 there is no value (files use ``inf`` or 0 for it, and readers turn that into NaN). Points
 are in the rectified left camera frame (``docs/conventions.md``), metres.
 
 Errors follow :mod:`epipolar.io`: a missing file or a bad argument is an
-:class:`~epipolar.errors.InputError`, a file whose content is not what its format says is a
-:class:`~epipolar.errors.FileFormatError`; both name the file. Writers are atomic
-(:func:`epipolar.io.atomic_write_bytes`) and, like every writer of :mod:`epipolar.io`,
+:class:`~epipolar.core.errors.InputError`, a file whose content is not what its format says is a
+:class:`~epipolar.core.errors.FileFormatError`; both name the file. Writers are atomic
+(:func:`epipolar.core.files.atomic_write_bytes`) and, like every writer of :mod:`epipolar.io`,
 create missing parent folders.
 """
 

@@ -175,7 +175,7 @@ class GroundTruthScene:
         number where it gives one (2014 ``calib.txt``, 2001 ``info.txt``), else
         ``ceil(max disparity)``.
     calib_path : Path or None
-        The scene's ``calib.txt`` (2014; :func:`epipolar.io.import_middlebury` reads it),
+        The scene's ``calib.txt`` (2014; :func:`epipolar.io.middlebury.import_middlebury` reads it),
         None for older scenes.
     """
 

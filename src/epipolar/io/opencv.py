@@ -299,7 +299,7 @@ def export_opencv_stereo(path: PathLike, obj: StereoRig | StereoCalibration, *,
     obj : StereoRig or StereoCalibration
     rectification : Rectification, optional
         For a StereoRig. Default: the calibration's, else Bouguet's
-        (:func:`~epipolar.rectification.rectify_calibrated`, alpha 0).
+        (:func:`~epipolar.stereo.rectification.rectify_calibrated`, alpha 0).
 
     Examples
     --------

@@ -73,7 +73,7 @@ def depth_report(frame, summary: dict | None = None, *, sectors: Sequence | None
     summary : dict, optional
         What ``epipolar depth`` writes to ``summary.json``; shown as a table.
     sectors : sequence of SectorDistance, optional
-        From :func:`epipolar.runmode.sector_distances`.
+        From :func:`epipolar.depth.sectors.sector_distances`.
     calibration : StereoCalibration, optional
         The rig's calibration record, for its verdict.
     title : str, optional

@@ -4,7 +4,7 @@ A report starts with the verdict and its reasons in plain words, then shows the 
 behind them. Everything is inside the one file: the CSS and the little JavaScript (a 3-D
 viewer you can drag) are inline, and every figure is a ``data:image/png;base64`` image, so
 the file opens from disk on a computer with no network. The figures are drawn by
-:mod:`epipolar.plots`; this module only assembles them. All text from results and files
+:mod:`epipolar.report.plots`; this module only assembles them. All text from results and files
 is escaped.
 
 Examples

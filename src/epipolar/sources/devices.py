@@ -1,8 +1,5 @@
-"""Capture sources: camera devices with settings, stereo pairs read close in time, side-by-side devices.
-
-These wrap :mod:`epipolar.sources` (``Source``, ``Frame``, ``VideoSource``) for the capture
-mode; everything reads through the same ``Source`` interface, so a video file stands in
-for a device in tests.
+"""Camera devices: opened by index with settings (each checked after setting), the devices that
+open, and a device that stops delivering frames told from a video that ends.
 """
 
 from __future__ import annotations

@@ -1,10 +1,7 @@
-"""Where images come from: files, folders, globs, videos and camera devices.
+"""Streams of frames: image files, videos and camera devices behind one :class:`Source`
+interface, so a video file or an image folder stands in for a camera in tests and in the field.
 
-Every later stage reads frames through the same :class:`Source` interface, so a video file
-or an image folder stands in for a camera in tests and in the field.
-
-Images are read as stored: **EXIF orientation is never applied** (conventions). When a
-file carries an EXIF rotation, :func:`read_image` reports it so the caller can say so.
+Images are read as stored: **EXIF orientation is never applied** (conventions).
 """
 
 from __future__ import annotations

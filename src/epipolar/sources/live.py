@@ -25,7 +25,7 @@ class FrameReader:
 
     A live device (:func:`is_device`) that returns no frame is read again; after
     ``max_misses`` reads in a row without a frame, or ``timeout_s`` without one, it counts
-    as stopped and :class:`~epipolar.capture_sources.DeviceStoppedError` is raised ("camera
+    as stopped and :class:`~epipolar.sources.devices.DeviceStoppedError` is raised ("camera
     0 stopped delivering frames"). A video or an image folder that returns no frame has
     ended: None.
 
@@ -92,8 +92,8 @@ def single_reader(source: Source, camera: str = "cam", **kwargs) -> FrameReader:
 
 
 def stereo_reader(stereo, **kwargs) -> FrameReader:
-    """A ``read`` for :func:`run_capture` from a :class:`~epipolar.capture_sources.StereoSource`
-    (or a :class:`~epipolar.capture_sources.SideBySideSource`): cameras ``left`` and ``right``."""
+    """A ``read`` for :func:`run_capture` from a :class:`~epipolar.sources.stereo.StereoSource`
+    (or a :class:`~epipolar.sources.stereo.SideBySideSource`): cameras ``left`` and ``right``."""
     def once():
         pair = stereo.read_pair()
         return None if pair is None else {"left": pair[0], "right": pair[1]}

@@ -1,4 +1,4 @@
-"""Stereo pairs: two lists of image files, side-by-side images, or two videos in step.
+"""Stereo pairs of image files: two lists matched by the numbers in the names, or side-by-side images.
 
 Every stereo command reads its input through this module, so the pairing rules are the
 same everywhere:
@@ -10,11 +10,10 @@ same everywhere:
   it, never a silent shift of every later pair.
 * **Side-by-side files** (:func:`pair_side_by_side`): one file holds both views, the left
   view in the left half, as many USB stereo cameras deliver them.
-* **Two videos** (:func:`pair_videos`): frames read in step, sampled every n frames or
-  every so many seconds, stopping at the end of the shorter video.
+* Two videos are read in step by :mod:`epipolar.sources.videos`.
 
 Images are read as stored (no EXIF rotation), grey unless asked for colour, through
-:func:`epipolar.sources.read_image`.
+:func:`epipolar.sources.images.read_image`.
 """
 
 from __future__ import annotations
@@ -230,7 +229,7 @@ def pair_files(left_inputs: Inputs, right_inputs: Inputs) -> list[StereoPair]:
     """Match left and right image files into stereo pairs.
 
     Each side is a file, folder or glob pattern, or a list of them
-    (:func:`epipolar.sources.collect_images`: folders and globs in natural order).
+    (:func:`epipolar.sources.images.collect_images`: folders and globs in natural order).
 
     Files are matched by the number in their names (:func:`file_number`, compared as
     integers, so ``left1`` pairs with ``right01``) when every file on both sides carries one,
@@ -302,7 +301,7 @@ def pair_side_by_side(inputs: Inputs) -> list[StereoPair]:
     Parameters
     ----------
     inputs : path, glob, or sequence of them
-        Files, folders or glob patterns (:func:`epipolar.sources.collect_images`).
+        Files, folders or glob patterns (:func:`epipolar.sources.images.collect_images`).
 
     Returns
     -------

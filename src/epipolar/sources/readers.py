@@ -57,7 +57,7 @@ class PairReader:
     """Where a run's pairs come from.
 
     :meth:`read` returns the next pair, None when a finite source (files, a video) has
-    ended, and raises :class:`~epipolar.errors.InputError` when a pair cannot be had now
+    ended, and raises :class:`~epipolar.core.errors.InputError` when a pair cannot be had now
     (an unreadable image, a camera that gives no frame). ``live`` readers (camera devices)
     are closed and opened again after a failure.
     """
@@ -79,7 +79,7 @@ class PairReader:
 
 
 class FilePairReader(PairReader):
-    """Pairs from image files (:func:`epipolar.pairs.pair_files` or ``pair_side_by_side``), in order.
+    """Pairs from image files (:func:`epipolar.sources.pairs.pair_files` or ``pair_side_by_side``), in order.
 
     A pair that cannot be loaded raises InputError for that cycle; the next read moves on.
     """
@@ -106,7 +106,7 @@ class StreamPairReader(PairReader):
     Parameters
     ----------
     left : str or int
-        A camera index (``0``) or a video file (or anything :func:`epipolar.sources.open_source` opens).
+        A camera index (``0``) or a video file (or anything :func:`epipolar.sources.frames.open_source` opens).
     right : str or int, optional
         The right camera or video; None when ``left`` is side by side.
     """
@@ -196,7 +196,7 @@ def describe_spec(spec) -> str:
 
 
 def _is_stream(spec) -> bool:
-    """A camera index or a video file (not images), as :func:`epipolar.sources.open_source` tells them."""
+    """A camera index or a video file (not images), as :func:`epipolar.sources.frames.open_source` tells them."""
     if is_device_spec(spec):
         return True
     p = Path(str(spec))
@@ -246,7 +246,7 @@ def open_pairs(left: str | int | None = None, right: str | int | None = None, *,
     """Open the pairs of a run: two sources (``left``, ``right``) or one side-by-side source.
 
     A source is a camera index (``0``), a video file, an image folder or a glob. Two image
-    inputs are paired as every stereo command pairs them (:func:`epipolar.pairs.pair_files`:
+    inputs are paired as every stereo command pairs them (:func:`epipolar.sources.pairs.pair_files`:
     by the numbers in the names, else in order). With ``read_ahead``, recorded sources
     (not cameras) are read one pair ahead (:class:`ReadAhead`).
 

@@ -1,4 +1,4 @@
-"""Stereo rectification: Bouguet (calibrated) and Hartley (uncalibrated), maps, checks.
+"""Stereo rectification: the Rectification type, Bouguet's calibrated method, rectified points and offsets.
 
 Conventions (docs/conventions.md): ``R1`` is ``rect_left_from_left`` and ``R2`` is
 ``rect_right_from_right`` (rotations of the camera frames into the rectified frames),
@@ -9,7 +9,7 @@ under OpenCV's names because every tool that reads them uses those names.
 Both methods use the same representation: a raw pixel ``u`` of a camera goes to the
 rectified pixel ``P[:, :3] @ R @ n``, where ``n`` is ``u`` undistorted to normalised
 coordinates (OpenCV's ``undistortPoints(u, K, dist, R=R, P=P)``). For Hartley's method the
-product ``P[:, :3] @ R`` is the homography ``H @ K`` split by an RQ decomposition into an
+product ``P[:, :3] @ R`` is the homography (:mod:`epipolar.stereo.hartley`) ``H @ K`` split by an RQ decomposition into an
 upper-triangular ``P[:, :3]`` and a rotation ``R``, so :func:`rectify_points`,
 :func:`rectified_offsets` and the maps of :class:`Rectifier` serve both methods unchanged.
 A Hartley rectification made without cameras (``raw_pixels``) works on the pixels as they

@@ -242,7 +242,7 @@ def render_ball_sequence(rig: StereoRig, *, n_frames: int = 30, fps: float = 30.
                          seed: int = 0, out_dir: str | os.PathLike | None = None) -> BallSequence:
     """Render a ball moving in front of a textured wall, through both cameras of a rig.
 
-    The wall is :func:`epipolar.scene.plane_scene` at ``background_m`` (grey texture, rendered
+    The wall is :func:`epipolar.synth.scenes.plane_scene` at ``background_m`` (grey texture, rendered
     once per camera); each frame draws the ball exactly (:func:`render_ball`) at its true
     centre (``right_from_left`` applied for the right camera) and adds fresh Gaussian noise.
 

@@ -1,4 +1,4 @@
-"""Synthetic ground truth: calibration-target images rendered through a known camera.
+"""Calibration-target images rendered through a known camera, and board poses to render them at.
 
 The renderer works backwards, from pixels to the board: every supersample position of
 every pixel is turned into a ray by the camera's own un-projection (OpenCV's

@@ -64,7 +64,7 @@ def render_marker(camera: CameraModel, dictionary: str, marker_id: int, size_m: 
         Any lens model.
     dictionary : str
         OpenCV dictionary name (``DICT_4X4_50``, ``DICT_APRILTAG_36h11``, ...;
-        see :func:`epipolar.markers.parse_dictionary`).
+        see :func:`epipolar.detection.markers.parse_dictionary`).
     marker_id : int
         Marker id within the dictionary.
     size_m : float

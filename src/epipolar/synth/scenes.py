@@ -12,7 +12,7 @@ compared with the truth pixel by pixel.
 The texture of a panel is a sum of random-phase sinusoids in the panel's plane, with
 wavelengths from 2 to 6 times its ``feature_m`` and orientations spread over all
 directions, passed through a soft ``tanh`` so that it spans reflectance 0.075 to 0.925
-(grey levels 40 to 210 with :class:`~epipolar.synth.RenderOptions`' default levels). It
+(grey levels 40 to 210 with :class:`~epipolar.synth.options.RenderOptions`' default levels). It
 is evaluated exactly at each ray's hit point, so it is band-limited: when ``feature_m``
 projects to 3 px or more (:func:`feature_for`), supersampling the pixel's area (a box
 filter, as in ``synth``) gives an image without aliasing, and block matchers such as

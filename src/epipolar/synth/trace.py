@@ -316,7 +316,7 @@ def render_scene(camera: CameraModel, scene: DepthScene, *, camera_from_scene: P
     """Render what ``camera`` sees of ``scene``.
 
     Every supersample of every pixel is a ray (the bilinear interpolation of the exact
-    rays through the pixel's corners, as in :func:`epipolar.synth.render_board`), traced
+    rays through the pixel's corners, as in :func:`epipolar.synth.boards.render_board`), traced
     to the nearest panel, where the texture is read exactly; the pixel is the mean of its
     samples (a box filter over its area).
 

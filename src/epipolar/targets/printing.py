@@ -14,7 +14,7 @@ the board frame of ``docs/conventions.md``.
 
 Examples
 --------
->>> from epipolar.board import parse_board
+>>> from epipolar.targets.board import parse_board
 >>> layout = layout_sheet(parse_board("chessboard:9x6:25mm"), paper=Paper.A4)
 >>> layout.landscape, layout.sheet_size_m
 (True, (0.297, 0.21))
