@@ -79,11 +79,12 @@ def _as_detections(names: list[str], corners: list[np.ndarray | None], size: tup
     out = []
     for name, c in zip(names, corners):
         if c is None:
-            out.append(Detection(name, DetectionStatus.NO_BOARD, "not found", ImageSize(*size)))
+            out.append(Detection(name=name, status=DetectionStatus.NO_BOARD, reason="not found", image_size=ImageSize(*size)))
         else:
             px = np.asarray(c, dtype=np.float64).reshape(-1, 2)
-            out.append(Detection(name, DetectionStatus.FOUND, None, ImageSize(*size), px, np.arange(len(px)),
-                                 "classic"))
+            out.append(Detection(name=name, status=DetectionStatus.FOUND, reason=None, image_size=ImageSize(*size),
+                                 corners_px=px, ids=np.arange(len(px)),
+                                 detector="classic"))
     return out
 
 
@@ -370,8 +371,9 @@ def _projected_stereo(rig: StereoRig, board: Board, poses: list[Pose], rng: np.r
         for side, cam, cam_from_board, out in (("left", rig.left, pose, lefts),
                                                ("right", rig.right, rig.right_from_left @ pose, rights)):
             ids, px = synth.board_corners_px(cam, board, cam_from_board)
-            out.append(Detection(f"{side}_{k:03d}", DetectionStatus.FOUND, None, cam.image_size,
-                                 px + rng.normal(0.0, noise_px, px.shape), ids, "classic", 2.0))
+            out.append(Detection(name=f"{side}_{k:03d}", status=DetectionStatus.FOUND, reason=None, image_size=cam.image_size,
+                                 corners_px=px + rng.normal(0.0, noise_px, px.shape), ids=ids, detector="classic",
+                                 sharpness_px=2.0))
     return lefts, rights
 
 

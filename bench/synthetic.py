@@ -36,8 +36,8 @@ def section_synth_projected(ctx: Context, key: str, *, n_seeds: int = 20, n_view
         dets = []
         for k, pose in enumerate(poses):
             ids, px = synth.board_corners_px(camera, board, pose)
-            dets.append(Detection(f"view_{k:03d}", DetectionStatus.FOUND, None, camera.image_size,
-                                  px + rng.normal(0.0, noise_px, px.shape), ids, "synthetic"))
+            dets.append(Detection(name=f"view_{k:03d}", status=DetectionStatus.FOUND, reason=None, image_size=camera.image_size,
+                                  corners_px=px + rng.normal(0.0, noise_px, px.shape), ids=ids, detector="synthetic"))
         cal = calibrate_camera(dets, board)
         methods.add(cal.std_method)
         est = _k4(cal.camera.K)

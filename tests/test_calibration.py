@@ -49,8 +49,9 @@ def synthetic_detections(camera: CameraModel, poses, sigma_px: float, rng: np.ra
     for k, pose in enumerate(poses):
         ids, corners_px = board_corners_px(camera, board, pose)
         corners_px = corners_px + rng.normal(0.0, sigma_px, corners_px.shape)
-        out.append(Detection(f"view_{k:02d}.png", DetectionStatus.FOUND, None, camera.image_size, corners_px, ids,
-                             "classic", sharpness_px))
+        out.append(Detection(name=f"view_{k:02d}.png", status=DetectionStatus.FOUND, reason=None, image_size=camera.image_size,
+                             corners_px=corners_px, ids=ids,
+                             detector="classic", sharpness_px=sharpness_px))
     return out
 
 
@@ -343,8 +344,9 @@ def test_few_views_is_a_warning(rng):
 def test_fewer_than_three_views_raise(rng):
     truth = demo_camera("standard", image_size=SIZE)
     detections = synthetic_detections(truth, random_board_poses(truth, CHESS, 2, rng=rng), 0.15, rng)
-    detections.append(Detection("empty.png", DetectionStatus.NO_BOARD, "no chessboard of 9x6 inner corners found",
-                                SIZE))
+    detections.append(Detection(name="empty.png", status=DetectionStatus.NO_BOARD,
+                                reason="no chessboard of 9x6 inner corners found",
+                                image_size=SIZE))
     with pytest.raises(CalibrationError, match=r"need at least 3 views with a detected board, got 2 of 3 images "
                                                r"\(1 no-board\); first reason: no chessboard"):
         calibrate_camera(detections, CHESS)
@@ -476,8 +478,9 @@ def test_mixed_image_sizes_raise(rng):
 def test_views_keep_input_order_and_reasons(rng):
     truth = demo_camera("standard", image_size=SIZE)
     found = synthetic_detections(truth, random_board_poses(truth, CHESS, 6, rng=rng), 0.15, rng)
-    missing = Detection("blank.png", DetectionStatus.NO_BOARD, "no chessboard of 9x6 inner corners found", SIZE)
-    unreadable = Detection("broken.png", DetectionStatus.UNREADABLE, "not an image file")
+    missing = Detection(name="blank.png", status=DetectionStatus.NO_BOARD, reason="no chessboard of 9x6 inner corners found",
+                        image_size=SIZE)
+    unreadable = Detection(name="broken.png", status=DetectionStatus.UNREADABLE, reason="not an image file")
     two_points = found[0].replace(name="edge.png", corners_px=found[0].corners_px[:2], ids=found[0].ids[:2])
     detections = [missing, *found[:3], unreadable, two_points, *found[3:]]
     calib = calibrate_camera(detections, CHESS)

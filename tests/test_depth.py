@@ -91,7 +91,7 @@ def test_middlebury_style_q_uses_doffs():
     Q = np.array([[1, 0, 0, -cx0], [0, 1, 0, -cy], [0, 0, 0, f], [0, 0, 1 / b, doffs / b]])
     P1 = np.column_stack([K0, np.zeros(3)])
     P2 = np.column_stack([K1, [-f * b, 0, 0]])
-    rect = Rectification(RectifyMethod.BOUGUET, size, np.eye(3), np.eye(3), P1, P2, Q)
+    rect = Rectification(method=RectifyMethod.BOUGUET, image_size=size, R1=np.eye(3), R2=np.eye(3), P1=P1, P2=P2, Q=Q)
     d = np.full((400, 640), 10.0, np.float32)
     np.testing.assert_allclose(depth_from_disparity(d, rect), f * b / (10.0 + doffs), rtol=1e-6)
     engine = StereoDepth(rig, rect, options=DisparityOptions(num_disparities=16))

@@ -422,8 +422,8 @@ def test_set_checks_size_mismatch_and_duplicates(tmp_path, board_view, rng):
 
 
 def test_check_set_leaves_unreadable_files_alone():
-    bad = Detection("x.png", Status.UNREADABLE, "the file is empty", sha1="d")
-    again = Detection("y.png", Status.UNREADABLE, "the file is empty", sha1="d")
+    bad = Detection(name="x.png", status=Status.UNREADABLE, reason="the file is empty", sha1="d")
+    again = Detection(name="y.png", status=Status.UNREADABLE, reason="the file is empty", sha1="d")
     assert check_set([bad, again]) == [bad, again]
     assert check_set([]) == []
 
@@ -504,7 +504,7 @@ def test_detection_round_trips_through_a_dict(board_view):
     det = detect_board(board_view, CHESS).replace(name="a.png", sha1="abc", exif_orientation=6)
     back = Detection.from_dict(json.loads(json.dumps(det.to_dict())))
     assert same(det, back) and back.exif_orientation == 6 and back.sharpness_px == det.sharpness_px
-    missing = Detection.from_dict(Detection("b.png", Status.UNREADABLE, "the file is empty").to_dict())
+    missing = Detection.from_dict(Detection(name="b.png", status=Status.UNREADABLE, reason="the file is empty").to_dict())
     assert missing.image_size is None and missing.corners_px.shape == (0, 2) and missing.ids.dtype.kind == "i"
 
 

@@ -110,16 +110,20 @@ def make_calibration(rng, rig: StereoRig | None = None, *, refined: bool = False
         rig = dataclasses.replace(rig, left=CameraModel(SIZE, rig.left.model, K, rig.left.dist))
     pair_pose = Pose(rig.right_from_left.R, rig.right_from_left.t + [0.0004, -0.0002, 0.0001])
     pairs = (
-        PairResult("left/img_000.png", "right/img_000.png", True, None, 0.214, 0.081, 0.052, pair_pose, 54),
-        PairResult("left/img_001.png", "right/img_001.png", True, None, 0.197, 0.075, 0.048, rig.right_from_left, 54),
-        PairResult("left/img_002.png", "right/img_002.png", False, "board found in the left view only"),
+        PairResult(left_name="left/img_000.png", right_name="right/img_000.png", used=True, reason=None, rms_px=0.214,
+                   epipolar_error_px=0.081, vertical_error_px=0.052, right_from_left=pair_pose, n_points=54),
+        PairResult(left_name="left/img_001.png", right_name="right/img_001.png", used=True, reason=None, rms_px=0.197,
+                   epipolar_error_px=0.075, vertical_error_px=0.048, right_from_left=rig.right_from_left, n_points=54),
+        PairResult(left_name="left/img_002.png", right_name="right/img_002.png", used=False,
+                   reason="board found in the left view only"),
     )
-    depth = tuple(DepthUncertainty(r, 0.002 * r * r, 0.0018 * r * r, 0.0008 * r * r, 126.3 / r)
+    depth = tuple(DepthUncertainty(range_m=r, sigma_m=0.002 * r * r, sigma_disparity_m=0.0018 * r * r,
+                                   sigma_calibration_m=0.0008 * r * r, disparity_px=126.3 / r)
                   for r in (1.0, 2.0, 5.0, 10.0))
     return StereoCalibration(
         rig=rig, left_calibration=left_mono, right_calibration=None, rms_px=0.2061,
-        epipolar_error_px=ErrorStats(0.078, 0.061, 0.19, 0.31),
-        vertical_error_px=ErrorStats(0.05, 0.043, 0.12, float("nan")),
+        epipolar_error_px=ErrorStats(mean=0.078, median=0.061, p95=0.19, max=0.31),
+        vertical_error_px=ErrorStats(mean=0.05, median=0.043, p95=0.12, max=float("nan")),
         rectification=rectify_calibrated(rig), pairs=pairs, baseline_std_m=0.00021, rotation_std_deg=0.012,
         depth_uncertainty=depth, disparity_sigma_px=0.25, verdict=Verdict.GOOD,
         reasons=(Reason("pairs", Severity.INFO, "2 of 3 pairs used; 1 had the board in one view only"),),

@@ -63,7 +63,8 @@ def _world(model: LensModel = LensModel.STANDARD) -> tuple[CameraModel, CameraMo
 
 
 def _detection(name: str, ids: np.ndarray, px: np.ndarray) -> Detection:
-    return Detection(name, DetectionStatus.FOUND, None, SIZE, px, ids, "classic", 2.0)
+    return Detection(name=name, status=DetectionStatus.FOUND, reason=None, image_size=SIZE, corners_px=px, ids=ids,
+                     detector="classic", sharpness_px=2.0)
 
 
 def _pairs(left: CameraModel, right: CameraModel, right_from_left: Pose, rng: np.random.Generator, *,
@@ -273,9 +274,9 @@ def test_expected_baseline(world):
 def test_board_in_one_view_only(world):
     left, right, _, lefts, rights, _ = world
     rights = list(rights)
-    rights[3] = Detection(rights[3].name, DetectionStatus.NO_BOARD, "no chessboard found", SIZE)
+    rights[3] = Detection(name=rights[3].name, status=DetectionStatus.NO_BOARD, reason="no chessboard found", image_size=SIZE)
     lefts = list(lefts)
-    lefts[5] = Detection(lefts[5].name, DetectionStatus.BLURRED, "too blurred", SIZE)
+    lefts[5] = Detection(name=lefts[5].name, status=DetectionStatus.BLURRED, reason="too blurred", image_size=SIZE)
     r = calibrate_stereo(lefts, rights, BOARD, left_camera=left, right_camera=right)
     assert not r.pairs[3].used and r.pairs[3].reason.startswith("board in the left view only")
     assert not r.pairs[5].used and r.pairs[5].reason.startswith("board in the right view only")
@@ -328,7 +329,8 @@ def test_unequal_counts(world):
 
 def test_too_few_pairs(world):
     left, right, truth, lefts, rights, _ = world
-    rights = [r if i < 2 else Detection(r.name, DetectionStatus.NO_BOARD, "no chessboard found", SIZE)
+    rights = [r if i < 2 else Detection(name=r.name, status=DetectionStatus.NO_BOARD, reason="no chessboard found",
+                                        image_size=SIZE)
               for i, r in enumerate(rights)]
     with pytest.raises(CalibrationError, match=r"need at least 3 pairs .* got 2 of 15 pairs \(13 x board in the left "
                                                r"view only\)"):

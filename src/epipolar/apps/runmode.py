@@ -94,7 +94,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
-import cv2
 import numpy as np
 
 from epipolar.apps.run_options import parse_rows
@@ -103,7 +102,7 @@ from epipolar.apps.triggers import continuous_trigger
 from epipolar.core.camera import ImageSize
 from epipolar.core.checks import check_int
 from epipolar.core.errors import EpipolarError, InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import write_image
 from epipolar.depth.disparity import DisparityOptions
 from epipolar.depth.sectors import (
     SectorDistance,
@@ -137,7 +136,7 @@ class HealthMonitorLike(Protocol):
         """Check one raw pair; returns an object with ``.status`` and ``.summary``."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RunOptions:
     """How a run measures and what it writes besides the distances file.
 
@@ -465,10 +464,7 @@ class RunMode:
         folder = Path(self.options.show_dir if self.options.show_dir is not None else self.out.parent)
         for kind in self.options.show:
             image = render_show(kind, frame, sectors, rows=self.options.rows)
-            ok, data = cv2.imencode(".png", image)
-            if not ok:  # pragma: no cover - encoding a uint8 image does not fail
-                raise InputError(f"could not encode {kind}.png")
-            atomic_write_bytes(folder / f"{kind.value}.png", data.tobytes())
+            write_image(folder / f"{kind.value}.png", image)
 
     # --- the loop -------------------------------------------------------------------------
     def run(self, trigger: Iterable | None = None, *,

@@ -97,7 +97,7 @@ class CaptureOptions:
             raise InputError(f"CaptureOptions.never_found_s: expected a positive number, got {self.never_found_s!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CaptureStatus:
     """What the live display shows.
 
@@ -445,9 +445,11 @@ class Capture:
                 # view it used was dropped since
                 done = target is not None and unc <= target.limit and calib.verdict.value != "poor" \
                     and self._calib_generation == self._generation
-            return CaptureStatus(self._frames, len(self.session), coverage_of(firsts), advice(firsts), self._last,
-                                 calib.verdict.value if calib else None, unc, unit, done, self._warning,
-                                 target.describe() if target else None, self._running)
+            return CaptureStatus(frames=self._frames, kept=len(self.session), coverage=coverage_of(firsts),
+                                 advice=advice(firsts), last=self._last,
+                                 verdict=calib.verdict.value if calib else None, uncertainty=unc, uncertainty_unit=unit,
+                                 done=done, warning=self._warning,
+                                 target=target.describe() if target else None, calibrating=self._running)
 
 
 def run_capture(capture: Capture, read: Callable[[], dict[str, Frame] | None], *,

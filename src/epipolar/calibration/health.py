@@ -114,7 +114,7 @@ class HealthCheck:
         return self.n_consistent / self.n_matches if self.n_matches else 0.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class HealthStatus:
     """The verdict over the recent checks.
 
@@ -291,12 +291,16 @@ class HealthMonitor:
             trend = float(np.polyfit(np.arange(len(per_check), dtype=float), per_check, 1)[0])
         worst, _rms = _field_fit(checks)
         if len(offsets) < o.min_matches or not math.isfinite(worst):
-            return HealthStatus(HealthState.UNKNOWN, float("nan"), float("nan"), float("nan"), trend, survived,
-                                len(offsets), len(checks), o.threshold_px, self.calibration_vertical_px)
+            return HealthStatus(state=HealthState.UNKNOWN, vertical_px=float("nan"), worst_px=float("nan"),
+                                signed_px=float("nan"), trend_px_per_check=trend, survived_fraction=survived,
+                                n_matches=len(offsets), n_checks=len(checks), threshold_px=o.threshold_px,
+                                calibration_vertical_px=self.calibration_vertical_px)
         vertical = float(np.median(np.abs(offsets)))
         state = HealthState.SUSPECT if max(worst, vertical) > o.threshold_px else HealthState.OK
-        return HealthStatus(state, vertical, worst, float(np.median(offsets)), trend, survived, len(offsets),
-                            len(checks), o.threshold_px, self.calibration_vertical_px)
+        return HealthStatus(state=state, vertical_px=vertical, worst_px=worst, signed_px=float(np.median(offsets)),
+                            trend_px_per_check=trend, survived_fraction=survived, n_matches=len(offsets),
+                            n_checks=len(checks), threshold_px=o.threshold_px,
+                            calibration_vertical_px=self.calibration_vertical_px)
 
 
 def check_pair(rig: StereoRig, left: np.ndarray, right: np.ndarray, *, rect: Rectification | None = None,

@@ -507,13 +507,13 @@ def calibrate_camera(
                 why = why if d.reason is None else f"{d.reason}; {why}"
             else:
                 why = d.reason or d.status.value
-            views.append(ViewResult(d.name, False, why, n_corners=len(d.ids),
+            views.append(ViewResult(name=d.name, used=False, reason=why, n_corners=len(d.ids),
                                     detector=d.detector, sharpness_px=d.sharpness_px,
                                     corners_px=d.corners_px if len(d.ids) else None, ids=d.ids if len(d.ids) else None))
             continue
         i = slot[j]
         if not view_used[i]:
-            views.append(ViewResult(d.name, False, drop_reason.get(i), n_corners=len(d.ids), detector=d.detector,
+            views.append(ViewResult(name=d.name, used=False, reason=drop_reason.get(i), n_corners=len(d.ids), detector=d.detector,
                                     sharpness_px=d.sharpness_px, corners_px=d.corners_px, ids=d.ids,
                                     inlier=inlier[i]))
             continue
@@ -528,9 +528,10 @@ def calibrate_camera(
         if n_out:
             extra = f"{n_out} corner(s) dropped as outliers (residual > {limit:.2f} px)"
             note = extra if note is None else f"{note}; {extra}"
-        views.append(ViewResult(d.name, True, note, math.sqrt(float(np.mean(np.sum(r_in**2, axis=1)))),
-                                len(d.ids), n_out, pose, tilt, d.detector, d.sharpness_px, d.corners_px, d.ids,
-                                r_all, inlier[i]))
+        views.append(ViewResult(name=d.name, used=True, reason=note, rms_px=math.sqrt(float(np.mean(np.sum(r_in**2, axis=1)))),
+                                n_corners=len(d.ids), n_outliers=n_out, cam_from_board=pose, tilt_deg=tilt, detector=d.detector,
+                                sharpness_px=d.sharpness_px, corners_px=d.corners_px, ids=d.ids,
+                                residuals_px=r_all, inlier=inlier[i]))
     pts = np.concatenate(used_points)
     coverage = corner_coverage(pts, size)
     tilts_arr = np.array(tilts)
@@ -549,5 +550,6 @@ def calibrate_camera(
     reasons = judge_camera(camera, views, pts, all_res, rms, holdout_rms, K_std, tilts_arr, th, model, size,
                      n_images=len(detections), rejected=rejected, smooth=smooth)
     verdict = verdict_of(reasons)
-    return MonoCalibration(camera, board, K_std, dist_std, rms, holdout_rms, tuple(views), coverage, tilt_spread,
-                           verdict, tuple(reasons), std_method)
+    return MonoCalibration(camera=camera, board=board, K_std=K_std, dist_std=dist_std, rms_px=rms, holdout_rms_px=holdout_rms,
+                           views=tuple(views), coverage=coverage, tilt_spread_deg=tilt_spread,
+                           verdict=verdict, reasons=tuple(reasons), std_method=std_method)

@@ -93,7 +93,7 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
                         f"{p90:.0f}°): the focal length is then poorly determined (fx ± {K_std[0, 0]:.1f} px, "
                         f"{100 * fx_rel:.1f} %); add views with the board tilted 30–45° left, right, up and down"))
     elif fx_rel > th.max_focal_rel_std:
-        sev = Severity.PROBLEM if fx_rel > 5 * th.max_focal_rel_std else Severity.WARNING
+        sev = Severity.PROBLEM if fx_rel > th.focal_poor_factor * th.max_focal_rel_std else Severity.WARNING
         R.append(Reason("focal-uncertain", sev,
                         f"the focal length is uncertain: fx = {camera.fx:.1f} ± {K_std[0, 0]:.1f} px "
                         f"({100 * fx_rel:.1f} %); add views at other angles and distances"))
@@ -119,30 +119,35 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
     r_ref = max(min(float(rad_px.max()), 0.5 * math.hypot(w, h)), 1.0)
     rad = rad_px / r_ref
     norms2 = np.sum(all_res**2, axis=1)
-    inner, outer = rad < 0.5, rad > 0.75
+    inner, outer = rad < th.edge_inner_radius, rad > th.edge_outer_radius
     finding = None
-    if outer.sum() >= 20 and inner.sum() >= 20:
+    if outer.sum() >= th.edge_min_corners and inner.sum() >= th.edge_min_corners:
         rin, rout = math.sqrt(float(norms2[inner].mean())), math.sqrt(float(norms2[outer].mean()))
         radial = np.sum(all_res[outer] * (pts[outer] - cxy), axis=1) / np.maximum(
             np.linalg.norm(pts[outer] - cxy, axis=1), 1e-9)
         t_stat = abs(radial.mean()) / (radial.std(ddof=1) / math.sqrt(len(radial)) + 1e-12)
-        if (rout > 2.0 * rin and rout > 0.3) or (t_stat > 6 and abs(radial.mean()) > 0.15):
-            finding = (f"residuals grow towards the edge of the image ({rout:.2f} px RMS beyond 75 % of the radius "
+        if (rout > th.edge_rms_ratio * rin and rout > th.edge_rms_min_px) or (
+                t_stat > th.edge_radial_t and abs(radial.mean()) > th.edge_radial_min_px):
+            finding = (f"residuals grow towards the edge of the image ({rout:.2f} px RMS beyond "
+                       f"{100 * th.edge_outer_radius:.0f} % of the radius "
                        f"the corners reach, against {rin:.2f} px in the centre, mean radial {radial.mean():+.2f} px)")
     # the same misfit after the outlier rejection dropped it: the rejected corners are the ones
     # farthest from the principal point (a bad view near the edge looks alike; the advice is the same)
     n_in = n_in_far = n_out = n_out_far = 0
     for corners, far in rejected:
         r = np.linalg.norm(corners - cxy, axis=1) / r_ref
-        n_in, n_in_far = n_in + int((r < 0.5).sum()), n_in_far + int((far & (r < 0.5)).sum())
-        n_out, n_out_far = n_out + int((r > 0.75).sum()), n_out_far + int((far & (r > 0.75)).sum())
+        inside, outside = r < th.edge_inner_radius, r > th.edge_outer_radius
+        n_in, n_in_far = n_in + int(inside.sum()), n_in_far + int((far & inside).sum())
+        n_out, n_out_far = n_out + int(outside.sum()), n_out_far + int((far & outside).sum())
     n_far = sum(int(far.sum()) for _, far in rejected)
     rate_in, rate_out = n_in_far / max(n_in, 1), n_out_far / max(n_out, 1)
-    if finding is None and n_far >= 10 and n_out_far >= 0.8 * n_far and rate_out > 5 * rate_in:
-        finding = (f"{n_out_far} of the {n_far} corners that do not fit the model lie beyond 75 % of the radius the "
+    if (finding is None and n_far >= th.edge_outliers_min and n_out_far >= th.edge_outliers_share * n_far
+            and rate_out > th.edge_outlier_rate_ratio * rate_in):
+        finding = (f"{n_out_far} of the {n_far} corners that do not fit the model lie beyond "
+                   f"{100 * th.edge_outer_radius:.0f} % of the radius the "
                    f"corners reach ({100 * rate_out:.0f} % of the corners there, {100 * rate_in:.0f} % in the centre) "
                    "and were dropped as outliers")
-    if finding is None and smooth is not None and smooth[0] > max(0.2, smooth[1]):
+    if finding is None and smooth is not None and smooth[0] > max(th.smooth_min_px, smooth[1]):
         finding = (f"the residuals vary smoothly across the board: {smooth[0]:.2f} px RMS of them is shared by "
                    f"neighbouring corners, against {smooth[1]:.2f} px of corner noise (a board that is not flat "
                    "does this too)")
@@ -159,8 +164,9 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
                         f"{len(blurred)} view(s) are blurred (edge width above {th.blur_limit_px:g} px): {names}; "
                         "hold the board still, use more light or a shorter exposure"))
     # 7. over-fitting
-    if holdout_rms is not None and holdout_rms > th.holdout_ratio * rms and holdout_rms - rms > 0.05:
-        sev = Severity.PROBLEM if holdout_rms > 3 * rms else Severity.WARNING
+    if (holdout_rms is not None and holdout_rms > th.holdout_ratio * rms
+            and holdout_rms - rms > th.holdout_min_excess_px):
+        sev = Severity.PROBLEM if holdout_rms > th.holdout_ratio_poor * rms else Severity.WARNING
         R.append(Reason("overfit", sev,
                         f"on views left out of the fit the RMS is {holdout_rms:.2f} px against {rms:.2f} px on the views "
                         "fitted: the model is over-fitted to too few views; add views or use a simpler model"))

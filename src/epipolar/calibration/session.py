@@ -10,13 +10,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from epipolar.calibration.capture_rules import Target, ViewFeatures, view_features
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import atomic_write_bytes, atomic_write_text
+from epipolar.core.files import atomic_write_text, write_image
 from epipolar.detection.detect import detect_board
 from epipolar.sources.images import read_image
 from epipolar.targets.board import Board, parse_board
@@ -212,10 +211,7 @@ class Session:
             files = {}
             for cam, im in images.items():
                 rel = f"{cam}/view_{i:04d}.png"
-                ok, buf = cv2.imencode(".png", im)
-                if not ok:
-                    raise InputError(f"cannot encode the image of camera {cam} as PNG")
-                atomic_write_bytes(self.folder / rel, buf.tobytes())
+                write_image(self.folder / rel, im)
                 files[cam] = rel
             view = KeptView(i, files, int(frame), float(time_s), reason, tuple(features))
             if size is None:

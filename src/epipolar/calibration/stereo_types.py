@@ -24,7 +24,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ErrorStats:
     """Summary of an error distribution, pixels."""
 
@@ -37,14 +37,14 @@ class ErrorStats:
     def of(cls, values) -> ErrorStats:
         v = np.abs(np.asarray(values, dtype=np.float64).ravel())
         if v.size == 0:
-            return cls(float("nan"), float("nan"), float("nan"), float("nan"))
-        return cls(float(v.mean()), float(np.median(v)), float(np.percentile(v, 95)), float(v.max()))
+            return cls(mean=float("nan"), median=float("nan"), p95=float("nan"), max=float("nan"))
+        return cls(mean=float(v.mean()), median=float(np.median(v)), p95=float(np.percentile(v, 95)), max=float(v.max()))
 
     def to_dict(self) -> dict:
         return {"mean": self.mean, "median": self.median, "p95": self.p95, "max": self.max}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PairResult:
     """What happened to one image pair in a stereo calibration.
 
@@ -77,7 +77,7 @@ class PairResult:
     n_points: int = 0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DepthUncertainty:
     """One standard deviation of depth at a range, metres.
 
@@ -92,7 +92,7 @@ class DepthUncertainty:
     disparity_px: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StereoCalibration:
     """A calibrated stereo rig with the evidence for trusting it.
 
@@ -181,7 +181,7 @@ class IntrinsicsMode(enum.StrEnum):
     SAME_FOCAL = "same-focal"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StereoThresholds:
     """The numbers behind the stereo verdict (pixels, degrees, fractions).
 
@@ -196,6 +196,8 @@ class StereoThresholds:
     a good rig, gives 2.3 because real corner errors are not independent) above which the
     rig is called not rigid (warning) or broken (problem). ``intrinsics_moved_sigma``:
     how many mono standard deviations the stereo solve may move fx, cx or cy.
+    ``mono_rms_factor``: a stereo RMS this many times the worse mono RMS (or above the limit
+    while both cameras fit well alone) is blamed on unsynchronised cameras or a moving board.
     """
 
     rms_good_px: float = 0.5
@@ -209,13 +211,14 @@ class StereoThresholds:
     pose_spread_ratio: float = 5.0
     pose_spread_ratio_poor: float = 25.0
     intrinsics_moved_sigma: float = 3.0
+    mono_rms_factor: float = 3.0
 
 
 def positive_number(value, name: str, *, allow_zero: bool = False) -> float:
     return check_real(value, name, low=0.0, low_open=not allow_zero)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StereoOptions:
     """How to calibrate a stereo rig.
 

@@ -97,7 +97,8 @@ def depth_table(focal_px: float, baseline_m: float, f_rel_std: float, baseline_s
         d = focal_px * baseline_m / z
         s_disp = z * z / (focal_px * baseline_m) * sigma_d_px
         s_cal = z * math.sqrt(f_rel_std**2 + b_rel**2)
-        rows.append(DepthUncertainty(float(z), math.hypot(s_disp, s_cal), s_disp, s_cal, d))
+        rows.append(DepthUncertainty(range_m=float(z), sigma_m=math.hypot(s_disp, s_cal), sigma_disparity_m=s_disp,
+                                     sigma_calibration_m=s_cal, disparity_px=d))
     return tuple(rows)
 
 
@@ -195,7 +196,7 @@ def evaluate_rig(rig: StereoRig, pairs: StereoPairs, keep: list[int], left_from_
     results: list[PairResult] = []
     for i, (a, b) in enumerate(zip(left, right)):
         if i in why:
-            results.append(PairResult(a.name, b.name, False, why[i]))
+            results.append(PairResult(left_name=a.name, right_name=b.name, used=False, reason=why[i]))
             continue
         k = slot[i]
         obj, lp, rp = pairs.objs[k], pairs.left_px[k], pairs.right_px[k]
@@ -216,8 +217,9 @@ def evaluate_rig(rig: StereoRig, pairs: StereoPairs, keep: list[int], left_from_
             n_obs += len(sq)
             epi_all.append(epi)
             vert_all.append(vert)
-        results.append(PairResult(a.name, b.name, used, None if used else dropped.get(k), rms, float(np.mean(epi)),
-                                  float(np.median(vert)), rel[k], len(obj)))
+        results.append(PairResult(left_name=a.name, right_name=b.name, used=used, reason=None if used else dropped.get(k),
+                                  rms_px=rms, epipolar_error_px=float(np.mean(epi)),
+                                  vertical_error_px=float(np.median(vert)), right_from_left=rel[k], n_points=len(obj)))
     rms_px = math.sqrt(sq_sum / max(n_obs, 1))
     epi_stats = ErrorStats.of(np.concatenate(epi_all))
     vert_stats = ErrorStats.of(np.concatenate(vert_all))
@@ -248,8 +250,11 @@ def evaluate_rig(rig: StereoRig, pairs: StereoPairs, keep: list[int], left_from_
 
     reasons = _judge(rig, rect, degenerate, rms_px, epi_stats, vert_stats, results, rot_spread_deg, t_spread_m,
                      spread_ratio, mono_l, mono_r, mode, options, given=given, checking=checking)
-    return StereoCalibration(rig, mono_l, mono_r, rms_px, epi_stats, vert_stats, rect, tuple(results), baseline_std,
-                             rotation_std, depth, options.disparity_sigma_px, verdict_of(reasons), tuple(reasons),
+    return StereoCalibration(rig=rig, left_calibration=mono_l, right_calibration=mono_r, rms_px=rms_px,
+                             epipolar_error_px=epi_stats, vertical_error_px=vert_stats, rectification=rect, pairs=tuple(results),
+                             baseline_std_m=baseline_std,
+                             rotation_std_deg=rotation_std, depth_uncertainty=depth,
+                             disparity_sigma_px=options.disparity_sigma_px, verdict=verdict_of(reasons), reasons=tuple(reasons),
                              intrinsics_mode=mode.value, pose_spread_deg=rot_spread_deg, pose_spread_m=t_spread_m,
                              pose_spread_ratio=spread_ratio)
 
@@ -267,7 +272,7 @@ def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float,
     if rms_px > th.rms_good_px:
         sev = Severity.PROBLEM if rms_px > th.rms_usable_px else Severity.WARNING
         limit = th.rms_usable_px if sev is Severity.PROBLEM else th.rms_good_px
-        if mono_fine or (len(monos) == 2 and rms_px > 3 * max(m.rms_px for m in monos)):
+        if mono_fine or (len(monos) == 2 and rms_px > th.mono_rms_factor * max(m.rms_px for m in monos)):
             hint = (f"each camera alone fits {'well' if mono_fine else 'far better'} (RMS {mono_l.rms_px:.2f} and "
                     f"{mono_r.rms_px:.2f} px), so the two cameras are probably not synchronised, or the board moved "
                     "between them; hold the board still for each pair, or trigger both cameras together")

@@ -19,7 +19,7 @@ from epipolar.targets.board import Board
 __all__ = ["CalibrationOptions", "MonoCalibration", "VerdictThresholds", "ViewResult"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ViewResult:
     """What happened to one input image in a calibration.
 
@@ -68,7 +68,7 @@ class ViewResult:
     inlier: np.ndarray | None = field(default=None, repr=False)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MonoCalibration:
     """A calibrated camera with the evidence for trusting it.
 
@@ -118,7 +118,7 @@ class MonoCalibration:
         return sum(v.used for v in self.views)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class VerdictThresholds:
     """The numbers behind the verdict words (pixels, degrees, fractions).
 
@@ -126,9 +126,22 @@ class VerdictThresholds:
     4K images, where the same angular error spans more pixels). ``recommended_views``: fewer
     is a warning. ``min_tilt_deg``: 90th-percentile board tilt below which the set is called
     frontoparallel. ``holdout_ratio``: held-out RMS over fit RMS above which the model is
-    over-fitted. ``max_focal_rel_std``: relative std of fx above which the focal length is
-    called undetermined. ``corner_region``: size of each image-corner region, as a fraction
+    over-fitted (a warning; a problem beyond ``holdout_ratio_poor``), provided the held-out
+    RMS exceeds the fit by ``holdout_min_excess_px`` at least. ``max_focal_rel_std``: relative
+    std of fx above which the focal length is called undetermined (a warning; a problem beyond
+    ``focal_poor_factor`` times it). ``blur_limit_px``: edge width (10–90 % rise) above which a
+    view is called blurred. ``corner_region``: size of each image-corner region, as a fraction
     of width and height, that should hold corners.
+
+    Residuals that grow towards the edge (a model too weak for the lens): corners are split by
+    their radius relative to the farthest corner reached, inside ``edge_inner_radius`` and
+    beyond ``edge_outer_radius``, each side needing ``edge_min_corners``; the residual RMS
+    outside is above ``edge_rms_ratio`` times the inside and above ``edge_rms_min_px``, or the
+    mean radial residual outside has a t statistic above ``edge_radial_t`` and exceeds
+    ``edge_radial_min_px``. After outlier rejection: at least ``edge_outliers_min`` corners
+    dropped, ``edge_outliers_share`` of them outside, at ``edge_outlier_rate_ratio`` times the
+    inside rate. Or residuals shared by neighbouring corners above ``smooth_min_px`` and above
+    the corner noise.
     """
 
     rms_good_px: float = 0.5
@@ -139,9 +152,23 @@ class VerdictThresholds:
     max_focal_rel_std: float = 0.01
     blur_limit_px: float = 4.0
     corner_region: float = 0.2
+    holdout_ratio_poor: float = 3.0
+    holdout_min_excess_px: float = 0.05
+    focal_poor_factor: float = 5.0
+    edge_inner_radius: float = 0.5
+    edge_outer_radius: float = 0.75
+    edge_min_corners: int = 20
+    edge_rms_ratio: float = 2.0
+    edge_rms_min_px: float = 0.3
+    edge_radial_t: float = 6.0
+    edge_radial_min_px: float = 0.15
+    edge_outliers_min: int = 10
+    edge_outliers_share: float = 0.8
+    edge_outlier_rate_ratio: float = 5.0
+    smooth_min_px: float = 0.2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CalibrationOptions:
     """How to calibrate one camera.
 

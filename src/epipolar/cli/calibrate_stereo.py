@@ -19,6 +19,7 @@ from epipolar.cli._common import BOARD, LENGTH, console, progress_bar, status
 from epipolar.cli.calibrate import finish, print_verdict, write_report_of
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
+from epipolar.core.files import write_image
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
 from epipolar.io.camera_file import load_camera
@@ -201,9 +202,7 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, intrin
 
 def _split_to_files(pairs, folder: Path):
     """Side-by-side images become left/right files (so detection caches and reports name them)."""
-    import cv2
 
-    from epipolar.core.files import atomic_write_bytes
     from epipolar.sources.pairs import StereoPair
 
     out = []
@@ -211,8 +210,7 @@ def _split_to_files(pairs, folder: Path):
         left_img, right_img = pair.load()
         paths = []
         for side, img in (("left", left_img), ("right", right_img)):
-            ok, data = cv2.imencode(".png", img)
-            paths.append(atomic_write_bytes(folder / f"{side}_{k:06d}.png", data.tobytes()))
+            paths.append(write_image(folder / f"{side}_{k:06d}.png", img))
         out.append(StereoPair(paths[0], paths[1], PairLayout.FILES, k))
     return out
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io as _io
 import json
 import math
 from pathlib import Path
@@ -13,8 +12,6 @@ import numpy as np
 
 from epipolar.cli._common import LENGTH, RANGE, read_pair
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes, atomic_write_text
-from epipolar.depth.colour import colorize
 from epipolar.depth.disparity import (
     DisparityOptions,
     LRCheck,
@@ -22,28 +19,12 @@ from epipolar.depth.disparity import (
     Preset,
     SgbmMode,
 )
-from epipolar.depth.stereo_depth import StereoDepth, point_cloud
-from epipolar.io import depth_files as depthio
+from epipolar.depth.stereo_depth import StereoDepth
+from epipolar.io.depth_outputs import write_depth_outputs
 from epipolar.io.rig_file import load_rig_file
 from epipolar.stereo.rectification import rectify_calibrated
 
 DEFAULT_RANGE = (0.5, 20.0)
-
-
-def _png(path: Path, image: np.ndarray) -> Path:
-    ok, data = cv2.imencode(".png", image)
-    if not ok:  # pragma: no cover - PNG encoding of a uint8/uint16 image does not fail
-        raise InputError(f"could not encode {path.name} as PNG")
-    return atomic_write_bytes(path, data.tobytes())
-
-
-def _stats(values: np.ndarray) -> dict:
-    v = values[np.isfinite(values)]
-    if v.size == 0:
-        return {"n": 0}
-    p = np.percentile(v, [5, 50, 95])
-    return {"n": int(v.size), "p5": round(float(p[0]), 4), "median": round(float(p[1]), 4),
-            "p95": round(float(p[2]), 4)}
 
 
 @click.command()
@@ -160,56 +141,11 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
     engine = StereoDepth(rig, rect, options=options, near_m=near_m, far_m=far_m, calibration=calibration)
     frame = engine(left_img, right_img, rectified=rectified)
 
-    out = Path(out_dir)
-    dmap = frame.disparity
-    written = [depthio.write_pfm(out / "disparity.pfm", dmap.disparity)]
-    mask = np.where(dmap.measured, 255, np.where(dmap.valid, 128, 0)).astype(np.uint8)
-    written.append(_png(out / "measured.png", mask))
-    buffer = _io.BytesIO()
-    np.save(buffer, frame.depth_m.astype(np.float32))
-    written.append(atomic_write_bytes(out / "depth.npy", buffer.getvalue()))
-    dropped = depthio.write_depth_png(out / "depth.png", frame.depth_m)
-    written.append(out / "depth.png")
-    cloud_near, cloud_far = (near_m, far_m) if near_m is not None else (0.0, math.inf)
-    points, colors = point_cloud(frame, near_m=cloud_near, far_m=cloud_far)
-    n_points = depthio.write_ply(out / "cloud.ply", points, colors, voxel_m=voxel_m)
-    written.append(out / "cloud.ply")
-    d_lo = options.min_disparity if disparities is not None else engine.options.min_disparity
-    d_hi = d_lo + engine.options.num_disparities
-    written.append(_png(out / "disparity_color.png",
-                        colorize(dmap.disparity, vmin=float(d_lo), vmax=float(d_hi), label="disparity",
-                                         unit="px")))
+    outputs = write_depth_outputs(out_dir, frame, engine, near_m=near_m, far_m=far_m, voxel_m=voxel_m,
+                                  rig_name=str(rig_path))
+    summary, out, dmap = outputs.summary, outputs.folder, frame.disparity
+    d_lo, d_hi = summary["disparity_range_px"]
     z = frame.depth_m[np.isfinite(frame.depth_m)]
-    z_lo, z_hi = (near_m, far_m) if near_m is not None and math.isfinite(far_m) else (
-        (float(np.percentile(z, 1)), float(np.percentile(z, 99))) if z.size else (0.0, 1.0))
-    if not z_hi > z_lo:
-        z_hi = z_lo + 1.0
-    written.append(_png(out / "depth_color.png",
-                        colorize(frame.depth_m, vmin=z_lo, vmax=z_hi, label="depth", unit="m")))
-    if dmap.confidence is not None:
-        written.append(_png(out / "confidence.png", np.round(dmap.confidence * 255).astype(np.uint8)))
-
-    summary = {
-        "rig": str(rig_path),
-        "frame": "rectified left camera (x right, y down, z forward, metres)",
-        "image_size": list(rect.image_size.cv),
-        "focal_px": round(rect.focal_px, 4),
-        "baseline_m": round(rect.baseline_m, 6),
-        "range_m": None if near_m is None else [near_m, None if math.isinf(far_m) else far_m],
-        "disparity_range_px": [int(d_lo), int(d_hi)],
-        "options": engine.options.to_dict(),
-        "measured_fraction": round(dmap.measured_fraction, 4),
-        "filled_fraction": round(float(dmap.filled.mean()), 4),
-        "depth_m": _stats(frame.depth_m),
-        "disparity_sigma_px": engine.disparity_sigma_px,
-        "depth_sigma_m_at_median": (None if z.size == 0 else round(float(engine.sigma_at(float(np.median(z)))), 5)),
-        "cloud_points": n_points,
-        "depth_png_dropped": dropped,
-        "time_s": {k: round(v, 4) for k, v in {**frame.time_s, **{f"disparity_{k}": v
-                                                              for k, v in dmap.time_s.items()}}.items()},
-        "files": [p.name for p in written] + ["summary.json"],
-    }
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     if report_path is not None:
         from epipolar.depth.sectors import sector_distances
         from epipolar.report.depth import depth_report
@@ -234,8 +170,8 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
                    f"± {summary['depth_sigma_m_at_median']:.3f} m")
     else:
         click.echo("warning: no pixel was measured; check the rig file and the range", err=True)
-    click.echo(f"{n_points} points in cloud.ply; {1000 * frame.time_s['total']:.0f} ms")
-    click.echo(f"wrote {len(written) + 1} files to {out}")
+    click.echo(f"{summary['cloud_points']} points in cloud.ply; {1000 * frame.time_s['total']:.0f} ms")
+    click.echo(f"wrote {len(outputs.files)} files to {out}")
     return 0
 
 

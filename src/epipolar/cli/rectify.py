@@ -5,13 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-import cv2
 import numpy as np
 
 from epipolar.cli._common import read_pair
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import write_image
 from epipolar.io.rig_file import load_rig_file
 from epipolar.stereo.features import match_features, rectified_feature_offsets
 from epipolar.stereo.hartley import rectify_uncalibrated
@@ -33,10 +32,7 @@ def _load_rig(path: str):
 
 
 def _write_png(path: Path, image: np.ndarray) -> None:
-    ok, data = cv2.imencode(".png", image)
-    if not ok:  # pragma: no cover - PNG encoding of a uint8 image does not fail
-        raise InputError(f"could not encode {path.name} as PNG")
-    atomic_write_bytes(path, data.tobytes())
+    write_image(path, image)
 
 
 @click.command()

@@ -12,7 +12,7 @@ import cv2
 
 from epipolar.cli._common import RANGE, ParsedType
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import write_image
 from epipolar.io.rig_file import load_rig_file
 from epipolar.io.tracks import TrackCsvWriter, UdpSender, parse_udp_address
 from epipolar.sources.images import read_image
@@ -181,9 +181,7 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
             if sender is not None:
                 sender.send(point)
             if show_dir:
-                ok, png = cv2.imencode(".png", draw_track(pair.left, point))
-                if ok:
-                    atomic_write_bytes(Path(show_dir) / f"track_{point.frame:05d}.png", png.tobytes())
+                write_image(Path(show_dir) / f"track_{point.frame:05d}.png", draw_track(pair.left, point))
             if not quiet:
                 human(_line(point))
     if n == 0:

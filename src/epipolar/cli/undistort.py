@@ -5,11 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-import cv2
 
 from epipolar.cli._common import progress_bar
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.io.camera_file import load_camera, save_camera
 from epipolar.sources.images import collect_images, read_image
 from epipolar.stereo.undistort import Undistorter
@@ -54,11 +53,12 @@ def undistort(camera_path, images, out_dir, alpha) -> int:
                 failed.append(f"{p}: {exc}")
                 continue
             ext = p.suffix.lower() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff") else ".png"
-            ok, data = cv2.imencode(ext, straight)
-            if not ok:
-                failed.append(f"{p}: could not encode the result as {ext}")
+            try:
+                data = encode_image(straight, ext)
+            except InputError as exc:
+                failed.append(f"{p}: {exc}")
                 continue
-            atomic_write_bytes(out / (p.stem + ext), data.tobytes())
+            atomic_write_bytes(out / (p.stem + ext), data)
     save_camera(out / "camera_undistorted.json", und.camera_out)
     done = len(paths) - len(failed)
     click.echo(f"wrote {done} undistorted image(s) to {out}/ and their camera to {out / 'camera_undistorted.json'}")

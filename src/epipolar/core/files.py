@@ -1,4 +1,6 @@
 """Files written atomically: a temporary file in the same folder, flushed, then renamed over the target.
+
+Images are encoded by OpenCV (:func:`encode_image`) and written the same way (:func:`write_image`).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from pathlib import Path
 
 from epipolar.core.errors import FileFormatError, InputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "PathLike", "read_text_file"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "encode_image", "PathLike", "read_text_file", "write_image"]
 
 
 PathLike = str | os.PathLike
@@ -87,3 +89,40 @@ def read_text_file(path: PathLike, what: str) -> str:
         raise FileFormatError(f"{what} {str(path)!r}: not a text file (it is not UTF-8)") from None
     except OSError as exc:
         raise InputError(f"{what} {str(path)!r}: cannot read it ({exc.strerror or exc})") from None
+
+
+def encode_image(image, suffix: str = ".png", params: tuple[int, ...] | list[int] = ()) -> bytes:
+    """Encode an image as a file of its kind (``.png``, ``.jpg``, ...) with OpenCV.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 3) ndarray
+        uint8 (any format) or uint16 (PNG, TIFF), BGR channel order.
+    suffix : str
+        The file kind, as a suffix.
+    params : sequence of int
+        OpenCV's ``imwrite`` flags (``[cv2.IMWRITE_JPEG_QUALITY, 95]``).
+
+    Raises
+    ------
+    InputError
+        If OpenCV cannot encode the image as that kind.
+    """
+    import cv2
+
+    ok, data = cv2.imencode(suffix, image, list(params))
+    if not ok:
+        raise InputError(f"cannot encode a {getattr(image, 'dtype', '?')} image of shape "
+                         f"{getattr(image, 'shape', '?')} as {suffix}")
+    return data.tobytes()
+
+
+def write_image(path: PathLike, image, *, params: tuple[int, ...] | list[int] = ()) -> Path:
+    """Encode ``image`` by the suffix of ``path`` and write it atomically (:func:`atomic_write_bytes`).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    return atomic_write_bytes(path, encode_image(image, Path(path).suffix.lower() or ".png", params))

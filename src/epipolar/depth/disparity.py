@@ -89,7 +89,7 @@ class Preset(enum.StrEnum):
     QUALITY = "quality"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DisparityOptions:
     """Every knob of the matching, in one place. Start from :meth:`preset`.
 
@@ -232,7 +232,7 @@ class DisparityOptions:
                 for f in dataclasses.fields(self) for v in [getattr(self, f.name)]}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DisparityMap:
     """A disparity image and how much of it to trust.
 
@@ -498,7 +498,7 @@ class DisparityMatcher:
             if confidence is not None:
                 confidence = np.ascontiguousarray(confidence.T)
         times["total"] = time.perf_counter() - t0
-        return DisparityMap(d, measured, confidence, o, times)
+        return DisparityMap(disparity=d, measured=measured, confidence=confidence, options=o, time_s=times)
 
 
 def _lr_consistent(d_left: np.ndarray, raw_right: np.ndarray, tolerance_px: float, max_disparity: int) -> np.ndarray:

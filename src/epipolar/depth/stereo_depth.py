@@ -192,7 +192,7 @@ def _calibration_sigma(calibration: StereoCalibration | None) -> tuple[float, fl
     return float(math.sqrt(coef[0])), float(math.sqrt(coef[1]))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DepthFrame:
     """One pair turned into depth.
 
@@ -363,4 +363,5 @@ class StereoDepth:
         depth = depth_from_disparity(disparity.measured_only(), self.rectification)
         t3 = time.perf_counter()
         times = {"rectify": t1 - t0, "match": t2 - t1, "depth": t3 - t2, "total": t3 - t0}
-        return DepthFrame(left_rect, right_rect, disparity, depth, self.sigma_at, self.rectification, times)
+        return DepthFrame(left_rect=left_rect, right_rect=right_rect, disparity=disparity, depth_m=depth, sigma_fn=self.sigma_at,
+                          rectification=self.rectification, time_s=times)

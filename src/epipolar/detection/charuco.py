@@ -140,7 +140,8 @@ def detect_charuco(gray: np.ndarray, board: Board, options: DetectOptions) -> De
     m_corners, m_ids = _find_markers(gray, board, options)
     n_markers = 0 if m_ids is None else len(m_ids)
     if n_markers == 0:
-        return Detection("", DetectionStatus.NO_BOARD, f"no {board.dictionary} markers found in the image", size)
+        return Detection(name="", status=DetectionStatus.NO_BOARD, reason=f"no {board.dictionary} markers found in the image",
+                         image_size=size)
     corners, ids = _charuco_corners(gray, board, board.legacy, m_corners, m_ids)
     n_dropped = 0
     if len(ids):
@@ -152,16 +153,17 @@ def detect_charuco(gray: np.ndarray, board: Board, options: DetectOptions) -> De
             if len(other_ids) >= max(need, 2 * len(ids)):
                 want = "legacy" if not board.legacy else "new (OpenCV ≥ 4.6)"
                 fix = "add ':legacy' to the board spec" if not board.legacy else "remove ':legacy' from the board spec"
-                return Detection("", DetectionStatus.WRONG_LAYOUT,
-                                 f"{n_markers} markers found but {len(ids)} ChArUco corners with this layout; with "
-                                 f"the {want} layout {len(other_ids)} corners are found: {fix}", size)
-        return Detection("", DetectionStatus.TOO_FEW_POINTS,
-                         f"{n_markers} markers but only {len(ids)} ChArUco corners found (need {need}); "
-                         "the board is mostly hidden or too small", size)
+                return Detection(name="", status=DetectionStatus.WRONG_LAYOUT,
+                                 reason=f"{n_markers} markers found but {len(ids)} ChArUco corners with this layout; with "
+                                 f"the {want} layout {len(other_ids)} corners are found: {fix}", image_size=size)
+        return Detection(name="", status=DetectionStatus.TOO_FEW_POINTS,
+                         reason=f"{n_markers} markers but only {len(ids)} ChArUco corners found (need {need}); "
+                         "the board is mostly hidden or too small", image_size=size)
     if board.cv_charuco().checkCharucoCornersCollinear(ids.reshape(-1, 1).astype(np.int32)):
-        return Detection("", DetectionStatus.TOO_FEW_POINTS,
-                         f"the {len(ids)} ChArUco corners found lie on one line of the board, from which no "
-                         "pose can be computed; show more of the board", size)
+        return Detection(name="", status=DetectionStatus.TOO_FEW_POINTS,
+                         reason=f"the {len(ids)} ChArUco corners found lie on one line of the board, from which no "
+                         "pose can be computed; show more of the board", image_size=size)
     note = (f"{n_dropped} ChArUco corner(s) were not clean corners after refinement and were dropped"
             if n_dropped else None)
-    return Detection("", DetectionStatus.FOUND, note, size, corners, ids, "charuco", None)
+    return Detection(name="", status=DetectionStatus.FOUND, reason=note, image_size=size, corners_px=corners, ids=ids,
+                     detector="charuco", sharpness_px=None)

@@ -146,10 +146,12 @@ def _refine_chessboard(gray: np.ndarray, corners: np.ndarray, detector: str, red
     corners, keep = corners[perm], ~bad[perm]
     sharp = corner_sharpness(gray, board, corners)
     if np.all(keep):
-        return Detection("", DetectionStatus.FOUND, None, size, corners, ids, detector, sharp)
+        return Detection(name="", status=DetectionStatus.FOUND, reason=None, image_size=size, corners_px=corners, ids=ids,
+                         detector=detector, sharpness_px=sharp)
     note = (f"{int((~keep).sum())} corner(s) were dropped: out of line with their neighbours after refinement, "
             "or without contrast (covered or in glare)")
-    return Detection("", DetectionStatus.FOUND, note, size, corners[keep], ids[keep], detector, sharp)
+    return Detection(name="", status=DetectionStatus.FOUND, reason=note, image_size=size, corners_px=corners[keep],
+                     ids=ids[keep], detector=detector, sharpness_px=sharp)
 
 
 def _board_continues(gray: np.ndarray, pts: np.ndarray, gc: int, gr: int) -> bool:
@@ -186,21 +188,22 @@ def _diagnose_chessboard(gray: np.ndarray, coarse: ReducedCopy, grid, board: Boa
         if (c, r) == (cols - 1, rows - 1) and whole:
             hint = (f"--board counts inner corners (where four squares meet), so a board of {cols}x{rows} "
                     f"squares is chessboard:{cols - 1}x{rows - 1}:...; did you count squares?")
-            return Detection("", DetectionStatus.WRONG_BOARD,
-                             f"no {cols}x{rows} board, but a {c}x{r} one was found: {hint}", size)
+            return Detection(name="", status=DetectionStatus.WRONG_BOARD,
+                             reason=f"no {cols}x{rows} board, but a {c}x{r} one was found: {hint}", image_size=size)
         if c <= cols and r <= rows and not whole:
             where = ("at the image edge: keep the whole board inside the frame" if at_edge else
                      "and the board goes on beyond it: the rest is hidden, in shadow or too blurred")
-            return Detection("", DetectionStatus.PARTIAL,
-                             f"board partly out of view: only {c}x{r} of its {cols}x{rows} corners were found, "
-                             f"{where}", size)
-        return Detection("", DetectionStatus.WRONG_BOARD,
-                         f"no {cols}x{rows} board, but a whole {c}x{r} one was found: use --board "
+            return Detection(name="", status=DetectionStatus.PARTIAL,
+                             reason=f"board partly out of view: only {c}x{r} of its {cols}x{rows} corners were found, "
+                             f"{where}", image_size=size)
+        return Detection(name="", status=DetectionStatus.WRONG_BOARD,
+                         reason=f"no {cols}x{rows} board, but a whole {c}x{r} one was found: use --board "
                          f"chessboard:{c}x{r}:... (--board counts inner corners, where four squares meet: "
-                         f"a board of {c + 1}x{r + 1} squares is chessboard:{c}x{r})", size)
+                         f"a board of {c + 1}x{r + 1} squares is chessboard:{c}x{r})", image_size=size)
     lap = blur_figure(coarse.image)
     if lap < 15.0:
-        return Detection("", DetectionStatus.BLURRED,
-                         f"no board found and the image has almost no sharp edges (Laplacian variance {lap:.1f}): "
-                         "too blurred or out of focus", size)
-    return Detection("", DetectionStatus.NO_BOARD, f"no {cols}x{rows} chessboard found in the image", size)
+        return Detection(name="", status=DetectionStatus.BLURRED,
+                         reason=f"no board found and the image has almost no sharp edges (Laplacian variance {lap:.1f}): "
+                         "too blurred or out of focus", image_size=size)
+    return Detection(name="", status=DetectionStatus.NO_BOARD, reason=f"no {cols}x{rows} chessboard found in the image",
+                     image_size=size)

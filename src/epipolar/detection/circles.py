@@ -63,12 +63,14 @@ def detect_circles(gray: np.ndarray, board: Board, options: DetectOptions) -> De
     if not ok:
         ok, centres = cv2.findCirclesGrid(small, board.pattern_size, flags=flags, blobDetector=blob)
     if not ok:
-        return Detection("", DetectionStatus.NO_BOARD, f"no {board.cols}x{board.rows} circle grid found", size)
+        return Detection(name="", status=DetectionStatus.NO_BOARD, reason=f"no {board.cols}x{board.rows} circle grid found",
+                         image_size=size)
     pts = copy.to_full(centres.reshape(-1, 2).astype(np.float64))
     if copy.reduced:
         pts = _refine_circles(gray, pts, board)
     pts = _circle_grid_order(pts, board)
-    return Detection("", DetectionStatus.FOUND, None, size, pts, np.arange(board.n_points), "circles", None)
+    return Detection(name="", status=DetectionStatus.FOUND, reason=None, image_size=size, corners_px=pts,
+                     ids=np.arange(board.n_points), detector="circles", sharpness_px=None)
 
 
 def _refine_circles(gray: np.ndarray, pts: np.ndarray, board: Board) -> np.ndarray:

@@ -89,7 +89,7 @@ def detect_board(image: np.ndarray, board: Board, *, options: DetectOptions = De
 def detect_file(path: str, board: Board, options: DetectOptions) -> Detection:
     r = read_image(path)
     if r.image is None:
-        return Detection(path, DetectionStatus.UNREADABLE, r.error, sha1=r.sha1)
+        return Detection(name=path, status=DetectionStatus.UNREADABLE, reason=r.error, sha1=r.sha1)
     det = detect_board(r.image, board, options=options).replace(name=path, sha1=r.sha1)
     if r.exif_orientation:
         note = (f"the file's EXIF tag says '{EXIF_ROTATION.get(r.exif_orientation, r.exif_orientation)}'; "

@@ -51,9 +51,6 @@ class DetectOptions:
     window_fraction : float
         ``cornerSubPix`` half-window as a fraction of the local square side (chessboards).
     max_half_window_px : int
-    blur_limit_px : float
-        Edge width (10–90 % rise, ``estimateChessboardSharpness``) above which a view is
-        called blurred.
     diagnose : bool
         When no board is found, say why: another grid, a partial board, a ChArUco layout
         (costs time only on failures).
@@ -65,7 +62,6 @@ class DetectOptions:
     marker_side_px: int = 960
     window_fraction: float = 0.3
     max_half_window_px: int = 30
-    blur_limit_px: float = 4.0
     diagnose: bool = True
     min_charuco_corners: int = 6
 
@@ -73,7 +69,7 @@ class DetectOptions:
         return json.dumps(asdict(self), sort_keys=True)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Detection:
     """The outcome of looking for a board in one image.
 
@@ -128,11 +124,11 @@ class Detection:
     @classmethod
     def from_dict(cls, d: dict) -> Detection:
         return cls(
-            d["name"], DetectionStatus(d["status"]), d.get("reason"),
-            ImageSize(*d["image_size"]) if d.get("image_size") else None,
-            np.asarray(d.get("corners_px") or np.zeros((0, 2)), dtype=np.float64).reshape(-1, 2),
-            np.asarray(d.get("ids") or [], dtype=int), d.get("detector"), d.get("sharpness_px"),
-            d.get("exif_orientation"), d.get("sha1"), float(d.get("elapsed_s", 0.0)),
+            name=d["name"], status=DetectionStatus(d["status"]), reason=d.get("reason"),
+            image_size=ImageSize(*d["image_size"]) if d.get("image_size") else None,
+            corners_px=np.asarray(d.get("corners_px") or np.zeros((0, 2)), dtype=np.float64).reshape(-1, 2),
+            ids=np.asarray(d.get("ids") or [], dtype=int), detector=d.get("detector"), sharpness_px=d.get("sharpness_px"),
+            exif_orientation=d.get("exif_orientation"), sha1=d.get("sha1"), elapsed_s=float(d.get("elapsed_s", 0.0)),
         )
 
     def replace(self, **changes) -> Detection:

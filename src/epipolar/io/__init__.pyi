@@ -1,5 +1,6 @@
 from . import camera_file as camera_file
 from . import depth_files as depth_files
+from . import depth_outputs as depth_outputs
 from . import distances as distances
 from . import fields as fields
 from . import kalibr as kalibr
@@ -36,6 +37,8 @@ from .depth_files import read_single_channel_image as read_single_channel_image
 from .depth_files import write_depth_png as write_depth_png
 from .depth_files import write_pfm as write_pfm
 from .depth_files import write_ply as write_ply
+from .depth_outputs import DepthOutputs as DepthOutputs
+from .depth_outputs import write_depth_outputs as write_depth_outputs
 from .distances import DISTANCES_FORMAT as DISTANCES_FORMAT
 from .distances import DistancesReport as DistancesReport
 from .distances import Status as Status

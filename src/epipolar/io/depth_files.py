@@ -33,7 +33,7 @@ import numpy as np
 
 from epipolar.core.checks import check_2d
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import atomic_write_bytes, write_image
 from epipolar.core.version import __version__
 
 __all__ = [
@@ -362,10 +362,7 @@ def write_depth_png(path: PathLike, depth_m) -> int:
     in_range = positive & (mm >= 1) & (mm <= 65535)
     dropped = int(np.count_nonzero(positive & ~in_range))
     out = np.where(in_range, mm, 0).astype(np.uint16)
-    ok, encoded = cv2.imencode(".png", out)
-    if not ok:  # pragma: no cover - OpenCV always encodes a uint16 array as PNG
-        raise InputError(f"depth PNG {str(path)!r}: OpenCV could not encode the image")
-    atomic_write_bytes(path, encoded.tobytes())
+    write_image(path, out)
     return dropped
 
 

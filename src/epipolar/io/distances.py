@@ -53,7 +53,7 @@ def time_text(t: datetime | None) -> str:
     return t.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%S.") + f"{t.microsecond // 1000:03d}Z"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DistancesReport:
     """What one cycle tells the navigation software: the content of the distances file.
 

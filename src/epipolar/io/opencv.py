@@ -480,9 +480,9 @@ def _cv_rectification(fs, where: str, size: ImageSize, unit_m: float, baseline_u
         raise FileFormatError(f"{where}: 'rectification_alpha' must be a number")
     vertical = _cv_int(fs, "vertical", where)
     H = [_cv_fixed(fs, k, where, (3, 3)) if k in present else None for k in ("H1", "H2")]
-    return Rectification(method, rect_size, R1, R2, P1, P2, Q, alpha,
-                         bool(vertical) if vertical is not None else rectified_baseline_axis(P2) == 1,
-                         rois[0], rois[1], H[0], H[1])
+    return Rectification(method=method, image_size=rect_size, R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, alpha=alpha,
+                         vertical=bool(vertical) if vertical is not None else rectified_baseline_axis(P2) == 1,
+                         roi_left=rois[0], roi_right=rois[1], H1=H[0], H2=H[1])
 
 
 def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, image_size: ImageSize | None = None,

@@ -121,11 +121,14 @@ def read_track_csv(path: str | os.PathLike) -> list[TrackPoint]:
                                    np.array([f["dense_x_min_m"], f["dense_y_min_m"], f["dense_z_min_m"]]),
                                    np.array([f["dense_x_max_m"], f["dense_y_max_m"], f["dense_z_max_m"]]), n_dense)
             out.append(TrackPoint(
-                int(r["frame"]), f["time_s"], TrackState(r["state"]), np.array([f["x_m"], f["y_m"], f["z_m"]]),
-                f["sigma_m"], None, np.array([f["measured_x_m"], f["measured_y_m"], f["measured_z_m"]]),
-                f["measured_sigma_m"], np.array([f["left_x_px"], f["left_y_px"]]),
-                np.array([f["right_x_px"], f["right_y_px"]]), f["epipolar_px"],
-                (int(r["candidates_left"]), int(r["candidates_right"])), int(r["rejected"]), r["detail"], dense))
+                frame=int(r["frame"]), time_s=f["time_s"], state=TrackState(r["state"]), position_m=np.array([f["x_m"], f["y_m"],
+                                                                                                              f["z_m"]]),
+                sigma_m=f["sigma_m"], covariance_m2=None, measured_m=np.array([f["measured_x_m"], f["measured_y_m"],
+                                                                               f["measured_z_m"]]),
+                measured_sigma_m=f["measured_sigma_m"], left_px=np.array([f["left_x_px"], f["left_y_px"]]),
+                right_px=np.array([f["right_x_px"], f["right_y_px"]]), epipolar_px=f["epipolar_px"],
+                candidates=(int(r["candidates_left"]), int(r["candidates_right"])), rejected=int(r["rejected"]),
+                detail=r["detail"], dense=dense))
         except (ValueError, KeyError) as exc:
             raise FileFormatError(f"track file {str(p)!r}, line {line_no}: {exc}") from None
     return out

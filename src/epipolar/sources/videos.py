@@ -18,6 +18,7 @@ import numpy as np
 from epipolar.core.camera import ImageSize
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
+from epipolar.core.files import write_image
 from epipolar.sources.pairs import PairLayout, StereoPair
 
 __all__ = ["extract_pairs", "FramePair", "pair_videos", "VideoPairs"]
@@ -267,7 +268,6 @@ def extract_pairs(frame_pairs: Iterable[FramePair], out_dir: str | os.PathLike, 
     InputError
         If the format is unknown or a file cannot be written.
     """
-    from epipolar.core.files import atomic_write_bytes
 
     suffix = str(image_format).lower().lstrip(".")
     if suffix not in ("png", "jpg"):
@@ -278,9 +278,6 @@ def extract_pairs(frame_pairs: Iterable[FramePair], out_dir: str | os.PathLike, 
     for pair in frame_pairs:
         paths = []
         for side, image in (("left", pair.left), ("right", pair.right)):
-            ok, data = cv2.imencode(f".{suffix}", image, params)
-            if not ok:  # pragma: no cover - encoding a uint8 image does not fail
-                raise RuntimeError(f"cv2.imencode failed on frame {pair.index}")
-            paths.append(atomic_write_bytes(folder / f"{side}_{pair.index:06d}.{suffix}", data.tobytes()))
+            paths.append(write_image(folder / f"{side}_{pair.index:06d}.{suffix}", image, params=params))
         written.append(StereoPair(paths[0], paths[1], PairLayout.FILES, pair.index))
     return written

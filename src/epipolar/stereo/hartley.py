@@ -302,6 +302,8 @@ def rectify_uncalibrated(left_px, right_px, image_size: ImageSize, *, left_camer
     ra, rb = _warp(H1, ua[inliers]), _warp(H2, ub[inliers])
     k = 0 if vertical else 1
     offset = float(np.median(np.abs(rb[:, k] - ra[:, k])))
-    return Rectification(RectifyMethod.HARTLEY, size, R1, R2, P1, P2, np.full((4, 4), np.nan), alpha, vertical,
-                         _roi(in1, A, size), _roi(in2, A, size), H1, H2, F, len(a), int(inliers.sum()), offset,
+    return Rectification(method=RectifyMethod.HARTLEY, image_size=size, R1=R1, R2=R2, P1=P1, P2=P2, Q=np.full((4, 4), np.nan),
+                         alpha=alpha, vertical=vertical,
+                         roi_left=_roi(in1, A, size), roi_right=_roi(in2, A, size), H1=H1, H2=H2, F=F, n_matches=len(a),
+                         n_inliers=int(inliers.sum()), offset_median_px=offset,
                          raw_pixels=left_camera is None)

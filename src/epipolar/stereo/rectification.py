@@ -50,7 +50,7 @@ class RectifyMethod(enum.StrEnum):
     HARTLEY = "hartley"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Rectification:
     """How to warp a stereo pair so that matching points share a row (or a column).
 
@@ -187,9 +187,9 @@ def rectify_calibrated(rig: StereoRig, *, alpha: float = 0.0, image_size: ImageS
             left.K, left.dist, right.K, right.dist, left.image_size.cv, R, T,
             flags=cv2.CALIB_ZERO_DISPARITY, alpha=alpha, newImageSize=size.cv)
     vertical = abs(float(T[1, 0])) > abs(float(T[0, 0]))  # OpenCV's own test
-    return Rectification(RectifyMethod.BOUGUET, size, np.asarray(R1), np.asarray(R2), np.asarray(P1),
-                         np.asarray(P2), np.asarray(Q), alpha, vertical, tuple(int(v) for v in roi1),
-                         tuple(int(v) for v in roi2))
+    return Rectification(method=RectifyMethod.BOUGUET, image_size=size, R1=np.asarray(R1), R2=np.asarray(R2), P1=np.asarray(P1),
+                         P2=np.asarray(P2), Q=np.asarray(Q), alpha=alpha, vertical=vertical, roi_left=tuple(int(v) for v in roi1),
+                         roi_right=tuple(int(v) for v in roi2))
 
 
 # Mapping points
@@ -291,7 +291,8 @@ def rectified_pair(size: ImageSize, K_left: np.ndarray, K_right: np.ndarray, bas
     Q = np.array([[1.0, 0.0, 0.0, -cx], [0.0, 1.0, 0.0, -cy], [0.0, 0.0, 0.0, f],
                   [0.0, 0.0, 1.0 / baseline_m, doffs / baseline_m]])
     full = (0, 0, size.width, size.height)
-    rect = Rectification(RectifyMethod.BOUGUET, size, np.eye(3), np.eye(3), P1, P2, Q, math.nan, False, full, full)
+    rect = Rectification(method=RectifyMethod.BOUGUET, image_size=size, R1=np.eye(3), R2=np.eye(3), P1=P1, P2=P2, Q=Q,
+                         alpha=math.nan, vertical=False, roi_left=full, roi_right=full)
     return rig, rect
 
 

@@ -44,7 +44,6 @@ from .cameras import demo_camera as demo_camera
 from .cameras import demo_rig as demo_rig
 from .depth_sets import SyntheticDepthPair as SyntheticDepthPair
 from .depth_sets import load_depth_scene as load_depth_scene
-from .depth_sets import png_bytes as png_bytes
 from .depth_sets import render_stereo_scene as render_stereo_scene
 from .markers import render_marker as render_marker
 from .markers import render_reflectance as render_reflectance

@@ -9,13 +9,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.stereo.rig import StereoRig
 from epipolar.synth.calibration_sets import output_folder, to_json, truth_camera_to_dict
 from epipolar.synth.markers import render_marker
@@ -176,7 +175,7 @@ def render_ball(camera: CameraModel, centre_cam, radius_m: float, background: np
     return image
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class BallSequence:
     """A rendered stereo sequence of a moving ball, and its truth.
 
@@ -323,18 +322,17 @@ def render_ball_sequence(rig: StereoRig, *, n_frames: int = 30, fps: float = 30.
             if noise_sigma > 0:
                 image = image + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)
             frames[side].append(np.clip(np.rint(image), 0, 255).astype(np.uint8))
-    result = BallSequence(rig, float(radius_m), tuple(float(c) for c in color_bgr), times, centres,
-                          visible[0], visible[1], tuple(frames[0]), tuple(frames[1]), None)
+    result = BallSequence(rig=rig, radius_m=float(radius_m), color_bgr=tuple(float(c) for c in color_bgr), times_s=times,
+                          centres_m=centres,
+                          visible_left=visible[0], visible_right=visible[1], left=tuple(frames[0]), right=tuple(frames[1]),
+                          folder=None)
     if out_dir is None:
         return result
     folder = output_folder(out_dir)
     try:
         for i in range(n):
             for side, images in (("left", frames[0]), ("right", frames[1])):
-                ok, png = cv2.imencode(".png", images[i])
-                if not ok:  # pragma: no cover - encoding a uint8 image does not fail
-                    raise RuntimeError("cv2.imencode failed on a uint8 image")
-                atomic_write_bytes(folder / f"{side}_{i:03d}.png", png.tobytes())
+                atomic_write_bytes(folder / f"{side}_{i:03d}.png", encode_image(images[i]))
         atomic_write_bytes(folder / "truth.json", to_json(result.to_dict()).encode())
     except OSError as exc:
         raise InputError(f"out_dir {str(folder)!r}: cannot write the frames ({exc.strerror})") from None

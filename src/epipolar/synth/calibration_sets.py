@@ -12,13 +12,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.core.geometry import Pose
 from epipolar.synth.boards import board_corners_px, random_board_poses, render_board
 from epipolar.synth.options import TRUTH_FORMAT, RenderOptions, check_type
@@ -188,11 +187,9 @@ def render_calibration_set(camera: CameraModel, board: Board, out_dir: str | os.
         image = render_board(camera, board, pose, options=options,
                              rng=np.random.default_rng([int(seed), 1, index]))
         name = f"view_{index:03d}.png"
-        ok, png = cv2.imencode(".png", image)
-        if not ok:  # pragma: no cover - encoding a uint8 grey image does not fail
-            raise RuntimeError("cv2.imencode failed on a uint8 image")
+        png = encode_image(image)
         try:
-            atomic_write_bytes(folder / name, png.tobytes())
+            atomic_write_bytes(folder / name, png)
         except OSError as exc:
             raise InputError(f"out_dir {str(folder)!r}: cannot write {name} ({exc.strerror})") from None
         ids, corners = board_corners_px(camera, board, pose)

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.core.geometry import Pose
 from epipolar.io.rig_file import rig_from_dict, rig_to_dict
 from epipolar.stereo.rig import StereoRig
@@ -22,13 +22,13 @@ from epipolar.synth.options import RenderOptions, check_type
 from epipolar.synth.scenes import DEFAULT_OPTIONS, SCENE_FORMAT, DepthScene, check_seed
 from epipolar.synth.trace import check_pose, render_scene, scene_depth
 
-__all__ = ["load_depth_scene", "png_bytes", "render_stereo_scene", "SyntheticDepthPair"]
+__all__ = ["load_depth_scene", "render_stereo_scene", "SyntheticDepthPair"]
 
 
 _FILE_NAMES = ("left.png", "right.png", "depth_left.npy")
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class SyntheticDepthPair:
     """A rendered stereo pair of a scene, its exact depth and the files that hold them.
 
@@ -93,13 +93,6 @@ class SyntheticDepthPair:
         }
 
 
-def png_bytes(image: np.ndarray) -> bytes:
-    ok, png = cv2.imencode(".png", image)
-    if not ok:  # pragma: no cover - encoding a uint8 image does not fail
-        raise RuntimeError("cv2.imencode failed on a uint8 image")
-    return png.tobytes()
-
-
 def render_stereo_scene(rig: StereoRig, scene: DepthScene, out_dir: str | os.PathLike, *,
                         left_from_scene: Pose | None = None, options: RenderOptions | None = None, seed: int = 0,
                         color: bool = False) -> SyntheticDepthPair:
@@ -154,10 +147,11 @@ def render_stereo_scene(rig: StereoRig, scene: DepthScene, out_dir: str | os.Pat
     depth = scene_depth(rig.left, scene, camera_from_scene=left_from_scene)
     for a in (left, right, depth):
         a.setflags(write=False)
-    pair = SyntheticDepthPair(rig, scene, left_from_scene, options, seed, bool(color), folder, left, right, depth)
+    pair = SyntheticDepthPair(rig=rig, scene=scene, left_from_scene=left_from_scene, options=options, seed=seed,
+                              color=bool(color), folder=folder, left_image=left, right_image=right, depth_left=depth)
     buf = _io.BytesIO()
     np.save(buf, depth, allow_pickle=False)
-    for path, data in ((pair.left_path, png_bytes(left)), (pair.right_path, png_bytes(right)),
+    for path, data in ((pair.left_path, encode_image(left)), (pair.right_path, encode_image(right)),
                        (pair.depth_path, buf.getvalue()), (pair.scene_path, to_json(pair.to_dict()).encode())):
         atomic_write_bytes(path, data)
     return pair
@@ -242,4 +236,5 @@ def load_depth_scene(path: str | os.PathLike) -> SyntheticDepthPair:
     if depth.shape != rig.left.image_size.shape or depth.dtype != np.float32:
         raise FileFormatError(f"{where}: depth file {names[2]} holds {depth.dtype} {depth.shape}, expected float32 "
                               f"{rig.left.image_size.shape}")
-    return SyntheticDepthPair(rig, scene, left_from_scene, options, seed, color, folder, images[0], images[1], depth)
+    return SyntheticDepthPair(rig=rig, scene=scene, left_from_scene=left_from_scene, options=options, seed=seed, color=color,
+                              folder=folder, left_image=images[0], right_image=images[1], depth_left=depth)

@@ -51,7 +51,7 @@ def check_type(value, expected: type, name: str):
     return value
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RenderOptions:
     """How a synthetic view is rendered.
 

@@ -10,12 +10,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from epipolar.core.checks import check_int
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.core.geometry import Pose
 from epipolar.stereo.rig import StereoRig
 from epipolar.synth.boards import (
@@ -267,11 +266,9 @@ def render_stereo_set(rig: StereoRig, board: Board, out_dir: str | os.PathLike, 
         for side, camera, view in ((0, rig.left, pair.left), (1, rig.right, pair.right)):
             image = render_board(camera, board, view.cam_from_board, options=options,
                                  rng=np.random.default_rng([int(seed), 1, index, side]))
-            ok, png = cv2.imencode(".png", image)
-            if not ok:  # pragma: no cover - encoding a uint8 grey image does not fail
-                raise RuntimeError("cv2.imencode failed on a uint8 image")
+            png = encode_image(image)
             try:
-                atomic_write_bytes(folder / view.name, png.tobytes())
+                atomic_write_bytes(folder / view.name, png)
             except OSError as exc:
                 raise InputError(f"out_dir {str(folder)!r}: cannot write {view.name} ({exc.strerror})") from None
         pairs.append(pair)

@@ -160,7 +160,7 @@ def render_sweep_video(camera: CameraModel, board: Board, path, *, n_stops: int 
     return SweepTruth(path, camera, board, tuple(poses), np.array(still), motion, fps)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class StereoSweepTruth:
     """The truth of a synthetic stereo sweep (two videos, frame ``i`` of each taken together).
 
@@ -258,4 +258,5 @@ def render_stereo_sweep_videos(rig, board: Board, left_path, right_path, *, n_st
     finally:
         for w in writers:
             w.release()
-    return StereoSweepTruth(paths[0], paths[1], rig, board, tuple(poses), np.array(still), motion, whole, fps)
+    return StereoSweepTruth(left_path=paths[0], right_path=paths[1], rig=rig, board=board, poses=tuple(poses),
+                            still=np.array(still), motion_px=motion, whole=whole, fps=fps)

@@ -227,7 +227,7 @@ def _annotation(board: Board, max_length_m: float) -> _Annotation | None:
     return _Annotation(tuple(lines), length, thickness)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SheetLayout:
     """Where everything goes on the printed sheet (sheet frame: metres, top-left, y down).
 

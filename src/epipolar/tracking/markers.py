@@ -24,7 +24,7 @@ __all__ = ["estimate_marker_pose", "MarkerPose", "triangulate_marker"]
 _CV_FROM_OURS = Pose(np.diag([1.0, -1.0, -1.0]), np.zeros(3))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class MarkerPose:
     """A marker's pose in a camera's frame, with its uncertainty.
 
@@ -148,8 +148,9 @@ def estimate_marker_pose(detection: MarkerDetection, camera: CameraModel, size_m
     cov6 = sigma**2 * np.linalg.pinv(J.T @ J)
     cov_t = cov6[3:, 3:]
     rot_sigma = math.degrees(math.sqrt(max(float(np.trace(cov6[:3, :3])) / 3.0, 0.0)))
-    return MarkerPose(detection.id, best, cov_t, float(np.sqrt(np.trace(cov_t))), rot_sigma, best_px, alt_px,
-                      best_px / alt_px if alt_px > 0 else math.nan, "mono")
+    return MarkerPose(id=detection.id, cam_from_marker=best, covariance_m2=cov_t, sigma_m=float(np.sqrt(np.trace(cov_t))),
+                      rotation_sigma_deg=rot_sigma, reprojection_px=best_px, alternative_px=alt_px,
+                      ambiguity=best_px / alt_px if alt_px > 0 else math.nan, method="mono")
 
 
 def _kabsch(model: np.ndarray, measured: np.ndarray) -> Pose:
@@ -205,5 +206,6 @@ def triangulate_marker(left: MarkerDetection, right: MarkerDetection, rig: Stere
     cov_t = covs.sum(axis=0) / 16.0  # t = mean of the corners (the model is centred)
     # Rotation spread: a corner's lateral error over its distance from the centre.
     lateral = float(np.sqrt(np.mean([np.trace(c) for c in covs]))) / (size_m / math.sqrt(2))
-    return MarkerPose(left.id, pose, cov_t, float(np.sqrt(np.trace(cov_t))), math.degrees(lateral / 2), rms,
-                      math.nan, math.nan, "stereo")
+    return MarkerPose(id=left.id, cam_from_marker=pose, covariance_m2=cov_t, sigma_m=float(np.sqrt(np.trace(cov_t))),
+                      rotation_sigma_deg=math.degrees(lateral / 2), reprojection_px=rms,
+                      alternative_px=math.nan, ambiguity=math.nan, method="stereo")

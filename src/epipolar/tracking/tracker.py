@@ -69,7 +69,7 @@ class TrackState(enum.StrEnum):
     LOST = "lost"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TrackOptions:
     """How :class:`Tracker` finds, pairs and filters the object.
 
@@ -155,7 +155,7 @@ _NAN3 = np.full(3, np.nan)
 _WINDOW_MARGIN_PX = 40.0
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class TrackPoint:
     """What the tracker says about one frame.
 
@@ -337,7 +337,7 @@ class Tracker:
             if self.filter.active:
                 self.filter.coast(time_s)
             timings["filter"] = 1000 * (time.perf_counter() - t_c)
-            return TrackPoint(frame, time_s, TrackState.LOST, candidates=candidates, rejected=rejected,
+            return TrackPoint(frame=frame, time_s=time_s, state=TrackState.LOST, candidates=candidates, rejected=rejected,
                               detail=detail, timings_ms=timings, **kw)
 
         if pairing is None:
@@ -387,9 +387,12 @@ class Tracker:
         elif len(good) > 1:
             detail = f"{len(good)} blob pairs passed the epipolar gate; chose the " + (
                 "nearest to the prediction" if predicted is not None else "largest")
-        return TrackPoint(frame, time_s, TrackState.TRACKED, position, float(np.sqrt(np.trace(P))), P,
-                          point.copy(), float(np.sqrt(np.trace(cov))), pl[il[k]].copy(), pr[ir[k]].copy(),
-                          float(epi[k]), candidates, rejected, detail, dense, timings)
+        return TrackPoint(frame=frame, time_s=time_s, state=TrackState.TRACKED, position_m=position,
+                          sigma_m=float(np.sqrt(np.trace(P))), covariance_m2=P,
+                          measured_m=point.copy(), measured_sigma_m=float(np.sqrt(np.trace(cov))), left_px=pl[il[k]].copy(),
+                          right_px=pr[ir[k]].copy(),
+                          epipolar_px=float(epi[k]), candidates=candidates, rejected=rejected, detail=detail, dense=dense,
+                          timings_ms=timings)
 
     def _pair(self, blobs_l: list[Blob], blobs_r: list[Blob]):
         """Every left blob against every right blob: centroids, pair indices, epipolar distances,
