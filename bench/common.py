@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import os
 import statistics
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +23,8 @@ from epipolar.targets.board import Board
 
 REPO = Path(__file__).resolve().parents[1]
 
-DEFAULT_DATA = REPO.parent / "shared" / "data"
+#: The real data sets: ``$EPIPOLAR_DATA`` when set (the tests read it too), else ``../shared/data``.
+DEFAULT_DATA = Path(os.environ.get("EPIPOLAR_DATA") or REPO.parent / "shared" / "data")
 
 RUNNER = "bench/run.py"
 

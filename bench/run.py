@@ -9,8 +9,9 @@ Usage::
 
 Machines are shared and noisy, so every comparison is a ratio against the OpenCV baseline
 measured in the same run. Every table row names the command that reproduces it. Real data
-comes from ``../shared/data`` relative to the repository (``--data`` to change); a part
-whose data set is absent is skipped with a line saying so.
+comes from ``$EPIPOLAR_DATA`` when set, else ``../shared/data`` relative to the repository
+(``--data`` to change; docs/data.md lists the sets); a part whose data set is absent is
+skipped with a line saying so.
 """
 
 from __future__ import annotations
@@ -124,6 +125,15 @@ def _load() -> str:
 
 
 
+def _data_label(path: Path) -> str:
+    """The data folder as a path relative to the repository, never this machine's absolute path."""
+    try:
+        return os.path.relpath(path.resolve(), REPO)
+    except ValueError:  # another drive (Windows)
+        return path.name
+
+
+
 def _revision() -> str:
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True,
@@ -140,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench/run.py", description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, help="markdown file to write (overwritten); default: stdout")
     parser.add_argument("--only", help="comma-separated parts: " + ", ".join(list(GROUP_TITLES) + list(SECTIONS)))
-    parser.add_argument("--data", type=Path, default=DEFAULT_DATA, help="data folder (default: ../shared/data)")
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA,
+                        help="data folder (default: $EPIPOLAR_DATA, else ../shared/data; see docs/data.md)")
     parser.add_argument("--reps", type=int, default=3, help="timing repetitions per image (default 3)")
     parser.add_argument("--cap-s", type=float, default=10.0,
                         help="time cap for one baseline detector call on a no-board image, seconds (default 10)")
@@ -164,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
             if g != group:
                 body += [GROUP_TITLES[g], ""]
                 if not ctx.data.is_dir() and g != "synth":
-                    body += [f"_Data folder `{ctx.data}` not found: the parts below that need it are skipped._", ""]
+                    body += [f"_Data folder `{_data_label(ctx.data)}` not found: the parts below that need it are "
+                             "skipped._", ""]
                 group = g
             print(f"[bench] {key} ...", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
@@ -184,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
         f"- Machine: {_machine()}",
         (f"- Python {platform.python_version()}, OpenCV {cv2.__version__}, numpy {np.__version__}; "
          f"epipolar {_revision()}"),
-        f"- Data: `{args.data}`; timing repetitions {args.reps}; baseline cap on no-board images {args.cap_s:g} s",
+        (f"- Data: `{_data_label(args.data)}` (relative to the repository; the sets and their checksums are in "
+         f"docs/data.md); timing repetitions {args.reps}; baseline cap on no-board images {args.cap_s:g} s"),
         f"- Total runtime: {total:.0f} s (" + ", ".join(f"{k} {t:.0f} s" for k, t in timings) + ")",
         f"- Machine load (1-minute load average) at start / end: {load_start} / {_load()} on {os.cpu_count()} cores",
         "",

@@ -1,13 +1,18 @@
-"""Shared fixtures: a seeded rng, and the path to the real data sets (skip when absent)."""
+"""Shared fixtures: a seeded rng, and the path to the real data sets (skip when absent).
+
+The data sets are looked for in ``$EPIPOLAR_DATA`` when it is set, else in ``../shared/data``
+beside the repository (docs/data.md lists them).
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = Path(os.environ.get("EPIPOLAR_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
 
 
 @pytest.fixture
@@ -18,7 +23,7 @@ def rng() -> np.random.Generator:
 @pytest.fixture
 def shared_data() -> Path:
     if not DATA.is_dir():
-        pytest.skip(f"real data sets not present at {DATA}")
+        pytest.skip(f"real data sets not present at {DATA} (set EPIPOLAR_DATA to their folder)")
     return DATA
 
 
@@ -26,7 +31,7 @@ def data_dir(name: str) -> Path:
     """A data set folder under ../shared/data, or skip the test with the reason."""
     path = DATA / name
     if not path.is_dir():
-        pytest.skip(f"real data set {name!r} not present at {path}")
+        pytest.skip(f"real data set {name!r} not present at {path} (set EPIPOLAR_DATA to the data folder)")
     return path
 
 

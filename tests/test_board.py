@@ -88,7 +88,7 @@ def test_bad_specs_say_why(spec, message):
 
 
 def test_bad_board_files(tmp_path):
-    with pytest.raises(InputError, match="cannot read it"):
+    with pytest.raises(InputError, match="no such file"):
         parse_board(str(tmp_path / "missing.yaml"))
     (tmp_path / "bad.json").write_text("{not json")
     with pytest.raises(FileFormatError, match="not valid JSON"):

@@ -228,7 +228,7 @@ def test_camera_to_dict_refuses_values_json_cannot_hold(calibration):
 
 
 def test_camera_to_dict_refuses_other_types():
-    with pytest.raises(InputError, match="camera_to_dict: expected a CameraModel or a MonoCalibration, got dict"):
+    with pytest.raises(InputError, match="camera: expected a CameraModel or a MonoCalibration, got dict"):
         camera_to_dict({"K": K_TRUE})
 
 
@@ -436,7 +436,7 @@ def test_unreadable_camera_file_is_an_input_error(tmp_path, monkeypatch):
     def refuse(self, *args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(Path, "read_text", refuse)
+    monkeypatch.setattr(Path, "open", refuse)
     with pytest.raises(InputError, match=r"camera file '.*camera\.json': cannot read it \(Permission denied\)"):
         load_camera(path)
 
@@ -796,7 +796,7 @@ def test_cli_missing_image_size(tmp_path, capsys):
 def test_cli_ros_refusal(tmp_path, capsys):
     camera_json = save_camera(tmp_path / "camera.json", make_camera(LensModel.TILTED))
     assert main(["export-camera", str(camera_json), "--format", "ros", "-o", str(tmp_path / "r.yaml")]) == 1
-    assert "error: export_ros_yaml: ROS camera_info has no distortion model for the tilted model" in \
+    assert "error: ROS camera_info has no distortion model for the tilted model" in \
         capsys.readouterr().err
 
 

@@ -243,11 +243,11 @@ def test_write_report_is_atomic_and_checks_its_input(tmp_path):
 
 
 def test_wrong_result_types_are_refused():
-    with pytest.raises(InputError, match="camera_report: expected a MonoCalibration or a CameraModel, got str"):
+    with pytest.raises(InputError, match="the camera report needs a MonoCalibration or a CameraModel, got str"):
         camera_report("camera.json")
-    with pytest.raises(InputError, match="rig_report: expected a StereoCalibration or a StereoRig, got int"):
+    with pytest.raises(InputError, match="the rig report needs a StereoCalibration or a StereoRig, got int"):
         rig_report(3)
-    with pytest.raises(InputError, match="depth_report: expected a DepthFrame, got dict"):
+    with pytest.raises(InputError, match="the depth report needs a DepthFrame, got dict"):
         depth_report({})
     with pytest.raises(InputError, match=r"image: expected an \(H, W\) or \(H, W, C\) array, got list"):
         plots.thumbnail([[0]], None)

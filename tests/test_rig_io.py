@@ -332,11 +332,11 @@ def test_hartley_rectification_through_opencv_yaml(tmp_path):
 
 
 def test_rig_to_dict_refuses_what_it_cannot_write(calibration):
-    with pytest.raises(InputError, match=r"rig_to_dict: expected a StereoRig or a StereoCalibration, got CameraModel"):
+    with pytest.raises(InputError, match=r"rig: expected a StereoRig or a StereoCalibration, got CameraModel"):
         rig_to_dict(calibration.rig.left)
-    with pytest.raises(InputError, match=r"rig_to_dict: a StereoCalibration carries its own rectification"):
+    with pytest.raises(InputError, match=r"rectification: a StereoCalibration carries its own rectification"):
         rig_to_dict(calibration, rectification=rectify_calibrated(calibration.rig, alpha=1.0))
-    with pytest.raises(InputError, match=r"rig_to_dict: rectification must be a Rectification, got dict"):
+    with pytest.raises(InputError, match=r"rectification: expected a Rectification, got dict"):
         rig_to_dict(calibration.rig, rectification={"Q": np.eye(4)})
     # its own rectification, passed again, is fine
     assert rig_to_dict(calibration, rectification=calibration.rectification)["rms_px"] == calibration.rms_px
@@ -718,7 +718,7 @@ OPENCV_ERRORS = [
     (replaced(T_unit="parsec"), {}, FileFormatError, r"'T_unit' is 'parsec'; expected m, cm, mm"),
     (replaced(T_unit="m"), {}, InputError, (r"the file says T is in m \(1 m\) but a unit of 0\.001 m was given; "
                                            r"leave --unit out")),
-    (replaced(), {"unit_m": 0}, InputError, r"import_opencv_stereo: unit_m must be a positive number of metres"),
+    (replaced(), {"unit_m": 0}, InputError, r"unit_m: expected a positive number of metres"),
     (replaced(), {"unit_m": "mm"}, InputError, r"unit_m must be a positive number of metres .* got 'mm'"),
     (replaced(format="epipolar.rig/1"), {}, FileFormatError, (r"this is already an epipolar file .* export it with "
                                                              r"`epipolar export-rig`")),
@@ -755,10 +755,10 @@ def test_opencv_import_missing_files(tmp_path):
 def test_stereo_exports_refuse_cameras_of_different_sizes(tmp_path):
     rig = make_rig()
     rig = dataclasses.replace(rig, right=CameraModel(ImageSize(640, 360), rig.right.model, rig.right.K, rig.right.dist))
-    with pytest.raises(InputError, match=r"export_opencv_stereo: the rig's cameras have different image sizes "
+    with pytest.raises(InputError, match=r"the rig's cameras have different image sizes "
                                          r"\(left 1280x720, right 640x360\)"):
         export_opencv_stereo(tmp_path / "s.yaml", rig)
-    with pytest.raises(InputError, match=r"export_ros_stereo: expected a StereoRig or a StereoCalibration"):
+    with pytest.raises(InputError, match=r"rig: expected a StereoRig or a StereoCalibration"):
         export_ros_stereo(tmp_path / "ros", rig.left)
 
 
@@ -859,9 +859,9 @@ def test_kalibr_errors(tmp_path):
     with pytest.raises(InputError, match=r"the right camera has skew 0\.5, which Kalibr's pinhole intrinsics"):
         export_kalibr_camchain(tmp_path / "c.yaml", dataclasses.replace(rig, right=CameraModel(SIZE, "fisheye", K,
                                                                                                 rig.right.dist)))
-    with pytest.raises(InputError, match=r"rostopics must be two non-empty topic names"):
+    with pytest.raises(InputError, match=r"Kalibr topics: expected 2 non-empty topic names"):
         export_kalibr_camchain(tmp_path / "c.yaml", rig, rostopics=("/cam0", ""))
-    with pytest.raises(InputError, match=r"export_kalibr_camchain: expected a StereoRig"):
+    with pytest.raises(InputError, match=r"rig: expected a StereoRig"):
         export_kalibr_camchain(tmp_path / "c.yaml", "rig.json")
 
 

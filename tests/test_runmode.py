@@ -478,11 +478,13 @@ def test_triggers(world, tmp_path):
     assert seen == [(0, 0.0), (1, 1.0), (2, 2.0), (5, 5.0), (6, 6.0)]
 
 
-def test_ctrl_c_stops_cleanly_and_leaves_the_file_valid(world, tmp_path):
+def test_ctrl_c_stops_cleanly_and_marks_the_file_stopped(world, tmp_path):
     out = tmp_path / "d.txt"
     summary = _mode(world, out, [(world.left, world.right), KeyboardInterrupt()]).run()
-    assert summary.exit_code == 130 and summary.reason == "interrupted" and "interrupted" in summary.message
-    assert read_distances(out).status is Status.OK and read_distances(out).cycle == 1
+    assert summary.exit_code == 130 and summary.reason == "interrupted" and "stopped by SIGINT" in summary.message
+    report = read_distances(out)
+    assert report.status is Status.STOPPED and "SIGINT" in report.detail
+    assert report.data_cycle == 1 and any(s.known for s in report.sectors)  # the last distances, marked stopped
 
 
 def test_time_cycles_for_benchmarks(world, tmp_path):

@@ -222,7 +222,8 @@ def test_perturbed_rig_is_caught(world, calibrated):
     assert judged.verdict is Verdict.POOR
     assert {"vertical-error", "epipolar-error", "stereo-rms"} <= _codes(judged)
     vertical = next(r for r in judged.reasons if r.code == "vertical-error")
-    assert vertical.severity is Severity.PROBLEM and "vehicle project" in vertical.message
+    assert vertical.severity is Severity.PROBLEM and "depth from this rig will be wrong" in vertical.message
+    assert "project" not in vertical.message  # the user's files and next step only (issue 16)
     assert "moved since it was calibrated" in vertical.message
     # the rig as calibrated passes the same check
     assert check_stereo(rig, lefts, rights, BOARD).verdict is Verdict.GOOD

@@ -8,15 +8,21 @@ The server runs in a background thread with its own event loop; the capture loop
 - ``POST /keep``, ``POST /drop``, ``POST /finish`` the buttons.
 
 It listens on 127.0.0.1 unless told otherwise; another host is served only when asked, with
-a warning, since anyone who can reach it can drive the capture.
+a warning, since anyone who can reach it can drive the capture. Every request must name the
+page's own address in its ``Host`` header (a DNS-rebinding page, whose requests carry its
+own host name, is refused), and a button's POST must come from the page's own ``Origin`` and
+carry the per-session token the page holds (another site's page cannot read it), so no web
+page the user happens to open can keep, drop or finish anything.
 """
 
 from __future__ import annotations
 
 import asyncio
+import hmac
 import ipaddress
 import json
 import logging
+import secrets
 import socket
 import threading
 from typing import Self
@@ -28,10 +34,13 @@ from epipolar.calibration.capture import Capture
 from epipolar.core.errors import InputError
 from epipolar.detection.drawing import draw_detection
 
-__all__ = ["CaptureServer", "check_port", "PAGE"]
+__all__ = ["CaptureServer", "check_address", "check_port", "PAGE", "TOKEN_HEADER"]
 
 
 log = logging.getLogger(__name__)
+
+#: The header a button's POST carries the page's token in.
+TOKEN_HEADER = "X-Epipolar-Token"
 
 PAGE = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>epipolar capture</title>
@@ -68,8 +77,11 @@ button { font-size: 16px; padding: 8px 16px; margin-right: 8px; }
  </div></div>
 <script>
 let n = 0, busy = false;
+const TOKEN = "__TOKEN__";
 const $ = id => document.getElementById(id);
-function post(path) { return fetch(path, {method: 'POST'}).then(r => r.json()).then(show); }
+function post(path) {
+  return fetch(path, {method: 'POST', headers: {'X-Epipolar-Token': TOKEN}}).then(r => r.json()).then(show);
+}
 $('keep').onclick = () => post('/keep');
 $('drop').onclick = () => post('/drop');
 $('finish').onclick = () => post('/finish');
@@ -105,6 +117,40 @@ def _loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def check_address(host: str, port: int, *, allow_remote: bool = False) -> None:
+    """Raise when the page cannot be served on ``host:port`` (call it before anything is started).
+
+    Raises
+    ------
+    InputError
+        A non-loopback host without ``allow_remote``, a port in use (the message suggests a
+        free one), or a host that is not an address of this machine.
+    """
+    if not _loopback(host) and not allow_remote:
+        raise InputError(f"--host {host}: not a loopback address; the page lets anyone who reaches it drive "
+                         "the capture, so allow it explicitly (--allow-remote)")
+    check_port(host, port)
+
+
+def _host_name(header: str) -> tuple[str, int | None]:
+    """``('127.0.0.1', 8765)`` from a Host header (``[::1]:8765`` too); port None when absent or odd."""
+    text = header.strip().lower()
+    if text.startswith("["):
+        name, _, rest = text[1:].partition("]")
+        port = rest[1:] if rest.startswith(":") else ""
+    else:
+        name, _, port = text.rpartition(":") if text.count(":") == 1 else (text, "", "")
+    return name, int(port) if port.isdigit() else None
+
+
+def _is_ip(name: str) -> bool:
+    try:
+        ipaddress.ip_address(name)
+    except ValueError:
+        return False
+    return True
 
 
 def check_port(host: str, port: int) -> None:
@@ -152,13 +198,11 @@ class CaptureServer:
 
     def __init__(self, capture: Capture, *, host: str = "127.0.0.1", port: int = 8765, allow_remote: bool = False,
                  jpeg_width_px: int = 800) -> None:
+        check_address(host, port, allow_remote=allow_remote)
         if not _loopback(host):
-            if not allow_remote:
-                raise InputError(f"--host {host}: not a loopback address; the page lets anyone who reaches it drive "
-                                 "the capture, so allow it explicitly")
             log.warning("serving the capture page on %s: anyone who can reach it can drive the capture", host)
-        check_port(host, port)
         self.capture, self.host, self.port = capture, host, int(port)
+        self.token = secrets.token_urlsafe(24)  # in the page; a button's POST must carry it
         self.jpeg_width_px = jpeg_width_px
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -191,11 +235,48 @@ class CaptureServer:
         d["finished"] = self.capture.finished
         return d
 
+    def host_allowed(self, header: str | None) -> bool:
+        """Whether a request's Host header names this page: its own address and port, ``localhost``
+        for a loopback page, or (served to other machines) an IP address. A host *name* other than
+        those is what a DNS-rebinding page sends, and is refused."""
+        if not header:
+            return False
+        name, port = _host_name(header)
+        if port != self.port:
+            return False
+        if name == self.host.lower():
+            return True
+        if _loopback(self.host):
+            return name == "localhost" or (_is_ip(name) and ipaddress.ip_address(name).is_loopback)
+        return _is_ip(name)
+
+    def refusal(self, method: str, headers) -> str | None:
+        """Why a request is refused (one line), or None when it may go through."""
+        host = headers.get("Host")
+        if not self.host_allowed(host):
+            return f"refused: the Host header {str(host)[:80]!r} is not this page's address"
+        if method == "POST":
+            if headers.get("Origin") != f"http://{host}":
+                return "refused: a button's request must come from the capture page itself (Origin)"
+            if not hmac.compare_digest(str(headers.get(TOKEN_HEADER, "")), self.token):
+                return "refused: the request does not carry this session's token; reload the page"
+        return None
+
     def _app(self):
         from aiohttp import web
 
+        @web.middleware
+        async def guard(request, handler):
+            why = self.refusal(request.method, request.headers)
+            if why is not None:
+                log.warning("capture page: %s", why)
+                return web.Response(status=403, text=why + "\n")
+            return await handler(request)
+
         async def page(request):
-            return web.Response(text=PAGE, content_type="text/html")
+            return web.Response(text=PAGE.replace("__TOKEN__", self.token), content_type="text/html",
+                                headers={"Cache-Control": "no-store", "X-Frame-Options": "DENY",
+                                         "Referrer-Policy": "no-referrer"})
 
         async def frame(request):
             data = await asyncio.get_running_loop().run_in_executor(None, self._jpeg)
@@ -217,7 +298,7 @@ class CaptureServer:
             self.capture.finish()
             return web.json_response(self._status())
 
-        app = web.Application()
+        app = web.Application(middlewares=[guard])
         app.router.add_get("/", page)
         app.router.add_get("/frame.jpg", frame)
         app.router.add_get("/status.json", status)

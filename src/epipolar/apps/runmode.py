@@ -53,7 +53,9 @@ starts with ``#`` and is ``# key: value``; every other line is one sector::
   check says the calibration no longer fits the cameras; ``detail`` gives its figure);
   ``stale`` (this cycle failed: the sector lines are those of cycle ``data_cycle``,
   measured at ``data_time``, ``data_age_s`` seconds before ``time``; ``detail`` says why);
-  ``no-data`` (nothing good measured yet: every distance is ``nan``; ``detail`` says why).
+  ``no-data`` (nothing good measured yet: every distance is ``nan``; ``detail`` says why);
+  ``stopped`` (the run ended on SIGINT, SIGTERM or SIGHUP: ``time`` is when, ``detail`` names
+  the signal; the sector lines are the last measured ones, never fresh).
 - ``detail`` and ``health`` are one line of plain words, ``-`` when there is nothing to
   say; ``data_cycle``/``data_time`` are ``-`` and ``data_age_s`` ``nan`` without data.
 - ``cycle_ms``: acquisition to the report being ready (the file's own write is not in it).
@@ -83,11 +85,14 @@ the ranks one such deviation either side give the sigma (half their difference).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import logging
 import math
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -121,7 +126,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CycleResult", "EXIT_INTERRUPTED", "EXIT_SOURCE_FAILED", "HealthMonitorLike", "RunMode", "RunOptions",
-    "RunSummary", "time_cycles",
+    "RunSummary", "STOP_SIGNALS", "time_cycles",
 ]
 
 
@@ -240,9 +245,11 @@ class RunSummary:
     cycles, good_cycles, failed_cycles : int
     exit_code : int
         0: a normal end (cycles done, the trigger ended, the source ended after a good
-        cycle); 3: the source failed (the file says stale or no-data); 130: interrupted.
+        cycle); 3: the source failed (the file says stale or no-data); 128 + the signal's
+        number when stopped by one (130 SIGINT, 143 SIGTERM, 129 SIGHUP; the file says stopped).
     reason : str
-        ``max-cycles``, ``trigger-ended``, ``source-ended``, ``source-failed``, ``interrupted``.
+        ``max-cycles``, ``trigger-ended``, ``source-ended``, ``source-failed``, ``interrupted``
+        (SIGINT), ``stopped`` (SIGTERM, SIGHUP).
     message : str
         The final message, in plain words.
     """
@@ -258,6 +265,37 @@ class RunSummary:
 EXIT_SOURCE_FAILED = 3
 
 EXIT_INTERRUPTED = 130
+
+#: The signals that stop a run and mark its file ``stopped`` (SIGINT is Python's KeyboardInterrupt).
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+class _Stopped(BaseException):  # like KeyboardInterrupt: not an error, a request to stop
+    """Raised in the main thread by SIGTERM or SIGHUP, so that the run ends as on Ctrl-C."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = int(signum)
+
+
+def _stop_on_signals() -> Callable[[], None]:
+    """SIGTERM and SIGHUP raise _Stopped from now on (main thread only); returns what puts the old handlers back."""
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        def handler(signum, frame):
+            raise _Stopped(signum)
+
+        for name in STOP_SIGNALS[1:]:
+            sig = getattr(signal, name, None)
+            if sig is not None:
+                with contextlib.suppress(ValueError, OSError):
+                    previous[sig] = signal.signal(sig, handler)
+
+    def restore() -> None:
+        for sig, old in previous.items():
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(sig, old)
+    return restore
 
 
 class RunMode:
@@ -473,7 +511,8 @@ class RunMode:
 
         The run ends when ``max_cycles`` are done, the trigger ends (end of input, a line
         ``quit``), the source ends (exit 0 after a good cycle, else 3), the source fails
-        more than ``retry`` times in a row (3), or Ctrl-C (130). After a failed cycle the
+        more than ``retry`` times in a row (3), or a signal: SIGINT (Ctrl-C, 130), SIGTERM
+        (143) or SIGHUP (129), after which the file says ``stopped``. After a failed cycle the
         next attempt comes after ``retry_delay_s`` without waiting for the trigger. The
         start-up file (``no-data``) is written first.
 
@@ -493,6 +532,8 @@ class RunMode:
         failed_in_row = failed = 0
         reason = message = ""
         code = 0
+        stopped_by = None
+        restore = _stop_on_signals()
         try:
             self.write_startup()
             while True:
@@ -533,14 +574,39 @@ class RunMode:
                     break
                 log.info("retrying in %g s (attempt %d of %d)", o.retry_delay_s, failed_in_row, o.retry)
         except KeyboardInterrupt:
-            reason, code = "interrupted", EXIT_INTERRUPTED
-            message = f"interrupted after {self.cycle_count} cycles; the distances file is left as it was"
+            reason, code, stopped_by = "interrupted", EXIT_INTERRUPTED, "SIGINT"
+        except _Stopped as exc:
+            reason, code, stopped_by = "stopped", 128 + exc.signum, signal.Signals(exc.signum).name
         finally:
+            restore()
             if self._reader is not None:
                 self._reader.close()
                 if self._open is not None:
                     self._reader = None
+        if stopped_by is not None:
+            self.write_stopped(stopped_by)
+            n = self.cycle_count
+            message = f"stopped by {stopped_by} after {n} cycle{'s' * (n != 1)}; the distances file says stopped"
         return RunSummary(self.cycle_count, self.good_cycles, failed, code, reason, message)
+
+    def write_stopped(self, signal_name: str) -> DistancesReport:
+        """Mark the distances file ``stopped`` (now, naming the signal), keeping the last sector lines.
+
+        A navigation client must see that the producer ended: a file that still said ``ok``
+        would look fresh until its ``time`` is checked.
+        """
+        last = self._last_good
+        detail = f"stopped by {signal_name}: no more cycles will come"
+        if last is not None:
+            detail += f"; the distances are from cycle {last.data_cycle}"
+        report = self._report(cycle=self.cycle_count, status=Status.STOPPED, detail=detail, cycle_ms=math.nan,
+                              data=last)
+        write_distances(self.out, report)
+        if self.options.jsonl is not None:
+            _append_line(self.options.jsonl, json.dumps(report.to_dict(), allow_nan=False))
+        return report
+
+
 
 
 def _append_line(path: str | os.PathLike, line: str) -> None:
@@ -582,7 +648,7 @@ def time_cycles(rig: StereoRig, pairs: Sequence[tuple[np.ndarray, np.ndarray]], 
         If ``pairs`` is empty, or a cycle fails (the message says why).
     """
     if not pairs:
-        raise InputError("time_cycles: no pairs given")
+        raise InputError("pairs: no pairs given")
     options = dataclasses.replace(RunOptions() if options is None else options, max_cycles=int(n_cycles))
     run = RunMode(rig, out, ArrayPairReader(pairs, repeat=True, name="benchmark"), rect=rect, options=options,
                   monitor=monitor, rig_path="benchmark")
@@ -596,5 +662,5 @@ def time_cycles(rig: StereoRig, pairs: Sequence[tuple[np.ndarray, np.ndarray]], 
 
     run.run(on_cycle=keep)
     if failures:
-        raise InputError(f"time_cycles: a cycle failed: {failures[0]}")
+        raise InputError(f"a timed cycle failed: {failures[0]}")
     return timings

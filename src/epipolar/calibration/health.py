@@ -1,8 +1,8 @@
 """Calibration health: is the rig still the one its file describes? Checked on ordinary images.
 
 A stereo rig drifts: a camera is knocked, a mount flexes with heat. Its calibration file
-does not know, and the depth quietly goes wrong (the vehicle project in
-``../shared/MISSION.md`` failed exactly this way). The check needs no board: features are
+does not know, and the depth quietly goes wrong: matching searches along rows that no longer
+hold the same points, and nothing looks broken. The check needs no board: features are
 matched between the raw left and right images, wrong matches are removed with a
 fundamental matrix fitted to these images alone (so the check does not trust the rig it
 checks), and the rest are mapped through the rig's rectification. On a healthy rig the

@@ -53,6 +53,8 @@ def pinhole_flags(options: CalibrationOptions) -> int:
         flags |= cv2.CALIB_FIX_PRINCIPAL_POINT
     if options.zero_tangent_dist:
         flags |= cv2.CALIB_ZERO_TANGENT_DIST
+    if options.fix_k3:
+        flags |= cv2.CALIB_FIX_K3
     return flags
 
 
@@ -64,6 +66,8 @@ def _free_intrinsics(options: CalibrationOptions) -> np.ndarray:
         free[2:4] = False
     if options.zero_tangent_dist and model is not LensModel.FISHEYE:
         free[4 + 2 : 4 + 4] = False
+    if options.fix_k3 and model is not LensModel.FISHEYE:
+        free[4 + 4] = False
     return free
 
 
@@ -129,6 +133,8 @@ def _solve_pinhole(model, objs, imgs, size: ImageSize, options: CalibrationOptio
     if init is not None:
         flags |= cv2.CALIB_USE_INTRINSIC_GUESS
         K0, dist0 = init.K.copy(), init.dist.copy()
+        if options.fix_k3:
+            dist0[4] = 0.0  # CALIB_FIX_K3 keeps the guess's k3
     try:
         rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(
             [o.astype(np.float32) for o in objs], [i.astype(np.float32) for i in imgs], size.cv, K0, dist0,

@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
+import os
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -14,8 +16,10 @@ import numpy as np
 
 from epipolar.calibration.capture_rules import Target, ViewFeatures, view_features
 from epipolar.core.camera import ImageSize
+from epipolar.core.checks import describe_value
+from epipolar.core.documents import parse_json
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import atomic_write_text, write_image
+from epipolar.core.files import atomic_write_text, read_text_file, write_image
 from epipolar.detection.detect import detect_board
 from epipolar.sources.images import read_image
 from epipolar.targets.board import Board, parse_board
@@ -76,6 +80,7 @@ class Session:
         self.folder = folder
         self._m = manifest
         self._lock = threading.RLock()
+        self._created: list[Path] = []  # folders create() made, which discard() may remove
 
     # construction
     @classmethod
@@ -88,20 +93,51 @@ class Session:
             When the folder already holds a session (use :meth:`open` to resume), or is a file.
         """
         folder = Path(folder)
-        if (folder / MANIFEST).exists():
-            raise InputError(f"{folder}: already holds a capture session; resume it with --resume {folder}")
-        if folder.exists() and not folder.is_dir():
-            raise InputError(f"{folder}: is a file, not a folder")
+        cls.check_new(folder)
         cams = [str(c) for c in cameras]
-        if not cams or len(set(cams)) != len(cams):
-            raise InputError(f"cameras: expected one or more distinct names, got {cams!r}")
+        if not cams or len(set(cams)) != len(cams) or not all(_is_plain_name(c) for c in cams):
+            raise InputError(f"cameras: expected one or more distinct plain names, got {describe_value(cams)}")
         m = {"format": FORMAT, "version": FORMAT_VERSION, "board": board.spec, "cameras": cams,
              "image_size": None, "created": now_text(), "updated": now_text(),
              "target": target.to_dict() if target else None, "views": [], "dropped": [], "events": []}
         s = cls(folder, m)
-        folder.mkdir(parents=True, exist_ok=True)
+        made = [] if folder.is_dir() else [p for p in (folder, *folder.parents) if not p.exists()]
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"{folder}: cannot create the session folder ({exc.strerror or exc})") from None
+        s._created = made  # the folders this session made, for discard()
         s._save()
         return s
+
+    @staticmethod
+    def check_new(folder) -> None:
+        """Raise unless a new session can start in ``folder`` (before anything is opened or written).
+
+        Raises
+        ------
+        InputError
+            When the folder already holds a session (resume it), or is a file.
+        """
+        folder = Path(folder)
+        if (folder / MANIFEST).exists():
+            raise InputError(f"{folder}: already holds a capture session; resume it with --resume {folder}")
+        if folder.exists() and not folder.is_dir():
+            raise InputError(f"{folder}: is a file, not a folder")
+
+    def discard(self) -> None:
+        """Remove a session that never kept a view: its manifest, and the folders it created if empty.
+
+        A session with views is left as it is.
+        """
+        with self._lock:
+            if self._m["views"] or self._m["dropped"]:
+                return
+            with contextlib.suppress(OSError):
+                (self.folder / MANIFEST).unlink()
+            for made in self._created:
+                with contextlib.suppress(OSError):
+                    made.rmdir()  # only when empty
 
     @classmethod
     def open(cls, folder, *, adopt: bool = True) -> Session:
@@ -119,18 +155,60 @@ class Session:
         if not path.is_file():
             raise InputError(f"{folder}: not a capture session (no {MANIFEST})")
         try:
-            m = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise FileFormatError(f"{path}: cannot be read as JSON ({exc})") from None
+            m = parse_json(read_text_file(path, "capture manifest"), str(path))
+        except json.JSONDecodeError as exc:
+            raise FileFormatError(f"{path}: cannot be read as JSON (line {exc.lineno}: {exc.msg})") from None
         if not isinstance(m, dict) or m.get("format") != FORMAT:
-            raise FileFormatError(f"{path}: not an epipolar capture manifest (format {m.get('format')!r})"
-                                  if isinstance(m, dict) else f"{path}: not a JSON object")
-        if int(m.get("version", 0)) > FORMAT_VERSION:
+            raise FileFormatError(f"{path}: not an epipolar capture manifest (format "
+                                  f"{describe_value(m.get('format'))})" if isinstance(m, dict)
+                                  else f"{path}: not a JSON object")
+        version = m.get("version", 0)
+        if not isinstance(version, int) or isinstance(version, bool):
+            raise FileFormatError(f"{path}: 'version' must be a whole number, got {describe_value(version)}")
+        if version > FORMAT_VERSION:
             raise FileFormatError(f"{path}: manifest version {m.get('version')} is newer than this epipolar reads")
         s = cls(folder, m)
+        s._check_manifest(path)
         if adopt:
             s._adopt_orphans()
         return s
+
+    def _check_manifest(self, path: Path) -> None:
+        """The manifest's cameras, board and views, and that every file it names lies inside the session.
+
+        Raises
+        ------
+        FileFormatError
+            Naming what is wrong: a path outside the session (``../x.jpg``, ``/etc/passwd``, a
+            link out of the folder) is never read, moved or written.
+        """
+        m = self._m
+        cams = m.get("cameras")
+        if not isinstance(cams, list) or not cams or not all(isinstance(c, str) and _is_plain_name(c) for c in cams):
+            raise FileFormatError(f"{path}: 'cameras' must be a list of plain names, got {describe_value(cams)}")
+        try:
+            parse_board(m.get("board"))
+        except (InputError, FileFormatError, TypeError, AttributeError):
+            raise FileFormatError(f"{path}: 'board' is not a board spec: {describe_value(m.get('board'))}") from None
+        root = os.path.realpath(self.folder)
+        for key in ("views", "dropped"):
+            entries = m.get(key, [])
+            if not isinstance(entries, list):
+                raise FileFormatError(f"{path}: {key!r} must be a list, got {describe_value(entries)}")
+            for i, entry in enumerate(entries):
+                try:
+                    view = KeptView.from_dict(entry)
+                except (KeyError, TypeError, ValueError, AttributeError):
+                    raise FileFormatError(f"{path}: {key}[{i}] is not a kept view: {describe_value(entry)}") from None
+                for rel in view.files.values():
+                    target = os.path.realpath(os.path.join(root, rel))
+                    if (os.path.isabs(rel) or ".." in Path(rel).parts
+                            or os.path.commonpath([root, target]) != root):
+                        raise FileFormatError(f"{path}: {key}[{i}] names {describe_value(rel)}, which is outside the "
+                                              "session folder; a session only holds its own images")
+        m.setdefault("views", [])
+        m.setdefault("dropped", [])
+        m.setdefault("events", [])
 
     # properties
     @property
@@ -266,6 +344,11 @@ class Session:
                 if self._m.get("image_size") is None:
                     self._m["image_size"] = list(ImageSize.of(next(iter(images.values()))).cv)
                 self._save()
+
+
+def _is_plain_name(name: str) -> bool:
+    """A camera name that is one path component: no separators, not '.' or '..'."""
+    return bool(name) and name not in (".", "..") and not any(c in name for c in "/\\\0") and len(name) <= 64
 
 
 def session_folder(path) -> Path | None:

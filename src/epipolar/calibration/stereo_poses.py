@@ -82,6 +82,8 @@ def free_intrinsics_mask(model: LensModel, mode: IntrinsicsMode, mono: Calibrati
     free = np.full(n_intrinsics(model), mode is not IntrinsicsMode.FIXED)
     if mode is not IntrinsicsMode.FIXED and mono.fix_principal_point:
         free[2:4] = False
+    if mode is not IntrinsicsMode.FIXED and mono.fix_k3 and model is not LensModel.FISHEYE:
+        free[4 + 4] = False
     return free
 
 

@@ -300,7 +300,7 @@ def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float,
                         f"after rectification matching points are {vert.median:.2f} px apart across the rows (median; "
                         f"95 % within {vert.p95:.2f} px; limit {lim:g} px median, {p95_lim * lim:g} px at the 95th "
                         "percentile): stereo matching searches along one row, so depth from this rig will be wrong or "
-                        "missing. This is the failure of the vehicle project whose rectification had vertical offsets "
+                        "missing"
                         + ("; the rig has probably moved since it was calibrated: recalibrate" if checking else
                            "; recalibrate with more, sharper pairs")))
     # 4. baseline

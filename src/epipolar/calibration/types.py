@@ -181,17 +181,19 @@ class CalibrationOptions:
         A corner whose residual exceeds this many robust sigmas is dropped.
     view_outlier_factor : float
         A view whose RMS exceeds this multiple of the median view RMS is dropped.
-    fix_aspect_ratio, fix_principal_point, zero_tangent_dist : bool
+    fix_aspect_ratio, fix_principal_point, zero_tangent_dist, fix_k3 : bool
         OpenCV's constraints, in words. ``fix_aspect_ratio`` keeps fx/fy at 1 (OpenCV's
         default ratio when no guess is given); the fisheye model cannot fix it, and has no
-        tangential terms for ``zero_tangent_dist`` to fix.
+        tangential terms for ``zero_tangent_dist`` to fix. ``fix_k3`` keeps the radial
+        ``k3`` at 0 (``CALIB_FIX_K3``, Bouguet's toolbox default, what Kalibr's ``radtan``
+        holds); pinhole models only.
     thresholds : VerdictThresholds
 
     Raises
     ------
     InputError
         On an unknown model, fewer than 2 folds, non-positive outlier factors, or
-        ``fix_aspect_ratio`` with the fisheye model.
+        ``fix_aspect_ratio`` or ``fix_k3`` with the fisheye model.
     """
 
     model: LensModel = LensModel.STANDARD
@@ -201,6 +203,7 @@ class CalibrationOptions:
     fix_aspect_ratio: bool = False
     fix_principal_point: bool = False
     zero_tangent_dist: bool = False
+    fix_k3: bool = False
     thresholds: VerdictThresholds = field(default_factory=VerdictThresholds)
 
     def __post_init__(self) -> None:
@@ -214,3 +217,6 @@ class CalibrationOptions:
         if self.fix_aspect_ratio and model is LensModel.FISHEYE:
             raise InputError("fix_aspect_ratio: the fisheye model (cv2.fisheye) cannot fix the aspect ratio; "
                              "leave it free or use a pinhole model")
+        if self.fix_k3 and model is LensModel.FISHEYE:
+            raise InputError("fix_k3: the fisheye model's k1..k4 are Kannala-Brandt terms, not the radial k3 of "
+                             "the pinhole models; leave fix_k3 out, or use a pinhole model")

@@ -7,20 +7,23 @@ exit code 1; usage errors exit 2; anything else is a bug and keeps its traceback
 
 from __future__ import annotations
 
-import logging
 import sys
 
 import click
 
+from epipolar.cli._common import group_verbosity, quiet_opencv, verbose_option
 from epipolar.core.errors import EpipolarError
+
+quiet_opencv()  # before any command module loads OpenCV: its own [ WARN ] lines only with -vv
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
 
 @click.group(context_settings=CONTEXT)
 @click.version_option(package_name="epipolar", prog_name="epipolar")
-@click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug).")
-def cli(verbose: int) -> None:
+@click.option("-v", "--verbose", count=True, help="More log output (-v info, -vv debug); also after the command.")
+@click.pass_context
+def cli(ctx, verbose: int) -> None:
     """Calibrate cameras you can trust, then measure the world in metres.
 
     \b
@@ -41,8 +44,7 @@ def cli(verbose: int) -> None:
     Lengths always carry a unit (25mm, 2.5cm, 0.025m). Run any command with --help for
     examples.
     """
-    level = logging.WARNING - 10 * min(verbose, 2)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    group_verbosity(ctx, verbose)
 
 
 def _register() -> None:
@@ -55,6 +57,8 @@ def _register() -> None:
             continue
         module = importlib.import_module(f"{__name__}.{info.name}")
         for command in getattr(module, "COMMANDS", ()):
+            if not any("--verbose" in getattr(p, "opts", ()) for p in command.params):
+                command.params.append(verbose_option())  # -v/-vv after the command too
             cli.add_command(command)
 
 

@@ -1,9 +1,17 @@
-"""Pieces shared by the CLI commands: parameter types, the console, progress bars."""
+"""Pieces shared by the CLI commands: parameter types, the console, progress bars, output checks,
+standard output as a file, verbosity, and options that take the files a shell expanded.
+"""
 
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+import glob
+import logging
+import os
+import sys
+import tempfile
+from collections.abc import Iterable, Iterator
+from pathlib import Path
 
 import click
 from rich.console import Console
@@ -16,7 +24,8 @@ from rich.progress import (
 )
 
 from epipolar.core.camera import ImageSize
-from epipolar.core.errors import EpipolarError
+from epipolar.core.errors import EpipolarError, InputError
+from epipolar.core.files import check_outputs
 from epipolar.core.units import parse_length, parse_range
 from epipolar.targets.board import Board, parse_board
 
@@ -24,14 +33,20 @@ console = Console()
 err_console = Console(stderr=True)
 
 
+#: ``ctx.meta`` key of the input files a parameter type read (a board file), for :func:`guard_outputs`.
+_INPUTS_KEY = "epipolar.inputs"
+
+
 class BoardType(click.ParamType):
-    """``--board SPEC``: a board spec string or a YAML/JSON board file."""
+    """``--board SPEC``: a board spec string or a YAML/JSON board file (remembered as an input)."""
 
     name = "SPEC"
 
     def convert(self, value, param, ctx) -> Board:
         if isinstance(value, Board):
             return value
+        if ctx is not None and str(value).strip().lower().endswith((".yaml", ".yml", ".json")):
+            ctx.meta.setdefault(_INPUTS_KEY, []).append(str(value).strip())
         try:
             return parse_board(value)
         except EpipolarError as exc:
@@ -121,9 +136,9 @@ def progress_bar(description: str, total: int, *, enabled: bool = True) -> Itera
 
 
 @contextlib.contextmanager
-def status(message: str) -> Iterator:
+def status(message: str, *, enabled: bool = True) -> Iterator:
     """A spinner on stderr with a changing message; yields ``update(text)``. Silent when not a terminal."""
-    if not err_console.is_terminal:
+    if not enabled or not err_console.is_terminal:
         yield lambda text: None
         return
     with err_console.status(message) as st:
@@ -132,7 +147,6 @@ def status(message: str) -> Iterator:
 
 def read_color(path: str, what: str):
     """An image file as stored, colour; InputError naming it when it cannot be read."""
-    from epipolar.core.errors import InputError
     from epipolar.sources.images import read_image
 
     r = read_image(path, color=True)
@@ -143,7 +157,6 @@ def read_color(path: str, what: str):
 
 def read_pair(left: str, right: str | None, split: str | None):
     """``(left_image, right_image)`` from two files, or one side-by-side file with ``split='sbs'``."""
-    from epipolar.core.errors import InputError
 
     if split == "sbs":
         if right is not None:
@@ -156,3 +169,219 @@ def read_pair(left: str, right: str | None, split: str | None):
     if right is None:
         raise click.UsageError("give LEFT and RIGHT images (or one side-by-side image with --split sbs)")
     return read_color(left, "left"), read_color(right, "right")
+
+
+# --- outputs: never an input, never a device; '-' is standard output for one text file ---------
+STDOUT = "-"
+
+
+def is_stdout(path) -> bool:
+    """Whether an output option was given as ``-`` (standard output)."""
+    return path is not None and str(path) == STDOUT
+
+
+def input_files(specs: Iterable) -> list[str]:
+    """The files that input arguments name: files, the images of folders, glob matches.
+
+    Device indices (``0``), ``-`` and names that match nothing are skipped: the command says
+    what is wrong with them when it opens them.
+    """
+    from epipolar.sources.images import IMAGE_SUFFIXES
+
+    out: list[str] = []
+    for spec in specs:
+        if spec is None:
+            continue
+        text = str(spec)
+        if text == STDOUT or text.isdigit():
+            continue
+        p = Path(text)
+        if p.is_dir():
+            with contextlib.suppress(OSError):
+                out += [str(f) for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES and f.is_file()]
+        elif p.exists():
+            out.append(text)
+        elif glob.has_magic(text):
+            out += glob.glob(text)
+    return out
+
+
+def guard_outputs(*, outputs: Iterable = (), text_outputs: Iterable = (), inputs: Iterable = (),
+                  folders: Iterable = (), streams: Iterable = ()) -> None:
+    """Refuse, before any work, an output that is an input, given twice, or not a regular file.
+
+    Parameters
+    ----------
+    outputs : paths
+        Files the command writes; ``-`` is refused (they cannot go to standard output).
+    text_outputs : paths
+        Files that may be ``-``, standard output (one text file).
+    inputs : paths, folders, globs or device indices
+        What the command reads (see :func:`input_files`); a board file given with
+        ``--board`` is added by itself.
+    folders : paths
+        Folders the command writes into.
+    streams : paths
+        Files written line by line (``-`` allowed; a FIFO too).
+
+    Raises
+    ------
+    click.UsageError
+        An output that cannot be ``-``.
+    InputError
+        From :func:`epipolar.core.files.check_outputs`.
+    """
+    outputs, text_outputs, folders, streams = list(outputs), list(text_outputs), list(folders), list(streams)
+    for p in outputs + folders:
+        if is_stdout(p):
+            what = "a folder of files" if p in folders else "this file"
+            raise click.UsageError(f"'-' (standard output) cannot hold {what}; give a path")
+    ctx = click.get_current_context(silent=True)
+    extra = ctx.meta.get(_INPUTS_KEY, []) if ctx is not None else []
+    check_outputs(outputs + text_outputs, inputs=input_files([*inputs, *extra]), folders=folders, streams=streams)
+
+
+@contextlib.contextmanager
+def text_output(path, suffix: str) -> Iterator[Path]:
+    """The path a text output is written to; for ``-``, a temporary file then copied to standard output."""
+    if not is_stdout(path):
+        yield Path(path)
+        return
+    with tempfile.TemporaryDirectory(prefix="epipolar-") as folder:
+        tmp = Path(folder) / f"output{suffix}"
+        yield tmp
+        if tmp.is_file():
+            sys.stdout.write(tmp.read_text(encoding="utf-8"))
+            sys.stdout.flush()
+
+
+@contextlib.contextmanager
+def messages_to_stderr(enabled: bool = True) -> Iterator[None]:
+    """While standard output carries a file (``-o -``), the console's tables and lines go to stderr."""
+    if not enabled:
+        yield
+        return
+    console.file = sys.stderr
+    try:
+        yield
+    finally:
+        console.file = None  # back to whatever sys.stdout is
+
+
+# --- verbosity: -v/-vv before or after the subcommand; third-party loggers stay quiet -------------
+_VERBOSE_KEY = "epipolar.verbose"
+
+#: Loggers of the libraries we use that are chatty at DEBUG; they stay at WARNING whatever -v says.
+QUIET_LOGGERS = ("matplotlib", "PIL", "fontTools", "asyncio", "aiohttp", "urllib3", "selenium")
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Log lines to whatever ``sys.stderr`` is now (tests replace it)."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
+def set_verbosity(count: int) -> None:
+    """``-v``: epipolar's info lines; ``-vv``: its debug lines. Others' loggers stay at WARNING."""
+    root = logging.getLogger()
+    if not root.handlers:  # as logging.basicConfig would, once
+        handler = _StderrHandler()
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+        root.addHandler(handler)
+    for name in QUIET_LOGGERS:
+        logging.getLogger(name).setLevel(logging.WARNING)
+    logging.getLogger("epipolar").setLevel(logging.WARNING - 10 * min(int(count), 2))
+    quiet_opencv(verbose=count >= 2)
+
+
+def quiet_opencv(*, verbose: bool = False) -> None:
+    """OpenCV's own ``[ WARN ]`` lines (a camera index that is not there, ...) only with -vv: the
+    command says what went wrong in one line of its own."""
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
+    cv2 = sys.modules.get("cv2")
+    if cv2 is not None:
+        with contextlib.suppress(AttributeError):
+            levels = cv2.utils.logging
+            levels.setLogLevel(levels.LOG_LEVEL_WARNING if verbose else levels.LOG_LEVEL_ERROR)
+
+
+def _verbose_callback(ctx, param, value) -> None:
+    if not value:
+        return
+    root = ctx.find_root()
+    total = root.meta.get(_VERBOSE_KEY, 0) + int(value)
+    root.meta[_VERBOSE_KEY] = total
+    set_verbosity(total)
+
+
+def verbose_option() -> click.Option:
+    """The ``-v/--verbose`` option every subcommand takes (counted with the group's)."""
+    return click.Option(["-v", "--verbose"], count=True, expose_value=False, callback=_verbose_callback,
+                        help="More log output (-v info, -vv debug); also before the command.")
+
+
+def group_verbosity(ctx, count: int) -> None:
+    """The group's ``-v`` count, which a subcommand's adds to."""
+    ctx.find_root().meta[_VERBOSE_KEY] = int(count)
+    set_verbosity(count)
+
+
+QUIET = click.option("-q", "--quiet", is_flag=True, help="No progress bars or lines; warnings, errors and the "
+                     "final result only.")
+
+
+# --- options that take files: what a shell makes of an unquoted pattern -------------------------
+class SourceCommand(click.Command):
+    """A command whose file options may be followed by the files a shell expanded from a pattern.
+
+    ``--left left*.jpg`` unquoted reaches us as ``--left left01.jpg left02.jpg ...``. For an
+    option listed in ``fold`` (repeatable) every such file becomes one more value; after an
+    option listed in ``quote`` (one source) the command says to quote the pattern, instead
+    of click's "Got unexpected extra arguments".
+    """
+
+    def __init__(self, *args, fold: tuple[str, ...] = (), quote: tuple[str, ...] = (), **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.fold_options, self.quote_options = tuple(fold), tuple(quote)
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        return super().parse_args(ctx, self._regroup(list(args)))
+
+    def _regroup(self, args: list[str]) -> list[str]:
+        out: list[str] = []
+        i = 0
+        while i < len(args):
+            token = args[i]
+            out.append(token)
+            i += 1
+            if token == "--":
+                out += args[i:]
+                break
+            if token not in self.fold_options + self.quote_options or i >= len(args):
+                continue
+            out.append(args[i])  # the option's own value
+            i += 1
+            extra = []
+            while i < len(args) and not args[i].startswith("-"):
+                extra.append(args[i])
+                i += 1
+            if not extra:
+                continue
+            if token in self.fold_options:
+                for value in extra:
+                    out += [token, value]
+            else:
+                shown = " ".join([out[-1], *extra[:2]]) + (" ..." if len(extra) > 2 else "")
+                raise click.UsageError(
+                    f"{token} takes one source but got {len(extra) + 1} ({shown}): the shell expanded a "
+                    f"pattern; quote it, as in {token} 'left*.jpg', or give the folder", ctx=None)
+        return out

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from epipolar.cli._common import BOARD
+from epipolar.cli._common import BOARD, guard_outputs
 from epipolar.core.units import format_length
 from epipolar.targets.board import Board
 from epipolar.targets.printing import MAX_DPI, MIN_DPI, Paper, save_board_sheet
@@ -42,6 +42,7 @@ def board(spec: Board, output: Path, paper: str, dpi: int) -> None:
     Print at 100 % / "actual size", never "fit to page", then check the ruler (100 mm)
     and a square with a ruler or calliper: a board printed 2 % off gives a camera 2 % off.
     """
+    guard_outputs(outputs=[output])  # never over the board file it was given
     layout = save_board_sheet(spec, output, paper=Paper(paper), dpi=dpi)
     width_m, height_m = layout.sheet_size_m
     click.echo(f"wrote {output}: {spec.spec} ({spec.describe()})")

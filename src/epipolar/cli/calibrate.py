@@ -15,7 +15,18 @@ from epipolar.calibration.types import (
     MonoCalibration,
     VerdictThresholds,
 )
-from epipolar.cli._common import BOARD, console, err_console, progress_bar, status
+from epipolar.cli._common import (
+    BOARD,
+    QUIET,
+    console,
+    err_console,
+    guard_outputs,
+    is_stdout,
+    messages_to_stderr,
+    progress_bar,
+    status,
+    text_output,
+)
 from epipolar.core.camera import LensModel
 from epipolar.core.quality import Severity, Verdict
 from epipolar.detection.detect import detect_images
@@ -88,12 +99,15 @@ def print_verdict(verdict: Verdict, reasons) -> None:
 @click.option("--board", "board", type=BOARD, required=True,
               help="Board spec (chessboard:9x6:25mm counts INNER corners) or board file.")
 @click.argument("images", nargs=-1, required=True)
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera file to write (JSON).")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), required=True,
+              help="Camera file to write (JSON); '-' writes it to standard output.")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
               help="standard (k1 k2 p1 p2 k3), rational (8), thin-prism (12), tilted (14), fisheye (Kannala-Brandt).")
 @click.option("--fix-aspect-ratio", is_flag=True, help="Constrain fx/fy to its initial value (square pixels).")
 @click.option("--fix-principal-point", is_flag=True, help="Keep the principal point at the image centre.")
 @click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
+@click.option("--fix-k3", is_flag=True,
+              help="Keep the radial k3 at 0 (OpenCV's CALIB_FIX_K3, Bouguet's default; Kalibr's radtan has no k3).")
 @click.option("--folds", type=click.IntRange(min=2), default=10, show_default=True,
               help="k of the k-fold cross-validation behind the held-out RMS.")
 @click.option("--rms-good", type=click.FloatRange(min=0, min_open=True), default=0.5, show_default=True,
@@ -107,8 +121,9 @@ def print_verdict(verdict: Verdict, reasons) -> None:
 @click.option("--no-cache", is_flag=True, help="Do not read or write the detection cache beside the output.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write an HTML report (one self-contained file) of the calibration.")
-def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_point, zero_tangent, folds,
-              rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path) -> int:
+@QUIET
+def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_point, zero_tangent, fix_k3, folds,
+              rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path, quiet) -> int:
     """Calibrate one camera from photos of a board.
 
     IMAGES are files, folders or glob patterns, or one capture session folder
@@ -129,30 +144,44 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
     \b
     Exit codes: 0 done, 1 error (message says why), 2 usage, 3 verdict at or below --fail-on.
     """
+    to_stdout = is_stdout(output)
+    if to_stdout and as_json:
+        raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
     out = Path(output)
     paths = session_images(images) or collect_images(images)
-    cache = None if no_cache else out.with_name(out.stem + ".detections.jsonl")
-    with progress_bar(f"detecting {board.kind}", len(paths), enabled=not as_json) as advance:
-        detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
-                                   progress=lambda d: advance())
+    cache = None if no_cache or to_stdout else out.with_name(out.stem + ".detections.jsonl")
+    guard_outputs(text_outputs=[output], outputs=[cache, report_path], inputs=paths)
     options = CalibrationOptions(
         model=LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
-        fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent,
+        fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent, fix_k3=fix_k3,
         thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
-    if as_json:
-        calib = calibrate_camera(detections, board, options=options)
-    else:
-        with status("calibrating") as update:
-            calib = calibrate_camera(detections, board, options=options, progress=update)
-    save_camera(out, calib)
-    if report_path is not None:
-        from epipolar.report.camera import camera_report
+    with messages_to_stderr(to_stdout):
+        quiet = quiet or as_json
+        with progress_bar(f"detecting {board.kind}", len(paths), enabled=not quiet) as advance:
+            detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
+                                       progress=lambda d: advance())
+        if quiet:
+            calib = calibrate_camera(detections, board, options=options)
+        else:
+            with status("calibrating") as update:
+                calib = calibrate_camera(detections, board, options=options, progress=update)
+        with text_output(output, ".json") as path:
+            save_camera(path, calib)
+        name = "standard output" if to_stdout else str(out)
+        if report_path is not None:
+            from epipolar.report.camera import camera_report
 
-        written = write_report_of(report_path, camera_report(calib, title=f"Camera report: {out.name}"))
-    code = finish(calib, out, as_json=as_json, fail_on=fail_on, summary=calibration_summary, show=print_summary)
-    if report_path is not None and not as_json:
-        console.print(f"wrote report {written}")
+            written = write_report_of(report_path, camera_report(calib, title=f"Camera report: {out.name}"))
+        show = print_summary if not quiet or as_json else print_brief
+        code = finish(calib, name, as_json=as_json, fail_on=fail_on, summary=calibration_summary, show=show)
+        if report_path is not None and not as_json and not quiet:
+            console.print(f"wrote report {written}")
     return code
+
+
+def print_brief(result, output) -> None:
+    """-q: the verdict and the file, one line."""
+    console.print(f"verdict {result.verdict.value}; wrote {output}", markup=False, highlight=False)
 
 
 def session_images(images) -> list[Path] | None:

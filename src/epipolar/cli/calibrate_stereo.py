@@ -15,8 +15,21 @@ from epipolar.calibration.stereo_types import (
     StereoOptions,
     StereoThresholds,
 )
-from epipolar.cli._common import BOARD, LENGTH, console, progress_bar, status
-from epipolar.cli.calibrate import finish, print_verdict, write_report_of
+from epipolar.calibration.types import CalibrationOptions
+from epipolar.cli._common import (
+    BOARD,
+    LENGTH,
+    QUIET,
+    SourceCommand,
+    console,
+    guard_outputs,
+    is_stdout,
+    messages_to_stderr,
+    progress_bar,
+    status,
+    text_output,
+)
+from epipolar.cli.calibrate import finish, print_brief, print_verdict, write_report_of
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
@@ -102,17 +115,20 @@ def _length(m: float) -> str:
     return f"{1000 * m:.1f} mm" if m < 1 else f"{m:.2f} m"
 
 
-@click.command("calibrate-stereo")
+@click.command("calibrate-stereo", cls=SourceCommand, fold=("--left", "--right"))
 @click.option("--board", "board", type=BOARD, required=True, help="Board spec (chessboard counts INNER corners).")
 @click.option("--left", "left", multiple=True, required=True,
-              help="Left images: files, folders or globs (repeatable); a video file; or side-by-side images with --split sbs.")
+              help="Left images: files, folders or globs (several, or repeated); a video file; or side-by-side "
+                   "images with --split sbs.")
 @click.option("--right", "right", multiple=True, help="Right images (same forms); not used with --split sbs.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Rig file to write (JSON).")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), required=True,
+              help="Rig file to write (JSON); '-' writes it to standard output.")
 @click.option("--split", type=click.Choice(["sbs"]), default=None,
               help="Each --left image holds both views side by side (left view in the left half).")
 @click.option("--every", type=click.IntRange(min=1), default=15, show_default=True,
               help="With two videos: use every n-th frame pair.")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True)
+@click.option("--fix-k3", is_flag=True, help="Keep each camera's radial k3 at 0 (OpenCV's CALIB_FIX_K3).")
 @click.option("--intrinsics", type=click.Choice([m.value for m in IntrinsicsMode]), default="refine",
               show_default=True, help="; ".join(f"{k}: {v}" for k, v in INTRINSICS_HELP.items()))
 @click.option("--left-camera", type=click.Path(dir_okay=False), default=None,
@@ -130,8 +146,10 @@ def _length(m: float) -> str:
 @click.option("--no-cache", is_flag=True, help="Do not read or write the detection caches beside the output.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write an HTML report (one self-contained file) of the rig.")
-def calibrate_stereo_cmd(board, left, right, output, split, every, model, intrinsics, left_camera, right_camera,
-                         expect_baseline, alpha, fail_on, as_json, workers, no_cache, report_path) -> int:
+@QUIET
+def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3, intrinsics, left_camera,
+                         right_camera, expect_baseline, alpha, fail_on, as_json, workers, no_cache, report_path,
+                         quiet) -> int:
     """Calibrate a stereo rig from pairs of board photos, and check that it holds together.
 
     Each camera is calibrated on its own first (or taken from --left-camera/--right-camera,
@@ -145,6 +163,7 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, intrin
     \b
     Examples:
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left 'left*.jpg' --right 'right*.jpg'
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left left*.jpg --right right*.jpg
       epipolar calibrate-stereo --board chessboard:9x6:24.23mm --model fisheye -o rig.json \\
           --left imgs/left*.jpg --right imgs/right*.jpg
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left sbs/ --split sbs
@@ -155,8 +174,13 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, intrin
     \b
     Exit codes: 0 done, 1 error, 2 usage, 3 verdict at or below --fail-on.
     """
-    out = Path(output)
+    to_stdout = is_stdout(output)
+    if to_stdout and as_json:
+        raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
+    out = Path(output) if not to_stdout else Path("rig.json")
     frames_dir = out.with_name(out.stem + ".frames")
+    guard_outputs(text_outputs=[output], outputs=[report_path],
+                  inputs=[*left, *right, left_camera, right_camera], folders=[frames_dir])
     if split == "sbs":
         if right:
             raise click.UsageError("--split sbs takes the images with --left only (each holds both views)")
@@ -165,7 +189,7 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, intrin
         if not right:
             raise click.UsageError("give the right images with --right (or --split sbs for side-by-side images)")
         if len(left) == 1 and len(right) == 1 and _is_video(left[0]) and _is_video(right[0]):
-            with status("reading the videos"):
+            with status("reading the videos", enabled=not quiet):
                 pairs = extract_pairs(pair_videos(left[0], right[0], every_n=every), frames_dir)
             if not pairs:
                 raise InputError(f"no frame pairs could be read from {left[0]} and {right[0]}")
@@ -175,28 +199,37 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, intrin
         pairs = _split_to_files(pairs, frames_dir)
     left_paths = [p.left_path for p in pairs]
     right_paths = [p.right_path for p in pairs]
+    caches = {side: None if no_cache or to_stdout else out.with_name(f"{out.stem}.{side}.detections.jsonl")
+              for side in ("left", "right")}
+    guard_outputs(text_outputs=[output], outputs=[report_path, *caches.values()],
+                  inputs=[*left_paths, *right_paths, left_camera, right_camera])
+    quiet = quiet or as_json
     detections = {}
-    for side, paths in (("left", left_paths), ("right", right_paths)):
-        cache = None if no_cache else out.with_name(f"{out.stem}.{side}.detections.jsonl")
-        with progress_bar(f"detecting ({side})", len(paths), enabled=not as_json) as advance:
-            detections[side] = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
-                                             progress=lambda d: advance())
-    options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
-                            expect_baseline_m=expect_baseline, thresholds=StereoThresholds())
-    cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
-    with status("calibrating the rig") as update:
-        calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,
-                                 left_camera=cams["left"], right_camera=cams["right"], progress=update)
-    save_rig(out, calib)
-    if report_path is not None:
-        from epipolar.report.rig import (
-            rig_report,  # matplotlib loads only when a report is asked for
-        )
+    with messages_to_stderr(to_stdout):
+        for side, paths in (("left", left_paths), ("right", right_paths)):
+            with progress_bar(f"detecting ({side})", len(paths), enabled=not quiet) as advance:
+                detections[side] = detect_images(paths, board, options=DetectOptions(), cache=caches[side],
+                                                 workers=workers, progress=lambda d: advance())
+        options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
+                                expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
+                                mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3))
+        cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
+        with status("calibrating the rig", enabled=not quiet) as update:
+            calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,
+                                     left_camera=cams["left"], right_camera=cams["right"], progress=update)
+        with text_output(output, ".json") as path:
+            save_rig(path, calib)
+        if report_path is not None:
+            from epipolar.report.rig import (
+                rig_report,  # matplotlib loads only when a report is asked for
+            )
 
-        written = write_report_of(report_path, rig_report(calib, title=f"Stereo rig report: {out.name}"))
-    code = finish(calib, out, as_json=as_json, fail_on=fail_on, summary=stereo_summary, show=print_stereo_summary)
-    if report_path is not None and not as_json:
-        console.print(f"wrote report {written}")
+            written = write_report_of(report_path, rig_report(calib, title=f"Stereo rig report: {out.name}"))
+        show = print_brief if quiet and not as_json else print_stereo_summary
+        code = finish(calib, "standard output" if to_stdout else out, as_json=as_json, fail_on=fail_on,
+                      summary=stereo_summary, show=show)
+        if report_path is not None and not as_json and not quiet:
+            console.print(f"wrote report {written}")
     return code
 
 

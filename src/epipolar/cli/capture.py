@@ -10,7 +10,7 @@ from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
 from epipolar.calibration.capture_rules import Target
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
-from epipolar.cli._common import BOARD, console, err_console
+from epipolar.cli._common import BOARD, QUIET, console, err_console, guard_outputs
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
@@ -80,8 +80,9 @@ def calibrate_session(session: Session, *, progress=None):
 @click.option("--height", "height_px", type=click.IntRange(min=1), default=None, help="Ask devices for this height.")
 @click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=None, help="Ask devices for this frame rate.")
 @click.option("--no-calibrate", is_flag=True, help="Only capture; calibrate later with `epipolar calibrate SESSION`.")
+@QUIET
 def capture(board, camera, left, right, sbs, output, resume, target, max_frames, ui, host, port, allow_remote,
-            width_px, height_px, fps, no_calibrate) -> int:
+            width_px, height_px, fps, no_calibrate, quiet) -> int:
     """Capture calibration views live, keeping only still, sharp, new ones, into a session folder.
 
     The board's position, size and tilt are compared with every kept view; a frame is
@@ -104,6 +105,7 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
     if (output is None) == (resume is None):
         raise click.UsageError("give either -o SESSION_DIR (new) or --resume SESSION_DIR")
     cameras = ["cam"] if camera is not None else ["left", "right"]
+    guard_outputs(folders=[output], inputs=[camera, left, right, sbs])
     if resume is not None:
         session = Session.open(resume)
         if board is not None and board.spec != session.board.spec:
@@ -111,12 +113,14 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
         if session.cameras != cameras:
             raise InputError(f"the session holds cameras {', '.join(session.cameras)}, "
                              f"but {'--camera' if camera else ('--sbs' if sbs else '--left/--right')} was given")
-        session.note("resumed")
-        console.print(f"resuming {resume}: {len(session)} views kept so far")
+    elif board is None:
+        raise click.UsageError("--board is needed for a new session")
     else:
-        if board is None:
-            raise click.UsageError("--board is needed for a new session")
-        session = Session.create(output, board, cameras, target=target)
+        Session.check_new(output)  # refused before any device is opened or anything is written
+    if ui:
+        from epipolar.apps.capture_web import check_address
+
+        check_address(host, port, allow_remote=allow_remote)  # a refused page leaves no session behind
     settings = CameraSettings(width_px, height_px, fps)
     stereo = None
     if camera is not None:
@@ -133,15 +137,31 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
             first.close()
             raise
         read, closer = stereo_reader(stereo), stereo.close
+    try:
+        if resume is not None:
+            session.note("resumed")
+            console.print(f"resuming {resume}: {len(session)} views kept so far")
+        else:
+            session = Session.create(output, board, cameras, target=target)
+    except BaseException:
+        closer()
+        raise
     cap = Capture(session, options=CaptureOptions(target=target))
     server = None
     why = "interrupted"
-    try:
-        if ui:
-            from epipolar.apps.capture_web import CaptureServer
+    if ui:
+        from epipolar.apps.capture_web import CaptureServer
 
+        try:
             server = CaptureServer(cap, host=host, port=port, allow_remote=allow_remote).start()
-            console.print(f"live view at {server.url} (Finish on the page, or Ctrl-C, ends the capture)")
+        except BaseException:
+            closer()
+            cap.close()
+            if resume is None:
+                session.discard()  # nothing was captured: no session to resume
+            raise
+        console.print(f"live view at {server.url} (Finish on the page, or Ctrl-C, ends the capture)")
+    try:
         warned = [None]
 
         def show(out):
@@ -149,7 +169,7 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
             if s.warning and s.warning != warned[0]:
                 err_console.print(f"warning: {s.warning}", markup=False, highlight=False)
                 warned[0] = s.warning
-            if not ui:
+            if not ui and not quiet:
                 console.print(_progress_line(cap, out), markup=False, highlight=False)
         why = run_capture(cap, read, max_frames=max_frames, on_frame=show)
         if ui and why in ("end", "max-frames", "device"):

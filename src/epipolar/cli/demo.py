@@ -15,7 +15,7 @@ from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.stereo_types import StereoCalibration, StereoOptions
 from epipolar.calibration.types import CalibrationOptions
-from epipolar.cli._common import console, progress_bar, status
+from epipolar.cli._common import QUIET, console, guard_outputs, progress_bar, status
 from epipolar.cli.calibrate import print_summary
 from epipolar.cli.calibrate_stereo import print_stereo_summary
 from epipolar.core.camera import ImageSize, LensModel
@@ -34,6 +34,16 @@ from epipolar.synth.stereo_sets import render_stereo_set
 from epipolar.synth.trace import rectified_depth, rectified_panel_index
 from epipolar.targets.board import parse_board
 
+_SHOW_PROGRESS = [True]  # -q turns the progress bars and spinners off
+
+
+def _bar(description: str, total: int):
+    return progress_bar(description, total, enabled=_SHOW_PROGRESS[0])
+
+
+def _spin(message: str):
+    return status(message, enabled=_SHOW_PROGRESS[0])
+
 
 @click.command()
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="demo-output", show_default=True,
@@ -44,7 +54,8 @@ from epipolar.targets.board import parse_board
 @click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True)
 @click.option("--pairs", type=click.IntRange(min=0), default=12, show_default=True,
               help="Stereo pairs for the rig part (0 skips it).")
-def demo(out_dir, model, views, seed, pairs) -> int:
+@QUIET
+def demo(out_dir, model, views, seed, pairs, quiet) -> int:
     """Render a synthetic calibration set, calibrate it, and compare with the truth.
 
     Nothing outside this package is needed: the images come from epipolar's own
@@ -57,20 +68,22 @@ def demo(out_dir, model, views, seed, pairs) -> int:
       epipolar demo --model fisheye --out demo-fisheye
     """
     out = Path(out_dir)
+    guard_outputs(outputs=[out / n for n in ("camera.json", "rig.json", "distances.txt", "track.csv")], folders=[out])
+    _SHOW_PROGRESS[0] = not quiet
     lens = LensModel(model)
     camera = demo_camera(lens, image_size=ImageSize(1280, 960))
     board = parse_board("chessboard:9x6:30mm")
     options = RenderOptions(noise_sigma=1.5, blur_sigma_px=0.6, lighting_gradient=0.3, vignetting=0.2)
     t0 = time.perf_counter()
-    with progress_bar("rendering", views) as advance:
+    with _bar("rendering", views) as advance:
         synthetic = render_calibration_set(camera, board, out / "mono", n_views=views, seed=seed, options=options,
                                            progress=lambda v: advance())
     t_render = time.perf_counter() - t0
     paths = [synthetic.folder / v.name for v in synthetic.views]
     t0 = time.perf_counter()
-    with progress_bar("detecting", len(paths)) as advance:
+    with _bar("detecting", len(paths)) as advance:
         detections = detect_images(paths, board, cache=out / "camera.detections.jsonl", progress=lambda d: advance())
-    with status("calibrating"):
+    with _spin("calibrating"):
         calib = calibrate_camera(detections, board, options=CalibrationOptions(model=lens))
     t_cal = time.perf_counter() - t0
     save_camera(out / "camera.json", calib)
@@ -113,7 +126,7 @@ def _demo_stereo(out: Path, lens: LensModel, rig_true, board, options: RenderOpt
                  seed: int) -> StereoCalibration:
     """Part 2: a synthetic rig of two different cameras, calibrated and compared with the truth."""
     t0 = time.perf_counter()
-    with progress_bar("rendering pairs", n_pairs) as advance:
+    with _bar("rendering pairs", n_pairs) as advance:
         stereo_set = render_stereo_set(rig_true, board, out / "stereo", n_pairs=n_pairs, seed=seed + 100,
                                        options=options, progress=lambda p: advance())
     t_render = time.perf_counter() - t0
@@ -122,7 +135,7 @@ def _demo_stereo(out: Path, lens: LensModel, rig_true, board, options: RenderOpt
     for side in ("left", "right"):
         paths = [stereo_set.folder / getattr(p, side).name for p in stereo_set.pairs]
         dets[side] = detect_images(paths, board, cache=out / f"rig.{side}.detections.jsonl")
-    with status("calibrating the rig"):
+    with _spin("calibrating the rig"):
         calib = calibrate_stereo(dets["left"], dets["right"], board, options=StereoOptions(model=lens))
     t_cal = time.perf_counter() - t0
     save_rig(out / "rig.json", calib)
@@ -151,12 +164,12 @@ def _demo_depth(out: Path, rig_true, calib: StereoCalibration | None, options: R
     ranges = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
     scene = depth_scene(rig_true, ranges_m=ranges, rect=rect, seed=seed)
     t0 = time.perf_counter()
-    with status("rendering the depth scene"):
+    with _spin("rendering the depth scene"):
         pair = render_stereo_scene(rig_true, scene, out / "depth-scene", seed=seed, color=True,
                                    options=dataclasses.replace(options, supersample=2))
     t_render = time.perf_counter() - t0
     engine = StereoDepth(rig, rect, near_m=0.8, far_m=20.0, calibration=calib)
-    with status("measuring depth"):
+    with _spin("measuring depth"):
         frame = engine(pair.left_image, pair.right_image)
         rect_true = rectify_calibrated(rig_true)
         frame_true = StereoDepth(rig_true, rect_true, near_m=0.8, far_m=20.0)(pair.left_image, pair.right_image)
@@ -237,7 +250,7 @@ def _demo_tracking(out: Path, lens: LensModel, seed: int, n_frames: int = 30) ->
 
     rig = demo_rig(lens, image_size=ImageSize(640, 480), baseline_m=0.40)
     t0 = time.perf_counter()
-    with status("rendering the ball"):
+    with _spin("rendering the ball"):
         seq = render_ball_sequence(rig, n_frames=n_frames, radius_m=0.02, seed=seed, out_dir=out / "ball")
     t_render = time.perf_counter() - t0
     save_rig(out / "ball" / "rig.json", rig)

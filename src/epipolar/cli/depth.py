@@ -10,7 +10,7 @@ import click
 import cv2
 import numpy as np
 
-from epipolar.cli._common import LENGTH, RANGE, read_pair
+from epipolar.cli._common import LENGTH, RANGE, guard_outputs, read_pair
 from epipolar.core.errors import InputError
 from epipolar.depth.disparity import (
     DisparityOptions,
@@ -20,7 +20,7 @@ from epipolar.depth.disparity import (
     SgbmMode,
 )
 from epipolar.depth.stereo_depth import StereoDepth
-from epipolar.io.depth_outputs import write_depth_outputs
+from epipolar.io.depth_outputs import DEPTH_OUTPUT_NAMES, write_depth_outputs
 from epipolar.io.rig_file import load_rig_file
 from epipolar.stereo.rectification import rectify_calibrated
 
@@ -100,6 +100,8 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
 
     Depth, depth.png and the cloud only hold measured pixels: a filled hole is a guess.
     """
+    guard_outputs(outputs=[*(Path(out_dir) / name for name in DEPTH_OUTPUT_NAMES), report_path], folders=[out_dir],
+                  inputs=[rig_path, left, right])
     rig, rect, calibration = load_rig_file(rig_path)
     rect = rectify_calibrated(rig) if rect is None else rect
     if not rect.has_metric_depth:

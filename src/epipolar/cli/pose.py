@@ -11,7 +11,7 @@ import sys
 import click
 
 from epipolar.calibration.types import MonoCalibration
-from epipolar.cli._common import LENGTH
+from epipolar.cli._common import LENGTH, SourceCommand, guard_outputs, is_stdout
 from epipolar.cli.track import UDP
 from epipolar.core.errors import InputError
 from epipolar.detection.markers import detect_markers, parse_dictionary
@@ -31,7 +31,7 @@ def _f(v, digits: int = 6) -> str:
     return f"{v:.{digits}f}" if math.isfinite(v) else "nan"
 
 
-@click.command("pose")
+@click.command("pose", cls=SourceCommand, quote=("--left", "--right", "--sbs"))
 @click.argument("src", required=False)
 @click.option("--camera", "camera_path", type=click.Path(dir_okay=False), default=None,
               help="Camera file (camera.json) for one camera: SRC is its camera index, video or images.")
@@ -46,14 +46,15 @@ def _f(v, digits: int = 6) -> str:
               help="Side of the marker's black square, with a unit (5cm).")
 @click.option("--corner-sigma", "corner_sigma", type=click.FloatRange(0, None, min_open=True), default=0.2,
               show_default=True, help="Prior corner noise, pixels (raised to what the fit shows).")
-@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False), default=None, help="CSV file.")
+@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, allow_dash=True), default=None,
+              help="CSV file ('-': standard output).")
 @click.option("--jsonl", "jsonl", type=click.Path(dir_okay=False, allow_dash=True), default=None,
               help="JSON lines to this file ('-': standard output).")
 @click.option("--udp", "udp", type=UDP, default=None, help="JSON datagrams to HOST:PORT.")
 @click.option("--fps", type=click.FloatRange(0, None, min_open=True), default=30.0, show_default=True,
               help="Frame i is at i/FPS seconds.")
 @click.option("--max-frames", type=click.IntRange(1, None), default=None)
-@click.option("-q", "--quiet", is_flag=True)
+@click.option("-q", "--quiet", is_flag=True, help="No line per frame.")
 def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, corner_sigma, out_path, jsonl, udp, fps,
          max_frames, quiet) -> int:
     """Pose of each ArUco/AprilTag marker per frame: cam_from_marker (metres, rotation) and sigma.
@@ -75,10 +76,13 @@ def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, 
         raise click.UsageError("with --camera give one SRC (and no --left/--right/--sbs)")
     if rig_path is not None and src is not None:
         raise click.UsageError("with --rig give --left SRC --right SRC (or --sbs SRC), not a bare SRC")
+    if is_stdout(out_path) and is_stdout(jsonl):
+        raise click.UsageError("-o - and --jsonl - both write to standard output; give one of them a file name")
+    guard_outputs(streams=[out_path, jsonl], inputs=[camera_path, rig_path, src, left, right, sbs])
     size_m = marker_size
     name, _ = parse_dictionary(dictionary)
-    to_stdout = jsonl == "-"
-    human = (lambda text: click.echo(text, err=True)) if to_stdout else click.echo
+    to_stdout = is_stdout(jsonl)
+    human = (lambda text: click.echo(text, err=True)) if to_stdout or is_stdout(out_path) else click.echo
     with contextlib.ExitStack() as stack:
         if camera_path is not None:
             cam = load_camera_file(camera_path)
@@ -98,14 +102,18 @@ def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, 
         writer = None
         if out_path:
             try:
-                f = stack.enter_context(open(out_path, "w", encoding="utf-8", newline=""))
+                f = sys.stdout if is_stdout(out_path) else stack.enter_context(
+                    open(out_path, "w", encoding="utf-8", newline=""))
             except OSError as exc:
                 raise InputError(f"cannot write {out_path!r}: {exc.strerror or exc}") from None
             writer = csv.writer(f, lineterminator="\n")
             writer.writerow(POSE_COLUMNS)
         json_file = None
         if jsonl and not to_stdout:
-            json_file = stack.enter_context(open(jsonl, "w", encoding="utf-8"))
+            try:
+                json_file = stack.enter_context(open(jsonl, "w", encoding="utf-8"))
+            except OSError as exc:
+                raise InputError(f"cannot write {jsonl!r}: {exc.strerror or exc}") from None
         sender = stack.enter_context(UdpSender(udp)) if udp else None
         n = seen = 0
         while max_frames is None or n < max_frames:

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from epipolar.cli._common import read_pair
+from epipolar.cli._common import guard_outputs, read_pair
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
@@ -76,6 +76,9 @@ def rectify(rig_path, left, right, out_dir, method, alpha, split, step_px, max_o
     With --method hartley and a rig, the images are undistorted with the rig's cameras.
     Exit codes: 0 done, 1 error (message says why), 2 usage, 3 offset above --max-offset.
     """
+    out = Path(out_dir)
+    guard_outputs(outputs=[out / n for n in ("left_rect.png", "right_rect.png", "pair_lines.png")], folders=[out],
+                  inputs=[rig_path, left, right])
     left_img, right_img = read_pair(left, right, split)
 
     rig = rect = None
@@ -113,7 +116,6 @@ def rectify(rig_path, left, right, out_dir, method, alpha, split, step_px, max_o
     rectifier = Rectifier(rect, *cameras)
     left_rect, right_rect = rectifier(left_img, right_img)
 
-    out = Path(out_dir)
     _write_png(out / "left_rect.png", left_rect)
     _write_png(out / "right_rect.png", right_rect)
     _write_png(out / "pair_lines.png", draw_rectified_pair(left_rect, right_rect, step_px=step_px,

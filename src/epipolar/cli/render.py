@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import click
 
-from epipolar.cli._common import BOARD, IMAGE_SIZE, LENGTH, progress_bar
+from epipolar.cli._common import BOARD, IMAGE_SIZE, LENGTH, QUIET, guard_outputs, progress_bar
 from epipolar.core.camera import LensModel
 from epipolar.synth.calibration_sets import render_calibration_set
 from epipolar.synth.cameras import demo_camera, demo_rig
@@ -38,8 +39,9 @@ from epipolar.synth.stereo_sets import render_stereo_set
                    "(left_000.png, right_000.png, ...).")
 @click.option("--baseline", "baseline_m", type=LENGTH, default=None,
               help="Distance between the rig's cameras, with a unit (needs --stereo).  [default: 12cm]")
+@QUIET
 def render(board, out_dir, model, views, seed, image_size, noise, blur, supersample, partial, stereo,
-           baseline_m) -> None:
+           baseline_m, quiet) -> None:
     """Render synthetic calibration images through a known camera, with the truth.
 
     Writes view_000.png, view_001.png, ... and truth.json (the camera, the board, each
@@ -61,15 +63,18 @@ def render(board, out_dir, model, views, seed, image_size, noise, blur, supersam
     With --stereo, truth.json holds both cameras, right_from_left, and for each pair the
     board pose in the left camera and the true corners in each view.
     """
+    names = ([f"{side}_{i:03d}.png" for i in range(views) for side in ("left", "right")] if stereo
+             else [f"view_{i:03d}.png" for i in range(views)])
+    guard_outputs(outputs=[Path(out_dir) / n for n in [*names, "truth.json"]], folders=[out_dir])
     options = RenderOptions(supersample=supersample, blur_sigma_px=blur, noise_sigma=noise)
     if stereo:
         _render_stereo(board, out_dir, model, views, seed, image_size, options, partial,
-                       0.12 if baseline_m is None else baseline_m)
+                       0.12 if baseline_m is None else baseline_m, quiet)
         return
     if baseline_m is not None:
         raise click.UsageError("--baseline needs --stereo")
     camera = demo_camera(LensModel(model), image_size=image_size)
-    with progress_bar("rendering", views) as advance:
+    with progress_bar("rendering", views, enabled=not quiet) as advance:
         result = render_calibration_set(camera, board, out_dir, n_views=views, seed=seed, options=options,
                                         fully_visible=not partial, progress=lambda view: advance())
     first, last = result.views[0].name, result.views[-1].name
@@ -79,9 +84,10 @@ def render(board, out_dir, model, views, seed, image_size, noise, blur, supersam
     click.echo(f"wrote the truth (camera, poses, corners) to {result.truth_path}")
 
 
-def _render_stereo(board, out_dir, model, n_pairs, seed, image_size, options, partial, baseline_m) -> None:
+def _render_stereo(board, out_dir, model, n_pairs, seed, image_size, options, partial, baseline_m,
+                   quiet: bool) -> None:
     rig = demo_rig(LensModel(model), image_size=image_size, baseline_m=baseline_m)
-    with progress_bar("rendering", n_pairs) as advance:
+    with progress_bar("rendering", n_pairs, enabled=not quiet) as advance:
         result = render_stereo_set(rig, board, out_dir, n_pairs=n_pairs, seed=seed, options=options,
                                    fully_visible=not partial, progress=lambda pair: advance())
     first, last = result.pairs[0], result.pairs[-1]

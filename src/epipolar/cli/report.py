@@ -7,8 +7,11 @@ from pathlib import Path
 
 import click
 
-from epipolar.cli._common import console
-from epipolar.core.errors import FileFormatError
+from epipolar.cli._common import console, guard_outputs, is_stdout, messages_to_stderr, text_output
+from epipolar.core.checks import describe_value
+from epipolar.core.documents import parse_json
+from epipolar.core.errors import EpipolarError, FileFormatError
+from epipolar.core.files import read_text_file
 from epipolar.io.camera_file import load_camera_file
 from epipolar.io.rig_file import load_rig_file
 
@@ -16,14 +19,14 @@ from epipolar.io.rig_file import load_rig_file
 def _kind(path: Path) -> str:
     """``rig`` or ``camera``, from the file's "format" field (a camera file may omit it)."""
     try:
-        data = json.loads(path.read_text(encoding="utf-8-sig"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        data = parse_json(read_text_file(path, "file"), str(path))
+    except (EpipolarError, json.JSONDecodeError):
         return "camera"  # the camera loader says what is wrong with it
     fmt = data.get("format") if isinstance(data, dict) else None
     if isinstance(fmt, str) and fmt.split("/")[0] in ("epipolar.rig", "epipolar.stereo"):
         return "rig"
     if isinstance(fmt, str) and fmt.split("/")[0] not in ("epipolar.camera",):
-        raise FileFormatError(f"{str(path)!r}: its format is {fmt!r}; a report is made of an epipolar camera file "
+        raise FileFormatError(f"{str(path)!r}: its format is {describe_value(fmt)}; a report is made of an epipolar camera file "
                               "(epipolar.camera/1) or rig file (epipolar.rig/1)")
     return "camera"
 
@@ -33,7 +36,8 @@ def _kind(path: Path) -> str:
 @click.option("--images", "images", multiple=True, type=click.Path(file_okay=False),
               help="Folder holding the calibration images (repeatable), for thumbnails and the rectified pair "
                    "when the paths recorded in FILE do not exist here.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="HTML file to write.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), required=True,
+              help="HTML file to write ('-': standard output).")
 def report(file, images, output) -> int:
     """Write an HTML report of a camera file or a rig file: the verdict first, then the figures.
 
@@ -53,6 +57,7 @@ def report(file, images, output) -> int:
     from epipolar.report.html import write_report
     from epipolar.report.rig import rig_report
 
+    guard_outputs(text_outputs=[output], inputs=[file, *images])
     path = Path(file)
     if _kind(path) == "rig":
         rig, rect, calibration = load_rig_file(path)
@@ -60,8 +65,10 @@ def report(file, images, output) -> int:
                           title=f"Stereo rig report: {path.name}")
     else:
         html = camera_report(load_camera_file(path), images=list(images), title=f"Camera report: {path.name}")
-    out = write_report(output, html)
-    console.print(f"wrote {out} ({len(html) / 1e6:.1f} MB)")
+    with text_output(output, ".html") as target:
+        write_report(target, html)
+    with messages_to_stderr(is_stdout(output)):
+        console.print(f"wrote {'standard output' if is_stdout(output) else output} ({len(html) / 1e6:.1f} MB)")
     return 0
 
 

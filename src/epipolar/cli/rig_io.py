@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from epipolar.cli._common import IMAGE_SIZE
+from epipolar.cli._common import IMAGE_SIZE, guard_outputs, is_stdout, text_output
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.errors import EpipolarError
 from epipolar.core.units import parse_length
@@ -23,7 +23,8 @@ IMPORT_FORMATS = ("opencv", "middlebury", "kitti")
 EXPORT_FORMATS = ("opencv", "ros", "kalibr")
 
 FILE = click.Path(dir_okay=False, path_type=Path)
-PATH = click.Path(path_type=Path)
+PATH = click.Path(allow_dash=True)
+OUT = click.Path(dir_okay=False, allow_dash=True)
 
 
 class UnitType(click.ParamType):
@@ -57,7 +58,7 @@ def _summary(rig: StereoRig, rect: Rectification | None) -> str:
 @click.argument("input_file", type=FILE)
 @click.option("--format", "fmt", type=click.Choice(IMPORT_FORMATS), required=True,
               help="opencv: stereo cv::FileStorage YAML/XML; middlebury or kitti: a data set's calib.txt.")
-@click.option("-o", "--output", type=FILE, required=True, help="The rig file to write (rig.json).")
+@click.option("-o", "--output", type=OUT, required=True, help="The rig file to write (rig.json; '-': standard output).")
 @click.option("--image-size", type=IMAGE_SIZE, default=None, metavar="WxH",
               help="Image size, when the file does not say (OpenCV files often, KITTI odometry always).")
 @click.option("--unit", type=UNIT, default=None,
@@ -70,7 +71,7 @@ def _summary(rig: StereoRig, rect: Rectification | None) -> str:
               help="opencv: both cameras' lens model, when the file does not say and the coefficients do not tell.")
 @click.option("--cameras", default=None, metavar="L,R",
               help="kitti: which cameras are left and right: 2,3 colour (default) or 0,1 grey.")
-def import_rig(input_file: Path, fmt: str, output: Path, image_size: ImageSize | None, unit: float | None,
+def import_rig(input_file: Path, fmt: str, output: str, image_size: ImageSize | None, unit: float | None,
                intrinsics: Path | None, model: str | None, cameras: str | None) -> None:
     """Make an epipolar rig file from OpenCV stereo YAML or a data set's calibration.
 
@@ -107,6 +108,7 @@ def import_rig(input_file: Path, fmt: str, output: Path, image_size: ImageSize |
         raise click.UsageError("--cameras only applies to --format kitti")
     if fmt == "middlebury" and image_size is not None:
         raise click.UsageError("--image-size does not apply to --format middlebury (calib.txt gives width, height)")
+    guard_outputs(text_outputs=[output], inputs=[input_file, intrinsics])
     if fmt == "opencv":
         rig, rect = import_opencv_stereo(input_file, intrinsics=intrinsics, image_size=image_size, unit_m=unit,
                                          model=LensModel(model) if model is not None else None)
@@ -114,8 +116,10 @@ def import_rig(input_file: Path, fmt: str, output: Path, image_size: ImageSize |
         rig, rect = import_middlebury(input_file)
     else:
         rig, rect = import_kitti(input_file, cameras=cameras or "2,3", image_size=image_size)
-    save_rig(output, rig, rectification=rect)
-    click.echo(f"wrote {output}: {_summary(rig, rect)}")
+    with text_output(output, ".json") as path:
+        save_rig(path, rig, rectification=rect)
+    click.echo(f"wrote {'standard output' if is_stdout(output) else output}: {_summary(rig, rect)}",
+               err=is_stdout(output))
 
 
 @click.command("export-rig")
@@ -124,10 +128,11 @@ def import_rig(input_file: Path, fmt: str, output: Path, image_size: ImageSize |
               help="opencv: stereo cv::FileStorage YAML; ros: left.yaml + right.yaml camera_info; "
                    "kalibr: camchain.yaml.")
 @click.option("-o", "--output", type=PATH, required=True,
-              help="The file to write; for --format ros the folder that gets left.yaml and right.yaml.")
+              help="The file to write ('-': standard output); for --format ros the folder that gets left.yaml and "
+                   "right.yaml.")
 @click.option("--drop-k3", is_flag=True, default=False,
               help="kalibr: export a camera with k3 != 0 without it (Kalibr's radtan has k1 k2 p1 p2 only).")
-def export_rig(rig_json: Path, fmt: str, output: Path, drop_k3: bool) -> None:
+def export_rig(rig_json: Path, fmt: str, output: str, drop_k3: bool) -> None:
     """Write a rig file in OpenCV's, ROS's or Kalibr's format.
 
     \b
@@ -157,19 +162,29 @@ def export_rig(rig_json: Path, fmt: str, output: Path, drop_k3: bool) -> None:
     """
     if drop_k3 and fmt != "kalibr":
         raise click.UsageError("--drop-k3 only applies to --format kalibr")
+    if fmt == "ros":
+        folder = Path(output)
+        guard_outputs(outputs=[folder / "left.yaml", folder / "right.yaml"], folders=[folder], inputs=[rig_json])
+    else:
+        guard_outputs(text_outputs=[output], inputs=[rig_json])
     rig, rect, calibration = load_rig_file(rig_json)
     obj = calibration if calibration is not None else rig
     rectification = rect if calibration is None else None
     note = "" if rect is not None or fmt == "kalibr" else f" (no rectification in {rig_json}: Bouguet's, alpha 0)"
-    if fmt == "opencv":
-        export_opencv_stereo(output, obj, rectification=rectification)
-        click.echo(f"wrote {output} (opencv){note}: {_summary(rig, rect)}")
-    elif fmt == "ros":
+    name, err = ("standard output", True) if is_stdout(output) else (output, False)
+    if fmt == "ros":
         left, right = export_ros_stereo(output, obj, rectification=rectification)
         click.echo(f"wrote {left} and {right} (ros camera_info){note}: {_summary(rig, rect)}")
+        return
+    with text_output(output, ".yaml") as path:
+        if fmt == "opencv":
+            export_opencv_stereo(path, obj, rectification=rectification)
+        else:
+            export_kalibr_camchain(path, obj, drop_k3=drop_k3)
+    if fmt == "opencv":
+        click.echo(f"wrote {name} (opencv){note}: {_summary(rig, rect)}", err=err)
     else:
-        export_kalibr_camchain(output, obj, drop_k3=drop_k3)
-        click.echo(f"wrote {output} (kalibr): {_summary(rig, None)}")
+        click.echo(f"wrote {name} (kalibr): {_summary(rig, None)}", err=err)
 
 
 COMMANDS = [import_rig, export_rig]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import sys
+from pathlib import Path
 
 import click
 
@@ -12,7 +13,7 @@ from epipolar.apps.run_options import parse_period, parse_rows
 from epipolar.apps.runmode import CycleResult, RunMode, RunOptions
 from epipolar.apps.show import ShowKind
 from epipolar.apps.triggers import continuous_trigger, lines_trigger, period_trigger
-from epipolar.cli._common import RANGE, ParsedType
+from epipolar.cli._common import RANGE, ParsedType, SourceCommand, guard_outputs
 from epipolar.core.errors import InputError
 from epipolar.depth.disparity import Preset
 from epipolar.io.rig_file import load_rig_file
@@ -52,7 +53,7 @@ def _line(result: CycleResult) -> str:
     return f"{text}  [{r.detail}]" if r.detail else text
 
 
-@click.command("run")
+@click.command("run", cls=SourceCommand, quote=("--left", "--right", "--sbs"))
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), required=True,
               help="Rig file (rig.json) from 'epipolar calibrate-stereo'.")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), required=True,
@@ -102,7 +103,7 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
     per sector, left to right: index, angles (degrees), distance and its sigma (metres,
     nan = unknown), fraction of measured pixels. The status is ok, calibration-suspect
     (the health check says the rig moved), stale (this cycle failed: the last good
-    distances are kept) or no-data. See docs/run-mode.md.
+    distances are kept), no-data, or stopped (the run ended on a signal). See docs/run-mode.md.
 
     \b
     Examples:
@@ -113,12 +114,12 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
       epipolar run --rig rig.json --left l.mp4 --right r.mp4 --out d.txt --range 50cm..8m --rows 0.2..0.8
     \b
     Read it:  awk '!/^#/ {print $1, $4}' d.txt      (sector, distance in metres)
-              awk '/^# status:/ {print $3}' d.txt   (ok, calibration-suspect, stale, no-data)
+              awk '/^# status:/ {print $3}' d.txt   (ok, calibration-suspect, stale, no-data, stopped)
 
     \b
     Exit codes: 0 done (cycles done, end of input, the video or images ended), 1 error
     before the run (message says why), 2 usage, 3 the source failed (the file says stale
-    or no-data), 130 interrupted (Ctrl-C; the file is left valid).
+    or no-data), 130 Ctrl-C (SIGINT), 143 SIGTERM, 129 SIGHUP: the file then says stopped.
     """
     if sbs is not None and (left is not None or right is not None):
         raise click.UsageError("give --left and --right, or --sbs, not both")
@@ -130,6 +131,9 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
         raise click.UsageError("--once is one cycle; leave out --max-cycles")
     if show_dir is not None and not show:
         raise click.UsageError("--show-dir needs --show edges, disparity or distance")
+    show_folder = Path(show_dir) if show_dir is not None else Path(out_path).parent
+    guard_outputs(outputs=[out_path, *(show_folder / f"{kind}.png" for kind in show)], streams=[jsonl],
+                  inputs=[rig_path, left, right, sbs], folders=[show_dir])
 
     rig, rect, calibration = load_rig_file(rig_path)
     if rect is None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 import cv2
 
-from epipolar.cli._common import RANGE, ParsedType
+from epipolar.cli._common import RANGE, ParsedType, SourceCommand, guard_outputs, is_stdout
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
 from epipolar.io.rig_file import load_rig_file
@@ -60,7 +60,7 @@ def _remaining_frames(reader) -> str | None:
     return None
 
 
-@click.command("track")
+@click.command("track", cls=SourceCommand, quote=("--left", "--right", "--sbs"))
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), required=True,
               help="Rig file (rig.json) from 'epipolar calibrate-stereo'.")
 @click.option("--left", "left", metavar="SRC", default=None,
@@ -73,8 +73,9 @@ def _remaining_frames(reader) -> str | None:
 @click.option("--hsv", "hsv", type=COLOR, default=None,
               help="HSV range H-H,S-S,V-V in OpenCV units (hue 0..179; 170-10 wraps through red). "
                    "'epipolar track-pick' measures one.")
-@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False), default=None,
-              help="CSV file, one line per frame (frame, time_s, x_m, y_m, z_m, sigma_m, state, ...).")
+@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, allow_dash=True), default=None,
+              help="CSV file, one line per frame (frame, time_s, x_m, y_m, z_m, sigma_m, state, ...); "
+                   "'-': standard output.")
 @click.option("--jsonl", "jsonl", type=click.Path(dir_okay=False, allow_dash=True), default=None,
               help="JSON lines, one per frame, to this file ('-': standard output).")
 @click.option("--udp", "udp", type=UDP, default=None,
@@ -126,16 +127,20 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
         raise click.UsageError("give --color or --hsv, not both")
     if out_path is None and jsonl is None and udp is None and show_dir is None and quiet:
         raise click.UsageError("with --quiet give an output: -o CSV, --jsonl, --udp or --show")
+    if is_stdout(out_path) and is_stdout(jsonl):
+        raise click.UsageError("-o - and --jsonl - both write to standard output; give one of them a file name")
+    guard_outputs(streams=[out_path, jsonl], inputs=[rig_path, left, right, sbs], folders=[show_dir])
     rig, rect, _ = load_rig_file(rig_path)
     options = TrackOptions(color=hsv or color or COLORS["red"], gate_px=gate_px, accel_sigma_m_s2=accel,
                            max_gap_s=max_gap_s, min_area_px=min_area, filter=not no_filter, dense=dense,
                            near_m=range_m[0], far_m=min(range_m[1], 1e3))
     tracker = Tracker(rig, options, rect=rect)
-    to_stdout = jsonl == "-"
-    human = (lambda text: click.echo(text, err=True)) if to_stdout else click.echo
+    to_stdout = is_stdout(jsonl)
+    human = (lambda text: click.echo(text, err=True)) if to_stdout or is_stdout(out_path) else click.echo
     with contextlib.ExitStack() as stack:
         reader = stack.enter_context(open_pairs(left, right, sbs=sbs, color=True))
-        csv_out = stack.enter_context(TrackCsvWriter(out_path)) if out_path else None
+        csv_out = stack.enter_context(TrackCsvWriter(sys.stdout if is_stdout(out_path) else out_path)) \
+            if out_path else None
         json_file = None
         if jsonl and not to_stdout:
             try:

@@ -6,12 +6,18 @@ from pathlib import Path
 
 import click
 
-from epipolar.cli._common import progress_bar
+from epipolar.cli._common import QUIET, guard_outputs, progress_bar
 from epipolar.core.errors import InputError
 from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.io.camera_file import load_camera, save_camera
 from epipolar.sources.images import collect_images, read_image
 from epipolar.stereo.undistort import Undistorter
+
+
+def _suffix(path: Path) -> str:
+    """The written image keeps its kind when OpenCV writes it, else becomes a PNG."""
+    ext = path.suffix.lower()
+    return ext if ext in (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff") else ".png"
 
 
 @click.command()
@@ -22,7 +28,8 @@ from epipolar.stereo.undistort import Undistorter
               help="Folder for the undistorted images (created if missing).")
 @click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="0: crop to valid pixels only; 1: keep every source pixel (black borders).")
-def undistort(camera_path, images, out_dir, alpha) -> int:
+@QUIET
+def undistort(camera_path, images, out_dir, alpha, quiet) -> int:
     """Remove lens distortion from images, using a calibrated camera.
 
     Each image is written to OUT under its own name. The undistorted camera (a pinhole
@@ -34,14 +41,19 @@ def undistort(camera_path, images, out_dir, alpha) -> int:
       epipolar undistort --camera camera.json photos/*.jpg -o straight/
       epipolar undistort --camera camera.json photos/ -o straight/ --alpha 1
     """
-    camera = load_camera(camera_path)
-    und = Undistorter(camera, alpha=alpha)
     paths = collect_images(images)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    targets = [out / (p.stem + _suffix(p)) for p in paths]
+    guard_outputs(outputs=[*targets, out / "camera_undistorted.json"], folders=[out], inputs=[camera_path, *paths])
+    camera = load_camera(camera_path)
+    und = Undistorter(camera, alpha=alpha)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create the folder {str(out)!r}: {exc.strerror or exc}") from None
     failed = []
-    with progress_bar("undistorting", len(paths)) as advance:
-        for p in paths:
+    with progress_bar("undistorting", len(paths), enabled=not quiet) as advance:
+        for p, target in zip(paths, targets, strict=True):
             r = read_image(p, color=True)
             advance()
             if r.image is None:
@@ -52,13 +64,12 @@ def undistort(camera_path, images, out_dir, alpha) -> int:
             except InputError as exc:
                 failed.append(f"{p}: {exc}")
                 continue
-            ext = p.suffix.lower() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff") else ".png"
             try:
-                data = encode_image(straight, ext)
+                data = encode_image(straight, target.suffix)
             except InputError as exc:
                 failed.append(f"{p}: {exc}")
                 continue
-            atomic_write_bytes(out / (p.stem + ext), data)
+            atomic_write_bytes(target, data)
     save_camera(out / "camera_undistorted.json", und.camera_out)
     done = len(paths) - len(failed)
     click.echo(f"wrote {done} undistorted image(s) to {out}/ and their camera to {out / 'camera_undistorted.json'}")

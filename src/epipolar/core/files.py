@@ -1,6 +1,12 @@
-"""Files written atomically: a temporary file in the same folder, flushed, then renamed over the target.
+"""Files written atomically, outputs checked before any work, text files read with a size cap.
 
-Images are encoded by OpenCV (:func:`encode_image`) and written the same way (:func:`write_image`).
+Writes go to a temporary file in the same folder, flushed, then renamed over the target
+(:func:`atomic_write_bytes`). A symbolic link is written through: the link stays and its
+target is replaced. A target that is not a regular file (a folder, a device, a FIFO) is
+refused. :func:`check_outputs` refuses, before a command starts, an output that is one of
+its inputs (by path and by :func:`os.path.samefile`, hard links too), an output given twice,
+and an output that is not a regular file. Images are encoded by OpenCV
+(:func:`encode_image`) and written the same way (:func:`write_image`).
 """
 
 from __future__ import annotations
@@ -9,21 +15,47 @@ import contextlib
 import os
 import secrets
 import stat
+from collections.abc import Iterable
 from pathlib import Path
 
 from epipolar.core.errors import FileFormatError, InputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "encode_image", "PathLike", "read_text_file", "write_image"]
+__all__ = [
+    "atomic_write_bytes", "atomic_write_text", "check_outputs", "encode_image", "MAX_TEXT_BYTES", "PathLike",
+    "read_text_file", "write_image",
+]
 
 
 PathLike = str | os.PathLike
+
+#: Largest text file read (camera, rig, board, calibration YAML): 64 MiB. Real files are far
+#: smaller (a 200-view calibration record is a few MB); a larger one is refused unread.
+MAX_TEXT_BYTES = 64 * 2**20
+
+_KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"))
+
+
+def _kind(mode: int) -> str:
+    return next((what for test, what in _KINDS if test(mode)), "not a regular file")
+
+
+def _stat(path: Path) -> os.stat_result | None:
+    """``os.stat`` through links; None when nothing is there (or a link points nowhere)."""
+    try:
+        return os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    except OSError as exc:
+        raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
 
 
 def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` so that readers see the old file or the new one, never half.
 
     The bytes go to a temporary file in the same folder, are flushed to disk, and replace
-    ``path`` with :func:`os.replace`. Missing parent folders are created. An existing file's
+    ``path`` with :func:`os.replace`. A symbolic link is written through: its target is
+    replaced and the link stays. Missing parent folders are created. An existing file's
     permissions are kept; a new file gets the usual ones (``0o666`` less the umask).
 
     Parameters
@@ -39,17 +71,22 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
     Raises
     ------
     InputError
-        If the folder cannot be created or the file cannot be written (the message names
-        the path and says why); the old file, if any, is then left untouched.
+        If ``path`` (or what its link points to) is a folder, a device, a FIFO or anything
+        else that is not a regular file, if the folder cannot be created or the file cannot
+        be written (the message names the path and says why); the old file, if any, is then
+        left untouched.
     """
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"cannot write {str(path)!r}: it is a folder")
+    target = Path(os.path.realpath(path))  # links are written through, never replaced
+    st = _stat(target)
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise InputError(f"cannot write {str(path)!r}: it is {_kind(st.st_mode)}, not a regular file; "
+                         "give the path of a file")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        target.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"cannot write {str(path)!r}: cannot create its folder ({exc.strerror or exc})") from None
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
     created = False
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
@@ -58,9 +95,10 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        with contextlib.suppress(OSError):
-            os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))  # keep an existing file's permissions
-        os.replace(tmp, path)
+        if st is not None:
+            with contextlib.suppress(OSError):
+                os.chmod(tmp, stat.S_IMODE(st.st_mode))  # keep an existing file's permissions
+        os.replace(tmp, target)
     except BaseException as exc:
         if created:
             with contextlib.suppress(OSError):
@@ -76,19 +114,120 @@ def atomic_write_text(path: PathLike, text: str, *, encoding: str = "utf-8") -> 
     return atomic_write_bytes(path, text.encode(encoding))
 
 
-def read_text_file(path: PathLike, what: str) -> str:
-    """The text of a file, or an InputError (missing, a folder) / FileFormatError (not text)."""
+def _identity(path: PathLike) -> tuple[str, tuple[int, int] | None]:
+    """The resolved path and, for an existing file, ``(st_dev, st_ino)``."""
+    real = os.path.realpath(path)
+    try:
+        st = os.stat(real)
+    except OSError:
+        return real, None
+    return real, (st.st_dev, st.st_ino)
+
+
+def _check_folder_writable(folder: Path, name: str) -> None:
+    """The nearest existing folder of an output must let us create files (it is created below it)."""
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if folder.is_dir() and not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"cannot write {name!r}: the folder {str(folder)!r} is not writable; write the output "
+                         "somewhere you can")
+
+
+def check_outputs(outputs: Iterable[PathLike | None] = (), *, inputs: Iterable[PathLike | None] = (),
+                  folders: Iterable[PathLike | None] = (), streams: Iterable[PathLike | None] = ()) -> None:
+    """Refuse, before any work, outputs that would destroy a file or cannot be written.
+
+    An output file is refused when it is one of the inputs (same resolved path, or the
+    same file by :func:`os.path.samefile`: a hard link, a link), when two outputs are the
+    same file, when it exists and is not a regular file (a folder, a device, a FIFO), and
+    when its folder is not writable.
+    A link is fine: it is written through. An output folder is refused when it exists and
+    is not a folder. ``-`` (standard output) and None are skipped.
+
+    Parameters
+    ----------
+    outputs : iterable of path
+        Files the command writes (atomically).
+    inputs : iterable of path
+        Files the command reads (images, videos, camera, rig and board files). Folders
+        among them are not expanded: pass the files read from them.
+    folders : iterable of path
+        Folders the command writes into (created when missing).
+    streams : iterable of path
+        Files written line by line as the command runs (JSON lines, CSV); a FIFO or a
+        character device is accepted there, since a stream may go to another program.
+
+    Raises
+    ------
+    InputError
+        Naming the output and what is wrong with it.
+    """
+    seen_inputs: dict[str, str] = {}
+    seen_ids: dict[tuple[int, int], str] = {}
+    for p in inputs:
+        if p is None or str(p) == "-":
+            continue
+        real, ident = _identity(p)
+        seen_inputs.setdefault(real, str(p))
+        if ident is not None:
+            seen_ids.setdefault(ident, str(p))
+    written: dict[str, str] = {}
+    for p, is_stream in [(p, False) for p in outputs] + [(p, True) for p in streams]:
+        if p is None or str(p) == "-":
+            continue
+        name = str(p)
+        real, ident = _identity(p)
+        source = seen_inputs.get(real) or (seen_ids.get(ident) if ident is not None else None)
+        if source is not None:
+            same = "" if os.path.abspath(source) == os.path.abspath(name) else f" ({source!r} is the same file)"
+            raise InputError(f"output {name!r} is one of this command's inputs{same}; writing it would destroy "
+                             "it: choose another output path")
+        if real in written:
+            raise InputError(f"output {name!r} is given twice (also as {written[real]!r}); each output needs "
+                             "its own path")
+        written[real] = name
+        st = _stat(Path(real))
+        if st is not None and not stat.S_ISREG(st.st_mode):
+            if is_stream and (stat.S_ISFIFO(st.st_mode) or stat.S_ISCHR(st.st_mode)):
+                continue
+            raise InputError(f"output {name!r} is {_kind(st.st_mode)}, not a regular file; give the path of a "
+                             "file")
+        if st is None or not is_stream:  # a new file, or one replaced through a temporary file beside it
+            _check_folder_writable(Path(real).parent, name)
+    for p in folders:
+        if p is None:
+            continue
+        st = _stat(Path(os.path.realpath(p)))
+        if st is not None and not stat.S_ISDIR(st.st_mode):
+            kind = "a file" if stat.S_ISREG(st.st_mode) else _kind(st.st_mode)
+            raise InputError(f"output folder {str(p)!r} is {kind}, not a folder; give a folder (it is created "
+                             "when missing)")
+
+
+def read_text_file(path: PathLike, what: str, *, max_bytes: int = MAX_TEXT_BYTES) -> str:
+    """The text of a file, or an InputError (missing, a folder, too large) / FileFormatError (not text).
+
+    At most ``max_bytes`` are read: a larger file (or an endless one such as a device) is
+    refused without reading it into memory.
+    """
     path = Path(path)
     if not path.exists():
         raise InputError(f"{what} {str(path)!r}: no such file")
     if path.is_dir():
         raise InputError(f"{what} {str(path)!r}: is a folder, not a file")
     try:
-        return path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise FileFormatError(f"{what} {str(path)!r}: not a text file (it is not UTF-8)") from None
+        with path.open("rb") as f:
+            raw = f.read(max_bytes + 1)
     except OSError as exc:
         raise InputError(f"{what} {str(path)!r}: cannot read it ({exc.strerror or exc})") from None
+    if len(raw) > max_bytes:
+        raise InputError(f"{what} {str(path)!r}: larger than {max_bytes / 2**20:g} MiB, which no such file is; "
+                         "check that this is the right file")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{what} {str(path)!r}: not a text file (it is not UTF-8)") from None
+    return text.replace("\r\n", "\n").replace("\r", "\n")  # as Python's text mode reads it
 
 
 def encode_image(image, suffix: str = ".png", params: tuple[int, ...] | list[int] = ()) -> bytes:

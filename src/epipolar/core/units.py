@@ -51,6 +51,8 @@ def parse_length(text: str | float | int, *, name: str = "length") -> float:
             "(a bare number would leave every translation in unknown units)"
         )
     s = str(text).strip()
+    if len(s) > 40:  # no length is written this long; keep the message short
+        raise InputError(f"{name}: expected a number and a unit such as '25mm', got {s[:24]!r}… ({len(s)} characters)")
     match = _LENGTH.match(s)
     if match is None:
         try:
@@ -92,6 +94,9 @@ def parse_range(text: str, *, name: str = "range") -> tuple[float, float]:
     InputError
         If it is not ``NEAR..FAR`` with units, or not ``0 < NEAR < FAR``.
     """
+    if len(str(text)) > 80:
+        raise InputError(f"{name}: expected NEAR..FAR with units, such as '1m..10m', got {str(text)[:24]!r}… "
+                         f"({len(str(text))} characters)")
     parts = re.split(r"\s*\.\.\s*", str(text).strip())
     if len(parts) != 2 or not all(parts):
         raise InputError(f"{name}: expected NEAR..FAR with units, such as '1m..10m', got {text!r}")

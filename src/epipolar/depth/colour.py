@@ -85,17 +85,17 @@ def colorize(values, *, vmin: float, vmax: float, label: str, unit: str = "", cm
         If ``values`` is not a 2-D real array, ``vmin``/``vmax`` are not finite with
         ``vmin < vmax``, or ``invalid_bgr`` is not three values in 0..255.
     """
-    v = check_2d(values, "colorize: values").astype(np.float64)
+    v = check_2d(values, "values").astype(np.float64)
     try:
         lo, hi = float(vmin), float(vmax)
     except (TypeError, ValueError):
-        raise InputError(f"colorize: vmin and vmax must be numbers, got {vmin!r} and {vmax!r}") from None
+        raise InputError(f"vmin, vmax: expected numbers, got {vmin!r} and {vmax!r}") from None
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo >= hi:
-        raise InputError(f"colorize: need finite vmin < vmax, got vmin={vmin!r}, vmax={vmax!r} (for a map whose "
+        raise InputError(f"vmin, vmax: need finite vmin < vmax, got vmin={vmin!r}, vmax={vmax!r} (for a map whose "
                          "values are all the same, widen the range around that value)")
     invalid = np.asarray(invalid_bgr)
     if invalid.shape != (3,) or not np.all((invalid >= 0) & (invalid <= 255)):
-        raise InputError(f"colorize: invalid_bgr must be three values 0..255 (B, G, R), got {invalid_bgr!r}")
+        raise InputError(f"invalid_bgr: expected three values 0..255 (B, G, R), got {invalid_bgr!r}")
     invalid_colour = tuple(int(c) for c in invalid)
     height = v.shape[0]
 

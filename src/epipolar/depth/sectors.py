@@ -200,7 +200,7 @@ def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectificatio
     else:
         depth = np.asarray(frame_or_depth)
     if rect is None:
-        raise InputError("sector_distances: give the rectification with a bare depth array")
+        raise InputError("rect: give the rectification with a bare depth array")
     if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.floating) or depth.size == 0:
         raise InputError(f"depth: expected an (H, W) float array, got {depth.dtype} of shape {depth.shape}")
     h, w = depth.shape

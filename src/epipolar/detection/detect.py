@@ -44,6 +44,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import ImageSize
+from epipolar.core.errors import InputError
 from epipolar.detection.charuco import detect_charuco
 from epipolar.detection.chessboard import detect_chessboard
 from epipolar.detection.circles import detect_circles
@@ -116,7 +117,11 @@ class DetectionCache:
         self._entries: dict[str, Detection] = {}
         self._cut_short = False  # the file ends inside a line: the next write starts a new one
         if self.path.is_file():
-            text = self.path.read_text(errors="replace")
+            try:
+                text = self.path.read_text(errors="replace")
+            except OSError as exc:
+                raise InputError(f"cannot read the detection cache {str(self.path)!r} ({exc.strerror or exc}); "
+                                 "remove it, or pass --no-cache") from None
             self._cut_short = bool(text) and not text.endswith("\n")
             for line in text.splitlines():
                 try:
@@ -139,10 +144,14 @@ class DetectionCache:
     def put(self, path: str, det: Detection) -> None:
         k = self.key(path)
         self._entries[k] = det
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "a") as fh:
-            fh.write(("\n" if self._cut_short else "") + json.dumps({"key": k, "detection": det.to_dict()}) + "\n")
-            fh.flush()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with open(self.path, "a") as fh:
+                fh.write(("\n" if self._cut_short else "") + json.dumps({"key": k, "detection": det.to_dict()}) + "\n")
+                fh.flush()
+        except OSError as exc:
+            raise InputError(f"cannot write the detection cache {str(self.path)!r} ({exc.strerror or exc}); write "
+                             "the output in a folder you can write to, or pass --no-cache") from None
         self._cut_short = False
 
     def __len__(self) -> int:

@@ -41,6 +41,8 @@ import numpy as np
 
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.checks import describe_value
+from epipolar.core.documents import parse_json
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
 from epipolar.core.geometry import Pose
@@ -48,7 +50,9 @@ from epipolar.core.quality import Reason, Severity, Verdict
 from epipolar.core.version import __version__
 from epipolar.io.fields import (
     bad_field,
+    check_distortion,
     check_format,
+    check_image_size,
     check_intrinsics,
     dumps,
     field_array,
@@ -77,12 +81,13 @@ CALIBRATION_FIELDS = (
 )
 
 
-def split_calibration(obj, caller: str) -> tuple[CameraModel, MonoCalibration | None]:
+def split_calibration(obj, what: str = "camera") -> tuple[CameraModel, MonoCalibration | None]:
+    """The camera and its calibration record (None for a bare CameraModel); ``what`` names the argument."""
     if isinstance(obj, MonoCalibration):
         return obj.camera, obj
     if isinstance(obj, CameraModel):
         return obj, None
-    raise InputError(f"{caller}: expected a CameraModel or a MonoCalibration, got {type(obj).__name__}")
+    raise InputError(f"{what}: expected a CameraModel or a MonoCalibration, got {type(obj).__name__}")
 
 
 def _points_or_none(a) -> np.ndarray | None:
@@ -127,7 +132,7 @@ def camera_to_dict(obj: CameraModel | MonoCalibration) -> dict:
     InputError
         If ``obj`` is neither a CameraModel nor a MonoCalibration.
     """
-    camera, calibration = split_calibration(obj, "camera_to_dict")
+    camera, calibration = split_calibration(obj)
     data: dict = {
         "format": CAMERA_FORMAT,
         "software": {"name": "epipolar", "version": __version__},
@@ -203,15 +208,16 @@ def camera_from_dict(data, *, where: str) -> CameraModel:
 
     size = require_field(data, "image_size", where)
     if not isinstance(size, list) or len(size) != 2:
-        raise bad_field(where, "image_size", f"expected [width, height] in pixels, got {size!r}")
+        raise bad_field(where, "image_size", f"expected [width, height] in pixels, got {describe_value(size)}")
     w = field_integer(size[0], "image_size", where, minimum=1)
     h = field_integer(size[1], "image_size", where, minimum=1)
+    check_image_size(w, h, "image_size", where)
 
     model_name = require_field(data, "model", where)
     try:
         model = LensModel.parse(field_string(model_name, "model", where))
     except InputError:
-        raise bad_field(where, "model", f"unknown lens model {model_name!r}; expected one of "
+        raise bad_field(where, "model", f"unknown lens model {describe_value(model_name)}; expected one of "
                    + ", ".join(m.value for m in LensModel)) from None
 
     K = field_array(require_field(data, "K", where), "K", where, shape=(3, 3))
@@ -221,9 +227,10 @@ def camera_from_dict(data, *, where: str) -> CameraModel:
     if dist.size != model.n_dist:
         raise bad_field(where, "dist", f"has {dist.size} coefficients but the {model} model has {model.n_dist} "
                    f"({', '.join(model.dist_names)})")
+    check_distortion(dist, model.dist_names, "dist", where)
 
     if "dist_names" in data and data["dist_names"] != list(model.dist_names):
-        raise bad_field(where, "dist_names", f"{data['dist_names']!r} does not match the {model} model's "
+        raise bad_field(where, "dist_names", f"{describe_value(data['dist_names'])} does not match the {model} model's "
                    f"{list(model.dist_names)!r}")
     return CameraModel(ImageSize(w, h), model, K, dist)
 
@@ -237,7 +244,7 @@ def field_pose(value, field: str, where: str) -> Pose | None:
     if value is None:
         return None
     if not isinstance(value, dict):
-        raise bad_field(where, field, f"expected {{'R': 3x3, 't': [x, y, z]}} or null, got {value!r}")
+        raise bad_field(where, field, f"expected {{'R': 3x3, 't': [x, y, z]}} or null, got {describe_value(value)}")
     R = field_array(require_field(value, "R", where, f"{field}."), f"{field}.R", where, shape=(3, 3))
     t = field_array(require_field(value, "t", where, f"{field}."), f"{field}.t", where, shape=(3,))
     try:
@@ -248,11 +255,11 @@ def field_pose(value, field: str, where: str) -> Pose | None:
 
 def _view_from_dict(value, field: str, where: str) -> ViewResult:
     if not isinstance(value, dict):
-        raise bad_field(where, field, f"expected an object describing one view, got {value!r}")
+        raise bad_field(where, field, f"expected an object describing one view, got {describe_value(value)}")
     name = field_string(require_field(value, "file", where, f"{field}."), f"{field}.file", where)
     used = require_field(value, "used", where, f"{field}.")
     if not isinstance(used, bool):
-        raise bad_field(where, f"{field}.used", f"expected true or false, got {used!r}")
+        raise bad_field(where, f"{field}.used", f"expected true or false, got {describe_value(used)}")
 
     def optional_number(key: str) -> float | None:
         return field_number(value.get(key), f"{field}.{key}", where, nullable=True)
@@ -266,12 +273,12 @@ def _view_from_dict(value, field: str, where: str) -> ViewResult:
     ids = value.get("ids")
     if ids is not None:
         if not isinstance(ids, list):
-            raise bad_field(where, f"{field}.ids", f"expected a list of integers or null, got {ids!r}")
+            raise bad_field(where, f"{field}.ids", f"expected a list of integers or null, got {describe_value(ids)}")
         ids = np.array([field_integer(i, f"{field}.ids", where) for i in ids], dtype=np.int32)
     inlier = value.get("inlier")
     if inlier is not None:
         if not isinstance(inlier, list) or not all(isinstance(b, bool) for b in inlier):
-            raise bad_field(where, f"{field}.inlier", f"expected a list of true/false or null, got {inlier!r}")
+            raise bad_field(where, f"{field}.inlier", f"expected a list of true/false or null, got {describe_value(inlier)}")
         inlier = np.array(inlier, dtype=bool)
     if corners is not None:
         for key, arr in (("ids", ids), ("residuals_px", residuals), ("inlier", inlier)):
@@ -297,12 +304,12 @@ def _view_from_dict(value, field: str, where: str) -> ViewResult:
 
 def reason_from_dict(value, field: str, where: str) -> Reason:
     if not isinstance(value, dict):
-        raise bad_field(where, field, f"expected {{'code', 'severity', 'message'}}, got {value!r}")
+        raise bad_field(where, field, f"expected {{'code', 'severity', 'message'}}, got {describe_value(value)}")
     code = field_string(require_field(value, "code", where, f"{field}."), f"{field}.code", where)
     severity = field_string(require_field(value, "severity", where, f"{field}."), f"{field}.severity", where)
     message = field_string(require_field(value, "message", where, f"{field}."), f"{field}.message", where)
     if severity not in {s.value for s in Severity}:
-        raise bad_field(where, f"{field}.severity", f"unknown severity {severity!r}; expected one of "
+        raise bad_field(where, f"{field}.severity", f"unknown severity {describe_value(severity)}; expected one of "
                    + ", ".join(s.value for s in Severity))
     return Reason(code, Severity(severity), message)
 
@@ -310,7 +317,8 @@ def reason_from_dict(value, field: str, where: str) -> Reason:
 def _board(value, where: str) -> Board:
     spec = field_string(value, "board", where)
     if spec.strip().lower().endswith((".yaml", ".yml", ".json")):
-        raise bad_field(where, "board", f"expected a board spec such as 'chessboard:9x6:25mm', got a file name {spec!r}")
+        raise bad_field(where, "board", "expected a board spec such as 'chessboard:9x6:25mm', got a file name "
+                        f"{describe_value(spec)}")
     try:
         return parse_board(spec)
     except EpipolarError as exc:
@@ -348,14 +356,14 @@ def calibration_from_dict(data, *, where: str) -> MonoCalibration:
     dist_std = field_array(require_field(data, "dist_std", where), "dist_std", where, shape=(n,), null_is_nan=True)
     verdict = field_string(require_field(data, "verdict", where), "verdict", where)
     if verdict not in {v.value for v in Verdict}:
-        raise bad_field(where, "verdict", f"unknown verdict {verdict!r}; expected one of "
+        raise bad_field(where, "verdict", f"unknown verdict {describe_value(verdict)}; expected one of "
                    + ", ".join(v.value for v in Verdict))
     reasons = require_field(data, "reasons", where)
     if not isinstance(reasons, list):
-        raise bad_field(where, "reasons", f"expected a list, got {reasons!r}")
+        raise bad_field(where, "reasons", f"expected a list, got {describe_value(reasons)}")
     views = require_field(data, "views", where)
     if not isinstance(views, list):
-        raise bad_field(where, "views", f"expected a list, got {views!r}")
+        raise bad_field(where, "views", f"expected a list, got {describe_value(views)}")
     return MonoCalibration(
         camera=camera,
         board=_board(require_field(data, "board", where), where),
@@ -378,7 +386,7 @@ def _read_camera_json(path: PathLike) -> tuple[dict, str]:
     if not text.strip():
         raise FileFormatError(f"{where}: the file is empty")
     try:
-        data = json.loads(text)
+        data = parse_json(text, where)
     except json.JSONDecodeError as exc:
         hint = ""
         if text.lstrip().startswith("%YAML") or "camera_matrix" in text:

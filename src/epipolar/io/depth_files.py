@@ -200,11 +200,11 @@ def write_pfm(path: PathLike, array) -> Path:
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[..., 0]
     if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 3)):
-        raise InputError(f"write_pfm: the array must be (H, W) or (H, W, 3), got shape {a.shape}")
+        raise InputError(f"a PFM file holds an array of (H, W) or (H, W, 3), got shape {a.shape}")
     if a.size == 0:
-        raise InputError(f"write_pfm: the array is empty (shape {a.shape})")
+        raise InputError(f"a PFM file cannot hold an empty array (shape {a.shape})")
     if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer) or a.dtype == bool):
-        raise InputError(f"write_pfm: the array must hold real numbers, got dtype {a.dtype}")
+        raise InputError(f"a PFM file holds real numbers, got dtype {a.dtype}")
     values = a.astype("<f4")
     values[np.isnan(values)] = np.inf
     kind = "PF" if values.ndim == 3 else "Pf"
@@ -462,28 +462,28 @@ def write_ply(path: PathLike, points_m, colors=None, *, voxel_m: float | None = 
     """
     pts = np.asarray(points_m)
     if pts.ndim < 2 or pts.shape[-1] != 3:
-        raise InputError(f"write_ply: points_m must be (N, 3) or (H, W, 3), got shape {pts.shape}")
+        raise InputError(f"points_m: expected (N, 3) or (H, W, 3), got shape {pts.shape}")
     if not (np.issubdtype(pts.dtype, np.floating) or np.issubdtype(pts.dtype, np.integer)):
-        raise InputError(f"write_ply: points_m must hold real numbers, got dtype {pts.dtype}")
+        raise InputError(f"points_m: expected real numbers, got dtype {pts.dtype}")
     pts = pts.reshape(-1, 3).astype(np.float64)
     cols = None
     if colors is not None:
         c = np.asarray(colors)
         if c.shape != np.asarray(points_m).shape:
-            raise InputError(f"write_ply: colors has shape {c.shape} but points_m has {np.asarray(points_m).shape}; "
+            raise InputError(f"colors has shape {c.shape} but points_m has {np.asarray(points_m).shape}; "
                              "give one RGB colour per point")
         if c.dtype != np.uint8 and (not np.issubdtype(c.dtype, np.integer)
                                     or (c.size and (c.min() < 0 or c.max() > 255))):
-            raise InputError(f"write_ply: colors must be uint8 RGB 0..255, got {c.dtype}"
+            raise InputError(f"colors: expected uint8 RGB 0..255, got {c.dtype}"
                              + (" (floats in 0..1: multiply by 255 and round)" if c.dtype.kind == "f" else ""))
         cols = c.reshape(-1, 3).astype(np.uint8)
     if voxel_m is not None:
         try:
             voxel_m = float(voxel_m)
         except (TypeError, ValueError):
-            raise InputError(f"write_ply: voxel_m must be a positive length in metres, got {voxel_m!r}") from None
+            raise InputError(f"voxel_m: expected a positive length in metres, got {voxel_m!r}") from None
         if not (math.isfinite(voxel_m) and voxel_m > 0):
-            raise InputError(f"write_ply: voxel_m must be a positive length in metres, got {voxel_m!r}")
+            raise InputError(f"voxel_m: expected a positive length in metres, got {voxel_m!r}")
     keep = np.all(np.isfinite(pts), axis=1)
     pts = pts[keep]
     if cols is not None:

@@ -33,7 +33,12 @@ from epipolar.depth.colour import colorize
 from epipolar.depth.stereo_depth import DepthFrame, StereoDepth, point_cloud
 from epipolar.io.depth_files import write_depth_png, write_pfm, write_ply
 
-__all__ = ["DepthOutputs", "write_depth_outputs"]
+__all__ = ["DEPTH_OUTPUT_NAMES", "DepthOutputs", "write_depth_outputs"]
+
+
+#: The names of the files :func:`write_depth_outputs` may write (``confidence.png`` with WLS only).
+DEPTH_OUTPUT_NAMES = ("disparity.pfm", "measured.png", "depth.npy", "depth.png", "cloud.ply", "disparity_color.png",
+                      "depth_color.png", "confidence.png", "summary.json")
 
 
 @dataclass(frozen=True, kw_only=True)

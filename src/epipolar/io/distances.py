@@ -41,6 +41,7 @@ class Status(enum.StrEnum):
     CALIBRATION_SUSPECT = "calibration-suspect"
     STALE = "stale"
     NO_DATA = "no-data"
+    STOPPED = "stopped"  # the producer ended on a signal; the sector lines are its last ones
 
 
 def one_line(text) -> str:

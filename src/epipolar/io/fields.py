@@ -11,13 +11,15 @@ from datetime import UTC, datetime
 
 import numpy as np
 
+from epipolar.core.checks import describe_value
 from epipolar.core.errors import FileFormatError
 from epipolar.core.version import __version__
 
 __all__ = [
-    "bad_field", "check_format", "check_intrinsics", "describe_format", "dumps", "field_array", "field_bool",
-    "field_integer", "field_list", "field_matrix_or_null", "field_number", "field_object", "field_string",
-    "FORMAT_NOUNS", "is_number", "jsonable", "now_utc", "OTHER_FORMATS", "require_field", "shape_text",
+    "bad_field", "check_distortion", "check_format", "check_image_size", "check_intrinsics", "describe_format",
+    "dumps", "field_array", "field_bool", "field_integer", "field_list", "field_matrix_or_null", "field_number",
+    "field_object", "field_string", "FORMAT_NOUNS", "is_number", "jsonable", "MAX_DIST_COEFFICIENT",
+    "MAX_IMAGE_SIDE_PX", "MAX_INTRINSIC_PX", "now_utc", "OTHER_FORMATS", "require_field", "shape_text",
 ]
 
 
@@ -92,15 +94,15 @@ def field_number(value, field: str, where: str, *, nullable: bool = False, null_
     if value is None and (nullable or null_is_nan):
         return math.nan if null_is_nan else None
     if not is_number(value):
-        raise bad_field(where, field, f"expected a number, got {value!r}")
+        raise bad_field(where, field, f"expected a number, got {describe_value(value)}")
     return float(value)
 
 
 def field_integer(value, field: str, where: str, *, minimum: int = 0) -> int:
     if not is_number(value) or not math.isfinite(value) or int(value) != value:
-        raise bad_field(where, field, f"expected an integer, got {value!r}")
+        raise bad_field(where, field, f"expected an integer, got {describe_value(value)}")
     if value < minimum:
-        raise bad_field(where, field, f"must be at least {minimum}, got {value!r}")
+        raise bad_field(where, field, f"must be at least {minimum}, got {describe_value(value)}")
     return int(value)
 
 
@@ -108,7 +110,7 @@ def field_string(value, field: str, where: str, *, nullable: bool = False) -> st
     if value is None and nullable:
         return None
     if not isinstance(value, str):
-        raise bad_field(where, field, f"expected a string, got {value!r}")
+        raise bad_field(where, field, f"expected a string, got {describe_value(value)}")
     return value
 
 
@@ -132,11 +134,11 @@ def field_array(value, field: str, where: str, *, shape: tuple[int | None, ...],
                 found = "null (NaN or infinite when written)" if v is None else repr(v)
                 raise bad_field(where, field, f"entry {index} is {found}, not a number")
             if not math.isfinite(v) and not null_is_nan:
-                raise bad_field(where, field, f"entry {index} is {v!r}, not a finite number")
+                raise bad_field(where, field, f"entry {index} is {describe_value(v)}, not a finite number")
             return float(v)
         if not isinstance(v, list):
-            raise bad_field(where, field, f"expected {what}, got {v!r}" if depth == 0 else
-                       f"entry {index} is {v!r}, expected a list ({what})")
+            raise bad_field(where, field, f"expected {what}, got {describe_value(v)}" if depth == 0 else
+                       f"entry {index} is {describe_value(v)}, expected a list ({what})")
         n = shape[depth]
         if n is not None and len(v) != n:
             unit = "rows" if depth == 0 and len(shape) > 1 else "entries"
@@ -150,6 +152,39 @@ def field_array(value, field: str, where: str, *, shape: tuple[int | None, ...],
     return out
 
 
+#: Largest image side read from a file, pixels: OpenCV's image maps address at most 32767
+#: (SHRT_MAX) pixels along a side, and no calibration camera comes near it.
+MAX_IMAGE_SIDE_PX = 32767
+
+#: Largest focal length or principal point coordinate read, pixels (a 10 m lens on 1 µm pixels).
+MAX_INTRINSIC_PX = 1e7
+
+#: Largest distortion coefficient read, in absolute value. Real lenses stay far inside: a
+#: fisheye's Kannala-Brandt k1..k4 within ±2, a rational fit of a real lens within tens
+#: (the OpenCV stereo sample: ±19; tilted: ±15). Beyond this no image comes out of the model.
+MAX_DIST_COEFFICIENT = 1e4
+
+
+def check_image_size(width: int, height: int, field: str, where: str) -> None:
+    """1 <= width, height <= MAX_IMAGE_SIDE_PX, naming the field."""
+    for name, value in (("width", width), ("height", height)):
+        if not 1 <= value <= MAX_IMAGE_SIDE_PX:
+            raise bad_field(where, field, f"the {name} {value:g} px is outside 1..{MAX_IMAGE_SIDE_PX} px; no camera "
+                            "calibration has images of that size")
+
+
+def check_distortion(dist: np.ndarray, names, field: str, where: str) -> None:
+    """Finite coefficients within ±MAX_DIST_COEFFICIENT (tilts τx, τy within ±90°), naming the coefficient."""
+    for name, value in zip(names, np.asarray(dist, dtype=np.float64).reshape(-1), strict=False):
+        if not math.isfinite(value):
+            raise bad_field(where, field, f"{name} is {value}, not a finite number")
+        limit = math.pi / 2 if name.startswith("tau") else MAX_DIST_COEFFICIENT
+        if abs(value) > limit:
+            what = "radians (a tilt beyond 90°)" if name.startswith("tau") else "(no real lens comes near it)"
+            raise bad_field(where, field, f"{name} = {value:.6g} is beyond ±{limit:.6g} {what}; this is not a lens "
+                            "calibration: check the file")
+
+
 def check_intrinsics(K: np.ndarray, field: str, where: str) -> None:
     """fx, fy > 0 and the [[fx, s, cx], [0, fy, cy], [0, 0, 1]] layout, naming the field."""
     if not np.all(np.isfinite(K)):
@@ -157,6 +192,10 @@ def check_intrinsics(K: np.ndarray, field: str, where: str) -> None:
     for name, value in (("fx", K[0, 0]), ("fy", K[1, 1])):
         if value <= 0:
             raise bad_field(where, field, f"the focal length {name} must be positive, got {value:g}")
+    for name, value in (("fx", K[0, 0]), ("fy", K[1, 1]), ("skew", K[0, 1]), ("cx", K[0, 2]), ("cy", K[1, 2])):
+        if abs(value) > MAX_INTRINSIC_PX:
+            raise bad_field(where, field, f"{name} = {value:.6g} px is beyond ±{MAX_INTRINSIC_PX:g} px; this is not "
+                            "a camera calibration: check the file")
     if K[1, 0] != 0 or not np.allclose(K[2], [0.0, 0.0, 1.0]):
         raise bad_field(where, field, "not an intrinsic matrix [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]: "
                    f"{K.tolist()}")
@@ -194,33 +233,33 @@ def check_format(data: dict, where: str, *, required: bool, kind: str = CAMERA_K
         elif kind == RIG_KIND and found == CAMERA_KIND:
             hint = (" (a rig file holds two cameras and right_from_left: `epipolar calibrate-stereo` "
                     "or `epipolar import-rig` makes one)")
-        raise FileFormatError(f"{where}: this is {describe_format(fmt)} (format {fmt!r}), not a {noun}; "
+        raise FileFormatError(f"{where}: this is {describe_format(fmt)} (format {describe_value(fmt)}), not a {noun}; "
                               f"expected format {expected!r}{hint}")
     found_major = version.split(".")[0]
     if not found_major.isdigit():
-        raise bad_field(where, "format", f"cannot read the version in {fmt!r}; expected {expected!r}")
+        raise bad_field(where, "format", f"cannot read the version in {describe_value(fmt)}; expected {expected!r}")
     if int(found_major) > major:
-        raise FileFormatError(f"{where}: format {fmt!r} is newer than this epipolar ({__version__}) reads "
+        raise FileFormatError(f"{where}: format {describe_value(fmt)} is newer than this epipolar ({__version__}) reads "
                               f"({expected!r}); upgrade epipolar to read it")
     if int(found_major) < major:
-        raise FileFormatError(f"{where}: format {fmt!r} is older than any epipolar release; expected {expected!r}")
+        raise FileFormatError(f"{where}: format {describe_value(fmt)} is older than any epipolar release; expected {expected!r}")
 
 
 def field_bool(value, field: str, where: str) -> bool:
     if not isinstance(value, bool):
-        raise bad_field(where, field, f"expected true or false, got {value!r}")
+        raise bad_field(where, field, f"expected true or false, got {describe_value(value)}")
     return value
 
 
 def field_object(value, field: str, where: str, what: str) -> dict:
     if not isinstance(value, dict):
-        raise bad_field(where, field, f"expected {what}, got {value!r}")
+        raise bad_field(where, field, f"expected {what}, got {describe_value(value)}")
     return value
 
 
 def field_list(value, field: str, where: str) -> list:
     if not isinstance(value, list):
-        raise bad_field(where, field, f"expected a list, got {value!r}")
+        raise bad_field(where, field, f"expected a list, got {describe_value(value)}")
     return value
 
 

@@ -1,4 +1,4 @@
-"""Kalibr's ``camchain.yaml``.
+"""Kalibr's ``camchain.yaml``: a rig (cam0, cam1) or one camera (cam0).
 """
 
 from __future__ import annotations
@@ -9,14 +9,17 @@ import numpy as np
 import yaml
 
 from epipolar.calibration.stereo_types import StereoCalibration
+from epipolar.calibration.types import MonoCalibration
 from epipolar.core.camera import CameraModel, LensModel
+from epipolar.core.checks import describe_value
 from epipolar.core.errors import InputError
 from epipolar.core.files import PathLike, atomic_write_text
 from epipolar.core.version import __version__
+from epipolar.io.camera_file import split_calibration
 from epipolar.io.rig_file import split_rig
 from epipolar.stereo.rig import StereoRig
 
-__all__ = ["export_kalibr_camchain"]
+__all__ = ["export_kalibr_camchain", "export_kalibr_camera"]
 
 
 def _k3_shift_px(camera: CameraModel) -> float:
@@ -32,6 +35,68 @@ def _k3_shift_px(camera: CameraModel) -> float:
     dist[4] = 0.0
     without = CameraModel(camera.image_size, camera.model, camera.K, dist).project(rays)
     return float(np.max(np.linalg.norm(without - border, axis=1)))
+
+
+def _kalibr_camera(camera: CameraModel, side: str, *, drop_k3: bool, rostopic: str) -> dict:
+    """One camera as Kalibr writes it in a camchain (no T_cn_cnm1)."""
+    if camera.model is LensModel.FISHEYE:
+        model, coeffs = "equidistant", camera.dist
+    elif camera.model is LensModel.STANDARD:
+        k3 = float(camera.dist[4])
+        if k3 != 0 and not drop_k3:
+            raise InputError(
+                f"Kalibr's radtan model has 4 coefficients (k1 k2 p1 p2) but the {side} has k3 = {k3:.6g}; "
+                f"leaving it out moves the image border by up to {_k3_shift_px(camera):.3g} px. Pass --drop-k3 to "
+                "export without it, or calibrate again with --fix-k3 (k3 kept at 0)")
+        model, coeffs = "radtan", camera.dist[:4]
+    else:
+        raise InputError(f"Kalibr has no distortion model for the {side}'s {camera.model} model (it knows radtan = "
+                         "standard without k3, and equidistant = fisheye); export with --format opencv")
+    if camera.skew != 0:
+        raise InputError(f"the {side} has skew {camera.skew:g}, which Kalibr's pinhole intrinsics [fu, fv, pu, pv] "
+                         "cannot hold; export with --format opencv")
+    return {
+        "camera_model": "pinhole",
+        "intrinsics": [camera.fx, camera.fy, camera.cx, camera.cy],
+        "distortion_model": model,
+        "distortion_coeffs": [float(v) for v in coeffs],
+        "resolution": [camera.image_size.width, camera.image_size.height],
+        "rostopic": rostopic,
+    }
+
+
+def _check_topics(rostopics, n: int) -> None:
+    if len(rostopics) != n or not all(isinstance(t, str) and t.strip() for t in rostopics):
+        raise InputError(f"Kalibr topics: expected {n} non-empty topic names, got {describe_value(rostopics)}")
+
+
+def export_kalibr_camera(path: PathLike, camera: CameraModel | MonoCalibration, *, drop_k3: bool = False,
+                         rostopic: str = "/cam0/image_raw") -> Path:
+    """Write one camera as a Kalibr camchain with ``cam0`` only (what ``kalibr_calibrate_cameras`` writes).
+
+    ``camera_model: pinhole``, ``intrinsics: [fu, fv, pu, pv]``, ``distortion_model``
+    (``radtan`` for standard lenses, ``equidistant`` for fisheye) and ``distortion_coeffs``,
+    ``resolution: [w, h]`` and ``rostopic``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    camera : CameraModel or MonoCalibration
+    drop_k3 : bool
+        As in :func:`export_kalibr_camchain`.
+    rostopic : str
+
+    Raises
+    ------
+    InputError
+        If the model has no Kalibr counterpart (rational, thin-prism, tilted), the camera has
+        skew, k3 != 0 without ``drop_k3``, or the file cannot be written.
+    """
+    cam, _ = split_calibration(camera)
+    _check_topics((rostopic,), 1)
+    doc = {"cam0": _kalibr_camera(cam, "camera", drop_k3=drop_k3, rostopic=rostopic)}
+    header = f"# written by epipolar {__version__}: one camera (cam0)\n"
+    return atomic_write_text(path, header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
 
 
 def export_kalibr_camchain(path: PathLike, obj: StereoRig | StereoCalibration, *, drop_k3: bool = False,
@@ -60,43 +125,19 @@ def export_kalibr_camchain(path: PathLike, obj: StereoRig | StereoCalibration, *
         If a camera's model has no Kalibr counterpart (rational, thin-prism, tilted), has
         skew, has k3 != 0 without ``drop_k3``, or the file cannot be written.
     """
-    caller = "export_kalibr_camchain"
-    rig, _ = split_rig(obj, caller)
-    if len(rostopics) != 2 or not all(isinstance(t, str) and t.strip() for t in rostopics):
-        raise InputError(f"{caller}: rostopics must be two non-empty topic names, got {rostopics!r}")
+    rig, _ = split_rig(obj)
+    _check_topics(tuple(rostopics), 2)
     doc = {}
     for i, (side, camera) in enumerate((("left", rig.left), ("right", rig.right))):
-        if camera.model is LensModel.FISHEYE:
-            model, coeffs = "equidistant", camera.dist
-        elif camera.model is LensModel.STANDARD:
-            k3 = float(camera.dist[4])
-            if k3 != 0 and not drop_k3:
-                raise InputError(
-                    f"{caller}: Kalibr's radtan model has 4 coefficients (k1 k2 p1 p2) but the {side} camera has "
-                    f"k3 = {k3:.6g}; leaving it out moves the image border by up to {_k3_shift_px(camera):.3g} px. "
-                    "Pass --drop-k3 to export without it, or calibrate with k3 fixed at 0 (OpenCV's CALIB_FIX_K3)")
-            model, coeffs = "radtan", camera.dist[:4]
-        else:
-            raise InputError(f"{caller}: Kalibr has no distortion model for the {side} camera's {camera.model} model "
-                             "(it knows radtan = standard without k3, and equidistant = fisheye); export with "
-                             "--format opencv")
-        if camera.skew != 0:
-            raise InputError(f"{caller}: the {side} camera has skew {camera.skew:g}, which Kalibr's pinhole "
-                             "intrinsics [fu, fv, pu, pv] cannot hold")
         cam = {}
         if i == 1:
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = rig.right_from_left.R, rig.right_from_left.t
             cam["T_cn_cnm1"] = [[float(v) for v in row] for row in T]
-        cam.update({
-            "camera_model": "pinhole",
-            "intrinsics": [camera.fx, camera.fy, camera.cx, camera.cy],
-            "distortion_model": model,
-            "distortion_coeffs": [float(v) for v in coeffs],
-            "resolution": [camera.image_size.width, camera.image_size.height],
-            "cam_overlaps": [1 - i],
-            "rostopic": rostopics[i],
-        })
+        fields = _kalibr_camera(camera, f"{side} camera", drop_k3=drop_k3, rostopic=rostopics[i])
+        topic = fields.pop("rostopic")
+        cam.update(fields)
+        cam.update({"cam_overlaps": [1 - i], "rostopic": topic})
         doc[f"cam{i}"] = cam
     header = (f"# written by epipolar {__version__}: cam0 = left, cam1 = right; "
               "T_cn_cnm1 = cam1_from_cam0 (right_from_left), metres\n")

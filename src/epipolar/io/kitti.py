@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from epipolar.core.camera import ImageSize
+from epipolar.core.checks import describe_value
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, read_text_file
-from epipolar.io.fields import check_intrinsics
+from epipolar.io.fields import check_image_size, check_intrinsics
 from epipolar.stereo.rectification import Rectification, rectified_pair
 from epipolar.stereo.rig import StereoRig
 
@@ -73,11 +74,14 @@ def import_kitti(path: PathLike, *, cameras: str | tuple[int, int] = "2,3",
     if image_size is not None and not isinstance(image_size, ImageSize):
         image_size = ImageSize(*image_size)
     where = f"KITTI calib file {str(path)!r}"
-    text = read_text_file(path, "KITTI calib file")
+    text = read_text_file(path, "KITTI calib file", max_bytes=2**20)
     values: dict[str, list[str]] = {}
-    for line in text.splitlines():
+    for n, line in enumerate(text.splitlines(), 1):
         key, sep, rest = line.partition(":")
         if sep:
+            if key.strip() in values:
+                raise FileFormatError(f"{where}: line {n} gives {describe_value(key.strip())} again; a calib.txt "
+                                      "names each matrix once (which one is right?)")
             values[key.strip()] = rest.split()
 
     def numbers(key: str, n: int) -> np.ndarray:
@@ -123,4 +127,6 @@ def import_kitti(path: PathLike, *, cameras: str | tuple[int, int] = "2,3",
     if size is not None and image_size is not None and size != image_size:
         raise InputError(f"{where}: {s_key} says the image size is {size} but {image_size} was given "
                          "(leave --image-size out)")
-    return rectified_pair(size or image_size, K, K.copy(), float(baseline_m))
+    size = size or image_size
+    check_image_size(size.width, size.height, s_key if s_key in values else "--image-size", where)
+    return rectified_pair(size, K, K.copy(), float(baseline_m))

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import ImageSize
+from epipolar.core.checks import describe_value
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, read_text_file
 from epipolar.io.depth_files import (
@@ -21,7 +22,7 @@ from epipolar.io.depth_files import (
     read_disparity,
     read_single_channel_image,
 )
-from epipolar.io.fields import check_intrinsics
+from epipolar.io.fields import check_image_size, check_intrinsics
 from epipolar.stereo.rectification import Rectification, rectified_pair
 from epipolar.stereo.rig import StereoRig
 
@@ -33,13 +34,13 @@ __all__ = [
 def _middlebury_matrix(text: str, key: str, where: str) -> np.ndarray:
     body = text.strip()
     if not (body.startswith("[") and body.endswith("]")):
-        raise FileFormatError(f"{where}: {key!r} must be a matrix [f 0 cx; 0 f cy; 0 0 1], got {text!r}")
+        raise FileFormatError(f"{where}: {key!r} must be a matrix [f 0 cx; 0 f cy; 0 0 1], got {describe_value(text)}")
     try:
         rows = [[float(v) for v in row.split()] for row in body[1:-1].split(";")]
     except ValueError:
-        raise FileFormatError(f"{where}: {key!r} holds something that is not a number: {text!r}") from None
+        raise FileFormatError(f"{where}: {key!r} holds something that is not a number: {describe_value(text)}") from None
     if len(rows) != 3 or any(len(r) != 3 for r in rows):
-        raise FileFormatError(f"{where}: {key!r} must be 3x3 ([f 0 cx; 0 f cy; 0 0 1]), got {text!r}")
+        raise FileFormatError(f"{where}: {key!r} must be 3x3 ([f 0 cx; 0 f cy; 0 0 1]), got {describe_value(text)}")
     K = np.array(rows)
     check_intrinsics(K, key, where)
     return K
@@ -76,7 +77,7 @@ def import_middlebury(path: PathLike) -> tuple[StereoRig, Rectification]:
     truth", GCPR 2014; https://vision.middlebury.edu/stereo/data/scenes2014/
     """
     where = f"Middlebury calib file {str(path)!r}"
-    text = read_text_file(path, "Middlebury calib file")
+    text = read_text_file(path, "Middlebury calib file", max_bytes=2**20)
     fields: dict[str, str] = {}
     for n, line in enumerate(text.splitlines(), 1):
         if not line.strip():
@@ -84,7 +85,10 @@ def import_middlebury(path: PathLike) -> tuple[StereoRig, Rectification]:
         key, sep, value = line.partition("=")
         if not sep:
             hint = "; it looks like a KITTI calib.txt: use --format kitti" if ":" in line else ""
-            raise FileFormatError(f"{where}: line {n} is not 'name=value': {line.strip()!r}{hint}")
+            raise FileFormatError(f"{where}: line {n} is not 'name=value': {describe_value(line.strip())}{hint}")
+        if key.strip() in fields:
+            raise FileFormatError(f"{where}: line {n} gives {describe_value(key.strip())} again; a calib.txt names each value "
+                                  "once (which one is right?)")
         fields[key.strip()] = value.strip()
     for key in ("cam0", "cam1", "doffs", "baseline", "width", "height"):
         if key not in fields:
@@ -96,9 +100,9 @@ def import_middlebury(path: PathLike) -> tuple[StereoRig, Rectification]:
         try:
             value = float(fields[key])
         except ValueError:
-            raise FileFormatError(f"{where}: {key!r} is {fields[key]!r}, not a number") from None
+            raise FileFormatError(f"{where}: {key!r} is {describe_value(fields[key])}, not a number") from None
         if not math.isfinite(value):
-            raise FileFormatError(f"{where}: {key!r} is {fields[key]!r}, not a finite number")
+            raise FileFormatError(f"{where}: {key!r} is {describe_value(fields[key])}, not a finite number")
         return value
 
     doffs, baseline_mm, width, height = (number(k) for k in ("doffs", "baseline", "width", "height"))
@@ -108,6 +112,7 @@ def import_middlebury(path: PathLike) -> tuple[StereoRig, Rectification]:
         size = ImageSize(width, height)
     except InputError as exc:
         raise FileFormatError(f"{where}: 'width'/'height': {exc}") from None
+    check_image_size(size.width, size.height, "width/height", where)
     for name, i, j in (("fx", 0, 0), ("fy", 1, 1), ("cy", 1, 2)):
         if not math.isclose(K0[i, j], K1[i, j], rel_tol=1e-9):
             raise FileFormatError(f"{where}: cam0 and cam1 differ in {name} ({K0[i, j]:g} and {K1[i, j]:g}): "

@@ -5,6 +5,7 @@ files (``M1 D1 M2 D2 R T E F R1 R2 P1 P2 Q``), both ways.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import cv2
@@ -19,7 +20,7 @@ from epipolar.core.geometry import Pose
 from epipolar.core.units import parse_length
 from epipolar.core.version import __version__
 from epipolar.io.camera_file import split_calibration
-from epipolar.io.fields import check_intrinsics, is_number, now_utc
+from epipolar.io.fields import check_distortion, check_image_size, check_intrinsics, is_number, now_utc
 from epipolar.io.rig_file import (
     check_rectification_fields,
     export_parts,
@@ -30,7 +31,7 @@ from epipolar.stereo.rig import StereoRig
 
 __all__ = [
     "check_count", "cv_image_size", "cv_matrix", "cv_number", "export_opencv_stereo", "export_opencv_yaml",
-    "first_key", "FISHEYE_NAMES", "import_opencv_stereo", "import_opencv_yaml", "MODEL_BY_COUNT",
+    "first_key", "FISHEYE_NAMES", "import_opencv_stereo", "import_opencv_yaml", "MAX_OPENCV_BYTES", "MODEL_BY_COUNT",
     "model_hint", "open_filestorage", "refuse_epipolar_file", "ROS_MODELS",
 ]
 
@@ -45,6 +46,9 @@ FISHEYE_NAMES = ("fisheye", "equidistant", "kannala-brandt", "kannala_brandt")
 
 ROS_MODELS = {LensModel.STANDARD: "plumb_bob", LensModel.RATIONAL: "rational_polynomial",
                LensModel.FISHEYE: "equidistant"}
+
+#: Largest OpenCV FileStorage file read (a calibration with every view's corners is a few MB).
+MAX_OPENCV_BYTES = 16 * 2**20
 
 MODEL_BY_COUNT = {5: LensModel.STANDARD, 8: LensModel.RATIONAL, 12: LensModel.THIN_PRISM, 14: LensModel.TILTED}
 
@@ -71,7 +75,7 @@ def export_opencv_yaml(path: PathLike, obj: CameraModel | MonoCalibration) -> Pa
     InputError
         If ``obj`` is not a camera or the file cannot be written.
     """
-    camera, calibration = split_calibration(obj, "export_opencv_yaml")
+    camera, calibration = split_calibration(obj)
     flags = cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | getattr(cv2, "FILE_STORAGE_FORMAT_YAML_1_0", 0)
     fs = cv2.FileStorage("camera.yaml", flags)
     fs.writeComment(f"written by epipolar {__version__}; pixel (0, 0) is the centre of the top-left pixel")
@@ -95,6 +99,8 @@ def open_filestorage(text: str, where: str):
     except (cv2.error, SystemError) as exc:  # the binding wraps cv2.error in a SystemError
         cause = exc.__cause__ if isinstance(exc.__cause__, cv2.error) else exc
         detail = str(cause).strip().splitlines()[-1] if str(cause).strip() else type(cause).__name__
+        # "OpenCV(5.1.0) /path/persistence_yml.cpp:455: error: (-212:Parsing error) what": keep "what"
+        detail = re.sub(r"^OpenCV\([^)]*\)\s+\S+:\d+:\s*error:\s*\([^)]*\)\s*", "", detail)[:200]
         raise FileFormatError(f"{where}: OpenCV cannot read it as FileStorage YAML/XML/JSON ({detail})") from None
     if not fs.isOpened() or not fs.root().isMap():
         raise FileFormatError(f"{where}: expected named values (camera_matrix: ..., ...) at the top level")
@@ -160,9 +166,11 @@ def cv_image_size(fs, where: str) -> ImageSize | None:
         if len(values) != 2:
             raise FileFormatError(f"{where}: {key!r} must be [width, height], got {len(values)} numbers")
     try:
-        return ImageSize(*values)
+        size = ImageSize(*values)
     except InputError as exc:
         raise FileFormatError(f"{where}: {key!r}: {exc}") from None
+    check_image_size(size.width, size.height, key, where)
+    return size
 
 
 def model_hint(fs, where: str, key: str = "distortion_model") -> LensModel | None:
@@ -230,7 +238,7 @@ def import_opencv_yaml(path: PathLike, *, image_size: ImageSize | None = None,
     if image_size is not None and not isinstance(image_size, ImageSize):
         image_size = ImageSize(*image_size)
     where = f"OpenCV file {str(path)!r}"
-    text = read_text_file(path, "OpenCV file")
+    text = read_text_file(path, "OpenCV file", max_bytes=MAX_OPENCV_BYTES)
     fs = open_filestorage(text, where)
     try:
         refuse_epipolar_file(fs.getNode("format").string() if "format" in fs.root().keys() else None,  # noqa: SIM118
@@ -278,6 +286,8 @@ def import_opencv_yaml(path: PathLike, *, image_size: ImageSize | None = None,
         raise InputError(f"{where}: the file says the image size is {size} but {image_size} was given; "
                          "K is only valid for the size it was calibrated at (leave --image-size out)")
     size = size if size is not None else image_size
+    check_image_size(size.width, size.height, "--image-size", where)
+    check_distortion(dist, model.dist_names, d_key, where)
     return CameraModel(size, model, K, dist)
 
 
@@ -314,7 +324,7 @@ def export_opencv_stereo(path: PathLike, obj: StereoRig | StereoCalibration, *,
         If ``obj`` is not a rig, the cameras differ in image size, or the file cannot be
         written.
     """
-    rig, calibration, rect = export_parts(obj, rectification, "export_opencv_stereo")
+    rig, calibration, rect = export_parts(obj, rectification)
     flags = cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY | getattr(cv2, "FILE_STORAGE_FORMAT_YAML_1_0", 0)
     fs = cv2.FileStorage("stereo.yaml", flags)
     fs.writeComment(f"written by epipolar {__version__}; pixel (0, 0) is the centre of the top-left pixel")
@@ -368,11 +378,11 @@ def _cv_keys(fs) -> set[str]:
     return set(fs.root().keys())
 
 
-def _check_unit(unit_m, caller: str) -> float | None:
+def _check_unit(unit_m) -> float | None:
     if unit_m is None:
         return None
     if not is_number(unit_m) or not math.isfinite(unit_m) or unit_m <= 0:
-        raise InputError(f"{caller}: unit_m must be a positive number of metres (0.001 for millimetres), "
+        raise InputError(f"unit_m: expected a positive number of metres (0.001 for millimetres), "
                          f"got {unit_m!r}")
     return float(unit_m)
 
@@ -419,6 +429,7 @@ def _cv_stereo_camera(fs, index: int, where: str, model: LensModel | None, size:
         else:
             raise FileFormatError(f"{where}: {d_key!r} has {dist.size} coefficients; OpenCV's models have "
                                   "4 (fisheye), 5, 8, 12 or 14")
+    check_distortion(dist, model.dist_names, d_key, where)
     return CameraModel(size, model, K, dist)
 
 
@@ -465,6 +476,7 @@ def _cv_rectification(fs, where: str, size: ImageSize, unit_m: float, baseline_u
         rect_size = ImageSize(w, h)
     except InputError as exc:
         raise FileFormatError(f"{where}: 'rectified_image_width/height': {exc}") from None
+    check_image_size(rect_size.width, rect_size.height, "rectified_image_width/height", where)
     rois = []
     for keys in (("roi1", "validPixROI1"), ("roi2", "validPixROI2")):
         key = first_key(fs, keys)
@@ -528,20 +540,20 @@ def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, 
     FileFormatError
         If OpenCV cannot read a file, or a matrix is missing, malformed or inconsistent.
     """
-    caller = "import_opencv_stereo"
-    unit_m = _check_unit(unit_m, caller)
+    unit_m = _check_unit(unit_m)
     if model is not None:
         model = LensModel.parse(model)
     if image_size is not None and not isinstance(image_size, ImageSize):
         image_size = ImageSize(*image_size)
     where = f"OpenCV stereo file {str(path)!r}"
-    fs = open_filestorage(read_text_file(path, "OpenCV stereo file"), where)
+    fs = open_filestorage(read_text_file(path, "OpenCV stereo file", max_bytes=MAX_OPENCV_BYTES), where)
     fs_k, where_k = fs, where
     try:
         refuse_epipolar_file(fs.getNode("format").string() if "format" in _cv_keys(fs) else None, where)
         if intrinsics is not None:
             where_k = f"OpenCV intrinsics file {str(intrinsics)!r}"
-            fs_k = open_filestorage(read_text_file(intrinsics, "OpenCV intrinsics file"), where_k)
+            fs_k = open_filestorage(read_text_file(intrinsics, "OpenCV intrinsics file", max_bytes=MAX_OPENCV_BYTES),
+                                    where_k)
         for key in ("R", "T"):
             if key not in _cv_keys(fs):
                 single = first_key(fs, ("camera_matrix", "cameraMatrix", "K")) is not None
@@ -580,6 +592,7 @@ def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, 
             raise InputError(f"{where}: the file says the image size is {size} but {image_size} was given; "
                              "M1, M2 are only valid for the size they were calibrated at (leave --image-size out)")
         size = size or image_size
+        check_image_size(size.width, size.height, "--image-size", where)
         left = _cv_stereo_camera(fs_k, 1, where_k, model, size)
         right = _cv_stereo_camera(fs_k, 2, where_k, model, size)
         rect = _cv_rectification(fs, where, size, unit, float(np.linalg.norm(T)))

@@ -18,6 +18,8 @@ from epipolar.calibration.stereo_types import (
 )
 from epipolar.calibration.types import MonoCalibration
 from epipolar.core.camera import CameraModel, ImageSize
+from epipolar.core.checks import describe_value
+from epipolar.core.documents import parse_json
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
 from epipolar.core.quality import Verdict
@@ -35,6 +37,7 @@ from epipolar.io.fields import (
     RIG_MAJOR,
     bad_field,
     check_format,
+    check_image_size,
     dumps,
     field_array,
     field_bool,
@@ -81,23 +84,24 @@ _STEREO_LATER_NUMBERS = ("pose_spread_deg", "pose_spread_m", "pose_spread_ratio"
 _BASELINE_RTOL = 1e-3
 
 
-def split_rig(obj, caller: str) -> tuple[StereoRig, StereoCalibration | None]:
+def split_rig(obj, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None]:
+    """The rig and its calibration record (None for a bare StereoRig); ``what`` names the argument."""
     if isinstance(obj, StereoCalibration):
         return obj.rig, obj
     if isinstance(obj, StereoRig):
         return obj, None
-    raise InputError(f"{caller}: expected a StereoRig or a StereoCalibration, got {type(obj).__name__}")
+    raise InputError(f"{what}: expected a StereoRig or a StereoCalibration, got {type(obj).__name__}")
 
 
-def rig_rectification(obj, rectification, caller: str) -> tuple[StereoRig, StereoCalibration | None,
-                                                                   Rectification | None]:
+def rig_rectification(obj, rectification, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None,
+                                                                       Rectification | None]:
     """The rig, its calibration record and the rectification to write (given or carried)."""
-    rig, calibration = split_rig(obj, caller)
+    rig, calibration = split_rig(obj, what)
     if rectification is not None:
         if not isinstance(rectification, Rectification):
-            raise InputError(f"{caller}: rectification must be a Rectification, got {type(rectification).__name__}")
+            raise InputError(f"rectification: expected a Rectification, got {type(rectification).__name__}")
         if calibration is not None and rectification is not calibration.rectification:
-            raise InputError(f"{caller}: a StereoCalibration carries its own rectification; to write another "
+            raise InputError("rectification: a StereoCalibration carries its own rectification; to write another "
                              "one, replace it: dataclasses.replace(calibration, rectification=...)")
     return rig, calibration, rectification if rectification is not None else (
         calibration.rectification if calibration is not None else None)
@@ -181,7 +185,7 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
         If ``obj`` is not a rig or a calibration, or ``rectification`` is not a
         Rectification or is given with a StereoCalibration.
     """
-    rig, calibration, rect = rig_rectification(obj, rectification, "rig_to_dict")
+    rig, calibration, rect = rig_rectification(obj, rectification)
     data: dict = {"format": RIG_FORMAT, "software": {"name": "epipolar", "version": __version__},
                   "created": now_utc()}
     monos = {}
@@ -279,13 +283,14 @@ def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
     f = f"{field}."
     method = field_string(require_field(value, "method", where, f), f"{f}method", where)
     if method not in {m.value for m in RectifyMethod}:
-        raise bad_field(where, f"{f}method", f"unknown method {method!r}; expected one of "
+        raise bad_field(where, f"{f}method", f"unknown method {describe_value(method)}; expected one of "
                    + ", ".join(m.value for m in RectifyMethod))
     method = RectifyMethod(method)
     size = require_field(value, "image_size", where, f)
     if not isinstance(size, list) or len(size) != 2:
-        raise bad_field(where, f"{f}image_size", f"expected [width, height] in pixels, got {size!r}")
+        raise bad_field(where, f"{f}image_size", f"expected [width, height] in pixels, got {describe_value(size)}")
     size = ImageSize(*(field_integer(v, f"{f}image_size", where, minimum=1) for v in size))
+    check_image_size(size.width, size.height, f"{f}image_size", where)
     uncalibrated = method is RectifyMethod.HARTLEY  # its Q is all NaN (no scale), written as nulls
     mats = {}
     for key, shape in (("R1", (3, 3)), ("R2", (3, 3)), ("P1", (3, 4)), ("P2", (3, 4)), ("Q", (4, 4))):
@@ -295,7 +300,7 @@ def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
     for key in ("roi_left", "roi_right"):
         roi = value.get(key, [0, 0, 0, 0])
         if not isinstance(roi, list) or len(roi) != 4:
-            raise bad_field(where, f"{f}{key}", f"expected [x, y, width, height] in pixels, got {roi!r}")
+            raise bad_field(where, f"{f}{key}", f"expected [x, y, width, height] in pixels, got {describe_value(roi)}")
         rois.append(tuple(field_integer(v, f"{f}{key}", where) for v in roi))
     if not uncalibrated:
         for key in ("R1", "R2"):
@@ -360,7 +365,7 @@ def rig_from_dict(data, *, where: str) -> StereoRig:
     if data.get("baseline_m") is not None:
         stored = field_number(data["baseline_m"], "baseline_m", where)
         if not math.isclose(stored, rig.baseline_m, rel_tol=1e-9):
-            raise bad_field(where, "baseline_m", f"is {stored!r} but |right_from_left.t| is {rig.baseline_m!r}; "
+            raise bad_field(where, "baseline_m", f"is {describe_value(stored)} but |right_from_left.t| is {rig.baseline_m!r}; "
                        "the file was edited: fix right_from_left.t (metres), or delete baseline_m, E and F")
     for key, computed in (("E", rig.E), ("F", rig.F)):
         if data.get(key) is not None and not _matches(field_array(data[key], key, where, shape=(3, 3)), computed):
@@ -447,7 +452,7 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
         raise bad_field(where, "rectification", "a stereo calibration record needs its rectification, got null")
     verdict = field_string(require_field(data, "verdict", where), "verdict", where)
     if verdict not in {v.value for v in Verdict}:
-        raise bad_field(where, "verdict", f"unknown verdict {verdict!r}; expected one of "
+        raise bad_field(where, "verdict", f"unknown verdict {describe_value(verdict)}; expected one of "
                    + ", ".join(v.value for v in Verdict))
     reasons = field_list(require_field(data, "reasons", where), "reasons", where)
     pairs = field_list(require_field(data, "pairs", where), "pairs", where)
@@ -485,7 +490,7 @@ def _read_rig_json(path: PathLike) -> tuple[dict, str]:
     if not text.strip():
         raise FileFormatError(f"{where}: the file is empty")
     try:
-        data = json.loads(text)
+        data = parse_json(text, where)
     except json.JSONDecodeError as exc:
         hint = ""
         if text.lstrip().startswith("%YAML") or "!!opencv-matrix" in text:
@@ -554,11 +559,12 @@ def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, Ster
 
 
 # Stereo exports: OpenCV stereo YAML, ROS camera_info pair, Kalibr camchain
-def export_parts(obj, rectification, caller: str) -> tuple[StereoRig, StereoCalibration | None, Rectification]:
+def export_parts(obj, rectification, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None,
+                                                                  Rectification]:
     """The rig, its record, and the rectification to export (given, carried, else Bouguet with alpha 0)."""
-    rig, calibration, rect = rig_rectification(obj, rectification, caller)
+    rig, calibration, rect = rig_rectification(obj, rectification, what)
     if rig.left.image_size != rig.right.image_size:
-        raise InputError(f"{caller}: the rig's cameras have different image sizes (left {rig.left.image_size}, "
+        raise InputError(f"the rig's cameras have different image sizes (left {rig.left.image_size}, "
                          f"right {rig.right.image_size}); stereo formats take one size for both")
     if rect is None:
         rect = rectify_calibrated(rig)

@@ -11,7 +11,7 @@ import math
 import os
 import socket
 from pathlib import Path
-from typing import Self
+from typing import Self, TextIO
 
 import numpy as np
 
@@ -50,7 +50,8 @@ class TrackCsvWriter:
     """Write track points to a CSV file as they come, one line per frame, flushed each time.
 
     The file starts with the header line ``TRACK_COLUMNS``; a controller may read it while
-    it grows (``tail -f``).
+    it grows (``tail -f``). A text stream (``sys.stdout``) may be given instead of a path; it
+    is written to and left open.
 
     Raises
     ------
@@ -58,13 +59,17 @@ class TrackCsvWriter:
         If the file cannot be created.
     """
 
-    def __init__(self, path: str | os.PathLike) -> None:
-        self.path = Path(path)
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "w", encoding="utf-8", newline="")  # noqa: SIM115 - kept open, closed by close()
-        except OSError as exc:
-            raise InputError(f"cannot write {str(self.path)!r}: {exc.strerror or exc}") from None
+    def __init__(self, path: str | os.PathLike | TextIO) -> None:
+        self._own = not hasattr(path, "write")  # a stream (standard output) is written to, not closed
+        if not self._own:
+            self.path, self._file = None, path
+        else:
+            self.path = Path(path)
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._file = open(self.path, "w", encoding="utf-8", newline="")  # noqa: SIM115 - closed by close()
+            except OSError as exc:
+                raise InputError(f"cannot write {str(self.path)!r}: {exc.strerror or exc}") from None
         self._writer = csv.writer(self._file, lineterminator="\n")
         self._writer.writerow(TRACK_COLUMNS)
         self._file.flush()
@@ -74,7 +79,8 @@ class TrackCsvWriter:
         self._file.flush()
 
     def close(self) -> None:
-        self._file.close()
+        if self._own:
+            self._file.close()
 
     def __enter__(self) -> Self:
         return self

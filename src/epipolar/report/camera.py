@@ -79,7 +79,7 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
     calib = obj if isinstance(obj, MonoCalibration) else None
     camera = obj.camera if calib is not None else obj
     if not isinstance(camera, CameraModel):
-        raise InputError(f"camera_report: expected a MonoCalibration or a CameraModel, got {type(obj).__name__}")
+        raise InputError(f"the camera report needs a MonoCalibration or a CameraModel, got {type(obj).__name__}")
     def sid(name: str) -> str:
         return f"{prefix}{name}"
 
@@ -110,8 +110,7 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
                  "image coordinates and have no unit."))
     add("parameters", "Parameters", body)
     if calib is None:
-        add("distortion", "Distortion field", img(plots.plot_distortion_field(camera), "distortion field",
-                                                    "How far undistortion moves each pixel."))
+        add("distortion", "Distortion field", _distortion_section(camera, "How far undistortion moves each pixel."))
         parts.append(para("Missing from this file: per-view RMS, coverage, residuals, board poses and thumbnails "
                         "(they need a calibration record).", "missing"))
         return "".join(parts), nav
@@ -135,9 +134,8 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
                                        "means the model does not fit.")
         + img(plots.plot_residual_radius(calib), "residual versus radius",
                "A median that grows towards the edge says the distortion model is too weak there."))
-    add("distortion", "Distortion field", img(plots.plot_distortion_field(camera), "distortion field",
-                                               "How far undistortion moves each pixel (colour) and where to "
-                                               "(arrows)."))
+    add("distortion", "Distortion field", _distortion_section(camera, "How far undistortion moves each pixel "
+                                                                      "(colour) and where to (arrows)."))
     outlines = plots.board_outlines_cam(calib)
     far = max([float(np.max(o[:, 2])) for o in outlines] + [0.1])
     frustum = plots.frustum_lines(camera, 0.3 * far)
@@ -148,6 +146,14 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
         + "<h4>Interactive</h4>" + viewer_html(sid("poses-3d"), lines))
     add("thumbnails", "Views with corners", _thumbnails(calib, folders))
     return "".join(parts), nav
+
+
+def _distortion_section(camera: CameraModel, caption: str) -> str:
+    """The distortion field, or one sentence for a camera without distortion (nothing moves: no plot of noise)."""
+    if not np.any(camera.dist):
+        return para("No distortion: every coefficient of this camera's model is 0 (an already rectified or "
+                    "undistorted camera, as imported data sets give), so undistortion moves no pixel.")
+    return img(plots.plot_distortion_field(camera), "distortion field", caption)
 
 
 def _thumbnails(calib: MonoCalibration, folders: Sequence[Path]) -> str:

@@ -87,7 +87,7 @@ def depth_report(frame, summary: dict | None = None, *, sectors: Sequence | None
     from epipolar.depth.stereo_depth import DepthFrame
 
     if not isinstance(frame, DepthFrame):
-        raise InputError(f"depth_report: expected a DepthFrame, got {type(frame).__name__}")
+        raise InputError(f"the depth report needs a DepthFrame, got {type(frame).__name__}")
     sectors = tuple(sectors or ())
     reasons = _depth_reasons(frame, sectors, calibration)
     parts, nav = [], []

@@ -21,6 +21,7 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
+from matplotlib.ticker import MaxNLocator
 
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel, ImageSize
@@ -28,7 +29,7 @@ from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 
 __all__ = [
-    "board_outlines_cam", "distortion_shift_px", "plot_board_poses", "plot_coverage",
+    "board_outlines_cam", "board_poses_figure", "distortion_shift_px", "plot_board_poses", "plot_coverage",
     "plot_depth_uncertainty", "plot_distortion_field", "plot_error_histogram", "plot_point_cloud",
     "plot_residual_radius", "plot_residual_vectors", "plot_rig", "plot_sectors", "plot_view_rms",
     "png_bytes", "thumbnail",
@@ -234,6 +235,7 @@ def plot_distortion_field(camera: CameraModel) -> bytes:
     size = camera.image_size
     step = max(4, int(round(size.width / 80)))
     xs, ys, shift = distortion_shift_px(camera, step_px=step)
+    shift[np.abs(shift) < 1e-6] = 0.0  # round-off of undistorting a pixel that does not move (1e-14 px)
     mag = np.hypot(shift[..., 0], shift[..., 1])
     finite = mag[np.isfinite(mag)]
     # a fisheye's undistorted positions run off to infinity near 90°: show the bulk of the field
@@ -304,6 +306,9 @@ def _axes3d(fig: Figure, points: np.ndarray):
     ax.set_xlabel("x (m)")
     ax.set_ylabel("z (m)")
     ax.set_zlabel("-y (m)")
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):  # few, short tick labels: they must not run into each other
+        axis.set_major_locator(MaxNLocator(nbins=4, min_n_ticks=3))
+    ax.tick_params(labelsize=7)
     ax.view_init(elev=20, azim=-60)
     return ax
 
@@ -313,7 +318,12 @@ def _line3d(ax, p: np.ndarray, **kw) -> None:
 
 
 def plot_board_poses(calib: MonoCalibration) -> bytes:
-    """3-D view of the board poses relative to the camera (camera frame, metres)."""
+    """3-D view of the board poses relative to the camera (camera frame, metres), as PNG bytes."""
+    return _png(board_poses_figure(calib))
+
+
+def board_poses_figure(calib: MonoCalibration) -> Figure:
+    """The figure of :func:`plot_board_poses`."""
     outlines = board_outlines_cam(calib)
     far = max([float(np.max(o[:, 2])) for o in outlines] + [0.1])
     frustum = frustum_lines(calib.camera, 0.3 * far)
@@ -328,7 +338,7 @@ def plot_board_poses(calib: MonoCalibration) -> bytes:
     for s in frustum:
         _line3d(ax, s, color="k", lw=1.0)
     ax.set_title(f"board poses seen from the camera ({len(outlines)} views used)")
-    return _png(fig)
+    return fig
 
 
 def thumbnail(image: np.ndarray, view: ViewResult, *, width_px: int = 320) -> np.ndarray:

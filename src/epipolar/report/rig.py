@@ -4,6 +4,7 @@ depth uncertainty, and both cameras.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Sequence
@@ -15,6 +16,7 @@ import numpy as np
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.errors import EpipolarError, InputError
+from epipolar.core.quality import Reason, verdict_of
 from epipolar.report import plots
 from epipolar.report.camera import (
     camera_body,
@@ -109,6 +111,33 @@ def _rectified_pair(calib_pairs, rig: StereoRig, rect: Rectification, folders: S
               "missing")
 
 
+def _rectification_text(rect: Rectification, rig: StereoRig) -> str:
+    """How the pair is rectified, in words: an imported rectified set has no method or alpha of its own."""
+    layout = "vertical" if rect.vertical else "horizontal"
+    identity = (np.allclose(rect.R1, np.eye(3)) and np.allclose(rect.R2, np.eye(3))
+                and not np.any(rig.left.dist) and not np.any(rig.right.dist))
+    if identity and not math.isfinite(rect.alpha):
+        return f"none needed: the images come rectified (as imported), {layout}"
+    alpha = f"alpha {rect.alpha:g}" if math.isfinite(rect.alpha) else "alpha not recorded"
+    return f"{rect.method}, {alpha}, {layout}"
+
+
+def _as_in_rig(mono: MonoCalibration, calib: StereoCalibration | None, side: str) -> MonoCalibration:
+    """A camera's calibration with each reason at the severity the rig's verdict gives it.
+
+    The rig verdict passes a camera's warnings on as notes (the stereo figures measure what
+    the rig needs); the camera's section of the same report says the same, so that one
+    reason never carries two severities on one page.
+    """
+    if calib is None:
+        return mono
+    in_rig = {r.message: r.severity for r in calib.reasons}
+    reasons = tuple(Reason(r.code, in_rig.get(f"{side} camera: {r.message}", r.severity), r.message)
+                    for r in mono.reasons)
+    explained = mono.verdict is verdict_of(mono.reasons)  # else a floor set it: keep it
+    return dataclasses.replace(mono, reasons=reasons, verdict=verdict_of(reasons) if explained else mono.verdict)
+
+
 def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rectification | None = None,
                images: Sequence[PathLike] | PathLike | None = None, title: str | None = None) -> str:
     """The HTML report of a stereo calibration (or of a bare rig, saying what is missing).
@@ -139,7 +168,7 @@ def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rec
         calib, rig = None, calibration
         rect = rectification if rectification is not None else rectify_calibrated(rig)
     else:
-        raise InputError(f"rig_report: expected a StereoCalibration or a StereoRig, got {type(calibration).__name__}")
+        raise InputError(f"the rig report needs a StereoCalibration or a StereoRig, got {type(calibration).__name__}")
     folders = image_folders(images)
     parts, nav = [], []
 
@@ -166,8 +195,7 @@ def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rec
             ["rotation angle", f"{math.degrees(pose.angle):.4f} deg",
              "n/a" if calib is None else f"{calib.rotation_std_deg:.4f} deg"],
             ["rotation vector", "(" + ", ".join(f"{math.degrees(a):.4f}" for a in pose.rvec) + ") deg", ""],
-            ["rectification", f"{rect.method}, alpha {rect.alpha:g}, {'vertical' if rect.vertical else 'horizontal'}",
-             ""],
+            ["rectification", _rectification_text(rect, rig), ""],
             ["rectified focal", f"{rect.focal_px:.2f} px", ""]]
     if calib is not None:
         e, v = calib.epipolar_error_px, calib.vertical_error_px
@@ -225,15 +253,16 @@ def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rec
 
     for side, mono, camera in (("left", None if calib is None else calib.left_calibration, rig.left),
                                ("right", None if calib is None else calib.right_calibration, rig.right)):
-        body, _ = camera_body(mono if mono is not None else camera, prefix=f"{side}-", folders=folders, level=3,
-                               with_verdict=mono is not None)
+        shown = _as_in_rig(mono, calib, side) if mono is not None else camera
+        body, _ = camera_body(shown, prefix=f"{side}-", folders=folders, level=3, with_verdict=mono is not None)
         if mono is None:
             body = para(f"No calibration record of the {side} camera in this file: only its model is shown.",
                       "missing") + body
         elif calib is not None and calib.intrinsics_mode != "fixed":
             body = para(f"This is the {side} camera's own calibration, which started the stereo solve; the rig's "
                       f"refined {side} camera is fx {camera.fx:.2f}, fy {camera.fy:.2f}, cx {camera.cx:.2f}, "
-                      f"cy {camera.cy:.2f} px.") + body
+                      f"cy {camera.cy:.2f} px. Its warnings count as notes here, as in the rig's verdict: the "
+                      "stereo figures above measure what the rig needs.") + body
         add(f"{side}-camera", f"{side.capitalize()} camera", body)
     subtitle = f"{rig.left.model} cameras, {rig.left.image_size} px, baseline {1000 * rig.baseline_m:.1f} mm"
     return page(title or "Stereo rig report", subtitle, "".join(parts), nav)

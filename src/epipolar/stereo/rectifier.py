@@ -87,7 +87,8 @@ class Rectifier:
         Sizes of the source images.
     maps : tuple of 4 ndarray
         ``(left_map1, left_map2, right_map1, right_map2)``, OpenCV's fixed-point maps
-        (``CV_16SC2`` + interpolation table, 1/32 pixel), read-only.
+        (``CV_16SC2`` + interpolation table, 1/32 pixel), read-only; built on first use
+        (a call checks the images' sizes first, so a wrong rig file allocates nothing).
     key : str
         Digest of the rectification and cameras the maps belong to.
 
@@ -112,15 +113,23 @@ class Rectifier:
         self.left_size = rect.image_size if left_camera is None else left_camera.image_size
         self.right_size = rect.image_size if right_camera is None else right_camera.image_size
         self.key = _content_key(rect, self.left_camera, self.right_camera)
-        with _map_lock:
-            maps = _map_cache.get(self.key)
-            if maps is not None:
-                _map_cache.move_to_end(self.key)
-        if maps is None:
-            maps = (*_build_map(self.left_camera, rect.R1, rect.P1, rect.image_size),
-                    *_build_map(self.right_camera, rect.R2, rect.P2, rect.image_size))
-            _cache_put(self.key, maps)
-        self.maps = maps
+        self._maps: tuple[np.ndarray, ...] | None = None  # built on first use, after the images' sizes are checked
+
+    @property
+    def maps(self) -> tuple[np.ndarray, ...]:
+        """``(left_map1, left_map2, right_map1, right_map2)``, built (or taken from the cache) on first use."""
+        if self._maps is None:
+            with _map_lock:
+                maps = _map_cache.get(self.key)
+                if maps is not None:
+                    _map_cache.move_to_end(self.key)
+            if maps is None:
+                rect = self.rectification
+                maps = (*_build_map(self.left_camera, rect.R1, rect.P1, rect.image_size),
+                        *_build_map(self.right_camera, rect.R2, rect.P2, rect.image_size))
+                _cache_put(self.key, maps)
+            self._maps = maps
+        return self._maps
 
     @classmethod
     def from_rig(cls, rig: StereoRig, rect: Rectification | None = None, *, alpha: float = 0.0) -> Rectifier:
@@ -144,16 +153,15 @@ class Rectifier:
             If an image is not an array or its size is not the one its camera was
             calibrated for (the message names both sizes).
         """
-        out = []
-        for name, image, size, m1, m2 in (("left", left_image, self.left_size, *self.maps[:2]),
-                                          ("right", right_image, self.right_size, *self.maps[2:])):
+        for name, image, size in (("left", left_image, self.left_size), ("right", right_image, self.right_size)):
             if not isinstance(image, np.ndarray) or image.ndim not in (2, 3):
                 raise InputError(f"{name} image: expected an (H, W) or (H, W, C) array, got {type(image).__name__}")
             got = ImageSize.of(image)
             if got != size:
                 raise InputError(f"{name} image is {got} but the rig's {name} camera is {size}")
-            out.append(cv2.remap(image, m1, m2, interpolation, borderMode=cv2.BORDER_CONSTANT))
-        return out[0], out[1]
+        maps = self.maps  # only now: a rig file's image size is never allocated before the images agree with it
+        return (cv2.remap(left_image, maps[0], maps[1], interpolation, borderMode=cv2.BORDER_CONSTANT),
+                cv2.remap(right_image, maps[2], maps[3], interpolation, borderMode=cv2.BORDER_CONSTANT))
 
     def save_maps(self, path: str | os.PathLike) -> Path:
         """Write the maps to an ``.npz`` file (atomically), for :meth:`load_maps`."""

@@ -49,15 +49,22 @@ class Undistorter:
         if cam.is_fisheye:
             K_new = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(
                 cam.K, cam.dist.reshape(4, 1), size, np.eye(3), balance=self.alpha)
-            m1, m2 = cv2.fisheye.initUndistortRectifyMap(cam.K, cam.dist.reshape(4, 1), np.eye(3), K_new, size,
-                                                         cv2.CV_16SC2)
         else:
             K_new, _ = cv2.getOptimalNewCameraMatrix(cam.K, cam.dist, size, self.alpha, size)
-            m1, m2 = cv2.initUndistortRectifyMap(cam.K, cam.dist, None, K_new, size, cv2.CV_16SC2)
         K_new = np.asarray(K_new, dtype=np.float64)
         K_new[0, 1] = 0.0
+        if not np.all(np.isfinite(K_new)) or K_new[0, 0] <= 0 or K_new[1, 1] <= 0:
+            raise InputError(f"the camera's distortion leaves no usable undistorted image (new focal length "
+                             f"{K_new[0, 0]:.6g} px); check the camera file")
         object.__setattr__(self, "camera_out", CameraModel(cam.image_size, LensModel.STANDARD, K_new, np.zeros(5)))
-        object.__setattr__(self, "_maps", (m1, m2))
+        object.__setattr__(self, "_maps", None)  # built on the first image, once its size is checked
+
+    def _build_maps(self) -> tuple:
+        cam, size, K_new = self.camera, self.camera.image_size.cv, self.camera_out.K
+        if cam.is_fisheye:
+            return cv2.fisheye.initUndistortRectifyMap(cam.K, cam.dist.reshape(4, 1), np.eye(3), K_new, size,
+                                                       cv2.CV_16SC2)
+        return cv2.initUndistortRectifyMap(cam.K, cam.dist, None, K_new, size, cv2.CV_16SC2)
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         """Undistort one image of the camera's size.
@@ -70,4 +77,6 @@ class Undistorter:
         got = ImageSize.of(image)
         if got != self.camera.image_size:
             raise InputError(f"image is {got} but the camera was calibrated at {self.camera.image_size}")
+        if self._maps is None:
+            object.__setattr__(self, "_maps", self._build_maps())
         return cv2.remap(image, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)

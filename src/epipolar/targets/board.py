@@ -452,40 +452,63 @@ def parse_board(spec: str) -> Board:
 
 
 def load_board_file(path: Path) -> Board:
-    """Read a board from a small YAML or JSON file (fields as in ``Board.to_dict``)."""
-    try:
-        raw = path.read_text()
-    except OSError as exc:
-        raise InputError(f"board file {str(path)!r}: cannot read it ({exc.strerror})") from None
-    try:
-        if path.suffix.lower() == ".json":
-            data = json.loads(raw)
-        else:
-            import yaml
+    """Read a board from a small YAML or JSON file (fields as in ``Board.to_dict``).
 
-            data = yaml.safe_load(raw)
-    except Exception as exc:  # json.JSONDecodeError, yaml.YAMLError
-        raise FileFormatError(f"board file {str(path)!r}: not valid {path.suffix[1:].upper()}: {exc}") from None
+    Raises
+    ------
+    InputError
+        If the file cannot be read (missing, a folder, larger than 1 MiB).
+    FileFormatError
+        If it is not valid YAML/JSON (aliases, repeated keys and deep nesting are refused,
+        see :mod:`epipolar.core.documents`), or a field is missing or wrong.
+    """
+    from epipolar.core.checks import describe_value
+    from epipolar.core.documents import parse_json, parse_yaml
+    from epipolar.core.files import read_text_file
+
+    where = f"board file {str(path)!r}"
+    raw = read_text_file(path, "board file", max_bytes=2**20)
+    if path.suffix.lower() == ".json":
+        try:
+            data = parse_json(raw, where)
+        except json.JSONDecodeError as exc:
+            raise FileFormatError(f"{where}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") \
+                from None
+    else:
+        data = parse_yaml(raw, where)
     if not isinstance(data, dict):
-        raise FileFormatError(f"board file {str(path)!r}: expected a mapping with 'type', 'cols', 'rows'")
+        raise FileFormatError(f"{where}: expected a mapping with 'type', 'cols', 'rows'")
     if "spec" in data and isinstance(data["spec"], str) and "type" not in data:
         return parse_board(data["spec"])
-    try:
-        kind = BoardKind(str(data["type"]).lower())
-        cols, rows = int(data["cols"]), int(data["rows"])
-    except KeyError as exc:
-        raise FileFormatError(f"board file {str(path)!r}: missing field {exc.args[0]!r}") from None
-    except ValueError as exc:
-        raise FileFormatError(f"board file {str(path)!r}: {exc}") from None
+    for key in ("type", "cols", "rows"):
+        if key not in data:
+            raise FileFormatError(f"{where}: missing field {key!r}")
+    if not isinstance(data["type"], str) or data["type"].lower() not in {k.value for k in BoardKind}:
+        raise FileFormatError(f"{where}: field 'type' is {describe_value(data['type'])}; expected one of "
+                              + ", ".join(k.value for k in BoardKind))
+    kind = BoardKind(data["type"].lower())
+    for key in ("cols", "rows"):
+        value = data[key]
+        if not ((isinstance(value, int) and not isinstance(value, bool)) or (isinstance(value, str)
+                                                                           and value.strip().isdigit())):
+            raise FileFormatError(f"{where}: field {key!r} is {describe_value(value)}; expected a whole number")
+    cols, rows = int(data["cols"]), int(data["rows"])
 
     def length(*keys: str, required: bool = True) -> float | None:
         for key in keys:
             if key in data:
+                value = data[key]
                 if key.endswith("_m"):
-                    return float(data[key])
-                return parse_length(data[key], name=f"board file {str(path)!r}: {key}")
+                    if isinstance(value, bool) or not isinstance(value, (int, float)):
+                        raise FileFormatError(f"{where}: field {key!r} is {describe_value(value)}; expected a "
+                                              "number of metres")
+                    return float(value)
+                if not isinstance(value, str):
+                    raise FileFormatError(f"{where}: field {key!r} is {describe_value(value)}; expected a length "
+                                          "with a unit such as '25mm'")
+                return parse_length(value, name=f"board file {str(path)!r}: {key}")
         if required:
-            raise FileFormatError(f"board file {str(path)!r}: missing field {keys[0]!r} (a length with a unit)")
+            raise FileFormatError(f"{where}: missing field {keys[0]!r} (a length with a unit)")
         return None
 
     if kind is BoardKind.CIRCLES:
@@ -494,7 +517,10 @@ def load_board_file(path: Path) -> Board:
     square = length("square", "square_m")
     if kind is BoardKind.CHARUCO:
         if "dictionary" not in data:
-            raise FileFormatError(f"board file {str(path)!r}: missing field 'dictionary'")
+            raise FileFormatError(f"{where}: missing field 'dictionary'")
+        if not isinstance(data["dictionary"], str):
+            raise FileFormatError(f"{where}: field 'dictionary' is {describe_value(data['dictionary'])}; expected a "
+                                  "name such as DICT_5X5_100")
         return Board(kind, cols, rows, square, marker_m=length("marker", "marker_m"),
-                     dictionary=str(data["dictionary"]), legacy=bool(data.get("legacy", False)))
+                     dictionary=data["dictionary"], legacy=bool(data.get("legacy", False)))
     return Board(kind, cols, rows, square)

@@ -190,7 +190,7 @@ def triangulate_marker(left: MarkerDetection, right: MarkerDetection, rig: Stere
     """
     size_m = _check_size(size_m)
     if left.id != right.id:
-        raise InputError(f"triangulate_marker: the left detection is marker {left.id}, the right one {right.id}")
+        raise InputError(f"the left detection is marker {left.id}, the right one {right.id}")
     ours = marker_corners_m(size_m)
     sigma = float(corner_sigma_px)
     for _ in range(2):  # the second pass with the corner noise the first fit's residuals show
