@@ -29,6 +29,14 @@ DEFAULT_DATA = Path(os.environ.get("EPIPOLAR_DATA") or REPO.parent / "shared" / 
 RUNNER = "bench/run.py"
 
 
+def data_label(path: Path) -> str:
+    """The data folder as a path relative to the repository, never this machine's absolute path."""
+    try:
+        return os.path.relpath(path.resolve(), REPO)
+    except ValueError:  # another drive (Windows)
+        return path.name
+
+
 
 @dataclass
 class Context:

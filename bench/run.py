@@ -35,7 +35,7 @@ import numpy as np
 import capture as capture_bench
 import depth as depth_bench
 import tracking as tracking_bench
-from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, met, num, skipped, table
+from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, data_label, met, num, skipped, table
 from detect import section_detect_12mp, section_detect_accuracy, section_detect_board, section_detect_noboard
 from mono import section_mono_6mp, section_mono_charuco, section_mono_fisheye, section_mono_stereo
 from stereo import (
@@ -125,15 +125,6 @@ def _load() -> str:
 
 
 
-def _data_label(path: Path) -> str:
-    """The data folder as a path relative to the repository, never this machine's absolute path."""
-    try:
-        return os.path.relpath(path.resolve(), REPO)
-    except ValueError:  # another drive (Windows)
-        return path.name
-
-
-
 def _revision() -> str:
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True,
@@ -175,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
             if g != group:
                 body += [GROUP_TITLES[g], ""]
                 if not ctx.data.is_dir() and g != "synth":
-                    body += [f"_Data folder `{_data_label(ctx.data)}` not found: the parts below that need it are "
+                    body += [f"_Data folder `{data_label(ctx.data)}` not found: the parts below that need it are "
                              "skipped._", ""]
                 group = g
             print(f"[bench] {key} ...", file=sys.stderr, flush=True)
@@ -196,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         f"- Machine: {_machine()}",
         (f"- Python {platform.python_version()}, OpenCV {cv2.__version__}, numpy {np.__version__}; "
          f"epipolar {_revision()}"),
-        (f"- Data: `{_data_label(args.data)}` (relative to the repository; the sets and their checksums are in "
+        (f"- Data: `{data_label(args.data)}` (relative to the repository; the sets and their checksums are in "
          f"docs/data.md); timing repetitions {args.reps}; baseline cap on no-board images {args.cap_s:g} s"),
         f"- Total runtime: {total:.0f} s (" + ", ".join(f"{k} {t:.0f} s" for k, t in timings) + ")",
         f"- Machine load (1-minute load average) at start / end: {load_start} / {_load()} on {os.cpu_count()} cores",

@@ -219,6 +219,20 @@ def test_fixed_parameters_have_zero_std(rng):
     assert np.all(calib.dist_std[[0, 1, 4]] > 0)
 
 
+def test_fix_k3_keeps_k3_at_zero_with_zero_std(rng):
+    truth = demo_camera("standard", image_size=SIZE)
+    truth = CameraModel(SIZE, LensModel.STANDARD, truth.K, np.r_[truth.dist[:4], 0.0])  # a lens without k3
+    detections = synthetic_detections(truth, random_board_poses(truth, CHESS, 12, rng=rng, fully_visible=False),
+                                      0.15, rng)
+    calib = calibrate_camera(detections, CHESS, options=CalibrationOptions(fix_k3=True))
+    assert calib.camera.dist[4] == 0.0 and calib.dist_std[4] == 0.0  # CALIB_FIX_K3, as Bouguet's toolbox
+    assert np.all(calib.dist_std[:4] > 0)
+    error = intrinsics_error(calib, truth)
+    assert np.all(np.abs(error) <= [4.0, 4.0, 6.0, 6.0])  # the standard round trip's tolerances
+    with pytest.raises(InputError, match="fix_k3: the fisheye model's k1..k4 are Kannala-Brandt terms"):
+        CalibrationOptions(model="fisheye", fix_k3=True)
+
+
 def test_fixed_aspect_ratio_round_trip(rng):
     demo = demo_camera("standard", image_size=SIZE)
     K = demo.K.copy()

@@ -481,3 +481,60 @@ def test_cli_capture_side_by_side(stereo_sweep, tmp_path, capsys):
     for v in views:
         assert stereo_sweep.whole[v.frame].all() and (stereo_sweep.motion_px[v.frame] == 0).all()
     assert main(["capture", "--board", BOARD.spec, "--sbs", str(sbs), "--camera", str(sbs), "-o", str(tmp_path / "x")]) == 2
+
+
+# --- the page answers its own page only (issue 16) -----------------------------------------------
+def _request(url: str, *, method: str = "GET", headers: dict | None = None) -> tuple[int, str]:
+    import http.client
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(url)
+    conn = http.client.HTTPConnection(parts.hostname, parts.port, timeout=10)
+    try:
+        conn.putrequest(method, parts.path or "/", skip_host=True)
+        for key, value in (headers or {}).items():
+            conn.putheader(key, value)
+        conn.endheaders()
+        resp = conn.getresponse()
+        return resp.status, resp.read().decode("utf-8", "replace")
+    finally:
+        conn.close()
+
+
+def test_capture_page_refuses_other_sites_and_rebinding_hosts(tmp_path):
+    import re
+
+    from epipolar.apps.capture_web import TOKEN_HEADER
+
+    cap = Capture(Session.create(tmp_path / "s", BOARD, ["cam"]))
+    with CaptureServer(cap, port=0) as server:
+        host = f"127.0.0.1:{server.port}"
+        own = {"Host": host, "Origin": f"http://{host}"}
+        status, page = _request(server.url, headers={"Host": host})
+        assert status == 200
+        token = re.search(r'const TOKEN = "([^"]+)"', page).group(1)
+        assert token == server.token and len(token) >= 24
+        # DNS rebinding: a page at evil.example that resolves to 127.0.0.1 sends its own Host
+        for bad_host in (f"evil.example:{server.port}", "127.0.0.1:1"):
+            status, text = _request(server.url, headers={"Host": bad_host})
+            assert status == 403 and "Host header" in text
+        # a cross-site POST: no token, another Origin, or no Origin at all
+        for headers in ({"Host": host}, {**own, TOKEN_HEADER: "guess"}, {"Host": host, "Origin": "http://evil.example",
+                                                                          TOKEN_HEADER: token},
+                        {"Host": host, TOKEN_HEADER: token}):
+            status, _ = _request(server.url + "finish", method="POST", headers=headers)
+            assert status == 403 and not cap.finished
+        status, _ = _request(server.url + "finish", method="POST", headers={**own, TOKEN_HEADER: token})
+        assert status == 200 and cap.finished
+        # localhost names the same loopback page
+        assert server.host_allowed(f"localhost:{server.port}") and not server.host_allowed(f"localhost:{server.port + 1}")
+    cap.close()
+
+
+def test_a_page_served_to_other_machines_takes_addresses_not_names(tmp_path):
+    cap = Capture(Session.create(tmp_path / "s", BOARD, ["cam"]))
+    server = CaptureServer(cap, host="0.0.0.0", port=0, allow_remote=True)
+    server.port = 8765
+    assert server.host_allowed("192.168.1.20:8765") and server.host_allowed("[::1]:8765")
+    assert not server.host_allowed("attacker.example:8765") and not server.host_allowed("192.168.1.20:80")
+    cap.close()

@@ -749,6 +749,32 @@ def test_cli_export_ros(tmp_path):
     assert_camera_equal(import_ros_yaml(out), make_camera(LensModel.RATIONAL))
 
 
+def test_cli_export_kalibr_camera(tmp_path, capsys):
+    k3_free = CameraModel(ImageSize(1920, 1080), LensModel.STANDARD, np.array(K_TRUE),
+                          np.r_[np.array(DIST_TRUE[LensModel.STANDARD])[:4], 0.0])
+    camera_json = save_camera(tmp_path / "camera.json", k3_free)
+    out = tmp_path / "camchain.yaml"
+    assert main(["export-camera", str(camera_json), "--format", "kalibr", "-o", str(out)]) == 0
+    cam0 = yaml.safe_load(out.read_text())["cam0"]
+    assert cam0["camera_model"] == "pinhole" and cam0["distortion_model"] == "radtan"
+    assert_allclose(cam0["intrinsics"], [k3_free.fx, k3_free.fy, k3_free.cx, k3_free.cy], **EXACT)
+    assert_allclose(cam0["distortion_coeffs"], k3_free.dist[:4], **EXACT)
+    assert cam0["resolution"] == [1920, 1080] and "T_cn_cnm1" not in cam0
+    # k3 != 0: refused with how far it matters, unless dropped; fisheye is equidistant; rational has no model
+    with_k3 = save_camera(tmp_path / "k3.json", make_camera())
+    assert main(["export-camera", str(with_k3), "--format", "kalibr", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: Kalibr's radtan model has 4 coefficients") and "--fix-k3" in err
+    assert main(["export-camera", str(with_k3), "--format", "kalibr", "--drop-k3", "-o", str(out)]) == 0
+    fisheye = save_camera(tmp_path / "f.json", make_camera(LensModel.FISHEYE))
+    assert main(["export-camera", str(fisheye), "--format", "kalibr", "-o", str(out)]) == 0
+    assert yaml.safe_load(out.read_text())["cam0"]["distortion_model"] == "equidistant"
+    rational = save_camera(tmp_path / "r.json", make_camera(LensModel.RATIONAL))
+    assert main(["export-camera", str(rational), "--format", "kalibr", "-o", str(out)]) == 1
+    assert "Kalibr has no distortion model for the camera's rational model" in capsys.readouterr().err
+    assert main(["export-camera", str(rational), "--format", "opencv", "--drop-k3", "-o", str(out)]) == 2
+
+
 def test_cli_import_opencv_then_use_it(tmp_path):
     src = write(tmp_path, "calib.yml", f"%YAML:1.0\n---\n{GOOD_K}{GOOD_D}")
     out = tmp_path / "camera.json"

@@ -278,3 +278,56 @@ def test_fisheye_rig_without_record_reports_its_distortion_field():
     assert top_level(ids) == ["verdict", "pose", "rectified", "depth-uncertainty", "left-camera", "right-camera"]
     assert len(images(html)) == 3  # the rig, and each camera's distortion field
     assert_self_contained(html)
+
+
+# --- an imported rectified rig, and one severity per reason (issue 16) ----------------------------
+
+def _reasons(html: str) -> list[tuple[str, str]]:
+    """``(severity, message)`` of every reason listed in a report."""
+    import html as _html
+
+    found = re.findall(r'<li class="sev-(\w+)"><span class="sev">\w+</span>(.*?)</li>', html, re.S)
+    return [(sev, _html.unescape(re.sub(r"<[^>]+>", "", text)).strip()) for sev, text in found]
+
+
+def test_imported_rectified_rig_reports_no_noise_and_no_rectification_it_never_had():
+    from epipolar.stereo.rectification import rectified_pair
+
+    K0 = np.array([[1038.018, 0, 322.037], [0, 1038.018, 243.393], [0, 0, 1]])
+    K1 = np.array([[1038.018, 0, 375.308], [0, 1038.018, 243.393], [0, 0, 1]])
+    rig, rect = rectified_pair(ImageSize(718, 496), K0, K1, 0.176252, doffs_px=53.271)  # Middlebury's Adirondack
+    html = rig_report(rig, rectification=rect)
+    assert "none needed: the images come rectified (as imported), horizontal" in html
+    assert "alpha nan" not in html
+    assert html.count("No distortion: every coefficient of this camera") == 2
+    assert len(images(html)) == 1  # the rig only: no distortion field of round-off noise
+
+
+def test_a_reason_has_one_severity_everywhere_in_a_rig_report(reports):
+    from epipolar.core.quality import Reason, Severity
+
+    calib = load_stereo_calibration(reports["root"] / "rig.json")
+    note = "no board corners reached the top-left of the image: the distortion there is extrapolated"
+    left = dataclasses.replace(calib.left_calibration,
+                               reasons=(*calib.left_calibration.reasons, Reason("corners", Severity.WARNING, note)))
+    # the stereo verdict passes a camera's warning on as a note, as calibrate_stereo does
+    rig_reasons = (*calib.reasons, Reason("left-corners", Severity.INFO, f"left camera: {note}"))
+    html = rig_report(dataclasses.replace(calib, left_calibration=left, reasons=rig_reasons))
+    seen = {sev for sev, text in _reasons(html) if text.endswith(note)}
+    assert seen == {"info"}  # the rig's verdict and the left camera's section say the same
+    assert "Its warnings count as notes here" in html
+    # the camera's own report still calls it a warning
+    assert ("warning", note) in _reasons(camera_report(left))
+
+
+def test_board_pose_figure_tick_labels_do_not_overlap(reports):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = plots.board_poses_figure(load_calibration(reports["root"] / "camera.json"))
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    ax = fig.axes[0]
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        boxes = [t.get_window_extent(renderer) for t in axis.get_ticklabels() if t.get_visible() and t.get_text()]
+        assert len(boxes) >= 2
+        assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])

@@ -681,3 +681,57 @@ def test_stream_pairs_come_from_the_capture_layer(tmp_path):
     reader.close()
     with pytest.raises(InputError, match="cameras that open"):
         open_pairs("97", "98")
+
+
+# =========================================================================================
+# Signals: the file says stopped (issue 16)
+# =========================================================================================
+@pytest.mark.parametrize("name, code", [("SIGTERM", 143), ("SIGHUP", 129), ("SIGINT", 130)])
+def test_a_signal_marks_the_file_stopped_with_its_name_and_time(world, tmp_path, name, code):
+    import signal
+
+    out = tmp_path / "d.txt"
+    jsonl = tmp_path / "d.jsonl"
+
+    def ticks():
+        yield 1  # one good cycle
+        os.kill(os.getpid(), getattr(signal, name))  # then the navigation host stops the service
+        yield 2
+
+    before = datetime.now(UTC)
+    summary = _mode(world, out, [(world.left, world.right)] * 3, jsonl=str(jsonl)).run(ticks())
+    report = read_distances(out)
+    assert summary.exit_code == code and f"stopped by {name}" in summary.message
+    assert report.status is Status.STOPPED and f"stopped by {name}" in report.detail
+    assert report.time >= before - timedelta(milliseconds=1) and report.data_cycle == 1
+    assert json.loads(jsonl.read_text().splitlines()[-1])["status"] == "stopped"
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are put back
+
+
+def test_cli_run_stopped_by_sigterm_says_so_in_the_file(world, tmp_path):
+    import signal
+    import subprocess
+
+    out = tmp_path / "d.txt"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from epipolar.cli import main; sys.exit(main())", "run", "--rig",
+         str(world.rig_path), "--left", str(world.root / "left"), "--right", str(world.root / "right"), "--out",
+         str(out), "--no-health", "--trigger", "stdin", "-q"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        proc.stdin.write("\n")
+        proc.stdin.flush()
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if out.exists() and read_distances(out).cycle == 1:
+                break
+            time.sleep(0.1)
+        assert read_distances(out).status is Status.OK
+        proc.send_signal(signal.SIGTERM)  # while it waits for the next line
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    report = read_distances(out)
+    assert proc.returncode == 143 and "stopped by SIGTERM" in err
+    assert report.status is Status.STOPPED and "stopped by SIGTERM" in report.detail and report.data_cycle == 1

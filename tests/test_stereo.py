@@ -168,6 +168,14 @@ def test_modes_and_given_cameras(world, calibrated):
     assert same.rms_px > calibrated.rms_px + 0.05
 
 
+def test_fix_k3_holds_in_the_joint_solve(world):
+    _, _, _, lefts, rights, _ = world
+    fixed = calibrate_stereo(lefts, rights, BOARD, options=StereoOptions(mono=CalibrationOptions(fix_k3=True)))
+    for cam in (fixed.rig.left, fixed.rig.right, fixed.left_calibration.camera, fixed.right_calibration.camera):
+        assert cam.dist[4] == 0.0  # CALIB_FIX_K3 in the mono solves and in stereoCalibrate's refinement
+    assert fixed.left_calibration.dist_std[4] == 0.0
+
+
 def test_opencv_and_own_solver_agree_on_pinhole(world):
     """The fisheye path's joint LM, run on a pinhole rig, reaches OpenCV's stereoCalibrate optimum."""
     from epipolar.calibration.stereo_bundle import bundle_adjust_rig

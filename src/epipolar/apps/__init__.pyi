@@ -4,12 +4,15 @@ from . import runmode as runmode
 from . import show as show
 from . import triggers as triggers
 from .capture_web import PAGE as PAGE
+from .capture_web import TOKEN_HEADER as TOKEN_HEADER
 from .capture_web import CaptureServer as CaptureServer
+from .capture_web import check_address as check_address
 from .capture_web import check_port as check_port
 from .run_options import parse_period as parse_period
 from .run_options import parse_rows as parse_rows
 from .runmode import EXIT_INTERRUPTED as EXIT_INTERRUPTED
 from .runmode import EXIT_SOURCE_FAILED as EXIT_SOURCE_FAILED
+from .runmode import STOP_SIGNALS as STOP_SIGNALS
 from .runmode import CycleResult as CycleResult
 from .runmode import HealthMonitorLike as HealthMonitorLike
 from .runmode import RunMode as RunMode

@@ -1,5 +1,6 @@
 from . import camera as camera
 from . import checks as checks
+from . import documents as documents
 from . import errors as errors
 from . import files as files
 from . import geometry as geometry
@@ -15,13 +16,18 @@ from .checks import check_real as check_real
 from .checks import describe_value as describe_value
 from .checks import is_int as is_int
 from .checks import is_real as is_real
+from .documents import MAX_DEPTH as MAX_DEPTH
+from .documents import parse_json as parse_json
+from .documents import parse_yaml as parse_yaml
 from .errors import CalibrationError as CalibrationError
 from .errors import EpipolarError as EpipolarError
 from .errors import FileFormatError as FileFormatError
 from .errors import InputError as InputError
+from .files import MAX_TEXT_BYTES as MAX_TEXT_BYTES
 from .files import PathLike as PathLike
 from .files import atomic_write_bytes as atomic_write_bytes
 from .files import atomic_write_text as atomic_write_text
+from .files import check_outputs as check_outputs
 from .files import encode_image as encode_image
 from .files import read_text_file as read_text_file
 from .files import write_image as write_image

@@ -110,7 +110,7 @@ def look_at(eye, target, *, up=(0.0, -1.0, 0.0)) -> Pose:
     z /= np.linalg.norm(z)
     x = np.cross(-np.asarray(up, dtype=np.float64), z)
     if np.linalg.norm(x) < 1e-9:
-        raise InputError("look_at: the view direction is parallel to 'up'")
+        raise InputError("up: the view direction is parallel to 'up'; give another up vector")
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return Pose(np.column_stack([x, y, z]), eye)

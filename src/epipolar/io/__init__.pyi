@@ -37,6 +37,7 @@ from .depth_files import read_single_channel_image as read_single_channel_image
 from .depth_files import write_depth_png as write_depth_png
 from .depth_files import write_pfm as write_pfm
 from .depth_files import write_ply as write_ply
+from .depth_outputs import DEPTH_OUTPUT_NAMES as DEPTH_OUTPUT_NAMES
 from .depth_outputs import DepthOutputs as DepthOutputs
 from .depth_outputs import write_depth_outputs as write_depth_outputs
 from .distances import DISTANCES_FORMAT as DISTANCES_FORMAT
@@ -47,9 +48,14 @@ from .distances import read_distances as read_distances
 from .distances import time_text as time_text
 from .distances import write_distances as write_distances
 from .fields import FORMAT_NOUNS as FORMAT_NOUNS
+from .fields import MAX_DIST_COEFFICIENT as MAX_DIST_COEFFICIENT
+from .fields import MAX_IMAGE_SIDE_PX as MAX_IMAGE_SIDE_PX
+from .fields import MAX_INTRINSIC_PX as MAX_INTRINSIC_PX
 from .fields import OTHER_FORMATS as OTHER_FORMATS
 from .fields import bad_field as bad_field
+from .fields import check_distortion as check_distortion
 from .fields import check_format as check_format
+from .fields import check_image_size as check_image_size
 from .fields import check_intrinsics as check_intrinsics
 from .fields import describe_format as describe_format
 from .fields import dumps as dumps
@@ -69,6 +75,7 @@ from .fields import shape_text as shape_text
 from .kalibr import (
     export_kalibr_camchain as export_kalibr_camchain,
 )
+from .kalibr import export_kalibr_camera as export_kalibr_camera
 from .kitti import (
     import_kitti as import_kitti,
 )
@@ -78,6 +85,7 @@ from .middlebury import load_middlebury_scene as load_middlebury_scene
 from .middlebury import middlebury_scenes as middlebury_scenes
 from .middlebury import read_mask as read_mask
 from .opencv import FISHEYE_NAMES as FISHEYE_NAMES
+from .opencv import MAX_OPENCV_BYTES as MAX_OPENCV_BYTES
 from .opencv import MODEL_BY_COUNT as MODEL_BY_COUNT
 from .opencv import ROS_MODELS as ROS_MODELS
 from .opencv import check_count as check_count

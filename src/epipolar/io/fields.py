@@ -169,7 +169,7 @@ def check_image_size(width: int, height: int, field: str, where: str) -> None:
     """1 <= width, height <= MAX_IMAGE_SIDE_PX, naming the field."""
     for name, value in (("width", width), ("height", height)):
         if not 1 <= value <= MAX_IMAGE_SIDE_PX:
-            raise bad_field(where, field, f"the {name} {value:g} px is outside 1..{MAX_IMAGE_SIDE_PX} px; no camera "
+            raise bad_field(where, field, f"the {name} {value} px is outside 1..{MAX_IMAGE_SIDE_PX} px; no camera "
                             "calibration has images of that size")
 
 

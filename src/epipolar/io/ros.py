@@ -190,7 +190,7 @@ def export_ros_stereo(folder: PathLike, obj: StereoRig | StereoCalibration, *,
         raise InputError(f"the rectification is {rect.method}'s, which has no metric baseline, and ROS "
                          "stereo needs one (P's Tx = -fx'·B); rectify with the calibrated (bouguet) method")
     if rect.vertical or rectified_baseline_axis(rect.P2) == 1:
-        raise InputError(f"this rig is vertical, and ROS stereo (camera_info's P with Tx = -fx'·B) "
+        raise InputError("this rig is vertical, and ROS stereo (camera_info's P with Tx = -fx'·B) "
                          "only describes horizontal rigs; export with --format opencv")
     if rect.image_size != rig.left.image_size:
         raise InputError(f"the rectified images are {rect.image_size} but the cameras' are "

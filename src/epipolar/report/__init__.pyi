@@ -26,6 +26,7 @@ from .html import verdict_html as verdict_html
 from .html import viewer_html as viewer_html
 from .html import write_report as write_report
 from .plots import board_outlines_cam as board_outlines_cam
+from .plots import board_poses_figure as board_poses_figure
 from .plots import distortion_shift_px as distortion_shift_px
 from .plots import plot_board_poses as plot_board_poses
 from .plots import plot_coverage as plot_coverage

@@ -200,7 +200,7 @@ def _fisheye_projections(left: CameraModel, right: CameraModel, size: ImageSize,
     ``cv2.fisheye.stereoRectify`` picks its new focal length from the image border; for a
     lens whose image circle lies inside the frame (the corners see nothing) the border
     points un-distort to infinity and the focal comes out near zero (0.001 px on the
-    fisheye set in ../shared/data). It also puts a vertical rig's baseline in P2[0, 3].
+    fisheye set of docs/data.md). It also puts a vertical rig's baseline in P2[0, 3].
     We keep its focal and centre when they are sane and otherwise use the cameras' own
     focal length (an equidistant lens has that scale at its centre) and the image centre.
     """

@@ -431,7 +431,7 @@ def random_board_poses(camera: CameraModel, board: Board, n: int, *, rng: np.ran
             break
         else:
             raise InputError(
-                f"random_board_poses: found no pose in which the camera sees the board "
+                f"synthetic views: found no pose in which the camera sees the board "
                 f"({board.describe()}) at {d_near:.3g}-{d_far:.3g} m after {tries_per_pose} tries; "
                 "give a distance_m range that fits it in the image"
             )

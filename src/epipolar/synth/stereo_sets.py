@@ -123,7 +123,7 @@ def random_stereo_board_poses(rig: StereoRig, board: Board, n: int, *, rng: np.r
             break
         else:
             raise InputError(
-                f"random_stereo_board_poses: found no pose in which both cameras see the board "
+                f"synthetic pairs: found no pose in which both cameras see the board "
                 f"({board.describe()}) after {tries_per_pose} tries; give a distance_m range at which "
                 f"it fits in both images (baseline {rig.baseline_m:.3g} m)"
             )
