@@ -330,13 +330,13 @@ def test_undistort_allocates_no_maps_for_an_image_of_another_size(monkeypatch):
 
 def test_cli_depth_with_a_rig_of_another_size_says_so_in_one_line(tmp_path, monkeypatch, capsys):
     calls = _counting_maps(monkeypatch)
-    rig_path = save_rig(tmp_path / "rig.json", demo_rig(image_size=ImageSize(20000, 20000)))
+    rig_path = save_rig(tmp_path / "rig.json", demo_rig(image_size=ImageSize(20000, 15000)))  # not in the map cache
     for side in ("l", "r"):
         cv2.imwrite(str(tmp_path / f"{side}.png"), np.zeros((240, 320, 3), np.uint8))
     code = main(["depth", "--rig", str(rig_path), str(tmp_path / "l.png"), str(tmp_path / "r.png"), "-o",
                  str(tmp_path / "out"), "--range", "1m..10m"])
     err = capsys.readouterr().err
-    assert code == 1 and "is 320x240 but the rig's left camera is 20000x20000" in err and calls == []
+    assert code == 1 and "is 320x240 but the rig's left camera is 20000x15000" in err and calls == []
 
 
 @pytest.mark.parametrize("loader, what", [(load_camera, "camera"), (load_rig, "rig")])
