@@ -18,6 +18,9 @@ quiet_opencv()  # before any command module loads OpenCV: its own [ WARN ] lines
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
+#: The longest error line printed, characters.
+MAX_MESSAGE = 2000
+
 
 @click.group(context_settings=CONTEXT)
 @click.version_option(package_name="epipolar", prog_name="epipolar")
@@ -79,7 +82,10 @@ def main(argv: list[str] | None = None) -> int:
         exc.show()
         return exc.exit_code
     except EpipolarError as exc:
-        click.echo(f"error: {exc}", err=True)
+        text = str(exc)
+        if len(text) > MAX_MESSAGE:  # a backstop: no message may flood the terminal
+            text = text[:MAX_MESSAGE] + " … (message cut)"
+        click.echo(f"error: {text}", err=True)
         return 1
     except BrokenPipeError:
         return 1

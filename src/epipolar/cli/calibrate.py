@@ -150,7 +150,8 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
     out = Path(output)
     paths = session_images(images) or collect_images(images)
     cache = None if no_cache or to_stdout else out.with_name(out.stem + ".detections.jsonl")
-    guard_outputs(text_outputs=[output], outputs=[cache, report_path], inputs=paths)
+    manifests = [Path(i) / "manifest.json" for i in images if Path(i).is_dir()]  # a capture session's
+    guard_outputs(text_outputs=[output], outputs=[cache, report_path], inputs=[*paths, *manifests])
     options = CalibrationOptions(
         model=LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
         fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent, fix_k3=fix_k3,
@@ -172,7 +173,7 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
             from epipolar.report.camera import camera_report
 
             written = write_report_of(report_path, camera_report(calib, title=f"Camera report: {out.name}"))
-        show = print_summary if not quiet or as_json else print_brief
+        show = print_brief if quiet and not as_json else print_summary
         code = finish(calib, name, as_json=as_json, fail_on=fail_on, summary=calibration_summary, show=show)
         if report_path is not None and not as_json and not quiet:
             console.print(f"wrote report {written}")

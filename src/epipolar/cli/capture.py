@@ -10,7 +10,7 @@ from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
 from epipolar.calibration.capture_rules import Target
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
-from epipolar.cli._common import BOARD, QUIET, console, err_console, guard_outputs
+from epipolar.cli._common import BOARD, QUIET, SourceCommand, console, err_console, guard_outputs
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
@@ -60,7 +60,7 @@ def calibrate_session(session: Session, *, progress=None):
     return save_rig(session.folder / "rig.json", res), res
 
 
-@click.command()
+@click.command(cls=SourceCommand, quote=("--camera", "--left", "--right", "--sbs"))
 @click.option("--board", "board", type=BOARD, default=None, help="Board spec (chessboard:9x6:25mm counts INNER corners).")
 @click.option("--camera", "camera", default=None, help="One camera: device index, video file or image folder.")
 @click.option("--left", "left", default=None, help="Stereo: the left camera (index, video or folder).")

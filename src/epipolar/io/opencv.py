@@ -14,6 +14,7 @@ import numpy as np
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.checks import describe_value
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
 from epipolar.core.geometry import Pose
@@ -189,7 +190,7 @@ def model_hint(fs, where: str, key: str = "distortion_model") -> LensModel | Non
     try:
         return LensModel.parse(name)
     except InputError:
-        raise FileFormatError(f"{where}: {key!r} is {name!r}, which epipolar does not know; expected "
+        raise FileFormatError(f"{where}: {key!r} is {describe_value(name)}, which epipolar does not know; expected "
                               + ", ".join(m.value for m in LensModel)
                               + " (or plumb_bob, rational_polynomial, equidistant)") from None
 
@@ -454,7 +455,7 @@ def _cv_rectification(fs, where: str, size: ImageSize, unit_m: float, baseline_u
                               "needs all of R1 R2 P1 P2 Q (delete them to import the rig alone)")
     method_name = fs.getNode("rectification_method").string() if "rectification_method" in present else "bouguet"
     if method_name not in {m.value for m in RectifyMethod}:
-        raise FileFormatError(f"{where}: 'rectification_method' is {method_name!r}; expected one of "
+        raise FileFormatError(f"{where}: 'rectification_method' is {describe_value(method_name)}; expected one of "
                               + ", ".join(m.value for m in RectifyMethod))
     method = RectifyMethod(method_name)
     R1, R2 = (_cv_fixed(fs, k, where, (3, 3)) for k in ("R1", "R2"))
@@ -573,7 +574,8 @@ def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, 
             try:
                 file_unit = parse_length(f"1{name}", name="T_unit")
             except InputError:
-                raise FileFormatError(f"{where}: 'T_unit' is {name!r}; expected m, cm, mm, um, in or ft") from None
+                raise FileFormatError(f"{where}: 'T_unit' is {describe_value(name)}; expected m, cm, mm, um, in or ft") \
+                    from None
             if unit_m is not None and not math.isclose(unit_m, file_unit, rel_tol=1e-12):
                 raise InputError(f"{where}: the file says T is in {name} ({file_unit:g} m) but a unit of "
                                  f"{unit_m:g} m was given; leave --unit out")
