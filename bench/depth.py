@@ -167,7 +167,7 @@ def section_planes(ctx, key: str, *, cmd, num, table, met) -> list[str]:
 def run_cycles(rig, rect, folder: Path, n_frames: int) -> dict:
     """``epipolar run`` as the vehicle runs it, from two image folders: per-cycle seconds."""
     from epipolar.apps.runmode import RunMode, RunOptions
-    from epipolar.sources.readers import open_pairs
+    from epipolar.sources.stereo import open_pairs
 
     times = []
     options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", max_cycles=n_frames)

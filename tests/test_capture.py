@@ -19,8 +19,7 @@ from epipolar.core.camera import ImageSize
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.detection.detect import detect_board
 from epipolar.io.camera_file import load_camera
-from epipolar.sources.devices import open_capture_source
-from epipolar.sources.frames import Frame, Source, VideoSource
+from epipolar.sources.frames import Frame, Source, VideoSource, open_source
 from epipolar.sources.live import single_reader
 from epipolar.sources.stereo import StereoSource
 from epipolar.synth.boards import render_board
@@ -187,9 +186,9 @@ def test_board_never_found_says_what_it_sees(tmp_path):
 
 def test_missing_camera_index_lists_the_ones_that_do():
     with pytest.raises(InputError, match=r"camera 57: no such device; the cameras that open are: "):
-        open_capture_source("57")
+        open_source("57")
     with pytest.raises(InputError, match="no such video file"):
-        open_capture_source("/nonexistent/video.avi")
+        open_source("/nonexistent/video.avi")
 
 
 def test_stereo_sizes_must_agree(sweep, tmp_path):
@@ -398,7 +397,7 @@ def test_device_that_stops_is_told_apart_from_a_video_that_ends(board_image, tmp
 def test_cli_reports_a_stopped_camera(board_image, tmp_path, capsys, monkeypatch):
     import epipolar.cli.capture as cli_capture
 
-    monkeypatch.setattr(cli_capture, "open_capture_source", lambda spec, **kw: _fake_source([board_image] * 3, 2))
+    monkeypatch.setattr(cli_capture, "open_source", lambda spec, **kw: _fake_source([board_image] * 3, 2))
     out = tmp_path / "s"
     code = main(["capture", "--board", BOARD.spec, "--camera", "2", "-o", str(out), "--no-calibrate"])
     captured = capsys.readouterr()

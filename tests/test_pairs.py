@@ -18,7 +18,8 @@ from epipolar.sources.pairs import (
     pair_side_by_side,
     split_side_by_side,
 )
-from epipolar.sources.videos import FramePair, VideoPairs, extract_pairs, pair_videos
+from epipolar.sources.stereo import FramePair
+from epipolar.sources.videos import VideoPairs, extract_pairs, pair_videos
 
 
 def _png(path, value: int = 100, shape=(24, 32)):

@@ -38,7 +38,7 @@ from epipolar.io.distances import (
     write_distances,
 )
 from epipolar.io.rig_file import save_rig
-from epipolar.sources.readers import ArrayPairReader
+from epipolar.sources.stereo import ArrayPairSource
 from epipolar.stereo.rectification import rectify_calibrated
 from epipolar.stereo.rig import StereoRig
 from epipolar.synth.cameras import demo_rig
@@ -107,7 +107,7 @@ def _no_sleep(_s: float) -> None:
 
 
 def _mode(world, out, pairs, **options) -> RunMode:
-    return RunMode(world.rig, out, ArrayPairReader(pairs), rect=world.rect, options=RunOptions(**options),
+    return RunMode(world.rig, out, ArrayPairSource(pairs), rect=world.rect, options=RunOptions(**options),
                    rig_path="rig.json", sleep=_no_sleep)
 
 
@@ -410,7 +410,7 @@ def test_a_device_that_fails_is_opened_again(world, tmp_path):
             raise InputError("camera 0: cannot be opened")
         items = [(world.left, world.right), InputError("camera 0 gave no frame")] if len(opened) == 1 else \
             [(world.left, world.right)] * 5
-        return ArrayPairReader(items, name="camera 0", live=True)
+        return ArrayPairSource(items, name="camera 0", live=True)
 
     delays = []
     mode = RunMode(world.rig, tmp_path / "d.txt", open_camera, rect=world.rect,
@@ -436,7 +436,7 @@ class FakeMonitor:
 def test_calibration_health_every_n_cycles_and_suspect_status(world, tmp_path):
     out = tmp_path / "d.txt"
     monitor = FakeMonitor(["ok", "calibration-suspect", "ok"])
-    mode = RunMode(world.rig, out, ArrayPairReader([(world.left, world.right)], repeat=True), rect=world.rect,
+    mode = RunMode(world.rig, out, ArrayPairSource([(world.left, world.right)], repeat=True), rect=world.rect,
                    options=RunOptions(health_every=2, max_cycles=6), monitor=monitor, sleep=_no_sleep)
     statuses, details = [], []
 
@@ -662,7 +662,7 @@ def test_cli_with_the_real_health_monitor(world, tmp_path, capsys):
 def test_stream_pairs_come_from_the_capture_layer(tmp_path):
     """Two videos are read in step by the capture layer's StereoSource: offsets are recorded,
     and a camera index that does not exist says which ones do."""
-    from epipolar.sources.readers import StreamPairReader, open_pairs
+    from epipolar.sources.stereo import StereoSource, open_pairs
 
     rng = np.random.default_rng(3)
     frames = [rng.integers(0, 255, (48, 64, 3), dtype=np.uint8) for _ in range(3)]
@@ -672,10 +672,10 @@ def test_stream_pairs_come_from_the_capture_layer(tmp_path):
             writer.write(f)
         writer.release()
     reader = open_pairs(str(tmp_path / "l.avi"), str(tmp_path / "r.avi"))
-    assert isinstance(reader, StreamPairReader)
+    assert isinstance(reader, StereoSource)
     pairs = [reader.read() for _ in range(3)]
     assert all(p is not None and p.left.shape == (48, 64) for p in pairs)
-    assert reader.read() is None and reader.offsets["pairs"] == 3
+    assert reader.read() is None and reader.offset_summary()["pairs"] == 3
     reader.close()
     with pytest.raises(InputError, match="cameras that open"):
         open_pairs("97", "98")

@@ -61,9 +61,9 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
         ),
     },
     "epipolar.capture_sources": {
-        "epipolar.sources.devices": (
+        "epipolar.sources.frames": (
             "CameraSettings", "DeviceSource", "DeviceStoppedError", "apply_settings", "available_cameras",
-            "open_capture_source", "source_fps",
+            "source_fps",
         ),
         "epipolar.sources.stereo": (
             "SideBySideSource", "StereoSource",
@@ -74,8 +74,11 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
             "Inputs", "PairLayout", "StereoPair", "file_number", "pair_files", "pair_side_by_side",
             "split_side_by_side",
         ),
+        "epipolar.sources.stereo": (
+            "FramePair",
+        ),
         "epipolar.sources.videos": (
-            "FramePair", "VideoPairs", "extract_pairs", "pair_videos",
+            "VideoPairs", "extract_pairs", "pair_videos",
         ),
     },
     "epipolar.markers": {
@@ -126,7 +129,7 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
             "draw_detection",
         ),
         "epipolar.sources.live": (
-            "FrameReader", "is_device", "single_reader", "stereo_reader",
+            "FrameReader", "single_reader", "stereo_reader",
         ),
         "epipolar.synth.sweeps": (
             "StereoSweepTruth", "SweepTruth", "render_stereo_sweep_videos", "render_sweep_video",
@@ -163,9 +166,8 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
             "DISTANCES_FORMAT", "DistancesReport", "Status", "one_line", "read_distances", "time_text",
             "write_distances",
         ),
-        "epipolar.sources.readers": (
-            "AcquiredPair", "ArrayPairReader", "FilePairReader", "PairReader", "ReadAhead", "StreamPairReader",
-            "describe_spec", "is_device_spec", "open_pairs", "utc_ms",
+        "epipolar.sources.stereo": (
+            "ReadAhead", "open_pairs",
         ),
     },
     "epipolar.depthio": {
@@ -173,7 +175,7 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
             "colorize", "nice_ticks",
         ),
         "epipolar.io.depth_files": (
-            "DEPTH_PNG_MAX_M", "PathLike", "check_2d", "check_input_file", "info_txt_ndisp", "info_txt_scale",
+            "DEPTH_PNG_MAX_M", "PathLike", "check_input_file", "info_txt_ndisp", "info_txt_scale",
             "read_depth_png", "read_disparity", "read_input_bytes", "read_pfm", "read_ply",
             "read_single_channel_image", "write_depth_png", "write_pfm", "write_ply",
         ),
@@ -188,7 +190,7 @@ MOVED: dict[str, dict[str, tuple[str, ...]]] = {
     },
     "epipolar.scene": {
         "epipolar.synth.depth_sets": (
-            "SyntheticDepthPair", "load_depth_scene", "png_bytes", "render_stereo_scene",
+            "SyntheticDepthPair", "load_depth_scene", "render_stereo_scene",
         ),
         "epipolar.synth.scenes": (
             "CENTRE_CACHE_SIZE", "CHUNK_RAYS", "DEFAULT_OPTIONS", "DepthScene", "MAX_PANELS", "Panel",

@@ -101,6 +101,7 @@ from epipolar.apps.show import ShowKind, render_show
 from epipolar.apps.triggers import continuous_trigger
 from epipolar.core.camera import ImageSize
 from epipolar.core.checks import check_int
+from epipolar.core.clock import utc_ms
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.core.files import write_image
 from epipolar.depth.disparity import DisparityOptions
@@ -112,7 +113,7 @@ from epipolar.depth.sectors import (
 )
 from epipolar.depth.stereo_depth import DepthFrame, StereoDepth
 from epipolar.io.distances import DistancesReport, Status, one_line, write_distances
-from epipolar.sources.readers import AcquiredPair, ArrayPairReader, PairReader, utc_ms
+from epipolar.sources.stereo import ArrayPairSource, FramePair, PairSource
 from epipolar.stereo.rectification import Rectification
 
 if TYPE_CHECKING:
@@ -268,7 +269,7 @@ class RunMode:
     rig : StereoRig
     out : path
         The distances file.
-    source : PairReader or callable returning one
+    source : PairSource or callable returning one
         A callable (``lambda: open_pairs(...)``) lets the run open the source as a cycle
         (a camera that is not there yet is a failed cycle, not a crash) and open it again
         after a device failure.
@@ -290,7 +291,7 @@ class RunMode:
     >>> summary = run.run(period_trigger(0.5))                                  # doctest: +SKIP
     """
 
-    def __init__(self, rig: StereoRig, out: str | os.PathLike, source: PairReader | Callable[[], PairReader], *,
+    def __init__(self, rig: StereoRig, out: str | os.PathLike, source: PairSource | Callable[[], PairSource], *,
                  rect: Rectification | None = None, calibration: StereoCalibration | None = None,
                  options: RunOptions | None = None, monitor: HealthMonitorLike | None = None, rig_path: str = "",
                  sleep: Callable[[float], None] = time.sleep) -> None:
@@ -310,13 +311,13 @@ class RunMode:
         self.monitor = monitor
         self.rig_path = str(rig_path)
         self._sleep = sleep
-        self._open: Callable[[], PairReader] | None
-        if isinstance(source, PairReader):
+        self._open: Callable[[], PairSource] | None
+        if isinstance(source, PairSource):
             self._open, self._reader = None, source
         elif callable(source):
             self._open, self._reader = source, None
         else:
-            raise InputError(f"source: expected a PairReader or a function that opens one, got "
+            raise InputError(f"source: expected a PairSource or a function that opens one, got "
                              f"{type(source).__name__}")
         self.cycle_count = 0
         self.good_cycles = 0
@@ -346,7 +347,7 @@ class RunMode:
         write_distances(self.out, report)
         return report
 
-    def _check_size(self, pair: AcquiredPair) -> None:
+    def _check_size(self, pair: FramePair) -> None:
         for side, image, camera in (("left", pair.left, self.rig.left), ("right", pair.right, self.rig.right)):
             if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
                 raise InputError(f"{pair.name}: the {side} image is not an image")
@@ -356,7 +357,7 @@ class RunMode:
                 raise InputError(f"{pair.name}: the {side} image is {ImageSize.of(image)} but the rig's {side} camera "
                                  f"is {camera.image_size}")
 
-    def _health(self, pair: AcquiredPair) -> None:
+    def _health(self, pair: FramePair) -> None:
         due = self._good_since_health is None or self._good_since_health >= self.options.health_every
         if self.monitor is None or not due:
             if self._good_since_health is not None:
@@ -584,7 +585,7 @@ def time_cycles(rig: StereoRig, pairs: Sequence[tuple[np.ndarray, np.ndarray]], 
     if not pairs:
         raise InputError("time_cycles: no pairs given")
     options = dataclasses.replace(RunOptions() if options is None else options, max_cycles=int(n_cycles))
-    run = RunMode(rig, out, ArrayPairReader(pairs, repeat=True, name="benchmark"), rect=rect, options=options,
+    run = RunMode(rig, out, ArrayPairSource(pairs, repeat=True, name="benchmark"), rect=rect, options=options,
                   monitor=monitor, rig_path="benchmark")
     timings: list[dict] = []
     failures: list[str] = []

@@ -467,7 +467,7 @@ def run_capture(capture: Capture, read: Callable[[], dict[str, Frame] | None], *
     capture : Capture
     read : callable
         Returns the next frames (one per camera), or None at the end of the stream; raises
-        :class:`~epipolar.sources.devices.DeviceStoppedError` when a live device stops
+        :class:`~epipolar.sources.frames.DeviceStoppedError` when a live device stops
         delivering frames. A :class:`FrameReader` (:func:`single_reader`,
         :func:`stereo_reader`) also says what its end means.
     max_frames : int, optional
@@ -481,7 +481,7 @@ def run_capture(capture: Capture, read: Callable[[], dict[str, Frame] | None], *
         Why it stopped: ``"target"``, ``"end"``, ``"finished"``, ``"max-frames"``,
         ``"device"`` (a device stopped delivering frames: the session is kept).
     """
-    from epipolar.sources.devices import DeviceStoppedError
+    from epipolar.sources.frames import DeviceStoppedError
 
     n = 0
     while not capture.finished:

@@ -16,7 +16,7 @@ from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
 from epipolar.io.camera_file import save_camera
 from epipolar.io.rig_file import save_rig
-from epipolar.sources.devices import CameraSettings, open_capture_source
+from epipolar.sources.frames import CameraSettings, open_source
 from epipolar.sources.live import single_reader, stereo_reader
 from epipolar.sources.stereo import SideBySideSource, StereoSource
 
@@ -120,15 +120,15 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
     settings = CameraSettings(width_px, height_px, fps)
     stereo = None
     if camera is not None:
-        source = open_capture_source(camera, settings=settings)
+        source = open_source(camera, settings=settings)
         read, closer = single_reader(source), source.close
     elif sbs is not None:
-        side_by_side = SideBySideSource(open_capture_source(sbs, settings=settings))
+        side_by_side = SideBySideSource(open_source(sbs, settings=settings))
         read, closer = stereo_reader(side_by_side), side_by_side.close
     else:
-        first = open_capture_source(left, settings=settings)
+        first = open_source(left, settings=settings)
         try:
-            stereo = StereoSource(first, open_capture_source(right, settings=settings))
+            stereo = StereoSource(first, open_source(right, settings=settings))
         except InputError:
             first.close()
             raise

@@ -202,10 +202,10 @@ def _demo_run_cycle(out: Path, rig, rect, calib, pair, scene) -> None:
     from epipolar.apps.runmode import RunMode, RunOptions
     from epipolar.calibration.health import HealthMonitor
     from epipolar.depth.sectors import sector_distances
-    from epipolar.sources.readers import ArrayPairReader
+    from epipolar.sources.stereo import ArrayPairSource
 
     options = RunOptions(near_m=0.8, far_m=20.0)
-    run = RunMode(rig, out / "distances.txt", ArrayPairReader([(pair.left_image, pair.right_image)], name="demo"),
+    run = RunMode(rig, out / "distances.txt", ArrayPairSource([(pair.left_image, pair.right_image)], name="demo"),
                   rect=rect, calibration=calib, options=options, monitor=HealthMonitor(rig, rect, calibration=calib),
                   rig_path=str(out / "rig.json") if calib is not None else "true rig")
     result = run.cycle()

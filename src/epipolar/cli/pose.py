@@ -19,7 +19,7 @@ from epipolar.io.camera_file import load_camera_file
 from epipolar.io.rig_file import load_rig_file
 from epipolar.io.tracks import UdpSender
 from epipolar.sources.frames import open_source
-from epipolar.sources.readers import open_pairs
+from epipolar.sources.stereo import open_pairs
 from epipolar.tracking.markers import estimate_marker_pose, triangulate_marker
 
 POSE_COLUMNS = ("frame", "time_s", "marker_id", "x_m", "y_m", "z_m", "sigma_m", "state", "rx_rad", "ry_rad",

@@ -16,7 +16,7 @@ from epipolar.cli._common import RANGE, ParsedType
 from epipolar.core.errors import InputError
 from epipolar.depth.disparity import Preset
 from epipolar.io.rig_file import load_rig_file
-from epipolar.sources.readers import open_pairs
+from epipolar.sources.stereo import open_pairs
 from epipolar.stereo.rectification import rectify_calibrated
 
 log = logging.getLogger(__name__)

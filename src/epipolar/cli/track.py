@@ -16,7 +16,7 @@ from epipolar.core.files import write_image
 from epipolar.io.rig_file import load_rig_file
 from epipolar.io.tracks import TrackCsvWriter, UdpSender, parse_udp_address
 from epipolar.sources.images import read_image
-from epipolar.sources.readers import StreamPairReader, open_pairs
+from epipolar.sources.stereo import StereoSource, open_pairs
 from epipolar.tracking.color import COLORS, parse_color, pick_color
 from epipolar.tracking.tracker import Tracker, TrackOptions, TrackPoint, draw_track
 
@@ -47,9 +47,9 @@ def _line(p: TrackPoint) -> str:
 
 def _remaining_frames(reader) -> str | None:
     """After a two-stream source ended: which side still had frames (they are of different lengths)."""
-    sources = getattr(reader, "_sources", None)
-    if not isinstance(reader, StreamPairReader) or sources is None or len(sources) != 2:
+    if not isinstance(reader, StereoSource):
         return None
+    sources = (reader.left, reader.right)
     more = []
     for side, source in zip(("left", "right"), sources, strict=True):
         with contextlib.suppress(Exception):

@@ -1,5 +1,6 @@
 from . import camera as camera
 from . import checks as checks
+from . import clock as clock
 from . import errors as errors
 from . import files as files
 from . import geometry as geometry
@@ -15,6 +16,9 @@ from .checks import check_real as check_real
 from .checks import describe_value as describe_value
 from .checks import is_int as is_int
 from .checks import is_real as is_real
+from .clock import (
+    utc_ms as utc_ms,
+)
 from .errors import CalibrationError as CalibrationError
 from .errors import EpipolarError as EpipolarError
 from .errors import FileFormatError as FileFormatError

@@ -10,22 +10,18 @@ from collections.abc import Callable, Sequence
 
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.sources.frames import Frame, Source
+from epipolar.sources.frames import DeviceStoppedError, Frame, Source
+from epipolar.sources.stereo import SideBySideSource, StereoSource
 
-__all__ = ["FrameReader", "is_device", "single_reader", "stereo_reader"]
-
-
-def is_device(source) -> bool:
-    """Whether a source is a live camera device (opened by index), not a file or folder."""
-    return isinstance(getattr(source, "target", None), int)
+__all__ = ["FrameReader", "single_reader", "stereo_reader"]
 
 
 class FrameReader:
     """A ``read`` for :func:`run_capture`: the next frames by camera name, None at the end.
 
-    A live device (:func:`is_device`) that returns no frame is read again; after
+    A live device (:attr:`Source.live`) that returns no frame is read again; after
     ``max_misses`` reads in a row without a frame, or ``timeout_s`` without one, it counts
-    as stopped and :class:`~epipolar.sources.devices.DeviceStoppedError` is raised ("camera
+    as stopped and :class:`~epipolar.sources.frames.DeviceStoppedError` is raised ("camera
     0 stopped delivering frames"). A video or an image folder that returns no frame has
     ended: None.
 
@@ -57,8 +53,6 @@ class FrameReader:
         self._failed, self.max_misses, self.timeout_s, self.retry_s = failed, max_misses, timeout_s, retry_s
 
     def __call__(self) -> dict[str, Frame] | None:
-        from epipolar.sources.devices import DeviceStoppedError
-
         misses, t0 = 0, time.monotonic()
         while True:
             frames = self._read_once()
@@ -77,7 +71,7 @@ class FrameReader:
 
 
 def _end_message(sources) -> str:
-    if all(isinstance(getattr(s, "target", None), str) for s in sources):
+    if all(isinstance(s.target, str) for s in sources):
         return "the video ended" if len(sources) == 1 else "the videos ended"
     return "the source has no more frames"
 
@@ -87,18 +81,16 @@ def single_reader(source: Source, camera: str = "cam", **kwargs) -> FrameReader:
     def once():
         f = source.read()
         return None if f is None else {camera: f}
-    devices = [source.target] if is_device(source) else []
+    devices = [source.target] if source.live else []
     return FrameReader(once, devices=devices, end_message=_end_message([source]), **kwargs)
 
 
-def stereo_reader(stereo, **kwargs) -> FrameReader:
+def stereo_reader(stereo: StereoSource | SideBySideSource, **kwargs) -> FrameReader:
     """A ``read`` for :func:`run_capture` from a :class:`~epipolar.sources.stereo.StereoSource`
     (or a :class:`~epipolar.sources.stereo.SideBySideSource`): cameras ``left`` and ``right``."""
     def once():
         pair = stereo.read_pair()
         return None if pair is None else {"left": pair[0], "right": pair[1]}
-    sources = [stereo.left, stereo.right] if hasattr(stereo, "left") else [stereo.source]
-    devices = [s.target for s in sources if is_device(s)]
-    failed = getattr(stereo, "failed", None)
-    return FrameReader(once, devices=devices, end_message=_end_message(sources),
-                       failed=(lambda: failed()) if callable(failed) else None, **kwargs)
+    sources = [stereo.left, stereo.right] if isinstance(stereo, StereoSource) else [stereo.source]
+    devices = [s.target for s in sources if s.live]
+    return FrameReader(once, devices=devices, end_message=_end_message(sources), failed=stereo.failed, **kwargs)

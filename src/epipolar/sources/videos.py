@@ -8,9 +8,7 @@ import logging
 import math
 import os
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Self
 
 import cv2
 import numpy as np
@@ -20,34 +18,15 @@ from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
 from epipolar.sources.pairs import PairLayout, StereoPair
+from epipolar.sources.stereo import FramePair, PairSource
 
-__all__ = ["extract_pairs", "FramePair", "pair_videos", "VideoPairs"]
+__all__ = ["extract_pairs", "pair_videos", "VideoPairs"]
 
 
 log = logging.getLogger(__name__)
 
 # Frame times within this of a sampling instant count as on it (timestamps are rounded to ms).
 _TIME_TOL_S = 1e-4
-
-
-@dataclass(frozen=True)
-class FramePair:
-    """One pair of frames read in step from two videos.
-
-    Attributes
-    ----------
-    index : int
-        Frame number in both videos, from 0.
-    left, right : (H, W) or (H, W, 3) uint8 ndarray
-    t_left_s, t_right_s : float
-        Each frame's timestamp in its own video, seconds.
-    """
-
-    index: int
-    left: np.ndarray = field(repr=False)
-    right: np.ndarray = field(repr=False)
-    t_left_s: float
-    t_right_s: float
 
 
 class _Video:
@@ -93,10 +72,11 @@ class _Video:
         self.cap.release()
 
 
-class VideoPairs:
-    """Frame pairs from two videos read in step; iterate to get :class:`FramePair` s.
+class VideoPairs(PairSource):
+    """Frame pairs from two videos read in step: a :class:`~epipolar.sources.stereo.PairSource`.
 
-    Made by :func:`pair_videos`; it can be iterated once. Reading stops at the end of the
+    Made by :func:`pair_videos`; iterate (once) or :meth:`read` to get
+    :class:`~epipolar.sources.stereo.FramePair` s. Reading stops at the end of the
     shorter video; when the other one still had frames, :attr:`warnings` says so (and the
     module's logger). Use as a context manager, or call :meth:`close`, to release the files
     early.
@@ -119,6 +99,7 @@ class VideoPairs:
             self._videos.append(_Video(left_video, "left", color))
             self._videos.append(_Video(right_video, "right", color))
             self.left_path, self.right_path = (v.path for v in self._videos)
+            self.name = f"{self.left_path} and {self.right_path}"
             if not self._grab():
                 empty = next(v for v in self._videos if v.n_read == 0)
                 raise InputError(f"{empty.side} video {empty.path!r}: holds no frames")
@@ -134,6 +115,7 @@ class VideoPairs:
             raise
         self.image_size = size_l
         self._started = False
+        self._reader: Iterator[FramePair] | None = None
 
     @property
     def n_frames_read(self) -> int:
@@ -156,12 +138,20 @@ class VideoPairs:
 
     def _decode(self) -> FramePair:
         left, right = self._videos
-        return FramePair(left.n_read - 1, left.retrieve(), right.retrieve(), left.time_s(), right.time_s())
+        index = left.n_read - 1
+        return FramePair.of(left.retrieve(), right.retrieve(), index=index, name=f"{self.name} #{index}",
+                            t_left_s=left.time_s(), t_right_s=right.time_s())
 
     def _wanted(self, index: int, t_s: float, next_t_s: float) -> bool:
         if self._every_s is None:
             return index % self._every_n == 0
         return t_s >= next_t_s - _TIME_TOL_S
+
+    def read(self) -> FramePair | None:
+        """The next pair kept by the sampling, None at the end of the shorter video."""
+        if self._reader is None:
+            self._reader = iter(self)
+        return next(self._reader, None)
 
     def __iter__(self) -> Iterator[FramePair]:
         if self._started:
@@ -192,12 +182,6 @@ class VideoPairs:
     def close(self) -> None:
         for v in self._videos:
             v.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 def pair_videos(left_video: str | os.PathLike, right_video: str | os.PathLike, *, every_n: int = 1,
