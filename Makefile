@@ -15,8 +15,12 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/epipolar demo --out demo-output
 
+# Lint and types first (seconds), then the tests on both cores (pytest-xdist; tests that share a
+# module's fixtures stay in one worker).
 test: $(STAMP) browser
-	$(PY) -m pytest -q
+	$(VENV)/bin/ruff check src tests bench
+	$(VENV)/bin/mypy
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 # The report's browser test drives Debian's chromium through chromium-driver. When either is
 # missing and we are root with apt-get, install them; this never fails the run (the browser

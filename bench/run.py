@@ -37,6 +37,7 @@ import tracking as tracking_bench
 from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, met, num, skipped, table
 from detect import section_detect_12mp, section_detect_accuracy, section_detect_board, section_detect_noboard
 from mono import section_mono_6mp, section_mono_charuco, section_mono_fisheye, section_mono_stereo
+from package import section_import
 from stereo import (
     section_stereo_fisheye,
     section_stereo_rendered,
@@ -76,6 +77,7 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "capture.sweep": ("capture", lambda ctx, key: capture_bench.section_sweep(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "package.import": ("package", section_import),
 }
 
 GROUP_TITLES = {
@@ -87,6 +89,7 @@ GROUP_TITLES = {
     "depth": "## 5. Depth: plain OpenCV SGBM vs epipolar, same images",
     "tracking": "## 6. Tracking: a coloured ball and fiducial markers against known truth",
     "capture": "## 7. Guided capture: views kept and accuracy against fixed-interval capture",
+    "package": "## 8. The package",
 }
 
 

@@ -273,7 +273,8 @@ class CaptureServer:
             self._thread.join(5.0)
 
     def __enter__(self) -> Self:
-        return self.start()
+        self.start()
+        return self
 
     def __exit__(self, *exc) -> None:
         self.stop()

@@ -312,6 +312,7 @@ class RunMode:
         self.rig_path = str(rig_path)
         self._sleep = sleep
         self._open: Callable[[], PairSource] | None
+        self._reader: PairSource | None
         if isinstance(source, PairSource):
             self._open, self._reader = None, source
         elif callable(source):
@@ -398,6 +399,7 @@ class RunMode:
         message, ended = "", False
         try:
             if self._reader is None:
+                assert self._open is not None  # a reader was given, or a function that opens one
                 self._reader = self._open()
             pair = self._reader.read()
             times["acquire"] = 1e3 * (time.perf_counter() - t0)
@@ -415,7 +417,7 @@ class RunMode:
                 self._reader.close()  # a device is opened again on the next attempt
                 self._reader = None
 
-        if frame is not None:
+        if frame is not None and pair is not None:
             t = time.perf_counter()
             self._health(pair)
             times["health"] = 1e3 * (time.perf_counter() - t)
@@ -431,6 +433,7 @@ class RunMode:
             self._last_good = report
             self.good_cycles += 1
         elif self._last_good is not None:
+            assert self._last_good.data_time is not None  # a good report has its data time
             age = (utc_ms() - self._last_good.data_time).total_seconds()
             detail = f"{message}; distances from cycle {self._last_good.data_cycle}, {age:.1f} s old"
             report = self._report(cycle=n, status=Status.STALE, detail=detail,

@@ -162,7 +162,7 @@ def _what_is_seen(detections: Sequence[Detection]) -> str:
              DetectionStatus.WRONG_BOARD: "a board of other dimensions", DetectionStatus.WRONG_LAYOUT: "another board layout",
              DetectionStatus.BLURRED: "nothing sharp (blurred, out of focus or covered)",
              DetectionStatus.TOO_FEW_POINTS: "too few board points"}
-    top = max(counts, key=counts.get)
+    top = max(counts, key=lambda s: counts[s])
     text = f"{words.get(top, top.value)} in {counts[top]} of {len(detections)} frames"
     if top in example:
         text += f" ({example[top]})"
@@ -292,11 +292,12 @@ class Capture:
             if len(d.ids) < rule.min_fraction * self.board.n_points:
                 return FrameOutcome(i, False, f"{c}: only {len(d.ids)} of {self.board.n_points} board points seen",
                                     "partial")
-        feats = tuple(view_features(dets[c], self.board) for c in dets)
-        if any(f is None for f in feats):
+        maybe = tuple(view_features(dets[c], self.board) for c in dets)
+        if any(f is None for f in maybe):
             return FrameOutcome(i, False, "the board's outer corners are not all seen", "partial")
+        feats = tuple(f for f in maybe if f is not None)
         motions = [board_motion(self._prev.get(c), d) for c, d in dets.items()]
-        motion = None if any(m is None for m in motions) else max(motions)
+        motion = None if any(m is None for m in motions) else max(m for m in motions if m is not None)
         if forced:
             self._keep_requested = False
             return self._keep(frames, feats, motion, "kept on request")

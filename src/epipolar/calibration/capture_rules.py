@@ -247,11 +247,14 @@ class Target:
 
     @property
     def limit(self) -> float:
-        return float(self.std_px if self.std_px is not None else self.depth_error_m)
+        value = self.std_px if self.std_px is not None else self.depth_error_m
+        assert value is not None  # a target has one of the two
+        return float(value)
 
     def describe(self) -> str:
         if self.std_px is not None:
             return f"intrinsics std ≤ {self.std_px:g} px"
+        assert self.depth_error_m is not None and self.range_m is not None  # set together
         return f"depth error ≤ {100 * self.depth_error_m:g} cm at {self.range_m:g} m"
 
     def to_dict(self) -> dict:
@@ -310,7 +313,7 @@ def advice(features: Sequence[ViewFeatures]) -> str:
     """
     if not features:
         return "hold the board still in the middle of the view, facing the camera"
-    seen = {}
+    seen: dict = {}
     for f in features:
         key = (min(2, int(f.x * 3)), min(2, int(f.y * 3)))
         seen.setdefault(key, set()).add(f.skew > _TILTED)

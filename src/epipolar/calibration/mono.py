@@ -394,7 +394,10 @@ def calibrate_camera(
     sizes = {d.image_size for d in usable}
     if len(sizes) != 1:
         raise InputError(f"detections come from images of different sizes: {', '.join(sorted(map(str, sizes)))}")
-    size = usable[0].image_size
+    size_or_none = usable[0].image_size
+    if size_or_none is None:  # pragma: no cover - a found board always has its image size
+        raise InputError(f"{usable[0].name}: the detection does not record the image size")
+    size: ImageSize = size_or_none
     objs_all = [board.points_board[d.ids] for d in usable]
     imgs_all = [d.corners_px.astype(np.float64) for d in usable]
     inlier = [np.ones(len(d.ids), dtype=bool) for d in usable]
@@ -405,7 +408,7 @@ def calibrate_camera(
     max_dropped = min(len(usable) // 5, len(usable) - 3)
 
     def solve_selection() -> _Fit:
-        sel = np.nonzero(view_used)[0]
+        sel = [int(i) for i in np.nonzero(view_used)[0]]
         say(f"solving with {len(sel)} views")
         return _solve(model, [objs_all[i][inlier[i]] for i in sel], [imgs_all[i][inlier[i]] for i in sel], size,
                       options, init=None)
@@ -418,7 +421,7 @@ def calibrate_camera(
     limit = 0.0
     changed = readmitted = False
     for _ in range(_MAX_ROUNDS):
-        sel = np.nonzero(view_used)[0]
+        sel = [int(i) for i in np.nonzero(view_used)[0]]
         fit = solve_selection()
         # residuals of every corner of the used views (outliers included) under this fit
         res = {i: imgs_all[i] - _project(model, objs_all[i], fit.poses[k], fit.K, fit.dist) for k, i in enumerate(sel)}
@@ -426,7 +429,7 @@ def calibrate_camera(
         sigma = math.sqrt(float(np.median(inl_sq)) / math.log(4.0))  # per-axis sigma of a 2-D Gaussian
         limit = max(options.corner_outlier_sigma * sigma, 0.3)
         changed = False
-        n_far = {}
+        n_far: dict[int, int] = {}
         for i in sel:
             dist_px = np.linalg.norm(res[i], axis=1)
             n_far[i] = int((dist_px > limit).sum())
@@ -457,7 +460,7 @@ def calibrate_camera(
             # a view dropped while the fit was still pulled by worse ones may fit the final model:
             # pose it with these intrinsics and take it back if it passes the same test (once)
             readmitted = True
-            for i in np.nonzero(~view_used)[0]:
+            for i in (int(k) for k in np.nonzero(~view_used)[0]):
                 pose = _pose_view(model, fit.K, fit.dist, objs_all[i], imgs_all[i])
                 if pose is None:
                     continue
@@ -471,7 +474,7 @@ def calibrate_camera(
             break
     if changed:  # the rounds ran out: the last fit predates the last change of selection
         fit = solve_selection()
-    sel = np.nonzero(view_used)[0]
+    sel = [int(i) for i in np.nonzero(view_used)[0]]
     objs = [objs_all[i][inlier[i]] for i in sel]
     imgs = [imgs_all[i][inlier[i]] for i in sel]
     residuals = _residuals(model, objs, imgs, fit)

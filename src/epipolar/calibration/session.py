@@ -250,14 +250,15 @@ class Session:
             rels = {c: f"{c}/{p.name}" for c in self.cameras}
             if any(r in named for r in rels.values()) or not all((self.folder / r).is_file() for r in rels.values()):
                 continue
-            images, feats = {}, []
+            images: dict[str, np.ndarray] = {}
+            feats: list = []
             for cam, rel in rels.items():
                 r = read_image(self.folder / rel)
                 det = detect_board(r.image, board) if r.image is not None else None
                 f = view_features(det, board) if det is not None else None
                 if f is None:
                     break
-                images[cam], feats = r.image, feats + [f]
+                images[cam], feats = r.image, feats + [f]  # type: ignore[assignment]  # found, so read
             else:
                 i = int(p.stem.split("_")[1])
                 self._m["views"].append(KeptView(i, rels, -1, 0.0, "recovered after an interruption",

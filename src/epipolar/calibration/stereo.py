@@ -98,9 +98,9 @@ def calibrate_stereo(
                          f"{len(right)} right detections")
     if (left_camera is None) != (right_camera is None):
         raise InputError("give both left_camera and right_camera, or neither (then both are calibrated here)")
-    given = left_camera is not None
-    mono_opts = options.mono
-    if given and left_camera.model is not right_camera.model:
+    given = left_camera is not None and right_camera is not None
+    mono_opts = options.mono_options
+    if left_camera is not None and right_camera is not None and left_camera.model is not right_camera.model:
         raise InputError(f"the given cameras use different lens models: left {left_camera.model}, "
                          f"right {right_camera.model}")
     # pairs first, so that too few pairs is reported as such, whatever the mono solves would say
@@ -113,7 +113,7 @@ def calibrate_stereo(
         raise InputError(f"the left images are {size_l} and the right images {size_r}: a stereo pair needs two "
                          "images of the same size")
     mono_l = mono_r = None
-    if given:
+    if left_camera is not None and right_camera is not None:
         for side, cam, size in (("left", left_camera, size_l), ("right", right_camera, size_r)):
             if cam.image_size != size:
                 raise InputError(f"the {side} camera is calibrated for {cam.image_size} images, the {side} images "
@@ -149,7 +149,7 @@ def calibrate_stereo(
     if len(keep) < 3:
         raise CalibrationError(few_pairs_message(len(keep), len(left),
                                                   {**why, **{pairs.index[k]: v for k, v in dropped.items()}}))
-    solve = None
+    solve: StereoSolve | None = None
     rel, cov = rel0, cov0
     for _round in range(n_all + 1):
         sub = subset_pairs(pairs, keep)
@@ -185,6 +185,7 @@ def calibrate_stereo(
             dropped[k] = (f"dropped: its stereo RMS {pair_rms[worst]:.2f} px is {pair_rms[worst] / med_rms:.1f}x the "
                           f"median pair ({med_rms:.2f} px); the board may have moved between the two exposures")
         keep.pop(worst)
+    assert solve is not None  # the loop runs at least once
     rig = StereoRig(solve.left, solve.right, solve.right_from_left)
     say("checking the rig")
     calib = evaluate_rig(rig, pairs, keep, solve.left_from_board, dropped, why, left, right, options,

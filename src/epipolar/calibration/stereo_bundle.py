@@ -4,12 +4,14 @@ on real sets): projections with analytic Jacobians and the sparse bundle over ri
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel, LensModel
+from epipolar.core.errors import CalibrationError
 from epipolar.core.geometry import Pose
 
 __all__ = [
@@ -69,7 +71,7 @@ class StereoSolve:
 
 
 def bundle_adjust_rig(model: LensModel, objs, lpx, rpx, left: CameraModel, right: CameraModel, rig: Pose,
-            poses: list[Pose], *, free_left: np.ndarray, free_right: np.ndarray, same_focal: bool,
+            poses: Sequence[Pose | None], *, free_left: np.ndarray, free_right: np.ndarray, same_focal: bool,
             solve_rig: bool = True) -> StereoSolve:
     """Joint Levenberg–Marquardt over intrinsics, rig pose and board poses (pixel residuals).
 
@@ -106,7 +108,9 @@ def bundle_adjust_rig(model: LensModel, objs, lpx, rpx, left: CameraModel, right
     g[col_right[fr]] = ir0[fr]
     if solve_rig:
         g[col_rig:col_rig + 6] = rig0
-    p = np.array([pose_vector(q) for q in poses]).reshape(n, 6)
+    if any(q is None for q in poses):
+        raise CalibrationError("the board pose of a pair could not be found (solvePnP failed): drop that pair")
+    p = np.array([pose_vector(q) for q in poses if q is not None]).reshape(n, 6)
 
     def unpack(g):
         il, ir = il0.copy(), ir0.copy()

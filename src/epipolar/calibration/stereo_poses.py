@@ -86,7 +86,7 @@ def free_intrinsics_mask(model: LensModel, mode: IntrinsicsMode, mono: Calibrati
 
 
 def solve_stereo(pairs: StereoPairs, left: CameraModel, right: CameraModel, mode: IntrinsicsMode,
-                  mono: CalibrationOptions, rig0: Pose, poses0: list[Pose]) -> StereoSolve:
+                  mono: CalibrationOptions, rig0: Pose, poses0: list[Pose | None]) -> StereoSolve:
     model = left.model
     if model is LensModel.FISHEYE:
         free = free_intrinsics_mask(model, mode, mono)
@@ -95,7 +95,7 @@ def solve_stereo(pairs: StereoPairs, left: CameraModel, right: CameraModel, mode
     flags = stereo_pinhole_flags(mode, mono)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     try:
-        out = cv2.stereoCalibrateExtended(
+        out = cv2.stereoCalibrateExtended(  # type: ignore[call-overload]
             [o.astype(np.float32) for o in pairs.objs], [p.astype(np.float32) for p in pairs.left_px],
             [p.astype(np.float32) for p in pairs.right_px], left.K.copy(), left.dist.copy(), right.K.copy(),
             right.dist.copy(), left.image_size.cv, None, None, flags=flags, criteria=crit)
@@ -113,7 +113,8 @@ def relative_poses(pairs: StereoPairs, left: CameraModel, right: CameraModel, *,
 
     With ``with_cov``, also the formal 6x6 covariance of each (or None).
     """
-    out, covs = [], []
+    out: list[Pose | None] = []
+    covs: list[np.ndarray | None] = []
     for o, a, b in zip(pairs.objs, pairs.left_px, pairs.right_px):
         pl, pr = pose_from_points(left, o, a), pose_from_points(right, o, b)
         if pl is None or pr is None:

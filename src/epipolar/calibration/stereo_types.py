@@ -290,6 +290,12 @@ class StereoOptions:
     thresholds: StereoThresholds = field(default_factory=StereoThresholds)
     mono: CalibrationOptions | None = None
 
+    @property
+    def mono_options(self) -> CalibrationOptions:
+        """The mono calibrations' options (``mono``, or the defaults for ``model``)."""
+        assert self.mono is not None  # set by __post_init__
+        return self.mono
+
     def __post_init__(self) -> None:
         model = self.model if isinstance(self.model, LensModel) else LensModel.parse(self.model)
         object.__setattr__(self, "model", model)

@@ -267,7 +267,7 @@ def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float,
     R: list[Reason] = []
     monos = [m for m in (mono_l, mono_r) if m is not None]
     mono_fine = len(monos) == 2 and all(m.rms_px <= m_th.rms_good_px for m, m_th in
-                                         ((m, options.mono.thresholds) for m in monos))
+                                         ((m, options.mono_options.thresholds) for m in monos))
     # 1. fit
     if rms_px > th.rms_good_px:
         sev = Severity.PROBLEM if rms_px > th.rms_usable_px else Severity.WARNING
@@ -293,7 +293,7 @@ def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float,
     elif vert.median > th.vertical_good_px or vert.p95 > p95_lim * th.vertical_good_px:
         sev = Severity.WARNING
     else:
-        sev = None
+        sev = None  # type: ignore[assignment]
     if sev is not None:
         lim = th.vertical_usable_px if sev is Severity.PROBLEM else th.vertical_good_px
         R.append(Reason("vertical-error", sev,

@@ -15,7 +15,7 @@ from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.stereo_types import StereoCalibration, StereoOptions
 from epipolar.calibration.types import CalibrationOptions
-from epipolar.cli._common import console, progress_bar, status
+from epipolar.cli._common import IMAGE_SIZE, console, progress_bar, status
 from epipolar.cli.calibrate import print_summary
 from epipolar.cli.calibrate_stereo import print_stereo_summary
 from epipolar.core.camera import ImageSize, LensModel
@@ -40,11 +40,13 @@ from epipolar.targets.board import parse_board
               help="Folder for the rendered images and the results.")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
               help="Lens model of the synthetic camera (and of the calibration).")
+@click.option("--size", "image_size", type=IMAGE_SIZE, default="1280x960", show_default=True,
+              help="Image size of the synthetic camera and rig, WxH.")
 @click.option("--views", type=click.IntRange(min=3), default=20, show_default=True)
 @click.option("--seed", type=click.IntRange(min=0), default=1, show_default=True)
 @click.option("--pairs", type=click.IntRange(min=0), default=12, show_default=True,
               help="Stereo pairs for the rig part (0 skips it).")
-def demo(out_dir, model, views, seed, pairs) -> int:
+def demo(out_dir, model, image_size, views, seed, pairs) -> int:
     """Render a synthetic calibration set, calibrate it, and compare with the truth.
 
     Nothing outside this package is needed: the images come from epipolar's own
@@ -58,7 +60,7 @@ def demo(out_dir, model, views, seed, pairs) -> int:
     """
     out = Path(out_dir)
     lens = LensModel(model)
-    camera = demo_camera(lens, image_size=ImageSize(1280, 960))
+    camera = demo_camera(lens, image_size=image_size)
     board = parse_board("chessboard:9x6:30mm")
     options = RenderOptions(noise_sigma=1.5, blur_sigma_px=0.6, lighting_gradient=0.3, vignetting=0.2)
     t0 = time.perf_counter()
@@ -100,7 +102,7 @@ def demo(out_dir, model, views, seed, pairs) -> int:
     err = np.linalg.norm(est.project(rays[ok]) - grid[ok], axis=1)
     console.print(f"re-projection of true rays through the recovered model: mean {err.mean():.3f} px, "
                   f"max {err.max():.3f} px over the image")
-    rig_true = demo_rig(lens, image_size=ImageSize(1280, 960), baseline_m=0.12)
+    rig_true = demo_rig(lens, image_size=image_size, baseline_m=0.12)
     calib_rig = None
     if pairs:
         calib_rig = _demo_stereo(out, lens, rig_true, board, options, pairs, seed)
@@ -243,7 +245,7 @@ def _demo_tracking(out: Path, lens: LensModel, seed: int, n_frames: int = 30) ->
     save_rig(out / "ball" / "rig.json", rig)
     tracker = Tracker(rig)
     t0 = time.perf_counter()
-    points = track_pairs(tracker, seq.pairs, seq.times_s)
+    points = track_pairs(tracker, seq.pairs, list(seq.times_s))
     ms = 1000 * (time.perf_counter() - t0) / len(points)
     with TrackCsvWriter(out / "track.csv") as writer:
         for p in points:

@@ -106,6 +106,8 @@ def rectify(rig_path, left, right, out_dir, method, alpha, split, step_px, max_o
             rect = rectify_uncalibrated(lp, rp, size, left_camera=cameras[0], right_camera=cameras[1], alpha=alpha)
             source = f"hartley, from {rect.n_inliers} of {rect.n_matches} feature matches"
         else:
+            if rig is None:  # pragma: no cover - the rig file gives a rig or a rectification
+                raise InputError(f"{rig_path}: holds no rig to rectify with")
             rect = rectify_calibrated(rig, alpha=alpha)
             source = f"bouguet, alpha {alpha:g}"
     if rect.raw_pixels:  # a Hartley rectification made without cameras applies to raw pixels

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import sys
+from collections.abc import Iterator
 
 import click
 
@@ -145,7 +146,7 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
     mode = RunMode(rig, out_path, lambda: open_pairs(left, right, sbs=sbs, read_ahead=True), rect=rect, calibration=calibration,
                    options=options, monitor=monitor, rig_path=str(rig_path))
     if trigger == "stdin":
-        ticks = lines_trigger(sys.stdin)
+        ticks: Iterator[object] = lines_trigger(sys.stdin)
     elif every_s is not None:
         ticks = period_trigger(every_s)
     else:

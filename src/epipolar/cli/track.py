@@ -175,7 +175,7 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
                 if to_stdout:
                     sys.stdout.write(line + "\n")
                     sys.stdout.flush()
-                else:
+                elif json_file is not None:
                     json_file.write(line + "\n")
                     json_file.flush()
             if sender is not None:

@@ -31,7 +31,7 @@ import enum
 import math
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -400,14 +400,15 @@ class DisparityMatcher:
         self.options = options
         self.vertical = bool(vertical)
         self._channels: int | None = None
-        self._left = None
-        self._right = None
+        self._left: Any = None  # cv2.StereoBM or cv2.StereoSGBM once built
+        self._right: Any = None
         self._workspace: dict = {}
 
     def _build(self, channels: int) -> None:
         o = self.options
         if o.matcher is Matcher.BM:
-            m = cv2.StereoBM_create(numDisparities=o.num_disparities, blockSize=o.block_size)
+            m: Any = cv2.StereoBM_create(  # type: ignore[attr-defined]
+                numDisparities=o.num_disparities, blockSize=o.block_size)
             m.setMinDisparity(o.min_disparity)
             m.setUniquenessRatio(o.uniqueness_ratio)
             m.setSpeckleWindowSize(o.speckle_window)
@@ -417,7 +418,7 @@ class DisparityMatcher:
             m.setDisp12MaxDiff(o.disp12_max_diff if o.lr_check is LRCheck.INTERNAL else -1)
         else:
             area = channels * o.block_size * o.block_size
-            m = cv2.StereoSGBM_create(
+            m = cv2.StereoSGBM_create(  # type: ignore[attr-defined]
                 minDisparity=o.min_disparity, numDisparities=o.num_disparities, blockSize=o.block_size,
                 P1=8 * area if o.p1 is None else o.p1, P2=32 * area if o.p2 is None else o.p2,
                 disp12MaxDiff=o.disp12_max_diff if o.lr_check is LRCheck.INTERNAL else -1,

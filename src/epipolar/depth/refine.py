@@ -154,11 +154,11 @@ class _Workspace:
         of both images in one two-channel pass."""
         shape = (self.h, self.w, 2)
         pair = cv2.merge([L, R], dst=self.buffer("pair", shape))
-        out = cv2.GaussianBlur(pair, (0, 0), REFINE_SIGMA, dst=self.buffer("low", shape))
-        mean = cv2.blur(pair, (box, box), dst=self.buffer("mean", shape))
+        out: np.ndarray = cv2.GaussianBlur(pair, (0, 0), REFINE_SIGMA, dst=self.buffer("low", shape))
+        mean: np.ndarray = cv2.blur(pair, (box, box), dst=self.buffer("mean", shape))
         out -= mean
         sq = np.multiply(out, out, out=self.buffer("sq", shape))
-        rms = cv2.blur(sq, (box, box), dst=mean)
+        rms: np.ndarray = cv2.blur(sq, (box, box), dst=mean)
         cv2.sqrt(rms, rms)
         rms += np.float32(1.0)  # grey levels: keeps flat regions flat instead of amplifying noise
         out /= rms

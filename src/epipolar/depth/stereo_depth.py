@@ -172,7 +172,7 @@ def depth_sigma(rect: Rectification, depth_m, *, disparity_sigma_px: float = DEF
     z = np.asarray(depth_m, dtype=np.float64)
     calibration = np.hypot(z * calibration_rel_sigma, z * z * calibration_quad_sigma)
     sigma = np.hypot(z * z * disparity_sigma_px / fB, calibration)
-    return sigma.astype(np.float32) if sigma.ndim else float(sigma)
+    return sigma.astype(np.float32) if sigma.ndim else float(sigma)  # type: ignore[return-value]
 
 
 def _calibration_sigma(calibration: StereoCalibration | None) -> tuple[float, float]:
@@ -311,7 +311,7 @@ class StereoDepth:
         options = DisparityOptions.preset() if options is None else options
         if (near_m is None) != (far_m is None):
             raise InputError("working range: give both near_m and far_m, or neither")
-        if near_m is not None:
+        if near_m is not None and far_m is not None:
             options = options.with_range(*disparity_range(rect, near_m, far_m))
         self.rig = rig
         self.rectification = rect
@@ -342,6 +342,7 @@ class StereoDepth:
                                      f"{self.rectification.image_size}" if size else
                                      f"{name} image: expected an image array, got {type(image).__name__}")
             return left, right
+        assert self.rectifier is not None  # not a passthrough rig
         return self.rectifier(left, right)
 
     def __call__(self, left: np.ndarray, right: np.ndarray, *, rectified: bool = False) -> DepthFrame:

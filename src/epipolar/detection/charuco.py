@@ -104,6 +104,7 @@ def check_charuco_corners(gray: np.ndarray, board: Board, ids: np.ndarray, corne
     Returns the corners, ids and the number dropped.
     """
     spacing = charuco_spacing(board, ids, corners)
+    assert board.marker_m is not None  # a ChArUco board has markers
     margin = spacing * (board.pitch_m - board.marker_m) / (2 * board.pitch_m)
     radius = np.clip(0.7 * margin, 2.0, 15.0)
     ok = x_junction(gray, corners, radius)
@@ -125,7 +126,7 @@ def check_charuco_corners(gray: np.ndarray, board: Board, ids: np.ndarray, corne
         if d_old > 0.5 * spacing[k]:
             continue  # no prediction to trust: OpenCV's corner stays
         w = int(np.clip(round(0.8 * margin[k]), 2, 30))
-        refined = subpix(gray, guess.reshape(1, 2), np.array([w]))
+        refined = subpix(gray, np.asarray(guess).reshape(1, 2), np.array([w]))
         good = bool(x_junction(gray, refined, radius[k : k + 1])[0])
         d_new = float(np.linalg.norm(refined[0] - guess))
         if good and d_old > d_new + max(1.0, 0.02 * spacing[k]):

@@ -36,7 +36,7 @@ _CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | c
 
 def _classic(copy: ReducedCopy, cols: int, rows: int) -> np.ndarray | None:
     """The classic detector on a copy; (cols*rows, 2) full-resolution corners or None."""
-    ok, c = cv2.findChessboardCorners(copy.image, (cols, rows), _CLASSIC_FLAGS)
+    ok, c = cv2.findChessboardCorners(copy.image, (cols, rows), _CLASSIC_FLAGS)  # type: ignore[call-overload]
     return copy.to_full(c.reshape(-1, 2)) if ok else None
 
 

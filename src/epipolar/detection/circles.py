@@ -54,11 +54,11 @@ def detect_circles(gray: np.ndarray, board: Board, options: DetectOptions) -> De
     copy = reduced_copy_of(gray, max(options.coarse_side_px, 1280))
     small = copy.image
     flags = cv2.CALIB_CB_ASYMMETRIC_GRID if board.asymmetric else cv2.CALIB_CB_SYMMETRIC_GRID
-    params = cv2.SimpleBlobDetector_Params()
+    params = cv2.SimpleBlobDetector_Params()  # type: ignore[attr-defined]
     params.minArea = 9
     params.maxArea = float(small.shape[0] * small.shape[1]) / 50
     params.minDistBetweenBlobs = 3
-    blob = cv2.SimpleBlobDetector_create(params)
+    blob = cv2.SimpleBlobDetector_create(params)  # type: ignore[attr-defined]
     ok, centres = cv2.findCirclesGrid(small, board.pattern_size, flags=flags | cv2.CALIB_CB_CLUSTERING, blobDetector=blob)
     if not ok:
         ok, centres = cv2.findCirclesGrid(small, board.pattern_size, flags=flags, blobDetector=blob)

@@ -235,7 +235,7 @@ def corner_sharpness(gray: np.ndarray, board: Board, corners: np.ndarray) -> flo
         s = cv2.estimateChessboardSharpness(gray, board.pattern_size, corners.astype(np.float32).reshape(-1, 1, 2))
     except cv2.error:
         return None
-    value = float(s[0][0])
+    value = float(s[0][0])  # type: ignore[index]
     return value if np.isfinite(value) and value > 0 else None
 
 

@@ -27,6 +27,7 @@ import math
 import os
 import re
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -167,8 +168,8 @@ def read_pfm(path: PathLike) -> np.ndarray:
         raise FileFormatError(f"{where}: it holds {len(pixels)} bytes of pixels, {len(pixels) - expected} more than "
                               f"{shape} float32 needs ({expected}); the header's size is wrong")
     dtype = np.dtype("<f4") if scale < 0 else np.dtype(">f4")
-    shape = (height, width, 3) if channels == 3 else (height, width)
-    values = np.frombuffer(pixels, dtype=dtype).reshape(shape)
+    dims: tuple[int, ...] = (height, width, 3) if channels == 3 else (height, width)
+    values = np.frombuffer(pixels, dtype=dtype).reshape(dims)
     return np.ascontiguousarray(values[::-1], dtype=np.float32)
 
 
@@ -619,14 +620,14 @@ def read_ply(path: PathLike) -> tuple[np.ndarray, np.ndarray | None]:
             if any(t is None for _, t in eprops):
                 raise FileFormatError(f"{where}: element {name!r} before the vertices has a list property, so "
                                       "where the vertices start cannot be known")
-            offset += n_rows * np.dtype([(p, order + t) for p, t in eprops]).itemsize
-        dtype = np.dtype([(p, order + t) for p, t in props])
+            offset += n_rows * np.dtype([(p, order + str(t)) for p, t in eprops]).itemsize
+        dtype = np.dtype([(p, order + str(t)) for p, t in props])
         need = offset + count * dtype.itemsize
         if len(body) < need:
             raise FileFormatError(f"{where}: truncated: {count} vertices need {need} bytes after the header, the "
                                   f"file has {len(body)}")
-        table = np.frombuffer(body, dtype=dtype, count=count, offset=offset)
-        column = {name: table[name] for name in prop_names}
+        records: Any = np.frombuffer(body, dtype=dtype, count=count, offset=offset)
+        column = {name: records[name] for name in prop_names}
     points = np.stack([column[a] for a in "xyz"], axis=1).astype(np.float32)
     colors = None
     if has_color:

@@ -270,7 +270,9 @@ class DistancesReport:
                 raise FileFormatError(f"{where}: line {n}: a distance is positive or nan: {line!r}")
             sectors.append(SectorDistance(i, a0, a1, d, s, v))
         near_m, far_m = pair("range_m")
-        return cls(time=when("time"), cycle=integer("cycle"), rig="" if header["rig"] == _NONE else header["rig"],
+        time, cycle = when("time"), integer("cycle")
+        assert time is not None and cycle is not None  # required fields: never None
+        return cls(time=time, cycle=cycle, rig="" if header["rig"] == _NONE else header["rig"],
                    status=status, detail=header["detail"], health=header["health"],
                    data_cycle=integer("data_cycle", optional=True), data_time=when("data_time", optional=True),
                    cycle_ms=number(header["cycle_ms"], "cycle_ms", nan_ok=True), near_m=near_m, far_m=far_m,

@@ -8,6 +8,7 @@ import enum
 import json
 import math
 from datetime import UTC, datetime
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -87,6 +88,11 @@ def is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+@overload
+def field_number(value: Any, field: str, where: str, *, nullable: Literal[False] = ...,
+                 null_is_nan: bool = ...) -> float: ...
+@overload
+def field_number(value: Any, field: str, where: str, *, nullable: bool, null_is_nan: bool = ...) -> float | None: ...
 def field_number(value, field: str, where: str, *, nullable: bool = False, null_is_nan: bool = False) -> float | None:
     """A float from a JSON number; ``null`` -> None (``nullable``) or NaN (``null_is_nan``)."""
     if value is None and (nullable or null_is_nan):
@@ -104,6 +110,10 @@ def field_integer(value, field: str, where: str, *, minimum: int = 0) -> int:
     return int(value)
 
 
+@overload
+def field_string(value: Any, field: str, where: str, *, nullable: Literal[False] = ...) -> str: ...
+@overload
+def field_string(value: Any, field: str, where: str, *, nullable: bool) -> str | None: ...
 def field_string(value, field: str, where: str, *, nullable: bool = False) -> str | None:
     if value is None and nullable:
         return None

@@ -83,7 +83,7 @@ def export_kalibr_camchain(path: PathLike, obj: StereoRig | StereoCalibration, *
         if camera.skew != 0:
             raise InputError(f"{caller}: the {side} camera has skew {camera.skew:g}, which Kalibr's pinhole "
                              "intrinsics [fu, fv, pu, pv] cannot hold")
-        cam = {}
+        cam: dict[str, object] = {}
         if i == 1:
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = rig.right_from_left.R, rig.right_from_left.t

@@ -91,14 +91,14 @@ def import_kitti(path: PathLike, *, cameras: str | tuple[int, int] = "2,3",
 
     P = []
     for c in pair:
-        key = next((k for k in (f"P{c}", f"P_rect_0{c}") if k in values), None)
-        if key is None:
+        p_key = next((k for k in (f"P{c}", f"P_rect_0{c}") if k in values), None)
+        if p_key is None:
             hint = "; it looks like a Middlebury calib.txt: use --format middlebury" if "cam0=" in text else ""
             raise FileFormatError(f"{where}: no P{c} (or P_rect_0{c}) for camera {c}; a KITTI calib.txt has "
                                   f"lines 'P0: 12 numbers' .. 'P3: ...'{hint}")
-        Pc = numbers(key, 12).reshape(3, 4)
-        check_intrinsics(Pc[:, :3], key, where)
-        P.append((key, Pc))
+        Pc = numbers(p_key, 12).reshape(3, 4)
+        check_intrinsics(Pc[:, :3], p_key, where)
+        P.append((p_key, Pc))
     (key_l, P_l), (key_r, P_r) = P
     if not np.allclose(P_l[:, :3], P_r[:, :3], rtol=1e-9, atol=0):
         raise FileFormatError(f"{where}: {key_l} and {key_r} have different K (their left 3x3); the cameras of a "
@@ -123,4 +123,6 @@ def import_kitti(path: PathLike, *, cameras: str | tuple[int, int] = "2,3",
     if size is not None and image_size is not None and size != image_size:
         raise InputError(f"{where}: {s_key} says the image size is {size} but {image_size} was given "
                          "(leave --image-size out)")
-    return rectified_pair(size or image_size, K, K.copy(), float(baseline_m))
+    size = size or image_size
+    assert size is not None  # one of the two, checked above
+    return rectified_pair(size, K, K.copy(), float(baseline_m))

@@ -105,7 +105,7 @@ def import_middlebury(path: PathLike) -> tuple[StereoRig, Rectification]:
     if baseline_mm <= 0:
         raise FileFormatError(f"{where}: 'baseline' must be a positive length in millimetres, got {baseline_mm:g}")
     try:
-        size = ImageSize(width, height)
+        size = ImageSize(width, height)  # type: ignore[arg-type]  # ImageSize refuses a fraction
     except InputError as exc:
         raise FileFormatError(f"{where}: 'width'/'height': {exc}") from None
     for name, i, j in (("fx", 0, 0), ("fy", 1, 1), ("cy", 1, 2)):

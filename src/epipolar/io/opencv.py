@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -123,7 +124,7 @@ def cv_matrix(fs, key: str, where: str) -> np.ndarray:
     if node.isSeq():
         rows = [node.at(i) for i in range(node.size())]
         if rows and all(r.isSeq() for r in rows):  # nested lists, [[fx, 0, cx], ...]
-            values = [[cv_number(r.at(j)) for j in range(r.size())] for r in rows]
+            values: list[Any] = [[cv_number(r.at(j)) for j in range(r.size())] for r in rows]
             if len({len(v) for v in values}) != 1:
                 raise FileFormatError(f"{where}: {key!r} has rows of different lengths")
         else:
@@ -151,7 +152,8 @@ def cv_image_size(fs, where: str) -> ImageSize | None:
         w, h = (cv_number(fs.getNode(k)) for k in ("image_width", "image_height"))
         if w is None or h is None:
             raise FileFormatError(f"{where}: 'image_width' and 'image_height' must both be numbers")
-        values, key = [w, h], "image_width/image_height"
+        values: list[Any] = [w, h]
+        key: str | None = "image_width/image_height"
     else:
         key = first_key(fs, _CV_SIZE_KEYS)
         if key is None:
@@ -278,6 +280,7 @@ def import_opencv_yaml(path: PathLike, *, image_size: ImageSize | None = None,
         raise InputError(f"{where}: the file says the image size is {size} but {image_size} was given; "
                          "K is only valid for the size it was calibrated at (leave --image-size out)")
     size = size if size is not None else image_size
+    assert size is not None  # one of the two, checked above
     return CameraModel(size, model, K, dist)
 
 
@@ -395,6 +398,7 @@ def _cv_stereo_camera(fs, index: int, where: str, model: LensModel | None, size:
             raise FileFormatError(f"{where}: no {names}; looked for " + ", ".join(_CV_STEREO_KEYS[names])
                                   + ("; if R, T and the intrinsics are in two files (as OpenCV's stereo_calib "
                                      "sample writes them), pass the intrinsics file with --intrinsics"))
+    assert k_key is not None and d_key is not None  # both found, checked above
     K = _cv_fixed(fs, k_key, where, (3, 3))
     check_intrinsics(K, k_key, where)
     dist = cv_matrix(fs, d_key, where).reshape(-1)
@@ -462,19 +466,20 @@ def _cv_rectification(fs, where: str, size: ImageSize, unit_m: float, baseline_u
     w = _cv_int(fs, "rectified_image_width", where, size.width)
     h = _cv_int(fs, "rectified_image_height", where, size.height)
     try:
-        rect_size = ImageSize(w, h)
+        rect_size = ImageSize(w, h)  # type: ignore[arg-type]  # a default is given: never None
     except InputError as exc:
         raise FileFormatError(f"{where}: 'rectified_image_width/height': {exc}") from None
-    rois = []
+    rois: list[tuple[int, int, int, int]] = []
     for keys in (("roi1", "validPixROI1"), ("roi2", "validPixROI2")):
-        key = first_key(fs, keys)
-        if key is None:  # not recorded: the whole rectified image
+        roi_key = first_key(fs, keys)
+        if roi_key is None:  # not recorded: the whole rectified image
             rois.append((0, 0, rect_size.width, rect_size.height))
             continue
-        roi = cv_matrix(fs, key, where).reshape(-1)
+        roi = cv_matrix(fs, roi_key, where).reshape(-1)
         if roi.size != 4 or not np.all(roi == np.round(roi)) or np.any(roi < 0):
-            raise FileFormatError(f"{where}: {key!r} must be 4 non-negative integers (x, y, width, height)")
-        rois.append(tuple(int(v) for v in roi))
+            raise FileFormatError(f"{where}: {roi_key!r} must be 4 non-negative integers (x, y, width, height)")
+        x0, y0, rw, rh = (int(v) for v in roi)
+        rois.append((x0, y0, rw, rh))
     alpha = cv_number(fs.getNode("rectification_alpha")) if "rectification_alpha" in present else math.nan
     if alpha is None:
         raise FileFormatError(f"{where}: 'rectification_alpha' must be a number")
@@ -580,6 +585,7 @@ def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, 
             raise InputError(f"{where}: the file says the image size is {size} but {image_size} was given; "
                              "M1, M2 are only valid for the size they were calibrated at (leave --image-size out)")
         size = size or image_size
+        assert size is not None  # one of the two, checked above
         left = _cv_stereo_camera(fs_k, 1, where_k, model, size)
         right = _cv_stereo_camera(fs_k, 2, where_k, model, size)
         rect = _cv_rectification(fs, where, size, unit, float(np.linalg.norm(T)))

@@ -296,7 +296,8 @@ def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
         roi = value.get(key, [0, 0, 0, 0])
         if not isinstance(roi, list) or len(roi) != 4:
             raise bad_field(where, f"{f}{key}", f"expected [x, y, width, height] in pixels, got {roi!r}")
-        rois.append(tuple(field_integer(v, f"{f}{key}", where) for v in roi))
+        x0, y0, rw, rh = (field_integer(v, f"{f}{key}", where) for v in roi)
+        rois.append((x0, y0, rw, rh))
     if not uncalibrated:
         for key in ("R1", "R2"):
             R = mats[key]
@@ -323,7 +324,7 @@ def _matches(stored, computed: np.ndarray) -> bool:
     """Whether a stored E or F is the one ``computed`` from right_from_left (both scaled to unit norm;
     ``computed`` is not zero, as t is not)."""
     norm_s = np.linalg.norm(stored)
-    return norm_s > 0 and np.allclose(stored / norm_s, computed / np.linalg.norm(computed), rtol=0, atol=1e-6)
+    return bool(norm_s > 0 and np.allclose(stored / norm_s, computed / np.linalg.norm(computed), rtol=0, atol=1e-6))
 
 
 def rig_from_dict(data, *, where: str) -> StereoRig:
@@ -474,8 +475,9 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
         verdict=Verdict(verdict),
         reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         # added after the first files were written: optional, with the dataclass's defaults
-        **{key: field_string(data[key], key, where) for key in _STEREO_LATER_STRINGS if key in data},
-        **{key: field_number(data[key], key, where, null_is_nan=True) for key in _STEREO_LATER_NUMBERS if key in data},
+        **{key: field_string(data[key], key, where) for key in _STEREO_LATER_STRINGS if key in data},  # type: ignore[arg-type]
+        **{key: field_number(data[key], key, where, null_is_nan=True)  # type: ignore[arg-type]
+           for key in _STEREO_LATER_NUMBERS if key in data},
     )
 
 

@@ -77,7 +77,7 @@ def _parameter_rows(camera: CameraModel, calib: MonoCalibration | None) -> list[
 def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Sequence[Path], level: int,
                  with_verdict: bool) -> tuple[str, list[tuple[str, str]]]:
     calib = obj if isinstance(obj, MonoCalibration) else None
-    camera = obj.camera if calib is not None else obj
+    camera = calib.camera if calib is not None else obj
     if not isinstance(camera, CameraModel):
         raise InputError(f"camera_report: expected a MonoCalibration or a CameraModel, got {type(obj).__name__}")
     def sid(name: str) -> str:

@@ -478,11 +478,11 @@ def plot_point_cloud(points_m: np.ndarray, colors_bgr: np.ndarray | None = None,
     if len(pts):
         c = (cols[:, ::-1] / 255.0) if cols is not None else None
         kw = {"c": c} if c is not None else {"c": pts[:, 2], "cmap": "turbo"}
-        ax.scatter(pts[:, 0], pts[:, 2], -pts[:, 1], s=0.5, lw=0, **kw)
+        ax.scatter(pts[:, 0], pts[:, 2], -pts[:, 1], s=0.5, lw=0, **kw)  # type: ignore[misc]
         ax.set_xlabel("x (m)")
         ax.set_ylabel("z (m)")
-        ax.set_zlabel("-y (m)")
-        ax.view_init(elev=15, azim=-75)
+        ax.set_zlabel("-y (m)")  # type: ignore[union-attr]
+        ax.view_init(elev=15, azim=-75)  # type: ignore[union-attr]
         ax2.scatter(pts[:, 0], pts[:, 2], s=0.5, lw=0, **kw)
         ax2.set_aspect("equal", adjustable="datalim")
     else:

@@ -14,6 +14,7 @@ import numpy as np
 
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration, ViewResult
+from epipolar.core.camera import CameraModel
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.report import plots
 from epipolar.report.camera import (
@@ -48,7 +49,7 @@ __all__ = ["matched_corners", "rig_report"]
 def _views_by_name(calib: MonoCalibration | None) -> dict[str, ViewResult]:
     if calib is None:
         return {}
-    out = {}
+    out: dict[str, ViewResult] = {}
     for v in calib.views:
         out.setdefault(str(v.name), v)
         out.setdefault(os.path.basename(str(v.name)), v)
@@ -80,7 +81,7 @@ def matched_corners(calib: StereoCalibration) -> list[tuple[int, np.ndarray, np.
 
 def _rectified_pair(calib_pairs, rig: StereoRig, rect: Rectification, folders: Sequence[Path]) -> str:
     if rect.raw_pixels:
-        cams = (None, None)
+        cams: tuple[CameraModel | None, CameraModel | None] = (None, None)
     else:
         cams = (rig.left, rig.right)
     for pair in calib_pairs:

@@ -280,5 +280,5 @@ def open_source(spec: str | int | Sequence[str], *, settings: CameraSettings | N
         raise InputError(f"{spec}: no such video file, image folder or camera index")
     if isinstance(spec, str) and Path(spec).is_file() and Path(spec).suffix.lower() not in IMAGE_SUFFIXES:
         return VideoSource(spec, color=color)
-    items = [spec] if isinstance(spec, (str, os.PathLike)) else list(spec)
+    items = [spec] if isinstance(spec, (str, os.PathLike)) else list(spec)  # type: ignore[arg-type]
     return ImageFilesSource(collect_images(items), color=color)

@@ -81,7 +81,7 @@ def single_reader(source: Source, camera: str = "cam", **kwargs) -> FrameReader:
     def once():
         f = source.read()
         return None if f is None else {camera: f}
-    devices = [source.target] if source.live else []
+    devices = [int(source.target)] if source.live and source.target is not None else []
     return FrameReader(once, devices=devices, end_message=_end_message([source]), **kwargs)
 
 
@@ -92,5 +92,5 @@ def stereo_reader(stereo: StereoSource | SideBySideSource, **kwargs) -> FrameRea
         pair = stereo.read_pair()
         return None if pair is None else {"left": pair[0], "right": pair[1]}
     sources = [stereo.left, stereo.right] if isinstance(stereo, StereoSource) else [stereo.source]
-    devices = [s.target for s in sources if s.live]
+    devices = [int(s.target) for s in sources if s.live and s.target is not None]
     return FrameReader(once, devices=devices, end_message=_end_message(sources), failed=stereo.failed, **kwargs)

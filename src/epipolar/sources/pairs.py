@@ -192,8 +192,8 @@ def _collect(inputs: Inputs, side: str) -> list[Path]:
     return paths
 
 
-def _listing(numbers: Sequence[str]) -> str:
-    shown = ", ".join(numbers[:_LIST_AT_MOST])
+def _listing(numbers: Sequence[str | None]) -> str:
+    shown = ", ".join(str(n) for n in numbers[:_LIST_AT_MOST])
     more = len(numbers) - _LIST_AT_MOST
     word = "number" if len(numbers) == 1 else "numbers"
     return f"{word} {shown}" + (f" and {more} more" if more > 0 else "")

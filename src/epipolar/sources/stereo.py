@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -252,11 +253,12 @@ class StereoSource(_FramesPairSource):
             lf = Frame(li.image, self._index, f"left#{self._index}", now)
             rf = Frame(ri.image, self._index, f"right#{self._index}", now + (t1 - t0))
         else:
-            lf, rf = self.left.read(), self.right.read()
-            self._failed = [s.target for s, f in ((self.left, lf), (self.right, rf))  # type: ignore[misc]
+            lf_, rf_ = self.left.read(), self.right.read()
+            self._failed = [s.target for s, f in ((self.left, lf_), (self.right, rf_))  # type: ignore[misc]
                             if f is None and s.live]
-            if lf is None or rf is None:
+            if lf_ is None or rf_ is None:
                 return None
+            lf, rf = lf_, rf_
             self.offsets_s.append(rf.timestamp_s - lf.timestamp_s)
         if lf.image.shape[:2] != rf.image.shape[:2]:
             raise InputError(f"the two cameras give different image sizes: left {lf.image.shape[1]}x{lf.image.shape[0]}, "
@@ -349,7 +351,7 @@ class ReadAhead(PairSource):
         self.name = inner.name
         self.live = False
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="epipolar-read-ahead")
-        self._pending = None
+        self._pending: Future[FramePair | None] | None = None
 
     def offset_summary(self) -> dict:
         return self.inner.offset_summary()
@@ -357,7 +359,8 @@ class ReadAhead(PairSource):
     def read(self) -> FramePair | None:
         if self._pending is None:
             self._pending = self._pool.submit(self.inner.read)
-        pending, self._pending = self._pending, None
+        pending: Future[FramePair | None] = self._pending
+        self._pending = None
         pair = pending.result()  # re-raises the reader's InputError here
         if pair is not None:
             self._pending = self._pool.submit(self.inner.read)

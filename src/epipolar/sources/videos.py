@@ -95,6 +95,7 @@ class VideoPairs(PairSource):
         self.warnings: list[str] = []
         self._every_n, self._every_s, self._max_pairs = every_n, every_s, max_pairs
         self._videos: list[_Video] = []
+        self._first: FramePair | None = None
         try:
             self._videos.append(_Video(left_video, "left", color))
             self._videos.append(_Video(right_video, "right", color))
@@ -103,8 +104,8 @@ class VideoPairs(PairSource):
             if not self._grab():
                 empty = next(v for v in self._videos if v.n_read == 0)
                 raise InputError(f"{empty.side} video {empty.path!r}: holds no frames")
-            self._first = self._decode()
-            size_l, size_r = ImageSize.of(self._first.left), ImageSize.of(self._first.right)
+            first = self._first = self._decode()
+            size_l, size_r = ImageSize.of(first.left), ImageSize.of(first.right)
             if size_l != size_r:
                 raise InputError(
                     f"the videos differ in frame size: left {self.left_path!r} is {size_l}, "

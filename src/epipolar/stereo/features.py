@@ -108,7 +108,7 @@ def match_features(left_image: np.ndarray, right_image: np.ndarray, *, max_featu
         raise InputError(f"max_features: expected an integer of at least {MIN_MATCHES}, got {max_features!r}")
     if not 0.0 < ratio < 1.0:
         raise InputError(f"ratio: must be between 0 and 1, got {ratio}")
-    sift = cv2.SIFT_create(nfeatures=int(max_features))
+    sift = cv2.SIFT_create(nfeatures=int(max_features))  # type: ignore[attr-defined]
     k1, d1 = sift.detectAndCompute(g1, None)
     k2, d2 = sift.detectAndCompute(g2, None)
     if d1 is None or d2 is None or len(k1) < 2 or len(k2) < 2:

@@ -183,13 +183,13 @@ def rectify_calibrated(rig: StereoRig, *, alpha: float = 0.0, image_size: ImageS
         P1, P2, Q = _fisheye_projections(left, right, size, np.asarray(R2) @ T.reshape(3), np.asarray(P1))
         roi1 = roi2 = (0, 0, size.width, size.height)
     else:
-        R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(
+        R1, R2, P1, P2, Q, roi1, roi2 = cv2.stereoRectify(  # type: ignore[assignment]
             left.K, left.dist, right.K, right.dist, left.image_size.cv, R, T,
             flags=cv2.CALIB_ZERO_DISPARITY, alpha=alpha, newImageSize=size.cv)
     vertical = abs(float(T[1, 0])) > abs(float(T[0, 0]))  # OpenCV's own test
     return Rectification(method=RectifyMethod.BOUGUET, image_size=size, R1=np.asarray(R1), R2=np.asarray(R2), P1=np.asarray(P1),
-                         P2=np.asarray(P2), Q=np.asarray(Q), alpha=alpha, vertical=vertical, roi_left=tuple(int(v) for v in roi1),
-                         roi_right=tuple(int(v) for v in roi2))
+                         P2=np.asarray(P2), Q=np.asarray(Q), alpha=alpha, vertical=vertical, roi_left=_roi(roi1),
+                         roi_right=_roi(roi2))
 
 
 # Mapping points
@@ -283,7 +283,7 @@ def rectified_pair(size: ImageSize, K_left: np.ndarray, K_right: np.ndarray, bas
     """
     left = CameraModel(size, LensModel.STANDARD, K_left, np.zeros(5))
     right = CameraModel(size, LensModel.STANDARD, K_right, np.zeros(5))
-    rig = StereoRig(left, right, Pose(np.eye(3), [-baseline_m, 0.0, 0.0]))
+    rig = StereoRig(left, right, Pose(np.eye(3), np.array([-baseline_m, 0.0, 0.0])))
     f, cx, cy = K_left[0, 0], K_left[0, 2], K_left[1, 2]
     doffs = K_right[0, 2] - cx if doffs_px is None else doffs_px
     P1 = np.hstack([K_left, np.zeros((3, 1))])
@@ -296,3 +296,6 @@ def rectified_pair(size: ImageSize, K_left: np.ndarray, K_right: np.ndarray, bas
     return rig, rect
 
 
+def _roi(values) -> tuple[int, int, int, int]:
+    x, y, w, h = (int(v) for v in values)
+    return (x, y, w, h)

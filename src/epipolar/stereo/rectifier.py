@@ -152,7 +152,7 @@ class Rectifier:
             got = ImageSize.of(image)
             if got != size:
                 raise InputError(f"{name} image is {got} but the rig's {name} camera is {size}")
-            out.append(cv2.remap(image, m1, m2, interpolation, borderMode=cv2.BORDER_CONSTANT))
+            out.append(cv2.remap(image, m1, m2, interpolation, borderMode=cv2.BORDER_CONSTANT))  # type: ignore[call-overload]
         return out[0], out[1]
 
     def save_maps(self, path: str | os.PathLike) -> Path:

@@ -322,7 +322,8 @@ def render_ball_sequence(rig: StereoRig, *, n_frames: int = 30, fps: float = 30.
             if noise_sigma > 0:
                 image = image + rng.normal(0.0, noise_sigma, image.shape).astype(np.float32)
             frames[side].append(np.clip(np.rint(image), 0, 255).astype(np.uint8))
-    result = BallSequence(rig=rig, radius_m=float(radius_m), color_bgr=tuple(float(c) for c in color_bgr), times_s=times,
+    result = BallSequence(rig=rig, radius_m=float(radius_m), color_bgr=(float(color_bgr[0]), float(color_bgr[1]),
+                                                                        float(color_bgr[2])), times_s=times,
                           centres_m=centres,
                           visible_left=visible[0], visible_right=visible[1], left=tuple(frames[0]), right=tuple(frames[1]),
                           folder=None)
@@ -331,8 +332,8 @@ def render_ball_sequence(rig: StereoRig, *, n_frames: int = 30, fps: float = 30.
     folder = output_folder(out_dir)
     try:
         for i in range(n):
-            for side, images in (("left", frames[0]), ("right", frames[1])):
-                atomic_write_bytes(folder / f"{side}_{i:03d}.png", encode_image(images[i]))
+            for name, images in (("left", frames[0]), ("right", frames[1])):
+                atomic_write_bytes(folder / f"{name}_{i:03d}.png", encode_image(images[i]))
         atomic_write_bytes(folder / "truth.json", to_json(result.to_dict()).encode())
     except OSError as exc:
         raise InputError(f"out_dir {str(folder)!r}: cannot write the frames ({exc.strerror})") from None

@@ -179,7 +179,7 @@ def render_board(camera: CameraModel, board: Board, cam_from_board: Pose, *,
 
     # Reflectance at the pixel corners decides which pixels need supersampling.
     rays_b = rays.reshape(-1, 3).astype(np.float64) @ scene.board_from_cam_R.T
-    corner = np.full(ray_ok.size, -1.0, dtype=np.float32)
+    corner: np.ndarray = np.full(ray_ok.size, -1.0, dtype=np.float32)
     ok = ray_ok.ravel()
     corner[ok] = scene.reflectance(rays_b[ok])
     corner = corner.reshape(h + 1, w + 1)
@@ -201,7 +201,7 @@ def render_board(camera: CameraModel, board: Board, cam_from_board: Pose, *,
         refl[rows, cols] = (total + n_bg * background[rows, cols]) / options.supersample**2
     log.debug("rendered %s: %d of %d pixels supersampled", board.spec, len(idx), w * h)
 
-    grey = options.black_level + (options.white_level - options.black_level) * refl
+    grey: np.ndarray = options.black_level + (options.white_level - options.black_level) * refl
     light = lighting(camera, options, rng)
     if light is not None:
         grey *= light
@@ -382,6 +382,7 @@ def random_board_poses(camera: CameraModel, board: Board, n: int, *, rng: np.ran
     elif np.ndim(distance_m) == 0:
         d_near = d_far = check_number(distance_m, "distance_m", low=0.0, low_open=True)
     elif np.shape(distance_m) == (2,):
+        assert isinstance(distance_m, (tuple, list, np.ndarray))
         d_near = check_number(distance_m[0], "distance_m[0]", low=0.0, low_open=True)
         d_far = check_number(distance_m[1], "distance_m[1]", low=d_near)
     else:
@@ -399,7 +400,7 @@ def random_board_poses(camera: CameraModel, board: Board, n: int, *, rng: np.ran
     need = len(points_b) if fully_visible else max(4, math.ceil(0.25 * len(points_b)))
     tries_per_pose = 400
     poses: list[Pose] = []
-    cells = []
+    cells: list = []
     while len(poses) < n:
         if not cells:
             cells = list(rng.permutation(9))

@@ -116,7 +116,7 @@ def render_reflectance(camera: CameraModel, scene, options: RenderOptions, rng: 
     rays, ray_ok = ray_map(camera)
     pixel_ok = ray_ok[:-1, :-1] & ray_ok[1:, :-1] & ray_ok[:-1, 1:] & ray_ok[1:, 1:]
     rays_b = rays.reshape(-1, 3).astype(np.float64) @ scene.board_from_cam_R.T
-    corner = np.full(ray_ok.size, -1.0, dtype=np.float32)
+    corner: np.ndarray = np.full(ray_ok.size, -1.0, dtype=np.float32)
     ok = ray_ok.ravel()
     corner[ok] = scene.reflectance(rays_b[ok])
     corner = corner.reshape(h + 1, w + 1)
@@ -134,7 +134,7 @@ def render_reflectance(camera: CameraModel, scene, options: RenderOptions, rng: 
         total, n_bg = supersample(rays_b.reshape(h + 1, w + 1, 3), idx, scene, options.supersample)
         rows, cols = idx[:, 0], idx[:, 1]
         refl[rows, cols] = (total + n_bg * background[rows, cols]) / options.supersample**2
-    grey = options.black_level + (options.white_level - options.black_level) * refl
+    grey: np.ndarray = options.black_level + (options.white_level - options.black_level) * refl
     light = lighting(camera, options, rng)
     if light is not None:
         grey *= light

@@ -91,6 +91,6 @@ def sample_weights(supersample: int) -> np.ndarray:
     """(s*s, 4) bilinear weights of the corners (top-left, top-right, bottom-left,
     bottom-right) for the supersample positions ``((k + 0.5)/s - 0.5)`` of a pixel."""
     u = (np.arange(supersample) + 0.5) / supersample  # from the pixel's top-left corner
-    uy, ux = np.meshgrid(u, u, indexing="ij")
-    ux, uy = ux.ravel(), uy.ravel()
+    grid_y, grid_x = np.meshgrid(u, u, indexing="ij")
+    ux, uy = grid_x.ravel(), grid_y.ravel()
     return np.column_stack([(1 - ux) * (1 - uy), ux * (1 - uy), (1 - ux) * uy, ux * uy])

@@ -139,8 +139,8 @@ class Panel:
     height_m: float
     feature_m: float
     seed: int = 0
-    normal: np.ndarray = (0.0, 0.0, 1.0)
-    x_axis: np.ndarray | None = None
+    normal: np.ndarray = (0.0, 0.0, 1.0)  # type: ignore[assignment]  # made an array by __post_init__
+    x_axis: np.ndarray = None  # type: ignore[assignment]  # None: chosen by __post_init__
     tint: tuple[float, float, float] = (1.0, 1.0, 1.0)
     name: str = ""
 

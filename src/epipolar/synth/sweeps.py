@@ -97,7 +97,7 @@ def _check_counts(**counts) -> None:
 
 def _video_writer(path: Path, fps: float, size: ImageSize) -> cv2.VideoWriter:
     path.parent.mkdir(parents=True, exist_ok=True)
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, size.cv, False)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), fps, size.cv, False)
     if not writer.isOpened():
         raise InputError(f"{path}: cannot write an MJPG video there")
     return writer

@@ -125,13 +125,26 @@ class Board:
 
     # --- spec -------------------------------------------------------------------------
     @property
+    def marker_length_m(self) -> float:
+        """The marker side of a ChArUco board, metres.
+
+        Raises
+        ------
+        InputError
+            For a board without markers.
+        """
+        if self.marker_m is None:
+            raise InputError(f"a {self.kind.value} board has no markers")
+        return self.marker_m
+
+    @property
     def spec(self) -> str:
         """The canonical spec string, which :func:`parse_board` reads back."""
         grid = f"{self.cols}x{self.rows}"
         if self.kind is BoardKind.CHESSBOARD:
             return f"chessboard:{grid}:{format_length(self.pitch_m)}"
         if self.kind is BoardKind.CHARUCO:
-            s = f"charuco:{grid}:{format_length(self.pitch_m)}:{format_length(self.marker_m)}:{self.dictionary}"
+            s = f"charuco:{grid}:{format_length(self.pitch_m)}:{format_length(self.marker_length_m)}:{self.dictionary}"
             return s + (":legacy" if self.legacy else "")
         s = f"circles:{grid}:{format_length(self.pitch_m)}"
         return s + (":asym" if self.asymmetric else "")
@@ -146,7 +159,7 @@ class Board:
                     f"square {format_length(self.pitch_m)}")
         if self.kind is BoardKind.CHARUCO:
             return (f"ChArUco board of {self.cols}x{self.rows} squares, square {format_length(self.pitch_m)}, "
-                    f"marker {format_length(self.marker_m)}, {self.dictionary}{' (legacy layout)' if self.legacy else ''}")
+                    f"marker {format_length(self.marker_length_m)}, {self.dictionary}{' (legacy layout)' if self.legacy else ''}")
         return (f"{'asymmetric' if self.asymmetric else 'symmetric'} circle grid of {self.cols}x{self.rows}, "
                 f"spacing {format_length(self.pitch_m)}")
 
@@ -224,7 +237,7 @@ class Board:
         legacy = self.legacy if legacy is None else legacy
         key = ("charuco", legacy)
         if key not in self._cache:
-            board = cv2.aruco.CharucoBoard((self.cols, self.rows), self.pitch_m, self.marker_m, self.cv_dictionary())
+            board = cv2.aruco.CharucoBoard((self.cols, self.rows), self.pitch_m, self.marker_length_m, self.cv_dictionary())
             board.setLegacyPattern(bool(legacy))
             self._cache[key] = board
         return self._cache[key]
@@ -478,19 +491,23 @@ def load_board_file(path: Path) -> Board:
     except ValueError as exc:
         raise FileFormatError(f"board file {str(path)!r}: {exc}") from None
 
-    def length(*keys: str, required: bool = True) -> float | None:
+    def optional_length(*keys: str) -> float | None:
         for key in keys:
             if key in data:
                 if key.endswith("_m"):
                     return float(data[key])
                 return parse_length(data[key], name=f"board file {str(path)!r}: {key}")
-        if required:
-            raise FileFormatError(f"board file {str(path)!r}: missing field {keys[0]!r} (a length with a unit)")
         return None
+
+    def length(*keys: str) -> float:
+        value = optional_length(*keys)
+        if value is None:
+            raise FileFormatError(f"board file {str(path)!r}: missing field {keys[0]!r} (a length with a unit)")
+        return value
 
     if kind is BoardKind.CIRCLES:
         return Board(kind, cols, rows, length("spacing", "spacing_m"), asymmetric=bool(data.get("asymmetric", False)),
-                     diameter_m=length("diameter", "diameter_m", required=False))
+                     diameter_m=optional_length("diameter", "diameter_m"))
     square = length("square", "square_m")
     if kind is BoardKind.CHARUCO:
         if "dictionary" not in data:

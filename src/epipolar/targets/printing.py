@@ -340,7 +340,7 @@ def _measurements(board: Board) -> tuple[tuple[str, float], ...]:
     n_cols, n_rows = round((x1 - x0) / s), round((y1 - y0) / s)
     out.append(("one square", s))
     if board.kind is BoardKind.CHARUCO:
-        out.append(("one marker (black border included)", float(board.marker_m)))
+        out.append(("one marker (black border included)", board.marker_length_m))
     out += [(f"pattern width ({n_cols} squares)", x1 - x0), (f"pattern height ({n_rows} squares)", y1 - y0)]
     return tuple(out)
 
@@ -522,6 +522,7 @@ def _items(board: Board, layout: SheetLayout) -> _Items:
     rects = np.asarray(board.dark_rectangles(), dtype=np.float64).reshape(-1, 4) + [ox, oy, ox, oy]
     circles = np.asarray(board.dark_circles(), dtype=np.float64).reshape(-1, 3) + [ox, oy, 0.0]
     block = layout._annotation
+    assert block is not None  # a layout always carries its annotation block here
     ax0, ay0, ax1, ay1 = layout.annotation_bbox_m
     rotated = layout.annotation_rotated
 

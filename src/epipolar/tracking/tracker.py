@@ -35,6 +35,7 @@ import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -309,7 +310,7 @@ class Tracker:
             self.filter.reset()
         predicted = self.filter.predict(time_s) if (o.filter and self.filter.active) else None
         labels: list = []
-        kw = {"min_area_px": o.min_area_px, "max_blobs": o.max_candidates, "clean_px": o.clean_px,
+        kw: dict[str, Any] = {"min_area_px": o.min_area_px, "max_blobs": o.max_candidates, "clean_px": o.clean_px,
               "floor_sigma_px": o.floor_sigma_px}
         windows = self._windows(predicted) if predicted is not None and not o.dense else None
         timings = {"segment": 0.0, "triangulate": 0.0}
@@ -353,7 +354,7 @@ class Tracker:
             if np.isfinite(points[k]).all() or epi[k] > gate[k]:
                 return lost(why, rejected)
             return lost(f"{rejected} blob pair(s) rejected: the rays do not meet in front of both cameras", rejected)
-        good = np.flatnonzero(ok)
+        good = [int(k) for k in np.flatnonzero(ok)]
         if predicted is not None:
             x_pred, P_pred = predicted
             d2 = []
@@ -402,8 +403,8 @@ class Tracker:
         pr = np.array([b.centroid_px for b in blobs_r])
         xy_l, J_l = normalize_with_jacobian(self.rig.left, pl)
         xy_r, J_r = normalize_with_jacobian(self.rig.right, pr)
-        il, ir = np.meshgrid(np.arange(len(blobs_l)), np.arange(len(blobs_r)), indexing="ij")
-        il, ir = il.ravel(), ir.ravel()
+        grid_l, grid_r = np.meshgrid(np.arange(len(blobs_l)), np.arange(len(blobs_r)), indexing="ij")
+        il, ir = grid_l.ravel(), grid_r.ravel()
         sl = np.array([b.sigma_px for b in blobs_l])[il]
         sr = np.array([b.sigma_px for b in blobs_r])[ir]
         epi = epipolar_distances_normalized(self.rig, xy_l[il], xy_r[ir])[0]
