@@ -131,12 +131,14 @@ def test_undistort_refuses_other_sizes(tmp_path, capsys):
 
 
 def test_demo_recovers_the_truth(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path), "--views", "8", "--seed", "2", "--pairs", "4"]) == 0
+    # the demo's world at 640x480 (make demo renders 1280x960): the same job in a quarter of the pixels
+    assert main(["demo", "--out", str(tmp_path), "--size", "640x480", "--views", "8", "--seed", "2", "--pairs", "4"]) == 0
     text = capsys.readouterr().out
     assert "recovered against truth" in text
     calib = load_calibration(tmp_path / "camera.json")
-    truth = demo_camera("standard", image_size=ImageSize(1280, 960))
+    truth = demo_camera("standard", image_size=ImageSize(640, 480))
     # 8 rendered views with noise and blur: focal length within 0.5 %, principal point within 5 px
+    # (seed 2 measured 0.19 % and 0.3 px: the fx std is 0.9 px, 0.18 %)
     assert_allclose(calib.camera.fx, truth.fx, rtol=5e-3)
     assert_allclose([calib.camera.cx, calib.camera.cy], [truth.cx, truth.cy], atol=5)
     from epipolar.io.rig_file import load_rig
