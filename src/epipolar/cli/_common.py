@@ -265,7 +265,7 @@ def messages_to_stderr(enabled: bool = True) -> Iterator[None]:
     try:
         yield
     finally:
-        console.file = None  # back to whatever sys.stdout is
+        console.file = None  # type: ignore[assignment]  # None: back to whatever sys.stdout is
 
 
 # --- verbosity: -v/-vv before or after the subcommand; third-party loggers stay quiet -------------

@@ -57,7 +57,7 @@ def calibration_summary(calib: MonoCalibration) -> dict:
     }
 
 
-def print_summary(calib: MonoCalibration, output: Path) -> None:
+def print_summary(calib: MonoCalibration, output: Path | str) -> None:
     cam = calib.camera
     t = Table(title=f"{cam.model} camera, {cam.image_size} px, board {calib.board.spec}", show_edge=False)
     t.add_column("parameter")
@@ -200,7 +200,7 @@ def write_report_of(path, html: str) -> Path:
     return write_report(path, html)
 
 
-def finish(result, output: Path, *, as_json: bool, fail_on: str | None, summary, show) -> int:
+def finish(result, output: Path | str, *, as_json: bool, fail_on: str | None, summary, show) -> int:
     """Print a result (JSON summary or tables) and turn its verdict into the exit code."""
     if as_json:
         click.echo(json.dumps(summary(result), indent=2))

@@ -73,7 +73,7 @@ def stereo_summary(calib: StereoCalibration) -> dict:
     }
 
 
-def print_stereo_summary(calib: StereoCalibration, output: Path) -> None:
+def print_stereo_summary(calib: StereoCalibration, output: Path | str) -> None:
     rig = calib.rig
     t = Table(title=f"stereo rig: {rig.left.model} cameras, {rig.left.image_size} px", show_edge=False)
     t.add_column("figure")

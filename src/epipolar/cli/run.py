@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
@@ -17,7 +18,7 @@ from epipolar.cli._common import RANGE, ParsedType, SourceCommand, guard_outputs
 from epipolar.core.errors import InputError
 from epipolar.depth.disparity import Preset
 from epipolar.io.rig_file import load_rig_file
-from epipolar.sources.readers import open_pairs
+from epipolar.sources.stereo import open_pairs
 from epipolar.stereo.rectification import rectify_calibrated
 
 log = logging.getLogger(__name__)
@@ -149,7 +150,7 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
     mode = RunMode(rig, out_path, lambda: open_pairs(left, right, sbs=sbs, read_ahead=True), rect=rect, calibration=calibration,
                    options=options, monitor=monitor, rig_path=str(rig_path))
     if trigger == "stdin":
-        ticks = lines_trigger(sys.stdin)
+        ticks: Iterator[object] = lines_trigger(sys.stdin)
     elif every_s is not None:
         ticks = period_trigger(every_s)
     else:

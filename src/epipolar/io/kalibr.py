@@ -129,7 +129,7 @@ def export_kalibr_camchain(path: PathLike, obj: StereoRig | StereoCalibration, *
     _check_topics(tuple(rostopics), 2)
     doc = {}
     for i, (side, camera) in enumerate((("left", rig.left), ("right", rig.right))):
-        cam = {}
+        cam: dict[str, object] = {}
         if i == 1:
             T = np.eye(4)
             T[:3, :3], T[:3, 3] = rig.right_from_left.R, rig.right_from_left.t

@@ -60,9 +60,11 @@ class TrackCsvWriter:
     """
 
     def __init__(self, path: str | os.PathLike | TextIO) -> None:
-        self._own = not hasattr(path, "write")  # a stream (standard output) is written to, not closed
-        if not self._own:
-            self.path, self._file = None, path
+        self.path: Path | None = None
+        self._file: TextIO
+        self._own = isinstance(path, (str, os.PathLike))  # a stream (standard output) is written to, not closed
+        if not isinstance(path, (str, os.PathLike)):
+            self._file = path
         else:
             self.path = Path(path)
             try:
