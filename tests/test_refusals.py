@@ -111,12 +111,22 @@ def test_cli_output_through_a_link_keeps_the_link(tmp_path, capsys):
     assert link.is_symlink() and "camera_matrix" in target.read_text()
 
 
+def _device(tmp_path) -> Path:
+    """A character device like /dev/full (1, 7), made in tmp_path: a test that fails must not replace a real one."""
+    import stat
+
+    path = tmp_path / "full"
+    try:
+        os.mknod(path, stat.S_IFCHR | 0o666, os.makedev(1, 7))
+    except (PermissionError, AttributeError, OSError):
+        pytest.skip("cannot make a device node here (needs root)")
+    return path
+
+
 @pytest.mark.parametrize("kind", ["device", "folder", "fifo"])
 def test_a_target_that_is_not_a_regular_file_is_refused(tmp_path, kind):
     if kind == "device":
-        path = Path("/dev/full")
-        if not path.exists():
-            pytest.skip("no /dev/full on this system")
+        path = _device(tmp_path)
         what = "character device"
     elif kind == "folder":
         path = tmp_path / "folder"
@@ -133,12 +143,11 @@ def test_a_target_that_is_not_a_regular_file_is_refused(tmp_path, kind):
     assert not path.is_file()  # the device, folder or FIFO is still what it was
 
 
-def test_cli_refuses_dev_full_before_any_work(photos, capsys):
-    if not Path("/dev/full").exists():
-        pytest.skip("no /dev/full on this system")
-    code = main(["calibrate", "--board", "chessboard:9x6:25mm", "-o", "/dev/full", str(photos)])
-    assert code == 1 and "'/dev/full' is a character device" in capsys.readouterr().err
-    assert Path("/dev/full").is_char_device()
+def test_cli_refuses_a_device_like_dev_full_before_any_work(photos, tmp_path, capsys):
+    device = _device(tmp_path)
+    code = main(["calibrate", "--board", "chessboard:9x6:25mm", "-o", str(device), str(photos)])
+    assert code == 1 and f"'{device}' is a character device" in capsys.readouterr().err
+    assert device.is_char_device()
 
 
 def test_output_folders_that_are_files_and_image_outputs_over_inputs(photos, tmp_path, capsys):
@@ -315,7 +324,7 @@ def test_a_rig_of_another_size_allocates_no_maps_before_the_images_are_compared(
     with pytest.raises(InputError, match="left image is 320x240 but the rig's left camera is 20000x20000"):
         rectifier(small, small)
     assert calls == []  # 2.5 GB of maps were built before this was checked
-    ok = Rectifier.from_rig(demo_rig(image_size=SIZE))
+    ok = Rectifier.from_rig(demo_rig(image_size=SIZE, baseline_m=0.1234))  # a rig no other test has cached
     left, _ = ok(small, small)
     assert left.shape == (240, 320) and len(calls) == 2  # the happy case builds them on first use
 
@@ -489,8 +498,8 @@ def test_dash_is_refused_where_the_output_is_not_one_text_file(tmp_path, capsys)
 def test_verbose_before_or_after_the_command_and_no_third_party_debug(tmp_path, capsys):
     camera = save_camera(tmp_path / "camera.json", demo_camera(image_size=SIZE))
     try:
-        for argv in (["-vv", "report", str(camera), "-o", str(tmp_path / "a.html")],
-                     ["report", str(camera), "-o", str(tmp_path / "b.html"), "-vv"]):
+        for argv in (["-vv", "export-camera", str(camera), "--format", "ros", "-o", str(tmp_path / "a.yaml")],
+                     ["export-camera", str(camera), "--format", "ros", "-o", str(tmp_path / "b.yaml"), "-vv"]):
             assert main(argv) == 0
             assert logging.getLogger("epipolar").getEffectiveLevel() == logging.DEBUG
             assert logging.getLogger("matplotlib").getEffectiveLevel() >= logging.WARNING

@@ -719,7 +719,7 @@ OPENCV_ERRORS = [
     (replaced(T_unit="m"), {}, InputError, (r"the file says T is in m \(1 m\) but a unit of 0\.001 m was given; "
                                            r"leave --unit out")),
     (replaced(), {"unit_m": 0}, InputError, r"unit_m: expected a positive number of metres"),
-    (replaced(), {"unit_m": "mm"}, InputError, r"unit_m must be a positive number of metres .* got 'mm'"),
+    (replaced(), {"unit_m": "mm"}, InputError, r"unit_m: expected a positive number of metres .* got 'mm'"),
     (replaced(format="epipolar.rig/1"), {}, FileFormatError, (r"this is already an epipolar file .* export it with "
                                                              r"`epipolar export-rig`")),
     ("{ not: [ yaml", {}, FileFormatError, r"OpenCV cannot read it as FileStorage"),

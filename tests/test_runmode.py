@@ -692,20 +692,30 @@ def test_a_signal_marks_the_file_stopped_with_its_name_and_time(world, tmp_path,
 
     out = tmp_path / "d.txt"
     jsonl = tmp_path / "d.jsonl"
+    sig = getattr(signal, name)
 
     def ticks():
         yield 1  # one good cycle
-        os.kill(os.getpid(), getattr(signal, name))  # then the navigation host stops the service
+        os.kill(os.getpid(), sig)  # then the navigation host stops the service
         yield 2
 
+    def not_handled(signum, frame):  # what runs when the run does not handle the signal itself
+        raise AssertionError(f"{name} was not handled by the run")
+
     before = datetime.now(UTC)
-    summary = _mode(world, out, [(world.left, world.right)] * 3, jsonl=str(jsonl)).run(ticks())
+    previous = signal.signal(sig, not_handled) if name != "SIGINT" else None
+    try:
+        summary = _mode(world, out, [(world.left, world.right)] * 3, jsonl=str(jsonl)).run(ticks())
+        if previous is not None:
+            assert signal.getsignal(sig) is not_handled  # the run put the handler it found back
+    finally:
+        if previous is not None:
+            signal.signal(sig, previous)
     report = read_distances(out)
     assert summary.exit_code == code and f"stopped by {name}" in summary.message
     assert report.status is Status.STOPPED and f"stopped by {name}" in report.detail
     assert report.time >= before - timedelta(milliseconds=1) and report.data_cycle == 1
     assert json.loads(jsonl.read_text().splitlines()[-1])["status"] == "stopped"
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are put back
 
 
 def test_cli_run_stopped_by_sigterm_says_so_in_the_file(world, tmp_path):

@@ -93,7 +93,7 @@ def parse_yaml(text: str, where: str) -> Any:
         mark = getattr(exc, "problem_mark", None)
         at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise FileFormatError(f"{where}: not valid YAML{at}: {describe_value(problem)[1:-1]}") from None
+        raise FileFormatError(f"{where}: not valid YAML{at}: {str(problem)[:200]}") from None
 
 
 def _depth_ok(value: Any) -> bool:
