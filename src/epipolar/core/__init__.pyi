@@ -1,6 +1,7 @@
 from . import camera as camera
 from . import checks as checks
 from . import clock as clock
+from . import documents as documents
 from . import errors as errors
 from . import files as files
 from . import geometry as geometry
@@ -19,13 +20,18 @@ from .checks import is_real as is_real
 from .clock import (
     utc_ms as utc_ms,
 )
+from .documents import MAX_DEPTH as MAX_DEPTH
+from .documents import parse_json as parse_json
+from .documents import parse_yaml as parse_yaml
 from .errors import CalibrationError as CalibrationError
 from .errors import EpipolarError as EpipolarError
 from .errors import FileFormatError as FileFormatError
 from .errors import InputError as InputError
+from .files import MAX_TEXT_BYTES as MAX_TEXT_BYTES
 from .files import PathLike as PathLike
 from .files import atomic_write_bytes as atomic_write_bytes
 from .files import atomic_write_text as atomic_write_text
+from .files import check_outputs as check_outputs
 from .files import encode_image as encode_image
 from .files import read_text_file as read_text_file
 from .files import write_image as write_image
