@@ -130,6 +130,29 @@ def status(message: str) -> Iterator:
         yield lambda text: st.update(text)
 
 
+def check_outputs(outputs, inputs) -> None:
+    """Refuse, before any work, an output that is a link, not a regular file, or one of the inputs.
+
+    Raises
+    ------
+    InputError
+        Naming the output and why.
+    """
+    from pathlib import Path
+
+    from epipolar.core.errors import InputError
+
+    given = {Path(p).resolve() for p in inputs}
+    for out in map(Path, outputs):
+        if out.is_symlink():
+            raise InputError(f"output {str(out)!r} is a symbolic link; give a plain file name (nothing is written "
+                             "through links)")
+        if out.exists() and not out.is_file():
+            raise InputError(f"output {str(out)!r} exists and is not a regular file")
+        if out.resolve() in given:
+            raise InputError(f"output {str(out)!r} is one of the input files; give another name")
+
+
 def read_color(path: str, what: str):
     """An image file as stored, colour; InputError naming it when it cannot be read."""
     from epipolar.core.errors import InputError

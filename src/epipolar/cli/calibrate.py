@@ -15,13 +15,23 @@ from epipolar.calibration.types import (
     MonoCalibration,
     VerdictThresholds,
 )
-from epipolar.cli._common import BOARD, console, err_console, progress_bar, status
+from epipolar.cli._common import IMAGE_SIZE, ParsedType, check_outputs, console, err_console, progress_bar, status
 from epipolar.core.camera import LensModel
 from epipolar.core.quality import Severity, Verdict
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
 from epipolar.io.camera_file import save_camera
 from epipolar.sources.images import collect_images
+
+
+def _parse_target(text: str):
+    from epipolar.targets.points3d import parse_target
+
+    return parse_target(text)
+
+
+#: ``--board``: a board spec or file, or ``points3d:FILE`` (a 3-D object's points).
+TARGET = ParsedType("SPEC", _parse_target)
 
 VERDICT_STYLE = {"good": "bold green", "usable": "bold yellow", "poor": "bold red"}
 SEVERITY_MARK = {Severity.INFO: "[dim]·[/]", Severity.WARNING: "[yellow]![/]", Severity.PROBLEM: "[red]✗[/]"}
@@ -85,9 +95,10 @@ def print_verdict(verdict: Verdict, reasons) -> None:
 
 
 @click.command()
-@click.option("--board", "board", type=BOARD, required=True,
-              help="Board spec (chessboard:9x6:25mm counts INNER corners) or board file.")
-@click.argument("images", nargs=-1, required=True)
+@click.option("--board", "board", type=TARGET, required=True,
+              help="Board spec (chessboard:9x6:25mm counts INNER corners) or board file; or points3d:FILE, the "
+                   "points of a 3-D calibration object (DLT).")
+@click.argument("images", nargs=-1)
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera file to write (JSON).")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
               help="standard (k1 k2 p1 p2 k3), rational (8), thin-prism (12), tilted (14), fisheye (Kannala-Brandt).")
@@ -107,8 +118,12 @@ def print_verdict(verdict: Verdict, reasons) -> None:
 @click.option("--no-cache", is_flag=True, help="Do not read or write the detection cache beside the output.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write an HTML report (one self-contained file) of the calibration.")
+@click.option("--pixels", "pixels", type=click.Path(dir_okay=False), default=None,
+              help="With points3d: a CSV image,id,x,y of the points measured in each image (instead of markers).")
+@click.option("--image-size", "image_size", type=IMAGE_SIZE, default=None,
+              help="With --pixels: the size of the images the pixels were measured in.")
 def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_point, zero_tangent, folds,
-              rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path) -> int:
+              rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path, pixels, image_size) -> int:
     """Calibrate one camera from photos of a board.
 
     IMAGES are files, folders or glob patterns, or one capture session folder
@@ -125,25 +140,84 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
       epipolar calibrate --board chessboard:9x6:24.23mm --model fisheye -o fisheye.json 'left*.jpg'
       epipolar calibrate --board charuco:5x7:40mm:30mm:DICT_5X5_100 -o camera.json shots/
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --json --fail-on poor
+      epipolar calibrate --board points3d:cube.yaml -o camera.json cube_shots/
+      epipolar calibrate --board points3d:survey.csv --pixels clicked.csv --image-size 1920x1080 -o camera.json
+
+    With points3d:FILE (a 3-D object: a cube with markers, surveyed points; CSV or YAML with
+    id, x, y, z and its units) the camera comes from the Direct Linear Transformation of
+    each view, refined with distortion by Levenberg-Marquardt; one view is enough. The
+    points are found as ArUco marker corners when the file names a dictionary, else read
+    from --pixels. Points in one plane are refused: use a board for a flat target.
 
     \b
     Exit codes: 0 done, 1 error (message says why), 2 usage, 3 verdict at or below --fail-on.
     """
     out = Path(output)
+    options = CalibrationOptions(
+        model=LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
+        fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent,
+        thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
+    from epipolar.targets.points3d import PointTarget
+
+    if isinstance(board, PointTarget):
+        return _calibrate_object_files(board, images, pixels, image_size, out, options, as_json=as_json,
+                                      fail_on=fail_on, report_path=report_path)
+    if pixels is not None or image_size is not None:
+        raise click.UsageError("--pixels and --image-size go with a 3-D target (--board points3d:FILE)")
+    if not images:
+        raise click.UsageError("give the IMAGES (files, folders or globs) to calibrate from")
     paths = session_images(images) or collect_images(images)
     cache = None if no_cache else out.with_name(out.stem + ".detections.jsonl")
     with progress_bar(f"detecting {board.kind}", len(paths), enabled=not as_json) as advance:
         detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
                                    progress=lambda d: advance())
-    options = CalibrationOptions(
-        model=LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
-        fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent,
-        thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
     if as_json:
         calib = calibrate_camera(detections, board, options=options)
     else:
         with status("calibrating") as update:
             calib = calibrate_camera(detections, board, options=options, progress=update)
+    save_camera(out, calib)
+    if report_path is not None:
+        from epipolar.report.camera import camera_report
+
+        written = write_report_of(report_path, camera_report(calib, title=f"Camera report: {out.name}"))
+    code = finish(calib, out, as_json=as_json, fail_on=fail_on, summary=calibration_summary, show=print_summary)
+    if report_path is not None and not as_json:
+        console.print(f"wrote report {written}")
+    return code
+
+
+def _calibrate_object_files(target, images, pixels: str | None, image_size, out: Path, options: CalibrationOptions, *,
+                            as_json: bool, fail_on: str | None, report_path: str | None) -> int:
+    """A 3-D target: detect (or read) its points, calibrate by DLT and LM, write and print the result."""
+    from epipolar.calibration.dlt import calibrate_object
+    from epipolar.core.errors import InputError
+    from epipolar.detection.points3d import detect_points3d_images
+    from epipolar.io.measured_pixels import load_measured_pixels
+
+    if pixels is not None:
+        if images:
+            raise click.UsageError("with --pixels the measured points are the input: give no IMAGES")
+        if image_size is None:
+            raise click.UsageError("--pixels needs --image-size WxH: the size of the images the points were measured in")
+        inputs = [Path(pixels)]
+    else:
+        if image_size is not None:
+            raise click.UsageError("--image-size goes with --pixels (images say their own size)")
+        if not images:
+            raise click.UsageError("give the IMAGES of the 3-D object, or its measured points with --pixels")
+        if target.dictionary is None:
+            raise InputError(f"{target.source}: the 3-D target names no marker dictionary, so its points cannot be "
+                             "found in images; add 'dictionary: DICT_...' to it, or give measured pixels with --pixels")
+        inputs = collect_images(images)
+    check_outputs([out] + ([Path(report_path)] if report_path else []), inputs + [Path(target.source)])
+    if pixels is not None:
+        detections = load_measured_pixels(pixels, target, image_size=image_size)
+    else:
+        with status(f"finding the {target.dictionary} markers"):
+            detections = detect_points3d_images(inputs, target)
+    with status("calibrating (DLT, then Levenberg-Marquardt)") as update:
+        calib = calibrate_object(detections, target, options=options, progress=update)
     save_camera(out, calib)
     if report_path is not None:
         from epipolar.report.camera import camera_report

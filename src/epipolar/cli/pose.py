@@ -40,10 +40,13 @@ def _f(v, digits: int = 6) -> str:
 @click.option("--left", "left", metavar="SRC", default=None, help="With --rig: the left source.")
 @click.option("--right", "right", metavar="SRC", default=None, help="With --rig: the right source.")
 @click.option("--sbs", "sbs", metavar="SRC", default=None, help="With --rig: one side-by-side source.")
-@click.option("--markers", "dictionary", required=True,
+@click.option("--markers", "dictionary", default=None,
               help="Dictionary: DICT_4X4_50, DICT_5X5_100, DICT_APRILTAG_36h11, ...")
-@click.option("--marker-size", "marker_size", type=LENGTH, required=True,
+@click.option("--marker-size", "marker_size", type=LENGTH, default=None,
               help="Side of the marker's black square, with a unit (5cm).")
+@click.option("--points3d", "points3d", type=click.Path(dir_okay=False), default=None,
+              help="A 3-D object's point file (id, x, y, z, units; its markers' dictionary): the object's pose per "
+                   "frame from all its points (PnP), with --camera.")
 @click.option("--corner-sigma", "corner_sigma", type=click.FloatRange(0, None, min_open=True), default=0.2,
               show_default=True, help="Prior corner noise, pixels (raised to what the fit shows).")
 @click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False), default=None, help="CSV file.")
@@ -54,8 +57,8 @@ def _f(v, digits: int = 6) -> str:
               help="Frame i is at i/FPS seconds.")
 @click.option("--max-frames", type=click.IntRange(1, None), default=None)
 @click.option("-q", "--quiet", is_flag=True)
-def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, corner_sigma, out_path, jsonl, udp, fps,
-         max_frames, quiet) -> int:
+def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, points3d, corner_sigma, out_path, jsonl,
+         udp, fps, max_frames, quiet) -> int:
     """Pose of each ArUco/AprilTag marker per frame: cam_from_marker (metres, rotation) and sigma.
 
     One camera: solvePnP with the square-marker solver (IPPE); both solutions' errors are
@@ -64,11 +67,25 @@ def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, 
     Marker frame: origin at the centre, x along the top edge, y down, z into the marker.
     See docs/tracking.md.
 
+    With --points3d FILE (a 3-D object: markers on a cube, surveyed points) the object's
+    pose cam_from_object comes from all its points seen at once (PnP refined on the pixel
+    error), with its standard deviations; marker_id is "object" in the output.
+
     \b
     Examples:
       epipolar pose --camera camera.json --markers DICT_4X4_50 --marker-size 5cm 0
+      epipolar pose --camera camera.json --points3d cube.yaml shots/ -o cube_poses.csv
       epipolar pose --rig rig.json --left left/ --right right/ --markers DICT_APRILTAG_36h11 --marker-size 10cm -o m.csv
     """
+    if points3d is not None:
+        if camera_path is None or rig_path is not None or src is None or marker_size is not None:
+            raise click.UsageError("--points3d FILE takes --camera CAMERA and one SRC (and no --rig or --marker-size)")
+        from epipolar.cli.pose_object import object_poses
+
+        return object_poses(src, camera_path, points3d, dictionary, corner_sigma, out_path, jsonl, udp, fps, max_frames,
+                            quiet)
+    if dictionary is None or marker_size is None:
+        raise click.UsageError("give --markers DICT and --marker-size LENGTH (or --points3d FILE for a 3-D object)")
     if (camera_path is None) == (rig_path is None):
         raise click.UsageError("give --camera CAMERA with SRC, or --rig RIG with --left/--right (or --sbs)")
     if camera_path is not None and (src is None or left or right or sbs):

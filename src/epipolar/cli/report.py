@@ -1,4 +1,4 @@
-"""``epipolar report``: one self-contained HTML report of a camera file or a rig file."""
+"""``epipolar report``: one self-contained HTML report of a camera, rig or array file."""
 
 from __future__ import annotations
 
@@ -22,9 +22,11 @@ def _kind(path: Path) -> str:
     fmt = data.get("format") if isinstance(data, dict) else None
     if isinstance(fmt, str) and fmt.split("/")[0] in ("epipolar.rig", "epipolar.stereo"):
         return "rig"
+    if isinstance(fmt, str) and fmt.split("/")[0] == "epipolar.array":
+        return "array"
     if isinstance(fmt, str) and fmt.split("/")[0] not in ("epipolar.camera",):
         raise FileFormatError(f"{str(path)!r}: its format is {fmt!r}; a report is made of an epipolar camera file "
-                              "(epipolar.camera/1) or rig file (epipolar.rig/1)")
+                              "(epipolar.camera/1), rig file (epipolar.rig/1) or array file (epipolar.array/1)")
     return "camera"
 
 
@@ -35,26 +37,34 @@ def _kind(path: Path) -> str:
                    "when the paths recorded in FILE do not exist here.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="HTML file to write.")
 def report(file, images, output) -> int:
-    """Write an HTML report of a camera file or a rig file: the verdict first, then the figures.
+    """Write an HTML report of a camera, rig or array file: the verdict first, then the figures.
 
     The report is one file with everything inside (no network needed): parameters with
     their standard deviations, per-view RMS, corner coverage, residuals, the distortion
     field, board poses in 3-D and each view with its corners; for a rig also the relative
     pose, the epipolar and rectified vertical error histograms, a rectified pair and the
-    depth uncertainty versus range. A file without a calibration record (an imported
+    depth uncertainty versus range; for an array every camera and board pose in 3-D, each
+    camera's coverage and each pair's errors. A file without a calibration record (an imported
     camera or rig) gets what it has, and the report says what is missing.
 
     \b
     Examples:
       epipolar report camera.json -o camera.html
       epipolar report rig.json --images photos/ -o rig.html
+      epipolar report array.json -o array.html
     """
     from epipolar.report.camera import camera_report
     from epipolar.report.html import write_report
     from epipolar.report.rig import rig_report
 
     path = Path(file)
-    if _kind(path) == "rig":
+    kind = _kind(path)
+    if kind == "array":
+        from epipolar.io.array_file import load_array
+        from epipolar.report.array import array_report
+
+        html = array_report(load_array(path), images=list(images), title=f"Camera array report: {path.name}")
+    elif kind == "rig":
         rig, rect, calibration = load_rig_file(path)
         html = rig_report(calibration if calibration is not None else rig, rectification=rect, images=list(images),
                           title=f"Stereo rig report: {path.name}")

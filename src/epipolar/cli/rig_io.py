@@ -10,7 +10,7 @@ from epipolar.cli._common import IMAGE_SIZE
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.errors import EpipolarError
 from epipolar.core.units import parse_length
-from epipolar.io.kalibr import export_kalibr_camchain
+from epipolar.io.kalibr import export_kalibr_array, export_kalibr_camchain
 from epipolar.io.kitti import import_kitti
 from epipolar.io.middlebury import import_middlebury
 from epipolar.io.opencv import export_opencv_stereo, import_opencv_stereo
@@ -118,6 +118,18 @@ def import_rig(input_file: Path, fmt: str, output: Path, image_size: ImageSize |
     click.echo(f"wrote {output}: {_summary(rig, rect)}")
 
 
+def _is_array_file(path: Path) -> bool:
+    """Whether ``path`` holds an epipolar array file (its "format" field says so)."""
+    import json
+
+    try:
+        data = json.loads(path.read_text(encoding="utf-8-sig"))
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return False  # the rig loader says what is wrong with it
+    fmt = data.get("format") if isinstance(data, dict) else None
+    return isinstance(fmt, str) and fmt.split("/")[0] == "epipolar.array"
+
+
 @click.command("export-rig")
 @click.argument("rig_json", type=FILE)
 @click.option("--format", "fmt", type=click.Choice(EXPORT_FORMATS), required=True,
@@ -151,12 +163,25 @@ def export_rig(rig_json: Path, fmt: str, output: Path, drop_k3: bool) -> None:
     \b
     --format kalibr writes cam0 (left) and cam1 (right) with T_cn_cnm1 =
     right_from_left (metres); standard lenses as radtan (k1 k2 p1 p2: k3 must be 0,
-    or pass --drop-k3), fisheye lenses as equidistant.
+    or pass --drop-k3), fisheye lenses as equidistant. Given an array file
+    (epipolar calibrate-array), it writes the N-camera camchain: cam0 .. camN-1 in the
+    array's order, each T_cn_cnm1 = cam<n>_from_cam<n-1>.
 
     The rectification is the rig file's; a rig without one gets Bouguet's (alpha 0).
     """
     if drop_k3 and fmt != "kalibr":
         raise click.UsageError("--drop-k3 only applies to --format kalibr")
+    if _is_array_file(rig_json):
+        if fmt != "kalibr":
+            raise click.UsageError(f"{rig_json} is a camera array file: it exports with --format kalibr (an N-camera "
+                                   "camchain); for opencv or ros, extract a pair first with `epipolar extract-rig`")
+        from epipolar.io.array_file import load_array
+
+        array = load_array(rig_json)
+        export_kalibr_array(output, array, drop_k3=drop_k3)
+        click.echo(f"wrote {output} (kalibr): {len(array.cameras)} cameras, "
+                   + ", ".join(f"cam{i} = {n}" for i, n in enumerate(array.names)))
+        return
     rig, rect, calibration = load_rig_file(rig_json)
     obj = calibration if calibration is not None else rig
     rectification = rect if calibration is None else None

@@ -5,6 +5,7 @@ from . import common as common
 from . import detect as detect
 from . import drawing as drawing
 from . import markers as markers
+from . import points3d as points3d
 from . import types as types
 from .charuco import charuco_spacing as charuco_spacing
 from .charuco import check_charuco_corners as check_charuco_corners
@@ -44,6 +45,8 @@ from .markers import MarkerDetection as MarkerDetection
 from .markers import detect_markers as detect_markers
 from .markers import marker_corners_m as marker_corners_m
 from .markers import parse_dictionary as parse_dictionary
+from .points3d import detect_points3d as detect_points3d
+from .points3d import detect_points3d_images as detect_points3d_images
 from .types import DETECTOR_VERSION as DETECTOR_VERSION
 from .types import Detection as Detection
 from .types import DetectionStatus as DetectionStatus

@@ -1,14 +1,22 @@
+from . import array_file as array_file
 from . import camera_file as camera_file
 from . import depth_files as depth_files
 from . import distances as distances
 from . import fields as fields
 from . import kalibr as kalibr
 from . import kitti as kitti
+from . import measured_pixels as measured_pixels
 from . import middlebury as middlebury
 from . import opencv as opencv
 from . import rig_file as rig_file
 from . import ros as ros
 from . import tracks as tracks
+from .array_file import ARRAY_FORMAT as ARRAY_FORMAT
+from .array_file import MAX_ARRAY_CAMERAS as MAX_ARRAY_CAMERAS
+from .array_file import array_from_dict as array_from_dict
+from .array_file import array_to_dict as array_to_dict
+from .array_file import load_array as load_array
+from .array_file import save_array as save_array
 from .camera_file import CALIBRATION_FIELDS as CALIBRATION_FIELDS
 from .camera_file import CAMERA_FORMAT as CAMERA_FORMAT
 from .camera_file import calibration_from_dict as calibration_from_dict
@@ -63,12 +71,17 @@ from .fields import jsonable as jsonable
 from .fields import now_utc as now_utc
 from .fields import require_field as require_field
 from .fields import shape_text as shape_text
+from .kalibr import export_kalibr_array as export_kalibr_array
 from .kalibr import (
     export_kalibr_camchain as export_kalibr_camchain,
 )
+from .kalibr import kalibr_camera as kalibr_camera
 from .kitti import (
     import_kitti as import_kitti,
 )
+from .measured_pixels import MAX_PIXEL_ROWS as MAX_PIXEL_ROWS
+from .measured_pixels import MAX_PIXELS_BYTES as MAX_PIXELS_BYTES
+from .measured_pixels import load_measured_pixels as load_measured_pixels
 from .middlebury import GroundTruthScene as GroundTruthScene
 from .middlebury import import_middlebury as import_middlebury
 from .middlebury import load_middlebury_scene as load_middlebury_scene

@@ -60,6 +60,7 @@ from epipolar.io.fields import (
     require_field,
 )
 from epipolar.targets.board import Board, parse_board
+from epipolar.targets.points3d import PointTarget
 
 __all__ = [
     "CALIBRATION_FIELDS", "calibration_from_dict", "CAMERA_FORMAT", "camera_from_dict", "camera_to_dict",
@@ -153,6 +154,8 @@ def camera_to_dict(obj: CameraModel | MonoCalibration) -> dict:
             "board": c.board.spec,
             "views": [_view_to_dict(v) for v in c.views],
         })
+        if isinstance(c.board, PointTarget):  # a 3-D object: its points travel with the file
+            data["points3d"] = c.board.to_dict()
     return jsonable(data)
 
 
@@ -317,6 +320,13 @@ def _board(value, where: str) -> Board:
         raise bad_field(where, "board", str(exc)) from None
 
 
+def _target(data: dict, where: str) -> Board | PointTarget:
+    spec = require_field(data, "board", where)
+    if isinstance(spec, str) and spec.strip().lower().startswith("points3d:"):
+        return PointTarget.from_dict(require_field(data, "points3d", where), where=f"{where}: field 'points3d'")
+    return _board(spec, where)
+
+
 def calibration_from_dict(data, *, where: str) -> MonoCalibration:
     """A calibration from a camera file's content: the model and its calibration record.
 
@@ -358,7 +368,7 @@ def calibration_from_dict(data, *, where: str) -> MonoCalibration:
         raise bad_field(where, "views", f"expected a list, got {views!r}")
     return MonoCalibration(
         camera=camera,
-        board=_board(require_field(data, "board", where), where),
+        board=_target(data, where),
         K_std=K_std,
         dist_std=dist_std,
         rms_px=field_number(require_field(data, "rms_px", where), "rms_px", where, null_is_nan=True),

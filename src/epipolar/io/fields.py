@@ -25,11 +25,13 @@ CAMERA_KIND, CAMERA_MAJOR = "epipolar.camera", 1
 
 RIG_KIND, RIG_MAJOR = "epipolar.rig", 1
 
-FORMAT_NOUNS = {CAMERA_KIND: "camera file", RIG_KIND: "stereo rig file"}
+ARRAY_KIND, ARRAY_MAJOR = "epipolar.array", 1
+
+FORMAT_NOUNS = {CAMERA_KIND: "camera file", RIG_KIND: "stereo rig file", ARRAY_KIND: "camera array file"}
 
 #: What other epipolar formats are, for "this is a ..., not a camera file".
 OTHER_FORMATS = {"epipolar.camera": "a camera file", "epipolar.rig": "a stereo rig file",
-                  "epipolar.stereo": "a stereo rig file"}
+                  "epipolar.stereo": "a stereo rig file", "epipolar.array": "a camera array file"}
 
 
 def jsonable(obj):

@@ -1,4 +1,4 @@
-"""Kalibr's ``camchain.yaml``.
+"""Kalibr's ``camchain.yaml``: a stereo rig (cam0, cam1) or a camera array (cam0 .. camN-1).
 """
 
 from __future__ import annotations
@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from epipolar.calibration.array_types import ArrayCalibration
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.core.camera import CameraModel, LensModel
 from epipolar.core.errors import InputError
@@ -16,7 +17,7 @@ from epipolar.core.version import __version__
 from epipolar.io.rig_file import split_rig
 from epipolar.stereo.rig import StereoRig
 
-__all__ = ["export_kalibr_camchain"]
+__all__ = ["export_kalibr_array", "export_kalibr_camchain", "kalibr_camera"]
 
 
 def _k3_shift_px(camera: CameraModel) -> float:
@@ -32,6 +33,46 @@ def _k3_shift_px(camera: CameraModel) -> float:
     dist[4] = 0.0
     without = CameraModel(camera.image_size, camera.model, camera.K, dist).project(rays)
     return float(np.max(np.linalg.norm(without - border, axis=1)))
+
+
+def _matrix4(pose) -> list[list[float]]:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = pose.R, pose.t
+    return [[float(v) for v in row] for row in T]
+
+
+def kalibr_camera(camera: CameraModel, which: str, caller: str, *, drop_k3: bool = False) -> dict:
+    """One camera's Kalibr fields: camera_model, intrinsics, distortion_model and _coeffs, resolution.
+
+    Raises
+    ------
+    InputError
+        If the model has no Kalibr counterpart, the camera has skew, or k3 != 0 without ``drop_k3``.
+    """
+    if camera.model is LensModel.FISHEYE:
+        model, coeffs = "equidistant", camera.dist
+    elif camera.model is LensModel.STANDARD:
+        k3 = float(camera.dist[4])
+        if k3 != 0 and not drop_k3:
+            raise InputError(
+                f"{caller}: Kalibr's radtan model has 4 coefficients (k1 k2 p1 p2) but {which} has "
+                f"k3 = {k3:.6g}; leaving it out moves the image border by up to {_k3_shift_px(camera):.3g} px. "
+                "Pass --drop-k3 to export without it, or calibrate with k3 fixed at 0 (OpenCV's CALIB_FIX_K3)")
+        model, coeffs = "radtan", camera.dist[:4]
+    else:
+        raise InputError(f"{caller}: Kalibr has no distortion model for {which}'s {camera.model} model "
+                         "(it knows radtan = standard without k3, and equidistant = fisheye); export with "
+                         "--format opencv")
+    if camera.skew != 0:
+        raise InputError(f"{caller}: {which} has skew {camera.skew:g}, which Kalibr's pinhole "
+                         "intrinsics [fu, fv, pu, pv] cannot hold")
+    return {
+        "camera_model": "pinhole",
+        "intrinsics": [camera.fx, camera.fy, camera.cx, camera.cy],
+        "distortion_model": model,
+        "distortion_coeffs": [float(v) for v in coeffs],
+        "resolution": [camera.image_size.width, camera.image_size.height],
+    }
 
 
 def export_kalibr_camchain(path: PathLike, obj: StereoRig | StereoCalibration, *, drop_k3: bool = False,
@@ -66,38 +107,49 @@ def export_kalibr_camchain(path: PathLike, obj: StereoRig | StereoCalibration, *
         raise InputError(f"{caller}: rostopics must be two non-empty topic names, got {rostopics!r}")
     doc = {}
     for i, (side, camera) in enumerate((("left", rig.left), ("right", rig.right))):
-        if camera.model is LensModel.FISHEYE:
-            model, coeffs = "equidistant", camera.dist
-        elif camera.model is LensModel.STANDARD:
-            k3 = float(camera.dist[4])
-            if k3 != 0 and not drop_k3:
-                raise InputError(
-                    f"{caller}: Kalibr's radtan model has 4 coefficients (k1 k2 p1 p2) but the {side} camera has "
-                    f"k3 = {k3:.6g}; leaving it out moves the image border by up to {_k3_shift_px(camera):.3g} px. "
-                    "Pass --drop-k3 to export without it, or calibrate with k3 fixed at 0 (OpenCV's CALIB_FIX_K3)")
-            model, coeffs = "radtan", camera.dist[:4]
-        else:
-            raise InputError(f"{caller}: Kalibr has no distortion model for the {side} camera's {camera.model} model "
-                             "(it knows radtan = standard without k3, and equidistant = fisheye); export with "
-                             "--format opencv")
-        if camera.skew != 0:
-            raise InputError(f"{caller}: the {side} camera has skew {camera.skew:g}, which Kalibr's pinhole "
-                             "intrinsics [fu, fv, pu, pv] cannot hold")
         cam = {}
         if i == 1:
-            T = np.eye(4)
-            T[:3, :3], T[:3, 3] = rig.right_from_left.R, rig.right_from_left.t
-            cam["T_cn_cnm1"] = [[float(v) for v in row] for row in T]
-        cam.update({
-            "camera_model": "pinhole",
-            "intrinsics": [camera.fx, camera.fy, camera.cx, camera.cy],
-            "distortion_model": model,
-            "distortion_coeffs": [float(v) for v in coeffs],
-            "resolution": [camera.image_size.width, camera.image_size.height],
-            "cam_overlaps": [1 - i],
-            "rostopic": rostopics[i],
-        })
+            cam["T_cn_cnm1"] = _matrix4(rig.right_from_left)
+        cam.update(kalibr_camera(camera, f"the {side} camera", caller, drop_k3=drop_k3))
+        cam.update({"cam_overlaps": [1 - i], "rostopic": rostopics[i]})
         doc[f"cam{i}"] = cam
     header = (f"# written by epipolar {__version__}: cam0 = left, cam1 = right; "
               "T_cn_cnm1 = cam1_from_cam0 (right_from_left), metres\n")
+    return atomic_write_text(path, header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+
+
+def export_kalibr_array(path: PathLike, calib: ArrayCalibration, *, drop_k3: bool = False) -> Path:
+    """Write a camera array as a Kalibr ``camchain.yaml``: ``cam0`` .. ``camN-1`` in the array's order.
+
+    Each ``cam<i>`` (i >= 1) gets ``T_cn_cnm1``, the 4x4 of ``cam<i>_from_cam<i-1>`` (metres),
+    as Kalibr chains them; ``cam_overlaps`` lists the cameras it shared views with; the
+    ``rostopic`` is ``/<name>/image_raw``. A header comment maps Kalibr's names to the array's.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    calib : ArrayCalibration
+    drop_k3 : bool
+        As for :func:`export_kalibr_camchain`.
+
+    Raises
+    ------
+    InputError
+        As :func:`kalibr_camera` for any camera (naming it), or if the file cannot be written.
+    """
+    caller = "export_kalibr_array"
+    if not isinstance(calib, ArrayCalibration):
+        raise InputError(f"{caller}: expected an ArrayCalibration, got {type(calib).__name__}")
+    names = calib.names
+    doc = {}
+    for i, name in enumerate(names):
+        cam = {}
+        if i > 0:
+            cam["T_cn_cnm1"] = _matrix4(calib.pose(name, names[i - 1]))
+        cam.update(kalibr_camera(calib.camera(name).camera, f"camera {name}", caller, drop_k3=drop_k3))
+        overlaps = sorted(names.index(p.b if p.a == name else p.a) for p in calib.pairs if name in (p.a, p.b))
+        cam.update({"cam_overlaps": overlaps, "rostopic": f"/{name}/image_raw"})
+        doc[f"cam{i}"] = cam
+    mapping = ", ".join(f"cam{i} = {n}" for i, n in enumerate(names))
+    header = (f"# written by epipolar {__version__}: {mapping}; T_cn_cnm1 = cam<n>_from_cam<n-1>, metres\n")
     return atomic_write_text(path, header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))

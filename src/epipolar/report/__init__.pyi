@@ -1,8 +1,15 @@
+from . import array as array
+from . import array_plots as array_plots
 from . import camera as camera
 from . import depth as depth
 from . import html as html
 from . import plots as plots
 from . import rig as rig
+from .array import array_report as array_report
+from .array_plots import array_lines as array_lines
+from .array_plots import plot_array as plot_array
+from .array_plots import plot_array_coverage as plot_array_coverage
+from .array_plots import plot_pair_errors as plot_pair_errors
 from .camera import camera_body as camera_body
 from .camera import camera_report as camera_report
 from .camera import find_image as find_image

@@ -1,3 +1,4 @@
+from . import arrays as arrays
 from . import devices as devices
 from . import frames as frames
 from . import images as images
@@ -6,6 +7,7 @@ from . import pairs as pairs
 from . import readers as readers
 from . import stereo as stereo
 from . import videos as videos
+from .arrays import match_array_files as match_array_files
 from .devices import CameraSettings as CameraSettings
 from .devices import DeviceSource as DeviceSource
 from .devices import DeviceStoppedError as DeviceStoppedError

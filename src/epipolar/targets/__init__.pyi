@@ -1,9 +1,17 @@
 from . import board as board
+from . import points3d as points3d
 from . import printing as printing
 from .board import Board as Board
 from .board import BoardKind as BoardKind
 from .board import load_board_file as load_board_file
 from .board import parse_board as parse_board
+from .points3d import MAX_POINTS3D as MAX_POINTS3D
+from .points3d import MAX_POINTS3D_BYTES as MAX_POINTS3D_BYTES
+from .points3d import MIN_POINTS3D as MIN_POINTS3D
+from .points3d import UNITS_M as UNITS_M
+from .points3d import PointTarget as PointTarget
+from .points3d import load_points3d as load_points3d
+from .points3d import parse_target as parse_target
 from .printing import M_PER_INCH as M_PER_INCH
 from .printing import MAX_DPI as MAX_DPI
 from .printing import MIN_DPI as MIN_DPI

@@ -1,0 +1,177 @@
+"""How far to trust a camera array: the figures of each pair of cameras that shared views (epipolar
+error, the scatter of their per-view poses), and the verdict with its reasons in plain words.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+
+from epipolar.calibration.array_types import ArrayCamera, ArrayOptions, ArrayPair, pose_name
+from epipolar.calibration.stereo_poses import (
+    CHI2_6_MEDIAN,
+    pose_covariance,
+    pose_deviation,
+    pose_from_points,
+    pose_mahalanobis,
+    relative_pose_covariance,
+)
+from epipolar.calibration.stereo_types import ErrorStats
+from epipolar.core.quality import Reason, Severity
+from epipolar.stereo.epipolar import epipolar_distances
+from epipolar.stereo.rig import StereoRig
+from epipolar.targets.board import Board
+
+__all__ = ["judge_array", "pair_figures"]
+
+#: Reasons of a camera's own calibration that the array re-judges itself (its fit is the joint one).
+_REJUDGED = ("rms-high", "rms-fair")
+
+
+def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequence, res, board: Board,
+                 covariance: Callable[[str, str], np.ndarray]) -> list[ArrayPair]:
+    """The figures of every pair of cameras that used a frame together.
+
+    ``obs`` are the joint solve's views (``camera``, ``frame``, ``ids``, ``pixels``, ``keep``)
+    and ``res`` its :class:`~epipolar.calibration.bundle.BundleResult` (residuals in the
+    same order); ``covariance(a, b)`` gives the 6x6 covariance of ``b_from_a``.
+    """
+    by = {n: {} for n in names}
+    for o, r in zip(obs, res.residuals_px):
+        by[o.camera][o.frame] = (o, r)
+    cam = {c.name: c for c in cameras}
+    out = []
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            frames = sorted(set(by[a]) & set(by[b]))
+            if not frames:
+                continue
+            b_from_a = cam[b].cam_from_ref @ cam[a].cam_from_ref.inverse()
+            cov = covariance(a, b)
+            rig = StereoRig(cam[a].camera, cam[b].camera, b_from_a)
+            sq, n_sq, epi = 0.0, 0, []
+            devs, dists = [], []
+            for j in frames:
+                (oa, ra), (ob, rb) = by[a][j], by[b][j]
+                sq += float(np.sum(ra**2) + np.sum(rb**2))
+                n_sq += len(ra) + len(rb)
+                ia, ib = oa.ids[oa.keep], ob.ids[ob.keep]
+                common, ja, jb = np.intersect1d(ia, ib, return_indices=True)
+                if len(common) == 0:
+                    continue
+                pa, pb = oa.pixels[oa.keep][ja], ob.pixels[ob.keep][jb]
+                epi.append(epipolar_distances(rig, pa, pb))
+                if len(common) < 6:
+                    continue
+                obj = board.points_board[common]
+                la, lb = pose_from_points(rig.left, obj, pa), pose_from_points(rig.right, obj, pb)
+                if la is None or lb is None:
+                    continue
+                rel = lb @ la.inverse()
+                devs.append(pose_deviation(rel, b_from_a))
+                c6 = relative_pose_covariance(la, lb, pose_covariance(rig.left, obj, pa, la),
+                                              pose_covariance(rig.right, obj, pb, lb))
+                dists.append(pose_mahalanobis(rel, b_from_a, c6))
+            baseline = float(np.linalg.norm(b_from_a.t))
+            u = b_from_a.t / max(baseline, 1e-12)
+            spread_deg = spread_m = ratio = math.nan
+            if len(devs) >= 2:
+                d = np.array(devs)
+                spread_deg = math.sqrt(float(np.mean(d[:, 0] ** 2)))
+                spread_m = math.sqrt(float(np.mean(d[:, 1] ** 2)))
+                finite = np.array([x for x in dists if math.isfinite(x)])
+                if len(finite) >= 2:
+                    ratio = math.sqrt(float(np.median(finite**2)) / CHI2_6_MEDIAN)
+            out.append(ArrayPair(
+                a=a, b=b, n_shared_views=len(frames), b_from_a=b_from_a, baseline_m=baseline,
+                baseline_std_m=math.sqrt(max(float(u @ cov[3:, 3:] @ u), 0.0)),
+                rotation_std_deg=math.degrees(math.sqrt(max(float(np.trace(cov[:3, :3])), 0.0))),
+                rms_px=math.sqrt(sq / n_sq) if n_sq else math.nan,
+                epipolar_error_px=ErrorStats.of(np.concatenate(epi) if epi else []),
+                pose_spread_deg=spread_deg, pose_spread_m=spread_m, pose_spread_ratio=ratio))
+    return out
+
+
+def _mm(m: float) -> str:
+    return f"{1000 * m:.2f} mm"
+
+
+def judge_array(cameras: Sequence[ArrayCamera], pairs: Sequence[ArrayPair], reference: str, rms_px: float,
+                dropped: Mapping, options: ArrayOptions) -> list[Reason]:
+    """The plain-language findings behind an array's verdict, worst first."""
+    th = options.thresholds
+    R: list[Reason] = []
+    if rms_px > th.rms_usable_px:
+        R.append(Reason("rms-high", Severity.PROBLEM,
+                        f"the joint solve's RMS {rms_px:.2f} px is above {th.rms_usable_px:g} px: corners are not where "
+                        "the array puts them (a camera that moved, unsynchronised cameras, a bent board)"))
+    elif rms_px > th.rms_good_px:
+        R.append(Reason("rms-fair", Severity.WARNING,
+                        f"the joint solve's RMS {rms_px:.2f} px is above {th.rms_good_px:g} px (acceptable up to "
+                        f"{th.rms_usable_px:g} px)"))
+    for c in cameras:
+        if c.rms_px > th.rms_usable_px:
+            R.append(Reason("camera-fits-badly", Severity.PROBLEM,
+                            f"camera {c.name} fits badly: RMS {c.rms_px:.2f} px in the joint solve (alone "
+                            f"{c.mono_rms_px:.2f} px), above {th.rms_usable_px:g} px; look at its views in the report "
+                            "(blur, a wrong lens model, a board bent in its views)"))
+        elif c.rms_px > th.camera_rms_ratio * c.mono_rms_px and c.rms_px > 0.3:
+            R.append(Reason("camera-fits-worse", Severity.WARNING,
+                            f"camera {c.name} fits the array worse than it fits alone: RMS {c.rms_px:.2f} px jointly, "
+                            f"{c.mono_rms_px:.2f} px alone ({c.rms_px / c.mono_rms_px:.2f}x); its views disagree with "
+                            "the other cameras' (unsynchronised shutters, or the camera moved during the capture)"))
+        elif c.rms_px > th.rms_good_px:
+            R.append(Reason("camera-rms-fair", Severity.WARNING,
+                            f"camera {c.name}: RMS {c.rms_px:.2f} px in the joint solve (alone {c.mono_rms_px:.2f} px), "
+                            f"above {th.rms_good_px:g} px"))
+        if c.name != reference and c.n_shared_views < th.recommended_shared_views:
+            R.append(Reason("few-shared-views", Severity.WARNING,
+                            f"camera {c.name} shares only {c.n_shared_views} view(s) with other cameras (recommended "
+                            f"{th.recommended_shared_views}); its pose rests on them: "
+                            f"{pose_name(c.name, reference)} ± {_mm(c.translation_std_m)}, ± {c.rotation_std_deg:.3f}°; "
+                            "add views where it and a neighbour see the board at once"))
+        # each camera's own findings: a poor camera makes a poor array; its warnings are passed on
+        # as notes (as for stereo rigs), because the array's figures measure what the array needs
+        mono = c.mono if c.mono is not None else c.calibration
+        for r in mono.reasons:
+            if r.severity is not Severity.INFO and r.code not in _REJUDGED:
+                sev = Severity.PROBLEM if r.severity is Severity.PROBLEM else Severity.INFO
+                R.append(Reason(f"{c.name}-{r.code}", sev, f"camera {c.name}: {r.message}"))
+    for p in pairs:
+        e = p.epipolar_error_px.mean
+        if math.isfinite(e) and e > th.epipolar_usable_px:
+            R.append(Reason("epipolar-high", Severity.PROBLEM,
+                            f"cameras {p.a} and {p.b}: mean epipolar error {e:.2f} px over their shared views, above "
+                            f"{th.epipolar_usable_px:g} px: the pose between them does not fit what they saw"))
+        elif math.isfinite(e) and e > th.epipolar_good_px:
+            R.append(Reason("epipolar-fair", Severity.WARNING,
+                            f"cameras {p.a} and {p.b}: mean epipolar error {e:.2f} px, above {th.epipolar_good_px:g} px"))
+        ratio = p.pose_spread_ratio
+        if math.isfinite(ratio) and ratio > th.pose_spread_ratio:
+            sev = Severity.PROBLEM if ratio > th.pose_spread_ratio_poor else Severity.WARNING
+            R.append(Reason("pair-pose-disagrees", sev,
+                            f"cameras {p.a} and {p.b}: the pose between them disagrees across their {p.n_shared_views} "
+                            f"shared views ({p.pose_spread_deg:.3f}°, {_mm(p.pose_spread_m)} RMS, {ratio:.1f}x their "
+                            "corner noise): the board moved between the two exposures (cameras not synchronised) or "
+                            "a camera moved during the capture"))
+    if dropped:
+        R.append(Reason("views-dropped", Severity.INFO,
+                        f"{len(dropped)} view(s) dropped by the joint solve as outliers (listed per camera)"))
+    posed = [c for c in cameras if c.name != reference]
+    if posed:
+        weakest = max(posed, key=lambda c: c.translation_std_m)
+        worst = max(cameras, key=lambda c: c.rms_px)
+        R.append(Reason("limits", Severity.INFO,
+                        f"what limits the array: the least certain pose is {pose_name(weakest.name, reference)} "
+                        f"(± {_mm(weakest.translation_std_m)}, ± {weakest.rotation_std_deg:.3f}°, on "
+                        f"{weakest.n_shared_views} shared views); the worst fit is camera {worst.name} "
+                        f"(RMS {worst.rms_px:.2f} px jointly, {worst.mono_rms_px:.2f} px alone)"))
+    if all(r.severity is Severity.INFO for r in R):
+        epi = [p.epipolar_error_px.mean for p in pairs if math.isfinite(p.epipolar_error_px.mean)]
+        R.insert(0, Reason("ok", Severity.INFO,
+                           f"joint RMS {rms_px:.2f} px over {len(cameras)} cameras and {len(pairs)} pairs that shared "
+                           "views" + (f", mean epipolar error at most {max(epi):.2f} px" if epi else "")))
+    order = {Severity.PROBLEM: 0, Severity.WARNING: 1, Severity.INFO: 2}
+    return sorted(R, key=lambda r: order[r.severity])

@@ -1,0 +1,103 @@
+"""``epipolar pose --points3d FILE``: a 3-D object's pose per frame from all its points (PnP with uncertainty)."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+import sys
+
+import click
+
+from epipolar.calibration.dlt import pose_from_points3d
+from epipolar.calibration.types import MonoCalibration
+from epipolar.core.errors import CalibrationError, InputError
+from epipolar.detection.points3d import detect_points3d
+from epipolar.io.camera_file import load_camera_file
+from epipolar.io.tracks import UdpSender
+from epipolar.sources.frames import open_source
+from epipolar.targets.points3d import PointTarget, load_points3d
+
+#: The columns of ``epipolar pose``'s CSV (the marker's id is ``object`` here).
+OBJECT_COLUMNS = ("frame", "time_s", "marker_id", "x_m", "y_m", "z_m", "sigma_m", "state", "rx_rad", "ry_rad",
+                  "rz_rad", "rotation_sigma_deg", "reprojection_px", "alternative_px", "ambiguity", "method")
+
+__all__ = ["object_poses", "OBJECT_COLUMNS"]
+
+
+def _f(v, digits: int = 6) -> str:
+    v = float(v)
+    return f"{v:.{digits}f}" if math.isfinite(v) else "nan"
+
+
+def object_poses(src, camera_path: str, points3d: str, dictionary: str | None, corner_sigma: float,
+                 out_path: str | None, jsonl: str | None, udp, fps: float, max_frames: int | None, quiet: bool) -> int:
+    """Pose the object in every frame of ``src`` and write the rows (CSV, JSON lines, UDP) as ``pose`` does."""
+    target = load_points3d(points3d)
+    if dictionary is not None:
+        target = PointTarget(target.ids, target.points_m, target.source, dictionary, target.unit)
+    if target.dictionary is None:
+        raise InputError(f"{points3d}: the 3-D target names no marker dictionary; add 'dictionary: DICT_...' to it "
+                         "or give --markers DICT")
+    cam = load_camera_file(camera_path)
+    camera = cam.camera if isinstance(cam, MonoCalibration) else cam
+    to_stdout = jsonl == "-"
+    human = (lambda text: click.echo(text, err=True)) if to_stdout else click.echo
+    n = seen = 0
+    with contextlib.ExitStack() as stack:
+        source = stack.enter_context(open_source(src if not str(src).isdigit() else int(src), color=False))
+        writer = None
+        if out_path:
+            try:
+                f = stack.enter_context(open(out_path, "w", encoding="utf-8", newline=""))
+            except OSError as exc:
+                raise InputError(f"cannot write {out_path!r}: {exc.strerror or exc}") from None
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(OBJECT_COLUMNS)
+        json_file = stack.enter_context(open(jsonl, "w", encoding="utf-8")) if jsonl and not to_stdout else None
+        sender = stack.enter_context(UdpSender(udp)) if udp else None
+        while max_frames is None or n < max_frames:
+            frame = source.read()
+            if frame is None:
+                break
+            t = n / fps
+            det = detect_points3d(frame.image, target, name=f"frame {n}")
+            result = None
+            if det.found:
+                try:
+                    result = pose_from_points3d(camera, target, det, corner_sigma_px=corner_sigma)
+                except (CalibrationError, InputError):
+                    result = None
+            if result is not None:
+                rec = {"frame": n, "time_s": t, "state": "tracked", "id": "object", **result.to_dict(),
+                       "method": "pnp"}
+                if writer is not None:
+                    writer.writerow([n, _f(t), "object", *(_f(v) for v in result.position_m), _f(result.sigma_m),
+                                     "tracked", *(_f(v) for v in result.cam_from_object.rvec),
+                                     _f(result.rotation_sigma_deg, 4), _f(result.reprojection_px, 4), "nan", "nan",
+                                     "pnp"])
+                if not quiet:
+                    x, y, z = result.position_m
+                    human(f"{n:5d}  object  X {x:+.4f}  Y {y:+.4f}  Z {z:.4f} m  ± {1000 * result.sigma_m:.1f} mm  "
+                          f"± {result.rotation_sigma_deg:.2f}°  reprojection {result.reprojection_px:.2f} px  "
+                          f"({result.n_points} points)")
+                seen += 1
+            else:
+                rec = {"frame": n, "time_s": t, "state": "lost", "id": None, "reason": det.reason}
+                if writer is not None:
+                    writer.writerow([n, _f(t), "", "nan", "nan", "nan", "nan", "lost"] + ["nan"] * 7 + [""])
+                if not quiet:
+                    human(f"{n:5d}  lost: {det.reason or 'no pose fits the points'}")
+            line = json.dumps(rec, separators=(",", ":"))
+            if to_stdout:
+                sys.stdout.write(line + "\n")
+            elif json_file is not None:
+                json_file.write(line + "\n")
+            if sender is not None:
+                sender.send(rec)
+            n += 1
+    if n == 0:
+        raise InputError("no frames")
+    click.echo(f"object posed in {seen} of {n} frames" + (f"; wrote {out_path}" if out_path else ""), err=True)
+    return 0
