@@ -90,8 +90,8 @@ def _observations(monos: Mapping[str, MonoCalibration]) -> dict[tuple[str, int],
             if not v.used or v.ids is None or v.corners_px is None:
                 continue
             inl = np.ones(len(v.ids), bool) if v.inlier is None else np.asarray(v.inlier, bool)
-            out[(name, j)] = _Obs(name, j, np.asarray(v.ids)[inl], np.asarray(v.corners_px, np.float64)[inl],
-                                  np.ones(int(inl.sum()), bool))
+            px = np.ascontiguousarray(np.asarray(v.corners_px, np.float64)[inl])
+            out[(name, j)] = _Obs(name, j, np.asarray(v.ids)[inl], px, np.ones(int(inl.sum()), bool))
     return out
 
 

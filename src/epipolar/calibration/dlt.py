@@ -180,8 +180,8 @@ def pose_from_points3d(camera: CameraModel, target: PointTarget, detection: Dete
     ids = np.asarray(detection.ids, dtype=np.int64)
     if len(ids) < 4:
         raise InputError(f"{detection.name}: {len(ids)} point(s) of the target seen; a pose needs at least 4")
-    obj = target.points_m[ids]
-    px = np.asarray(detection.corners_px, dtype=np.float64)
+    obj = np.ascontiguousarray(target.points_m[ids])
+    px = np.ascontiguousarray(detection.corners_px, dtype=np.float64)
     candidates = [pose_from_points(camera, obj, px)]
     thickness, spread = flatness(obj)
     if thickness < COPLANAR_RATIO * spread:  # a plane: IPPE on undistorted points is exact there
@@ -301,8 +301,8 @@ def calibrate_object(
         raise InputError(f"detections come from images of different sizes: {', '.join(sorted(map(str, sizes)))}")
     size = sizes.pop()
     model = LensModel(options.model)
-    objs = {j: target.points_m[np.asarray(detections[j].ids, dtype=np.int64)] for j in usable}
-    pixels = {j: np.asarray(detections[j].corners_px, dtype=np.float64) for j in usable}
+    objs = {j: np.ascontiguousarray(target.points_m[np.asarray(detections[j].ids, dtype=np.int64)]) for j in usable}
+    pixels = {j: np.ascontiguousarray(detections[j].corners_px, dtype=np.float64) for j in usable}
     say("direct linear transformation")
     starts = []
     for j in usable:

@@ -163,6 +163,10 @@ def print_array_summary(calib: ArrayCalibration, output: Path) -> None:
 @click.option("--reference", default=None, metavar="NAME", help="The camera the poses are given from (default: the first).")
 @click.option("--solver", type=click.Choice([s.value for s in ArraySolver]), default="least-squares",
               show_default=True, help="The joint solve: epipolar's bundle adjustment, or OpenCV 5's calibrateMultiview.")
+@click.option("--folds", type=click.IntRange(min=2), default=10, show_default=True,
+              help="k of the k-fold cross-validation of each camera's own calibration.")
+@click.option("--jackknife", type=click.IntRange(min=0), default=10, show_default=True,
+              help="Groups of frames left out in turn to measure the poses' spread (0: formal standard deviations).")
 @click.option("--fix-principal-point", is_flag=True, help="Keep every principal point at its image centre.")
 @click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
 @click.option("--rms-good", type=click.FloatRange(min=0, min_open=True), default=0.5, show_default=True,
@@ -176,8 +180,8 @@ def print_array_summary(calib: ArrayCalibration, output: Path) -> None:
 @click.option("--no-cache", is_flag=True, help="Do not read or write the detection caches beside the output.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write an HTML report of the array (one self-contained file).")
-def calibrate_array_cmd(session, board, cameras, output, models, reference, solver, fix_principal_point, zero_tangent,
-                        rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path) -> int:
+def calibrate_array_cmd(session, board, cameras, output, models, reference, solver, folds, jackknife, fix_principal_point,
+                        zero_tangent, rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path) -> int:
     """Calibrate an array of cameras in one joint solve: intrinsics, poses and board poses together.
 
     Each camera is calibrated alone first, then one bundle adjustment refines everything.
@@ -218,8 +222,8 @@ def calibrate_array_cmd(session, board, cameras, output, models, reference, solv
                                           workers=workers, progress=lambda d: advance())
     th = VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good))
     options = ArrayOptions(
-        model=default_model, models=per_model, reference=reference, solver=ArraySolver(solver),
-        mono=CalibrationOptions(model=default_model, fix_principal_point=fix_principal_point,
+        model=default_model, models=per_model, reference=reference, solver=ArraySolver(solver), jackknife_groups=jackknife,
+        mono=CalibrationOptions(model=default_model, holdout_folds=folds, fix_principal_point=fix_principal_point,
                                 zero_tangent_dist=zero_tangent, thresholds=th),
         thresholds=ArrayThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
     with status("calibrating the array") as update:

@@ -17,7 +17,7 @@ __all__ = ["array_report"]
 
 
 def array_report(calibration: ArrayCalibration, *, images: Sequence[PathLike] | PathLike | None = None,
-                 title: str | None = None) -> str:
+                 title: str | None = None, camera_sections: bool = True) -> str:
     """The HTML report of an array calibration.
 
     Parameters
@@ -26,6 +26,8 @@ def array_report(calibration: ArrayCalibration, *, images: Sequence[PathLike] | 
     images : folder or sequence of folders, optional
         Where to look for the views' images when the recorded paths do not exist.
     title : str, optional
+    camera_sections : bool
+        Also each camera's own section (views, coverage, residuals, distortion, poses, thumbnails).
 
     Returns
     -------
@@ -90,7 +92,7 @@ def array_report(calibration: ArrayCalibration, *, images: Sequence[PathLike] | 
     cover = "".join(img(png, f"coverage of camera {c.name}", f"camera {c.name}: corners of its views in the joint solve")
                     for c, png in zip(calib.cameras, array_plots.plot_array_coverage(calib)))
     add("coverage", "Coverage per camera", cover)
-    for c in calib.cameras:
+    for c in calib.cameras if camera_sections else ():
         body, _ = camera_body(c.calibration, prefix=f"{c.name}-", folders=folders, level=3, with_verdict=False)
         add(f"camera-{c.name}", f"Camera {c.name}", para(
             f"The camera as the joint solve left it (RMS {c.rms_px:.3f} px; alone {fmt(c.mono_rms_px, 3)} px)."

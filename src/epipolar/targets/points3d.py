@@ -184,7 +184,7 @@ def _unit(text, where: str) -> str:
     if u in ("metre", "metres", "meter", "meters"):
         u = "m"
     if u not in UNITS_M:
-        raise FileFormatError(f"{where}: unknown unit {str(text)[:20]!r}; expected one of {', '.join(UNITS_M)}")
+        raise FileFormatError(f"{where}: unknown unit {str(text).strip()[:20]!r}; expected one of {', '.join(UNITS_M)}")
     return u
 
 
