@@ -31,6 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+import arrays as array_bench
 import capture as capture_bench
 import depth as depth_bench
 import tracking as tracking_bench
@@ -76,6 +77,10 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "capture.sweep": ("capture", lambda ctx, key: capture_bench.section_sweep(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "array.synth": ("array", array_bench.section_array_synth),
+    "array.pycamset": ("array", array_bench.section_array_pycamset),
+    "array.sample": ("array", array_bench.section_array_sample),
+    "dlt.cube": ("array", array_bench.section_dlt_cube),
 }
 
 GROUP_TITLES = {
@@ -87,6 +92,7 @@ GROUP_TITLES = {
     "depth": "## 5. Depth: plain OpenCV SGBM vs epipolar, same images",
     "tracking": "## 6. Tracking: a coloured ball and fiducial markers against known truth",
     "capture": "## 7. Guided capture: views kept and accuracy against fixed-interval capture",
+    "array": "## 8. Camera arrays (one joint solve) and 3-D calibration objects (DLT), against known truth",
 }
 
 

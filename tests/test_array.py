@@ -331,3 +331,18 @@ def test_opencv_sample_as_an_array_of_two():
     assert array.pair("left", "right").name == "right_from_left"
     assert abs(array.pair("left", "right").baseline_m - stereo.rig.baseline_m) < 0.5e-3  # the 0.5 mm
     assert array.rms_px < 0.25
+
+
+def test_cli_render_an_array(tmp_path, capsys):
+    out = tmp_path / "ring"
+    assert main(["render", "--board", BOARD.spec, "-o", str(out), "--array", "ring", "--views", "2", "--size",
+                 "160x120", "--supersample", "1", "--noise", "0"]) == 0
+    world = load_array_truth(out)
+    assert world.names == ["c1", "c2", "c3", "c4"] and len(world.frames) == 2
+    assert all((out / f.files[n]).is_file() for f in world.frames for n in world.names)
+    truth = json.loads((out / "truth.json").read_text())
+    assert set(truth["poses"]) == {"c2_from_c1", "c3_from_c1", "c4_from_c1"}
+    # opposite cameras of the ring (c1, c3) never see the board's printed side together
+    assert not any({"c1", "c3"} <= set(f.seen_by()) or {"c2", "c4"} <= set(f.seen_by()) for f in world.frames)
+    assert main(["render", "--board", BOARD.spec, "-o", str(tmp_path / "x"), "--array", "bar", "--stereo"]) == 2
+    capsys.readouterr()

@@ -29,9 +29,9 @@ from epipolar.synth.cube import MarkerCube, cube_detections, load_cube_truth, re
 from epipolar.targets.points3d import PointTarget, load_points3d, parse_target
 
 SIZE = ImageSize(640, 480)
-# a 44° lens with modest barrel distortion (an 8 mm lens on a small sensor)
+# a 44° lens with mild barrel distortion (an 8 mm lens on a small sensor), the camera of bench/arrays.py
 CAMERA = CameraModel(SIZE, LensModel.STANDARD, np.array([[800.0, 0, 322.0], [0, 799.2, 237.0], [0, 0, 1]]),
-                     np.array([-0.08, 0.02, 3e-4, -2e-4, 0.0]))
+                     np.array([-0.05, 0.0125, 3e-4, -2e-4, 0.0]))
 PINHOLE = CameraModel(SIZE, LensModel.STANDARD, CAMERA.K, np.zeros(5))
 CUBE = MarkerCube()
 TARGET = CUBE.target()
@@ -54,8 +54,8 @@ def test_dlt_alone_on_one_noise_free_view_within_one_percent():
     world = render_cube_set(CAMERA, None, n_views=3, seed=2)
     for d in cube_detections(world, TARGET):
         K, _ = decompose_projection(dlt_projection(TARGET.points_m[d.ids], d.corners_px))
-        # DLT is a pinhole fit: this lens' barrel distortion (k1 = -0.08) biases it by up to about 1 %
-        assert abs(K[0, 0] / CAMERA.fx - 1) < 0.012
+        # DLT is a pinhole fit: this lens' barrel distortion (k1 = -0.05) biases it by up to about 0.6 %
+        assert abs(K[0, 0] / CAMERA.fx - 1) < 0.01
 
 
 def test_refined_calibration_with_corner_noise():

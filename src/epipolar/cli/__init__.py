@@ -29,6 +29,8 @@ def cli(verbose: int) -> None:
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/
       epipolar undistort --camera camera.json photos/*.jpg -o undistorted/
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left 'L*.jpg' --right 'R*.jpg'
+      epipolar calibrate-array --board chessboard:9x6:25mm -o array.json --camera c1='1/*.jpg' --camera c2='2/*.jpg'
+      epipolar calibrate --board points3d:cube.yaml -o camera.json shots/   a 3-D object (DLT)
       epipolar rectify --rig rig.json left.jpg right.jpg -o rectified/
       epipolar depth --rig rig.json left.png right.png -o out/ --range 1m..10m
       epipolar run --rig rig.json --left 0 --right 1 --out distances.txt --every 0.5s

@@ -38,8 +38,11 @@ from epipolar.synth.stereo_sets import render_stereo_set
                    "(left_000.png, right_000.png, ...).")
 @click.option("--baseline", "baseline_m", type=LENGTH, default=None,
               help="Distance between the rig's cameras, with a unit (needs --stereo).  [default: 12cm]")
+@click.option("--array", "array", type=click.Choice(["ring", "bar"]), default=None,
+              help="Render a camera array instead: ring (4 cameras looking inwards, neighbours share views) or bar "
+                   "(3 cameras side by side); c1/frame_000.png, c2/frame_000.png, ... (--views frames).")
 def render(board, out_dir, model, views, seed, image_size, noise, blur, supersample, partial, stereo,
-           baseline_m) -> None:
+           baseline_m, array) -> None:
     """Render synthetic calibration images through a known camera, with the truth.
 
     Writes view_000.png, view_001.png, ... and truth.json (the camera, the board, each
@@ -53,6 +56,7 @@ def render(board, out_dir, model, views, seed, image_size, noise, blur, supersam
       epipolar render --board circles:4x11:20mm:asym -o synth/ --model fisheye
       epipolar render --board chessboard:9x6:25mm -o synth/ --size 640x480 --views 5 --noise 0
       epipolar render --board chessboard:9x6:25mm -o stereo/ --stereo --baseline 12cm --views 15
+      epipolar render --board chessboard:11x8:30mm -o ring/ --array ring --views 48
 
     \b
     Then calibrate and compare with truth.json:
@@ -62,6 +66,19 @@ def render(board, out_dir, model, views, seed, image_size, noise, blur, supersam
     board pose in the left camera and the true corners in each view.
     """
     options = RenderOptions(supersample=supersample, blur_sigma_px=blur, noise_sigma=noise)
+    if array is not None:
+        if stereo or partial or baseline_m is not None:
+            raise click.UsageError("--array takes none of --stereo, --partial, --baseline")
+        from epipolar.synth.array_sets import bar_array, render_array_set, ring_array
+
+        cams = (ring_array if array == "ring" else bar_array)(image_size=image_size, model=model)
+        with progress_bar("rendering", views) as advance:
+            result = render_array_set(cams, board, out_dir, n_frames=views, seed=seed, options=options,
+                                      progress=lambda frame: advance())
+        click.echo(f"wrote {len(result.frames)} frames of {board.spec} through a {array} of {len(cams)} {model} "
+                   f"{image_size} cameras ({', '.join(result.names)}) to {result.folder}")
+        click.echo(f"wrote the truth (cameras, <camera>_from_c1 poses, board poses, corners) to {result.truth_path}")
+        return
     if stereo:
         _render_stereo(board, out_dir, model, views, seed, image_size, options, partial,
                        0.12 if baseline_m is None else baseline_m)
