@@ -260,7 +260,8 @@ def section_dlt_cube(ctx: Context, key: str, *, n_seeds: int = 10, n_views: int 
             ratio.append(e / s)
         dmax, emax = max(abs(v) for v in dlt), max(abs(v) for v in err)
         covered = np.mean(np.abs(ratio) <= 2)
-        rows.append([label, f"{100 * _rms(dlt):.2f} / {100 * dmax:.2f} % ({len(dlt)} views)", f"{100 * _rms(err):.3f} / {100 * emax:.3f} %",
+        rows.append([label, f"{100 * _rms(dlt):.2f} / {100 * dmax:.2f} % ({len(dlt)} views)",
+                     f"{100 * _rms(err):.3f} / {100 * emax:.3f} %",
                      f"{100 * _rms(std):.3f} %", f"{_rms(ratio):.2f} ({100 * covered:.0f} % within 2 std)",
                      "DLT ≤ 1 %; fx ≤ 0.3 %, std covers", f"DLT {met(dmax <= 0.01)}, fx {met(emax <= 0.003)}, std "
                      f"{met(0.5 <= _rms(ratio) <= 2)}", cmd(key)])

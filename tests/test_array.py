@@ -189,7 +189,7 @@ def test_unconnected_cameras_are_named_with_the_views_that_would_connect_them():
         for mine, other in (("c3", "c2"), ("c4", "c1")):
             if mine in seen and other in seen:
                 d = dets[mine][j]
-                dets[mine][j] = Detection(d.name, DetectionStatus.NO_BOARD, "cut", image_size=d.image_size)
+                dets[mine][j] = Detection(name=d.name, status=DetectionStatus.NO_BOARD, reason="cut", image_size=d.image_size)
     with pytest.raises(CalibrationError, match=r"cameras not connected to the reference camera c1: c3, c4; .*"
                                                r"\{c1, c2\}; \{c3, c4\}\. To connect them, add views in which the "
                                                r"board is seen at once by one of c1, c2 and one of c3, c4"):
@@ -206,7 +206,8 @@ def test_input_errors(bar):
         calibrate_array({"c1": dets["c1"], "c2": dets["c2"]}, BOARD, options=ArrayOptions(reference="c9"))
     with pytest.raises(InputError, match=r"models: c5 is not one of the cameras"):
         calibrate_array({"c1": dets["c1"], "c2": dets["c2"]}, BOARD, options=ArrayOptions(models={"c5": "fisheye"}))
-    blank = [Detection(d.name, DetectionStatus.NO_BOARD, "nothing", image_size=d.image_size) for d in dets["c2"]]
+    blank = [Detection(name=d.name, status=DetectionStatus.NO_BOARD, reason="nothing", image_size=d.image_size)
+             for d in dets["c2"]]
     with pytest.raises(CalibrationError, match=r"camera c2: need at least 3 views with a detected board, got 0"):
         calibrate_array({"c1": dets["c1"], "c2": blank}, BOARD)
     for bad in ("", "1abc", "a b", "c1_from_c2", "x" * 40, 3):

@@ -78,7 +78,7 @@ def test_one_view_is_enough_for_a_first_camera():
     assert abs(calib.camera.fx / CAMERA.fx - 1) < 0.02
     assert "one-view" in {r.code for r in calib.reasons}
     d = cube_detections(world, TARGET, noise_px=0.1, rng=np.random.default_rng(4))[0]
-    few = Detection(d.name, DetectionStatus.FOUND, image_size=SIZE, corners_px=d.corners_px[::4], ids=d.ids[::4])
+    few = Detection(name=d.name, status=DetectionStatus.FOUND, image_size=SIZE, corners_px=d.corners_px[::4], ids=d.ids[::4])
     limited = calibrate_object([few], TARGET)  # 12 points, 24 coordinates: too few for 9 intrinsics and a pose
     assert "distortion-limited" in {r.code for r in limited.reasons}
 
@@ -103,7 +103,7 @@ def test_coplanar_points_are_refused_with_the_planar_method_named():
     with pytest.raises(InputError, match=r"lie in one plane .*planar method \(Zhang's\).*epipolar calibrate --board"):
         dlt_projection(pts, px)
     flat = PointTarget(np.arange(20), pts, "flat.csv", None, "m")
-    det = Detection("v", DetectionStatus.FOUND, image_size=SIZE, corners_px=px, ids=np.arange(20))
+    det = Detection(name="v", status=DetectionStatus.FOUND, image_size=SIZE, corners_px=px, ids=np.arange(20))
     with pytest.raises(InputError, match=r"flat\.csv: the 20 points lie in one plane"):
         calibrate_object([det], flat)
     with pytest.raises(InputError, match=r"at least 6 points"):
@@ -116,12 +116,12 @@ def test_views_of_one_face_only_cannot_start_the_dlt():
     dets = []
     for d in cube_detections(world, TARGET):
         keep = TARGET.points_m[d.ids][:, 2] == 0  # the z = 0 face alone
-        dets.append(Detection(d.name, DetectionStatus.FOUND, image_size=SIZE, corners_px=d.corners_px[keep],
+        dets.append(Detection(name=d.name, status=DetectionStatus.FOUND, image_size=SIZE, corners_px=d.corners_px[keep],
                               ids=d.ids[keep]))
     with pytest.raises(InputError, match="in no view are 6 or more of its points seen off one plane"):
         calibrate_object(dets, TARGET)
     with pytest.raises(CalibrationError, match="need a view with at least 6"):
-        calibrate_object([Detection("v", DetectionStatus.NO_BOARD, "nothing here", SIZE)], TARGET)
+        calibrate_object([Detection(name="v", status=DetectionStatus.NO_BOARD, reason="nothing here", image_size=SIZE)], TARGET)
 
 
 def test_pose_of_a_known_object_with_its_uncertainty():
@@ -135,7 +135,7 @@ def test_pose_of_a_known_object_with_its_uncertainty():
         assert _angle_deg(pose.cam_from_object, truth.cam_from_object) < 4 * pose.rotation_sigma_deg
     assert max(ratios) < 4  # the position error within 4 of its sqrt(trace) sigma
     with pytest.raises(InputError, match="a pose needs at least 4"):
-        pose_from_points3d(CAMERA, TARGET, Detection("v", DetectionStatus.FOUND, image_size=SIZE,
+        pose_from_points3d(CAMERA, TARGET, Detection(name="v", status=DetectionStatus.FOUND, image_size=SIZE,
                                                      corners_px=np.zeros((3, 2)), ids=np.arange(3)))
     with pytest.raises(InputError, match="corner_sigma_px"):
         pose_from_points3d(CAMERA, TARGET, dets[0], corner_sigma_px=0)

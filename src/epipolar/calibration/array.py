@@ -423,9 +423,11 @@ def _camera_calibration(name: str, k: int, mono: MonoCalibration, dets: Sequence
             n_out = int((~inl).sum())
             note = v.reason if n_out == v.n_outliers else (
                 f"{n_out} corner(s) left out as outliers of the joint solve or the camera's own calibration")
-            views.append(ViewResult(v.name, True, note, math.sqrt(float(np.mean(np.sum(r**2, axis=1)))), v.n_corners,
-                                    n_out, pose, math.degrees(tilt_angle(pose)), v.detector, v.sharpness_px,
-                                    v.corners_px, v.ids, res_all, inl))
+            views.append(ViewResult(name=v.name, used=True, reason=note,
+                                    rms_px=math.sqrt(float(np.mean(np.sum(r**2, axis=1)))), n_corners=v.n_corners,
+                                    n_outliers=n_out, cam_from_board=pose, tilt_deg=math.degrees(tilt_angle(pose)),
+                                    detector=v.detector, sharpness_px=v.sharpness_px, corners_px=v.corners_px,
+                                    ids=v.ids, residuals_px=res_all, inlier=inl))
             pts.append(o.pixels[o.keep])
             all_res.append(full[o.keep])
         else:
@@ -438,9 +440,10 @@ def _camera_calibration(name: str, k: int, mono: MonoCalibration, dets: Sequence
     from epipolar.calibration.mono_verdict import corner_coverage
 
     coverage = corner_coverage(np.concatenate(pts), cam.image_size) if pts else 0.0
-    return MonoCalibration(cam, board, K_std, std[4:], rms, mono.holdout_rms_px, tuple(views), coverage,
-                           float(max(tilts) - min(tilts)) if tilts else 0.0, mono.verdict, mono.reasons,
-                           "formal" if jack is None else "max(formal, jackknife)")
+    return MonoCalibration(camera=cam, board=board, K_std=K_std, dist_std=std[4:], rms_px=rms,
+                           holdout_rms_px=mono.holdout_rms_px, views=tuple(views), coverage=coverage,
+                           tilt_spread_deg=float(max(tilts) - min(tilts)) if tilts else 0.0, verdict=mono.verdict,
+                           reasons=mono.reasons, std_method="formal" if jack is None else "max(formal, jackknife)")
 
 
 def _result(names, ref, monos, detections, obs: list[_Obs], res: BundleResult, jack, dropped, board: Board,
@@ -451,16 +454,19 @@ def _result(names, ref, monos, detections, obs: list[_Obs], res: BundleResult, j
         calib = _camera_calibration(n, k, monos[n], detections[n], obs, res, jack, dropped, board)
         cov = _inflate(res.pose_covariance(k), None if jack is None or n == ref else jack["pose"][n])
         others = set().union(*(used[m] for m in names if m != n))
-        cameras.append(ArrayCamera(n, calib, monos[n], monos[n].rms_px, res.cam_from_ref[k], cov, len(used[n]),
-                                   len(used[n] & others)))
-    frames = tuple(ArrayFrame(j, {n: str(detections[n][j].name) for n in names}, res.ref_from_frame[j],
-                              tuple(n for n in names if j in used[n])) for j in range(n_frames))
+        cameras.append(ArrayCamera(name=n, calibration=calib, mono=monos[n], mono_rms_px=monos[n].rms_px,
+                                   cam_from_ref=res.cam_from_ref[k], pose_covariance=cov, n_views=len(used[n]),
+                                   n_shared_views=len(used[n] & others)))
+    frames = tuple(ArrayFrame(index=j, files={n: str(detections[n][j].name) for n in names},
+                              ref_from_board=res.ref_from_frame[j], used_by=tuple(n for n in names if j in used[n]))
+                   for j in range(n_frames))
     pairs = pair_figures(names, cameras, obs, res, board,
                          lambda a, b: _inflate(_relative_covariance(res, names, a, b),
                                                None if jack is None else jack["pairs"].get((a, b))))
     all_res = np.concatenate(res.residuals_px)
     rms = math.sqrt(float(np.mean(np.sum(all_res**2, axis=1))))
     reasons = judge_array(cameras, pairs, ref, rms, dropped, options)
-    return ArrayCalibration(tuple(cameras), ref, board, frames, tuple(pairs), rms, verdict_of(reasons),
-                            tuple(reasons), "formal" if jack is None else "max(formal, jackknife)",
-                            options.solver.value)
+    return ArrayCalibration(cameras=tuple(cameras), reference=ref, board=board, frames=frames, pairs=tuple(pairs),
+                            rms_px=rms, verdict=verdict_of(reasons), reasons=tuple(reasons),
+                            std_method="formal" if jack is None else "max(formal, jackknife)",
+                            solver=options.solver.value)

@@ -66,7 +66,7 @@ class ArraySolver(enum.StrEnum):
     OPENCV = "opencv"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ArrayThresholds:
     """The numbers behind the array verdict.
 
@@ -96,7 +96,7 @@ class ArrayThresholds:
         check_int(self.recommended_shared_views, "recommended_shared_views", low=1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ArrayOptions:
     """How to calibrate a camera array.
 
@@ -175,7 +175,7 @@ class ArrayOptions:
         return hash((self.model, tuple(sorted(self.models.items())), self.reference, self.solver))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class ArrayCamera:
     """One camera of a calibrated array.
 
@@ -238,7 +238,7 @@ class ArrayCamera:
         return np.sqrt(np.clip(np.diag(self.pose_covariance)[3:], 0, None))
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class ArrayPair:
     """Two cameras of an array that saw the board together.
 
@@ -283,7 +283,7 @@ class ArrayPair:
         return pose_name(self.b, self.a)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class ArrayFrame:
     """One moment of the capture: each camera's image and the board's pose.
 
@@ -304,7 +304,7 @@ class ArrayFrame:
     used_by: tuple[str, ...] = ()
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class ArrayCalibration:
     """A calibrated camera array with the evidence for trusting it.
 

@@ -60,7 +60,7 @@ class Observation:
     pixels: np.ndarray = field(repr=False)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class BundleResult:
     """The solution of :func:`bundle_adjust` with its residuals and covariance.
 

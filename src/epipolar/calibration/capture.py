@@ -97,7 +97,7 @@ class CaptureOptions:
             raise InputError(f"CaptureOptions.never_found_s: expected a positive number, got {self.never_found_s!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class CaptureStatus:
     """What the live display shows.
 
@@ -445,9 +445,11 @@ class Capture:
                 # view it used was dropped since
                 done = target is not None and unc <= target.limit and calib.verdict.value != "poor" \
                     and self._calib_generation == self._generation
-            return CaptureStatus(self._frames, len(self.session), coverage_of(firsts), advice(firsts), self._last,
-                                 calib.verdict.value if calib else None, unc, unit, done, self._warning,
-                                 target.describe() if target else None, self._running)
+            return CaptureStatus(frames=self._frames, kept=len(self.session), coverage=coverage_of(firsts),
+                                 advice=advice(firsts), last=self._last,
+                                 verdict=calib.verdict.value if calib else None, uncertainty=unc, uncertainty_unit=unit,
+                                 done=done, warning=self._warning,
+                                 target=target.describe() if target else None, calibrating=self._running)
 
 
 def run_capture(capture: Capture, read: Callable[[], dict[str, Frame] | None], *,
@@ -465,7 +467,7 @@ def run_capture(capture: Capture, read: Callable[[], dict[str, Frame] | None], *
     capture : Capture
     read : callable
         Returns the next frames (one per camera), or None at the end of the stream; raises
-        :class:`~epipolar.sources.devices.DeviceStoppedError` when a live device stops
+        :class:`~epipolar.sources.frames.DeviceStoppedError` when a live device stops
         delivering frames. A :class:`FrameReader` (:func:`single_reader`,
         :func:`stereo_reader`) also says what its end means.
     max_frames : int, optional
@@ -479,7 +481,7 @@ def run_capture(capture: Capture, read: Callable[[], dict[str, Frame] | None], *
         Why it stopped: ``"target"``, ``"end"``, ``"finished"``, ``"max-frames"``,
         ``"device"`` (a device stopped delivering frames: the session is kept).
     """
-    from epipolar.sources.devices import DeviceStoppedError
+    from epipolar.sources.frames import DeviceStoppedError
 
     n = 0
     while not capture.finished:

@@ -205,7 +205,8 @@ def pose_from_points3d(camera: CameraModel, target: PointTarget, detection: Dete
         np.full((6, 6), np.nan)
     A = np.eye(6)
     A[:3, :3] = rotation_from_rvec_jacobian(pose.rvec)
-    return ObjectPose(pose, A @ cov @ A.T, rms, len(ids), sigma)
+    return ObjectPose(cam_from_object=pose, covariance=A @ cov @ A.T, reprojection_px=rms, n_points=len(ids),
+                      sigma_px=sigma)
 
 
 def _rms(camera: CameraModel, obj: np.ndarray, px: np.ndarray, pose: Pose) -> float:
@@ -371,7 +372,7 @@ def _result(detections, target: PointTarget, camera: CameraModel, res, views, po
             if d.found:
                 why = f"only {len(d.ids)} of the target's points seen" if len(d.ids) < MIN_POINTS3D else \
                     "could not be posed with the DLT's intrinsics"
-            out_views.append(ViewResult(d.name, False, why, n_corners=len(d.ids), detector=d.detector,
+            out_views.append(ViewResult(name=d.name, used=False, reason=why, n_corners=len(d.ids), detector=d.detector,
                                         corners_px=d.corners_px if len(d.ids) else None,
                                         ids=d.ids if len(d.ids) else None))
             continue
@@ -379,9 +380,12 @@ def _result(detections, target: PointTarget, camera: CameraModel, res, views, po
         k = keep[j]
         n_out = int((~k).sum())
         note_j = f"{n_out} point(s) dropped as outliers (residual > {limit:.2f} px)" if n_out else d.reason
-        out_views.append(ViewResult(d.name, True, note_j, math.sqrt(float(np.mean(np.sum(r[k] ** 2, axis=1)))),
-                                    len(d.ids), n_out, poses[j], math.degrees(tilt_angle(poses[j])), d.detector,
-                                    d.sharpness_px, d.corners_px, d.ids, r, k))
+        out_views.append(ViewResult(name=d.name, used=True, reason=note_j,
+                                    rms_px=math.sqrt(float(np.mean(np.sum(r[k] ** 2, axis=1)))), n_corners=len(d.ids),
+                                    n_outliers=n_out, cam_from_board=poses[j],
+                                    tilt_deg=math.degrees(tilt_angle(poses[j])), detector=d.detector,
+                                    sharpness_px=d.sharpness_px, corners_px=d.corners_px, ids=d.ids, residuals_px=r,
+                                    inlier=k))
         pts.append(pixels[j][k])
         res_all.append(r[k])
     pts_cat, res_cat = np.concatenate(pts), np.concatenate(res_all)
@@ -428,7 +432,8 @@ def _result(detections, target: PointTarget, camera: CameraModel, res, views, po
                                                 f"covering {100 * corner_coverage(pts_cat, camera.image_size):.0f} % "
                                                 "of the image"))
     tilts = [v.tilt_deg for v in out_views if v.used and v.tilt_deg is not None]
-    return MonoCalibration(camera, target, K_std, std[4:], rms, None, tuple(out_views),
-                           corner_coverage(pts_cat, camera.image_size),
-                           float(max(tilts) - min(tilts)) if tilts else 0.0, verdict_of(R), tuple(R), "formal")
+    return MonoCalibration(camera=camera, board=target, K_std=K_std, dist_std=std[4:], rms_px=rms, holdout_rms_px=None,
+                           views=tuple(out_views), coverage=corner_coverage(pts_cat, camera.image_size),
+                           tilt_spread_deg=float(max(tilts) - min(tilts)) if tilts else 0.0, verdict=verdict_of(R),
+                           reasons=tuple(R), std_method="formal")
 

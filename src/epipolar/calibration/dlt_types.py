@@ -14,7 +14,7 @@ from epipolar.core.geometry import Pose
 __all__ = ["ObjectPose"]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class ObjectPose:
     """A 3-D object's pose in a camera's frame, from its known points (PnP), with its uncertainty.
 

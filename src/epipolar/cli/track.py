@@ -12,11 +12,11 @@ import cv2
 
 from epipolar.cli._common import RANGE, ParsedType
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import write_image
 from epipolar.io.rig_file import load_rig_file
 from epipolar.io.tracks import TrackCsvWriter, UdpSender, parse_udp_address
 from epipolar.sources.images import read_image
-from epipolar.sources.readers import StreamPairReader, open_pairs
+from epipolar.sources.stereo import StereoSource, open_pairs
 from epipolar.tracking.color import COLORS, parse_color, pick_color
 from epipolar.tracking.tracker import Tracker, TrackOptions, TrackPoint, draw_track
 
@@ -47,9 +47,9 @@ def _line(p: TrackPoint) -> str:
 
 def _remaining_frames(reader) -> str | None:
     """After a two-stream source ended: which side still had frames (they are of different lengths)."""
-    sources = getattr(reader, "_sources", None)
-    if not isinstance(reader, StreamPairReader) or sources is None or len(sources) != 2:
+    if not isinstance(reader, StereoSource):
         return None
+    sources = (reader.left, reader.right)
     more = []
     for side, source in zip(("left", "right"), sources, strict=True):
         with contextlib.suppress(Exception):
@@ -181,9 +181,7 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
             if sender is not None:
                 sender.send(point)
             if show_dir:
-                ok, png = cv2.imencode(".png", draw_track(pair.left, point))
-                if ok:
-                    atomic_write_bytes(Path(show_dir) / f"track_{point.frame:05d}.png", png.tobytes())
+                write_image(Path(show_dir) / f"track_{point.frame:05d}.png", draw_track(pair.left, point))
             if not quiet:
                 human(_line(point))
     if n == 0:

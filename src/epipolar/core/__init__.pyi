@@ -1,5 +1,6 @@
 from . import camera as camera
 from . import checks as checks
+from . import clock as clock
 from . import errors as errors
 from . import files as files
 from . import geometry as geometry
@@ -15,6 +16,9 @@ from .checks import check_real as check_real
 from .checks import describe_value as describe_value
 from .checks import is_int as is_int
 from .checks import is_real as is_real
+from .clock import (
+    utc_ms as utc_ms,
+)
 from .errors import CalibrationError as CalibrationError
 from .errors import EpipolarError as EpipolarError
 from .errors import FileFormatError as FileFormatError
@@ -22,7 +26,9 @@ from .errors import InputError as InputError
 from .files import PathLike as PathLike
 from .files import atomic_write_bytes as atomic_write_bytes
 from .files import atomic_write_text as atomic_write_text
+from .files import encode_image as encode_image
 from .files import read_text_file as read_text_file
+from .files import write_image as write_image
 from .geometry import Pose as Pose
 from .geometry import as_points as as_points
 from .geometry import look_at as look_at

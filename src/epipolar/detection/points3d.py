@@ -69,16 +69,18 @@ def detect_points3d(image: np.ndarray, target: PointTarget, *, name: str = "imag
     if not rows:
         why = (f"no {target.dictionary} marker of the target found" if not found else
                f"{len(found)} {target.dictionary} marker(s) found, none of them on the target")
-        return Detection(name, DetectionStatus.NO_BOARD, why, size, detector="markers", elapsed_s=elapsed)
+        return Detection(name=name, status=DetectionStatus.NO_BOARD, reason=why, image_size=size, detector="markers",
+                         elapsed_s=elapsed)
     order = np.argsort(rows)
     ids = np.asarray(rows, dtype=np.int64)[order]
     px = np.asarray(corners, dtype=np.float64).reshape(-1, 2)[order]
     note = f"{unknown} marker(s) not on the target ignored" if unknown else None
     if len(ids) < MIN_POINTS3D:
-        return Detection(name, DetectionStatus.TOO_FEW_POINTS,
-                         f"only {len(ids)} of the target's points seen, fewer than {MIN_POINTS3D}", size, px, ids,
-                         "markers", elapsed_s=elapsed)
-    return Detection(name, DetectionStatus.FOUND, note, size, px, ids, "markers", elapsed_s=elapsed)
+        return Detection(name=name, status=DetectionStatus.TOO_FEW_POINTS,
+                         reason=f"only {len(ids)} of the target's points seen, fewer than {MIN_POINTS3D}",
+                         image_size=size, corners_px=px, ids=ids, detector="markers", elapsed_s=elapsed)
+    return Detection(name=name, status=DetectionStatus.FOUND, reason=note, image_size=size, corners_px=px, ids=ids,
+                     detector="markers", elapsed_s=elapsed)
 
 
 def detect_points3d_images(paths: Sequence[str | os.PathLike], target: PointTarget) -> list[Detection]:
@@ -91,14 +93,14 @@ def detect_points3d_images(paths: Sequence[str | os.PathLike], target: PointTarg
     for p in paths:
         r = read_image(p)
         if r.image is None:
-            out.append(Detection(str(p), DetectionStatus.UNREADABLE, r.error, sha1=r.sha1))
+            out.append(Detection(name=str(p), status=DetectionStatus.UNREADABLE, reason=r.error, sha1=r.sha1))
             continue
         s = ImageSize.of(r.image)
         if size is None:
             size = s
         elif s != size:
-            out.append(Detection(str(p), DetectionStatus.SIZE_MISMATCH, f"the image is {s}, the first one {size}",
-                                 s, sha1=r.sha1))
+            out.append(Detection(name=str(p), status=DetectionStatus.SIZE_MISMATCH,
+                                 reason=f"the image is {s}, the first one {size}", image_size=s, sha1=r.sha1))
             continue
         out.append(detect_points3d(r.image, target, name=str(p)).replace(sha1=r.sha1))
     return out

@@ -104,8 +104,10 @@ def load_measured_pixels(path: PathLike, target: PointTarget, *, image_size: Ima
         ids = np.array(sorted(pts), dtype=np.int64)
         px = np.array([pts[i] for i in ids], dtype=np.float64).reshape(-1, 2)
         if len(ids) < MIN_POINTS3D:
-            out.append(Detection(name, DetectionStatus.TOO_FEW_POINTS, f"only {len(ids)} points measured, fewer than "
-                                 f"{MIN_POINTS3D}", image_size, px, ids, "measured"))
+            out.append(Detection(name=name, status=DetectionStatus.TOO_FEW_POINTS,
+                                 reason=f"only {len(ids)} points measured, fewer than {MIN_POINTS3D}",
+                                 image_size=image_size, corners_px=px, ids=ids, detector="measured"))
         else:
-            out.append(Detection(name, DetectionStatus.FOUND, None, image_size, px, ids, "measured"))
+            out.append(Detection(name=name, status=DetectionStatus.FOUND, image_size=image_size, corners_px=px, ids=ids,
+                                 detector="measured"))
     return out

@@ -66,7 +66,6 @@ from .cube import render_cube as render_cube
 from .cube import render_cube_set as render_cube_set
 from .depth_sets import SyntheticDepthPair as SyntheticDepthPair
 from .depth_sets import load_depth_scene as load_depth_scene
-from .depth_sets import png_bytes as png_bytes
 from .depth_sets import render_stereo_scene as render_stereo_scene
 from .markers import render_marker as render_marker
 from .markers import render_reflectance as render_reflectance

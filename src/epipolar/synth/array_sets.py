@@ -433,11 +433,11 @@ def array_detections(result: SyntheticArraySet, *, noise_px: float = 0.0,
             name = str((result.folder or Path(".")) / f.files[c.name])
             ids = f.ids[c.name]
             if len(ids) == 0:
-                dets.append(Detection(name, DetectionStatus.NO_BOARD, "board not in view",
+                dets.append(Detection(name=name, status=DetectionStatus.NO_BOARD, reason="board not in view",
                                       image_size=c.camera.image_size))
                 continue
             px = f.corners_px[c.name] + (rng.normal(0.0, noise, f.corners_px[c.name].shape) if noise > 0 else 0.0)
-            dets.append(Detection(name, DetectionStatus.FOUND, image_size=c.camera.image_size, corners_px=px,
+            dets.append(Detection(name=name, status=DetectionStatus.FOUND, image_size=c.camera.image_size, corners_px=px,
                                   ids=np.asarray(ids, dtype=np.int64), detector="truth"))
         out[c.name] = dets
     return out

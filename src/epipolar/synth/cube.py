@@ -362,7 +362,7 @@ def cube_detections(result: SyntheticCubeSet, target: PointTarget, *, noise_px: 
         order = np.argsort(rows)
         px = v.corners_px[order] + (rng.normal(0.0, noise, v.corners_px.shape) if noise > 0 else 0.0)
         name = str((result.folder or Path(".")) / v.name)
-        out.append(Detection(name, DetectionStatus.FOUND, image_size=result.camera.image_size, corners_px=px,
+        out.append(Detection(name=name, status=DetectionStatus.FOUND, image_size=result.camera.image_size, corners_px=px,
                              ids=rows[order], detector="truth"))
     return out
 
