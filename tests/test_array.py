@@ -90,6 +90,8 @@ def test_pairs_have_their_errors(bar):
         assert p.name == pose_name(p.b, p.a)
     assert calib.verdict.value in ("good", "usable")
     assert any(r.code == "limits" for r in calib.reasons)
+    # ideal corners: a view fits its frame's shared pose about as well as a pose of its own (6 more unknowns of ~70)
+    assert 0.95 < calib.view_fit_ratio < 1.15 and "views-disagree" not in {r.code for r in calib.reasons}
 
 
 def test_array_file_round_trip(tmp_path, bar):
@@ -105,6 +107,7 @@ def test_array_file_round_trip(tmp_path, bar):
         assert_allclose(b.pose_covariance, a.pose_covariance, rtol=0, atol=0)
         assert_allclose(b.camera.K, a.camera.K, rtol=0, atol=0)
         assert b.rms_px == a.rms_px and b.mono_rms_px == a.mono_rms_px
+    assert back.view_fit_ratio == calib.view_fit_ratio
     assert [p.name for p in back.pairs] == [p.name for p in calib.pairs]
     assert back.pairs[0].epipolar_error_px.mean == calib.pairs[0].epipolar_error_px.mean
 
@@ -347,3 +350,25 @@ def test_cli_render_an_array(tmp_path, capsys):
     assert not any({"c1", "c3"} <= set(f.seen_by()) or {"c2", "c4"} <= set(f.seen_by()) for f in world.frames)
     assert main(["render", "--board", BOARD.spec, "-o", str(tmp_path / "x"), "--array", "bar", "--stereo"]) == 2
     capsys.readouterr()
+
+
+def test_a_board_that_moved_between_exposures_is_said(bar):
+    world, dets, _ = bar
+    rng = np.random.default_rng(9)
+    moved = dict(dets)
+    c2 = world.camera("c2")
+    out = []
+    for f, d in zip(world.frames, dets["c2"]):
+        if not d.found:
+            out.append(d)
+            continue
+        # camera c2 exposes a little later: the board has moved by about 3 mm and 0.3° by then
+        shift = Pose.from_rvec_tvec(rng.normal(0, np.radians(0.3), 3), rng.normal(0, 3e-3, 3))
+        px = c2.camera.project_from(BOARD.points_board[d.ids], c2.cam_from_world @ f.world_from_board @ shift)
+        out.append(Detection(name=d.name, status=DetectionStatus.FOUND, image_size=d.image_size,
+                             corners_px=px + rng.normal(0, NOISE_PX, px.shape), ids=d.ids))
+    moved["c2"] = out
+    calib = calibrate_array(moved, BOARD, options=ArrayOptions(mono=FAST, jackknife_groups=0))
+    codes = {r.code for r in calib.reasons}
+    assert calib.view_fit_ratio > 1.3 and "views-disagree" in codes and "pair-pose-disagrees" in codes
+    assert calib.verdict.value == "poor"

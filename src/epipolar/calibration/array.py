@@ -20,7 +20,7 @@ from epipolar.calibration.array_types import (
     ArraySolver,
     check_camera_name,
 )
-from epipolar.calibration.array_verdict import judge_array, pair_figures
+from epipolar.calibration.array_verdict import judge_array, pair_figures, view_fit_ratio
 from epipolar.calibration.bundle import BundleResult, Observation, bundle_adjust
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import MonoCalibration, ViewResult
@@ -465,8 +465,9 @@ def _result(names, ref, monos, detections, obs: list[_Obs], res: BundleResult, j
                                                None if jack is None else jack["pairs"].get((a, b))))
     all_res = np.concatenate(res.residuals_px)
     rms = math.sqrt(float(np.mean(np.sum(all_res**2, axis=1))))
-    reasons = judge_array(cameras, pairs, ref, rms, dropped, options)
+    fit_ratio = view_fit_ratio(cameras, obs, res, board)
+    reasons = judge_array(cameras, pairs, ref, rms, dropped, options, fit_ratio=fit_ratio)
     return ArrayCalibration(cameras=tuple(cameras), reference=ref, board=board, frames=frames, pairs=tuple(pairs),
                             rms_px=rms, verdict=verdict_of(reasons), reasons=tuple(reasons),
                             std_method="formal" if jack is None else "max(formal, jackknife)",
-                            solver=options.solver.value)
+                            solver=options.solver.value, view_fit_ratio=fit_ratio)

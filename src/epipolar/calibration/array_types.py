@@ -77,7 +77,10 @@ class ArrayThresholds:
     with another camera is a warning; ``min_shared_views`` is what an edge of the view
     graph needs. ``epipolar_good_px``/``epipolar_usable_px``: mean epipolar error of a pair.
     ``pose_spread_ratio``/``pose_spread_ratio_poor``: scatter of a pair's per-view relative
-    poses against their formal noise, as for stereo rigs.
+    poses against their formal noise, as for stereo rigs. ``view_fit_ratio``/``view_fit_ratio_poor``:
+    the median over views of a view's RMS under the shared board pose against its RMS under a
+    pose of its own (about 1.03 for ideal corners: the own pose has 6 more unknowns), above
+    which the cameras did not see the same board pose (warning, problem).
     """
 
     rms_good_px: float = 0.5
@@ -88,10 +91,12 @@ class ArrayThresholds:
     epipolar_usable_px: float = 1.0
     pose_spread_ratio: float = 5.0
     pose_spread_ratio_poor: float = 25.0
+    view_fit_ratio: float = 1.3
+    view_fit_ratio_poor: float = 2.0
 
     def __post_init__(self) -> None:
         for name in ("rms_good_px", "rms_usable_px", "camera_rms_ratio", "epipolar_good_px", "epipolar_usable_px",
-                     "pose_spread_ratio", "pose_spread_ratio_poor"):
+                     "pose_spread_ratio", "pose_spread_ratio_poor", "view_fit_ratio", "view_fit_ratio_poor"):
             object.__setattr__(self, name, check_real(getattr(self, name), name, low=0.0, low_open=True))
         check_int(self.recommended_shared_views, "recommended_shared_views", low=1)
 
@@ -326,6 +331,10 @@ class ArrayCalibration:
         it and the delete-a-group jackknife over frames, per camera pose).
     solver : str
         The :class:`ArraySolver` used.
+    view_fit_ratio : float
+        Median over the views of each view's RMS under the frame's shared board pose against
+        its RMS under a pose of its own (PnP with the joint intrinsics): about 1 when the
+        cameras saw the board at the same moment, more when it moved between exposures.
     """
 
     cameras: tuple[ArrayCamera, ...]
@@ -338,6 +347,7 @@ class ArrayCalibration:
     reasons: tuple[Reason, ...] = ()
     std_method: str = "formal"
     solver: str = ArraySolver.LEAST_SQUARES.value
+    view_fit_ratio: float = math.nan
 
     @property
     def names(self) -> list[str]:

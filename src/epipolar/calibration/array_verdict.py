@@ -24,7 +24,7 @@ from epipolar.stereo.epipolar import epipolar_distances
 from epipolar.stereo.rig import StereoRig
 from epipolar.targets.board import Board
 
-__all__ = ["judge_array", "pair_figures"]
+__all__ = ["judge_array", "pair_figures", "view_fit_ratio"]
 
 #: Reasons of a camera's own calibration that the array re-judges itself (its fit is the joint one).
 _REJUDGED = ("rms-high", "rms-fair")
@@ -94,15 +94,51 @@ def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequ
     return out
 
 
+def view_fit_ratio(cameras: Sequence[ArrayCamera], obs: Sequence, res, board: Board) -> float:
+    """Median over views of (RMS under the frame's shared board pose) / (RMS under the view's own PnP pose).
+
+    Both with the joint intrinsics; views of frames no other camera used are left out (their
+    pose is their own anyway). NaN when no view qualifies.
+    """
+    cam = {c.name: c.camera for c in cameras}
+    per_frame: dict[int, int] = {}
+    for o in obs:
+        per_frame[o.frame] = per_frame.get(o.frame, 0) + 1
+    ratios = []
+    for o, r in zip(obs, res.residuals_px):
+        if per_frame[o.frame] < 2:
+            continue
+        obj, px = board.points_board[o.ids[o.keep]], np.ascontiguousarray(o.pixels[o.keep])
+        own = pose_from_points(cam[o.camera], obj, px)
+        if own is None:
+            continue
+        rms_own = math.sqrt(float(np.mean(np.sum((cam[o.camera].project_from(obj, own) - px) ** 2, axis=1))))
+        rms_joint = math.sqrt(float(np.mean(np.sum(r**2, axis=1))))
+        if rms_own > 0:
+            ratios.append(rms_joint / rms_own)
+    return float(np.median(ratios)) if ratios else math.nan
+
+
 def _mm(m: float) -> str:
     return f"{1000 * m:.2f} mm"
 
 
 def judge_array(cameras: Sequence[ArrayCamera], pairs: Sequence[ArrayPair], reference: str, rms_px: float,
-                dropped: Mapping, options: ArrayOptions) -> list[Reason]:
-    """The plain-language findings behind an array's verdict, worst first."""
+                dropped: Mapping, options: ArrayOptions, *, fit_ratio: float = math.nan) -> list[Reason]:
+    """The plain-language findings behind an array's verdict, worst first.
+
+    ``fit_ratio`` is :func:`view_fit_ratio`'s figure.
+    """
     th = options.thresholds
     R: list[Reason] = []
+    if math.isfinite(fit_ratio) and fit_ratio > th.view_fit_ratio:
+        sev = Severity.PROBLEM if fit_ratio > th.view_fit_ratio_poor else Severity.WARNING
+        R.append(Reason("views-disagree", sev,
+                        f"the cameras did not see the same board pose: a view fits {fit_ratio:.2f}x worse under its "
+                        "frame's shared board pose than under a pose of its own (median over the views; about 1.0 "
+                        "when they agree); the board moved between the cameras' exposures (unsynchronised or "
+                        "rolling shutters, a hand-held board) or the cameras moved; this, not the cameras, limits "
+                        "the joint fit"))
     if rms_px > th.rms_usable_px:
         R.append(Reason("rms-high", Severity.PROBLEM,
                         f"the joint solve's RMS {rms_px:.2f} px is above {th.rms_usable_px:g} px: corners are not where "

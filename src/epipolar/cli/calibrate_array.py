@@ -89,7 +89,7 @@ def array_summary(calib: ArrayCalibration) -> dict:
     ref = calib.reference
     return {
         "verdict": calib.verdict.value, "reasons": [r.to_dict() for r in calib.reasons], "rms_px": calib.rms_px,
-        "reference": ref, "std_method": calib.std_method, "solver": calib.solver,
+        "reference": ref, "std_method": calib.std_method, "solver": calib.solver, "view_fit_ratio": calib.view_fit_ratio,
         "cameras": [{"name": c.name, "model": c.camera.model.value, "fx": c.camera.fx, "fy": c.camera.fy,
                      "cx": c.camera.cx, "cy": c.camera.cy, "rms_px": c.rms_px, "mono_rms_px": c.mono_rms_px,
                      "n_views": c.n_views, "n_shared_views": c.n_shared_views} for c in calib.cameras],
@@ -111,7 +111,7 @@ def _f(v: float, fmt: str) -> str:
 
 def print_array_summary(calib: ArrayCalibration, output: Path) -> None:
     t = Table(title=f"camera array: {len(calib.cameras)} cameras, reference {calib.reference}, "
-                    f"joint RMS {calib.rms_px:.3f} px", show_edge=False)
+                    f"joint RMS {calib.rms_px:.3f} px, view fit ratio {_f(calib.view_fit_ratio, '.2f')}", show_edge=False)
     for col in ("camera", "model", "size", "fx fy px", "cx cy px", "RMS joint", "RMS alone", "views", "shared"):
         t.add_column(col, justify="left" if col in ("camera", "model") else "right")
     for c in calib.cameras:

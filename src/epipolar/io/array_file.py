@@ -9,6 +9,7 @@ Layout (metres, pixels; NaN and infinity written as ``null``)::
       "reference": "c1",
       "board": "charuco:20x20:4mm:3.2mm:DICT_4X4_1000",
       "rms_px": 0.61,                       # the joint solve, every corner of every camera
+      "view_fit_ratio": 1.02,               # a view's RMS under the shared board pose / under its own
       "cameras": {
         "c1": {...camera file fields (K, dist, K_std, rms_px, views, ...)...,
                "array": {"mono_rms_px": 0.58, "n_views": 19, "n_shared_views": 17}},
@@ -122,6 +123,7 @@ def array_to_dict(calib: ArrayCalibration) -> dict:
         "frames": [{"index": f.index, "files": dict(f.files),
                     "ref_from_board": f.ref_from_board.to_dict() if f.ref_from_board is not None else None,
                     "used_by": list(f.used_by)} for f in calib.frames],
+        "view_fit_ratio": calib.view_fit_ratio,
         "verdict": calib.verdict, "reasons": [r.to_dict() for r in calib.reasons], "std_method": calib.std_method,
         "solver": calib.solver,
     }
@@ -248,7 +250,8 @@ def array_from_dict(data, *, where: str) -> ArrayCalibration:
         rms_px=field_number(require_field(data, "rms_px", where), "rms_px", where, null_is_nan=True),
         verdict=Verdict(verdict), reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         std_method=field_string(data.get("std_method", "formal"), "std_method", where),
-        solver=field_string(data.get("solver", "least-squares"), "solver", where))
+        solver=field_string(data.get("solver", "least-squares"), "solver", where),
+        view_fit_ratio=field_number(data.get("view_fit_ratio"), "view_fit_ratio", where, null_is_nan=True))
 
 
 def load_array(path: PathLike) -> ArrayCalibration:

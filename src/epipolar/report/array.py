@@ -57,7 +57,9 @@ def array_report(calibration: ArrayCalibration, *, images: Sequence[PathLike] | 
     add("cameras", "Cameras",
         table(["camera", "model", "size", "fx", "fy", "cx", "cy", "RMS joint px", "RMS alone px", "views",
                "shared views"], rows, text_cols=(0, 1, 2))
-        + para(f"Joint RMS over every corner of every camera: {calib.rms_px:.3f} px. Solver: {calib.solver}; "
+        + para(f"Joint RMS over every corner of every camera: {calib.rms_px:.3f} px. A view fits "
+               f"{fmt(calib.view_fit_ratio, 2)}x worse under its frame's shared board pose than under a pose of its "
+               f"own (median; about 1.0 when the cameras saw the board at the same moment). Solver: {calib.solver}; "
                f"standard deviations: {calib.std_method}."))
     rows = []
     for c in calib.cameras:
