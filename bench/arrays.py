@@ -55,7 +55,7 @@ def _chained(dets, names, links, board) -> dict[str, Pose]:
 
 def _world_rows(ctx: Context, key: str, label: str, cams, links, n_seeds: int, n_frames: int, noise: float,
                 board) -> tuple[list[list[str]], dict]:
-    rec = {k: [] for k in ("t", "r", "t_std", "r_std", "ratio", "ratio_formal", "t_ch", "r_ch", "t_cv", "r_cv",
+    rec = {k: [] for k in ("t", "r", "t_std", "r_std", "ratio", "t_ch", "r_ch", "t_cv", "r_cv",
                            "time", "time_cv", "time_ch", "rms")}
     for seed in range(n_seeds):
         world = render_array_set(cams, board, None, n_frames=n_frames, seed=seed)
@@ -64,7 +64,6 @@ def _world_rows(ctx: Context, key: str, label: str, cams, links, n_seeds: int, n
         cal = calibrate_array(dets, board)
         rec["time"].append(time.perf_counter() - t0)
         rec["rms"].append(cal.rms_px)
-        formal = calibrate_array(dets, board, options=ArrayOptions(jackknife_groups=0))
         for c in cal.cameras[1:]:
             et, er = _err(c.cam_from_ref, world.cam_from_ref(c.name))
             rec["t"].append(et)
@@ -72,9 +71,6 @@ def _world_rows(ctx: Context, key: str, label: str, cams, links, n_seeds: int, n
             rec["t_std"].append(c.translation_std_m)
             rec["r_std"].append(c.rotation_std_deg)
             rec["ratio"] += [et / c.translation_std_m, er / c.rotation_std_deg]
-            f = formal.camera(c.name)
-            ft, fr = _err(f.cam_from_ref, world.cam_from_ref(c.name))
-            rec["ratio_formal"] += [ft / f.translation_std_m, fr / f.rotation_std_deg]
         try:
             t0 = time.perf_counter()
             cv = calibrate_array(dets, board, options=ArrayOptions(solver=ArraySolver.OPENCV, jackknife_groups=0))
@@ -97,8 +93,8 @@ def _world_rows(ctx: Context, key: str, label: str, cams, links, n_seeds: int, n
     ratio = _rms(rec["ratio"])
     rows = [
         [f"{label}: joint (least-squares)", f"{1000 * t_rms:.3f} / {1000 * t_max:.3f}", f"{r_rms:.4f} / {r_max:.4f}",
-         f"{1000 * _rms(rec['t_std']):.3f} mm, {_rms(rec['r_std']):.4f}°", f"**{ratio:.2f}** (formal alone "
-         f"{_rms(rec['ratio_formal']):.2f})", f"{np.median(rec['time']):.1f}",
+         f"{1000 * _rms(rec['t_std']):.3f} mm, {_rms(rec['r_std']):.4f}°", f"**{ratio:.2f}**",
+         f"{np.median(rec['time']):.1f}",
          "≤ 0.5 mm, ≤ 0.02°; ratio 0.5–2",
          f"RMS {met(t_rms <= 5e-4 and r_rms <= 0.02)}, max {met(t_max <= 5e-4 and r_max <= 0.02)}; ratio "
          f"{met(0.5 <= ratio <= 2)}", cmd(key)],
@@ -129,7 +125,7 @@ def section_array_synth(ctx: Context, key: str, *, n_seeds: int = 10) -> list[st
     rows, _ = _world_rows(ctx, key, "ring", ring_array(image_size=RING_SIZE, radius_m=0.6),
                           [("c1", "c2"), ("c2", "c3"), ("c1", "c4")], n_seeds, RING_FRAMES, RING_NOISE_PX, board)
     rows_bar, _ = _world_rows(ctx, key, "bar", bar_array(image_size=RING_SIZE), [("c1", "c2"), ("c2", "c3")],
-                              max(3, n_seeds // 2), 32, RING_NOISE_PX, board)
+                              3, 32, RING_NOISE_PX, board)
     out += table(header, rows + rows_bar) + [""]
     out += _rendered_bar(key)
     return out

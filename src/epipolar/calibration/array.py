@@ -9,6 +9,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
 
 from epipolar.calibration.array_graph import best_paths, check_connected, components, shared_frames, starting_poses
@@ -97,7 +98,7 @@ def _observations(monos: Mapping[str, MonoCalibration]) -> dict[tuple[str, int],
 
 def _solve(names, ref, cams: Mapping[str, CameraModel], poses: Mapping[str, Pose], frames: Mapping[int, Pose],
            obs: Sequence[_Obs], board: Board, options: ArrayOptions, n_frames: int, *, solve: bool = True,
-           boards_only: bool = False, max_iterations: int = 100) -> BundleResult:
+           boards_only: bool = False, max_iterations: int = 10) -> BundleResult:
     """The bundle adjustment of these views; ``boards_only`` keeps every camera and camera pose fixed."""
     index = {n: k for k, n in enumerate(names)}
     ob = [Observation(index[o.camera], o.frame, board.points_board[o.ids[o.keep]], o.pixels[o.keep]) for o in obs]
@@ -130,8 +131,6 @@ def solve_opencv_multiview(names: Sequence[str], ref: str, cams: Mapping[str, Ca
     CalibrationError
         If this OpenCV has no ``calibrateMultiview``, a model it does not know is used, or it fails.
     """
-    import cv2
-
     if not hasattr(cv2, "calibrateMultiview"):
         raise CalibrationError(f"OpenCV {cv2.__version__} has no calibrateMultiview (it came with OpenCV 5)")
     order = [ref] + [n for n in names if n != ref]
@@ -274,31 +273,21 @@ def _inflate(formal: np.ndarray, jack: np.ndarray | None) -> np.ndarray:
 def _relative_covariance(res: BundleResult, names, a: str, b: str) -> np.ndarray:
     """6x6 covariance of ``b_from_a`` (left rotation, translation) from the joint covariance, first order."""
     idx = {n: k for k, n in enumerate(names)}
-    cols, blocks = [], []
-    for n in (a, b):
-        c0 = res.pose_columns[idx[n]]
-        if c0 >= 0:
-            cols += list(range(c0, c0 + 6))
-            blocks.append(n)
-    if not cols:
-        return np.zeros((6, 6))
-    poses = {n: res.cam_from_ref[idx[n]] for n in (a, b)}
-    base = poses[b] @ poses[a].inverse()
+    C = res.poses_covariance([idx[a], idx[b]])  # (12, 12): both poses, left perturbations
+    pa, pb = res.cam_from_ref[idx[a]], res.cam_from_ref[idx[b]]
+    base = pb @ pa.inverse()
 
     def f(vec: np.ndarray) -> np.ndarray:
-        p = dict(poses)
-        for k, n in enumerate(blocks):
-            v = np.concatenate([poses[n].rvec, poses[n].t]) + vec[6 * k:6 * k + 6]
-            p[n] = Pose.from_rvec_tvec(v[:3], v[3:])
-        q = p[b] @ p[a].inverse()
+        qa = Pose(cv2.Rodrigues(vec[0:3].reshape(3, 1))[0] @ pa.R, pa.t + vec[3:6])
+        qb = Pose(cv2.Rodrigues(vec[6:9].reshape(3, 1))[0] @ pb.R, pb.t + vec[9:12])
+        q = qb @ qa.inverse()
         return np.concatenate([Pose(q.R @ base.R.T, np.zeros(3)).rvec, q.t - base.t])
 
-    J = np.zeros((6, len(cols)))
-    for k in range(len(cols)):
-        step = np.zeros(len(cols))
+    J = np.zeros((6, 12))
+    for k in range(12):
+        step = np.zeros(12)
         step[k] = 1e-7
         J[:, k] = (f(step) - f(-step)) / 2e-7
-    C = res.covariance[np.ix_(cols, cols)]
     return J @ C @ J.T
 
 

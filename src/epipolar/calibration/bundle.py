@@ -4,12 +4,17 @@ reference frame and the pose of the target in every frame, refined together on t
 One solver serves two jobs: a camera array (many cameras, one reference, a board seen by some
 of them in each frame) and a camera calibrated from a 3-D object (one camera, each view a
 frame). The problem is sparse (a residual depends on one camera and one frame), so the
-Jacobian is built analytically as a sparse matrix from OpenCV's projection derivatives and
-``cv2.composeRT``, and solved by SciPy's ``least_squares`` (trust-region reflective, LSMR
-sub-problems). The sparsity pattern (:func:`jacobian_sparsity`) is the one
-``least_squares(jac_sparsity=...)`` would take for finite differences; the benchmark compares
-the two. The formal covariance of every parameter comes from the Gauss–Newton normal
-equations at the solution, scaled by the residual variance.
+Jacobian is built analytically as a sparse matrix from OpenCV's projection derivatives, and
+solved by SciPy's ``least_squares`` (trust-region reflective, LSMR sub-problems); the sparsity
+pattern (:func:`jacobian_sparsity`) is the one ``least_squares(jac_sparsity=...)`` would take
+for finite differences. Levenberg–Marquardt steps on the exact normal equations finish it.
+
+Rotations are parametrised locally: ``R = exp([ω]x) R0`` about a base rotation that is moved
+to the current estimate after every step, so that cameras facing each other (180° apart, a
+ring) are as well behaved as any other (a Rodrigues vector is singular there). The formal
+covariance of every parameter comes from the Gauss–Newton normal equations at the solution,
+scaled by the residual variance; a pose's rotation block is that of ``ω``: a rotation applied
+on the left of the estimate.
 """
 
 from __future__ import annotations
@@ -27,15 +32,13 @@ from epipolar.calibration.stereo_bundle import (
     camera_from_vector,
     intrinsics_vector,
     n_intrinsics,
-    pose_vector,
     project_with_jacobian,
-    vector_pose,
 )
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose
 
-__all__ = ["bundle_adjust", "BundleResult", "jacobian_sparsity", "Observation", "rotation_from_rvec_jacobian"]
+__all__ = ["bundle_adjust", "BundleResult", "jacobian_sparsity", "left_jacobian", "Observation"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,7 +82,8 @@ class BundleResult:
         Per-axis noise implied by the fit: ``sqrt(SSR / (2N - P))``.
     covariance : (P, P) ndarray
         Covariance of the free parameters (σ² applied), in the layout of the ``*_columns``
-        fields; rotations as Rodrigues vectors.
+        fields; a pose's six columns are (ω, t): a rotation applied on the left of the
+        estimate (radians) and the translation (metres).
     intrinsic_columns : tuple of (4+n,) int ndarray
         Column of each camera's [fx, fy, cx, cy, dist...] in ``covariance``, -1 where fixed
         (fx of a camera with a fixed aspect ratio follows fy: -1).
@@ -120,19 +124,46 @@ class BundleResult:
         Zero for a camera whose pose is fixed (the reference).
         """
         c0 = self.pose_columns[camera]
-        if c0 < 0:
-            return np.zeros((6, 6))
-        cov = self.covariance[c0:c0 + 6, c0:c0 + 6]
-        A = np.eye(6)
-        A[:3, :3] = rotation_from_rvec_jacobian(self.cam_from_ref[camera].rvec)
-        return A @ cov @ A.T
+        return np.zeros((6, 6)) if c0 < 0 else self.covariance[c0:c0 + 6, c0:c0 + 6].copy()
+
+    def frame_covariance(self, frame: int) -> np.ndarray:
+        """6x6 covariance of a frame's target pose ``ref_from_frame``, as :meth:`pose_covariance`."""
+        c0 = self.frame_columns[frame]
+        return np.full((6, 6), np.nan) if c0 < 0 else self.covariance[c0:c0 + 6, c0:c0 + 6].copy()
+
+    def poses_covariance(self, cameras: Sequence[int]) -> np.ndarray:
+        """(6k, 6k) joint covariance of several cameras' poses (zeros for fixed ones), as :meth:`pose_covariance`."""
+        idx = []
+        for c in cameras:
+            c0 = self.pose_columns[c]
+            idx += list(range(c0, c0 + 6)) if c0 >= 0 else [-1] * 6
+        idx_a = np.array(idx)
+        out = np.zeros((len(idx), len(idx)))
+        ok = idx_a >= 0
+        out[np.ix_(ok, ok)] = self.covariance[np.ix_(idx_a[ok], idx_a[ok])]
+        return out
 
 
-def rotation_from_rvec_jacobian(rvec: np.ndarray) -> np.ndarray:
-    """d(omega)/d(rvec): how a Rodrigues vector's change turns the rotation, applied on the left."""
-    zero = np.zeros((3, 1))
-    d_rvec_d_omega = cv2.composeRT(np.asarray(rvec, dtype=np.float64).reshape(3, 1), zero, zero, zero)[4]
-    return np.linalg.inv(d_rvec_d_omega)
+def left_jacobian(w: np.ndarray) -> np.ndarray:
+    """SO(3)'s left Jacobian: ``exp(w + d) ≈ exp(J d) exp(w)`` for small d."""
+    w = np.asarray(w, dtype=np.float64).reshape(3)
+    theta = float(np.linalg.norm(w))
+    W = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if theta < 1e-8:
+        return np.eye(3) + 0.5 * W
+    return (np.eye(3) + (1 - math.cos(theta)) / theta**2 * W + (theta - math.sin(theta)) / theta**3 * (W @ W))
+
+
+def _skews(v: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) cross-product matrices of (N, 3) vectors."""
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return out
+
+
+def _exp(w: np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
 
 
 def _layout(cameras: Sequence[CameraModel], free: Sequence[np.ndarray], tied: Sequence[bool], pose_free: Sequence[bool],
@@ -189,7 +220,7 @@ def bundle_adjust(
     free_intrinsics: Sequence[np.ndarray] | None = None,
     fixed_aspect: Sequence[bool] | None = None,
     pose_free: Sequence[bool] | None = None,
-    max_iterations: int = 100,
+    max_iterations: int = 10,
     solve: bool = True,
 ) -> BundleResult:
     """Refine cameras, camera poses and frame poses together on the pixel error.
@@ -254,18 +285,20 @@ def bundle_adjust(
                                "add views")
     intr0 = [intrinsics_vector(c) for c in cameras]
     ratio = [c.fx / c.fy for c in cameras]
+    # base rotations of the local parametrisation R = exp([w]x) R0, and the translations' starts
+    base_cam = [np.asarray(p.R, dtype=np.float64).copy() for p in cam_from_ref]
+    base_frame = [None if p is None else np.asarray(p.R, dtype=np.float64).copy() for p in ref_from_frame]
     x0 = np.zeros(n_par)
     for c in range(n_cam):
         ok = intr_cols[c] >= 0
         x0[intr_cols[c][ok]] = intr0[c][ok]
         if pose_cols[c] >= 0:
-            x0[pose_cols[c]:pose_cols[c] + 6] = pose_vector(cam_from_ref[c])
+            x0[pose_cols[c] + 3:pose_cols[c] + 6] = cam_from_ref[c].t
     for j in range(n_frames):
         if frame_cols[j] >= 0:
-            x0[frame_cols[j]:frame_cols[j] + 6] = pose_vector(ref_from_frame[j])
-    fixed_pose = [pose_vector(p) for p in cam_from_ref]
+            x0[frame_cols[j] + 3:frame_cols[j] + 6] = ref_from_frame[j].t
+    fixed_t = [np.asarray(p.t, dtype=np.float64) for p in cam_from_ref]
     objs = [np.ascontiguousarray(ob.points_m, dtype=np.float64).reshape(-1, 3) for ob in observations]
-
     pix = [np.asarray(ob.pixels, dtype=np.float64).reshape(-1, 2) for ob in observations]
     pattern = jacobian_sparsity(observations, intr_cols, pose_cols, frame_cols, n_par).tocoo()
     # the Jacobian's entries in the order of the pattern's (row-major) nonzeros, per observation block
@@ -281,36 +314,69 @@ def bundle_adjust(
             v[0] = ratio[c] * v[1]
         return v
 
+    def poses_of(x):
+        """Rotation, translation and left Jacobian of every camera and frame at ``x``."""
+        cams, frames = [], {}
+        for c in range(n_cam):
+            c0 = pose_cols[c]
+            if c0 < 0:
+                cams.append((base_cam[c], fixed_t[c], None))
+            else:
+                w = x[c0:c0 + 3]
+                cams.append((_exp(w) @ base_cam[c], x[c0 + 3:c0 + 6], left_jacobian(w)))
+        for j in range(n_frames):
+            f0 = frame_cols[j]
+            if f0 >= 0:
+                w = x[f0:f0 + 3]
+                frames[j] = (_exp(w) @ base_frame[j], x[f0 + 3:f0 + 6], left_jacobian(w))
+        return cams, frames
+
+    def rebase(x):
+        """Move the base rotations to ``x``'s and return ``x`` with every rotation parameter at 0."""
+        cams, frames = poses_of(x)
+        x = x.copy()
+        for c in range(n_cam):
+            if pose_cols[c] >= 0:
+                base_cam[c] = cams[c][0]
+                x[pose_cols[c]:pose_cols[c] + 3] = 0.0
+        for j, (R, _, _) in frames.items():
+            base_frame[j] = R
+            x[frame_cols[j]:frame_cols[j] + 3] = 0.0
+        return x
+
     def evaluate(x, want_jac: bool):
+        cams, frames = poses_of(x)
         res = []
         blocks = []
         for k, ob in enumerate(observations):
             c, j = ob.camera, ob.frame
-            fv = x[frame_cols[j]:frame_cols[j] + 6]
-            cv = x[pose_cols[c]:pose_cols[c] + 6] if pose_cols[c] >= 0 else fixed_pose[c]
-            r3, t3, dr3dr1, dr3dt1, dr3dr2, dr3dt2, dt3dr1, dt3dt1, dt3dr2, dt3dt2 = cv2.composeRT(
-                fv[:3].reshape(3, 1), fv[3:].reshape(3, 1), cv[:3].reshape(3, 1), cv[3:].reshape(3, 1))
+            Rc, tc, Jlc = cams[c]
+            Rf, tf, Jlf = frames[j]
+            R3 = Rc @ Rf
+            t3 = Rc @ tf + tc
             intr = intrinsics_of(x, c)
-            px, Jp, Ji = project_with_jacobian(cameras[c].model, objs[k], r3.ravel(), t3.ravel(), intr)
+            px, Jp, Ji = project_with_jacobian(cameras[c].model, objs[k], cv2.Rodrigues(R3)[0].ravel(), t3, intr)
             res.append((px - pix[k]).ravel())
             if not want_jac:
                 continue
-            d_frame = np.block([[dr3dr1, dr3dt1], [dt3dr1, dt3dt1]])
-            parts = []
+            n = len(objs[k])
+            Jt = Jp[:, 3:6].reshape(n, 2, 3)  # d(pixel)/d(point in the camera frame) = d(pixel)/d(t)
+            XR = objs[k] @ Rf.T  # the points turned into the reference frame, before the frame's translation
             ic = intr_cols[c]
             Ji = Ji[:, :len(ic)].copy()
             if tied[c]:
                 Ji[:, 1] += ratio[c] * Ji[:, 0]
-            order_cols = []
-            for q in range(len(ic)):
-                if ic[q] >= 0:
-                    order_cols.append((ic[q], Ji[:, q]))
-            if pose_cols[c] >= 0:
-                d_cam = np.block([[dr3dr2, dr3dt2], [dt3dr2, dt3dt2]])
-                Jc = Jp @ d_cam
-                order_cols += [(pose_cols[c] + q, Jc[:, q]) for q in range(6)]
-            Jf = Jp @ d_frame
-            order_cols += [(frame_cols[j] + q, Jf[:, q]) for q in range(6)]
+            order_cols = [(ic[q], Ji[:, q]) for q in range(len(ic)) if ic[q] >= 0]
+            if pose_cols[c] >= 0:  # X_cam = exp(w_c) Rc X_ref + t_c: d/d(w_c) = -[Rc X_ref]x J_l(w_c)
+                Jw = -np.einsum("nij,njk->nik", Jt, _skews((XR + tf) @ Rc.T)).reshape(2 * n, 3) @ Jlc
+                Jtc = Jt.reshape(2 * n, 3)
+                order_cols += [(pose_cols[c] + q, Jw[:, q]) for q in range(3)]
+                order_cols += [(pose_cols[c] + 3 + q, Jtc[:, q]) for q in range(3)]
+            JtR = np.einsum("nij,jk->nik", Jt, Rc)  # X_cam = Rc (exp(w_f) Rf X + t_f) + t_c
+            Jw = -np.einsum("nij,njk->nik", JtR, _skews(XR)).reshape(2 * n, 3) @ Jlf
+            Jtf = JtR.reshape(2 * n, 3)
+            order_cols += [(frame_cols[j] + q, Jw[:, q]) for q in range(3)]
+            order_cols += [(frame_cols[j] + 3 + q, Jtf[:, q]) for q in range(3)]
             order_cols.sort(key=lambda t: t[0])
             parts = np.column_stack([v for _, v in order_cols])  # (2N, deps) in column order
             blocks.append(parts.ravel())  # row-major: matches the pattern's lexsorted order
@@ -336,8 +402,10 @@ def bundle_adjust(
         except (ValueError, np.linalg.LinAlgError, cv2.error) as exc:
             raise CalibrationError(f"the joint solve failed: {exc}") from None
         x, converged = sol.x, bool(sol.success)
-    # polish: Levenberg–Marquardt steps on the exact normal equations. LSMR's inexact sub-problems
-    # bring least_squares near the minimum in a few iterations and then crawl; these finish it.
+    # polish: Levenberg–Marquardt steps on the exact normal equations, each rotation re-based on its
+    # estimate. LSMR's inexact sub-problems bring least_squares near the minimum in a few iterations
+    # and then crawl; these finish it.
+    x = rebase(x)
     r, J = fun(x), jac(x)
     cost = float(r @ r)
     lam = 1e-6
@@ -354,7 +422,7 @@ def bundle_adjust(
         new_cost = float(trial @ trial)
         if new_cost < cost:
             done = cost - new_cost <= 1e-10 * cost
-            x, r, cost = x + step, trial, new_cost
+            x, r, cost = rebase(x + step), trial, new_cost
             J = jac(x)
             lam = max(lam / 10, 1e-12)
             if done:
@@ -374,9 +442,9 @@ def bundle_adjust(
     except np.linalg.LinAlgError:
         cov = np.linalg.pinv(A) * sigma2
     cams_out = tuple(camera_from_vector(cameras[c], intrinsics_of(x, c)) for c in range(n_cam))
-    poses_out = tuple(vector_pose(x[pose_cols[c]:pose_cols[c] + 6]) if pose_cols[c] >= 0 else cam_from_ref[c]
-                      for c in range(n_cam))
-    frames_out = tuple(vector_pose(x[frame_cols[j]:frame_cols[j] + 6]) if frame_cols[j] >= 0 else None
+    cam_poses, frame_poses = poses_of(x)  # x is re-based: every rotation parameter is 0
+    poses_out = tuple(Pose(R, t) if pose_cols[c] >= 0 else cam_from_ref[c] for c, (R, t, _) in enumerate(cam_poses))
+    frames_out = tuple(Pose(frame_poses[j][0], frame_poses[j][1]) if j in frame_poses else None
                        for j in range(n_frames))
     residuals, start = [], 0
     for ob in observations:

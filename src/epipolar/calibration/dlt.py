@@ -19,7 +19,7 @@ import numpy as np
 import scipy.linalg
 
 from epipolar.calibration.array import free_intrinsics
-from epipolar.calibration.bundle import Observation, bundle_adjust, rotation_from_rvec_jacobian
+from epipolar.calibration.bundle import Observation, bundle_adjust
 from epipolar.calibration.dlt_types import ObjectPose
 from epipolar.calibration.mono_verdict import corner_coverage
 from epipolar.calibration.stereo_poses import pose_from_points
@@ -200,13 +200,8 @@ def pose_from_points3d(camera: CameraModel, target: PointTarget, detection: Dete
     pose = res.ref_from_frame[0]
     rms = res.rms_px
     sigma = max(float(corner_sigma_px), res.sigma_px)
-    c0 = res.frame_columns[0]
-    cov = res.covariance[c0:c0 + 6, c0:c0 + 6] * (sigma / res.sigma_px) ** 2 if res.sigma_px > 0 else \
-        np.full((6, 6), np.nan)
-    A = np.eye(6)
-    A[:3, :3] = rotation_from_rvec_jacobian(pose.rvec)
-    return ObjectPose(cam_from_object=pose, covariance=A @ cov @ A.T, reprojection_px=rms, n_points=len(ids),
-                      sigma_px=sigma)
+    cov = res.frame_covariance(0) * (sigma / res.sigma_px) ** 2 if res.sigma_px > 0 else np.full((6, 6), np.nan)
+    return ObjectPose(cam_from_object=pose, covariance=cov, reprojection_px=rms, n_points=len(ids), sigma_px=sigma)
 
 
 def _rms(camera: CameraModel, obj: np.ndarray, px: np.ndarray, pose: Pose) -> float:
