@@ -372,3 +372,35 @@ def test_a_board_that_moved_between_exposures_is_said(bar):
     codes = {r.code for r in calib.reasons}
     assert calib.view_fit_ratio > 1.3 and "views-disagree" in codes and "pair-pose-disagrees" in codes
     assert calib.verdict.value == "poor"
+
+
+def test_cli_calibrate_array_from_a_capture_session(tmp_path, rendered, capsys):
+    import cv2
+
+    from epipolar.calibration.session import Session
+
+    session = Session.create(tmp_path / "session", BOARD, ["c1", "c2", "c3"])
+    for j in range(len(rendered.frames)):
+        images = {n: cv2.imread(str(rendered.image_paths(n)[j]), cv2.IMREAD_GRAYSCALE) for n in rendered.names}
+        session.add(images, frame=j, time_s=float(j), reason="test", features=())
+    out = tmp_path / "array.json"
+    assert main(["calibrate-array", str(tmp_path / "session"), "--board", BOARD.spec, "-o", str(out), "--workers",
+                 "1", "--folds", "2", "--jackknife", "0", "--json"]) == 0
+    assert load_array(out).names == ["c1", "c2", "c3"]
+    assert main(["calibrate-array", str(tmp_path / "session"), "--board", BOARD.spec, "-o", str(out),
+                 "--camera", "c1=x.png"]) == 2
+    assert "not both" in capsys.readouterr().err
+
+
+def test_verdict_names_a_camera_with_few_shared_views_and_a_bad_fit(bar):
+    from epipolar.calibration.array_types import ArrayThresholds
+    from epipolar.calibration.array_verdict import judge_array
+
+    _, _, calib = bar
+    strict = ArrayOptions(thresholds=ArrayThresholds(recommended_shared_views=50, rms_usable_px=0.1))
+    reasons = judge_array(calib.cameras, calib.pairs, "c1", calib.rms_px, {}, strict, fit_ratio=2.5)
+    few = [r.message for r in reasons if r.code == "few-shared-views"]
+    assert len(few) == 2 and "camera c2 shares only" in few[0] and "c2_from_c1 ±" in few[0]  # not the reference
+    text = {r.code: r.message for r in reasons}
+    assert "fits badly: RMS 0.1" in text["camera-fits-badly"] and "views-disagree" in text
+    assert reasons[0].severity.value == "problem"  # worst first

@@ -39,11 +39,12 @@ from .array_types import check_camera_name as check_camera_name
 from .array_types import pose_name as pose_name
 from .array_verdict import judge_array as judge_array
 from .array_verdict import pair_figures as pair_figures
+from .array_verdict import view_fit_ratio as view_fit_ratio
 from .bundle import BundleResult as BundleResult
 from .bundle import Observation as Observation
 from .bundle import bundle_adjust as bundle_adjust
 from .bundle import jacobian_sparsity as jacobian_sparsity
-from .bundle import rotation_from_rvec_jacobian as rotation_from_rvec_jacobian
+from .bundle import left_jacobian as left_jacobian
 from .capture import Capture as Capture
 from .capture import CaptureOptions as CaptureOptions
 from .capture import CaptureStatus as CaptureStatus

@@ -94,6 +94,8 @@ def plot_pair_errors(calib: ArrayCalibration) -> bytes:
     ax.barh(y + 0.2, epi, height=0.38, color="#d1495b", label="mean epipolar error")
     ax.set_yticks(y, [f"{p.a}–{p.b} ({p.n_shared_views} views)" for p in pairs], fontsize=7)
     ax.invert_yaxis()
+    top = max([v for v in rms + epi if math.isfinite(v)] + [0.1])
+    ax.set_xlim(0, 1.5 * top)  # room for the legend beside the bars
     ax.set_xlabel("pixels")
     ax.set_title("errors of each pair of cameras that shared views", fontsize=9)
     ax.legend(fontsize=7, loc="lower right")
