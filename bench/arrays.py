@@ -195,6 +195,8 @@ def section_array_pycamset(ctx: Context, key: str) -> list[str]:
         ["joint RMS", f"{cal.rms_px:.3f} px (mean error {mean_euclid:.3f} px; pyCamSet's test: mean < 1.8 px)",
          "≤ 1.0 px", met(cal.rms_px <= 1.0), cmd(key)],
         ["verdict", f"{cal.verdict}: " + "; ".join(r.code for r in cal.reasons), "says what limits it", "–", cmd(key)],
+        ["view fit ratio (a view under the shared board pose ÷ under its own, median)", f"{cal.view_fit_ratio:.2f}",
+         "about 1.0 for cameras that saw one board pose", "–", cmd(key)],
         ["pair pose spread ÷ noise", ", ".join(f"{p.a}–{p.b} {p.pose_spread_ratio:.1f}" for p in cal.pairs), "about 1–3",
          "–", cmd(key)],
         ["OpenCV calibrateMultiview", cv_note, "compare", "–", cmd(key)],
