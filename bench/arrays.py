@@ -114,7 +114,7 @@ def _world_rows(ctx: Context, key: str, label: str, cams, links, n_seeds: int, n
 
 def section_array_synth(ctx: Context, key: str, *, n_seeds: int = 10) -> list[str]:
     board = parse_board(RING_BOARD)
-    out = [f"### 8a. Synthetic arrays, known truth: a ring of 4 cameras ({RING_SIZE}, neighbours 90° apart, opposite "
+    out = [f"### 9a. Synthetic arrays, known truth: a ring of 4 cameras ({RING_SIZE}, neighbours 90° apart, opposite "
            f"cameras never share a view) and a bar of 3; {RING_FRAMES} frames of `{RING_BOARD}`, projected corners "
            f"with {RING_NOISE_PX} px noise, {n_seeds} seeds", "",
            "Errors are over every pose `c<k>_from_c1` of every seed (RMS / max); the std is sqrt(trace) of the reported "
@@ -162,7 +162,7 @@ def _rendered_bar(key: str) -> list[str]:
 
 def section_array_pycamset(ctx: Context, key: str) -> list[str]:
     folder = ctx.data / "charuco_multicam_pycamset"
-    out = ["### 8b. pyCamSet: 3 cameras, ChArUco 20x20 squares of 4 mm (3.2 mm markers, DICT_4X4_1000), partial boards", ""]
+    out = ["### 9b. pyCamSet: 3 cameras, ChArUco 20x20 squares of 4 mm (3.2 mm markers, DICT_4X4_1000), partial boards", ""]
     if not folder.is_dir():
         return out + skipped("charuco_multicam_pycamset", folder)
     board = parse_board("charuco:20x20:4mm:3.2mm:DICT_4X4_1000")
@@ -208,7 +208,7 @@ def section_array_pycamset(ctx: Context, key: str) -> list[str]:
 
 def section_array_sample(ctx: Context, key: str) -> list[str]:
     folder = ctx.data / "opencv_stereo_sample"
-    out = ["### 8c. The OpenCV stereo sample as an array of two", ""]
+    out = ["### 9c. The OpenCV stereo sample as an array of two", ""]
     if not folder.is_dir():
         return out + skipped("opencv_stereo_sample", folder)
     board = parse_board("chessboard:9x6:25mm")  # square size unknown: lengths in 25 mm squares
@@ -236,7 +236,7 @@ def cube_camera(k1: float = -0.05) -> CameraModel:
 
 
 def section_dlt_cube(ctx: Context, key: str, *, n_seeds: int = 10, n_views: int = 8, noise_px: float = 0.2) -> list[str]:
-    out = [f"### 8d. 3-D object: a cube with 12 ArUco markers on three faces (48 points), {n_seeds} seeds", ""]
+    out = [f"### 9d. 3-D object: a cube with 12 ArUco markers on three faces (48 points), {n_seeds} seeds", ""]
     cube = MarkerCube()
     target = cube.target()
     rows = []

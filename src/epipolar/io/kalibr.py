@@ -107,7 +107,7 @@ def export_kalibr_camchain(path: PathLike, obj: StereoRig | StereoCalibration, *
         raise InputError(f"{caller}: rostopics must be two non-empty topic names, got {rostopics!r}")
     doc = {}
     for i, (side, camera) in enumerate((("left", rig.left), ("right", rig.right))):
-        cam = {}
+        cam: dict[str, object] = {}
         if i == 1:
             cam["T_cn_cnm1"] = _matrix4(rig.right_from_left)
         cam.update(kalibr_camera(camera, f"the {side} camera", caller, drop_k3=drop_k3))
