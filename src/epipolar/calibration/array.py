@@ -77,7 +77,7 @@ def _check_inputs(detections: Mapping[str, Sequence[Detection]], options: ArrayO
 
 
 def _mono(name: str, dets: Sequence[Detection], board: Board, options: ArrayOptions, say) -> MonoCalibration:
-    mono_opts = replace(options.mono, model=options.model_of(name))
+    mono_opts = replace(options.camera_options, model=options.model_of(name))
     try:
         return calibrate_camera(dets, board, options=mono_opts, progress=lambda m: say(f"{name}: {m}"))
     except (CalibrationError, InputError) as exc:
@@ -103,11 +103,11 @@ def _solve(names, ref, cams: Mapping[str, CameraModel], poses: Mapping[str, Pose
     index = {n: k for k, n in enumerate(names)}
     ob = [Observation(index[o.camera], o.frame, board.points_board[o.ids[o.keep]], o.pixels[o.keep]) for o in obs]
     models = [cams[n].model for n in names]
-    free = [free_intrinsics(m, options.mono) & (not boards_only) for m in models]
+    free = [free_intrinsics(m, options.camera_options) & (not boards_only) for m in models]
     return bundle_adjust(
         [cams[n] for n in names], ob, [poses[n] for n in names], [frames.get(j) for j in range(n_frames)],
         free_intrinsics=free,
-        fixed_aspect=[options.mono.fix_aspect_ratio and m is not LensModel.FISHEYE and not boards_only for m in models],
+        fixed_aspect=[options.camera_options.fix_aspect_ratio and m is not LensModel.FISHEYE and not boards_only for m in models],
         pose_free=[n != ref and not boards_only for n in names], solve=solve, max_iterations=max_iterations)
 
 
@@ -141,7 +141,8 @@ def solve_opencv_multiview(names: Sequence[str], ref: str, cams: Mapping[str, Ca
     by_frame: dict[int, list] = {}
     for o in obs:
         by_frame.setdefault(o.frame, []).append(o)
-    obj, img = [], {n: [] for n in order}
+    obj: list[np.ndarray] = []
+    img: dict[str, list[np.ndarray]] = {n: [] for n in order}
     mask = []
     for j in sorted(by_frame):
         views = by_frame[j]
@@ -167,7 +168,7 @@ def solve_opencv_multiview(names: Sequence[str], ref: str, cams: Mapping[str, Ca
         mask.append(row)
     models = np.array([1 if cams[n].model is LensModel.FISHEYE else 0 for n in order], np.uint8)
     try:
-        _, Ks, dists, Rs, Ts = cv2.calibrateMultiview(
+        _, Ks, dists, Rs, Ts = cv2.calibrateMultiview(  # type: ignore[call-overload]
             obj, [img[n] for n in order], [cams[n].image_size.cv for n in order], np.array(mask, np.uint8).T.copy(),
             models, [cams[n].K.copy() for n in order], [cams[n].dist.copy().reshape(1, -1) for n in order], None, None,
             flags=cv2.CALIB_USE_INTRINSIC_GUESS)
@@ -223,8 +224,8 @@ def _jackknife(names, ref, obs: list[_Obs], res: BundleResult, board: Board, opt
     cams, poses, frame_poses = _unpack(names, res)
     samples: list[tuple[dict, dict]] = []
     for g in range(k):
-        out = {frames[i] for i in range(len(frames)) if i % k == g}
-        sub = [o for o in obs if o.frame not in out]
+        left_out = {frames[i] for i in range(len(frames)) if i % k == g}
+        sub = [o for o in obs if o.frame not in left_out]
         used = {n: {o.frame for o in sub if o.camera == n} for n in names}
         if any(not used[n] for n in names) or len(components(names, shared_frames(used), options.min_shared_views)) > 1:
             continue
@@ -246,7 +247,7 @@ def _jackknife(names, ref, obs: list[_Obs], res: BundleResult, board: Board, opt
     def rel(p: Pose, centre: Pose) -> np.ndarray:
         return np.concatenate([Pose(p.R @ centre.R.T, np.zeros(3)).rvec, p.t - centre.t])
 
-    out = {"pose": {}, "intrinsics": {}, "pairs": {}}
+    out: dict[str, dict] = {"pose": {}, "intrinsics": {}, "pairs": {}}
     for n in names:
         out["pose"][n] = spread(np.array([rel(s[1][n], poses[n]) for s in samples]))
         vec = np.array([np.concatenate([[s[0][n].fx, s[0][n].fy, s[0][n].cx, s[0][n].cy], s[0][n].dist]) for s in samples])
@@ -347,7 +348,12 @@ def calibrate_array(
     found = {n: [d.found for d in detections[n]] for n in names}
     check_connected(names, ref, shared, options.min_shared_views, frame_names, found, used)
     paths = best_paths(names, ref, shared, options.min_shared_views)
-    view_poses = {n: {j: monos[n].views[j].cam_from_board for j in used[n]} for n in names}
+    view_poses: dict[str, dict[int, Pose]] = {n: {} for n in names}
+    for n in names:
+        for j in used[n]:
+            pose_j = monos[n].views[j].cam_from_board
+            if pose_j is not None:  # a used view has its board pose
+                view_poses[n][j] = pose_j
     poses = starting_poses(paths, shared, view_poses)
     cams = {n: monos[n].camera for n in names}
     frames0: dict[int, Pose] = {}
@@ -368,14 +374,13 @@ def calibrate_array(
         boards = _solve(names, ref, cams, poses, frames0, obs, board, options, n_frames, boards_only=True)
         res = _solve(names, ref, cams, poses, _unpack(names, boards)[2], obs, board, options, n_frames, solve=False)
     else:
-        res = None
+        say(f"joint solve on {len(obs)} views")
+        res = _solve(names, ref, cams, poses, frames0, obs, board, options, n_frames)
         for _round in range(6):
-            say(f"joint solve on {len(obs)} views")
-            res = _solve(names, ref, cams, poses, frames0, obs, board, options, n_frames)
             cams, poses, frames0 = _unpack(names, res)
             if not _drop_outliers(obs, res, options, dropped, n_total):
                 break
-        else:
+            say(f"joint solve on {len(obs)} views")
             res = _solve(names, ref, cams, poses, frames0, obs, board, options, n_frames)
         cams, poses, frames0 = _unpack(names, res)
     say("estimating uncertainty")
@@ -402,14 +407,17 @@ def _camera_calibration(name: str, k: int, mono: MonoCalibration, dets: Sequence
         if j in mine:
             o, r = mine[j]
             frame_pose = res.ref_from_frame[j]
+            if frame_pose is None or v.ids is None:  # pragma: no cover - an observed frame has a pose
+                raise CalibrationError(f"camera {name}: frame {j} was used but has no board pose")
             pose = pose_c @ frame_pose
             pred = cam.project_from(board.points_board[o.ids], pose)
             full = o.pixels - pred
-            inl = np.zeros(len(v.ids), bool)
-            inl_mono = np.ones(len(v.ids), bool) if v.inlier is None else np.asarray(v.inlier, bool)
+            n_ids = len(v.ids)
+            inl = np.zeros(n_ids, dtype=np.bool_)
+            inl_mono = np.ones(n_ids, dtype=np.bool_) if v.inlier is None else np.asarray(v.inlier, dtype=np.bool_)
             inl[np.nonzero(inl_mono)[0][o.keep]] = True
             res_all = np.asarray(v.corners_px, np.float64) - cam.project_from(board.points_board[np.asarray(v.ids)], pose)
-            n_out = int((~inl).sum())
+            n_out = int(np.count_nonzero(~inl))
             note = v.reason if n_out == v.n_outliers else (
                 f"{n_out} corner(s) left out as outliers of the joint solve or the camera's own calibration")
             views.append(ViewResult(name=v.name, used=True, reason=note,

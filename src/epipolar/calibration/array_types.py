@@ -173,6 +173,12 @@ class ArrayOptions:
         mono = self.mono if self.mono is not None else CalibrationOptions(model=model)
         object.__setattr__(self, "mono", mono)
 
+    @property
+    def camera_options(self) -> CalibrationOptions:
+        """``mono``, as set by the constructor (never None afterwards)."""
+        assert self.mono is not None  # set in __post_init__
+        return self.mono
+
     def model_of(self, camera: str) -> LensModel:
         return self.models.get(camera, self.model)
 

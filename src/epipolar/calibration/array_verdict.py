@@ -38,7 +38,7 @@ def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequ
     and ``res`` its :class:`~epipolar.calibration.bundle.BundleResult` (residuals in the
     same order); ``covariance(a, b)`` gives the 6x6 covariance of ``b_from_a``.
     """
-    by = {n: {} for n in names}
+    by: dict[str, dict[int, tuple]] = {n: {} for n in names}
     for o, r in zip(obs, res.residuals_px):
         by[o.camera][o.frame] = (o, r)
     cam = {c.name: c for c in cameras}

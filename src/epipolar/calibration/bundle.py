@@ -295,8 +295,9 @@ def bundle_adjust(
         if pose_cols[c] >= 0:
             x0[pose_cols[c] + 3:pose_cols[c] + 6] = cam_from_ref[c].t
     for j in range(n_frames):
-        if frame_cols[j] >= 0:
-            x0[frame_cols[j] + 3:frame_cols[j] + 6] = ref_from_frame[j].t
+        frame_pose = ref_from_frame[j]
+        if frame_cols[j] >= 0 and frame_pose is not None:
+            x0[frame_cols[j] + 3:frame_cols[j] + 6] = frame_pose.t
     fixed_t = [np.asarray(p.t, dtype=np.float64) for p in cam_from_ref]
     objs = [np.ascontiguousarray(ob.points_m, dtype=np.float64).reshape(-1, 3) for ob in observations]
     pix = [np.asarray(ob.pixels, dtype=np.float64).reshape(-1, 2) for ob in observations]

@@ -190,14 +190,14 @@ def pose_from_points3d(camera: CameraModel, target: PointTarget, detection: Dete
             candidates.append(Pose.from_rvec_tvec(rvec, tvec) if ok else None)
         except cv2.error:
             pass
-    candidates = [p for p in candidates if p is not None and np.all(np.isfinite(p.t))]
-    pose = min(candidates, key=lambda p: _rms(camera, obj, px, p)) if candidates else None
-    if pose is None:
+    found = [p for p in candidates if p is not None and np.all(np.isfinite(p.t))]
+    start = min(found, key=lambda p: _rms(camera, obj, px, p)) if found else None
+    if start is None:
         raise CalibrationError(f"{detection.name}: no pose of the object fits its {len(ids)} points")
-    res = bundle_adjust([camera], [Observation(0, 0, obj, px)], [Pose.identity()], [pose],
+    res = bundle_adjust([camera], [Observation(0, 0, obj, px)], [Pose.identity()], [start],
                         free_intrinsics=[np.zeros(4 + camera.model.n_dist, bool)], pose_free=[False],
                         max_iterations=20)
-    pose = res.ref_from_frame[0]
+    pose = res.ref_from_frame[0] or start
     rms = res.rms_px
     sigma = max(float(corner_sigma_px), res.sigma_px)
     cov = res.frame_covariance(0) * (sigma / res.sigma_px) ** 2 if res.sigma_px > 0 else np.full((6, 6), np.nan)
@@ -296,6 +296,8 @@ def calibrate_object(
     if len(sizes) != 1:
         raise InputError(f"detections come from images of different sizes: {', '.join(sorted(map(str, sizes)))}")
     size = sizes.pop()
+    if size is None:
+        raise InputError("detections: a view with points has no image size; detections must say their image's size")
     model = LensModel(options.model)
     objs = {j: np.ascontiguousarray(target.points_m[np.asarray(detections[j].ids, dtype=np.int64)]) for j in usable}
     pixels = {j: np.ascontiguousarray(detections[j].corners_px, dtype=np.float64) for j in usable}
@@ -338,7 +340,7 @@ def calibrate_object(
         res = bundle_adjust([camera0], obs, [Pose.identity()], [poses[j] for j in views], free_intrinsics=[free],
                             fixed_aspect=[options.fix_aspect_ratio], pose_free=[False])
         camera0 = res.cameras[0]
-        poses = {j: res.ref_from_frame[frame_of[j]] for j in views}
+        poses = {j: p for j in views if (p := res.ref_from_frame[frame_of[j]]) is not None}
         sq = np.concatenate([np.sum(r**2, axis=1) for r in res.residuals_px])
         limit = max(options.corner_outlier_sigma * math.sqrt(float(np.median(sq)) / math.log(4.0)), 0.3)
         changed = False

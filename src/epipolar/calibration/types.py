@@ -15,6 +15,7 @@ from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Verdict
 from epipolar.targets.board import Board
+from epipolar.targets.points3d import PointTarget
 
 __all__ = ["CalibrationOptions", "MonoCalibration", "VerdictThresholds", "ViewResult"]
 
@@ -97,7 +98,7 @@ class MonoCalibration:
     """
 
     camera: CameraModel
-    board: Board
+    board: Board | PointTarget  # a 3-D object's points for calibrate_object
     K_std: np.ndarray
     dist_std: np.ndarray
     rms_px: float

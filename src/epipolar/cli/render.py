@@ -73,11 +73,11 @@ def render(board, out_dir, model, views, seed, image_size, noise, blur, supersam
 
         cams = (ring_array if array == "ring" else bar_array)(image_size=image_size, model=model)
         with progress_bar("rendering", views) as advance:
-            result = render_array_set(cams, board, out_dir, n_frames=views, seed=seed, options=options,
-                                      progress=lambda frame: advance())
-        click.echo(f"wrote {len(result.frames)} frames of {board.spec} through a {array} of {len(cams)} {model} "
-                   f"{image_size} cameras ({', '.join(result.names)}) to {result.folder}")
-        click.echo(f"wrote the truth (cameras, <camera>_from_c1 poses, board poses, corners) to {result.truth_path}")
+            world = render_array_set(cams, board, out_dir, n_frames=views, seed=seed, options=options,
+                                     progress=lambda frame: advance())
+        click.echo(f"wrote {len(world.frames)} frames of {board.spec} through a {array} of {len(cams)} {model} "
+                   f"{image_size} cameras ({', '.join(world.names)}) to {world.folder}")
+        click.echo(f"wrote the truth (cameras, <camera>_from_c1 poses, board poses, corners) to {world.truth_path}")
         return
     if stereo:
         _render_stereo(board, out_dir, model, views, seed, image_size, options, partial,

@@ -217,7 +217,10 @@ def array_from_dict(data, *, where: str) -> ArrayCalibration:
         else:
             key = pose_name(name, ref)
             p = field_object(require_field(poses, key, where, "poses."), f"poses.{key}", where, "{'R', 't', ...}")
-            pose = field_pose(p, f"poses.{key}", where)
+            read = field_pose(p, f"poses.{key}", where)
+            if read is None:
+                raise bad_field(where, f"poses.{key}", "expected {'R': 3x3, 't': [x, y, z]}, got null")
+            pose = read
             cov = field_array(require_field(p, "covariance", where, f"poses.{key}."), f"poses.{key}.covariance",
                               where, shape=(6, 6), null_is_nan=True)
         cameras.append(ArrayCamera(

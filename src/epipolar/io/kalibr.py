@@ -143,7 +143,7 @@ def export_kalibr_array(path: PathLike, calib: ArrayCalibration, *, drop_k3: boo
     names = calib.names
     doc = {}
     for i, name in enumerate(names):
-        cam = {}
+        cam: dict[str, object] = {}
         if i > 0:
             cam["T_cn_cnm1"] = _matrix4(calib.pose(name, names[i - 1]))
         cam.update(kalibr_camera(calib.camera(name).camera, f"camera {name}", caller, drop_k3=drop_k3))

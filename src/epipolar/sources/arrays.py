@@ -4,6 +4,7 @@ number in their names (as stereo pairs are, :mod:`epipolar.sources.pairs`), else
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -23,7 +24,7 @@ def _listing(numbers: list[str]) -> str:
 
 
 def _collect(name: str, inputs: Inputs) -> list[Path]:
-    items = [inputs] if isinstance(inputs, (str, Path)) else list(inputs)
+    items = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
     if not items:
         raise InputError(f"camera {name}: no images given")
     try:

@@ -232,7 +232,7 @@ def bar_array(n_cameras: int = 3, *, spacing_m: float = 0.15, toe_in_deg: float 
 
 def _default_groups(cameras: Sequence[SyntheticArrayCamera]) -> list[tuple[int, ...]]:
     """Which cameras each frame aims at: every pair whose optical axes meet at less than 100°, and each alone."""
-    groups = []
+    groups: list[tuple[int, ...]] = []
     axes = [c.cam_from_world.R[2] for c in cameras]  # optical axis in the world frame
     for a in range(len(cameras)):
         for b in range(a + 1, len(cameras)):
