@@ -1,5 +1,12 @@
+from . import array as array
+from . import array_graph as array_graph
+from . import array_types as array_types
+from . import array_verdict as array_verdict
+from . import bundle as bundle
 from . import capture as capture
 from . import capture_rules as capture_rules
+from . import dlt as dlt
+from . import dlt_types as dlt_types
 from . import health as health
 from . import mono as mono
 from . import mono_verdict as mono_verdict
@@ -11,6 +18,33 @@ from . import stereo_poses as stereo_poses
 from . import stereo_types as stereo_types
 from . import stereo_verdict as stereo_verdict
 from . import types as types
+from .array import calibrate_array as calibrate_array
+from .array import free_intrinsics as free_intrinsics
+from .array import solve_opencv_multiview as solve_opencv_multiview
+from .array_graph import best_paths as best_paths
+from .array_graph import check_connected as check_connected
+from .array_graph import components as components
+from .array_graph import disconnected_message as disconnected_message
+from .array_graph import frames_of as frames_of
+from .array_graph import shared_frames as shared_frames
+from .array_graph import starting_poses as starting_poses
+from .array_types import ArrayCalibration as ArrayCalibration
+from .array_types import ArrayCamera as ArrayCamera
+from .array_types import ArrayFrame as ArrayFrame
+from .array_types import ArrayOptions as ArrayOptions
+from .array_types import ArrayPair as ArrayPair
+from .array_types import ArraySolver as ArraySolver
+from .array_types import ArrayThresholds as ArrayThresholds
+from .array_types import check_camera_name as check_camera_name
+from .array_types import pose_name as pose_name
+from .array_verdict import judge_array as judge_array
+from .array_verdict import pair_figures as pair_figures
+from .array_verdict import view_fit_ratio as view_fit_ratio
+from .bundle import BundleResult as BundleResult
+from .bundle import Observation as Observation
+from .bundle import bundle_adjust as bundle_adjust
+from .bundle import jacobian_sparsity as jacobian_sparsity
+from .bundle import left_jacobian as left_jacobian
 from .capture import Capture as Capture
 from .capture import CaptureOptions as CaptureOptions
 from .capture import CaptureStatus as CaptureStatus
@@ -25,6 +59,15 @@ from .capture_rules import advice as advice
 from .capture_rules import board_motion as board_motion
 from .capture_rules import coverage_of as coverage_of
 from .capture_rules import view_features as view_features
+from .dlt import COPLANAR_RATIO as COPLANAR_RATIO
+from .dlt import calibrate_object as calibrate_object
+from .dlt import decompose_projection as decompose_projection
+from .dlt import dlt_projection as dlt_projection
+from .dlt import flatness as flatness
+from .dlt import pose_from_points3d as pose_from_points3d
+from .dlt_types import (
+    ObjectPose as ObjectPose,
+)
 from .health import HealthCheck as HealthCheck
 from .health import HealthMonitor as HealthMonitor
 from .health import HealthOptions as HealthOptions

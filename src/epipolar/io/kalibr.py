@@ -1,4 +1,4 @@
-"""Kalibr's ``camchain.yaml``: a rig (cam0, cam1) or one camera (cam0).
+"""Kalibr's ``camchain.yaml``: a rig (cam0, cam1), one camera (cam0) or a camera array (cam0 .. camN-1).
 """
 
 from __future__ import annotations
@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from epipolar.calibration.array_types import ArrayCalibration
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration
 from epipolar.core.camera import CameraModel, LensModel
@@ -19,7 +20,7 @@ from epipolar.io.camera_file import split_calibration
 from epipolar.io.rig_file import split_rig
 from epipolar.stereo.rig import StereoRig
 
-__all__ = ["export_kalibr_camchain", "export_kalibr_camera"]
+__all__ = ["export_kalibr_array", "export_kalibr_camchain", "export_kalibr_camera"]
 
 
 def _k3_shift_px(camera: CameraModel) -> float:
@@ -141,4 +142,49 @@ def export_kalibr_camchain(path: PathLike, obj: StereoRig | StereoCalibration, *
         doc[f"cam{i}"] = cam
     header = (f"# written by epipolar {__version__}: cam0 = left, cam1 = right; "
               "T_cn_cnm1 = cam1_from_cam0 (right_from_left), metres\n")
+    return atomic_write_text(path, header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+
+
+def _matrix4(pose) -> list[list[float]]:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = pose.R, pose.t
+    return [[float(v) for v in row] for row in T]
+
+
+def export_kalibr_array(path: PathLike, calib: ArrayCalibration, *, drop_k3: bool = False) -> Path:
+    """Write a camera array as a Kalibr ``camchain.yaml``: ``cam0`` .. ``camN-1`` in the array's order.
+
+    Each ``cam<i>`` (i >= 1) gets ``T_cn_cnm1``, the 4x4 of ``cam<i>_from_cam<i-1>`` (metres),
+    as Kalibr chains them; ``cam_overlaps`` lists the cameras it shared views with; the
+    ``rostopic`` is ``/<name>/image_raw``. A header comment maps Kalibr's names to the array's.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    calib : ArrayCalibration
+    drop_k3 : bool
+        As for :func:`export_kalibr_camchain`.
+
+    Raises
+    ------
+    InputError
+        As for :func:`export_kalibr_camchain`, for any camera (naming it), or if the file cannot be written.
+    """
+    if not isinstance(calib, ArrayCalibration):
+        raise InputError(f"a Kalibr camchain of an array needs an array calibration, got {type(calib).__name__}")
+    names = calib.names
+    doc = {}
+    for i, name in enumerate(names):
+        cam: dict[str, object] = {}
+        if i > 0:
+            cam["T_cn_cnm1"] = _matrix4(calib.pose(name, names[i - 1]))
+        fields = _kalibr_camera(calib.camera(name).camera, f"camera {name}", drop_k3=drop_k3,
+                                rostopic=f"/{name}/image_raw")
+        topic = fields.pop("rostopic")
+        cam.update(fields)
+        overlaps = sorted(names.index(p.b if p.a == name else p.a) for p in calib.pairs if name in (p.a, p.b))
+        cam.update({"cam_overlaps": overlaps, "rostopic": topic})
+        doc[f"cam{i}"] = cam
+    mapping = ", ".join(f"cam{i} = {n}" for i, n in enumerate(names))
+    header = f"# written by epipolar {__version__}: {mapping}; T_cn_cnm1 = cam<n>_from_cam<n-1>, metres\n"
     return atomic_write_text(path, header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
