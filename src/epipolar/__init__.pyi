@@ -10,6 +10,7 @@ from . import stereo as stereo
 from . import synth as synth
 from . import targets as targets
 from . import tracking as tracking
+from .calibration.diff import diff_calibrations as diff_calibrations
 from .calibration.health import check_pair as check_pair
 from .calibration.mono import calibrate_camera as calibrate_camera
 from .calibration.stereo import calibrate_stereo as calibrate_stereo
@@ -17,6 +18,7 @@ from .calibration.stereo_types import StereoCalibration as StereoCalibration
 from .calibration.stereo_types import StereoOptions as StereoOptions
 from .calibration.types import CalibrationOptions as CalibrationOptions
 from .calibration.types import MonoCalibration as MonoCalibration
+from .calibration.uncertainty import projection_uncertainty as projection_uncertainty
 from .core.camera import CameraModel as CameraModel
 from .core.camera import ImageSize as ImageSize
 from .core.camera import LensModel as LensModel

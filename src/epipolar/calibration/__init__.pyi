@@ -1,5 +1,6 @@
 from . import capture as capture
 from . import capture_rules as capture_rules
+from . import diff as diff
 from . import health as health
 from . import mono as mono
 from . import mono_verdict as mono_verdict
@@ -11,6 +12,8 @@ from . import stereo_poses as stereo_poses
 from . import stereo_types as stereo_types
 from . import stereo_verdict as stereo_verdict
 from . import types as types
+from . import uncertainty as uncertainty
+from . import uncertainty_types as uncertainty_types
 from .capture import Capture as Capture
 from .capture import CaptureOptions as CaptureOptions
 from .capture import CaptureStatus as CaptureStatus
@@ -25,6 +28,9 @@ from .capture_rules import advice as advice
 from .capture_rules import board_motion as board_motion
 from .capture_rules import coverage_of as coverage_of
 from .capture_rules import view_features as view_features
+from .diff import DIFF_CELLS as DIFF_CELLS
+from .diff import WITHIN_NOISE_RATIO as WITHIN_NOISE_RATIO
+from .diff import diff_calibrations as diff_calibrations
 from .health import HealthCheck as HealthCheck
 from .health import HealthMonitor as HealthMonitor
 from .health import HealthOptions as HealthOptions
@@ -87,3 +93,18 @@ from .types import CalibrationOptions as CalibrationOptions
 from .types import MonoCalibration as MonoCalibration
 from .types import VerdictThresholds as VerdictThresholds
 from .types import ViewResult as ViewResult
+from .uncertainty import board_frame_motion as board_frame_motion
+from .uncertainty import covariance_from_points as covariance_from_points
+from .uncertainty import covariance_of as covariance_of
+from .uncertainty import free_parameters as free_parameters
+from .uncertainty import parameter_names as parameter_names
+from .uncertainty import projection_covariance as projection_covariance
+from .uncertainty import projection_jacobian as projection_jacobian
+from .uncertainty import projection_uncertainty as projection_uncertainty
+from .uncertainty import uncertainty_map as uncertainty_map
+from .uncertainty import worst_direction as worst_direction
+from .uncertainty_types import DEFAULT_CELLS as DEFAULT_CELLS
+from .uncertainty_types import CalibrationDiff as CalibrationDiff
+from .uncertainty_types import FrameMethod as FrameMethod
+from .uncertainty_types import UncertaintyMap as UncertaintyMap
+from .uncertainty_types import cell_centres as cell_centres

@@ -18,6 +18,7 @@ from epipolar.calibration.mono_verdict import (
     smooth_residuals,
 )
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration, ViewResult
+from epipolar.calibration.uncertainty import covariance_from_points, uncertainty_map
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, tilt_angle
@@ -493,7 +494,8 @@ def calibrate_camera(
     K_std[0, 0], K_std[1, 1], K_std[0, 2], K_std[1, 2] = std[:4]
     dist_std = std[4:]
 
-    camera = CameraModel(size, model, fit.K, fit.dist)
+    camera = _with_covariance(CameraModel(size, model, fit.K, fit.dist), objs, imgs, fit.poses, free, options)
+    umap = uncertainty_map(camera) if camera.covariance is not None else None
     # --- per-view results -------------------------------------------------------------
     views: list[ViewResult] = []
     pose_of = {i: fit.poses[k] for k, i in enumerate(sel)}
@@ -552,4 +554,13 @@ def calibrate_camera(
     verdict = verdict_of(reasons)
     return MonoCalibration(camera=camera, board=board, K_std=K_std, dist_std=dist_std, rms_px=rms, holdout_rms_px=holdout_rms,
                            views=tuple(views), coverage=coverage, tilt_spread_deg=tilt_spread,
-                           verdict=verdict, reasons=tuple(reasons), std_method=std_method)
+                           verdict=verdict, reasons=tuple(reasons), std_method=std_method, uncertainty=umap)
+
+
+def _with_covariance(camera: CameraModel, objs, imgs, poses, free: np.ndarray, options: CalibrationOptions) -> CameraModel:
+    """The camera carrying its projection covariance (``calibration.uncertainty``); unchanged when singular."""
+    try:
+        cov = covariance_from_points(camera, objs, imgs, poses, free=free, fix_aspect=options.fix_aspect_ratio)
+    except CalibrationError:
+        return camera
+    return replace(camera, covariance=cov)

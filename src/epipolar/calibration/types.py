@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from epipolar.calibration.uncertainty_types import UncertaintyMap
 from epipolar.core.camera import CameraModel, LensModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
@@ -94,6 +95,9 @@ class MonoCalibration:
     reasons : tuple of Reason
     std_method : str
         How ``K_std``/``dist_std`` were obtained (``"formal"``, ``"jackknife"``, or ``"max(formal, jackknife)"``).
+    uncertainty : UncertaintyMap or None
+        Projection uncertainty over the image at infinity (16x12 cells, with its median,
+        95th percentile and worst cell; ``calibration.uncertainty``), None when unknown.
     """
 
     camera: CameraModel
@@ -108,6 +112,7 @@ class MonoCalibration:
     verdict: Verdict
     reasons: tuple[Reason, ...]
     std_method: str = "formal"
+    uncertainty: UncertaintyMap | None = None
 
     @property
     def used_views(self) -> tuple[ViewResult, ...]:

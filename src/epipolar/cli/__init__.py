@@ -33,6 +33,7 @@ def cli(verbose: int) -> None:
       epipolar depth --rig rig.json left.png right.png -o out/ --range 1m..10m
       epipolar run --rig rig.json --left 0 --right 1 --out distances.txt --every 0.5s
       epipolar check --rig rig.json left.png right.png         has the rig moved?
+      epipolar diff monday.json friday.json                    the same camera within its noise?
       epipolar track --rig rig.json --left 0 --right 1 --color red -o track.csv
       epipolar capture --board chessboard:9x6:25mm --camera 0 -o session/ --ui
       epipolar report rig.json -o rig.html                    see what the numbers mean

@@ -9,6 +9,7 @@ from . import version as version
 from .camera import CameraModel as CameraModel
 from .camera import ImageSize as ImageSize
 from .camera import LensModel as LensModel
+from .camera import ProjectionCovariance as ProjectionCovariance
 from .checks import check_2d as check_2d
 from .checks import check_int as check_int
 from .checks import check_real as check_real

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import enum
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -18,7 +18,7 @@ import numpy as np
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose, as_points
 
-__all__ = ["CameraModel", "ImageSize", "LensModel"]
+__all__ = ["CameraModel", "ImageSize", "LensModel", "ProjectionCovariance"]
 
 
 @dataclass(frozen=True, order=True)
@@ -104,6 +104,51 @@ class LensModel(enum.StrEnum):
             ) from None
 
 
+@dataclass(frozen=True, kw_only=True)
+class ProjectionCovariance:
+    """What a calibration knows about its own error, in the form projection uncertainty needs.
+
+    The joint covariance of the intrinsics and of the small rigid motion ``(ω, τ)`` that
+    carries the camera frame the calibration estimated to the frame fixed to the boards
+    (the boards' poses are estimated too, so the camera frame itself is uncertain): see
+    "Projection uncertainty" in docs/conventions.md.
+
+    Attributes
+    ----------
+    matrix : (n, n) ndarray
+        Covariance of ``fx, fy, cx, cy, dist..., ωx, ωy, ωz (rad), τx, τy, τz (m)``,
+        ``n = 4 + model.n_dist + 6``; 0 rows and columns for parameters held fixed.
+    method : str
+        How the boards' motion was averaged (``calibration.uncertainty.FrameMethod``).
+    noise_px : float
+        The corner noise (one standard deviation per axis) the covariance was scaled with.
+    n_views : int
+        Board views behind it.
+    """
+
+    matrix: np.ndarray
+    method: str
+    noise_px: float
+    n_views: int
+
+    def __post_init__(self) -> None:
+        C = np.asarray(self.matrix, dtype=np.float64)
+        if C.ndim != 2 or C.shape[0] != C.shape[1] or C.shape[0] < 10:
+            raise InputError(f"ProjectionCovariance.matrix: expected a square matrix of at least 10x10, got shape "
+                             f"{C.shape}")
+        if not np.all(np.isfinite(C)) or not np.allclose(C, C.T, rtol=1e-6, atol=1e-12 * max(1.0, float(np.abs(C).max()))):
+            raise InputError("ProjectionCovariance.matrix: must be finite and symmetric")
+        if np.any(np.diag(C) < 0):
+            raise InputError("ProjectionCovariance.matrix: has a negative variance on its diagonal")
+        C = 0.5 * (C + C.T)
+        C.setflags(write=False)
+        object.__setattr__(self, "matrix", C)
+
+    @property
+    def n_intrinsics(self) -> int:
+        return self.matrix.shape[0] - 6
+
+
 @dataclass(frozen=True)
 class CameraModel:
     """A calibrated camera: intrinsics, distortion and the image size they belong to.
@@ -116,12 +161,16 @@ class CameraModel:
         Intrinsic matrix, pixels.
     dist : (n,) ndarray
         Distortion coefficients in OpenCV's order for ``model`` (``model.n_dist`` of them).
+    covariance : ProjectionCovariance or None
+        From the calibration that made this camera (what ``projection_uncertainty`` needs);
+        None for a camera typed in or imported. Not part of equality.
     """
 
     image_size: ImageSize
     model: LensModel
     K: np.ndarray
     dist: np.ndarray
+    covariance: ProjectionCovariance | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         model = LensModel(self.model)
@@ -142,6 +191,10 @@ class CameraModel:
         object.__setattr__(self, "dist", dist)
         if not isinstance(self.image_size, ImageSize):
             object.__setattr__(self, "image_size", ImageSize(*self.image_size))
+        if self.covariance is not None and (not isinstance(self.covariance, ProjectionCovariance)
+                                            or self.covariance.n_intrinsics != 4 + model.n_dist):
+            raise InputError(f"CameraModel.covariance: expected a ProjectionCovariance of {4 + model.n_dist + 6} "
+                             f"parameters for the {model} model")
 
     # --- named parameters -------------------------------------------------------------
     @property

@@ -10,6 +10,7 @@ from . import opencv as opencv
 from . import rig_file as rig_file
 from . import ros as ros
 from . import tracks as tracks
+from . import uncertainty_fields as uncertainty_fields
 from .camera_file import CALIBRATION_FIELDS as CALIBRATION_FIELDS
 from .camera_file import CAMERA_FORMAT as CAMERA_FORMAT
 from .camera_file import calibration_from_dict as calibration_from_dict
@@ -23,6 +24,7 @@ from .camera_file import load_camera_file as load_camera_file
 from .camera_file import reason_from_dict as reason_from_dict
 from .camera_file import save_camera as save_camera
 from .camera_file import split_calibration as split_calibration
+from .camera_file import with_recomputed_covariance as with_recomputed_covariance
 from .depth_files import DEPTH_PNG_MAX_M as DEPTH_PNG_MAX_M
 from .depth_files import PathLike as PathLike
 from .depth_files import check_input_file as check_input_file
@@ -117,3 +119,9 @@ from .tracks import TrackCsvWriter as TrackCsvWriter
 from .tracks import UdpSender as UdpSender
 from .tracks import parse_udp_address as parse_udp_address
 from .tracks import read_track_csv as read_track_csv
+from .uncertainty_fields import COVARIANCE_FIELD as COVARIANCE_FIELD
+from .uncertainty_fields import MAP_FIELD as MAP_FIELD
+from .uncertainty_fields import covariance_from_dict as covariance_from_dict
+from .uncertainty_fields import covariance_to_dict as covariance_to_dict
+from .uncertainty_fields import map_from_dict as map_from_dict
+from .uncertainty_fields import map_to_dict as map_to_dict

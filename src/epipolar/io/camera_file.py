@@ -13,7 +13,10 @@ The camera file (``camera.json``) is versioned JSON in metres and pixels::
       "dist": [k1, k2, p1, p2, k3],
       ... and, when the file comes from a calibration, its record:
       "K_std", "dist_std", "rms_px", "holdout_rms_px", "coverage", "tilt_spread_deg",
-      "std_method", "verdict", "reasons", "board", "views"
+      "std_method", "verdict", "reasons", "board", "views",
+      ... and the projection uncertainty (optional; see :mod:`epipolar.io.uncertainty_fields`):
+      "projection_covariance" (what ``projection_uncertainty`` needs), "uncertainty" (the
+      16x12 map with its median, 95th percentile and worst cell)
     }
 
 Floats that are NaN or infinite are written as ``null``. Readers accept any ``1.x`` file and
@@ -35,13 +38,15 @@ The rig file is :mod:`epipolar.io.rig_file`; foreign formats are :mod:`epipolar.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from epipolar.calibration.types import MonoCalibration, ViewResult
+from epipolar.calibration.uncertainty import covariance_of, uncertainty_map
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
-from epipolar.core.errors import EpipolarError, FileFormatError, InputError
+from epipolar.core.errors import CalibrationError, EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
 from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Severity, Verdict
@@ -59,12 +64,20 @@ from epipolar.io.fields import (
     now_utc,
     require_field,
 )
+from epipolar.io.uncertainty_fields import (
+    COVARIANCE_FIELD,
+    MAP_FIELD,
+    covariance_from_dict,
+    covariance_to_dict,
+    map_from_dict,
+    map_to_dict,
+)
 from epipolar.targets.board import Board, parse_board
 
 __all__ = [
     "CALIBRATION_FIELDS", "calibration_from_dict", "CAMERA_FORMAT", "camera_from_dict", "camera_to_dict",
     "field_pose", "has_calibration_record", "load_calibration", "load_camera", "load_camera_file",
-    "reason_from_dict", "save_camera", "split_calibration",
+    "reason_from_dict", "save_camera", "split_calibration", "with_recomputed_covariance",
 ]
 
 
@@ -138,6 +151,10 @@ def camera_to_dict(obj: CameraModel | MonoCalibration) -> dict:
         "K": camera.K,
         "dist": camera.dist,
     }
+    if camera.covariance is not None:
+        data[COVARIANCE_FIELD] = covariance_to_dict(camera.covariance, camera.model)
+    if calibration is not None and calibration.uncertainty is not None:
+        data[MAP_FIELD] = map_to_dict(calibration.uncertainty)
     if calibration is not None:
         c = calibration
         data.update({
@@ -225,7 +242,8 @@ def camera_from_dict(data, *, where: str) -> CameraModel:
     if "dist_names" in data and data["dist_names"] != list(model.dist_names):
         raise bad_field(where, "dist_names", f"{data['dist_names']!r} does not match the {model} model's "
                    f"{list(model.dist_names)!r}")
-    return CameraModel(ImageSize(w, h), model, K, dist)
+    cov = covariance_from_dict(data[COVARIANCE_FIELD], model, where) if data.get(COVARIANCE_FIELD) is not None else None
+    return CameraModel(ImageSize(w, h), model, K, dist, covariance=cov)
 
 
 def has_calibration_record(data: dict) -> bool:
@@ -356,7 +374,8 @@ def calibration_from_dict(data, *, where: str) -> MonoCalibration:
     views = require_field(data, "views", where)
     if not isinstance(views, list):
         raise bad_field(where, "views", f"expected a list, got {views!r}")
-    return MonoCalibration(
+    umap = map_from_dict(data[MAP_FIELD], camera.image_size, where) if data.get(MAP_FIELD) is not None else None
+    calibration = MonoCalibration(
         camera=camera,
         board=_board(require_field(data, "board", where), where),
         K_std=K_std,
@@ -369,7 +388,24 @@ def calibration_from_dict(data, *, where: str) -> MonoCalibration:
         verdict=Verdict(verdict),
         reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         std_method=field_string(data.get("std_method", "formal"), "std_method", where),
+        uncertainty=umap,
     )
+    return with_recomputed_covariance(calibration)
+
+
+def with_recomputed_covariance(calibration: MonoCalibration) -> MonoCalibration:
+    """A calibration read from a file written before cameras carried their projection covariance
+    gets it (and its map) back from its record (the views' corners and poses); others are
+    returned as they are."""
+    if calibration.camera.covariance is not None:
+        return calibration
+    try:
+        cov = covariance_of(calibration)
+    except (InputError, CalibrationError):
+        return calibration
+    camera = replace(calibration.camera, covariance=cov)
+    umap = calibration.uncertainty if calibration.uncertainty is not None else uncertainty_map(camera)
+    return replace(calibration, camera=camera, uncertainty=umap)
 
 
 def _read_camera_json(path: PathLike) -> tuple[dict, str]:
@@ -394,8 +430,10 @@ def _read_camera_json(path: PathLike) -> tuple[dict, str]:
 def load_camera(path: PathLike) -> CameraModel:
     """Read the camera model from a camera file (with or without a calibration record).
 
-    Only the model's fields are read: a calibration record a newer release wrote
-    differently does not stop the camera from loading.
+    Only the model's fields are read, and the projection covariance when the file has one
+    (or, for a file written before it, its calibration record to recompute it from), so
+    that ``projection_uncertainty(load_camera(path), pixels)`` works: a calibration record
+    a newer release wrote differently does not stop the camera from loading.
 
     Raises
     ------
@@ -405,7 +443,13 @@ def load_camera(path: PathLike) -> CameraModel:
         If it is not a camera file, or naming the field that is missing or wrong.
     """
     data, where = _read_camera_json(path)
-    return camera_from_dict(data, where=where)
+    camera = camera_from_dict(data, where=where)
+    if camera.covariance is None and has_calibration_record(data):
+        try:  # a file from before the covariance block: its record has what it takes
+            return calibration_from_dict(data, where=where).camera
+        except FileFormatError:
+            pass
+    return camera
 
 
 def load_calibration(path: PathLike) -> MonoCalibration:

@@ -26,6 +26,7 @@ from epipolar.report.html import (
     verdict_html,
     viewer_html,
 )
+from epipolar.report.uncertainty_plots import plot_uncertainty_map
 
 __all__ = ["camera_body", "camera_report", "find_image", "image_folders", "read_report_image"]
 
@@ -130,6 +131,8 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
                                      "Corners of the used views over the image; dashed boxes are the image-corner "
                                      "regions the verdict checks. Empty cells are parts of the image the lens model "
                                      "was not fitted on."))
+    if camera.covariance is not None:
+        add("uncertainty", "Projection uncertainty", _uncertainty_body(calib))
     add("residuals", "Residuals", img(plots.plot_residual_vectors(calib), "residual vectors",
                                        "Detected minus reprojected corner, magnified. Noise looks random; a pattern "
                                        "means the model does not fit.")
@@ -148,6 +151,17 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
         + "<h4>Interactive</h4>" + viewer_html(sid("poses-3d"), lines))
     add("thumbnails", "Views with corners", _thumbnails(calib, folders))
     return "".join(parts), nav
+
+
+def _uncertainty_body(calib: MonoCalibration) -> str:
+    u = calib.uncertainty
+    figures = "" if u is None else para(
+        f"At infinity: {u.centre_px:.3f} px at the centre, median {u.median_px:.3f} px, 95 % of the image under "
+        f"{u.p95_px:.3f} px, worst cell {u.worst_px:.3f} px at ({u.worst_at_px[0]:.0f}, {u.worst_at_px[1]:.0f}).")
+    return img(plot_uncertainty_map(calib), "projection uncertainty map",
+               "One standard deviation (worst direction) of the projection of a world point seen at each pixel, from "
+               "the calibration's noise in the intrinsics and the board poses together; red dots are the corners "
+               "used. Where the boards never went the model is extrapolated and the figure grows.") + figures
 
 
 def _thumbnails(calib: MonoCalibration, folders: Sequence[Path]) -> str:

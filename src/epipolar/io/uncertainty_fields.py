@@ -1,0 +1,120 @@
+"""The projection-uncertainty blocks of camera and rig files: the covariance a camera carries and
+the coarse map of its calibration.
+
+Both blocks are optional (files written before them still load), and a reader that finds
+one checks it as strictly as any other field::
+
+    "projection_covariance": {
+      "method": "cross-reprojection", "noise_px": 0.041, "n_views": 20,
+      "parameters": ["fx", "fy", "cx", "cy", "k1", ..., "wx", "wy", "wz", "tx", "ty", "tz"],
+      "matrix": [[...], ...]                    # (4 + n_dist + 6) square, pixels, radians, metres
+    },
+    "uncertainty": {
+      "distance_m": null,                       # null: points at infinity
+      "cells": [16, 12],
+      "sigma_px": [[...16 values...], ... 12 rows],
+      "median_px": 0.16, "p95_px": 0.28, "worst_px": 0.56, "worst_at_px": [39.5, 39.5],
+      "centre_px": 0.05
+    }
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from epipolar.calibration.uncertainty import parameter_names
+from epipolar.calibration.uncertainty_types import FrameMethod, UncertaintyMap
+from epipolar.core.camera import ImageSize, LensModel, ProjectionCovariance
+from epipolar.core.errors import InputError
+from epipolar.io.fields import (
+    bad_field,
+    field_array,
+    field_integer,
+    field_number,
+    field_object,
+    field_string,
+    require_field,
+)
+
+__all__ = [
+    "COVARIANCE_FIELD", "MAP_FIELD", "covariance_from_dict", "covariance_to_dict", "map_from_dict", "map_to_dict",
+]
+
+COVARIANCE_FIELD = "projection_covariance"
+
+MAP_FIELD = "uncertainty"
+
+_MAX_CELLS = 256  # per side: a coarse map, never an image
+
+
+def covariance_to_dict(cov: ProjectionCovariance, model: LensModel) -> dict:
+    return {
+        "method": cov.method,
+        "noise_px": cov.noise_px,
+        "n_views": cov.n_views,
+        "parameters": list(parameter_names(model)),
+        "matrix": cov.matrix,
+    }
+
+
+def covariance_from_dict(value, model: LensModel, where: str) -> ProjectionCovariance:
+    """The covariance block of a camera, checked against the camera's lens model."""
+    f = COVARIANCE_FIELD
+    block = field_object(value, f, where, "the projection covariance")
+    names = list(parameter_names(model))
+    if block.get("parameters") != names:
+        raise bad_field(where, f"{f}.parameters", f"expected the {model} model's {names!r}, got "
+                        f"{block.get('parameters')!r}")
+    method = field_string(require_field(block, "method", where, f"{f}."), f"{f}.method", where)
+    if method not in {m.value for m in FrameMethod}:
+        raise bad_field(where, f"{f}.method", f"unknown method {method!r}; expected one of "
+                        + ", ".join(m.value for m in FrameMethod))
+    n = len(names)
+    matrix = field_array(require_field(block, "matrix", where, f"{f}."), f"{f}.matrix", where, shape=(n, n))
+    noise = field_number(require_field(block, "noise_px", where, f"{f}."), f"{f}.noise_px", where)
+    n_views = field_integer(require_field(block, "n_views", where, f"{f}."), f"{f}.n_views", where)
+    try:
+        return ProjectionCovariance(matrix=matrix, method=method, noise_px=noise, n_views=n_views)
+    except InputError as exc:
+        raise bad_field(where, f"{f}.matrix", str(exc).split(": ", 1)[-1]) from None
+
+
+def map_to_dict(umap: UncertaintyMap) -> dict:
+    return {
+        "distance_m": umap.distance_m,
+        "cells": list(umap.cells),
+        "sigma_px": umap.sigma_px,
+        "median_px": umap.median_px,
+        "p95_px": umap.p95_px,
+        "worst_px": umap.worst_px,
+        "worst_at_px": umap.worst_at_px,
+        "centre_px": umap.centre_px,
+    }
+
+
+def map_from_dict(value, size: ImageSize, where: str, field: str = MAP_FIELD) -> UncertaintyMap:
+    """The coarse uncertainty map of a camera of ``size``."""
+    block = field_object(value, field, where, "the projection uncertainty map")
+    cells = require_field(block, "cells", where, f"{field}.")
+    if not isinstance(cells, list) or len(cells) != 2:
+        raise bad_field(where, f"{field}.cells", f"expected [columns, rows], got {cells!r}")
+    cols = field_integer(cells[0], f"{field}.cells", where, minimum=1)
+    rows = field_integer(cells[1], f"{field}.cells", where, minimum=1)
+    if cols > _MAX_CELLS or rows > _MAX_CELLS:
+        raise bad_field(where, f"{field}.cells", f"expected at most {_MAX_CELLS} cells a side, got {cols}x{rows}")
+    sigma = field_array(require_field(block, "sigma_px", where, f"{field}."), f"{field}.sigma_px", where,
+                        shape=(rows, cols), null_is_nan=True)
+    if np.any(sigma < 0):
+        raise bad_field(where, f"{field}.sigma_px", "holds a negative standard deviation")
+
+    def number(key: str) -> float:
+        return field_number(require_field(block, key, where, f"{field}."), f"{field}.{key}", where, null_is_nan=True)
+
+    distance = field_number(block.get("distance_m"), f"{field}.distance_m", where, nullable=True)
+    if distance is not None and not distance > 0:
+        raise bad_field(where, f"{field}.distance_m", f"expected a positive distance in metres or null, got {distance!r}")
+    at = field_array(require_field(block, "worst_at_px", where, f"{field}."), f"{field}.worst_at_px", where,
+                     shape=(2,), null_is_nan=True)
+    return UncertaintyMap(image_size=size, sigma_px=sigma, distance_m=distance, median_px=number("median_px"),
+                          p95_px=number("p95_px"), worst_px=number("worst_px"), worst_at_px=at,
+                          centre_px=number("centre_px"))

@@ -1,0 +1,140 @@
+"""Figures of projection uncertainty and of the difference of two calibrations, as PNG bytes (matplotlib,
+Agg backend): a colour map of the image with labelled contours.
+"""
+
+from __future__ import annotations
+
+import io
+
+import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+
+from epipolar.calibration.diff import WITHIN_NOISE_RATIO
+from epipolar.calibration.types import MonoCalibration
+from epipolar.calibration.uncertainty import projection_uncertainty
+from epipolar.calibration.uncertainty_types import CalibrationDiff, UncertaintyMap, cell_centres
+from epipolar.core.camera import CameraModel, ImageSize
+from epipolar.core.errors import InputError
+
+__all__ = ["contour_levels", "plot_diff_map", "plot_uncertainty_map", "uncertainty_grid"]
+
+matplotlib.use("Agg", force=True)
+
+_DPI = 96
+
+_LEVELS_PX = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+
+
+def _figure(size: ImageSize) -> Figure:
+    width = 6.4
+    return Figure(figsize=(width, 0.75 * width * size.height / size.width + 0.7), dpi=_DPI)
+
+
+def _png(fig: Figure) -> bytes:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=_DPI)
+    fig.clear()
+    return buffer.getvalue()
+
+
+def contour_levels(values: np.ndarray) -> list[float]:
+    """The round levels (0.05, 0.1, 0.2, 0.5, 1, 2 px, ...) that fall inside the range of ``values``."""
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return []
+    return [lv for lv in _LEVELS_PX if v.min() < lv < v.max()]
+
+
+def uncertainty_grid(camera: CameraModel, *, cells: tuple[int, int] = (64, 48),
+                     distance_m: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x (cols,), y (rows,) and the projection uncertainty (rows, cols) on a grid over the image, pixels."""
+    x, y = cell_centres(camera.image_size, cells)
+    gx, gy = np.meshgrid(x, y)
+    sigma = projection_uncertainty(camera, np.column_stack([gx.ravel(), gy.ravel()]), distance_m=distance_m)
+    return x, y, sigma.reshape(len(y), len(x))
+
+
+def _map_axes(fig: Figure, size: ImageSize, x, y, values, *, label: str, cmap: str = "viridis"):
+    ax = fig.add_subplot()
+    edges_x = (-0.5, size.width - 0.5)
+    edges_y = (size.height - 0.5, -0.5)
+    finite = values[np.isfinite(values)]
+    vmax = float(np.percentile(finite, 99)) if finite.size else 1.0
+    im = ax.imshow(values, origin="upper", extent=(*edges_x, *edges_y), cmap=cmap, vmin=0.0, vmax=max(vmax, 1e-6),
+                   interpolation="bilinear", aspect="equal")
+    fig.colorbar(im, ax=ax, label=label, shrink=0.85)
+    levels = contour_levels(values)
+    if levels and min(values.shape) >= 2:
+        cs = ax.contour(x, y, np.where(np.isfinite(values), values, np.nanmax(finite) if finite.size else 0.0),
+                        levels=levels, colors="white", linewidths=0.9)
+        ax.clabel(cs, fmt=lambda v: f"{v:g} px", fontsize=8)
+    ax.set_xlim(*edges_x)
+    ax.set_ylim(*edges_y)
+    ax.set_xlabel("x (px)")
+    ax.set_ylabel("y (px)")
+    return ax
+
+
+def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *, cells: tuple[int, int] = (64, 48),
+                         distance_m: float | None = None) -> bytes:
+    """The projection uncertainty over the image (colour, with labelled contours), and where the corners were.
+
+    Parameters
+    ----------
+    obj : MonoCalibration, CameraModel or UncertaintyMap
+        A camera with its covariance is mapped on ``cells``; a stored map is drawn as it is.
+    cells : (int, int)
+    distance_m : float, optional
+        Distance of the world points, metres (default: at infinity).
+
+    Raises
+    ------
+    InputError
+        For a camera without its calibration's covariance.
+    """
+    calib = obj if isinstance(obj, MonoCalibration) else None
+    if isinstance(obj, UncertaintyMap):
+        size = obj.image_size
+        x, y = obj.cell_centres_px()
+        values = obj.sigma_px
+        where = "at infinity" if obj.distance_m is None else f"at {obj.distance_m:g} m"
+    else:
+        camera = obj.camera if calib is not None else obj
+        if not isinstance(camera, CameraModel):
+            raise InputError(f"plot_uncertainty_map: expected a calibration, a camera or a map, got {type(obj).__name__}")
+        size = camera.image_size
+        x, y, values = uncertainty_grid(camera, cells=cells, distance_m=distance_m)
+        where = "at infinity" if distance_m is None else f"at {distance_m:g} m"
+    fig = _figure(size)
+    ax = _map_axes(fig, size, x, y, values, label="projection σ (px, worst direction)")
+    if calib is not None:
+        pts = [v.corners_px[v.inlier] if v.inlier is not None else v.corners_px for v in calib.views
+               if v.used and v.corners_px is not None]
+        if pts:
+            p = np.concatenate(pts)
+            ax.plot(p[:, 0], p[:, 1], ".", ms=1.2, color="#ff8080", alpha=0.5)
+    finite = values[np.isfinite(values)]
+    if finite.size:
+        ax.set_title(f"projection uncertainty {where}: median {np.median(finite):.2f} px, 95 % under "
+                     f"{np.percentile(finite, 95):.2f} px, worst {finite.max():.2f} px", fontsize=9)
+    return _png(fig)
+
+
+def plot_diff_map(diff: CalibrationDiff) -> bytes:
+    """The difference of two calibrations over the image (colour, contours), with the line where it
+    reaches the noise limit when both carry their uncertainty."""
+    if not isinstance(diff, CalibrationDiff):
+        raise InputError(f"plot_diff_map: expected a CalibrationDiff, got {type(diff).__name__}")
+    size = diff.image_size
+    fig = _figure(size)
+    ax = _map_axes(fig, size, diff.grid_x_px, diff.grid_y_px, diff.difference_px,
+                   label="projection difference (px)", cmap="magma")
+    if diff.ratio is not None and np.nanmax(diff.ratio) > WITHIN_NOISE_RATIO > np.nanmin(diff.ratio):
+        r = np.where(np.isfinite(diff.ratio), diff.ratio, 0.0)
+        ax.contour(diff.grid_x_px, diff.grid_y_px, r, levels=[WITHIN_NOISE_RATIO], colors="#40c0ff",
+                   linewidths=1.5, linestyles="--")
+    verdict = {True: "within noise", False: "beyond noise", None: "noise unknown"}[diff.within_noise]
+    ax.set_title(f"difference: median {diff.median_px:.2f} px, worst {diff.worst_px:.2f} px ({verdict}); dashed: "
+                 f"{WITHIN_NOISE_RATIO:g} combined σ", fontsize=9)
+    return _png(fig)
