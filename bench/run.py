@@ -34,6 +34,7 @@ import numpy as np
 import capture as capture_bench
 import depth as depth_bench
 import tracking as tracking_bench
+import uncertainty as uncertainty_bench
 from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, met, num, skipped, table
 from detect import section_detect_12mp, section_detect_accuracy, section_detect_board, section_detect_noboard
 from mono import section_mono_6mp, section_mono_charuco, section_mono_fisheye, section_mono_stereo
@@ -76,6 +77,10 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "capture.sweep": ("capture", lambda ctx, key: capture_bench.section_sweep(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    **{f"uncertainty.{name}": ("uncertainty", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table,
+                                                                             met=met))
+       for name, fn in (("truth", uncertainty_bench.section_truth), ("speed", uncertainty_bench.section_speed),
+                        ("mrcal", uncertainty_bench.section_mrcal), ("diff", uncertainty_bench.section_diff))},
 }
 
 GROUP_TITLES = {
@@ -87,6 +92,7 @@ GROUP_TITLES = {
     "depth": "## 5. Depth: plain OpenCV SGBM vs epipolar, same images",
     "tracking": "## 6. Tracking: a coloured ball and fiducial markers against known truth",
     "capture": "## 7. Guided capture: views kept and accuracy against fixed-interval capture",
+    "uncertainty": "## 8. Projection uncertainty and calibration differencing: against truth and mrcal",
 }
 
 

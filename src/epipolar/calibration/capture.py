@@ -440,7 +440,7 @@ class Capture:
             if calib is not None:
                 t = target or Target(std_px=1.0)
                 unc = t.measure(calib)
-                unit = "px" if t.std_px is not None else "m"
+                unit = "px" if t.depth_error_m is None else "m"
                 # the latest finished result decides (views kept since only add to it), unless a
                 # view it used was dropped since
                 done = target is not None and unc <= target.limit and calib.verdict.value != "poor" \

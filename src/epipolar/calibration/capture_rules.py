@@ -195,67 +195,100 @@ def board_motion(prev: Detection | None, cur: Detection) -> float | None:
 class Target:
     """When the calibration is good enough.
 
-    Either a pixel target (the largest std of fx, fy, cx, cy) or a depth target: the error
-    at ``range_m`` that the focal uncertainty causes, ``range_m * std(f) / f`` (a relative
-    focal error scales every metric distance measured at that range).
+    A pixel target (the largest std of fx, fy, cx, cy), a depth target: the error at
+    ``range_m`` that the focal uncertainty causes, ``range_m * std(f) / f`` (a relative
+    focal error scales every metric distance measured at that range), or a projection
+    target: ``image_fraction`` of the image (cells of the calibration's uncertainty map) with
+    a projection uncertainty of at most ``projection_px`` (``calibration.uncertainty``).
 
     Attributes
     ----------
     std_px : float or None
     depth_error_m : float or None
     range_m : float or None
+    projection_px : float or None
+    image_fraction : float or None
+        0 < fraction <= 1, with ``projection_px``.
     """
 
     std_px: float | None = None
     depth_error_m: float | None = None
     range_m: float | None = None
+    projection_px: float | None = None
+    image_fraction: float | None = None
 
     def __post_init__(self) -> None:
-        if (self.std_px is None) == (self.depth_error_m is None):
-            raise InputError("Target: give either std_px or depth_error_m (with range_m)")
+        given = [v is not None for v in (self.std_px, self.depth_error_m, self.projection_px)]
+        if sum(given) != 1:
+            raise InputError("Target: give one of std_px, depth_error_m (with range_m) or projection_px (with "
+                             "image_fraction)")
         if self.depth_error_m is not None and (self.range_m is None or self.range_m <= 0):
             raise InputError("Target: a depth target needs a positive range_m")
-        for v in (self.std_px, self.depth_error_m):
+        if self.projection_px is not None and not (
+                self.image_fraction is not None and math.isfinite(self.image_fraction) and 0 < self.image_fraction <= 1):
+            raise InputError(f"Target: a projection target needs an image_fraction in (0, 1], got "
+                             f"{self.image_fraction!r}")
+        for v in (self.std_px, self.depth_error_m, self.projection_px):
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise InputError(f"Target: expected a positive number, got {v!r}")
 
     @classmethod
     def parse(cls, text: str) -> Target:
-        """``0.2px`` (intrinsics std) or ``1cm@2m`` (depth error at a range).
+        """``0.2px`` (intrinsics std), ``1cm@2m`` (depth error at a range) or ``0.2px@95%`` (95 % of the
+        image with a projection uncertainty of at most 0.2 px).
 
         Raises
         ------
         InputError
-            When the text is neither form.
+            When the text is none of these forms.
         """
         s = str(text).strip().replace(" ", "")
-        m = re.fullmatch(r"([0-9]*\.?[0-9]+(?:e-?\d+)?)px", s)
+        number = r"([0-9]*\.?[0-9]+(?:e-?\d+)?)"
+        m = re.fullmatch(number + "px", s)
         if m:
             return cls(std_px=float(m.group(1)))
-        if "@" in s:
+        m = re.fullmatch(number + "px@" + number + "%", s)
+        if m:
+            share = float(m.group(2))
+            if not 0 < share <= 100:
+                raise InputError(f"--target: the share of the image must be above 0 % and at most 100 %, got {text!r}")
+            return cls(projection_px=float(m.group(1)), image_fraction=share / 100)
+        if "@" in s and not s.endswith("%") and "px" not in s:
             err, rng = s.split("@", 1)
             return cls(depth_error_m=parse_length(err, name="--target error"), range_m=parse_length(rng, name="--target range"))
-        raise InputError(f"--target: expected a pixel std like 0.2px or a depth error at a range like 1cm@2m, got {text!r}")
+        raise InputError(f"--target: expected a pixel std like 0.2px, a depth error at a range like 1cm@2m, or a "
+                         f"projection uncertainty over a share of the image like 0.2px@95%, got {text!r}")
 
     def measure(self, calib: MonoCalibration) -> float:
-        """The figure this target is judged on: px, or metres of depth error."""
+        """The figure this target is judged on: px, or metres of depth error (inf when unknown)."""
         K, S = calib.camera.K, calib.K_std
         if self.std_px is not None:
             return float(max(S[0, 0], S[1, 1], S[0, 2], S[1, 2]))
+        if self.projection_px is not None:
+            u = calib.uncertainty
+            if u is None:
+                return float("inf")
+            cells = np.where(np.isfinite(u.sigma_px), u.sigma_px, np.inf).ravel()
+            return float(np.quantile(cells, self.image_fraction, method="higher"))
         rel = max(S[0, 0] / K[0, 0], S[1, 1] / K[1, 1])
         return float(self.range_m * rel)
 
     @property
     def limit(self) -> float:
+        if self.projection_px is not None:
+            return float(self.projection_px)
         return float(self.std_px if self.std_px is not None else self.depth_error_m)
 
     def describe(self) -> str:
         if self.std_px is not None:
             return f"intrinsics std ≤ {self.std_px:g} px"
+        if self.projection_px is not None:
+            return f"projection uncertainty ≤ {self.projection_px:g} px over {100 * self.image_fraction:g} % of the image"
         return f"depth error ≤ {100 * self.depth_error_m:g} cm at {self.range_m:g} m"
 
     def to_dict(self) -> dict:
-        return {"std_px": self.std_px, "depth_error_m": self.depth_error_m, "range_m": self.range_m}
+        return {"std_px": self.std_px, "depth_error_m": self.depth_error_m, "range_m": self.range_m,
+                "projection_px": self.projection_px, "image_fraction": self.image_fraction}
 
 
 @dataclass(frozen=True)

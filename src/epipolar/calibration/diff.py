@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from epipolar.calibration.types import MonoCalibration
-from epipolar.calibration.uncertainty import projection_covariance
+from epipolar.calibration.uncertainty import projection_covariance, projection_jacobian
 from epipolar.calibration.uncertainty_types import CalibrationDiff, cell_centres
 from epipolar.core.camera import CameraModel
 from epipolar.core.checks import check_int, check_real
@@ -35,12 +35,13 @@ __all__ = ["DIFF_CELLS", "WITHIN_NOISE_RATIO", "diff_calibrations"]
 #: Grid of the comparison (columns, rows).
 DIFF_CELLS = (40, 30)
 
-#: The difference is "within noise" when 95 % of the grid has a Mahalanobis length under this:
-#: sqrt of chi-square with 2 degrees of freedom at 99 % (a single pixel's 2-D difference under
-#: its own covariance). The grid's pixels are strongly correlated (the difference is driven by
-#: the few parameters of the two models), so the 95th percentile of the grid behaves like a
-#: single draw; the benchmark checks the rate on disjoint halves of synthetic sets.
-WITHIN_NOISE_RATIO = 3.03
+#: The difference is "within noise" when 95 % of the grid has a Mahalanobis length under this
+#: (under the covariance the two calibrations' noise leaves after the same motion fit): the
+#: square root of chi-square with 2 degrees of freedom at 99.5 %, a 1-in-200 chance for one
+#: pixel's 2-D difference. The grid's pixels are strongly correlated (the difference is driven
+#: by the few parameters of the two models), so its 95th percentile behaves much like one
+#: pixel; bench/uncertainty.py (section uncertainty.diff) measures the rate over seeds.
+WITHIN_NOISE_RATIO = math.sqrt(-2.0 * math.log(0.005))
 
 _ROUND_TRIP_PX = 0.01
 
@@ -85,6 +86,32 @@ def _where(q: np.ndarray, size) -> str:
     if horiz or vert:
         return f"the {horiz or vert} edge"
     return "the centre"
+
+
+def _after_the_fit(cam_a: CameraModel, cam_b: CameraModel, q: np.ndarray, w: np.ndarray,
+                   distance_m: float | None) -> np.ndarray:
+    """(N, 2, 2) covariance of the difference left after the motion fit, per pixel.
+
+    The fit removes from the difference field its part along the fitted motion's own field
+    ``G`` (d pixels / d (ω[, τ])): what is left is ``M δq`` with ``M = I - G (GᵀWG)⁻¹ GᵀW``, so
+    each calibration's field covariance ``J C Jᵀ`` becomes ``(MJ) C (MJ)ᵀ``. The boards' frame
+    (whose columns of ``J`` are ``G`` itself) drops out entirely, as it should: the fit is
+    what fixes the frame here.
+    """
+    J_a, _ = projection_jacobian(cam_a, q, distance_m=distance_m)
+    J_b, _ = projection_jacobian(cam_b, q, distance_m=distance_m)
+    n = len(q)
+    k = 3 if distance_m is None else 6
+    n_a = cam_a.covariance.n_intrinsics
+    G = J_a[:, :, n_a : n_a + k].reshape(2 * n, k)
+    GtW = G.T * np.repeat(w, 2)
+    fit = np.linalg.lstsq(GtW @ G, GtW, rcond=None)[0]  # (k, 2n)
+    out = np.zeros((n, 2, 2))
+    for J, cov in ((J_a, cam_a.covariance), (J_b, cam_b.covariance)):
+        Jf = J.reshape(2 * n, -1)
+        MJ = (Jf - G @ (fit @ Jf)).reshape(n, 2, -1)
+        out += np.einsum("nip,pq,njq->nij", MJ, cov.matrix, MJ)
+    return out
 
 
 def diff_calibrations(a, b, *, distance_m: float | None = None, cells: tuple[int, int] = DIFF_CELLS,
@@ -177,9 +204,10 @@ def diff_calibrations(a, b, *, distance_m: float | None = None, cells: tuple[int
     p95_ratio = None
     within = None
     if cov is not None:
+        post = _after_the_fit(cam_a, cam_b, q[ok], w[ok], d)
         combined = np.full(len(q), np.nan)
         ratio = np.full(len(q), np.nan)
-        a_, b_, c_ = cov[ok, 0, 0], cov[ok, 0, 1], cov[ok, 1, 1]
+        a_, b_, c_ = post[:, 0, 0], post[:, 0, 1], post[:, 1, 1]
         combined[ok] = np.sqrt(np.clip((a_ + c_) / 2 + np.sqrt((a_ - c_) ** 2 / 4 + b_ * b_), 0, None))
         det = a_ * c_ - b_ * b_
         dx, dy = delta[ok, 0], delta[ok, 1]
@@ -200,12 +228,12 @@ def diff_calibrations(a, b, *, distance_m: float | None = None, cells: tuple[int
     elif within:
         message = (f"the same camera within its noise: the two calibrations differ by {med:.2f} px at the median "
                    f"pixel and {worst:.2f} px at worst ({where}), and 95 % of the image lies within "
-                   f"{p95_ratio:.1f} combined σ (limit {WITHIN_NOISE_RATIO:g})")
+                   f"{p95_ratio:.1f} combined σ (limit {WITHIN_NOISE_RATIO:.2f})")
     else:
         assert ratio is not None
         message = (f"they disagree by {worst:.2f} px at {where} ({float(ratio[k]):.1f} combined σ there) and "
                    f"{med:.2f} px at the median pixel, beyond their noise (95 % of the image within {p95_ratio:.1f} σ, "
-                   f"limit {WITHIN_NOISE_RATIO:g}): one of them is wrong or the lens moved (focus, zoom, a knock) "
+                   f"limit {WITHIN_NOISE_RATIO:.2f}): one of them is wrong or the lens moved (focus, zoom, a knock) "
                    "between them")
 
     def grid(v: np.ndarray | None) -> np.ndarray | None:

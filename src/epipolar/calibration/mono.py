@@ -13,9 +13,15 @@ import cv2
 import numpy as np
 
 from epipolar.calibration.mono_verdict import (
+    back_uncovered,
     corner_coverage,
     judge_camera,
+    judge_projection,
+    judge_smear,
+    judge_smear_shift,
+    smeared_views,
     smooth_residuals,
+    uncovered_corners,
 )
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration, ViewResult
 from epipolar.calibration.uncertainty import covariance_from_points, uncertainty_map
@@ -549,12 +555,56 @@ def calibrate_camera(
             far = np.linalg.norm(imgs_all[i] - _project(model, objs_all[i], pose, fit.K, fit.dist), axis=1) > limit
             rejected.append((imgs_all[i], far))
     smooth = smooth_residuals(objs, residuals, board.min_spacing_m)
+    extra, K_std, dist_std, std_method = _smear_check(camera, objs, imgs, views, free, options, K_std, dist_std,
+                                                      std_method)
+    extra += judge_projection(umap, th, uncovered=uncovered_corners(pts, size, th))
     reasons = judge_camera(camera, views, pts, all_res, rms, holdout_rms, K_std, tilts_arr, th, model, size,
-                     n_images=len(detections), rejected=rejected, smooth=smooth)
+                     n_images=len(detections), rejected=rejected, smooth=smooth, extra=extra)
+    reasons = back_uncovered(reasons, umap, th)
     verdict = verdict_of(reasons)
     return MonoCalibration(camera=camera, board=board, K_std=K_std, dist_std=dist_std, rms_px=rms, holdout_rms_px=holdout_rms,
                            views=tuple(views), coverage=coverage, tilt_spread_deg=tilt_spread,
                            verdict=verdict, reasons=tuple(reasons), std_method=std_method, uncertainty=umap)
+
+
+def _smear_check(camera: CameraModel, objs, imgs, views, free: np.ndarray, options: CalibrationOptions,
+                 K_std: np.ndarray, dist_std: np.ndarray, std_method: str):
+    """Smeared views (blurred, or residuals stretched along the motion): a set made mostly of them is
+    judged as such; with enough clean views the calibration is repeated on those alone, and an
+    intrinsic that moves beyond their noise is a problem whose shift the stds then cover.
+
+    Returns the findings and the (possibly widened) ``K_std``, ``dist_std`` and ``std_method``.
+    """
+    th = options.thresholds
+    reasons = judge_smear(views, th)
+    smeared, _, _ = smeared_views(views, th)
+    used = [v for v in views if v.used]
+    smeared_ids = {id(v) for v in smeared}
+    clean = [k for k, v in enumerate(used) if id(v) not in smeared_ids]
+    if reasons or len(smeared) < th.smear_min_views or len(clean) < th.smear_check_min_views:
+        return reasons, K_std, dist_std, std_method
+    model, size = camera.model, camera.image_size
+    try:
+        fit = _solve(model, [objs[k] for k in clean], [imgs[k] for k in clean], size, options, init=None)
+        cov = covariance_from_points(CameraModel(size, model, fit.K, fit.dist), [objs[k] for k in clean],
+                                     [imgs[k] for k in clean], fit.poses, free=free,
+                                     fix_aspect=options.fix_aspect_ratio)
+    except CalibrationError:
+        return reasons, K_std, dist_std, std_method
+    std_clean = np.sqrt(np.clip(np.diag(cov.matrix), 0, None))
+    values = np.concatenate([[camera.fx, camera.fy, camera.cx, camera.cy], camera.dist])
+    values_clean = np.concatenate([[fit.K[0, 0], fit.K[1, 1], fit.K[0, 2], fit.K[1, 2]], fit.dist])
+    shifts = [(name, float(values[i]), float(values_clean[i]), float(std_clean[i]))
+              for i, name in enumerate(("fx", "fy", "cx", "cy"))]
+    reasons = judge_smear_shift(shifts, len(clean), len(smeared), th)
+    if reasons:  # the stds cover the shift the smeared views cause
+        gap = np.abs(values - values_clean)
+        K_std = K_std.copy()
+        for (r, c), i in (((0, 0), 0), ((1, 1), 1), ((0, 2), 2), ((1, 2), 3)):
+            K_std[r, c] = max(K_std[r, c], gap[i]) if free[i] else K_std[r, c]
+        dist_std = np.where(free[4:], np.maximum(dist_std, gap[4:]), dist_std)
+        std_method = f"{std_method}, widened by the smeared views' shift"
+    return reasons, K_std, dist_std, std_method
 
 
 def _with_covariance(camera: CameraModel, objs, imgs, poses, free: np.ndarray, options: CalibrationOptions) -> CameraModel:

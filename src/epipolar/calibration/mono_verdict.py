@@ -10,11 +10,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from epipolar.calibration.types import VerdictThresholds
+from epipolar.calibration.types import VerdictThresholds, ViewResult
+from epipolar.calibration.uncertainty_types import UncertaintyMap
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.quality import Reason, Severity
 
-__all__ = ["corner_coverage", "judge_camera", "smooth_residuals"]
+__all__ = [
+    "back_uncovered", "corner_coverage", "judge_camera", "judge_projection", "judge_smear", "judge_smear_shift",
+    "region_sigma", "smeared_views", "smooth_residuals", "uncovered_corners", "view_stretch",
+]
 
 
 def corner_coverage(points: np.ndarray, size: ImageSize, *, cells=(10, 10)) -> float:
@@ -59,12 +63,13 @@ def smooth_residuals(objs, residuals, spacing_m: float) -> tuple[float, float] |
 def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_std, tilts, th: VerdictThresholds,
            model: LensModel, size: ImageSize, *, n_images: int,
            rejected: Sequence[tuple[np.ndarray, np.ndarray]] = (),
-           smooth: tuple[float, float] | None = None) -> list[Reason]:
+           smooth: tuple[float, float] | None = None, extra: Sequence[Reason] = ()) -> list[Reason]:
     """The plain-language findings behind the verdict.
 
     ``rejected`` holds, per view, its (N, 2) corners and an (N,) mask of those farther from
     the final model than the outlier limit (dropped views included); ``smooth`` is
-    :func:`_smooth_residuals`' (smooth, noise) RMS pair.
+    :func:`_smooth_residuals`' (smooth, noise) RMS pair; ``extra`` are findings made
+    elsewhere (projection uncertainty, smeared views) that take part in the verdict.
     """
     R: list[Reason] = []
     used = [v for v in views if v.used]
@@ -186,6 +191,7 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
         R.append(Reason("exif-orientation", Severity.INFO,
                         f"{len(exif)} image(s) carry an EXIF rotation that was not applied: the calibration is for the "
                         "pixels as stored; rotate images the same way before using this camera file on them"))
+    R.extend(extra)
     if not R or all(r.severity is Severity.INFO for r in R):
         R.insert(0, Reason("ok", Severity.INFO,
                            f"RMS {rms:.2f} px" + (f", held-out {holdout_rms:.2f} px" if holdout_rms else "")
@@ -195,3 +201,149 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
 
 def _basename(name: str) -> str:
     return os.path.basename(name)
+
+
+# --- projection uncertainty (calibration.uncertainty) -------------------------------------
+_REGIONS = {"top-left": (0, 0), "top-right": (1, 0), "bottom-left": (0, 1), "bottom-right": (1, 1)}
+
+
+def uncovered_corners(pts: np.ndarray, size: ImageSize, th: VerdictThresholds) -> list[str]:
+    """The image-corner regions (``corner_region`` of width and height) that no corner reached."""
+    c = th.corner_region
+    w, h = size.cv
+    empty = []
+    for name, (rx, ry) in _REGIONS.items():
+        inx = pts[:, 0] < c * w if rx == 0 else pts[:, 0] > (1 - c) * w
+        iny = pts[:, 1] < c * h if ry == 0 else pts[:, 1] > (1 - c) * h
+        if not np.any(inx & iny):
+            empty.append(name)
+    return empty
+
+
+def region_sigma(umap: UncertaintyMap, th: VerdictThresholds) -> dict[str, float]:
+    """The worst cell of the map in each image-corner region (cells whose centre lies in it), pixels."""
+    x, y = umap.cell_centres_px()
+    w, h = umap.image_size.cv
+    c = th.corner_region
+    out = {}
+    for name, (rx, ry) in _REGIONS.items():
+        cols = x < c * w if rx == 0 else x > (1 - c) * w
+        rows = y < c * h if ry == 0 else y > (1 - c) * h
+        if not cols.any():
+            cols = np.arange(len(x)) == (0 if rx == 0 else len(x) - 1)
+        if not rows.any():
+            rows = np.arange(len(y)) == (0 if ry == 0 else len(y) - 1)
+        cell = umap.sigma_px[np.ix_(rows, cols)]
+        out[name] = float(np.nanmax(cell)) if np.any(np.isfinite(cell)) else float("nan")
+    return out
+
+
+def judge_projection(umap: UncertaintyMap | None, th: VerdictThresholds, *,
+                     uncovered: Sequence[str] = ()) -> list[Reason]:
+    """Findings from the projection uncertainty map: image corners the model is unsure of, and a camera
+    unsure over most of the image. Corners named in ``uncovered`` get their figure in the
+    uncovered-corner finding instead (:func:`back_uncovered`)."""
+    if umap is None:
+        return []
+    R: list[Reason] = []
+    if umap.median_px > th.projection_poor_px:
+        R.append(Reason("projection-uncertain", Severity.PROBLEM,
+                        f"the projection is uncertain by {umap.median_px:.2f} px over half of the image (median; "
+                        f"{umap.centre_px:.2f} px at the centre, {umap.worst_px:.2f} px at worst): the views do not "
+                        "pin the camera down; add views with the board at varied angles, distances and positions"))
+        return R
+    limit = max(th.projection_warn_px, th.projection_corner_ratio * umap.centre_px)
+    regions = {k: v for k, v in region_sigma(umap, th).items() if k not in uncovered and v > limit}
+    if regions:
+        worst = max(regions, key=regions.get)
+        others = [k for k in regions if k != worst]
+        R.append(Reason("projection-uncertain", Severity.WARNING,
+                        f"the projection is uncertain by {regions[worst]:.2f} px at the {worst} corner"
+                        + (f" (and above {limit:.2f} px at the {', '.join(others)})" if others else "")
+                        + f" ({umap.centre_px:.2f} px at the centre): add views with the board there"))
+    return R
+
+
+def back_uncovered(reasons: Sequence[Reason], umap: UncertaintyMap | None, th: VerdictThresholds) -> list[Reason]:
+    """The reasons with the uncovered-corner finding backed by the projection uncertainty in those corners."""
+    if umap is None:
+        return list(reasons)
+    sig = region_sigma(umap, th)
+    out = []
+    for r in reasons:
+        if r.code == "corners-uncovered":
+            names = [k for k in _REGIONS if f" {k}" in r.message.split(" of the image")[0]]
+            if names:
+                figures = ", ".join(f"{sig[k]:.2f} px at the {k}" for k in names)
+                r = Reason(r.code, r.severity,
+                           f"no board corners reached the {', '.join(names)} of the image: the projection there is "
+                           f"uncertain by {figures} ({umap.centre_px:.2f} px at the centre), the distortion "
+                           "extrapolated; add views with the board near those corners")
+        out.append(r)
+    return out
+
+
+# --- smeared views: motion blur, rolling-shutter-like smear ---------------------------
+def view_stretch(view: ViewResult, th: VerdictThresholds) -> float | None:
+    """How far a view's residuals are stretched along one direction: sqrt(λmax / λmin) of their 2x2
+    scatter (1 for round noise); None for fewer than ``smear_min_corners`` corners."""
+    if view.residuals_px is None:
+        return None
+    r = np.asarray(view.residuals_px, dtype=np.float64)
+    if view.inlier is not None:
+        r = r[np.asarray(view.inlier, dtype=bool)]
+    if len(r) < th.smear_min_corners:
+        return None
+    ev = np.linalg.eigvalsh(r.T @ r / len(r))
+    return math.sqrt(ev[1] / ev[0]) if ev[0] > 0 else float("inf")
+
+
+def smeared_views(views: Sequence[ViewResult], th: VerdictThresholds) -> tuple[list[ViewResult], int, int]:
+    """The used views that are blurred or whose residuals are stretched, with the count of each kind."""
+    out, n_blur, n_stretch = [], 0, 0
+    for v in views:
+        if not v.used:
+            continue
+        blurred = v.sharpness_px is not None and v.sharpness_px > th.blur_limit_px
+        stretch = view_stretch(v, th)
+        stretched = stretch is not None and stretch > th.smear_ratio
+        n_blur += blurred
+        n_stretch += stretched
+        if blurred or stretched:
+            out.append(v)
+    return out, n_blur, n_stretch
+
+
+def judge_smear(views: Sequence[ViewResult], th: VerdictThresholds) -> list[Reason]:
+    """A set made mostly of smeared views: their corners are biased along the motion, and the fit takes
+    that bias into the intrinsics while the residuals stay small."""
+    smeared, n_blur, n_stretch = smeared_views(views, th)
+    n = sum(v.used for v in views)
+    if len(smeared) < th.smear_min_views or len(smeared) <= th.smear_share_poor * n:
+        return []
+    names = ", ".join(_basename(v.name) for v in smeared[:5]) + (" …" if len(smeared) > 5 else "")
+    return [Reason("smeared-views", Severity.PROBLEM,
+                   f"{len(smeared)} of the {n} views are smeared along the board's motion ({n_blur} blurred, "
+                   f"{n_stretch} with residuals stretched along one direction): {names}. Motion blur and "
+                   "rolling-shutter smear move corners along the motion; the fit absorbs that into the intrinsics "
+                   f"while the residuals stay small, and the {n - len(smeared)} clean views are too few to check "
+                   "it. Hold the board still for each view (guided capture keeps only still views)")]
+
+
+def judge_smear_shift(shifts: Sequence[tuple[str, float, float, float]], n_clean: int, n_smeared: int,
+                      th: VerdictThresholds) -> list[Reason]:
+    """Findings from the calibration repeated on the clean views alone.
+
+    ``shifts`` holds, per intrinsic, (name, value with all views, value with the clean views,
+    std of the clean solution); a shift beyond ``smear_shift_sigma`` stds is a problem.
+    """
+    moved = [(name, a, b, s) for name, a, b, s in shifts if s > 0 and abs(a - b) > th.smear_shift_sigma * s]
+    if not moved:
+        return []
+    name, a, b, s = max(moved, key=lambda m: abs(m[1] - m[2]) / m[3])
+    more = f" (and {', '.join(m[0] for m in moved if m[0] != name)})" if len(moved) > 1 else ""
+    return [Reason("smeared-views-pull", Severity.PROBLEM,
+                   f"the {n_smeared} smeared views pull the calibration: on the {n_clean} clean views alone {name} is "
+                   f"{b:.2f} ± {s:.2f} against {a:.2f} with all views ({abs(a - b) / s:.1f} σ){more}; the standard "
+                   "deviations now cover that shift. Leave the smeared views out or recapture them with the board "
+                   "held still")]

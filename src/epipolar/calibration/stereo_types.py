@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.calibration.uncertainty_types import UncertaintyMap
 from epipolar.core.camera import LensModel
 from epipolar.core.checks import check_real
 from epipolar.core.errors import InputError
@@ -82,7 +83,9 @@ class DepthUncertainty:
     """One standard deviation of depth at a range, metres.
 
     ``sigma_m`` combines the disparity noise (``disparity_sigma_px``) with the calibration's
-    own uncertainty in focal length and baseline.
+    own uncertainty in focal length and baseline. ``sigma_projection_m`` is the part the two
+    cameras' projection uncertainty makes alone (``calibration.stereo_uncertainty``; NaN when
+    unknown): it is part of the calibration's effect, shown apart, not added again.
     """
 
     range_m: float
@@ -90,6 +93,7 @@ class DepthUncertainty:
     sigma_disparity_m: float
     sigma_calibration_m: float
     disparity_px: float
+    sigma_projection_m: float = float("nan")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -131,6 +135,8 @@ class StereoCalibration:
     pose_spread_ratio : float
         The same scatter against the per-pair formal (PnP) noise: the robust RMS of the
         Mahalanobis distances per degree of freedom; about 1 for ideal data.
+    left_uncertainty, right_uncertainty : UncertaintyMap or None
+        Each camera's projection uncertainty over its image (``calibration.stereo_uncertainty``).
     """
 
     rig: StereoRig
@@ -152,6 +158,8 @@ class StereoCalibration:
     pose_spread_deg: float = 0.0
     pose_spread_m: float = 0.0
     pose_spread_ratio: float = float("nan")
+    left_uncertainty: UncertaintyMap | None = None
+    right_uncertainty: UncertaintyMap | None = None
 
     @property
     def E(self) -> np.ndarray:

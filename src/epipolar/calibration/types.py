@@ -147,6 +147,24 @@ class VerdictThresholds:
     dropped, ``edge_outliers_share`` of them outside, at ``edge_outlier_rate_ratio`` times the
     inside rate. Or residuals shared by neighbouring corners above ``smooth_min_px`` and above
     the corner noise.
+
+    Projection uncertainty (``calibration.uncertainty``, at infinity): an image-corner region
+    whose worst cell is above ``projection_warn_px`` and above ``projection_corner_ratio`` times
+    the centre's is a warning (the model is extrapolated there; the figure also backs the
+    uncovered-corner finding); a median over the image above ``projection_poor_px`` is a
+    problem. A set of 20 well spread views with 0.15 px corner noise (640x480) gives about
+    0.17 px at the centre and 0.6 px at the corners (3.8x); one whose boards never reached a
+    corner gives 10-25x there.
+
+    Smeared views (motion blur, rolling-shutter-like smear bias corners along the motion): a
+    used view is smeared when its edge width is above ``blur_limit_px`` or its residuals are
+    stretched along one direction (square root of the ratio of the eigenvalues of their 2x2
+    scatter above ``smear_ratio``, over at least ``smear_min_corners`` corners). At least
+    ``smear_min_views`` smeared views making more than ``smear_share_poor`` of the views is a
+    problem: nothing in the set can check their bias. With fewer, when at least
+    ``smear_check_min_views`` clean views remain, the calibration is repeated on them alone; an
+    intrinsic that moves by more than ``smear_shift_sigma`` of the clean solution's std is a
+    problem, and the reported std covers the shift.
     """
 
     rms_good_px: float = 0.5
@@ -171,6 +189,15 @@ class VerdictThresholds:
     edge_outliers_share: float = 0.8
     edge_outlier_rate_ratio: float = 5.0
     smooth_min_px: float = 0.2
+    projection_warn_px: float = 0.5
+    projection_poor_px: float = 1.0
+    projection_corner_ratio: float = 5.0
+    smear_ratio: float = 2.0
+    smear_min_corners: int = 20
+    smear_min_views: int = 3
+    smear_share_poor: float = 0.5
+    smear_check_min_views: int = 6
+    smear_shift_sigma: float = 3.0
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -151,7 +151,7 @@ def covariance_from_points(
     *,
     free: np.ndarray | None = None,
     fix_aspect: bool = False,
-    method: FrameMethod | str = FrameMethod.CROSS_REPROJECTION,
+    method: FrameMethod | str = FrameMethod.MEAN_FRAMES,
     noise_px: float | None = None,
 ) -> ProjectionCovariance:
     """The joint covariance of a camera's intrinsics and its boards' frame, from the corners of its views.
@@ -248,7 +248,7 @@ def _used_points(board: Board, views: Sequence[ViewResult]) -> tuple[list, list,
     return objs, imgs, poses
 
 
-def covariance_of(calibration: MonoCalibration, *, method: FrameMethod | str = FrameMethod.CROSS_REPROJECTION,
+def covariance_of(calibration: MonoCalibration, *, method: FrameMethod | str = FrameMethod.MEAN_FRAMES,
                   noise_px: float | None = None) -> ProjectionCovariance:
     """:func:`covariance_from_points` from a calibration's record (its used views, corners and poses).
 
@@ -447,7 +447,7 @@ def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS,
 
 
 def board_frame_motion(calibration: MonoCalibration, cam_from_board_other: Sequence[Pose], *,
-                       method: FrameMethod | str = FrameMethod.CROSS_REPROJECTION) -> Pose:
+                       method: FrameMethod | str = FrameMethod.MEAN_FRAMES) -> Pose:
     """The rigid motion from another estimate's camera frame to this calibration's, as the boards imply it.
 
     For each used view, ``cam_from_board (this) @ cam_from_board_other⁻¹`` is that view's

@@ -21,15 +21,18 @@ DEFAULT_CELLS = (16, 12)
 class FrameMethod(enum.StrEnum):
     """How the boards' estimated poses fix the frame in which a world point stays put.
 
-    ``cross-reprojection`` (the default): the rigid motion of the whole set of boards that
-    best explains the boards' own pose errors, each board weighed by what its corners say
-    about its pose (mrcal's cross-reprojection idea, in its linear form).
-    ``mean-frames``: the plain mean of the boards' pose errors (mrcal 2.x's original
-    method, which averages the world point over the board frames).
+    ``mean-frames`` (the default): the plain mean of the boards' pose errors, as mrcal 2.x
+    averages the world point over the board frames (its "mean-pcam" method); on the same
+    corners our maps and mrcal 2.2's agree to the 3-4 % by which the two noise estimates
+    differ. ``cross-reprojection``: the rigid motion of the whole set of boards that best
+    explains the boards' own pose errors, each board weighed by what its corners say about
+    its pose (mrcal's cross-reprojection idea, announced for mrcal 3.0, in its linear form);
+    it gives about half the uncertainty near the image centre, where far, loosely posed
+    boards no longer count as much as near ones.
     """
 
-    CROSS_REPROJECTION = "cross-reprojection"
     MEAN_FRAMES = "mean-frames"
+    CROSS_REPROJECTION = "cross-reprojection"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -105,10 +108,10 @@ class CalibrationDiff:
     difference_px : (rows, cols) ndarray
         |q_B - q_A| at each grid point after the fit, pixels (NaN where either lens does not see).
     combined_sigma_px : (rows, cols) ndarray or None
-        sqrt(σ_A² + σ_B²) of the two projection uncertainties (worst direction); None when
-        either camera carries no calibration record.
+        Worst-direction standard deviation of the difference that the two calibrations' noise
+        leaves after the same motion fit; None when either camera carries no calibration record.
     ratio : (rows, cols) ndarray or None
-        Mahalanobis length of the difference under the two covariances, per grid point.
+        Mahalanobis length of the difference under that covariance, per grid point.
     median_px, p95_px, worst_px : float
         Of ``difference_px`` over the grid.
     worst_at_px : (2,) ndarray

@@ -70,7 +70,8 @@ def calibrate_session(session: Session, *, progress=None):
 @click.option("-o", "--output", "output", type=click.Path(file_okay=False), default=None, help="Session folder to create.")
 @click.option("--resume", "resume", type=click.Path(file_okay=False), default=None, help="Continue this session folder.")
 @click.option("--target", "target", type=TargetType(), default=None,
-              help="Stop when met: intrinsics std (0.2px) or depth error at a range (1cm@2m).")
+              help="Stop when met: intrinsics std (0.2px), depth error at a range (1cm@2m), or projection "
+                   "uncertainty over a share of the image (0.2px@95%).")
 @click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Stop after this many frames.")
 @click.option("--ui", is_flag=True, help="Serve the live view as a local web page.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="Address of the page (loopback unless asked).")

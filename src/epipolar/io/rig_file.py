@@ -48,6 +48,7 @@ from epipolar.io.fields import (
     now_utc,
     require_field,
 )
+from epipolar.io.uncertainty_fields import MAP_FIELD, map_from_dict, map_to_dict
 from epipolar.stereo.rectification import (
     Rectification,
     RectifyMethod,
@@ -150,7 +151,8 @@ def _pair_to_dict(pair: PairResult) -> dict:
 
 def _depth_to_dict(row: DepthUncertainty) -> dict:
     return {"range_m": row.range_m, "sigma_m": row.sigma_m, "sigma_disparity_m": row.sigma_disparity_m,
-            "sigma_calibration_m": row.sigma_calibration_m, "disparity_px": row.disparity_px}
+            "sigma_calibration_m": row.sigma_calibration_m, "disparity_px": row.disparity_px,
+            "sigma_projection_m": row.sigma_projection_m}
 
 
 def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectification | None = None) -> dict:
@@ -217,6 +219,10 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
             "reasons": [r.to_dict() for r in c.reasons],
             "pairs": [_pair_to_dict(p) for p in c.pairs],
         })
+        for side in ("left", "right"):  # each camera's projection uncertainty map, as camera files hold it
+            umap = getattr(c, f"{side}_uncertainty")
+            if umap is not None:
+                data[side][MAP_FIELD] = map_to_dict(umap)
     return jsonable(data)
 
 
@@ -398,8 +404,10 @@ def _depth_from_dict(value, field: str, where: str) -> DepthUncertainty:
     value = field_object(value, field, where, "{'range_m', 'sigma_m', 'sigma_disparity_m', 'sigma_calibration_m', "
                     "'disparity_px'}")
     keys = ("range_m", "sigma_m", "sigma_disparity_m", "sigma_calibration_m", "disparity_px")
+    later = {k: field_number(value[k], f"{field}.{k}", where, null_is_nan=True)  # optional: newer files
+             for k in ("sigma_projection_m",) if k in value}
     return DepthUncertainty(**{k: field_number(require_field(value, k, where, f"{field}."), f"{field}.{k}", where,
-                                          null_is_nan=True) for k in keys})
+                                          null_is_nan=True) for k in keys}, **later)
 
 
 def _mono_from_rig_dict(data: dict, side: str, camera: CameraModel, where: str) -> MonoCalibration | None:
@@ -476,6 +484,9 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
         # added after the first files were written: optional, with the dataclass's defaults
         **{key: field_string(data[key], key, where) for key in _STEREO_LATER_STRINGS if key in data},
         **{key: field_number(data[key], key, where, null_is_nan=True) for key in _STEREO_LATER_NUMBERS if key in data},
+        **{f"{side}_uncertainty": map_from_dict(data[side][MAP_FIELD], getattr(rig, side).image_size,
+                                                f"{where}, {side} camera")
+           for side in ("left", "right") if isinstance(data[side], dict) and data[side].get(MAP_FIELD) is not None},
     )
 
 

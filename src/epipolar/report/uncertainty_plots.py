@@ -136,5 +136,5 @@ def plot_diff_map(diff: CalibrationDiff) -> bytes:
                    linewidths=1.5, linestyles="--")
     verdict = {True: "within noise", False: "beyond noise", None: "noise unknown"}[diff.within_noise]
     ax.set_title(f"difference: median {diff.median_px:.2f} px, worst {diff.worst_px:.2f} px ({verdict}); dashed: "
-                 f"{WITHIN_NOISE_RATIO:g} combined σ", fontsize=9)
+                 f"{WITHIN_NOISE_RATIO:.2f} combined σ", fontsize=9)
     return _png(fig)
