@@ -26,6 +26,18 @@ def _errors(camera, truth) -> list[float]:
     return [camera.fx - truth.fx, camera.fy - truth.fy, camera.cx - truth.cx, camera.cy - truth.cy]
 
 
+def _z(calib, truth) -> float:
+    """The largest |error| / reported std over fx, fy, cx, cy."""
+    S = calib.K_std
+    std = [S[0, 0], S[1, 1], S[0, 2], S[1, 2]]
+    return max(abs(e) / s if s > 0 else float("inf") for e, s in zip(_errors(calib.camera, truth), std))
+
+
+def _honest(calib, truth) -> bool:
+    """The target: within 3 reported std in every intrinsic, or a verdict of poor."""
+    return _z(calib, truth) <= 3.0 or calib.verdict.value == "poor"
+
+
 def section_sweep(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     """Views kept and intrinsics error against truth: the keep rule vs every k-th frame."""
     lines = ["### 7a. Guided capture: keep rule vs fixed-interval capture, same synthetic sweep video", ""]
@@ -44,7 +56,8 @@ def section_sweep(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     e_ours = _errors(ours.camera, truth)
     worst_ours = max(abs(e) for e in e_ours)
     rows.append(["keep rule", f"{cap.session.__len__()}", *[num(e, 2) for e in e_ours], num(worst_ours, 2),
-                 ours.verdict.value, cmd(key)])
+                 num(_z(ours, truth), 1), ours.verdict.value, met(_honest(ours, truth)), cmd(key)])
+    honest = [_honest(ours, truth)]
     needed = None
     for k in (1, 2, 3, 4, 6, 8, 12):
         picked = [d for i, d in enumerate(dets) if i % k == 0]
@@ -52,21 +65,25 @@ def section_sweep(ctx, key: str, *, cmd, num, table, met) -> list[str]:
             c = calibrate_camera(picked, board)
         except CalibrationError:
             rows.append([("every frame" if k == 1 else f"1 frame in {k}"), f"0 of {len(picked)}",
-                         "–", "–", "–", "–", "–", "not calibrated", cmd(key)])
+                         "–", "–", "–", "–", "–", "–", "not calibrated", "–", cmd(key)])
             continue
         e = _errors(c.camera, truth)
         worst = max(abs(x) for x in e)
         if worst <= worst_ours and (needed is None or c.n_used < needed[1]):
             needed = (k, c.n_used)
+        honest.append(_honest(c, truth))
         rows.append([("every frame" if k == 1 else f"1 frame in {k}"), f"{c.n_used} of {len(picked)}",
-                     *[num(x, 2) for x in e], num(worst, 2), c.verdict.value, cmd(key)])
+                     *[num(x, 2) for x in e], num(worst, 2), num(_z(c, truth), 1), c.verdict.value,
+                     met(honest[-1]), cmd(key)])
     lines += table(["capture", "views used", "fx err px", "fy err px", "cx err px", "cy err px", "worst px",
-                    "verdict", "command"], rows)
+                    "worst |error| / std", "verdict", "within 3 std or poor?", "command"], rows)
     still = int(np.sum(sweep.still))
     lines += ["", (f"Video: `capture.render_sweep_video(demo_camera(640x480), {SWEEP_BOARD}, n_stops=16, seed=0)`, "
                    f"{n_frames} frames ({still} still, the rest moving with motion blur), 2 grey levels of noise. "
                    "Fixed-interval capture uses every detection found in its frames (moving, blurred or partial "
                    "ones included, as a timer would); the keep rule's views are all still, sharp, whole and new.")]
+    lines.append(f"Target: no set more than 3 reported std from the truth in any intrinsic without a verdict of poor: "
+                 f"{met(all(honest))}.")
     if needed is None:
         lines.append(f"No fixed interval reached the keep rule's worst error ({worst_ours:.2f} px) on this video.")
     else:

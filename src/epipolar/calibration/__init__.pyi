@@ -94,6 +94,7 @@ from .types import MonoCalibration as MonoCalibration
 from .types import VerdictThresholds as VerdictThresholds
 from .types import ViewResult as ViewResult
 from .uncertainty import board_frame_motion as board_frame_motion
+from .uncertainty import covariance_after_rotation as covariance_after_rotation
 from .uncertainty import covariance_from_points as covariance_from_points
 from .uncertainty import covariance_of as covariance_of
 from .uncertainty import free_parameters as free_parameters

@@ -208,11 +208,7 @@ def _jackknife(calib: StereoCalibration, pairs: StereoPairs, keep: list[int], ca
     and the depth of a point on the left optical axis at each range of the table, seen by
     the main rig and triangulated by each re-solved one. That last figure carries the
     calibration's whole effect on depth (focal length, baseline and the convergence angle,
-    which shifts every disparity), not just the first two. The points are spread over the
-    central 80 % of the left image (a 5x5 grid, those the right camera sees too) and the
-    table holds the RMS over them: the calibration's effect on depth grows away from the
-    optical axis (distortion, the convergence angle), and an on-axis point alone understated it
-    by 1.35-1.40x on synthetic rigs.
+    which shifts every disparity), not just the first two.
     """
     import dataclasses
 
@@ -221,8 +217,8 @@ def _jackknife(calib: StereoCalibration, pairs: StereoPairs, keep: list[int], ca
     if n < 4:
         return calib
     ranges = np.asarray(options.ranges_m, dtype=np.float64)
+    points = np.column_stack([np.zeros_like(ranges), np.zeros_like(ranges), ranges])
     rig = calib.rig
-    points, which = _table_points(rig, ranges)
     left_px = rig.left.project(points)
     right_px = rig.right.project_from(points, rig.right_from_left)
     baselines, rvecs, depths = [], [], []
@@ -250,8 +246,7 @@ def _jackknife(calib: StereoCalibration, pairs: StereoPairs, keep: list[int], ca
 
     b_std = float(spread(np.array(baselines)))
     r_std = math.degrees(math.sqrt(float(np.sum(spread(np.array(rvecs)) ** 2))))
-    z_point = spread(np.array(depths))
-    z_std = np.array([math.sqrt(float(np.mean(z_point[which == i] ** 2))) for i in range(len(ranges))])
+    z_std = spread(np.array(depths))
     if mode is IntrinsicsMode.FIXED:  # the folds do not see the focal length's own uncertainty
         rel_f = [float(mc.K_std[0, 0]) / mc.camera.fx for mc in (calib.left_calibration, calib.right_calibration)
                  if mc is not None]
@@ -261,24 +256,6 @@ def _jackknife(calib: StereoCalibration, pairs: StereoPairs, keep: list[int], ca
                  for row, zs in zip(calib.depth_uncertainty, z_std))
     return dataclasses.replace(calib, baseline_std_m=b_std, rotation_std_deg=r_std, depth_uncertainty=rows,
                                std_method="jackknife")
-
-
-def _table_points(rig: StereoRig, ranges: np.ndarray, *, grid: int = 5) -> tuple[np.ndarray, np.ndarray]:
-    """Points at each range (left camera z) on a grid over the central 80 % of the left image that the right
-    camera sees too, and the index of each one's range (the on-axis point where none is seen)."""
-    w, h = rig.left.image_size.cv
-    gx, gy = np.meshgrid(np.linspace(0.1 * w, 0.9 * w, grid), np.linspace(0.1 * h, 0.9 * h, grid))
-    rays = rig.left.unproject(np.column_stack([gx.ravel(), gy.ravel()]))
-    rays = rays / rays[:, 2:3]
-    points, which = [], []
-    for i, z in enumerate(ranges):
-        p = rays * z
-        q = rig.right.project_from(p, rig.right_from_left)
-        seen = np.all(np.isfinite(q), axis=1) & np.all((q >= 0) & (q <= [w - 1, h - 1]), axis=1)
-        p = p[seen] if seen.any() else np.array([[0.0, 0.0, z]])
-        points.append(p)
-        which.append(np.full(len(p), i))
-    return np.concatenate(points), np.concatenate(which)
 
 
 def triangulated_depth(rig: StereoRig, left_px: np.ndarray, right_px: np.ndarray, alpha: float) -> np.ndarray:

@@ -22,10 +22,11 @@ from epipolar.calibration.stereo_pairs import StereoPairs
 from epipolar.calibration.stereo_types import DepthUncertainty, IntrinsicsMode, StereoCalibration
 from epipolar.calibration.types import MonoCalibration
 from epipolar.calibration.uncertainty import (
+    covariance_after_rotation,
     covariance_from_points,
     free_parameters,
-    projection_uncertainty,
     uncertainty_map,
+    worst_direction,
 )
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import CalibrationError, InputError
@@ -69,34 +70,28 @@ def rig_cameras_with_covariance(solve: StereoSolve, sub: StereoPairs, cam_l: Cam
 
 
 def projection_depth_part(calib: StereoCalibration) -> tuple[DepthUncertainty, ...]:
-    """The depth table with the part the two cameras' projection uncertainty makes at each range.
+    """The depth table with the part the two cameras' lens-model uncertainty makes at each range.
 
-    For the point on the left optical axis at each range, the two projections' uncertainties
-    (worst direction, at that distance) add in quadrature as a disparity error ``σ_d``, and
-    ``σ_Z = Z² σ_d / (f B)`` with the rectified focal length ``f`` and the baseline ``B``.
-    NaN where a camera carries no covariance.
+    The rig's own rotation is estimated with the cameras, so it absorbs any part of a
+    camera's projection error that is a rotation of the whole image; what is left
+    (:func:`~epipolar.calibration.uncertainty.covariance_after_rotation`, at the principal
+    point) shifts disparities. The two cameras' parts (worst direction) add in quadrature as
+    a disparity error ``σ_d``, and ``σ_Z = Z² σ_d / (f B)`` with the rectified focal length
+    ``f`` and the baseline ``B``. NaN where a camera carries no covariance.
     """
     rig, rect = calib.rig, calib.rectification
     if rig.left.covariance is None or rig.right.covariance is None:
         return calib.depth_uncertainty
     f = rect.focal_px if math.isfinite(getattr(rect, "focal_px", math.nan)) else rig.left.fx
     B = rig.baseline_m
-    rows = []
-    for row in calib.depth_uncertainty:
-        z = row.range_m
-        p = np.array([[0.0, 0.0, z]])
-        q_l = rig.left.project(p)
-        p_r = rig.right_from_left.apply(p)
-        q_r = rig.right.project(p_r)
-        try:
-            s_l = float(projection_uncertainty(rig.left, q_l, distance_m=z)[0])
-            s_r = float(projection_uncertainty(rig.right, q_r, distance_m=float(np.linalg.norm(p_r)))[0])
-        except InputError:
-            rows.append(row)
-            continue
-        s_d = math.hypot(s_l, s_r)
-        rows.append(dataclasses.replace(row, sigma_projection_m=z * z * s_d / (f * B) if f * B > 0 else math.nan))
-    return tuple(rows)
+    try:
+        s_l = float(worst_direction(covariance_after_rotation(rig.left, [[rig.left.cx, rig.left.cy]]))[0])
+        s_r = float(worst_direction(covariance_after_rotation(rig.right, [[rig.right.cx, rig.right.cy]]))[0])
+    except InputError:
+        return calib.depth_uncertainty
+    s_d = math.hypot(s_l, s_r)
+    return tuple(dataclasses.replace(row, sigma_projection_m=row.range_m ** 2 * s_d / (f * B) if f * B > 0
+                                     else math.nan) for row in calib.depth_uncertainty)
 
 
 def with_projection_uncertainty(calib: StereoCalibration) -> StereoCalibration:

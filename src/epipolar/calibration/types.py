@@ -152,9 +152,11 @@ class VerdictThresholds:
     whose worst cell is above ``projection_warn_px`` and above ``projection_corner_ratio`` times
     the centre's is a warning (the model is extrapolated there; the figure also backs the
     uncovered-corner finding); a median over the image above ``projection_poor_px`` is a
-    problem. A set of 20 well spread views with 0.15 px corner noise (640x480) gives about
-    0.17 px at the centre and 0.6 px at the corners (3.8x); one whose boards never reached a
-    corner gives 10-25x there.
+    problem (15 stereo-style views of a small board at 1 m, 0.15 px noise, 1280x960, give a
+    median of 0.8-1.0 px at infinity; sets of 4-6 views, 1.1-3.3 px at 640x480). A set of 20
+    well spread views with 0.15 px corner noise (640x480) gives about 0.17 px at the centre
+    and 0.6 px at the corners (3.8x); one whose boards never reached a corner gives 10-25x
+    there.
 
     Smeared views (motion blur, rolling-shutter-like smear bias corners along the motion): a
     used view is smeared when its edge width is above ``blur_limit_px`` or its residuals are
@@ -190,7 +192,7 @@ class VerdictThresholds:
     edge_outlier_rate_ratio: float = 5.0
     smooth_min_px: float = 0.2
     projection_warn_px: float = 0.5
-    projection_poor_px: float = 1.0
+    projection_poor_px: float = 2.0
     projection_corner_ratio: float = 5.0
     smear_ratio: float = 2.0
     smear_min_corners: int = 20

@@ -35,7 +35,8 @@ from epipolar.core.geometry import Pose, as_points
 from epipolar.targets.board import Board
 
 __all__ = [
-    "board_frame_motion", "covariance_from_points", "covariance_of", "free_parameters", "parameter_names",
+    "board_frame_motion", "covariance_after_rotation", "covariance_from_points", "covariance_of", "free_parameters",
+    "parameter_names",
     "projection_covariance", "projection_jacobian", "projection_uncertainty", "uncertainty_map",
     "worst_direction",
 ]
@@ -399,6 +400,50 @@ def projection_uncertainty(camera, pixels, *, distance_m: float | None = None) -
     array([0.04, 0.61])
     """
     return worst_direction(projection_covariance(camera, pixels, distance_m=distance_m))
+
+
+def covariance_after_rotation(camera, pixels, *, fit_cells: tuple[int, int] = (32, 24)) -> np.ndarray:
+    """The 2x2 covariance (at infinity) of the projection error that is left once the rotation that best
+    explains the error over the whole image is taken out.
+
+    A rotation of the camera against the world moves every pixel as a rotation field; where
+    something downstream estimates that rotation itself (a stereo rig's relative rotation, a
+    camera's pose), only the rest of the error matters. The rotation is the weighted least
+    squares fit over a grid of ``fit_cells`` (weights: the inverse projection variance), so
+    the boards' frame drops out entirely and what is left is the error of the lens model's
+    shape.
+
+    Parameters
+    ----------
+    camera : CameraModel or MonoCalibration
+    pixels : (N, 2) array_like
+    fit_cells : (int, int)
+
+    Returns
+    -------
+    (N, 2, 2) ndarray
+        Pixels².
+
+    Raises
+    ------
+    InputError
+        A camera without a calibration record, or bad pixels.
+    """
+    camera = _camera_of(camera)
+    C = _covariance_required(camera, "camera").matrix
+    n_int = camera.covariance.n_intrinsics
+    x, y = cell_centres(camera.image_size, fit_cells)
+    gx, gy = np.meshgrid(x, y)
+    J_g, ok = projection_jacobian(camera, np.column_stack([gx.ravel(), gy.ravel()]))
+    J_g = J_g[ok]
+    var = np.trace(np.einsum("nip,pq,njq->nij", J_g, C, J_g), axis1=1, axis2=2)
+    w = np.repeat(1.0 / np.clip(var, 1e-300, None), 2)
+    G = J_g[:, :, n_int : n_int + 3].reshape(-1, 3)
+    GtW = G.T * w
+    rotation = np.linalg.lstsq(GtW @ G, GtW @ J_g.reshape(-1, J_g.shape[2]), rcond=None)[0]  # d ω̂ / d b (3, n)
+    J_q, _ = projection_jacobian(camera, pixels)
+    M = J_q - np.einsum("nik,kp->nip", J_q[:, :, n_int : n_int + 3], rotation)
+    return np.einsum("nip,pq,njq->nij", M, C, M)
 
 
 def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS,
