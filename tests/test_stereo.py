@@ -317,6 +317,41 @@ def test_depth_uncertainty_matches_simulation(calibrated, rng):
     assert table[10.0].sigma_disparity_m == pytest.approx(25 * table[2.0].sigma_disparity_m, rel=1e-9)
 
 
+def test_rig_cameras_carry_their_projection_uncertainty(calibrated, tmp_path):
+    """Each camera's covariance and map, the depth table's projection part, and the rig file round trip
+    (a file written before these fields still loads)."""
+    import json
+
+    from epipolar.calibration.uncertainty import projection_uncertainty
+    from epipolar.io.camera_source import load_camera_from
+    from epipolar.io.rig_file import load_stereo_calibration, save_rig
+
+    r = calibrated
+    assert r.rig.left.covariance is not None and r.rig.right.covariance is not None
+    assert r.left_uncertainty is not None and r.right_uncertainty.sigma_px.shape == (12, 16)
+    rows = {round(d.range_m, 6): d for d in r.depth_uncertainty}
+    # the part grows with the square of the range (a disparity error)
+    assert rows[10.0].sigma_projection_m == pytest.approx(25 * rows[2.0].sigma_projection_m, rel=1e-9)
+    assert 0 < rows[2.0].sigma_projection_m < rows[2.0].sigma_m
+    path = save_rig(tmp_path / "rig.json", r)
+    back = load_stereo_calibration(path)
+    assert_allclose(back.left_uncertainty.sigma_px, r.left_uncertainty.sigma_px, rtol=1e-12)
+    assert back.depth_uncertainty[1].sigma_projection_m == pytest.approx(r.depth_uncertainty[1].sigma_projection_m)
+    q = np.array([[320.0, 240.0], [20.0, 20.0]])
+    assert_allclose(projection_uncertainty(load_camera_from(path, side="right"), q),
+                    projection_uncertainty(r.rig.right, q), rtol=1e-9)
+    data = json.loads(path.read_text())
+    for side in ("left", "right"):
+        data[side].pop("uncertainty")
+        data[side].pop("projection_covariance")
+    for row in data["depth_uncertainty"]:
+        row.pop("sigma_projection_m")
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(data))
+    before = load_stereo_calibration(old)
+    assert before.right_uncertainty is None and math.isnan(before.depth_uncertainty[0].sigma_projection_m)
+
+
 # --- bad input -----------------------------------------------------------------------------------
 
 def test_unequal_counts(world):
