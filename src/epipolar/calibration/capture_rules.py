@@ -277,13 +277,16 @@ class Target:
     def limit(self) -> float:
         if self.projection_px is not None:
             return float(self.projection_px)
-        return float(self.std_px if self.std_px is not None else self.depth_error_m)
+        value = self.std_px if self.std_px is not None else self.depth_error_m
+        assert value is not None  # a target has one of the three
+        return float(value)
 
     def describe(self) -> str:
         if self.std_px is not None:
             return f"intrinsics std ≤ {self.std_px:g} px"
         if self.projection_px is not None:
             return f"projection uncertainty ≤ {self.projection_px:g} px over {100 * self.image_fraction:g} % of the image"
+        assert self.depth_error_m is not None and self.range_m is not None  # set together
         return f"depth error ≤ {100 * self.depth_error_m:g} cm at {self.range_m:g} m"
 
     def to_dict(self) -> dict:
@@ -343,7 +346,7 @@ def advice(features: Sequence[ViewFeatures]) -> str:
     """
     if not features:
         return "hold the board still in the middle of the view, facing the camera"
-    seen = {}
+    seen: dict = {}
     for f in features:
         key = (min(2, int(f.x * 3)), min(2, int(f.y * 3)))
         seen.setdefault(key, set()).add(f.skew > _TILTED)
