@@ -35,7 +35,8 @@ from epipolar.targets.board import parse_board
 BOARD = "chessboard:9x6:20mm"
 _BUILT: dict = {}
 
-CAMERA_SECTIONS = ("verdict", "parameters", "views", "coverage", "residuals", "distortion", "poses", "thumbnails")
+CAMERA_SECTIONS = ("verdict", "parameters", "views", "coverage", "uncertainty", "residuals", "distortion", "poses",
+                   "thumbnails")
 RIG_SECTIONS = ("verdict", "pose", "errors", "pairs", "rectified", "depth-uncertainty", "left-camera", "right-camera")
 DEPTH_SECTIONS = ("verdict", "maps", "valid", "sectors", "cloud", "summary")
 
@@ -114,8 +115,9 @@ def test_camera_report_holds_every_section_and_figure(reports):
     assert_self_contained(html)
     imgs = images(html)
     calib = load_calibration(reports["root"] / "camera.json")
-    # 6 figures (views, coverage, residual vectors, residual/radius, distortion, poses) + one thumbnail per view
-    assert len(imgs) == 6 + len(calib.views)
+    # 7 figures (views, coverage, projection uncertainty, residual vectors, residual/radius, distortion, poses)
+    # + one thumbnail per view
+    assert len(imgs) == 7 + len(calib.views)
     thumbs = [im for im in imgs if im.shape[1] == 240]
     assert len(thumbs) == len(calib.views) and thumbs[0].shape[0] == 180  # 640x480 -> 240x180
     verdict = html[html.index('id="verdict"'):html.index('id="parameters"')]
@@ -138,8 +140,8 @@ def test_rig_report_holds_both_cameras_and_the_stereo_figures(reports):
     imgs = images(html)
     calib = load_stereo_calibration(reports["root"] / "rig.json")
     n_views = len(calib.left_calibration.views) + len(calib.right_calibration.views)
-    # rig, 2 histograms, rectified pair, depth curve + per camera 6 figures + thumbnails
-    assert len(imgs) == 5 + 12 + n_views
+    # rig, 2 histograms, rectified pair, depth curve + per camera 7 figures + thumbnails
+    assert len(imgs) == 5 + 14 + n_views
     assert any(im.shape[1] == 2 * 640 and im.shape[0] == 480 for im in imgs), "the rectified pair, side by side"
     assert f"{1000 * calib.rig.baseline_m:.3f} mm" in html
 
@@ -221,9 +223,9 @@ def test_thumbnails_found_through_images_folders_and_missing_ones_said(reports, 
     moved = dataclasses.replace(calib, views=tuple(dataclasses.replace(v, name=f"/nowhere/{Path(v.name).name}")
                                                    for v in calib.views))
     html = camera_report(moved, images=[reports["mono"].folder])
-    assert len(images(html)) == 6 + len(calib.views) and "not found" not in html
+    assert len(images(html)) == 7 + len(calib.views) and "not found" not in html
     html = camera_report(moved)
-    assert len(images(html)) == 6 and f"{len(calib.views)} image(s) not found" in html
+    assert len(images(html)) == 7 and f"{len(calib.views)} image(s) not found" in html
 
 
 def test_text_from_files_is_escaped(reports):

@@ -269,7 +269,8 @@ class Target:
             if u is None:
                 return float("inf")
             cells = np.where(np.isfinite(u.sigma_px), u.sigma_px, np.inf).ravel()
-            return float(np.quantile(cells, self.image_fraction, method="higher"))
+            share = float(self.image_fraction) if self.image_fraction is not None else 1.0
+            return float(np.sort(cells)[math.ceil(share * (len(cells) - 1))])  # the "higher" quantile
         rel = max(S[0, 0] / K[0, 0], S[1, 1] / K[1, 1])
         return float(self.range_m * rel)
 
@@ -285,7 +286,8 @@ class Target:
         if self.std_px is not None:
             return f"intrinsics std ≤ {self.std_px:g} px"
         if self.projection_px is not None:
-            return f"projection uncertainty ≤ {self.projection_px:g} px over {100 * self.image_fraction:g} % of the image"
+            share = 100 * (self.image_fraction or 0.0)
+            return f"projection uncertainty ≤ {self.projection_px:g} px over {share:g} % of the image"
         assert self.depth_error_m is not None and self.range_m is not None  # set together
         return f"depth error ≤ {100 * self.depth_error_m:g} cm at {self.range_m:g} m"
 

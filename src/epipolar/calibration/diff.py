@@ -98,16 +98,18 @@ def _after_the_fit(cam_a: CameraModel, cam_b: CameraModel, q: np.ndarray, w: np.
     (whose columns of ``J`` are ``G`` itself) drops out entirely, as it should: the fit is
     what fixes the frame here.
     """
+    cov_a, cov_b = cam_a.covariance, cam_b.covariance
+    assert cov_a is not None and cov_b is not None  # the caller checked
     J_a, _ = projection_jacobian(cam_a, q, distance_m=distance_m)
     J_b, _ = projection_jacobian(cam_b, q, distance_m=distance_m)
     n = len(q)
     k = 3 if distance_m is None else 6
-    n_a = cam_a.covariance.n_intrinsics
+    n_a = cov_a.n_intrinsics
     G = J_a[:, :, n_a : n_a + k].reshape(2 * n, k)
     GtW = G.T * np.repeat(w, 2)
     fit = np.linalg.lstsq(GtW @ G, GtW, rcond=None)[0]  # (k, 2n)
     out = np.zeros((n, 2, 2))
-    for J, cov in ((J_a, cam_a.covariance), (J_b, cam_b.covariance)):
+    for J, cov in ((J_a, cov_a), (J_b, cov_b)):
         Jf = J.reshape(2 * n, -1)
         MJ = (Jf - G @ (fit @ Jf)).reshape(n, 2, -1)
         out += np.einsum("nip,pq,njq->nij", MJ, cov.matrix, MJ)
@@ -236,12 +238,13 @@ def diff_calibrations(a, b, *, distance_m: float | None = None, cells: tuple[int
                    f"limit {WITHIN_NOISE_RATIO:.2f}): one of them is wrong or the lens moved (focus, zoom, a knock) "
                    "between them")
 
-    def grid(v: np.ndarray | None) -> np.ndarray | None:
-        return None if v is None else v.reshape(rows, cols)
+    def grid(v: np.ndarray) -> np.ndarray:
+        return v.reshape(rows, cols)
 
     return CalibrationDiff(
         image_size=size, distance_m=d, grid_x_px=x, grid_y_px=y, difference_px=grid(diff),
-        combined_sigma_px=grid(combined), ratio=grid(ratio), median_px=med, p95_px=p95, worst_px=worst,
+        combined_sigma_px=None if combined is None else grid(combined), ratio=None if ratio is None else grid(ratio),
+        median_px=med, p95_px=p95, worst_px=worst,
         worst_at_px=worst_at, within_noise=within, p95_ratio=p95_ratio,
         rotation_deg=math.degrees(motion.angle), translation_m=float(np.linalg.norm(motion.t)),
         fit_radius_px=fit_radius, message=message)

@@ -255,7 +255,7 @@ def judge_projection(umap: UncertaintyMap | None, th: VerdictThresholds, *,
     limit = max(th.projection_warn_px, th.projection_corner_ratio * umap.centre_px)
     regions = {k: v for k, v in region_sigma(umap, th).items() if k not in uncovered and v > limit}
     if regions:
-        worst = max(regions, key=regions.get)
+        worst = max(regions, key=lambda k: regions[k])
         others = [k for k in regions if k != worst]
         R.append(Reason("projection-uncertain", Severity.WARNING,
                         f"the projection is uncertain by {regions[worst]:.2f} px at the {worst} corner"

@@ -96,8 +96,8 @@ def projection_depth_part(calib: StereoCalibration) -> tuple[DepthUncertainty, .
 
 def with_projection_uncertainty(calib: StereoCalibration) -> StereoCalibration:
     """The calibration with each camera's uncertainty map and the depth table's projection part."""
-    maps = {}
-    for side in ("left", "right"):
-        cam = getattr(calib.rig, side)
-        maps[f"{side}_uncertainty"] = uncertainty_map(cam) if cam.covariance is not None else None
-    return dataclasses.replace(calib, depth_uncertainty=projection_depth_part(calib), **maps)
+    left, right = calib.rig.left, calib.rig.right
+    return dataclasses.replace(
+        calib, depth_uncertainty=projection_depth_part(calib),
+        left_uncertainty=uncertainty_map(left) if left.covariance is not None else None,
+        right_uncertainty=uncertainty_map(right) if right.covariance is not None else None)

@@ -218,12 +218,12 @@ def covariance_from_points(
         sigma2 = check_real(noise_px, "noise_px", low=0.0, low_open=True) ** 2
     S_inv = _schur_inverse(np.vstack(reduced)) if nf else np.zeros((0, 0))
     if method is FrameMethod.CROSS_REPROJECTION:
-        H_inv = _inverse(sum(Cs))
-        Q = sum(Bs) @ H_inv
+        H_inv = _inverse(np.sum(Cs, axis=0))
+        Q = np.sum(Bs, axis=0) @ H_inv
         E = H_inv
     else:
-        Q = sum(B @ Ci for B, Ci in zip(Bs, C_inv)) / n
-        E = sum(C_inv) / (n * n)
+        Q = np.sum([B @ Ci for B, Ci in zip(Bs, C_inv)], axis=0) / n
+        E = np.sum(C_inv, axis=0) / (n * n)
     tt = sigma2 * S_inv
     te = -tt @ Q
     ee = sigma2 * E + Q.T @ tt @ Q

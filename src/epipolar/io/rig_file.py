@@ -17,6 +17,7 @@ from epipolar.calibration.stereo_types import (
     StereoCalibration,
 )
 from epipolar.calibration.types import MonoCalibration
+from epipolar.calibration.uncertainty_types import UncertaintyMap
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
@@ -486,10 +487,15 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
         **{key: field_string(data[key], key, where) for key in _STEREO_LATER_STRINGS if key in data},  # type: ignore[arg-type]
         **{key: field_number(data[key], key, where, null_is_nan=True)  # type: ignore[arg-type]
            for key in _STEREO_LATER_NUMBERS if key in data},
-        **{f"{side}_uncertainty": map_from_dict(data[side][MAP_FIELD], getattr(rig, side).image_size,
-                                                f"{where}, {side} camera")
-           for side in ("left", "right") if isinstance(data[side], dict) and data[side].get(MAP_FIELD) is not None},
+        left_uncertainty=_camera_map(data, "left", rig.left, where),
+        right_uncertainty=_camera_map(data, "right", rig.right, where),
     )
+
+
+def _camera_map(data: dict, side: str, camera: CameraModel, where: str) -> UncertaintyMap | None:
+    """A camera's projection uncertainty map, as the rig file holds it beside the camera (None in older files)."""
+    block = data[side].get(MAP_FIELD) if isinstance(data[side], dict) else None
+    return None if block is None else map_from_dict(block, camera.image_size, f"{where}, {side} camera")
 
 
 def _read_rig_json(path: PathLike) -> tuple[dict, str]:

@@ -100,7 +100,7 @@ def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *,
         values = obj.sigma_px
         where = "at infinity" if obj.distance_m is None else f"at {obj.distance_m:g} m"
     else:
-        camera = obj.camera if calib is not None else obj
+        camera = calib.camera if calib is not None else obj
         if not isinstance(camera, CameraModel):
             raise InputError(f"plot_uncertainty_map: expected a calibration, a camera or a map, got {type(obj).__name__}")
         size = camera.image_size
