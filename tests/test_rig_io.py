@@ -275,7 +275,7 @@ def test_rig_file_fields(tmp_path, calibration):
                                 "epipolar_error_px": None, "vertical_error_px": None, "right_from_left": None,
                                 "n_points": 0}
     assert set(data["depth_uncertainty"][0]) == {"range_m", "sigma_m", "sigma_disparity_m", "sigma_calibration_m",
-                                                 "disparity_px"}
+                                                 "disparity_px", "sigma_projection_m"}
     assert has_stereo_record(data)
 
 
@@ -348,11 +348,13 @@ def test_rig_file_knows_every_field():
         StereoCalibration: {"rig", "left_calibration", "right_calibration", "rms_px", "epipolar_error_px",
                             "vertical_error_px", "rectification", "pairs", "baseline_std_m", "rotation_std_deg",
                             "depth_uncertainty", "disparity_sigma_px", "verdict", "reasons", "intrinsics_mode",
-                            "std_method", "pose_spread_deg", "pose_spread_m", "pose_spread_ratio"},
+                            "std_method", "pose_spread_deg", "pose_spread_m", "pose_spread_ratio", "left_uncertainty",
+                            "right_uncertainty"},
         StereoRig: {"left", "right", "right_from_left"},
         PairResult: {"left_name", "right_name", "used", "reason", "rms_px", "epipolar_error_px", "vertical_error_px",
                      "right_from_left", "n_points"},
-        DepthUncertainty: {"range_m", "sigma_m", "sigma_disparity_m", "sigma_calibration_m", "disparity_px"},
+        DepthUncertainty: {"range_m", "sigma_m", "sigma_disparity_m", "sigma_calibration_m", "disparity_px",
+                           "sigma_projection_m"},
         ErrorStats: {"mean", "median", "p95", "max"},
         Rectification: {"method", "image_size", "R1", "R2", "P1", "P2", "Q", "alpha", "vertical", "roi_left",
                         "roi_right", "H1", "H2", "F", "n_matches", "n_inliers", "offset_median_px", "raw_pixels"},
