@@ -10,6 +10,7 @@ from . import stereo_bundle as stereo_bundle
 from . import stereo_pairs as stereo_pairs
 from . import stereo_poses as stereo_poses
 from . import stereo_types as stereo_types
+from . import stereo_uncertainty as stereo_uncertainty
 from . import stereo_verdict as stereo_verdict
 from . import types as types
 from . import uncertainty as uncertainty
@@ -39,9 +40,17 @@ from .health import HealthStatus as HealthStatus
 from .health import check_pair as check_pair
 from .mono import calibrate_camera as calibrate_camera
 from .mono import pinhole_flags as pinhole_flags
+from .mono_verdict import back_uncovered as back_uncovered
 from .mono_verdict import corner_coverage as corner_coverage
 from .mono_verdict import judge_camera as judge_camera
+from .mono_verdict import judge_projection as judge_projection
+from .mono_verdict import judge_smear as judge_smear
+from .mono_verdict import judge_smear_shift as judge_smear_shift
+from .mono_verdict import region_sigma as region_sigma
+from .mono_verdict import smeared_views as smeared_views
 from .mono_verdict import smooth_residuals as smooth_residuals
+from .mono_verdict import uncovered_corners as uncovered_corners
+from .mono_verdict import view_stretch as view_stretch
 from .session import FORMAT as FORMAT
 from .session import FORMAT_VERSION as FORMAT_VERSION
 from .session import MANIFEST as MANIFEST
@@ -85,6 +94,9 @@ from .stereo_types import StereoCalibration as StereoCalibration
 from .stereo_types import StereoOptions as StereoOptions
 from .stereo_types import StereoThresholds as StereoThresholds
 from .stereo_types import positive_number as positive_number
+from .stereo_uncertainty import projection_depth_part as projection_depth_part
+from .stereo_uncertainty import rig_cameras_with_covariance as rig_cameras_with_covariance
+from .stereo_uncertainty import with_projection_uncertainty as with_projection_uncertainty
 from .stereo_verdict import check_rectification as check_rectification
 from .stereo_verdict import check_stereo as check_stereo
 from .stereo_verdict import depth_table as depth_table

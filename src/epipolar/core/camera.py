@@ -163,7 +163,9 @@ class CameraModel:
         Distortion coefficients in OpenCV's order for ``model`` (``model.n_dist`` of them).
     covariance : ProjectionCovariance or None
         From the calibration that made this camera (what ``projection_uncertainty`` needs);
-        None for a camera typed in or imported. Not part of equality.
+        None for a camera typed in or imported. Not part of equality. It belongs to these
+        intrinsics: ``scaled`` drops it, and a ``dataclasses.replace`` that changes ``K`` or
+        ``dist`` should pass ``covariance=None`` too.
     """
 
     image_size: ImageSize

@@ -1,4 +1,5 @@
 from . import camera_file as camera_file
+from . import camera_source as camera_source
 from . import depth_files as depth_files
 from . import depth_outputs as depth_outputs
 from . import distances as distances
@@ -25,6 +26,9 @@ from .camera_file import reason_from_dict as reason_from_dict
 from .camera_file import save_camera as save_camera
 from .camera_file import split_calibration as split_calibration
 from .camera_file import with_recomputed_covariance as with_recomputed_covariance
+from .camera_source import RigSide as RigSide
+from .camera_source import file_kind as file_kind
+from .camera_source import load_camera_from as load_camera_from
 from .depth_files import DEPTH_PNG_MAX_M as DEPTH_PNG_MAX_M
 from .depth_files import PathLike as PathLike
 from .depth_files import check_input_file as check_input_file

@@ -3,6 +3,7 @@ from . import depth as depth
 from . import html as html
 from . import plots as plots
 from . import rig as rig
+from . import uncertainty_plots as uncertainty_plots
 from .camera import camera_body as camera_body
 from .camera import camera_report as camera_report
 from .camera import find_image as find_image
@@ -42,3 +43,7 @@ from .plots import png_bytes as png_bytes
 from .plots import thumbnail as thumbnail
 from .rig import matched_corners as matched_corners
 from .rig import rig_report as rig_report
+from .uncertainty_plots import contour_levels as contour_levels
+from .uncertainty_plots import plot_diff_map as plot_diff_map
+from .uncertainty_plots import plot_uncertainty_map as plot_uncertainty_map
+from .uncertainty_plots import uncertainty_grid as uncertainty_grid
