@@ -284,3 +284,12 @@ def test_a_projection_target_needs_its_share():
 
 def test_calibration_options_still_build():
     assert CalibrationOptions().thresholds.projection_corner_ratio == 5.0
+
+
+def test_capture_command_refuses_a_bad_target(tmp_path, capsys):
+    from epipolar.cli import main
+
+    code = main(["capture", "--board", "chessboard:9x6:25mm", "--camera", str(tmp_path), "-o", str(tmp_path / "s"),
+                 "--target", "0.2px@150%"])
+    assert code == 2
+    assert "share of the image" in capsys.readouterr().err
