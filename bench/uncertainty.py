@@ -103,7 +103,7 @@ def _truth_rows(calibs, truth, size, q, regions, label, key, cmd, num) -> tuple[
 
 def section_truth(ctx, key: str, *, cmd, num, table, met, n_seeds: int = 20, n_views: int = 20) -> list[str]:
     """Predicted against actual projection error over the image, against synthetic truth."""
-    out = [f"### 8a. Projection uncertainty against truth: {n_seeds} seeds of projected corners and the rendered "
+    out = [f"### 9a. Projection uncertainty against truth: {n_seeds} seeds of projected corners and the rendered "
            "demo set", ""]
     truth = synth.demo_camera(LensModel.STANDARD, image_size=ImageSize(1280, 960))
     board = parse_board(BOARD)
@@ -171,7 +171,7 @@ def section_truth(ctx, key: str, *, cmd, num, table, met, n_seeds: int = 20, n_v
 
 def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     """Time to map a 1280x960 image, per lens model."""
-    out = ["### 8b. Speed: projection uncertainty over a 1280x960 image", ""]
+    out = ["### 9b. Speed: projection uncertainty over a 1280x960 image", ""]
     board = parse_board(BOARD)
     rows = []
     ok_all = True
@@ -222,7 +222,7 @@ def _mrcal_problem(calib, board, path: Path, lensmodel: str, q: np.ndarray, dist
 
 def section_mrcal(ctx, key: str, *, cmd, num, table, met, n_views: int = 20, noise_px: float = 0.2) -> list[str]:
     """Our maps against mrcal's on the same corners."""
-    out = ["### 8c. Side by side with mrcal: the same corners, the same cost, both maps", ""]
+    out = ["### 9c. Side by side with mrcal: the same corners, the same cost, both maps", ""]
     if shutil.which(MRCAL_PYTHON) is None or subprocess.run(
             [MRCAL_PYTHON, "-c", "import mrcal"], capture_output=True).returncode != 0:
         return out + [f"_Skipped: mrcal is not importable by `{MRCAL_PYTHON}` (Debian: `apt-get install "
@@ -290,7 +290,7 @@ def section_mrcal(ctx, key: str, *, cmd, num, table, met, n_views: int = 20, noi
 def section_diff(ctx, key: str, *, cmd, num, table, met, n_seeds: int = 20, n_views: int = 20,
                  noise_px: float = 0.1) -> list[str]:
     """diff on disjoint halves of one set (same camera), and against a focal length changed by 0.5 %."""
-    out = [f"### 8d. Calibration differencing: disjoint halves of one set, {n_seeds} seeds", ""]
+    out = [f"### 9d. Calibration differencing: disjoint halves of one set, {n_seeds} seeds", ""]
     truth = synth.demo_camera(LensModel.STANDARD, image_size=ImageSize(1280, 960))
     K = truth.K.copy()
     K[0, 0] *= 1.005

@@ -97,7 +97,7 @@ def _jacobian(camera: CameraModel, points: np.ndarray, pose: Pose) -> tuple[np.n
     n = len(points)
     p_cam = pose.apply(points.reshape(-1, 3))
     dq_dp = J_t.reshape(n, 2, 3)  # p_cam = R p + t, so d q / d t is d q / d p_cam
-    J_w = np.einsum("nij,njk->nik", dq_dp, -_skew(p_cam)).reshape(2 * n, 3)
+    J_w = np.matmul(dq_dp, -_skew(p_cam)).reshape(2 * n, 3)
     return px.reshape(-1, 2), np.asarray(J_int, dtype=np.float64), np.hstack([J_w, J_t])
 
 
@@ -356,7 +356,17 @@ def projection_covariance(camera, pixels, *, distance_m: float | None = None) ->
     camera = _camera_of(camera)
     C = _covariance_required(camera, "camera").matrix
     J, _ = projection_jacobian(camera, pixels, distance_m=distance_m)
-    return np.einsum("nip,pq,njq->nij", J, C, J)
+    return _sandwich(J, C)
+
+
+def _sandwich(J: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """J C Jᵀ for (N, 2, n) Jacobians: (N, 2, 2), by one matrix product and three row sums."""
+    JC = (J.reshape(-1, J.shape[2]) @ C).reshape(J.shape)
+    out = np.empty((len(J), 2, 2))
+    out[:, 0, 0] = np.sum(JC[:, 0] * J[:, 0], axis=1)
+    out[:, 1, 1] = np.sum(JC[:, 1] * J[:, 1], axis=1)
+    out[:, 0, 1] = out[:, 1, 0] = np.sum(JC[:, 0] * J[:, 1], axis=1)
+    return out
 
 
 def worst_direction(cov: np.ndarray) -> np.ndarray:
@@ -436,14 +446,14 @@ def covariance_after_rotation(camera, pixels, *, fit_cells: tuple[int, int] = (3
     gx, gy = np.meshgrid(x, y)
     J_g, ok = projection_jacobian(camera, np.column_stack([gx.ravel(), gy.ravel()]))
     J_g = J_g[ok]
-    var = np.trace(np.einsum("nip,pq,njq->nij", J_g, C, J_g), axis1=1, axis2=2)
+    var = np.trace(_sandwich(J_g, C), axis1=1, axis2=2)
     w = np.repeat(1.0 / np.clip(var, 1e-300, None), 2)
     G = J_g[:, :, n_int : n_int + 3].reshape(-1, 3)
     GtW = G.T * w
     rotation = np.linalg.lstsq(GtW @ G, GtW @ J_g.reshape(-1, J_g.shape[2]), rcond=None)[0]  # d ω̂ / d b (3, n)
     J_q, _ = projection_jacobian(camera, pixels)
     M = J_q - np.einsum("nik,kp->nip", J_q[:, :, n_int : n_int + 3], rotation)
-    return np.einsum("nip,pq,njq->nij", M, C, M)
+    return _sandwich(M, C)
 
 
 def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS,
