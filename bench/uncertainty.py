@@ -185,7 +185,7 @@ def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
             gx, gy = np.meshgrid(xs, ys)
             q = np.column_stack([gx.ravel(), gy.ravel()])
             times = []
-            for _ in range(ctx.reps):
+            for _ in range(ctx.reps if step > 1 else 1):  # the whole image once: it is there for scale
                 t0 = time.perf_counter()
                 projection_uncertainty(calib.camera, q)
                 times.append(time.perf_counter() - t0)
@@ -194,7 +194,8 @@ def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
             ok_all &= ok is not False
             rows.append([str(model), f"{len(xs)}x{len(ys)} (every {step} px)", f"{len(q):,}", f"{1000 * t:.0f}",
                          "< 1000" if step >= 4 else "–", met(ok), cmd(key)])
-    out += table(["model", "grid", "pixels", "time ms (best of reps)", "target ms", "met?", "command"], rows) + [""]
+    out += table(["model", "grid", "pixels", "time ms (best of reps; whole image: one run)", "target ms", "met?",
+                  "command"], rows) + [""]
     out.append("`projection_uncertainty(camera, pixels)` on the camera of a 20-view calibration (its covariance is "
                "small: intrinsics and the boards' frame, 15 to 24 parameters), single process. The 16x12 map of the "
                "camera file costs under a millisecond. The whole image pixel by pixel is shown for scale; the target "
