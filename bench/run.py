@@ -36,6 +36,7 @@ import arrays as array_bench
 import capture as capture_bench
 import depth as depth_bench
 import tracking as tracking_bench
+import uncertainty as uncertainty_bench
 from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, data_label, met, num, skipped, table
 from detect import section_detect_12mp, section_detect_accuracy, section_detect_board, section_detect_noboard
 from mono import section_mono_6mp, section_mono_charuco, section_mono_fisheye, section_mono_stereo
@@ -84,6 +85,10 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "array.pycamset": ("array", array_bench.section_array_pycamset),
     "array.sample": ("array", array_bench.section_array_sample),
     "dlt.cube": ("array", array_bench.section_dlt_cube),
+    **{f"uncertainty.{name}": ("uncertainty", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table,
+                                                                             met=met))
+       for name, fn in (("truth", uncertainty_bench.section_truth), ("speed", uncertainty_bench.section_speed),
+                        ("mrcal", uncertainty_bench.section_mrcal), ("diff", uncertainty_bench.section_diff))},
 }
 
 GROUP_TITLES = {
@@ -97,6 +102,7 @@ GROUP_TITLES = {
     "capture": "## 7. Guided capture: views kept and accuracy against fixed-interval capture",
     "package": "## 8. The package",
     "array": "## 9. Camera arrays (one joint solve) and 3-D calibration objects (DLT), against known truth",
+    "uncertainty": "## 10. Projection uncertainty and calibration differencing: against truth and mrcal",
 }
 
 

@@ -33,6 +33,7 @@ from epipolar.calibration.stereo_types import (
     StereoCalibration,
     StereoOptions,
 )
+from epipolar.calibration.stereo_uncertainty import rig_cameras_with_covariance, with_projection_uncertainty
 from epipolar.calibration.stereo_verdict import evaluate_rig
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.core.camera import CameraModel
@@ -186,12 +187,14 @@ def calibrate_stereo(
                           f"median pair ({med_rms:.2f} px); the board may have moved between the two exposures")
         keep.pop(worst)
     assert solve is not None  # the loop runs at least once
-    rig = StereoRig(solve.left, solve.right, solve.right_from_left)
+    say("estimating each camera's projection uncertainty")
+    rig = StereoRig(*rig_cameras_with_covariance(solve, subset_pairs(pairs, keep), cam_l, cam_r, mode, mono_l, mono_r),
+                    solve.right_from_left)
     say("checking the rig")
     calib = evaluate_rig(rig, pairs, keep, solve.left_from_board, dropped, why, left, right, options,
                       mono_l, mono_r, mode, given=given)
     say("estimating the rig's uncertainty")
-    return _jackknife(calib, pairs, keep, cam_l, cam_r, mode, mono_opts, solve, options)
+    return with_projection_uncertainty(_jackknife(calib, pairs, keep, cam_l, cam_r, mode, mono_opts, solve, options))
 
 
 def _jackknife(calib: StereoCalibration, pairs: StereoPairs, keep: list[int], cam_l: CameraModel, cam_r: CameraModel,

@@ -1,5 +1,6 @@
 from . import array_file as array_file
 from . import camera_file as camera_file
+from . import camera_source as camera_source
 from . import depth_files as depth_files
 from . import depth_outputs as depth_outputs
 from . import distances as distances
@@ -12,6 +13,7 @@ from . import opencv as opencv
 from . import rig_file as rig_file
 from . import ros as ros
 from . import tracks as tracks
+from . import uncertainty_fields as uncertainty_fields
 from .array_file import ARRAY_FORMAT as ARRAY_FORMAT
 from .array_file import MAX_ARRAY_CAMERAS as MAX_ARRAY_CAMERAS
 from .array_file import array_from_dict as array_from_dict
@@ -31,6 +33,10 @@ from .camera_file import load_camera_file as load_camera_file
 from .camera_file import reason_from_dict as reason_from_dict
 from .camera_file import save_camera as save_camera
 from .camera_file import split_calibration as split_calibration
+from .camera_file import with_recomputed_covariance as with_recomputed_covariance
+from .camera_source import RigSide as RigSide
+from .camera_source import file_kind as file_kind
+from .camera_source import load_camera_from as load_camera_from
 from .depth_files import DEPTH_PNG_MAX_M as DEPTH_PNG_MAX_M
 from .depth_files import PathLike as PathLike
 from .depth_files import check_input_file as check_input_file
@@ -135,3 +141,9 @@ from .tracks import TrackCsvWriter as TrackCsvWriter
 from .tracks import UdpSender as UdpSender
 from .tracks import parse_udp_address as parse_udp_address
 from .tracks import read_track_csv as read_track_csv
+from .uncertainty_fields import COVARIANCE_FIELD as COVARIANCE_FIELD
+from .uncertainty_fields import MAP_FIELD as MAP_FIELD
+from .uncertainty_fields import covariance_from_dict as covariance_from_dict
+from .uncertainty_fields import covariance_to_dict as covariance_to_dict
+from .uncertainty_fields import map_from_dict as map_from_dict
+from .uncertainty_fields import map_to_dict as map_to_dict
