@@ -9,7 +9,8 @@ import pytest
 
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
-from epipolar.depth.disparity import DisparityOptions
+from epipolar.core.geometry import Pose
+from epipolar.depth.disparity import DisparityOptions, disparity_range
 from epipolar.depth.stereo_depth import (
     StereoDepth,
     depth_from_disparity,
@@ -19,6 +20,7 @@ from epipolar.depth.stereo_depth import (
 )
 from epipolar.stereo.hartley import rectify_uncalibrated
 from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.stereo.rig import StereoRig
 from epipolar.synth.cameras import demo_rig
 from epipolar.synth.scenes import depth_scene, plane_scene
 from epipolar.synth.trace import rectified_depth, rectified_panel_index, render_scene
@@ -176,3 +178,20 @@ def test_engine_checks_its_inputs(rig, rect):
     engine = StereoDepth(rig, rect, near_m=1.0, far_m=10.0)
     with pytest.raises(InputError, match="640x480"):
         engine(np.zeros((240, 320), np.uint8), np.zeros((240, 320), np.uint8))
+
+
+# --- rigs without parallax ---------------------------------------------------------------------
+def test_a_rig_without_baseline_is_refused(rig):
+    """Two copies of one camera 2 nm apart (what a calibration of the same images on both sides
+    gives): every depth would be micrometres, so the engine refuses it, with or without a range."""
+    twin = StereoRig(rig.left, rig.left, Pose(np.eye(3), [-2e-9, 0.0, 0.0]))
+    for kwargs in ({}, {"near_m": 1.0, "far_m": 10.0}):
+        with pytest.raises(InputError, match=r"cannot measure depth: its baseline times focal length is .* px·m"):
+            StereoDepth(twin, **kwargs)
+
+
+def test_a_range_without_disparity_is_refused(rect):
+    # demo rig: f·B = 56 px·m, so 300 m .. 310 m spans 0.006 px
+    with pytest.raises(InputError, match=r"working range 300 m .. 310 m spans only 0.006\d* px of disparity"):
+        disparity_range(rect, 300.0, 310.0)
+    assert disparity_range(rect, 20.0, 60.0)[1] == 16  # 2.8 .. 0.9 px: still a range

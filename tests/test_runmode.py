@@ -642,6 +642,20 @@ def test_cli_errors(world, tmp_path, capsys):
     assert "Examples:" in capsys.readouterr().out
 
 
+def test_a_rig_without_parallax_is_refused_before_the_run(world, tmp_path, capsys):
+    """A rig of two copies of one camera (what calibrating the same images on both sides gives)
+    wrote 0.000 m sectors with status ok; now the run does not start and no file is written."""
+    twin = StereoRig(world.rig.left, world.rig.left, Pose(np.eye(3), [-2e-9, 0.0, 0.0]))
+    save_rig(tmp_path / "twin.json", twin)
+    with pytest.raises(InputError, match="cannot measure depth"):
+        RunMode(twin, tmp_path / "d.txt", ArrayPairReader([(world.left, world.left)]), options=RunOptions(),
+                rig_path="twin.json", sleep=_no_sleep)
+    assert main(["run", "--rig", str(tmp_path / "twin.json"), "--left", str(world.root / "left"), "--right",
+                 str(world.root / "left"), "--out", str(tmp_path / "d.txt"), "--no-health", "--once"]) == 1
+    assert "cannot measure depth" in capsys.readouterr().err
+    assert not (tmp_path / "d.txt").exists()
+
+
 def test_cli_with_the_real_health_monitor(world, tmp_path, capsys):
     pytest.importorskip("epipolar.health")
     args = ["run", "--left", str(world.root / "left"), "--right", str(world.root / "right"), "--out",

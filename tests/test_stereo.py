@@ -32,6 +32,7 @@ from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, rotation_about
 from epipolar.core.quality import Severity, Verdict
+from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.sources.images import natural_key
@@ -289,6 +290,39 @@ def test_few_pairs_warning(world):
     left, right, _, lefts, rights, _ = world
     r = calibrate_stereo(lefts[:5], rights[:5], BOARD, left_camera=left, right_camera=right)
     assert r.n_used == 5 and "few-pairs" in _codes(r) and r.verdict is Verdict.USABLE
+
+
+# --- no parallax ---------------------------------------------------------------------------------
+
+def test_same_views_on_both_sides_have_no_parallax(world):
+    """The left detections given again as the right ones (a folder of left images copied as right
+    images): every corner fits, the epipolar error is 0, and yet the rig measures nothing."""
+    _, _, _, lefts, _, _ = world
+    r = calibrate_stereo(lefts, [d.replace(name=d.name.replace("left", "right")) for d in lefts], BOARD)
+    reason = next(x for x in r.reasons if x.code == "no-parallax")
+    assert reason.severity is Severity.PROBLEM and "same views" in reason.message
+    assert r.verdict is Verdict.POOR
+    assert r.depth_uncertainty == ()  # no depth table from a rig without parallax
+    assert "swapped" not in _codes(r) and "ok" not in _codes(r)
+    with pytest.raises(InputError, match=r"cannot measure depth: its calibration found no parallax \(the left and"):
+        StereoDepth(r.rig, r.rectification, calibration=r)
+
+
+def test_cameras_at_one_place_have_no_parallax(world):
+    """Two cameras at the same centre, 4° apart (a turned camera, not a rig): the views differ, the
+    baseline is noise."""
+    left, right, _, _, _, _ = world
+    turned = Pose(rotation_about([0.0, 1.0, 0.0], math.radians(4.0)), np.zeros(3))
+    lefts, rights, _ = _pairs(left, right, turned, np.random.default_rng(11), n=12)
+    r = calibrate_stereo(lefts, rights, BOARD, left_camera=left, right_camera=right)
+    reason = next(x for x in r.reasons if x.code == "no-parallax")
+    assert reason.severity is Severity.PROBLEM and "same views" not in reason.message
+    assert re.search(r"zero within its uncertainty|px of disparity at the boards' own distance", reason.message)
+    assert r.verdict is Verdict.POOR and r.depth_uncertainty == ()
+
+
+def test_a_real_rig_has_parallax(calibrated):
+    assert "no-parallax" not in _codes(calibrated) and len(calibrated.depth_uncertainty) == 5
 
 
 # --- depth uncertainty ---------------------------------------------------------------------------

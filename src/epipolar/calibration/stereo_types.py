@@ -198,6 +198,13 @@ class StereoThresholds:
     how many mono standard deviations the stereo solve may move fx, cx or cy.
     ``mono_rms_factor``: a stereo RMS this many times the worse mono RMS (or above the limit
     while both cameras fit well alone) is blamed on unsynchronised cameras or a moving board.
+
+    No parallax (a problem, and no depth table): the corners of the two views lie within
+    ``same_views_px`` of each other (median; a real rig puts them tens of pixels apart, a
+    copied image within JPEG noise of 0.05 px), or the baseline is below
+    ``baseline_min_sigma`` standard errors of the per-pair translations, or it gives less
+    than ``min_parallax_px`` of disparity at the boards' median distance (then the depth
+    error at the boards' own distance is above 25 % with 0.25 px matching noise).
     """
 
     rms_good_px: float = 0.5
@@ -212,6 +219,9 @@ class StereoThresholds:
     pose_spread_ratio_poor: float = 25.0
     intrinsics_moved_sigma: float = 3.0
     mono_rms_factor: float = 3.0
+    same_views_px: float = 0.5
+    baseline_min_sigma: float = 3.0
+    min_parallax_px: float = 1.0
 
 
 def positive_number(value, name: str, *, allow_zero: bool = False) -> float:

@@ -32,6 +32,7 @@ from epipolar.calibration.stereo_types import (
     PairResult,
     StereoCalibration,
     StereoOptions,
+    StereoThresholds,
 )
 from epipolar.calibration.types import MonoCalibration
 from epipolar.core.errors import CalibrationError, InputError
@@ -244,12 +245,21 @@ def evaluate_rig(rig: StereoRig, pairs: StereoPairs, keep: list[int], left_from_
 
     rel_f = [float(m.K_std[0, 0]) / m.camera.fx for m in (mono_l, mono_r) if m is not None]
     f_rel_std = math.sqrt(float(np.mean(np.square(rel_f)))) if rel_f else 0.0
-    depth = depth_table(f_cam if degenerate else rect.focal_px, rig.baseline_m, f_rel_std,
-                         baseline_std if math.isfinite(baseline_std) else 0.0, options.disparity_sigma_px,
-                         options.ranges_m)
+
+    # parallax: how far apart the views put the corners, and the baseline against its own noise
+    used_slots = [k for k in keep if k in pose_of]
+    offsets = [float(np.median(np.linalg.norm(pairs.left_px[k] - pairs.right_px[k], axis=1))) for k in used_slots]
+    board_z = [float(pose_of[k].t[2]) for k in used_slots]
+    t_se = math.sqrt(float(np.sum(np.var(dev_t, axis=0, ddof=1))) / n) if n > 1 else float("nan")
+    no_parallax = _parallax_reason(rig, f_cam, offsets, board_z, t_se, spread_ratio, options.thresholds)
 
     reasons = _judge(rig, rect, degenerate, rms_px, epi_stats, vert_stats, results, rot_spread_deg, t_spread_m,
-                     spread_ratio, mono_l, mono_r, mode, options, given=given, checking=checking)
+                     spread_ratio, mono_l, mono_r, mode, options, given=given, checking=checking,
+                     no_parallax=no_parallax)
+    # a rig without parallax measures no depth: no depth table is published from it
+    depth = () if no_parallax is not None else depth_table(
+        f_cam if degenerate else rect.focal_px, rig.baseline_m, f_rel_std,
+        baseline_std if math.isfinite(baseline_std) else 0.0, options.disparity_sigma_px, options.ranges_m)
     return StereoCalibration(rig=rig, left_calibration=mono_l, right_calibration=mono_r, rms_px=rms_px,
                              epipolar_error_px=epi_stats, vertical_error_px=vert_stats, rectification=rect, pairs=tuple(results),
                              baseline_std_m=baseline_std,
@@ -259,12 +269,64 @@ def evaluate_rig(rig: StereoRig, pairs: StereoPairs, keep: list[int], left_from_
                              pose_spread_ratio=spread_ratio)
 
 
+def _parallax_reason(rig: StereoRig, focal_px: float, offsets_px: Sequence[float], board_z_m: Sequence[float],
+                     t_se_m: float, spread_ratio: float, th: StereoThresholds) -> Reason | None:
+    """A ``no-parallax`` problem when the two cameras do not see the boards from different places.
+
+    Three measurements, any one of which is enough: the corners of the two views of each
+    pair coincide (the right images are the left ones again, ``same_views_px``); the
+    baseline is zero within its uncertainty (``baseline_min_sigma`` standard errors of the
+    mean of the per-pair translations, when their scatter is corner noise: a rig whose pairs
+    scatter by more than ``pose_spread_ratio_poor`` times that is broken, and its scatter
+    says nothing about the baseline); the disparity the baseline gives at the boards' own
+    median distance is below ``min_parallax_px``. Such a rig passes every other test (its
+    corners fit, its epipolar error is 0), yet any depth from it is noise.
+
+    Parameters
+    ----------
+    offsets_px : sequence of float
+        Per used pair, the median distance between a corner in the left and in the right
+        image, raw pixels.
+    board_z_m : sequence of float
+        Per used pair, the board's distance (z of ``left_from_board``), metres.
+    t_se_m : float
+        Standard error of the mean of the per-pair ``t_right_from_left``, metres (NaN with
+        one pair).
+    spread_ratio : float
+        The per-pair poses' scatter against their formal noise (NaN when unknown).
+    """
+    b = rig.baseline_m
+    offset = float(np.median(offsets_px)) if len(offsets_px) else float("nan")
+    z = float(np.median(board_z_m)) if len(board_z_m) else float("nan")
+    parallax = focal_px * b / z if z > 0 else float("nan")
+    advice = ("the two cameras must look at the board from places some centimetres apart; check that the right "
+              "images come from the right camera, then calibrate again")
+    if offset < th.same_views_px:
+        return Reason("no-parallax", Severity.PROBLEM,
+                      f"the left and right images show the board at the same pixels (corners {offset:.3f} px apart, "
+                      f"median over {len(offsets_px)} pairs; limit {th.same_views_px:g} px): they are the same views, "
+                      f"so there is no parallax (baseline {b:.3g} m) and no depth can be measured; {advice}")
+    noise_only = math.isfinite(spread_ratio) and spread_ratio <= th.pose_spread_ratio_poor
+    if noise_only and math.isfinite(t_se_m) and b < th.baseline_min_sigma * t_se_m:
+        return Reason("no-parallax", Severity.PROBLEM,
+                      f"the baseline {b:.3g} m is zero within its uncertainty (± {t_se_m:.2g} m from the scatter of "
+                      f"the pairs; below {th.baseline_min_sigma:g} sigma): there is no parallax, so no depth can be "
+                      f"measured; {advice}")
+    if parallax < th.min_parallax_px:
+        return Reason("no-parallax", Severity.PROBLEM,
+                      f"the baseline {1000 * b:.2f} mm gives only {parallax:.2g} px of disparity at the boards' own "
+                      f"distance ({z:.2f} m; limit {th.min_parallax_px:g} px): there is no parallax to measure depth "
+                      f"from; {advice}")
+    return None
+
+
 def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float, epi: ErrorStats, vert: ErrorStats,
            results: list[PairResult], rot_spread_deg: float, t_spread_m: float, spread_ratio: float, mono_l, mono_r,
-           mode: IntrinsicsMode, options: StereoOptions, *, given: bool, checking: bool) -> list[Reason]:
+           mode: IntrinsicsMode, options: StereoOptions, *, given: bool, checking: bool,
+           no_parallax: Reason | None = None) -> list[Reason]:
     """The plain-language findings behind the stereo verdict."""
     th = options.thresholds
-    R: list[Reason] = []
+    R: list[Reason] = [] if no_parallax is None else [no_parallax]
     monos = [m for m in (mono_l, mono_r) if m is not None]
     mono_fine = len(monos) == 2 and all(m.rms_px <= m_th.rms_good_px for m, m_th in
                                          ((m, options.mono.thresholds) for m in monos))
@@ -314,7 +376,7 @@ def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float,
                             "the board's square size and the expected baseline"))
     # 5. swapped
     t = rig.right_from_left.t
-    if abs(t[0]) >= abs(t[1]) and t[0] > 0:
+    if no_parallax is None and abs(t[0]) >= abs(t[1]) and t[0] > 0:  # noise has no side
         R.append(Reason("swapped", Severity.PROBLEM,
                         f"left and right look swapped: the camera given as left sits {1000 * t[0]:.0f} mm to the right "
                         "of the one given as right (t_right_from_left x is positive); swap the left and right images "

@@ -51,6 +51,9 @@ __all__ = [
 
 _FIXED = 16.0  # OpenCV's disparity fixed point: 1/16 pixel
 
+#: A working range whose near and far limits differ by less than this disparity, pixels, is refused.
+MIN_RANGE_SPAN_PX = 1.0
+
 
 class Matcher(enum.StrEnum):
     """``sgbm``: semi-global matching (default). ``bm``: block matching (faster, grey only, more holes)."""
@@ -347,6 +350,10 @@ def disparity_range(rect: Rectification, near_m: float, far_m: float, *, margin_
     d_near = float(disparity_for_depth(rect, near_m))
     d_far = -Q[3, 3] / Q[3, 2] if math.isinf(far_m) else float(disparity_for_depth(rect, far_m))
     lo, hi = sorted((d_near, d_far))
+    if not hi - lo >= MIN_RANGE_SPAN_PX:
+        raise InputError(f"working range {near_m:g} m .. {far_m:g} m spans only {hi - lo:.2g} px of disparity with "
+                         f"this rig ({lo:.3g} .. {hi:.3g} px): depths in it cannot be told apart; bring the near "
+                         "limit closer, or use cameras further apart")
     lo_px = math.floor(lo) - int(margin_px)
     num = max(16, int(math.ceil((math.ceil(hi) + int(margin_px) - lo_px + 1) / 16.0)) * 16)
     width = rect.image_size.height if rect.vertical else rect.image_size.width

@@ -46,6 +46,10 @@ __all__ = [
 
 DEFAULT_DISPARITY_SIGMA_PX = 0.25  # assumed matching noise when nothing better is known
 
+#: A rig whose farthest resolvable depth (at 1 px of disparity, ``f·B``) is nearer than this has
+#: no usable baseline: every depth it gave would be a few micrometres (two copies of one camera).
+MIN_RESOLVED_DEPTH_M = 0.01
+
 
 def _metric_q(rect: Rectification) -> np.ndarray:
     if not isinstance(rect, Rectification):
@@ -173,6 +177,20 @@ def depth_sigma(rect: Rectification, depth_m, *, disparity_sigma_px: float = DEF
     calibration = np.hypot(z * calibration_rel_sigma, z * z * calibration_quad_sigma)
     sigma = np.hypot(z * z * disparity_sigma_px / fB, calibration)
     return sigma.astype(np.float32) if sigma.ndim else float(sigma)
+
+
+def _check_parallax(rect: Rectification, calibration: StereoCalibration | None) -> None:
+    """Refuse a rig without parallax: its depth would be noise, written as if it were metres."""
+    if calibration is not None:
+        found = next((r for r in calibration.reasons if r.code == "no-parallax"), None)
+        if found is not None:
+            raise InputError(f"this rig cannot measure depth: its calibration found no parallax ({found.message})")
+    fB = _focal_baseline(rect)
+    if not fB >= MIN_RESOLVED_DEPTH_M:
+        raise InputError(f"this rig cannot measure depth: its baseline times focal length is {fB:.3g} px·m, so even a "
+                         f"disparity of 1 px means a depth of {fB:.3g} m (the baseline is "
+                         f"{rect.baseline_m:.3g} m); the two cameras must sit apart: calibrate the rig again with "
+                         "images from both cameras")
 
 
 def _calibration_sigma(calibration: StereoCalibration | None) -> tuple[float, float]:
@@ -308,6 +326,7 @@ class StereoDepth:
 
         rect = rectify_calibrated(rig) if rect is None else rect
         _metric_q(rect)
+        _check_parallax(rect, calibration)
         options = DisparityOptions.preset() if options is None else options
         if (near_m is None) != (far_m is None):
             raise InputError("working range: give both near_m and far_m, or neither")
