@@ -11,9 +11,10 @@ import dataclasses
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
-from numpy.testing import assert_array_equal
+from numpy.testing import assert_allclose, assert_array_equal
 
 from conftest import data_dir
 from epipolar import (
@@ -27,11 +28,12 @@ from epipolar import (
 )
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.calibration.view_groups import same_pose_groups
 from epipolar.core.geometry import rotation_about, tilt_angle
 from epipolar.core.quality import Severity, Verdict
-from epipolar.detection.detect import detect_images
+from epipolar.detection.detect import detect_board, detect_images
 from epipolar.detection.types import Detection, DetectionStatus
-from epipolar.synth.boards import board_corners_px, random_board_poses
+from epipolar.synth.boards import board_corners_px, random_board_poses, render_board
 from epipolar.synth.calibration_sets import render_calibration_set
 from epipolar.synth.cameras import demo_camera
 from epipolar.synth.options import RenderOptions
@@ -521,6 +523,72 @@ def test_options_are_checked():
     with pytest.raises(InputError, match=r"fix_aspect_ratio: the fisheye model .* cannot fix the aspect ratio"):
         CalibrationOptions(model=LensModel.FISHEYE, fix_aspect_ratio=True)
     assert dataclasses.replace(CalibrationOptions(), holdout_folds=5).holdout_folds == 5
+
+
+# --- pose diversity ------------------------------------------------------------------------
+def test_repeated_poses_count_once_in_the_uncertainty(rng):
+    """12 views, each saved three times (a copy differs from its original by 0.005 px of
+    re-encoding noise): 36 files hold the information of 12, so the std must be the 12 views'
+    (it was 0.24-0.40 of it: copies counted as independent views, and leaked into the held-out folds)."""
+    truth = demo_camera("standard", image_size=SIZE)
+    detections = synthetic_detections(truth, random_board_poses(truth, CHESS, 12, rng=rng), 0.15, rng)
+    once = calibrate_camera(detections, CHESS)
+    thrice = [d.replace(name=f"{d.name}.{k}", corners_px=d.corners_px + rng.normal(0.0, 0.005, d.corners_px.shape))
+              for d in detections for k in range(3)]
+    calib = calibrate_camera(thrice, CHESS)
+    note = reason(calib, "same-poses")
+    assert note.severity is Severity.INFO and "24 view(s) repeat the board pose of another" in note.message
+    # the same corners to 0.005 px, against 0.15 px of noise: the same std, within the
+    # jackknife's own scatter between fold assignments (10 folds of 12 poses either way)
+    assert_allclose(intrinsics_std(calib), intrinsics_std(once), rtol=0.25)
+    assert "same-poses" not in codes(once)
+
+
+def test_few_distinct_poses_among_many_views_is_a_warning(rng):
+    truth = demo_camera("standard", image_size=SIZE)
+    poses = random_board_poses(truth, CHESS, 6, rng=rng)
+    calib = calibrate_camera(synthetic_detections(truth, [*poses, *poses], 0.15, rng), CHESS)
+    warning = reason(calib, "same-poses")
+    assert warning.severity is Severity.WARNING and "12 views show only 6 different board poses" in warning.message
+    assert calib.verdict is Verdict.USABLE and "few-views" not in codes(calib)
+
+
+def test_one_photo_saved_many_times_is_not_a_calibration():
+    """One rendered view saved as JPEG at 12 qualities: 12 files, one pose. The fit is perfect,
+    the tilt spread 0°; the intrinsics are not determined, and the verdict says why."""
+    truth = demo_camera("standard", image_size=SIZE)
+    pose = Pose(rotation_about([1.0, 0.3, 0.0], math.radians(25.0)), [0.02, -0.01, 0.45])
+    image = render_board(truth, CHESS, pose)
+    detections = []
+    for k, quality in enumerate(range(85, 97)):
+        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+        assert ok
+        detections.append(detect_board(cv2.imdecode(data, cv2.IMREAD_GRAYSCALE), CHESS).replace(name=f"copy{k}.jpg"))
+    assert all(d.found for d in detections)
+    calib = calibrate_camera(detections, CHESS)
+    problem = reason(calib, "same-poses")
+    assert problem.severity is Severity.PROBLEM and "the 12 views show the board in only 1 pose" in problem.message
+    assert calib.verdict is Verdict.POOR
+    assert np.isinf(calib.K_std[0, 0]) and np.isinf(calib.dist_std).all()  # not "± 12 px"
+    assert calib.std_method == "undetermined (1 board pose)" and calib.holdout_rms_px is None
+    assert calib.tilt_spread_deg < 0.1
+
+
+def test_same_pose_groups():
+    rng = np.random.default_rng(3)
+    base = rng.uniform(0, 600, (20, 2))
+    ids = np.arange(20)
+    views = [base, base + 0.3, base + 5.0, base[:12] + 0.2, base[:3]]
+    labels = same_pose_groups(views, [ids, ids, ids, ids[:12], ids[:3]], tolerance_px=1.0)
+    # 0.3 and 0.2 px apart: one pose; 5 px: another; 3 common points are too few to tell
+    assert_array_equal(labels, [0, 0, 1, 0, 2])
+    assert_array_equal(same_pose_groups([], []), np.zeros(0, dtype=int))
+    with pytest.raises(InputError, match="corners_px and ids must describe the same views, got 2 and 1"):
+        same_pose_groups([base, base], [ids])
+    with pytest.raises(InputError, match="view 0: 20 corners but 3 ids"):
+        same_pose_groups([base], [ids[:3]])
+    with pytest.raises(InputError, match="tolerance_px"):
+        same_pose_groups([base], [ids], tolerance_px=-1.0)
 
 
 # --- rendered images -----------------------------------------------------------------------

@@ -11,6 +11,7 @@ from . import stereo_poses as stereo_poses
 from . import stereo_types as stereo_types
 from . import stereo_verdict as stereo_verdict
 from . import types as types
+from . import view_groups as view_groups
 from .capture import Capture as Capture
 from .capture import CaptureOptions as CaptureOptions
 from .capture import CaptureStatus as CaptureStatus
@@ -35,6 +36,7 @@ from .mono import calibrate_camera as calibrate_camera
 from .mono import pinhole_flags as pinhole_flags
 from .mono_verdict import corner_coverage as corner_coverage
 from .mono_verdict import judge_camera as judge_camera
+from .mono_verdict import pose_diversity as pose_diversity
 from .mono_verdict import smooth_residuals as smooth_residuals
 from .session import FORMAT as FORMAT
 from .session import FORMAT_VERSION as FORMAT_VERSION
@@ -87,3 +89,4 @@ from .types import CalibrationOptions as CalibrationOptions
 from .types import MonoCalibration as MonoCalibration
 from .types import VerdictThresholds as VerdictThresholds
 from .types import ViewResult as ViewResult
+from .view_groups import same_pose_groups as same_pose_groups

@@ -18,6 +18,7 @@ from epipolar.calibration.mono_verdict import (
     smooth_residuals,
 )
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration, ViewResult
+from epipolar.calibration.view_groups import same_pose_groups
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, tilt_angle
@@ -190,18 +191,23 @@ def _residuals(model, objs, imgs, fit: _Fit) -> list[np.ndarray]:
     return [img - _project(model, obj, pose, fit.K, fit.dist) for obj, img, pose in zip(objs, imgs, fit.poses)]
 
 
-def _covariance(model, objs, fit: _Fit, residuals, free: np.ndarray, *, fix_aspect: bool) -> np.ndarray:
+def _covariance(model, objs, fit: _Fit, residuals, free: np.ndarray, *, fix_aspect: bool,
+                weights: np.ndarray | None = None) -> np.ndarray:
     """Covariance of [fx, fy, cx, cy, dist...] from the Gauss-Newton normal equations.
 
     The poses are eliminated with the Schur complement; sigma² is the residual variance
     with the degrees of freedom of the fit (2N - parameters). Fixed parameters get 0.
+    ``weights`` scales each view's information: ``1/k`` for each of ``k`` views of one board
+    pose, so that a pose seen k times counts once (its copies repeat the same corners, not
+    independent ones).
     """
     n_int = 4 + model.n_dist
     idx = np.nonzero(free)[0]
     A = np.zeros((len(idx), len(idx)))
     ssr = 0.0
     n_obs = 0
-    for obj, pose, res in zip(objs, fit.poses, residuals):
+    weights = np.ones(len(objs)) if weights is None else weights
+    for obj, pose, res, weight in zip(objs, fit.poses, residuals, weights):
         _, J_int, J_pose = _project(model, obj, pose, fit.K, fit.dist, jacobian=True)
         J_int = J_int[:, :n_int].copy()
         if fix_aspect:  # fx = a * fy: one focal parameter
@@ -211,9 +217,9 @@ def _covariance(model, objs, fit: _Fit, residuals, free: np.ndarray, *, fix_aspe
         C = J_pose.T @ J_pose
         B = Ji.T @ J_pose
         try:
-            A += Ji.T @ Ji - B @ np.linalg.solve(C, B.T)
+            A += weight * (Ji.T @ Ji - B @ np.linalg.solve(C, B.T))
         except np.linalg.LinAlgError:
-            A += Ji.T @ Ji
+            A += weight * (Ji.T @ Ji)
         ssr += float(np.sum(res**2))
         n_obs += res.size
     n_params = len(idx) + 6 * len(objs) - (1 if fix_aspect else 0)
@@ -287,13 +293,18 @@ def _refine_pose(model, K, dist, obj, img, pose: Pose) -> tuple[Pose, float]:
     return best, (best_ssr if np.isfinite(best_ssr) else np.inf)
 
 
-def _folds(n: int, k: int) -> list[np.ndarray]:
-    k = max(2, min(k, n))
-    return [np.arange(i, n, k) for i in range(k)]
+def _folds(groups: np.ndarray, k: int) -> list[np.ndarray]:
+    """k folds of view indices; the views of one board pose (one ``groups`` label) stay together."""
+    n_groups = int(groups.max()) + 1
+    k = max(2, min(k, n_groups))
+    return [np.flatnonzero(groups % k == i) for i in range(k)]
 
 
-def _crossvalidate(model, objs, imgs, size, options, full: _Fit):
+def _crossvalidate(model, objs, imgs, size, options, full: _Fit, groups: np.ndarray):
     """k-fold: intrinsics from the other folds, each held-out view posed with them (:func:`_pose_view`).
+
+    Folds are made of board poses (``groups``, see :func:`same_pose_groups`), never of single
+    views: a held-out copy of a view that was trained on would pass for a prediction.
 
     Each fold starts from the full solution. OpenCV re-poses every view from that start, and
     with a strongly distorted lens this can end in a worse minimum than the start itself
@@ -301,11 +312,11 @@ def _crossvalidate(model, objs, imgs, size, options, full: _Fit):
     optimum); such a fold is solved again from scratch and the better fit kept.
     """
     n = len(objs)
-    if n < 4:
+    if int(groups.max()) + 1 < 4:
         return None, None
     full_ssr = [float(np.sum(r**2)) for r in _residuals(model, objs, imgs, full)]
     sq, cnt, thetas = 0.0, 0, []
-    for hold in _folds(n, options.holdout_folds):
+    for hold in _folds(groups, options.holdout_folds):
         train = [i for i in range(n) if i not in set(hold.tolist())]
         train_objs, train_imgs = [objs[i] for i in train], [imgs[i] for i in train]
         bound_rms = math.sqrt(sum(full_ssr[i] for i in train) / sum(len(objs[i]) for i in train))
@@ -480,15 +491,27 @@ def calibrate_camera(
 
     say("estimating uncertainty")
     free = _free_intrinsics(options)
-    cov = _covariance(model, objs, fit, residuals, free, fix_aspect=options.fix_aspect_ratio)
+    # views of one board pose count once (a photo saved 13 times is one view)
+    groups = same_pose_groups([imgs_all[i] for i in sel], [usable[i].ids for i in sel],
+                              tolerance_px=th.same_pose_px)
+    weights = 1.0 / np.bincount(groups)[groups]
+    cov = _covariance(model, objs, fit, residuals, free, fix_aspect=options.fix_aspect_ratio, weights=weights)
     formal_std = np.sqrt(np.clip(np.diag(cov), 0, None))
     say("cross-validating")
-    holdout_rms, jack_std = _crossvalidate(model, objs, imgs, size, options, fit)
+    holdout_rms, jack_std = _crossvalidate(model, objs, imgs, size, options, fit, groups)
     if jack_std is not None:
         std = np.maximum(formal_std, np.where(np.concatenate([free[:4], free[4:]]), jack_std, 0.0))
         std_method = "max(formal, jackknife)"
     else:
         std, std_method = formal_std, "formal"
+    n_poses = int(groups.max()) + 1
+    if n_poses < th.min_distinct_poses:
+        # Zhang's method needs 3 poses. Measured on the OpenCV sample (13 views, one or two of its
+        # poses repeated, fx 533.2 px from all 13): one pose is off by 96-286 px against a
+        # per-pose formal std of 31-56 px, two poses by up to 17 px against 1.5-6.9 px; the
+        # linear estimate does not hold there, so the intrinsics are reported undetermined.
+        std = np.where(free, np.inf, 0.0)
+        std_method = f"undetermined ({n_poses} board pose{'s' if n_poses > 1 else ''})"
     K_std = np.zeros((3, 3))
     K_std[0, 0], K_std[1, 1], K_std[0, 2], K_std[1, 2] = std[:4]
     dist_std = std[4:]
@@ -548,7 +571,7 @@ def calibrate_camera(
             rejected.append((imgs_all[i], far))
     smooth = smooth_residuals(objs, residuals, board.min_spacing_m)
     reasons = judge_camera(camera, views, pts, all_res, rms, holdout_rms, K_std, tilts_arr, th, model, size,
-                     n_images=len(detections), rejected=rejected, smooth=smooth)
+                     n_images=len(detections), rejected=rejected, smooth=smooth, pose_groups=groups)
     verdict = verdict_of(reasons)
     return MonoCalibration(camera=camera, board=board, K_std=K_std, dist_std=dist_std, rms_px=rms, holdout_rms_px=holdout_rms,
                            views=tuple(views), coverage=coverage, tilt_spread_deg=tilt_spread,

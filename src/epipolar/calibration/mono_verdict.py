@@ -14,7 +14,7 @@ from epipolar.calibration.types import VerdictThresholds
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.quality import Reason, Severity
 
-__all__ = ["corner_coverage", "judge_camera", "smooth_residuals"]
+__all__ = ["corner_coverage", "judge_camera", "pose_diversity", "smooth_residuals"]
 
 
 def corner_coverage(points: np.ndarray, size: ImageSize, *, cells=(10, 10)) -> float:
@@ -56,15 +56,46 @@ def smooth_residuals(objs, residuals, spacing_m: float) -> tuple[float, float] |
     return math.sqrt(max(total_sq / n_points - noise_sq, 0.0)), math.sqrt(noise_sq)
 
 
+def pose_diversity(pose_groups: np.ndarray, th: VerdictThresholds) -> list[Reason]:
+    """The finding on views that repeat a board pose (``same-poses``).
+
+    ``pose_groups`` labels each used view with its board pose (:func:`same_pose_groups`).
+    Fewer than ``min_distinct_poses`` poses is a problem whatever the number of files (one
+    photo saved again and again determines no focal length); fewer than
+    ``recommended_views`` poses among at least that many views is a warning; a few repeats
+    among enough poses are a note.
+    """
+    labels = np.asarray(pose_groups, dtype=int).reshape(-1)
+    n_views, n_poses = len(labels), len(set(labels.tolist()))
+    if n_views == n_poses:
+        return []
+    tol = f"their corners within {th.same_pose_px:g} px of each other"
+    if n_poses < th.min_distinct_poses:
+        return [Reason("same-poses", Severity.PROBLEM,
+                       f"the {n_views} views show the board in only {n_poses} pose{'s' if n_poses > 1 else ''} "
+                       f"({tol}): copies of one photo, or a board that never moved; the intrinsics need at least "
+                       f"{th.min_distinct_poses} different poses (10-20 for a trustworthy result), so move or turn "
+                       "the board between shots")]
+    if n_poses < th.recommended_views <= n_views:
+        return [Reason("same-poses", Severity.WARNING,
+                       f"the {n_views} views show only {n_poses} different board poses ({tol}); repeated poses add "
+                       f"no information and are counted once in the uncertainty; take {th.recommended_views}-20 "
+                       "views with the board at varied angles, distances and positions")]
+    return [Reason("same-poses", Severity.INFO,
+                   f"{n_views - n_poses} view(s) repeat the board pose of another ({tol}): counted once in the "
+                   "uncertainty and kept together in the cross-validation")]
+
+
 def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_std, tilts, th: VerdictThresholds,
            model: LensModel, size: ImageSize, *, n_images: int,
            rejected: Sequence[tuple[np.ndarray, np.ndarray]] = (),
-           smooth: tuple[float, float] | None = None) -> list[Reason]:
+           smooth: tuple[float, float] | None = None, pose_groups: np.ndarray | None = None) -> list[Reason]:
     """The plain-language findings behind the verdict.
 
     ``rejected`` holds, per view, its (N, 2) corners and an (N,) mask of those farther from
     the final model than the outlier limit (dropped views included); ``smooth`` is
-    :func:`_smooth_residuals`' (smooth, noise) RMS pair.
+    :func:`_smooth_residuals`' (smooth, noise) RMS pair; ``pose_groups`` labels the used
+    views by board pose (see :func:`pose_diversity`).
     """
     R: list[Reason] = []
     used = [v for v in views if v.used]
@@ -173,6 +204,8 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
     if holdout_rms is None:
         R.append(Reason("no-holdout", Severity.WARNING,
                         "too few views to cross-validate: nothing checks the intrinsics on views they were not fitted to"))
+    if pose_groups is not None:
+        R += pose_diversity(pose_groups, th)
     # 8. dropped material (information)
     dropped = [v for v in views if not v.used]
     if dropped:

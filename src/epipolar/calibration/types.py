@@ -93,7 +93,9 @@ class MonoCalibration:
     verdict : Verdict
     reasons : tuple of Reason
     std_method : str
-        How ``K_std``/``dist_std`` were obtained (``"formal"``, ``"jackknife"``, or ``"max(formal, jackknife)"``).
+        How ``K_std``/``dist_std`` were obtained (``"formal"``, ``"jackknife"``, or ``"max(formal, jackknife)"``;
+        views of one board pose count once in both). ``"undetermined (N board poses)"`` when the
+        views show fewer than ``min_distinct_poses`` poses: then the free parameters' std is inf.
     """
 
     camera: CameraModel
@@ -142,6 +144,11 @@ class VerdictThresholds:
     dropped, ``edge_outliers_share`` of them outside, at ``edge_outlier_rate_ratio`` times the
     inside rate. Or residuals shared by neighbouring corners above ``smooth_min_px`` and above
     the corner noise.
+
+    Pose diversity: two views whose common corners lie within ``same_pose_px`` (RMS) show
+    one board pose (copies of one JPEG differ by 0.01 px, two shots of a board on a tripod by
+    0.3 px, the closest distinct views of the real sets by 12 px); fewer than
+    ``min_distinct_poses`` poses is a problem (Zhang's method needs three).
     """
 
     rms_good_px: float = 0.5
@@ -166,6 +173,8 @@ class VerdictThresholds:
     edge_outliers_share: float = 0.8
     edge_outlier_rate_ratio: float = 5.0
     smooth_min_px: float = 0.2
+    same_pose_px: float = 1.0
+    min_distinct_poses: int = 3
 
 
 @dataclass(frozen=True, kw_only=True)
