@@ -8,6 +8,7 @@ ones run on the real data sets in ../shared/data and skip when they are absent.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -33,6 +34,8 @@ from epipolar.core.geometry import rotation_about, tilt_angle
 from epipolar.core.quality import Severity, Verdict
 from epipolar.detection.detect import detect_board, detect_images
 from epipolar.detection.types import Detection, DetectionStatus
+from epipolar.io.camera_file import calibration_from_dict, camera_to_dict
+from epipolar.io.fields import jsonable
 from epipolar.synth.boards import board_corners_px, random_board_poses, render_board
 from epipolar.synth.calibration_sets import render_calibration_set
 from epipolar.synth.cameras import demo_camera
@@ -572,6 +575,23 @@ def test_one_photo_saved_many_times_is_not_a_calibration():
     assert np.isinf(calib.K_std[0, 0]) and np.isinf(calib.dist_std).all()  # not "± 12 px"
     assert calib.std_method == "undetermined (1 board pose)" and calib.holdout_rms_px is None
     assert calib.tilt_spread_deg < 0.1
+
+
+def test_a_larger_board_seen_is_a_warning(rng):
+    """Views whose detector saw the chessboard go on beyond the corners found (a --board smaller
+    than the printed one): the fit is fine, the verdict says what is wrong, the file keeps it."""
+    truth = demo_camera("standard", image_size=SIZE)
+    detections = synthetic_detections(truth, random_board_poses(truth, CHESS, 12, rng=rng), 0.15, rng)
+    detections = [d.replace(board_continues=k % 4 == 0) for k, d in enumerate(detections)]
+    calib = calibrate_camera(detections, CHESS)
+    warning = reason(calib, "board-larger")
+    assert warning.severity is Severity.WARNING and calib.verdict is not Verdict.GOOD
+    assert warning.message.startswith("a larger chessboard is visible in 3 of 12 views (view_00.png, view_04.png, "
+                                      "view_08.png)")
+    assert [v.board_continues for v in calib.views] == [k % 4 == 0 for k in range(12)]
+    back = calibration_from_dict(json.loads(json.dumps(jsonable(camera_to_dict(calib)))), where="test")
+    assert [v.board_continues for v in back.views] == [k % 4 == 0 for k in range(12)]
+    assert "board-larger" not in codes(calibrate_camera([d.replace(board_continues=False) for d in detections], CHESS))
 
 
 def test_same_pose_groups():

@@ -271,6 +271,46 @@ def test_another_board_size(board_view, spec):
     assert "a whole 9x6 one was found: use --board chessboard:9x6" in det.reason
 
 
+def cut_board(image: np.ndarray, pose: Pose, *, keep_sq: float = 0.4, margin_sq: float = 0.1) -> np.ndarray:
+    """CHESS as the OpenCV sample's board is printed: its outer squares cut to ``keep_sq`` of a
+    square, a thin white margin, grey cardboard beyond (on such a board OpenCV finds 8x6)."""
+    cols, rows = CHESS.pattern_size
+    sq = CHESS.pitch_m
+
+    def outline(a: float) -> np.ndarray:
+        corners = np.array([[-a, -a], [cols - 1 + a, -a], [cols - 1 + a, rows - 1 + a], [-a, rows - 1 + a]]) * sq
+        edge = [p + t * (q - p) for p, q in zip(corners, np.roll(corners, -1, axis=0))
+                for t in np.linspace(0.0, 1.0, 20, endpoint=False)]
+        return camera().project_from(np.column_stack([edge, np.zeros(len(edge))]), pose).astype(np.int32)
+
+    out = np.full_like(image, 100)
+    board = cv2.fillPoly(np.zeros(image.shape[:2], np.uint8), [outline(keep_sq + margin_sq)], 255)
+    out[board > 0] = 235
+    inside = cv2.fillPoly(np.zeros(image.shape[:2], np.uint8), [outline(keep_sq)], 255)
+    out[inside > 0] = image[inside > 0]
+    return out
+
+
+def test_a_smaller_board_than_the_one_in_the_image_is_noted():
+    """--board 8x6 on a 9x6 board: OpenCV finds an 8x6 part of it, a good grid that calibrates;
+    the detection now says that the board goes on beyond it (it said nothing). The whole board,
+    cut as it is, is not taken for part of a larger one."""
+    pose = facing(0.45, CENTRE, roll_deg=8.0, tilt_deg=15.0)
+    image = cut_board(render("standard", CHESS.spec, pose), pose)
+    part = detect_board(image, parse_board("chessboard:8x6:20mm"))
+    assert part.found and len(part.ids) == 48 and part.board_continues
+    assert part.reason.startswith("a larger chessboard is visible: the board goes on beyond the 8x6 corners found")
+    whole = detect_board(image, CHESS)
+    assert whole.found and not whole.board_continues and whole.reason is None
+
+
+def test_a_whole_board_is_not_part_of_a_larger_one(board_view):
+    images = [board_view, *(render("standard", CHESS.spec, pose) for pose in poses("standard", CHESS.spec, 3, 8))]
+    for image in images:
+        det = detect_board(image, CHESS)
+        assert det.found and not det.board_continues
+
+
 def test_board_partly_out_of_view():
     pose = facing(0.25, [CENTRE[0] + 0.12, CENTRE[1], 0.0], roll_deg=3.0)  # the left column is cut off
     assert len(board_corners_px(camera(), CHESS, pose, margin_px=3.0)[0]) == 48
@@ -504,6 +544,9 @@ def test_detection_round_trips_through_a_dict(board_view):
     det = detect_board(board_view, CHESS).replace(name="a.png", sha1="abc", exif_orientation=6)
     back = Detection.from_dict(json.loads(json.dumps(det.to_dict())))
     assert same(det, back) and back.exif_orientation == 6 and back.sharpness_px == det.sharpness_px
+    larger = det.replace(board_continues=True)
+    assert Detection.from_dict(json.loads(json.dumps(larger.to_dict()))).board_continues
+    assert not Detection.from_dict({k: v for k, v in det.to_dict().items() if k != "board_continues"}).board_continues
     missing = Detection.from_dict(Detection(name="b.png", status=Status.UNREADABLE, reason="the file is empty").to_dict())
     assert missing.image_size is None and missing.corners_px.shape == (0, 2) and missing.ids.dtype.kind == "i"
 
@@ -531,6 +574,16 @@ def test_real_opencv_sample(side):
 def test_real_fisheye(side):
     dets = detect_folder("fisheye_stereo_sourishg", f"{side}*.jpg", "chessboard:9x6:24.23mm")
     assert len(dets) == 29 and all_found(dets, 54)
+
+
+@pytest.mark.realdata
+def test_real_opencv_sample_with_a_smaller_board_spec():
+    """--board chessboard:8x6 on the sample's 9x6 board: 25 of 26 images gave an 8x6 part
+    without a word; each now says that a larger board is visible (measured 25 of 25)."""
+    dets = detect_folder("opencv_stereo_sample", "*.jpg", "chessboard:8x6:25mm")
+    found = [d for d in dets if d.found]
+    assert len(found) == 25 and all(d.board_continues for d in found)
+    assert not any(d.board_continues for d in detect_folder("opencv_stereo_sample", "*.jpg", "chessboard:9x6:25mm"))
 
 
 @pytest.mark.realdata

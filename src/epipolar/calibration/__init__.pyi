@@ -36,6 +36,7 @@ from .mono import calibrate_camera as calibrate_camera
 from .mono import pinhole_flags as pinhole_flags
 from .mono_verdict import corner_coverage as corner_coverage
 from .mono_verdict import judge_camera as judge_camera
+from .mono_verdict import larger_board as larger_board
 from .mono_verdict import pose_diversity as pose_diversity
 from .mono_verdict import smooth_residuals as smooth_residuals
 from .session import FORMAT as FORMAT

@@ -532,13 +532,14 @@ def calibrate_camera(
                 why = d.reason or d.status.value
             views.append(ViewResult(name=d.name, used=False, reason=why, n_corners=len(d.ids),
                                     detector=d.detector, sharpness_px=d.sharpness_px,
-                                    corners_px=d.corners_px if len(d.ids) else None, ids=d.ids if len(d.ids) else None))
+                                    corners_px=d.corners_px if len(d.ids) else None, ids=d.ids if len(d.ids) else None,
+                                    board_continues=d.board_continues))
             continue
         i = slot[j]
         if not view_used[i]:
             views.append(ViewResult(name=d.name, used=False, reason=drop_reason.get(i), n_corners=len(d.ids), detector=d.detector,
                                     sharpness_px=d.sharpness_px, corners_px=d.corners_px, ids=d.ids,
-                                    inlier=inlier[i]))
+                                    inlier=inlier[i], board_continues=d.board_continues))
             continue
         pose = pose_of[i]
         r_all = imgs_all[i] - _project(model, objs_all[i], pose, fit.K, fit.dist)
@@ -554,7 +555,7 @@ def calibrate_camera(
         views.append(ViewResult(name=d.name, used=True, reason=note, rms_px=math.sqrt(float(np.mean(np.sum(r_in**2, axis=1)))),
                                 n_corners=len(d.ids), n_outliers=n_out, cam_from_board=pose, tilt_deg=tilt, detector=d.detector,
                                 sharpness_px=d.sharpness_px, corners_px=d.corners_px, ids=d.ids,
-                                residuals_px=r_all, inlier=inlier[i]))
+                                residuals_px=r_all, inlier=inlier[i], board_continues=d.board_continues))
     pts = np.concatenate(used_points)
     coverage = corner_coverage(pts, size)
     tilts_arr = np.array(tilts)

@@ -14,7 +14,7 @@ from epipolar.calibration.types import VerdictThresholds
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.quality import Reason, Severity
 
-__all__ = ["corner_coverage", "judge_camera", "pose_diversity", "smooth_residuals"]
+__all__ = ["corner_coverage", "judge_camera", "larger_board", "pose_diversity", "smooth_residuals"]
 
 
 def corner_coverage(points: np.ndarray, size: ImageSize, *, cells=(10, 10)) -> float:
@@ -84,6 +84,25 @@ def pose_diversity(pose_groups: np.ndarray, th: VerdictThresholds) -> list[Reaso
     return [Reason("same-poses", Severity.INFO,
                    f"{n_views - n_poses} view(s) repeat the board pose of another ({tol}): counted once in the "
                    "uncertainty and kept together in the cross-validation")]
+
+
+def larger_board(views) -> list[Reason]:
+    """The finding on views in which the chessboard goes on beyond the corners found (``board-larger``).
+
+    ``--board chessboard:8x6`` on photos of a 9x6 board finds an 8x6 part of it in most
+    views: each part is a good grid, so the fit passes, but which part was found may change
+    from view to view (and between the two cameras of a rig), and the board's origin with
+    it. A warning, naming the views.
+    """
+    seen = [v for v in views if v.board_continues]
+    if not seen:
+        return []
+    names = ", ".join(_basename(v.name) for v in seen[:5]) + (" …" if len(seen) > 5 else "")
+    return [Reason("board-larger", Severity.WARNING,
+                   f"a larger chessboard is visible in {len(seen)} of {len(views)} views ({names}): the board goes "
+                   "on beyond the corners found, so --board names a smaller board than the one photographed, and "
+                   "each view may have found another part of it; count the inner corners (where four squares "
+                   "meet) along each side and give that --board")]
 
 
 def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_std, tilts, th: VerdictThresholds,
@@ -206,6 +225,7 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
                         "too few views to cross-validate: nothing checks the intrinsics on views they were not fitted to"))
     if pose_groups is not None:
         R += pose_diversity(pose_groups, th)
+    R += larger_board(views)
     # 8. dropped material (information)
     dropped = [v for v in views if not v.used]
     if dropped:

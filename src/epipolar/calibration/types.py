@@ -50,6 +50,9 @@ class ViewResult:
         Detected minus reprojected, for used views.
     inlier : (N,) bool ndarray or None
         False for corners dropped as outliers.
+    board_continues : bool
+        The detector saw the chessboard go on beyond the corners found: the board given is
+        smaller than the one in the image.
     """
 
     name: str
@@ -66,6 +69,7 @@ class ViewResult:
     ids: np.ndarray | None = field(default=None, repr=False)
     residuals_px: np.ndarray | None = field(default=None, repr=False)
     inlier: np.ndarray | None = field(default=None, repr=False)
+    board_continues: bool = False
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -145,27 +145,52 @@ def _refine_chessboard(gray: np.ndarray, corners: np.ndarray, detector: str, red
     perm = chessboard_numbering(gray, corners, cols, rows)  # the flags follow the corners
     corners, keep = corners[perm], ~bad[perm]
     sharp = corner_sharpness(gray, board, corners)
-    if np.all(keep):
-        return Detection(name="", status=DetectionStatus.FOUND, reason=None, image_size=size, corners_px=corners, ids=ids,
-                         detector=detector, sharpness_px=sharp)
-    note = (f"{int((~keep).sum())} corner(s) were dropped: out of line with their neighbours after refinement, "
-            "or without contrast (covered or in glare)")
-    return Detection(name="", status=DetectionStatus.FOUND, reason=note, image_size=size, corners_px=corners[keep],
-                     ids=ids[keep], detector=detector, sharpness_px=sharp)
+    larger = _board_continues(gray, corners, cols, rows)
+    notes = []
+    if larger:
+        notes.append(f"a larger chessboard is visible: the board goes on beyond the {cols}x{rows} corners found, so "
+                     f"they are only part of it; check --board (it counts inner corners, where four squares meet)")
+    if not np.all(keep):
+        notes.append(f"{int((~keep).sum())} corner(s) were dropped: out of line with their neighbours after "
+                     "refinement, or without contrast (covered or in glare)")
+    return Detection(name="", status=DetectionStatus.FOUND, reason="; ".join(notes) or None, image_size=size,
+                     corners_px=corners[keep], ids=ids[keep], detector=detector, sharpness_px=sharp,
+                     board_continues=larger)
 
 
 def _board_continues(gray: np.ndarray, pts: np.ndarray, gc: int, gr: int) -> bool:
     """Whether the chessboard goes on beyond a grid of corners found: half or more of the
-    points one step outside one of its four sides are X-junctions too."""
+    points one step outside one of its four sides are corners like the board's own.
+
+    Each point is extrapolated one step straight out (which follows lens distortion better
+    than a homography), refined with ``cornerSubPix`` and kept when it stayed within a
+    quarter of a square and is an X-junction as sharp as the grid's own corners: four
+    sectors, at least half their median contrast, and an asymmetry below 0.12 or 2.5 times
+    theirs. The looser test of :func:`x_junction` alone is fooled by the edge of a board
+    whose outer squares are cut narrow against a dark background (the OpenCV sample: 0.17 to
+    0.25 there, against 0.02 to 0.06 at real corners one step beyond a sub-grid). On the real
+    chessboard sets this flags 73 of the 75 detections of a sub-grid (8x6 and 9x5 of the 9x6
+    boards, 7x6 and 8x5 of the 8x6, 7x9 and 6x10 of the 7x10) and none of the 116
+    detections of the whole boards (at most 0.14 of a side's points pass there).
+    """
     g = pts.reshape(gr, gc, 2)
-    outside = [2 * g[0] - g[1], 2 * g[-1] - g[-2], 2 * g[:, 0] - g[:, 1], 2 * g[:, -1] - g[:, -2]]
     spacing = float(np.median(grid_spacing(pts, gc, gr)))
+    radius = max(2.0, 0.2 * spacing)
+    contrast, asymmetry, _ = corner_profile(gray, pts, np.full(len(pts), radius))
+    min_contrast = 0.5 * float(np.median(contrast))
+    max_asymmetry = max(0.12, 2.5 * float(np.median(asymmetry)))
     h, w = gray.shape
-    for side in outside:
-        inside = (side[:, 0] >= 0) & (side[:, 0] <= w - 1) & (side[:, 1] >= 0) & (side[:, 1] <= h - 1)
-        if not inside.any():
+    for side in (2 * g[0] - g[1], 2 * g[-1] - g[-2], 2 * g[:, 0] - g[:, 1], 2 * g[:, -1] - g[:, -2]):
+        inside = ((side[:, 0] >= radius) & (side[:, 0] <= w - 1 - radius) & (side[:, 1] >= radius)
+                  & (side[:, 1] <= h - 1 - radius))
+        if inside.sum() < 2:
             continue
-        if x_junction(gray, side[inside], np.full(int(inside.sum()), max(2.0, 0.3 * spacing))).mean() >= 0.5:
+        guess = side[inside]
+        found = subpix(gray, guess, np.full(len(guess), max(2, round(radius))))
+        c, a, sectors = corner_profile(gray, found, np.full(len(found), radius))
+        corner = ((np.linalg.norm(found - guess, axis=1) <= 0.25 * spacing) & (sectors == 4)
+                  & (c >= min_contrast) & (a < max_asymmetry))
+        if corner.mean() >= 0.5:
             return True
     return False
 

@@ -15,7 +15,7 @@ __all__ = ["Detection", "DetectionStatus", "DetectOptions", "DETECTOR_VERSION"]
 
 
 #: Bump when detection results would change, so caches made by older code are not reused.
-DETECTOR_VERSION = 4
+DETECTOR_VERSION = 5
 
 
 class DetectionStatus(enum.StrEnum):
@@ -94,6 +94,9 @@ class Detection:
     sha1 : str or None
     elapsed_s : float
         Detection time (without reading the file).
+    board_continues : bool
+        Chessboards: the corners found are part of a larger chessboard (the board goes on
+        beyond them); ``--board`` names a smaller board than the one in the image.
     """
 
     name: str
@@ -107,6 +110,7 @@ class Detection:
     exif_orientation: int | None = None
     sha1: str | None = None
     elapsed_s: float = 0.0
+    board_continues: bool = False
 
     @property
     def found(self) -> bool:
@@ -119,6 +123,7 @@ class Detection:
             "corners_px": np.round(self.corners_px, 5).tolist(), "ids": self.ids.tolist(),
             "detector": self.detector, "sharpness_px": self.sharpness_px,
             "exif_orientation": self.exif_orientation, "sha1": self.sha1, "elapsed_s": self.elapsed_s,
+            "board_continues": self.board_continues,
         }
 
     @classmethod
@@ -129,6 +134,7 @@ class Detection:
             corners_px=np.asarray(d.get("corners_px") or np.zeros((0, 2)), dtype=np.float64).reshape(-1, 2),
             ids=np.asarray(d.get("ids") or [], dtype=int), detector=d.get("detector"), sharpness_px=d.get("sharpness_px"),
             exif_orientation=d.get("exif_orientation"), sha1=d.get("sha1"), elapsed_s=float(d.get("elapsed_s", 0.0)),
+            board_continues=bool(d.get("board_continues", False)),
         )
 
     def replace(self, **changes) -> Detection:

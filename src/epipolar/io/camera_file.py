@@ -52,6 +52,7 @@ from epipolar.io.fields import (
     check_intrinsics,
     dumps,
     field_array,
+    field_bool,
     field_integer,
     field_number,
     field_string,
@@ -106,6 +107,7 @@ def _view_to_dict(view: ViewResult) -> dict:
         "ids": None if view.ids is None else np.asarray(view.ids).reshape(-1),
         "residuals_px": _points_or_none(view.residuals_px),
         "inlier": None if view.inlier is None else np.asarray(view.inlier, dtype=bool).reshape(-1),
+        "board_continues": bool(view.board_continues),
     }
 
 
@@ -292,6 +294,8 @@ def _view_from_dict(value, field: str, where: str) -> ViewResult:
         ids=ids,
         residuals_px=residuals,
         inlier=inlier,
+        # added after the first files: optional
+        board_continues=field_bool(value.get("board_continues", False), f"{field}.board_continues", where),
     )
 
 
