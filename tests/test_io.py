@@ -186,7 +186,7 @@ def test_camera_file_fields(tmp_path, calibration):
                                   "message": "only 2 views were used; take at least 10"}
     assert set(data["views"][0]) == {"file", "used", "reason", "rms_px", "n_corners", "n_outliers",
                                      "cam_from_board", "tilt_deg", "detector", "sharpness_px", "corners_px",
-                                     "ids", "residuals_px", "inlier"}
+                                     "ids", "residuals_px", "inlier", "board_continues"}
     assert set(data["views"][0]["cam_from_board"]) == {"R", "t"}
     assert len(data["views"][0]["corners_px"]) == 54 and len(data["views"][0]["corners_px"][0]) == 2
     not_found = data["views"][2]
