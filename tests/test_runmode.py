@@ -648,7 +648,7 @@ def test_a_rig_without_parallax_is_refused_before_the_run(world, tmp_path, capsy
     twin = StereoRig(world.rig.left, world.rig.left, Pose(np.eye(3), [-2e-9, 0.0, 0.0]))
     save_rig(tmp_path / "twin.json", twin)
     with pytest.raises(InputError, match="cannot measure depth"):
-        RunMode(twin, tmp_path / "d.txt", ArrayPairReader([(world.left, world.left)]), options=RunOptions(),
+        RunMode(twin, tmp_path / "d.txt", ArrayPairSource([(world.left, world.left)]), options=RunOptions(),
                 rig_path="twin.json", sleep=_no_sleep)
     assert main(["run", "--rig", str(tmp_path / "twin.json"), "--left", str(world.root / "left"), "--right",
                  str(world.root / "left"), "--out", str(tmp_path / "d.txt"), "--no-health", "--once"]) == 1
