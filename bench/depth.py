@@ -267,3 +267,128 @@ def section_health(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                    "larger of the median and the fitted worst case. A yaw moves matches along their rows: it is a "
                    "depth bias this check cannot see, hence 'ok' is the expected answer."), ""]
     return lines
+
+
+def _strip_stats(dmap, truth_d: np.ndarray | None = None, mask: np.ndarray | None = None) -> dict:
+    """Measured fraction, the width of the unmeasured band on the left (median over rows, px)
+    and, with ground truth, bad-2 (filled pixels counted as the matcher's) over the mask."""
+    measured = dmap.measured
+    first = np.where(measured.any(axis=1), measured.argmax(axis=1), measured.shape[1])
+    out = {"measured": float(measured.mean()), "left_band": float(np.median(first))}
+    if truth_d is not None:
+        out["bad2"] = evaluate_disparity(dmap.disparity, truth_d, mask=mask).bad_at(2.0)
+    return out
+
+
+def section_defaults(ctx, key: str, *, cmd, num, table, skipped, met) -> list[str]:
+    """`epipolar depth` with its defaults on imported rectified sets and a synthetic rig: before
+    (0.5..20 m through Q, OpenCV's blind left strip) and after (the data set's own range, or a
+    coarse pass, and the strip padded)."""
+    import dataclasses
+
+    from epipolar.depth.disparity import disparity_range
+    from epipolar.depth.search_range import given_range, scene_disparity_range, search_bound
+    from epipolar.io.middlebury import import_middlebury
+    from epipolar.stereo.rectification import rectified_pair
+
+    near_m, far_m = 0.5, 20.0
+    base = DisparityOptions.preset("balanced")
+    lines = ["### 5e. Depth with the defaults: imported rectified sets and a synthetic rig", ""]
+    folder = ctx.data / "middlebury"
+
+    def run(options, left, right, reps=ctx.reps):
+        matcher = DisparityMatcher(options)
+        return _timed(lambda: matcher(left, right), reps)
+
+    rows = []
+    if folder.is_dir():
+        for scene in middlebury_scenes(folder):
+            if scene.calib_path is None:
+                continue
+            _, rect = import_middlebury(scene.calib_path)
+            left, right = scene.left, scene.right
+            before_range = disparity_range(rect, near_m, far_m)
+            tb, db = run(dataclasses.replace(base, edge_padding=False).with_range(*before_range), left, right)
+            given = given_range(rect)
+            tg, dg = run(base.with_range(*given), left, right)
+            bound = search_bound(rect, near_m, far_m)
+            tc, found = _timed(lambda bound=bound, left=left, right=right: scene_disparity_range(
+                left, right, bound=bound), ctx.reps)
+            ta, da = run(base.with_range(*found), left, right)
+            sb, sg, sa = (_strip_stats(d, scene.disparity, scene.mask) for d in (db, dg, da))
+            rows.append([scene.name, f"{before_range[0]}..{sum(before_range)}", num(100 * sb["measured"], 1),
+                         num(sb["left_band"], 0), num(100 * sb["bad2"], 1), num(1000 * tb, 0),
+                         f"{given[0]}..{sum(given)}", f"**{num(100 * sg['measured'], 1)}**", num(sg["left_band"], 0),
+                         num(100 * sg["bad2"], 1), num(1000 * tg, 0),
+                         f"{found[0]}..{sum(found)}", f"**{num(100 * sa['measured'], 1)}**", num(sa["left_band"], 0),
+                         num(100 * sa["bad2"], 1), num(1000 * (tc + ta), 0),
+                         met(sg["measured"] > sb["measured"] and sa["measured"] > sb["measured"]), cmd(key)])
+        lines += table(["scene (import-rig, then depth)", "before: search px (0.5..20 m)", "measured %",
+                        "unmeasured left band px", "bad-2 %", "ms", "after: data set's range px", "measured %",
+                        "left band px", "bad-2 %", "ms", "after, old rig file: coarse pass px", "measured %",
+                        "left band px", "bad-2 %", "ms (coarse pass + match)", "more measured?", "command"], rows)
+        lines.append("")
+        # the coarse pass on every scene, without a rig: the bound is half the image width
+        rows = []
+        for scene in middlebury_scenes(folder):
+            w = scene.left.shape[1]
+            bound = (0, (w // 2) // 16 * 16)
+            tc, found = _timed(lambda bound=bound, scene=scene: scene_disparity_range(
+                scene.left, scene.right, bound=bound), ctx.reps)
+            truth = scene.disparity[scene.mask]
+            outside = float(np.mean((truth < found[0]) | (truth > found[0] + found[1])))
+            tf, _ = run(base.with_range(*found), scene.left, scene.right)
+            rows.append([scene.name, f"{w}x{scene.left.shape[0]}", f"{float(truth.min()):.1f}..{float(truth.max()):.1f}",
+                         str(scene.ndisp), f"{bound[0]}..{bound[1]}", f"{found[0]}..{sum(found)}",
+                         f"**{num(100 * outside, 2)}**", num(1000 * tc, 0), num(1000 * tf, 0),
+                         met(outside <= 0.001), cmd(key)])
+        lines += table(["scene", "size", "true disparity px (non-occluded)", "ndisp", "bound px", "coarse pass found px",
+                        "true disparities outside %", "coarse pass ms", "full match ms", "≤ 0.1 % outside?", "command"],
+                       rows)
+        lines.append("")
+    else:
+        lines += skipped("Middlebury scenes", folder)
+
+    # the synthetic rig of the issue: 640 px, f 560 px, B 0.2 m, already rectified
+    size = ImageSize(640, 480)
+    K = np.array([[560.0, 0.0, 319.5], [0.0, 560.0, 239.5], [0.0, 0.0, 1.0]])
+    rig, rect = rectified_pair(size, K, K.copy(), 0.2)
+    rows = []
+    for label, scene in (("plane at 2 m", plane_scene(rig, 2.0)), ("depth scene 1-10 m", depth_scene(rig, rect=rect))):
+        left = render_scene(rig.left, scene, color=True)
+        right = render_scene(rig.right, scene, camera_from_scene=rig.right_from_left, color=True)
+        truth = rectified_depth(rect, scene)
+        d_true = 560.0 * 0.2 / truth
+        before_range = disparity_range(rect, near_m, far_m)
+        tb, db = run(dataclasses.replace(base, edge_padding=False).with_range(*before_range), left, right)
+        bound = search_bound(rect, near_m, far_m)
+        tc, found = _timed(lambda bound=bound, left=left, right=right: scene_disparity_range(
+            left, right, bound=bound), ctx.reps)
+        ta, da = run(base.with_range(*found), left, right)
+        sb, sa = _strip_stats(db), _strip_stats(da)
+
+        def wrong(dmap, d_true=d_true) -> float:  # measured pixels more than 1 px off
+            err = np.abs(dmap.measured_only() - d_true)
+            return float(np.sum(err > 1.0) / max(np.sum(np.isfinite(err)), 1))
+
+        # pixels the right camera sees: their match x - d lies inside the right image
+        seen = (np.arange(size.width)[None, :] - d_true) >= 0
+        rows.append([label, f"{before_range[0]}..{sum(before_range)}", num(100 * sb["measured"], 1),
+                     num(sb["left_band"], 0), num(100 * wrong(db), 2), num(1000 * tb, 0), f"{found[0]}..{sum(found)}",
+                     f"**{num(100 * sa['measured'], 1)}**", num(sa["left_band"], 0), num(100 * wrong(da), 2),
+                     num(1000 * (tc + ta), 0), num(100 * float(seen.mean()), 1),
+                     met(sa["measured"] > sb["measured"]), cmd(key)])
+    lines += table(["synthetic pair (640x480, f 560 px, B 0.2 m)", "before: search px (0.5..20 m)", "measured %",
+                    "unmeasured left band px", "measured > 1 px off %", "ms", "after: coarse pass px", "measured %",
+                    "left band px", "measured > 1 px off %", "ms", "seen by both cameras %", "more measured?",
+                    "command"], rows)
+    lines += ["", ("`depth` without `--range` used to search 0.5..20 m through the rig's Q: for an imported Middlebury "
+                   "rig (f ≈ 1000 px, B ≈ 0.2 m) that is hundreds of disparities, and OpenCV's matchers leave the "
+                   "first min + num columns of the left image unmeasured. Now an imported set carries its own range "
+                   "(Middlebury's `0 .. ndisp-1`), a rig without one gets the scene's range from a coarse pass at a "
+                   "quarter of the resolution inside that bound (0.5 and 99.5 percentiles, widened by 8 px), and the "
+                   "matcher pads both images on the left by the search width, keeping a recovered pixel only where "
+                   "a right-to-left match of the strip agrees; the 'left band' is the median width of the unmeasured "
+                   "band at the left edge. Bad-2 counts pixels without a value as bad, filled ones as measured, "
+                   f"on the non-occluded ground truth. Timings: medians of {ctx.reps} runs after a warm-up."), ""]
+    return lines

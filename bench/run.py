@@ -71,6 +71,8 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "depth.health": ("depth", lambda ctx, key: depth_bench.section_health(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "depth.defaults": ("depth", lambda ctx, key: depth_bench.section_defaults(
+        ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
     "tracking.ball": ("tracking", lambda ctx, key: tracking_bench.section_ball(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "tracking.markers": ("tracking", lambda ctx, key: tracking_bench.section_markers(

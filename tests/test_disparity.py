@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -179,12 +180,33 @@ def test_matcher_output_is_float_pixels_with_marked_holes(rng):
     left, right = _shifted_pair(6.0, rng)
     result = DisparityMatcher(DisparityOptions())(left, right)
     assert result.disparity.dtype == np.float32 and result.shape == left.shape
-    assert not result.measured[:, :10].any(), "SGBM's left strip has no measurement"
-    assert result.valid[:, :10].all(), "... but is filled"
-    assert result.filled[:, :10].all() and not result.filled[result.measured].any()
-    assert 0.5 < result.measured_fraction < 1.0 and result.valid_fraction == 1.0
-    assert np.isnan(result.measured_only()[:, :10]).all()
+    assert not result.measured[:, :6].any(), "columns 0-5 match left of the right image: unseen, unmeasured"
+    assert result.valid[:, :6].all(), "... but filled"
+    assert result.filled[:, :6].all() and not result.filled[result.measured].any()
+    assert 0.9 < result.measured_fraction < 1.0 and result.valid_fraction == 1.0
+    assert np.isnan(result.measured_only()[:, :6]).all()
     assert set(result.time_s) >= {"match", "refine", "fill", "total"}
+
+
+def test_the_left_strip_is_measured_where_the_right_camera_saw_it(rng):
+    """OpenCV's matchers leave the first min + num columns unmeasured (here 64 of 200); padded,
+    only the columns whose match lies left of the right image (x < d = 6), or whose refinement
+    window would reach past its edge (4 px more), stay so."""
+    left, right = _shifted_pair(6.0, rng)
+    options = DisparityOptions(fill=False)
+    padded = DisparityMatcher(options)(left, right)
+    plain = DisparityMatcher(dataclasses.replace(options, edge_padding=False))(left, right)
+    assert not plain.measured[:, :64].any()  # OpenCV's own blind strip
+    assert not padded.measured[:, :10].any() and padded.measured[:, 10:64].mean() > 0.97
+    assert abs(float(np.nanmedian(padded.measured_only()[:, 10:64])) - 6.0) < 0.02
+    both = padded.measured & plain.measured
+    # the rest is unchanged but for the few columns where the plain matcher's own edge begins
+    assert np.percentile(np.abs(padded.disparity[both] - plain.disparity[both]), 99) < 0.1
+    # negative disparities: the right strip is the blind one, and is padded alike
+    neg = DisparityMatcher(DisparityOptions(fill=False, min_disparity=-32, num_disparities=32))(right, left)
+    assert neg.measured[:, -60:-10].mean() > 0.97 and not neg.measured[:, -10:].any()
+    bm = DisparityMatcher(DisparityOptions(matcher="bm", block_size=9, fill=False, texture_threshold=0))(left, right)
+    assert bm.measured[:, 12:64].mean() > 0.9
 
 
 def test_min_disparity_is_honoured(rng):

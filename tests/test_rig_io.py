@@ -355,7 +355,8 @@ def test_rig_file_knows_every_field():
         DepthUncertainty: {"range_m", "sigma_m", "sigma_disparity_m", "sigma_calibration_m", "disparity_px"},
         ErrorStats: {"mean", "median", "p95", "max"},
         Rectification: {"method", "image_size", "R1", "R2", "P1", "P2", "Q", "alpha", "vertical", "roi_left",
-                        "roi_right", "H1", "H2", "F", "n_matches", "n_inliers", "offset_median_px", "raw_pixels"},
+                        "roi_right", "H1", "H2", "F", "n_matches", "n_inliers", "offset_median_px", "raw_pixels",
+                        "given", "disparity_range_px"},
     }
     for cls, names in written.items():
         assert {f.name for f in dataclasses.fields(cls)} == names, cls.__name__
@@ -934,6 +935,32 @@ def test_middlebury_import_of_a_synthetic_calib(tmp_path):
     assert_rectification_equal(rect2, rect)
 
 
+def test_an_imported_data_set_knows_it_is_rectified_and_its_disparity_range(tmp_path):
+    """ndisp=200 gives the search 0..199 (Middlebury's allowed bound); without ndisp the tight
+    vmin..vmax; without either none. The rig file keeps it, and an old file without it loads."""
+    _, rect = import_middlebury(write(tmp_path, "calib.txt", SYNTHETIC_MIDDLEBURY))
+    assert rect.given and rect.disparity_range_px == (0.0, 199.0)
+    _, tight = import_middlebury(write(tmp_path, "tight.txt", middlebury_with(ndisp=DELETE)))
+    assert tight.disparity_range_px == (20.0, 180.0)
+    _, none = import_middlebury(write(tmp_path, "none.txt", middlebury_with(ndisp=DELETE, vmin=DELETE)))
+    assert none.given and none.disparity_range_px is None
+    rig, _ = import_middlebury(tmp_path / "calib.txt")
+    path = save_rig(tmp_path / "rig.json", rig, rectification=rect)
+    data = json.loads(path.read_text())
+    assert data["rectification"]["given"] is True and data["rectification"]["disparity_range_px"] == [0.0, 199.0]
+    assert load_rig_file(path)[1].disparity_range_px == (0.0, 199.0)
+    for key in ("given", "disparity_range_px"):  # a rig file written before these fields
+        del data["rectification"][key]
+    old = write(tmp_path, "old.json", json.dumps(data))
+    back = load_rig_file(old)[1]
+    assert not back.given and back.disparity_range_px is None
+    data["rectification"]["disparity_range_px"] = [50.0, 10.0]
+    with pytest.raises(FileFormatError, match=r"rectification\.disparity_range_px.*needs lowest < highest"):
+        load_rig_file(write(tmp_path, "bad.json", json.dumps(data)))
+    with pytest.raises(InputError, match=r"disparity_range_px: need finite lowest < highest, got 5 .. 5 px"):
+        dataclasses.replace(rect, disparity_range_px=(5, 5))
+
+
 def middlebury_with(**changes) -> str:
     lines = dict(line.split("=", 1) for line in SYNTHETIC_MIDDLEBURY.splitlines())
     for key, value in changes.items():
@@ -959,6 +986,9 @@ def middlebury_with(**changes) -> str:
     (middlebury_with(baseline="12cm"), r"'baseline' is '12cm', not a number"),
     (middlebury_with(baseline="inf"), r"'baseline' is 'inf', not a finite number"),
     (middlebury_with(width="1280.5"), r"'width'/'height': ImageSize\.width: must be a positive integer"),
+    (middlebury_with(ndisp="73.5"), r"'ndisp' must be a whole number of disparities, 2 or more, got '73\.5'"),
+    (middlebury_with(ndisp="many"), r"'ndisp' is 'many', not a number"),
+    (middlebury_with(ndisp=DELETE, vmin="190"), r"'vmin' \(190\) must be below 'vmax' \(180\) disparity"),
     ("P0: 1 0 0 0 0 1 0 0 0 0 1 0\n", r"line 1 is not 'name=value'.*looks like a KITTI calib\.txt: use --format kitti"),
 ])
 def test_middlebury_import_errors(tmp_path, text, match):
@@ -991,6 +1021,7 @@ def test_kitti_import_of_the_real_calib():
     X, Y, Z, W = rect.Q @ [607.1928, 185.2157, 35.9428, 1.0]
     assert_allclose(Z / W, 718.856 * rig.baseline_m / 35.9428, **ULPS)  # about 10.6 m
     assert_allclose([X / W, Y / W], [0.0, 0.0], atol=1e-12)
+    assert rect.given and rect.disparity_range_px == (0.0, 192.0)  # KITTI's practical range
     grey, _ = import_kitti(kitti_calib(), cameras="0,1", image_size=ImageSize(1241, 376))
     assert_allclose(grey.baseline_m, 386.1448 / 718.856, **ULPS)  # ≈ 0.537 m
 
@@ -1017,6 +1048,7 @@ def test_kitti_import_of_a_raw_cam_to_cam_file(tmp_path):
     """The raw data's calib_cam_to_cam.txt: P_rect_02/03 and the size in S_rect_02."""
     rig, rect = import_kitti(write(tmp_path, "calib_cam_to_cam.txt", SYNTHETIC_KITTI_RAW))
     assert rig.left.image_size == rect.image_size == ImageSize(1242, 375)
+    assert rect.given and rect.disparity_range_px == (0.0, 192.0)
     assert_allclose(rig.baseline_m, (44.85728 + 339.5242) / 721.5377, **ULPS)
     assert_allclose(rig.right_from_left.t[1:], [0.0, 0.0], **EXACT)  # KITTI's mm of y, z offset are left out
     with pytest.raises(InputError, match=r"S_rect_02 says the image size is 1242x375 but 1241x376 was given"):
@@ -1078,7 +1110,9 @@ def test_cli_import_middlebury_then_export_everything(tmp_path, capsys):
     assert main(["export-rig", str(rig_json), "--format", "opencv", "-o", str(tmp_path / "stereo.yaml")]) == 0
     rig2, rect2 = import_opencv_stereo(tmp_path / "stereo.yaml")
     assert_rig_equal(rig2, rig)
-    assert_rectification_equal(rect2, rect)
+    # OpenCV's stereo YAML has no field for "the images come rectified" nor for a disparity range
+    assert rect.given and rect.disparity_range_px == (0.0, 199.0)
+    assert_rectification_equal(rect2, dataclasses.replace(rect, given=False, disparity_range_px=None))
     assert main(["export-rig", str(rig_json), "--format", "ros", "-o", str(tmp_path / "ros")]) == 0
     assert "left.yaml and" in capsys.readouterr().out
     assert_camera_equal(import_ros_yaml(tmp_path / "ros" / "right.yaml"), rig.right)

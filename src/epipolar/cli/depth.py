@@ -19,6 +19,7 @@ from epipolar.depth.disparity import (
     Preset,
     SgbmMode,
 )
+from epipolar.depth.search_range import given_range, search_bound
 from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.io.depth_outputs import write_depth_outputs
 from epipolar.io.rig_file import load_rig_file
@@ -35,7 +36,9 @@ DEFAULT_RANGE = (0.5, 20.0)
 @click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), required=True,
               help="Folder for the outputs (created if missing).")
 @click.option("--range", "depth_range", type=RANGE, default=None,
-              help="Working range, e.g. 1m..10m: sets the disparity search range from the rig.  [default: 0.5m..20m]")
+              help="Working range, e.g. 1m..10m: sets the disparity search range from the rig.  [default: the "
+                   "data set's own range for an imported rig, else the scene's, found by a coarse pass within "
+                   "0.5m..20m]")
 @click.option("--preset", type=click.Choice([p.value for p in Preset]), default=Preset.BALANCED.value,
               show_default=True, help="Matcher settings; the options below override single knobs.")
 @click.option("--matcher", type=click.Choice([m.value for m in Matcher]), default=None, help="sgbm or bm.")
@@ -65,7 +68,8 @@ DEFAULT_RANGE = (0.5, 20.0)
 @click.option("--color/--grey", "color", default=True, show_default=True, help="Match in colour or in grey.")
 @click.option("--split", type=click.Choice(["sbs"]), default=None,
               help="sbs: LEFT is one side-by-side image holding both views; omit RIGHT.")
-@click.option("--rectified", is_flag=True, help="The images are already rectified for this rig.")
+@click.option("--rectified", is_flag=True,
+              help="The images are already rectified for this rig (never needed for an imported data set).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on standard output.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write an HTML report (one self-contained file): maps, valid pixels, sector distances, "
@@ -124,6 +128,8 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
             raise click.BadParameter(f"{speckle!r}: expected WINDOW/RANGE, e.g. 100/2", param_hint="--speckle") from None
     options = DisparityOptions.preset(preset, **overrides)
     near_m = far_m = None
+    auto_range = False
+    range_from = "--disparities"
     if disparities is not None:
         if depth_range is not None:
             raise click.UsageError("give --range (metres) or --disparities (pixels), not both")
@@ -136,13 +142,22 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
         if hi_px <= lo_px:
             raise click.BadParameter(f"{disparities!r}: MAX must exceed MIN", param_hint="--disparities")
         options = options.with_range(lo_px, int(math.ceil((hi_px - lo_px) / 16) * 16))
+    elif depth_range is not None:
+        near_m, far_m = depth_range
+        range_from = f"--range {near_m:g}..{far_m:g} m"
+    elif (given := given_range(rect)) is not None:
+        options = options.with_range(*given)
+        range_from = "the data set's own range (rig file)"
     else:
-        near_m, far_m = depth_range if depth_range is not None else DEFAULT_RANGE
-    engine = StereoDepth(rig, rect, options=options, near_m=near_m, far_m=far_m, calibration=calibration)
+        near_m, far_m = DEFAULT_RANGE
+        options, auto_range = options.with_range(*search_bound(rect, near_m, far_m)), True
+        range_from = f"a coarse pass within {near_m:g}..{far_m:g} m"
+    engine = StereoDepth(rig, rect, options=options, near_m=near_m if not auto_range else None,
+                         far_m=far_m if not auto_range else None, auto_range=auto_range, calibration=calibration)
     frame = engine(left_img, right_img, rectified=rectified)
 
     outputs = write_depth_outputs(out_dir, frame, engine, near_m=near_m, far_m=far_m, voxel_m=voxel_m,
-                                  rig_name=str(rig_path))
+                                  rig_name=str(rig_path), range_from=range_from)
     summary, out, dmap = outputs.summary, outputs.folder, frame.disparity
     d_lo, d_hi = summary["disparity_range_px"]
     z = frame.depth_m[np.isfinite(frame.depth_m)]
@@ -162,8 +177,8 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
     if as_json:
         click.echo(json.dumps(summary, indent=2))
         return 0
-    click.echo(f"disparity {d_lo}..{d_hi} px ({f'range {near_m:g}..{far_m:g} m' if near_m is not None else 'as given'}),"
-               f" {100 * dmap.measured_fraction:.1f}% of pixels measured, {100 * float(dmap.filled.mean()):.1f}% filled")
+    click.echo(f"disparity {d_lo}..{d_hi} px (from {range_from}), {100 * dmap.measured_fraction:.1f}% of pixels "
+               f"measured, {100 * float(dmap.filled.mean()):.1f}% filled")
     if z.size:
         st = summary["depth_m"]
         click.echo(f"depth {st['p5']:.3f} .. {st['p95']:.3f} m (5-95 %), median {st['median']:.3f} m "

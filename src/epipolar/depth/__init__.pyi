@@ -2,10 +2,12 @@ from . import colour as colour
 from . import disparity as disparity
 from . import evaluation as evaluation
 from . import refine as refine
+from . import search_range as search_range
 from . import sectors as sectors
 from . import stereo_depth as stereo_depth
 from .colour import colorize as colorize
 from .colour import nice_ticks as nice_ticks
+from .disparity import MIN_RANGE_SPAN_PX as MIN_RANGE_SPAN_PX
 from .disparity import DisparityMap as DisparityMap
 from .disparity import DisparityMatcher as DisparityMatcher
 from .disparity import DisparityOptions as DisparityOptions
@@ -23,6 +25,11 @@ from .refine import REFINE_SIGMA as REFINE_SIGMA
 from .refine import fill_holes as fill_holes
 from .refine import grey_float as grey_float
 from .refine import refine_disparity as refine_disparity
+from .search_range import COARSE_FACTOR as COARSE_FACTOR
+from .search_range import given_range as given_range
+from .search_range import scene_disparity_range as scene_disparity_range
+from .search_range import search_bound as search_bound
+from .search_range import to_search as to_search
 from .sectors import MIN_VALID_PIXELS as MIN_VALID_PIXELS
 from .sectors import SectorDistance as SectorDistance
 from .sectors import check_n_sectors as check_n_sectors
@@ -32,6 +39,7 @@ from .sectors import row_band as row_band
 from .sectors import sector_distances as sector_distances
 from .sectors import sector_edges_deg as sector_edges_deg
 from .stereo_depth import DEFAULT_DISPARITY_SIGMA_PX as DEFAULT_DISPARITY_SIGMA_PX
+from .stereo_depth import MIN_RESOLVED_DEPTH_M as MIN_RESOLVED_DEPTH_M
 from .stereo_depth import DepthFrame as DepthFrame
 from .stereo_depth import StereoDepth as StereoDepth
 from .stereo_depth import depth_from_disparity as depth_from_disparity

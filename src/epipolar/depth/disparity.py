@@ -12,6 +12,12 @@ otherwise get wrong or do by hand:
   cost pulls values towards whole pixels ("pixel locking"; up to 0.2 px on a plane, which
   is 1–2 % of depth at the far end of a range). A few Gauss–Newton steps of the
   brightness-constancy error over a small window, from SGBM's value, remove that bias.
+- **No blind strip**: SGBM and BM leave the first ``min + num`` columns of the left image
+  unmeasured (the matcher never looks left of the right image's edge), a third of a
+  640-px image with a near working range. Both images are padded on the left by the search
+  width (and on the right for a negative minimum) before matching, so every pixel whose
+  match lies inside the right image is measured; those whose match would fall outside it
+  (truly unseen by the right camera) stay unmeasured.
 - **Left–right consistency**: SGBM's own check (``disp12MaxDiff``, computed from its cost
   volume, no extra cost), or a full check against a second matcher run right-to-left.
 - **Holes**: pixels the matcher refuses (occlusions, no texture, its left strip) are
@@ -45,7 +51,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "compute_disparity", "disparity_for_depth", "disparity_range", "DisparityMap", "DisparityMatcher",
-    "DisparityOptions", "LRCheck", "Matcher", "Preset", "SgbmMode",
+    "DisparityOptions", "LRCheck", "Matcher", "MIN_RANGE_SPAN_PX", "Preset", "SgbmMode",
 ]
 
 
@@ -129,6 +135,11 @@ class DisparityOptions:
         Odd side of the refinement window, pixels.
     fill : bool
         Fill holes (marked, never counted as measured).
+    edge_padding : bool
+        Pad both images before matching so that the matcher's blind strip (the first
+        ``min_disparity + num_disparities`` columns, OpenCV's behaviour) is measured too;
+        pixels whose match falls outside the right image stay unmeasured. Costs the extra
+        width: ``(W + num) / W`` of the matching time.
     wls : bool
         Filter with ``cv2.ximgproc``'s weighted-least-squares filter (needs a right-to-left
         run, so it costs about two matchings); gives a confidence map.
@@ -154,6 +165,7 @@ class DisparityOptions:
     refine_iterations: int = 2
     refine_window: int = 9
     fill: bool = True
+    edge_padding: bool = True
     wls: bool = False
     wls_lambda: float = 8000.0
     wls_sigma: float = 1.5
@@ -409,6 +421,7 @@ class DisparityMatcher:
         self._channels: int | None = None
         self._left: Any = None  # cv2.StereoBM or cv2.StereoSGBM once built
         self._right: Any = None
+        self._strip: Any = None  # the right matcher of the strip check
         self._workspace: dict = {}
 
     def _build(self, channels: int) -> None:
@@ -433,6 +446,8 @@ class DisparityMatcher:
                 speckleWindowSize=o.speckle_window, speckleRange=o.speckle_range, mode=o.mode.cv)
         self._left = m
         self._right = cv2.ximgproc.createRightMatcher(m) if (o.lr_check is LRCheck.FULL or o.wls) else None
+        # the strip check (see __call__) when no full right-to-left run is made anyway
+        self._strip = cv2.ximgproc.createRightMatcher(m) if (o.edge_padding and self._right is None) else None
         self._channels = channels
 
     def __call__(self, left: np.ndarray, right: np.ndarray) -> DisparityMap:
@@ -459,19 +474,37 @@ class DisparityMatcher:
         times: dict[str, float] = {}
         t0 = t = time.perf_counter()
 
-        raw = self._left.compute(left, right)
+        pad_l, pad_r = _padding(o) if o.edge_padding else (0, 0)
+        if pad_l or pad_r:
+            left_p, right_p = (cv2.copyMakeBorder(im, 0, 0, pad_l, pad_r, cv2.BORDER_REPLICATE) for im in (left, right))
+        else:
+            left_p, right_p = left, right
+        raw = self._left.compute(left_p, right_p)[:, pad_l:pad_l + width]
         times["match"] = time.perf_counter() - t
         invalid_raw = (o.min_disparity - 1) * _FIXED
         d = raw.astype(np.float32) / np.float32(_FIXED)
         d[raw <= invalid_raw] = np.nan
+        if pad_l or pad_r:
+            # a match in the padding is a pixel the right camera did not see; one whose window
+            # reaches into it is a guess (on a plane: 0.2-0.5 px off within 4 px of the edge)
+            edge = max(o.block_size // 2, o.refine_window // 2 if o.refine_iterations else 0)
+            xs = np.arange(width, dtype=np.float32)[None, :]
+            with np.errstate(invalid="ignore"):
+                d[xs - d < edge - 0.5] = np.nan
+                if o.min_disparity < 0:  # the right edge is padded too
+                    d[xs - d > width - 0.5 - edge] = np.nan
 
         raw_right = None
         if self._right is not None:
             t = time.perf_counter()
-            raw_right = self._right.compute(right, left)
+            raw_right = self._right.compute(right_p, left_p)[:, pad_l:pad_l + width]
             if o.lr_check is LRCheck.FULL:
                 d = _lr_consistent(d, raw_right, o.lr_tolerance_px, o.min_disparity + o.num_disparities)
             times["lr"] = time.perf_counter() - t
+        elif self._strip is not None and pad_l:
+            t = time.perf_counter()
+            d = self._check_strip(d, left_p, right_p, pad_l)
+            times["strip"] = time.perf_counter() - t
 
         t = time.perf_counter()
         d = refine_disparity(left, right, d, iterations=o.refine_iterations, window=o.refine_window,
@@ -507,6 +540,59 @@ class DisparityMatcher:
                 confidence = np.ascontiguousarray(confidence.T)
         times["total"] = time.perf_counter() - t0
         return DisparityMap(disparity=d, measured=measured, confidence=confidence, options=o, time_s=times)
+
+    def _check_strip(self, d: np.ndarray, left_p: np.ndarray, right_p: np.ndarray, pad_l: int) -> np.ndarray:
+        """The left–right check of the columns OpenCV would leave blind.
+
+        Padded, a pixel there that the right camera did not see (its match lies left of the
+        right image) can still find a wrong match inside it, and SGBM's own check lets such
+        matches through (on a plane at 57 px of disparity: 113 of 115 pixels left of column
+        57 off by more than 2 px). A right-to-left run over the right image's first columns
+        (the strip plus the search width, about a quarter of a 640-px image at 80
+        disparities) confirms each value or drops it, as the full check would.
+        """
+        o = self.options
+        max_d = o.min_disparity + o.num_disparities
+        width = d.shape[1]
+        strip = min(max(max_d, 0), width)
+        if strip == 0:
+            return d
+        stop = min(left_p.shape[1], pad_l + strip + max(max_d, 0) + o.block_size)
+        raw_right = self._strip.compute(right_p[:, :stop], left_p[:, :stop])[:, pad_l:min(stop, pad_l + width)]
+        return _strip_consistent(d, raw_right, strip, o.lr_tolerance_px, max_d)
+
+
+def _strip_consistent(d: np.ndarray, raw_right: np.ndarray, strip: int, tolerance_px: float,
+                      max_disparity: int) -> np.ndarray:
+    """``d`` with its first ``strip`` columns kept only where the right-to-left disparity
+    ``raw_right`` (OpenCV's right matcher for right columns ``0 ..``: fixed point, negated,
+    ``-max_disparity`` for none) of the matched pixel agrees within ``tolerance_px``."""
+    h = d.shape[0]
+    part = d[:, :strip]
+    d_right = -raw_right.astype(np.float32) / np.float32(_FIXED)
+    d_right[raw_right <= -max_disparity * _FIXED] = np.nan
+    xs = np.arange(strip, dtype=np.float32)[None, :]
+    x_match = np.rint(xs - np.nan_to_num(part, nan=1e6)).astype(np.int64)
+    inside = np.isfinite(part) & (x_match >= 0) & (x_match < raw_right.shape[1])
+    rows = np.broadcast_to(np.arange(h)[:, None], part.shape)
+    partner = np.full(part.shape, np.nan, np.float32)
+    partner[inside] = d_right[rows[inside], x_match[inside]]
+    with np.errstate(invalid="ignore"):
+        ok = inside & (np.abs(partner - part) <= tolerance_px)
+    out = d.copy()
+    out[:, :strip] = np.where(ok, part, np.float32(np.nan))
+    return out
+
+
+def _padding(o: DisparityOptions) -> tuple[int, int]:
+    """Columns to add on the left and right so that the matcher measures every column.
+
+    SGBM computes columns ``max(min + num, 0) .. W + min(min, 0)`` only; BM loses half its
+    window more on each side (measured on OpenCV 5.1: first valid column 64 for SGBM and 67
+    for a 9-px BM window at ``0..64``).
+    """
+    half = o.block_size // 2
+    return max(o.min_disparity + o.num_disparities, 0) + half, max(-o.min_disparity, 0) + half
 
 
 def _lr_consistent(d_left: np.ndarray, raw_right: np.ndarray, tolerance_px: float, max_disparity: int) -> np.ndarray:

@@ -39,8 +39,8 @@ if TYPE_CHECKING:
     from epipolar.stereo.rig import StereoRig
 
 __all__ = [
-    "DEFAULT_DISPARITY_SIGMA_PX", "depth_from_disparity", "depth_sigma", "DepthFrame", "point_cloud",
-    "points_from_disparity", "StereoDepth",
+    "DEFAULT_DISPARITY_SIGMA_PX", "depth_from_disparity", "depth_sigma", "DepthFrame", "MIN_RESOLVED_DEPTH_M",
+    "point_cloud", "points_from_disparity", "StereoDepth",
 ]
 
 
@@ -307,6 +307,10 @@ class StereoDepth:
     near_m, far_m : float, optional
         Working range, metres: sets the disparity range (:func:`disparity_range`). Without
         it the options' own range is used.
+    auto_range : bool
+        Search, in each pair, only the disparities its scene holds, found by a coarse pass
+        (:func:`~epipolar.depth.search_range.scene_disparity_range`) inside the range above,
+        which becomes a bound.
     calibration : StereoCalibration, optional
         Its depth uncertainty's calibration part goes into ``sigma_m``; its
         ``disparity_sigma_px`` is the matching noise unless one is given.
@@ -321,7 +325,8 @@ class StereoDepth:
 
     def __init__(self, rig: StereoRig, rect: Rectification | None = None, *,
                  options: DisparityOptions | None = None, near_m: float | None = None, far_m: float | None = None,
-                 calibration: StereoCalibration | None = None, disparity_sigma_px: float | None = None) -> None:
+                 auto_range: bool = False, calibration: StereoCalibration | None = None,
+                 disparity_sigma_px: float | None = None) -> None:
         from epipolar.stereo.rectification import rectify_calibrated
 
         rect = rectify_calibrated(rig) if rect is None else rect
@@ -336,14 +341,32 @@ class StereoDepth:
         self.rectification = rect
         self.options = options
         self.near_m, self.far_m = near_m, far_m
-        self.passthrough = _is_identity_rectification(rect, rig)
+        self.passthrough = rect.given or _is_identity_rectification(rect, rig)
         self.rectifier = None if self.passthrough else Rectifier(rect, rig.left, rig.right)
         self.matcher = DisparityMatcher(options, vertical=rect.vertical)
+        self.auto_range = bool(auto_range)
+        self._matchers: dict[tuple[int, int], DisparityMatcher] = {}
         if disparity_sigma_px is None:
             disparity_sigma_px = (calibration.disparity_sigma_px if calibration is not None
                                   else DEFAULT_DISPARITY_SIGMA_PX)
         self.disparity_sigma_px = float(disparity_sigma_px)
         self.calibration_rel_sigma, self.calibration_quad_sigma = _calibration_sigma(calibration)
+
+    def _matcher_for(self, left_rect: np.ndarray, right_rect: np.ndarray) -> DisparityMatcher:
+        """A matcher for the disparities this pair's scene holds (kept for the next pairs)."""
+        from epipolar.depth.search_range import scene_disparity_range
+
+        for name, image in (("left", left_rect), ("right", right_rect)):
+            if not (isinstance(image, np.ndarray) and image.ndim in (2, 3) and image.dtype == np.uint8):
+                raise InputError(f"{name} image: expected an 8-bit (H, W) or (H, W, 3) image")
+        o = self.options
+        search = scene_disparity_range(left_rect, right_rect, bound=(o.min_disparity, o.num_disparities),
+                                       vertical=self.rectification.vertical)
+        if search not in self._matchers:
+            if len(self._matchers) >= 8:
+                self._matchers.clear()
+            self._matchers[search] = DisparityMatcher(o.with_range(*search), vertical=self.rectification.vertical)
+        return self._matchers[search]
 
     def sigma_at(self, depth_m):
         """One standard deviation of a depth measured by this engine, metres (see :func:`depth_sigma`)."""
@@ -378,10 +401,16 @@ class StereoDepth:
         else:
             left_rect, right_rect = self.rectify(left, right)
         t1 = time.perf_counter()
-        disparity = self.matcher(left_rect, right_rect)
+        matcher = self.matcher
+        if self.auto_range:
+            matcher = self._matcher_for(left_rect, right_rect)
+        t_search = time.perf_counter()
+        disparity = matcher(left_rect, right_rect)
         t2 = time.perf_counter()
         depth = depth_from_disparity(disparity.measured_only(), self.rectification)
         t3 = time.perf_counter()
         times = {"rectify": t1 - t0, "match": t2 - t1, "depth": t3 - t2, "total": t3 - t0}
+        if self.auto_range:
+            times["search"] = t_search - t1
         return DepthFrame(left_rect=left_rect, right_rect=right_rect, disparity=disparity, depth_m=depth, sigma_fn=self.sigma_at,
                           rectification=self.rectification, time_s=times)

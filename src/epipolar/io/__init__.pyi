@@ -69,6 +69,7 @@ from .fields import shape_text as shape_text
 from .kalibr import (
     export_kalibr_camchain as export_kalibr_camchain,
 )
+from .kitti import KITTI_DISPARITY_RANGE_PX as KITTI_DISPARITY_RANGE_PX
 from .kitti import (
     import_kitti as import_kitti,
 )

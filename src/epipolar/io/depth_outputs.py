@@ -65,7 +65,7 @@ def _stats(values: np.ndarray) -> dict:
 
 def write_depth_outputs(out_dir: PathLike, frame: DepthFrame, engine: StereoDepth, *, near_m: float | None = None,
                         far_m: float | None = None, voxel_m: float | None = None,
-                        rig_name: str | None = None) -> DepthOutputs:
+                        rig_name: str | None = None, range_from: str | None = None) -> DepthOutputs:
     """Write the depth files of one frame (see the module's table) and return what was written.
 
     Parameters
@@ -85,6 +85,9 @@ def write_depth_outputs(out_dir: PathLike, frame: DepthFrame, engine: StereoDept
         Thin the cloud to one point per voxel of this side.
     rig_name : str, optional
         What to call the rig in the summary (its file name).
+    range_from : str, optional
+        Where the disparity range searched came from, in words, for the summary
+        (``disparity_range_from``).
 
     Returns
     -------
@@ -110,8 +113,8 @@ def write_depth_outputs(out_dir: PathLike, frame: DepthFrame, engine: StereoDept
     points, colors = point_cloud(frame, near_m=cloud_near, far_m=cloud_far)
     n_points = write_ply(out / "cloud.ply", points, colors, voxel_m=voxel_m)
     written.append(out / "cloud.ply")
-    d_lo = engine.options.min_disparity
-    d_hi = d_lo + engine.options.num_disparities
+    d_lo = dmap.options.min_disparity  # the range this frame searched (a coarse pass may have chosen it)
+    d_hi = d_lo + dmap.options.num_disparities
     written.append(write_image(out / "disparity_color.png",
                                colorize(dmap.disparity, vmin=float(d_lo), vmax=float(d_hi), label="disparity",
                                         unit="px")))
@@ -134,7 +137,8 @@ def write_depth_outputs(out_dir: PathLike, frame: DepthFrame, engine: StereoDept
         "baseline_m": round(rect.baseline_m, 6),
         "range_m": None if near_m is None else [near_m, None if far_m is None or math.isinf(far_m) else far_m],
         "disparity_range_px": [int(d_lo), int(d_hi)],
-        "options": engine.options.to_dict(),
+        "disparity_range_from": range_from,
+        "options": dmap.options.to_dict(),
         "measured_fraction": round(dmap.measured_fraction, 4),
         "filled_fraction": round(float(dmap.filled.mean()), 4),
         "depth_m": _stats(frame.depth_m),

@@ -12,7 +12,12 @@ from epipolar.io.fields import check_intrinsics
 from epipolar.stereo.rectification import Rectification, rectified_pair
 from epipolar.stereo.rig import StereoRig
 
-__all__ = ["import_kitti"]
+__all__ = ["import_kitti", "KITTI_DISPARITY_RANGE_PX"]
+
+#: The disparities KITTI's driving scenes hold in practice, pixels: ``0 .. 192``, the search the
+#: KITTI stereo methods use (192 px is 2.0 m for the colour pair of the odometry set; nearer is
+#: rare from a car's roof). Carried by an imported KITTI rig as its ``disparity_range_px``.
+KITTI_DISPARITY_RANGE_PX = (0.0, 192.0)
 
 
 def _kitti_cameras(cameras) -> tuple[int, int]:
@@ -41,7 +46,8 @@ def import_kitti(path: PathLike, *, cameras: str | tuple[int, int] = "2,3",
     the image size). The two cameras chosen must share K; the baseline is
     ``(P_left[0, 3] - P_right[0, 3]) / fx`` (0.532 m for the colour pair 2,3 of the
     odometry set with fx = 718.856). The few millimetres of y and z offset KITTI's
-    matrices also hold are left out: the images are used as rectified.
+    matrices also hold are left out: the images are used as rectified (the rectification is
+    marked ``given``), with :data:`KITTI_DISPARITY_RANGE_PX` as the scenes' disparity range.
 
     Parameters
     ----------
@@ -125,4 +131,4 @@ def import_kitti(path: PathLike, *, cameras: str | tuple[int, int] = "2,3",
                          "(leave --image-size out)")
     size = size or image_size
     assert size is not None  # one of the two, checked above
-    return rectified_pair(size, K, K.copy(), float(baseline_m))
+    return rectified_pair(size, K, K.copy(), float(baseline_m), disparity_range_px=KITTI_DISPARITY_RANGE_PX)

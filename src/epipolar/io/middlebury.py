@@ -49,10 +49,15 @@ def import_middlebury(path: PathLike) -> tuple[StereoRig, Rectification]:
     """Read a Middlebury 2014 ``calib.txt``: an already-rectified rig without distortion.
 
     The file gives ``cam0``, ``cam1`` (``[f 0 cx; 0 f cy; 0 0 1]``), ``doffs`` (``cx1 - cx0``,
-    pixels), ``baseline`` (millimetres), ``width`` and ``height``; other lines (``ndisp``,
-    ``vmin``, ...) are not needed. The rectification is the identity on both images and
-    ``Q`` gives depth = f·baseline / (d + doffs) in metres, Middlebury's own formula (with
-    ``doffs`` as written, which may differ from ``cx1 - cx0`` by the files' rounding).
+    pixels), ``baseline`` (millimetres), ``width`` and ``height``. The rectification is the
+    identity on both images (marked ``given``: the images come rectified) and ``Q`` gives
+    depth = f·baseline / (d + doffs) in metres, Middlebury's own formula (with ``doffs`` as
+    written, which may differ from ``cx1 - cx0`` by the files' rounding).
+
+    The scene's disparity range goes with it (``disparity_range_px``): ``0 .. ndisp - 1``,
+    the search Middlebury allows a matcher (``ndisp`` is its conservative bound); without
+    ``ndisp``, ``vmin .. vmax`` (the tight bounds Middlebury gives for display, which its
+    benchmark does not let a matcher use); without either, none.
 
     Parameters
     ----------
@@ -102,6 +107,7 @@ def import_middlebury(path: PathLike) -> tuple[StereoRig, Rectification]:
         return value
 
     doffs, baseline_mm, width, height = (number(k) for k in ("doffs", "baseline", "width", "height"))
+    disparities = _disparities(fields, number, where)
     if baseline_mm <= 0:
         raise FileFormatError(f"{where}: 'baseline' must be a positive length in millimetres, got {baseline_mm:g}")
     try:
@@ -118,7 +124,23 @@ def import_middlebury(path: PathLike) -> tuple[StereoRig, Rectification]:
     if not math.isclose(K1[0, 2] - K0[0, 2], doffs, abs_tol=0.002):
         raise FileFormatError(f"{where}: 'doffs' is {doffs:g} but cam1's cx - cam0's cx is "
                               f"{K1[0, 2] - K0[0, 2]:g}; they must agree (doffs is that difference)")
-    return rectified_pair(size, K0, K1, baseline_mm * 1e-3, doffs_px=doffs)
+    return rectified_pair(size, K0, K1, baseline_mm * 1e-3, doffs_px=doffs, disparity_range_px=disparities)
+
+
+def _disparities(fields: dict[str, str], number, where: str) -> tuple[float, float] | None:
+    """The scene's disparity range from ``ndisp`` (else ``vmin``/``vmax``), pixels, or None."""
+    if "ndisp" in fields:
+        ndisp = number("ndisp")
+        if not (ndisp >= 2 and ndisp == int(ndisp)):
+            raise FileFormatError(f"{where}: 'ndisp' must be a whole number of disparities, 2 or more, got "
+                                  f"{fields['ndisp']!r}")
+        return 0.0, ndisp - 1.0
+    if "vmin" in fields and "vmax" in fields:
+        vmin, vmax = number("vmin"), number("vmax")
+        if not vmin < vmax:
+            raise FileFormatError(f"{where}: 'vmin' ({vmin:g}) must be below 'vmax' ({vmax:g}) disparity")
+        return vmin, vmax
+    return None
 
 
 def read_mask(path: PathLike) -> np.ndarray:

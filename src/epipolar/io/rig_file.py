@@ -131,6 +131,8 @@ def _rectification_to_dict(rect: Rectification) -> dict:
         "n_inliers": rect.n_inliers,
         "offset_median_px": rect.offset_median_px,
         "raw_pixels": bool(rect.raw_pixels),
+        "given": bool(rect.given),
+        "disparity_range_px": None if rect.disparity_range_px is None else list(rect.disparity_range_px),
     }
 
 
@@ -317,7 +319,20 @@ def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
         n_inliers=field_integer(value.get("n_inliers", 0), f"{f}n_inliers", where),
         offset_median_px=field_number(value.get("offset_median_px"), f"{f}offset_median_px", where, null_is_nan=True),
         raw_pixels=field_bool(value.get("raw_pixels", False), f"{f}raw_pixels", where),
+        # added after the first files: optional
+        given=field_bool(value.get("given", False), f"{f}given", where),
+        disparity_range_px=_disparity_range(value.get("disparity_range_px"), f"{f}disparity_range_px", where),
     )
+
+
+def _disparity_range(value, field: str, where: str) -> tuple[float, float] | None:
+    """A data set's ``[lowest, highest]`` disparity, pixels, or None."""
+    if value is None:
+        return None
+    lo, hi = field_array(value, field, where, shape=(2,))
+    if not lo < hi:
+        raise bad_field(where, field, f"needs lowest < highest disparity, got {lo:g} .. {hi:g} px")
+    return float(lo), float(hi)
 
 
 def _matches(stored, computed: np.ndarray) -> bool:

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.checks import describe_value
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose, as_points
 from epipolar.stereo.rig import StereoRig
@@ -87,6 +88,13 @@ class Rectification:
     raw_pixels : bool
         True for a Hartley rectification made without cameras: it applies to raw pixels
         and uses no lens model.
+    given : bool
+        True for an already-rectified data set (Middlebury, KITTI): its images are used as
+        they come, never warped, whatever the rig's cameras say.
+    disparity_range_px : (float, float) or None
+        The disparities the data set's scenes hold, pixels, lowest and highest, when it
+        says (Middlebury's ``vmin``/``vmax`` or ``0 .. ndisp``; KITTI's practical range):
+        depth searches this range unless told another.
     """
 
     method: RectifyMethod
@@ -107,6 +115,19 @@ class Rectification:
     n_inliers: int = 0
     offset_median_px: float = float("nan")
     raw_pixels: bool = False
+    given: bool = False
+    disparity_range_px: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.disparity_range_px is not None:
+            try:
+                lo, hi = (float(v) for v in self.disparity_range_px)
+            except (TypeError, ValueError):
+                raise InputError(f"disparity_range_px: expected (lowest, highest) pixels, got "
+                                 f"{describe_value(self.disparity_range_px)}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise InputError(f"disparity_range_px: need finite lowest < highest, got {lo:g} .. {hi:g} px")
+            object.__setattr__(self, "disparity_range_px", (lo, hi))
 
     @property
     def has_metric_depth(self) -> bool:
@@ -274,12 +295,15 @@ def rectified_offsets(rig: StereoRig | None, rect: Rectification, left_px, right
 
 
 def rectified_pair(size: ImageSize, K_left: np.ndarray, K_right: np.ndarray, baseline_m: float, *,
-                    doffs_px: float | None = None) -> tuple[StereoRig, Rectification]:
+                    doffs_px: float | None = None,
+                    disparity_range_px: tuple[float, float] | None = None) -> tuple[StereoRig, Rectification]:
     """An ideal rectified horizontal rig (an already-rectified data set): no distortion, R = I, the
     right camera ``baseline_m`` along +x.
 
     ``Q`` follows OpenCV's ``stereoRectify``: ``W = (d + doffs) / B``, so that depth =
-    f·B / (d + doffs), where ``doffs = cx_right - cx_left`` unless given (Middlebury's).
+    f·B / (d + doffs), where ``doffs = cx_right - cx_left`` unless given (Middlebury's). The
+    rectification is marked ``given`` (the images come rectified) and carries the data set's
+    ``disparity_range_px`` when it has one.
     """
     left = CameraModel(size, LensModel.STANDARD, K_left, np.zeros(5))
     right = CameraModel(size, LensModel.STANDARD, K_right, np.zeros(5))
@@ -292,7 +316,8 @@ def rectified_pair(size: ImageSize, K_left: np.ndarray, K_right: np.ndarray, bas
                   [0.0, 0.0, 1.0 / baseline_m, doffs / baseline_m]])
     full = (0, 0, size.width, size.height)
     rect = Rectification(method=RectifyMethod.BOUGUET, image_size=size, R1=np.eye(3), R2=np.eye(3), P1=P1, P2=P2, Q=Q,
-                         alpha=math.nan, vertical=False, roi_left=full, roi_right=full)
+                         alpha=math.nan, vertical=False, roi_left=full, roi_right=full, given=True,
+                         disparity_range_px=disparity_range_px)
     return rig, rect
 
 
