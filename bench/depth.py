@@ -388,7 +388,7 @@ def section_defaults(ctx, key: str, *, cmd, num, table, skipped, met) -> list[st
                    "(Middlebury's `0 .. ndisp-1`), a rig without one gets the scene's range from a coarse pass at a "
                    "quarter of the resolution inside that bound (0.5 and 99.5 percentiles, widened by 8 px), and the "
                    "matcher pads both images on the left by the search width, keeping a recovered pixel only where "
-                   "a right-to-left match of the strip agrees; the 'left band' is the median width of the unmeasured "
+                   "a right-to-left block matching of the strip agrees; the 'left band' is the median width of the unmeasured "
                    "band at the left edge. Bad-2 counts pixels without a value as bad, filled ones as measured, "
                    f"on the non-occluded ground truth. Timings: medians of {ctx.reps} runs after a warm-up."), ""]
     return lines

@@ -145,8 +145,8 @@ def test_depth_defaults_on_an_imported_set(world, tmp_path, capsys):
 @pytest.mark.realdata
 @pytest.mark.parametrize("scene", ["Adirondack-2014Q", "Motorcycle-2014Q", "Pipes-2014Q"])
 def test_depth_defaults_on_the_real_middlebury_scenes(scene, tmp_path, capsys):
-    """Measured with the defaults: 42.5, 45.6 and 33.0 % of the pixels before; 88.7, 90.7 and
-    82.3 % now (the data set's range; the coarse pass gives the same)."""
+    """Measured with the defaults: 42.5, 45.6 and 33.0 % of the pixels before; 88.3, 90.4 and
+    82.2 % now (the data set's range; the coarse pass gives the same), with `balanced`."""
     folder = data_dir("middlebury") / scene
     rig_json = tmp_path / "rig.json"
     assert main(["import-rig", "--format", "middlebury", str(folder / "calib.txt"), "-o", str(rig_json)]) == 0

@@ -60,6 +60,9 @@ _FIXED = 16.0  # OpenCV's disparity fixed point: 1/16 pixel
 #: A working range whose near and far limits differ by less than this disparity, pixels, is refused.
 MIN_RANGE_SPAN_PX = 1.0
 
+#: Window of the block matching that checks the recovered left strip, pixels.
+_STRIP_BLOCK = 9
+
 
 class Matcher(enum.StrEnum):
     """``sgbm``: semi-global matching (default). ``bm``: block matching (faster, grey only, more holes)."""
@@ -446,8 +449,18 @@ class DisparityMatcher:
                 speckleWindowSize=o.speckle_window, speckleRange=o.speckle_range, mode=o.mode.cv)
         self._left = m
         self._right = cv2.ximgproc.createRightMatcher(m) if (o.lr_check is LRCheck.FULL or o.wls) else None
-        # the strip check (see __call__) when no full right-to-left run is made anyway
-        self._strip = cv2.ximgproc.createRightMatcher(m) if (o.edge_padding and self._right is None) else None
+        # the strip check (see _check_strip) when no full right-to-left run is made anyway
+        self._strip = None
+        if o.edge_padding and self._right is None:
+            bm: Any = cv2.StereoBM_create(  # type: ignore[attr-defined]
+                numDisparities=o.num_disparities, blockSize=_STRIP_BLOCK)
+            bm.setMinDisparity(o.min_disparity)
+            bm.setUniquenessRatio(o.uniqueness_ratio)
+            bm.setTextureThreshold(10)
+            bm.setSpeckleWindowSize(0)
+            bm.setDisp12MaxDiff(-1)
+            bm.setPreFilterCap(31)
+            self._strip = cv2.ximgproc.createRightMatcher(bm)
         self._channels = channels
 
     def __call__(self, left: np.ndarray, right: np.ndarray) -> DisparityMap:
@@ -547,9 +560,12 @@ class DisparityMatcher:
         Padded, a pixel there that the right camera did not see (its match lies left of the
         right image) can still find a wrong match inside it, and SGBM's own check lets such
         matches through (on a plane at 57 px of disparity: 113 of 115 pixels left of column
-        57 off by more than 2 px). A right-to-left run over the right image's first columns
-        (the strip plus the search width, about a quarter of a 640-px image at 80
-        disparities) confirms each value or drops it, as the full check would.
+        57 off by more than 2 px). A right-to-left block matching (BM, 9 px, grey) over the
+        right image's first columns (the strip plus the search width) confirms each value or
+        drops it. On the Middlebury scenes it keeps nearly what an SGBM right-to-left run
+        keeps (Adirondack: 56 % of its strip against 59 %), as accurately (bad-2 of the
+        strip's values 0.5-3.8 % against 0.6-3.6 % over the six scenes), at a third of the
+        time or less (Adirondack, one thread: 20-36 ms against 91 ms).
         """
         o = self.options
         max_d = o.min_disparity + o.num_disparities
@@ -557,8 +573,11 @@ class DisparityMatcher:
         strip = min(max(max_d, 0), width)
         if strip == 0:
             return d
-        stop = min(left_p.shape[1], pad_l + strip + max(max_d, 0) + o.block_size)
-        raw_right = self._strip.compute(right_p[:, :stop], left_p[:, :stop])[:, pad_l:min(stop, pad_l + width)]
+        stop = min(left_p.shape[1], pad_l + strip + max(max_d, 0) + _STRIP_BLOCK)
+        rows = _STRIP_BLOCK // 2  # BM leaves half its window unmatched at the top and bottom too
+        crops = [cv2.copyMakeBorder(im[:, :stop] if im.ndim == 2 else cv2.cvtColor(im[:, :stop], cv2.COLOR_BGR2GRAY),
+                                    rows, rows, 0, 0, cv2.BORDER_REPLICATE) for im in (right_p, left_p)]
+        raw_right = self._strip.compute(crops[0], crops[1])[rows:rows + d.shape[0], pad_l:min(stop, pad_l + width)]
         return _strip_consistent(d, raw_right, strip, o.lr_tolerance_px, max_d)
 
 
@@ -588,11 +607,13 @@ def _padding(o: DisparityOptions) -> tuple[int, int]:
     """Columns to add on the left and right so that the matcher measures every column.
 
     SGBM computes columns ``max(min + num, 0) .. W + min(min, 0)`` only; BM loses half its
-    window more on each side (measured on OpenCV 5.1: first valid column 64 for SGBM and 67
-    for a 9-px BM window at ``0..64``).
+    window more (measured on OpenCV 5.1: first valid column 64 for SGBM and 67 for a 9-px BM
+    window at ``0..64``). The right side is padded only for a negative minimum: two more
+    columns there change SGBM's result far inside the image (4689 of Tsukuba's pixels).
     """
-    half = o.block_size // 2
-    return max(o.min_disparity + o.num_disparities, 0) + half, max(-o.min_disparity, 0) + half
+    half = max(o.block_size, _STRIP_BLOCK) // 2
+    right = -o.min_disparity + half if o.min_disparity < 0 else 0
+    return max(o.min_disparity + o.num_disparities, 0) + half, right
 
 
 def _lr_consistent(d_left: np.ndarray, raw_right: np.ndarray, tolerance_px: float, max_disparity: int) -> np.ndarray:
