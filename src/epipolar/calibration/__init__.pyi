@@ -22,6 +22,7 @@ from . import stereo_verdict as stereo_verdict
 from . import types as types
 from . import uncertainty as uncertainty
 from . import uncertainty_types as uncertainty_types
+from . import view_groups as view_groups
 from .array import calibrate_array as calibrate_array
 from .array import free_intrinsics as free_intrinsics
 from .array import solve_opencv_multiview as solve_opencv_multiview
@@ -89,6 +90,8 @@ from .mono_verdict import judge_camera as judge_camera
 from .mono_verdict import judge_projection as judge_projection
 from .mono_verdict import judge_smear as judge_smear
 from .mono_verdict import judge_smear_shift as judge_smear_shift
+from .mono_verdict import larger_board as larger_board
+from .mono_verdict import pose_diversity as pose_diversity
 from .mono_verdict import region_sigma as region_sigma
 from .mono_verdict import smeared_views as smeared_views
 from .mono_verdict import smooth_residuals as smooth_residuals
@@ -164,3 +167,6 @@ from .uncertainty_types import CalibrationDiff as CalibrationDiff
 from .uncertainty_types import FrameMethod as FrameMethod
 from .uncertainty_types import UncertaintyMap as UncertaintyMap
 from .uncertainty_types import cell_centres as cell_centres
+from .view_groups import (
+    same_pose_groups as same_pose_groups,
+)

@@ -52,6 +52,9 @@ class ViewResult:
         Detected minus reprojected, for used views.
     inlier : (N,) bool ndarray or None
         False for corners dropped as outliers.
+    board_continues : bool
+        The detector saw the chessboard go on beyond the corners found: the board given is
+        smaller than the one in the image.
     """
 
     name: str
@@ -68,6 +71,7 @@ class ViewResult:
     ids: np.ndarray | None = field(default=None, repr=False)
     residuals_px: np.ndarray | None = field(default=None, repr=False)
     inlier: np.ndarray | None = field(default=None, repr=False)
+    board_continues: bool = False
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -95,10 +99,13 @@ class MonoCalibration:
     verdict : Verdict
     reasons : tuple of Reason
     std_method : str
-        How ``K_std``/``dist_std`` were obtained (``"formal"``, ``"jackknife"``, or ``"max(formal, jackknife)"``).
+        How ``K_std``/``dist_std`` were obtained (``"formal"``, ``"jackknife"``, or ``"max(formal, jackknife)"``;
+        views of one board pose count once in both). ``"undetermined (N board poses)"`` when the
+        views show fewer than ``min_distinct_poses`` poses: then the free parameters' std is inf.
     uncertainty : UncertaintyMap or None
         Projection uncertainty over the image at infinity (16x12 cells, with its median,
-        95th percentile and worst cell; ``calibration.uncertainty``), None when unknown.
+        95th percentile and worst cell; ``calibration.uncertainty``), None when unknown
+        (also when the views show fewer than ``min_distinct_poses`` board poses).
     """
 
     camera: CameraModel
@@ -168,6 +175,10 @@ class VerdictThresholds:
     ``smear_check_min_views`` clean views remain, the calibration is repeated on them alone; an
     intrinsic that moves by more than ``smear_shift_sigma`` of the clean solution's std is a
     problem, and the reported std covers the shift.
+    Pose diversity: two views whose common corners lie within ``same_pose_px`` (RMS) show
+    one board pose (copies of one JPEG differ by 0.01 px, two shots of a board on a tripod by
+    0.3 px, the closest distinct views of the real sets by 12 px); fewer than
+    ``min_distinct_poses`` poses is a problem (Zhang's method needs three).
     """
 
     rms_good_px: float = 0.5
@@ -201,6 +212,8 @@ class VerdictThresholds:
     smear_share_poor: float = 0.5
     smear_check_min_views: int = 6
     smear_shift_sigma: float = 3.0
+    same_pose_px: float = 1.0
+    min_distinct_poses: int = 3
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -89,9 +89,8 @@ from .fields import shape_text as shape_text
 from .kalibr import export_kalibr_array as export_kalibr_array
 from .kalibr import export_kalibr_camchain as export_kalibr_camchain
 from .kalibr import export_kalibr_camera as export_kalibr_camera
-from .kitti import (
-    import_kitti as import_kitti,
-)
+from .kitti import KITTI_DISPARITY_RANGE_PX as KITTI_DISPARITY_RANGE_PX
+from .kitti import import_kitti as import_kitti
 from .measured_pixels import MAX_PIXEL_ROWS as MAX_PIXEL_ROWS
 from .measured_pixels import MAX_PIXELS_BYTES as MAX_PIXELS_BYTES
 from .measured_pixels import load_measured_pixels as load_measured_pixels
