@@ -12,6 +12,7 @@ from epipolar.calibration.health import (
     HealthOptions,
     HealthState,
     check_pair,
+    health_check,
 )
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
@@ -98,7 +99,49 @@ def test_bad_inputs_are_refused(rig, pair):
         check_pair(rig, pair[0][:240, :320], pair[1])
     with pytest.raises(InputError, match="threshold_px"):
         HealthOptions(threshold_px=0)
+    with pytest.raises(InputError, match="threshold_px"):
+        HealthOptions(threshold_px=-1.0)
     with pytest.raises(InputError, match="min_matches"):
         HealthOptions(min_matches=2)
     with pytest.raises(InputError, match="HealthOptions"):
         HealthMonitor(rig, options={"threshold_px": 1})
+
+
+def test_the_threshold_is_an_angle_the_same_at_every_size(rig, pair):
+    """A 0.3° roll: about 0.8 px at worst at 320x240 and 1.7 px at 640x480; flagged at both (0.1°).
+
+    (With the old 1 px threshold the small rig passed.) The pixel figure is still reported."""
+    small = demo_rig(image_size=ImageSize(320, 240))
+    scene = depth_scene(small)
+    small_pair = (render_scene(small.left, scene), render_scene(small.right, scene, camera_from_scene=small.right_from_left))
+    worst = []
+    for r, p in ((small, small_pair), (rig, pair)):
+        status, _ = check_pair(_perturbed(r, (0, 0, 1), 0.3), *p)
+        assert status.state is HealthState.SUSPECT, status.summary
+        assert f"{status.worst_px:.2f} px ({status.worst_deg:.3f}°)" in status.summary
+        assert "threshold 0.1° = " in status.summary and status.threshold_deg == 0.1
+        assert status.threshold_px == pytest.approx(status.focal_px * math.tan(math.radians(0.1)))
+        worst.append((status.worst_px, status.worst_deg))
+        good, _ = check_pair(r, *p)
+        assert good.state is HealthState.OK and good.worst_deg < 0.05
+    (px_small, deg_small), (px_large, deg_large) = worst
+    assert px_small < 1.0 < px_large and px_large == pytest.approx(2 * px_small, rel=0.15)  # pixels double ...
+    assert deg_large == pytest.approx(deg_small, rel=0.15)                                  # ... the angle does not
+    d = status.to_dict()
+    assert d["threshold_deg"] == 0.1 and d["worst_deg"] == pytest.approx(deg_large, abs=1e-3)
+
+
+def test_a_threshold_in_pixels_still_works(rig, pair):
+    status, _ = check_pair(_perturbed(rig, (1, 0, 0), 0.3), *pair, options=HealthOptions(threshold_px=5.0))
+    assert status.state is HealthState.OK and status.threshold_px == 5.0 and status.threshold_in_px
+    assert "threshold 5 px = " in status.summary
+    with pytest.raises(InputError, match="threshold_deg"):
+        HealthOptions(threshold_deg=0)
+    with pytest.raises(InputError, match="threshold_deg"):
+        HealthOptions(threshold_deg=45)
+
+
+def test_the_health_figures_keep_the_raw_matches(rig, pair):
+    check = health_check(rig, rectify_calibrated(rig), *pair)
+    assert check.left_px.shape == check.right_px.shape == (check.n_consistent, 2)
+    assert check.positions_px.shape == (check.n_consistent, 2) and check.n_consistent > 100

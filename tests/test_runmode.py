@@ -434,6 +434,8 @@ class FakeMonitor:
 
 
 def test_calibration_health_every_n_cycles_and_suspect_status(world, tmp_path):
+    """The check runs in the background; waiting for it after each cycle makes the order exact:
+    a verdict reaches the file from the cycle after the one whose pair was checked."""
     out = tmp_path / "d.txt"
     monitor = FakeMonitor(["ok", "calibration-suspect", "ok"])
     mode = RunMode(world.rig, out, ArrayPairSource([(world.left, world.right)], repeat=True), rect=world.rect,
@@ -443,12 +445,78 @@ def test_calibration_health_every_n_cycles_and_suspect_status(world, tmp_path):
     def keep(r):
         statuses.append(str(r.report.status))
         details.append(r.report.detail)
+        assert mode.wait_for_health(30.0)
 
     assert mode.run(on_cycle=keep).exit_code == 0
-    assert monitor.calls == 3  # cycles 1, 3, 5
-    assert statuses == ["ok", "ok", "calibration-suspect", "calibration-suspect", "ok", "ok"]
-    assert details[2] == "vertical offset 1.8 px"
+    assert monitor.calls == 3  # the pairs of cycles 1, 3, 5
+    assert statuses == ["ok", "ok", "ok", "calibration-suspect", "calibration-suspect", "ok"]
+    assert details[3] == "vertical offset 1.8 px"
     assert read_distances(out).health == "vertical offset 0.1 px"
+
+
+class BlockingMonitor:
+    """A health check that takes as long as the test wants: it waits for ``release``."""
+
+    def __init__(self, word):
+        self.word = word
+        self.started = threading.Event()
+        self.release = threading.Event()
+        self.calls = 0
+
+    def update(self, left, right):
+        self.calls += 1
+        self.started.set()
+        assert self.release.wait(30.0), "the test never released the check"
+        return SimpleNamespace(status=self.word, summary=f"{self.word}: vertical offset 2.0 px")
+
+
+@pytest.mark.parametrize("depth", [1, 2], ids=["one-at-a-time", "pipelined"])
+def test_a_slow_health_check_never_stalls_a_cycle(world, tmp_path, depth):
+    """Cycles 2..6 complete while the check of cycle 1's pair is still running; its verdict
+    is written into the last file at the end of the run (same cycle, same distances)."""
+    out = tmp_path / "d.txt"
+    monitor = BlockingMonitor("calibration-suspect")
+    mode = RunMode(world.rig, out, ArrayPairSource([(world.left, world.right)], repeat=True), rect=world.rect,
+                   options=RunOptions(health_every=1, max_cycles=6, pipeline_depth=depth), monitor=monitor,
+                   sleep=_no_sleep)
+    seen = []
+
+    def keep(r):
+        assert monitor.started.wait(30.0)  # the check of cycle 1's pair has begun ...
+        seen.append((r.cycle, str(r.report.status), monitor.release.is_set(), r.report.health))
+        if r.cycle == 6:
+            monitor.release.set()  # ... and ends only after the last cycle
+
+    summary = mode.run(on_cycle=keep)
+    assert summary.exit_code == 0 and summary.good_cycles == 6
+    assert [c for c, *_ in seen] == [1, 2, 3, 4, 5, 6]
+    assert all(status == "ok" and not released for _, status, released, _ in seen)
+    assert all(health == "not checked yet" for *_, health in seen)
+    # one check at a time: cycle 1's pair, then only the latest of the five offered meanwhile
+    assert monitor.calls == 2
+    final = read_distances(out)
+    assert final.cycle == 6 and final.status is Status.CALIBRATION_SUSPECT and "2.0 px" in final.detail
+
+
+def test_pipelined_cycles_keep_their_order_and_failures_their_place(world, tmp_path):
+    good = (world.left, world.right)
+    pairs = [good, good, InputError("camera 1 gave no frame"), good, good]
+    mode = RunMode(world.rig, tmp_path / "d.txt", ArrayPairSource(pairs), rect=world.rect,
+                   options=RunOptions(retry=1, retry_delay_s=0.0, pipeline_depth=3), sleep=_no_sleep)
+    seen = []
+    summary = mode.run(on_cycle=lambda r: seen.append((r.cycle, str(r.report.status), r.report.data_cycle)))
+    assert seen == [(1, "ok", 1), (2, "ok", 2), (3, "stale", 2), (4, "ok", 4), (5, "ok", 5), (6, "stale", 5)]
+    assert summary.reason == "source-ended" and summary.good_cycles == 4
+
+
+def test_latency_is_trigger_to_file(world, tmp_path):
+    mode = _mode(world, tmp_path / "d.txt", [(world.left, world.right)] * 3)
+    results = []
+    mode.run(lines_trigger(["\n"] * 3), on_cycle=results.append)
+    for r in results:
+        t = r.timings_ms
+        assert t["latency"] >= t["cycle"] >= t["acquire"] + t["rectify"] + t["match"] + t["depth"] + t["sectors"]
+        assert "health" not in t  # never in a cycle
 
 
 def test_triggers(world, tmp_path):
@@ -480,9 +548,12 @@ def test_triggers(world, tmp_path):
 
 def test_ctrl_c_stops_cleanly_and_leaves_the_file_valid(world, tmp_path):
     out = tmp_path / "d.txt"
-    summary = _mode(world, out, [(world.left, world.right), KeyboardInterrupt()]).run()
+    summary = _mode(world, out, [(world.left, world.right), KeyboardInterrupt()], pipeline_depth=1).run()
     assert summary.exit_code == 130 and summary.reason == "interrupted" and "interrupted" in summary.message
     assert read_distances(out).status is Status.OK and read_distances(out).cycle == 1
+    # read ahead: the interrupt comes while cycle 1 is measured; the file is whole either way
+    summary = _mode(world, out, [(world.left, world.right), KeyboardInterrupt()]).run()
+    assert summary.exit_code == 130 and read_distances(out).cycle in (0, 1)
 
 
 def test_time_cycles_for_benchmarks(world, tmp_path):
@@ -656,7 +727,7 @@ def test_cli_with_the_real_health_monitor(world, tmp_path, capsys):
     assert main([*args, "--rig", str(tmp_path / "moved.json")]) == 0
     report = read_distances(tmp_path / "d.txt")
     assert report.status is Status.CALIBRATION_SUSPECT and "vertical" in report.detail
-    assert "calibration-suspect" in capsys.readouterr().out
+    assert "calibration-suspect" in capsys.readouterr().err
 
 
 def test_stream_pairs_come_from_the_capture_layer(tmp_path):

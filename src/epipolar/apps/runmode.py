@@ -96,21 +96,17 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from epipolar.apps.auto_correct import AutoCorrector
+from epipolar.apps.pipeline import HealthWorker, PairPipeline, PairWork
 from epipolar.apps.run_options import parse_rows
 from epipolar.apps.show import ShowKind, render_show
-from epipolar.apps.triggers import continuous_trigger
-from epipolar.core.camera import ImageSize
+from epipolar.apps.triggers import ContinuousTrigger, continuous_trigger
 from epipolar.core.checks import check_int
 from epipolar.core.clock import utc_ms
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.core.files import write_image
 from epipolar.depth.disparity import DisparityOptions
-from epipolar.depth.sectors import (
-    SectorDistance,
-    check_n_sectors,
-    empty_sectors,
-    sector_distances,
-)
+from epipolar.depth.sectors import SectorDistance, check_n_sectors, empty_sectors
 from epipolar.depth.stereo_depth import DepthFrame, StereoDepth
 from epipolar.io.distances import DistancesReport, Status, one_line, write_distances
 from epipolar.sources.stereo import ArrayPairSource, FramePair, PairSource
@@ -164,6 +160,15 @@ class RunOptions:
     show : tuple of ShowKind
     show_dir : path or None
         Folder for the pictures (``edges.png``, ``disparity.png``, ``distance.png``).
+    pipeline_depth : int
+        Pairs measured at once when cycles run continuously (2: the next pair is acquired,
+        rectified and matched while this one is refined; 1: one at a time). Triggered
+        cycles (a line, a period) always acquire after their signal.
+    auto_correct : bool
+        When the health check says suspect and a correction of the right camera's pitch and
+        roll is well determined and lowers the vertical error, apply it for the following
+        cycles, write the corrected rig beside the distances file and mark the ``health``
+        line (:mod:`epipolar.calibration.correction`).
     """
 
     n_sectors: int = 9
@@ -180,8 +185,11 @@ class RunOptions:
     jsonl: str | os.PathLike | None = None
     show: tuple[ShowKind, ...] = ()
     show_dir: str | os.PathLike | None = None
+    pipeline_depth: int = 2
+    auto_correct: bool = False
 
     def __post_init__(self) -> None:
+        check_int(self.pipeline_depth, "pipeline_depth", low=1, high=8, what="a whole number from 1 to 8")
         check_n_sectors(self.n_sectors)
         parse_rows(f"{self.rows[0]}..{self.rows[1]}")
         if not (0 <= self.percentile <= 100):
@@ -215,9 +223,11 @@ class CycleResult:
     message : str
         Why the cycle failed or what ended ('' for a good cycle).
     timings_ms : dict of str to float
-        ``acquire``, ``rectify``, ``match``, ``depth``, ``health``, ``sectors``, ``write``
-        (the distances file and the JSON line), ``show``, and ``cycle`` (acquisition to
-        the distances file written).
+        ``acquire``, ``rectify``, ``match``, ``depth``, ``sectors``, ``write`` (the
+        distances file and the JSON line), ``show``, ``cycle`` (acquisition to the distances
+        file written) and ``latency`` (the trigger to the distances file written: for a
+        continuous run, the acquisition). The health check is not in a cycle: it runs in
+        the background on the latest pair.
     """
 
     cycle: int
@@ -246,6 +256,10 @@ class RunSummary:
         ``max-cycles``, ``trigger-ended``, ``source-ended``, ``source-failed``, ``interrupted``.
     message : str
         The final message, in plain words.
+    health : str
+        The last health line (what the final file says), '' when not checked.
+    calibration_suspect : bool
+        The last health check said the calibration no longer fits.
     """
 
     cycles: int
@@ -254,6 +268,8 @@ class RunSummary:
     exit_code: int
     reason: str
     message: str
+    health: str = ""
+    calibration_suspect: bool = False
 
 
 EXIT_SOURCE_FAILED = 3
@@ -279,11 +295,24 @@ class RunMode:
         Its depth uncertainty goes into the sigmas.
     options : RunOptions, optional
     monitor : HealthMonitorLike, optional
-        Calibration health monitor; None: no health check.
+        Calibration health monitor; None: no health check. It runs in a background thread
+        (:class:`~epipolar.apps.pipeline.HealthWorker`) on the latest good pair when due,
+        and its verdict reaches the file from the next cycle on. With ``auto_correct`` it
+        must be a :class:`~epipolar.calibration.health.HealthMonitor`.
     rig_path : str
-        What the file's ``rig`` line says.
+        What the file's ``rig`` line says (and, with ``auto_correct``, the input rig file,
+        which the corrected rig never replaces).
+    corrections : sequence of CorrectionRecord
+        The corrections the input rig file already records (kept in a corrected rig).
     sleep : callable
         Waits between retries (tests pass a no-op).
+
+    Raises
+    ------
+    InputError
+        Bad options; ``auto_correct`` without a health monitor, or when the corrected rig's
+        path (``<out stem>.corrected-rig.json`` beside the distances file) is the input rig,
+        a link or not a regular file.
 
     Examples
     --------
@@ -294,7 +323,7 @@ class RunMode:
     def __init__(self, rig: StereoRig, out: str | os.PathLike, source: PairSource | Callable[[], PairSource], *,
                  rect: Rectification | None = None, calibration: StereoCalibration | None = None,
                  options: RunOptions | None = None, monitor: HealthMonitorLike | None = None, rig_path: str = "",
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 corrections: Sequence[Any] = (), sleep: Callable[[float], None] = time.sleep) -> None:
         from epipolar.stereo.rectification import rectify_calibrated
 
         self.options = RunOptions() if options is None else options
@@ -304,9 +333,11 @@ class RunMode:
             raise InputError(f"monitor: expected an object with update(left, right), got {type(monitor).__name__}")
         self.rig = rig
         self.rect = rectify_calibrated(rig) if rect is None else rect
+        self.calibration = calibration
         o = self.options
-        self.engine = StereoDepth(rig, self.rect, options=DisparityOptions.preset(o.preset), near_m=o.near_m,
-                                  far_m=o.far_m, calibration=calibration)
+        self.work = PairWork(rig, self.rect, disparity=DisparityOptions.preset(o.preset), near_m=o.near_m,
+                             far_m=o.far_m, calibration=calibration, n_sectors=o.n_sectors, percentile=o.percentile,
+                             rows=o.rows, min_valid_fraction=o.min_valid_fraction)
         self.out = Path(out)
         self.monitor = monitor
         self.rig_path = str(rig_path)
@@ -322,9 +353,31 @@ class RunMode:
         self.cycle_count = 0
         self.good_cycles = 0
         self._last_good: DistancesReport | None = None
-        self._health_text = "" if monitor is not None else "not checked"
+        self._last_report: DistancesReport | None = None
+        self._health_text = "not checked yet" if monitor is not None else "not checked"
         self._health_suspect = False
-        self._good_since_health: int | None = None  # None: never checked
+        self._good_since_health: int | None = None  # None: never offered
+        self._health: HealthWorker | None = None
+        self._marker = ""
+        self._end_message = ""
+        #: The corrections applied during this run (RigCorrection), in order.
+        self.corrections_applied: list[Any] = []
+        self._corrector = AutoCorrector(rig, self.rect, self.out, rig_path=self.rig_path, corrections=corrections)
+        if o.auto_correct:
+            if self.monitor is None or not callable(getattr(self.monitor, "for_rig", None)):
+                raise InputError("auto-correct needs the calibration health check (a HealthMonitor); it cannot run "
+                                 "with the health check off")
+            self._corrector.check_target()
+
+    @property
+    def corrected_rig_path(self) -> Path:
+        """Where ``auto_correct`` writes the corrected rig: ``<out stem>.corrected-rig.json`` beside ``out``."""
+        return self._corrector.path
+
+    @property
+    def engine(self) -> StereoDepth:
+        """The depth engine of the current rig (rectification maps, matcher)."""
+        return self.work.engine
 
     # --- one cycle ------------------------------------------------------------------------
     def _report(self, *, cycle: int, status: Status, detail: str, cycle_ms: float,
@@ -336,8 +389,9 @@ class RunMode:
             data_cycle = cycle
         else:
             sectors, data_cycle, data_time = empty_sectors(self.rect, o.n_sectors), None, None
+        health = "; ".join(t for t in (self._marker, self._health_text) if t)
         return DistancesReport(time=utc_ms(), cycle=cycle, rig=self.rig_path, status=status, detail=detail,
-                               health=self._health_text, data_cycle=data_cycle, data_time=data_time,
+                               health=health, data_cycle=data_cycle, data_time=data_time,
                                cycle_ms=cycle_ms, near_m=o.near_m, far_m=o.far_m, rows=o.rows,
                                percentile=float(o.percentile), sectors=sectors)
 
@@ -347,42 +401,88 @@ class RunMode:
         write_distances(self.out, report)
         return report
 
-    def _check_size(self, pair: FramePair) -> None:
-        for side, image, camera in (("left", pair.left, self.rig.left), ("right", pair.right, self.rig.right)):
-            if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.size == 0:
-                raise InputError(f"{pair.name}: the {side} image is not an image")
-            if image.dtype != np.uint8:
-                raise InputError(f"{pair.name}: the {side} image is {image.dtype}, expected 8-bit")
-            if ImageSize.of(image) != camera.image_size:
-                raise InputError(f"{pair.name}: the {side} image is {ImageSize.of(image)} but the rig's {side} camera "
-                                 f"is {camera.image_size}")
-
-    def _health(self, pair: FramePair) -> None:
+    def _offer_health(self, pair: FramePair, cycle: int) -> None:
+        """Hand the pair to the background check when it is due; never waits for it."""
         due = self._good_since_health is None or self._good_since_health >= self.options.health_every
         if self.monitor is None or not due:
             if self._good_since_health is not None:
                 self._good_since_health += 1
             return
         self._good_since_health = 1
-        try:
-            status = self.monitor.update(pair.left, pair.right)
-        except EpipolarError as exc:
-            self._health_text = one_line(f"health check failed: {exc}")
-            self._health_suspect = False
-            log.warning("calibration health check failed: %s", exc)
-            return
-        word = str(getattr(status, "status", "unknown"))
-        summary = one_line(getattr(status, "summary", "") or word)
-        self._health_text = summary
-        suspect = word == "calibration-suspect"
-        if suspect:
-            log.warning("calibration suspect: %s", summary)
-        elif self._health_suspect:
-            log.warning("calibration health back to %s: %s", word, summary)
-        self._health_suspect = suspect
+        if self._health is None:
+            correct = None
+            if self.options.auto_correct:
+                def correct(monitor: Any, status: Any) -> tuple[Any, PairWork | None] | None:
+                    return self._corrector.propose(monitor, status, self.work)
+            self._health = HealthWorker(self.monitor, correct=correct)
+        self._health.offer(pair.left, pair.right, cycle)
 
-    def cycle(self) -> CycleResult:
+    def _take_health(self, *, corrections: bool = True) -> None:
+        """Apply the health checks (and corrections) finished since the last cycle."""
+        if self._health is None:
+            return
+        for event in self._health.poll():
+            if event.status is None:
+                self._health_text = one_line(f"health check failed: {event.error}")
+                self._health_suspect = False
+                log.warning("calibration health check failed: %s", event.error)
+                continue
+            word = str(getattr(event.status, "status", "unknown"))
+            summary = one_line(getattr(event.status, "summary", "") or word)
+            self._health_text = summary
+            suspect = word == "calibration-suspect"
+            if suspect:
+                log.warning("calibration suspect: %s", summary)
+            elif self._health_suspect:
+                log.warning("calibration health back to %s: %s", word, summary)
+            self._health_suspect = suspect
+            if event.correction is not None and corrections:
+                self._apply_correction(*event.correction)
+
+    def _apply_correction(self, fix: Any, work: PairWork | None) -> None:
+        """Switch to a corrected rig for the following cycles (its file written first), or say why not."""
+        applied = self._corrector.apply(fix, calibration=self.calibration)
+        if not applied:
+            self._health_text = one_line(f"{self._health_text}; {self._corrector.last_note}")
+            log.warning("calibration suspect, %s", self._corrector.last_note)
+            return
+        self.rig, self.rect, self.work = fix.rig, fix.rectification, work
+        self.calibration = self._corrector.calibration
+        self.monitor = self.monitor.for_rig(fix.rig, fix.rectification)
+        self._health.replace_monitor(self.monitor)
+        self.corrections_applied.append(fix)
+        self._marker = self._corrector.marker(fix.rig)
+        self._health_text = one_line(fix.summary)
+        self._health_suspect = False
+        log.warning("calibration corrected: %s; the corrected rig is %s", fix.summary, self._corrector.path)
+
+    def _drop_live_reader(self) -> None:
+        if self._reader is not None and self._reader.live and self._open is not None:
+            self._reader.close()  # a device is opened again on the next attempt
+            self._reader = None
+
+    def _acquire(self) -> tuple[FramePair | None, str, bool, float]:
+        """Read one pair: ``(pair, message, ended, milliseconds)``; a failure is returned, not raised."""
+        t0 = time.perf_counter()
+        try:
+            if self._reader is None:
+                self._reader = self._open()
+            pair = self._reader.read()
+        except EpipolarError as exc:
+            self._drop_live_reader()
+            return None, one_line(exc), False, 1e3 * (time.perf_counter() - t0)
+        if pair is None:
+            return None, f"the source ended ({self._reader.name})", True, 1e3 * (time.perf_counter() - t0)
+        return pair, "", False, 1e3 * (time.perf_counter() - t0)
+
+    def cycle(self, *, requested: float | None = None) -> CycleResult:
         """Run one cycle: acquire, measure, write. Failures are reported, not raised.
+
+        Parameters
+        ----------
+        requested : float, optional
+            ``time.perf_counter()`` when the trigger asked for the cycle (for ``latency``);
+            default: now.
 
         Raises
         ------
@@ -390,44 +490,54 @@ class RunMode:
             Only when the distances file (or the JSON lines file, or a picture) cannot be
             written: then there is no way to tell the navigation software anything.
         """
+        self._take_health()
         self.cycle_count += 1
-        n = self.cycle_count
         t0 = time.perf_counter()
-        times = {}
-        frame = pair = None
-        message, ended = "", False
-        try:
-            if self._reader is None:
-                self._reader = self._open()
-            pair = self._reader.read()
-            times["acquire"] = 1e3 * (time.perf_counter() - t0)
-            if pair is None:
-                ended = True
-                message = f"the source ended ({self._reader.name})"
-            else:
-                self._check_size(pair)
-                frame = self.engine(pair.left, pair.right)
-                times.update({k: 1e3 * frame.time_s[k] for k in ("rectify", "match", "depth")})
-        except EpipolarError as exc:
-            message = one_line(exc)
-            times.setdefault("acquire", 1e3 * (time.perf_counter() - t0))
-            if self._reader is not None and self._reader.live and self._open is not None:
-                self._reader.close()  # a device is opened again on the next attempt
-                self._reader = None
+        pair, message, ended, acquire_ms = self._acquire()
+        measurement = None
+        if pair is not None:
+            try:
+                measurement = self.work(pair)
+            except EpipolarError as exc:
+                message = one_line(exc)
+                self._drop_live_reader()
+        return self._complete(self.cycle_count, t0, t0 if requested is None else requested, pair, measurement,
+                              message, ended, acquire_ms)
 
-        if frame is not None:
+    def _pipelined_cycle(self, pipe: PairPipeline) -> CycleResult:
+        """The next cycle of a continuous run: pairs are read and measured ahead, up to the pipe's depth."""
+        self._take_health()
+        limit = None if self.options.max_cycles is None else self.options.max_cycles - self.cycle_count
+        while not pipe.full and not pipe.blocked and (limit is None or len(pipe) < limit):
             t = time.perf_counter()
-            self._health(pair)
-            times["health"] = 1e3 * (time.perf_counter() - t)
-            t = time.perf_counter()
-            o = self.options
-            sectors = sector_distances(frame, n_sectors=o.n_sectors, percentile=o.percentile, rows=o.rows,
-                                       min_valid_fraction=o.min_valid_fraction, sigma_fn=self.engine.sigma_at)
-            times["sectors"] = 1e3 * (time.perf_counter() - t)
+            pair, message, ended, acquire_ms = self._acquire()
+            if pair is None:
+                error = InputError(message)
+                if ended:
+                    pipe.submit_end(start=t, acquire_ms=acquire_ms)
+                    self._end_message = message
+                else:
+                    pipe.submit_failure(error, start=t, acquire_ms=acquire_ms)
+                break
+            pipe.submit(pair, start=t, acquire_ms=acquire_ms, work=self.work)
+        job, measurement, error = pipe.take()
+        self.cycle_count += 1
+        message = self._end_message if job.ended else ("" if error is None else one_line(error))
+        if error is not None and job.pair is not None:
+            self._drop_live_reader()
+        return self._complete(self.cycle_count, job.start, job.start, job.pair, measurement, message, job.ended,
+                              job.acquire_ms)
+
+    def _complete(self, n: int, t0: float, requested: float, pair: FramePair | None, measurement: Any, message: str,
+                  ended: bool, acquire_ms: float) -> CycleResult:
+        times = {"acquire": acquire_ms}
+        if measurement is not None:
+            times.update({k: measurement.times_ms[k] for k in ("rectify", "match", "depth", "sectors")})
+            self._offer_health(pair, n)
             status = Status.CALIBRATION_SUSPECT if self._health_suspect else Status.OK
             detail = self._health_text if self._health_suspect else ""
             report = self._report(cycle=n, status=status, detail=detail, cycle_ms=1e3 * (time.perf_counter() - t0),
-                                  sectors=sectors, data_time=pair.time)
+                                  sectors=measurement.sectors, data_time=pair.time)
             self._last_good = report
             self.good_cycles += 1
         elif self._last_good is not None:
@@ -440,17 +550,16 @@ class RunMode:
                                   cycle_ms=1e3 * (time.perf_counter() - t0))
 
         t = time.perf_counter()
-        write_distances(self.out, report)
-        if self.options.jsonl is not None:
-            _append_line(self.options.jsonl, json.dumps(report.to_dict(), allow_nan=False))
+        self._write(report)
         times["write"] = 1e3 * (time.perf_counter() - t)
-        times["cycle"] = 1e3 * (time.perf_counter() - t0)
-        if frame is not None and self.options.show:
+        times["cycle"] = 1e3 * (t - t0) + times["write"]
+        times["latency"] = 1e3 * (time.perf_counter() - requested)
+        if measurement is not None and self.options.show:
             t = time.perf_counter()
-            self._show(frame, report.sectors)
+            self._show(measurement.frame, report.sectors)
             times["show"] = 1e3 * (time.perf_counter() - t)
 
-        ok = frame is not None
+        ok = measurement is not None
         if ok:
             nearest = report.nearest
             log.info("cycle %d: %s, %.0f ms, nearest %s", n, report.status, times["cycle"],
@@ -461,11 +570,52 @@ class RunMode:
             log.warning("cycle %d: %s; the distances file says %s", n, message, report.status)
         return CycleResult(n, report, ok, ended, message, times)
 
+    def _write(self, report: DistancesReport) -> None:
+        write_distances(self.out, report)
+        if self.options.jsonl is not None:
+            _append_line(self.options.jsonl, json.dumps(report.to_dict(), allow_nan=False))
+        self._last_report = report
+
+    def _finish_health(self, timeout_s: float = 60.0) -> None:
+        """At a normal end: wait for a check still running and, when its verdict changes what the
+        last good cycle's file says, write that file again with it (same cycle, same distances)."""
+        if self._health is None or not self._health.wait_idle(timeout_s):
+            return
+        before = (self._health_text, self._health_suspect)
+        self._take_health(corrections=False)  # a correction found now would serve no cycle
+        last = self._last_report
+        if last is None or last.cycle == 0 or (self._health_text, self._health_suspect) == before:
+            return
+        status, detail = last.status, last.detail
+        if last is self._last_good:  # fresh distances: the verdict sets the status
+            status = Status.CALIBRATION_SUSPECT if self._health_suspect else Status.OK
+            detail = self._health_text if self._health_suspect else ""
+        report = dataclasses.replace(last, time=utc_ms(), status=status, detail=detail,
+                                     health="; ".join(t for t in (self._marker, self._health_text) if t))
+        good = last is self._last_good
+        self._write(report)
+        if good:
+            self._last_good = report
+
     def _show(self, frame: DepthFrame, sectors: Sequence[SectorDistance]) -> None:
         folder = Path(self.options.show_dir if self.options.show_dir is not None else self.out.parent)
         for kind in self.options.show:
             image = render_show(kind, frame, sectors, rows=self.options.rows)
             write_image(folder / f"{kind.value}.png", image)
+
+    def wait_for_health(self, timeout_s: float = 60.0) -> bool:
+        """Wait until no health check runs or waits in the background; False if it timed out.
+
+        Its verdict reaches the file at the next cycle (or, at the end of :meth:`run`, in the
+        last file written again).
+        """
+        return self._health is None or self._health.wait_idle(timeout_s)
+
+    def close(self) -> None:
+        """Stop the background health check (:meth:`run` does this at its end)."""
+        if self._health is not None:
+            self._health.close()
+            self._health = None
 
     # --- the loop -------------------------------------------------------------------------
     def run(self, trigger: Iterable | None = None, *,
@@ -476,7 +626,10 @@ class RunMode:
         ``quit``), the source ends (exit 0 after a good cycle, else 3), the source fails
         more than ``retry`` times in a row (3), or Ctrl-C (130). After a failed cycle the
         next attempt comes after ``retry_delay_s`` without waiting for the trigger. The
-        start-up file (``no-data``) is written first.
+        start-up file (``no-data``) is written first. With the continuous trigger the next
+        pairs are acquired and measured while the current one finishes
+        (``pipeline_depth``); with any other trigger each cycle acquires after its signal.
+        At a normal end a health check still running is waited for, and its verdict written.
 
         Parameters
         ----------
@@ -490,7 +643,10 @@ class RunMode:
         RunSummary
         """
         o = self.options
-        ticks = iter(continuous_trigger() if trigger is None else trigger)
+        trigger = continuous_trigger() if trigger is None else trigger
+        ticks = iter(trigger)
+        pipe = PairPipeline(self.work, depth=o.pipeline_depth) if (
+            isinstance(trigger, ContinuousTrigger) and o.pipeline_depth > 1) else None
         failed_in_row = failed = 0
         reason = message = ""
         code = 0
@@ -509,7 +665,8 @@ class RunMode:
                         break
                 else:
                     self._sleep(o.retry_delay_s)
-                result = self.cycle()
+                requested = time.perf_counter()
+                result = self._pipelined_cycle(pipe) if pipe is not None else self.cycle(requested=requested)
                 if on_cycle is not None:
                     on_cycle(result)
                 if result.ok:
@@ -533,15 +690,24 @@ class RunMode:
                                f"the distances file says {result.report.status}")
                     break
                 log.info("retrying in %g s (attempt %d of %d)", o.retry_delay_s, failed_in_row, o.retry)
+            if pipe is not None:
+                pipe.close()
+                pipe = None
+            self._finish_health()
         except KeyboardInterrupt:
             reason, code = "interrupted", EXIT_INTERRUPTED
             message = f"interrupted after {self.cycle_count} cycles; the distances file is left as it was"
         finally:
+            if pipe is not None:
+                pipe.close()
+            self.close()
             if self._reader is not None:
                 self._reader.close()
                 if self._open is not None:
                     self._reader = None
-        return RunSummary(self.cycle_count, self.good_cycles, failed, code, reason, message)
+        health = "; ".join(t for t in (self._marker, self._health_text) if t) if self.monitor is not None else ""
+        return RunSummary(self.cycle_count, self.good_cycles, failed, code, reason, message, health,
+                          self._health_suspect)
 
 
 def _append_line(path: str | os.PathLike, line: str) -> None:

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import itertools
 import logging
 import math
 import time
@@ -11,7 +10,7 @@ from collections.abc import Callable, Iterable, Iterator
 
 from epipolar.core.errors import InputError
 
-__all__ = ["continuous_trigger", "lines_trigger", "period_trigger"]
+__all__ = ["continuous_trigger", "ContinuousTrigger", "lines_trigger", "period_trigger"]
 
 
 log = logging.getLogger(__name__)
@@ -58,6 +57,25 @@ def period_trigger(period_s: float, *, clock: Callable[[], float] = time.monoton
         sleep(max(0.0, due - clock()))
 
 
-def continuous_trigger() -> Iterator[int]:
-    """Cycles one after the other, as fast as they go."""
-    return itertools.count()
+class ContinuousTrigger:
+    """Cycles one after the other, as fast as they go; yields the tick number.
+
+    Nothing waits for a signal, so run mode may acquire the next pair while the current one
+    is measured (:class:`~epipolar.apps.pipeline.PairPipeline`): it recognises this trigger.
+    """
+
+    def __init__(self) -> None:
+        self._n = 0
+
+    def __iter__(self) -> ContinuousTrigger:
+        return self
+
+    def __next__(self) -> int:
+        n = self._n
+        self._n += 1
+        return n
+
+
+def continuous_trigger() -> ContinuousTrigger:
+    """Cycles one after the other, as fast as they go (:class:`ContinuousTrigger`)."""
+    return ContinuousTrigger()

@@ -11,8 +11,10 @@ moved since calibration they are pixels apart.
 
 :class:`HealthMonitor` keeps a short history of such checks in run mode and says
 ``calibration-suspect`` when the vertical offset over its recent checks exceeds a threshold
-(default 1 px) anywhere in the image, with the figures (median, worst, trend); :func:`check_pair` is the same
-check on one pair (``epipolar check``).
+anywhere in the image, with the figures (median, worst, trend); :func:`check_pair` is the same
+check on one pair (``epipolar check``). The threshold is an **angle** (default 0.1°: the offset
+divided by the rectified focal length), so it means the same at every image size: a roll of
+0.3° is suspect at 320x240 as at 640x480; the figures are given in pixels and in degrees.
 """
 
 from __future__ import annotations
@@ -27,14 +29,22 @@ import numpy as np
 
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
-from epipolar.stereo.features import consistent_rectified_matches, match_features
-from epipolar.stereo.rectification import Rectification, rectify_calibrated
+from epipolar.stereo.features import consistent_matches, match_features
+from epipolar.stereo.rectification import Rectification, rectify_calibrated, rectify_points
 
 if TYPE_CHECKING:
     from epipolar.calibration.stereo_types import StereoCalibration
     from epipolar.stereo.rig import StereoRig
 
-__all__ = ["check_pair", "HealthCheck", "HealthMonitor", "HealthOptions", "HealthState", "HealthStatus"]
+__all__ = [
+    "check_pair", "DEFAULT_THRESHOLD_DEG", "HealthCheck", "health_check", "HealthMonitor", "HealthOptions", "HealthState",
+    "HealthStatus", "offset_focal_px", "vertical_field_px",
+]
+
+
+#: Largest vertical offset of a healthy rig, as an angle: 0.1° is 1 px at a focal length of 573 px
+#: (640x480 with a 58° field of view) and 0.5 px at 320x240.
+DEFAULT_THRESHOLD_DEG = 0.1
 
 
 class HealthState(enum.StrEnum):
@@ -51,8 +61,12 @@ class HealthOptions:
 
     Attributes
     ----------
-    threshold_px : float
-        Median |vertical offset| above which the rig is suspect, rectified pixels.
+    threshold_deg : float
+        Vertical offset above which the rig is suspect, as an angle: the offset in
+        rectified pixels over the rectified focal length, degrees. The same at every image
+        size.
+    threshold_px : float or None
+        A fixed threshold in rectified pixels instead (None: from ``threshold_deg``).
     match_threshold_px : float
         Largest distance of a match from the epipolar line of the fundamental matrix fitted
         to the images themselves (removes wrong matches).
@@ -64,19 +78,36 @@ class HealthOptions:
         SIFT features per image.
     """
 
-    threshold_px: float = 1.0
+    threshold_deg: float = DEFAULT_THRESHOLD_DEG
+    threshold_px: float | None = None
     match_threshold_px: float = 1.0
     min_matches: int = 20
     history: int = 20
     max_features: int = 1500
 
     def __post_init__(self) -> None:
+        check_real(self.threshold_deg, "threshold_deg", low=0.0, low_open=True, high=10.0,
+                   what="a positive angle in degrees, at most 10")
         for name in ("threshold_px", "match_threshold_px"):
             value = getattr(self, name)
-            check_real(value, name, low=0.0, low_open=True, what="a positive number of pixels")
+            if value is not None or name == "match_threshold_px":
+                check_real(value, name, low=0.0, low_open=True, what="a positive number of pixels")
         for name, low in (("min_matches", 8), ("history", 1), ("max_features", 8)):
             value = getattr(self, name)
             check_int(value, name, low=low, what=f"a whole number of at least {low}")
+
+    def threshold_for(self, focal_px: float) -> float:
+        """The threshold in rectified pixels for a rectified focal length of ``focal_px``."""
+        if self.threshold_px is not None:
+            return float(self.threshold_px)
+        return float(focal_px) * math.tan(math.radians(self.threshold_deg))
+
+
+def offset_focal_px(rect: Rectification) -> float:
+    """The rectified focal length across the epipolar lines (pixels): ``P1[1, 1]``, or ``P1[0, 0]``
+    for a vertical rig, whose offsets are along x."""
+    k = 0 if rect.vertical else 1
+    return float(abs(rect.P1[k, k]))
 
 
 @dataclass(frozen=True)
@@ -94,12 +125,16 @@ class HealthCheck:
         vertical rig).
     positions_px : (N, 2) ndarray
         Where those matches are in the rectified left image.
+    left_px, right_px : (N, 2) ndarray
+        The raw pixels of the matches used (what a correction of the rig is fitted to).
     """
 
     n_matches: int
     n_consistent: int
     offsets_px: np.ndarray = field(repr=False)
     positions_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    left_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    right_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
 
     @property
     def median_abs_px(self) -> float:
@@ -139,8 +174,16 @@ class HealthStatus:
         Matches used over the recent checks.
     n_checks : int
     threshold_px : float
+        The threshold in rectified pixels at this rig's focal length.
     calibration_vertical_px : float
         The rig file's own median vertical error at calibration (NaN if it holds no record).
+    focal_px : float
+        The rectified focal length across the epipolar lines, pixels: an offset of ``o``
+        pixels is an angle of ``atan(o / focal_px)`` (NaN when not known).
+    threshold_deg : float
+        The threshold as an angle, degrees.
+    threshold_in_px : bool
+        The threshold was given in pixels (``HealthOptions.threshold_px``), not as an angle.
     """
 
     state: HealthState
@@ -153,6 +196,22 @@ class HealthStatus:
     n_checks: int
     threshold_px: float
     calibration_vertical_px: float = float("nan")
+    focal_px: float = float("nan")
+    threshold_deg: float = float("nan")
+    threshold_in_px: bool = False
+
+    def _deg(self, px: float) -> float:
+        return math.degrees(math.atan(px / self.focal_px)) if self.focal_px > 0 else float("nan")
+
+    @property
+    def vertical_deg(self) -> float:
+        """:attr:`vertical_px` as an angle, degrees."""
+        return self._deg(self.vertical_px)
+
+    @property
+    def worst_deg(self) -> float:
+        """:attr:`worst_px` as an angle, degrees."""
+        return self._deg(self.worst_px)
 
     @property
     def status(self) -> str:
@@ -169,9 +228,15 @@ class HealthStatus:
         if self.state is HealthState.UNKNOWN:
             return (f"not enough matched features to check the calibration ({self.n_matches} over "
                     f"{self.n_checks} check{'s' if self.n_checks != 1 else ''})")
-        parts = [f"vertical disparity {self.vertical_px:.2f} px median, up to {self.worst_px:.2f} px across the "
+        angles = math.isfinite(self.focal_px) and self.focal_px > 0
+        worst = f"{self.worst_px:.2f} px" + (f" ({self.worst_deg:.3f}°)" if angles else "")
+        if self.threshold_in_px or not math.isfinite(self.threshold_deg):
+            threshold = f"{self.threshold_px:g} px" + (f" = {self.threshold_deg:.3f}°" if angles else "")
+        else:
+            threshold = f"{self.threshold_deg:g}° = {self.threshold_px:.2f} px"
+        parts = [f"vertical disparity {self.vertical_px:.2f} px median, up to {worst} across the "
                  f"image ({self.n_matches} matches in {self.n_checks} check{'s' if self.n_checks != 1 else ''}, "
-                 f"threshold {self.threshold_px:g} px"]
+                 f"threshold {threshold}"]
         if math.isfinite(self.calibration_vertical_px) and self.calibration_vertical_px > 0:
             parts.append(f"; median {self.vertical_px / self.calibration_vertical_px:.1f}x the "
                          f"{self.calibration_vertical_px:.2f} px at calibration")
@@ -191,26 +256,60 @@ class HealthStatus:
                 "signed_px": num(self.signed_px),
                 "trend_px_per_check": num(self.trend_px_per_check),
                 "survived_fraction": num(self.survived_fraction), "n_matches": self.n_matches,
-                "n_checks": self.n_checks, "threshold_px": self.threshold_px,
+                "n_checks": self.n_checks, "threshold_px": num(self.threshold_px),
+                "threshold_deg": num(self.threshold_deg), "focal_px": num(self.focal_px),
+                "vertical_deg": num(self.vertical_deg), "worst_deg": num(self.worst_deg),
                 "calibration_vertical_px": num(self.calibration_vertical_px), "summary": self.summary}
 
 
-def _check(rig: StereoRig, rect: Rectification, left: np.ndarray, right: np.ndarray,
-           options: HealthOptions) -> HealthCheck:
-    a, b = match_features(left, right, max_features=options.max_features)
-    ra, rb = consistent_rectified_matches(a, b, rect, rig.left, rig.right, threshold_px=options.match_threshold_px)
+def health_check(rig: StereoRig, rect: Rectification, left: np.ndarray, right: np.ndarray, *,
+                 options: HealthOptions | None = None) -> HealthCheck:
+    """The figures of one raw pair, without a verdict: matches, their rectified offsets, positions.
+
+    Features are matched between the raw images, wrong matches removed with a fundamental
+    matrix fitted to these images alone, and the rest mapped through ``rect``.
+
+    Parameters
+    ----------
+    rig : StereoRig
+    rect : Rectification
+    left, right : (H, W) or (H, W, 3) uint8 ndarray
+        The raw pair.
+    options : HealthOptions, optional
+
+    Returns
+    -------
+    HealthCheck
+    """
+    o = HealthOptions() if options is None else options
+    a, b = match_features(left, right, max_features=o.max_features)
+    la, lb = consistent_matches(a, b, rig.left, rig.right, threshold_px=o.match_threshold_px)
+    ra = rectify_points(rig.left, rect.R1, rect.P1, la)
+    rb = rectify_points(rig.right, rect.R2, rect.P2, lb)
     k = 0 if rect.vertical else 1
-    return HealthCheck(len(a), len(ra), rb[:, k] - ra[:, k], ra)
+    return HealthCheck(len(a), len(ra), rb[:, k] - ra[:, k], ra, la, lb)
 
 
-def _field_fit(checks: list[HealthCheck]) -> tuple[float, float]:
-    """Fit ``offset = a + b·x + c·y`` (a pitch, a roll, a focal-length change of one camera)
-    robustly to the matches; returns the largest and the RMS |offset| of the fit over the
-    box the matches cover (NaN with too few)."""
-    offsets = np.concatenate([c.offsets_px for c in checks]) if checks else np.zeros(0)
+def vertical_field_px(offsets_px: np.ndarray, positions_px: np.ndarray) -> tuple[float, float]:
+    """The largest and the RMS |offset| over the box the matches cover, from a robust fit of
+    ``offset = a + b·x + c·y`` (a pitch, a roll, a focal-length change of one camera).
+
+    Parameters
+    ----------
+    offsets_px : (N,) ndarray
+        Signed rectified offsets.
+    positions_px : (N, 2) ndarray
+        Where the matches are in the rectified left image.
+
+    Returns
+    -------
+    (float, float)
+        NaN, NaN with fewer than 8 matches (or 8 that fit).
+    """
+    offsets = np.asarray(offsets_px, dtype=np.float64)
     if len(offsets) < 8:
         return float("nan"), float("nan")
-    xy = np.concatenate([c.positions_px for c in checks])
+    xy = np.asarray(positions_px, dtype=np.float64)
     A = np.column_stack([np.ones(len(xy)), xy])
     keep = np.ones(len(xy), bool)
     for _ in range(3):
@@ -224,6 +323,13 @@ def _field_fit(checks: list[HealthCheck]) -> tuple[float, float]:
     gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], 9), np.linspace(lo[1], hi[1], 9))
     fitted = coef[0] + coef[1] * gx + coef[2] * gy
     return float(np.max(np.abs(fitted))), float(np.sqrt(np.mean(fitted**2)))
+
+
+def _field_fit(checks: list[HealthCheck]) -> tuple[float, float]:
+    if not checks:
+        return float("nan"), float("nan")
+    return vertical_field_px(np.concatenate([c.offsets_px for c in checks]),
+                             np.concatenate([c.positions_px for c in checks]))
 
 
 class HealthMonitor:
@@ -259,6 +365,12 @@ class HealthMonitor:
         self.checks: deque[HealthCheck] = deque(maxlen=self.options.history)
         self.n_updates = 0
 
+    def for_rig(self, rig: StereoRig, rect: Rectification) -> HealthMonitor:
+        """A new monitor with the same options for another rig (a corrected one), history empty."""
+        monitor = HealthMonitor(rig, rect, self.options)
+        monitor.calibration_vertical_px = self.calibration_vertical_px
+        return monitor
+
     def update(self, left: np.ndarray, right: np.ndarray) -> HealthStatus:
         """Check one raw pair, add it to the history, and return the verdict.
 
@@ -273,7 +385,7 @@ class HealthMonitor:
             if (image.shape[1], image.shape[0]) != cam.image_size.cv:
                 raise InputError(f"{name} image is {image.shape[1]}x{image.shape[0]} but the rig's {name} camera is "
                                  f"{cam.image_size}")
-        self.checks.append(_check(self.rig, self.rectification, left, right, self.options))
+        self.checks.append(health_check(self.rig, self.rectification, left, right, options=self.options))
         self.n_updates += 1
         return self.status
 
@@ -290,17 +402,21 @@ class HealthMonitor:
         if len(per_check) >= 3:
             trend = float(np.polyfit(np.arange(len(per_check), dtype=float), per_check, 1)[0])
         worst, _rms = _field_fit(checks)
+        focal = offset_focal_px(self.rectification)
+        threshold_px = o.threshold_for(focal)
+        threshold_deg = (o.threshold_deg if o.threshold_px is None
+                         else math.degrees(math.atan(o.threshold_px / focal)) if focal > 0 else float("nan"))
+        common = {"trend_px_per_check": trend, "survived_fraction": survived, "n_matches": len(offsets),
+                  "n_checks": len(checks), "threshold_px": threshold_px, "threshold_deg": threshold_deg,
+                  "focal_px": focal, "calibration_vertical_px": self.calibration_vertical_px,
+                  "threshold_in_px": o.threshold_px is not None}
         if len(offsets) < o.min_matches or not math.isfinite(worst):
             return HealthStatus(state=HealthState.UNKNOWN, vertical_px=float("nan"), worst_px=float("nan"),
-                                signed_px=float("nan"), trend_px_per_check=trend, survived_fraction=survived,
-                                n_matches=len(offsets), n_checks=len(checks), threshold_px=o.threshold_px,
-                                calibration_vertical_px=self.calibration_vertical_px)
+                                signed_px=float("nan"), **common)
         vertical = float(np.median(np.abs(offsets)))
-        state = HealthState.SUSPECT if max(worst, vertical) > o.threshold_px else HealthState.OK
+        state = HealthState.SUSPECT if max(worst, vertical) > threshold_px else HealthState.OK
         return HealthStatus(state=state, vertical_px=vertical, worst_px=worst, signed_px=float(np.median(offsets)),
-                            trend_px_per_check=trend, survived_fraction=survived, n_matches=len(offsets),
-                            n_checks=len(checks), threshold_px=o.threshold_px,
-                            calibration_vertical_px=self.calibration_vertical_px)
+                            **common)
 
 
 def check_pair(rig: StereoRig, left: np.ndarray, right: np.ndarray, *, rect: Rectification | None = None,

@@ -1,14 +1,68 @@
-"""``epipolar check``: is the rig still the one its file describes? One pair, no board."""
+"""``epipolar check``: is the rig still the one its file describes? Ordinary pairs, no board; ``--fix``
+re-estimates the right camera's pitch and roll and writes a corrected rig."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import re
+from pathlib import Path
 
 import click
 
-from epipolar.calibration.health import HealthOptions, check_pair
-from epipolar.cli._common import read_pair
-from epipolar.io.rig_file import load_rig_file
+from epipolar.calibration.correction import (
+    NOT_OBSERVABLE,
+    CorrectionOptions,
+    correct_rig,
+    corrected_calibration,
+    target_disparity_offset,
+)
+from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, HealthMonitor, HealthOptions
+from epipolar.cli._common import BOARD, ParsedType
+from epipolar.core.errors import InputError
+from epipolar.core.files import check_output_path
+from epipolar.io.fields import now_utc
+from epipolar.io.rig_file import load_rig_corrections, load_rig_file, save_rig
+from epipolar.sources.pairs import StereoPair, pair_files, pair_side_by_side
+from epipolar.stereo.rectification import rectify_calibrated
+
+_THRESHOLD = re.compile(r"^\s*((?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*(deg|°|px)\s*$")
+
+#: Exit code of ``--fix`` when no corrected rig was written (the reason is printed).
+EXIT_NOT_CORRECTED = 5
+
+
+def parse_threshold(text: str) -> tuple[float, str]:
+    """``"0.1deg"`` -> ``(0.1, "deg")``, ``"1px"`` -> ``(1.0, "px")``. A bare number is refused.
+
+    Raises
+    ------
+    InputError
+        Without a unit (deg or px), or not positive.
+    """
+    m = _THRESHOLD.match(str(text))
+    if m is None:
+        raise InputError(f"expected an angle or a number of pixels with its unit, such as '0.1deg' or '1px', "
+                         f"got {text!r}")
+    value, unit = float(m.group(1)), "px" if m.group(2) == "px" else "deg"
+    if not value > 0:
+        raise InputError(f"expected a positive threshold, got {text!r}")
+    return value, unit
+
+
+THRESHOLD = ParsedType("ANGLE|PIXELS", parse_threshold)
+
+
+def _pairs(left: str, right: str | None, split: str | None):
+    if split == "sbs":
+        if right is not None:
+            raise click.UsageError("with --split sbs give the side-by-side image(s) as LEFT and no RIGHT")
+        return pair_side_by_side(left)
+    if right is None:
+        raise click.UsageError("give LEFT and RIGHT images (or side-by-side images with --split sbs)")
+    if Path(left).is_file() and Path(right).is_file():
+        return [StereoPair(Path(left), Path(right))]
+    return pair_files(left, right)
 
 
 @click.command()
@@ -16,42 +70,115 @@ from epipolar.io.rig_file import load_rig_file
               help="Rig file from 'epipolar calibrate-stereo'.")
 @click.argument("left")
 @click.argument("right", required=False)
-@click.option("--threshold", "threshold_px", type=click.FloatRange(0, None, min_open=True), default=1.0,
-              show_default=True, help="Vertical disparity (rectified pixels) above which the rig is suspect.")
+@click.option("--threshold", type=THRESHOLD, default=f"{DEFAULT_THRESHOLD_DEG:g}deg", show_default=True,
+              help="Vertical offset above which the rig is suspect: an angle (0.1deg: the same at every image "
+                   "size) or rectified pixels (1px).")
 @click.option("--split", type=click.Choice(["sbs"]), default=None,
-              help="sbs: LEFT is one side-by-side image holding both views; omit RIGHT.")
+              help="sbs: LEFT holds side-by-side images with both views; omit RIGHT.")
+@click.option("--fix", is_flag=True,
+              help="Re-estimate the right camera's pitch and roll from the matches and write the corrected rig "
+                   "to -o (intrinsics and baseline length kept, rectification rebuilt).")
+@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False), default=None,
+              help="With --fix: the corrected rig file to write (never the input rig).")
+@click.option("--board", type=BOARD, default=None,
+              help="A board of known size in view (chessboard:9x6:25mm): with --fix, detect the disparity offset "
+                   "a yaw or a wrong baseline length causes (reported, not corrected).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on standard output.")
-def check(rig_path, left, right, threshold_px, split, as_json) -> int:
-    """Check a rig's calibration on an ordinary pair of images (no board needed).
+def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json) -> int:
+    """Check a rig's calibration on ordinary pairs of images (no board needed), and repair it.
 
     Features are matched between the raw images; wrong matches are removed with the
     images' own epipolar geometry (so the check does not trust the rig it checks); the
     rest are rectified with the rig. A healthy rig puts them on the same row, a few tenths
     of a pixel apart. A rig that was knocked or flexed since calibration puts them pixels
-    apart, and its depth is wrong without looking wrong.
+    apart, and its depth is wrong without looking wrong. LEFT and RIGHT are image files,
+    folders or globs (paired by the numbers in their names, as calibrate-stereo pairs them).
+
+    With --fix the right camera's pitch (a turn about the baseline) and roll (about the
+    viewing axis) are fitted to the matches of all pairs, with their uncertainty; the rig
+    is turned by them (intrinsics and baseline length kept), its rectification rebuilt, and
+    written to -o with a record of what was corrected, by how much, from how many matches,
+    and the vertical error before and after. A yaw or a change of the baseline length
+    moves matches along their rows, as distance does: the images alone cannot tell them,
+    so they are not corrected (a board of known size, --board, detects their offset). No
+    rig is written when the matches do not determine the correction (too few, all in one
+    image region, all at one distance) or when it would not lower the vertical error: the
+    reason is printed.
 
     \b
     Examples:
       epipolar check --rig rig.json left.png right.png
-      epipolar check --rig rig.json pair.jpg --split sbs --threshold 0.5
-      epipolar check --rig rig.json left.png right.png --json
+      epipolar check --rig rig.json pair.jpg --split sbs --threshold 0.05deg
+      epipolar check --rig rig.json 'left/*.png' 'right/*.png' --fix -o fixed-rig.json
+      epipolar check --rig rig.json left/ right/ --fix -o fixed.json --board chessboard:9x6:25mm --json
 
-    Pick a scene with texture at several depths (not a blank wall). The same check runs
-    in 'epipolar run' every few cycles.
+    Pick scenes with texture at several depths across the whole view (not a blank wall).
+    The same check runs in 'epipolar run' every few cycles (--auto-correct repairs there).
 
-    Exit codes: 0 ok, 1 error, 2 usage, 3 calibration suspect, 4 too few matches to tell.
+    Exit codes: 0 ok (with --fix: the corrected rig was written), 1 error, 2 usage,
+    3 calibration suspect, 4 too few matches to tell, 5 (--fix) nothing written: the
+    reason is printed.
     """
+    if out_path is not None and not fix:
+        raise click.UsageError("-o/--out is the corrected rig of --fix; add --fix")
+    if fix and out_path is None:
+        raise click.UsageError("--fix needs -o FILE: the corrected rig is written there (never over --rig)")
+    if board is not None and not fix:
+        raise click.UsageError("--board detects a disparity offset for --fix; add --fix")
+    pairs = _pairs(left, right, split)
+    if fix:
+        inputs = [rig_path, *(p for pair in pairs for p in (pair.left_path, pair.right_path))]
+        check_output_path(out_path, inputs=inputs, what="-o")
     rig, rect, calibration = load_rig_file(rig_path)
-    left_img, right_img = read_pair(left, right, split)
-    status, result = check_pair(rig, left_img, right_img, rect=rect, options=HealthOptions(threshold_px=threshold_px),
-                                calibration=calibration)
-    if as_json:
-        click.echo(json.dumps({**status.to_dict(), "n_matched": result.n_matches}, indent=2))
-    else:
-        click.echo(f"{result.n_matches} features matched, {result.n_consistent} consistent with the images' own "
-                   "epipolar geometry")
+    if rect is None:
+        rect = rectify_calibrated(rig)
+    value, unit = threshold
+    history = max(1, len(pairs))
+    options = (HealthOptions(threshold_deg=value, history=history) if unit == "deg"
+               else HealthOptions(threshold_px=value, history=history))
+    monitor = HealthMonitor(rig, rect, options, calibration=calibration)
+    images = []
+    for pair in pairs:
+        left_img, right_img = pair.load(color=False)
+        images.append((left_img, right_img))
+        status = monitor.update(left_img, right_img)
+    checks = list(monitor.checks)
+    n_matched = sum(c.n_matches for c in checks)
+    n_used = sum(c.n_consistent for c in checks)
+    code = {"ok": 0, "calibration-suspect": 3, "unknown": 4}[status.status]
+    result: dict = {**status.to_dict(), "n_matched": n_matched, "n_pairs": len(pairs)}
+    if not as_json:
+        where = f"{len(pairs)} pairs: " if len(pairs) > 1 else ""
+        click.echo(f"{where}{n_matched} features matched, {n_used} consistent with the images' own epipolar geometry")
         click.echo(f"{status.status}: {status.summary}")
-    return {"ok": 0, "calibration-suspect": 3, "unknown": 4}[status.status]
+    if fix:
+        correction = correct_rig(rig, rect, [(c.left_px, c.right_px) for c in checks], options=CorrectionOptions())
+        if board is not None:  # what the board says of the rig that results (corrected or not)
+            offset = target_disparity_offset(correction.rig, correction.rectification, images, board)
+            correction = dataclasses.replace(correction, disparity_offset=offset)
+        if correction.applied:
+            records = [*load_rig_corrections(rig_path), correction.record(source=str(rig_path), created=now_utc())]
+            if calibration is not None:
+                save_rig(out_path, corrected_calibration(calibration, correction), corrections=records)
+            else:
+                save_rig(out_path, correction.rig, rectification=correction.rectification, corrections=records)
+            code = 0
+        else:
+            code = EXIT_NOT_CORRECTED
+        result["correction"] = correction.to_dict()
+        result["correction"]["written"] = str(out_path) if correction.applied else None
+        if not as_json:
+            click.echo(correction.summary)
+            if correction.disparity_offset is not None:
+                click.echo(f"yaw and baseline: {correction.disparity_offset.summary}")
+            elif board is not None:
+                click.echo(f"yaw and baseline: the board {board.spec} was not seen in both views of any pair")
+            else:
+                click.echo(f"not corrected: {NOT_OBSERVABLE}")
+            click.echo(f"wrote {out_path}" if correction.applied else f"nothing written to {out_path}")
+    if as_json:
+        click.echo(json.dumps(result, indent=2))
+    return code
 
 
 COMMANDS = [check]

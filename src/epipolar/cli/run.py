@@ -15,7 +15,7 @@ from epipolar.apps.triggers import continuous_trigger, lines_trigger, period_tri
 from epipolar.cli._common import RANGE, ParsedType
 from epipolar.core.errors import InputError
 from epipolar.depth.disparity import Preset
-from epipolar.io.rig_file import load_rig_file
+from epipolar.io.rig_file import load_rig_corrections, load_rig_file
 from epipolar.sources.stereo import open_pairs
 from epipolar.stereo.rectification import rectify_calibrated
 
@@ -82,6 +82,10 @@ def _line(result: CycleResult) -> str:
 @click.option("--health-every", type=click.IntRange(1, None), default=10, show_default=True,
               help="Check the calibration on the first cycle and then every N good cycles.")
 @click.option("--no-health", is_flag=True, help="Do not check the calibration.")
+@click.option("--auto-correct", is_flag=True,
+              help="When the health check says suspect and a correction of the right camera's pitch and roll is "
+                   "well determined and lowers the vertical error, apply it for the following cycles and write the "
+                   "corrected rig beside OUT (OUT's stem + .corrected-rig.json); the file's health line says so.")
 @click.option("--retry", type=click.IntRange(0, None), default=0, show_default=True,
               help="Failed cycles in a row tolerated (a camera is opened again) before the run stops.")
 @click.option("--retry-delay", "retry_delay_s", type=PERIOD, default="1s", show_default=True,
@@ -94,7 +98,8 @@ def _line(result: CycleResult) -> str:
               help="Folder for the --show pictures (edges.png, ...). Default: the folder of --out.")
 @click.option("-q", "--quiet", is_flag=True, help="No line per cycle (warnings and the final message still).")
 def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles, n_sectors, percentile, range_m,
-        rows, preset, health_every, no_health, retry, retry_delay_s, jsonl, show, show_dir, quiet) -> int:
+        rows, preset, health_every, no_health, auto_correct, retry, retry_delay_s, jsonl, show, show_dir,
+        quiet) -> int:
     """Measure the distance to the nearest obstacle per sector, cycle after cycle, into a file.
 
     Each cycle acquires a pair, rectifies it, matches it, turns disparity into depth and
@@ -130,6 +135,8 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
         raise click.UsageError("--once is one cycle; leave out --max-cycles")
     if show_dir is not None and not show:
         raise click.UsageError("--show-dir needs --show edges, disparity or distance")
+    if auto_correct and no_health:
+        raise click.UsageError("--auto-correct needs the health check; leave out --no-health")
 
     rig, rect, calibration = load_rig_file(rig_path)
     if rect is None:
@@ -140,10 +147,11 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
     near_m, far_m = range_m
     options = RunOptions(n_sectors=n_sectors, percentile=percentile, rows=rows, near_m=near_m, far_m=far_m,
                          preset=preset, health_every=health_every, retry=retry, retry_delay_s=retry_delay_s,
-                         max_cycles=1 if once else max_cycles, jsonl=jsonl, show=tuple(show), show_dir=show_dir)
+                         max_cycles=1 if once else max_cycles, jsonl=jsonl, show=tuple(show), show_dir=show_dir,
+                         auto_correct=auto_correct)
     monitor = _monitor(rig, rect, calibration, not no_health)
     mode = RunMode(rig, out_path, lambda: open_pairs(left, right, sbs=sbs, read_ahead=True), rect=rect, calibration=calibration,
-                   options=options, monitor=monitor, rig_path=str(rig_path))
+                   options=options, monitor=monitor, rig_path=str(rig_path), corrections=load_rig_corrections(rig_path))
     if trigger == "stdin":
         ticks = lines_trigger(sys.stdin)
     elif every_s is not None:
@@ -151,9 +159,16 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
     else:
         ticks = continuous_trigger()
 
+    applied = 0
+
     def on_cycle(result: CycleResult) -> None:
+        nonlocal applied
         if not quiet:
             click.echo(_line(result))
+        if len(mode.corrections_applied) > applied:  # never silently, even with --quiet
+            applied = len(mode.corrections_applied)
+            click.echo(f"calibration corrected for the following cycles: {mode.corrections_applied[-1].summary}; "
+                       f"the corrected rig is {mode.corrected_rig_path}", err=True)
 
     if not quiet:
         how = ("one per line on standard input" if trigger == "stdin" else
@@ -161,6 +176,8 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
         click.echo(f"run mode: {rig_path}, {n_sectors} sectors, {near_m:g}..{far_m:g} m, cycles {how}; "
                    f"writing {out_path}", err=True)
     summary = mode.run(ticks, on_cycle=on_cycle)
+    if summary.calibration_suspect:
+        click.echo(f"calibration-suspect: {summary.health}", err=True)
     click.echo(summary.message, err=summary.exit_code != 0)
     return summary.exit_code
 

@@ -13,7 +13,10 @@ from pathlib import Path
 
 from epipolar.core.errors import FileFormatError, InputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "encode_image", "PathLike", "read_text_file", "write_image"]
+__all__ = [
+    "atomic_write_bytes", "atomic_write_text", "check_output_path", "encode_image", "PathLike", "read_text_file",
+    "write_image",
+]
 
 
 PathLike = str | os.PathLike
@@ -69,6 +72,40 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
             raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
         raise
     return path
+
+
+def check_output_path(path: PathLike, *, inputs=(), what: str = "output") -> Path:
+    """Refuse, before any work, an output path that is one of the inputs, a link or not a regular file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    inputs : iterable of path
+        The files the command reads (compared after resolving links).
+    what : str
+        What the output is, for the message (``"--out"``, ``"the corrected rig"``).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        Naming the path and why it is refused.
+    """
+    p = Path(path)
+    if p.is_symlink():
+        raise InputError(f"{what} {str(p)!r} is a link; give the path of a regular file (it would be replaced)")
+    if p.exists() and not p.is_file():
+        raise InputError(f"{what} {str(p)!r} exists and is not a regular file")
+    target = p.resolve()
+    for item in inputs:
+        q = Path(item)
+        if q.exists() and q.resolve() == target:
+            raise InputError(f"{what} {str(p)!r} is one of the inputs ({str(q)!r}); write to another file, the "
+                             "input is never replaced")
+    return p
 
 
 def atomic_write_text(path: PathLike, text: str, *, encoding: str = "utf-8") -> Path:

@@ -12,13 +12,17 @@ __all__ = ["fill_holes", "grey_float", "refine_disparity", "REFINE_SIGMA"]
 
 REFINE_SIGMA = 1.0  # low pass of the refinement, pixels
 
+_GAUSS = cv2.getGaussianKernel(7, REFINE_SIGMA).astype(np.float32)  # +-3 sigma
+
 _HALF_PIXEL_TAPS = np.arange(-3.5, 4.0)  # a Hann-windowed sinc at x - 3.5 .. x + 3.5 gives the value at x + 0.5
 
 _HALF_PIXEL = (np.sinc(_HALF_PIXEL_TAPS) * np.cos(np.pi * _HALF_PIXEL_TAPS / 8) ** 2)
 
-_HALF_PIXEL = (_HALF_PIXEL / _HALF_PIXEL.sum()).astype(np.float32)[None, :]
+_HALF_PIXEL = (_HALF_PIXEL / _HALF_PIXEL.sum()).astype(np.float32)
 
-_CENTRAL_DIFFERENCE = np.array([[-1.0, 0.0, 1.0]], np.float32)  # on the doubled grid: per original pixel
+#: The derivative at x as the difference of the half-pixel values at x + 1/2 and x - 1/2 (a 1 px
+#: span: 4 % short at the texture the low pass leaves, where a 2 px central difference is 14 % short).
+_HALF_DIFFERENCE = (np.insert(_HALF_PIXEL, 0, 0.0) - np.append(_HALF_PIXEL, 0.0)).astype(np.float32)[None, :]
 
 
 # Refinement and holes
@@ -26,6 +30,12 @@ def grey_float(image: np.ndarray) -> np.ndarray:
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
     return image.astype(np.float32)
+
+
+def _grey(image: np.ndarray) -> np.ndarray:
+    if image.ndim == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+    return image
 
 
 def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, *, iterations: int = 3,
@@ -36,10 +46,13 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     2x upsampled copy, which has no phase error), linearises
     ``right(x - d) ≈ left(x)`` and solves for the disparity that best explains a
     ``window``-sized neighbourhood, weighting each neighbour by its squared gradient
-    (Lucas–Kanade along the row). Both images are high-pass filtered first, so a gain or
-    offset between the cameras does not bias the result. Values that would move by more
-    than ``max_change_px`` (depth edges, where the window sees two surfaces) keep the
-    matcher's value.
+    (Lucas–Kanade along the row, in its inverse-compositional form: the gradient is the
+    left image's, computed once, so a step warps one image and the normal equations'
+    denominator is fixed; its error, like the forward form's, is second order in the
+    disparity's error). Both images are band-pass filtered first, so a gain or offset
+    between the cameras does not bias the result. Values that would move by more than
+    ``max_change_px`` (depth edges, where the window sees two surfaces) keep the matcher's
+    value.
 
     Parameters
     ----------
@@ -54,8 +67,7 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     max_change_px : float
     workspace : dict, optional
         Buffers kept between calls on images of one size (a :class:`DisparityMatcher` keeps
-        one): every intermediate image is written into them instead of new memory, which
-        on small machines saves a third of the time.
+        one): every intermediate image is written into them instead of new memory.
 
     Returns
     -------
@@ -68,55 +80,49 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     ws = _Workspace.get(workspace, h, w)
     hp = 2 * window + 1
     # Band-pass both images: the high pass removes an offset between the cameras, the low pass
-    # keeps the texture where a central difference is a true derivative (at 0.25 cycles per
-    # pixel it is 36 % short, and the Gauss–Newton steps would overshoot by as much).
-    # Dividing by the local contrast then removes a gain difference too (auto exposure).
-    L, R = ws.band_pass(grey_float(left), grey_float(right), hp)
+    # keeps the texture where a half-pixel difference is a true derivative (at 0.25 cycles per
+    # pixel a central difference is 36 % short, and the Gauss–Newton steps would overshoot by
+    # as much). Dividing by the local contrast then removes a gain difference too (auto exposure).
+    L = ws.band_pass(_grey(left), "L", hp)
+    R = ws.band_pass(_grey(right), "R", hp)
     # The right image, upsampled 2x along the rows with a windowed-sinc half-pixel filter:
     # linear interpolation on the doubled grid is free of the phase error that bicubic has
-    # on the original one (which leaves a 0.03 px pull towards whole pixels). Its gradient
-    # is the central difference on the doubled grid (a 1 px span), 4 % short at the texture
-    # the low pass leaves instead of the 14 % of a 2 px span.
+    # on the original one (which leaves a 0.03 px pull towards whole pixels).
     R_up = ws.upsample_rows(R)
-    gx_up = cv2.filter2D(R_up, -1, _CENTRAL_DIFFERENCE, dst=ws["gx_up"], borderType=cv2.BORDER_REPLICATE)
     valid = np.isfinite(d0, out=ws.buffer("valid", (h, w), bool))
-    weight = ws["weight"]
-    np.copyto(weight, valid)
+    g = cv2.filter2D(L, -1, _HALF_DIFFERENCE, dst=ws["g"], anchor=(4, 0), borderType=cv2.BORDER_REPLICATE)
+    np.multiply(g, valid, out=g)                           # holes carry no weight
+    den = np.multiply(g, g, out=ws["den"])
+    cv2.blur(den, (window, window), dst=den)               # sum of g² over the window (as a mean)
+    big = np.greater(den, 1e-3, out=ws.buffer("big", (h, w), bool))
     d = ws["d"]
-    np.copyto(d, d0)
-    d[~valid] = 0.0
+    d.fill(0.0)
+    np.copyto(d, d0, where=valid)
     xs2, ys = ws.grid()
-    map_x, a, target, e, g, num, den, big = (ws[k] for k in ("map_x", "a", "target", "e", "g", "num", "den", "big"))
+    map_x, a, e, num, step = (ws[k] for k in ("map_x", "a", "e", "num", "step"))
     box = (window, window)
     for _ in range(iterations):
         np.multiply(d, np.float32(-2), out=map_x)
         map_x += xs2                                       # 2·(x - d) on the doubled grid
         cv2.remap(R_up, map_x, ys, cv2.INTER_LINEAR, dst=e, borderMode=cv2.BORDER_REPLICATE)
-        cv2.remap(gx_up, map_x, ys, cv2.INTER_LINEAR, dst=g, borderMode=cv2.BORDER_REPLICATE)
-        g *= weight                                        # holes carry no weight
         e -= L                                             # brightness error
         np.multiply(g, d, out=a)
         a += e
         a *= g                                             # g·(g·d + e)
-        g *= g                                             # g²
         cv2.blur(a, box, dst=num)
-        cv2.blur(g, box, dst=den)
-        np.copyto(target, d)
-        np.greater(den, 1e-3, out=big)
-        np.divide(num, den, out=target, where=big)
-        target -= d
-        np.clip(target, -0.5, 0.5, out=target)
-        d += target
-    np.subtract(d, d0, out=target)
-    keep = np.less_equal(np.abs(target, out=target), max_change_px, out=big)
+        np.copyto(step, d)
+        np.divide(num, den, out=step, where=big)           # one d per window: Σ g·(g·d + e) / Σ g²
+        step -= d
+        np.clip(step, -0.5, 0.5, out=step)
+        d += step
+    np.subtract(d, d0, out=step)
+    keep = np.less_equal(np.abs(step, out=step), max_change_px, out=big)
     keep &= valid
     return np.where(keep, d, d0).astype(np.float32, copy=False)
 
 
 class _Workspace:
     """Named float32 buffers for one image size, reused by :func:`refine_disparity`."""
-
-    _SHAPES = {"gx_up": 2, "up": 2}  # buffers twice as wide
 
     def __init__(self, h: int, w: int) -> None:
         self.h, self.w = h, w
@@ -138,9 +144,7 @@ class _Workspace:
         return b
 
     def __getitem__(self, name: str) -> np.ndarray:
-        if name == "big":
-            return self.buffer(name, (self.h, self.w), bool)
-        return self.buffer(name, (self.h, self.w * self._SHAPES.get(name, 1)))
+        return self.buffer(name, (self.h, self.w))
 
     def grid(self) -> tuple[np.ndarray, np.ndarray]:
         if "ys" not in self._buffers:
@@ -149,34 +153,30 @@ class _Workspace:
                 np.broadcast_to(np.arange(self.h, dtype=np.float32)[:, None], (self.h, self.w)))
         return self._buffers["xs2"], self._buffers["ys"]
 
-    def band_pass(self, L: np.ndarray, R: np.ndarray, box: int) -> tuple[np.ndarray, np.ndarray]:
-        """Low pass (Gaussian), minus the local mean, over the local RMS contrast (box windows),
-        of both images in one two-channel pass."""
-        shape = (self.h, self.w, 2)
-        pair = cv2.merge([L, R], dst=self.buffer("pair", shape))
-        out = cv2.GaussianBlur(pair, (0, 0), REFINE_SIGMA, dst=self.buffer("low", shape))
-        mean = cv2.blur(pair, (box, box), dst=self.buffer("mean", shape))
+    def band_pass(self, image: np.ndarray, name: str, box: int) -> np.ndarray:
+        """Low pass (Gaussian), minus the local mean, over the local RMS contrast (box windows).
+
+        Both filters read the 8-bit (or float) image directly; the local mean is that of the
+        image itself, the same linear filter for both views, so a shift between them passes
+        through unchanged.
+        """
+        out = cv2.sepFilter2D(image, cv2.CV_32F, _GAUSS, _GAUSS, dst=self[name], borderType=cv2.BORDER_REFLECT_101)
+        mean = cv2.boxFilter(image, cv2.CV_32F, (box, box), dst=self["mean"], borderType=cv2.BORDER_REFLECT_101)
         out -= mean
-        sq = np.multiply(out, out, out=self.buffer("sq", shape))
-        rms = cv2.blur(sq, (box, box), dst=mean)
-        cv2.sqrt(rms, rms)
-        rms += np.float32(1.0)  # grey levels: keeps flat regions flat instead of amplifying noise
-        out /= rms
-        L_out, R_out = self.buffer("L", (self.h, self.w)), self.buffer("R", (self.h, self.w))
-        np.copyto(L_out, out[:, :, 0])
-        np.copyto(R_out, out[:, :, 1])
-        return L_out, R_out
+        sq = np.multiply(out, out, out=mean)
+        cv2.blur(sq, (box, box), dst=sq)
+        cv2.sqrt(sq, sq)
+        sq += np.float32(1.0)  # grey levels: keeps flat regions flat instead of amplifying noise
+        out /= sq
+        return out
 
     def upsample_rows(self, image: np.ndarray) -> np.ndarray:
         """``image`` at twice the columns: the originals at even columns, half-pixel values between."""
-        half = cv2.filter2D(image, -1, _HALF_PIXEL, dst=self.buffer("half", (self.h, self.w)), anchor=(3, 0),
+        half = cv2.filter2D(image, -1, _HALF_PIXEL[None, :], dst=self["half"], anchor=(3, 0),
                             borderType=cv2.BORDER_REPLICATE)
-        out = self["up"]
-        out[:, 0::2] = image
-        out[:, 1::2] = half
-        return out
-
-
+        out = self.buffer("up", (self.h, self.w, 2))
+        cv2.merge([image, half], dst=out)
+        return out.reshape(self.h, 2 * self.w)
 def fill_holes(disparity: np.ndarray) -> np.ndarray:
     """Fill NaN pixels along each row from the farther (smaller) of their valid neighbours.
 

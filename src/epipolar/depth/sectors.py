@@ -141,10 +141,11 @@ def row_band(rows, height: int) -> tuple[int, int]:
     return first, stop
 
 
-def _interp(values: np.ndarray, position: float) -> float:
+def _at_rank(values: dict[int, float], position: float) -> float:
+    """Linear interpolation between the order statistics at ``floor(position)`` and the next one."""
     i = math.floor(position)
-    j = min(i + 1, len(values) - 1)
-    return float(values[i] + (position - i) * (values[j] - values[i]))
+    j = i + 1 if i + 1 in values else i
+    return values[i] + (position - i) * (values[j] - values[i])
 
 
 def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectification | None = None, *,
@@ -219,28 +220,29 @@ def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectificatio
     sector_of_col = np.clip(np.searchsorted(edges, np.degrees(np.arctan(tan_col)), side="right") - 1,
                             0, len(edges) - 2)
     secant = np.sqrt(1.0 + tan_col * tan_col)  # range / depth of each column
+    secant32 = secant.astype(np.float32)
     band = np.asarray(depth[y0:y1], dtype=np.float32)
-    with np.errstate(invalid="ignore"):
-        band_range = np.where(band > 0, band * secant.astype(np.float32), np.float32(np.nan))  # NaN: not measured
     sigma_band = frame.sigma_m[y0:y1] if (frame is not None and sigma_fn is None) else None
     p = float(percentile) / 100.0
+    bounds = np.searchsorted(sector_of_col, np.arange(len(edges)))  # a sector's columns are contiguous
     out = []
     for i in range(len(edges) - 1):
-        cols = np.flatnonzero(sector_of_col == i)
-        n_pixels = len(cols) * (y1 - y0)
+        c0, c1 = int(bounds[i]), int(bounds[i + 1])
+        n_pixels = (c1 - c0) * (y1 - y0)
         a0, a1 = float(edges[i]), float(edges[i + 1])
         if n_pixels == 0:
             out.append(SectorDistance(i, a0, a1, math.nan, math.nan, 0.0))
             continue
-        c0, c1 = int(cols[0]), int(cols[-1]) + 1  # a sector's columns are contiguous
-        block = band_range[:, c0:c1]
-        flat = np.flatnonzero(np.isfinite(block))
-        n = len(flat)
+        block = band[:, c0:c1] * secant32[c0:c1]  # ranges; NaN, 0 or negative: not measured
+        with np.errstate(invalid="ignore"):
+            measured = np.greater(block, 0.0)
+            measured &= np.less(block, np.float32(np.inf))
+        ranges = block[measured]
+        n = len(ranges)
         fraction = n / n_pixels
         if n < MIN_VALID_PIXELS or fraction < min_valid_fraction:
             out.append(SectorDistance(i, a0, a1, math.nan, math.nan, fraction))
             continue
-        ranges = block.ravel()[flat].astype(np.float64)
         pos = min(max(p * (n - 1), _MIN_RANK), n - 1.0)
         q = pos / (n - 1)
         spread = math.sqrt(n * q * (1.0 - q) * _PIXELS_PER_SAMPLE)
@@ -248,12 +250,14 @@ def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectificatio
         ranks = sorted({min(math.floor(t) + k, n - 1) for t in (pos, lo, hi) for k in (0, 1)})
         # One selection up to the highest rank needed, then a sort of that low end only.
         k_max = ranks[-1]
-        low = np.argpartition(ranges, k_max)[: k_max + 1] if k_max < n - 1 else np.arange(n)
-        order = low[np.argsort(ranges[low], kind="stable")]  # the k_max + 1 smallest, in order
-        sorted_at = ranges[order]
-        distance = _interp(sorted_at, pos)
-        sampling = (_interp(sorted_at, hi) - _interp(sorted_at, lo)) / (hi - lo) * spread if hi > lo else 0.0
-        row, col = divmod(int(flat[order[min(round(pos), n - 1)]]), c1 - c0)  # the pixel that gives the distance
+        if k_max < n - 1:
+            ranges.partition(k_max)
+        low = np.sort(ranges[: k_max + 1])
+        at = dict(zip(ranks, low[ranks].astype(np.float64).tolist(), strict=True))
+        distance = _at_rank(at, pos)
+        sampling = (_at_rank(at, hi) - _at_rank(at, lo)) / (hi - lo) * spread if hi > lo else 0.0
+        # the pixel that gives the distance (its column sets range / depth)
+        row, col = divmod(int(np.argmax(block == np.float32(at[min(round(pos), n - 1)]))), c1 - c0)
         ratio = float(secant[c0 + col])
         if sigma_fn is not None:
             model = float(sigma_fn(float(band[row, c0 + col]))) * ratio

@@ -94,13 +94,16 @@ from .opencv import open_filestorage as open_filestorage
 from .opencv import refuse_epipolar_file as refuse_epipolar_file
 from .rig_file import RIG_FORMAT as RIG_FORMAT
 from .rig_file import check_rectification_fields as check_rectification_fields
+from .rig_file import correction_from_dict as correction_from_dict
 from .rig_file import export_parts as export_parts
 from .rig_file import has_stereo_record as has_stereo_record
 from .rig_file import load_rig as load_rig
+from .rig_file import load_rig_corrections as load_rig_corrections
 from .rig_file import load_rig_file as load_rig_file
 from .rig_file import load_stereo_calibration as load_stereo_calibration
 from .rig_file import rectification_from_dict as rectification_from_dict
 from .rig_file import rectified_baseline_axis as rectified_baseline_axis
+from .rig_file import rig_corrections_from_dict as rig_corrections_from_dict
 from .rig_file import rig_from_dict as rig_from_dict
 from .rig_file import rig_rectification as rig_rectification
 from .rig_file import rig_to_dict as rig_to_dict

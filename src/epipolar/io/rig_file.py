@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from epipolar.calibration.correction import CorrectionRecord, VerticalError
 from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
@@ -56,10 +57,10 @@ from epipolar.stereo.rectification import (
 from epipolar.stereo.rig import StereoRig
 
 __all__ = [
-    "check_rectification_fields", "export_parts", "has_stereo_record", "load_rig", "load_rig_file",
-    "load_stereo_calibration", "rectification_from_dict", "rectified_baseline_axis", "RIG_FORMAT",
-    "rig_from_dict", "rig_rectification", "rig_to_dict", "same_camera", "save_rig", "split_rig",
-    "stereo_calibration_from_dict",
+    "check_rectification_fields", "correction_from_dict", "export_parts", "has_stereo_record", "load_rig",
+    "load_rig_corrections", "load_rig_file", "load_stereo_calibration", "rectification_from_dict",
+    "rectified_baseline_axis", "RIG_FORMAT", "rig_corrections_from_dict", "rig_from_dict", "rig_rectification",
+    "rig_to_dict", "same_camera", "save_rig", "split_rig", "stereo_calibration_from_dict",
 ]
 
 
@@ -153,7 +154,8 @@ def _depth_to_dict(row: DepthUncertainty) -> dict:
             "sigma_calibration_m": row.sigma_calibration_m, "disparity_px": row.disparity_px}
 
 
-def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectification | None = None) -> dict:
+def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectification | None = None,
+                corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> dict:
     """The rig file's content as plain JSON values.
 
     Parameters
@@ -164,13 +166,17 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
     rectification : Rectification, optional
         For a StereoRig: the rectification to keep with it (an imported rectified data set
         needs it). A StereoCalibration carries its own.
+    corrections : sequence of CorrectionRecord
+        The corrections made to the rig since it was calibrated or imported, oldest first
+        (``epipolar check --fix``, run mode's ``--auto-correct``).
 
     Returns
     -------
     dict
         Ready for ``json.dumps``: ``format``, ``software``, ``created``, ``left``, ``right``
         (as camera files hold them), ``right_from_left``, ``baseline_m``, ``E``, ``F``,
-        ``rectification`` (when there is one) and the calibration record. When the stereo
+        ``rectification`` (when there is one), ``corrections`` (when there are some) and the
+        calibration record. When the stereo
         solve refined a camera's intrinsics, ``left``/``right`` hold the refined camera and
         the mono calibration that started the solve goes to ``left_mono_calibration`` /
         ``right_mono_calibration``.
@@ -202,6 +208,12 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
     })
     if rect is not None:
         data["rectification"] = _rectification_to_dict(rect)
+    records = list(corrections)
+    for i, record in enumerate(records):
+        if not isinstance(record, CorrectionRecord):
+            raise InputError(f"rig_to_dict: corrections[{i}] must be a CorrectionRecord, got {type(record).__name__}")
+    if records:
+        data["corrections"] = [record.to_dict() for record in records]
     if calibration is not None:
         c = calibration
         data.update({
@@ -221,7 +233,8 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
 
 
 def save_rig(path: PathLike, obj: StereoRig | StereoCalibration, *,
-             rectification: Rectification | None = None) -> Path:
+             rectification: Rectification | None = None,
+             corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> Path:
     """Write a rig file (atomically; parent folders are created).
 
     Parameters
@@ -230,6 +243,8 @@ def save_rig(path: PathLike, obj: StereoRig | StereoCalibration, *,
         Usually ``rig.json``.
     obj : StereoRig or StereoCalibration
     rectification : Rectification, optional
+        As in :func:`rig_to_dict`.
+    corrections : sequence of CorrectionRecord
         As in :func:`rig_to_dict`.
 
     Returns
@@ -241,7 +256,7 @@ def save_rig(path: PathLike, obj: StereoRig | StereoCalibration, *,
     InputError
         As :func:`rig_to_dict`, or if the file cannot be written.
     """
-    return atomic_write_text(path, dumps(rig_to_dict(obj, rectification=rectification)) + "\n")
+    return atomic_write_text(path, dumps(rig_to_dict(obj, rectification=rectification, corrections=corrections)) + "\n")
 
 
 def has_stereo_record(data: dict) -> bool:
@@ -479,6 +494,56 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
     )
 
 
+def _vertical_error_from_dict(value, field: str, where: str) -> VerticalError:
+    value = field_object(value, field, where, "{'median_px', 'worst_px', 'focal_px', 'n_matches'}")
+
+    def number(key: str) -> float:
+        return field_number(require_field(value, key, where, f"{field}."), f"{field}.{key}", where, null_is_nan=True)
+
+    return VerticalError(median_px=number("median_px"), worst_px=number("worst_px"), focal_px=number("focal_px"),
+                         n_matches=field_integer(value.get("n_matches", 0), f"{field}.n_matches", where))
+
+
+def correction_from_dict(value, field: str, where: str) -> CorrectionRecord:
+    """One entry of a rig file's ``corrections``, every field checked."""
+    value = field_object(value, field, where, "an object describing one correction of the rig")
+    f = f"{field}."
+
+    def number(key: str, *, required: bool = True) -> float:
+        raw = require_field(value, key, where, f) if required else value.get(key)
+        return field_number(raw, f"{f}{key}", where, null_is_nan=True)
+
+    for key in ("pitch_deg", "roll_deg"):
+        if not math.isfinite(number(key)):
+            raise bad_field(where, f"{f}{key}", f"expected a number of degrees, got {value[key]!r}")
+    offset = value.get("disparity_offset")
+    if offset is not None:
+        offset = field_object(offset, f"{f}disparity_offset", where, "an object or null")
+    return CorrectionRecord(
+        pitch_deg=number("pitch_deg"), roll_deg=number("roll_deg"),
+        pitch_std_deg=number("pitch_std_deg", required=False), roll_std_deg=number("roll_std_deg", required=False),
+        n_matches=field_integer(require_field(value, "n_matches", where, f), f"{f}n_matches", where),
+        n_pairs=field_integer(value.get("n_pairs", 0), f"{f}n_pairs", where),
+        before=_vertical_error_from_dict(require_field(value, "vertical_error_before", where, f),
+                                         f"{f}vertical_error_before", where),
+        after=_vertical_error_from_dict(require_field(value, "vertical_error_after", where, f),
+                                        f"{f}vertical_error_after", where),
+        vertical=field_bool(value.get("vertical", False), f"{f}vertical", where),
+        source=field_string(value.get("source", ""), f"{f}source", where),
+        created=field_string(value.get("created", ""), f"{f}created", where),
+        summary=field_string(value.get("summary", ""), f"{f}summary", where),
+        disparity_offset=offset,
+    )
+
+
+def rig_corrections_from_dict(data, *, where: str) -> tuple[CorrectionRecord, ...]:
+    """The corrections recorded in a rig file's content, oldest first (none in files without them)."""
+    if not isinstance(data, dict) or data.get("corrections") is None:
+        return ()
+    items = field_list(data["corrections"], "corrections", where)
+    return tuple(correction_from_dict(item, f"corrections[{i}]", where) for i, item in enumerate(items))
+
+
 def _read_rig_json(path: PathLike) -> tuple[dict, str]:
     where = f"rig file {str(path)!r}"
     text = read_text_file(path, "rig file")
@@ -530,6 +595,20 @@ def load_stereo_calibration(path: PathLike) -> StereoCalibration:
     """
     data, where = _read_rig_json(path)
     return stereo_calibration_from_dict(data, where=where)
+
+
+def load_rig_corrections(path: PathLike) -> tuple[CorrectionRecord, ...]:
+    """The corrections a rig file records (``epipolar check --fix``, ``--auto-correct``), oldest first.
+
+    Raises
+    ------
+    InputError
+        If the file does not exist.
+    FileFormatError
+        If it is not a rig file, or naming the correction field that is wrong.
+    """
+    data, where = _read_rig_json(path)
+    return rig_corrections_from_dict(data, where=where)
 
 
 def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, StereoCalibration | None]:

@@ -8,6 +8,7 @@ from . import triangulation as triangulation
 from . import undistort as undistort
 from .epipolar import epipolar_distances as epipolar_distances
 from .epipolar import epipolar_distances_normalized as epipolar_distances_normalized
+from .features import consistent_matches as consistent_matches
 from .features import consistent_rectified_matches as consistent_rectified_matches
 from .features import grey_image as grey_image
 from .features import match_features as match_features

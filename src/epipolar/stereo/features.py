@@ -19,7 +19,7 @@ from epipolar.stereo.rectification import (
 )
 
 __all__ = [
-    "consistent_rectified_matches", "grey_image", "match_features", "mutual_ratio_matches",
+    "consistent_matches", "consistent_rectified_matches", "grey_image", "match_features", "mutual_ratio_matches",
     "rectified_feature_offsets",
 ]
 
@@ -170,21 +170,23 @@ def rectified_feature_offsets(left_image: np.ndarray, right_image: np.ndarray, r
     return right_rect[:, k] - left_rect[:, k]
 
 
-def consistent_rectified_matches(left_px: np.ndarray, right_px: np.ndarray, rect: Rectification,
-                                 left_camera: CameraModel | None, right_camera: CameraModel | None, *,
-                                 threshold_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Raw matches consistent with a fundamental matrix of their own, mapped through ``rect``.
+def consistent_matches(left_px: np.ndarray, right_px: np.ndarray, left_camera: CameraModel | None,
+                       right_camera: CameraModel | None, *,
+                       threshold_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The raw matches consistent with a fundamental matrix fitted to these points alone.
 
-    Wrong matches are removed with F fitted to these points alone (so a check built on this
-    does not trust the rig), then the rest are rectified.
+    Wrong matches are removed with F fitted (MAGSAC++) to the matches themselves, on
+    undistorted pixels of each camera (raw pixels without cameras), so a check or a
+    correction built on them does not trust the rig it checks.
 
     Returns
     -------
-    left_rect, right_rect : (M, 2) ndarray
-        Rectified positions of the consistent matches (empty with fewer than 8 matches or
-        when no F fits).
+    left_px, right_px : (M, 2) ndarray
+        The raw pixels of the consistent matches (empty with fewer than 8 matches or when
+        no F fits).
     """
     empty = np.zeros((0, 2))
+    left_px, right_px = np.asarray(left_px, dtype=np.float64), np.asarray(right_px, dtype=np.float64)
     if len(left_px) < MIN_MATCHES:
         return empty, empty
     try:
@@ -192,5 +194,25 @@ def consistent_rectified_matches(left_px: np.ndarray, right_px: np.ndarray, rect
                                             float(threshold_px), refine=False)
     except CalibrationError:
         return empty, empty
-    return (rectify_points(left_camera, rect.R1, rect.P1, left_px[inliers]),
-            rectify_points(right_camera, rect.R2, rect.P2, right_px[inliers]))
+    return left_px[inliers], right_px[inliers]
+
+
+def consistent_rectified_matches(left_px: np.ndarray, right_px: np.ndarray, rect: Rectification,
+                                 left_camera: CameraModel | None, right_camera: CameraModel | None, *,
+                                 threshold_px: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Raw matches consistent with a fundamental matrix of their own, mapped through ``rect``.
+
+    Wrong matches are removed with F fitted to these points alone (:func:`consistent_matches`,
+    so a check built on this does not trust the rig), then the rest are rectified.
+
+    Returns
+    -------
+    left_rect, right_rect : (M, 2) ndarray
+        Rectified positions of the consistent matches (empty with fewer than 8 matches or
+        when no F fits).
+    """
+    a, b = consistent_matches(left_px, right_px, left_camera, right_camera, threshold_px=threshold_px)
+    if len(a) == 0:
+        return a, b
+    return (rectify_points(left_camera, rect.R1, rect.P1, a),
+            rectify_points(right_camera, rect.R2, rect.P2, b))
