@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 import capture as capture_bench
+import cycles as cycles_bench
 import depth as depth_bench
 import tracking as tracking_bench
 from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, met, num, skipped, table
@@ -69,6 +70,8 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "depth.runmode": ("depth", lambda ctx, key: depth_bench.section_runmode(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "depth.health": ("depth", lambda ctx, key: depth_bench.section_health(
+        ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "depth.cycles": ("depth", lambda ctx, key: cycles_bench.section_cycles(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "tracking.ball": ("tracking", lambda ctx, key: tracking_bench.section_ball(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),

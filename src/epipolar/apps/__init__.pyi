@@ -1,6 +1,7 @@
 from . import auto_correct as auto_correct
 from . import capture_web as capture_web
 from . import pipeline as pipeline
+from . import run_health as run_health
 from . import run_options as run_options
 from . import runmode as runmode
 from . import show as show
@@ -17,6 +18,7 @@ from .pipeline import PairMeasurement as PairMeasurement
 from .pipeline import PairPipeline as PairPipeline
 from .pipeline import PairWork as PairWork
 from .pipeline import pipelined as pipelined
+from .run_health import RunHealth as RunHealth
 from .run_options import parse_period as parse_period
 from .run_options import parse_rows as parse_rows
 from .runmode import EXIT_INTERRUPTED as EXIT_INTERRUPTED

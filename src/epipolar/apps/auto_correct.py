@@ -6,7 +6,7 @@ error, writing the corrected rig beside the distances file (never over the input
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -82,9 +82,11 @@ class AutoCorrector:
         check_output_path(self.path, inputs=[self.rig_path] if self.rig_path else [],
                           what="auto-correct's corrected rig")
 
-    def propose(self, monitor: Any, status: Any, work: PairWork) -> tuple[RigCorrection, PairWork | None] | None:
+    def propose(self, monitor: Any, status: Any, work: PairWork,
+                run: Callable[..., Any] | None = None) -> tuple[RigCorrection, PairWork | None] | None:
         """In the health worker: a correction from the monitor's recent checks, when it says suspect.
 
+        ``run(fn, *args, **kwargs)`` runs the fit where the checks run (their process).
         Returns None for a rig that is not suspect; else the correction (applied or with its
         refusal) and, when applied, the work for the corrected rig (its rectification maps
         built here, off the cycles).
@@ -95,8 +97,9 @@ class AutoCorrector:
             return None
         checks = list(monitor.checks)[-RECENT_CHECKS:]
         threshold = getattr(status, "threshold_deg", math.nan)
-        fix = correct_rig(monitor.rig, monitor.rectification, [(c.left_px, c.right_px) for c in checks],
-                          require_error_deg=threshold if math.isfinite(threshold) else None)
+        run = (lambda fn, *a, **k: fn(*a, **k)) if run is None else run
+        fix = run(correct_rig, monitor.rig, monitor.rectification, [(c.left_px, c.right_px) for c in checks],
+                  require_error_deg=threshold if math.isfinite(threshold) else None)
         return fix, (work.with_rig(fix.rig, fix.rectification) if fix.applied else None)
 
     def apply(self, fix: RigCorrection, *, calibration: StereoCalibration | None) -> bool:

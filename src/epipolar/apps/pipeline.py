@@ -311,30 +311,54 @@ class HealthEvent:
     seconds: float = math.nan
 
 
+def _lower_priority(nice: int) -> None:
+    """Initializer of the check process: a lower scheduling priority (where the system allows it)."""
+    with contextlib.suppress(AttributeError, OSError, ValueError):
+        os.nice(int(nice))
+
+
+def _warm_up() -> bool:
+    """Import what a check and a correction need, so that the first check does not wait for it."""
+    import epipolar.calibration.correction  # noqa: F401
+    import epipolar.calibration.health  # noqa: F401
+
+    return True
+
+
 class HealthWorker:
-    """Checks the calibration on the latest pair offered, in a thread of its own, never in a cycle.
+    """Checks the calibration on the latest pair offered, off the cycles, never in one.
 
     :meth:`offer` hands a pair over without waiting: while a check runs, a newer offer
     replaces the one waiting (so the check is always of the latest pair). :meth:`poll`
-    returns the checks finished since. The thread runs at a lower scheduling priority
-    (``nice`` +10 where the system allows it), so the cycles keep the cores when both
-    want them.
+    returns the checks finished since. The heavy part of a check (feature matching, and the
+    correction's fit) runs in a **separate process** at a lower scheduling priority (``nice``
+    +10), where the system allows it: it shares neither the cycles' cores when they want them
+    nor their interpreter lock (a check in a thread holds the lock between its NumPy and
+    OpenCV calls, and a low-priority thread that holds it stalls the cycles). A monitor
+    without ``check_images``/``add`` (or a system where the process cannot start) is run in
+    this worker's thread instead.
 
     Parameters
     ----------
     monitor : object with ``update(left, right)``
+        A :class:`~epipolar.calibration.health.HealthMonitor` is checked in the process.
     correct : callable, optional
-        ``correct(monitor, status) -> correction or None``: called in the worker after each
-        check (run mode's auto-correct).
+        ``correct(monitor, status, run) -> correction or None``: called after each check
+        (run mode's auto-correct); ``run(fn, *args, **kwargs)`` runs ``fn`` where the check ran.
     nice : int
-        Added to the thread's niceness (0: leave it).
+        Added to the niceness of the check (0: leave it).
+    process : bool
+        Run the checks in a separate process (False: in this worker's thread).
     """
 
-    def __init__(self, monitor: Any, *, correct: Callable[[Any, Any], Any] | None = None, nice: int = 10) -> None:
+    def __init__(self, monitor: Any, *, correct: Callable[[Any, Any, Callable], Any] | None = None, nice: int = 10,
+                 process: bool = True) -> None:
         self.monitor = monitor
         self.generation = 0
         self._correct = correct
         self._nice = int(nice)
+        self._process = bool(process)
+        self._pool = None
         self._lock = threading.Condition()
         self._pending: tuple[np.ndarray, np.ndarray, int] | None = None
         self._events: list[HealthEvent] = []
@@ -387,12 +411,53 @@ class HealthWorker:
             self._pending = None
             self._lock.notify_all()
         self._thread.join(timeout=60.0)
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
-    def _loop(self) -> None:
+    def run(self, fn: Callable, *args: Any, **kwargs: Any) -> Any:
+        """``fn(*args, **kwargs)`` in the check process (or here when there is none)."""
+        if self._process:
+            from concurrent.futures import ProcessPoolExecutor
+            from concurrent.futures.process import BrokenProcessPool
+
+            try:
+                if self._pool is None:
+                    import multiprocessing
+
+                    self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+                                                     initializer=_lower_priority, initargs=(self._nice,))
+                return self._pool.submit(fn, *args, **kwargs).result()
+            except (BrokenProcessPool, OSError, RuntimeError) as exc:
+                log.warning("the calibration health check runs in a thread: no separate process (%s)", exc)
+                self._process = False
+                if self._pool is not None:
+                    self._pool.shutdown(wait=False, cancel_futures=True)
+                    self._pool = None
+                self._lower_this_thread()
+        return fn(*args, **kwargs)
+
+    def _lower_this_thread(self) -> None:
         if self._nice:
             with contextlib.suppress(AttributeError, OSError, ValueError):
-                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), os.getpriority(os.PRIO_PROCESS, 0)
-                               + self._nice)
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
+                               os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + self._nice)
+
+    def _check(self, monitor: Any, left: np.ndarray, right: np.ndarray) -> Any:
+        if self._process and callable(getattr(monitor, "add", None)) and callable(getattr(monitor, "check_images", None)):
+            from epipolar.calibration.health import health_check
+
+            monitor.check_images(left, right)
+            return monitor.add(self.run(health_check, monitor.rig, monitor.rectification, left, right,
+                                        options=monitor.options))
+        return monitor.update(left, right)
+
+    def _loop(self) -> None:
+        if self._process:
+            with contextlib.suppress(EpipolarError):
+                self.run(_warm_up)  # the process starts now, while the first cycles run
+        if not self._process:
+            self._lower_this_thread()
         while True:
             with self._lock:
                 while self._pending is None and not self._closed:
@@ -406,9 +471,9 @@ class HealthWorker:
             t = time.perf_counter()
             status, error, correction = None, "", None
             try:
-                status = monitor.update(left, right)
+                status = self._check(monitor, left, right)
                 if self._correct is not None:
-                    correction = self._correct(monitor, status)
+                    correction = self._correct(monitor, status, self.run)
             except EpipolarError as exc:
                 error = str(exc)
             except Exception as exc:  # a bug in a check must not end the run: say it, loudly

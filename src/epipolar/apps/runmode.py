@@ -96,8 +96,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from epipolar.apps.auto_correct import AutoCorrector
-from epipolar.apps.pipeline import HealthWorker, PairPipeline, PairWork
+from epipolar.apps.pipeline import PairPipeline, PairWork
+from epipolar.apps.run_health import RunHealth
 from epipolar.apps.run_options import parse_rows
 from epipolar.apps.show import ShowKind, render_show
 from epipolar.apps.triggers import ContinuousTrigger, continuous_trigger
@@ -169,6 +169,10 @@ class RunOptions:
         roll is well determined and lowers the vertical error, apply it for the following
         cycles, write the corrected rig beside the distances file and mark the ``health``
         line (:mod:`epipolar.calibration.correction`).
+    health_process : bool or None
+        Run the health check in a separate process at a lower priority (False: in a thread
+        of this one; see :class:`~epipolar.apps.pipeline.HealthWorker`). None: a process,
+        unless the run has at most 50 cycles (starting one costs a few seconds).
     """
 
     n_sectors: int = 9
@@ -187,6 +191,7 @@ class RunOptions:
     show_dir: str | os.PathLike | None = None
     pipeline_depth: int = 2
     auto_correct: bool = False
+    health_process: bool | None = None
 
     def __post_init__(self) -> None:
         check_int(self.pipeline_depth, "pipeline_depth", low=1, high=8, what="a whole number from 1 to 8")
@@ -354,25 +359,27 @@ class RunMode:
         self.good_cycles = 0
         self._last_good: DistancesReport | None = None
         self._last_report: DistancesReport | None = None
-        self._health_text = "not checked yet" if monitor is not None else "not checked"
-        self._health_suspect = False
-        self._good_since_health: int | None = None  # None: never offered
-        self._health: HealthWorker | None = None
-        self._marker = ""
         self._end_message = ""
-        #: The corrections applied during this run (RigCorrection), in order.
-        self.corrections_applied: list[Any] = []
-        self._corrector = AutoCorrector(rig, self.rect, self.out, rig_path=self.rig_path, corrections=corrections)
-        if o.auto_correct:
-            if self.monitor is None or not callable(getattr(self.monitor, "for_rig", None)):
-                raise InputError("auto-correct needs the calibration health check (a HealthMonitor); it cannot run "
-                                 "with the health check off")
-            self._corrector.check_target()
+        process = o.health_process
+        if process is None:
+            process = o.max_cycles is None or o.max_cycles > 50
+        self.health = RunHealth(monitor, rig, self.rect, self.out, every=o.health_every, auto_correct=o.auto_correct,
+                                process=process, rig_path=self.rig_path, corrections=corrections)
 
     @property
     def corrected_rig_path(self) -> Path:
         """Where ``auto_correct`` writes the corrected rig: ``<out stem>.corrected-rig.json`` beside ``out``."""
-        return self._corrector.path
+        return self.health.corrector.path
+
+    @property
+    def corrections_applied(self) -> list[Any]:
+        """The corrections applied during this run (:class:`~epipolar.calibration.correction.RigCorrection`)."""
+        return self.health.applied
+
+    @property
+    def health_checks(self) -> int:
+        """Health checks finished and taken into the file so far."""
+        return self.health.checks
 
     @property
     def engine(self) -> StereoDepth:
@@ -389,7 +396,7 @@ class RunMode:
             data_cycle = cycle
         else:
             sectors, data_cycle, data_time = empty_sectors(self.rect, o.n_sectors), None, None
-        health = "; ".join(t for t in (self._marker, self._health_text) if t)
+        health = self.health.line
         return DistancesReport(time=utc_ms(), cycle=cycle, rig=self.rig_path, status=status, detail=detail,
                                health=health, data_cycle=data_cycle, data_time=data_time,
                                cycle_ms=cycle_ms, near_m=o.near_m, far_m=o.far_m, rows=o.rows,
@@ -401,60 +408,12 @@ class RunMode:
         write_distances(self.out, report)
         return report
 
-    def _offer_health(self, pair: FramePair, cycle: int) -> None:
-        """Hand the pair to the background check when it is due; never waits for it."""
-        due = self._good_since_health is None or self._good_since_health >= self.options.health_every
-        if self.monitor is None or not due:
-            if self._good_since_health is not None:
-                self._good_since_health += 1
-            return
-        self._good_since_health = 1
-        if self._health is None:
-            correct = None
-            if self.options.auto_correct:
-                def correct(monitor: Any, status: Any) -> tuple[Any, PairWork | None] | None:
-                    return self._corrector.propose(monitor, status, self.work)
-            self._health = HealthWorker(self.monitor, correct=correct)
-        self._health.offer(pair.left, pair.right, cycle)
-
     def _take_health(self, *, corrections: bool = True) -> None:
-        """Apply the health checks (and corrections) finished since the last cycle."""
-        if self._health is None:
-            return
-        for event in self._health.poll():
-            if event.status is None:
-                self._health_text = one_line(f"health check failed: {event.error}")
-                self._health_suspect = False
-                log.warning("calibration health check failed: %s", event.error)
-                continue
-            word = str(getattr(event.status, "status", "unknown"))
-            summary = one_line(getattr(event.status, "summary", "") or word)
-            self._health_text = summary
-            suspect = word == "calibration-suspect"
-            if suspect:
-                log.warning("calibration suspect: %s", summary)
-            elif self._health_suspect:
-                log.warning("calibration health back to %s: %s", word, summary)
-            self._health_suspect = suspect
-            if event.correction is not None and corrections:
-                self._apply_correction(*event.correction)
-
-    def _apply_correction(self, fix: Any, work: PairWork | None) -> None:
-        """Switch to a corrected rig for the following cycles (its file written first), or say why not."""
-        applied = self._corrector.apply(fix, calibration=self.calibration)
-        if not applied:
-            self._health_text = one_line(f"{self._health_text}; {self._corrector.last_note}")
-            log.warning("calibration suspect, %s", self._corrector.last_note)
-            return
-        self.rig, self.rect, self.work = fix.rig, fix.rectification, work
-        self.calibration = self._corrector.calibration
-        self.monitor = self.monitor.for_rig(fix.rig, fix.rectification)
-        self._health.replace_monitor(self.monitor)
-        self.corrections_applied.append(fix)
-        self._marker = self._corrector.marker(fix.rig)
-        self._health_text = one_line(fix.summary)
-        self._health_suspect = False
-        log.warning("calibration corrected: %s; the corrected rig is %s", fix.summary, self._corrector.path)
+        """Apply the health checks finished since the last cycle; switch to a corrected rig if one came."""
+        switch = self.health.take(calibration=self.calibration, corrections=corrections)
+        if switch is not None:
+            fix, self.work, self.calibration = switch
+            self.rig, self.rect, self.monitor = fix.rig, fix.rectification, self.health.monitor
 
     def _drop_live_reader(self) -> None:
         if self._reader is not None and self._reader.live and self._open is not None:
@@ -533,9 +492,9 @@ class RunMode:
         times = {"acquire": acquire_ms}
         if measurement is not None:
             times.update({k: measurement.times_ms[k] for k in ("rectify", "match", "depth", "sectors")})
-            self._offer_health(pair, n)
-            status = Status.CALIBRATION_SUSPECT if self._health_suspect else Status.OK
-            detail = self._health_text if self._health_suspect else ""
+            self.health.offer(pair, n, self.work)
+            status = Status.CALIBRATION_SUSPECT if self.health.suspect else Status.OK
+            detail = self.health.text if self.health.suspect else ""
             report = self._report(cycle=n, status=status, detail=detail, cycle_ms=1e3 * (time.perf_counter() - t0),
                                   sectors=measurement.sectors, data_time=pair.time)
             self._last_good = report
@@ -578,21 +537,20 @@ class RunMode:
 
     def _finish_health(self, timeout_s: float = 60.0) -> None:
         """At a normal end: wait for a check still running and, when its verdict changes what the
-        last good cycle's file says, write that file again with it (same cycle, same distances)."""
-        if self._health is None or not self._health.wait_idle(timeout_s):
+        last file says, write that file again with it (same cycle, same distances)."""
+        if not self.health.wait(timeout_s):
             return
-        before = (self._health_text, self._health_suspect)
+        before = (self.health.text, self.health.suspect)
         self._take_health(corrections=False)  # a correction found now would serve no cycle
         last = self._last_report
-        if last is None or last.cycle == 0 or (self._health_text, self._health_suspect) == before:
+        if last is None or last.cycle == 0 or (self.health.text, self.health.suspect) == before:
             return
         status, detail = last.status, last.detail
-        if last is self._last_good:  # fresh distances: the verdict sets the status
-            status = Status.CALIBRATION_SUSPECT if self._health_suspect else Status.OK
-            detail = self._health_text if self._health_suspect else ""
-        report = dataclasses.replace(last, time=utc_ms(), status=status, detail=detail,
-                                     health="; ".join(t for t in (self._marker, self._health_text) if t))
         good = last is self._last_good
+        if good:  # fresh distances: the verdict sets the status
+            status = Status.CALIBRATION_SUSPECT if self.health.suspect else Status.OK
+            detail = self.health.text if self.health.suspect else ""
+        report = dataclasses.replace(last, time=utc_ms(), status=status, detail=detail, health=self.health.line)
         self._write(report)
         if good:
             self._last_good = report
@@ -609,13 +567,11 @@ class RunMode:
         Its verdict reaches the file at the next cycle (or, at the end of :meth:`run`, in the
         last file written again).
         """
-        return self._health is None or self._health.wait_idle(timeout_s)
+        return self.health.wait(timeout_s)
 
     def close(self) -> None:
         """Stop the background health check (:meth:`run` does this at its end)."""
-        if self._health is not None:
-            self._health.close()
-            self._health = None
+        self.health.close()
 
     # --- the loop -------------------------------------------------------------------------
     def run(self, trigger: Iterable | None = None, *,
@@ -651,6 +607,7 @@ class RunMode:
         reason = message = ""
         code = 0
         try:
+            self.health.start(self.work)  # a check process starts while the first cycles run
             self.write_startup()
             while True:
                 if o.max_cycles is not None and self.cycle_count >= o.max_cycles:
@@ -705,9 +662,8 @@ class RunMode:
                 self._reader.close()
                 if self._open is not None:
                     self._reader = None
-        health = "; ".join(t for t in (self._marker, self._health_text) if t) if self.monitor is not None else ""
-        return RunSummary(self.cycle_count, self.good_cycles, failed, code, reason, message, health,
-                          self._health_suspect)
+        return RunSummary(self.cycle_count, self.good_cycles, failed, code, reason, message,
+                          self.health.line if self.monitor is not None else "", self.health.suspect)
 
 
 def _append_line(path: str | os.PathLike, line: str) -> None:

@@ -371,6 +371,28 @@ class HealthMonitor:
         monitor.calibration_vertical_px = self.calibration_vertical_px
         return monitor
 
+    def check_images(self, left: np.ndarray, right: np.ndarray) -> None:
+        """Refuse a pair that is not two images of the rig's size.
+
+        Raises
+        ------
+        InputError
+        """
+        for name, image, cam in (("left", left, self.rig.left), ("right", right, self.rig.right)):
+            if not isinstance(image, np.ndarray) or image.ndim not in (2, 3):
+                raise InputError(f"{name} image: expected an image array, got {type(image).__name__}")
+            if (image.shape[1], image.shape[0]) != cam.image_size.cv:
+                raise InputError(f"{name} image is {image.shape[1]}x{image.shape[0]} but the rig's {name} camera is "
+                                 f"{cam.image_size}")
+
+    def add(self, check: HealthCheck) -> HealthStatus:
+        """Add the figures of one pair (:func:`health_check` of this rig, made elsewhere) and return the verdict."""
+        if not isinstance(check, HealthCheck):
+            raise InputError(f"check: expected a HealthCheck, got {type(check).__name__}")
+        self.checks.append(check)
+        self.n_updates += 1
+        return self.status
+
     def update(self, left: np.ndarray, right: np.ndarray) -> HealthStatus:
         """Check one raw pair, add it to the history, and return the verdict.
 
@@ -379,15 +401,8 @@ class HealthMonitor:
         InputError
             If an image is not 8-bit or not the rig's size.
         """
-        for name, image, cam in (("left", left, self.rig.left), ("right", right, self.rig.right)):
-            if not isinstance(image, np.ndarray) or image.ndim not in (2, 3):
-                raise InputError(f"{name} image: expected an image array, got {type(image).__name__}")
-            if (image.shape[1], image.shape[0]) != cam.image_size.cv:
-                raise InputError(f"{name} image is {image.shape[1]}x{image.shape[0]} but the rig's {name} camera is "
-                                 f"{cam.image_size}")
-        self.checks.append(health_check(self.rig, self.rectification, left, right, options=self.options))
-        self.n_updates += 1
-        return self.status
+        self.check_images(left, right)
+        return self.add(health_check(self.rig, self.rectification, left, right, options=self.options))
 
     @property
     def status(self) -> HealthStatus:

@@ -454,8 +454,9 @@ class DisparityMatcher:
         raw = self._left.compute(left, right)
         times["match"] = time.perf_counter() - t
         invalid_raw = (o.min_disparity - 1) * _FIXED
-        d = raw.astype(np.float32) / np.float32(_FIXED)
-        d[raw <= invalid_raw] = np.nan
+        d = raw.astype(np.float32)
+        d *= np.float32(1.0 / _FIXED)
+        np.copyto(d, np.float32(np.nan), where=raw <= invalid_raw)
 
         raw_right = None
         if self._right is not None:

@@ -225,6 +225,10 @@ def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectificatio
     sigma_band = frame.sigma_m[y0:y1] if (frame is not None and sigma_fn is None) else None
     p = float(percentile) / 100.0
     bounds = np.searchsorted(sector_of_col, np.arange(len(edges)))  # a sector's columns are contiguous
+    band_range = band * secant32  # ranges; NaN, 0 or negative: not measured
+    with np.errstate(invalid="ignore"):
+        measured_band = np.greater(band_range, 0.0)
+        measured_band &= np.less(band_range, np.float32(np.inf))
     out = []
     for i in range(len(edges) - 1):
         c0, c1 = int(bounds[i]), int(bounds[i + 1])
@@ -233,11 +237,8 @@ def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectificatio
         if n_pixels == 0:
             out.append(SectorDistance(i, a0, a1, math.nan, math.nan, 0.0))
             continue
-        block = band[:, c0:c1] * secant32[c0:c1]  # ranges; NaN, 0 or negative: not measured
-        with np.errstate(invalid="ignore"):
-            measured = np.greater(block, 0.0)
-            measured &= np.less(block, np.float32(np.inf))
-        ranges = block[measured]
+        block = band_range[:, c0:c1]
+        ranges = block[measured_band[:, c0:c1]]
         n = len(ranges)
         fraction = n / n_pixels
         if n < MIN_VALID_PIXELS or fraction < min_valid_fraction:

@@ -325,9 +325,16 @@ class StereoDepth:
                                   else DEFAULT_DISPARITY_SIGMA_PX)
         self.disparity_sigma_px = float(disparity_sigma_px)
         self.calibration_rel_sigma, self.calibration_quad_sigma = _calibration_sigma(calibration)
+        self.sigma_at(1.0 if near_m is None else near_m)  # checks the figures once
+        self._focal_baseline = _focal_baseline(rect)
 
     def sigma_at(self, depth_m):
         """One standard deviation of a depth measured by this engine, metres (see :func:`depth_sigma`)."""
+        fb = getattr(self, "_focal_baseline", None)
+        if fb is not None and isinstance(depth_m, float | int):  # one depth (a sector's): plain arithmetic
+            z = float(depth_m)
+            return math.hypot(z * z * self.disparity_sigma_px / fb,
+                              math.hypot(z * self.calibration_rel_sigma, z * z * self.calibration_quad_sigma))
         return depth_sigma(self.rectification, depth_m, disparity_sigma_px=self.disparity_sigma_px,
                            calibration_rel_sigma=self.calibration_rel_sigma,
                            calibration_quad_sigma=self.calibration_quad_sigma)

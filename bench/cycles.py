@@ -1,0 +1,174 @@
+"""Benchmark part: run mode at the matcher's own rate (issue 14).
+
+Cycles per second of ``epipolar run`` from image files (continuous: consecutive pairs
+overlapped on the cores; refinement on; the health check every 10th cycle, in the
+background) against plain SGBM matching alone on the same rectified pair with the same
+disparity range, in the same run, interleaved round by round; the cycle time (acquisition
+to the distances file replaced) with and without the health check; the latency of a
+triggered cycle (the trigger to the file replaced).
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from epipolar.apps.runmode import RunMode, RunOptions
+from epipolar.apps.triggers import lines_trigger
+from epipolar.calibration.health import HealthMonitor
+from epipolar.core.camera import ImageSize
+from epipolar.depth.disparity import DisparityOptions
+from epipolar.depth.stereo_depth import StereoDepth
+from epipolar.sources.stereo import open_pairs
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.synth.cameras import demo_rig
+from epipolar.synth.scenes import depth_scene
+from epipolar.synth.trace import render_scene
+
+ROUNDS = 3
+
+
+def _plain_fps(left_r: np.ndarray, right_r: np.ndarray, min_disparity: int, num_disparities: int, n: int) -> float:
+    """Plain SGBM 3-way (the issue's baseline settings, grey) on one rectified pair, back to back."""
+    area = 25
+    sgbm = cv2.StereoSGBM_create(minDisparity=min_disparity, numDisparities=num_disparities, blockSize=5,
+                                 P1=8 * area, P2=32 * area, disp12MaxDiff=1, uniquenessRatio=10,
+                                 speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    sgbm.compute(left_r, right_r)
+    t = time.perf_counter()
+    for _ in range(n):
+        sgbm.compute(left_r, right_r)
+    return n / (time.perf_counter() - t)
+
+
+def _run(rig, rect, folder: Path, n: int, *, health: bool, depth: int = 2) -> dict:
+    """``epipolar run --preset fast --range 1m..10m`` continuously over ``n`` pairs of files."""
+    options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", max_cycles=n, health_every=10,
+                         pipeline_depth=depth)
+    monitor = HealthMonitor(rig, rect) if health else None
+    mode = RunMode(rig, folder / "d.txt", open_pairs(left=str(folder / "left"), right=str(folder / "right"),
+                                                    read_ahead=True),
+                   rect=rect, options=options, monitor=monitor, rig_path="bench")
+    ends, cycle_ms = [], []
+
+    def on_cycle(result) -> None:
+        ends.append(time.perf_counter())
+        if result.ok:
+            cycle_ms.append(result.timings_ms["cycle"])
+
+    summary = mode.run(on_cycle=on_cycle)
+    if summary.good_cycles < n:
+        raise RuntimeError(f"run mode: {summary.message}")
+    cycle_ms = cycle_ms[2:]  # the first cycles build the maps and the matchers
+    checks = mode.health_checks
+    return {"fps": (len(ends) - 3) / (ends[-1] - ends[2]), "median_ms": statistics.median(cycle_ms),
+            "p99_ms": float(np.percentile(cycle_ms, 99)), "checks": checks}
+
+
+def _triggered(rig, rect, folder: Path, n: int, period_s: float) -> dict:
+    """One cycle per line on a pipe, a line every ``period_s``: the trigger to the file replaced."""
+    import os
+
+    r, w = os.pipe()
+    reader = os.fdopen(r, "r")
+    writer = os.fdopen(w, "w")
+
+    def feed() -> None:
+        for _ in range(n):
+            writer.write("go\n")
+            writer.flush()
+            time.sleep(period_s)
+        writer.close()
+
+    options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", health_every=10)
+    mode = RunMode(rig, folder / "t.txt", lambda: open_pairs(left=str(folder / "left"), right=str(folder / "right")),
+                   rect=rect, options=options, monitor=HealthMonitor(rig, rect), rig_path="bench")
+    latency, cycle = [], []
+
+    def on_cycle(result) -> None:
+        latency.append(result.timings_ms["latency"])
+        cycle.append(result.timings_ms["cycle"])
+
+    thread = threading.Thread(target=feed, daemon=True)
+    thread.start()
+    mode.run(lines_trigger(reader), on_cycle=on_cycle)
+    thread.join()
+    reader.close()
+    latency, cycle = latency[2:], cycle[2:]
+    return {"median_ms": statistics.median(latency), "p99_ms": float(np.percentile(latency, 99)),
+            "cycle_ms": statistics.median(cycle)}
+
+
+def section_cycles(ctx, key: str, *, cmd, num, table, met) -> list[str]:
+    lines = ["### 5e. Run mode at the matcher's own rate: cycles per second, cycle time, latency", ""]
+    rows, spread_rows = [], []
+    for size, n in ((ImageSize(320, 240), 80), (ImageSize(640, 480), 40)):
+        rig = demo_rig(image_size=size)
+        rect = rectify_calibrated(rig)
+        scene = depth_scene(rig, rect=rect)
+        left = render_scene(rig.left, scene)
+        right = render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
+        engine = StereoDepth(rig, rect, options=DisparityOptions.preset("fast"), near_m=1.0, far_m=10.0)
+        lo, num_d = engine.options.min_disparity, engine.options.num_disparities
+        left_r, right_r = engine.rectify(left, right)
+        with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
+            folder = Path(tmp)
+            (folder / "left").mkdir()
+            (folder / "right").mkdir()
+            for i in range(n):
+                cv2.imwrite(str(folder / "left" / f"left_{i:03d}.png"), left)
+                cv2.imwrite(str(folder / "right" / f"right_{i:03d}.png"), right)
+            rounds = []
+            for _ in range(ROUNDS):  # interleaved, so that the machine's load changes hit all alike
+                plain = _plain_fps(left_r, right_r, lo, num_d, n)
+                plain64 = _plain_fps(left_r, right_r, 0, 64, n)
+                on = _run(rig, rect, folder, n, health=True)
+                off = _run(rig, rect, folder, n, health=False)
+                one = _run(rig, rect, folder, n, health=False, depth=1)
+                rounds.append({"plain": plain, "plain64": plain64, "on": on, "off": off, "one": one})
+            trig = _triggered(rig, rect, folder, min(n, 30), period_s=max(0.05, 4e-3 * rounds[0]["one"]["median_ms"]))
+        ratio = [r["on"]["fps"] / r["plain"] for r in rounds]
+        ratio_one = [r["one"]["fps"] / r["plain"] for r in rounds]
+        p99 = [r["on"]["p99_ms"] / r["off"]["median_ms"] for r in rounds]
+        best = sorted(range(ROUNDS), key=lambda i: ratio[i])[ROUNDS // 2]  # the median round
+        r = rounds[best]
+        rows.append([f"{size}", f"{lo}..{lo + num_d}", f"{r['plain']:.0f}", f"**{r['on']['fps']:.0f}**",
+                     f"**{statistics.median(ratio):.2f}×**", f"{min(ratio):.2f}–{max(ratio):.2f}×",
+                     f"{r['off']['fps']:.0f}", f"{r['one']['fps']:.0f} ({statistics.median(ratio_one):.2f}×)",
+                     f"{r['plain64']:.0f}", str(r["on"]["checks"]), met(min(ratio) >= 0.75), cmd(key)])
+        spread_rows.append([f"{size}", num(r["off"]["median_ms"], 1), num(r["on"]["median_ms"], 1),
+                            num(r["on"]["p99_ms"], 1), f"**{statistics.median(p99):.2f}×**",
+                            f"{min(p99):.2f}–{max(p99):.2f}×", num(r["one"]["median_ms"], 1),
+                            num(trig["median_ms"], 1), num(trig["p99_ms"], 1), num(trig["cycle_ms"], 1),
+                            met(max(p99) <= 1.2), cmd(key)])
+    lines += table(["size", "disparities searched", "plain SGBM alone, frames/s", "epipolar cycles/s (health on)",
+                    "÷ plain SGBM (median of 3 rounds)", "spread over rounds", "cycles/s, health off",
+                    "cycles/s one at a time (÷ plain)", "plain SGBM, 64 disparities, frames/s",
+                    "health checks done", "≥ 0.75× in every round?", "command"], rows)
+    lines += [""]
+    lines += table(["size", "cycle ms, health off (median)", "cycle ms, health on (median)",
+                    "cycle ms, health on (p99)", "p99 with ÷ median without (median of 3)", "spread",
+                    "cycle ms one at a time (median)", "triggered: trigger → file ms (median)",
+                    "triggered: trigger → file ms (p99)", "triggered: cycle ms (median)",
+                    "p99 ≤ 1.2× in every round?", "command"], spread_rows)
+    lines += ["", ("A cycle as `epipolar run --preset fast --range 1m..10m` runs it from two image folders (the "
+                   "synthetic depth scene, 1–10 m strips; the next pair decoded in a thread while this one is "
+                   "measured): read, rectify (cached maps), SGBM 3-way + one sub-pixel refinement step, depth from Q, "
+                   "9 sector distances, the distances file replaced atomically (with fsync). Continuous runs overlap "
+                   "two consecutive pairs on the cores (`pipeline_depth` 2: OpenCV and NumPy release the GIL); the "
+                   "health check (SIFT matches, every 10th cycle) runs in a background thread at nice +10 on the "
+                   "latest pair and never in a cycle; 'health checks done' counts the checks that finished during "
+                   "the run. Plain SGBM is timed back to back on the same rectified grey pair with the same "
+                   "disparity range as the run (and, for comparison with the earlier table, with 64). Cycles per "
+                   "second = completed cycles over wall time, the first two (maps and matchers are built) left "
+                   "out; the cycle time is acquisition to the distances file replaced. Rounds interleave plain SGBM "
+                   "and the runs; the ratios are per round, the row shows the median round. Triggered: one cycle per "
+                   "line on a pipe, a line every few cycle times, so that each cycle acquires after its trigger "
+                   "(the latency of its answer is not made older by the pipeline)."), ""]
+    return lines
