@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 import capture as capture_bench
+import correction as correction_bench
 import cycles as cycles_bench
 import depth as depth_bench
 import tracking as tracking_bench
@@ -63,6 +64,8 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "stereo.webcam": ("stereo", section_stereo_webcam),
     "stereo.synth": ("stereo", section_stereo_synth),
     "stereo.rendered": ("stereo", section_stereo_rendered),
+    "stereo.correction": ("stereo", lambda ctx, key: correction_bench.section_correction(
+        ctx, key, cmd=cmd, num=num, table=table, met=met, skipped=skipped)),
     "depth.middlebury": ("depth", lambda ctx, key: depth_bench.section_middlebury(
         ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
     "depth.planes": ("depth", lambda ctx, key: depth_bench.section_planes(

@@ -106,7 +106,7 @@ class CorrectionOptions:
         Largest standard deviation of either angle for the correction to count as determined.
     min_error_deg : float
         Below this vertical error (the worst over the image, as an angle) the rig needs no
-        correction.
+        correction: the health check's threshold (a rig that is not suspect is left alone).
     min_gain_deg : float
         A correction is applied only when it lowers the worst vertical error by this much
         (as an angle) and by at least a quarter.
@@ -122,7 +122,7 @@ class CorrectionOptions:
     min_spread_fraction: float = 0.35
     min_parallax_spread: float = 0.01
     max_std_deg: float = 0.02
-    min_error_deg: float = 0.5 * DEFAULT_THRESHOLD_DEG
+    min_error_deg: float = DEFAULT_THRESHOLD_DEG
     min_gain_deg: float = 0.01
     loss_scale_px: float = 0.5
     match_threshold_px: float = 1.0

@@ -311,7 +311,12 @@ def vertical_field_px(offsets_px: np.ndarray, positions_px: np.ndarray) -> tuple
         return float("nan"), float("nan")
     xy = np.asarray(positions_px, dtype=np.float64)
     A = np.column_stack([np.ones(len(xy)), xy])
-    keep = np.ones(len(xy), bool)
+    # Start without the matches far from the median (wrong matches that passed the F test, as on
+    # repetitive texture): a turn spreads the offsets too, so the bound is wide (5 MADs, 0.5 px at least).
+    spread = 1.4826 * np.median(np.abs(offsets - np.median(offsets)))
+    keep = np.abs(offsets - np.median(offsets)) <= max(5.0 * spread, 0.5)
+    if keep.sum() < 8:
+        return float("nan"), float("nan")
     for _ in range(3):
         coef, *_ = np.linalg.lstsq(A[keep], offsets[keep], rcond=None)
         r = offsets - A @ coef

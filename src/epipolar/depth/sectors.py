@@ -225,10 +225,12 @@ def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectificatio
     sigma_band = frame.sigma_m[y0:y1] if (frame is not None and sigma_fn is None) else None
     p = float(percentile) / 100.0
     bounds = np.searchsorted(sector_of_col, np.arange(len(edges)))  # a sector's columns are contiguous
-    band_range = band * secant32  # ranges; NaN, 0 or negative: not measured
+    # Column-major, so that each sector's pixels are one contiguous block.
+    band_range = np.multiply(band.T, secant32[:, None], order="C")  # (W, rows) ranges; NaN, 0, < 0: not measured
     with np.errstate(invalid="ignore"):
         measured_band = np.greater(band_range, 0.0)
         measured_band &= np.less(band_range, np.float32(np.inf))
+    n_rows = y1 - y0
     out = []
     for i in range(len(edges) - 1):
         c0, c1 = int(bounds[i]), int(bounds[i + 1])
@@ -237,8 +239,8 @@ def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectificatio
         if n_pixels == 0:
             out.append(SectorDistance(i, a0, a1, math.nan, math.nan, 0.0))
             continue
-        block = band_range[:, c0:c1]
-        ranges = block[measured_band[:, c0:c1]]
+        block = band_range[c0:c1]
+        ranges = block[measured_band[c0:c1]]
         n = len(ranges)
         fraction = n / n_pixels
         if n < MIN_VALID_PIXELS or fraction < min_valid_fraction:
@@ -258,7 +260,7 @@ def sector_distances(frame_or_depth: DepthFrame | np.ndarray, rect: Rectificatio
         distance = _at_rank(at, pos)
         sampling = (_at_rank(at, hi) - _at_rank(at, lo)) / (hi - lo) * spread if hi > lo else 0.0
         # the pixel that gives the distance (its column sets range / depth)
-        row, col = divmod(int(np.argmax(block == np.float32(at[min(round(pos), n - 1)]))), c1 - c0)
+        col, row = divmod(int(np.argmax(block == np.float32(at[min(round(pos), n - 1)]))), n_rows)
         ratio = float(secant[c0 + col])
         if sigma_fn is not None:
             model = float(sigma_fn(float(band[row, c0 + col]))) * ratio
