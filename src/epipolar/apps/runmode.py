@@ -6,7 +6,9 @@ obstacle in each of a few horizontal **sectors** (:func:`sector_distances`), and
 the result to a small text file that the navigation software reads
 (:func:`write_distances`). :class:`RunMode` runs cycles on a trigger (a line on standard
 input, a fixed period, or as fast as it can), keeps the file valid through every failure,
-and checks the calibration now and then with a health monitor.
+and checks the calibration now and then with a health monitor, off the loop
+(:mod:`epipolar.apps.run_health`). The per-pair work is :class:`~epipolar.apps.pipeline.PairWork`;
+continuous cycles overlap on the cores (:class:`~epipolar.apps.pipeline.PairPipeline`).
 
 Sectors
 -------
@@ -56,6 +58,8 @@ starts with ``#`` and is ``# key: value``; every other line is one sector::
   ``no-data`` (nothing good measured yet: every distance is ``nan``; ``detail`` says why).
 - ``detail`` and ``health`` are one line of plain words, ``-`` when there is nothing to
   say; ``data_cycle``/``data_time`` are ``-`` and ``data_age_s`` ``nan`` without data.
+  After an automatic correction ``health`` starts with ``corrected pitch -0.31° roll
+  +0.12° (rig d.corrected-rig.json)``.
 - ``cycle_ms``: acquisition to the report being ready (the file's own write is not in it).
 - ``range_m``: the working range, near and far, metres; ``rows``: the row band used;
   ``percentile``: the percentile that gives a sector's distance.

@@ -106,10 +106,14 @@ class CorrectionOptions:
         Largest standard deviation of either angle for the correction to count as determined.
     min_error_deg : float
         Below this vertical error (the worst over the image, as an angle) the rig needs no
-        correction: the health check's threshold (a rig that is not suspect is left alone).
+        correction: half the health check's threshold (``check --fix``; run mode's
+        auto-correct asks for the threshold itself: only a suspect rig).
     min_gain_deg : float
         A correction is applied only when it lowers the worst vertical error by this much
-        (as an angle) and by at least a quarter.
+        (as an angle) ...
+    min_gain_fraction : float
+        ... and by at least this fraction of it: a turn must explain most of the error (a
+        good rig's residual is not a turn, and a fitted one only trims it).
     loss_scale_px : float
         Scale of the robust loss, rectified pixels (offsets much larger count less).
     match_threshold_px : float
@@ -122,8 +126,9 @@ class CorrectionOptions:
     min_spread_fraction: float = 0.35
     min_parallax_spread: float = 0.01
     max_std_deg: float = 0.02
-    min_error_deg: float = DEFAULT_THRESHOLD_DEG
+    min_error_deg: float = 0.5 * DEFAULT_THRESHOLD_DEG
     min_gain_deg: float = 0.01
+    min_gain_fraction: float = 0.5
     loss_scale_px: float = 0.5
     match_threshold_px: float = 1.0
     max_features: int = 2000
@@ -131,7 +136,8 @@ class CorrectionOptions:
     def __post_init__(self) -> None:
         check_int(self.min_matches, "min_matches", low=8, what="a whole number of at least 8")
         check_int(self.max_features, "max_features", low=8, what="a whole number of at least 8")
-        check_real(self.min_spread_fraction, "min_spread_fraction", low=0.0, high=1.0, what="a fraction from 0 to 1")
+        for name in ("min_spread_fraction", "min_gain_fraction"):
+            check_real(getattr(self, name), name, low=0.0, high=1.0, what="a fraction from 0 to 1")
         for name in ("min_parallax_spread", "max_std_deg", "min_error_deg", "min_gain_deg"):
             check_real(getattr(self, name), name, low=0.0, what="a non-negative number")
         for name in ("loss_scale_px", "match_threshold_px"):
@@ -663,11 +669,12 @@ def correct_rig(rig: StereoRig, rect: Rectification, matches: Sequence[tuple[np.
                       f"{before.describe()}, within {needed:g}° (it would be {after.describe()})", before, fit=fit,
                       after=after)
     gain = before.worst_deg - after.worst_deg
-    if not (gain >= o.min_gain_deg and gain >= 0.25 * before.worst_deg):
+    if not (gain >= o.min_gain_deg and gain >= o.min_gain_fraction * before.worst_deg):
         return refuse(CorrectionRefusal.NO_GAIN, f"a turn of the right camera does not explain the vertical error "
-                      f"({before.describe()} before, {after.describe()} after the best one): the cause is something "
-                      "else (a lens that moved, a changed focal length, a camera that shifted); recalibrate with a "
-                      "board", before, fit=fit, after=after)
+                      f"({before.describe()} before, {after.describe()} after the best one; a correction must remove "
+                      f"at least {100 * o.min_gain_fraction:.0f} % of it): the error is something else (a lens that "
+                      "moved, a changed focal length, a camera that shifted) or too small to tell from the scene",
+                      before, fit=fit, after=after)
     if not np.all(np.isfinite(std)) or max(fit[2], fit[3]) > o.max_std_deg:
         return refuse(CorrectionRefusal.UNCERTAIN, f"the matches do not pin the correction down (± {fit[2]:.3f}° "
                       f"pitch, ± {fit[3]:.3f}° roll; at most ± {o.max_std_deg:g}° needed): use more pairs with "

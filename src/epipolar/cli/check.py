@@ -152,9 +152,9 @@ def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json
         click.echo(f"{where}{n_matched} features matched, {n_used} consistent with the images' own epipolar geometry")
         click.echo(f"{status.status}: {status.summary}")
     if fix:
-        # only a rig the check calls suspect is corrected (its threshold, as an angle)
+        # a rig within half the check's threshold needs no correction
         correction = correct_rig(rig, rect, [(c.left_px, c.right_px) for c in checks], options=CorrectionOptions(),
-                                 require_error_deg=status.threshold_deg)
+                                 require_error_deg=0.5 * status.threshold_deg)
         if board is not None:  # what the board says of the rig that results (corrected or not)
             offset = target_disparity_offset(correction.rig, correction.rectification, images, board)
             correction = dataclasses.replace(correction, disparity_offset=offset)
