@@ -750,3 +750,39 @@ def test_stream_pairs_come_from_the_capture_layer(tmp_path):
     reader.close()
     with pytest.raises(InputError, match="cameras that open"):
         open_pairs("97", "98")
+
+
+def test_pair_work_is_one_function_of_a_pair_and_pipelined_keeps_the_order(world, tmp_path):
+    """What a batch run reuses: PairWork on one pair (with the health figures on request), and
+    pipelined() over a recording, results in order, a bad pair in its place."""
+    from epipolar.apps.pipeline import PairWork, pipelined
+    from epipolar.sources.stereo import FramePair
+
+    work = PairWork(world.rig, world.rect, near_m=1.0, far_m=10.0, n_sectors=5)
+    m = work(FramePair.of(world.left, world.right, index=0, name="one"), health=True)
+    assert len(m.sectors) == 5 and m.health.n_consistent > 50 and m.health.left_px.shape[1] == 2
+    assert set(m.times_ms) >= {"rectify", "match", "depth", "sectors", "health", "total"}
+    nearest = min(s.distance_m for s in m.sectors if s.known)
+    assert nearest == pytest.approx(PLANE_M, rel=0.03)
+    small = np.zeros((10, 10), np.uint8)
+    pairs = [(world.left, world.right), (small, small), (world.left, world.right)]
+    seen = [(pair.name if pair else None, result is not None, type(error).__name__ if error else None)
+            for pair, result, error in pipelined(ArrayPairSource(pairs, name="rec"), work, depth=2)]
+    assert seen == [("rec #1", True, None), ("rec #2", False, "InputError"), ("rec #3", True, None)]
+    with pytest.raises(InputError, match="the left image is 10x10"):
+        work(FramePair.of(small, small, index=0, name="bad"))
+
+
+def test_outputs_that_are_inputs_or_links_are_refused(tmp_path):
+    from epipolar.core.files import check_output_path
+
+    (tmp_path / "in.json").write_text("{}")
+    with pytest.raises(InputError, match="one of the inputs"):
+        check_output_path(tmp_path / "in.json", inputs=[tmp_path / "in.json"], what="-o")
+    os.symlink(tmp_path / "in.json", tmp_path / "link.json")
+    with pytest.raises(InputError, match="is a link"):
+        check_output_path(tmp_path / "link.json", what="-o")
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(InputError, match="not a regular file"):
+        check_output_path(tmp_path / "folder", what="-o")
+    assert check_output_path(tmp_path / "new.json", inputs=[tmp_path / "in.json"]) == tmp_path / "new.json"
