@@ -9,8 +9,9 @@ Usage::
 
 Machines are shared and noisy, so every comparison is a ratio against the OpenCV baseline
 measured in the same run. Every table row names the command that reproduces it. Real data
-comes from ``../shared/data`` relative to the repository (``--data`` to change); a part
-whose data set is absent is skipped with a line saying so.
+comes from ``$EPIPOLAR_DATA`` when set, else ``../shared/data`` relative to the repository
+(``--data`` to change; docs/data.md lists the sets); a part whose data set is absent is
+skipped with a line saying so.
 """
 
 from __future__ import annotations
@@ -31,14 +32,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+import arrays as array_bench
 import capture as capture_bench
 import correction as correction_bench
 import cycles as cycles_bench
 import depth as depth_bench
 import tracking as tracking_bench
-from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, met, num, skipped, table
+from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, data_label, met, num, skipped, table
 from detect import section_detect_12mp, section_detect_accuracy, section_detect_board, section_detect_noboard
 from mono import section_mono_6mp, section_mono_charuco, section_mono_fisheye, section_mono_stereo
+from package import section_import
 from stereo import (
     section_stereo_fisheye,
     section_stereo_rendered,
@@ -82,6 +85,11 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "capture.sweep": ("capture", lambda ctx, key: capture_bench.section_sweep(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "package.import": ("package", section_import),
+    "array.synth": ("array", array_bench.section_array_synth),
+    "array.pycamset": ("array", array_bench.section_array_pycamset),
+    "array.sample": ("array", array_bench.section_array_sample),
+    "dlt.cube": ("array", array_bench.section_dlt_cube),
 }
 
 GROUP_TITLES = {
@@ -93,6 +101,8 @@ GROUP_TITLES = {
     "depth": "## 5. Depth: plain OpenCV SGBM vs epipolar, same images",
     "tracking": "## 6. Tracking: a coloured ball and fiducial markers against known truth",
     "capture": "## 7. Guided capture: views kept and accuracy against fixed-interval capture",
+    "package": "## 8. The package",
+    "array": "## 9. Camera arrays (one joint solve) and 3-D calibration objects (DLT), against known truth",
 }
 
 
@@ -146,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench/run.py", description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, help="markdown file to write (overwritten); default: stdout")
     parser.add_argument("--only", help="comma-separated parts: " + ", ".join(list(GROUP_TITLES) + list(SECTIONS)))
-    parser.add_argument("--data", type=Path, default=DEFAULT_DATA, help="data folder (default: ../shared/data)")
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA,
+                        help="data folder (default: $EPIPOLAR_DATA, else ../shared/data; see docs/data.md)")
     parser.add_argument("--reps", type=int, default=3, help="timing repetitions per image (default 3)")
     parser.add_argument("--cap-s", type=float, default=10.0,
                         help="time cap for one baseline detector call on a no-board image, seconds (default 10)")
@@ -170,7 +181,8 @@ def main(argv: list[str] | None = None) -> int:
             if g != group:
                 body += [GROUP_TITLES[g], ""]
                 if not ctx.data.is_dir() and g != "synth":
-                    body += [f"_Data folder `{ctx.data}` not found: the parts below that need it are skipped._", ""]
+                    body += [f"_Data folder `{data_label(ctx.data)}` not found: the parts below that need it are "
+                             "skipped._", ""]
                 group = g
             print(f"[bench] {key} ...", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
@@ -190,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         f"- Machine: {_machine()}",
         (f"- Python {platform.python_version()}, OpenCV {cv2.__version__}, numpy {np.__version__}; "
          f"epipolar {_revision()}"),
-        f"- Data: `{args.data}`; timing repetitions {args.reps}; baseline cap on no-board images {args.cap_s:g} s",
+        (f"- Data: `{data_label(args.data)}` (relative to the repository; the sets and their checksums are in "
+         f"docs/data.md); timing repetitions {args.reps}; baseline cap on no-board images {args.cap_s:g} s"),
         f"- Total runtime: {total:.0f} s (" + ", ".join(f"{k} {t:.0f} s" for k, t in timings) + ")",
         f"- Machine load (1-minute load average) at start / end: {load_start} / {_load()} on {os.cpu_count()} cores",
         "",

@@ -285,17 +285,21 @@ def test_cli_fix_refusals_write_nothing(world, tmp_path, capsys):
     assert not (tmp_path / "x.json").exists()
 
 
-def test_cli_fix_never_writes_over_an_input_or_through_a_link(world, tmp_path, capsys):
+def test_cli_fix_never_writes_over_an_input(world, tmp_path, capsys):
     bad, _ = _believed(world, 0.5, 0.0)
     save_rig(tmp_path / "bad.json", bad)
     before = (tmp_path / "bad.json").read_bytes()
     assert _check(world, tmp_path / "bad.json", "--fix", "-o", str(tmp_path / "bad.json")) == 1
-    assert "one of the inputs" in capsys.readouterr().err and (tmp_path / "bad.json").read_bytes() == before
-    os.symlink(tmp_path / "elsewhere.json", tmp_path / "link.json")
+    assert "one of this command's inputs" in capsys.readouterr().err
+    assert (tmp_path / "bad.json").read_bytes() == before
+    os.symlink(tmp_path / "bad.json", tmp_path / "link.json")  # the input under another name
     assert _check(world, tmp_path / "bad.json", "--fix", "-o", str(tmp_path / "link.json")) == 1
-    assert "is a link" in capsys.readouterr().err and not (tmp_path / "elsewhere.json").exists()
+    assert "the same file" in capsys.readouterr().err and (tmp_path / "bad.json").read_bytes() == before
+    (tmp_path / "folder.json").mkdir()
+    assert _check(world, tmp_path / "bad.json", "--fix", "-o", str(tmp_path / "folder.json")) == 1
+    assert "not a regular file" in capsys.readouterr().err
     assert _check(world, tmp_path / "bad.json", "--fix", "-o", str(world.root / "left.png")) == 1
-    assert "one of the inputs" in capsys.readouterr().err
+    assert "one of this command's inputs" in capsys.readouterr().err
     assert _check(world, tmp_path / "bad.json", "--fix") == 2
     assert "needs -o" in capsys.readouterr().err
     assert _check(world, tmp_path / "bad.json", "-o", str(tmp_path / "y.json")) == 2
@@ -377,9 +381,13 @@ def test_auto_correct_refuses_what_it_cannot_do(world, tmp_path):
     assert "one distance" in reports[-1].health
     with pytest.raises(InputError, match="needs the calibration health check"):
         RunMode(bad, tmp_path / "d.txt", ArrayPairSource([]), options=RunOptions(auto_correct=True))
-    os.symlink(tmp_path / "nowhere.json", tmp_path / "e.corrected-rig.json")
-    with pytest.raises(InputError, match="is a link"):
+    save_rig(tmp_path / "e.corrected-rig.json", bad)  # the input rig is where the corrected one would go
+    with pytest.raises(InputError, match="one of this command's inputs"):
         RunMode(bad, tmp_path / "e.txt", ArrayPairSource([]), options=RunOptions(auto_correct=True),
+                monitor=HealthMonitor(bad, bad_rect), rig_path=str(tmp_path / "e.corrected-rig.json"))
+    (tmp_path / "g.corrected-rig.json").mkdir()
+    with pytest.raises(InputError, match="not a regular file"):
+        RunMode(bad, tmp_path / "g.txt", ArrayPairSource([]), options=RunOptions(auto_correct=True),
                 monitor=HealthMonitor(bad, bad_rect))
     assert main(["run", "--rig", str(world.root / "rig.json"), "--left", "x", "--right", "y", "--out",
                  str(tmp_path / "f.txt"), "--auto-correct", "--no-health"]) == 2

@@ -10,7 +10,9 @@ from .auto_correct import AutoCorrector as AutoCorrector
 from .auto_correct import corrected_rig_path as corrected_rig_path
 from .auto_correct import total_turn_deg as total_turn_deg
 from .capture_web import PAGE as PAGE
+from .capture_web import TOKEN_HEADER as TOKEN_HEADER
 from .capture_web import CaptureServer as CaptureServer
+from .capture_web import check_address as check_address
 from .capture_web import check_port as check_port
 from .pipeline import HealthEvent as HealthEvent
 from .pipeline import HealthWorker as HealthWorker
@@ -23,6 +25,7 @@ from .run_options import parse_period as parse_period
 from .run_options import parse_rows as parse_rows
 from .runmode import EXIT_INTERRUPTED as EXIT_INTERRUPTED
 from .runmode import EXIT_SOURCE_FAILED as EXIT_SOURCE_FAILED
+from .runmode import STOP_SIGNALS as STOP_SIGNALS
 from .runmode import CycleResult as CycleResult
 from .runmode import HealthMonitorLike as HealthMonitorLike
 from .runmode import RunMode as RunMode

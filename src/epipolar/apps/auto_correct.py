@@ -71,16 +71,15 @@ class AutoCorrector:
         self.last_note = ""
 
     def check_target(self) -> None:
-        """Refuse, before any cycle, a target that is a link, not a regular file, or the input rig.
+        """Refuse, before any cycle, a target that is the input rig, not a regular file, or not writable.
 
         Raises
         ------
         InputError
         """
-        from epipolar.core.files import check_output_path
+        from epipolar.core.files import check_outputs
 
-        check_output_path(self.path, inputs=[self.rig_path] if self.rig_path else [],
-                          what="auto-correct's corrected rig")
+        check_outputs([self.path], inputs=[self.rig_path] if self.rig_path else [])
 
     def propose(self, monitor: Any, status: Any, work: PairWork,
                 run: Callable[..., Any] | None = None) -> tuple[RigCorrection, PairWork | None] | None:

@@ -18,9 +18,8 @@ from epipolar.calibration.correction import (
     target_disparity_offset,
 )
 from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, HealthMonitor, HealthOptions
-from epipolar.cli._common import BOARD, ParsedType
+from epipolar.cli._common import BOARD, ParsedType, guard_outputs
 from epipolar.core.errors import InputError
-from epipolar.core.files import check_output_path
 from epipolar.io.fields import now_utc
 from epipolar.io.rig_file import load_rig_corrections, load_rig_file, save_rig
 from epipolar.sources.pairs import StereoPair, pair_files, pair_side_by_side
@@ -126,9 +125,9 @@ def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json
     if board is not None and not fix:
         raise click.UsageError("--board detects a disparity offset for --fix; add --fix")
     pairs = _pairs(left, right, split)
-    if fix:
-        inputs = [rig_path, *(p for pair in pairs for p in (pair.left_path, pair.right_path))]
-        check_output_path(out_path, inputs=inputs, what="-o")
+    if fix:  # never over the rig or an image it reads
+        guard_outputs(outputs=[out_path], inputs=[rig_path, *(p for pair in pairs for p in (pair.left_path,
+                                                                                              pair.right_path))])
     rig, rect, calibration = load_rig_file(rig_path)
     if rect is None:
         rect = rectify_calibrated(rig)

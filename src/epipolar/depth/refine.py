@@ -160,8 +160,10 @@ class _Workspace:
         image itself, the same linear filter for both views, so a shift between them passes
         through unchanged.
         """
-        out = cv2.sepFilter2D(image, cv2.CV_32F, _GAUSS, _GAUSS, dst=self[name], borderType=cv2.BORDER_REFLECT_101)
-        mean = cv2.boxFilter(image, cv2.CV_32F, (box, box), dst=self["mean"], borderType=cv2.BORDER_REFLECT_101)
+        out: np.ndarray = cv2.sepFilter2D(image, cv2.CV_32F, _GAUSS, _GAUSS, dst=self[name],
+                                          borderType=cv2.BORDER_REFLECT_101)
+        mean: np.ndarray = cv2.boxFilter(image, cv2.CV_32F, (box, box), dst=self["mean"],
+                                         borderType=cv2.BORDER_REFLECT_101)
         out -= mean
         sq = np.multiply(out, out, out=mean)
         cv2.blur(sq, (box, box), dst=sq)

@@ -27,6 +27,7 @@ import math
 import os
 import re
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -167,8 +168,8 @@ def read_pfm(path: PathLike) -> np.ndarray:
         raise FileFormatError(f"{where}: it holds {len(pixels)} bytes of pixels, {len(pixels) - expected} more than "
                               f"{shape} float32 needs ({expected}); the header's size is wrong")
     dtype = np.dtype("<f4") if scale < 0 else np.dtype(">f4")
-    shape = (height, width, 3) if channels == 3 else (height, width)
-    values = np.frombuffer(pixels, dtype=dtype).reshape(shape)
+    dims: tuple[int, ...] = (height, width, 3) if channels == 3 else (height, width)
+    values = np.frombuffer(pixels, dtype=dtype).reshape(dims)
     return np.ascontiguousarray(values[::-1], dtype=np.float32)
 
 
@@ -200,11 +201,11 @@ def write_pfm(path: PathLike, array) -> Path:
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[..., 0]
     if not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] == 3)):
-        raise InputError(f"write_pfm: the array must be (H, W) or (H, W, 3), got shape {a.shape}")
+        raise InputError(f"a PFM file holds an array of (H, W) or (H, W, 3), got shape {a.shape}")
     if a.size == 0:
-        raise InputError(f"write_pfm: the array is empty (shape {a.shape})")
+        raise InputError(f"a PFM file cannot hold an empty array (shape {a.shape})")
     if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer) or a.dtype == bool):
-        raise InputError(f"write_pfm: the array must hold real numbers, got dtype {a.dtype}")
+        raise InputError(f"a PFM file holds real numbers, got dtype {a.dtype}")
     values = a.astype("<f4")
     values[np.isnan(values)] = np.inf
     kind = "PF" if values.ndim == 3 else "Pf"
@@ -462,28 +463,28 @@ def write_ply(path: PathLike, points_m, colors=None, *, voxel_m: float | None = 
     """
     pts = np.asarray(points_m)
     if pts.ndim < 2 or pts.shape[-1] != 3:
-        raise InputError(f"write_ply: points_m must be (N, 3) or (H, W, 3), got shape {pts.shape}")
+        raise InputError(f"points_m: expected (N, 3) or (H, W, 3), got shape {pts.shape}")
     if not (np.issubdtype(pts.dtype, np.floating) or np.issubdtype(pts.dtype, np.integer)):
-        raise InputError(f"write_ply: points_m must hold real numbers, got dtype {pts.dtype}")
+        raise InputError(f"points_m: expected real numbers, got dtype {pts.dtype}")
     pts = pts.reshape(-1, 3).astype(np.float64)
     cols = None
     if colors is not None:
         c = np.asarray(colors)
         if c.shape != np.asarray(points_m).shape:
-            raise InputError(f"write_ply: colors has shape {c.shape} but points_m has {np.asarray(points_m).shape}; "
+            raise InputError(f"colors has shape {c.shape} but points_m has {np.asarray(points_m).shape}; "
                              "give one RGB colour per point")
         if c.dtype != np.uint8 and (not np.issubdtype(c.dtype, np.integer)
                                     or (c.size and (c.min() < 0 or c.max() > 255))):
-            raise InputError(f"write_ply: colors must be uint8 RGB 0..255, got {c.dtype}"
+            raise InputError(f"colors: expected uint8 RGB 0..255, got {c.dtype}"
                              + (" (floats in 0..1: multiply by 255 and round)" if c.dtype.kind == "f" else ""))
         cols = c.reshape(-1, 3).astype(np.uint8)
     if voxel_m is not None:
         try:
             voxel_m = float(voxel_m)
         except (TypeError, ValueError):
-            raise InputError(f"write_ply: voxel_m must be a positive length in metres, got {voxel_m!r}") from None
+            raise InputError(f"voxel_m: expected a positive length in metres, got {voxel_m!r}") from None
         if not (math.isfinite(voxel_m) and voxel_m > 0):
-            raise InputError(f"write_ply: voxel_m must be a positive length in metres, got {voxel_m!r}")
+            raise InputError(f"voxel_m: expected a positive length in metres, got {voxel_m!r}")
     keep = np.all(np.isfinite(pts), axis=1)
     pts = pts[keep]
     if cols is not None:
@@ -619,14 +620,14 @@ def read_ply(path: PathLike) -> tuple[np.ndarray, np.ndarray | None]:
             if any(t is None for _, t in eprops):
                 raise FileFormatError(f"{where}: element {name!r} before the vertices has a list property, so "
                                       "where the vertices start cannot be known")
-            offset += n_rows * np.dtype([(p, order + t) for p, t in eprops]).itemsize
-        dtype = np.dtype([(p, order + t) for p, t in props])
+            offset += n_rows * np.dtype([(p, order + str(t)) for p, t in eprops]).itemsize
+        dtype = np.dtype([(p, order + str(t)) for p, t in props])
         need = offset + count * dtype.itemsize
         if len(body) < need:
             raise FileFormatError(f"{where}: truncated: {count} vertices need {need} bytes after the header, the "
                                   f"file has {len(body)}")
-        table = np.frombuffer(body, dtype=dtype, count=count, offset=offset)
-        column = {name: table[name] for name in prop_names}
+        records: Any = np.frombuffer(body, dtype=dtype, count=count, offset=offset)
+        column = {name: records[name] for name in prop_names}
     points = np.stack([column[a] for a in "xyz"], axis=1).astype(np.float32)
     colors = None
     if has_color:

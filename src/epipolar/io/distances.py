@@ -41,6 +41,7 @@ class Status(enum.StrEnum):
     CALIBRATION_SUSPECT = "calibration-suspect"
     STALE = "stale"
     NO_DATA = "no-data"
+    STOPPED = "stopped"  # the producer ended on a signal; the sector lines are its last ones
 
 
 def one_line(text) -> str:
@@ -270,7 +271,9 @@ class DistancesReport:
                 raise FileFormatError(f"{where}: line {n}: a distance is positive or nan: {line!r}")
             sectors.append(SectorDistance(i, a0, a1, d, s, v))
         near_m, far_m = pair("range_m")
-        return cls(time=when("time"), cycle=integer("cycle"), rig="" if header["rig"] == _NONE else header["rig"],
+        time, cycle = when("time"), integer("cycle")
+        assert time is not None and cycle is not None  # required fields: never None
+        return cls(time=time, cycle=cycle, rig="" if header["rig"] == _NONE else header["rig"],
                    status=status, detail=header["detail"], health=header["health"],
                    data_cycle=integer("data_cycle", optional=True), data_time=when("data_time", optional=True),
                    cycle_ms=number(header["cycle_ms"], "cycle_ms", nan_ok=True), near_m=near_m, far_m=far_m,

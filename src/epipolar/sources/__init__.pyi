@@ -1,9 +1,13 @@
+from . import arrays as arrays
 from . import frames as frames
 from . import images as images
 from . import live as live
 from . import pairs as pairs
 from . import stereo as stereo
 from . import videos as videos
+from .arrays import (
+    match_array_files as match_array_files,
+)
 from .frames import CameraSettings as CameraSettings
 from .frames import DeviceSource as DeviceSource
 from .frames import DeviceStoppedError as DeviceStoppedError
