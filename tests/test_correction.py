@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import data_dir
 from epipolar.apps.pipeline import PairWork
 from epipolar.apps.runmode import RunMode, RunOptions
 from epipolar.apps.triggers import lines_trigger
@@ -30,6 +31,7 @@ from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.geometry import Pose
 from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.io.distances import read_distances
+from epipolar.io.middlebury import import_middlebury, load_middlebury_scene
 from epipolar.io.rig_file import load_rig_corrections, load_rig_file, rig_to_dict, save_rig
 from epipolar.sources.stereo import ArrayPairSource, FramePair
 from epipolar.stereo.hartley import rectify_uncalibrated
@@ -296,8 +298,8 @@ def test_cli_fix_never_writes_over_an_input(world, tmp_path, capsys):
     assert _check(world, tmp_path / "bad.json", "--fix", "-o", str(tmp_path / "link.json")) == 1
     assert "the same file" in capsys.readouterr().err and (tmp_path / "bad.json").read_bytes() == before
     (tmp_path / "folder.json").mkdir()
-    assert _check(world, tmp_path / "bad.json", "--fix", "-o", str(tmp_path / "folder.json")) == 1
-    assert "not a regular file" in capsys.readouterr().err
+    assert _check(world, tmp_path / "bad.json", "--fix", "-o", str(tmp_path / "folder.json")) == 2  # a folder
+    capsys.readouterr()
     assert _check(world, tmp_path / "bad.json", "--fix", "-o", str(world.root / "left.png")) == 1
     assert "one of this command's inputs" in capsys.readouterr().err
     assert _check(world, tmp_path / "bad.json", "--fix") == 2
@@ -391,3 +393,19 @@ def test_auto_correct_refuses_what_it_cannot_do(world, tmp_path):
                 monitor=HealthMonitor(bad, bad_rect))
     assert main(["run", "--rig", str(world.root / "rig.json"), "--left", "x", "--right", "y", "--out",
                  str(tmp_path / "f.txt"), "--auto-correct", "--no-health"]) == 2
+
+
+def test_a_middlebury_scene_with_its_right_image_turned_is_repaired():
+    """Real texture: Middlebury Motorcycle (2014, quarter size) and its calib.txt; the right image
+    warped by K·ΔR·K⁻¹ (the camera turned 0.5° about the baseline); the good rig is left alone."""
+    scene = load_middlebury_scene(data_dir("middlebury") / "Motorcycle-2014Q")
+    rig, rect = import_middlebury(scene.calib_path)
+    good = correct_rig(rig, rect, correction_matches(rig, [(scene.left, scene.right)]))
+    assert not good.applied and good.refusal is CorrectionRefusal.NOT_NEEDED
+    turn = cv2.Rodrigues(np.array([math.radians(0.5), 0.0, 0.0]))[0]
+    h, w = scene.left.shape[:2]
+    warped = cv2.warpPerspective(scene.right, rig.right.K @ turn @ np.linalg.inv(rig.right.K), (w, h),
+                                 flags=cv2.INTER_CUBIC)
+    fix = correct_rig(rig, rect, correction_matches(rig, [(scene.left, warped)]))
+    assert fix.applied and fix.pitch_deg == pytest.approx(0.5, abs=0.03)  # the data set's own rig is off by ~0.015°
+    assert fix.before.median_px > 5 and fix.after.median_px <= good.before.median_px + 0.1

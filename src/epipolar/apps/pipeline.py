@@ -358,7 +358,7 @@ class HealthWorker:
         self._correct = correct
         self._nice = int(nice)
         self._process = bool(process)
-        self._pool = None
+        self._pool: Any = None  # a ProcessPoolExecutor once started
         self._lock = threading.Condition()
         self._pending: tuple[np.ndarray, np.ndarray, int] | None = None
         self._events: list[HealthEvent] = []
@@ -464,7 +464,9 @@ class HealthWorker:
                     self._lock.wait()
                 if self._closed:
                     return
-                left, right, cycle = self._pending
+                pending = self._pending
+                assert pending is not None  # waited for above
+                left, right, cycle = pending
                 self._pending = None
                 self._busy = True
                 monitor, generation = self.monitor, self.generation

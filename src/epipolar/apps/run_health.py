@@ -88,6 +88,7 @@ class RunHealth:
             self._worker = HealthWorker(self.monitor, correct=correct, process=self.process)
 
     def _propose(self, monitor: Any, status: Any, run: Callable) -> Any:
+        assert self._work is not None  # set by start() before any check
         return self.corrector.propose(monitor, status, self._work, run)
 
     def offer(self, pair: FramePair, cycle: int, work: PairWork) -> None:
@@ -100,6 +101,7 @@ class RunHealth:
         self._since = 1
         self.start(work)
         self._work = work
+        assert self._worker is not None  # started above (there is a monitor)
         self._worker.offer(pair.left, pair.right, cycle)
 
     def take(self, *, calibration: StereoCalibration | None,
@@ -142,6 +144,7 @@ class RunHealth:
             log.warning("calibration suspect, %s", self.corrector.last_note)
             return None
         self.monitor = self.monitor.for_rig(fix.rig, fix.rectification)
+        assert self._worker is not None  # the event came from it
         self._worker.replace_monitor(self.monitor)
         self._work = work
         self.applied.append(fix)

@@ -515,12 +515,12 @@ class RunMode:
             t = time.perf_counter()
             pair, message, ended, acquire_ms = self._acquire()
             if pair is None:
-                error = InputError(message)
+                failure = InputError(message)
                 if ended:
                     pipe.submit_end(start=t, acquire_ms=acquire_ms)
                     self._end_message = message
                 else:
-                    pipe.submit_failure(error, start=t, acquire_ms=acquire_ms)
+                    pipe.submit_failure(failure, start=t, acquire_ms=acquire_ms)
                 break
             pipe.submit(pair, start=t, acquire_ms=acquire_ms, work=self.work)
         job, measurement, error = pipe.take()
@@ -535,6 +535,7 @@ class RunMode:
                   ended: bool, acquire_ms: float) -> CycleResult:
         times = {"acquire": acquire_ms}
         if measurement is not None:
+            pair = measurement.pair
             times.update({k: measurement.times_ms[k] for k in ("rectify", "match", "depth", "sectors")})
             self.health.offer(pair, n, self.work)
             status = Status.CALIBRATION_SUSPECT if self.health.suspect else Status.OK

@@ -23,7 +23,7 @@ import enum
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -426,7 +426,7 @@ class HealthMonitor:
         threshold_px = o.threshold_for(focal)
         threshold_deg = (o.threshold_deg if o.threshold_px is None
                          else math.degrees(math.atan(o.threshold_px / focal)) if focal > 0 else float("nan"))
-        common = {"trend_px_per_check": trend, "survived_fraction": survived, "n_matches": len(offsets),
+        common: dict[str, Any] = {"trend_px_per_check": trend, "survived_fraction": survived, "n_matches": len(offsets),
                   "n_checks": len(checks), "threshold_px": threshold_px, "threshold_deg": threshold_deg,
                   "focal_px": focal, "calibration_vertical_px": self.calibration_vertical_px,
                   "threshold_in_px": o.threshold_px is not None}

@@ -215,7 +215,7 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
     records = list(corrections)
     for i, record in enumerate(records):
         if not isinstance(record, CorrectionRecord):
-            raise InputError(f"rig_to_dict: corrections[{i}] must be a CorrectionRecord, got {type(record).__name__}")
+            raise InputError(f"corrections[{i}]: expected a CorrectionRecord, got {type(record).__name__}")
     if records:
         data["corrections"] = [record.to_dict() for record in records]
     if calibration is not None:
