@@ -34,6 +34,8 @@ import numpy as np
 
 import arrays as array_bench
 import capture as capture_bench
+import correction as correction_bench
+import cycles as cycles_bench
 import depth as depth_bench
 import tracking as tracking_bench
 import uncertainty as uncertainty_bench
@@ -66,6 +68,8 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "stereo.webcam": ("stereo", section_stereo_webcam),
     "stereo.synth": ("stereo", section_stereo_synth),
     "stereo.rendered": ("stereo", section_stereo_rendered),
+    "stereo.correction": ("stereo", lambda ctx, key: correction_bench.section_correction(
+        ctx, key, cmd=cmd, num=num, table=table, met=met, skipped=skipped)),
     "depth.middlebury": ("depth", lambda ctx, key: depth_bench.section_middlebury(
         ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
     "depth.planes": ("depth", lambda ctx, key: depth_bench.section_planes(
@@ -76,6 +80,8 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "depth.defaults": ("depth", lambda ctx, key: depth_bench.section_defaults(
         ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
+    "depth.cycles": ("depth", lambda ctx, key: cycles_bench.section_cycles(
+        ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "tracking.ball": ("tracking", lambda ctx, key: tracking_bench.section_ball(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "tracking.markers": ("tracking", lambda ctx, key: tracking_bench.section_markers(

@@ -1,13 +1,28 @@
+from . import auto_correct as auto_correct
 from . import capture_web as capture_web
+from . import pipeline as pipeline
+from . import run_health as run_health
 from . import run_options as run_options
 from . import runmode as runmode
 from . import show as show
 from . import triggers as triggers
+from .auto_correct import AutoCorrector as AutoCorrector
+from .auto_correct import corrected_rig_path as corrected_rig_path
+from .auto_correct import total_turn_deg as total_turn_deg
 from .capture_web import PAGE as PAGE
 from .capture_web import TOKEN_HEADER as TOKEN_HEADER
 from .capture_web import CaptureServer as CaptureServer
 from .capture_web import check_address as check_address
 from .capture_web import check_port as check_port
+from .pipeline import HealthEvent as HealthEvent
+from .pipeline import HealthWorker as HealthWorker
+from .pipeline import PairMeasurement as PairMeasurement
+from .pipeline import PairPipeline as PairPipeline
+from .pipeline import PairWork as PairWork
+from .pipeline import pipelined as pipelined
+from .run_health import (
+    RunHealth as RunHealth,
+)
 from .run_options import parse_period as parse_period
 from .run_options import parse_rows as parse_rows
 from .runmode import EXIT_INTERRUPTED as EXIT_INTERRUPTED
@@ -21,6 +36,7 @@ from .runmode import RunSummary as RunSummary
 from .runmode import time_cycles as time_cycles
 from .show import ShowKind as ShowKind
 from .show import render_show as render_show
+from .triggers import ContinuousTrigger as ContinuousTrigger
 from .triggers import continuous_trigger as continuous_trigger
 from .triggers import lines_trigger as lines_trigger
 from .triggers import period_trigger as period_trigger

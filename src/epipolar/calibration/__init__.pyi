@@ -5,6 +5,7 @@ from . import array_verdict as array_verdict
 from . import bundle as bundle
 from . import capture as capture
 from . import capture_rules as capture_rules
+from . import correction as correction
 from . import diff as diff
 from . import dlt as dlt
 from . import dlt_types as dlt_types
@@ -64,6 +65,19 @@ from .capture_rules import advice as advice
 from .capture_rules import board_motion as board_motion
 from .capture_rules import coverage_of as coverage_of
 from .capture_rules import view_features as view_features
+from .correction import CORRECTION_KIND as CORRECTION_KIND
+from .correction import NOT_OBSERVABLE as NOT_OBSERVABLE
+from .correction import CorrectionOptions as CorrectionOptions
+from .correction import CorrectionRecord as CorrectionRecord
+from .correction import CorrectionRefusal as CorrectionRefusal
+from .correction import DisparityOffset as DisparityOffset
+from .correction import RigCorrection as RigCorrection
+from .correction import VerticalError as VerticalError
+from .correction import correct_rig as correct_rig
+from .correction import corrected_calibration as corrected_calibration
+from .correction import correction_matches as correction_matches
+from .correction import rotate_right_camera as rotate_right_camera
+from .correction import target_disparity_offset as target_disparity_offset
 from .diff import DIFF_CELLS as DIFF_CELLS
 from .diff import WITHIN_NOISE_RATIO as WITHIN_NOISE_RATIO
 from .diff import diff_calibrations as diff_calibrations
@@ -76,12 +90,16 @@ from .dlt import pose_from_points3d as pose_from_points3d
 from .dlt_types import (
     ObjectPose as ObjectPose,
 )
+from .health import DEFAULT_THRESHOLD_DEG as DEFAULT_THRESHOLD_DEG
 from .health import HealthCheck as HealthCheck
 from .health import HealthMonitor as HealthMonitor
 from .health import HealthOptions as HealthOptions
 from .health import HealthState as HealthState
 from .health import HealthStatus as HealthStatus
 from .health import check_pair as check_pair
+from .health import health_check as health_check
+from .health import offset_focal_px as offset_focal_px
+from .health import vertical_field_px as vertical_field_px
 from .mono import calibrate_camera as calibrate_camera
 from .mono import pinhole_flags as pinhole_flags
 from .mono_verdict import back_uncovered as back_uncovered

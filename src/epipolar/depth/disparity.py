@@ -495,8 +495,9 @@ class DisparityMatcher:
         raw = self._left.compute(left_p, right_p)[:, pad_l:pad_l + width]
         times["match"] = time.perf_counter() - t
         invalid_raw = (o.min_disparity - 1) * _FIXED
-        d = raw.astype(np.float32) / np.float32(_FIXED)
-        d[raw <= invalid_raw] = np.nan
+        d = raw.astype(np.float32)
+        d *= np.float32(1.0 / _FIXED)
+        np.copyto(d, np.float32(np.nan), where=raw <= invalid_raw)
         if pad_l or pad_r:
             # a match in the padding is a pixel the right camera did not see; one whose window
             # reaches into it is a guess (on a plane: 0.2-0.5 px off within 4 px of the edge)
