@@ -1,6 +1,7 @@
 from . import capture as capture
 from . import capture_rules as capture_rules
 from . import health as health
+from . import health_timeline as health_timeline
 from . import mono as mono
 from . import mono_verdict as mono_verdict
 from . import session as session
@@ -31,6 +32,10 @@ from .health import HealthOptions as HealthOptions
 from .health import HealthState as HealthState
 from .health import HealthStatus as HealthStatus
 from .health import check_pair as check_pair
+from .health_timeline import DEFAULT_CONFIRM as DEFAULT_CONFIRM
+from .health_timeline import HealthChange as HealthChange
+from .health_timeline import HealthTimeline as HealthTimeline
+from .health_timeline import health_changes as health_changes
 from .mono import calibrate_camera as calibrate_camera
 from .mono import pinhole_flags as pinhole_flags
 from .mono_verdict import corner_coverage as corner_coverage

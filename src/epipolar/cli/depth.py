@@ -110,34 +110,11 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
         left_img, right_img = (cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) if im.ndim == 3 else im
                                for im in (left_img, right_img))
 
-    overrides = {k: v for k, v in dict(matcher=matcher, mode=mode, block_size=block_size,  # noqa: C408
-                                       uniqueness_ratio=uniqueness_ratio, p1=p1, p2=p2, lr_check=lr_check,
-                                       disp12_max_diff=disp12_max_diff, pre_filter_cap=pre_filter_cap,
-                                       texture_threshold=texture_threshold,
-                                       refine_iterations=refine_iterations, fill=fill, wls=wls).items()
-                 if v is not None}
-    if speckle is not None:
-        try:
-            window, _, spread = speckle.partition("/")
-            overrides.update(speckle_window=int(window), speckle_range=int(spread))
-        except ValueError:
-            raise click.BadParameter(f"{speckle!r}: expected WINDOW/RANGE, e.g. 100/2", param_hint="--speckle") from None
-    options = DisparityOptions.preset(preset, **overrides)
-    near_m = far_m = None
-    if disparities is not None:
-        if depth_range is not None:
-            raise click.UsageError("give --range (metres) or --disparities (pixels), not both")
-        try:
-            lo, _, hi = disparities.partition("..")
-            lo_px, hi_px = int(lo), int(hi)
-        except ValueError:
-            raise click.BadParameter(f"{disparities!r}: expected MIN..MAX pixels, e.g. 0..64",
-                                     param_hint="--disparities") from None
-        if hi_px <= lo_px:
-            raise click.BadParameter(f"{disparities!r}: MAX must exceed MIN", param_hint="--disparities")
-        options = options.with_range(lo_px, int(math.ceil((hi_px - lo_px) / 16) * 16))
-    else:
-        near_m, far_m = depth_range if depth_range is not None else DEFAULT_RANGE
+    options, near_m, far_m = depth_settings(
+        depth_range=depth_range, preset=preset, matcher=matcher, mode=mode, block_size=block_size,
+        disparities=disparities, uniqueness_ratio=uniqueness_ratio, speckle=speckle, p1=p1, p2=p2,
+        disp12_max_diff=disp12_max_diff, pre_filter_cap=pre_filter_cap, texture_threshold=texture_threshold,
+        lr_check=lr_check, refine_iterations=refine_iterations, fill=fill, wls=wls)
     engine = StereoDepth(rig, rect, options=options, near_m=near_m, far_m=far_m, calibration=calibration)
     frame = engine(left_img, right_img, rectified=rectified)
 
@@ -173,6 +150,47 @@ def depth(rig_path, left, right, out_dir, depth_range, preset, matcher, mode, bl
     click.echo(f"{summary['cloud_points']} points in cloud.ply; {1000 * frame.time_s['total']:.0f} ms")
     click.echo(f"wrote {len(outputs.files)} files to {out}")
     return 0
+
+
+#: The options of 'epipolar depth' that set the matcher and the range (shared with 'epipolar batch depth').
+DEPTH_KNOBS = ("depth_range", "preset", "matcher", "mode", "block_size", "disparities", "uniqueness_ratio", "speckle",
+               "p1", "p2", "disp12_max_diff", "pre_filter_cap", "texture_threshold", "lr_check", "refine_iterations",
+               "fill", "wls")
+
+
+def depth_settings(*, depth_range, preset, matcher, mode, block_size, disparities, uniqueness_ratio, speckle, p1, p2,
+                   disp12_max_diff, pre_filter_cap, texture_threshold, lr_check, refine_iterations, fill,
+                   wls) -> tuple[DisparityOptions, float | None, float | None]:
+    """The matcher's options and the working range (metres, or None with --disparities) from the knobs."""
+    overrides = {k: v for k, v in dict(matcher=matcher, mode=mode, block_size=block_size,  # noqa: C408
+                                       uniqueness_ratio=uniqueness_ratio, p1=p1, p2=p2, lr_check=lr_check,
+                                       disp12_max_diff=disp12_max_diff, pre_filter_cap=pre_filter_cap,
+                                       texture_threshold=texture_threshold,
+                                       refine_iterations=refine_iterations, fill=fill, wls=wls).items()
+                 if v is not None}
+    if speckle is not None:
+        try:
+            window, _, spread = speckle.partition("/")
+            overrides.update(speckle_window=int(window), speckle_range=int(spread))
+        except ValueError:
+            raise click.BadParameter(f"{speckle!r}: expected WINDOW/RANGE, e.g. 100/2", param_hint="--speckle") from None
+    options = DisparityOptions.preset(preset, **overrides)
+    near_m = far_m = None
+    if disparities is not None:
+        if depth_range is not None:
+            raise click.UsageError("give --range (metres) or --disparities (pixels), not both")
+        try:
+            lo, _, hi = disparities.partition("..")
+            lo_px, hi_px = int(lo), int(hi)
+        except ValueError:
+            raise click.BadParameter(f"{disparities!r}: expected MIN..MAX pixels, e.g. 0..64",
+                                     param_hint="--disparities") from None
+        if hi_px <= lo_px:
+            raise click.BadParameter(f"{disparities!r}: MAX must exceed MIN", param_hint="--disparities")
+        options = options.with_range(lo_px, int(math.ceil((hi_px - lo_px) / 16) * 16))
+    else:
+        near_m, far_m = depth_range if depth_range is not None else DEFAULT_RANGE
+    return options, near_m, far_m
 
 
 COMMANDS = [depth]

@@ -35,7 +35,7 @@ def _kind(path: Path) -> str:
                    "when the paths recorded in FILE do not exist here.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="HTML file to write.")
 def report(file, images, output) -> int:
-    """Write an HTML report of a camera file or a rig file: the verdict first, then the figures.
+    """Write an HTML report of a camera file, a rig file, or a batch's frames.csv (its timeline).
 
     The report is one file with everything inside (no network needed): parameters with
     their standard deviations, per-view RMS, corner coverage, residuals, the distortion
@@ -48,13 +48,18 @@ def report(file, images, output) -> int:
     Examples:
       epipolar report camera.json -o camera.html
       epipolar report rig.json --images photos/ -o rig.html
+      epipolar report drive/frames.csv -o timeline.html     (from 'epipolar batch')
     """
     from epipolar.report.camera import camera_report
     from epipolar.report.html import write_report
     from epipolar.report.rig import rig_report
 
     path = Path(file)
-    if _kind(path) == "rig":
+    if path.suffix.lower() == ".csv":
+        from epipolar.report.timeline import timeline_report
+
+        html = timeline_report(path, title=f"Timeline: {path}")
+    elif _kind(path) == "rig":
         rig, rect, calibration = load_rig_file(path)
         html = rig_report(calibration if calibration is not None else rig, rectification=rect, images=list(images),
                           title=f"Stereo rig report: {path.name}")

@@ -122,14 +122,11 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
         raise click.UsageError("give --left and --right, or --sbs, not both")
     if sbs is None and (left is None or right is None):
         raise click.UsageError("give --left SRC and --right SRC (or one side-by-side --sbs SRC)")
-    if color is not None and hsv is not None:
-        raise click.UsageError("give --color or --hsv, not both")
     if out_path is None and jsonl is None and udp is None and show_dir is None and quiet:
         raise click.UsageError("with --quiet give an output: -o CSV, --jsonl, --udp or --show")
+    options = track_options(color=color, hsv=hsv, gate_px=gate_px, accel=accel, max_gap_s=max_gap_s,
+                            min_area=min_area, no_filter=no_filter, dense=dense, range_m=range_m)
     rig, rect, _ = load_rig_file(rig_path)
-    options = TrackOptions(color=hsv or color or COLORS["red"], gate_px=gate_px, accel_sigma_m_s2=accel,
-                           max_gap_s=max_gap_s, min_area_px=min_area, filter=not no_filter, dense=dense,
-                           near_m=range_m[0], far_m=min(range_m[1], 1e3))
     tracker = Tracker(rig, options, rect=rect)
     to_stdout = jsonl == "-"
     human = (lambda text: click.echo(text, err=True)) if to_stdout else click.echo
@@ -190,6 +187,19 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
     click.echo(f"tracked {tracked} of {n} frames ({lost} lost); {rejected} blob pairs rejected by the epipolar gate"
                + (f"; wrote {out_path}" if out_path else ""), err=True)
     return 0
+
+
+#: The options of 'epipolar track' that set the object and the filter (shared with 'epipolar batch track').
+TRACK_KNOBS = ("color", "hsv", "dense", "range_m", "gate_px", "accel", "max_gap_s", "min_area", "no_filter")
+
+
+def track_options(*, color, hsv, gate_px, accel, max_gap_s, min_area, no_filter, dense, range_m) -> TrackOptions:
+    """The tracker's options from the knobs of 'epipolar track'."""
+    if color is not None and hsv is not None:
+        raise click.UsageError("give --color or --hsv, not both")
+    return TrackOptions(color=hsv or color or COLORS["red"], gate_px=gate_px, accel_sigma_m_s2=accel,
+                        max_gap_s=max_gap_s, min_area_px=min_area, filter=not no_filter, dense=dense,
+                        near_m=range_m[0], far_m=min(range_m[1], 1e3))
 
 
 @click.command("track-pick")

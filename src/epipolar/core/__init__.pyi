@@ -26,6 +26,7 @@ from .errors import InputError as InputError
 from .files import PathLike as PathLike
 from .files import atomic_write_bytes as atomic_write_bytes
 from .files import atomic_write_text as atomic_write_text
+from .files import atomic_writer as atomic_writer
 from .files import encode_image as encode_image
 from .files import read_text_file as read_text_file
 from .files import write_image as write_image

@@ -9,11 +9,16 @@ import contextlib
 import os
 import secrets
 import stat
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TextIO
 
 from epipolar.core.errors import FileFormatError, InputError
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "encode_image", "PathLike", "read_text_file", "write_image"]
+__all__ = [
+    "atomic_write_bytes", "atomic_write_text", "atomic_writer", "encode_image", "PathLike", "read_text_file",
+    "write_image",
+]
 
 
 PathLike = str | os.PathLike
@@ -74,6 +79,55 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
 def atomic_write_text(path: PathLike, text: str, *, encoding: str = "utf-8") -> Path:
     """:func:`atomic_write_bytes` for text (no newline translation)."""
     return atomic_write_bytes(path, text.encode(encoding))
+
+
+@contextlib.contextmanager
+def atomic_writer(path: PathLike, *, encoding: str = "utf-8") -> Iterator[TextIO]:
+    """A text file written piece by piece, that readers see whole or not at all.
+
+    For files too long to hold in memory (a table of a whole recording): the text goes to
+    a temporary file in the same folder, which replaces ``path`` (:func:`os.replace`) when
+    the ``with`` block ends without an error. On an error the temporary file is removed and
+    the old file, if any, is left untouched. Newlines are written as given.
+
+    Examples
+    --------
+    >>> with atomic_writer("table.csv") as f:   # doctest: +SKIP
+    ...     for line in lines:
+    ...         f.write(line)
+
+    Raises
+    ------
+    InputError
+        If the folder cannot be created or the file cannot be written (the message names
+        the path and says why).
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"cannot write {str(path)!r}: it is a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot write {str(path)!r}: cannot create its folder ({exc.strerror or exc})") from None
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        f = open(tmp, "x", encoding=encoding, newline="")  # noqa: SIM115 - closed below, before the rename
+    except OSError as exc:
+        raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        with f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        with contextlib.suppress(OSError):
+            os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+        raise
 
 
 def read_text_file(path: PathLike, what: str) -> str:

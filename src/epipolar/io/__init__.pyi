@@ -3,6 +3,7 @@ from . import depth_files as depth_files
 from . import depth_outputs as depth_outputs
 from . import distances as distances
 from . import fields as fields
+from . import frames_table as frames_table
 from . import kalibr as kalibr
 from . import kitti as kitti
 from . import middlebury as middlebury
@@ -66,6 +67,24 @@ from .fields import jsonable as jsonable
 from .fields import now_utc as now_utc
 from .fields import require_field as require_field
 from .fields import shape_text as shape_text
+from .frames_table import BATCH_FORMAT as BATCH_FORMAT
+from .frames_table import BLOCK_FRAMES as BLOCK_FRAMES
+from .frames_table import FRAMES_BASE as FRAMES_BASE
+from .frames_table import FRAMES_DEPTH as FRAMES_DEPTH
+from .frames_table import FRAMES_HEALTH as FRAMES_HEALTH
+from .frames_table import FRAMES_TAIL as FRAMES_TAIL
+from .frames_table import FRAMES_TRACK as FRAMES_TRACK
+from .frames_table import MANIFEST_NAME as MANIFEST_NAME
+from .frames_table import TABLE_NAME as TABLE_NAME
+from .frames_table import RowBlocks as RowBlocks
+from .frames_table import format_cell as format_cell
+from .frames_table import frames_columns as frames_columns
+from .frames_table import read_frames_columns as read_frames_columns
+from .frames_table import read_frames_table as read_frames_table
+from .frames_table import read_manifest as read_manifest
+from .frames_table import sector_columns as sector_columns
+from .frames_table import write_frames_table as write_frames_table
+from .frames_table import write_manifest as write_manifest
 from .kalibr import (
     export_kalibr_camchain as export_kalibr_camchain,
 )

@@ -3,6 +3,7 @@ from . import depth as depth
 from . import html as html
 from . import plots as plots
 from . import rig as rig
+from . import timeline as timeline
 from .camera import camera_body as camera_body
 from .camera import camera_report as camera_report
 from .camera import find_image as find_image
@@ -42,3 +43,6 @@ from .plots import png_bytes as png_bytes
 from .plots import thumbnail as thumbnail
 from .rig import matched_corners as matched_corners
 from .rig import rig_report as rig_report
+from .timeline import plot_timeline as plot_timeline
+from .timeline import timeline_report as timeline_report
+from .timeline import write_timeline as write_timeline

@@ -2,6 +2,7 @@ from . import frames as frames
 from . import images as images
 from . import live as live
 from . import pairs as pairs
+from . import recording as recording
 from . import stereo as stereo
 from . import videos as videos
 from .frames import CameraSettings as CameraSettings
@@ -33,6 +34,13 @@ from .pairs import file_number as file_number
 from .pairs import pair_files as pair_files
 from .pairs import pair_side_by_side as pair_side_by_side
 from .pairs import split_side_by_side as split_side_by_side
+from .recording import PairChunk as PairChunk
+from .recording import PairRef as PairRef
+from .recording import Recording as Recording
+from .recording import RecordingKind as RecordingKind
+from .recording import RecordingSpec as RecordingSpec
+from .recording import open_recording as open_recording
+from .recording import read_recording_list as read_recording_list
 from .stereo import ArrayPairSource as ArrayPairSource
 from .stereo import FilePairSource as FilePairSource
 from .stereo import FramePair as FramePair

@@ -3,6 +3,7 @@ from . import boards as boards
 from . import calibration_sets as calibration_sets
 from . import cameras as cameras
 from . import depth_sets as depth_sets
+from . import drive as drive
 from . import markers as markers
 from . import options as options
 from . import rays as rays
@@ -45,6 +46,9 @@ from .cameras import demo_rig as demo_rig
 from .depth_sets import SyntheticDepthPair as SyntheticDepthPair
 from .depth_sets import load_depth_scene as load_depth_scene
 from .depth_sets import render_stereo_scene as render_stereo_scene
+from .drive import DRIVE_FORMAT as DRIVE_FORMAT
+from .drive import SyntheticDrive as SyntheticDrive
+from .drive import render_drive as render_drive
 from .markers import render_marker as render_marker
 from .markers import render_reflectance as render_reflectance
 from .options import STEREO_TRUTH_FORMAT as STEREO_TRUTH_FORMAT
