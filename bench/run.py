@@ -31,6 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+import batch as batch_bench
 import capture as capture_bench
 import depth as depth_bench
 import tracking as tracking_bench
@@ -76,6 +77,10 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "capture.sweep": ("capture", lambda ctx, key: capture_bench.section_sweep(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    **{f"batch.{name}": ("batch", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table, met=met))
+       for name, fn in (("scaling", batch_bench.section_scaling), ("cluster", batch_bench.section_cluster),
+                        ("drive", batch_bench.section_drive), ("memory", batch_bench.section_memory),
+                        ("video", batch_bench.section_video), ("kitti", batch_bench.section_kitti))},
 }
 
 GROUP_TITLES = {
@@ -87,6 +92,7 @@ GROUP_TITLES = {
     "depth": "## 5. Depth: plain OpenCV SGBM vs epipolar, same images",
     "tracking": "## 6. Tracking: a coloured ball and fiducial markers against known truth",
     "capture": "## 7. Guided capture: views kept and accuracy against fixed-interval capture",
+    "batch": "## 8. Whole recordings: `epipolar batch` on worker processes and on a Dask cluster",
 }
 
 

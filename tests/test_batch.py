@@ -438,3 +438,33 @@ def test_the_dask_executor_refuses_a_scheduler_without_workers():
     with (distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp", dashboard_address=":0") as c,
           pytest.raises(InputError, match="has no worker")):
         DaskExecutor(c.scheduler_address, timeout_s=0.5)
+
+
+def test_recordings_of_a_list_get_distinct_folder_names(tmp_path):
+    import cv2
+
+    from epipolar.apps.batch import recording_folder_names
+
+    recs = []
+    for parent in ("a/day1", "b/day1", "c/run 2"):
+        for side in ("left", "right"):
+            (tmp_path / parent / side).mkdir(parents=True)
+            cv2.imwrite(str(tmp_path / parent / side / f"{side}0.png"), np.zeros((4, 4), np.uint8))
+        recs.append(open_recording(tmp_path / parent / "left", tmp_path / parent / "right"))
+    assert recording_folder_names(recs) == ["day1-1", "day1-2", "run-2"]
+
+
+def test_the_progress_bar_shows_pairs_per_second_and_workers(world, cluster, tmp_path, capsys, monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    import epipolar.cli.batch as batch_cli
+
+    screen = io.StringIO()
+    monkeypatch.setattr(batch_cli, "err_console", Console(file=screen, force_terminal=True, width=160))
+    assert main(["batch", *_args(world, tmp_path / "bar", "depth", "--no-health", "--save", "none", "--max-frames",
+                                 "4", "--chunk", "1", "--scheduler", cluster)]) == 0
+    shown = screen.getvalue()
+    assert "pairs/s" in shown and "2 workers" in shown and "4/4" in shown
+    assert "4 pairs computed" in capsys.readouterr().out

@@ -4,9 +4,12 @@ Both executors take the same task (:func:`epipolar.apps.batch_jobs.run_chunk` an
 arguments) and give back futures; the batch keeps only a bounded number in flight.
 
 - :class:`LocalExecutor`: a pool of worker processes on this machine
-  (:class:`concurrent.futures.ProcessPoolExecutor`, started fresh with ``spawn`` so no
-  OpenCV thread state is copied into them). Each worker runs OpenCV on one thread: the
-  processes are the parallelism.
+  (:class:`concurrent.futures.ProcessPoolExecutor`, started by ``forkserver`` where the
+  system has it, else ``spawn``, so no OpenCV thread state is copied into them; the
+  fork server loads the task's modules once, and each worker is forked from it).
+- Either way a task runs OpenCV on one thread (:func:`~epipolar.apps.batch_jobs.run_chunk`
+  sets it for its process): the workers are the parallelism, and OpenCV's own threads on
+  top of them would only compete for the same cores.
 - :class:`DaskExecutor`: a running Dask scheduler (``dask scheduler`` and ``dask worker``,
   a ``LocalCluster``, or any deployment) through :class:`distributed.Client`: Dask's own
   scheduler places the tasks and its workers run them. Workers read the pairs and write the
@@ -41,10 +44,7 @@ SCHEDULER_ENV = "DASK_SCHEDULER_ADDRESS"
 _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://\S+$")
 
 
-def _init_worker() -> None:
-    import cv2
-
-    cv2.setNumThreads(1)
+_TASK_MODULE = "epipolar.apps.batch_jobs"
 
 
 class BatchExecutor:
@@ -103,8 +103,13 @@ class LocalExecutor(BatchExecutor):
         self._pool = self._start()
 
     def _start(self) -> cf.ProcessPoolExecutor:
-        return cf.ProcessPoolExecutor(max_workers=self.n_workers, mp_context=multiprocessing.get_context("spawn"),
-                                      initializer=_init_worker)
+        if "forkserver" in multiprocessing.get_all_start_methods():
+            context = multiprocessing.get_context("forkserver")
+            # Loaded once by the fork server (when this process starts it), not once per worker.
+            context.set_forkserver_preload([_TASK_MODULE])
+        else:  # pragma: no cover - Windows, macOS without forkserver
+            context = multiprocessing.get_context("spawn")
+        return cf.ProcessPoolExecutor(max_workers=self.n_workers, mp_context=context)
 
     def submit(self, fn: Callable, *args: Any) -> cf.Future:
         try:

@@ -134,8 +134,12 @@ class BatchSpec:
     fps: float | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "job", BatchJob(self.job))
-        object.__setattr__(self, "save", SaveMode(self.save))
+        for name, kind in (("job", BatchJob), ("save", SaveMode)):
+            try:
+                object.__setattr__(self, name, kind(getattr(self, name)))
+            except ValueError:
+                raise InputError(f"{name}: expected one of {', '.join(k.value for k in kind)}, got "
+                                 f"{getattr(self, name)!r}") from None
         check_int(self.health_every, "health_every", low=0, what="a whole number of frames (0: never)")
         check_int(self.segment_frames, "segment_frames", low=0, what="a whole number of frames (0: whole recording)")
         if self.job is BatchJob.DEPTH and self.disparity is None:
@@ -304,6 +308,9 @@ def run_chunk(chunk: PairChunk, spec: BatchSpec, folder: str, fps: float) -> lis
     list of dict
         Keys: the columns of ``frames.csv`` that the job fills (not ``key``, ``rig_state``).
     """
+    import cv2
+
+    cv2.setNumThreads(1)  # the workers are the parallelism (see epipolar.apps.batch_exec)
     rows = []
     try:
         engines = _engines(spec)

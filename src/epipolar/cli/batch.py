@@ -139,7 +139,7 @@ def _recordings(left, right, sbs, list_path) -> list:
 
 def _rig(rig_path: str, job: BatchJob) -> tuple[str, str]:
     """Load the rig once here (a bad file is one clear line before any work); its absolute path and digest."""
-    _rig_, rect, _ = load_rig_file(rig_path)
+    _, rect, _ = load_rig_file(rig_path)
     if job is BatchJob.DEPTH and rect is not None and not rect.has_metric_depth:
         raise InputError(f"{rig_path}: its rectification has no metric Q (uncalibrated), so there is no depth in "
                          "metres; calibrate the rig with 'epipolar calibrate-stereo'")
