@@ -125,23 +125,32 @@ def section_cluster(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     """The same batch on 2 local worker processes and on a Dask LocalCluster of 2 worker processes."""
     from distributed import LocalCluster
 
+    from epipolar.io.frames_table import read_frames_columns
+
     rig, left, right = _drive(DRIVE_FRAMES, None)
     base = ["depth", "--rig", str(rig), "--left", str(left), "--right", str(right)]
-    rows = []
-    local = _batch([*base, "-o", _fresh(ctx.tmp / "local"), "--workers", "2"])
+    runs = [("local worker processes (default)", _batch([*base, "-o", _fresh(ctx.tmp / "local"), "--workers", "2"]))]
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
-        dask = _batch([*base, "-o", _fresh(ctx.tmp / "dask"), "--scheduler", cluster.scheduler_address])
-    for name, s in (("local worker processes (default)", local), ("Dask LocalCluster, 2 worker processes", dask)):
-        rows.append([name, str(s["recordings"][0]["computed"]), num(s["wall_s"], 1),
-                     num(s["recordings"][0]["computed"] / s["wall_s"], 2), _loads(s, num), cmd(key)])
-    same = (ctx.tmp / "local" / "frames.csv").read_text().splitlines()[1].split(",")[:40] == \
-        (ctx.tmp / "dask" / "frames.csv").read_text().splitlines()[1].split(",")[:40]
+        runs.append(("Dask LocalCluster, 2 worker processes", _batch([*base, "-o", _fresh(ctx.tmp / "dask"),
+                                                                        "--scheduler", cluster.scheduler_address])))
+    local_rate = runs[0][1]["recordings"][0]["computed"] / runs[0][1]["wall_s"]
+    rows = []
+    for name, s in runs:
+        rate = s["recordings"][0]["computed"] / s["wall_s"]
+        median_s = float(np.median(read_frames_columns(s["recordings"][0]["table"], ["compute_s"])["compute_s"]))
+        rows.append([name, str(s["recordings"][0]["computed"]), num(s["wall_s"], 1), num(rate, 2),
+                     f"{rate / local_rate:.2f}x", num(1000 * median_s, 0), _loads(s, num), cmd(key)])
+    tables = [read_frames_columns(s["recordings"][0]["table"], ["measured_fraction", "nearest_m", "sector4_m",
+                                                                 "vertical_px"]) for _, s in runs]
+    same = all(all(np.array_equal(t[c], tables[0][c], equal_nan=True) for c in t) for t in tables)
     lines = ["### 8b. Local worker processes against a Dask LocalCluster, same batch", ""]
-    lines += table(["executor", "pairs", "wall s", "pairs/s", "load before / after", "command"], rows)
-    ratio = (dask["recordings"][0]["computed"] / dask["wall_s"]) / (local["recordings"][0]["computed"] / local["wall_s"])
-    lines += ["", f"Dask / local: {ratio:.2f}x. "
-                  f"First row of frames.csv the same on both: {met(same)}. The cluster is started before the command "
-                  "(its start-up is not in the Dask time; the local workers' is in theirs).", ""]
+    lines += table(["executor", "pairs", "wall s", "pairs/s", "against local", "median ms per pair (worker)",
+                    "load before / after", "command"], rows)
+    lines += ["", f"Every row's results the same on every executor: {met(same)}. Each "
+                  "cluster is started before the command (its start-up is not in the Dask times; the local workers' "
+                  "is in theirs). The per-pair time is a wall time inside the worker: a Dask worker runs the task in a "
+                  "thread beside its event loop, its profiler and its nanny's settings; on a machine this loaded the "
+                  "causes of the difference could not be told apart.", ""]
     return lines
 
 
