@@ -109,7 +109,7 @@ def section_scaling(ctx, key: str, *, cmd, num, table, met) -> list[str]:
         rows.append([str(workers), str(s["recordings"][0]["computed"]), num(s["wall_s"], 1), num(rates[workers], 2),
                      num(s["frames_per_s"], 2), _loads(s, num), cmd(key)])
     speedup = rates[2] / rates[1]
-    lines = ["### 8a. Scaling: pairs per second with 1 and 2 local worker processes", ""]
+    lines = ["### 9a. Scaling: pairs per second with 1 and 2 local worker processes", ""]
     lines += table(["workers", "pairs", "wall s (command)", "pairs/s (command)", "pairs/s (batch's own clock)",
                     "load before / after", "command"], rows)
     lines += ["", f"Speed-up with 2 workers: **{speedup:.2f}x** (target at least 1.7x: {met(speedup >= 1.7)}), "
@@ -143,7 +143,7 @@ def section_cluster(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     tables = [read_frames_columns(s["recordings"][0]["table"], ["measured_fraction", "nearest_m", "sector4_m",
                                                                  "vertical_px"]) for _, s in runs]
     same = all(all(np.array_equal(t[c], tables[0][c], equal_nan=True) for c in t) for t in tables)
-    lines = ["### 8b. Local worker processes against a Dask LocalCluster, same batch", ""]
+    lines = ["### 9b. Local worker processes against a Dask LocalCluster, same batch", ""]
     lines += table(["executor", "pairs", "wall s", "pairs/s", "against local", "median ms per pair (worker)",
                     "load before / after", "command"], rows)
     lines += ["", f"Every row's results the same on every executor: {met(same)}. Each "
@@ -174,7 +174,7 @@ def section_drive(ctx, key: str, *, cmd, num, table, met) -> list[str]:
              f"{num(float(np.nanmax(c['vertical_worst_px'][pre])), 2)} / "
              f"{num(float(np.nanmin(c['vertical_worst_px'][post])), 2)}",
              str(int(np.sum(c["health_state"][pre] != "ok"))), num(s["frames_per_s"], 2), met(ok), cmd(key)]]
-    lines = ["### 8c. A knock on a several-hundred-frame drive: the timeline flags it within 5 frames, never before", ""]
+    lines = ["### 9c. A knock on a several-hundred-frame drive: the timeline flags it within 5 frames, never before", ""]
     lines += table(["pairs", "knock at frame k", "change flagged at", "confirmed at", "changes before k",
                     "worst px: largest before k / smallest from k", "pairs before k not ok", "pairs/s", "met?",
                     "command"], rows)
@@ -215,7 +215,7 @@ def section_memory(ctx, key: str, *, cmd, num, table, met) -> list[str]:
         rows.append([str(n), num(s["wall_s"], 1), num(s["peak_tree_mb"], 0), num(s["peak_one_mb"], 0),
                      num((ctx.tmp / f"mem{n}" / "frames.csv").stat().st_size / 1024, 0), _loads(s, num), cmd(key)])
     flat = peaks[600] <= 1.1 * peaks[60]
-    lines = ["### 8d. Peak memory: a recording and one ten times longer", ""]
+    lines = ["### 9d. Peak memory: a recording and one ten times longer", ""]
     lines += table(["pairs", "wall s", "peak RSS, whole process tree (MB)", "peak RSS, largest process (MB)",
                     "frames.csv (kB)", "load before / after", "command"], rows)
     lines += ["", f"Ten times longer: peak {peaks[600] / peaks[60]:.2f}x (flat, within 10 %: {met(flat)}). A side-by-side "
@@ -245,7 +245,7 @@ def section_video(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                 best = min(best, time.perf_counter() - t)
             times[chunk] = 1000 * best / len(wanted)
         rows.append([fourcc, num(times[1], 2), num(times[16], 2), f"{times[1] / times[16]:.1f}x", cmd(key)])
-    lines = ["### 8e. Reading video pairs: a seek per pair or per chunk", ""]
+    lines = ["### 9e. Reading video pairs: a seek per pair or per chunk", ""]
     lines += table(["codec", "ms per pair, 1 pair per task (open + seek each)", "ms per pair, 16 per task (one seek)",
                     "ratio", "command"], rows)
     lines += ["", "64 pairs from the middle of a 160-frame side-by-side 640x240 video, best of the repetitions. MJPG "
@@ -276,7 +276,7 @@ def section_kitti(ctx, key: str, *, cmd, num, table, met) -> list[str]:
              f"{num(float(np.min(c['nearest_m'])), 2)} .. {num(float(np.max(c['nearest_m'])), 2)}",
              num(float(np.median(c["vertical_px"])), 2), num(float(np.max(c["vertical_worst_px"])), 2),
              ", ".join(sorted(set(c["health_state"]))), num(s["wall_s"], 1), met(ok), cmd(key)]]
-    lines = ["### 8f. KITTI odometry frames end to end", ""]
+    lines = ["### 9f. KITTI odometry frames end to end", ""]
     lines += table(["pairs", "failed", "measured fraction (median)", "nearest obstacle m (min .. max)",
                     "vertical px (median)", "worst px (max)", "health", "wall s", "ran end to end?", "command"], rows)
     lines += ["", "`epipolar import-rig --format kitti calib.txt --image-size 1241x376`, then `epipolar batch depth "
