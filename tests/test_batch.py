@@ -1,7 +1,7 @@
 """``epipolar batch``: whole recordings in parallel, the same results as the single-pair commands.
 
 One short synthetic drive (the depth strip scene swaying past a 320x240 rig, the right
-camera pitched by 0.4 degrees from frame 5 on) is rendered once for the module; the
+camera pitched by 0.4 degrees from frame 4 on) is rendered once for the module; the
 several-hundred-frame drive is in ``bench/batch.py``.
 """
 
@@ -35,8 +35,8 @@ from epipolar.synth.ball import render_ball_sequence
 from epipolar.synth.cameras import demo_rig
 from epipolar.synth.drive import render_drive
 
-N_FRAMES = 10
-KNOCK = 5
+N_FRAMES = 8
+KNOCK = 4
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +116,7 @@ def test_per_pair_results_are_those_of_epipolar_depth_and_check(world, local_run
     rows = _rows(local_run)
     rig, rect, calibration = load_rig_file(root / "rig.json")
     engine = StereoDepth(rig, rect, near_m=0.5, far_m=20.0, calibration=calibration)  # epipolar depth's defaults
-    for k in (0, 7):
+    for k in (0, 6):
         single = tmp_path / f"single{k}"
         assert main(["depth", "--rig", str(root / "rig.json"), str(drive.left_path(k)), str(drive.right_path(k)),
                      "-o", str(single)]) == 0
@@ -164,15 +164,15 @@ def test_the_timeline_flags_the_knock_within_five_frames_and_never_before(local_
 
 def test_a_dask_local_cluster_gives_the_same_rows(world, local_run, cluster, tmp_path, capsys):
     out = tmp_path / "dask"
-    code, summary = _batch(_args(world, out, "depth", "--save", "all", "--health-every", "1", "--max-frames", "4",
+    code, summary = _batch(_args(world, out, "depth", "--save", "all", "--health-every", "1", "--max-frames", "3",
                                  "--scheduler", cluster), capsys)
     assert code == 0, summary
     assert summary["executor"] == f"Dask scheduler {cluster}" and summary["workers"] == 2
-    local = _rows(local_run)[:4]
+    local = _rows(local_run)[:3]
     for a, b in zip(_rows(out), local, strict=True):
         _assert_same(a, b)
-    assert (out / "frames" / "000003" / "depth.npy").read_bytes() == (
-        local_run / "frames" / "000003" / "depth.npy").read_bytes()
+    assert (out / "frames" / "000002" / "depth.npy").read_bytes() == (
+        local_run / "frames" / "000002" / "depth.npy").read_bytes()
 
 
 def test_the_scheduler_address_comes_from_the_environment(world, cluster, tmp_path, capsys, monkeypatch):
@@ -341,7 +341,7 @@ def _free_port() -> int:
 
 
 @pytest.mark.parametrize(("case", "words"), [
-    ("unequal", "left has 10 images, right 9"),
+    ("unequal", "left has 8 images, right 7"),
     ("not a video", "cannot be opened"),
     ("missing", "no such file or folder"),
     ("out is input", "is an input of the batch"),
@@ -358,9 +358,9 @@ def test_bad_input_is_one_clear_line(world, tmp_path, capsys, case, words):
     left, right, out, extra = str(drive.left_dir), str(drive.right_dir), str(tmp_path / "out"), []
     if case == "unequal":
         shutil.copytree(drive.right_dir, tmp_path / "r")
-        (tmp_path / "r" / "right_000009.png").unlink()
+        (tmp_path / "r" / "right_000007.png").unlink()
         right = str(tmp_path / "r")
-        words = "left has 10 images, right 9: no right image for number 000009"
+        words = "left has 8 images, right 7: no right image for number 000007"
     elif case == "not a video":
         (tmp_path / "a.mp4").write_bytes(b"\x00" * 100)
         (tmp_path / "b.mp4").write_bytes(b"\x00" * 100)

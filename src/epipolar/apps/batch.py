@@ -190,7 +190,8 @@ def recording_folder_names(recordings: Sequence[Recording]) -> list[str]:
             base = Path(rec.videos[0]).stem if len(rec.videos) == 1 else Path(
                 *_common_parts([Path(v).parent for v in rec.videos])).name or Path(rec.videos[0]).stem
         names.append(_slug(base))
-    out, seen = [], {}
+    out: list[str] = []
+    seen: dict[str, int] = {}
     for n in names:
         seen[n] = seen.get(n, 0) + 1
         out.append(n if names.count(n) == 1 else f"{n}-{seen[n]}")
@@ -291,14 +292,14 @@ class _Run:
         if self.spec.job is BatchJob.TRACK:
             size = self.spec.segment_frames or self.n
             for start in range(0, self.n, max(size, 1)):
-                frames = list(range(start, min(start + size, self.n)))
-                keys = [self.key(f) for f in frames]
-                if all(self._done(f, stored(f), k) for f, k in zip(frames, keys)):
-                    self.skipped += len(frames)
+                segment = list(range(start, min(start + size, self.n)))
+                segment_keys = [self.key(f) for f in segment]
+                if all(self._done(f, stored(f), k) for f, k in zip(segment, segment_keys)):
+                    self.skipped += len(segment)
                     continue
-                for f in frames:
+                for f in segment:
                     self._register(f)
-                yield frames, keys
+                yield segment, segment_keys
             return
         limit = self.chunk or (_CHUNK_FILES if self.rec.kind is RecordingKind.FILES else _CHUNK_VIDEO)
         frames: list[int] = []

@@ -104,12 +104,12 @@ class LocalExecutor(BatchExecutor):
 
     def _start(self) -> cf.ProcessPoolExecutor:
         if "forkserver" in multiprocessing.get_all_start_methods():
-            context = multiprocessing.get_context("forkserver")
+            forkserver = multiprocessing.get_context("forkserver")
             # Loaded once by the fork server (when this process starts it), not once per worker.
-            context.set_forkserver_preload([_TASK_MODULE])
-        else:  # pragma: no cover - Windows, macOS without forkserver
-            context = multiprocessing.get_context("spawn")
-        return cf.ProcessPoolExecutor(max_workers=self.n_workers, mp_context=context)
+            forkserver.set_forkserver_preload([_TASK_MODULE])
+            return cf.ProcessPoolExecutor(max_workers=self.n_workers, mp_context=forkserver)
+        return cf.ProcessPoolExecutor(max_workers=self.n_workers,  # pragma: no cover - no forkserver (Windows)
+                                      mp_context=multiprocessing.get_context("spawn"))
 
     def submit(self, fn: Callable, *args: Any) -> cf.Future:
         try:

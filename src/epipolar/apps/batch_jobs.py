@@ -245,6 +245,8 @@ def _depth(engines: _Engines, spec: BatchSpec, ref: PairRef, left: np.ndarray, r
     from epipolar.depth.sectors import sector_distances
 
     engine = engines.depth
+    if engine is None:  # pragma: no cover - built for every depth spec
+        raise InputError("the depth engine was not built for this batch")
     if not spec.color:
         left, right = _grey(left), _grey(right)
     frame = engine(left, right, rectified=spec.rectified)
@@ -321,10 +323,11 @@ def run_chunk(chunk: PairChunk, spec: BatchSpec, folder: str, fps: float) -> lis
     if spec.job is BatchJob.TRACK:
         from epipolar.tracking.tracker import Tracker
 
-        tracker = Tracker(engines.rig, spec.track, rect=engines.rect_file)
+        tracker = Tracker(engines.rig, spec.track or TrackOptions(), rect=engines.rect_file)
     t_read = time.perf_counter()
     for ref, pair in chunk.read(color=True):
-        row = {"frame": ref.index, "time_s": ref.index / fps, "left": ref.names[0], "right": ref.names[1]}
+        time_s = ref.index / fps
+        row: dict = {"frame": ref.index, "time_s": time_s, "left": ref.names[0], "right": ref.names[1]}
         if spec.job is BatchJob.TRACK:
             row["track_segment"] = ref.index // spec.segment_frames if spec.segment_frames else 0
         try:
@@ -332,8 +335,8 @@ def run_chunk(chunk: PairChunk, spec: BatchSpec, folder: str, fps: float) -> lis
                 raise pair
             if spec.job is BatchJob.DEPTH:
                 row.update(_depth(engines, spec, ref, pair.left, pair.right, folder))
-            elif spec.job is BatchJob.TRACK:
-                row.update(_track(tracker.update(pair.left, pair.right, row["time_s"])))
+            elif tracker is not None:
+                row.update(_track(tracker.update(pair.left, pair.right, time_s)))
             if spec.job is BatchJob.CHECK or spec.checks(ref.index):
                 row.update(_health(engines, spec, pair.left, pair.right))
             row["status"] = "ok"

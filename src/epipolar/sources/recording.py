@@ -26,7 +26,7 @@ import enum
 import math
 import os
 import shlex
-from collections.abc import Iterator
+from collections.abc import Generator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -179,7 +179,7 @@ class PairChunk:
     def indices(self) -> list[int]:
         return [r.index for r in self.refs]
 
-    def read(self, *, color: bool = True) -> Iterator[tuple[PairRef, FramePair | EpipolarError]]:
+    def read(self, *, color: bool = True) -> Generator[tuple[PairRef, FramePair | EpipolarError], None, None]:
         """``(ref, pair)`` for each pair in order; ``pair`` is the InputError when it cannot be read.
 
         A pair that cannot be read does not end the chunk: the next one is tried.
@@ -307,8 +307,8 @@ def _video_info(path: str, side: str) -> tuple[int, float | None, tuple[int, int
     try:
         if not cap.isOpened():
             raise InputError(f"{side} video {path!r}: cannot be opened (not a video OpenCV can read)")
-        fps = cap.get(cv2.CAP_PROP_FPS)
-        fps = float(fps) if math.isfinite(fps) and fps > 0 else None
+        reported = cap.get(cv2.CAP_PROP_FPS)
+        fps = float(reported) if math.isfinite(reported) and reported > 0 else None
         count = cap.get(cv2.CAP_PROP_FRAME_COUNT)
         ok, first = cap.read()
         if not ok or first is None:
