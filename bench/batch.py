@@ -56,7 +56,8 @@ def _drive(n: int, knock: int | None) -> tuple[Path, Path, Path]:
 
 
 def _batch(args: list[str], *, env: dict | None = None) -> dict:
-    """Run ``epipolar batch ARGS --json -q``; its summary, wall time, peak memory of its process tree, load."""
+    """Run ``epipolar batch ARGS --json -q``: its summary, wall time, the peak memory and the CPU time of its
+    process tree (the command and its workers; sampled every 0.1 s), and the load average before and after."""
     import psutil
 
     load0 = _load()
@@ -65,16 +66,16 @@ def _batch(args: list[str], *, env: dict | None = None) -> dict:
                             stderr=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
     parent = psutil.Process(proc.pid)
     peak_tree = peak_one = 0
+    cpu: dict[int, float] = {}  # the last CPU time seen of each process of the tree, seconds
     while proc.poll() is None:
-        try:
-            procs = [parent, *parent.children(recursive=True)]
+        with contextlib.suppress(psutil.Error):
             rss = []
-            for p in procs:
+            for p in [parent, *parent.children(recursive=True)]:
                 with contextlib.suppress(psutil.Error):
+                    t = p.cpu_times()
+                    cpu[p.pid] = t.user + t.system
                     rss.append(p.memory_info().rss)
             peak_tree, peak_one = max(peak_tree, sum(rss)), max([peak_one, *rss])
-        except psutil.Error:
-            pass
         time.sleep(0.1)
     out, err = proc.communicate()
     wall = time.perf_counter() - t0
@@ -82,7 +83,7 @@ def _batch(args: list[str], *, env: dict | None = None) -> dict:
         raise RuntimeError(f"epipolar batch {' '.join(args)} failed ({proc.returncode}): {err[-2000:]}")
     summary = json.loads(out)
     summary.update(wall_s=wall, peak_tree_mb=peak_tree / 2**20, peak_one_mb=peak_one / 2**20, load=(load0, _load()),
-                   returncode=proc.returncode)
+                   returncode=proc.returncode, cpu_s=sum(cpu.values()), command_cpu_s=cpu.get(proc.pid, 0.0))
     return summary
 
 
@@ -99,26 +100,58 @@ def _loads(s: dict, num) -> str:
 
 
 def section_scaling(ctx, key: str, *, cmd, num, table, met) -> list[str]:
-    """Pairs per second of ``batch depth`` (default options) with 1 and 2 local worker processes."""
+    """Pairs per second of ``batch depth`` (default options) with 1 and 2 local worker processes.
+
+    The two are run in alternation, ``ctx.reps`` rounds, and each keeps its best round: on a shared
+    machine a burst of someone else's work then lands on one round, not on one side.
+    """
     rig, left, right = _drive(DRIVE_FRAMES, None)
-    rows, rates = [], {}
-    for workers in (1, 2):
-        s = _batch(["depth", "--rig", str(rig), "--left", str(left), "--right", str(right), "-o",
-                    _fresh(ctx.tmp / f"scale{workers}"), "--workers", str(workers)])
-        rates[workers] = s["recordings"][0]["computed"] / s["wall_s"]
-        rows.append([str(workers), str(s["recordings"][0]["computed"]), num(s["wall_s"], 1), num(rates[workers], 2),
-                     num(s["frames_per_s"], 2), _loads(s, num), cmd(key)])
-    speedup = rates[2] / rates[1]
+    best: dict[int, dict] = {}
+    rounds = []
+    for r in range(ctx.reps):
+        pair = {}
+        for workers in (1, 2):
+            s = _batch(["depth", "--rig", str(rig), "--left", str(left), "--right", str(right), "-o",
+                        _fresh(ctx.tmp / f"scale{workers}"), "--workers", str(workers)])
+            s["rate"] = s["recordings"][0]["computed"] / s["wall_s"]
+            pair[workers] = s
+            if workers not in best or s["rate"] > best[workers]["rate"]:
+                best[workers] = s
+        rounds.append(f"round {r + 1}: {pair[2]['rate'] / pair[1]['rate']:.2f}x (load {num(pair[1]['load'][0], 1)})")
+    rows = [[str(w), str(s["recordings"][0]["computed"]), num(s["wall_s"], 1), num(s["rate"], 2),
+             num(s["frames_per_s"], 2), num(s["cpu_s"], 1), num(s["command_cpu_s"], 1), _loads(s, num), cmd(key)]
+            for w, s in sorted(best.items())]
+    speedup = best[2]["rate"] / best[1]["rate"]
+    own = best[2]["frames_per_s"] / best[1]["frames_per_s"]
+    # On free cores: the command's own CPU time runs once, the workers' share the cores.
+    one, two = best[1], best[2]
+    free = (one["command_cpu_s"] + (one["cpu_s"] - one["command_cpu_s"])) / (
+        two["command_cpu_s"] + (two["cpu_s"] - two["command_cpu_s"]) / 2)
     lines = ["### 9a. Scaling: pairs per second with 1 and 2 local worker processes", ""]
     lines += table(["workers", "pairs", "wall s (command)", "pairs/s (command)", "pairs/s (batch's own clock)",
-                    "load before / after", "command"], rows)
-    lines += ["", f"Speed-up with 2 workers: **{speedup:.2f}x** (target at least 1.7x: {met(speedup >= 1.7)}), "
-                  f"on {os.cpu_count()} cores. The drive: {DRIVE_FRAMES} pairs at 320x240 (the depth strip scene swaying "
+                    "CPU s (all processes)", "CPU s (the command itself)", "load before / after", "command"], rows)
+    lines += ["", f"Speed-up with 2 workers, best round of each: **{speedup:.2f}x** on the command's wall time "
+                  f"({own:.2f}x on the batch's own clock, which leaves out starting Python); "
+                  f"from the CPU times, two free cores would give {free:.2f}x (the command's own CPU time once, the "
+                  "workers' shared by two; an estimate, not a measurement); "
+                  f"target at least 1.7x: {met(speedup >= 1.7)}, on {os.cpu_count()} cores. Rounds: "
+                  f"{'; '.join(rounds)}. The drive: {DRIVE_FRAMES} pairs at 320x240 (the depth strip scene swaying "
                   "past the demo rig); `epipolar batch depth` with its defaults (SGBM balanced, 0.5..20 m, 9 sectors, "
                   "the health check on every 10th pair, depth.png per pair). The wall time includes starting the "
                   "worker processes. A load average above the core count means other work shared the cores, and "
-                  "the speed-up then measures the share this batch got, not what two free cores give.", ""]
+                  f"the speed-up then measures the share this batch got, not what two free cores give.{_autogroup()}",
+              ""]
     return lines
+
+
+def _autogroup() -> str:
+    """A note when the kernel shares the CPU between sessions rather than between processes."""
+    try:
+        on = Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() == "1"
+    except OSError:
+        return ""
+    return (" This kernel shares the CPU between sessions (`sched_autogroup_enabled` = 1): while other sessions "
+            "keep the cores busy, a batch gets its session's share, however many workers it starts.") if on else ""
 
 
 def section_cluster(ctx, key: str, *, cmd, num, table, met) -> list[str]:
