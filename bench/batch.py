@@ -127,7 +127,7 @@ def section_scaling(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     one, two = best[1], best[2]
     free = (one["command_cpu_s"] + (one["cpu_s"] - one["command_cpu_s"])) / (
         two["command_cpu_s"] + (two["cpu_s"] - two["command_cpu_s"]) / 2)
-    lines = ["### 9a. Scaling: pairs per second with 1 and 2 local worker processes", ""]
+    lines = ["### 11a. Scaling: pairs per second with 1 and 2 local worker processes", ""]
     lines += table(["workers", "pairs", "wall s (command)", "pairs/s (command)", "pairs/s (batch's own clock)",
                     "CPU s (all processes)", "CPU s (the command itself)", "load before / after", "command"], rows)
     lines += ["", f"Speed-up with 2 workers, best round of each: **{speedup:.2f}x** on the command's wall time "
@@ -176,7 +176,7 @@ def section_cluster(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     tables = [read_frames_columns(s["recordings"][0]["table"], ["measured_fraction", "nearest_m", "sector4_m",
                                                                  "vertical_px"]) for _, s in runs]
     same = all(all(np.array_equal(t[c], tables[0][c], equal_nan=True) for c in t) for t in tables)
-    lines = ["### 9b. Local worker processes against a Dask LocalCluster, same batch", ""]
+    lines = ["### 11b. Local worker processes against a Dask LocalCluster, same batch", ""]
     lines += table(["executor", "pairs", "wall s", "pairs/s", "against local", "median ms per pair (worker)",
                     "load before / after", "command"], rows)
     lines += ["", f"Every row's results the same on every executor: {met(same)}. Each "
@@ -207,7 +207,7 @@ def section_drive(ctx, key: str, *, cmd, num, table, met) -> list[str]:
              f"{num(float(np.nanmax(c['vertical_worst_px'][pre])), 2)} / "
              f"{num(float(np.nanmin(c['vertical_worst_px'][post])), 2)}",
              str(int(np.sum(c["health_state"][pre] != "ok"))), num(s["frames_per_s"], 2), met(ok), cmd(key)]]
-    lines = ["### 9c. A knock on a several-hundred-frame drive: the timeline flags it within 5 frames, never before", ""]
+    lines = ["### 11c. A knock on a several-hundred-frame drive: the timeline flags it within 5 frames, never before", ""]
     lines += table(["pairs", "knock at frame k", "change flagged at", "confirmed at", "changes before k",
                     "worst px: largest before k / smallest from k", "pairs before k not ok", "pairs/s", "met?",
                     "command"], rows)
@@ -248,7 +248,7 @@ def section_memory(ctx, key: str, *, cmd, num, table, met) -> list[str]:
         rows.append([str(n), num(s["wall_s"], 1), num(s["peak_tree_mb"], 0), num(s["peak_one_mb"], 0),
                      num((ctx.tmp / f"mem{n}" / "frames.csv").stat().st_size / 1024, 0), _loads(s, num), cmd(key)])
     flat = peaks[600] <= 1.1 * peaks[60]
-    lines = ["### 9d. Peak memory: a recording and one ten times longer", ""]
+    lines = ["### 11d. Peak memory: a recording and one ten times longer", ""]
     lines += table(["pairs", "wall s", "peak RSS, whole process tree (MB)", "peak RSS, largest process (MB)",
                     "frames.csv (kB)", "load before / after", "command"], rows)
     lines += ["", f"Ten times longer: peak {peaks[600] / peaks[60]:.2f}x (flat, within 10 %: {met(flat)}). A side-by-side "
@@ -278,7 +278,7 @@ def section_video(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                 best = min(best, time.perf_counter() - t)
             times[chunk] = 1000 * best / len(wanted)
         rows.append([fourcc, num(times[1], 2), num(times[16], 2), f"{times[1] / times[16]:.1f}x", cmd(key)])
-    lines = ["### 9e. Reading video pairs: a seek per pair or per chunk", ""]
+    lines = ["### 11e. Reading video pairs: a seek per pair or per chunk", ""]
     lines += table(["codec", "ms per pair, 1 pair per task (open + seek each)", "ms per pair, 16 per task (one seek)",
                     "ratio", "command"], rows)
     lines += ["", "64 pairs from the middle of a 160-frame side-by-side 640x240 video, best of the repetitions. MJPG "
@@ -309,7 +309,7 @@ def section_kitti(ctx, key: str, *, cmd, num, table, met) -> list[str]:
              f"{num(float(np.min(c['nearest_m'])), 2)} .. {num(float(np.max(c['nearest_m'])), 2)}",
              num(float(np.median(c["vertical_px"])), 2), num(float(np.max(c["vertical_worst_px"])), 2),
              ", ".join(sorted(set(c["health_state"]))), num(s["wall_s"], 1), met(ok), cmd(key)]]
-    lines = ["### 9f. KITTI odometry frames end to end", ""]
+    lines = ["### 11f. KITTI odometry frames end to end", ""]
     lines += table(["pairs", "failed", "measured fraction (median)", "nearest obstacle m (min .. max)",
                     "vertical px (median)", "worst px (max)", "health", "wall s", "ran end to end?", "command"], rows)
     lines += ["", "`epipolar import-rig --format kitti calib.txt --image-size 1241x376`, then `epipolar batch depth "

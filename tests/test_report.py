@@ -35,7 +35,8 @@ from epipolar.targets.board import parse_board
 BOARD = "chessboard:9x6:20mm"
 _BUILT: dict = {}
 
-CAMERA_SECTIONS = ("verdict", "parameters", "views", "coverage", "residuals", "distortion", "poses", "thumbnails")
+CAMERA_SECTIONS = ("verdict", "parameters", "views", "coverage", "uncertainty", "residuals", "distortion", "poses",
+                   "thumbnails")
 RIG_SECTIONS = ("verdict", "pose", "errors", "pairs", "rectified", "depth-uncertainty", "left-camera", "right-camera")
 DEPTH_SECTIONS = ("verdict", "maps", "valid", "sectors", "cloud", "summary")
 
@@ -114,8 +115,9 @@ def test_camera_report_holds_every_section_and_figure(reports):
     assert_self_contained(html)
     imgs = images(html)
     calib = load_calibration(reports["root"] / "camera.json")
-    # 6 figures (views, coverage, residual vectors, residual/radius, distortion, poses) + one thumbnail per view
-    assert len(imgs) == 6 + len(calib.views)
+    # 7 figures (views, coverage, projection uncertainty, residual vectors, residual/radius, distortion, poses)
+    # + one thumbnail per view
+    assert len(imgs) == 7 + len(calib.views)
     thumbs = [im for im in imgs if im.shape[1] == 240]
     assert len(thumbs) == len(calib.views) and thumbs[0].shape[0] == 180  # 640x480 -> 240x180
     verdict = html[html.index('id="verdict"'):html.index('id="parameters"')]
@@ -138,8 +140,8 @@ def test_rig_report_holds_both_cameras_and_the_stereo_figures(reports):
     imgs = images(html)
     calib = load_stereo_calibration(reports["root"] / "rig.json")
     n_views = len(calib.left_calibration.views) + len(calib.right_calibration.views)
-    # rig, 2 histograms, rectified pair, depth curve + per camera 6 figures + thumbnails
-    assert len(imgs) == 5 + 12 + n_views
+    # rig, 2 histograms, rectified pair, depth curve + per camera 7 figures + thumbnails
+    assert len(imgs) == 5 + 14 + n_views
     assert any(im.shape[1] == 2 * 640 and im.shape[0] == 480 for im in imgs), "the rectified pair, side by side"
     assert f"{1000 * calib.rig.baseline_m:.3f} mm" in html
 
@@ -221,9 +223,9 @@ def test_thumbnails_found_through_images_folders_and_missing_ones_said(reports, 
     moved = dataclasses.replace(calib, views=tuple(dataclasses.replace(v, name=f"/nowhere/{Path(v.name).name}")
                                                    for v in calib.views))
     html = camera_report(moved, images=[reports["mono"].folder])
-    assert len(images(html)) == 6 + len(calib.views) and "not found" not in html
+    assert len(images(html)) == 7 + len(calib.views) and "not found" not in html
     html = camera_report(moved)
-    assert len(images(html)) == 6 and f"{len(calib.views)} image(s) not found" in html
+    assert len(images(html)) == 7 and f"{len(calib.views)} image(s) not found" in html
 
 
 def test_text_from_files_is_escaped(reports):
@@ -243,11 +245,11 @@ def test_write_report_is_atomic_and_checks_its_input(tmp_path):
 
 
 def test_wrong_result_types_are_refused():
-    with pytest.raises(InputError, match="camera_report: expected a MonoCalibration or a CameraModel, got str"):
+    with pytest.raises(InputError, match="the camera report needs a MonoCalibration or a CameraModel, got str"):
         camera_report("camera.json")
-    with pytest.raises(InputError, match="rig_report: expected a StereoCalibration or a StereoRig, got int"):
+    with pytest.raises(InputError, match="the rig report needs a StereoCalibration or a StereoRig, got int"):
         rig_report(3)
-    with pytest.raises(InputError, match="depth_report: expected a DepthFrame, got dict"):
+    with pytest.raises(InputError, match="the depth report needs a DepthFrame, got dict"):
         depth_report({})
     with pytest.raises(InputError, match=r"image: expected an \(H, W\) or \(H, W, C\) array, got list"):
         plots.thumbnail([[0]], None)
@@ -278,3 +280,56 @@ def test_fisheye_rig_without_record_reports_its_distortion_field():
     assert top_level(ids) == ["verdict", "pose", "rectified", "depth-uncertainty", "left-camera", "right-camera"]
     assert len(images(html)) == 3  # the rig, and each camera's distortion field
     assert_self_contained(html)
+
+
+# --- an imported rectified rig, and one severity per reason (issue 16) ----------------------------
+
+def _reasons(html: str) -> list[tuple[str, str]]:
+    """``(severity, message)`` of every reason listed in a report."""
+    import html as _html
+
+    found = re.findall(r'<li class="sev-(\w+)"><span class="sev">\w+</span>(.*?)</li>', html, re.S)
+    return [(sev, _html.unescape(re.sub(r"<[^>]+>", "", text)).strip()) for sev, text in found]
+
+
+def test_imported_rectified_rig_reports_no_noise_and_no_rectification_it_never_had():
+    from epipolar.stereo.rectification import rectified_pair
+
+    K0 = np.array([[1038.018, 0, 322.037], [0, 1038.018, 243.393], [0, 0, 1]])
+    K1 = np.array([[1038.018, 0, 375.308], [0, 1038.018, 243.393], [0, 0, 1]])
+    rig, rect = rectified_pair(ImageSize(718, 496), K0, K1, 0.176252, doffs_px=53.271)  # Middlebury's Adirondack
+    html = rig_report(rig, rectification=rect)
+    assert "none needed: the images come rectified (as imported), horizontal" in html
+    assert "alpha nan" not in html
+    assert html.count("No distortion: every coefficient of this camera") == 2
+    assert len(images(html)) == 1  # the rig only: no distortion field of round-off noise
+
+
+def test_a_reason_has_one_severity_everywhere_in_a_rig_report(reports):
+    from epipolar.core.quality import Reason, Severity
+
+    calib = load_stereo_calibration(reports["root"] / "rig.json")
+    note = "no board corners reached the top-left of the image: the distortion there is extrapolated"
+    left = dataclasses.replace(calib.left_calibration,
+                               reasons=(*calib.left_calibration.reasons, Reason("corners", Severity.WARNING, note)))
+    # the stereo verdict passes a camera's warning on as a note, as calibrate_stereo does
+    rig_reasons = (*calib.reasons, Reason("left-corners", Severity.INFO, f"left camera: {note}"))
+    html = rig_report(dataclasses.replace(calib, left_calibration=left, reasons=rig_reasons))
+    seen = {sev for sev, text in _reasons(html) if text.endswith(note)}
+    assert seen == {"info"}  # the rig's verdict and the left camera's section say the same
+    assert "Its warnings count as notes here" in html
+    # the camera's own report still calls it a warning
+    assert ("warning", note) in _reasons(camera_report(left))
+
+
+def test_board_pose_figure_tick_labels_do_not_overlap(reports):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = plots.board_poses_figure(load_calibration(reports["root"] / "camera.json"))
+    FigureCanvasAgg(fig).draw()
+    renderer = fig.canvas.get_renderer()
+    ax = fig.axes[0]
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        boxes = [t.get_window_extent(renderer) for t in axis.get_ticklabels() if t.get_visible() and t.get_text()]
+        assert len(boxes) >= 2
+        assert not any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])

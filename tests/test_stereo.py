@@ -168,6 +168,14 @@ def test_modes_and_given_cameras(world, calibrated):
     assert same.rms_px > calibrated.rms_px + 0.05
 
 
+def test_fix_k3_holds_in_the_joint_solve(world):
+    _, _, _, lefts, rights, _ = world
+    fixed = calibrate_stereo(lefts, rights, BOARD, options=StereoOptions(mono=CalibrationOptions(fix_k3=True)))
+    for cam in (fixed.rig.left, fixed.rig.right, fixed.left_calibration.camera, fixed.right_calibration.camera):
+        assert cam.dist[4] == 0.0  # CALIB_FIX_K3 in the mono solves and in stereoCalibrate's refinement
+    assert fixed.left_calibration.dist_std[4] == 0.0
+
+
 def test_opencv_and_own_solver_agree_on_pinhole(world):
     """The fisheye path's joint LM, run on a pinhole rig, reaches OpenCV's stereoCalibrate optimum."""
     from epipolar.calibration.stereo_bundle import bundle_adjust_rig
@@ -222,7 +230,8 @@ def test_perturbed_rig_is_caught(world, calibrated):
     assert judged.verdict is Verdict.POOR
     assert {"vertical-error", "epipolar-error", "stereo-rms"} <= _codes(judged)
     vertical = next(r for r in judged.reasons if r.code == "vertical-error")
-    assert vertical.severity is Severity.PROBLEM and "vehicle project" in vertical.message
+    assert vertical.severity is Severity.PROBLEM and "depth from this rig will be wrong" in vertical.message
+    assert "project" not in vertical.message  # the user's files and next step only (issue 16)
     assert "moved since it was calibrated" in vertical.message
     # the rig as calibrated passes the same check
     assert check_stereo(rig, lefts, rights, BOARD).verdict is Verdict.GOOD
@@ -315,6 +324,41 @@ def test_depth_uncertainty_matches_simulation(calibrated, rng):
         assert np.std(pts[:, 2]) == pytest.approx(row.sigma_disparity_m, rel=0.05)
     # depth error grows with the square of the range
     assert table[10.0].sigma_disparity_m == pytest.approx(25 * table[2.0].sigma_disparity_m, rel=1e-9)
+
+
+def test_rig_cameras_carry_their_projection_uncertainty(calibrated, tmp_path):
+    """Each camera's covariance and map, the depth table's projection part, and the rig file round trip
+    (a file written before these fields still loads)."""
+    import json
+
+    from epipolar.calibration.uncertainty import projection_uncertainty
+    from epipolar.io.camera_source import load_camera_from
+    from epipolar.io.rig_file import load_stereo_calibration, save_rig
+
+    r = calibrated
+    assert r.rig.left.covariance is not None and r.rig.right.covariance is not None
+    assert r.left_uncertainty is not None and r.right_uncertainty.sigma_px.shape == (12, 16)
+    rows = {round(d.range_m, 6): d for d in r.depth_uncertainty}
+    # the part grows with the square of the range (a disparity error)
+    assert rows[10.0].sigma_projection_m == pytest.approx(25 * rows[2.0].sigma_projection_m, rel=1e-9)
+    assert 0 < rows[2.0].sigma_projection_m < rows[2.0].sigma_m
+    path = save_rig(tmp_path / "rig.json", r)
+    back = load_stereo_calibration(path)
+    assert_allclose(back.left_uncertainty.sigma_px, r.left_uncertainty.sigma_px, rtol=1e-12)
+    assert back.depth_uncertainty[1].sigma_projection_m == pytest.approx(r.depth_uncertainty[1].sigma_projection_m)
+    q = np.array([[320.0, 240.0], [20.0, 20.0]])
+    assert_allclose(projection_uncertainty(load_camera_from(path, side="right"), q),
+                    projection_uncertainty(r.rig.right, q), rtol=1e-9)
+    data = json.loads(path.read_text())
+    for side in ("left", "right"):
+        data[side].pop("uncertainty")
+        data[side].pop("projection_covariance")
+    for row in data["depth_uncertainty"]:
+        row.pop("sigma_projection_m")
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(data))
+    before = load_stereo_calibration(old)
+    assert before.right_uncertainty is None and math.isnan(before.depth_uncertainty[0].sigma_projection_m)
 
 
 # --- bad input -----------------------------------------------------------------------------------

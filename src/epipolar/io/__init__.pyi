@@ -1,4 +1,6 @@
+from . import array_file as array_file
 from . import camera_file as camera_file
+from . import camera_source as camera_source
 from . import depth_files as depth_files
 from . import depth_outputs as depth_outputs
 from . import distances as distances
@@ -6,11 +8,19 @@ from . import fields as fields
 from . import frames_table as frames_table
 from . import kalibr as kalibr
 from . import kitti as kitti
+from . import measured_pixels as measured_pixels
 from . import middlebury as middlebury
 from . import opencv as opencv
 from . import rig_file as rig_file
 from . import ros as ros
 from . import tracks as tracks
+from . import uncertainty_fields as uncertainty_fields
+from .array_file import ARRAY_FORMAT as ARRAY_FORMAT
+from .array_file import MAX_ARRAY_CAMERAS as MAX_ARRAY_CAMERAS
+from .array_file import array_from_dict as array_from_dict
+from .array_file import array_to_dict as array_to_dict
+from .array_file import load_array as load_array
+from .array_file import save_array as save_array
 from .camera_file import CALIBRATION_FIELDS as CALIBRATION_FIELDS
 from .camera_file import CAMERA_FORMAT as CAMERA_FORMAT
 from .camera_file import calibration_from_dict as calibration_from_dict
@@ -24,6 +34,10 @@ from .camera_file import load_camera_file as load_camera_file
 from .camera_file import reason_from_dict as reason_from_dict
 from .camera_file import save_camera as save_camera
 from .camera_file import split_calibration as split_calibration
+from .camera_file import with_recomputed_covariance as with_recomputed_covariance
+from .camera_source import RigSide as RigSide
+from .camera_source import file_kind as file_kind
+from .camera_source import load_camera_from as load_camera_from
 from .depth_files import DEPTH_PNG_MAX_M as DEPTH_PNG_MAX_M
 from .depth_files import PathLike as PathLike
 from .depth_files import check_input_file as check_input_file
@@ -38,6 +52,7 @@ from .depth_files import read_single_channel_image as read_single_channel_image
 from .depth_files import write_depth_png as write_depth_png
 from .depth_files import write_pfm as write_pfm
 from .depth_files import write_ply as write_ply
+from .depth_outputs import DEPTH_OUTPUT_NAMES as DEPTH_OUTPUT_NAMES
 from .depth_outputs import DepthOutputs as DepthOutputs
 from .depth_outputs import write_depth_outputs as write_depth_outputs
 from .distances import DISTANCES_FORMAT as DISTANCES_FORMAT
@@ -48,9 +63,14 @@ from .distances import read_distances as read_distances
 from .distances import time_text as time_text
 from .distances import write_distances as write_distances
 from .fields import FORMAT_NOUNS as FORMAT_NOUNS
+from .fields import MAX_DIST_COEFFICIENT as MAX_DIST_COEFFICIENT
+from .fields import MAX_IMAGE_SIDE_PX as MAX_IMAGE_SIDE_PX
+from .fields import MAX_INTRINSIC_PX as MAX_INTRINSIC_PX
 from .fields import OTHER_FORMATS as OTHER_FORMATS
 from .fields import bad_field as bad_field
+from .fields import check_distortion as check_distortion
 from .fields import check_format as check_format
+from .fields import check_image_size as check_image_size
 from .fields import check_intrinsics as check_intrinsics
 from .fields import describe_format as describe_format
 from .fields import dumps as dumps
@@ -85,18 +105,22 @@ from .frames_table import read_manifest as read_manifest
 from .frames_table import sector_columns as sector_columns
 from .frames_table import write_frames_table as write_frames_table
 from .frames_table import write_manifest as write_manifest
-from .kalibr import (
-    export_kalibr_camchain as export_kalibr_camchain,
-)
+from .kalibr import export_kalibr_array as export_kalibr_array
+from .kalibr import export_kalibr_camchain as export_kalibr_camchain
+from .kalibr import export_kalibr_camera as export_kalibr_camera
 from .kitti import (
     import_kitti as import_kitti,
 )
+from .measured_pixels import MAX_PIXEL_ROWS as MAX_PIXEL_ROWS
+from .measured_pixels import MAX_PIXELS_BYTES as MAX_PIXELS_BYTES
+from .measured_pixels import load_measured_pixels as load_measured_pixels
 from .middlebury import GroundTruthScene as GroundTruthScene
 from .middlebury import import_middlebury as import_middlebury
 from .middlebury import load_middlebury_scene as load_middlebury_scene
 from .middlebury import middlebury_scenes as middlebury_scenes
 from .middlebury import read_mask as read_mask
 from .opencv import FISHEYE_NAMES as FISHEYE_NAMES
+from .opencv import MAX_OPENCV_BYTES as MAX_OPENCV_BYTES
 from .opencv import MODEL_BY_COUNT as MODEL_BY_COUNT
 from .opencv import ROS_MODELS as ROS_MODELS
 from .opencv import check_count as check_count
@@ -136,3 +160,9 @@ from .tracks import TrackCsvWriter as TrackCsvWriter
 from .tracks import UdpSender as UdpSender
 from .tracks import parse_udp_address as parse_udp_address
 from .tracks import read_track_csv as read_track_csv
+from .uncertainty_fields import COVARIANCE_FIELD as COVARIANCE_FIELD
+from .uncertainty_fields import MAP_FIELD as MAP_FIELD
+from .uncertainty_fields import covariance_from_dict as covariance_from_dict
+from .uncertainty_fields import covariance_to_dict as covariance_to_dict
+from .uncertainty_fields import map_from_dict as map_from_dict
+from .uncertainty_fields import map_to_dict as map_to_dict

@@ -13,7 +13,10 @@ The camera file (``camera.json``) is versioned JSON in metres and pixels::
       "dist": [k1, k2, p1, p2, k3],
       ... and, when the file comes from a calibration, its record:
       "K_std", "dist_std", "rms_px", "holdout_rms_px", "coverage", "tilt_spread_deg",
-      "std_method", "verdict", "reasons", "board", "views"
+      "std_method", "verdict", "reasons", "board", "views",
+      ... and the projection uncertainty (optional; see :mod:`epipolar.io.uncertainty_fields`):
+      "projection_covariance" (what ``projection_uncertainty`` needs), "uncertainty" (the
+      16x12 map with its median, 95th percentile and worst cell)
     }
 
 Floats that are NaN or infinite are written as ``null``. Readers accept any ``1.x`` file and
@@ -35,20 +38,26 @@ The rig file is :mod:`epipolar.io.rig_file`; foreign formats are :mod:`epipolar.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from epipolar.calibration.types import MonoCalibration, ViewResult
+from epipolar.calibration.uncertainty import covariance_of, uncertainty_map
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
-from epipolar.core.errors import EpipolarError, FileFormatError, InputError
+from epipolar.core.checks import describe_value
+from epipolar.core.documents import parse_json
+from epipolar.core.errors import CalibrationError, EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
 from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Severity, Verdict
 from epipolar.core.version import __version__
 from epipolar.io.fields import (
     bad_field,
+    check_distortion,
     check_format,
+    check_image_size,
     check_intrinsics,
     dumps,
     field_array,
@@ -59,12 +68,21 @@ from epipolar.io.fields import (
     now_utc,
     require_field,
 )
+from epipolar.io.uncertainty_fields import (
+    COVARIANCE_FIELD,
+    MAP_FIELD,
+    covariance_from_dict,
+    covariance_to_dict,
+    map_from_dict,
+    map_to_dict,
+)
 from epipolar.targets.board import Board, parse_board
+from epipolar.targets.points3d import PointTarget
 
 __all__ = [
     "CALIBRATION_FIELDS", "calibration_from_dict", "CAMERA_FORMAT", "camera_from_dict", "camera_to_dict",
     "field_pose", "has_calibration_record", "load_calibration", "load_camera", "load_camera_file",
-    "reason_from_dict", "save_camera", "split_calibration",
+    "reason_from_dict", "save_camera", "split_calibration", "with_recomputed_covariance",
 ]
 
 
@@ -77,12 +95,13 @@ CALIBRATION_FIELDS = (
 )
 
 
-def split_calibration(obj, caller: str) -> tuple[CameraModel, MonoCalibration | None]:
+def split_calibration(obj, what: str = "camera") -> tuple[CameraModel, MonoCalibration | None]:
+    """The camera and its calibration record (None for a bare CameraModel); ``what`` names the argument."""
     if isinstance(obj, MonoCalibration):
         return obj.camera, obj
     if isinstance(obj, CameraModel):
         return obj, None
-    raise InputError(f"{caller}: expected a CameraModel or a MonoCalibration, got {type(obj).__name__}")
+    raise InputError(f"{what}: expected a CameraModel or a MonoCalibration, got {type(obj).__name__}")
 
 
 def _points_or_none(a) -> np.ndarray | None:
@@ -127,7 +146,7 @@ def camera_to_dict(obj: CameraModel | MonoCalibration) -> dict:
     InputError
         If ``obj`` is neither a CameraModel nor a MonoCalibration.
     """
-    camera, calibration = split_calibration(obj, "camera_to_dict")
+    camera, calibration = split_calibration(obj)
     data: dict = {
         "format": CAMERA_FORMAT,
         "software": {"name": "epipolar", "version": __version__},
@@ -138,6 +157,10 @@ def camera_to_dict(obj: CameraModel | MonoCalibration) -> dict:
         "K": camera.K,
         "dist": camera.dist,
     }
+    if camera.covariance is not None:
+        data[COVARIANCE_FIELD] = covariance_to_dict(camera.covariance, camera.model)
+    if calibration is not None and calibration.uncertainty is not None:
+        data[MAP_FIELD] = map_to_dict(calibration.uncertainty)
     if calibration is not None:
         c = calibration
         data.update({
@@ -153,6 +176,8 @@ def camera_to_dict(obj: CameraModel | MonoCalibration) -> dict:
             "board": c.board.spec,
             "views": [_view_to_dict(v) for v in c.views],
         })
+        if isinstance(c.board, PointTarget):  # a 3-D object: its points travel with the file
+            data["points3d"] = c.board.to_dict()
     return jsonable(data)
 
 
@@ -203,15 +228,16 @@ def camera_from_dict(data, *, where: str) -> CameraModel:
 
     size = require_field(data, "image_size", where)
     if not isinstance(size, list) or len(size) != 2:
-        raise bad_field(where, "image_size", f"expected [width, height] in pixels, got {size!r}")
+        raise bad_field(where, "image_size", f"expected [width, height] in pixels, got {describe_value(size)}")
     w = field_integer(size[0], "image_size", where, minimum=1)
     h = field_integer(size[1], "image_size", where, minimum=1)
+    check_image_size(w, h, "image_size", where)
 
     model_name = require_field(data, "model", where)
     try:
         model = LensModel.parse(field_string(model_name, "model", where))
     except InputError:
-        raise bad_field(where, "model", f"unknown lens model {model_name!r}; expected one of "
+        raise bad_field(where, "model", f"unknown lens model {describe_value(model_name)}; expected one of "
                    + ", ".join(m.value for m in LensModel)) from None
 
     K = field_array(require_field(data, "K", where), "K", where, shape=(3, 3))
@@ -221,11 +247,13 @@ def camera_from_dict(data, *, where: str) -> CameraModel:
     if dist.size != model.n_dist:
         raise bad_field(where, "dist", f"has {dist.size} coefficients but the {model} model has {model.n_dist} "
                    f"({', '.join(model.dist_names)})")
+    check_distortion(dist, model.dist_names, "dist", where)
 
     if "dist_names" in data and data["dist_names"] != list(model.dist_names):
-        raise bad_field(where, "dist_names", f"{data['dist_names']!r} does not match the {model} model's "
+        raise bad_field(where, "dist_names", f"{describe_value(data['dist_names'])} does not match the {model} model's "
                    f"{list(model.dist_names)!r}")
-    return CameraModel(ImageSize(w, h), model, K, dist)
+    cov = covariance_from_dict(data[COVARIANCE_FIELD], model, where) if data.get(COVARIANCE_FIELD) is not None else None
+    return CameraModel(ImageSize(w, h), model, K, dist, covariance=cov)
 
 
 def has_calibration_record(data: dict) -> bool:
@@ -237,7 +265,7 @@ def field_pose(value, field: str, where: str) -> Pose | None:
     if value is None:
         return None
     if not isinstance(value, dict):
-        raise bad_field(where, field, f"expected {{'R': 3x3, 't': [x, y, z]}} or null, got {value!r}")
+        raise bad_field(where, field, f"expected {{'R': 3x3, 't': [x, y, z]}} or null, got {describe_value(value)}")
     R = field_array(require_field(value, "R", where, f"{field}."), f"{field}.R", where, shape=(3, 3))
     t = field_array(require_field(value, "t", where, f"{field}."), f"{field}.t", where, shape=(3,))
     try:
@@ -248,11 +276,11 @@ def field_pose(value, field: str, where: str) -> Pose | None:
 
 def _view_from_dict(value, field: str, where: str) -> ViewResult:
     if not isinstance(value, dict):
-        raise bad_field(where, field, f"expected an object describing one view, got {value!r}")
+        raise bad_field(where, field, f"expected an object describing one view, got {describe_value(value)}")
     name = field_string(require_field(value, "file", where, f"{field}."), f"{field}.file", where)
     used = require_field(value, "used", where, f"{field}.")
     if not isinstance(used, bool):
-        raise bad_field(where, f"{field}.used", f"expected true or false, got {used!r}")
+        raise bad_field(where, f"{field}.used", f"expected true or false, got {describe_value(used)}")
 
     def optional_number(key: str) -> float | None:
         return field_number(value.get(key), f"{field}.{key}", where, nullable=True)
@@ -266,12 +294,12 @@ def _view_from_dict(value, field: str, where: str) -> ViewResult:
     ids = value.get("ids")
     if ids is not None:
         if not isinstance(ids, list):
-            raise bad_field(where, f"{field}.ids", f"expected a list of integers or null, got {ids!r}")
+            raise bad_field(where, f"{field}.ids", f"expected a list of integers or null, got {describe_value(ids)}")
         ids = np.array([field_integer(i, f"{field}.ids", where) for i in ids], dtype=np.int32)
     inlier = value.get("inlier")
     if inlier is not None:
         if not isinstance(inlier, list) or not all(isinstance(b, bool) for b in inlier):
-            raise bad_field(where, f"{field}.inlier", f"expected a list of true/false or null, got {inlier!r}")
+            raise bad_field(where, f"{field}.inlier", f"expected a list of true/false or null, got {describe_value(inlier)}")
         inlier = np.array(inlier, dtype=bool)
     if corners is not None:
         for key, arr in (("ids", ids), ("residuals_px", residuals), ("inlier", inlier)):
@@ -297,12 +325,12 @@ def _view_from_dict(value, field: str, where: str) -> ViewResult:
 
 def reason_from_dict(value, field: str, where: str) -> Reason:
     if not isinstance(value, dict):
-        raise bad_field(where, field, f"expected {{'code', 'severity', 'message'}}, got {value!r}")
+        raise bad_field(where, field, f"expected {{'code', 'severity', 'message'}}, got {describe_value(value)}")
     code = field_string(require_field(value, "code", where, f"{field}."), f"{field}.code", where)
     severity = field_string(require_field(value, "severity", where, f"{field}."), f"{field}.severity", where)
     message = field_string(require_field(value, "message", where, f"{field}."), f"{field}.message", where)
     if severity not in {s.value for s in Severity}:
-        raise bad_field(where, f"{field}.severity", f"unknown severity {severity!r}; expected one of "
+        raise bad_field(where, f"{field}.severity", f"unknown severity {describe_value(severity)}; expected one of "
                    + ", ".join(s.value for s in Severity))
     return Reason(code, Severity(severity), message)
 
@@ -310,11 +338,19 @@ def reason_from_dict(value, field: str, where: str) -> Reason:
 def _board(value, where: str) -> Board:
     spec = field_string(value, "board", where)
     if spec.strip().lower().endswith((".yaml", ".yml", ".json")):
-        raise bad_field(where, "board", f"expected a board spec such as 'chessboard:9x6:25mm', got a file name {spec!r}")
+        raise bad_field(where, "board", "expected a board spec such as 'chessboard:9x6:25mm', got a file name "
+                        f"{describe_value(spec)}")
     try:
         return parse_board(spec)
     except EpipolarError as exc:
         raise bad_field(where, "board", str(exc)) from None
+
+
+def _target(data: dict, where: str) -> Board | PointTarget:
+    spec = require_field(data, "board", where)
+    if isinstance(spec, str) and spec.strip().lower().startswith("points3d:"):
+        return PointTarget.from_dict(require_field(data, "points3d", where), where=f"{where}: field 'points3d'")
+    return _board(spec, where)
 
 
 def calibration_from_dict(data, *, where: str) -> MonoCalibration:
@@ -348,17 +384,18 @@ def calibration_from_dict(data, *, where: str) -> MonoCalibration:
     dist_std = field_array(require_field(data, "dist_std", where), "dist_std", where, shape=(n,), null_is_nan=True)
     verdict = field_string(require_field(data, "verdict", where), "verdict", where)
     if verdict not in {v.value for v in Verdict}:
-        raise bad_field(where, "verdict", f"unknown verdict {verdict!r}; expected one of "
+        raise bad_field(where, "verdict", f"unknown verdict {describe_value(verdict)}; expected one of "
                    + ", ".join(v.value for v in Verdict))
     reasons = require_field(data, "reasons", where)
     if not isinstance(reasons, list):
-        raise bad_field(where, "reasons", f"expected a list, got {reasons!r}")
+        raise bad_field(where, "reasons", f"expected a list, got {describe_value(reasons)}")
     views = require_field(data, "views", where)
     if not isinstance(views, list):
-        raise bad_field(where, "views", f"expected a list, got {views!r}")
-    return MonoCalibration(
+        raise bad_field(where, "views", f"expected a list, got {describe_value(views)}")
+    umap = map_from_dict(data[MAP_FIELD], camera.image_size, where) if data.get(MAP_FIELD) is not None else None
+    calibration = MonoCalibration(
         camera=camera,
-        board=_board(require_field(data, "board", where), where),
+        board=_target(data, where),
         K_std=K_std,
         dist_std=dist_std,
         rms_px=field_number(require_field(data, "rms_px", where), "rms_px", where, null_is_nan=True),
@@ -369,7 +406,24 @@ def calibration_from_dict(data, *, where: str) -> MonoCalibration:
         verdict=Verdict(verdict),
         reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         std_method=field_string(data.get("std_method", "formal"), "std_method", where),
+        uncertainty=umap,
     )
+    return with_recomputed_covariance(calibration)
+
+
+def with_recomputed_covariance(calibration: MonoCalibration) -> MonoCalibration:
+    """A calibration read from a file written before cameras carried their projection covariance
+    gets it (and its map) back from its record (the views' corners and poses); others are
+    returned as they are."""
+    if calibration.camera.covariance is not None:
+        return calibration
+    try:
+        cov = covariance_of(calibration)
+    except (InputError, CalibrationError):
+        return calibration
+    camera = replace(calibration.camera, covariance=cov)
+    umap = calibration.uncertainty if calibration.uncertainty is not None else uncertainty_map(camera)
+    return replace(calibration, camera=camera, uncertainty=umap)
 
 
 def _read_camera_json(path: PathLike) -> tuple[dict, str]:
@@ -378,7 +432,7 @@ def _read_camera_json(path: PathLike) -> tuple[dict, str]:
     if not text.strip():
         raise FileFormatError(f"{where}: the file is empty")
     try:
-        data = json.loads(text)
+        data = parse_json(text, where)
     except json.JSONDecodeError as exc:
         hint = ""
         if text.lstrip().startswith("%YAML") or "camera_matrix" in text:
@@ -394,8 +448,10 @@ def _read_camera_json(path: PathLike) -> tuple[dict, str]:
 def load_camera(path: PathLike) -> CameraModel:
     """Read the camera model from a camera file (with or without a calibration record).
 
-    Only the model's fields are read: a calibration record a newer release wrote
-    differently does not stop the camera from loading.
+    Only the model's fields are read, and the projection covariance when the file has one
+    (or, for a file written before it, its calibration record to recompute it from), so
+    that ``projection_uncertainty(load_camera(path), pixels)`` works: a calibration record
+    a newer release wrote differently does not stop the camera from loading.
 
     Raises
     ------
@@ -405,7 +461,13 @@ def load_camera(path: PathLike) -> CameraModel:
         If it is not a camera file, or naming the field that is missing or wrong.
     """
     data, where = _read_camera_json(path)
-    return camera_from_dict(data, where=where)
+    camera = camera_from_dict(data, where=where)
+    if camera.covariance is None and has_calibration_record(data):
+        try:  # a file from before the covariance block: its record has what it takes
+            return calibration_from_dict(data, where=where).camera
+        except FileFormatError:
+            pass
+    return camera
 
 
 def load_calibration(path: PathLike) -> MonoCalibration:

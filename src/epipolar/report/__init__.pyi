@@ -1,9 +1,19 @@
+from . import array as array
+from . import array_plots as array_plots
 from . import camera as camera
 from . import depth as depth
 from . import html as html
 from . import plots as plots
 from . import rig as rig
 from . import timeline as timeline
+from . import uncertainty_plots as uncertainty_plots
+from .array import (
+    array_report as array_report,
+)
+from .array_plots import array_lines as array_lines
+from .array_plots import plot_array as plot_array
+from .array_plots import plot_array_coverage as plot_array_coverage
+from .array_plots import plot_pair_errors as plot_pair_errors
 from .camera import camera_body as camera_body
 from .camera import camera_report as camera_report
 from .camera import find_image as find_image
@@ -27,6 +37,7 @@ from .html import verdict_html as verdict_html
 from .html import viewer_html as viewer_html
 from .html import write_report as write_report
 from .plots import board_outlines_cam as board_outlines_cam
+from .plots import board_poses_figure as board_poses_figure
 from .plots import distortion_shift_px as distortion_shift_px
 from .plots import plot_board_poses as plot_board_poses
 from .plots import plot_coverage as plot_coverage
@@ -46,3 +57,7 @@ from .rig import rig_report as rig_report
 from .timeline import plot_timeline as plot_timeline
 from .timeline import timeline_report as timeline_report
 from .timeline import write_timeline as write_timeline
+from .uncertainty_plots import contour_levels as contour_levels
+from .uncertainty_plots import plot_diff_map as plot_diff_map
+from .uncertainty_plots import plot_uncertainty_map as plot_uncertainty_map
+from .uncertainty_plots import uncertainty_grid as uncertainty_grid

@@ -26,6 +26,7 @@ from epipolar.report.html import (
     verdict_html,
     viewer_html,
 )
+from epipolar.report.uncertainty_plots import plot_uncertainty_map
 
 __all__ = ["camera_body", "camera_report", "find_image", "image_folders", "read_report_image"]
 
@@ -79,7 +80,7 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
     calib = obj if isinstance(obj, MonoCalibration) else None
     camera = calib.camera if calib is not None else obj
     if not isinstance(camera, CameraModel):
-        raise InputError(f"camera_report: expected a MonoCalibration or a CameraModel, got {type(obj).__name__}")
+        raise InputError(f"the camera report needs a MonoCalibration or a CameraModel, got {type(obj).__name__}")
     def sid(name: str) -> str:
         return f"{prefix}{name}"
 
@@ -110,8 +111,7 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
                  "image coordinates and have no unit."))
     add("parameters", "Parameters", body)
     if calib is None:
-        add("distortion", "Distortion field", img(plots.plot_distortion_field(camera), "distortion field",
-                                                    "How far undistortion moves each pixel."))
+        add("distortion", "Distortion field", _distortion_section(camera, "How far undistortion moves each pixel."))
         parts.append(para("Missing from this file: per-view RMS, coverage, residuals, board poses and thumbnails "
                         "(they need a calibration record).", "missing"))
         return "".join(parts), nav
@@ -130,14 +130,15 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
                                      "Corners of the used views over the image; dashed boxes are the image-corner "
                                      "regions the verdict checks. Empty cells are parts of the image the lens model "
                                      "was not fitted on."))
+    if camera.covariance is not None:
+        add("uncertainty", "Projection uncertainty", _uncertainty_body(calib))
     add("residuals", "Residuals", img(plots.plot_residual_vectors(calib), "residual vectors",
                                        "Detected minus reprojected corner, magnified. Noise looks random; a pattern "
                                        "means the model does not fit.")
         + img(plots.plot_residual_radius(calib), "residual versus radius",
                "A median that grows towards the edge says the distortion model is too weak there."))
-    add("distortion", "Distortion field", img(plots.plot_distortion_field(camera), "distortion field",
-                                               "How far undistortion moves each pixel (colour) and where to "
-                                               "(arrows)."))
+    add("distortion", "Distortion field", _distortion_section(camera, "How far undistortion moves each pixel "
+                                                                      "(colour) and where to (arrows)."))
     outlines = plots.board_outlines_cam(calib)
     far = max([float(np.max(o[:, 2])) for o in outlines] + [0.1])
     frustum = plots.frustum_lines(camera, 0.3 * far)
@@ -148,6 +149,25 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
         + "<h4>Interactive</h4>" + viewer_html(sid("poses-3d"), lines))
     add("thumbnails", "Views with corners", _thumbnails(calib, folders))
     return "".join(parts), nav
+
+
+def _distortion_section(camera: CameraModel, caption: str) -> str:
+    """The distortion field, or one sentence for a camera without distortion (nothing moves: no plot of noise)."""
+    if not np.any(camera.dist):
+        return para("No distortion: every coefficient of this camera's model is 0 (an already rectified or "
+                    "undistorted camera, as imported data sets give), so undistortion moves no pixel.")
+    return img(plots.plot_distortion_field(camera), "distortion field", caption)
+
+
+def _uncertainty_body(calib: MonoCalibration) -> str:
+    u = calib.uncertainty
+    figures = "" if u is None else para(
+        f"At infinity: {u.centre_px:.3f} px at the centre, median {u.median_px:.3f} px, 95 % of the image under "
+        f"{u.p95_px:.3f} px, worst cell {u.worst_px:.3f} px at ({u.worst_at_px[0]:.0f}, {u.worst_at_px[1]:.0f}).")
+    return img(plot_uncertainty_map(calib), "projection uncertainty map",
+               "One standard deviation (worst direction) of the projection of a world point seen at each pixel, from "
+               "the calibration's noise in the intrinsics and the board poses together; red dots are the corners "
+               "used. Where the boards never went the model is extrapolated and the figure grows.") + figures
 
 
 def _thumbnails(calib: MonoCalibration, folders: Sequence[Path]) -> str:
