@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 import arrays as array_bench
+import batch as batch_bench
 import capture as capture_bench
 import correction as correction_bench
 import cycles as cycles_bench
@@ -97,6 +98,10 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
                                                                              met=met))
        for name, fn in (("truth", uncertainty_bench.section_truth), ("speed", uncertainty_bench.section_speed),
                         ("mrcal", uncertainty_bench.section_mrcal), ("diff", uncertainty_bench.section_diff))},
+    **{f"batch.{name}": ("batch", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table, met=met))
+       for name, fn in (("scaling", batch_bench.section_scaling), ("cluster", batch_bench.section_cluster),
+                        ("drive", batch_bench.section_drive), ("memory", batch_bench.section_memory),
+                        ("video", batch_bench.section_video), ("kitti", batch_bench.section_kitti))},
 }
 
 GROUP_TITLES = {
@@ -111,6 +116,7 @@ GROUP_TITLES = {
     "package": "## 8. The package",
     "array": "## 9. Camera arrays (one joint solve) and 3-D calibration objects (DLT), against known truth",
     "uncertainty": "## 10. Projection uncertainty and calibration differencing: against truth and mrcal",
+    "batch": "## 11. Whole recordings: `epipolar batch` on worker processes and on a Dask cluster",
 }
 
 

@@ -10,6 +10,7 @@ from . import diff as diff
 from . import dlt as dlt
 from . import dlt_types as dlt_types
 from . import health as health
+from . import health_timeline as health_timeline
 from . import mono as mono
 from . import mono_verdict as mono_verdict
 from . import session as session
@@ -100,6 +101,10 @@ from .health import check_pair as check_pair
 from .health import health_check as health_check
 from .health import offset_focal_px as offset_focal_px
 from .health import vertical_field_px as vertical_field_px
+from .health_timeline import DEFAULT_CONFIRM as DEFAULT_CONFIRM
+from .health_timeline import HealthChange as HealthChange
+from .health_timeline import HealthTimeline as HealthTimeline
+from .health_timeline import health_changes as health_changes
 from .mono import calibrate_camera as calibrate_camera
 from .mono import pinhole_flags as pinhole_flags
 from .mono_verdict import back_uncovered as back_uncovered

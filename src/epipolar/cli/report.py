@@ -41,7 +41,7 @@ def _kind(path: Path) -> str:
 @click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), required=True,
               help="HTML file to write ('-': standard output).")
 def report(file, images, output) -> int:
-    """Write an HTML report of a camera, rig or array file: the verdict first, then the figures.
+    """Write an HTML report of a camera, rig or array file, or a batch's frames.csv (its timeline).
 
     The report is one file with everything inside (no network needed): parameters with
     their standard deviations, per-view RMS, corner coverage, residuals, the distortion
@@ -56,6 +56,7 @@ def report(file, images, output) -> int:
       epipolar report camera.json -o camera.html
       epipolar report rig.json --images photos/ -o rig.html
       epipolar report array.json -o array.html
+      epipolar report drive/frames.csv -o timeline.html     (from 'epipolar batch')
     """
     from epipolar.report.camera import camera_report
     from epipolar.report.html import write_report
@@ -63,8 +64,12 @@ def report(file, images, output) -> int:
 
     guard_outputs(text_outputs=[output], inputs=[file, *images])
     path = Path(file)
-    kind = _kind(path)
-    if kind == "array":
+    kind = "timeline" if path.suffix.lower() == ".csv" else _kind(path)
+    if kind == "timeline":
+        from epipolar.report.timeline import timeline_report
+
+        html = timeline_report(path, title=f"Timeline: {path}")
+    elif kind == "array":
         from epipolar.io.array_file import load_array
         from epipolar.report.array import array_report
 

@@ -32,6 +32,7 @@ from .files import MAX_TEXT_BYTES as MAX_TEXT_BYTES
 from .files import PathLike as PathLike
 from .files import atomic_write_bytes as atomic_write_bytes
 from .files import atomic_write_text as atomic_write_text
+from .files import atomic_writer as atomic_writer
 from .files import check_outputs as check_outputs
 from .files import encode_image as encode_image
 from .files import read_text_file as read_text_file

@@ -15,13 +15,14 @@ import contextlib
 import os
 import secrets
 import stat
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import TextIO
 
 from epipolar.core.errors import FileFormatError, InputError
 
 __all__ = [
-    "atomic_write_bytes", "atomic_write_text", "check_outputs", "encode_image", "MAX_TEXT_BYTES", "PathLike",
+    "atomic_write_bytes", "atomic_write_text", "atomic_writer", "check_outputs", "encode_image", "MAX_TEXT_BYTES", "PathLike",
     "read_text_file", "write_image",
 ]
 
@@ -112,6 +113,61 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
 def atomic_write_text(path: PathLike, text: str, *, encoding: str = "utf-8") -> Path:
     """:func:`atomic_write_bytes` for text (no newline translation)."""
     return atomic_write_bytes(path, text.encode(encoding))
+
+
+@contextlib.contextmanager
+def atomic_writer(path: PathLike, *, encoding: str = "utf-8") -> Iterator[TextIO]:
+    """A text file written piece by piece, that readers see whole or not at all.
+
+    For files too long to hold in memory (a table of a whole recording): the text goes to
+    a temporary file in the same folder, which replaces ``path`` (:func:`os.replace`) when
+    the ``with`` block ends without an error, as :func:`atomic_write_bytes` does (a link
+    is written through). On an error the temporary file is removed and the old file, if
+    any, is left untouched. Newlines are written as given.
+
+    Examples
+    --------
+    >>> with atomic_writer("table.csv") as f:   # doctest: +SKIP
+    ...     for line in lines:
+    ...         f.write(line)
+
+    Raises
+    ------
+    InputError
+        If ``path`` (or what its link points to) is not a regular file, or the folder
+        cannot be created or the file cannot be written (the message names the path and
+        says why).
+    """
+    path = Path(path)
+    target = Path(os.path.realpath(path))
+    st = _stat(target)
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise InputError(f"cannot write {str(path)!r}: it is {_kind(st.st_mode)}, not a regular file; "
+                         "give the path of a file")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot write {str(path)!r}: cannot create its folder ({exc.strerror or exc})") from None
+    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
+    try:
+        f = open(tmp, "x", encoding=encoding, newline="")  # noqa: SIM115 - closed below, before the rename
+    except OSError as exc:
+        raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        with f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        if st is not None:
+            with contextlib.suppress(OSError):
+                os.chmod(tmp, stat.S_IMODE(st.st_mode))
+        os.replace(tmp, target)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+        raise
 
 
 def _identity(path: PathLike) -> tuple[str, tuple[int, int] | None]:

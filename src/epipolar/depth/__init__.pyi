@@ -26,6 +26,8 @@ from .refine import fill_holes as fill_holes
 from .refine import grey_float as grey_float
 from .refine import refine_disparity as refine_disparity
 from .search_range import COARSE_FACTOR as COARSE_FACTOR
+from .search_range import RangeChoice as RangeChoice
+from .search_range import choose_range as choose_range
 from .search_range import given_range as given_range
 from .search_range import scene_disparity_range as scene_disparity_range
 from .search_range import search_bound as search_bound

@@ -14,6 +14,7 @@ rectified data set carries its range (:attr:`Rectification.disparity_range_px
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -23,7 +24,9 @@ from epipolar.core.errors import InputError
 from epipolar.depth.disparity import DisparityMatcher, DisparityOptions, disparity_for_depth
 from epipolar.stereo.rectification import Rectification
 
-__all__ = ["COARSE_FACTOR", "given_range", "scene_disparity_range", "search_bound", "to_search"]
+__all__ = [
+    "choose_range", "COARSE_FACTOR", "given_range", "RangeChoice", "scene_disparity_range", "search_bound", "to_search",
+]
 
 
 #: The coarse pass matches at 1/COARSE_FACTOR of the resolution (fewer for images under 320 px).
@@ -60,6 +63,60 @@ def given_range(rect: Rectification) -> tuple[int, int] | None:
     if rect.disparity_range_px is None:
         return None
     return to_search(*rect.disparity_range_px)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RangeChoice:
+    """Where a depth job searches, and why (:func:`choose_range`).
+
+    Attributes
+    ----------
+    options : DisparityOptions
+        The matcher's options with the range to search (the bound of the coarse pass when
+        ``auto``).
+    near_m, far_m : float or None
+        The working range in metres (the user's, or the coarse pass's bound); None when the
+        range is in pixels or the data set's. With ``auto`` it bounds the outputs (the cloud)
+        but not the engine (see :meth:`engine_range`).
+    auto : bool
+        Each pair's range is found by a coarse pass inside ``options``' range.
+    source : str
+        In words, for the user and the summary (``disparity_range_from``).
+    """
+
+    options: DisparityOptions
+    near_m: float | None
+    far_m: float | None
+    auto: bool
+    source: str
+
+    def engine_range(self) -> tuple[float | None, float | None]:
+        """``near_m, far_m`` for :class:`~epipolar.depth.stereo_depth.StereoDepth` (None, None with ``auto``)."""
+        return (None, None) if self.auto else (self.near_m, self.far_m)
+
+
+def choose_range(rect: Rectification, options: DisparityOptions, *, near_m: float | None = None,
+                 far_m: float | None = None, pixels: bool = False,
+                 default_m: tuple[float, float] = (0.5, 20.0)) -> RangeChoice:
+    """The range a depth job searches: the user's, else the data set's, else the scene's.
+
+    ``pixels``: ``options`` already holds the user's range in pixels. A working range
+    ``near_m .. far_m`` is used as given. Without either, a rectification that carries its
+    data set's range (:func:`given_range`) is searched over that; otherwise each pair is
+    searched over what a coarse pass finds inside ``default_m`` (:func:`search_bound`).
+    """
+    if pixels:
+        return RangeChoice(options=options, near_m=None, far_m=None, auto=False, source="--disparities")
+    if near_m is not None and far_m is not None:
+        return RangeChoice(options=options, near_m=near_m, far_m=far_m, auto=False,
+                           source=f"--range {near_m:g}..{far_m:g} m")
+    given = given_range(rect)
+    if given is not None:
+        return RangeChoice(options=options.with_range(*given), near_m=None, far_m=None, auto=False,
+                           source="the data set's own range (rig file)")
+    lo_m, hi_m = default_m
+    return RangeChoice(options=options.with_range(*search_bound(rect, lo_m, hi_m)), near_m=lo_m, far_m=hi_m,
+                       auto=True, source=f"a coarse pass within {lo_m:g}..{hi_m:g} m")
 
 
 def search_bound(rect: Rectification, near_m: float, far_m: float) -> tuple[int, int]:

@@ -5,6 +5,7 @@ from . import depth as depth
 from . import html as html
 from . import plots as plots
 from . import rig as rig
+from . import timeline as timeline
 from . import uncertainty_plots as uncertainty_plots
 from .array import (
     array_report as array_report,
@@ -53,6 +54,9 @@ from .plots import png_bytes as png_bytes
 from .plots import thumbnail as thumbnail
 from .rig import matched_corners as matched_corners
 from .rig import rig_report as rig_report
+from .timeline import plot_timeline as plot_timeline
+from .timeline import timeline_report as timeline_report
+from .timeline import write_timeline as write_timeline
 from .uncertainty_plots import contour_levels as contour_levels
 from .uncertainty_plots import plot_diff_map as plot_diff_map
 from .uncertainty_plots import plot_uncertainty_map as plot_uncertainty_map
