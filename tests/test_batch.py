@@ -25,12 +25,15 @@ from epipolar.calibration.health_timeline import health_changes
 from epipolar.cli import main
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
+from epipolar.depth.disparity import DisparityOptions
+from epipolar.depth.search_range import choose_range
 from epipolar.depth.sectors import sector_distances
 from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.io.frames_table import read_frames_columns, read_frames_table, read_manifest
 from epipolar.io.rig_file import load_rig_file, save_rig
 from epipolar.sources.images import read_image
 from epipolar.sources.recording import open_recording
+from epipolar.stereo.rectification import rectify_calibrated
 from epipolar.synth.ball import render_ball_sequence
 from epipolar.synth.cameras import demo_rig
 from epipolar.synth.drive import render_drive
@@ -96,6 +99,15 @@ def _assert_same(a: dict, b: dict, *, skip=("compute_s",)) -> None:
             assert a[k] == b[k], k
 
 
+def _depth_engine(rig, rect, calibration) -> StereoDepth:
+    """The engine of 'epipolar depth' without a range: a coarse pass per pair within 0.5..20 m."""
+    rect = rectify_calibrated(rig) if rect is None else rect
+    choice = choose_range(rect, DisparityOptions.preset(), default_m=(0.5, 20.0))
+    near_m, far_m = choice.engine_range()
+    return StereoDepth(rig, rect, options=choice.options, near_m=near_m, far_m=far_m, auto_range=choice.auto,
+                       calibration=calibration)
+
+
 def test_the_table_has_one_row_per_pair_with_units_in_the_column_names(local_run):
     rows = _rows(local_run)
     assert [r["frame"] for r in rows] == list(range(N_FRAMES))
@@ -115,7 +127,7 @@ def test_per_pair_results_are_those_of_epipolar_depth_and_check(world, local_run
     root, _rig, drive = world
     rows = _rows(local_run)
     rig, rect, calibration = load_rig_file(root / "rig.json")
-    engine = StereoDepth(rig, rect, near_m=0.5, far_m=20.0, calibration=calibration)  # epipolar depth's defaults
+    engine = _depth_engine(rig, rect, calibration)
     for k in (0, 6):
         single = tmp_path / f"single{k}"
         assert main(["depth", "--rig", str(root / "rig.json"), str(drive.left_path(k)), str(drive.right_path(k)),
@@ -145,9 +157,25 @@ def test_per_pair_results_are_those_of_epipolar_depth_and_check(world, local_run
         assert (row["matches"], row["matched_features"]) == (check["n_matches"], check["n_matched"])
 
 
+def test_the_threshold_is_an_angle_or_pixels_as_in_epipolar_check(world, local_run, tmp_path, capsys):
+    manifest = read_manifest(local_run / "batch.json")
+    rig, rect, _ = load_rig_file(world[0] / "rig.json")
+    rect = rectify_calibrated(rig) if rect is None else rect
+    assert manifest["threshold_deg"] == 0.1
+    assert_allclose(manifest["threshold_px"], abs(rect.P1[1, 1]) * np.tan(np.radians(0.1)), rtol=1e-9)
+    code, summary = _batch([*_args(world, tmp_path / "px", "check", "--max-frames", "2", "--threshold", "2px")],
+                           capsys)
+    assert code == 0
+    manifest = read_manifest(tmp_path / "px" / "batch.json")
+    assert manifest["threshold_px"] == 2.0 and manifest["threshold_deg"] is None
+    code, summary = _batch([*_args(world, tmp_path / "bare", "check", "--threshold", "2")], capsys)
+    assert code == 2 and "unit" in summary["err"]
+
+
 def test_the_timeline_flags_the_knock_within_five_frames_and_never_before(local_run):
     c = read_frames_columns(local_run / "frames.csv", ["frame", "time_s", "health_state", "rig_state"])
-    # Per pair: a 0.4 degree pitch at f = 250 px moves the rows by about 1.7 px, over the 1 px threshold.
+    # Per pair: a 0.4 degree pitch at f = 250 px moves the rows by about 1.7 px, over the default
+    # 0.1 degree threshold (0.44 px at that focal length).
     assert list(c["health_state"][:KNOCK]) == ["ok"] * KNOCK
     changes = health_changes(c["frame"].astype(int), c["time_s"], c["health_state"])
     assert len(changes) == 1
@@ -281,7 +309,7 @@ def test_a_side_by_side_video_is_read_by_the_workers_in_chunks(world, cluster, t
         ok, image = cap.read()
     cap.release()
     rig, rect, calibration = load_rig_file(root / "rig.json")
-    engine = StereoDepth(rig, rect, near_m=0.5, far_m=20.0, calibration=calibration)
+    engine = _depth_engine(rig, rect, calibration)
     frame = engine(image[:, :320], image[:, 320:])
     assert rows[5]["measured_fraction"] == frame.disparity.measured_fraction
     assert_allclose(rows[5]["time_s"], 5 / 30.0, rtol=1e-9)  # the video's 30 fps

@@ -559,6 +559,8 @@ def test_repeated_poses_count_once_in_the_uncertainty(rng):
     # jackknife's own scatter between fold assignments (10 folds of 12 poses either way)
     assert_allclose(intrinsics_std(calib), intrinsics_std(once), rtol=0.25)
     assert "same-poses" not in codes(once)
+    # and so is the projection uncertainty over the image (one view per pose goes into it)
+    assert_allclose(calib.uncertainty.median_px, once.uncertainty.median_px, rtol=0.05)
 
 
 def test_few_distinct_poses_among_many_views_is_a_warning(rng):
@@ -567,7 +569,12 @@ def test_few_distinct_poses_among_many_views_is_a_warning(rng):
     calib = calibrate_camera(synthetic_detections(truth, [*poses, *poses], 0.15, rng), CHESS)
     warning = reason(calib, "same-poses")
     assert warning.severity is Severity.WARNING and "12 views show only 6 different board poses" in warning.message
-    assert calib.verdict is Verdict.USABLE and "few-views" not in codes(calib)
+    assert calib.verdict is not Verdict.GOOD and "few-views" not in codes(calib)
+    # the repeats are no problem of their own; what 6 poses leave uncertain may be (the
+    # projection uncertainty of 6 poses, not of 12 views)
+    once = calibrate_camera(synthetic_detections(truth, poses, 0.15, rng), CHESS)
+    assert {r.code for r in calib.reasons if r.severity is Severity.PROBLEM} <= {"projection-uncertain"}
+    assert_allclose(calib.uncertainty.median_px, once.uncertainty.median_px, rtol=0.25)
 
 
 def test_one_photo_saved_many_times_is_not_a_calibration():

@@ -45,7 +45,7 @@ from epipolar.apps.batch_jobs import BatchJob, BatchSpec, outputs_exist, run_chu
 from epipolar.calibration.health_timeline import DEFAULT_CONFIRM, HealthChange, HealthTimeline
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.clock import utc_ms
-from epipolar.core.errors import InputError
+from epipolar.core.errors import EpipolarError, InputError
 from epipolar.io.frames_table import (
     BLOCK_FRAMES,
     MANIFEST_NAME,
@@ -247,6 +247,23 @@ def check_output_folder(folder: str | Path, recording: Recording, job: BatchJob)
     return p
 
 
+def _threshold_px(spec: BatchSpec) -> float | None:
+    """The health threshold in rectified pixels, for the timeline (an angle is converted with the
+    rig's rectified focal length; None when the rig file cannot be read here)."""
+    if spec.health.threshold_px is not None:
+        return float(spec.health.threshold_px)
+    from epipolar.calibration.health import offset_focal_px
+    from epipolar.io.rig_file import load_rig_file
+    from epipolar.stereo.rectification import rectify_calibrated
+
+    try:
+        rig, rect, _ = load_rig_file(spec.rig_path)
+        rect = rectify_calibrated(rig) if rect is None else rect
+    except EpipolarError:
+        return None
+    return spec.health.threshold_for(offset_focal_px(rect))
+
+
 class _Run:
     """One recording's plan, blocks in progress and counts."""
 
@@ -264,6 +281,7 @@ class _Run:
         self.planned = False
         self.result: RecordingResult | None = None
         self.started = utc_ms()
+        self.threshold_px = _threshold_px(spec)
 
     def key(self, frame: int) -> str:
         return hashlib.sha1(f"{self.spec.key}|{self.rec.stamp(frame)}".encode()).hexdigest()[:16]
@@ -349,7 +367,8 @@ class _Run:
                           "fps": self.rec.fps},
             "frames_planned": self.n, "fps_for_time_s": self.fps, "rig": self.spec.rig_name or self.spec.rig_path,
             "rig_sha1": self.spec.rig_sha1, "spec_key": self.spec.key, "executor": executor,
-            "confirm": self.confirm, "threshold_px": self.spec.health.threshold_px,
+            "confirm": self.confirm, "threshold_px": self.threshold_px,
+            "threshold_deg": None if self.spec.health.threshold_px is not None else self.spec.health.threshold_deg,
             "options": _plain_spec(self.spec), **extra})
 
     def finish(self, executor: str) -> RecordingResult:
@@ -377,7 +396,7 @@ class _Run:
             from epipolar.report.timeline import write_timeline
 
             page = write_timeline(self.folder / "timeline.html", table, confirm=self.confirm,
-                                  title=f"Timeline: {self.rec.name}", threshold_px=self.spec.health.threshold_px)
+                                  title=f"Timeline: {self.rec.name}", threshold_px=self.threshold_px)
         changes = tuple(timeline.changes)
         self.result = RecordingResult(name=self.rec.name, folder=self.folder, table=table, timeline=page,
                                       rows=counts["rows"], computed=self.computed, skipped=self.skipped,

@@ -14,9 +14,10 @@ from epipolar.apps.batch import EXIT_FRAMES_FAILED, BatchProgress, BatchResult, 
 from epipolar.apps.batch_exec import SCHEDULER_ENV, open_executor
 from epipolar.apps.batch_jobs import BatchJob, BatchSpec, SaveMode
 from epipolar.apps.run_options import parse_rows
-from epipolar.calibration.health import HealthOptions
+from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, HealthOptions
 from epipolar.calibration.health_timeline import DEFAULT_CONFIRM
 from epipolar.cli._common import ParsedType, err_console
+from epipolar.cli.check import THRESHOLD
 from epipolar.cli.depth import DEFAULT_RANGE, DEPTH_KNOBS, depth_settings
 from epipolar.cli.depth import depth as depth_command
 from epipolar.cli.track import TRACK_KNOBS, track_options
@@ -68,8 +69,10 @@ def _common(f):
                      help="Pairs per task.  [default: 4 for image files, 16 for videos]"),
         click.option("--fps", type=click.FloatRange(0, None, min_open=True), default=None,
                      help="Frame rate: pair i is at time i/FPS s.  [default: the video's, else 30]"),
-        click.option("--threshold", "threshold_px", type=click.FloatRange(0, None, min_open=True), default=1.0,
-                     show_default=True, help="Vertical error (rectified px) above which the rig is suspect."),
+        click.option("--threshold", "threshold", type=THRESHOLD, default=f"{DEFAULT_THRESHOLD_DEG:g}deg",
+                     show_default=True,
+                     help="Vertical error above which the rig is suspect: an angle (0.1deg, the same at every "
+                          "image size) or rectified pixels (1px), as 'epipolar check'."),
         click.option("--confirm", type=click.IntRange(1, 10_000), default=DEFAULT_CONFIRM, show_default=True,
                      help="Health checks in a row that must agree before the rig's state changes."),
         click.option("--no-timeline", is_flag=True, help="Do not write timeline.html."),
@@ -201,7 +204,7 @@ def _run(job: BatchJob, common: dict, **spec_fields) -> int:
     recordings = _recordings(common["left"], common["right"], common["sbs"], common["list_path"])
     rig_path, rig_sha1 = _rig(common["rig_path"], job)
     spec = BatchSpec(job=job, rig_path=rig_path, rig_sha1=rig_sha1, rig_name=common["rig_path"], fps=common["fps"],
-                     health=HealthOptions(threshold_px=common["threshold_px"]), **spec_fields)
+                     health=_health_options(common["threshold"]), **spec_fields)
     scheduler, workers = common["scheduler"], common["workers"]
     if scheduler and workers is not None:
         raise click.UsageError("give --workers (local processes) or --scheduler (a Dask cluster), not both")
@@ -217,7 +220,7 @@ def _run(job: BatchJob, common: dict, **spec_fields) -> int:
 
 
 _COMMON = ("rig_path", "left", "right", "sbs", "list_path", "out_dir", "workers", "scheduler", "timeout_s",
-           "max_frames", "chunk_frames", "fps", "threshold_px", "confirm", "no_timeline", "as_json", "quiet")
+           "max_frames", "chunk_frames", "fps", "threshold", "confirm", "no_timeline", "as_json", "quiet")
 
 
 def _split(kwargs: dict) -> tuple[dict, dict]:
@@ -265,7 +268,7 @@ def batch_check(**kwargs) -> int:
 
     \b
     Example:
-      epipolar batch check --rig rig.json --left left.mp4 --right right.mp4 -o health/ --threshold 0.5
+      epipolar batch check --rig rig.json --left left.mp4 --right right.mp4 -o health/ --threshold 0.5px
     """
     common, _ = _split(kwargs)
     return _run(BatchJob.CHECK, common, health_every=1)
@@ -294,6 +297,11 @@ def batch_track(health_every, no_health, segment_frames, **kwargs) -> int:
     options = track_options(**knobs)
     return _run(BatchJob.TRACK, common, track=options, segment_frames=segment_frames or 0,
                 health_every=_health(no_health, health_every))
+
+
+def _health_options(threshold: tuple[float, str]) -> HealthOptions:
+    value, unit = threshold
+    return HealthOptions(threshold_deg=value) if unit == "deg" else HealthOptions(threshold_px=value)
 
 
 COMMANDS = [batch]

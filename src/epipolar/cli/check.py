@@ -138,7 +138,7 @@ def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json
     monitor = HealthMonitor(rig, rect, options, calibration=calibration)
     images = []
     for pair in pairs:
-        left_img, right_img = pair.load(color=False)
+        left_img, right_img = pair.load(color=True)  # grey as the monitor makes it (as batch and run do)
         images.append((left_img, right_img))
         status = monitor.update(left_img, right_img)
     checks = list(monitor.checks)
