@@ -9,8 +9,18 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import numpy as np
-import pytest
+# Two test workers share two cores (make test runs pytest -n 2): each keeps to one thread of
+# BLAS and of OpenCV, so they do not fight over the cores (set before numpy and cv2 load).
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_name, "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    cv2.setNumThreads(1)
 
 DATA = Path(os.environ.get("EPIPOLAR_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
 
