@@ -38,7 +38,7 @@ browser:
 	fi
 
 bench: $(STAMP)
-	$(PY) bench/run.py --out BENCHMARKS.md
+	OPENBLAS_NUM_THREADS=1 $(PY) bench/run.py --out BENCHMARKS.md
 
 clean:
 	rm -rf $(VENV) demo-output bench/out

@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 
@@ -187,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     started = dt.datetime.now().astimezone()
     body: list[str] = []
     timings = []
+    failed: list[str] = []
     with tempfile.TemporaryDirectory(prefix="epipolar-bench-") as tmp:
         ctx = Context(args.data, args.reps, args.cap_s, Path(tmp))
         group = None
@@ -200,7 +202,13 @@ def main(argv: list[str] | None = None) -> int:
                 group = g
             print(f"[bench] {key} ...", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
-            body += fn(ctx, key)
+            try:
+                body += fn(ctx, key)
+            except Exception as exc:  # one section's failure is reported; the others still run
+                traceback.print_exc()
+                failed.append(key)
+                body += [f"**Section `{key}` failed**: `{type(exc).__name__}: {str(exc)[:300]}` "
+                         f"(rerun with `--only {key}` for the traceback).", ""]
             timings.append((key, time.perf_counter() - t0))
             print(f"[bench] {key} done in {timings[-1][1]:.1f} s", file=sys.stderr, flush=True)
     total = time.perf_counter() - t_start
@@ -218,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
          f"epipolar {_revision()}"),
         (f"- Data: `{data_label(args.data)}` (relative to the repository; the sets and their checksums are in "
          f"docs/data.md); timing repetitions {args.reps}; baseline cap on no-board images {args.cap_s:g} s"),
+        *([f"- **Failed sections**: {', '.join(failed)}"] if failed else []),
         f"- Total runtime: {total:.0f} s (" + ", ".join(f"{k} {t:.0f} s" for k, t in timings) + ")",
         f"- Machine load (1-minute load average) at start / end: {load_start} / {_load()} on {os.cpu_count()} cores",
         "",
@@ -233,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[bench] wrote {args.out} in {total:.0f} s", file=sys.stderr)
     else:
         sys.stdout.write(text)
-    return 0
+    return 1 if failed else 0
 
 
 

@@ -692,3 +692,36 @@ def test_cli_with_real_rig_files(scene_files, tmp_path, capsys):
     (tmp_path / "bad.json").write_text("{}")
     assert main(["rectify", "--rig", str(tmp_path / "bad.json"), left, right, "-o", str(tmp_path / "x")]) == 1
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_fundamental_falls_back_when_magsac_asserts(monkeypatch, rng):
+    """OpenCV's USAC MAGSAC++ asserts (cv2.error, an empty model) on some degenerate match sets
+    (seen on a Middlebury pair in the check --fix benchmark): RANSAC takes over, and when that
+    fails too the caller gets a CalibrationError, never an OpenCV traceback."""
+    import cv2
+
+    from epipolar.core.errors import CalibrationError
+    from epipolar.stereo.hartley import estimate_fundamental
+
+    a = rng.uniform(0, 640, (200, 2))
+    b = a + np.array([-20.0, 0.0]) + rng.normal(0, 0.2, a.shape)  # a pure horizontal shift, 3-D enough below
+    b[:, 0] -= 0.05 * a[:, 1]
+    real = cv2.findFundamentalMat
+    calls = []
+
+    def magsac_asserts(p1, p2, method, *args):
+        calls.append(method)
+        if method == cv2.USAC_MAGSAC:
+            raise cv2.error("(-215:Assertion failed) !model.empty() in function 'setModelParameters'")
+        return real(p1, p2, method, *args)
+
+    monkeypatch.setattr(cv2, "findFundamentalMat", magsac_asserts)
+    F, inliers = estimate_fundamental(a, b, 1.0, refine=False)
+    assert calls[:2] == [cv2.USAC_MAGSAC, cv2.FM_RANSAC] and F.shape == (3, 3) and inliers.sum() > 100
+
+    def always_asserts(*args):
+        raise cv2.error("assertion")
+
+    monkeypatch.setattr(cv2, "findFundamentalMat", always_asserts)
+    with pytest.raises(CalibrationError, match="could not estimate the fundamental matrix"):
+        estimate_fundamental(a, b, 1.0, refine=False)

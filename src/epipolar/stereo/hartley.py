@@ -78,8 +78,17 @@ def _refine_fundamental(F: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarr
 
 def estimate_fundamental(a: np.ndarray, b: np.ndarray, threshold_px: float, *, refine: bool) -> tuple[np.ndarray, np.ndarray]:
     """F and the inlier mask: MAGSAC++, then (``refine``) 8-point and LM on the inliers."""
-    F, mask = cv2.findFundamentalMat(a.reshape(-1, 1, 2), b.reshape(-1, 1, 2), cv2.USAC_MAGSAC,
-                                     threshold_px, 0.9999, 20000)
+    try:
+        F, mask = cv2.findFundamentalMat(a.reshape(-1, 1, 2), b.reshape(-1, 1, 2), cv2.USAC_MAGSAC,
+                                         threshold_px, 0.9999, 20000)
+    except cv2.error:
+        # MAGSAC++ asserts on some degenerate sets (an empty model inside USAC; seen on a
+        # Middlebury pair whose matches lie near one plane): plain RANSAC says the same or fails
+        try:
+            F, mask = cv2.findFundamentalMat(a.reshape(-1, 1, 2), b.reshape(-1, 1, 2), cv2.FM_RANSAC,
+                                             threshold_px, 0.9999, 20000)
+        except cv2.error:
+            F, mask = None, None
     if F is None or F.shape != (3, 3) or mask is None:
         raise CalibrationError(f"could not estimate the fundamental matrix from {len(a)} matches: "
                                "they do not agree on one epipolar geometry (wrong matches, or a flat scene)")
