@@ -607,3 +607,29 @@ def test_real_charuco_4k_needs_the_legacy_layout():
     assert len(legacy) == 13 and all_found(legacy, 36)
     new = detect_folder("charuco_mono3d", "Calibration_*.jpg", "charuco:5x10:55mm:43mm:DICT_4X4_50")
     assert all(d.status is Status.WRONG_LAYOUT and "add ':legacy'" in d.reason for d in new)
+
+
+def test_a_script_without_a_main_guard_still_detects(tmp_path):
+    """detect_images on several files starts worker processes; a script that calls it at top
+    level (no ``if __name__ == "__main__":``) makes them fail to start. It then detects in
+    its own process and says why, instead of ending in a BrokenProcessPool traceback."""
+    import subprocess
+    import sys
+
+    camera = demo_camera("standard", image_size=ImageSize(320, 240))
+    board = parse_board("chessboard:9x6:20mm")
+    for k, pose in enumerate(random_board_poses(camera, board, 4, rng=np.random.default_rng(3))):
+        cv2.imwrite(str(tmp_path / f"view{k}.png"), render_board(camera, board, pose))
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "import glob\n"
+        "from epipolar import parse_board\n"
+        "from epipolar.detection.detect import detect_images\n"
+        f"dets = detect_images(sorted(glob.glob({str(tmp_path / 'view*.png')!r})), parse_board('chessboard:9x6:20mm'),"
+        " workers=2)\n"
+        "print('found', sum(d.found for d in dets), 'of', len(dets))\n")
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr[-2000:]
+    # one answer, from the script itself (the workers that re-ran it stopped without a result)
+    assert run.stdout.count("found") == 1 and " of 4" in run.stdout and not run.stdout.startswith("found 0")
+    assert "if __name__" in run.stderr

@@ -34,6 +34,7 @@ and a reason in plain words.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -58,6 +59,8 @@ from epipolar.sources.images import EXIF_ROTATION, read_image
 from epipolar.targets.board import Board, BoardKind
 
 __all__ = ["check_set", "detect_board", "detect_file", "detect_images", "DetectionCache"]
+
+_log = logging.getLogger(__name__)
 
 
 def detect_board(image: np.ndarray, board: Board, *, options: DetectOptions = DetectOptions()) -> Detection:
@@ -203,30 +206,38 @@ def detect_images(
         else:
             todo.append(i)
     n_workers = workers or os.cpu_count() or 1
-    if todo and (n_workers <= 1 or len(todo) <= 2):
-        for i in todo:
-            det = detect_file(names[i], board, options)
-            results[i] = det
-            if store is not None:
-                store.put(names[i], det)
-            if progress:
-                progress(det)
-    elif todo:
+
+    def done(i: int, det: Detection) -> None:
+        results[i] = det
+        if store is not None:
+            store.put(names[i], det)
+        if progress:
+            progress(det)
+
+    if todo and n_workers > 1 and len(todo) > 2:
         # never fork a process that has run OpenCV's threads: the child can inherit a held lock
         import multiprocessing
+        from concurrent.futures.process import BrokenProcessPool
 
         method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(max_workers=min(n_workers, len(todo)), initializer=_worker_init,
-                                 mp_context=multiprocessing.get_context(method)) as pool:
-            futures = {pool.submit(detect_file, names[i], board, options): i for i in todo}
-            for fut in as_completed(futures):
-                i = futures[fut]
-                det = fut.result()
-                results[i] = det
-                if store is not None:
-                    store.put(names[i], det)
-                if progress:
-                    progress(det)
+        try:
+            with ProcessPoolExecutor(max_workers=min(n_workers, len(todo)), initializer=_worker_init,
+                                     mp_context=multiprocessing.get_context(method)) as pool:
+                futures = {pool.submit(detect_file, names[i], board, options): i for i in todo}
+                for fut in as_completed(futures):
+                    done(futures[fut], fut.result())
+        except (BrokenProcessPool, RuntimeError):
+            if getattr(multiprocessing.current_process(), "_inheriting", False):
+                # a worker re-running the script while it starts (the flag multiprocessing itself
+                # checks): it must stop here, not do the work and the rest of the script too
+                raise
+            # the workers could not start: a script that calls this without
+            # ``if __name__ == "__main__":`` is run again by every worker (Python's spawn rule)
+            _log.warning("detection worker processes could not start (a script that detects images must call it "
+                         "under 'if __name__ == \"__main__\":'); detecting the rest in this process")
+        todo = [i for i in todo if i not in results]
+    for i in todo:
+        done(i, detect_file(names[i], board, options))
     return check_set([results[i] for i in range(len(names))])
 
 
