@@ -51,6 +51,22 @@ def _stat(path: Path) -> os.stat_result | None:
         raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
 
 
+def _prepare_write(path: Path) -> tuple[Path, Path, os.stat_result | None]:
+    """The file a write of ``path`` replaces (links resolved: written through, never replaced), a
+    fresh temporary name beside it and the target's stat (None when new); refuses a target that
+    is not a regular file and creates the folder."""
+    target = Path(os.path.realpath(path))
+    st = _stat(target)
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise InputError(f"cannot write {str(path)!r}: it is {_kind(st.st_mode)}, not a regular file; "
+                         "give the path of a file")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot write {str(path)!r}: cannot create its folder ({exc.strerror or exc})") from None
+    return target, target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp"), st
+
+
 def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` so that readers see the old file or the new one, never half.
 
@@ -78,16 +94,7 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
         left untouched.
     """
     path = Path(path)
-    target = Path(os.path.realpath(path))  # links are written through, never replaced
-    st = _stat(target)
-    if st is not None and not stat.S_ISREG(st.st_mode):
-        raise InputError(f"cannot write {str(path)!r}: it is {_kind(st.st_mode)}, not a regular file; "
-                         "give the path of a file")
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot write {str(path)!r}: cannot create its folder ({exc.strerror or exc})") from None
-    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
+    target, tmp, st = _prepare_write(path)
     created = False
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
@@ -139,16 +146,7 @@ def atomic_writer(path: PathLike, *, encoding: str = "utf-8") -> Iterator[TextIO
         says why).
     """
     path = Path(path)
-    target = Path(os.path.realpath(path))
-    st = _stat(target)
-    if st is not None and not stat.S_ISREG(st.st_mode):
-        raise InputError(f"cannot write {str(path)!r}: it is {_kind(st.st_mode)}, not a regular file; "
-                         "give the path of a file")
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot write {str(path)!r}: cannot create its folder ({exc.strerror or exc})") from None
-    tmp = target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp")
+    target, tmp, st = _prepare_write(path)
     try:
         f = open(tmp, "x", encoding=encoding, newline="")  # noqa: SIM115 - closed below, before the rename
     except OSError as exc:
