@@ -136,7 +136,8 @@ def section_scaling(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                   "workers' shared by two; an estimate, not a measurement); "
                   f"target at least 1.7x: {met(speedup >= 1.7)}, on {os.cpu_count()} cores. Rounds: "
                   f"{'; '.join(rounds)}. The drive: {DRIVE_FRAMES} pairs at 320x240 (the depth strip scene swaying "
-                  "past the demo rig); `epipolar batch depth` with its defaults (SGBM balanced, 0.5..20 m, 9 sectors, "
+                  "past the demo rig); `epipolar batch depth` with its defaults (SGBM balanced, each pair searched "
+                  "over what a coarse pass finds within 0.5..20 m as `epipolar depth` does, 9 sectors, "
                   "the health check on every 10th pair, depth.png per pair). The wall time includes starting the "
                   "worker processes. A load average above the core count means other work shared the cores, and "
                   f"the speed-up then measures the share this batch got, not what two free cores give.{_autogroup()}",

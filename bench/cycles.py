@@ -108,7 +108,7 @@ def _triggered(rig, rect, folder: Path, n: int, period_s: float) -> dict:
 
 
 def section_cycles(ctx, key: str, *, cmd, num, table, met) -> list[str]:
-    lines = ["### 5e. Run mode at the matcher's own rate: cycles per second, cycle time, latency", ""]
+    lines = ["### 5f. Run mode at the matcher's own rate: cycles per second, cycle time, latency", ""]
     rows, spread_rows = [], []
     for size, n in ((ImageSize(320, 240), 80), (ImageSize(640, 480), 40)):
         rig = demo_rig(image_size=size)
