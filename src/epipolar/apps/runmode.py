@@ -305,13 +305,20 @@ class _Stopped(BaseException):  # like KeyboardInterrupt: not an error, a reques
 
 
 def _stop_on_signals() -> Callable[[], None]:
-    """SIGTERM and SIGHUP raise _Stopped from now on (main thread only); returns what puts the old handlers back."""
+    """SIGTERM and SIGHUP raise _Stopped from now on, SIGINT KeyboardInterrupt (main thread only);
+    returns what puts the old handlers back.
+
+    SIGINT gets a handler of its own too: whatever the process had (a library's event loop may
+    have left a no-op handler behind), Ctrl-C during a run stops it and marks the file.
+    """
     previous = {}
     if threading.current_thread() is threading.main_thread():
         def handler(signum, frame):
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
             raise _Stopped(signum)
 
-        for name in STOP_SIGNALS[1:]:
+        for name in STOP_SIGNALS:
             sig = getattr(signal, name, None)
             if sig is not None:
                 with contextlib.suppress(ValueError, OSError):
