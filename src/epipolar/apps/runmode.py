@@ -305,12 +305,8 @@ class _Stopped(BaseException):  # like KeyboardInterrupt: not an error, a reques
 
 
 def _stop_on_signals() -> Callable[[], None]:
-    """SIGTERM and SIGHUP raise _Stopped from now on, SIGINT KeyboardInterrupt (main thread only);
-    returns what puts the old handlers back.
-
-    SIGINT gets a handler of its own too: whatever the process had (a library's event loop may
-    have left a no-op handler behind), Ctrl-C during a run stops it and marks the file.
-    """
+    """SIGTERM and SIGHUP raise _Stopped, SIGINT KeyboardInterrupt, whatever handler the process had
+    (main thread only); returns what puts the old handlers back."""
     previous = {}
     if threading.current_thread() is threading.main_thread():
         def handler(signum, frame):
