@@ -180,6 +180,25 @@ def is_stdout(path) -> bool:
     return path is not None and str(path) == STDOUT
 
 
+def open_stream(stack: contextlib.ExitStack, path, *, newline: str | None = None, make_folder: bool = False):
+    """A line-streamed text output (a CSV or JSON-lines file a reader may follow while it grows):
+    standard output for ``-``, else the file opened on ``stack``; one clear line when it cannot be.
+
+    Raises
+    ------
+    InputError
+        If the file (or, with ``make_folder``, its folder) cannot be created.
+    """
+    if is_stdout(path):
+        return sys.stdout
+    try:
+        if make_folder:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+        return stack.enter_context(open(path, "w", encoding="utf-8", newline=newline))
+    except OSError as exc:
+        raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+
+
 def input_files(specs: Iterable) -> list[str]:
     """The files that input arguments name: files, the images of folders, glob matches.
 

@@ -11,7 +11,7 @@ import sys
 import click
 
 from epipolar.calibration.types import MonoCalibration
-from epipolar.cli._common import LENGTH, SourceCommand, guard_outputs, is_stdout
+from epipolar.cli._common import LENGTH, SourceCommand, guard_outputs, is_stdout, open_stream
 from epipolar.cli.track import UDP
 from epipolar.core.errors import InputError
 from epipolar.detection.markers import detect_markers, parse_dictionary
@@ -118,19 +118,9 @@ def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, 
                 return None if pair is None else (pair.left, pair.right)
         writer = None
         if out_path:
-            try:
-                f = sys.stdout if is_stdout(out_path) else stack.enter_context(
-                    open(out_path, "w", encoding="utf-8", newline=""))
-            except OSError as exc:
-                raise InputError(f"cannot write {out_path!r}: {exc.strerror or exc}") from None
-            writer = csv.writer(f, lineterminator="\n")
+            writer = csv.writer(open_stream(stack, out_path, newline=""), lineterminator="\n")
             writer.writerow(POSE_COLUMNS)
-        json_file = None
-        if jsonl and not to_stdout:
-            try:
-                json_file = stack.enter_context(open(jsonl, "w", encoding="utf-8"))
-            except OSError as exc:
-                raise InputError(f"cannot write {jsonl!r}: {exc.strerror or exc}") from None
+        json_file = open_stream(stack, jsonl) if jsonl and not to_stdout else None
         sender = stack.enter_context(UdpSender(udp)) if udp else None
         n = seen = 0
         while max_frames is None or n < max_frames:

@@ -12,7 +12,7 @@ import click
 
 from epipolar.calibration.dlt import pose_from_points3d
 from epipolar.calibration.types import MonoCalibration
-from epipolar.cli._common import guard_outputs, is_stdout
+from epipolar.cli._common import guard_outputs, is_stdout, open_stream
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.points3d import detect_points3d
 from epipolar.io.camera_file import load_camera_file
@@ -53,15 +53,9 @@ def object_poses(src, camera_path: str, points3d: str, dictionary: str | None, c
         source = stack.enter_context(open_source(src if not str(src).isdigit() else int(src), color=False))
         writer = None
         if out_path:
-            try:
-                f = sys.stdout if is_stdout(out_path) else stack.enter_context(
-                    open(out_path, "w", encoding="utf-8", newline=""))
-            except OSError as exc:
-                raise InputError(f"cannot write {out_path!r}: {exc.strerror or exc}") from None
-            writer = csv.writer(f, lineterminator="\n")
+            writer = csv.writer(open_stream(stack, out_path, newline=""), lineterminator="\n")
             writer.writerow(OBJECT_COLUMNS)
-        json_file = (stack.enter_context(open(jsonl, "w", encoding="utf-8")) if jsonl and not is_stdout(jsonl)
-                     else None)
+        json_file = open_stream(stack, jsonl) if jsonl and not is_stdout(jsonl) else None
         sender = stack.enter_context(UdpSender(udp)) if udp else None
         while max_frames is None or n < max_frames:
             frame = source.read()

@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 import cv2
 
-from epipolar.cli._common import RANGE, ParsedType, SourceCommand, guard_outputs, is_stdout
+from epipolar.cli._common import RANGE, ParsedType, SourceCommand, guard_outputs, is_stdout, open_stream
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
 from epipolar.io.rig_file import load_rig_file
@@ -138,13 +138,7 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
         reader = stack.enter_context(open_pairs(left, right, sbs=sbs, color=True))
         csv_out = stack.enter_context(TrackCsvWriter(sys.stdout if is_stdout(out_path) else out_path)) \
             if out_path else None
-        json_file = None
-        if jsonl and not to_stdout:
-            try:
-                Path(jsonl).parent.mkdir(parents=True, exist_ok=True)
-                json_file = stack.enter_context(open(jsonl, "w", encoding="utf-8"))
-            except OSError as exc:
-                raise InputError(f"cannot write {jsonl!r}: {exc.strerror or exc}") from None
+        json_file = open_stream(stack, jsonl, make_folder=True) if jsonl and not to_stdout else None
         sender = stack.enter_context(UdpSender(udp)) if udp else None
         if show_dir:
             Path(show_dir).mkdir(parents=True, exist_ok=True)

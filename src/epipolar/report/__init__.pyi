@@ -39,6 +39,8 @@ from .html import write_report as write_report
 from .plots import board_outlines_cam as board_outlines_cam
 from .plots import board_poses_figure as board_poses_figure
 from .plots import distortion_shift_px as distortion_shift_px
+from .plots import figure_png as figure_png
+from .plots import plan_axes as plan_axes
 from .plots import plot_board_poses as plot_board_poses
 from .plots import plot_coverage as plot_coverage
 from .plots import plot_depth_uncertainty as plot_depth_uncertainty

@@ -11,20 +11,13 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from epipolar.calibration.array_types import ArrayCalibration
-from epipolar.report.plots import frustum_lines, plot_coverage
+from epipolar.report.plots import figure_png, frustum_lines, plan_axes, plot_coverage
 
 __all__ = ["array_lines", "plot_array", "plot_array_coverage", "plot_pair_errors"]
 
 _DPI = 96
 
 
-def _png(fig: Figure) -> bytes:
-    import io
-
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=_DPI)
-    fig.clear()
-    return buffer.getvalue()
 
 
 def _scale_m(calib: ArrayCalibration) -> float:
@@ -65,16 +58,11 @@ def plot_array(calib: ArrayCalibration) -> bytes:
         for c in calib.cameras:
             centre = c.cam_from_ref.inverse().t
             ax.annotate(c.name, (centre[i], centre[j]), fontsize=7, xytext=(3, 3), textcoords="offset points")
-        ax.set_aspect("equal", adjustable="datalim")
-        if j == 1:
-            ax.invert_yaxis()
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("z (m)" if j == 2 else "y (m)")
-        ax.set_title(name, fontsize=9)
+        plan_axes(ax, j, name)
         if k == 0:
             ax.legend(fontsize=6, loc="best")
     fig.subplots_adjust(wspace=0.35, bottom=0.15, left=0.1, right=0.98)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def plot_array_coverage(calib: ArrayCalibration) -> list[bytes]:
@@ -101,4 +89,4 @@ def plot_pair_errors(calib: ArrayCalibration) -> bytes:
     ax.legend(fontsize=7, loc="lower right")
     fig.subplots_adjust(left=0.3, right=0.97, bottom=0.55 / fig.get_figheight() + 0.05,
                         top=1 - 0.35 / fig.get_figheight())
-    return _png(fig)
+    return figure_png(fig)

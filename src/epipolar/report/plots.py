@@ -29,10 +29,10 @@ from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 
 __all__ = [
-    "board_outlines_cam", "board_poses_figure", "distortion_shift_px", "plot_board_poses", "plot_coverage",
-    "plot_depth_uncertainty", "plot_distortion_field", "plot_error_histogram", "plot_point_cloud",
-    "plot_residual_radius", "plot_residual_vectors", "plot_rig", "plot_sectors", "plot_view_rms",
-    "png_bytes", "thumbnail",
+    "board_outlines_cam", "board_poses_figure", "distortion_shift_px", "figure_png", "plan_axes", "plot_board_poses",
+    "plot_coverage", "plot_depth_uncertainty", "plot_distortion_field", "plot_error_histogram", "plot_point_cloud",
+    "plot_residual_radius", "plot_residual_vectors", "plot_rig", "plot_sectors", "plot_view_rms", "png_bytes",
+    "thumbnail",
 ]
 
 
@@ -52,11 +52,22 @@ def _figure(width_in: float = 6.4, height_in: float = 4.0) -> Figure:
     return Figure(figsize=(width_in, height_in), dpi=_DPI)
 
 
-def _png(fig: Figure) -> bytes:
+def figure_png(fig: Figure) -> bytes:
+    """A matplotlib figure as PNG file bytes at the reports' resolution (the figure is cleared)."""
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=_DPI)
     fig.clear()
     return buffer.getvalue()
+
+
+def plan_axes(ax, j: int, title: str) -> None:
+    """A top (x, z) or front (x, y) view in metres of a camera frame: equal scales, y down."""
+    ax.set_aspect("equal", adjustable="datalim")
+    if j == 1:
+        ax.invert_yaxis()
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)" if j == 2 else "y (m)")
+    ax.set_title(title, fontsize=9)
 
 
 def png_bytes(image: np.ndarray) -> bytes:
@@ -124,7 +135,7 @@ def plot_view_rms(calib: MonoCalibration, *, title: str = "reprojection RMS per 
     ax.set_title(title)
     ax.legend(loc="lower right", fontsize=7)
     fig.subplots_adjust(left=0.22, right=0.97, top=1 - 0.45 / fig.get_figheight(), bottom=0.55 / fig.get_figheight())
-    return _png(fig)
+    return figure_png(fig)
 
 
 def plot_coverage(calib: MonoCalibration, *, cells: tuple[int, int] = (32, 24)) -> bytes:
@@ -148,7 +159,7 @@ def plot_coverage(calib: MonoCalibration, *, cells: tuple[int, int] = (32, 24)) 
         ax.add_patch(Rectangle((x0, y0), fx, fy, fill=False, ec="#40c040", lw=1.2, ls="--"))
     _image_axes(ax, size)
     ax.set_title(f"corner coverage: {len(pts)} corners, {100 * calib.coverage:.0f} % of a 10x10 grid reached")
-    return _png(fig)
+    return figure_png(fig)
 
 
 def plot_residual_vectors(calib: MonoCalibration, *, scale: float | None = None) -> bytes:
@@ -171,7 +182,7 @@ def plot_residual_vectors(calib: MonoCalibration, *, scale: float | None = None)
         fig.colorbar(q, ax=ax, label="|residual| (px)", shrink=0.85)
     _image_axes(ax, size)
     ax.set_title(f"residual vectors, magnified {scale:.0f}x")
-    return _png(fig)
+    return figure_png(fig)
 
 
 def plot_residual_radius(calib: MonoCalibration) -> bytes:
@@ -203,7 +214,7 @@ def plot_residual_radius(calib: MonoCalibration) -> bytes:
     ax.set_ylabel("|residual| (px)")
     ax.set_title("residual magnitude versus radius")
     fig.subplots_adjust(bottom=0.16, top=0.9)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def distortion_shift_px(camera: CameraModel, *, step_px: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -264,7 +275,7 @@ def plot_distortion_field(camera: CameraModel) -> bytes:
     ax.quiver(gx[ok], gy[ok], ux[ok], uy[ok], color="w", angles="xy", pivot="mid", scale=40, width=0.0025)
     _image_axes(ax, size)
     ax.set_title(f"distortion field: largest shift {float(finite.max()) if finite.size else 0:.1f} px")
-    return _png(fig)
+    return figure_png(fig)
 
 
 def board_outlines_cam(calib: MonoCalibration) -> list[np.ndarray]:
@@ -319,7 +330,7 @@ def _line3d(ax, p: np.ndarray, **kw) -> None:
 
 def plot_board_poses(calib: MonoCalibration) -> bytes:
     """3-D view of the board poses relative to the camera (camera frame, metres), as PNG bytes."""
-    return _png(board_poses_figure(calib))
+    return figure_png(board_poses_figure(calib))
 
 
 def board_poses_figure(calib: MonoCalibration) -> Figure:
@@ -395,7 +406,7 @@ def plot_error_histogram(values, *, title: str, xlabel: str, limit_px: float | N
     ax.set_ylabel("corners")
     ax.set_title(title)
     fig.subplots_adjust(bottom=0.17, top=0.88)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def plot_rig(left: CameraModel, right: CameraModel, right_from_left: Pose) -> bytes:
@@ -411,16 +422,11 @@ def plot_rig(left: CameraModel, right: CameraModel, right_from_left: Pose) -> by
             for n, s in enumerate(strips):
                 ax.plot(s[:, i], s[:, j], color=colour, lw=1, label=label if n == 0 else None)
         ax.plot([0, centre_r[i]], [0, centre_r[j]], color="k", lw=1.5, ls=":", label=f"baseline {1000 * b:.1f} mm")
-        ax.set_aspect("equal", adjustable="datalim")
-        if j == 1:
-            ax.invert_yaxis()
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("z (m)" if j == 2 else "y (m)")
-        ax.set_title(name, fontsize=9)
+        plan_axes(ax, j, name)
         if k == 0:
             ax.legend(fontsize=6, loc="upper left")
     fig.subplots_adjust(wspace=0.4, bottom=0.17, left=0.13, right=0.97)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def plot_depth_uncertainty(rows: Sequence, *, disparity_sigma_px: float) -> bytes:
@@ -441,7 +447,7 @@ def plot_depth_uncertainty(rows: Sequence, *, disparity_sigma_px: float) -> byte
     ax.set_title("depth uncertainty versus range (one standard deviation)")
     ax.grid(True, which="both", alpha=0.3)
     fig.subplots_adjust(bottom=0.16, top=0.9)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def plot_sectors(sectors: Sequence) -> bytes:
@@ -468,7 +474,7 @@ def plot_sectors(sectors: Sequence) -> bytes:
     ax.set_ylabel("z (m, forward)")
     ax.set_title("nearest obstacle per sector (top view; grey: too few measured pixels)")
     fig.subplots_adjust(bottom=0.15, top=0.9)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def plot_point_cloud(points_m: np.ndarray, colors_bgr: np.ndarray | None = None, *, max_points: int = 20000,
@@ -503,4 +509,4 @@ def plot_point_cloud(points_m: np.ndarray, colors_bgr: np.ndarray | None = None,
     ax2.set_ylabel("z (m)")
     ax2.set_title("top view", fontsize=9)
     fig.subplots_adjust(wspace=0.3, bottom=0.14, left=0.02, right=0.97)
-    return _png(fig)
+    return figure_png(fig)

@@ -20,7 +20,6 @@ listed in a table below with the frame that confirmed each.
 
 from __future__ import annotations
 
-import io
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -127,10 +126,9 @@ def plot_timeline(columns: dict[str, np.ndarray], changes: Sequence[HealthChange
                          color=_SUSPECT if change.after is HealthState.SUSPECT else _OK)
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=96)
-    fig.clear()
-    return buffer.getvalue()
+    from epipolar.report.plots import figure_png
+
+    return figure_png(fig)
 
 
 def _shade_suspect(axes, t: np.ndarray, changes: Sequence[HealthChange]) -> None:

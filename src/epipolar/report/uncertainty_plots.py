@@ -4,8 +4,6 @@ Agg backend): a colour map of the image with labelled contours.
 
 from __future__ import annotations
 
-import io
-
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
@@ -16,6 +14,7 @@ from epipolar.calibration.uncertainty import projection_uncertainty
 from epipolar.calibration.uncertainty_types import CalibrationDiff, UncertaintyMap, cell_centres
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import InputError
+from epipolar.report.plots import figure_png
 
 __all__ = ["contour_levels", "plot_diff_map", "plot_uncertainty_map", "uncertainty_grid"]
 
@@ -31,11 +30,6 @@ def _figure(size: ImageSize) -> Figure:
     return Figure(figsize=(width, 0.75 * width * size.height / size.width + 0.7), dpi=_DPI)
 
 
-def _png(fig: Figure) -> bytes:
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=_DPI)
-    fig.clear()
-    return buffer.getvalue()
 
 
 def contour_levels(values: np.ndarray) -> list[float]:
@@ -118,7 +112,7 @@ def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *,
     if finite.size:
         ax.set_title(f"projection uncertainty {where}: median {np.median(finite):.2f} px, 95 % under "
                      f"{np.percentile(finite, 95):.2f} px, worst {finite.max():.2f} px", fontsize=9)
-    return _png(fig)
+    return figure_png(fig)
 
 
 def plot_diff_map(diff: CalibrationDiff) -> bytes:
@@ -137,4 +131,4 @@ def plot_diff_map(diff: CalibrationDiff) -> bytes:
     verdict = {True: "within noise", False: "beyond noise", None: "noise unknown"}[diff.within_noise]
     ax.set_title(f"difference: median {diff.median_px:.2f} px, worst {diff.worst_px:.2f} px ({verdict}); dashed: "
                  f"{WITHIN_NOISE_RATIO:.2f} combined σ", fontsize=9)
-    return _png(fig)
+    return figure_png(fig)
