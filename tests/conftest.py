@@ -58,8 +58,9 @@ def _chromium() -> str | None:
 def chromium_driver(window_size: str = "1200,900"):
     """A headless Chromium driven by Debian's chromium-driver, or skip saying what is missing.
 
-    ``make test`` installs ``chromium`` and ``chromium-driver`` when it runs as root with
-    apt-get. The driver binary is given to selenium, so it never looks for (or downloads) one.
+    ``make test`` installs no system packages; ``.ci/run`` installs ``chromium`` and
+    ``chromium-driver`` where it can (root with apt-get). The driver binary is given to
+    selenium, so it never looks for (or downloads) one.
     Call :meth:`quit` on the result.
     """
     import shutil
@@ -68,7 +69,7 @@ def chromium_driver(window_size: str = "1200,900"):
     if browser is None or chromedriver is None:
         missing = " and ".join(n for n, p in (("chromium", browser), ("chromedriver", chromedriver)) if p is None)
         pytest.skip(f"{missing} not found on PATH: install Debian's chromium and chromium-driver "
-                    "(make test does so when run as root with apt-get)")
+                    "(apt-get install chromium chromium-driver; .ci/run does so where it can)")
     webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (pip install '.[test]')")
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service

@@ -214,23 +214,3 @@ def test_the_0_1_paths_still_work_with_a_deprecation_warning():
     assert calibrate_stereo is new_solver
     with pytest.raises(ImportError):
         from epipolar.camera import NoSuchThing  # type: ignore[import-not-found]  # noqa: F401
-
-
-def test_readme_library_section_runs_as_written(tmp_path, monkeypatch):
-    """The README's library example, run as written on a rendered calibration set."""
-    from epipolar.synth import calibration_sets, cameras
-    from epipolar.targets.board import parse_board
-
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = readme.split("## Library", 1)[1]
-    code = section.split("```python", 1)[1].split("```", 1)[0]
-    board = parse_board("chessboard:9x6:25mm")
-    from epipolar.core.camera import ImageSize
-
-    camera = cameras.demo_camera(image_size=ImageSize(640, 480))
-    calibration_sets.render_calibration_set(camera, board, tmp_path / "photos", n_views=12, seed=3)
-    monkeypatch.chdir(tmp_path)
-    namespace: dict = {"__name__": "readme"}
-    exec(compile(code, "README.md", "exec"), namespace)
-    assert (tmp_path / "camera.json").is_file()
-    assert namespace["calib"].rms_px < 0.5

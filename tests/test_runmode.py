@@ -623,10 +623,26 @@ def test_cli_stdin_trigger(world, tmp_path, capsys, monkeypatch):
     assert read_distances(tmp_path / "d.txt").status is Status.NO_DATA
 
 
-def test_cli_every_keeps_a_period(world, tmp_path, capsys):
-    t0 = time.perf_counter()
+def test_cli_every_keeps_a_period(world, tmp_path, capsys, monkeypatch):
+    # the CLI hands the period to the trigger, and the trigger waits on its grid: checked on a
+    # clock of our own, not the wall clock (a busy machine must not make this pass or fail)
+    import epipolar.cli.run as cli_run
+
+    periods, slept = [], []
+    clock = {"t": 0.0}
+
+    def sleep(s):
+        slept.append(s)
+        clock["t"] += s
+
+    def trigger(period_s):
+        periods.append(period_s)
+        return period_trigger(period_s, clock=lambda: clock["t"], sleep=sleep)
+
+    monkeypatch.setattr(cli_run, "period_trigger", trigger)
     assert _run(world, tmp_path, "--every", "60ms", "--max-cycles", "3") == 0
-    assert time.perf_counter() - t0 >= 0.12
+    assert periods == [pytest.approx(0.06)]
+    assert len(slept) == 2 and sum(slept) == pytest.approx(0.12)  # ticks 1 and 2 wait for the grid
     out = capsys.readouterr().out
     assert out.count("cycle ") == 3 and "done: 3 cycles" in out
 

@@ -421,7 +421,7 @@ def render_scene(camera: CameraModel, scene: DepthScene, *, camera_from_scene: P
     _parallel(shade, jobs)
     refl = refl.reshape(h, w, channels) / s**2
 
-    grey = options.black_level + (options.white_level - options.black_level) * refl
+    grey = np.asarray(options.black_level + (options.white_level - options.black_level) * refl)
     light = lighting(camera, options, rng)
     if light is not None:
         grey *= light[:, :, None]
