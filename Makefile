@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml $(LOCK)
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/epipolar demo --out demo-output
+	$(VENV)/bin/epipolar demo -o demo-output
 
 # Lint and types first (seconds), then the tests on both cores (pytest-xdist; tests that share a
 # module's fixtures stay in one worker). Nothing here installs system packages: the browser tests

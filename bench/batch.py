@@ -111,7 +111,7 @@ def section_scaling(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     for r in range(ctx.reps):
         pair = {}
         for workers in (1, 2):
-            s = _batch(["depth", "--rig", str(rig), "--left", str(left), "--right", str(right), "-o",
+            s = _batch(["depth", "--rig", str(rig), str(left), str(right), "-o",
                         _fresh(ctx.tmp / f"scale{workers}"), "--workers", str(workers)])
             s["rate"] = s["recordings"][0]["computed"] / s["wall_s"]
             pair[workers] = s
@@ -162,7 +162,7 @@ def section_cluster(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     from epipolar.io.frames_table import read_frames_columns
 
     rig, left, right = _drive(DRIVE_FRAMES, None)
-    base = ["depth", "--rig", str(rig), "--left", str(left), "--right", str(right)]
+    base = ["depth", "--rig", str(rig), str(left), str(right)]
     runs = [("local worker processes (default)", _batch([*base, "-o", _fresh(ctx.tmp / "local"), "--workers", "2"]))]
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         runs.append(("Dask LocalCluster, 2 worker processes", _batch([*base, "-o", _fresh(ctx.tmp / "dask"),
@@ -195,7 +195,7 @@ def section_drive(ctx, key: str, *, cmd, num, table, met) -> list[str]:
 
     rig, left, right = _drive(DRIVE_FRAMES, KNOCK_FRAME)
     out = ctx.tmp / "drive"
-    s = _batch(["check", "--rig", str(rig), "--left", str(left), "--right", str(right), "-o", _fresh(out),
+    s = _batch(["check", "--rig", str(rig), str(left), str(right), "-o", _fresh(out),
                 "--workers", "2"])
     c = read_frames_columns(out / "frames.csv", ["frame", "time_s", "health_state", "vertical_px", "vertical_worst_px"])
     changes = health_changes(c["frame"].astype(int), c["time_s"], c["health_state"])
@@ -298,7 +298,7 @@ def section_kitti(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     subprocess.run([sys.executable, "-m", "epipolar", "import-rig", "--format", "kitti", str(folder / "calib.txt"),
                     "--image-size", "1241x376", "-o", str(rig)], check=True, capture_output=True)
     out = ctx.tmp / "kitti"
-    s = _batch(["depth", "--rig", str(rig), "--left", str(folder / "image_2"), "--right", str(folder / "image_3"), "-o",
+    s = _batch(["depth", "--rig", str(rig), str(folder / "image_2"), str(folder / "image_3"), "-o",
                 _fresh(out), "--range", "3m..60m", "--health-every", "1", "--workers", "2"])
     from epipolar.io.frames_table import read_frames_columns
 

@@ -28,7 +28,7 @@ from epipolar.core.camera import ImageSize
 from epipolar.core.geometry import Pose
 from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.io.middlebury import import_middlebury, load_middlebury_scene
-from epipolar.io.rig_file import load_rig_file, save_rig
+from epipolar.io.rig_file import open_rig, save_rig
 from epipolar.sources.pairs import pair_files
 from epipolar.stereo.rectification import rectified_pair, rectify_calibrated
 from epipolar.stereo.rig import StereoRig
@@ -92,7 +92,8 @@ def _synthetic(folder: Path, size: ImageSize, num, met, key, cmd) -> tuple[list[
             rows.append([f"synthetic {size}", f"{kind} {deg:g}°", "–", "–", "–", num(true["vertical_px"], 3), "–",
                          "–", "–", f"not corrected: {fix.get('reason', '?')}", met(False), cmd(key)])
             continue
-        fixed_rig, fixed_rect, _ = load_rig_file(folder / "fixed.json")
+        fixed = open_rig(folder / "fixed.json")
+        fixed_rig, fixed_rect = fixed.rig, fixed.stored_rectification
         err, valid = _strip_depth_error(fixed_rig, fixed_rect, scene, left, right)
         after = fix["vertical_error_after"]["median_px"]
         got = fix["pitch_deg"] if kind == "pitch" else fix["roll_deg"]

@@ -44,7 +44,7 @@ import uncertainty as uncertainty_bench
 from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, data_label, met, num, skipped, table
 from detect import section_detect_12mp, section_detect_accuracy, section_detect_board, section_detect_noboard
 from mono import section_mono_6mp, section_mono_charuco, section_mono_fisheye, section_mono_stereo
-from package import section_import
+from package import section_cli, section_import
 from stereo import (
     section_stereo_fisheye,
     section_stereo_rendered,
@@ -91,6 +91,7 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "capture.sweep": ("capture", lambda ctx, key: capture_bench.section_sweep(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "package.import": ("package", section_import),
+    "package.cli": ("package", section_cli),
     "array.synth": ("array", array_bench.section_array_synth),
     "array.pycamset": ("array", array_bench.section_array_pycamset),
     "array.sample": ("array", array_bench.section_array_sample),

@@ -13,6 +13,7 @@ import pytest
 import yaml
 from numpy.testing import assert_allclose
 
+import epipolar
 from conftest import data_dir
 from epipolar.calibration.array import calibrate_array
 from epipolar.calibration.array_types import ArrayOptions, ArraySolver, check_camera_name, pose_name
@@ -24,7 +25,7 @@ from epipolar.core.geometry import Pose
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.io.array_file import array_to_dict, load_array, save_array
 from epipolar.io.kalibr import export_kalibr_array
-from epipolar.io.rig_file import load_rig_file
+from epipolar.io.rig_file import open_rig
 from epipolar.sources.arrays import match_array_files
 from epipolar.synth.array_sets import (
     array_detections,
@@ -157,6 +158,19 @@ def test_rig_from_two_cameras(bar):
         calib.rig("c1", "c7")
 
 
+def test_open_array_gives_each_camera_and_the_rig_of_any_two(tmp_path, bar):
+    path = save_array(tmp_path / "array.json", bar[2])
+    array = epipolar.open_array(path)
+    assert array.names == ["c1", "c2", "c3"] and array.source == str(path)
+    pair = array.rig("c1", "c2")
+    assert pair is array.rig("c1", "c2") and pair.stored_rectification is not None
+    assert_allclose(pair.rig.left.K, array.camera("c1").camera.K, rtol=0, atol=0)
+    assert array.camera("c2").calibration is not None
+    assert array_to_dict(array)["reference"] == "c1"  # the writers take the setup too
+    with pytest.raises(InputError, match="camera 'c9': the array has c1, c2, c3"):
+        array.camera("c9")
+
+
 def test_kalibr_camchain_of_an_array(tmp_path, bar):
     _, _, calib = bar
     path = export_kalibr_array(tmp_path / "camchain.yaml", calib, drop_k3=True)
@@ -268,7 +282,8 @@ def test_cli_calibrate_array_extract_export(tmp_path, rendered, capsys):
         assert np.linalg.norm(c.cam_from_ref.t - truth.t) < max(4 * c.translation_std_m, 1e-4) + 5e-3
     rig_path = tmp_path / "rig.json"
     assert main(["extract-rig", str(out), "--left", "c1", "--right", "c2", "-o", str(rig_path)]) == 0
-    rig, rect, record = load_rig_file(rig_path)
+    setup = open_rig(rig_path)
+    rig, rect, record = setup.rig, setup.stored_rectification, setup.calibration
     assert rect is not None and record is None and abs(rig.baseline_m - array.pair("c1", "c2").baseline_m) < 1e-12
     cam = tmp_path / "camchain.yaml"
     assert main(["export-rig", str(out), "--format", "kalibr", "--drop-k3", "-o", str(cam)]) == 0

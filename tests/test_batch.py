@@ -30,7 +30,7 @@ from epipolar.depth.search_range import choose_range
 from epipolar.depth.sectors import sector_distances
 from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.io.frames_table import read_frames_columns, read_frames_table, read_manifest
-from epipolar.io.rig_file import load_rig_file, save_rig
+from epipolar.io.rig_file import open_rig, save_rig
 from epipolar.sources.images import read_image
 from epipolar.sources.recording import open_recording
 from epipolar.stereo.rectification import rectify_calibrated
@@ -126,7 +126,8 @@ def test_the_table_has_one_row_per_pair_with_units_in_the_column_names(local_run
 def test_per_pair_results_are_those_of_epipolar_depth_and_check(world, local_run, tmp_path, capsys):
     root, _rig, drive = world
     rows = _rows(local_run)
-    rig, rect, calibration = load_rig_file(root / "rig.json")
+    setup = open_rig(root / "rig.json")
+    rig, rect, calibration = setup.rig, setup.stored_rectification, setup.calibration
     engine = _depth_engine(rig, rect, calibration)
     for k in (0, 6):
         single = tmp_path / f"single{k}"
@@ -159,7 +160,8 @@ def test_per_pair_results_are_those_of_epipolar_depth_and_check(world, local_run
 
 def test_the_threshold_is_an_angle_or_pixels_as_in_epipolar_check(world, local_run, tmp_path, capsys):
     manifest = read_manifest(local_run / "batch.json")
-    rig, rect, _ = load_rig_file(world[0] / "rig.json")
+    setup = open_rig(world[0] / "rig.json")
+    rig, rect = setup.rig, setup.stored_rectification
     rect = rectify_calibrated(rig) if rect is None else rect
     assert manifest["threshold_deg"] == 0.1
     assert_allclose(manifest["threshold_px"], abs(rect.P1[1, 1]) * np.tan(np.radians(0.1)), rtol=1e-9)
@@ -308,7 +310,8 @@ def test_a_side_by_side_video_is_read_by_the_workers_in_chunks(world, cluster, t
     for _ in range(6):
         ok, image = cap.read()
     cap.release()
-    rig, rect, calibration = load_rig_file(root / "rig.json")
+    setup = open_rig(root / "rig.json")
+    rig, rect, calibration = setup.rig, setup.stored_rectification, setup.calibration
     engine = _depth_engine(rig, rect, calibration)
     frame = engine(image[:, :320], image[:, 320:])
     assert rows[5]["measured_fraction"] == frame.disparity.measured_fraction
@@ -415,7 +418,7 @@ def test_bad_input_is_one_clear_line(world, tmp_path, capsys, case, words):
         (tmp_path / "list.txt").write_text("a b\na b c\n")
         args = ["check", "--rig", str(root / "rig.json"), "--list", str(tmp_path / "list.txt"), "-o", out]
     else:
-        args = ["check", "--rig", str(root / "rig.json"), "--left", left, "--right", right, "-o", out, *extra]
+        args = ["check", "--rig", str(root / "rig.json"), left, right, "-o", out, *extra]
     code = main(["batch", *args])
     err = capsys.readouterr().err
     assert code == 1, err
@@ -428,12 +431,12 @@ def test_usage_errors_and_a_folder_of_another_job(world, local_run, tmp_path, ca
     root, _rig, drive = world
     base = ["--rig", str(root / "rig.json"), "-o", str(tmp_path / "x")]
     assert main(["batch", "check", *base, "--left", str(drive.left_dir)]) == 2
-    assert main(["batch", "check", *base, "--sbs", "a", "--left", "b", "--right", "c"]) == 2
-    assert main(["batch", "check", *base, "--left", str(drive.left_dir), "--right", str(drive.right_dir),
-                 "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert main(["batch", "check", *base, "--sbs", "a", "b", "c"]) == 2
+    assert main(["batch", "check", *base, str(drive.left_dir), str(drive.right_dir), "--workers", "2", "--scheduler",
+                 "tcp://127.0.0.1:1"]) == 2
     capsys.readouterr()
-    code = main(["batch", "check", "--rig", str(root / "rig.json"), "--left", str(drive.left_dir), "--right",
-                 str(drive.right_dir), "-o", str(local_run)])
+    code = main(["batch", "check", "--rig", str(root / "rig.json"), str(drive.left_dir), str(drive.right_dir), "-o",
+                 str(local_run)])
     assert code == 1 and "holds a 'batch depth' run; give another folder for 'batch check'" in capsys.readouterr().err
 
 

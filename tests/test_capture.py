@@ -219,7 +219,7 @@ def test_port_in_use_suggests_another(tmp_path):
 
 def test_cli_capture_then_calibrate_session(sweep, tmp_path, capsys):
     out = tmp_path / "session"
-    code = main(["capture", "--board", BOARD.spec, "--camera", str(sweep.path), "-o", str(out), "--max-frames", "60"])
+    code = main(["capture", "--board", BOARD.spec, str(sweep.path), "-o", str(out), "--max-frames", "60"])
     assert code == 0, capsys.readouterr()
     text = capsys.readouterr().out
     assert "kept" in text and (out / "camera.json").is_file()
@@ -228,12 +228,12 @@ def test_cli_capture_then_calibrate_session(sweep, tmp_path, capsys):
     cam = load_camera(out / "camera.json")
     assert_allclose(cam.fx, sweep.camera.fx, rtol=0.02)  # fewer views (60 frames): 2 %
     # resume continues the same session, and calibrate takes the folder
-    code = main(["capture", "--resume", str(out), "--camera", str(sweep.path), "--no-calibrate", "--max-frames", "5"])
+    code = main(["capture", "--resume", str(out), str(sweep.path), "--no-calibrate", "--max-frames", "5"])
     assert code == 0
     assert len(Session.open(out)) >= n
     code = main(["calibrate", "--board", BOARD.spec, "-o", str(tmp_path / "c.json"), "--no-cache", str(out)])
     assert code == 0 and (tmp_path / "c.json").is_file()
-    assert main(["capture", "--board", BOARD.spec, "--camera", str(sweep.path)]) == 2
+    assert main(["capture", "--board", BOARD.spec, str(sweep.path)]) == 2
 
 
 # --- stereo capture, end to end -------------------------------------------------------------
@@ -256,8 +256,7 @@ def test_cli_stereo_capture_keeps_pairs_still_and_whole_in_both(stereo_sweep, tm
     from epipolar.io.rig_file import load_rig
 
     out = tmp_path / "rig-session"
-    code = main(["capture", "--board", BOARD.spec, "--left", str(stereo_sweep.left_path),
-                 "--right", str(stereo_sweep.right_path), "-o", str(out)])
+    code = main(["capture", "--board", BOARD.spec, str(stereo_sweep.left_path), str(stereo_sweep.right_path), "-o", str(out)])
     text = " ".join(capsys.readouterr().out.split())  # the console wraps lines
     assert code == 0, text
     assert "the videos ended" in text
@@ -341,7 +340,7 @@ def test_stereo_rates_must_agree(tmp_path, capsys):
         StereoSource(left, right)
     left.close()
     right.close()
-    code = main(["capture", "--board", BOARD.spec, "--left", str(a), "--right", str(b), "-o", str(tmp_path / "s")])
+    code = main(["capture", "--board", BOARD.spec, str(a), str(b), "-o", str(tmp_path / "s")])
     assert code == 1 and "different frame rates" in capsys.readouterr().err
 
 
@@ -399,7 +398,7 @@ def test_cli_reports_a_stopped_camera(board_image, tmp_path, capsys, monkeypatch
 
     monkeypatch.setattr(cli_capture, "open_source", lambda spec, **kw: _fake_source([board_image] * 3, 2))
     out = tmp_path / "s"
-    code = main(["capture", "--board", BOARD.spec, "--camera", "2", "-o", str(out), "--no-calibrate"])
+    code = main(["capture", "--board", BOARD.spec, "2", "-o", str(out), "--no-calibrate"])
     captured = capsys.readouterr()
     text, err = " ".join(captured.out.split()), " ".join(captured.err.split())  # the console wraps lines
     assert code == 0
@@ -479,7 +478,7 @@ def test_cli_capture_side_by_side(stereo_sweep, tmp_path, capsys):
     assert len(views) >= 2
     for v in views:
         assert stereo_sweep.whole[v.frame].all() and (stereo_sweep.motion_px[v.frame] == 0).all()
-    assert main(["capture", "--board", BOARD.spec, "--sbs", str(sbs), "--camera", str(sbs), "-o", str(tmp_path / "x")]) == 2
+    assert main(["capture", "--board", BOARD.spec, "--sbs", str(sbs), str(sbs), "-o", str(tmp_path / "x")]) == 2
 
 
 # --- the page answers its own page only (issue 16) -----------------------------------------------

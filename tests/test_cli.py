@@ -132,7 +132,7 @@ def test_undistort_refuses_other_sizes(tmp_path, capsys):
 
 def test_demo_recovers_the_truth(tmp_path, capsys):
     # the demo's world at 640x480 (make demo renders 1280x960): the same job in a quarter of the pixels
-    assert main(["demo", "--out", str(tmp_path), "--size", "640x480", "--views", "8", "--seed", "2", "--pairs", "4"]) == 0
+    assert main(["demo", "-o", str(tmp_path), "--size", "640x480", "--views", "8", "--seed", "2", "--pairs", "4"]) == 0
     text = capsys.readouterr().out
     assert "recovered against truth" in text
     calib = load_calibration(tmp_path / "camera.json")

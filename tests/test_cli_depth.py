@@ -78,9 +78,9 @@ def test_depth_writes_every_output(world, tmp_path, capsys):
 def test_depth_json_side_by_side_and_knobs(world, tmp_path, capsys):
     folder, _rig, _scene = world
     out = tmp_path / "sbs"
-    assert main(["depth", "--rig", str(folder / "rig.json"), str(folder / "sbs.png"), "--split", "sbs",
-                 "-o", str(out), "--json", "--preset", "fast", "--block", "7", "--speckle", "50/1",
-                 "--no-fill", "--grey", "--wls", "--disp12", "2", "--prefilter-cap", "31"]) == 0
+    assert main(["depth", "--rig", str(folder / "rig.json"), str(folder / "sbs.png"), "--sbs", "-o", str(out),
+                 "--json", "--preset", "fast", "--block", "7", "--speckle", "50/1", "--no-fill", "--grey", "--wls",
+                 "--disp12", "2", "--prefilter-cap", "31"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["options"]["disp12_max_diff"] == 2 and summary["options"]["pre_filter_cap"] == 31
     assert summary["options"]["block_size"] == 7 and summary["options"]["speckle_window"] == 50
@@ -138,4 +138,4 @@ def test_check_exit_codes(world, capsys, tmp_path):
     cv2.imwrite(str(blank), np.full((240, 320), 128, np.uint8))
     assert main(["check", "--rig", str(folder / "rig.json"), str(blank), str(blank)]) == 4
     assert "not enough" in capsys.readouterr().out
-    assert main(["check", "--rig", str(folder / "rig.json"), str(folder / "sbs.png"), "--split", "sbs"]) == 0
+    assert main(["check", "--rig", str(folder / "rig.json"), str(folder / "sbs.png"), "--sbs"]) == 0

@@ -71,11 +71,13 @@ def test_side_by_side_input(stereo_set, tmp_path, capsys):
 def test_stereo_input_errors(stereo_set, tmp_path, capsys):
     out = tmp_path / "rig.json"
     folder = stereo_set.folder
-    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(folder / "left_*.png"),
-                 "--right", str(folder / "right_00[0-5].png")]) == 1
+    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), str(folder / "left_*.png"),
+                 str(folder / "right_00[0-5].png")]) == 1
     assert "left has 8 images, right 6" in capsys.readouterr().err
-    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(folder)]) == 2
-    assert "--right" in capsys.readouterr().err
+    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), str(folder)]) == 2
+    assert "give LEFT RIGHT (two sources)" in capsys.readouterr().err
     assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(folder), "--right",
-                 str(folder), "--split", "sbs"]) == 2
-    assert "--left only" in capsys.readouterr().err
+                 str(folder), "--split", "sbs"]) == 2  # the old spelling: the same refusal
+    assert "--sbs takes the side-by-side images alone" in capsys.readouterr().err
+    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(folder)]) == 2
+    assert "give the left and the right images" in capsys.readouterr().err

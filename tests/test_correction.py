@@ -32,7 +32,7 @@ from epipolar.core.geometry import Pose
 from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.io.distances import read_distances
 from epipolar.io.middlebury import import_middlebury, load_middlebury_scene
-from epipolar.io.rig_file import load_rig_corrections, load_rig_file, rig_to_dict, save_rig
+from epipolar.io.rig_file import load_rig_corrections, open_rig, rig_to_dict, save_rig
 from epipolar.sources.stereo import ArrayPairSource, FramePair
 from epipolar.stereo.hartley import rectify_uncalibrated
 from epipolar.stereo.rectification import rectified_offsets, rectify_calibrated
@@ -229,7 +229,8 @@ def test_the_correction_record_round_trips_and_old_files_load(world, tmp_path):
     assert back[0].pitch_deg == pytest.approx(record.pitch_deg, abs=1e-5)
     assert back[0].after.worst_px == pytest.approx(record.after.worst_px, abs=1e-4)
     assert back[0].source == "bad.json" and back[0].n_matches == record.n_matches
-    rig, rect, _ = load_rig_file(tmp_path / "fixed.json")
+    setup = open_rig(tmp_path / "fixed.json")
+    rig, rect = setup.rig, setup.stored_rectification
     assert np.allclose(rig.right_from_left.R, fix.rig.right_from_left.R) and np.allclose(rect.R2, fix.rectification.R2)
     assert load_rig_corrections(world.root / "rig.json") == ()  # a file from before corrections existed
     data = rig_to_dict(fix.rig, rectification=fix.rectification, corrections=[record])
@@ -391,8 +392,8 @@ def test_auto_correct_refuses_what_it_cannot_do(world, tmp_path):
     with pytest.raises(InputError, match="not a regular file"):
         RunMode(bad, tmp_path / "g.txt", ArrayPairSource([]), options=RunOptions(auto_correct=True),
                 monitor=HealthMonitor(bad, bad_rect))
-    assert main(["run", "--rig", str(world.root / "rig.json"), "--left", "x", "--right", "y", "--out",
-                 str(tmp_path / "f.txt"), "--auto-correct", "--no-health"]) == 2
+    assert main(["run", "--rig", str(world.root / "rig.json"), "x", "y", "-o", str(tmp_path / "f.txt"),
+                 "--auto-correct", "--no-health"]) == 2
 
 
 def test_a_middlebury_scene_with_its_right_image_turned_is_repaired():

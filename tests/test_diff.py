@@ -122,7 +122,7 @@ def test_cli_on_camera_files(halves, tmp_path, capsys):
     assert main(["diff", str(pa), str(pb)]) == 0
     assert "the same camera within its noise" in capsys.readouterr().out
     plot = tmp_path / "diff.png"
-    assert main(["diff", str(pa), str(pc), "--distance", "2m", "--plot", str(plot)]) == 3
+    assert main(["diff", str(pa), str(pc), "--distance", "2m", "-o", str(plot)]) == 3
     assert "disagree" in capsys.readouterr().out
     assert plot.read_bytes()[:4] == b"\x89PNG"
     assert main(["diff", str(pa), str(pb), "--json"]) == 0
@@ -137,12 +137,12 @@ def test_cli_on_either_camera_of_a_rig_file(halves, tmp_path, capsys):
     left, right = load_camera_from(path, side="left"), load_camera_from(path, side="right")
     assert left.covariance is not None and right.covariance is not None
     cam = save_camera(tmp_path / "a.json", a)
-    assert main(["diff", str(cam), str(path), "--camera", "right"]) == 0
+    assert main(["diff", str(cam), str(path), "--side", "right"]) == 0
     assert "within its noise" in capsys.readouterr().out
-    assert main(["diff", str(path), str(path), "--camera", "left"]) == 0
+    assert main(["diff", str(path), str(path), "--side", "left"]) == 0
     capsys.readouterr()
     assert main(["diff", str(cam), str(path)]) == 1
-    assert "--camera left or --camera right" in capsys.readouterr().err
+    assert "--side left or --side right" in capsys.readouterr().err
 
 
 def test_cli_errors(halves, tmp_path, capsys):
@@ -153,6 +153,6 @@ def test_cli_errors(halves, tmp_path, capsys):
     assert "different sizes" in capsys.readouterr().err
     assert main(["diff", str(cam), str(tmp_path / "missing.json")]) == 1
     assert "no such file" in capsys.readouterr().err
-    assert main(["diff", str(cam), str(cam), "--camera", "middle"]) == 2
+    assert main(["diff", str(cam), str(cam), "--side", "middle"]) == 2
     with pytest.raises(InputError, match="camera file"):
         load_camera_from(cam, side="left")

@@ -68,5 +68,8 @@ def test_the_example_runs_as_written(code, world, tmp_path, monkeypatch):
     monkeypatch.chdir(folder)
     namespace: dict = {"__name__": "docs_example"}
     exec(compile(code, "example", "exec"), namespace)
+    if "point_at" in code:  # the README's depth example: a pixel that has a measurement
+        point = namespace["p"]
+        assert point.measured and 1.0 < point.z_m < 10.0 and 0 < point.sigma_m < 0.1 * point.z_m
     if "ep.calibrate_camera" in code:  # the README's library example: a camera file, and a good fit
         assert (folder / "camera.json").is_file() and namespace["calib"].rms_px < 0.5

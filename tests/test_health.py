@@ -86,12 +86,17 @@ def test_blank_images_give_unknown(rig):
 
 
 def test_calibration_figure_is_quoted(rig, pair):
-    class Record:  # what HealthMonitor reads from a StereoCalibration
-        class vertical_error_px:  # noqa: N801
-            median = 0.05
+    from epipolar.calibration.stereo_types import ErrorStats, StereoCalibration
+    from epipolar.core.quality import Verdict
+    from epipolar.stereo.rectification import rectify_calibrated
 
-    status, _ = check_pair(rig, *pair, calibration=Record())
-    assert status.calibration_vertical_px == 0.05 and "at calibration" in status.summary
+    stats = ErrorStats(mean=0.05, median=0.05, p95=0.1, max=0.2)
+    record = StereoCalibration(rig=rig, left_calibration=None, right_calibration=None, rms_px=0.2,
+                               epipolar_error_px=stats, vertical_error_px=stats, rectification=rectify_calibrated(rig),
+                               pairs=(), baseline_std_m=1e-4, rotation_std_deg=0.01, depth_uncertainty=(),
+                               disparity_sigma_px=0.25, verdict=Verdict.GOOD)
+    for status, _ in (check_pair(rig, *pair, calibration=record), check_pair(record, *pair)):
+        assert status.calibration_vertical_px == 0.05 and "at calibration" in status.summary
 
 
 def test_bad_inputs_are_refused(rig, pair):

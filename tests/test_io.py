@@ -33,6 +33,7 @@ from epipolar.io.camera_file import (
     load_calibration,
     load_camera,
     load_camera_file,
+    open_camera_file,
     save_camera,
 )
 from epipolar.io.opencv import export_opencv_yaml, import_opencv_yaml
@@ -143,7 +144,11 @@ def test_calibration_round_trip(tmp_path, calibration):
     assert_calibration_equal(calibration, back)
     assert back.views[0].ids.dtype == np.int32 and back.views[0].inlier.dtype == bool
     assert_camera_equal(load_camera(path), calibration.camera)
-    assert isinstance(load_camera_file(path), MonoCalibration)
+    setup = open_camera_file(path)
+    assert_calibration_equal(setup.calibration, calibration)
+    assert setup.camera is setup.calibration.camera and setup.source == str(path)
+    with pytest.warns(DeprecationWarning, match="open_camera"):
+        assert isinstance(load_camera_file(path), MonoCalibration)
 
 
 def test_calibration_round_trip_through_dicts(calibration):
@@ -157,7 +162,11 @@ def test_camera_only_round_trip(tmp_path, model):
     camera = make_camera(model)
     path = save_camera(tmp_path / "camera.json", camera)
     assert_camera_equal(load_camera(path), camera)
-    assert isinstance(load_camera_file(path), CameraModel)
+    setup = open_camera_file(path)
+    assert setup.calibration is None
+    assert_camera_equal(setup.camera, camera)
+    with pytest.raises(InputError, match=r"camera\.json: holds a camera model without its calibration record"):
+        setup.require_calibration()
     data = json.loads(path.read_text())
     assert not has_calibration_record(data)
     assert data["dist_names"] == list(model.dist_names)

@@ -110,8 +110,8 @@ def test_cli_pose_mono_and_stereo(rig, views, pose_1m, tmp_path, capsys):
     assert len(lines) == 2 and lines[0]["id"] == 7 and lines[0]["method"] == "mono"
     rows = list(csv.DictReader((tmp_path / "mono.csv").read_text().splitlines()))
     assert len(rows) == 2 and abs(float(rows[0]["z_m"]) - pose_1m.t[2]) < 0.02
-    code = main(["pose", "--rig", str(tmp_path / "rig.json"), "--left", str(tmp_path / "l"), "--right",
-                 str(tmp_path / "r"), "--markers", DICT, "--marker-size", "10cm", "-o", str(tmp_path / "st.csv")])
+    code = main(["pose", "--rig", str(tmp_path / "rig.json"), str(tmp_path / "l"), str(tmp_path / "r"), "--markers",
+                 DICT, "--marker-size", "10cm", "-o", str(tmp_path / "st.csv")])
     assert code == 0, capsys.readouterr().err
     rows = list(csv.DictReader((tmp_path / "st.csv").read_text().splitlines()))
     assert rows[0]["method"] == "stereo"

@@ -588,17 +588,19 @@ def test_cli_hartley_without_a_rig(scene_files, tmp_path, capsys):
 
     # the same pair as one side-by-side file gives the same result
     sbs = _write(tmp_path / "sbs.png", np.hstack([cv2.imread(left), cv2.imread(right)]))
-    assert main(["rectify", sbs, "--split", "sbs", "-o", str(tmp_path / "sbs"), "--method", "hartley"]) == 0
+    assert main(["rectify", sbs, "--sbs", "-o", str(tmp_path / "sbs"), "--method", "hartley"]) == 0
     assert_array_equal(cv2.imread(str(tmp_path / "sbs" / "left_rect.png")), cv2.imread(str(out / "left_rect.png")))
 
 
 @pytest.fixture
 def fake_rig_file(monkeypatch):
-    """Stands in for io.load_rig_file: the CLI gets (rig, rect) as a rig file would hold them."""
+    """Stands in for io.open_rig: the CLI gets the rig and its rectification as a rig file would hold them."""
+    from epipolar.calibration.setups import StereoSetup
     from epipolar.cli import rectify as cli_rectify
 
     holder = {"rig": scene_rig(), "rect": None}
-    monkeypatch.setattr(cli_rectify, "_load_rig", lambda path: (holder["rig"], holder["rect"]))
+    monkeypatch.setattr(cli_rectify, "open_rig", lambda path: StereoSetup(rig=holder["rig"],
+                                                                          stored_rectification=holder["rect"]))
     return holder
 
 
@@ -645,15 +647,15 @@ def test_cli_errors(scene_files, fake_rig_file, tmp_path, capsys):
         return code, capsys.readouterr().err
 
     code, err = run("--rig", "rig.json", left)
-    assert code == 2 and "give LEFT and RIGHT" in err
-    code, err = run("--rig", "rig.json", left, right, "--split", "sbs")
+    assert code == 2 and "give LEFT RIGHT (two sources)" in err
+    code, err = run("--rig", "rig.json", left, right, "--sbs")
     assert code == 2 and "no RIGHT" in err
     code, err = run(left, right)
     assert code == 2 and "give --rig rig.json" in err
     odd = _write(tmp_path / "odd.png", np.zeros((10, 21), np.uint8))
-    code, err = run("--rig", "rig.json", odd, "--split", "sbs")
-    assert code == 1 and err.strip() == (f"error: side-by-side image {odd!r} is 21 pixels wide; "
-                                         "it must be even to split down the middle")
+    code, err = run("--rig", "rig.json", odd, "--sbs")
+    assert code == 1 and err.strip() == (f"error: {odd}: a side-by-side image needs an even width (two equal "
+                                         "halves), got 21 px")
     small = _write(tmp_path / "small.png", np.zeros((120, 160), np.uint8))
     code, err = run("--rig", "rig.json", left, small)
     assert code == 1 and err.strip() == "error: right image is 160x120 but the rig's right camera is 320x240"

@@ -78,8 +78,7 @@ def test_an_output_hard_linked_to_an_input_is_refused(photos, capsys):
 def test_run_refuses_to_write_the_distances_over_the_rig_file(photos, tmp_path, capsys):
     rig_path = save_rig(tmp_path / "rig.json", demo_rig(image_size=SIZE))
     before = _bytes(rig_path)
-    code = main(["run", "--rig", str(rig_path), "--left", str(photos), "--right", str(photos), "--out", str(rig_path),
-                 "--once"])
+    code = main(["run", "--rig", str(rig_path), str(photos), str(photos), "-o", str(rig_path), "--once"])
     assert code == 1 and _bytes(rig_path) == before
     assert "is one of this command's inputs" in capsys.readouterr().err
 
@@ -171,7 +170,7 @@ def test_a_board_file_is_an_input_too(tmp_path, capsys):
 # 4. A capture that cannot start leaves nothing behind
 # =========================================================================================
 def _capture(tmp_path, *extra) -> int:
-    return main(["capture", "--board", "chessboard:9x6:25mm", "--camera", str(tmp_path / "frames"), "-o",
+    return main(["capture", "--board", "chessboard:9x6:25mm", str(tmp_path / "frames"), "-o",
                  str(tmp_path / "session"), "--ui", *extra])
 
 
@@ -198,8 +197,7 @@ def test_capture_refused_for_a_port_in_use_leaves_no_session(tmp_path, frames, c
 
 
 def test_capture_without_its_camera_leaves_no_session(tmp_path, capsys):
-    code = main(["capture", "--board", "chessboard:9x6:25mm", "--camera", str(tmp_path / "missing.mp4"), "-o",
-                 str(tmp_path / "session")])
+    code = main(["capture", "--board", "chessboard:9x6:25mm", str(tmp_path / "missing.mp4"), "-o", str(tmp_path / "session")])
     assert code == 1 and not (tmp_path / "session").exists()
 
 
@@ -521,14 +519,14 @@ def test_an_expanded_glob_is_several_files_or_a_quoting_hint(photos, tmp_path, c
     err = capsys.readouterr().err
     assert code == 1 and "unexpected extra argument" not in err  # all six files were taken; no board is found
     rig = save_rig(tmp_path / "r.json", demo_rig(image_size=SIZE))
-    code = main(["run", "--rig", str(rig), "--left", *files, "--right", str(photos), "--out", str(tmp_path / "d.txt")])
+    code = main(["run", "--rig", str(rig), "--left", *files, "--right", str(photos), "-o", str(tmp_path / "d.txt")])
     err = capsys.readouterr().err
     assert code == 2 and "the shell expanded a pattern; quote it, as in --left 'left*.jpg'" in err
 
 
 def test_opencv_warnings_for_a_missing_camera_index_are_not_shown(tmp_path):
     done = subprocess.run([sys.executable, "-c", "import sys; from epipolar.cli import main; sys.exit(main())",
-                           "capture", "--board", "chessboard:9x6:25mm", "--camera", "7", "-o", str(tmp_path / "s")],
+                           "capture", "--board", "chessboard:9x6:25mm", "7", "-o", str(tmp_path / "s")],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert done.returncode == 1 and "[ WARN" not in done.stderr
     assert done.stderr.strip().count("\n") == 0 and done.stderr.startswith("error: camera 7")

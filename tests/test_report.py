@@ -245,9 +245,9 @@ def test_write_report_is_atomic_and_checks_its_input(tmp_path):
 
 
 def test_wrong_result_types_are_refused():
-    with pytest.raises(InputError, match="the camera report needs a MonoCalibration or a CameraModel, got str"):
+    with pytest.raises(InputError, match="the camera report: expected a CameraModel or a MonoCalibration, got str"):
         camera_report("camera.json")
-    with pytest.raises(InputError, match="the rig report needs a StereoCalibration or a StereoRig, got int"):
+    with pytest.raises(InputError, match="the rig report: expected a StereoRig or a StereoCalibration, got int"):
         rig_report(3)
     with pytest.raises(InputError, match="the depth report needs a DepthFrame, got dict"):
         depth_report({})

@@ -36,8 +36,8 @@ from epipolar.io.rig_file import (
     RIG_FORMAT,
     has_stereo_record,
     load_rig,
-    load_rig_file,
     load_stereo_calibration,
+    open_rig,
     rig_from_dict,
     rig_to_dict,
     save_rig,
@@ -213,7 +213,8 @@ def assert_calibration_equal(a: StereoCalibration, b: StereoCalibration) -> None
 def test_stereo_calibration_round_trip(tmp_path, calibration):
     path = save_rig(tmp_path / "rig.json", calibration)
     assert_calibration_equal(load_stereo_calibration(path), calibration)
-    rig, rect, loaded = load_rig_file(path)
+    setup = open_rig(path)
+    rig, rect, loaded = setup.rig, setup.stored_rectification, setup.calibration
     assert_calibration_equal(loaded, calibration)
     assert rect is loaded.rectification and rig is loaded.rig
     assert_rig_equal(load_rig(path), calibration.rig)
@@ -287,7 +288,8 @@ def test_rig_only_round_trip(tmp_path, model, with_rectification):
     path = save_rig(tmp_path / "rig.json", rig, rectification=rect)
     data = json.loads(path.read_text())
     assert not has_stereo_record(data) and ("rectification" in data) == with_rectification
-    loaded_rig, loaded_rect, loaded_calibration = load_rig_file(path)
+    setup = open_rig(path)
+    loaded_rig, loaded_rect, loaded_calibration = setup.rig, setup.stored_rectification, setup.calibration
     assert_rig_equal(loaded_rig, rig)
     assert loaded_calibration is None
     if with_rectification:
@@ -302,7 +304,7 @@ def test_vertical_rig_round_trip(tmp_path):
     rig = make_rig(vertical=True)
     rect = rectify_calibrated(rig)
     assert rect.vertical
-    _, loaded, _ = load_rig_file(save_rig(tmp_path / "rig.json", rig, rectification=rect))
+    loaded = open_rig(save_rig(tmp_path / "rig.json", rig, rectification=rect)).stored_rectification
     assert_rectification_equal(loaded, rect)
 
 
@@ -315,7 +317,7 @@ def test_hartley_rectification_round_trip(tmp_path):
                                H1=H, H2=H.T, F=rig.F, n_matches=412, n_inliers=398, offset_median_px=0.21)
     path = save_rig(tmp_path / "rig.json", rig, rectification=rect)
     assert json.loads(path.read_text())["rectification"]["Q"][0] == [None] * 4
-    _, loaded, _ = load_rig_file(path)
+    loaded = open_rig(path).stored_rectification
     assert_rectification_equal(loaded, rect)
 
 
@@ -469,7 +471,7 @@ def test_load_rig_file_names_what_is_wrong(tmp_path, calibration, keys, value, m
     path = tmp_path / "broken_rig.json"
     path.write_text(json.dumps(edited(rig_to_dict(calibration), keys, value)))
     with pytest.raises(FileFormatError, match=match) as info:
-        load_rig_file(path)
+        open_rig(path)
     assert str(info.value).startswith("rig file ") and "broken_rig.json" in str(info.value)
 
 
@@ -481,9 +483,7 @@ def test_rectification_of_another_rig_is_refused(tmp_path, calibration):
     path.write_text(json.dumps(data))
     with pytest.raises(FileFormatError, match=r"field 'rectification\.P2': gives a baseline of 120\.3.* m but "
                                               r"\|right_from_left\.t\| is 0\.120.* m; the rectification belongs"):
-        load_rig_file(path)
-
-
+        open_rig(path)
 def test_load_rig_reads_only_the_rig(tmp_path, calibration):
     """A record a newer release wrote differently does not stop the rig from loading."""
     path = tmp_path / "rig.json"
@@ -523,9 +523,7 @@ def test_load_rig_refuses_files_that_are_not_rig_files(tmp_path, text, match):
     path = tmp_path / "rig.json"
     path.write_text(text)
     with pytest.raises(FileFormatError, match=match):
-        load_rig_file(path)
-
-
+        open_rig(path)
 def test_missing_rig_file_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match=r"rig file '.*nope\.json': no such file"):
         load_rig(tmp_path / "nope.json")
@@ -570,7 +568,8 @@ def test_opencv_stereo_export_of_a_rig_without_rectification_computes_bouguet(tm
 
 def test_opencv_export_then_import_through_the_rig_file_is_unchanged(tmp_path, calibration):
     rig, rect = import_opencv_stereo(export_opencv_stereo(tmp_path / "s.yaml", calibration))
-    rig2, rect2, _ = load_rig_file(save_rig(tmp_path / "rig.json", rig, rectification=rect))
+    setup = open_rig(save_rig(tmp_path / "rig.json", rig, rectification=rect))
+    rig2, rect2 = setup.rig, setup.stored_rectification
     assert_rig_equal(rig2, calibration.rig)
     assert_rectification_equal(rect2, calibration.rectification)
 
@@ -932,7 +931,8 @@ def test_middlebury_import_of_a_synthetic_calib(tmp_path):
     assert_allclose(rectify_points(rig.left, rect.R1, rect.P1, px), px, atol=1e-9)
     assert_allclose(rectify_points(rig.right, rect.R2, rect.P2, px), px, atol=1e-9)
     # and the rig file keeps all of it
-    rig2, rect2, _ = load_rig_file(save_rig(tmp_path / "rig.json", rig, rectification=rect))
+    setup = open_rig(save_rig(tmp_path / "rig.json", rig, rectification=rect))
+    rig2, rect2 = setup.rig, setup.stored_rectification
     assert_rig_equal(rig2, rig)
     assert_rectification_equal(rect2, rect)
 
@@ -950,15 +950,15 @@ def test_an_imported_data_set_knows_it_is_rectified_and_its_disparity_range(tmp_
     path = save_rig(tmp_path / "rig.json", rig, rectification=rect)
     data = json.loads(path.read_text())
     assert data["rectification"]["given"] is True and data["rectification"]["disparity_range_px"] == [0.0, 199.0]
-    assert load_rig_file(path)[1].disparity_range_px == (0.0, 199.0)
+    assert open_rig(path).stored_rectification.disparity_range_px == (0.0, 199.0)
     for key in ("given", "disparity_range_px"):  # a rig file written before these fields
         del data["rectification"][key]
     old = write(tmp_path, "old.json", json.dumps(data))
-    back = load_rig_file(old)[1]
+    back = open_rig(old).stored_rectification
     assert not back.given and back.disparity_range_px is None
     data["rectification"]["disparity_range_px"] = [50.0, 10.0]
     with pytest.raises(FileFormatError, match=r"rectification\.disparity_range_px.*needs lowest < highest"):
-        load_rig_file(write(tmp_path, "bad.json", json.dumps(data)))
+        open_rig(write(tmp_path, "bad.json", json.dumps(data)))
     with pytest.raises(InputError, match=r"disparity_range_px: need finite lowest < highest, got 5 .. 5 px"):
         dataclasses.replace(rect, disparity_range_px=(5, 5))
 
@@ -1105,7 +1105,8 @@ def test_cli_import_middlebury_then_export_everything(tmp_path, capsys):
     rig_json = tmp_path / "rig.json"
     assert main(["import-rig", "--format", "middlebury", str(src), "-o", str(rig_json)]) == 0
     assert f"wrote {rig_json}: baseline 0.1205 m" in capsys.readouterr().out
-    rig, rect, calibration = load_rig_file(rig_json)
+    setup = open_rig(rig_json)
+    rig, rect, calibration = setup.rig, setup.stored_rectification, setup.calibration
     assert calibration is None and rect is not None
     assert_depth_is_middlebury_formula(rect, 1500.5, 0.1205, 40.25)
 
@@ -1127,7 +1128,8 @@ def test_cli_import_opencv_with_unit_and_image_size(tmp_path):
     out = tmp_path / "rig.json"
     assert main(["import-rig", "--format", "opencv", str(src), "--image-size", "1280x720", "--unit", "mm",
                  "-o", str(out)]) == 0
-    rig, rect, _ = load_rig_file(out)
+    setup = open_rig(out)
+    rig, rect = setup.rig, setup.stored_rectification
     assert_allclose(rig.right_from_left.t, T_RIGHT_FROM_LEFT, **ULPS)
     assert_allclose(rect.baseline_m, rig.baseline_m, rtol=1e-12)
     # a unit may be a length: T counted in 2 mm steps

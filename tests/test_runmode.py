@@ -112,8 +112,8 @@ def _mode(world, out, pairs, **options) -> RunMode:
 
 
 def _run(world, tmp_path, *args) -> int:
-    return main(["run", "--rig", str(world.rig_path), "--left", str(world.root / "left"),
-                 "--right", str(world.root / "right"), "--out", str(tmp_path / "d.txt"), "--no-health", *args])
+    return main(["run", "--rig", str(world.rig_path), str(world.root / "left"), str(world.root / "right"), "-o",
+                 str(tmp_path / "d.txt"), "--no-health", *args])
 
 
 # =========================================================================================
@@ -651,8 +651,8 @@ def test_cli_side_by_side_and_video(world, tmp_path, capsys):
     sbs = tmp_path / "sbs"
     sbs.mkdir()
     cv2.imwrite(str(sbs / "pair_000.png"), np.hstack([world.left, world.right]))
-    assert main(["run", "--rig", str(world.rig_path), "--sbs", str(sbs), "--out", str(tmp_path / "d.txt"),
-                 "--no-health", "--once"]) == 0
+    assert main(["run", "--rig", str(world.rig_path), "--sbs", str(sbs), "-o", str(tmp_path / "d.txt"), "--no-health",
+                 "--once"]) == 0
     assert read_distances(tmp_path / "d.txt").nearest.distance_m == pytest.approx(PLANE_M, rel=0.03)
     videos = []
     for side, image in (("left", world.left), ("right", world.right)):
@@ -665,8 +665,7 @@ def test_cli_side_by_side_and_video(world, tmp_path, capsys):
         writer.release()
         videos.append(str(path))
     capsys.readouterr()
-    assert main(["run", "--rig", str(world.rig_path), "--left", videos[0], "--right", videos[1], "--out",
-                 str(tmp_path / "v.txt"), "--no-health"]) == 0
+    assert main(["run", "--rig", str(world.rig_path), videos[0], videos[1], "-o", str(tmp_path / "v.txt"), "--no-health"]) == 0
     out = capsys.readouterr().out
     assert out.count(" ok ") == 2 and "source ended after 2 cycles" in out
     assert read_distances(tmp_path / "v.txt").status is Status.STALE
@@ -678,8 +677,8 @@ def test_cli_unreadable_image_after_a_good_cycle(world, tmp_path, capsys):
         cv2.imwrite(str(tmp_path / side / "000.png"), getattr(world, side))
         (tmp_path / side / "001.png").write_bytes(b"\x89PNG broken")
         cv2.imwrite(str(tmp_path / side / "002.png"), getattr(world, side))
-    args = ["run", "--rig", str(world.rig_path), "--left", str(tmp_path / "left"), "--right",
-            str(tmp_path / "right"), "--out", str(tmp_path / "d.txt"), "--no-health"]
+    args = ["run", "--rig", str(world.rig_path), str(tmp_path / "left"), str(tmp_path / "right"), "-o",
+            str(tmp_path / "d.txt"), "--no-health"]
     assert main(args) == 3
     captured = capsys.readouterr()
     assert "Traceback" not in captured.err and "stopped after 2 cycles" in captured.err
@@ -690,7 +689,7 @@ def test_cli_unreadable_image_after_a_good_cycle(world, tmp_path, capsys):
 
 
 def test_cli_bad_source_from_the_start(world, tmp_path, capsys):
-    args = ["run", "--rig", str(world.rig_path), "--out", str(tmp_path / "d.txt"), "--no-health"]
+    args = ["run", "--rig", str(world.rig_path), "-o", str(tmp_path / "d.txt"), "--no-health"]
     assert main([*args, "--left", str(tmp_path / "nothing"), "--right", str(tmp_path / "nothing2")]) == 3
     err = capsys.readouterr().err
     assert "no such file or folder" in err and "Traceback" not in err
@@ -705,8 +704,7 @@ def test_cli_bad_source_from_the_start(world, tmp_path, capsys):
 
 
 def test_cli_errors(world, tmp_path, capsys):
-    base = ["run", "--out", str(tmp_path / "d.txt"), "--left", str(world.root / "left"), "--right",
-            str(world.root / "right"), "--no-health"]
+    base = ["run", "-o", str(tmp_path / "d.txt"), str(world.root / "left"), str(world.root / "right"), "--no-health"]
     assert main([*base, "--rig", str(tmp_path / "missing.json")]) == 1
     assert "error:" in capsys.readouterr().err
     rig = ["--rig", str(world.rig_path)]
@@ -715,16 +713,16 @@ def test_cli_errors(world, tmp_path, capsys):
         (["--range", "1..10"], "no unit"),
         (["--rows", "0.9..0.3"], "rows"),
         (["--rows", "top..bottom"], "rows"),
-        (["--every", "5"], "unit"),
-        (["--every", "1s", "--trigger", "stdin"], "not both"),
+        (["--interval", "5"], "unit"),
+        (["--interval", "1s", "--trigger", "stdin"], "not both"),
         (["--once", "--max-cycles", "3"], "--once"),
         (["--show-dir", str(tmp_path)], "--show"),
-        (["--sbs", str(world.root / "left")], "not both"),
+        (["--sbs"], "with --sbs give one side-by-side source and no RIGHT"),
     ):
         assert main([*base, *rig, *extra]) == 2, extra
         assert needle in capsys.readouterr().err, extra
-    assert main(["run", *rig, "--out", str(tmp_path / "d.txt"), "--left", str(world.root / "left")]) == 2
-    assert "--right" in capsys.readouterr().err
+    assert main(["run", *rig, "-o", str(tmp_path / "d.txt"), str(world.root / "left")]) == 2
+    assert "give LEFT RIGHT (two sources)" in capsys.readouterr().err
     # a near limit the image cannot search: an error before the run, in plain words
     assert main([*base, *rig, "--range", "5cm..10m"]) == 1
     assert "error:" in capsys.readouterr().err
@@ -740,16 +738,15 @@ def test_a_rig_without_parallax_is_refused_before_the_run(world, tmp_path, capsy
     with pytest.raises(InputError, match="cannot measure depth"):
         RunMode(twin, tmp_path / "d.txt", ArrayPairSource([(world.left, world.left)]), options=RunOptions(),
                 rig_path="twin.json", sleep=_no_sleep)
-    assert main(["run", "--rig", str(tmp_path / "twin.json"), "--left", str(world.root / "left"), "--right",
-                 str(world.root / "left"), "--out", str(tmp_path / "d.txt"), "--no-health", "--once"]) == 1
+    assert main(["run", "--rig", str(tmp_path / "twin.json"), str(world.root / "left"), str(world.root / "left"),
+                 "-o", str(tmp_path / "d.txt"), "--no-health", "--once"]) == 1
     assert "cannot measure depth" in capsys.readouterr().err
     assert not (tmp_path / "d.txt").exists()
 
 
 def test_cli_with_the_real_health_monitor(world, tmp_path, capsys):
     pytest.importorskip("epipolar.health")
-    args = ["run", "--left", str(world.root / "left"), "--right", str(world.root / "right"), "--out",
-            str(tmp_path / "d.txt"), "--once"]
+    args = ["run", str(world.root / "left"), str(world.root / "right"), "-o", str(tmp_path / "d.txt"), "--once"]
     assert main([*args, "--rig", str(world.rig_path)]) == 0
     assert read_distances(tmp_path / "d.txt").status is Status.OK
     # the right camera pitched by 0.6 degrees since calibration: rows no longer match (about 2.5 px)

@@ -235,9 +235,9 @@ def test_cli_track_csv_jsonl_udp_show(folders, tmp_path, capsys):
     receiver.settimeout(5.0)
     port = receiver.getsockname()[1]
     try:
-        code = main(["track", "--rig", str(root / "rig.json"), "--left", str(root / "left"), "--right",
-                     str(root / "right"), "--color", "red", "-o", str(tmp_path / "track.csv"), "--jsonl", "-",
-                     "--udp", f":{port}", "--show", str(tmp_path / "shots")])
+        code = main(["track", "--rig", str(root / "rig.json"), str(root / "left"), str(root / "right"), "--color",
+                     "red", "-o", str(tmp_path / "track.csv"), "--jsonl", "-", "--udp", f":{port}", "--show",
+                     str(tmp_path / "shots")])
         out = capsys.readouterr()
         assert code == 0, out.err
         datagrams = [json.loads(receiver.recv(65536)) for _ in range(len(seq))]
@@ -259,8 +259,8 @@ def test_cli_track_csv_jsonl_udp_show(folders, tmp_path, capsys):
 
 def test_cli_track_dense(folders, tmp_path, capsys):
     root, _ = folders
-    code = main(["track", "--rig", str(root / "rig.json"), "--left", str(root / "left"), "--right",
-                 str(root / "right"), "--dense", "--range", "1m..5m", "--max-frames", "2", "-o", str(tmp_path / "d.csv")])
+    code = main(["track", "--rig", str(root / "rig.json"), str(root / "left"), str(root / "right"), "--dense",
+                 "--range", "1m..5m", "--max-frames", "2", "-o", str(tmp_path / "d.csv")])
     assert code == 0, capsys.readouterr().err
     back = read_track_csv(tmp_path / "d.csv")
     assert len(back) == 2 and back[0].dense is not None and back[0].dense.n_pixels > 0
@@ -273,14 +273,13 @@ def test_cli_track_dense(folders, tmp_path, capsys):
 def test_cli_track_errors(folders, tmp_path, capsys):
     root, _ = folders
     assert main(["track", "--rig", str(root / "rig.json"), "--left", str(root / "left")]) == 2
-    assert main(["track", "--rig", str(root / "rig.json"), "--left", "a", "--right", "b", "--color", "red",
-                 "--hsv", "0-10,0-255,0-255"]) == 2
+    assert main(["track", "--rig", str(root / "rig.json"), "a", "b", "--color", "red", "--hsv", "0-10,0-255,0-255"]) == 2
     assert main(["track", "--rig", str(root / "rig.json"), "--sbs", "x", "--color", "mauve"]) == 2
     small = demo_rig(image_size=ImageSize(320, 240), baseline_m=0.4)
     save_rig(tmp_path / "small.json", small)
     capsys.readouterr()
-    assert main(["track", "--rig", str(tmp_path / "small.json"), "--left", str(root / "left"), "--right",
-                 str(root / "right"), "-q", "-o", str(tmp_path / "x.csv")]) == 1
+    assert main(["track", "--rig", str(tmp_path / "small.json"), str(root / "left"), str(root / "right"), "-q", "-o",
+                 str(tmp_path / "x.csv")]) == 1
     assert "left frame is 640x480 but the rig's left camera is 320x240" in capsys.readouterr().err
 
 
@@ -302,8 +301,8 @@ def test_cli_track_videos_of_different_lengths(folders, tmp_path, capsys):
         for image in images[:n]:
             writer.write(image)
         writer.release()
-    code = main(["track", "--rig", str(root / "rig.json"), "--left", str(paths["left"]), "--right",
-                 str(paths["right"]), "-q", "-o", str(tmp_path / "v.csv")])
+    code = main(["track", "--rig", str(root / "rig.json"), str(paths["left"]), str(paths["right"]), "-q", "-o",
+                 str(tmp_path / "v.csv")])
     err = capsys.readouterr().err
     assert code == 0, err
     assert "left source has more frames than the other; stopped at the end of the shorter (6 pairs)" in err

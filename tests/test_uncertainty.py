@@ -289,7 +289,6 @@ def test_calibration_options_still_build():
 def test_capture_command_refuses_a_bad_target(tmp_path, capsys):
     from epipolar.cli import main
 
-    code = main(["capture", "--board", "chessboard:9x6:25mm", "--camera", str(tmp_path), "-o", str(tmp_path / "s"),
-                 "--target", "0.2px@150%"])
+    code = main(["capture", "--board", "chessboard:9x6:25mm", str(tmp_path), "-o", str(tmp_path / "s"), "--target", "0.2px@150%"])
     assert code == 2
     assert "share of the image" in capsys.readouterr().err

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import lazy_loader as _lazy
 
-from epipolar._compat import install as _install_compat
+from epipolar._deprecated import install as _install_compat
 
 _getattr, __dir__, __all__ = _lazy.attach_stub(__name__, __file__)
 __all__ = [*__all__, "__version__"]

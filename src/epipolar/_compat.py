@@ -6,7 +6,8 @@ epipolar.camera`` or ``from epipolar.stereo import calibrate_stereo`` give the s
 objects from their new homes with a :class:`DeprecationWarning` that names the new path.
 They will be removed in 0.3.
 
-The table is data (module names as strings), so nothing here imports another stage.
+The table is data (module names as strings), so nothing here imports another stage. This module
+loads only when an old path is used (:mod:`epipolar._deprecated` is the door).
 """
 
 from __future__ import annotations
@@ -14,13 +15,11 @@ from __future__ import annotations
 import importlib
 import importlib.abc
 import importlib.machinery
-import sys
 import types
 import warnings
-from collections.abc import Callable
 from typing import Any
 
-__all__ = ["MOVED", "install", "moved_attribute"]
+__all__ = ["MOVED", "moved_attribute", "old_module_spec"]
 
 #: old module -> {new module: names}
 MOVED: dict[str, dict[str, tuple[str, ...]]] = {
@@ -305,27 +304,11 @@ class _OldModule(importlib.abc.Loader):
         module.__all__ = sorted(n for names in MOVED[old].values() for n in names)  # type: ignore[attr-defined]
 
 
-class _Finder(importlib.abc.MetaPathFinder):
-    def find_spec(self, fullname: str, path: Any, target: Any = None) -> importlib.machinery.ModuleSpec | None:
-        if fullname in MOVED and fullname not in _PACKAGES:
-            return importlib.machinery.ModuleSpec(fullname, _OldModule())
-        return None
+def old_module_spec(fullname: str) -> importlib.machinery.ModuleSpec | None:
+    """The spec of ``fullname`` when it is a 0.1 module path (not a package of today), else None.
 
-
-def install() -> None:
-    """Let the 0.1 module paths import (called once by ``epipolar/__init__``)."""
-    if not any(isinstance(f, _Finder) for f in sys.meta_path):
-        sys.meta_path.append(_Finder())
-
-
-def with_moved_names(package: str, getattr_: Callable[[str], Any]) -> Callable[[str], Any]:
-    """Wrap a package's ``__getattr__`` so that 0.1 names that moved out of it still resolve."""
-    def __getattr__(name: str) -> Any:
-        try:
-            return getattr_(name)
-        except AttributeError:
-            if _where(package, name) is None:
-                raise
-            return moved_attribute(package, name)
-
-    return __getattr__
+    Asked by :mod:`epipolar._deprecated`'s finder, which the import system reaches only for names
+    no real module has."""
+    if fullname in MOVED and fullname not in _PACKAGES:
+        return importlib.machinery.ModuleSpec(fullname, _OldModule())
+    return None

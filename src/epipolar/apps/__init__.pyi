@@ -6,6 +6,8 @@ from . import capture_web as capture_web
 from . import pipeline as pipeline
 from . import run_health as run_health
 from . import run_options as run_options
+from . import run_signals as run_signals
+from . import run_types as run_types
 from . import runmode as runmode
 from . import show as show
 from . import triggers as triggers
@@ -48,14 +50,16 @@ from .run_health import (
 )
 from .run_options import parse_period as parse_period
 from .run_options import parse_rows as parse_rows
-from .runmode import EXIT_INTERRUPTED as EXIT_INTERRUPTED
-from .runmode import EXIT_SOURCE_FAILED as EXIT_SOURCE_FAILED
-from .runmode import STOP_SIGNALS as STOP_SIGNALS
-from .runmode import CycleResult as CycleResult
-from .runmode import HealthMonitorLike as HealthMonitorLike
+from .run_signals import STOP_SIGNALS as STOP_SIGNALS
+from .run_signals import StopRequested as StopRequested
+from .run_signals import stop_on_signals as stop_on_signals
+from .run_types import EXIT_INTERRUPTED as EXIT_INTERRUPTED
+from .run_types import EXIT_SOURCE_FAILED as EXIT_SOURCE_FAILED
+from .run_types import CycleResult as CycleResult
+from .run_types import HealthMonitorLike as HealthMonitorLike
+from .run_types import RunOptions as RunOptions
+from .run_types import RunSummary as RunSummary
 from .runmode import RunMode as RunMode
-from .runmode import RunOptions as RunOptions
-from .runmode import RunSummary as RunSummary
 from .runmode import time_cycles as time_cycles
 from .show import ShowKind as ShowKind
 from .show import render_show as render_show

@@ -253,12 +253,10 @@ def _threshold_px(spec: BatchSpec) -> float | None:
     if spec.health.threshold_px is not None:
         return float(spec.health.threshold_px)
     from epipolar.calibration.health import offset_focal_px
-    from epipolar.io.rig_file import load_rig_file
-    from epipolar.stereo.rectification import rectify_calibrated
+    from epipolar.io.rig_file import open_rig
 
     try:
-        rig, rect, _ = load_rig_file(spec.rig_path)
-        rect = rectify_calibrated(rig) if rect is None else rect
+        rect = open_rig(spec.rig_path).rectification
     except EpipolarError:
         return None
     return spec.health.threshold_for(offset_focal_px(rect))

@@ -44,7 +44,9 @@ from epipolar.calibration.health import HealthOptions, check_pair
 from epipolar.core.checks import check_int
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.depth.disparity import DisparityOptions
-from epipolar.depth.search_range import RangeChoice, choose_range
+from epipolar.depth.search_range import RangeChoice
+from epipolar.depth.settings import DepthSettings
+from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.sources.recording import PairChunk, PairRef
 from epipolar.tracking.tracker import TrackOptions
 
@@ -198,7 +200,7 @@ class _Engines:
     """What one worker thread builds once per spec: the rig, the depth engine."""
 
     def __init__(self, spec: BatchSpec) -> None:
-        from epipolar.io.rig_file import load_rig_file
+        from epipolar.io.rig_file import open_rig
 
         try:
             data = Path(spec.rig_path).read_bytes()
@@ -208,24 +210,13 @@ class _Engines:
         if hashlib.sha1(data).hexdigest() != spec.rig_sha1:
             raise InputError(f"rig file {spec.rig_path!r} changed since the batch started (or this worker sees "
                              "another file at that path)")
-        self.rig, self.rect_file, self.calibration = load_rig_file(spec.rig_path)
-        self.depth = None
+        self.setup = dataclasses.replace(open_rig(spec.rig_path), source=spec.rig_name or spec.rig_path)
+        self.depth: StereoDepth | None = None
         self.range: RangeChoice | None = None
         if spec.job is BatchJob.DEPTH:
-            from epipolar.depth.stereo_depth import StereoDepth
-            from epipolar.stereo.rectification import rectify_calibrated
-
-            rect = rectify_calibrated(self.rig) if self.rect_file is None else self.rect_file
-            if not rect.has_metric_depth:
-                raise InputError(f"{spec.rig_name or spec.rig_path}: its rectification has no metric Q "
-                                 "(uncalibrated), so there is no depth in metres; calibrate the rig with "
-                                 "'epipolar calibrate-stereo'")
-            self.range = choose_range(rect, spec.disparity or DisparityOptions.preset(), near_m=spec.near_m,
-                                      far_m=spec.far_m, pixels=spec.pixels, default_m=spec.default_m)
-            near_m, far_m = self.range.engine_range()
-            self.depth = StereoDepth(self.rig, rect, options=self.range.options, near_m=near_m, far_m=far_m,
-                                     auto_range=self.range.auto,
-                                     calibration=self.calibration)
+            settings = DepthSettings(disparity=spec.disparity or DisparityOptions.preset(), near_m=spec.near_m,
+                                     far_m=spec.far_m, pixels=spec.pixels, default_m=spec.default_m)
+            self.depth, self.range = settings.engine(self.setup)
 
 
 _LOCAL = threading.local()
@@ -240,8 +231,7 @@ def _engines(spec: BatchSpec) -> _Engines:
 
 
 def _health(engines: _Engines, spec: BatchSpec, left: np.ndarray, right: np.ndarray) -> dict:
-    status, result = check_pair(engines.rig, left, right, rect=engines.rect_file, options=spec.health,
-                                calibration=engines.calibration)
+    status, result = check_pair(engines.setup, left, right, options=spec.health)
     return {"health_state": status.status, "vertical_px": status.vertical_px, "vertical_worst_px": status.worst_px,
             "vertical_signed_px": status.signed_px, "matches": status.n_matches,
             "matched_features": result.n_matches}
@@ -337,7 +327,7 @@ def run_chunk(chunk: PairChunk, spec: BatchSpec, folder: str, fps: float) -> lis
     if spec.job is BatchJob.TRACK:
         from epipolar.tracking.tracker import Tracker
 
-        tracker = Tracker(engines.rig, spec.track or TrackOptions(), rect=engines.rect_file)
+        tracker = Tracker(engines.setup, spec.track or TrackOptions())
     t_read = time.perf_counter()
     for ref, pair in chunk.read(color=True):
         time_s = ref.index / fps

@@ -1,121 +1,48 @@
 """Run mode: the stereo distance sensor of a vehicle, one cycle per signal.
 
-A **cycle** acquires a stereo pair, rectifies it, computes disparity and depth
-(:class:`~epipolar.depth.stereo_depth.StereoDepth`), reduces the depth to the distance of the nearest
-obstacle in each of a few horizontal **sectors** (:func:`sector_distances`), and writes
-the result to a small text file that the navigation software reads
-(:func:`write_distances`). :class:`RunMode` runs cycles on a trigger (a line on standard
-input, a fixed period, or as fast as it can), keeps the file valid through every failure,
-and checks the calibration now and then with a health monitor, off the loop
-(:mod:`epipolar.apps.run_health`). The per-pair work is :class:`~epipolar.apps.pipeline.PairWork`;
-continuous cycles overlap on the cores (:class:`~epipolar.apps.pipeline.PairPipeline`).
-
-Sectors
--------
-The horizontal field of view of the rectified left camera, from the left edge of the
-image (``x = -0.5``) to the right edge (``x = W - 0.5``), is split into ``n_sectors``
-equal **angles**; column ``x`` looks along ``atan((x - cx) / f)`` (``f = P1[0, 0]``,
-``cx = P1[0, 2]``; negative is left) and belongs to the sector its centre falls in.
-A sector's distance is the horizontal range ``sqrt(X² + Z²)`` (``X = (x - cx)·Z/f``) at a
-low percentile (5 % by default) of the pixels in that sector that have a measured depth,
-within a band of rows (``rows``, fractions of the image height, to leave the ground or
-the sky out). A low percentile, not the minimum, so that a few wrong pixels cannot set it.
-A vertical rig is handled alike: its rectified images keep their orientation, so columns
-still look left and right.
-
-The file
---------
-Rewritten atomically every cycle (a temporary file in the same folder, then
-``os.replace``), so a reader always sees a whole file. UTF-8 text; every header line
-starts with ``#`` and is ``# key: value``; every other line is one sector::
-
-    # format: epipolar.distances/1
-    # time: 2026-02-01T10:15:30.123Z
-    # cycle: 42
-    # rig: rig.json
-    # status: ok
-    # detail: -
-    # health: vertical offset 0.12 px (median of 212 matches)
-    # data_cycle: 42
-    # data_time: 2026-02-01T10:15:30.041Z
-    # data_age_s: 0.000
-    # cycle_ms: 83.1
-    # range_m: 1.000 10.000
-    # rows: 0.300 0.900
-    # percentile: 5.0
-    # sectors: 9
-    # columns: index angle_from_deg angle_to_deg distance_m sigma_m valid_fraction
-    0 -34.244 -26.634 4.112 0.131 0.642
-    1 -26.634 -19.024 nan nan 0.004
-    ...
-
-- ``time``: when the file was written (UTC, milliseconds); ``cycle``: the cycle that wrote
-  it (1, 2, ...; 0 for the file written at start-up, before any cycle).
-- ``status``: ``ok``; ``calibration-suspect`` (the distances are fresh but the health
-  check says the calibration no longer fits the cameras; ``detail`` gives its figure);
-  ``stale`` (this cycle failed: the sector lines are those of cycle ``data_cycle``,
-  measured at ``data_time``, ``data_age_s`` seconds before ``time``; ``detail`` says why);
-  ``no-data`` (nothing good measured yet: every distance is ``nan``; ``detail`` says why);
-  ``stopped`` (the run ended on SIGINT, SIGTERM or SIGHUP: ``time`` is when, ``detail`` names
-  the signal; the sector lines are the last measured ones, never fresh).
-- ``detail`` and ``health`` are one line of plain words, ``-`` when there is nothing to
-  say; ``data_cycle``/``data_time`` are ``-`` and ``data_age_s`` ``nan`` without data.
-  After an automatic correction ``health`` starts with ``corrected pitch -0.31° roll
-  +0.12° (rig d.corrected-rig.json)``.
-- ``cycle_ms``: acquisition to the report being ready (the file's own write is not in it).
-- ``range_m``: the working range, near and far, metres; ``rows``: the row band used;
-  ``percentile``: the percentile that gives a sector's distance.
-- Sector lines: ``index`` from 0 (leftmost), the sector's angles in degrees, the distance
-  and its one-sigma uncertainty in metres with 3 decimals (``nan``: unknown, too few
-  measured pixels; never 0 or infinite), and the fraction of the sector's pixels in the
-  row band that have a measured depth.
-
-In a shell, ``awk '!/^#/ {print $1, $4}' distances.txt`` lists the distances and
-``awk '/^# status:/ {print $3}'`` the status; in Python ``line.split()`` does the same, or
-:func:`read_distances`. The same report as JSON, one line per cycle, goes to the
-``--jsonl`` file (:meth:`DistancesReport.to_dict`).
-
-Uncertainty
------------
-``sigma_m`` combines two parts in quadrature. The **model** part is the depth standard
-deviation of the pixel that gives the distance (``sigma_fn`` of its depth, usually
-:meth:`StereoDepth.sigma_at`, else the frame's ``sigma_m``), scaled to range by ``r/Z``.
-The **sampling** part is the spread of the percentile itself, from the order statistics
-(distribution-free): the rank of the ``p`` quantile among ``n`` values has a standard
-deviation of ``sqrt(n·p·(1 - p))`` ranks, widened by ``sqrt(25)`` because neighbouring
-pixels are not independent (the matching window spans about 5x5 pixels); the values at
-the ranks one such deviation either side give the sigma (half their difference).
+:class:`RunMode` runs cycles on a trigger (:mod:`~epipolar.apps.triggers`): each acquires a pair,
+measures it (:class:`~epipolar.apps.pipeline.PairWork`: rectify, match, depth, sectors), and
+atomically rewrites the distances file (:func:`~epipolar.io.distances.write_distances`), keeping
+it valid through every failure; the health check runs off the loop
+(:mod:`~epipolar.apps.run_health`). Its options and results are in :mod:`~epipolar.apps.run_types`,
+the signals that stop it in :mod:`~epipolar.apps.run_signals`. Where this sits in the package:
+docs/architecture.md; the sectors, the file and its uncertainty: docs/run-mode.md.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import logging
 import math
 import os
 import signal
-import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from epipolar.apps.pipeline import PairPipeline, PairWork
 from epipolar.apps.run_health import RunHealth
-from epipolar.apps.run_options import parse_rows
-from epipolar.apps.show import ShowKind, render_show
+from epipolar.apps.run_signals import STOP_SIGNALS, StopRequested, stop_on_signals
+from epipolar.apps.run_types import (
+    EXIT_INTERRUPTED,
+    EXIT_SOURCE_FAILED,
+    CycleResult,
+    HealthMonitorLike,
+    RunOptions,
+    RunSummary,
+)
+from epipolar.apps.show import render_show
 from epipolar.apps.triggers import ContinuousTrigger, continuous_trigger
-from epipolar.core.checks import check_int
+from epipolar.calibration.setups import RigLike, stereo_setup
 from epipolar.core.clock import utc_ms
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.core.files import write_image
 from epipolar.depth.disparity import DisparityOptions
-from epipolar.depth.sectors import SectorDistance, check_n_sectors, empty_sectors
+from epipolar.depth.sectors import SectorDistance, empty_sectors
 from epipolar.depth.stereo_depth import DepthFrame, StereoDepth
 from epipolar.io.distances import DistancesReport, Status, one_line, write_distances
 from epipolar.sources.stereo import ArrayPairSource, FramePair, PairSource
@@ -134,205 +61,14 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-# The loop
-class HealthMonitorLike(Protocol):
-    """What the loop needs of a calibration health monitor (:class:`epipolar.calibration.health.HealthMonitor`)."""
-
-    def update(self, left_raw: np.ndarray, right_raw: np.ndarray) -> Any:
-        """Check one raw pair; returns an object with ``.status`` and ``.summary``."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class RunOptions:
-    """How a run measures and what it writes besides the distances file.
-
-    Attributes
-    ----------
-    n_sectors : int
-    percentile : float
-    rows : (float, float)
-        Row band, fractions of the image height.
-    min_valid_fraction : float
-    near_m, far_m : float
-        Working range, metres: sets the disparity range.
-    preset : str
-        Disparity preset (``fast``, ``balanced``, ``quality``).
-    health_every : int
-        Check the calibration on the first good cycle and then every this many good cycles.
-    retry : int
-        Failed cycles in a row tolerated before the run stops (each failed cycle is
-        followed by another attempt after ``retry_delay_s``; 0: stop at the first failure).
-    retry_delay_s : float
-    max_cycles : int or None
-    jsonl : path or None
-        Append each report as one JSON line.
-    show : tuple of ShowKind
-    show_dir : path or None
-        Folder for the pictures (``edges.png``, ``disparity.png``, ``distance.png``).
-    pipeline_depth : int
-        Pairs measured at once when cycles run continuously (2: the next pair is acquired,
-        rectified and matched while this one is refined; 1: one at a time). Triggered
-        cycles (a line, a period) always acquire after their signal.
-    auto_correct : bool
-        When the health check says suspect and a correction of the right camera's pitch and
-        roll is well determined and lowers the vertical error, apply it for the following
-        cycles, write the corrected rig beside the distances file and mark the ``health``
-        line (:mod:`epipolar.calibration.correction`).
-    health_process : bool or None
-        Run the health check in a separate process at a lower priority (False: in a thread
-        of this one; see :class:`~epipolar.apps.pipeline.HealthWorker`). None: a process,
-        unless the run has at most 50 cycles (starting one costs a few seconds).
-    """
-
-    n_sectors: int = 9
-    percentile: float = 5.0
-    rows: tuple[float, float] = (0.0, 1.0)
-    min_valid_fraction: float = 0.02
-    near_m: float = 1.0
-    far_m: float = 10.0
-    preset: str = "fast"
-    health_every: int = 10
-    retry: int = 0
-    retry_delay_s: float = 1.0
-    max_cycles: int | None = None
-    jsonl: str | os.PathLike | None = None
-    show: tuple[ShowKind, ...] = ()
-    show_dir: str | os.PathLike | None = None
-    pipeline_depth: int = 2
-    auto_correct: bool = False
-    health_process: bool | None = None
-
-    def __post_init__(self) -> None:
-        check_int(self.pipeline_depth, "pipeline_depth", low=1, high=8, what="a whole number from 1 to 8")
-        check_n_sectors(self.n_sectors)
-        parse_rows(f"{self.rows[0]}..{self.rows[1]}")
-        if not (0 <= self.percentile <= 100):
-            raise InputError(f"percentile: expected 0..100, got {self.percentile!r}")
-        if not (0 < self.near_m < self.far_m):
-            raise InputError(f"range: need 0 < near < far, got {self.near_m} m .. {self.far_m} m")
-        for name in ("health_every", "retry"):
-            value = getattr(self, name)
-            low = 1 if name == "health_every" else 0
-            check_int(value, name, low=low, what=f"a whole number >= {low}")
-        if self.max_cycles is not None:
-            check_int(self.max_cycles, "max_cycles", low=1, what="a whole number >= 1")
-        if not (math.isfinite(self.retry_delay_s) and self.retry_delay_s >= 0):
-            raise InputError(f"retry_delay_s: expected a non-negative number of seconds, got {self.retry_delay_s!r}")
-        object.__setattr__(self, "show", tuple(ShowKind(s) for s in self.show))
-
-
-@dataclass(frozen=True)
-class CycleResult:
-    """What one cycle did.
-
-    Attributes
-    ----------
-    cycle : int
-    report : DistancesReport
-        As written to the file.
-    ok : bool
-        True when the cycle measured (status ok or calibration-suspect).
-    ended : bool
-        True when the source had ended (no pair was read).
-    message : str
-        Why the cycle failed or what ended ('' for a good cycle).
-    timings_ms : dict of str to float
-        ``acquire``, ``rectify``, ``match``, ``depth``, ``sectors``, ``write`` (the
-        distances file and the JSON line), ``show``, ``cycle`` (acquisition to the distances
-        file written) and ``latency`` (the trigger to the distances file written: for a
-        continuous run, the acquisition). The health check is not in a cycle: it runs in
-        the background on the latest pair.
-    """
-
-    cycle: int
-    report: DistancesReport
-    ok: bool
-    ended: bool
-    message: str
-    timings_ms: dict
-
-    @property
-    def cycle_ms(self) -> float:
-        return float(self.timings_ms.get("cycle", math.nan))
-
-
-@dataclass(frozen=True)
-class RunSummary:
-    """How a run ended.
-
-    Attributes
-    ----------
-    cycles, good_cycles, failed_cycles : int
-    exit_code : int
-        0: a normal end (cycles done, the trigger ended, the source ended after a good
-        cycle); 3: the source failed (the file says stale or no-data); 128 + the signal's
-        number when stopped by one (130 SIGINT, 143 SIGTERM, 129 SIGHUP; the file says stopped).
-    reason : str
-        ``max-cycles``, ``trigger-ended``, ``source-ended``, ``source-failed``, ``interrupted``
-        (SIGINT), ``stopped`` (SIGTERM, SIGHUP).
-    message : str
-        The final message, in plain words.
-    health : str
-        The last health line (what the final file says), '' when not checked.
-    calibration_suspect : bool
-        The last health check said the calibration no longer fits.
-    """
-
-    cycles: int
-    good_cycles: int
-    failed_cycles: int
-    exit_code: int
-    reason: str
-    message: str
-    health: str = ""
-    calibration_suspect: bool = False
-
-
-EXIT_SOURCE_FAILED = 3
-
-EXIT_INTERRUPTED = 130
-
-#: The signals that stop a run and mark its file ``stopped`` (SIGINT is Python's KeyboardInterrupt).
-STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
-
-
-class _Stopped(BaseException):  # like KeyboardInterrupt: not an error, a request to stop
-    """Raised in the main thread by SIGTERM or SIGHUP, so that the run ends as on Ctrl-C."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = int(signum)
-
-
-def _stop_on_signals() -> Callable[[], None]:
-    """SIGTERM and SIGHUP raise _Stopped, SIGINT KeyboardInterrupt, whatever handler the process had
-    (main thread only); returns what puts the old handlers back."""
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        def handler(signum, frame):
-            if signum == signal.SIGINT:
-                raise KeyboardInterrupt
-            raise _Stopped(signum)
-
-        for name in STOP_SIGNALS:
-            sig = getattr(signal, name, None)
-            if sig is not None:
-                with contextlib.suppress(ValueError, OSError):
-                    previous[sig] = signal.signal(sig, handler)
-
-    def restore() -> None:
-        for sig, old in previous.items():
-            with contextlib.suppress(ValueError, OSError):
-                signal.signal(sig, old)
-    return restore
-
-
 class RunMode:
     """The run loop: cycles on a trigger, the distances file kept valid through failures.
 
     Parameters
     ----------
-    rig : StereoRig
+    rig : StereoSetup, StereoRig or StereoCalibration
+        A setup (``epipolar.open_rig``) carries its rectification, calibration record,
+        corrections and file name; the keywords below complete a bare rig.
     out : path
         The distances file.
     source : PairSource or callable returning one
@@ -370,22 +106,24 @@ class RunMode:
     >>> summary = run.run(period_trigger(0.5))                                  # doctest: +SKIP
     """
 
-    def __init__(self, rig: StereoRig, out: str | os.PathLike, source: PairSource | Callable[[], PairSource], *,
+    def __init__(self, rig: RigLike, out: str | os.PathLike, source: PairSource | Callable[[], PairSource], *,
                  rect: Rectification | None = None, calibration: StereoCalibration | None = None,
                  options: RunOptions | None = None, monitor: HealthMonitorLike | None = None, rig_path: str = "",
                  corrections: Sequence[Any] = (), sleep: Callable[[float], None] = time.sleep) -> None:
-        from epipolar.stereo.rectification import rectify_calibrated
-
         self.options = RunOptions() if options is None else options
         if not isinstance(self.options, RunOptions):
             raise InputError(f"options: expected RunOptions, got {type(self.options).__name__}")
         if monitor is not None and not callable(getattr(monitor, "update", None)):
             raise InputError(f"monitor: expected an object with update(left, right), got {type(monitor).__name__}")
-        self.rig = rig
-        self.rect = rectify_calibrated(rig) if rect is None else rect
-        self.calibration = calibration
+        setup = stereo_setup(rig, rectification=rect, calibration=calibration)
+        rig = self.rig = setup.rig
+        self.rect = setup.rectification
+        self.calibration = setup.calibration
+        rig_path = rig_path or setup.source
+        corrections = tuple(corrections) or setup.corrections
         o = self.options
-        self.work = PairWork(rig, self.rect, disparity=DisparityOptions.preset(o.preset), near_m=o.near_m,
+        disparity = DisparityOptions.preset(o.preset) if o.disparity is None else o.disparity
+        self.work = PairWork(rig, self.rect, disparity=disparity, near_m=o.near_m,
                              far_m=o.far_m, calibration=calibration, n_sectors=o.n_sectors, percentile=o.percentile,
                              rows=o.rows, min_valid_fraction=o.min_valid_fraction)
         self.out = Path(out)
@@ -657,7 +395,7 @@ class RunMode:
         reason = message = ""
         code = 0
         stopped_by = None
-        restore = _stop_on_signals()
+        restore = stop_on_signals()
         try:
             self.health.start(self.work)  # a check process starts while the first cycles run
             self.write_startup()
@@ -705,7 +443,7 @@ class RunMode:
             self._finish_health()
         except KeyboardInterrupt:
             reason, code, stopped_by = "interrupted", EXIT_INTERRUPTED, "SIGINT"
-        except _Stopped as exc:
+        except StopRequested as exc:
             reason, code, stopped_by = "stopped", 128 + exc.signum, signal.Signals(exc.signum).name
         finally:
             if pipe is not None:

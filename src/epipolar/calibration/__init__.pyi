@@ -14,6 +14,7 @@ from . import health_timeline as health_timeline
 from . import mono as mono
 from . import mono_verdict as mono_verdict
 from . import session as session
+from . import setups as setups
 from . import stereo as stereo
 from . import stereo_bundle as stereo_bundle
 from . import stereo_pairs as stereo_pairs
@@ -127,6 +128,16 @@ from .session import KeptView as KeptView
 from .session import Session as Session
 from .session import now_text as now_text
 from .session import session_folder as session_folder
+from .setups import ArraySetup as ArraySetup
+from .setups import CameraLike as CameraLike
+from .setups import CameraSetup as CameraSetup
+from .setups import RigLike as RigLike
+from .setups import StereoSetup as StereoSetup
+from .setups import array_calibration as array_calibration
+from .setups import camera_model as camera_model
+from .setups import camera_setup as camera_setup
+from .setups import mono_calibration as mono_calibration
+from .setups import stereo_setup as stereo_setup
 from .stereo import calibrate_stereo as calibrate_stereo
 from .stereo import triangulated_depth as triangulated_depth
 from .stereo_bundle import StereoSolve as StereoSolve

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from epipolar.calibration.types import MonoCalibration
+from epipolar.calibration.setups import CameraLike, camera_model
 from epipolar.calibration.uncertainty import projection_covariance, projection_jacobian
 from epipolar.calibration.uncertainty_types import CalibrationDiff, cell_centres
 from epipolar.core.camera import CameraModel
@@ -44,14 +44,6 @@ DIFF_CELLS = (40, 30)
 WITHIN_NOISE_RATIO = math.sqrt(-2.0 * math.log(0.005))
 
 _ROUND_TRIP_PX = 0.01
-
-
-def _camera(obj, name: str) -> CameraModel:
-    if isinstance(obj, MonoCalibration):
-        obj = obj.camera
-    if not isinstance(obj, CameraModel):
-        raise InputError(f"{name}: expected a CameraModel or a MonoCalibration, got {type(obj).__name__}")
-    return obj
 
 
 def _rays(camera: CameraModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -116,7 +108,7 @@ def _after_the_fit(cam_a: CameraModel, cam_b: CameraModel, q: np.ndarray, w: np.
     return out
 
 
-def diff_calibrations(a, b, *, distance_m: float | None = None, cells: tuple[int, int] = DIFF_CELLS,
+def diff_calibrations(a: CameraLike, b: CameraLike, *, distance_m: float | None = None, cells: tuple[int, int] = DIFF_CELLS,
                       focus_radius_px: float | None = None) -> CalibrationDiff:
     """The projection difference between two calibrations of the same camera.
 
@@ -152,7 +144,7 @@ def diff_calibrations(a, b, *, distance_m: float | None = None, cells: tuple[int
     >>> d.within_noise, round(d.worst_px, 2)  # doctest: +SKIP
     (True, 0.12)
     """
-    cam_a, cam_b = _camera(a, "a"), _camera(b, "b")
+    cam_a, cam_b = camera_model(a, "a"), camera_model(b, "b")
     if cam_a.image_size != cam_b.image_size:
         raise InputError(f"the two cameras are for images of different sizes ({cam_a.image_size} and "
                          f"{cam_b.image_size}): a difference of projections needs the same image; for images "

@@ -27,10 +27,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from epipolar.calibration.setups import RigLike, stereo_setup
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
+from epipolar.sources.images import ImageLike, as_image
 from epipolar.stereo.features import consistent_matches, match_features
-from epipolar.stereo.rectification import Rectification, rectify_calibrated, rectify_points
+from epipolar.stereo.rectification import Rectification, rectify_points
 
 if TYPE_CHECKING:
     from epipolar.calibration.stereo_types import StereoCalibration
@@ -342,26 +344,29 @@ class HealthMonitor:
 
     Parameters
     ----------
-    rig : StereoRig
+    rig : StereoSetup, StereoRig or StereoCalibration
+        A setup (``epipolar.open_rig``) carries the rectification (else Bouguet's, ``alpha`` 0) and
+        the record whose vertical error at calibration is quoted beside the figure; ``rect`` and
+        ``calibration`` complete a bare rig.
     rect : Rectification, optional
-        Default: Bouguet's, ``alpha`` 0.
     options : HealthOptions, optional
     calibration : StereoCalibration, optional
-        Its vertical error at calibration is quoted beside the figure.
 
     Examples
     --------
-    >>> monitor = HealthMonitor(rig, rect)          # doctest: +SKIP
-    >>> status = monitor.update(left_raw, right_raw)  # doctest: +SKIP
-    >>> status.status, status.summary                # doctest: +SKIP
+    >>> monitor = HealthMonitor(epipolar.open_rig("rig.json"))  # doctest: +SKIP
+    >>> status = monitor.update("left.png", "right.png")          # doctest: +SKIP
+    >>> status.status, status.summary                            # doctest: +SKIP
     """
 
-    def __init__(self, rig: StereoRig, rect: Rectification | None = None, options: HealthOptions | None = None, *,
+    def __init__(self, rig: RigLike, rect: Rectification | None = None, options: HealthOptions | None = None, *,
                  calibration: StereoCalibration | None = None) -> None:
-        self.rig = rig
-        self.rectification = rectify_calibrated(rig) if rect is None else rect
-        if not isinstance(self.rectification, Rectification):
+        if rect is not None and not isinstance(rect, Rectification):
             raise InputError(f"rect: expected a Rectification, got {type(rect).__name__}")
+        setup = stereo_setup(rig, rectification=rect, calibration=calibration)
+        self.rig = setup.rig
+        self.rectification = setup.rectification
+        calibration = setup.calibration
         self.options = HealthOptions() if options is None else options
         if not isinstance(self.options, HealthOptions):
             raise InputError(f"options: expected HealthOptions, got {type(options).__name__}")
@@ -398,14 +403,16 @@ class HealthMonitor:
         self.n_updates += 1
         return self.status
 
-    def update(self, left: np.ndarray, right: np.ndarray) -> HealthStatus:
-        """Check one raw pair, add it to the history, and return the verdict.
+    def update(self, left: ImageLike, right: ImageLike) -> HealthStatus:
+        """Check one raw pair (arrays, image files' paths or ImageReads), add it to the history, and
+        return the verdict.
 
         Raises
         ------
         InputError
-            If an image is not 8-bit or not the rig's size.
+            If an image cannot be read, is not 8-bit or not the rig's size.
         """
+        left, right = as_image(left, "left image"), as_image(right, "right image")
         self.check_images(left, right)
         return self.add(health_check(self.rig, self.rectification, left, right, options=self.options))
 
@@ -439,7 +446,7 @@ class HealthMonitor:
                             **common)
 
 
-def check_pair(rig: StereoRig, left: np.ndarray, right: np.ndarray, *, rect: Rectification | None = None,
+def check_pair(rig: RigLike, left: ImageLike, right: ImageLike, *, rect: Rectification | None = None,
                options: HealthOptions | None = None,
                calibration: StereoCalibration | None = None) -> tuple[HealthStatus, HealthCheck]:
     """The health check on one raw pair: ``(status, check)``.

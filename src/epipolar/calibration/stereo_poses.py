@@ -9,7 +9,6 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
 from epipolar.calibration.mono import pinhole_flags as mono_flags
 from epipolar.calibration.stereo_bundle import (
@@ -59,6 +58,8 @@ def pose_from_points(camera: CameraModel, obj: np.ndarray, px: np.ndarray) -> Po
 
     def jac(v):
         return project_with_jacobian(model, obj, v[:3], v[3:], intr)[1]
+
+    from scipy.optimize import least_squares  # SciPy loads when a fit runs, not with the module
 
     sol = least_squares(fun, np.concatenate([rvec.ravel(), tvec.ravel()]), jac=jac, method="lm", xtol=1e-12,
                         ftol=1e-12, gtol=1e-12, max_nfev=100)

@@ -25,7 +25,9 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
+from epipolar.calibration.setups import CameraLike, camera_model, camera_setup
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, FrameMethod, UncertaintyMap, cell_centres
 from epipolar.core.camera import CameraModel, LensModel, ProjectionCovariance
@@ -263,8 +265,7 @@ def covariance_of(calibration: MonoCalibration, *, method: FrameMethod | str = F
     CalibrationError
         When the views do not determine the parameters.
     """
-    if not isinstance(calibration, MonoCalibration):
-        raise InputError(f"calibration: expected a MonoCalibration, got {type(calibration).__name__}")
+    calibration = camera_setup(calibration, "calibration").require_calibration()
     objs, imgs, poses = _used_points(calibration.board, calibration.views)
     if len(objs) < 3:
         raise InputError(f"the calibration record holds {len(objs)} used views with corners and poses; the "
@@ -272,15 +273,6 @@ def covariance_of(calibration: MonoCalibration, *, method: FrameMethod | str = F
     free, fix_aspect = free_parameters(calibration)
     return covariance_from_points(calibration.camera, objs, imgs, poses, free=free, fix_aspect=fix_aspect,
                                   method=method, noise_px=noise_px)
-
-
-def _camera_of(camera, name: str = "camera") -> CameraModel:
-    if isinstance(camera, MonoCalibration):
-        camera = camera.camera
-    if not isinstance(camera, CameraModel):
-        raise InputError(f"{name}: expected a CameraModel (as epipolar.load_camera returns) or a MonoCalibration, "
-                         f"got {type(camera).__name__}")
-    return camera
 
 
 def _covariance_required(camera: CameraModel, name: str) -> ProjectionCovariance:
@@ -314,7 +306,7 @@ def projection_jacobian(camera: CameraModel, pixels, *, distance_m: float | None
     ok : (N,) bool ndarray
         Pixels whose ray projects back onto them.
     """
-    camera = _camera_of(camera)
+    camera = camera_model(camera)
     px = as_points(pixels, dim=2, name="pixels")
     d = _distance(distance_m)
     n_int = 4 + camera.model.n_dist
@@ -335,7 +327,7 @@ def projection_jacobian(camera: CameraModel, pixels, *, distance_m: float | None
     return out, ok
 
 
-def projection_covariance(camera, pixels, *, distance_m: float | None = None) -> np.ndarray:
+def projection_covariance(camera: CameraLike, pixels: ArrayLike, *, distance_m: float | None = None) -> np.ndarray:
     """The 2x2 covariance of the projection of the world point seen at each pixel.
 
     Parameters
@@ -356,7 +348,7 @@ def projection_covariance(camera, pixels, *, distance_m: float | None = None) ->
     InputError
         A camera without a calibration record (imported, typed in), bad pixels or distance.
     """
-    camera = _camera_of(camera)
+    camera = camera_model(camera)
     C = _covariance_required(camera, "camera").matrix
     J, _ = projection_jacobian(camera, pixels, distance_m=distance_m)
     return _sandwich(J, C)
@@ -378,7 +370,7 @@ def worst_direction(cov: np.ndarray) -> np.ndarray:
     return np.sqrt(np.clip((a + c) / 2 + np.sqrt((a - c) ** 2 / 4 + b * b), 0.0, None))
 
 
-def projection_uncertainty(camera, pixels, *, distance_m: float | None = None) -> np.ndarray:
+def projection_uncertainty(camera: CameraLike, pixels: ArrayLike, *, distance_m: float | None = None) -> np.ndarray:
     """How far off the projection of the world point seen at each pixel may be: one standard deviation.
 
     The world point is the one seen at the pixel (at ``distance_m`` along its ray, or at
@@ -442,7 +434,7 @@ def covariance_after_rotation(camera, pixels, *, fit_cells: tuple[int, int] = (3
     InputError
         A camera without a calibration record, or bad pixels.
     """
-    camera = _camera_of(camera)
+    camera = camera_model(camera)
     C = _covariance_required(camera, "camera").matrix
     n_int = camera.covariance.n_intrinsics
     x, y = cell_centres(camera.image_size, fit_cells)
@@ -459,7 +451,7 @@ def covariance_after_rotation(camera, pixels, *, fit_cells: tuple[int, int] = (3
     return _sandwich(M, C)
 
 
-def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS,
+def uncertainty_map(camera: CameraLike, *, cells: tuple[int, int] = DEFAULT_CELLS,
                     distance_m: float | None = None) -> UncertaintyMap:
     """Projection uncertainty at the centres of a grid of cells over the image, with its figures.
 
@@ -479,7 +471,7 @@ def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS,
     InputError
         A camera without a calibration record, or bad cells.
     """
-    camera = _camera_of(camera)
+    camera = camera_model(camera)
     _covariance_required(camera, "camera")
     if not (isinstance(cells, (tuple, list)) and len(cells) == 2):
         raise InputError(f"cells: expected (columns, rows), got {cells!r}")

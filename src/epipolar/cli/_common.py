@@ -6,15 +6,15 @@ from __future__ import annotations
 
 import contextlib
 import glob
-import logging
-import os
 import sys
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO
 
 import click
-from rich.console import Console
+import rich.table
+from rich.console import Console, ConsoleDimensions
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -25,12 +25,42 @@ from rich.progress import (
 
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import EpipolarError, InputError
-from epipolar.core.files import check_outputs
+from epipolar.core.files import PathLike, check_outputs
 from epipolar.core.units import parse_length, parse_range
 from epipolar.targets.board import Board, parse_board
 
-console = Console()
-err_console = Console(stderr=True)
+if TYPE_CHECKING:
+    import numpy as np
+
+#: Columns of the console when it writes to a file or a pipe: wide enough that no table is cut.
+FILE_WIDTH = 1000
+
+
+class _Console(Console):
+    """A rich console whose tables are never cut: in a terminal their cells wrap to its width (rich's
+    own behaviour, with :class:`Table`'s folding columns); written to a file or a pipe, where rich
+    would assume 80 columns, they keep their full width."""
+
+    @property
+    def size(self) -> ConsoleDimensions:
+        size = super().size
+        return size if self.is_terminal else ConsoleDimensions(FILE_WIDTH, size.height)  # COLUMNS too is a terminal's
+
+    @size.setter
+    def size(self, new_size: tuple[int, int]) -> None:
+        Console.size.fset(self, new_size)  # type: ignore[attr-defined]
+
+
+class Table(rich.table.Table):
+    """A rich table whose columns fold a long value onto more lines instead of cutting it with '…'."""
+
+    def add_column(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("overflow", "fold")
+        super().add_column(*args, **kwargs)
+
+
+console = _Console()
+err_console = _Console(stderr=True)
 
 
 #: ``ctx.meta`` key of the input files a parameter type read (a board file), for :func:`guard_outputs`.
@@ -42,7 +72,7 @@ class BoardType(click.ParamType):
 
     name = "SPEC"
 
-    def convert(self, value, param, ctx) -> Board:
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Board:
         if isinstance(value, Board):
             return value
         if ctx is not None and str(value).strip().lower().endswith((".yaml", ".yml", ".json")):
@@ -58,7 +88,7 @@ class LengthType(click.ParamType):
 
     name = "LENGTH"
 
-    def convert(self, value, param, ctx) -> float:
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> float:
         if isinstance(value, float):
             return value
         try:
@@ -72,7 +102,7 @@ class ImageSizeType(click.ParamType):
 
     name = "WxH"
 
-    def convert(self, value, param, ctx) -> ImageSize:
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> ImageSize:
         if isinstance(value, ImageSize):
             return value
         try:
@@ -89,7 +119,7 @@ class RangeType(click.ParamType):
 
     name = "NEAR..FAR"
 
-    def convert(self, value, param, ctx) -> tuple[float, float]:
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> tuple[float, float]:
         if isinstance(value, tuple):
             return value
         try:
@@ -101,11 +131,11 @@ class RangeType(click.ParamType):
 class ParsedType(click.ParamType):
     """A click type around one of the library's parsers: its EpipolarError becomes a usage error."""
 
-    def __init__(self, name: str, parse) -> None:
+    def __init__(self, name: str, parse: Callable[[str], Any]) -> None:
         self.name = name
         self._parse = parse
 
-    def convert(self, value, param, ctx):
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
         if not isinstance(value, str):
             return value
         try:
@@ -145,42 +175,34 @@ def status(message: str, *, enabled: bool = True) -> Iterator:
         yield lambda text: st.update(text)
 
 
-def read_color(path: str, what: str):
-    """An image file as stored, colour; InputError naming it when it cannot be read."""
-    from epipolar.sources.images import read_image
+def read_pair(left: str, right: str | None, split: str | None) -> tuple[np.ndarray, np.ndarray]:
+    """``(left_image, right_image)`` from two files, or one side-by-side file with ``split='sbs'``.
 
-    r = read_image(path, color=True)
-    if r.image is None:
-        raise InputError(f"{what} image {path!r}: {r.error}")
-    return r.image
+    Raises
+    ------
+    click.UsageError
+        One image too many or too few for the layout.
+    """
+    from epipolar.sources.pairs import read_pair as read
 
-
-def read_pair(left: str, right: str | None, split: str | None):
-    """``(left_image, right_image)`` from two files, or one side-by-side file with ``split='sbs'``."""
-
-    if split == "sbs":
-        if right is not None:
-            raise click.UsageError("with --split sbs give one side-by-side image as LEFT and no RIGHT")
-        both = read_color(left, "side-by-side")
-        w = both.shape[1]
-        if w % 2:
-            raise InputError(f"side-by-side image {left!r} is {w} pixels wide; it must be even to split down the middle")
-        return both[:, : w // 2], both[:, w // 2:]
-    if right is None:
+    if split == "sbs" and right is not None:
+        raise click.UsageError("with --split sbs give one side-by-side image as LEFT and no RIGHT")
+    if split != "sbs" and right is None:
         raise click.UsageError("give LEFT and RIGHT images (or one side-by-side image with --split sbs)")
-    return read_color(left, "left"), read_color(right, "right")
+    return read(left, right, sbs=split == "sbs")
 
 
 # --- outputs: never an input, never a device; '-' is standard output for one text file ---------
 STDOUT = "-"
 
 
-def is_stdout(path) -> bool:
+def is_stdout(path: PathLike | None) -> bool:
     """Whether an output option was given as ``-`` (standard output)."""
     return path is not None and str(path) == STDOUT
 
 
-def open_stream(stack: contextlib.ExitStack, path, *, newline: str | None = None, make_folder: bool = False):
+def open_stream(stack: contextlib.ExitStack, path: PathLike, *, newline: str | None = None,
+                make_folder: bool = False) -> TextIO:
     """A line-streamed text output (a CSV or JSON-lines file a reader may follow while it grows):
     standard output for ``-``, else the file opened on ``stack``; one clear line when it cannot be.
 
@@ -261,7 +283,7 @@ def guard_outputs(*, outputs: Iterable = (), text_outputs: Iterable = (), inputs
 
 
 @contextlib.contextmanager
-def text_output(path, suffix: str) -> Iterator[Path]:
+def text_output(path: PathLike, suffix: str) -> Iterator[Path]:
     """The path a text output is written to; for ``-``, a temporary file then copied to standard output."""
     if not is_stdout(path):
         yield Path(path)
@@ -285,122 +307,3 @@ def messages_to_stderr(enabled: bool = True) -> Iterator[None]:
         yield
     finally:
         console.file = None  # type: ignore[assignment]  # None: back to whatever sys.stdout is
-
-
-# --- verbosity: -v/-vv before or after the subcommand; third-party loggers stay quiet -------------
-_VERBOSE_KEY = "epipolar.verbose"
-
-#: Loggers of the libraries we use that are chatty at DEBUG; they stay at WARNING whatever -v says.
-QUIET_LOGGERS = ("matplotlib", "PIL", "fontTools", "asyncio", "aiohttp", "urllib3", "selenium")
-
-
-class _StderrHandler(logging.StreamHandler):
-    """Log lines to whatever ``sys.stderr`` is now (tests replace it)."""
-
-    def __init__(self) -> None:
-        super().__init__(sys.stderr)
-
-    @property
-    def stream(self):
-        return sys.stderr
-
-    @stream.setter
-    def stream(self, value) -> None:
-        pass
-
-
-def set_verbosity(count: int) -> None:
-    """``-v``: epipolar's info lines; ``-vv``: its debug lines. Others' loggers stay at WARNING."""
-    root = logging.getLogger()
-    if not root.handlers:  # as logging.basicConfig would, once
-        handler = _StderrHandler()
-        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
-        root.addHandler(handler)
-    for name in QUIET_LOGGERS:
-        logging.getLogger(name).setLevel(logging.WARNING)
-    logging.getLogger("epipolar").setLevel(logging.WARNING - 10 * min(int(count), 2))
-    quiet_opencv(verbose=count >= 2)
-
-
-def quiet_opencv(*, verbose: bool = False) -> None:
-    """OpenCV's own ``[ WARN ]`` lines (a camera index that is not there, ...) only with -vv: the
-    command says what went wrong in one line of its own."""
-    os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
-    cv2 = sys.modules.get("cv2")
-    if cv2 is not None:
-        with contextlib.suppress(AttributeError):
-            levels = cv2.utils.logging
-            levels.setLogLevel(levels.LOG_LEVEL_WARNING if verbose else levels.LOG_LEVEL_ERROR)
-
-
-def _verbose_callback(ctx, param, value) -> None:
-    if not value:
-        return
-    root = ctx.find_root()
-    total = root.meta.get(_VERBOSE_KEY, 0) + int(value)
-    root.meta[_VERBOSE_KEY] = total
-    set_verbosity(total)
-
-
-def verbose_option() -> click.Option:
-    """The ``-v/--verbose`` option every subcommand takes (counted with the group's)."""
-    return click.Option(["-v", "--verbose"], count=True, expose_value=False, callback=_verbose_callback,
-                        help="More log output (-v info, -vv debug); also before the command.")
-
-
-def group_verbosity(ctx, count: int) -> None:
-    """The group's ``-v`` count, which a subcommand's adds to."""
-    ctx.find_root().meta[_VERBOSE_KEY] = int(count)
-    set_verbosity(count)
-
-
-QUIET = click.option("-q", "--quiet", is_flag=True, help="No progress bars or lines; warnings, errors and the "
-                     "final result only.")
-
-
-# --- options that take files: what a shell makes of an unquoted pattern -------------------------
-class SourceCommand(click.Command):
-    """A command whose file options may be followed by the files a shell expanded from a pattern.
-
-    ``--left left*.jpg`` unquoted reaches us as ``--left left01.jpg left02.jpg ...``. For an
-    option listed in ``fold`` (repeatable) every such file becomes one more value; after an
-    option listed in ``quote`` (one source) the command says to quote the pattern, instead
-    of click's "Got unexpected extra arguments".
-    """
-
-    def __init__(self, *args, fold: tuple[str, ...] = (), quote: tuple[str, ...] = (), **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.fold_options, self.quote_options = tuple(fold), tuple(quote)
-
-    def parse_args(self, ctx, args: list[str]) -> list[str]:
-        return super().parse_args(ctx, self._regroup(list(args)))
-
-    def _regroup(self, args: list[str]) -> list[str]:
-        out: list[str] = []
-        i = 0
-        while i < len(args):
-            token = args[i]
-            out.append(token)
-            i += 1
-            if token == "--":
-                out += args[i:]
-                break
-            if token not in self.fold_options + self.quote_options or i >= len(args):
-                continue
-            out.append(args[i])  # the option's own value
-            i += 1
-            extra = []
-            while i < len(args) and not args[i].startswith("-"):
-                extra.append(args[i])
-                i += 1
-            if not extra:
-                continue
-            if token in self.fold_options:
-                for value in extra:
-                    out += [token, value]
-            else:
-                shown = " ".join([out[-1], *extra[:2]]) + (" ..." if len(extra) > 2 else "")
-                raise click.UsageError(
-                    f"{token} takes one source but got {len(extra) + 1} ({shown}): the shell expanded a "
-                    f"pattern; quote it, as in {token} 'left*.jpg', or give the folder", ctx=None)
-        return out

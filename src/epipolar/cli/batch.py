@@ -6,7 +6,9 @@ import contextlib
 import hashlib
 import json
 import os
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -17,45 +19,37 @@ from epipolar.apps.run_options import parse_rows
 from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, HealthOptions
 from epipolar.calibration.health_timeline import DEFAULT_CONFIRM
 from epipolar.cli._common import ParsedType, err_console
+from epipolar.cli._options import (
+    F,
+    apply,
+    depth_settings,
+    disparity_options,
+    pair_image_options,
+    range_options,
+    track_options,
+    tracker_options,
+)
+from epipolar.cli._vocabulary import QUIET, Command, output_option, pair_sources, stereo_inputs
 from epipolar.cli.check import THRESHOLD
-from epipolar.cli.depth import DEFAULT_RANGE, DEPTH_KNOBS, depth_settings
-from epipolar.cli.depth import depth as depth_command
-from epipolar.cli.track import TRACK_KNOBS, track_options
-from epipolar.cli.track import track as track_command
 from epipolar.core.errors import InputError
-from epipolar.io.rig_file import load_rig_file
-from epipolar.sources.recording import open_recording, read_recording_list
+from epipolar.io.rig_file import open_rig
+from epipolar.sources.recording import Recording, open_recording, read_recording_list
 
 ROWS = ParsedType("TOP..BOTTOM", parse_rows)
 
 
-def _borrowed(command: click.Command, names) -> list[click.Parameter]:
-    """The options of another command, the same objects: the same names, defaults and help."""
-    return [p for p in command.params if p.name in names]
-
-
-def _with(params: list[click.Parameter]):
-    def decorate(f):
-        f.__click_params__ = getattr(f, "__click_params__", []) + list(reversed(params))
-        return f
-
-    return decorate
-
-
-def _common(f):
+def _common(f: F) -> F:
+    """The options every batch job takes: the rig, the recordings, the output, the workers, the health check."""
     options = [
         click.option("--rig", "rig_path", type=click.Path(dir_okay=False), required=True,
                      help="Rig file (rig.json) from 'epipolar calibrate-stereo' or 'epipolar import-rig'."),
-        click.option("--left", metavar="SRC", default=None, help="Left images (a folder or a glob) or a video."),
-        click.option("--right", metavar="SRC", default=None, help="Right images or video, as --left."),
-        click.option("--sbs", metavar="SRC", default=None,
-                     help="One side-by-side source instead (images or a video; left view in the left half)."),
+        stereo_inputs(sbs_help="The one source is side by side (images or a video; left view in the left half)."),
         click.option("--list", "list_path", type=click.Path(dir_okay=False), default=None,
                      help="A text file listing recordings, one per line: LEFT RIGHT, or one side-by-side SOURCE "
-                          "(paths relative to the file). Each gets a subfolder of OUT."),
-        click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), required=True,
-                     help="Output folder: frames.csv, timeline.html, batch.json, frames/ (created if missing; the "
-                          "folder of an earlier batch is continued)."),
+                          "(paths relative to the file), instead of LEFT RIGHT. Each gets a subfolder of OUT."),
+        output_option("Output folder: frames.csv, timeline.html, batch.json, frames/ (created if missing; the "
+                      "folder of an earlier batch is continued).", required=True, dir_okay=True, file_okay=False,
+                      dest="out_dir"),
         click.option("--workers", type=click.IntRange(1, 1024), default=None,
                      help="Local worker processes.  [default: one per core]"),
         click.option("--scheduler", metavar="tcp://HOST:PORT", default=None,
@@ -77,17 +71,22 @@ def _common(f):
                      help="Health checks in a row that must agree before the rig's state changes."),
         click.option("--no-timeline", is_flag=True, help="Do not write timeline.html."),
         click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on standard output."),
-        click.option("-q", "--quiet", is_flag=True, help="No progress bar."),
+        QUIET,
     ]
-    for option in reversed(options):
-        f = option(f)
-    return f
+    return apply(*options)(f)
 
 
-def _health_every(f):
-    f = click.option("--no-health", is_flag=True, help="Do not check the calibration.")(f)
-    return click.option("--health-every", type=click.IntRange(1, None), default=10, show_default=True,
-                        help="Check the calibration on every N-th pair (frames 0, N, 2N, ...).")(f)
+def _health_every(f: F) -> F:
+    """How often the jobs that are not a health check check the calibration."""
+    return apply(
+        click.option("--health-every", type=click.IntRange(1, None), default=10, show_default=True,
+                     help="Check the calibration on every N-th pair (frames 0, N, 2N, ...)."),
+        click.option("--no-health", is_flag=True, help="Do not check the calibration."),
+    )(f)
+
+
+#: The spellings of 0.1 that still work (docs/cli.md).
+_RENAMED: dict = {"renamed": {"--out": "--output"}, "to_inputs": ("--left", "--right")}
 
 
 @click.group("batch")
@@ -109,8 +108,8 @@ def batch() -> None:
 
     \b
     Examples:
-      epipolar batch depth --rig rig.json --left left/ --right right/ -o drive/
-      epipolar batch check --rig rig.json --left left.mp4 --right right.mp4 -o health/
+      epipolar batch depth --rig rig.json left/ right/ -o drive/
+      epipolar batch check --rig rig.json left.mp4 right.mp4 -o health/
       epipolar batch track --rig rig.json --sbs 'run*/sbs_*.png' --color red -o track/
       epipolar batch depth --rig rig.json --list drives.txt -o all/ --scheduler tcp://10.0.0.5:8786
 
@@ -122,10 +121,10 @@ def batch() -> None:
     """
 
 
-def _recordings(left, right, sbs, list_path) -> list:
+def _recordings(inputs: tuple[str, ...], sbs: bool, list_path: str | None) -> list[Recording]:
     if list_path is not None:
-        if left is not None or right is not None or sbs is not None:
-            raise click.UsageError("give --list, or --left and --right, or --sbs, not several")
+        if inputs or sbs:
+            raise click.UsageError("give --list, or LEFT RIGHT, or --sbs SRC, not several")
         recordings = []
         for spec in read_recording_list(list_path):
             try:
@@ -133,25 +132,23 @@ def _recordings(left, right, sbs, list_path) -> list:
             except InputError as exc:
                 raise InputError(f"recording list {list_path!r}, line {spec.line}: {exc}") from None
         return recordings
-    if sbs is not None and (left is not None or right is not None):
-        raise click.UsageError("give --left and --right, or --sbs, not both")
-    if sbs is None and (left is None or right is None):
-        raise click.UsageError("give --left SRC and --right SRC, or one side-by-side --sbs SRC, or a --list")
-    return [open_recording(left, right, sbs=sbs)]
+    if not inputs:
+        raise click.UsageError("give LEFT RIGHT, or one side-by-side SRC with --sbs, or a --list")
+    left, right, sbs_source = pair_sources(inputs, sbs)
+    return [open_recording(left, right, sbs=sbs_source)]
 
 
 def _rig(rig_path: str, job: BatchJob) -> tuple[str, str]:
     """Load the rig once here (a bad file is one clear line before any work); its absolute path and digest."""
-    _, rect, _ = load_rig_file(rig_path)
-    if job is BatchJob.DEPTH and rect is not None and not rect.has_metric_depth:
-        raise InputError(f"{rig_path}: its rectification has no metric Q (uncalibrated), so there is no depth in "
-                         "metres; calibrate the rig with 'epipolar calibrate-stereo'")
+    setup = open_rig(rig_path)
+    if job is BatchJob.DEPTH and setup.stored_rectification is not None:
+        setup.require_metric()
     path = os.path.abspath(rig_path)
     return path, hashlib.sha1(Path(path).read_bytes()).hexdigest()
 
 
 @contextlib.contextmanager
-def _progress(quiet: bool):
+def _progress(quiet: bool) -> Iterator[Callable[[BatchProgress], None]]:
     if quiet or not err_console.is_terminal:
         yield lambda p: None
         return
@@ -200,8 +197,8 @@ def _report(result: BatchResult, as_json: bool) -> None:
                f"{result.executor}")
 
 
-def _run(job: BatchJob, common: dict, **spec_fields) -> int:
-    recordings = _recordings(common["left"], common["right"], common["sbs"], common["list_path"])
+def _run(job: BatchJob, common: dict[str, Any], **spec_fields: Any) -> int:
+    recordings = _recordings(common["inputs"], common["sbs"], common["list_path"])
     rig_path, rig_sha1 = _rig(common["rig_path"], job)
     spec = BatchSpec(job=job, rig_path=rig_path, rig_sha1=rig_sha1, rig_name=common["rig_path"], fps=common["fps"],
                      health=_health_options(common["threshold"]), **spec_fields)
@@ -219,11 +216,11 @@ def _run(job: BatchJob, common: dict, **spec_fields) -> int:
     return EXIT_FRAMES_FAILED if result.failed else 0
 
 
-_COMMON = ("rig_path", "left", "right", "sbs", "list_path", "out_dir", "workers", "scheduler", "timeout_s",
+_COMMON = ("rig_path", "inputs", "sbs", "list_path", "out_dir", "workers", "scheduler", "timeout_s",
            "max_frames", "chunk_frames", "fps", "threshold", "confirm", "no_timeline", "as_json", "quiet")
 
 
-def _split(kwargs: dict) -> tuple[dict, dict]:
+def _split(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     return {k: kwargs.pop(k) for k in _COMMON}, kwargs
 
 
@@ -231,9 +228,11 @@ def _health(no_health: bool, health_every: int) -> int:
     return 0 if no_health else health_every
 
 
-@batch.command("depth")
+@batch.command("depth", cls=Command, **_RENAMED)
 @_common
-@_with(_borrowed(depth_command, DEPTH_KNOBS + ("voxel_m", "color", "rectified")))
+@range_options()
+@disparity_options()
+@pair_image_options()
 @click.option("--save", type=click.Choice([m.value for m in SaveMode]), default=SaveMode.DEPTH.value,
               show_default=True, help="Each pair's own files in frames/NNNNNN/: all (what 'epipolar depth' writes), "
                                       "depth (depth.png, 16-bit mm), none (frames.csv only).")
@@ -244,44 +243,44 @@ def _health(no_health: bool, health_every: int) -> int:
 @click.option("--percentile", type=click.FloatRange(0, 100), default=5.0, show_default=True,
               help="The low percentile of a sector's ranges that is its distance.")
 @_health_every
-def batch_depth(health_every, no_health, save, n_sectors, rows, percentile, voxel_m, color, rectified,
-                **kwargs) -> int:
+def batch_depth(health_every: int, no_health: bool, save: str, n_sectors: int, rows: tuple[float, float],
+                percentile: float, voxel_m: float | None, color: bool, rectified: bool, **kwargs: Any) -> int:
     """Depth and sector distances of every pair, as 'epipolar depth' (and the health check every N-th pair).
 
     \b
     Examples:
-      epipolar batch depth --rig rig.json --left left/ --right right/ -o drive/ --range 1m..20m
+      epipolar batch depth --rig rig.json left/ right/ -o drive/ --range 1m..20m
       epipolar batch depth --rig rig.json --sbs drive.mp4 -o drive/ --save all --health-every 1
     """
     common, knobs = _split(kwargs)
-    disparity, near_m, far_m = depth_settings(**knobs)
-    return _run(BatchJob.DEPTH, common, disparity=disparity, near_m=near_m, far_m=far_m,
-                pixels=knobs["disparities"] is not None, default_m=DEFAULT_RANGE, rectified=rectified,
+    settings = depth_settings(knobs)
+    return _run(BatchJob.DEPTH, common, disparity=settings.disparity, near_m=settings.near_m, far_m=settings.far_m,
+                pixels=settings.pixels, default_m=settings.default_m, rectified=rectified,
                 color=color, voxel_m=voxel_m, save=SaveMode(save), n_sectors=n_sectors, rows=rows,
                 percentile=percentile, health_every=_health(no_health, health_every))
 
 
-@batch.command("check")
+@batch.command("check", cls=Command, **_RENAMED)
 @_common
-def batch_check(**kwargs) -> int:
+def batch_check(**kwargs: Any) -> int:
     """The calibration health check on every pair, as 'epipolar check', and when the rig's state changed.
 
     \b
     Example:
-      epipolar batch check --rig rig.json --left left.mp4 --right right.mp4 -o health/ --threshold 0.5px
+      epipolar batch check --rig rig.json left.mp4 right.mp4 -o health/ --threshold 0.5px
     """
     common, _ = _split(kwargs)
     return _run(BatchJob.CHECK, common, health_every=1)
 
 
-@batch.command("track")
+@batch.command("track", cls=Command, **_RENAMED)
 @_common
-@_with(_borrowed(track_command, TRACK_KNOBS))
+@track_options()
 @click.option("--segment", "segment_frames", type=click.IntRange(1, None), default=None,
               help="Track in segments of N pairs, each from a fresh filter, in parallel.  [default: each "
                    "recording whole, recordings in parallel]")
 @_health_every
-def batch_track(health_every, no_health, segment_frames, **kwargs) -> int:
+def batch_track(health_every: int, no_health: bool, segment_frames: int | None, **kwargs: Any) -> int:
     """A coloured object's X, Y, Z over every pair, as 'epipolar track' (and the health check every N-th pair).
 
     Tracking is sequential (the filter carries the object from pair to pair): each
@@ -291,10 +290,10 @@ def batch_track(health_every, no_health, segment_frames, **kwargs) -> int:
 
     \b
     Example:
-      epipolar batch track --rig rig.json --left left/ --right right/ --color red -o track/
+      epipolar batch track --rig rig.json left/ right/ --color red -o track/
     """
     common, knobs = _split(kwargs)
-    options = track_options(**knobs)
+    options = tracker_options(knobs)
     return _run(BatchJob.TRACK, common, track=options, segment_frames=segment_frames or 0,
                 health_every=_health(no_health, health_every))
 

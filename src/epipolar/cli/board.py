@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from epipolar.cli._common import BOARD, guard_outputs
+from epipolar.cli._vocabulary import QUIET
 from epipolar.core.units import format_length
 from epipolar.targets.board import Board
 from epipolar.targets.printing import MAX_DPI, MIN_DPI, Paper, save_board_sheet
@@ -20,7 +21,8 @@ from epipolar.targets.printing import MAX_DPI, MIN_DPI, Paper, save_board_sheet
               show_default=True, help="Paper size; landscape is chosen when the board needs it.")
 @click.option("--dpi", type=click.IntRange(MIN_DPI, MAX_DPI), default=300, show_default=True,
               help="Resolution of a PNG, dots per inch.")
-def board(spec: Board, output: Path, paper: str, dpi: int) -> None:
+@QUIET
+def board(spec: Board, output: Path, paper: str, dpi: int, quiet: bool) -> None:
     """Write a calibration target at exact physical size on one sheet.
 
     SPEC is a board spec (lengths need a unit) or a YAML/JSON board file. The sheet
@@ -45,6 +47,10 @@ def board(spec: Board, output: Path, paper: str, dpi: int) -> None:
     guard_outputs(outputs=[output])  # never over the board file it was given
     layout = save_board_sheet(spec, output, paper=Paper(paper), dpi=dpi)
     width_m, height_m = layout.sheet_size_m
+    for warning in layout.warnings:
+        click.echo(f"warning: {warning}", err=True)
+    if quiet:
+        return
     click.echo(f"wrote {output}: {spec.spec} ({spec.describe()})")
     sheet = f"{layout.paper.label} {layout.orientation} ({width_m * 1000:.4g} x {height_m * 1000:.4g} mm)"
     if output.suffix.lower() == ".png":
@@ -53,8 +59,6 @@ def board(spec: Board, output: Path, paper: str, dpi: int) -> None:
     click.echo("print it at 100 % / actual size (not 'fit to page'), then measure:")
     for what, length_m in layout.measurements:
         click.echo(f"  {what:<40} {format_length(length_m)}")
-    for warning in layout.warnings:
-        click.echo(f"warning: {warning}", err=True)
 
 
 COMMANDS = [board]

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 import click
-from rich.table import Table
 
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import (
@@ -17,8 +18,8 @@ from epipolar.calibration.types import (
 )
 from epipolar.cli._common import (
     IMAGE_SIZE,
-    QUIET,
     ParsedType,
+    Table,
     console,
     err_console,
     guard_outputs,
@@ -28,19 +29,23 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
-from epipolar.core.camera import LensModel
-from epipolar.core.quality import Severity, Verdict
+from epipolar.cli._options import calibration_run_options, rms_options
+from epipolar.core.camera import ImageSize, LensModel
+from epipolar.core.files import PathLike
+from epipolar.core.quality import Reason, Severity, Verdict
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
 from epipolar.io.camera_file import save_camera
 from epipolar.sources.images import collect_images
+from epipolar.targets.board import Board
+from epipolar.targets.points3d import PointTarget
 
 VERDICT_STYLE = {"good": "bold green", "usable": "bold yellow", "poor": "bold red"}
 SEVERITY_MARK = {Severity.INFO: "[dim]·[/]", Severity.WARNING: "[yellow]![/]", Severity.PROBLEM: "[red]✗[/]"}
 
 
 
-def _parse_target(text: str):
+def _parse_target(text: str) -> Board | PointTarget:
     from epipolar.targets.points3d import parse_target
 
     return parse_target(text)
@@ -98,7 +103,7 @@ def print_summary(calib: MonoCalibration, output: Path | str) -> None:
     console.print(f"wrote {output}")
 
 
-def print_verdict(verdict: Verdict, reasons) -> None:
+def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
     """The verdict word, then each reason with its severity mark, in plain text."""
     console.print(f"verdict: [{VERDICT_STYLE[verdict.value]}]{verdict.value}[/]")
     for r in reasons:
@@ -122,25 +127,16 @@ def print_verdict(verdict: Verdict, reasons) -> None:
               help="Keep the radial k3 at 0 (OpenCV's CALIB_FIX_K3, Bouguet's default; Kalibr's radtan has no k3).")
 @click.option("--folds", type=click.IntRange(min=2), default=10, show_default=True,
               help="k of the k-fold cross-validation behind the held-out RMS.")
-@click.option("--rms-good", type=click.FloatRange(min=0, min_open=True), default=0.5, show_default=True,
-              help="RMS (px) below which the fit counts as good.")
-@click.option("--rms-usable", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
-              help="RMS (px) below which the fit counts as usable (raise it for 4K images).")
-@click.option("--fail-on", type=click.Choice(["poor", "usable"]), default=None,
-              help="Exit with code 3 when the verdict is this bad or worse (for scripts).")
-@click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary instead of the table.")
-@click.option("--workers", type=click.IntRange(min=1), default=None, help="Processes for detection (default: all cores).")
-@click.option("--no-cache", is_flag=True, help="Do not read or write the detection cache beside the output.")
-@click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
-              help="Also write an HTML report (one self-contained file) of the calibration.")
+@rms_options(usable_note=" (raise it for 4K images)")
+@calibration_run_options(what="calibration")
 @click.option("--pixels", "pixels", type=click.Path(dir_okay=False), default=None,
               help="With points3d: a CSV image,id,x,y of the points measured in each image (instead of markers).")
 @click.option("--image-size", "image_size", type=IMAGE_SIZE, default=None,
               help="With --pixels: the size of the images the pixels were measured in.")
-@QUIET
-def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_point, zero_tangent, fix_k3, folds,
-              rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path, pixels, image_size,
-              quiet) -> int:
+def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, model: str, fix_aspect_ratio: bool,
+              fix_principal_point: bool, zero_tangent: bool, fix_k3: bool, folds: int, rms_good: float,
+              rms_usable: float, fail_on: str | None, as_json: bool, workers: int | None, no_cache: bool,
+              report_path: str | None, pixels: str | None, image_size: ImageSize | None, quiet: bool) -> int:
     """Calibrate one camera from photos of a board.
 
     IMAGES are files, folders or glob patterns, or one capture session folder
@@ -181,7 +177,7 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
 
     if isinstance(board, PointTarget):
         return _calibrate_object_files(board, images, pixels, image_size, output, options, as_json=as_json,
-                                       fail_on=fail_on, report_path=report_path)
+                                       fail_on=fail_on, report_path=report_path, quiet=quiet or as_json)
     if pixels is not None or image_size is not None:
         raise click.UsageError("--pixels and --image-size go with a 3-D target (--board points3d:FILE)")
     if not images:
@@ -200,22 +196,30 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
         else:
             with status("calibrating") as update:
                 calib = calibrate_camera(detections, board, options=options, progress=update)
-        with text_output(output, ".json") as path:
-            save_camera(path, calib)
-        name = "standard output" if to_stdout else str(out)
-        if report_path is not None:
-            from epipolar.report.camera import camera_report
+        return _save_and_print(calib, output, report_path=report_path, as_json=as_json, fail_on=fail_on,
+                               quiet=quiet)
 
-            written = write_report_of(report_path, camera_report(calib, title=f"Camera report: {out.name}"))
-        show = print_brief if quiet and not as_json else print_summary
-        code = finish(calib, name, as_json=as_json, fail_on=fail_on, summary=calibration_summary, show=show)
-        if report_path is not None and not as_json and not quiet:
-            console.print(f"wrote report {written}")
+
+def _save_and_print(calib: MonoCalibration, output: str, *, report_path: str | None, as_json: bool,
+                    fail_on: str | None, quiet: bool) -> int:
+    """Write the camera file (and the report), print the result, and return the exit code of its verdict."""
+    with text_output(output, ".json") as path:
+        save_camera(path, calib)
+    name = "standard output" if is_stdout(output) else str(output)
+    if report_path is not None:
+        from epipolar.report.camera import camera_report
+
+        written = write_report_of(report_path, camera_report(calib, title=f"Camera report: {Path(name).name}"))
+    show = print_brief if quiet and not as_json else print_summary
+    code = finish(calib, name, as_json=as_json, fail_on=fail_on, summary=calibration_summary, show=show)
+    if report_path is not None and not as_json and not quiet:
+        console.print(f"wrote report {written}")
     return code
 
 
-def _calibrate_object_files(target, images, pixels: str | None, image_size, output: str, options: CalibrationOptions, *,
-                            as_json: bool, fail_on: str | None, report_path: str | None) -> int:
+def _calibrate_object_files(target: PointTarget, images: tuple[str, ...], pixels: str | None,
+                            image_size: ImageSize | None, output: str, options: CalibrationOptions, *,
+                            as_json: bool, fail_on: str | None, report_path: str | None, quiet: bool) -> int:
     """A 3-D target: detect (or read) its points, calibrate by DLT and LM, write and print the result."""
     from epipolar.calibration.dlt import calibrate_object
     from epipolar.core.errors import InputError
@@ -243,31 +247,23 @@ def _calibrate_object_files(target, images, pixels: str | None, image_size, outp
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
     with messages_to_stderr(to_stdout):
         if pixels is not None:
+            assert image_size is not None  # --pixels needs --image-size, checked above
             detections = load_measured_pixels(pixels, target, image_size=image_size)
         else:
-            with status(f"finding the {target.dictionary} markers"):
+            with status(f"finding the {target.dictionary} markers", enabled=not quiet):
                 detections = detect_points3d_images(inputs, target)
-        with status("calibrating (DLT, then Levenberg-Marquardt)") as update:
+        with status("calibrating (DLT, then Levenberg-Marquardt)", enabled=not quiet) as update:
             calib = calibrate_object(detections, target, options=options, progress=update)
-        with text_output(output, ".json") as path:
-            save_camera(path, calib)
-        name = "standard output" if to_stdout else str(output)
-        if report_path is not None:
-            from epipolar.report.camera import camera_report
-
-            written = write_report_of(report_path, camera_report(calib, title=f"Camera report: {Path(name).name}"))
-        code = finish(calib, name, as_json=as_json, fail_on=fail_on, summary=calibration_summary, show=print_summary)
-        if report_path is not None and not as_json:
-            console.print(f"wrote report {written}")
-    return code
+        return _save_and_print(calib, output, report_path=report_path, as_json=as_json, fail_on=fail_on,
+                               quiet=quiet)
 
 
-def print_brief(result, output) -> None:
+def print_brief(result: Any, output: Path | str) -> None:
     """-q: the verdict and the file, one line."""
     console.print(f"verdict {result.verdict.value}; wrote {output}", markup=False, highlight=False)
 
 
-def session_images(images) -> list[Path] | None:
+def session_images(images: Sequence[str]) -> list[Path] | None:
     """The kept images of a capture session when IMAGES is one session folder, else None."""
     from epipolar.calibration.session import Session, session_folder
 
@@ -275,14 +271,15 @@ def session_images(images) -> list[Path] | None:
     return None if folder is None else Session.open(folder).image_paths()
 
 
-def write_report_of(path, html: str) -> Path:
+def write_report_of(path: PathLike, html: str) -> Path:
     """Write the report of ``--report``; returns its path."""
     from epipolar.report.html import write_report
 
     return write_report(path, html)
 
 
-def finish(result, output: Path | str, *, as_json: bool, fail_on: str | None, summary, show) -> int:
+def finish(result: Any, output: Path | str, *, as_json: bool, fail_on: str | None,
+           summary: Callable[[Any], dict[str, Any]], show: Callable[[Any, Path | str], None]) -> int:
     """Print a result (JSON summary or tables) and turn its verdict into the exit code."""
     if as_json:
         click.echo(json.dumps(summary(result), indent=2))

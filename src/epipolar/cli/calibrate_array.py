@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 
 import click
-from rich.table import Table
 
-from epipolar.calibration.array import calibrate_array
 from epipolar.calibration.array_types import (
     ArrayCalibration,
     ArrayOptions,
@@ -20,38 +19,56 @@ from epipolar.calibration.array_types import (
     pose_name,
 )
 from epipolar.calibration.types import CalibrationOptions, VerdictThresholds
-from epipolar.cli._common import BOARD, console, guard_outputs, progress_bar, status
-from epipolar.cli.calibrate import finish, print_verdict, write_report_of
+from epipolar.cli._common import BOARD, Table, console, guard_outputs, progress_bar, status
+from epipolar.cli._options import calibration_run_options, rms_options
+from epipolar.cli._vocabulary import QUIET, Command, deprecated, output_option
+from epipolar.cli.calibrate import finish, print_brief, print_verdict, write_report_of
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
-from epipolar.io.array_file import load_array, save_array
+from epipolar.io.array_file import open_array, save_array
 from epipolar.io.rig_file import save_rig
 from epipolar.sources.arrays import match_array_files
-from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.targets.board import Board
+
+_CAMERA_INPUT = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*=")
 
 
 def _split(text: str, option: str) -> tuple[str, str]:
     name, sep, value = str(text).partition("=")
+    shown = f"{option} {text!r}" if option else repr(text)
     if not sep or not value.strip():
-        raise click.UsageError(f"{option} {text!r}: expected NAME=VALUE, e.g. {option} c1='cam1/*.png'")
+        raise click.UsageError(f"{shown}: expected NAME=VALUE, e.g. {option + ' ' if option else ''}c1='cam1/*.png'")
     try:
-        return check_camera_name(name.strip(), f"{option} {text!r}"), value.strip()
+        return check_camera_name(name.strip(), shown), value.strip()
     except InputError as exc:
         raise click.UsageError(str(exc)) from None
 
 
-def _frames(cameras: tuple[str, ...], session: str | None) -> list[dict[str, Path]]:
+def _cameras_and_session(inputs: tuple[str, ...], old: tuple[str, ...]) -> tuple[list[str], str | None]:
+    """The NAME=IMAGES inputs (and the old --camera ones), or the one SESSION folder."""
+    if old:
+        deprecated("--camera NAME=IMAGES", "NAME=IMAGES (positional)")
+    cameras = [i for i in inputs if _CAMERA_INPUT.match(i)] + list(old)
+    others = [i for i in inputs if not _CAMERA_INPUT.match(i)]
+    if others and cameras:
+        raise click.UsageError(f"give a capture SESSION or NAME=IMAGES for each camera, not both (got {others[0]!r} "
+                               "beside NAME=IMAGES)")
+    if len(others) > 1:
+        raise click.UsageError(f"give one capture SESSION folder, got {len(others)}: {' '.join(others[:3])}; or name "
+                               "each camera's images: c1='cam1/*.png' c2='cam2/*.png'")
+    return cameras, others[0] if others else None
+
+
+def _frames(cameras: list[str], session: str | None) -> list[dict[str, Path]]:
     if session is not None:
-        if cameras:
-            raise click.UsageError("give a capture SESSION or --camera NAME=IMAGES, not both")
         from epipolar.calibration.session import Session, session_folder
 
         folder = session_folder(session)
         if folder is None:
-            raise InputError(f"{session}: not a capture session folder (no manifest.json); give the images with "
-                             "--camera NAME=IMAGES")
+            raise InputError(f"{session}: not a capture session folder (no manifest.json); give each camera's images "
+                             "as NAME=IMAGES")
         s = Session.open(folder)
         names = [check_camera_name(c, f"session camera {c!r}") for c in s.cameras]
         if len(names) < 2:
@@ -60,12 +77,12 @@ def _frames(cameras: tuple[str, ...], session: str | None) -> list[dict[str, Pat
         paths = {n: s.image_paths(n) for n in names}
         return [{n: paths[n][j] for n in names} for j in range(len(paths[names[0]]))]
     if len(cameras) < 2:
-        raise click.UsageError("give two or more cameras: --camera c1='cam1/*.png' --camera c2='cam2/*.png' ...")
+        raise click.UsageError("give two or more cameras: c1='cam1/*.png' c2='cam2/*.png' ...")
     inputs: dict[str, list[str]] = {}
     for item in cameras:
-        name, pattern = _split(item, "--camera")
+        name, pattern = _split(item, "")
         if name in inputs:
-            raise click.UsageError(f"--camera: the camera name {name!r} is used twice; give each camera once "
+            raise click.UsageError(f"the camera name {name!r} is used twice; give each camera once "
                                    "(a glob pattern can match several folders)")
         inputs[name] = [pattern]
     return match_array_files(inputs)
@@ -109,7 +126,7 @@ def _f(v: float, fmt: str) -> str:
     return format(v, fmt) if math.isfinite(v) else "n/a"
 
 
-def print_array_summary(calib: ArrayCalibration, output: Path) -> None:
+def print_array_summary(calib: ArrayCalibration, output: Path | str) -> None:
     t = Table(title=f"camera array: {len(calib.cameras)} cameras, reference {calib.reference}, "
                     f"joint RMS {calib.rms_px:.3f} px, view fit ratio {_f(calib.view_fit_ratio, '.2f')}", show_edge=False)
     for col in ("camera", "model", "size", "fx fy px", "cx cy px", "RMS joint", "RMS alone", "views", "shared"):
@@ -150,13 +167,11 @@ def print_array_summary(calib: ArrayCalibration, output: Path) -> None:
     console.print(f"wrote {output}")
 
 
-@click.command("calibrate-array")
-@click.argument("session", required=False)
+@click.command("calibrate-array", cls=Command)
+@click.argument("inputs", nargs=-1, metavar="NAME=IMAGES... | SESSION")
 @click.option("--board", "board", type=BOARD, required=True, help="Board spec (chessboard counts INNER corners).")
-@click.option("--camera", "cameras", multiple=True, metavar="NAME=IMAGES",
-              help="A camera and its images (a file, folder or glob); repeat for each camera, the first is the "
-                   "reference unless --reference says otherwise.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Array file to write (JSON).")
+@click.option("--camera", "old_cameras", multiple=True, hidden=True)
+@output_option("Array file to write (JSON).", required=True)
 @click.option("--model", "models", multiple=True, metavar="MODEL|NAME=MODEL",
               help="Lens model of every camera (standard, rational, thin-prism, tilted, fisheye), or of one: "
                    "--model c3=fisheye. Repeatable.")
@@ -169,27 +184,23 @@ def print_array_summary(calib: ArrayCalibration, output: Path) -> None:
               help="Groups of frames left out in turn to measure the poses' spread (0: formal standard deviations).")
 @click.option("--fix-principal-point", is_flag=True, help="Keep every principal point at its image centre.")
 @click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
-@click.option("--rms-good", type=click.FloatRange(min=0, min_open=True), default=0.5, show_default=True,
-              help="RMS (px) below which a fit counts as good.")
-@click.option("--rms-usable", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
-              help="RMS (px) below which a fit counts as usable.")
-@click.option("--fail-on", type=click.Choice(["poor", "usable"]), default=None,
-              help="Exit with code 3 when the verdict is this bad or worse.")
-@click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary instead of the tables.")
-@click.option("--workers", type=click.IntRange(min=1), default=None, help="Processes for detection.")
-@click.option("--no-cache", is_flag=True, help="Do not read or write the detection caches beside the output.")
-@click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
-              help="Also write an HTML report of the array (one self-contained file).")
-def calibrate_array_cmd(session, board, cameras, output, models, reference, solver, folds, jackknife, fix_principal_point,
-                        zero_tangent, rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path) -> int:
+@rms_options()
+@calibration_run_options(what="array")
+def calibrate_array_cmd(inputs: tuple[str, ...], board: Board, old_cameras: tuple[str, ...], output: str,
+                        models: tuple[str, ...], reference: str | None, solver: str, folds: int, jackknife: int,
+                        fix_principal_point: bool, zero_tangent: bool, rms_good: float, rms_usable: float,
+                        fail_on: str | None, as_json: bool, workers: int | None, no_cache: bool,
+                        report_path: str | None, quiet: bool) -> int:
     """Calibrate an array of cameras in one joint solve: intrinsics, poses and board poses together.
 
     Each camera is calibrated alone first, then one bundle adjustment refines everything.
     The cameras need not all see the board at once: the starting poses are chained through
     the views they share (the best-connected path from the reference); a camera that shares
     no views with the rest is an error that names it and says which views would connect it.
-    Images are matched across cameras by the number in their names, else by order. SESSION
-    may be a capture session folder of several cameras instead of --camera options.
+    Each camera is NAME=IMAGES (a file, folder or quoted glob; the first is the reference
+    unless --reference says otherwise). Images are matched across cameras by the number in
+    their names, else by order. A capture session folder of several cameras (SESSION) may
+    stand instead.
 
     The file holds every camera (as a camera file does), each pose <camera>_from_<reference>
     in metres with standard deviations, each pair's RMS and epipolar error, and the verdict.
@@ -197,9 +208,9 @@ def calibrate_array_cmd(session, board, cameras, output, models, reference, solv
     \b
     Examples:
       epipolar calibrate-array --board chessboard:9x6:25mm -o array.json \\
-          --camera c1='cam1/*.png' --camera c2='cam2/*.png' --camera c3='cam3/*.png'
+          c1='cam1/*.png' c2='cam2/*.png' c3='cam3/*.png'
       epipolar calibrate-array --board charuco:20x20:4mm:3.2mm:DICT_4X4_1000 -o array.json \\
-          --camera c1='1/cal*.jpg' --camera c2='2/cal*.jpg' --camera c3='3/cal*.jpg' --report array.html
+          c1='1/cal*.jpg' c2='2/cal*.jpg' c3='3/cal*.jpg' --report array.html
       epipolar calibrate-array --board chessboard:9x6:25mm --model c3=fisheye -o array.json session/
 
     \b
@@ -207,7 +218,7 @@ def calibrate_array_cmd(session, board, cameras, output, models, reference, solv
     """
     out = Path(output)
     default_model, per_model = _models(models)
-    frames = _frames(cameras, session)
+    frames = _frames(*_cameras_and_session(inputs, old_cameras))
     names = list(frames[0]) if frames else []
     if not frames:
         raise InputError("no frames: the cameras hold no images")
@@ -217,7 +228,7 @@ def calibrate_array_cmd(session, board, cameras, output, models, reference, solv
     for n in names:
         paths = [f[n] for f in frames]
         cache = None if no_cache else out.with_name(f"{out.stem}.{n}.detections.jsonl")
-        with progress_bar(f"detecting ({n})", len(paths), enabled=not as_json) as advance:
+        with progress_bar(f"detecting ({n})", len(paths), enabled=not (as_json or quiet)) as advance:
             detections[n] = detect_images([str(p) for p in paths], board, options=DetectOptions(), cache=cache,
                                           workers=workers, progress=lambda d: advance())
     th = VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good))
@@ -226,15 +237,18 @@ def calibrate_array_cmd(session, board, cameras, output, models, reference, solv
         mono=CalibrationOptions(model=default_model, holdout_folds=folds, fix_principal_point=fix_principal_point,
                                 zero_tangent_dist=zero_tangent, thresholds=th),
         thresholds=ArrayThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
-    with status("calibrating the array") as update:
+    from epipolar.calibration.array import calibrate_array  # the joint solve (SciPy) loads when it runs
+
+    with status("calibrating the array", enabled=not quiet) as update:
         calib = calibrate_array(detections, board, options=options, progress=update)
     save_array(out, calib)
     if report_path is not None:
         from epipolar.report.array import array_report
 
         written = write_report_of(report_path, array_report(calib, title=f"Camera array report: {out.name}"))
-    code = finish(calib, out, as_json=as_json, fail_on=fail_on, summary=array_summary, show=print_array_summary)
-    if report_path is not None and not as_json:
+    code = finish(calib, out, as_json=as_json, fail_on=fail_on, summary=array_summary,
+                  show=print_brief if quiet else print_array_summary)
+    if report_path is not None and not as_json and not quiet:
         console.print(f"wrote report {written}")
     return code
 
@@ -246,7 +260,8 @@ def calibrate_array_cmd(session, board, cameras, output, models, reference, solv
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Rig file to write (JSON).")
 @click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="Rectification: 0 keeps valid pixels only, 1 keeps every source pixel.")
-def extract_rig(array_json, left, right, output, alpha) -> int:
+@QUIET
+def extract_rig(array_json: str, left: str, right: str, output: str, alpha: float, quiet: bool) -> int:
     """Write a stereo rig file (with its rectification) from two cameras of an array file.
 
     The rig is right_from_left = <right>_from_<reference> · inverse(<left>_from_<reference>),
@@ -259,14 +274,17 @@ def extract_rig(array_json, left, right, output, alpha) -> int:
     """
     out = Path(output)
     guard_outputs(outputs=[out], inputs=[array_json])
-    calib = load_array(array_json)
-    rig = calib.rig(left, right)
-    rect = rectify_calibrated(rig, alpha=alpha)
-    save_rig(out, rig, rectification=rect)
-    pair = calib.pair(left, right)
+    array = open_array(array_json)
+    setup = array.rig(left, right, alpha=alpha)
+    rig, rect = setup.rig, setup.rectification
+    save_rig(out, setup)
+    pair = array.calibration.pair(left, right)
     std = f" ± {1000 * pair.baseline_std_m:.2f}" if pair is not None else ""
     shared = (f", {pair.n_shared_views} shared views" if pair is not None else
               f"; {left} and {right} shared no views: their pose comes through the other cameras")
+    if quiet:
+        click.echo(f"wrote {out}")
+        return 0
     click.echo(f"wrote {out}: {left} (left) and {right} (right), baseline {1000 * rig.baseline_m:.2f}{std} mm, "
                f"rectified ({'vertical' if rect.vertical else 'horizontal'}){shared}")
     return 0

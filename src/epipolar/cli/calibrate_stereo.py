@@ -6,7 +6,6 @@ import os
 from pathlib import Path
 
 import click
-from rich.table import Table
 
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.stereo_types import (
@@ -19,8 +18,7 @@ from epipolar.calibration.types import CalibrationOptions
 from epipolar.cli._common import (
     BOARD,
     LENGTH,
-    QUIET,
-    SourceCommand,
+    Table,
     console,
     guard_outputs,
     is_stdout,
@@ -29,6 +27,8 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
+from epipolar.cli._options import calibration_run_options
+from epipolar.cli._vocabulary import Command, deprecated, output_option, stereo_inputs, stereo_sources
 from epipolar.cli.calibrate import finish, print_brief, print_verdict, write_report_of
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
@@ -40,6 +40,7 @@ from epipolar.io.rig_file import save_rig
 from epipolar.sources.images import IMAGE_SUFFIXES
 from epipolar.sources.pairs import PairLayout, pair_files, pair_side_by_side
 from epipolar.sources.videos import extract_pairs, pair_videos
+from epipolar.targets.board import Board
 
 INTRINSICS_HELP = {
     "refine": "start from each camera's own calibration and refine everything together (default)",
@@ -115,16 +116,33 @@ def _length(m: float) -> str:
     return f"{1000 * m:.1f} mm" if m < 1 else f"{m:.2f} m"
 
 
-@click.command("calibrate-stereo", cls=SourceCommand, fold=("--left", "--right"))
+def _image_inputs(inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
+                  old_right: tuple[str, ...]) -> tuple[list[str], list[str]]:
+    """The left and right images (files, folders, globs, a video each), or the side-by-side ones with --sbs."""
+    if old_left or old_right:
+        deprecated("--left/--right IMAGES", "LEFT RIGHT (positional)")
+        if inputs:
+            raise click.UsageError("give the images as LEFT RIGHT or with the old --left/--right, not both")
+        if sbs and old_right:
+            raise click.UsageError("--sbs takes the side-by-side images alone (each holds both views); no right ones")
+        if not sbs and not (old_left and old_right):
+            raise click.UsageError("give the left and the right images (or --sbs for side-by-side images)")
+        return list(old_left), list(old_right)
+    if sbs:
+        if not inputs:
+            raise click.UsageError("give the side-by-side images (with --sbs each holds both views)")
+        return list(inputs), []
+    left, right = stereo_sources(inputs, sbs)
+    return [left], [right] if right is not None else []
+
+
+@click.command("calibrate-stereo", cls=Command, fold=("--left", "--right"), flags={"--split": ("sbs", "--sbs")})
 @click.option("--board", "board", type=BOARD, required=True, help="Board spec (chessboard counts INNER corners).")
-@click.option("--left", "left", multiple=True, required=True,
-              help="Left images: files, folders or globs (several, or repeated); a video file; or side-by-side "
-                   "images with --split sbs.")
-@click.option("--right", "right", multiple=True, help="Right images (same forms); not used with --split sbs.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), required=True,
-              help="Rig file to write (JSON); '-' writes it to standard output.")
-@click.option("--split", type=click.Choice(["sbs"]), default=None,
-              help="Each --left image holds both views side by side (left view in the left half).")
+@stereo_inputs(sbs_help="Each input holds both views side by side (left view in the left half): give them all "
+                        "(files, folders or globs) and no RIGHT.")
+@click.option("--left", "old_left", multiple=True, hidden=True)
+@click.option("--right", "old_right", multiple=True, hidden=True)
+@output_option("Rig file to write (JSON); '-' writes it to standard output.", required=True, allow_dash=True)
 @click.option("--every", type=click.IntRange(min=1), default=15, show_default=True,
               help="With two videos: use every n-th frame pair.")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True)
@@ -139,19 +157,15 @@ def _length(m: float) -> str:
               help="The baseline you built, e.g. 40cm; a solved baseline more than 5 %% off is a problem.")
 @click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="Rectification: 0 keeps valid pixels only, 1 keeps every source pixel.")
-@click.option("--fail-on", type=click.Choice(["poor", "usable"]), default=None,
-              help="Exit with code 3 when the verdict is this bad or worse.")
-@click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary instead of the table.")
-@click.option("--workers", type=click.IntRange(min=1), default=None, help="Processes for detection.")
-@click.option("--no-cache", is_flag=True, help="Do not read or write the detection caches beside the output.")
-@click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
-              help="Also write an HTML report (one self-contained file) of the rig.")
-@QUIET
-def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3, intrinsics, left_camera,
-                         right_camera, expect_baseline, alpha, fail_on, as_json, workers, no_cache, report_path,
-                         quiet) -> int:
+@calibration_run_options(what="rig")
+def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
+                         old_right: tuple[str, ...], output: str, every: int, model: str, fix_k3: bool,
+                         intrinsics: str, left_camera: str | None, right_camera: str | None,
+                         expect_baseline: float | None, alpha: float, fail_on: str | None, as_json: bool,
+                         workers: int | None, no_cache: bool, report_path: str | None, quiet: bool) -> int:
     """Calibrate a stereo rig from pairs of board photos, and check that it holds together.
 
+    LEFT and RIGHT are the two cameras' images (folders, quoted globs or files) or two videos.
     Each camera is calibrated on its own first (or taken from --left-camera/--right-camera,
     fixed), then the pose between them is solved. Pairs are matched by the number in the
     file names (left01.jpg with right01.jpg), else by sorted order. Pairs whose relative
@@ -162,18 +176,18 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3
 
     \b
     Examples:
-      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left 'left*.jpg' --right 'right*.jpg'
-      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left left*.jpg --right right*.jpg
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json 'left*.jpg' 'right*.jpg'
       epipolar calibrate-stereo --board chessboard:9x6:24.23mm --model fisheye -o rig.json \\
-          --left imgs/left*.jpg --right imgs/right*.jpg
-      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left sbs/ --split sbs
-      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left L.mp4 --right R.mp4 --every 30
-      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left L/ --right R/ \\
+          'imgs/left*.jpg' 'imgs/right*.jpg'
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --sbs sbs/
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json L.mp4 R.mp4 --every 30
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json L/ R/ \\
           --left-camera left.json --right-camera right.json --expect-baseline 40cm --fail-on poor
 
     \b
     Exit codes: 0 done, 1 error, 2 usage, 3 verdict at or below --fail-on.
     """
+    left, right = _image_inputs(inputs, sbs, old_left, old_right)
     to_stdout = is_stdout(output)
     if to_stdout and as_json:
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
@@ -181,13 +195,9 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3
     frames_dir = out.with_name(out.stem + ".frames")
     guard_outputs(text_outputs=[output], outputs=[report_path],
                   inputs=[*left, *right, left_camera, right_camera], folders=[frames_dir])
-    if split == "sbs":
-        if right:
-            raise click.UsageError("--split sbs takes the images with --left only (each holds both views)")
+    if sbs:
         pairs = pair_side_by_side(list(left))
     else:
-        if not right:
-            raise click.UsageError("give the right images with --right (or --split sbs for side-by-side images)")
         if len(left) == 1 and len(right) == 1 and _is_video(left[0]) and _is_video(right[0]):
             with status("reading the videos", enabled=not quiet):
                 pairs = extract_pairs(pair_videos(left[0], right[0], every_n=every), frames_dir)

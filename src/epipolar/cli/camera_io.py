@@ -7,8 +7,9 @@ from pathlib import Path
 import click
 
 from epipolar.cli._common import IMAGE_SIZE, guard_outputs, is_stdout, text_output
+from epipolar.cli._vocabulary import QUIET
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
-from epipolar.io.camera_file import load_camera_file, save_camera
+from epipolar.io.camera_file import open_camera_file, save_camera
 from epipolar.io.kalibr import export_kalibr_camera
 from epipolar.io.opencv import export_opencv_yaml, import_opencv_yaml
 from epipolar.io.ros import export_ros_yaml, import_ros_yaml
@@ -37,7 +38,8 @@ def _summary(camera: CameraModel) -> str:
               help="ROS camera_name (--format ros only; default: camera).")
 @click.option("--drop-k3", is_flag=True, default=False,
               help="kalibr: export a camera with k3 != 0 without it (Kalibr's radtan has k1 k2 p1 p2 only).")
-def export_camera(camera_json: Path, fmt: str, output: str, camera_name: str | None, drop_k3: bool) -> None:
+@QUIET
+def export_camera(camera_json: Path, fmt: str, output: str, camera_name: str | None, drop_k3: bool, quiet: bool) -> None:
     """Write a camera file in OpenCV's, ROS's or Kalibr's YAML format.
 
     \b
@@ -71,8 +73,8 @@ def export_camera(camera_json: Path, fmt: str, output: str, camera_name: str | N
     if drop_k3 and fmt != "kalibr":
         raise click.UsageError("--drop-k3 only applies to --format kalibr")
     guard_outputs(text_outputs=[output], inputs=[camera_json])
-    obj = load_camera_file(camera_json)
-    camera = obj if isinstance(obj, CameraModel) else obj.camera
+    obj = open_camera_file(camera_json)
+    camera = obj.camera
     with text_output(output, ".yaml") as path:
         if fmt == "opencv":
             export_opencv_yaml(path, obj)
@@ -80,8 +82,9 @@ def export_camera(camera_json: Path, fmt: str, output: str, camera_name: str | N
             export_ros_yaml(path, obj, camera_name=camera_name or "camera")
         else:
             export_kalibr_camera(path, obj, drop_k3=drop_k3)
-    click.echo(f"wrote {'standard output' if is_stdout(output) else output} ({fmt}): {_summary(camera)}",
-               err=is_stdout(output))
+    if not quiet:
+        click.echo(f"wrote {'standard output' if is_stdout(output) else output} ({fmt}): {_summary(camera)}",
+                   err=is_stdout(output))
 
 
 @click.command("import-camera")
@@ -94,7 +97,8 @@ def export_camera(camera_json: Path, fmt: str, output: str, camera_name: str | N
               help="Lens model, when the OpenCV file does not say and the coefficients do not tell.")
 @click.option("-o", "--output", type=OUT, required=True,
               help="The camera file to write (camera.json; '-': standard output).")
-def import_camera(input_yaml: Path, fmt: str, image_size: ImageSize | None, model: str | None, output: str) -> None:
+@QUIET
+def import_camera(input_yaml: Path, fmt: str, image_size: ImageSize | None, model: str | None, output: str, quiet: bool) -> None:
     """Make an epipolar camera file from OpenCV or ROS calibration YAML.
 
     \b
@@ -125,8 +129,9 @@ def import_camera(input_yaml: Path, fmt: str, image_size: ImageSize | None, mode
         camera = import_ros_yaml(input_yaml)
     with text_output(output, ".json") as path:
         save_camera(path, camera)
-    click.echo(f"wrote {'standard output' if is_stdout(output) else output}: {_summary(camera)}",
-               err=is_stdout(output))
+    if not quiet:
+        click.echo(f"wrote {'standard output' if is_stdout(output) else output}: {_summary(camera)}",
+                   err=is_stdout(output))
 
 
 COMMANDS = [export_camera, import_camera]

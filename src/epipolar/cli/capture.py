@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import click
 
@@ -10,7 +13,8 @@ from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
 from epipolar.calibration.capture_rules import Target
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
-from epipolar.cli._common import BOARD, QUIET, SourceCommand, console, err_console, guard_outputs
+from epipolar.cli._common import BOARD, console, err_console, guard_outputs
+from epipolar.cli._vocabulary import QUIET, Command, pair_sources
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
@@ -19,12 +23,13 @@ from epipolar.io.rig_file import save_rig
 from epipolar.sources.frames import CameraSettings, open_source
 from epipolar.sources.live import single_reader, stereo_reader
 from epipolar.sources.stereo import SideBySideSource, StereoSource
+from epipolar.targets.board import Board
 
 
 class TargetType(click.ParamType):
     name = "TARGET"
 
-    def convert(self, value, param, ctx) -> Target:
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Target:
         if isinstance(value, Target):
             return value
         try:
@@ -45,7 +50,7 @@ def _progress_line(capture: Capture, out) -> str:
             f"  verdict {s.verdict or '–'}  ± {unc}  | {out.reason}")
 
 
-def calibrate_session(session: Session, *, progress=None):
+def calibrate_session(session: Session, *, progress: Callable[[str], None] | None = None) -> tuple[Path, Any]:
     """Calibrate a session's kept views; writes camera.json (mono) or rig.json (stereo) into it."""
     board = session.board
     if len(session.cameras) == 1:
@@ -60,12 +65,10 @@ def calibrate_session(session: Session, *, progress=None):
     return save_rig(session.folder / "rig.json", res), res
 
 
-@click.command(cls=SourceCommand, quote=("--camera", "--left", "--right", "--sbs"))
+@click.command(cls=Command, to_inputs=("--camera", "--left", "--right"))
 @click.option("--board", "board", type=BOARD, default=None, help="Board spec (chessboard:9x6:25mm counts INNER corners).")
-@click.option("--camera", "camera", default=None, help="One camera: device index, video file or image folder.")
-@click.option("--left", "left", default=None, help="Stereo: the left camera (index, video or folder).")
-@click.option("--right", "right", default=None, help="Stereo: the right camera.")
-@click.option("--sbs", "sbs", default=None,
+@click.argument("inputs", nargs=-1, metavar="SRC | LEFT RIGHT")
+@click.option("--sbs", is_flag=True,
               help="Stereo from one device or video whose frames hold both views side by side (left view on the left).")
 @click.option("-o", "--output", "output", type=click.Path(file_okay=False), default=None, help="Session folder to create.")
 @click.option("--resume", "resume", type=click.Path(file_okay=False), default=None, help="Continue this session folder.")
@@ -82,8 +85,9 @@ def calibrate_session(session: Session, *, progress=None):
 @click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=None, help="Ask devices for this frame rate.")
 @click.option("--no-calibrate", is_flag=True, help="Only capture; calibrate later with `epipolar calibrate SESSION`.")
 @QUIET
-def capture(board, camera, left, right, sbs, output, resume, target, max_frames, ui, host, port, allow_remote,
-            width_px, height_px, fps, no_calibrate, quiet) -> int:
+def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str | None, resume: str | None,
+            target: Target | None, max_frames: int | None, ui: bool, host: str, port: int, allow_remote: bool,
+            width_px: int | None, height_px: int | None, fps: float | None, no_calibrate: bool, quiet: bool) -> int:
     """Capture calibration views live, keeping only still, sharp, new ones, into a session folder.
 
     The board's position, size and tilt are compared with every kept view; a frame is
@@ -93,27 +97,32 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
 
     \b
     Examples:
-      epipolar capture --board chessboard:9x6:25mm --camera 0 -o session/ --target 0.3px
-      epipolar capture --board chessboard:9x6:25mm --left 0 --right 1 -o rig-session/ --ui
+      epipolar capture --board chessboard:9x6:25mm 0 -o session/ --target 0.3px
+      epipolar capture --board chessboard:9x6:25mm 0 1 -o rig-session/ --ui
       epipolar capture --board chessboard:9x6:25mm --sbs 0 -o rig-session/
-      epipolar capture --resume session/ --camera 0
+      epipolar capture --resume session/ 0
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json session/
     """
-    if sum(x is not None for x in (camera, left or right, sbs)) != 1:
-        raise click.UsageError("give one of --camera, --left and --right, or --sbs")
-    if (left is None) != (right is None):
-        raise click.UsageError("stereo needs both --left and --right")
+    camera = left = right = sbs_source = None
+    if sbs or len(inputs) == 2:
+        left, right, sbs_source = pair_sources(inputs, sbs)
+    elif len(inputs) == 1:
+        camera = inputs[0]
+    else:
+        raise click.UsageError("give one camera SRC, or LEFT RIGHT for a rig (or one side-by-side SRC with --sbs)"
+                               + (f"; got {len(inputs)} inputs: if the shell expanded a pattern, quote it" if inputs
+                                  else ""))
     if (output is None) == (resume is None):
         raise click.UsageError("give either -o SESSION_DIR (new) or --resume SESSION_DIR")
     cameras = ["cam"] if camera is not None else ["left", "right"]
-    guard_outputs(folders=[output], inputs=[camera, left, right, sbs])
+    guard_outputs(folders=[output], inputs=[camera, left, right, sbs_source])
     if resume is not None:
         session = Session.open(resume)
         if board is not None and board.spec != session.board.spec:
             raise InputError(f"--board {board.spec} differs from the session's {session.board.spec}")
         if session.cameras != cameras:
             raise InputError(f"the session holds cameras {', '.join(session.cameras)}, "
-                             f"but {'--camera' if camera else ('--sbs' if sbs else '--left/--right')} was given")
+                             f"but {'one camera' if camera else ('--sbs' if sbs else 'LEFT RIGHT')} was given")
     elif board is None:
         raise click.UsageError("--board is needed for a new session")
     else:
@@ -127,10 +136,11 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
     if camera is not None:
         source = open_source(camera, settings=settings)
         read, closer = single_reader(source), source.close
-    elif sbs is not None:
-        side_by_side = SideBySideSource(open_source(sbs, settings=settings))
+    elif sbs_source is not None:
+        side_by_side = SideBySideSource(open_source(sbs_source, settings=settings))
         read, closer = stereo_reader(side_by_side), side_by_side.close
     else:
+        assert left is not None and right is not None  # LEFT RIGHT were given
         first = open_source(left, settings=settings)
         try:
             stereo = StereoSource(first, open_source(right, settings=settings))
@@ -143,6 +153,7 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
             session.note("resumed")
             console.print(f"resuming {resume}: {len(session)} views kept so far")
         else:
+            assert output is not None and board is not None  # checked above for a new session
             session = Session.create(output, board, cameras, target=target)
     except BaseException:
         closer()

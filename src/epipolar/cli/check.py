@@ -19,11 +19,12 @@ from epipolar.calibration.correction import (
 )
 from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, HealthMonitor, HealthOptions
 from epipolar.cli._common import BOARD, ParsedType, guard_outputs
+from epipolar.cli._vocabulary import JSON, QUIET, Command, output_option, stereo_inputs, stereo_sources
 from epipolar.core.errors import InputError
 from epipolar.io.fields import now_utc
-from epipolar.io.rig_file import load_rig_corrections, load_rig_file, save_rig
+from epipolar.io.rig_file import open_rig, save_rig
 from epipolar.sources.pairs import StereoPair, pair_files, pair_side_by_side
-from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.targets.board import Board
 
 _THRESHOLD = re.compile(r"^\s*((?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*(deg|°|px)\s*$")
 
@@ -52,38 +53,36 @@ def parse_threshold(text: str) -> tuple[float, str]:
 THRESHOLD = ParsedType("ANGLE|PIXELS", parse_threshold)
 
 
-def _pairs(left: str, right: str | None, split: str | None):
-    if split == "sbs":
-        if right is not None:
-            raise click.UsageError("with --split sbs give the side-by-side image(s) as LEFT and no RIGHT")
-        return pair_side_by_side(left)
-    if right is None:
-        raise click.UsageError("give LEFT and RIGHT images (or side-by-side images with --split sbs)")
+def _pairs(inputs: tuple[str, ...], sbs: bool) -> list[StereoPair]:
+    if sbs:
+        if not inputs:
+            raise click.UsageError("give the side-by-side image(s) (with --sbs each holds both views)")
+        return pair_side_by_side(list(inputs))
+    left, right = stereo_sources(inputs, sbs)
+    assert right is not None  # two inputs without --sbs
     if Path(left).is_file() and Path(right).is_file():
         return [StereoPair(Path(left), Path(right))]
     return pair_files(left, right)
 
 
-@click.command()
+@click.command(cls=Command, renamed={"--out": "--output"}, flags={"--split": ("sbs", "--sbs")})
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), required=True,
               help="Rig file from 'epipolar calibrate-stereo'.")
-@click.argument("left")
-@click.argument("right", required=False)
+@stereo_inputs(sbs_help="The input holds side-by-side images with both views (left view in the left half).")
 @click.option("--threshold", type=THRESHOLD, default=f"{DEFAULT_THRESHOLD_DEG:g}deg", show_default=True,
               help="Vertical offset above which the rig is suspect: an angle (0.1deg: the same at every image "
                    "size) or rectified pixels (1px).")
-@click.option("--split", type=click.Choice(["sbs"]), default=None,
-              help="sbs: LEFT holds side-by-side images with both views; omit RIGHT.")
 @click.option("--fix", is_flag=True,
               help="Re-estimate the right camera's pitch and roll from the matches and write the corrected rig "
                    "to -o (intrinsics and baseline length kept, rectification rebuilt).")
-@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False), default=None,
-              help="With --fix: the corrected rig file to write (never the input rig).")
+@output_option("With --fix: the corrected rig file to write (never the input rig).", dest="out_path")
 @click.option("--board", type=BOARD, default=None,
               help="A board of known size in view (chessboard:9x6:25mm): with --fix, detect the disparity offset "
                    "a yaw or a wrong baseline length causes (reported, not corrected).")
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on standard output.")
-def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json) -> int:
+@JSON
+@QUIET
+def check(rig_path: str, inputs: tuple[str, ...], sbs: bool, threshold: tuple[float, str], fix: bool,
+          out_path: str | None, board: Board | None, as_json: bool, quiet: bool) -> int:
     """Check a rig's calibration on ordinary pairs of images (no board needed), and repair it.
 
     Features are matched between the raw images; wrong matches are removed with the
@@ -107,7 +106,7 @@ def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json
     \b
     Examples:
       epipolar check --rig rig.json left.png right.png
-      epipolar check --rig rig.json pair.jpg --split sbs --threshold 0.05deg
+      epipolar check --rig rig.json --sbs pair.jpg --threshold 0.05deg
       epipolar check --rig rig.json 'left/*.png' 'right/*.png' --fix -o fixed-rig.json
       epipolar check --rig rig.json left/ right/ --fix -o fixed.json --board chessboard:9x6:25mm --json
 
@@ -119,23 +118,22 @@ def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json
     reason is printed.
     """
     if out_path is not None and not fix:
-        raise click.UsageError("-o/--out is the corrected rig of --fix; add --fix")
+        raise click.UsageError("-o/--output is the corrected rig of --fix; add --fix")
     if fix and out_path is None:
         raise click.UsageError("--fix needs -o FILE: the corrected rig is written there (never over --rig)")
     if board is not None and not fix:
         raise click.UsageError("--board detects a disparity offset for --fix; add --fix")
-    pairs = _pairs(left, right, split)
+    pairs = _pairs(inputs, sbs)
     if fix:  # never over the rig or an image it reads
         guard_outputs(outputs=[out_path], inputs=[rig_path, *(p for pair in pairs for p in (pair.left_path,
                                                                                               pair.right_path))])
-    rig, rect, calibration = load_rig_file(rig_path)
-    if rect is None:
-        rect = rectify_calibrated(rig)
+    setup = open_rig(rig_path)
+    rig, rect, calibration = setup.rig, setup.rectification, setup.calibration
     value, unit = threshold
     history = max(1, len(pairs))
     options = (HealthOptions(threshold_deg=value, history=history) if unit == "deg"
                else HealthOptions(threshold_px=value, history=history))
-    monitor = HealthMonitor(rig, rect, options, calibration=calibration)
+    monitor = HealthMonitor(setup, options=options)
     images = []
     for pair in pairs:
         left_img, right_img = pair.load(color=True)  # grey as the monitor makes it (as batch and run do)
@@ -148,9 +146,12 @@ def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json
     result: dict = {**status.to_dict(), "n_matched": n_matched, "n_pairs": len(pairs)}
     if not as_json:
         where = f"{len(pairs)} pairs: " if len(pairs) > 1 else ""
-        click.echo(f"{where}{n_matched} features matched, {n_used} consistent with the images' own epipolar geometry")
+        if not quiet:
+            click.echo(f"{where}{n_matched} features matched, {n_used} consistent with the images' own epipolar "
+                       "geometry")
         click.echo(f"{status.status}: {status.summary}")
     if fix:
+        assert out_path is not None  # --fix needs -o, checked above
         # a rig within half the check's threshold needs no correction
         correction = correct_rig(rig, rect, [(c.left_px, c.right_px) for c in checks], options=CorrectionOptions(),
                                  require_error_deg=0.5 * status.threshold_deg)
@@ -158,7 +159,7 @@ def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json
             offset = target_disparity_offset(correction.rig, correction.rectification, images, board)
             correction = dataclasses.replace(correction, disparity_offset=offset)
         if correction.applied:
-            records = [*load_rig_corrections(rig_path), correction.record(source=str(rig_path), created=now_utc())]
+            records = [*setup.corrections, correction.record(source=str(rig_path), created=now_utc())]
             if calibration is not None:
                 save_rig(out_path, corrected_calibration(calibration, correction), corrections=records)
             else:
@@ -168,7 +169,10 @@ def check(rig_path, left, right, threshold, split, fix, out_path, board, as_json
             code = EXIT_NOT_CORRECTED
         result["correction"] = correction.to_dict()
         result["correction"]["written"] = str(out_path) if correction.applied else None
-        if not as_json:
+        if not as_json and quiet:
+            click.echo(f"wrote {out_path}" if correction.applied else f"nothing written to {out_path}: "
+                       f"{correction.summary}")
+        elif not as_json:
             click.echo(correction.summary)
             if correction.disparity_offset is not None:
                 click.echo(f"yaw and baseline: {correction.disparity_offset.summary}")

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import click
 import numpy as np
-from rich.table import Table
 
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.stereo_types import StereoCalibration, StereoOptions
 from epipolar.calibration.types import CalibrationOptions
-from epipolar.cli._common import IMAGE_SIZE, QUIET, console, guard_outputs, progress_bar, status
+from epipolar.cli._common import IMAGE_SIZE, Table, console, guard_outputs, progress_bar, status
+from epipolar.cli._vocabulary import QUIET, Command, output_option
 from epipolar.cli.calibrate import print_summary
 from epipolar.cli.calibrate_stereo import print_stereo_summary
 from epipolar.core.camera import ImageSize, LensModel
@@ -45,9 +45,9 @@ def _spin(message: str):
     return status(message, enabled=_SHOW_PROGRESS[0])
 
 
-@click.command()
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="demo-output", show_default=True,
-              help="Folder for the rendered images and the results.")
+@click.command(cls=Command, renamed={"--out": "--output"})
+@output_option("Folder for the rendered images and the results.", dir_okay=True, file_okay=False, dest="out_dir",
+               default="demo-output")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
               help="Lens model of the synthetic camera (and of the calibration).")
 @click.option("--size", "image_size", type=IMAGE_SIZE, default="1280x960", show_default=True,
@@ -57,7 +57,7 @@ def _spin(message: str):
 @click.option("--pairs", type=click.IntRange(min=0), default=12, show_default=True,
               help="Stereo pairs for the rig part (0 skips it).")
 @QUIET
-def demo(out_dir, model, image_size, views, seed, pairs, quiet) -> int:
+def demo(out_dir: str, model: str, image_size: ImageSize, views: int, seed: int, pairs: int, quiet: bool) -> int:
     """Render a synthetic calibration set, calibrate it, and compare with the truth.
 
     Nothing outside this package is needed: the images come from epipolar's own
@@ -67,7 +67,7 @@ def demo(out_dir, model, image_size, views, seed, pairs, quiet) -> int:
     \b
     Examples:
       epipolar demo
-      epipolar demo --model fisheye --out demo-fisheye
+      epipolar demo --model fisheye -o demo-fisheye
     """
     out = Path(out_dir)
     guard_outputs(outputs=[out / n for n in ("camera.json", "rig.json", "distances.txt", "track.csv")], folders=[out])

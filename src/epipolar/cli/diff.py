@@ -8,22 +8,24 @@ import click
 import numpy as np
 
 from epipolar.calibration.diff import diff_calibrations
-from epipolar.cli._common import LengthType
+from epipolar.cli._common import LengthType, guard_outputs
+from epipolar.cli._vocabulary import JSON, QUIET, Command, output_option
 from epipolar.core.files import atomic_write_bytes
 from epipolar.io.camera_source import load_camera_from
 
 
-@click.command()
+@click.command(cls=Command, renamed={"--camera": "--side", "--plot": "--output"})
 @click.argument("first", type=click.Path(dir_okay=False))
 @click.argument("second", type=click.Path(dir_okay=False))
 @click.option("--distance", "distance_m", type=LengthType(), default=None,
               help="Compare world points at this distance (e.g. 2m); default: at infinity.")
-@click.option("--camera", "side", type=click.Choice(["left", "right"]), default=None,
+@click.option("--side", "side", type=click.Choice(["left", "right"]), default=None,
               help="Which camera of a rig file (both files, when both are rig files).")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
-              help="Write the difference map (PNG) here.")
-@click.option("--json", "as_json", is_flag=True, help="Print the result, with the grid, as JSON.")
-def diff(first, second, distance_m, side, plot_path, as_json) -> int:
+@output_option("Write the difference map (PNG) here.", dest="plot_path")
+@JSON
+@QUIET
+def diff(first: str, second: str, distance_m: float | None, side: str | None, plot_path: str | None, as_json: bool,
+         quiet: bool) -> int:
     """Compare two calibrations of the same camera: the difference of their projections.
 
     Each pixel of a grid is unprojected through the first calibration and projected through
@@ -35,12 +37,13 @@ def diff(first, second, distance_m, side, plot_path, as_json) -> int:
     \b
     Examples:
       epipolar diff monday.json friday.json
-      epipolar diff camera.json rig.json --camera left --distance 2m --plot diff.png
+      epipolar diff camera.json rig.json --side left --distance 2m -o diff.png
 
-    FIRST and SECOND are camera files or rig files (with --camera left|right).
+    FIRST and SECOND are camera files or rig files (with --side left|right).
 
     Exit codes: 0 within noise (or noise unknown), 1 error, 2 usage, 3 beyond noise.
     """
+    guard_outputs(outputs=[plot_path], inputs=[first, second])
     a = load_camera_from(first, side=_side_for(first, side))
     b = load_camera_from(second, side=_side_for(second, side))
     result = diff_calibrations(a, b, distance_m=distance_m)
@@ -60,6 +63,8 @@ def diff(first, second, distance_m, side, plot_path, as_json) -> int:
             "grid_x_px": [float(v) for v in result.grid_x_px], "grid_y_px": [float(v) for v in result.grid_y_px],
             "difference_px": grid(result.difference_px), "combined_sigma_px": grid(result.combined_sigma_px),
         }, indent=2))
+    elif quiet:
+        click.echo(result.message)
     else:
         click.echo(f"fitted rotation between the camera frames: {result.rotation_deg:.3f}°"
                    + (f", translation {1000 * result.translation_m:.1f} mm" if result.distance_m is not None else ""))
@@ -72,7 +77,7 @@ def diff(first, second, distance_m, side, plot_path, as_json) -> int:
 
 
 def _side_for(path: str, side: str | None) -> str | None:
-    """--camera applies to rig files; a camera file beside a rig file ignores it."""
+    """--side applies to rig files; a camera file beside a rig file ignores it."""
     from epipolar.io.camera_source import file_kind
 
     return side if file_kind(path) == "rig" else None

@@ -7,16 +7,16 @@ import math
 from pathlib import Path
 
 import click
-from rich.table import Table
 
-from epipolar.cli._common import console
+from epipolar.cli._common import Table, console
+from epipolar.cli._vocabulary import QUIET
 from epipolar.core.errors import InputError
 from epipolar.depth.evaluation import DisparityScores, evaluate_disparity
 from epipolar.io.depth_files import read_disparity
 from epipolar.io.middlebury import read_mask
 
 
-def _parse_thresholds(ctx, param, value: str) -> tuple[float, ...]:
+def _parse_thresholds(ctx: click.Context, param: click.Parameter, value: str) -> tuple[float, ...]:
     try:
         values = tuple(float(v) for v in value.split(",") if v.strip())
     except ValueError:
@@ -68,7 +68,9 @@ def print_scores(scores: DisparityScores, disp: Path, gt: Path, mask: Path | Non
 @click.option("--thresholds", default="1,2,4", show_default=True, callback=_parse_thresholds,
               help="Error thresholds in pixels, separated by commas.")
 @click.option("--json", "as_json", is_flag=True, help="Print the scores as JSON instead of the table.")
-def eval_disparity(disp, gt, mask_path, gt_scale, disp_scale, thresholds, as_json) -> int:
+@QUIET
+def eval_disparity(disp: str, gt: str, mask_path: str | None, gt_scale: float | None, disp_scale: float | None,
+                   thresholds: tuple[float, ...], as_json: bool, quiet: bool) -> int:
     """Score the disparity map DISP against the ground truth GT.
 
     DISP and GT are .pfm (float; inf or NaN = no value), .npy (float array) or .png

@@ -4,19 +4,18 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import json
 import math
-import sys
 
 import click
 
-from epipolar.calibration.types import MonoCalibration
-from epipolar.cli._common import LENGTH, SourceCommand, guard_outputs, is_stdout, open_stream
+from epipolar.cli._common import LENGTH, guard_outputs, is_stdout, open_stream
+from epipolar.cli._vocabulary import QUIET, Command, output_option, pair_sources
+from epipolar.cli.pose_object import emit_record, lost_row, object_poses
 from epipolar.cli.track import UDP
 from epipolar.core.errors import InputError
 from epipolar.detection.markers import detect_markers, parse_dictionary
-from epipolar.io.camera_file import load_camera_file
-from epipolar.io.rig_file import load_rig_file
+from epipolar.io.camera_source import open_camera
+from epipolar.io.rig_file import open_rig
 from epipolar.io.tracks import UdpSender
 from epipolar.sources.frames import open_source
 from epipolar.sources.stereo import open_pairs
@@ -31,15 +30,13 @@ def _f(v, digits: int = 6) -> str:
     return f"{v:.{digits}f}" if math.isfinite(v) else "nan"
 
 
-@click.command("pose", cls=SourceCommand, quote=("--left", "--right", "--sbs"))
-@click.argument("src", required=False)
+@click.command("pose", cls=Command, renamed={"--out": "--output"}, to_inputs=("--left", "--right"))
+@click.argument("inputs", nargs=-1, metavar="SRC | LEFT RIGHT")
 @click.option("--camera", "camera_path", type=click.Path(dir_okay=False), default=None,
               help="Camera file (camera.json) for one camera: SRC is its camera index, video or images.")
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), default=None,
-              help="Rig file instead: the corners are triangulated (give --left/--right or --sbs).")
-@click.option("--left", "left", metavar="SRC", default=None, help="With --rig: the left source.")
-@click.option("--right", "right", metavar="SRC", default=None, help="With --rig: the right source.")
-@click.option("--sbs", "sbs", metavar="SRC", default=None, help="With --rig: one side-by-side source.")
+              help="Rig file instead: the corners are triangulated (give LEFT RIGHT, or one SRC with --sbs).")
+@click.option("--sbs", is_flag=True, help="With --rig: the one source is side by side (left view in the left half).")
 @click.option("--markers", "dictionary", default=None,
               help="Dictionary: DICT_4X4_50, DICT_5X5_100, DICT_APRILTAG_36h11, ...")
 @click.option("--marker-size", "marker_size", type=LENGTH, default=None,
@@ -49,17 +46,17 @@ def _f(v, digits: int = 6) -> str:
                    "frame from all its points (PnP), with --camera.")
 @click.option("--corner-sigma", "corner_sigma", type=click.FloatRange(0, None, min_open=True), default=0.2,
               show_default=True, help="Prior corner noise, pixels (raised to what the fit shows).")
-@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, allow_dash=True), default=None,
-              help="CSV file ('-': standard output).")
+@output_option("CSV file ('-': standard output).", allow_dash=True, dest="out_path")
 @click.option("--jsonl", "jsonl", type=click.Path(dir_okay=False, allow_dash=True), default=None,
               help="JSON lines to this file ('-': standard output).")
 @click.option("--udp", "udp", type=UDP, default=None, help="JSON datagrams to HOST:PORT.")
 @click.option("--fps", type=click.FloatRange(0, None, min_open=True), default=30.0, show_default=True,
               help="Frame i is at i/FPS seconds.")
 @click.option("--max-frames", type=click.IntRange(1, None), default=None)
-@click.option("-q", "--quiet", is_flag=True, help="No line per frame.")
-def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, points3d, corner_sigma, out_path, jsonl,
-         udp, fps, max_frames, quiet) -> int:
+@QUIET
+def pose(inputs: tuple[str, ...], camera_path: str | None, rig_path: str | None, sbs: bool, dictionary: str | None,
+         marker_size: float | None, points3d: str | None, corner_sigma: float, out_path: str | None,
+         jsonl: str | None, udp: tuple[str, int] | None, fps: float, max_frames: int | None, quiet: bool) -> int:
     """Pose of each ArUco/AprilTag marker per frame: cam_from_marker (metres, rotation) and sigma.
 
     One camera: solvePnP with the square-marker solver (IPPE); both solutions' errors are
@@ -76,42 +73,43 @@ def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, 
     Examples:
       epipolar pose --camera camera.json --markers DICT_4X4_50 --marker-size 5cm 0
       epipolar pose --camera camera.json --points3d cube.yaml shots/ -o cube_poses.csv
-      epipolar pose --rig rig.json --left left/ --right right/ --markers DICT_APRILTAG_36h11 --marker-size 10cm -o m.csv
+      epipolar pose --rig rig.json left/ right/ --markers DICT_APRILTAG_36h11 --marker-size 10cm -o m.csv
     """
+    src = inputs[0] if len(inputs) == 1 and not sbs else None
     if points3d is not None:
         if camera_path is None or rig_path is not None or src is None or marker_size is not None:
             raise click.UsageError("--points3d FILE takes --camera CAMERA and one SRC (and no --rig or --marker-size)")
-        from epipolar.cli.pose_object import object_poses
-
         return object_poses(src, camera_path, points3d, dictionary, corner_sigma, out_path, jsonl, udp, fps, max_frames,
                             quiet)
     if dictionary is None or marker_size is None:
         raise click.UsageError("give --markers DICT and --marker-size LENGTH (or --points3d FILE for a 3-D object)")
     if (camera_path is None) == (rig_path is None):
-        raise click.UsageError("give --camera CAMERA with SRC, or --rig RIG with --left/--right (or --sbs)")
-    if camera_path is not None and (src is None or left or right or sbs):
-        raise click.UsageError("with --camera give one SRC (and no --left/--right/--sbs)")
-    if rig_path is not None and src is not None:
-        raise click.UsageError("with --rig give --left SRC --right SRC (or --sbs SRC), not a bare SRC")
+        raise click.UsageError("give --camera CAMERA with SRC, or --rig RIG with LEFT RIGHT (or --sbs SRC)")
+    if camera_path is not None and src is None:
+        raise click.UsageError("with --camera give one SRC (and no --sbs)")
+    left = right = sbs_source = None
+    if rig_path is not None:
+        left, right, sbs_source = pair_sources(inputs, sbs)
     if is_stdout(out_path) and is_stdout(jsonl):
         raise click.UsageError("-o - and --jsonl - both write to standard output; give one of them a file name")
-    guard_outputs(streams=[out_path, jsonl], inputs=[camera_path, rig_path, src, left, right, sbs])
+    guard_outputs(streams=[out_path, jsonl], inputs=[camera_path, rig_path, src, left, right, sbs_source])
     size_m = marker_size
     name, _ = parse_dictionary(dictionary)
     to_stdout = is_stdout(jsonl)
     human = (lambda text: click.echo(text, err=True)) if to_stdout or is_stdout(out_path) else click.echo
     with contextlib.ExitStack() as stack:
         if camera_path is not None:
-            cam = load_camera_file(camera_path)
-            camera = cam.camera if isinstance(cam, MonoCalibration) else cam
-            source = stack.enter_context(open_source(src if not str(src).isdigit() else int(src), color=False))
+            assert src is not None  # one SRC with --camera, checked above
+            camera = open_camera(camera_path).camera
+            source = stack.enter_context(open_source(int(src) if src.isdigit() else src, color=False))
 
             def read(source=source):
                 frame = source.read()
                 return None if frame is None else (frame.image, None)
         else:
-            rig, _, _ = load_rig_file(rig_path)
-            reader = stack.enter_context(open_pairs(left, right, sbs=sbs))
+            assert rig_path is not None  # --camera or --rig, checked above
+            rig = open_rig(rig_path).rig
+            reader = stack.enter_context(open_pairs(left, right, sbs=sbs_source))
 
             def read(reader=reader):
                 pair = reader.read()
@@ -157,17 +155,11 @@ def pose(src, camera_path, rig_path, left, right, sbs, dictionary, marker_size, 
             if not results:
                 records.append({"frame": n, "time_s": t, "state": "lost", "id": None})
                 if writer is not None:
-                    writer.writerow([n, _f(t), "", "nan", "nan", "nan", "nan", "lost"] + ["nan"] * 7 + [""])
+                    writer.writerow(lost_row(n, t))
                 if not quiet:
                     human(f"{n:5d}  lost: no {name} marker" + (" in both views" if image_r is not None else ""))
             for rec in records:
-                line = json.dumps(rec, separators=(",", ":"))
-                if to_stdout:
-                    sys.stdout.write(line + "\n")
-                elif json_file is not None:
-                    json_file.write(line + "\n")
-                if sender is not None:
-                    sender.send(rec)
+                emit_record(rec, to_stdout=to_stdout, json_file=json_file, sender=sender)
             n += 1
             seen += bool(results)
     if n == 0:

@@ -7,15 +7,14 @@ import csv
 import json
 import math
 import sys
+from typing import Any, TextIO
 
 import click
 
-from epipolar.calibration.dlt import pose_from_points3d
-from epipolar.calibration.types import MonoCalibration
 from epipolar.cli._common import guard_outputs, is_stdout, open_stream
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.points3d import detect_points3d
-from epipolar.io.camera_file import load_camera_file
+from epipolar.io.camera_source import open_camera
 from epipolar.io.tracks import UdpSender
 from epipolar.sources.frames import open_source
 from epipolar.targets.points3d import PointTarget, load_points3d
@@ -24,7 +23,7 @@ from epipolar.targets.points3d import PointTarget, load_points3d
 OBJECT_COLUMNS = ("frame", "time_s", "marker_id", "x_m", "y_m", "z_m", "sigma_m", "state", "rx_rad", "ry_rad",
                   "rz_rad", "rotation_sigma_deg", "reprojection_px", "alternative_px", "ambiguity", "method")
 
-__all__ = ["object_poses", "OBJECT_COLUMNS"]
+__all__ = ["emit_record", "lost_row", "object_poses", "OBJECT_COLUMNS"]
 
 
 def _f(v, digits: int = 6) -> str:
@@ -32,9 +31,28 @@ def _f(v, digits: int = 6) -> str:
     return f"{v:.{digits}f}" if math.isfinite(v) else "nan"
 
 
-def object_poses(src, camera_path: str, points3d: str, dictionary: str | None, corner_sigma: float,
-                 out_path: str | None, jsonl: str | None, udp, fps: float, max_frames: int | None, quiet: bool) -> int:
+def lost_row(frame: int, time_s: float) -> list[str]:
+    """The CSV row of a frame without a pose."""
+    return [str(frame), _f(time_s), "", "nan", "nan", "nan", "nan", "lost"] + ["nan"] * 7 + [""]
+
+
+def emit_record(rec: dict[str, Any], *, to_stdout: bool, json_file: TextIO | None, sender: UdpSender | None) -> None:
+    """One frame's record as a JSON line (standard output or the file) and a UDP datagram."""
+    line = json.dumps(rec, separators=(",", ":"))
+    if to_stdout:
+        sys.stdout.write(line + "\n")
+    elif json_file is not None:
+        json_file.write(line + "\n")
+    if sender is not None:
+        sender.send(rec)
+
+
+def object_poses(src: str, camera_path: str, points3d: str, dictionary: str | None, corner_sigma: float,
+                 out_path: str | None, jsonl: str | None, udp: tuple[str, int] | None, fps: float,
+                 max_frames: int | None, quiet: bool) -> int:
     """Pose the object in every frame of ``src`` and write the rows (CSV, JSON lines, UDP) as ``pose`` does."""
+    from epipolar.calibration.dlt import pose_from_points3d  # SciPy: loads when the command runs
+
     guard_outputs(streams=[out_path, jsonl], inputs=[camera_path, points3d, src])
     if is_stdout(out_path) and is_stdout(jsonl):
         raise click.UsageError("-o - and --jsonl - both write to standard output; give one of them a file name")
@@ -44,8 +62,7 @@ def object_poses(src, camera_path: str, points3d: str, dictionary: str | None, c
     if target.dictionary is None:
         raise InputError(f"{points3d}: the 3-D target names no marker dictionary; add 'dictionary: DICT_...' to it "
                          "or give --markers DICT")
-    cam = load_camera_file(camera_path)
-    camera = cam.camera if isinstance(cam, MonoCalibration) else cam
+    camera = open_camera(camera_path).camera
     to_stdout = is_stdout(jsonl) or is_stdout(out_path)
     human = (lambda text: click.echo(text, err=True)) if to_stdout else click.echo
     n = seen = 0
@@ -86,16 +103,10 @@ def object_poses(src, camera_path: str, points3d: str, dictionary: str | None, c
             else:
                 rec = {"frame": n, "time_s": t, "state": "lost", "id": None, "reason": det.reason}
                 if writer is not None:
-                    writer.writerow([n, _f(t), "", "nan", "nan", "nan", "nan", "lost"] + ["nan"] * 7 + [""])
+                    writer.writerow(lost_row(n, t))
                 if not quiet:
                     human(f"{n:5d}  lost: {det.reason or 'no pose fits the points'}")
-            line = json.dumps(rec, separators=(",", ":"))
-            if is_stdout(jsonl):
-                sys.stdout.write(line + "\n")
-            elif json_file is not None:
-                json_file.write(line + "\n")
-            if sender is not None:
-                sender.send(rec)
+            emit_record(rec, to_stdout=is_stdout(jsonl), json_file=json_file, sender=sender)
             n += 1
     if n == 0:
         raise InputError("no frames")

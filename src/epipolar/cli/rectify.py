@@ -7,11 +7,13 @@ from pathlib import Path
 import click
 import numpy as np
 
-from epipolar.cli._common import guard_outputs, read_pair
+from epipolar.cli._common import guard_outputs
+from epipolar.cli._vocabulary import QUIET, Command, output_option, stereo_inputs, stereo_sources
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
-from epipolar.io.rig_file import load_rig_file
+from epipolar.io.rig_file import open_rig
+from epipolar.sources.pairs import read_pair
 from epipolar.stereo.features import match_features, rectified_feature_offsets
 from epipolar.stereo.hartley import rectify_uncalibrated
 from epipolar.stereo.rectification import (
@@ -26,35 +28,29 @@ from epipolar.stereo.rectifier import Rectifier, draw_rectified_pair
 WARN_OFFSET_PX = 0.5
 
 
-def _load_rig(path: str):
-    rig, rect, _calibration = load_rig_file(path)
-    return rig, rect
-
-
 def _write_png(path: Path, image: np.ndarray) -> None:
     write_image(path, image)
 
 
-@click.command()
+@click.command(cls=Command, renamed={"--out": "--output"}, flags={"--split": ("sbs", "--sbs")})
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False),
               help="Rig file (rig.json) from 'epipolar calibrate-stereo'. Needed unless --method hartley.")
-@click.argument("left")
-@click.argument("right", required=False)
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), required=True,
-              help="Folder for left_rect.png, right_rect.png and pair_lines.png (created if missing).")
+@stereo_inputs(sbs_help="The one input is a side-by-side image holding both views (left half, right half).")
+@output_option("Folder for left_rect.png, right_rect.png and pair_lines.png (created if missing).", required=True,
+               dir_okay=True, file_okay=False, dest="out_dir")
 @click.option("--method", type=click.Choice([m.value for m in RectifyMethod]), default=None,
               help="bouguet: from the calibrated rig. hartley: from features matched in these two images "
                    "(no calibration needed; no metric depth). Default: the rig file's rectification, else bouguet.")
 @click.option("--alpha", type=click.FloatRange(0, 1), default=None,
               help="0: crop to pixels valid in both images; 1: keep every source pixel. [default: 0]")
-@click.option("--split", type=click.Choice(["sbs"]), default=None,
-              help="sbs: LEFT is one side-by-side image holding both views (left half, right half); omit RIGHT.")
 @click.option("--step", "step_px", type=click.IntRange(2, None), default=16, show_default=True,
               help="Distance between the lines of pair_lines.png, pixels.")
 @click.option("--max-offset", "max_offset_px", type=click.FloatRange(0, None, min_open=True), default=None,
               help="Exit with code 3 when matched features are further apart than this across the epipolar "
                    "lines (median, pixels), or too few match to tell.")
-def rectify(rig_path, left, right, out_dir, method, alpha, split, step_px, max_offset_px) -> int:
+@QUIET
+def rectify(rig_path: str | None, inputs: tuple[str, ...], sbs: bool, out_dir: str, method: str | None,
+            alpha: float | None, step_px: int, max_offset_px: float | None, quiet: bool) -> int:
     """Rectify a stereo pair and draw the lines that show whether it worked.
 
     Writes OUT/left_rect.png, OUT/right_rect.png and OUT/pair_lines.png (the pair side by
@@ -67,7 +63,7 @@ def rectify(rig_path, left, right, out_dir, method, alpha, split, step_px, max_o
     Examples:
       epipolar rectify --rig rig.json left.png right.png -o rect/
       epipolar rectify --rig rig.json left.png right.png -o rect/ --alpha 1
-      epipolar rectify --rig rig.json pair.jpg --split sbs -o rect/
+      epipolar rectify --rig rig.json --sbs pair.jpg -o rect/
       epipolar rectify left.png right.png -o rect/ --method hartley   no calibration
       epipolar rectify --rig rig.json l.png r.png -o rect/ --max-offset 0.5   fail a moved rig
 
@@ -76,14 +72,16 @@ def rectify(rig_path, left, right, out_dir, method, alpha, split, step_px, max_o
     With --method hartley and a rig, the images are undistorted with the rig's cameras.
     Exit codes: 0 done, 1 error (message says why), 2 usage, 3 offset above --max-offset.
     """
+    left, right = stereo_sources(inputs, sbs)
     out = Path(out_dir)
     guard_outputs(outputs=[out / n for n in ("left_rect.png", "right_rect.png", "pair_lines.png")], folders=[out],
                   inputs=[rig_path, left, right])
-    left_img, right_img = read_pair(left, right, split)
+    left_img, right_img = read_pair(left, right, sbs=sbs)
 
     rig = rect = None
     if rig_path is not None:
-        rig, rect = _load_rig(rig_path)
+        setup = open_rig(rig_path)
+        rig, rect = setup.rig, setup.stored_rectification
     elif method != RectifyMethod.HARTLEY:
         raise click.UsageError("give --rig rig.json (or --method hartley to rectify without calibration)")
     if method is not None or alpha is not None:
@@ -122,7 +120,8 @@ def rectify(rig_path, left, right, out_dir, method, alpha, split, step_px, max_o
     _write_png(out / "right_rect.png", right_rect)
     _write_png(out / "pair_lines.png", draw_rectified_pair(left_rect, right_rect, step_px=step_px,
                                                              vertical=rect.vertical))
-    _report(rect, source)
+    if not quiet:
+        _report(rect, source)
     offsets = rectified_feature_offsets(left_img, right_img, rect, left_camera=cameras[0], right_camera=cameras[1],
                                         matches=matched)
     code = _report_check(rect, offsets, max_offset_px)

@@ -7,18 +7,20 @@ from pathlib import Path
 
 import click
 
-from epipolar.cli._common import BOARD, IMAGE_SIZE, LENGTH, QUIET, guard_outputs, progress_bar
-from epipolar.core.camera import LensModel
+from epipolar.cli._common import BOARD, IMAGE_SIZE, LENGTH, guard_outputs, progress_bar
+from epipolar.cli._vocabulary import QUIET, Command, output_option
+from epipolar.core.camera import ImageSize, LensModel
 from epipolar.synth.calibration_sets import render_calibration_set
 from epipolar.synth.cameras import demo_camera, demo_rig
 from epipolar.synth.options import RenderOptions
 from epipolar.synth.stereo_sets import render_stereo_set
+from epipolar.targets.board import Board
 
 
-@click.command()
+@click.command(cls=Command, renamed={"--out": "--output"})
 @click.option("--board", "board", type=BOARD, required=True, help="Board spec or board file.")
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), required=True,
-              help="Folder for the images and truth.json (created if missing).")
+@output_option("Folder for the images and truth.json (created if missing).", required=True, dir_okay=True,
+               file_okay=False, dest="out_dir")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default=LensModel.STANDARD.value,
               show_default=True, help="Lens model of the demo camera.")
 @click.option("--views", type=click.IntRange(min=1), default=20, show_default=True,
@@ -43,8 +45,9 @@ from epipolar.synth.stereo_sets import render_stereo_set
               help="Render a camera array instead: ring (4 cameras looking inwards, neighbours share views) or bar "
                    "(3 cameras side by side); c1/frame_000.png, c2/frame_000.png, ... (--views frames).")
 @QUIET
-def render(board, out_dir, model, views, seed, image_size, noise, blur, supersample, partial, stereo,
-           baseline_m, array, quiet) -> None:
+def render(board: Board, out_dir: str, model: str, views: int, seed: int, image_size: ImageSize, noise: float,
+           blur: float, supersample: int, partial: bool, stereo: bool, baseline_m: float | None, array: str | None,
+           quiet: bool) -> None:
     """Render synthetic calibration images through a known camera, with the truth.
 
     Writes view_000.png, view_001.png, ... and truth.json (the camera, the board, each

@@ -8,12 +8,13 @@ from pathlib import Path
 import click
 
 from epipolar.cli._common import console, guard_outputs, is_stdout, messages_to_stderr, text_output
+from epipolar.cli._vocabulary import QUIET, Command, output_option
 from epipolar.core.checks import describe_value
 from epipolar.core.documents import parse_json
 from epipolar.core.errors import EpipolarError, FileFormatError
 from epipolar.core.files import read_text_file
-from epipolar.io.camera_file import load_camera_file
-from epipolar.io.rig_file import load_rig_file
+from epipolar.io.camera_file import open_camera_file
+from epipolar.io.rig_file import open_rig
 
 
 def _kind(path: Path) -> str:
@@ -33,14 +34,14 @@ def _kind(path: Path) -> str:
     return "camera"
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("--images", "images", multiple=True, type=click.Path(file_okay=False),
               help="Folder holding the calibration images (repeatable), for thumbnails and the rectified pair "
                    "when the paths recorded in FILE do not exist here.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), required=True,
-              help="HTML file to write ('-': standard output).")
-def report(file, images, output) -> int:
+@output_option("HTML file to write ('-': standard output).", required=True, allow_dash=True)
+@QUIET
+def report(file: str, images: tuple[str, ...], output: str, quiet: bool) -> int:
     """Write an HTML report of a camera, rig or array file, or a batch's frames.csv (its timeline).
 
     The report is one file with everything inside (no network needed): parameters with
@@ -75,15 +76,14 @@ def report(file, images, output) -> int:
 
         html = array_report(load_array(path), images=list(images), title=f"Camera array report: {path.name}")
     elif kind == "rig":
-        rig, rect, calibration = load_rig_file(path)
-        html = rig_report(calibration if calibration is not None else rig, rectification=rect, images=list(images),
-                          title=f"Stereo rig report: {path.name}")
+        html = rig_report(open_rig(path), images=list(images), title=f"Stereo rig report: {path.name}")
     else:
-        html = camera_report(load_camera_file(path), images=list(images), title=f"Camera report: {path.name}")
+        html = camera_report(open_camera_file(path), images=list(images), title=f"Camera report: {path.name}")
     with text_output(output, ".html") as target:
         write_report(target, html)
     with messages_to_stderr(is_stdout(output)):
-        console.print(f"wrote {'standard output' if is_stdout(output) else output} ({len(html) / 1e6:.1f} MB)")
+        if not quiet:
+            console.print(f"wrote {'standard output' if is_stdout(output) else output} ({len(html) / 1e6:.1f} MB)")
     return 0
 
 

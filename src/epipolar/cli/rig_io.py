@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
 from epipolar.cli._common import IMAGE_SIZE, guard_outputs, is_stdout, text_output
+from epipolar.cli._vocabulary import QUIET
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.errors import EpipolarError
 from epipolar.core.units import parse_length
@@ -14,7 +16,7 @@ from epipolar.io.kalibr import export_kalibr_array, export_kalibr_camchain
 from epipolar.io.kitti import import_kitti
 from epipolar.io.middlebury import import_middlebury
 from epipolar.io.opencv import export_opencv_stereo, import_opencv_stereo
-from epipolar.io.rig_file import load_rig_file, save_rig
+from epipolar.io.rig_file import open_rig, save_rig
 from epipolar.io.ros import export_ros_stereo
 from epipolar.stereo.rectification import Rectification
 from epipolar.stereo.rig import StereoRig
@@ -32,7 +34,7 @@ class UnitType(click.ParamType):
 
     name = "UNIT"
 
-    def convert(self, value, param, ctx) -> float:
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> float:
         if isinstance(value, float):
             return value
         text = str(value).strip()
@@ -71,8 +73,9 @@ def _summary(rig: StereoRig, rect: Rectification | None) -> str:
               help="opencv: both cameras' lens model, when the file does not say and the coefficients do not tell.")
 @click.option("--cameras", default=None, metavar="L,R",
               help="kitti: which cameras are left and right: 2,3 colour (default) or 0,1 grey.")
+@QUIET
 def import_rig(input_file: Path, fmt: str, output: str, image_size: ImageSize | None, unit: float | None,
-               intrinsics: Path | None, model: str | None, cameras: str | None) -> None:
+               intrinsics: Path | None, model: str | None, cameras: str | None, quiet: bool) -> None:
     """Make an epipolar rig file from OpenCV stereo YAML or a data set's calibration.
 
     \b
@@ -118,8 +121,9 @@ def import_rig(input_file: Path, fmt: str, output: str, image_size: ImageSize | 
         rig, rect = import_kitti(input_file, cameras=cameras or "2,3", image_size=image_size)
     with text_output(output, ".json") as path:
         save_rig(path, rig, rectification=rect)
-    click.echo(f"wrote {'standard output' if is_stdout(output) else output}: {_summary(rig, rect)}",
-               err=is_stdout(output))
+    if not quiet:
+        click.echo(f"wrote {'standard output' if is_stdout(output) else output}: {_summary(rig, rect)}",
+                   err=is_stdout(output))
 
 
 def _is_array_file(path: Path) -> bool:
@@ -146,7 +150,8 @@ def _is_array_file(path: Path) -> bool:
                    "right.yaml.")
 @click.option("--drop-k3", is_flag=True, default=False,
               help="kalibr: export a camera with k3 != 0 without it (Kalibr's radtan has k1 k2 p1 p2 only).")
-def export_rig(rig_json: Path, fmt: str, output: str, drop_k3: bool) -> None:
+@QUIET
+def export_rig(rig_json: Path, fmt: str, output: str, drop_k3: bool, quiet: bool) -> None:
     """Write a rig file in OpenCV's, ROS's or Kalibr's format.
 
     \b
@@ -192,17 +197,19 @@ def export_rig(rig_json: Path, fmt: str, output: str, drop_k3: bool) -> None:
         array = load_array(rig_json)
         with text_output(output, ".yaml") as path:
             export_kalibr_array(path, array, drop_k3=drop_k3)
-        click.echo(f"wrote {'standard output' if is_stdout(output) else output} (kalibr): {len(array.cameras)} cameras, "
-                   + ", ".join(f"cam{i} = {n}" for i, n in enumerate(array.names)), err=is_stdout(output))
+        if not quiet:
+            click.echo(f"wrote {'standard output' if is_stdout(output) else output} (kalibr): {len(array.cameras)} cameras, "
+                       + ", ".join(f"cam{i} = {n}" for i, n in enumerate(array.names)), err=is_stdout(output))
         return
-    rig, rect, calibration = load_rig_file(rig_json)
-    obj = calibration if calibration is not None else rig
-    rectification = rect if calibration is None else None
+    obj = open_rig(rig_json)
+    rig, rect = obj.rig, obj.stored_rectification
+    rectification = None
     note = "" if rect is not None or fmt == "kalibr" else f" (no rectification in {rig_json}: Bouguet's, alpha 0)"
     name, err = ("standard output", True) if is_stdout(output) else (output, False)
     if fmt == "ros":
         left, right = export_ros_stereo(output, obj, rectification=rectification)
-        click.echo(f"wrote {left} and {right} (ros camera_info){note}: {_summary(rig, rect)}")
+        if not quiet:
+            click.echo(f"wrote {left} and {right} (ros camera_info){note}: {_summary(rig, rect)}")
         return
     with text_output(output, ".yaml") as path:
         if fmt == "opencv":
@@ -210,9 +217,11 @@ def export_rig(rig_json: Path, fmt: str, output: str, drop_k3: bool) -> None:
         else:
             export_kalibr_camchain(path, obj, drop_k3=drop_k3)
     if fmt == "opencv":
-        click.echo(f"wrote {name} (opencv){note}: {_summary(rig, rect)}", err=err)
+        if not quiet:
+            click.echo(f"wrote {name} (opencv){note}: {_summary(rig, rect)}", err=err)
     else:
-        click.echo(f"wrote {name} (kalibr): {_summary(rig, None)}", err=err)
+        if not quiet:
+            click.echo(f"wrote {name} (kalibr): {_summary(rig, None)}", err=err)
 
 
 COMMANDS = [import_rig, export_rig]

@@ -7,6 +7,7 @@ import math
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -15,12 +16,17 @@ from epipolar.apps.run_options import parse_period, parse_rows
 from epipolar.apps.runmode import CycleResult, RunMode, RunOptions
 from epipolar.apps.show import ShowKind
 from epipolar.apps.triggers import continuous_trigger, lines_trigger, period_trigger
-from epipolar.cli._common import RANGE, ParsedType, SourceCommand, guard_outputs
-from epipolar.core.errors import InputError
+from epipolar.cli._common import RANGE, ParsedType, guard_outputs
+from epipolar.cli._options import disparity_options, matcher_knobs
+from epipolar.cli._vocabulary import QUIET, Command, output_option, pair_sources, stereo_inputs
 from epipolar.depth.disparity import Preset
-from epipolar.io.rig_file import load_rig_corrections, load_rig_file
+from epipolar.depth.settings import DepthSettings
+from epipolar.io.rig_file import open_rig
 from epipolar.sources.stereo import open_pairs
-from epipolar.stereo.rectification import rectify_calibrated
+
+if TYPE_CHECKING:
+    from epipolar.calibration.health import HealthMonitor
+    from epipolar.calibration.setups import StereoSetup
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +35,7 @@ ROWS = ParsedType("TOP..BOTTOM", parse_rows)
 PERIOD = ParsedType("TIME", parse_period)
 
 
-def _monitor(rig, rect, calibration, enabled: bool):
+def _monitor(setup: StereoSetup, enabled: bool) -> HealthMonitor | None:
     if not enabled:
         return None
     try:
@@ -38,7 +44,7 @@ def _monitor(rig, rect, calibration, enabled: bool):
         click.echo("warning: the calibration health check is not available in this version; running without it "
                    "(--no-health hides this)", err=True)
         return None
-    return HealthMonitor(rig, rect, options=None, calibration=calibration)
+    return HealthMonitor(setup)
 
 
 def _line(result: CycleResult) -> str:
@@ -55,19 +61,15 @@ def _line(result: CycleResult) -> str:
     return f"{text}  [{r.detail}]" if r.detail else text
 
 
-@click.command("run", cls=SourceCommand, quote=("--left", "--right", "--sbs"))
+@click.command("run", cls=Command, renamed={"--out": "--output", "--every": "--interval"},
+               to_inputs=("--left", "--right"))
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), required=True,
               help="Rig file (rig.json) from 'epipolar calibrate-stereo'.")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False), required=True,
-              help="The distances file, rewritten atomically every cycle.")
-@click.option("--left", "left", metavar="SRC", default=None,
-              help="Left camera: a device index (0), a video file, an image folder or a glob.")
-@click.option("--right", "right", metavar="SRC", default=None, help="Right camera, as --left.")
-@click.option("--sbs", "sbs", metavar="SRC", default=None,
-              help="One side-by-side source instead (left view in the left half).")
+@stereo_inputs(metavar="LEFT RIGHT", sbs_help="The one source is side by side (left view in the left half).")
+@output_option("The distances file, rewritten atomically every cycle.", required=True, dest="out_path")
 @click.option("--trigger", type=click.Choice(["stdin"]), default=None,
               help="stdin: one cycle per line on standard input (end of input or a line 'quit' ends the run).")
-@click.option("--every", "every_s", type=PERIOD, default=None,
+@click.option("--interval", "interval_s", type=PERIOD, default=None,
               help="One cycle every TIME (0.5s, 200ms), on a fixed grid. Default: continuously.")
 @click.option("--once", is_flag=True, help="One cycle, then exit.")
 @click.option("--max-cycles", type=click.IntRange(1, None), default=None, help="Stop after N cycles.")
@@ -80,15 +82,14 @@ def _line(result: CycleResult) -> str:
 @click.option("--rows", type=ROWS, default="0..1", show_default=True,
               help="Band of rows used, fractions of the image height from the top (0.3..0.9 leaves out "
                    "the sky and the ground).")
-@click.option("--preset", type=click.Choice([p.value for p in Preset]), default="fast", show_default=True,
-              help="Disparity settings.")
+@disparity_options(preset=Preset.FAST.value)
 @click.option("--health-every", type=click.IntRange(1, None), default=10, show_default=True,
               help="Check the calibration on the first cycle and then every N good cycles.")
 @click.option("--no-health", is_flag=True, help="Do not check the calibration.")
 @click.option("--auto-correct", is_flag=True,
               help="When the health check says suspect and a correction of the right camera's pitch and roll is "
                    "well determined and lowers the vertical error, apply it for the following cycles and write the "
-                   "corrected rig beside OUT (OUT's stem + .corrected-rig.json); the file's health line says so.")
+                   "corrected rig beside the -o file (its stem + .corrected-rig.json); the file's health line says so.")
 @click.option("--retry", type=click.IntRange(0, None), default=0, show_default=True,
               help="Failed cycles in a row tolerated (a camera is opened again) before the run stops.")
 @click.option("--retry-delay", "retry_delay_s", type=PERIOD, default="1s", show_default=True,
@@ -98,15 +99,17 @@ def _line(result: CycleResult) -> str:
 @click.option("--show", "show", type=click.Choice([s.value for s in ShowKind]), multiple=True,
               help="Write a picture per cycle: edges, disparity or distance (repeat for several).")
 @click.option("--show-dir", type=click.Path(file_okay=False), default=None,
-              help="Folder for the --show pictures (edges.png, ...). Default: the folder of --out.")
-@click.option("-q", "--quiet", is_flag=True, help="No line per cycle (warnings and the final message still).")
-def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles, n_sectors, percentile, range_m,
-        rows, preset, health_every, no_health, auto_correct, retry, retry_delay_s, jsonl, show, show_dir,
-        quiet) -> int:
+              help="Folder for the --show pictures (edges.png, ...). Default: the folder of -o.")
+@QUIET
+def run(rig_path: str, inputs: tuple[str, ...], sbs: bool, out_path: str, trigger: str | None,
+        interval_s: float | None, once: bool, max_cycles: int | None, n_sectors: int, percentile: float,
+        range_m: tuple[float, float], rows: tuple[float, float], health_every: int, no_health: bool,
+        auto_correct: bool, retry: int, retry_delay_s: float, jsonl: str | None, show: tuple[str, ...],
+        show_dir: str | None, quiet: bool, **knobs: Any) -> int:
     """Measure the distance to the nearest obstacle per sector, cycle after cycle, into a file.
 
     Each cycle acquires a pair, rectifies it, matches it, turns disparity into depth and
-    writes OUT: a few '# key: value' header lines (time, cycle, status, ...) and one line
+    writes the -o file: a few '# key: value' header lines (time, cycle, status, ...) and one line
     per sector, left to right: index, angles (degrees), distance and its sigma (metres,
     nan = unknown), fraction of measured pixels. The status is ok, calibration-suspect
     (the health check says the rig moved), stale (this cycle failed: the last good
@@ -114,11 +117,11 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
 
     \b
     Examples:
-      epipolar run --rig rig.json --left 0 --right 1 --out /run/distances.txt
-      epipolar run --rig rig.json --sbs 0 --out d.txt --every 0.5s --retry 5
-      navigator | epipolar run --rig rig.json --left 0 --right 1 --out d.txt --trigger stdin
-      epipolar run --rig rig.json --left left/ --right right/ --out d.txt --once --show distance
-      epipolar run --rig rig.json --left l.mp4 --right r.mp4 --out d.txt --range 50cm..8m --rows 0.2..0.8
+      epipolar run --rig rig.json 0 1 -o /run/distances.txt
+      epipolar run --rig rig.json --sbs 0 -o d.txt --interval 0.5s --retry 5
+      navigator | epipolar run --rig rig.json 0 1 -o d.txt --trigger stdin
+      epipolar run --rig rig.json left/ right/ -o d.txt --once --show distance
+      epipolar run --rig rig.json l.mp4 r.mp4 -o d.txt --range 50cm..8m --rows 0.2..0.8
     \b
     Read it:  awk '!/^#/ {print $1, $4}' d.txt      (sector, distance in metres)
               awk '/^# status:/ {print $3}' d.txt   (ok, calibration-suspect, stale, no-data, stopped)
@@ -128,12 +131,9 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
     before the run (message says why), 2 usage, 3 the source failed (the file says stale
     or no-data), 130 Ctrl-C (SIGINT), 143 SIGTERM, 129 SIGHUP: the file then says stopped.
     """
-    if sbs is not None and (left is not None or right is not None):
-        raise click.UsageError("give --left and --right, or --sbs, not both")
-    if sbs is None and (left is None or right is None):
-        raise click.UsageError("give --left SRC and --right SRC (or one side-by-side --sbs SRC)")
-    if trigger is not None and every_s is not None:
-        raise click.UsageError("give --trigger stdin or --every, not both")
+    left, right, sbs_source = pair_sources(inputs, sbs)
+    if trigger is not None and interval_s is not None:
+        raise click.UsageError("give --trigger stdin or --interval, not both")
     if once and max_cycles not in (None, 1):
         raise click.UsageError("--once is one cycle; leave out --max-cycles")
     if show_dir is not None and not show:
@@ -143,26 +143,24 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
     show_folder = Path(show_dir) if show_dir is not None else Path(out_path).parent
     corrected = [corrected_rig_path(out_path)] if auto_correct else []
     guard_outputs(outputs=[out_path, *(show_folder / f"{kind}.png" for kind in show), *corrected], streams=[jsonl],
-                  inputs=[rig_path, left, right, sbs], folders=[show_dir])
+                  inputs=[rig_path, left, right, sbs_source], folders=[show_dir])
 
-    rig, rect, calibration = load_rig_file(rig_path)
-    if rect is None:
-        rect = rectify_calibrated(rig)
-    if not rect.has_metric_depth:
-        raise InputError(f"{rig_path}: its rectification has no metric depth (an uncalibrated rectification); "
-                         "calibrate the rig with 'epipolar calibrate-stereo'")
+    setup = open_rig(rig_path)
+    setup.require_metric()
     near_m, far_m = range_m
+    matcher = matcher_knobs(knobs)
+    disparity = DepthSettings.from_knobs(**matcher).disparity
     options = RunOptions(n_sectors=n_sectors, percentile=percentile, rows=rows, near_m=near_m, far_m=far_m,
-                         preset=preset, health_every=health_every, retry=retry, retry_delay_s=retry_delay_s,
-                         max_cycles=1 if once else max_cycles, jsonl=jsonl, show=tuple(show), show_dir=show_dir,
-                         auto_correct=auto_correct)
-    monitor = _monitor(rig, rect, calibration, not no_health)
-    mode = RunMode(rig, out_path, lambda: open_pairs(left, right, sbs=sbs, read_ahead=True), rect=rect, calibration=calibration,
-                   options=options, monitor=monitor, rig_path=str(rig_path), corrections=load_rig_corrections(rig_path))
+                         preset=matcher["preset"], disparity=disparity, health_every=health_every,
+                         retry=retry, retry_delay_s=retry_delay_s, max_cycles=1 if once else max_cycles, jsonl=jsonl,
+                         show=tuple(ShowKind(s) for s in show), show_dir=show_dir, auto_correct=auto_correct)
+    monitor = _monitor(setup, not no_health)
+    mode = RunMode(setup, out_path, lambda: open_pairs(left, right, sbs=sbs_source, read_ahead=True), options=options,
+                   monitor=monitor)
     if trigger == "stdin":
         ticks: Iterator[object] = lines_trigger(sys.stdin)
-    elif every_s is not None:
-        ticks = period_trigger(every_s)
+    elif interval_s is not None:
+        ticks = period_trigger(interval_s)
     else:
         ticks = continuous_trigger()
 
@@ -179,7 +177,7 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
 
     if not quiet:
         how = ("one per line on standard input" if trigger == "stdin" else
-               f"every {every_s:g} s" if every_s is not None else "continuously")
+               f"every {interval_s:g} s" if interval_s is not None else "continuously")
         click.echo(f"run mode: {rig_path}, {n_sectors} sectors, {near_m:g}..{far_m:g} m, cycles {how}; "
                    f"writing {out_path}", err=True)
     summary = mode.run(ticks, on_cycle=on_cycle)

@@ -6,19 +6,22 @@ import contextlib
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 import cv2
 
-from epipolar.cli._common import RANGE, ParsedType, SourceCommand, guard_outputs, is_stdout, open_stream
+from epipolar.cli._common import ParsedType, guard_outputs, is_stdout, open_stream
+from epipolar.cli._options import track_options, tracker_options
+from epipolar.cli._vocabulary import QUIET, Command, output_option, pair_sources, stereo_inputs
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
-from epipolar.io.rig_file import load_rig_file
+from epipolar.io.rig_file import open_rig
 from epipolar.io.tracks import TrackCsvWriter, UdpSender, parse_udp_address
-from epipolar.sources.images import read_image
+from epipolar.sources.images import as_image
 from epipolar.sources.stereo import StereoSource, open_pairs
-from epipolar.tracking.color import COLORS, parse_color, pick_color
-from epipolar.tracking.tracker import Tracker, TrackOptions, TrackPoint, draw_track
+from epipolar.tracking.color import pick_color
+from epipolar.tracking.tracker import Tracker, TrackPoint, draw_track
 
 
 def _parse_roi(text: str) -> tuple[int, int, int, int]:
@@ -28,7 +31,6 @@ def _parse_roi(text: str) -> tuple[int, int, int, int]:
     return tuple(int(p) for p in parts)  # type: ignore[return-value]
 
 
-COLOR = ParsedType("NAME|H-H,S-S,V-V", parse_color)
 UDP = ParsedType("HOST:PORT", parse_udp_address)
 ROI = ParsedType("X,Y,W,H", _parse_roi)
 
@@ -60,49 +62,27 @@ def _remaining_frames(reader) -> str | None:
     return None
 
 
-@click.command("track", cls=SourceCommand, quote=("--left", "--right", "--sbs"))
+@click.command("track", cls=Command, renamed={"--out": "--output"}, to_inputs=("--left", "--right"))
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), required=True,
               help="Rig file (rig.json) from 'epipolar calibrate-stereo'.")
-@click.option("--left", "left", metavar="SRC", default=None,
-              help="Left camera: a device index (0), a video file, an image folder or a glob.")
-@click.option("--right", "right", metavar="SRC", default=None, help="Right camera, as --left.")
-@click.option("--sbs", "sbs", metavar="SRC", default=None,
-              help="One side-by-side source instead (left view in the left half).")
-@click.option("--color", "color", type=COLOR, default=None,
-              help=f"The object's colour: {', '.join(COLORS)} (default red), or an HSV range as --hsv.")
-@click.option("--hsv", "hsv", type=COLOR, default=None,
-              help="HSV range H-H,S-S,V-V in OpenCV units (hue 0..179; 170-10 wraps through red). "
-                   "'epipolar track-pick' measures one.")
-@click.option("-o", "--out", "out_path", type=click.Path(dir_okay=False, allow_dash=True), default=None,
-              help="CSV file, one line per frame (frame, time_s, x_m, y_m, z_m, sigma_m, state, ...); "
-                   "'-': standard output.")
+@stereo_inputs(sbs_help="The one source is side by side (left view in the left half).")
+@output_option("CSV file, one line per frame (frame, time_s, x_m, y_m, z_m, sigma_m, state, ...); '-': standard "
+               "output.", allow_dash=True, dest="out_path")
 @click.option("--jsonl", "jsonl", type=click.Path(dir_okay=False, allow_dash=True), default=None,
               help="JSON lines, one per frame, to this file ('-': standard output).")
 @click.option("--udp", "udp", type=UDP, default=None,
               help="Also send each frame as a JSON datagram to HOST:PORT (or PORT: host 127.0.0.1).")
 @click.option("--show", "show_dir", type=click.Path(file_okay=False), default=None,
               help="Write the annotated left frames here (track_00000.png, ...).")
-@click.option("--dense", is_flag=True,
-              help="Also measure the object by dense disparity (rectify + SGBM) and report min, max, mean X, Y, Z "
-                   "over its pixels (slower).")
-@click.option("--range", "range_m", type=RANGE, default="50cm..10m", show_default=True,
-              help="Working range for --dense.")
 @click.option("--fps", type=click.FloatRange(0, None, min_open=True), default=None,
               help="Frame rate of recorded sources (files, videos): frame i is at i/FPS s. Default 30; live "
                    "cameras use their acquisition times.")
-@click.option("--gate", "gate_px", type=click.FloatRange(0, None, min_open=True), default=2.0, show_default=True,
-              help="Epipolar gate, pixels (raised to 4 sigma of the centroids when those are larger).")
-@click.option("--accel", "accel", type=click.FloatRange(0, None, min_open=True), default=6.0, show_default=True,
-              help="Kalman filter acceleration noise, m/s^2 (how quickly the object may change speed).")
-@click.option("--max-gap", "max_gap_s", type=click.FloatRange(0, None, min_open=True), default=0.5,
-              show_default=True, help="After a loss longer than this (seconds) the filter starts afresh.")
-@click.option("--min-area", "min_area", type=click.IntRange(1, None), default=6, show_default=True,
-              help="Smallest blob, pixels.")
-@click.option("--no-filter", is_flag=True, help="Report the raw triangulated positions (no Kalman filter).")
+@track_options()
 @click.option("--max-frames", type=click.IntRange(1, None), default=None, help="Stop after N frames.")
-@click.option("-q", "--quiet", is_flag=True, help="No line per frame.")
-def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir, dense, range_m, fps, gate_px,
-          accel, max_gap_s, min_area, no_filter, max_frames, quiet) -> int:
+@QUIET
+def track(rig_path: str, inputs: tuple[str, ...], sbs: bool, out_path: str | None,
+          jsonl: str | None, udp: tuple[str, int] | None, show_dir: str | None, fps: float | None,
+          max_frames: int | None, quiet: bool, **knobs: Any) -> int:
     """Track a coloured object in 3-D: X, Y, Z per frame in the left camera frame, with sigma.
 
     Each frame: threshold in HSV, clean the mask, take the blobs; pair the left and right
@@ -114,28 +94,23 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
 
     \b
     Examples:
-      epipolar track --rig rig.json --left 0 --right 1 --color red -o track.csv
-      epipolar track --rig rig.json --left left.mp4 --right right.mp4 --hsv 170-10,120-255,80-255 --jsonl -
+      epipolar track --rig rig.json 0 1 --color red -o track.csv
+      epipolar track --rig rig.json left.mp4 right.mp4 --hsv 170-10,120-255,80-255 --jsonl -
       epipolar track --rig rig.json --sbs 0 --color green --udp 192.168.1.20:9000 -q
-      epipolar track --rig rig.json --left left/ --right right/ --fps 60 -o t.csv --show shots/ --dense
+      epipolar track --rig rig.json left/ right/ --fps 60 -o t.csv --show shots/ --dense
     """
-    if sbs is not None and (left is not None or right is not None):
-        raise click.UsageError("give --left and --right, or --sbs, not both")
-    if sbs is None and (left is None or right is None):
-        raise click.UsageError("give --left SRC and --right SRC (or one side-by-side --sbs SRC)")
+    left, right, sbs_source = pair_sources(inputs, sbs)
     if out_path is None and jsonl is None and udp is None and show_dir is None and quiet:
         raise click.UsageError("with --quiet give an output: -o CSV, --jsonl, --udp or --show")
     if is_stdout(out_path) and is_stdout(jsonl):
         raise click.UsageError("-o - and --jsonl - both write to standard output; give one of them a file name")
-    guard_outputs(streams=[out_path, jsonl], inputs=[rig_path, left, right, sbs], folders=[show_dir])
-    options = track_options(color=color, hsv=hsv, gate_px=gate_px, accel=accel, max_gap_s=max_gap_s,
-                            min_area=min_area, no_filter=no_filter, dense=dense, range_m=range_m)
-    rig, rect, _ = load_rig_file(rig_path)
-    tracker = Tracker(rig, options, rect=rect)
+    guard_outputs(streams=[out_path, jsonl], inputs=[rig_path, left, right, sbs_source], folders=[show_dir])
+    options = tracker_options(knobs)
+    tracker = Tracker(open_rig(rig_path), options)
     to_stdout = is_stdout(jsonl)
     human = (lambda text: click.echo(text, err=True)) if to_stdout or is_stdout(out_path) else click.echo
     with contextlib.ExitStack() as stack:
-        reader = stack.enter_context(open_pairs(left, right, sbs=sbs, color=True))
+        reader = stack.enter_context(open_pairs(left, right, sbs=sbs_source, color=True))
         csv_out = stack.enter_context(TrackCsvWriter(sys.stdout if is_stdout(out_path) else out_path)) \
             if out_path else None
         json_file = open_stream(stack, jsonl, make_folder=True) if jsonl and not to_stdout else None
@@ -188,35 +163,21 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
     return 0
 
 
-#: The options of 'epipolar track' that set the object and the filter (shared with 'epipolar batch track').
-TRACK_KNOBS = ("color", "hsv", "dense", "range_m", "gate_px", "accel", "max_gap_s", "min_area", "no_filter")
-
-
-def track_options(*, color, hsv, gate_px, accel, max_gap_s, min_area, no_filter, dense, range_m) -> TrackOptions:
-    """The tracker's options from the knobs of 'epipolar track'."""
-    if color is not None and hsv is not None:
-        raise click.UsageError("give --color or --hsv, not both")
-    return TrackOptions(color=hsv or color or COLORS["red"], gate_px=gate_px, accel_sigma_m_s2=accel,
-                        max_gap_s=max_gap_s, min_area_px=min_area, filter=not no_filter, dense=dense,
-                        near_m=range_m[0], far_m=min(range_m[1], 1e3))
-
-
 @click.command("track-pick")
 @click.argument("image", type=click.Path(dir_okay=False))
 @click.option("--roi", "roi", type=ROI, required=True,
               help="The sample region x,y,width,height in pixels, on the object only.")
-def track_pick(image, roi) -> int:
+@QUIET
+def track_pick(image: str, roi: tuple[int, int, int, int], quiet: bool) -> int:
     """Print the HSV range of a sample region, to give to 'epipolar track --hsv'.
 
     \b
     Example:
       epipolar track-pick left_000.png --roi 310,270,6,6
-      epipolar track --rig rig.json --left 0 --right 1 --hsv "$(epipolar track-pick snap.png --roi 310,270,6,6)"
+      epipolar track --rig rig.json 0 1 --hsv "$(epipolar track-pick snap.png --roi 310,270,6,6)"
     """
-    r = read_image(image, color=True)
-    if r.image is None:
-        raise InputError(f"image {image!r}: {r.error}")
-    img = r.image if r.image.ndim == 3 else cv2.cvtColor(r.image, cv2.COLOR_GRAY2BGR)
+    img = as_image(image, "image")
+    img = img if img.ndim == 3 else cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     click.echo(str(pick_color(img, roi)))
     return 0
 

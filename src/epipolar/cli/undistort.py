@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from epipolar.cli._common import QUIET, guard_outputs, progress_bar
+from epipolar.cli._common import guard_outputs, progress_bar
+from epipolar.cli._vocabulary import QUIET, Command, output_option
 from epipolar.core.errors import InputError
 from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.io.camera_file import load_camera, save_camera
@@ -20,16 +21,16 @@ def _suffix(path: Path) -> str:
     return ext if ext in (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff") else ".png"
 
 
-@click.command()
+@click.command(cls=Command, renamed={"--out": "--output"})
 @click.option("--camera", "camera_path", type=click.Path(dir_okay=False), required=True,
               help="Camera file (camera.json) from 'epipolar calibrate' or 'epipolar import-camera'.")
 @click.argument("images", nargs=-1, required=True)
-@click.option("-o", "--out", "out_dir", type=click.Path(file_okay=False), required=True,
-              help="Folder for the undistorted images (created if missing).")
+@output_option("Folder for the undistorted images (created if missing).", required=True, dir_okay=True,
+               file_okay=False, dest="out_dir")
 @click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="0: crop to valid pixels only; 1: keep every source pixel (black borders).")
 @QUIET
-def undistort(camera_path, images, out_dir, alpha, quiet) -> int:
+def undistort(camera_path: str, images: tuple[str, ...], out_dir: str, alpha: float, quiet: bool) -> int:
     """Remove lens distortion from images, using a calibrated camera.
 
     Each image is written to OUT under its own name. The undistorted camera (a pinhole

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose, as_points
@@ -146,7 +147,7 @@ class ProjectionCovariance:
 
     @property
     def n_intrinsics(self) -> int:
-        return self.matrix.shape[0] - 6
+        return int(self.matrix.shape[0]) - 6
 
 
 @dataclass(frozen=True)
@@ -232,12 +233,12 @@ class CameraModel:
         return float(ang[1, 0] - ang[0, 0]), float(ang[3, 1] - ang[2, 1])
 
     # --- projection -----------------------------------------------------------------------
-    def project(self, points_cam) -> np.ndarray:
+    def project(self, points_cam: ArrayLike) -> np.ndarray:
         """Project (N, 3) points in the camera frame (metres) to (N, 2) pixels."""
         pts = as_points(points_cam, dim=3, name="points_cam")
         return self.project_from(pts, Pose.identity())
 
-    def project_from(self, points_b, cam_from_b: Pose) -> np.ndarray:
+    def project_from(self, points_b: ArrayLike, cam_from_b: Pose) -> np.ndarray:
         """Project (N, 3) points given in frame b through ``cam_from_b`` to (N, 2) pixels."""
         pts = as_points(points_b, dim=3, name="points_b").reshape(-1, 1, 3)
         if pts.shape[0] == 0:
@@ -247,9 +248,9 @@ class CameraModel:
             px, _ = cv2.fisheye.projectPoints(pts, rvec, tvec, self.K, self.dist.reshape(4, 1))
         else:
             px, _ = cv2.projectPoints(pts, rvec, tvec, self.K, self.dist)
-        return px.reshape(-1, 2)
+        return np.asarray(px).reshape(-1, 2)
 
-    def normalize(self, pixels) -> np.ndarray:
+    def normalize(self, pixels: ArrayLike) -> np.ndarray:
         """Undistort (N, 2) pixels to (N, 2) normalised image coordinates ``(x/z, y/z)``."""
         px = as_points(pixels, dim=2, name="pixels").reshape(-1, 1, 2)
         if px.shape[0] == 0:
@@ -259,13 +260,13 @@ class CameraModel:
             out = cv2.fisheye.undistortPoints(px, self.K, self.dist.reshape(4, 1), criteria=crit)
         else:
             out = cv2.undistortPoints(px, self.K, self.dist, criteria=crit)
-        return out.reshape(-1, 2)
+        return np.asarray(out).reshape(-1, 2)
 
-    def unproject(self, pixels) -> np.ndarray:
+    def unproject(self, pixels: ArrayLike) -> np.ndarray:
         """(N, 2) pixels to (N, 3) unit-length rays in the camera frame."""
         xy = self.normalize(pixels)
         rays = np.column_stack([xy, np.ones(len(xy))])
-        return rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        return np.asarray(rays / np.linalg.norm(rays, axis=1, keepdims=True))
 
     def scaled(self, factor: float) -> CameraModel:
         """The same camera for images resized by ``factor`` (pixel-centre convention kept)."""

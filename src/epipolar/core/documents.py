@@ -29,15 +29,15 @@ class _Refused(Exception):
 
 
 @functools.cache
-def _loader_class():
+def _loader_class() -> type:
     import yaml
 
-    class BoundedLoader(yaml.SafeLoader):
+    class BoundedLoader(yaml.SafeLoader):  # type: ignore[misc]  # PyYAML ships no types
         """SafeLoader without aliases, without repeated keys, and with bounded nesting."""
 
         _depth = 0
 
-        def compose_node(self, parent, index):
+        def compose_node(self, parent: Any, index: Any) -> Any:
             if self.check_event(yaml.AliasEvent):
                 event = self.peek_event()
                 line = event.start_mark.line + 1 if event.start_mark is not None else "?"
@@ -51,9 +51,9 @@ def _loader_class():
             finally:
                 self._depth -= 1
 
-        def construct_mapping(self, node, deep=False):
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
             if isinstance(node, yaml.MappingNode):
-                seen = set()
+                seen: set[Any] = set()
                 for key_node, _ in node.value:
                     if not isinstance(key_node, yaml.ScalarNode):
                         continue

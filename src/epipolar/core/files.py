@@ -17,9 +17,12 @@ import secrets
 import stat
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from epipolar.core.errors import FileFormatError, InputError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
     "atomic_write_bytes", "atomic_write_text", "atomic_writer", "check_outputs", "encode_image", "MAX_TEXT_BYTES", "PathLike",
@@ -27,7 +30,7 @@ __all__ = [
 ]
 
 
-PathLike = str | os.PathLike
+PathLike = str | os.PathLike[str]
 
 #: Largest text file read (camera, rig, board, calibration YAML): 64 MiB. Real files are far
 #: smaller (a 200-view calibration record is a few MB); a larger one is refused unread.
@@ -284,7 +287,7 @@ def read_text_file(path: PathLike, what: str, *, max_bytes: int = MAX_TEXT_BYTES
     return text.replace("\r\n", "\n").replace("\r", "\n")  # as Python's text mode reads it
 
 
-def encode_image(image, suffix: str = ".png", params: tuple[int, ...] | list[int] = ()) -> bytes:
+def encode_image(image: np.ndarray, suffix: str = ".png", params: tuple[int, ...] | list[int] = ()) -> bytes:
     """Encode an image as a file of its kind (``.png``, ``.jpg``, ...) with OpenCV.
 
     Parameters
@@ -307,10 +310,10 @@ def encode_image(image, suffix: str = ".png", params: tuple[int, ...] | list[int
     if not ok:
         raise InputError(f"cannot encode a {getattr(image, 'dtype', '?')} image of shape "
                          f"{getattr(image, 'shape', '?')} as {suffix}")
-    return data.tobytes()
+    return bytes(data.tobytes())
 
 
-def write_image(path: PathLike, image, *, params: tuple[int, ...] | list[int] = ()) -> Path:
+def write_image(path: PathLike, image: np.ndarray, *, params: tuple[int, ...] | list[int] = ()) -> Path:
     """Encode ``image`` by the suffix of ``path`` and write it atomically (:func:`atomic_write_bytes`).
 
     Returns

@@ -5,17 +5,20 @@ Poses follow ``docs/conventions.md``: ``cam_from_board`` maps board points into 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.errors import InputError
 
 __all__ = ["as_points", "look_at", "Pose", "rotation_about", "tilt_angle"]
 
 
-def as_points(points, *, dim: int, name: str) -> np.ndarray:
+def as_points(points: ArrayLike, *, dim: int, name: str) -> np.ndarray:
     """Coerce ``points`` to a float64 ``(N, dim)`` array or raise an InputError naming it."""
     arr = np.asarray(points, dtype=np.float64)
     if arr.ndim == 1 and arr.size == dim:
@@ -57,7 +60,7 @@ class Pose:
         return cls(np.eye(3), np.zeros(3))
 
     @classmethod
-    def from_rvec_tvec(cls, rvec, tvec) -> Pose:
+    def from_rvec_tvec(cls, rvec: ArrayLike, tvec: ArrayLike) -> Pose:
         """From OpenCV's Rodrigues vector and translation."""
         R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
         return cls(R, np.asarray(tvec, dtype=np.float64).reshape(3))
@@ -65,7 +68,7 @@ class Pose:
     @property
     def rvec(self) -> np.ndarray:
         """The rotation as a Rodrigues vector, (3,), radians."""
-        return cv2.Rodrigues(self.R)[0].reshape(3)
+        return np.asarray(cv2.Rodrigues(self.R)[0]).reshape(3)
 
     @property
     def angle(self) -> float:
@@ -80,40 +83,40 @@ class Pose:
         """Compose: ``(a_from_b @ b_from_c) == a_from_c``."""
         return Pose(self.R @ other.R, self.R @ other.t + self.t)
 
-    def apply(self, points_b) -> np.ndarray:
+    def apply(self, points_b: ArrayLike) -> np.ndarray:
         """Map (N, 3) points from frame b to frame a."""
         pts = as_points(points_b, dim=3, name="points_b")
-        return pts @ self.R.T + self.t
+        return np.asarray(pts @ self.R.T + self.t)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, list[Any]]:
         return {"R": self.R.tolist(), "t": self.t.tolist()}
 
     @classmethod
-    def from_dict(cls, data: dict) -> Pose:
+    def from_dict(cls, data: Mapping[str, Any]) -> Pose:
         return cls(np.asarray(data["R"], dtype=np.float64), np.asarray(data["t"], dtype=np.float64))
 
 
-def rotation_about(axis, angle: float) -> np.ndarray:
+def rotation_about(axis: ArrayLike, angle: float) -> np.ndarray:
     """Rotation matrix of ``angle`` radians about ``axis`` (3,)."""
     axis = np.asarray(axis, dtype=np.float64).reshape(3)
     axis = axis / np.linalg.norm(axis)
-    return cv2.Rodrigues(axis * angle)[0]
+    return np.asarray(cv2.Rodrigues(axis * angle)[0])
 
 
-def look_at(eye, target, *, up=(0.0, -1.0, 0.0)) -> Pose:
+def look_at(eye: ArrayLike, target: ArrayLike, *, up: ArrayLike = (0.0, -1.0, 0.0)) -> Pose:
     """``world_from_cam`` for a camera at ``eye`` looking at ``target`` (z forward, y down).
 
     ``up`` is the world direction that should appear up in the image.
     """
-    eye = np.asarray(eye, dtype=np.float64)
-    z = np.asarray(target, dtype=np.float64) - eye
+    centre = np.asarray(eye, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - centre
     z /= np.linalg.norm(z)
     x = np.cross(-np.asarray(up, dtype=np.float64), z)
     if np.linalg.norm(x) < 1e-9:
         raise InputError("up: the view direction is parallel to 'up'; give another up vector")
     x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return Pose(np.column_stack([x, y, z]), eye)
+    y = np.asarray(np.cross(z, x))
+    return Pose(np.column_stack([x, y, z]), centre)
 
 
 def tilt_angle(cam_from_board: Pose) -> float:

@@ -8,7 +8,9 @@ worth trusting from one that only has a small RMS.
 from __future__ import annotations
 
 import enum
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 __all__ = ["Reason", "Severity", "Verdict", "verdict_of"]
 
@@ -57,18 +59,18 @@ class Reason:
     severity: Severity
     message: str
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, str]:
         return {"code": self.code, "severity": self.severity.value, "message": self.message}
 
     @classmethod
-    def from_dict(cls, data: dict) -> Reason:
+    def from_dict(cls, data: Mapping[str, Any]) -> Reason:
         return cls(str(data["code"]), Severity(data["severity"]), str(data["message"]))
 
     def __str__(self) -> str:
         return f"[{self.severity}] {self.message}"
 
 
-def verdict_of(reasons, *, base: Verdict = Verdict.GOOD) -> Verdict:
+def verdict_of(reasons: Iterable[Reason], *, base: Verdict = Verdict.GOOD) -> Verdict:
     """The verdict implied by ``reasons``: the worst of ``base`` and each reason's severity."""
     v = base
     for r in reasons:

@@ -4,6 +4,7 @@ from . import evaluation as evaluation
 from . import refine as refine
 from . import search_range as search_range
 from . import sectors as sectors
+from . import settings as settings
 from . import stereo_depth as stereo_depth
 from .colour import colorize as colorize
 from .colour import nice_ticks as nice_ticks
@@ -40,9 +41,15 @@ from .sectors import focal_centre as focal_centre
 from .sectors import row_band as row_band
 from .sectors import sector_distances as sector_distances
 from .sectors import sector_edges_deg as sector_edges_deg
+from .settings import DEFAULT_RANGE_M as DEFAULT_RANGE_M
+from .settings import MATCHER_KNOBS as MATCHER_KNOBS
+from .settings import DepthSettings as DepthSettings
+from .settings import parse_disparities as parse_disparities
+from .settings import parse_speckle as parse_speckle
 from .stereo_depth import DEFAULT_DISPARITY_SIGMA_PX as DEFAULT_DISPARITY_SIGMA_PX
 from .stereo_depth import MIN_RESOLVED_DEPTH_M as MIN_RESOLVED_DEPTH_M
 from .stereo_depth import DepthFrame as DepthFrame
+from .stereo_depth import PointAt as PointAt
 from .stereo_depth import StereoDepth as StereoDepth
 from .stereo_depth import depth_from_disparity as depth_from_disparity
 from .stereo_depth import depth_sigma as depth_sigma

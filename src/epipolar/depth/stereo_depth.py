@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from epipolar.calibration.setups import RigLike, StereoSetup, stereo_setup
 from epipolar.core.errors import InputError
 from epipolar.depth.disparity import (
     DisparityMap,
@@ -31,16 +32,18 @@ from epipolar.depth.disparity import (
     DisparityOptions,
     disparity_range,
 )
-from epipolar.stereo.rectification import Rectification
+from epipolar.sources.images import ImageLike, as_image
+from epipolar.stereo.rectification import Rectification, rectify_points
 from epipolar.stereo.rectifier import Rectifier
 
 if TYPE_CHECKING:
     from epipolar.calibration.stereo_types import StereoCalibration
+    from epipolar.core.camera import CameraModel
     from epipolar.stereo.rig import StereoRig
 
 __all__ = [
     "DEFAULT_DISPARITY_SIGMA_PX", "depth_from_disparity", "depth_sigma", "DepthFrame", "MIN_RESOLVED_DEPTH_M",
-    "point_cloud", "points_from_disparity", "StereoDepth",
+    "point_cloud", "PointAt", "points_from_disparity", "StereoDepth",
 ]
 
 
@@ -54,10 +57,7 @@ MIN_RESOLVED_DEPTH_M = 0.01
 def _metric_q(rect: Rectification) -> np.ndarray:
     if not isinstance(rect, Rectification):
         raise InputError(f"rect: expected a Rectification, got {type(rect).__name__}")
-    if not rect.has_metric_depth:
-        raise InputError("this rectification has no metric Q (Hartley's uncalibrated method knows no scale, and a Q "
-                         "is never guessed): calibrate the rig to get depth in metres")
-    return np.asarray(rect.Q, dtype=np.float64)
+    return np.asarray(rect.require_metric().Q, dtype=np.float64)
 
 
 def _check_disparity(disparity, rect: Rectification) -> np.ndarray:
@@ -211,6 +211,69 @@ def _calibration_sigma(calibration: StereoCalibration | None) -> tuple[float, fl
 
 
 @dataclass(frozen=True, kw_only=True)
+class PointAt:
+    """The 3-D point at one pixel of a depth frame (:meth:`DepthFrame.point_at`).
+
+    Attributes
+    ----------
+    pixel_px : (float, float)
+        The pixel asked for: of the original (raw) left image, unless it was given rectified.
+    rectified_px : (float, float)
+        Where it lies in the rectified left image.
+    disparity_px : float
+        The measured disparity there (NaN: none).
+    position_m : (3,) ndarray
+        ``X, Y, Z`` in the rectified left camera frame, metres (NaN without a measurement).
+    depth_sigma_m : float
+        One standard deviation of ``Z``, metres (matching noise and the calibration's own).
+    sigma_m : float
+        ``sqrt(trace(C))`` of the point's covariance: its error lies along the ray, so this is
+        ``|p| / Z`` times ``depth_sigma_m`` (as ``sigma_m`` of a tracked point).
+    reason : str
+        Why there is no measurement (``""`` when there is).
+    """
+
+    pixel_px: tuple[float, float]
+    rectified_px: tuple[float, float]
+    disparity_px: float
+    position_m: np.ndarray
+    depth_sigma_m: float
+    sigma_m: float
+    reason: str = ""
+
+    @property
+    def measured(self) -> bool:
+        return not self.reason
+
+    @property
+    def x_m(self) -> float:
+        return float(self.position_m[0])
+
+    @property
+    def y_m(self) -> float:
+        return float(self.position_m[1])
+
+    @property
+    def z_m(self) -> float:
+        return float(self.position_m[2])
+
+
+def _sample_disparity(d: np.ndarray, x: float, y: float) -> float:
+    """Bilinear between four measured neighbours, else the nearest pixel's (NaN where unmeasured)."""
+    h, w = d.shape
+    x0, y0 = math.floor(x), math.floor(y)
+    if x0 >= 0 and x0 + 1 < w and y0 >= 0 and y0 + 1 < h:
+        block = d[y0:y0 + 2, x0:x0 + 2].astype(np.float64)
+        if np.all(np.isfinite(block)):
+            fx, fy = x - x0, y - y0
+            top = block[0, 0] * (1 - fx) + block[0, 1] * fx
+            bottom = block[1, 0] * (1 - fx) + block[1, 1] * fx
+            return float(top * (1 - fy) + bottom * fy)
+    xi, yi = int(round(x)), int(round(y))
+    return float(d[yi, xi])
+
+
+@dataclass(frozen=True, kw_only=True)
 class DepthFrame:
     """One pair turned into depth.
 
@@ -226,6 +289,9 @@ class DepthFrame:
     rectification : Rectification
     time_s : dict of str to float
         Seconds per stage: ``rectify``, ``match`` (the whole disparity step), ``depth``, ``total``.
+    left_camera : CameraModel or None
+        The raw left camera the pair was rectified from (None when the images are used as
+        they come: an imported rectified data set), for :meth:`point_at`.
     """
 
     left_rect: np.ndarray = field(repr=False)
@@ -235,6 +301,54 @@ class DepthFrame:
     sigma_fn: Callable[[np.ndarray], np.ndarray] = field(repr=False)
     rectification: Rectification = field(repr=False)
     time_s: dict = field(default_factory=dict)
+    left_camera: CameraModel | None = field(default=None, repr=False)
+
+    def point_at(self, u: float, v: float, *, rectified: bool = False) -> PointAt:
+        """The 3-D point seen at pixel ``(u, v)`` of the original left image, with its uncertainty.
+
+        The pixel is carried into the rectified image (undistorted, rotated by ``R1``,
+        projected by ``P1``; as it is with ``rectified=True`` or for an imported rectified data
+        set), the measured disparity is read there (bilinear between four measured
+        neighbours, else the nearest pixel's) and ``Q`` gives X, Y, Z. Filled holes carry no
+        depth: a pixel without a measurement comes back with NaN and the reason.
+
+        Returns
+        -------
+        PointAt
+
+        Examples
+        --------
+        >>> p = frame.point_at(320, 240)                       # doctest: +SKIP
+        >>> p.position_m, p.sigma_m                            # doctest: +SKIP
+        """
+        u, v = float(u), float(v)
+        if not (math.isfinite(u) and math.isfinite(v)):
+            raise InputError(f"pixel: expected finite coordinates, got ({u}, {v})")
+        rect = self.rectification
+        if rectified or self.left_camera is None:
+            x, y = u, v
+        else:
+            x, y = (float(c) for c in rectify_points(None if rect.raw_pixels else self.left_camera, rect.R1, rect.P1,
+                                                     [[u, v]])[0])
+        h, w = self.depth_m.shape
+        nan3 = np.full(3, np.nan)
+        if not (-0.5 <= x < w - 0.5 and -0.5 <= y < h - 0.5):
+            return PointAt(pixel_px=(u, v), rectified_px=(x, y), disparity_px=math.nan, position_m=nan3,
+                           depth_sigma_m=math.nan, sigma_m=math.nan,
+                           reason=f"the pixel falls at ({x:.1f}, {y:.1f}), outside the rectified image ({w}x{h})")
+        d = _sample_disparity(self.disparity.measured_only(), x, y)
+        if not math.isfinite(d):
+            return PointAt(pixel_px=(u, v), rectified_px=(x, y), disparity_px=math.nan, position_m=nan3,
+                           depth_sigma_m=math.nan, sigma_m=math.nan,
+                           reason="no disparity was measured there (an occlusion, no texture, or out of range)")
+        X, Y, Z, W = _metric_q(rect) @ np.array([x, y, d, 1.0])
+        if not W > 0:
+            return PointAt(pixel_px=(u, v), rectified_px=(x, y), disparity_px=d, position_m=nan3,
+                           depth_sigma_m=math.nan, sigma_m=math.nan, reason="the disparity there is at or beyond infinity")
+        p = np.array([X, Y, Z]) / W
+        sigma_z = float(np.asarray(self.sigma_fn(float(p[2]))))  # type: ignore[arg-type]
+        return PointAt(pixel_px=(u, v), rectified_px=(x, y), disparity_px=d, position_m=p, depth_sigma_m=sigma_z,
+                       sigma_m=float(np.linalg.norm(p) / p[2] * sigma_z))
 
     @functools.cached_property
     def sigma_m(self) -> np.ndarray:
@@ -298,9 +412,11 @@ class StereoDepth:
 
     Parameters
     ----------
-    rig : StereoRig
+    rig : StereoSetup, StereoRig or StereoCalibration
+        A setup (``epipolar.open_rig``) carries its rectification and calibration record.
     rect : Rectification, optional
-        Default: Bouguet's (``alpha`` 0). Must have a metric ``Q``.
+        Default: the setup's (a rig file's own, else Bouguet's, ``alpha`` 0). Must have a
+        metric ``Q``.
     options : DisparityOptions, optional
         Default: the ``balanced`` preset. Its disparity range is replaced when a working
         range is given.
@@ -313,30 +429,30 @@ class StereoDepth:
         which becomes a bound.
     calibration : StereoCalibration, optional
         Its depth uncertainty's calibration part goes into ``sigma_m``; its
-        ``disparity_sigma_px`` is the matching noise unless one is given.
+        ``disparity_sigma_px`` is the matching noise unless one is given. Default: the
+        setup's.
     disparity_sigma_px : float, optional
 
     Examples
     --------
-    >>> engine = StereoDepth(rig, rect, near_m=1.0, far_m=10.0)   # doctest: +SKIP
-    >>> frame = engine(left_raw, right_raw)                        # doctest: +SKIP
-    >>> np.nanmedian(frame.depth_m)                                # doctest: +SKIP
+    >>> engine = StereoDepth(epipolar.open_rig("rig.json"), near_m=1.0, far_m=10.0)   # doctest: +SKIP
+    >>> frame = engine("left.png", "right.png")                   # arrays, paths or ImageReads  # doctest: +SKIP
+    >>> np.nanmedian(frame.depth_m), frame.point_at(320, 240)     # doctest: +SKIP
     """
 
-    def __init__(self, rig: StereoRig, rect: Rectification | None = None, *,
+    def __init__(self, rig: RigLike, rect: Rectification | None = None, *,
                  options: DisparityOptions | None = None, near_m: float | None = None, far_m: float | None = None,
                  auto_range: bool = False, calibration: StereoCalibration | None = None,
                  disparity_sigma_px: float | None = None) -> None:
-        from epipolar.stereo.rectification import rectify_calibrated
-
-        rect = rectify_calibrated(rig) if rect is None else rect
-        _metric_q(rect)
+        setup = stereo_setup(rig, rectification=rect, calibration=calibration)
+        rig, rect, calibration = setup.rig, setup.require_metric(), setup.calibration
         _check_parallax(rect, calibration)
         options = DisparityOptions.preset() if options is None else options
         if (near_m is None) != (far_m is None):
             raise InputError("working range: give both near_m and far_m, or neither")
         if near_m is not None and far_m is not None:
             options = options.with_range(*disparity_range(rect, near_m, far_m))
+        self.setup: StereoSetup = setup
         self.rig = rig
         self.rectification = rect
         self.options = options
@@ -394,14 +510,18 @@ class StereoDepth:
         assert self.rectifier is not None  # not a passthrough rig
         return self.rectifier(left, right)
 
-    def __call__(self, left: np.ndarray, right: np.ndarray, *, rectified: bool = False) -> DepthFrame:
+    def __call__(self, left: ImageLike, right: ImageLike, *, rectified: bool = False) -> DepthFrame:
         """Depth of one raw pair (or an already rectified one, with ``rectified=True``).
+
+        ``left`` and ``right`` are image arrays, image files' paths or what
+        :func:`~epipolar.sources.images.read_image` gave (read in colour).
 
         Raises
         ------
         InputError
-            If an image does not have the rig's size or is not 8-bit.
+            If an image cannot be read, does not have the rig's size or is not 8-bit.
         """
+        left, right = as_image(left, "left image"), as_image(right, "right image")
         t0 = time.perf_counter()
         if rectified:
             left_rect, right_rect = left, right
@@ -420,4 +540,5 @@ class StereoDepth:
         if self.auto_range:
             times["search"] = t_search - t1
         return DepthFrame(left_rect=left_rect, right_rect=right_rect, disparity=disparity, depth_m=depth, sigma_fn=self.sigma_at,
-                          rectification=self.rectification, time_s=times)
+                          rectification=self.rectification, time_s=times,
+                          left_camera=None if self.passthrough or rectified else self.rig.left)

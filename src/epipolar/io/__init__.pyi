@@ -20,6 +20,7 @@ from .array_file import MAX_ARRAY_CAMERAS as MAX_ARRAY_CAMERAS
 from .array_file import array_from_dict as array_from_dict
 from .array_file import array_to_dict as array_to_dict
 from .array_file import load_array as load_array
+from .array_file import open_array as open_array
 from .array_file import save_array as save_array
 from .camera_file import CALIBRATION_FIELDS as CALIBRATION_FIELDS
 from .camera_file import CAMERA_FORMAT as CAMERA_FORMAT
@@ -31,6 +32,7 @@ from .camera_file import has_calibration_record as has_calibration_record
 from .camera_file import load_calibration as load_calibration
 from .camera_file import load_camera as load_camera
 from .camera_file import load_camera_file as load_camera_file
+from .camera_file import open_camera_file as open_camera_file
 from .camera_file import reason_from_dict as reason_from_dict
 from .camera_file import save_camera as save_camera
 from .camera_file import split_calibration as split_calibration
@@ -38,6 +40,7 @@ from .camera_file import with_recomputed_covariance as with_recomputed_covarianc
 from .camera_source import RigSide as RigSide
 from .camera_source import file_kind as file_kind
 from .camera_source import load_camera_from as load_camera_from
+from .camera_source import open_camera as open_camera
 from .depth_files import DEPTH_PNG_MAX_M as DEPTH_PNG_MAX_M
 from .depth_files import PathLike as PathLike
 from .depth_files import check_input_file as check_input_file
@@ -143,6 +146,7 @@ from .rig_file import load_rig as load_rig
 from .rig_file import load_rig_corrections as load_rig_corrections
 from .rig_file import load_rig_file as load_rig_file
 from .rig_file import load_stereo_calibration as load_stereo_calibration
+from .rig_file import open_rig as open_rig
 from .rig_file import rectification_from_dict as rectification_from_dict
 from .rig_file import rectified_baseline_axis as rectified_baseline_axis
 from .rig_file import rig_corrections_from_dict as rig_corrections_from_dict

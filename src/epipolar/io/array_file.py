@@ -48,6 +48,7 @@ from epipolar.calibration.array_types import (
     check_camera_name,
     pose_name,
 )
+from epipolar.calibration.setups import ArraySetup, array_calibration
 from epipolar.calibration.stereo_types import ErrorStats
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
@@ -73,7 +74,9 @@ from epipolar.io.fields import (
 )
 from epipolar.targets.board import parse_board
 
-__all__ = ["ARRAY_FORMAT", "array_from_dict", "array_to_dict", "load_array", "MAX_ARRAY_CAMERAS", "save_array"]
+__all__ = [
+    "ARRAY_FORMAT", "array_from_dict", "array_to_dict", "load_array", "MAX_ARRAY_CAMERAS", "open_array", "save_array",
+]
 
 
 ARRAY_FORMAT = "epipolar.array/1"
@@ -103,7 +106,7 @@ def _pair_to_dict(p: ArrayPair) -> dict:
             "pose_spread_ratio": p.pose_spread_ratio}
 
 
-def array_to_dict(calib: ArrayCalibration) -> dict:
+def array_to_dict(calib: ArrayCalibration | ArraySetup) -> dict:
     """The array file's content as plain JSON values.
 
     Raises
@@ -111,8 +114,7 @@ def array_to_dict(calib: ArrayCalibration) -> dict:
     InputError
         If ``calib`` is not an ArrayCalibration.
     """
-    if not isinstance(calib, ArrayCalibration):
-        raise InputError(f"an array file: expected an ArrayCalibration, got {type(calib).__name__}")
+    calib = array_calibration(calib, "an array file")
     ref = calib.reference
     data = {
         "format": ARRAY_FORMAT, "software": {"name": "epipolar", "version": __version__}, "created": now_utc(),
@@ -130,7 +132,7 @@ def array_to_dict(calib: ArrayCalibration) -> dict:
     return jsonable(data)
 
 
-def save_array(path: PathLike, calib: ArrayCalibration) -> Path:
+def save_array(path: PathLike, calib: ArrayCalibration | ArraySetup) -> Path:
     """Write an array file (atomically; parent folders are created).
 
     Raises
@@ -278,3 +280,10 @@ def load_array(path: PathLike) -> ArrayCalibration:
     except RecursionError:
         raise FileFormatError(f"{where}: nested too deeply to be an array file") from None
     return array_from_dict(data, where=where)
+
+
+def open_array(path: PathLike) -> ArraySetup:
+    """An array file as an :class:`~epipolar.calibration.setups.ArraySetup`: each camera with its
+    record, and the rig of any two (:meth:`~epipolar.calibration.setups.ArraySetup.rig`). Raises as
+    :func:`load_array` does."""
+    return ArraySetup(calibration=load_array(path), source=str(path))

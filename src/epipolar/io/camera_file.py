@@ -38,11 +38,13 @@ The rig file is :mod:`epipolar.io.rig_file`; foreign formats are :mod:`epipolar.
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from epipolar.calibration.setups import CameraLike, CameraSetup, camera_setup
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.calibration.uncertainty import covariance_of, uncertainty_map
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
@@ -82,7 +84,7 @@ from epipolar.targets.points3d import PointTarget
 
 __all__ = [
     "CALIBRATION_FIELDS", "calibration_from_dict", "CAMERA_FORMAT", "camera_from_dict", "camera_to_dict",
-    "field_pose", "has_calibration_record", "load_calibration", "load_camera", "load_camera_file",
+    "field_pose", "has_calibration_record", "load_calibration", "load_camera", "load_camera_file", "open_camera_file",
     "reason_from_dict", "save_camera", "split_calibration", "with_recomputed_covariance",
 ]
 
@@ -96,13 +98,10 @@ CALIBRATION_FIELDS = (
 )
 
 
-def split_calibration(obj, what: str = "camera") -> tuple[CameraModel, MonoCalibration | None]:
+def split_calibration(obj: CameraLike, what: str = "camera") -> tuple[CameraModel, MonoCalibration | None]:
     """The camera and its calibration record (None for a bare CameraModel); ``what`` names the argument."""
-    if isinstance(obj, MonoCalibration):
-        return obj.camera, obj
-    if isinstance(obj, CameraModel):
-        return obj, None
-    raise InputError(f"{what}: expected a CameraModel or a MonoCalibration, got {type(obj).__name__}")
+    setup = camera_setup(obj, what)
+    return setup.camera, setup.calibration
 
 
 def _points_or_none(a) -> np.ndarray | None:
@@ -130,7 +129,7 @@ def _view_to_dict(view: ViewResult) -> dict:
     }
 
 
-def camera_to_dict(obj: CameraModel | MonoCalibration) -> dict:
+def camera_to_dict(obj: CameraLike) -> dict:
     """The camera file's content as plain JSON values.
 
     Parameters
@@ -183,7 +182,7 @@ def camera_to_dict(obj: CameraModel | MonoCalibration) -> dict:
     return jsonable(data)
 
 
-def save_camera(path: PathLike, obj: CameraModel | MonoCalibration) -> Path:
+def save_camera(path: PathLike, obj: CameraLike) -> Path:
     """Write a camera file (atomically; parent folders are created).
 
     Parameters
@@ -489,9 +488,22 @@ def load_calibration(path: PathLike) -> MonoCalibration:
     return calibration_from_dict(data, where=where)
 
 
-def load_camera_file(path: PathLike) -> CameraModel | MonoCalibration:
-    """Whatever a camera file holds: a MonoCalibration if it has a calibration record, else a CameraModel."""
+def open_camera_file(path: PathLike) -> CameraSetup:
+    """Whatever a camera file holds, as a :class:`~epipolar.calibration.setups.CameraSetup`: the model,
+    and its calibration record when the file has one. Raises as :func:`load_calibration` does, but for
+    a file without a record."""
     data, where = _read_camera_json(path)
     if has_calibration_record(data):
-        return calibration_from_dict(data, where=where)
-    return camera_from_dict(data, where=where)
+        calibration = calibration_from_dict(data, where=where)
+        return CameraSetup(camera=calibration.camera, calibration=calibration, source=str(path))
+    return CameraSetup(camera=camera_from_dict(data, where=where), source=str(path))
+
+
+def load_camera_file(path: PathLike) -> CameraModel | MonoCalibration:
+    """Whatever a camera file holds: a MonoCalibration if it has a calibration record, else a CameraModel.
+
+    Deprecated: :func:`epipolar.open_camera` gives one value for both.
+    """
+    warnings.warn("load_camera_file is deprecated: epipolar.open_camera(path) gives a CameraSetup "
+                  "(.camera, .calibration)", DeprecationWarning, stacklevel=2)
+    return open_camera_file(path).saved

@@ -9,8 +9,7 @@ import numpy as np
 import yaml
 
 from epipolar.calibration.array_types import ArrayCalibration
-from epipolar.calibration.stereo_types import StereoCalibration
-from epipolar.calibration.types import MonoCalibration
+from epipolar.calibration.setups import ArraySetup, CameraLike, RigLike, array_calibration
 from epipolar.core.camera import CameraModel, LensModel
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import InputError
@@ -18,7 +17,6 @@ from epipolar.core.files import PathLike, atomic_write_text
 from epipolar.core.version import __version__
 from epipolar.io.camera_file import split_calibration
 from epipolar.io.rig_file import split_rig
-from epipolar.stereo.rig import StereoRig
 
 __all__ = ["export_kalibr_array", "export_kalibr_camchain", "export_kalibr_camera"]
 
@@ -71,7 +69,7 @@ def _check_topics(rostopics, n: int) -> None:
         raise InputError(f"Kalibr topics: expected {n} non-empty topic names, got {describe_value(rostopics)}")
 
 
-def export_kalibr_camera(path: PathLike, camera: CameraModel | MonoCalibration, *, drop_k3: bool = False,
+def export_kalibr_camera(path: PathLike, camera: CameraLike, *, drop_k3: bool = False,
                          rostopic: str = "/cam0/image_raw") -> Path:
     """Write one camera as a Kalibr camchain with ``cam0`` only (what ``kalibr_calibrate_cameras`` writes).
 
@@ -100,7 +98,7 @@ def export_kalibr_camera(path: PathLike, camera: CameraModel | MonoCalibration, 
     return atomic_write_text(path, header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
 
 
-def export_kalibr_camchain(path: PathLike, obj: StereoRig | StereoCalibration, *, drop_k3: bool = False,
+def export_kalibr_camchain(path: PathLike, obj: RigLike, *, drop_k3: bool = False,
                            rostopics: tuple[str, str] = ("/cam0/image_raw", "/cam1/image_raw")) -> Path:
     """Write a rig as a Kalibr ``camchain.yaml`` (cam0 = left, cam1 = right).
 
@@ -151,7 +149,7 @@ def _matrix4(pose) -> list[list[float]]:
     return [[float(v) for v in row] for row in T]
 
 
-def export_kalibr_array(path: PathLike, calib: ArrayCalibration, *, drop_k3: bool = False) -> Path:
+def export_kalibr_array(path: PathLike, calib: ArrayCalibration | ArraySetup, *, drop_k3: bool = False) -> Path:
     """Write a camera array as a Kalibr ``camchain.yaml``: ``cam0`` .. ``camN-1`` in the array's order.
 
     Each ``cam<i>`` (i >= 1) gets ``T_cn_cnm1``, the 4x4 of ``cam<i>_from_cam<i-1>`` (metres),
@@ -170,8 +168,7 @@ def export_kalibr_array(path: PathLike, calib: ArrayCalibration, *, drop_k3: boo
     InputError
         As for :func:`export_kalibr_camchain`, for any camera (naming it), or if the file cannot be written.
     """
-    if not isinstance(calib, ArrayCalibration):
-        raise InputError(f"a Kalibr camchain of an array needs an array calibration, got {type(calib).__name__}")
+    calib = array_calibration(calib, "a Kalibr camchain of an array")
     names = calib.names
     doc = {}
     for i, name in enumerate(names):

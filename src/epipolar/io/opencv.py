@@ -12,8 +12,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from epipolar.calibration.stereo_types import StereoCalibration
-from epipolar.calibration.types import MonoCalibration
+from epipolar.calibration.setups import CameraLike, RigLike
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
@@ -55,7 +54,7 @@ MAX_OPENCV_BYTES = 16 * 2**20
 MODEL_BY_COUNT = {5: LensModel.STANDARD, 8: LensModel.RATIONAL, 12: LensModel.THIN_PRISM, 14: LensModel.TILTED}
 
 
-def export_opencv_yaml(path: PathLike, obj: CameraModel | MonoCalibration) -> Path:
+def export_opencv_yaml(path: PathLike, obj: CameraLike) -> Path:
     """Write a camera as OpenCV ``cv::FileStorage`` YAML, as OpenCV's calibration sample does.
 
     Keys: ``calibration_time``, ``image_width``, ``image_height``, ``distortion_model``
@@ -295,7 +294,7 @@ def import_opencv_yaml(path: PathLike, *, image_size: ImageSize | None = None,
     return CameraModel(size, model, K, dist)
 
 
-def export_opencv_stereo(path: PathLike, obj: StereoRig | StereoCalibration, *,
+def export_opencv_stereo(path: PathLike, obj: RigLike, *,
                          rectification: Rectification | None = None) -> Path:
     """Write a rig as OpenCV ``cv::FileStorage`` YAML with the names of OpenCV's stereo sample.
 

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from epipolar.calibration.correction import CorrectionRecord, VerticalError
+from epipolar.calibration.setups import RigLike, StereoSetup, stereo_setup
 from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
@@ -63,7 +65,7 @@ from epipolar.stereo.rig import StereoRig
 
 __all__ = [
     "check_rectification_fields", "correction_from_dict", "export_parts", "has_stereo_record", "load_rig",
-    "load_rig_corrections", "load_rig_file", "load_stereo_calibration", "rectification_from_dict",
+    "load_rig_corrections", "load_rig_file", "load_stereo_calibration", "open_rig", "rectification_from_dict",
     "rectified_baseline_axis", "RIG_FORMAT", "rig_corrections_from_dict", "rig_from_dict", "rig_rectification",
     "rig_to_dict", "same_camera", "save_rig", "split_rig", "stereo_calibration_from_dict",
 ]
@@ -87,19 +89,19 @@ _STEREO_LATER_NUMBERS = ("pose_spread_deg", "pose_spread_m", "pose_spread_ratio"
 _BASELINE_RTOL = 1e-3
 
 
-def split_rig(obj, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None]:
+def split_rig(obj: RigLike, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None]:
     """The rig and its calibration record (None for a bare StereoRig); ``what`` names the argument."""
-    if isinstance(obj, StereoCalibration):
-        return obj.rig, obj
-    if isinstance(obj, StereoRig):
-        return obj, None
-    raise InputError(f"{what}: expected a StereoRig or a StereoCalibration, got {type(obj).__name__}")
+    setup = stereo_setup(obj, what=what)
+    return setup.rig, setup.calibration
 
 
-def rig_rectification(obj, rectification, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None,
-                                                                       Rectification | None]:
+def rig_rectification(obj: RigLike, rectification: Rectification | None,
+                      what: str = "rig") -> tuple[StereoRig, StereoCalibration | None, Rectification | None]:
     """The rig, its calibration record and the rectification to write (given or carried)."""
-    rig, calibration = split_rig(obj, what)
+    setup = stereo_setup(obj, what=what)
+    rig, calibration = setup.rig, setup.calibration
+    if rectification is None and calibration is None:
+        rectification = setup.stored_rectification
     if rectification is not None:
         if not isinstance(rectification, Rectification):
             raise InputError(f"rectification: expected a Rectification, got {type(rectification).__name__}")
@@ -163,7 +165,7 @@ def _depth_to_dict(row: DepthUncertainty) -> dict:
             "sigma_projection_m": row.sigma_projection_m}
 
 
-def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectification | None = None,
+def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
                 corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> dict:
     """The rig file's content as plain JSON values.
 
@@ -245,7 +247,7 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
     return jsonable(data)
 
 
-def save_rig(path: PathLike, obj: StereoRig | StereoCalibration, *,
+def save_rig(path: PathLike, obj: RigLike, *,
              rectification: Rectification | None = None,
              corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> Path:
     """Write a rig file (atomically; parent folders are created).
@@ -650,8 +652,10 @@ def load_rig_corrections(path: PathLike) -> tuple[CorrectionRecord, ...]:
     return rig_corrections_from_dict(data, where=where)
 
 
-def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, StereoCalibration | None]:
-    """Whatever a rig file holds: the rig, its rectification (or None) and its calibration record (or None).
+def open_rig(path: PathLike) -> StereoSetup:
+    """Whatever a rig file holds, read once, as a :class:`~epipolar.calibration.setups.StereoSetup`: the
+    rig, its rectification (the file's, else Bouguet's when first needed), its calibration record
+    and its corrections.
 
     An imported rectified data set (Middlebury, KITTI) has a rectification and no record; a
     calibration has both (the rectification is then the calibration's).
@@ -664,11 +668,24 @@ def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, Ster
         If it is not a rig file, or naming the field that is missing or wrong.
     """
     data, where = _read_rig_json(path)
+    corrections = rig_corrections_from_dict(data, where=where)
     if has_stereo_record(data):
         calibration = stereo_calibration_from_dict(data, where=where)
-        return calibration.rig, calibration.rectification, calibration
+        return StereoSetup(rig=calibration.rig, calibration=calibration, corrections=corrections, source=str(path))
     rig = rig_from_dict(data, where=where)
-    return rig, rectification_from_dict(data.get("rectification"), where, rig=rig), None
+    return StereoSetup(rig=rig, stored_rectification=rectification_from_dict(data.get("rectification"), where, rig=rig),
+                       corrections=corrections, source=str(path))
+
+
+def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, StereoCalibration | None]:
+    """The rig, its rectification (or None) and its calibration record (or None) of a rig file.
+
+    Deprecated: :func:`epipolar.open_rig` gives one value that answers for all three.
+    """
+    warnings.warn("load_rig_file is deprecated: epipolar.open_rig(path) gives a StereoSetup "
+                  "(.rig, .rectification, .calibration)", DeprecationWarning, stacklevel=2)
+    setup = open_rig(path)
+    return setup.rig, setup.stored_rectification, setup.calibration
 
 
 # Stereo exports: OpenCV stereo YAML, ROS camera_info pair, Kalibr camchain

@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from epipolar.calibration.stereo_types import StereoCalibration
-from epipolar.calibration.types import MonoCalibration
+from epipolar.calibration.setups import CameraLike, RigLike
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import describe_value
 from epipolar.core.documents import parse_yaml
@@ -30,12 +29,11 @@ from epipolar.io.fields import (
 from epipolar.io.opencv import ROS_MODELS, refuse_epipolar_file
 from epipolar.io.rig_file import export_parts, rectified_baseline_axis
 from epipolar.stereo.rectification import Rectification, RectifyMethod
-from epipolar.stereo.rig import StereoRig
 
 __all__ = ["export_ros_stereo", "export_ros_yaml", "import_ros_yaml", "ros_text"]
 
 
-def export_ros_yaml(path: PathLike, camera: CameraModel | MonoCalibration, *, camera_name: str = "camera") -> Path:
+def export_ros_yaml(path: PathLike, camera: CameraLike, *, camera_name: str = "camera") -> Path:
     """Write a camera as a ROS ``camera_info`` YAML file (the format of camera_calibration_parsers).
 
     The distortion model is ``plumb_bob`` (standard), ``rational_polynomial`` (rational) or
@@ -141,7 +139,7 @@ def import_ros_yaml(path: PathLike) -> CameraModel:
     return CameraModel(ImageSize(w, h), model, K, dist)
 
 
-def export_ros_stereo(folder: PathLike, obj: StereoRig | StereoCalibration, *,
+def export_ros_stereo(folder: PathLike, obj: RigLike, *,
                       rectification: Rectification | None = None,
                       camera_names: tuple[str, str] = ("left", "right")) -> tuple[Path, Path]:
     """Write a rig as two ROS ``camera_info`` YAML files, ``FOLDER/left.yaml`` and ``FOLDER/right.yaml``.

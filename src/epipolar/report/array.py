@@ -8,7 +8,7 @@ import math
 from collections.abc import Sequence
 
 from epipolar.calibration.array_types import ArrayCalibration, pose_name
-from epipolar.core.errors import InputError
+from epipolar.calibration.setups import ArraySetup, array_calibration
 from epipolar.report import array_plots
 from epipolar.report.camera import camera_body, image_folders
 from epipolar.report.html import PathLike, fmt, img, page, para, section, table, verdict_html, viewer_html
@@ -16,7 +16,7 @@ from epipolar.report.html import PathLike, fmt, img, page, para, section, table,
 __all__ = ["array_report"]
 
 
-def array_report(calibration: ArrayCalibration, *, images: Sequence[PathLike] | PathLike | None = None,
+def array_report(calibration: ArrayCalibration | ArraySetup, *, images: Sequence[PathLike] | PathLike | None = None,
                  title: str | None = None, camera_sections: bool = True) -> str:
     """The HTML report of an array calibration.
 
@@ -39,9 +39,7 @@ def array_report(calibration: ArrayCalibration, *, images: Sequence[PathLike] | 
     InputError
         If ``calibration`` is not an ArrayCalibration.
     """
-    if not isinstance(calibration, ArrayCalibration):
-        raise InputError(f"a camera array report: expected an ArrayCalibration, got {type(calibration).__name__}")
-    calib = calibration
+    calib = array_calibration(calibration, "a camera array report")
     ref = calib.reference
     folders = image_folders(images)
     parts, nav = [], []

@@ -10,9 +10,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from epipolar.calibration.setups import CameraLike, camera_setup
 from epipolar.calibration.types import MonoCalibration
 from epipolar.core.camera import CameraModel
-from epipolar.core.errors import InputError
 from epipolar.report import plots
 from epipolar.report.html import (
     THUMB_PX,
@@ -75,12 +75,10 @@ def _parameter_rows(camera: CameraModel, calib: MonoCalibration | None) -> list[
     return rows
 
 
-def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Sequence[Path], level: int,
+def camera_body(obj: CameraLike, *, prefix: str, folders: Sequence[Path], level: int,
                  with_verdict: bool) -> tuple[str, list[tuple[str, str]]]:
-    calib = obj if isinstance(obj, MonoCalibration) else None
-    camera = calib.camera if calib is not None else obj
-    if not isinstance(camera, CameraModel):
-        raise InputError(f"the camera report needs a MonoCalibration or a CameraModel, got {type(obj).__name__}")
+    setup = camera_setup(obj, what="the camera report")
+    calib, camera = setup.calibration, setup.camera
     def sid(name: str) -> str:
         return f"{prefix}{name}"
 
@@ -189,13 +187,13 @@ def _thumbnails(calib: MonoCalibration, folders: Sequence[Path]) -> str:
     return text + f'<div class="thumbs">{"".join(figures)}</div>'
 
 
-def camera_report(calibration: MonoCalibration | CameraModel, *, images: Sequence[PathLike] | PathLike | None = None,
+def camera_report(calibration: CameraLike, *, images: Sequence[PathLike] | PathLike | None = None,
                   title: str | None = None) -> str:
     """The HTML report of one camera calibration.
 
     Parameters
     ----------
-    calibration : MonoCalibration or CameraModel
+    calibration : CameraSetup, MonoCalibration or CameraModel
         A bare camera model (an imported file) gets the parts it can have: parameters and
         the distortion field, and a note of what is missing.
     images : folder or sequence of folders, optional
@@ -214,5 +212,5 @@ def camera_report(calibration: MonoCalibration | CameraModel, *, images: Sequenc
         If ``calibration`` is neither a MonoCalibration nor a CameraModel.
     """
     body, nav = camera_body(calibration, prefix="", folders=image_folders(images), level=2, with_verdict=True)
-    camera = calibration.camera if isinstance(calibration, MonoCalibration) else calibration
+    camera = camera_setup(calibration, what="the camera report").camera
     return page(title or "Camera calibration report", f"{camera.model} camera, {camera.image_size} px", body, nav)

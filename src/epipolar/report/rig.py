@@ -13,10 +13,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from epipolar.calibration.setups import RigLike, stereo_setup
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel
-from epipolar.core.errors import EpipolarError, InputError
+from epipolar.core.errors import EpipolarError
 from epipolar.core.quality import Reason, verdict_of
 from epipolar.report import plots
 from epipolar.report.camera import (
@@ -40,7 +41,6 @@ from epipolar.stereo.epipolar import epipolar_distances
 from epipolar.stereo.rectification import (
     Rectification,
     rectified_offsets,
-    rectify_calibrated,
 )
 from epipolar.stereo.rectifier import Rectifier, draw_rectified_pair
 from epipolar.stereo.rig import StereoRig
@@ -139,15 +139,15 @@ def _as_in_rig(mono: MonoCalibration, calib: StereoCalibration | None, side: str
     return dataclasses.replace(mono, reasons=reasons, verdict=verdict_of(reasons) if explained else mono.verdict)
 
 
-def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rectification | None = None,
+def rig_report(calibration: RigLike, *, rectification: Rectification | None = None,
                images: Sequence[PathLike] | PathLike | None = None, title: str | None = None) -> str:
     """The HTML report of a stereo calibration (or of a bare rig, saying what is missing).
 
     Parameters
     ----------
-    calibration : StereoCalibration or StereoRig
+    calibration : StereoSetup, StereoCalibration or StereoRig
     rectification : Rectification, optional
-        For a bare rig (e.g. an imported one); default the calibration's, else Bouguet's.
+        For a bare rig (e.g. an imported one); default the setup's or calibration's, else Bouguet's.
     images : folder or sequence of folders, optional
         Where to look for the pairs' images when the recorded paths do not exist.
     title : str, optional
@@ -162,14 +162,9 @@ def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rec
     InputError
         If ``calibration`` is neither a StereoCalibration nor a StereoRig.
     """
-    if isinstance(calibration, StereoCalibration):
-        calib, rig = calibration, calibration.rig
-        rect = rectification or calibration.rectification
-    elif isinstance(calibration, StereoRig):
-        calib, rig = None, calibration
-        rect = rectification if rectification is not None else rectify_calibrated(rig)
-    else:
-        raise InputError(f"the rig report needs a StereoCalibration or a StereoRig, got {type(calibration).__name__}")
+    setup = stereo_setup(calibration, what="the rig report")
+    calib, rig = setup.calibration, setup.rig
+    rect = rectification if rectification is not None else setup.rectification
     folders = image_folders(images)
     parts, nav = [], []
 

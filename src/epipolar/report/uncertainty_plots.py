@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from epipolar.calibration.diff import WITHIN_NOISE_RATIO
-from epipolar.calibration.types import MonoCalibration
+from epipolar.calibration.setups import CameraLike, camera_setup
 from epipolar.calibration.uncertainty import projection_uncertainty
 from epipolar.calibration.uncertainty_types import CalibrationDiff, UncertaintyMap, cell_centres
 from epipolar.core.camera import CameraModel, ImageSize
@@ -70,7 +70,7 @@ def _map_axes(fig: Figure, size: ImageSize, x, y, values, *, label: str, cmap: s
     return ax
 
 
-def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *, cells: tuple[int, int] = (64, 48),
+def plot_uncertainty_map(obj: CameraLike | UncertaintyMap, *, cells: tuple[int, int] = (64, 48),
                          distance_m: float | None = None) -> bytes:
     """The projection uncertainty over the image (colour, with labelled contours), and where the corners were.
 
@@ -87,16 +87,19 @@ def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *,
     InputError
         For a camera without its calibration's covariance.
     """
-    calib = obj if isinstance(obj, MonoCalibration) else None
+    calib = None
     if isinstance(obj, UncertaintyMap):
         size = obj.image_size
         x, y = obj.cell_centres_px()
         values = obj.sigma_px
         where = "at infinity" if obj.distance_m is None else f"at {obj.distance_m:g} m"
     else:
-        camera = calib.camera if calib is not None else obj
-        if not isinstance(camera, CameraModel):
-            raise InputError(f"an uncertainty map figure: expected a calibration, a camera or a map, got {type(obj).__name__}")
+        try:
+            setup = camera_setup(obj)
+        except InputError:
+            raise InputError(f"an uncertainty map figure: expected a calibration, a camera or a map, got "
+                             f"{type(obj).__name__}") from None
+        calib, camera = setup.calibration, setup.camera
         size = camera.image_size
         x, y, values = uncertainty_grid(camera, cells=cells, distance_m=distance_m)
         where = "at infinity" if distance_m is None else f"at {distance_m:g} m"

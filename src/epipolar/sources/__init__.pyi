@@ -24,7 +24,9 @@ from .frames import open_source as open_source
 from .frames import source_fps as source_fps
 from .images import EXIF_ROTATION as EXIF_ROTATION
 from .images import IMAGE_SUFFIXES as IMAGE_SUFFIXES
+from .images import ImageLike as ImageLike
 from .images import ImageRead as ImageRead
+from .images import as_image as as_image
 from .images import collect_images as collect_images
 from .images import natural_key as natural_key
 from .images import read_image as read_image
@@ -37,6 +39,7 @@ from .pairs import StereoPair as StereoPair
 from .pairs import file_number as file_number
 from .pairs import pair_files as pair_files
 from .pairs import pair_side_by_side as pair_side_by_side
+from .pairs import read_pair as read_pair
 from .pairs import split_side_by_side as split_side_by_side
 from .recording import PairChunk as PairChunk
 from .recording import PairRef as PairRef

@@ -16,7 +16,9 @@ import numpy as np
 
 from epipolar.core.errors import InputError
 
-__all__ = ["collect_images", "EXIF_ROTATION", "IMAGE_SUFFIXES", "ImageRead", "natural_key", "read_image"]
+__all__ = [
+    "as_image", "collect_images", "EXIF_ROTATION", "IMAGE_SUFFIXES", "ImageLike", "ImageRead", "natural_key", "read_image",
+]
 
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp", ".jp2")
@@ -87,6 +89,40 @@ def read_image(path: str | os.PathLike, *, color: bool = False) -> ImageRead:
     if image.dtype != np.uint8:
         image = cv2.convertScaleAbs(image, alpha=255.0 / max(float(image.max()), 1.0))
     return ImageRead(p, image, None, _exif_orientation(data), digest)
+
+
+#: What an entry point that takes an image accepts: an array, an image file's path, or what
+#: :func:`read_image` gave.
+ImageLike = np.ndarray | ImageRead | str | os.PathLike
+
+
+def as_image(value: ImageLike, what: str = "image", *, color: bool = True) -> np.ndarray:
+    """The pixels of an image given as an array, a path or an :class:`ImageRead`.
+
+    An array is returned as it is (the caller checks its size and type); a path is read as
+    stored (:func:`read_image`, colour unless ``color=False``).
+
+    Raises
+    ------
+    InputError
+        For a file that cannot be read or an ImageRead without pixels (the message names the
+        file and why), or anything else, naming ``what``.
+
+    Examples
+    --------
+    >>> as_image(np.zeros((4, 6), np.uint8)).shape
+    (4, 6)
+    """
+    if isinstance(value, np.ndarray):
+        return value
+    if isinstance(value, (str, os.PathLike)):
+        value = read_image(value, color=color)
+    if isinstance(value, ImageRead):
+        if value.image is None:
+            raise InputError(f"{what} {value.path!r}: {value.error}")
+        return value.image
+    raise InputError(f"{what}: expected an image array, an image file's path or an ImageRead, got "
+                     f"{type(value).__name__}")
 
 
 def collect_images(inputs: Sequence[str | os.PathLike]) -> list[Path]:

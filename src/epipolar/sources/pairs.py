@@ -29,10 +29,10 @@ import numpy as np
 
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
-from epipolar.sources.images import collect_images, read_image
+from epipolar.sources.images import ImageLike, ImageRead, as_image, collect_images, read_image
 
 __all__ = [
-    "file_number", "Inputs", "pair_files", "pair_side_by_side", "PairLayout", "split_side_by_side",
+    "file_number", "Inputs", "pair_files", "pair_side_by_side", "PairLayout", "read_pair", "split_side_by_side",
     "StereoPair",
 ]
 
@@ -157,6 +157,27 @@ def split_side_by_side(image: np.ndarray, *, name: str = "image") -> tuple[np.nd
         )
     half = width // 2
     return np.ascontiguousarray(image[:, :half]), np.ascontiguousarray(image[:, half:])
+
+
+def read_pair(left: ImageLike, right: ImageLike | None = None, *, sbs: bool = False,
+              color: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """One stereo pair: two images (arrays, paths or ImageReads), or one side-by-side image with ``sbs``.
+
+    Raises
+    ------
+    InputError
+        A file that cannot be read (named, with why), a side-by-side image of odd width, a
+        right image given with ``sbs`` or missing without it.
+    """
+    if sbs:
+        if right is not None:
+            raise InputError("with a side-by-side image (--sbs) give one image, holding both views, and no right one")
+        name = str(left.path) if isinstance(left, ImageRead) else str(left) if isinstance(left, (str, os.PathLike)) \
+            else "side-by-side image"
+        return split_side_by_side(as_image(left, "side-by-side image", color=color), name=name)
+    if right is None:
+        raise InputError("give the left and the right image (or one side-by-side image with --sbs)")
+    return as_image(left, "left image", color=color), as_image(right, "right image", color=color)
 
 
 def file_number(path: str | os.PathLike) -> str | None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import CalibrationError, InputError
@@ -71,6 +70,8 @@ def _refine_fundamental(F: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarr
         return Tb.T @ (Ux @ np.diag([1.0, x[6], 0.0]) @ Vx.T) @ Ta
 
     x0 = np.array([0, 0, 0, 0, 0, 0, S[1] / S[0]], dtype=np.float64)
+    from scipy.optimize import least_squares  # SciPy loads when a fit runs, not with the module
+
     fit = least_squares(lambda x: _sampson(build(x), a, b), x0, method="lm", x_scale=1.0)
     F1 = build(fit.x)
     return F1 / np.linalg.norm(F1)

@@ -134,6 +134,22 @@ class Rectification:
         """True when ``Q`` turns disparity into metres (Bouguet); False for Hartley."""
         return self.method is RectifyMethod.BOUGUET and bool(np.all(np.isfinite(self.Q)))
 
+    def require_metric(self, what: str = "this rig") -> Rectification:
+        """This rectification, when its ``Q`` turns disparity into metres.
+
+        The one check of every command and function that needs depth in metres.
+
+        Raises
+        ------
+        InputError
+            For a Hartley (uncalibrated) rectification, naming ``what`` (a rig file's name).
+        """
+        if not self.has_metric_depth:
+            raise InputError(f"{what}: its rectification has no metric Q (Hartley's uncalibrated method knows no "
+                             "scale, and a Q is never guessed), so there is no depth in metres; calibrate the rig "
+                             "with 'epipolar calibrate-stereo'")
+        return self
+
     @property
     def metric(self) -> bool:
         """Same as :attr:`has_metric_depth`."""

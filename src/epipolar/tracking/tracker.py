@@ -40,11 +40,13 @@ from typing import Any
 import cv2
 import numpy as np
 
+from epipolar.calibration.setups import RigLike, stereo_setup
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
+from epipolar.sources.images import ImageLike, as_image
 from epipolar.stereo.epipolar import epipolar_distances_normalized
-from epipolar.stereo.rig import StereoRig
+from epipolar.stereo.rectification import Rectification
 from epipolar.stereo.triangulation import (
     normalize_with_jacobian,
     triangulate_normalized,
@@ -255,10 +257,10 @@ class Tracker:
 
     Parameters
     ----------
-    rig : StereoRig
+    rig : StereoSetup, StereoRig or StereoCalibration
     options : TrackOptions
     rect : Rectification, optional
-        For the dense mode (default Bouguet's, built when first needed).
+        For the dense mode (default: the setup's, else Bouguet's, built when first needed).
 
     Examples
     --------
@@ -267,12 +269,13 @@ class Tracker:
     >>> point.state, point.position_m, point.sigma_m                      # doctest: +SKIP
     """
 
-    def __init__(self, rig: StereoRig, options: TrackOptions = TrackOptions(), *, rect=None) -> None:
-        if not isinstance(rig, StereoRig):
-            raise InputError(f"rig: expected a StereoRig, got {type(rig).__name__}")
+    def __init__(self, rig: RigLike, options: TrackOptions = TrackOptions(), *,
+                 rect: Rectification | None = None) -> None:
+        setup = stereo_setup(rig, rectification=rect)
         if not isinstance(options, TrackOptions):
             raise InputError(f"options: expected TrackOptions, got {type(options).__name__}")
-        self.rig = rig
+        self.rig = setup.rig
+        rect = setup.stored_rectification
         self.options = options
         self.filter = ConstantVelocityFilter(accel_sigma_m_s2=options.accel_sigma_m_s2)
         self.frame = 0
@@ -291,14 +294,15 @@ class Tracker:
             self._dense = StereoDepth(self.rig, self._rect, near_m=self.options.near_m, far_m=self.options.far_m)
         return self._dense
 
-    def update(self, left: np.ndarray, right: np.ndarray, time_s: float) -> TrackPoint:
-        """Process one raw stereo pair taken at ``time_s`` seconds.
+    def update(self, left: ImageLike, right: ImageLike, time_s: float) -> TrackPoint:
+        """Process one raw stereo pair (arrays, image files' paths or ImageReads) taken at ``time_s`` seconds.
 
         Raises
         ------
         InputError
-            If a frame is not an 8-bit colour image of the rig's size.
+            If a frame cannot be read or is not an 8-bit colour image of the rig's size.
         """
+        left, right = as_image(left, "left frame"), as_image(right, "right frame")
         o = self.options
         left = _check_frame(left, "left", self.rig.left)
         right = _check_frame(right, "right", self.rig.right)
