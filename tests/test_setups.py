@@ -217,3 +217,30 @@ def test_depth_settings_from_keywords(rig):
         parse_disparities("9..3")
     with pytest.raises(InputError, match="expected WINDOW/RANGE"):
         parse_speckle("100")
+
+
+def test_the_other_image_entry_points_take_paths_and_reads_too(tmp_path, rig, plane_pair):
+    from epipolar.depth.disparity import compute_disparity
+    from epipolar.detection.detect import detect_board
+    from epipolar.detection.types import DetectionStatus
+    from epipolar.stereo.rectifier import Rectifier
+    from epipolar.stereo.undistort import Undistorter
+    from epipolar.targets.board import parse_board
+
+    left, right = plane_pair
+    lp, rp = tmp_path / "l.png", tmp_path / "r.png"
+    cv2.imwrite(str(lp), left)
+    cv2.imwrite(str(rp), right)
+    rectifier = Rectifier(rectify_calibrated(rig), rig.left, rig.right)
+    for a, b in zip(rectifier(lp, read_image(rp, color=True)), rectifier(left, right), strict=True):
+        np.testing.assert_array_equal(a, b)
+    options = DisparityOptions.preset("fast")
+    np.testing.assert_array_equal(compute_disparity(lp, str(rp), options).disparity,
+                                  compute_disparity(left, right, options).disparity)
+    np.testing.assert_array_equal(Undistorter(rig.left)(lp), Undistorter(rig.left)(left))
+    board = parse_board("chessboard:9x6:25mm")
+    found = detect_board(lp, board)
+    assert not found.found and found.name == str(lp)  # a plane of texture: no board, said as an outcome
+    (tmp_path / "broken.png").write_bytes(b"")
+    broken = detect_board(tmp_path / "broken.png", board)
+    assert broken.status is DetectionStatus.UNREADABLE and "empty" in broken.reason

@@ -30,7 +30,7 @@ from epipolar.core.units import parse_length, parse_range
 from epipolar.targets.board import Board, parse_board
 
 if TYPE_CHECKING:
-    import numpy as np
+    pass
 
 #: Columns of the console when it writes to a file or a pipe: wide enough that no table is cut.
 FILE_WIDTH = 1000
@@ -173,23 +173,6 @@ def status(message: str, *, enabled: bool = True) -> Iterator:
         return
     with err_console.status(message) as st:
         yield lambda text: st.update(text)
-
-
-def read_pair(left: str, right: str | None, split: str | None) -> tuple[np.ndarray, np.ndarray]:
-    """``(left_image, right_image)`` from two files, or one side-by-side file with ``split='sbs'``.
-
-    Raises
-    ------
-    click.UsageError
-        One image too many or too few for the layout.
-    """
-    from epipolar.sources.pairs import read_pair as read
-
-    if split == "sbs" and right is not None:
-        raise click.UsageError("with --split sbs give one side-by-side image as LEFT and no RIGHT")
-    if split != "sbs" and right is None:
-        raise click.UsageError("give LEFT and RIGHT images (or one side-by-side image with --split sbs)")
-    return read(left, right, sbs=split == "sbs")
 
 
 # --- outputs: never an input, never a device; '-' is standard output for one text file ---------

@@ -285,8 +285,8 @@ def _demo_tracking(out: Path, lens: LensModel, seed: int, n_frames: int = 30) ->
     console.print(t)
     console.print("σ is sqrt(trace) of each position's covariance, propagated from the centroid noise through the "
                   "triangulation: an honest σ gives an RMS error/σ near 1. The same from the files: epipolar track "
-                  f"--rig {out / 'ball' / 'rig.json'} --left '{out / 'ball' / 'left_*.png'}' "
-                  f"--right '{out / 'ball' / 'right_*.png'}'")
+                  f"--rig {out / 'ball' / 'rig.json'} '{out / 'ball' / 'left_*.png'}' "
+                  f"'{out / 'ball' / 'right_*.png'}'")
 
 
 COMMANDS = [demo]

@@ -45,6 +45,7 @@ import numpy as np
 from epipolar.core.checks import check_int, describe_value, is_real
 from epipolar.core.errors import InputError
 from epipolar.depth.refine import fill_holes, refine_disparity
+from epipolar.sources.images import ImageLike, as_image
 
 if TYPE_CHECKING:
     from epipolar.stereo.rectification import Rectification
@@ -640,7 +641,9 @@ def _lr_consistent(d_left: np.ndarray, raw_right: np.ndarray, tolerance_px: floa
     return np.where(ok, d_left, np.float32(np.nan)).astype(np.float32)
 
 
-def compute_disparity(left: np.ndarray, right: np.ndarray, options: DisparityOptions | None = None, *,
+def compute_disparity(left: ImageLike, right: ImageLike, options: DisparityOptions | None = None, *,
                       vertical: bool = False) -> DisparityMap:
-    """Disparity of one rectified pair (see :class:`DisparityMatcher`, which keeps the matcher between calls)."""
+    """Disparity of one rectified pair, given as arrays, image files' paths or ImageReads (see
+    :class:`DisparityMatcher`, which keeps the matcher between calls)."""
+    left, right = as_image(left, "left image"), as_image(right, "right image")
     return DisparityMatcher(options, vertical=vertical)(left, right)

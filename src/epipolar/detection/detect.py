@@ -55,7 +55,7 @@ from epipolar.detection.types import (
     DetectionStatus,
     DetectOptions,
 )
-from epipolar.sources.images import EXIF_ROTATION, read_image
+from epipolar.sources.images import EXIF_ROTATION, ImageLike, ImageRead, read_image
 from epipolar.targets.board import Board, BoardKind
 
 __all__ = ["check_set", "detect_board", "detect_file", "detect_images", "DetectionCache"]
@@ -63,20 +63,24 @@ __all__ = ["check_set", "detect_board", "detect_file", "detect_images", "Detecti
 _log = logging.getLogger(__name__)
 
 
-def detect_board(image: np.ndarray, board: Board, *, options: DetectOptions = DetectOptions()) -> Detection:
+def detect_board(image: ImageLike, board: Board, *, options: DetectOptions = DetectOptions()) -> Detection:
     """Look for ``board`` in one image.
 
     Parameters
     ----------
-    image : (H, W) or (H, W, 3) uint8 ndarray
+    image : (H, W) or (H, W, 3) uint8 ndarray, an image file's path, or an ImageRead
+        A file is read as stored (no EXIF rotation; the detection says when it has one).
     board : Board
     options : DetectOptions
 
     Returns
     -------
     Detection
-        Found, or not found with the reason. Never raises for an image without a board.
+        Found, or not found with the reason (an unreadable file too). Never raises for an
+        image without a board.
     """
+    if not isinstance(image, np.ndarray):
+        return _detect_read(image if isinstance(image, ImageRead) else read_image(image), board, options)
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     if gray.dtype != np.uint8:
         gray = cv2.convertScaleAbs(gray)
@@ -91,7 +95,11 @@ def detect_board(image: np.ndarray, board: Board, *, options: DetectOptions = De
 
 
 def detect_file(path: str, board: Board, options: DetectOptions) -> Detection:
-    r = read_image(path)
+    return _detect_read(read_image(path), board, options)
+
+
+def _detect_read(r: ImageRead, board: Board, options: DetectOptions) -> Detection:
+    path = r.path
     if r.image is None:
         return Detection(name=path, status=DetectionStatus.UNREADABLE, reason=r.error, sha1=r.sha1)
     det = detect_board(r.image, board, options=options).replace(name=path, sha1=r.sha1)

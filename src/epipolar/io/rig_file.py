@@ -486,7 +486,7 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
     if not has_stereo_record(data):
         raise FileFormatError(
             f"{where}: holds only a rig (cameras, right_from_left, rectification), no stereo calibration record "
-            "(no rms_px, pairs, ...); it was imported or saved from a StereoRig. Use load_rig or load_rig_file, "
+            "(no rms_px, pairs, ...); it was imported or saved from a StereoRig. Use load_rig or epipolar.open_rig, "
             "or run `epipolar calibrate-stereo` to get the record"
         )
     rect = rectification_from_dict(require_field(data, "rectification", where), where, rig=rig)

@@ -18,6 +18,7 @@ import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import FileFormatError, InputError
+from epipolar.sources.images import ImageLike, as_image
 from epipolar.stereo.rectification import (
     Rectification,
     rectification_cameras,
@@ -143,9 +144,10 @@ class Rectifier:
         """Size of the rectified images."""
         return self.rectification.image_size
 
-    def __call__(self, left_image: np.ndarray, right_image: np.ndarray, *,
+    def __call__(self, left_image: ImageLike, right_image: ImageLike, *,
                  interpolation: int = cv2.INTER_LINEAR) -> tuple[np.ndarray, np.ndarray]:
-        """Rectify one pair (grey or colour); returns ``(left_rect, right_rect)``.
+        """Rectify one pair (grey or colour; arrays, image files' paths or ImageReads); returns
+        ``(left_rect, right_rect)``.
 
         Raises
         ------
@@ -153,6 +155,7 @@ class Rectifier:
             If an image is not an array or its size is not the one its camera was
             calibrated for (the message names both sizes).
         """
+        left_image, right_image = as_image(left_image, "left image"), as_image(right_image, "right image")
         for name, image, size in (("left", left_image, self.left_size), ("right", right_image, self.right_size)):
             if not isinstance(image, np.ndarray) or image.ndim not in (2, 3):
                 raise InputError(f"{name} image: expected an (H, W) or (H, W, C) array, got {type(image).__name__}")

@@ -10,6 +10,7 @@ import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import InputError
+from epipolar.sources.images import ImageLike, as_image
 
 __all__ = ["Undistorter"]
 
@@ -66,14 +67,15 @@ class Undistorter:
                                                        cv2.CV_16SC2)
         return cv2.initUndistortRectifyMap(cam.K, cam.dist, None, K_new, size, cv2.CV_16SC2)
 
-    def __call__(self, image: np.ndarray) -> np.ndarray:
-        """Undistort one image of the camera's size.
+    def __call__(self, image: ImageLike) -> np.ndarray:
+        """Undistort one image of the camera's size (an array, an image file's path or an ImageRead).
 
         Raises
         ------
         InputError
             If the image size differs from the camera's.
         """
+        image = as_image(image)
         got = ImageSize.of(image)
         if got != self.camera.image_size:
             raise InputError(f"image is {got} but the camera was calibrated at {self.camera.image_size}")
