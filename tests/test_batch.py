@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import socket
 
@@ -40,6 +41,7 @@ from epipolar.synth.drive import render_drive
 
 N_FRAMES = 8
 KNOCK = 4
+T0_NS, STEP_NS = 1_700_000_000 * 10**9, 100_000_000  # the files' modification times: 10 Hz
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +50,9 @@ def world(tmp_path_factory):
     rig = demo_rig(image_size=ImageSize(320, 240))
     save_rig(root / "rig.json", rig)
     drive = render_drive(rig, root / "drive", n_frames=N_FRAMES, knock_frame=KNOCK, knock_deg=0.4)
+    for folder in (drive.left_dir, drive.right_dir):  # a 10 Hz camera's files: their times are the recording's
+        for k, path in enumerate(sorted(folder.iterdir())):
+            os.utime(path, ns=(T0_NS + k * STEP_NS, T0_NS + k * STEP_NS))
     return root, rig, drive
 
 
@@ -115,7 +120,10 @@ def test_the_table_has_one_row_per_pair_with_units_in_the_column_names(local_run
     columns = set(rows[0])
     assert {"time_s", "measured_fraction", "nearest_m", "nearest_sigma_m", "sector3_m", "sector3_sigma_m",
             "vertical_px", "vertical_worst_px", "matches", "health_state", "rig_state"} <= columns
-    assert_allclose([r["time_s"] for r in rows], np.arange(N_FRAMES) / 30.0, rtol=0, atol=1e-12)  # 30 fps default
+    # the recording's own times: these files hold no other than their modification times, 0.1 s apart
+    assert_allclose([r["time_s"] for r in rows], np.arange(N_FRAMES) * 0.1, rtol=0, atol=1e-9)
+    manifest = read_manifest(local_run / "batch.json")
+    assert "modification times" in manifest["time_from"] and manifest["time_origin_unix_s"] == 1_700_000_000
     # The strips are at 1, 2, 4 and 8 m; the nearest obstacle is the 1 m strip (its horizontal range a little more).
     nearest = np.array([r["nearest_m"] for r in rows])
     assert np.all((nearest > 0.98) & (nearest < 1.1)) and np.all(np.array([r["nearest_sigma_m"] for r in rows]) > 0)
@@ -455,6 +463,10 @@ def test_the_kitti_frames_run_end_to_end(tmp_path, capsys):
     assert code == 0, summary
     rows = _rows(tmp_path / "out")
     assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
+    # the data set's own times (times.txt, about 10 Hz), not an invented 1/30 s
+    assert summary["recordings"][0]["time_from"].startswith("KITTI times.txt")
+    assert rows[1]["time_s"] == pytest.approx(0.1036117, abs=1e-9)
+    assert "times from" in (tmp_path / "out" / "timeline.html").read_text()
     # A street scene: parked cars and walls a few metres to tens of metres away, most pixels measured, and the
     # rectified (imported) rig healthy.
     assert all(0.3 < r["measured_fraction"] <= 1 and 2 < r["nearest_m"] < 30 for r in rows)

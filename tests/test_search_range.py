@@ -9,6 +9,7 @@ disparity) before a wall at 12 m (4.7 px).
 from __future__ import annotations
 
 import json
+import math
 
 import cv2
 import numpy as np
@@ -155,3 +156,36 @@ def test_depth_defaults_on_the_real_middlebury_scenes(scene, tmp_path, capsys):
                  "-o", str(tmp_path / "out"), "--json", "--preset", "fast"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["disparity_range_px"] == [-2, 78] and summary["measured_fraction"] > 0.75
+
+
+def test_run_keeps_an_imported_sets_range(world, tmp_path, capsys):
+    """`run --rig middlebury.json` searched 1..10 m through Q (a 1..10 m search on this set is 56..5.6 px:
+    the wall at 12 m, 4.7 px, lay outside it); now the set's own range, as `depth`, and --range still
+    overrides."""
+    from epipolar.depth.search_range import depth_span_m
+    from epipolar.io.distances import read_distances
+
+    _, rect, left, right, _ = world
+    calib, im0, im1 = _write_set(tmp_path, rect)
+    for folder, image in (("left", left), ("right", right)):
+        (tmp_path / folder).mkdir()
+        cv2.imwrite(str(tmp_path / folder / "000.png"), image)
+    rig_json = tmp_path / "rig.json"
+    assert main(["import-rig", "--format", "middlebury", calib, "-o", str(rig_json)]) == 0
+    capsys.readouterr()
+    base = ["run", "--rig", str(rig_json), "--left", str(tmp_path / "left"), "--right", str(tmp_path / "right"),
+            "--once", "--no-health"]
+    assert main([*base, "--out", str(tmp_path / "d.txt")]) == 0
+    err = capsys.readouterr().err
+    assert "(the data set's own range (rig file))" in err
+    report = read_distances(tmp_path / "d.txt")
+    near_m, far_m = depth_span_m(rect, 0.0, 63.0)  # ndisp=64: disparities 0..63
+    assert report.near_m == pytest.approx(near_m, abs=1e-3) and math.isinf(far_m) and math.isinf(report.far_m)
+    assert near_m == pytest.approx(F_PX * BASELINE_M / 63.0)
+    # the sector of the wall is measured: 4.7 px lies inside 0..63, not inside 1..10 m's 5.6..56 px
+    assert max(s.distance_m for s in report.sectors if s.known) > 10.0
+
+    assert main([*base, "--out", str(tmp_path / "e.txt"), "--range", "1m..10m"]) == 0
+    assert "(--range 1..10 m)" in capsys.readouterr().err
+    report = read_distances(tmp_path / "e.txt")
+    assert (report.near_m, report.far_m) == (1.0, 10.0)

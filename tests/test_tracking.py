@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import socket
 
 import cv2
@@ -224,6 +225,8 @@ def folders(rig, hidden_seq, tmp_path_factory):
     for i in range(len(seq)):
         (seq.folder / f"left_{i:03d}.png").rename(root / "left" / f"left_{i:03d}.png")
         (seq.folder / f"right_{i:03d}.png").rename(root / "right" / f"right_{i:03d}.png")
+        for side in ("left", "right"):  # a 20 Hz camera's files
+            os.utime(root / side / f"{side}_{i:03d}.png", ns=(1_700_000_000 * 10**9 + i * 50_000_000,) * 2)
     save_rig(root / "rig.json", rig)
     return root, seq
 
@@ -252,7 +255,8 @@ def test_cli_track_csv_jsonl_udp_show(folders, tmp_path, capsys):
     assert len(back) == len(seq) and back[5].state is TrackState.LOST
     err = np.linalg.norm(np.array([p.position_m for p in back if p.tracked]) - seq.centres_m[seq.visible_left], axis=1)
     assert np.sqrt(np.mean(err**2)) < 0.01
-    assert_allclose([p.time_s for p in back], np.arange(len(seq)) / 30.0, atol=1e-6)  # --fps default 30
+    # the recording's own times: these files hold none but their modification times, written 20 Hz apart below
+    assert_allclose([p.time_s for p in back], np.arange(len(seq)) * 0.05, atol=1e-6)
     assert len(list((tmp_path / "shots").glob("track_*.png"))) == len(seq)
     assert "tracked 11 of 12 frames (1 lost)" in out.err
 

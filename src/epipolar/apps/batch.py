@@ -114,6 +114,8 @@ class RecordingResult:
     table : Path or None
         ``frames.csv`` (None when the batch was interrupted before it was written).
     timeline : Path or None
+    time_from : str
+        Where ``time_s`` comes from, in words (:mod:`epipolar.sources.times`).
     rows : int
         Pairs in the table.
     computed, skipped : int
@@ -130,6 +132,7 @@ class RecordingResult:
     folder: Path
     table: Path | None
     timeline: Path | None
+    time_from: str
     rows: int
     computed: int
     skipped: int
@@ -273,6 +276,7 @@ class _Run:
         self.columns = frames_columns(spec.job.value, n_sectors=spec.n_sectors)
         self.blocks = RowBlocks(folder / ".batch" / "rows", self.columns)
         self.fps = spec.fps_for(rec.fps)
+        self.times = rec.times_for(spec.fps)
         self.chunk = chunk_frames
         self.confirm, self.timeline = confirm, timeline
         self.pending: dict[int, dict] = {}  # block -> {"rows": {frame: cells}, "left": n, "dirty": bool}
@@ -282,6 +286,11 @@ class _Run:
         self.result: RecordingResult | None = None
         self.started = utc_ms()
         self.threshold_px = _threshold_px(spec)
+
+    def time_of(self, frame: int) -> float:
+        """Pair ``frame``'s time, seconds from the first pair (``frame / fps`` for a video's own)."""
+        t = self.times.at(frame)
+        return frame / self.fps if t is None else t
 
     def key(self, frame: int) -> str:
         return hashlib.sha1(f"{self.spec.key}|{self.rec.stamp(frame)}".encode()).hexdigest()[:16]
@@ -365,7 +374,8 @@ class _Run:
             "job": self.spec.job.value, "state": state, "started": self.started.isoformat(),
             "recording": {"name": self.rec.name, "kind": self.rec.kind.value, "pairs": self.rec.n_pairs,
                           "fps": self.rec.fps},
-            "frames_planned": self.n, "fps_for_time_s": self.fps, "rig": self.spec.rig_name or self.spec.rig_path,
+            "frames_planned": self.n, "fps_for_time_s": self.fps, "time_from": self.times.source,
+            "time_origin_unix_s": self.times.origin_unix_s, "rig": self.spec.rig_name or self.spec.rig_path,
             "rig_sha1": self.spec.rig_sha1, "spec_key": self.spec.key, "executor": executor,
             "confirm": self.confirm, "threshold_px": self.threshold_px,
             "threshold_deg": None if self.spec.health.threshold_px is not None else self.spec.health.threshold_deg,
@@ -379,8 +389,10 @@ class _Run:
         def rows() -> Iterator[dict]:
             for row in self.blocks.rows(self.n):
                 frame = int(row["frame"])
-                t = float(row["time_s"]) if row.get("time_s") else frame / self.fps
-                row = dict(row)
+                t = self.times.at(frame)  # the recording's, even for rows of an earlier run
+                if t is None:
+                    t = float(row["time_s"]) if row.get("time_s") else frame / self.fps
+                row = dict(row, time_s=format_cell(t))
                 row["rig_state"] = timeline.update(frame, t, row.get("health_state") or None).value
                 counts["rows"] += 1
                 if row.get("status") != "ok":
@@ -399,6 +411,7 @@ class _Run:
                                   title=f"Timeline: {self.rec.name}", threshold_px=self.threshold_px)
         changes = tuple(timeline.changes)
         self.result = RecordingResult(name=self.rec.name, folder=self.folder, table=table, timeline=page,
+                                      time_from=self.times.source,
                                       rows=counts["rows"], computed=self.computed, skipped=self.skipped,
                                       failed=counts["failed"], failures=tuple(failures), changes=changes)
         state = "complete" if counts["failed"] == 0 else "complete-with-failures"
@@ -568,7 +581,7 @@ def _execute(runs: list[_Run], spec: BatchSpec, executor: BatchExecutor, *, max_
                     rows = executor.result(future)
                 except Exception as exc:  # the worker died or the task could not run: the pairs failed
                     reason = f"the worker failed: {type(exc).__name__}: {' '.join(str(exc).split())}"[:500]
-                    rows = [{"frame": f, "time_s": f / run.fps, "status": "failed", "reason": reason,
+                    rows = [{"frame": f, "time_s": run.time_of(f), "status": "failed", "reason": reason,
                              "left": run.rec.ref(f).names[0], "right": run.rec.ref(f).names[1]} for f in frames]
                 run.accept(rows, keys)
                 if run.planned and run.inflight == 0 and run.result is None:

@@ -46,6 +46,7 @@ from epipolar.core.errors import EpipolarError, InputError
 from epipolar.depth.disparity import DisparityOptions
 from epipolar.depth.search_range import RangeChoice, choose_range
 from epipolar.sources.recording import PairChunk, PairRef
+from epipolar.sources.times import DEFAULT_FPS  # the frame rate a recording without times is given
 from epipolar.tracking.tracker import TrackOptions
 
 __all__ = ["BatchJob", "BatchSpec", "DEFAULT_FPS", "frame_folder", "outputs_exist", "run_chunk", "SaveMode"]
@@ -53,8 +54,6 @@ __all__ = ["BatchJob", "BatchSpec", "DEFAULT_FPS", "frame_folder", "outputs_exis
 
 log = logging.getLogger(__name__)
 
-#: Frame rate of image files (and of videos that say none) when no ``fps`` is given: frame i is at i / 30 s.
-DEFAULT_FPS = 30.0
 
 
 class BatchJob(enum.StrEnum):
@@ -116,7 +115,8 @@ class BatchSpec:
     segment_frames : int
         Track: frames per segment, each tracked from a fresh filter; 0: the whole recording.
     fps : float, optional
-        Frame rate for ``time_s`` (frame i is at i / fps): default the video's, else 30.
+        Frame rate for ``time_s`` (frame i is at i / fps); default the recording's own times
+        (:mod:`epipolar.sources.times`: a video's time stamps, a ``times.txt``, the file names, ...).
     """
 
     job: BatchJob
@@ -301,6 +301,16 @@ def _reason(exc: BaseException) -> str:
     return " ".join(text.split()) or type(exc).__name__
 
 
+def _time_s(ref: PairRef, pair, spec: BatchSpec, fps: float) -> float:
+    """A pair's ``time_s``: ``--fps``'s, else the recording's (its times, a video frame's stamp), else i / fps."""
+    if spec.fps is not None:
+        return ref.index / spec.fps
+    if ref.time_s is not None:
+        return ref.time_s
+    recorded = getattr(pair, "recording_s", None)
+    return float(recorded) if recorded is not None else ref.index / fps
+
+
 def run_chunk(chunk: PairChunk, spec: BatchSpec, folder: str, fps: float) -> list[dict]:
     """Do the job to every pair of a chunk; one row (plain values) per pair, in order.
 
@@ -317,7 +327,8 @@ def run_chunk(chunk: PairChunk, spec: BatchSpec, folder: str, fps: float) -> lis
     folder : str
         The recording's output folder.
     fps : float
-        Frame rate for ``time_s``: frame i is at i / fps.
+        Frame rate for ``time_s`` where the pair has no time of its own (``PairRef.time_s``, a
+        video frame's time stamp) or ``spec.fps`` is given: frame i is at i / fps.
 
     Returns
     -------
@@ -331,7 +342,7 @@ def run_chunk(chunk: PairChunk, spec: BatchSpec, folder: str, fps: float) -> lis
     try:
         engines = _engines(spec)
     except EpipolarError as exc:
-        return [{"frame": ref.index, "time_s": ref.index / fps, "status": "failed", "reason": _reason(exc),
+        return [{"frame": ref.index, "time_s": _time_s(ref, None, spec, fps), "status": "failed", "reason": _reason(exc),
                  "left": ref.names[0], "right": ref.names[1]} for ref in chunk.refs]
     tracker = None
     if spec.job is BatchJob.TRACK:
@@ -340,7 +351,7 @@ def run_chunk(chunk: PairChunk, spec: BatchSpec, folder: str, fps: float) -> lis
         tracker = Tracker(engines.rig, spec.track or TrackOptions(), rect=engines.rect_file)
     t_read = time.perf_counter()
     for ref, pair in chunk.read(color=True):
-        time_s = ref.index / fps
+        time_s = _time_s(ref, pair, spec, fps)
         row: dict = {"frame": ref.index, "time_s": time_s, "left": ref.names[0], "right": ref.names[1]}
         if spec.job is BatchJob.TRACK:
             row["track_segment"] = ref.index // spec.segment_frames if spec.segment_frames else 0

@@ -81,8 +81,8 @@ class PairWork:
         With a metric ``Q``.
     disparity : DisparityOptions, optional
         Default: the ``fast`` preset (run mode's).
-    near_m, far_m : float
-        Working range, metres (sets the disparity range).
+    near_m, far_m : float or None
+        Working range, metres (sets the disparity range); None: ``disparity``'s own range.
     calibration : StereoCalibration, optional
         Its depth uncertainty goes into the sigmas.
     n_sectors, percentile, rows, min_valid_fraction
@@ -98,7 +98,7 @@ class PairWork:
     """
 
     def __init__(self, rig: StereoRig, rect: Rectification, *, disparity: DisparityOptions | None = None,
-                 near_m: float = 1.0, far_m: float = 10.0, calibration: StereoCalibration | None = None,
+                 near_m: float | None = 1.0, far_m: float | None = 10.0, calibration: StereoCalibration | None = None,
                  n_sectors: int = 9, percentile: float = 5.0, rows: tuple[float, float] = (0.0, 1.0),
                  min_valid_fraction: float = 0.02, health: HealthOptions | None = None) -> None:
         self.rig, self.rect = rig, rect

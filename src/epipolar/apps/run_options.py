@@ -8,7 +8,10 @@ import re
 
 from epipolar.core.errors import InputError
 
-__all__ = ["parse_period", "parse_rows"]
+__all__ = ["DEFAULT_RANGE_M", "parse_period", "parse_rows"]
+
+#: Run mode's working range, metres, when neither the user nor the rig file gives one (the vehicle's 1-10 m).
+DEFAULT_RANGE_M = (1.0, 10.0)
 
 
 # Parsing the run options

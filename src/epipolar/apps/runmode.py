@@ -25,55 +25,13 @@ still look left and right.
 
 The file
 --------
-Rewritten atomically every cycle (a temporary file in the same folder, then
-``os.replace``), so a reader always sees a whole file. UTF-8 text; every header line
-starts with ``#`` and is ``# key: value``; every other line is one sector::
-
-    # format: epipolar.distances/1
-    # time: 2026-02-01T10:15:30.123Z
-    # cycle: 42
-    # rig: rig.json
-    # status: ok
-    # detail: -
-    # health: vertical offset 0.12 px (median of 212 matches)
-    # data_cycle: 42
-    # data_time: 2026-02-01T10:15:30.041Z
-    # data_age_s: 0.000
-    # cycle_ms: 83.1
-    # range_m: 1.000 10.000
-    # rows: 0.300 0.900
-    # percentile: 5.0
-    # sectors: 9
-    # columns: index angle_from_deg angle_to_deg distance_m sigma_m valid_fraction
-    0 -34.244 -26.634 4.112 0.131 0.642
-    1 -26.634 -19.024 nan nan 0.004
-    ...
-
-- ``time``: when the file was written (UTC, milliseconds); ``cycle``: the cycle that wrote
-  it (1, 2, ...; 0 for the file written at start-up, before any cycle).
-- ``status``: ``ok``; ``calibration-suspect`` (the distances are fresh but the health
-  check says the calibration no longer fits the cameras; ``detail`` gives its figure);
-  ``stale`` (this cycle failed: the sector lines are those of cycle ``data_cycle``,
-  measured at ``data_time``, ``data_age_s`` seconds before ``time``; ``detail`` says why);
-  ``no-data`` (nothing good measured yet: every distance is ``nan``; ``detail`` says why);
-  ``stopped`` (the run ended on SIGINT, SIGTERM or SIGHUP: ``time`` is when, ``detail`` names
-  the signal; the sector lines are the last measured ones, never fresh).
-- ``detail`` and ``health`` are one line of plain words, ``-`` when there is nothing to
-  say; ``data_cycle``/``data_time`` are ``-`` and ``data_age_s`` ``nan`` without data.
-  After an automatic correction ``health`` starts with ``corrected pitch -0.31° roll
-  +0.12° (rig d.corrected-rig.json)``.
-- ``cycle_ms``: acquisition to the report being ready (the file's own write is not in it).
-- ``range_m``: the working range, near and far, metres; ``rows``: the row band used;
-  ``percentile``: the percentile that gives a sector's distance.
-- Sector lines: ``index`` from 0 (leftmost), the sector's angles in degrees, the distance
-  and its one-sigma uncertainty in metres with 3 decimals (``nan``: unknown, too few
-  measured pixels; never 0 or infinite), and the fraction of the sector's pixels in the
-  row band that have a measured depth.
-
-In a shell, ``awk '!/^#/ {print $1, $4}' distances.txt`` lists the distances and
-``awk '/^# status:/ {print $3}'`` the status; in Python ``line.split()`` does the same, or
-:func:`read_distances`. The same report as JSON, one line per cycle, goes to the
-``--jsonl`` file (:meth:`DistancesReport.to_dict`).
+Rewritten atomically every cycle, so a reader always sees a whole file: ``# key: value``
+header lines (``time``, ``cycle``, ``status``, ``detail``, ``health``, ``data_cycle``,
+``data_time``, ``data_age_s``, ``data_recording_s``, ``cycle_ms``, ``range_m``, ...), then
+one line per sector (index, angles in degrees, distance and sigma in metres, ``nan`` when
+unknown, measured fraction). The format, each key and how to read it: docs/run-mode.md
+and :class:`~epipolar.io.distances.DistancesReport`; the same report as JSON, one line per
+cycle, goes to the ``--jsonl`` file.
 
 Uncertainty
 -----------
@@ -107,7 +65,7 @@ import numpy as np
 
 from epipolar.apps.pipeline import PairPipeline, PairWork
 from epipolar.apps.run_health import RunHealth
-from epipolar.apps.run_options import parse_rows
+from epipolar.apps.run_options import DEFAULT_RANGE_M, parse_rows
 from epipolar.apps.show import ShowKind, render_show
 from epipolar.apps.triggers import ContinuousTrigger, continuous_trigger
 from epipolar.core.checks import check_int
@@ -115,6 +73,7 @@ from epipolar.core.clock import utc_ms
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.core.files import write_image
 from epipolar.depth.disparity import DisparityOptions
+from epipolar.depth.search_range import choose_range
 from epipolar.depth.sectors import SectorDistance, check_n_sectors, empty_sectors
 from epipolar.depth.stereo_depth import DepthFrame, StereoDepth
 from epipolar.io.distances import DistancesReport, Status, one_line, write_distances
@@ -153,8 +112,8 @@ class RunOptions:
     rows : (float, float)
         Row band, fractions of the image height.
     min_valid_fraction : float
-    near_m, far_m : float
-        Working range, metres: sets the disparity range.
+    near_m, far_m : float or None
+        Working range, metres (sets the disparity range); None: an imported data set's, else 1..10 m.
     preset : str
         Disparity preset (``fast``, ``balanced``, ``quality``).
     health_every : int
@@ -188,8 +147,8 @@ class RunOptions:
     percentile: float = 5.0
     rows: tuple[float, float] = (0.0, 1.0)
     min_valid_fraction: float = 0.02
-    near_m: float = 1.0
-    far_m: float = 10.0
+    near_m: float | None = None
+    far_m: float | None = None
     preset: str = "fast"
     health_every: int = 10
     retry: int = 0
@@ -208,8 +167,8 @@ class RunOptions:
         parse_rows(f"{self.rows[0]}..{self.rows[1]}")
         if not (0 <= self.percentile <= 100):
             raise InputError(f"percentile: expected 0..100, got {self.percentile!r}")
-        if not (0 < self.near_m < self.far_m):
-            raise InputError(f"range: need 0 < near < far, got {self.near_m} m .. {self.far_m} m")
+        if (self.near_m, self.far_m) != (None, None) and not (0 < (self.near_m or 0) < (self.far_m or 0)):
+            raise InputError(f"range: need 0 < near < far (or neither), got {self.near_m} m .. {self.far_m} m")
         for name in ("health_every", "retry"):
             value = getattr(self, name)
             low = 1 if name == "health_every" else 0
@@ -385,9 +344,13 @@ class RunMode:
         self.rect = rectify_calibrated(rig) if rect is None else rect
         self.calibration = calibration
         o = self.options
-        self.work = PairWork(rig, self.rect, disparity=DisparityOptions.preset(o.preset), near_m=o.near_m,
-                             far_m=o.far_m, calibration=calibration, n_sectors=o.n_sectors, percentile=o.percentile,
-                             rows=o.rows, min_valid_fraction=o.min_valid_fraction)
+        self.range = choose_range(self.rect, DisparityOptions.preset(o.preset), near_m=o.near_m, far_m=o.far_m,
+                                  default_m=DEFAULT_RANGE_M, auto=False)
+        near_m, far_m = self.range.engine_range()
+        self.work = PairWork(rig, self.rect, disparity=self.range.options, near_m=near_m, far_m=far_m,
+                             calibration=calibration, n_sectors=o.n_sectors, percentile=o.percentile, rows=o.rows,
+                             min_valid_fraction=o.min_valid_fraction)
+        self.near_m, self.far_m = self.range.span_m(self.rect)
         self.out = Path(out)
         self.monitor = monitor
         self.rig_path = str(rig_path)
@@ -428,16 +391,23 @@ class RunMode:
         return self.health.checks
 
     @property
+    def time_from(self) -> str:
+        """Where the pairs' recording times come from, in words ("" for cameras, or before the first read)."""
+        return self._reader.time_from if self._reader is not None else ""
+
+    @property
     def engine(self) -> StereoDepth:
         """The depth engine of the current rig (rectification maps, matcher)."""
         return self.work.engine
 
     # --- one cycle ------------------------------------------------------------------------
     def _report(self, *, cycle: int, status: Status, detail: str, cycle_ms: float,
-                data: DistancesReport | None = None, sectors=None, data_time=None) -> DistancesReport:
+                data: DistancesReport | None = None, sectors=None, data_time=None,
+                recording_s: float | None = None) -> DistancesReport:
         o = self.options
         if data is not None:
-            sectors, data_cycle, data_time = data.sectors, data.data_cycle, data.data_time
+            sectors, data_cycle, data_time, recording_s = data.sectors, data.data_cycle, data.data_time, \
+                data.data_recording_s
         elif sectors is not None:
             data_cycle = cycle
         else:
@@ -445,8 +415,8 @@ class RunMode:
         health = self.health.line
         return DistancesReport(time=utc_ms(), cycle=cycle, rig=self.rig_path, status=status, detail=detail,
                                health=health, data_cycle=data_cycle, data_time=data_time,
-                               cycle_ms=cycle_ms, near_m=o.near_m, far_m=o.far_m, rows=o.rows,
-                               percentile=float(o.percentile), sectors=sectors)
+                               cycle_ms=cycle_ms, near_m=self.near_m, far_m=self.far_m, rows=o.rows,
+                               percentile=float(o.percentile), sectors=sectors, data_recording_s=recording_s)
 
     def write_startup(self) -> DistancesReport:
         """Write the start-up file (cycle 0, ``no-data``), so no earlier run's file is taken as fresh."""
@@ -544,7 +514,7 @@ class RunMode:
             status = Status.CALIBRATION_SUSPECT if self.health.suspect else Status.OK
             detail = self.health.text if self.health.suspect else ""
             report = self._report(cycle=n, status=status, detail=detail, cycle_ms=1e3 * (time.perf_counter() - t0),
-                                  sectors=measurement.sectors, data_time=pair.time)
+                                  sectors=measurement.sectors, data_time=pair.time, recording_s=pair.recording_s)
             self._last_good = report
             self.good_cycles += 1
         elif self._last_good is not None:

@@ -68,7 +68,8 @@ def _common(f):
         click.option("--chunk", "chunk_frames", type=click.IntRange(1, 10_000), default=None,
                      help="Pairs per task.  [default: 4 for image files, 16 for videos]"),
         click.option("--fps", type=click.FloatRange(0, None, min_open=True), default=None,
-                     help="Frame rate: pair i is at time i/FPS s.  [default: the video's, else 30]"),
+                     help="Frame rate: pair i is at time i/FPS s.  [default: the recording's own times: a video's "
+                          "time stamps, a KITTI times.txt, times in the file names, the files' times; else 30]"),
         click.option("--threshold", "threshold", type=THRESHOLD, default=f"{DEFAULT_THRESHOLD_DEG:g}deg",
                      show_default=True,
                      help="Vertical error above which the rig is suspect: an angle (0.1deg, the same at every "
@@ -179,7 +180,8 @@ def _report(result: BatchResult, as_json: bool) -> None:
             "frames_per_s": round(result.frames_per_s, 3), "workers": result.workers,
             "recordings": [{
                 "name": r.name, "folder": str(r.folder), "table": str(r.table) if r.table else None,
-                "timeline": str(r.timeline) if r.timeline else None, "rows": r.rows, "computed": r.computed,
+                "timeline": str(r.timeline) if r.timeline else None, "time_from": r.time_from, "rows": r.rows,
+                "computed": r.computed,
                 "skipped": r.skipped, "failed": r.failed, "failures": [list(f) for f in r.failures],
                 "health_changes": [{"frame": c.frame, "time_s": c.time_s, "confirmed_frame": c.confirmed_frame,
                                     "before": c.before.value, "after": c.after.value} for c in r.changes]}
@@ -188,6 +190,7 @@ def _report(result: BatchResult, as_json: bool) -> None:
     for r in result.recordings:
         click.echo(f"{r.name}: {r.rows} pairs in {r.table}; {r.computed} computed, {r.skipped} done before, "
                    f"{r.failed} failed")
+        click.echo(f"  times: {r.time_from}")
         for frame, reason in r.failures[:5]:
             click.echo(f"  failed: pair {frame}: {reason}")
         if r.failed > 5:

@@ -75,8 +75,9 @@ def _line(result: CycleResult) -> str:
               help="Equal angles across the field of view.")
 @click.option("--percentile", type=click.FloatRange(0, 100), default=5.0, show_default=True,
               help="Low percentile of a sector's measured ranges that is its distance.")
-@click.option("--range", "range_m", type=RANGE, default="1m..10m", show_default=True,
-              help="Working range, both ends with a unit; sets the disparity search.")
+@click.option("--range", "range_m", type=RANGE, default=None,
+              help="Working range, both ends with a unit; sets the disparity search.  [default: the data set's own "
+                   "range for a rig imported from Middlebury or KITTI, else 1m..10m]")
 @click.option("--rows", type=ROWS, default="0..1", show_default=True,
               help="Band of rows used, fractions of the image height from the top (0.3..0.9 leaves out "
                    "the sky and the ground).")
@@ -151,7 +152,7 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
     if not rect.has_metric_depth:
         raise InputError(f"{rig_path}: its rectification has no metric depth (an uncalibrated rectification); "
                          "calibrate the rig with 'epipolar calibrate-stereo'")
-    near_m, far_m = range_m
+    near_m, far_m = range_m if range_m is not None else (None, None)
     options = RunOptions(n_sectors=n_sectors, percentile=percentile, rows=rows, near_m=near_m, far_m=far_m,
                          preset=preset, health_every=health_every, retry=retry, retry_delay_s=retry_delay_s,
                          max_cycles=1 if once else max_cycles, jsonl=jsonl, show=tuple(show), show_dir=show_dir,
@@ -170,6 +171,8 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
 
     def on_cycle(result: CycleResult) -> None:
         nonlocal applied
+        if not quiet and result.cycle == 1 and mode.time_from:
+            click.echo(f"recording times: {mode.time_from} (the distances file's data_recording_s)", err=True)
         if not quiet:
             click.echo(_line(result))
         if len(mode.corrections_applied) > applied:  # never silently, even with --quiet
@@ -180,8 +183,8 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
     if not quiet:
         how = ("one per line on standard input" if trigger == "stdin" else
                f"every {every_s:g} s" if every_s is not None else "continuously")
-        click.echo(f"run mode: {rig_path}, {n_sectors} sectors, {near_m:g}..{far_m:g} m, cycles {how}; "
-                   f"writing {out_path}", err=True)
+        click.echo(f"run mode: {rig_path}, {n_sectors} sectors, {mode.near_m:.3g}..{mode.far_m:.3g} m "
+                   f"({mode.range.source}), cycles {how}; writing {out_path}", err=True)
     summary = mode.run(ticks, on_cycle=on_cycle)
     if summary.calibration_suspect:
         click.echo(f"calibration-suspect: {summary.health}", err=True)

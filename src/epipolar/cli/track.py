@@ -88,8 +88,9 @@ def _remaining_frames(reader) -> str | None:
 @click.option("--range", "range_m", type=RANGE, default="50cm..10m", show_default=True,
               help="Working range for --dense.")
 @click.option("--fps", type=click.FloatRange(0, None, min_open=True), default=None,
-              help="Frame rate of recorded sources (files, videos): frame i is at i/FPS s. Default 30; live "
-                   "cameras use their acquisition times.")
+              help="Frame rate of recorded sources (files, videos): frame i is at i/FPS s. Default: the "
+                   "recording's own times (a video's time stamps, a KITTI times.txt, times in the file names, the "
+                   "files' times), else 30; live cameras use their acquisition times.")
 @click.option("--gate", "gate_px", type=click.FloatRange(0, None, min_open=True), default=2.0, show_default=True,
               help="Epipolar gate, pixels (raised to 4 sigma of the centroids when those are larger).")
 @click.option("--accel", "accel", type=click.FloatRange(0, None, min_open=True), default=6.0, show_default=True,
@@ -158,6 +159,8 @@ def track(rig_path, left, right, sbs, color, hsv, out_path, jsonl, udp, show_dir
             if reader.live and fps is None:
                 start = pair.time if start is None else start
                 t = (pair.time - start).total_seconds()
+            elif fps is None and pair.recording_s is not None:  # the recording's own time (as batch track)
+                t = pair.recording_s
             else:
                 t = n / rate
             point = tracker.update(pair.left, pair.right, t)

@@ -25,9 +25,13 @@ from epipolar.depth.disparity import DisparityMatcher, DisparityOptions, dispari
 from epipolar.stereo.rectification import Rectification
 
 __all__ = [
-    "choose_range", "COARSE_FACTOR", "given_range", "RangeChoice", "scene_disparity_range", "search_bound", "to_search",
+    "choose_range", "COARSE_FACTOR", "depth_span_m", "given_range", "RangeChoice", "scene_disparity_range",
+    "search_bound", "to_search",
 ]
 
+
+#: ``RangeChoice.source`` of the range an imported data set carries.
+GIVEN_SOURCE = "the data set's own range (rig file)"
 
 #: The coarse pass matches at 1/COARSE_FACTOR of the resolution (fewer for images under 320 px).
 COARSE_FACTOR = 4
@@ -65,6 +69,33 @@ def given_range(rect: Rectification) -> tuple[int, int] | None:
     return to_search(*rect.disparity_range_px)
 
 
+def depth_span_m(rect: Rectification, lowest_px: float, highest_px: float) -> tuple[float, float]:
+    """The depths, metres, that disparities ``lowest_px .. highest_px`` span: ``(near_m, far_m)``.
+
+    From ``Q`` (``Z = Q[2,3] / (Q[3,2]·d + Q[3,3])``); ``far_m`` is ``inf`` where the lowest
+    disparity lies at or beyond infinity (``d + doffs <= 0``).
+
+    Raises
+    ------
+    InputError
+        If the rectification has no metric ``Q`` or the span is not ordered.
+    """
+    if not rect.has_metric_depth:
+        raise InputError("the rectification has no metric Q, so disparities have no depth in metres")
+    if not (math.isfinite(lowest_px) and math.isfinite(highest_px) and lowest_px < highest_px):
+        raise InputError(f"disparity span: need lowest < highest, got {lowest_px!r} .. {highest_px!r} px")
+    Q = rect.Q
+
+    def depth(d: float) -> float:
+        w = Q[3, 2] * d + Q[3, 3]
+        return float(Q[2, 3] / w) if w * np.sign(Q[2, 3]) > 0 else math.inf
+
+    near_m, far_m = depth(highest_px), depth(lowest_px)
+    if not near_m < far_m:
+        raise InputError(f"disparities {lowest_px:g} .. {highest_px:g} px hold no positive depths for this rig")
+    return near_m, far_m
+
+
 @dataclass(frozen=True, kw_only=True)
 class RangeChoice:
     """Where a depth job searches, and why (:func:`choose_range`).
@@ -94,16 +125,26 @@ class RangeChoice:
         """``near_m, far_m`` for :class:`~epipolar.depth.stereo_depth.StereoDepth` (None, None with ``auto``)."""
         return (None, None) if self.auto else (self.near_m, self.far_m)
 
+    def span_m(self, rect: Rectification) -> tuple[float, float]:
+        """The working range in metres: the given one, else the depths the searched disparities span."""
+        if self.near_m is not None and self.far_m is not None:
+            return self.near_m, self.far_m
+        if rect.disparity_range_px is not None and self.source == GIVEN_SOURCE:
+            return depth_span_m(rect, *rect.disparity_range_px)
+        lo = self.options.min_disparity
+        return depth_span_m(rect, lo, lo + self.options.num_disparities - 1)
+
 
 def choose_range(rect: Rectification, options: DisparityOptions, *, near_m: float | None = None,
                  far_m: float | None = None, pixels: bool = False,
-                 default_m: tuple[float, float] = (0.5, 20.0)) -> RangeChoice:
+                 default_m: tuple[float, float] = (0.5, 20.0), auto: bool = True) -> RangeChoice:
     """The range a depth job searches: the user's, else the data set's, else the scene's.
 
     ``pixels``: ``options`` already holds the user's range in pixels. A working range
     ``near_m .. far_m`` is used as given. Without either, a rectification that carries its
     data set's range (:func:`given_range`) is searched over that; otherwise each pair is
-    searched over what a coarse pass finds inside ``default_m`` (:func:`search_bound`).
+    searched over what a coarse pass finds inside ``default_m`` (:func:`search_bound`), or,
+    with ``auto=False`` (run mode: no coarse pass per cycle), over ``default_m`` itself.
     """
     if pixels:
         return RangeChoice(options=options, near_m=None, far_m=None, auto=False, source="--disparities")
@@ -113,8 +154,11 @@ def choose_range(rect: Rectification, options: DisparityOptions, *, near_m: floa
     given = given_range(rect)
     if given is not None:
         return RangeChoice(options=options.with_range(*given), near_m=None, far_m=None, auto=False,
-                           source="the data set's own range (rig file)")
+                           source=GIVEN_SOURCE)
     lo_m, hi_m = default_m
+    if not auto:
+        return RangeChoice(options=options, near_m=lo_m, far_m=hi_m, auto=False,
+                           source=f"the default range {lo_m:g}..{hi_m:g} m")
     return RangeChoice(options=options.with_range(*search_bound(rect, lo_m, hi_m)), near_m=lo_m, far_m=hi_m,
                        auto=True, source=f"a coarse pass within {lo_m:g}..{hi_m:g} m")
 

@@ -83,6 +83,10 @@ class DistancesReport:
         Row band, fractions of the image height.
     percentile : float
     sectors : tuple of SectorDistance
+    data_recording_s : float or None
+        Where in a recording the distances were measured: seconds from its first pair (a
+        video's time stamp, a ``times.txt``, the file names); None for cameras or no data.
+        The header line ``data_recording_s`` is optional for readers (files before 0.2 lack it).
     """
 
     time: datetime
@@ -99,6 +103,7 @@ class DistancesReport:
     rows: tuple[float, float]
     percentile: float
     sectors: tuple[SectorDistance, ...]
+    data_recording_s: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "status", Status(self.status))
@@ -137,8 +142,9 @@ class DistancesReport:
             "data_cycle": _NONE if self.data_cycle is None else str(self.data_cycle),
             "data_time": time_text(self.data_time),
             "data_age_s": num(self.data_age_s, 3),
+            "data_recording_s": _NONE if self.data_recording_s is None else num(self.data_recording_s, 3),
             "cycle_ms": num(self.cycle_ms, 1),
-            "range_m": f"{num(self.near_m, 3)} {num(self.far_m, 3)}",
+            "range_m": f"{num(self.near_m, 3)} {'inf' if self.far_m == math.inf else num(self.far_m, 3)}",
             "rows": f"{self.rows[0]:.3f} {self.rows[1]:.3f}",
             "percentile": f"{self.percentile:.1f}",
             "sectors": str(len(self.sectors)),
@@ -160,7 +166,9 @@ class DistancesReport:
             "format": DISTANCES_FORMAT, "time": time_text(self.time), "cycle": self.cycle, "rig": self.rig,
             "status": self.status.value, "detail": self.detail, "health": self.health,
             "data_cycle": self.data_cycle, "data_time": None if self.data_time is None else time_text(self.data_time),
-            "data_age_s": num(round(self.data_age_s, 3)), "cycle_ms": num(round(self.cycle_ms, 1)),
+            "data_age_s": num(round(self.data_age_s, 3)),
+            "data_recording_s": None if self.data_recording_s is None else num(round(self.data_recording_s, 3)),
+            "cycle_ms": num(round(self.cycle_ms, 1)),
             "range_m": [num(self.near_m), num(self.far_m)], "rows": list(self.rows), "percentile": self.percentile,
             "nearest_m": None if nearest is None else round(nearest.distance_m, 3),
             "sectors": [{"index": s.index, "angle_from_deg": round(s.angle_from_deg, 3),
@@ -235,11 +243,12 @@ class DistancesReport:
             except ValueError:
                 raise bad(key, "a UTC time like 2026-02-01T10:15:30.123Z") from None
 
-        def pair(key: str) -> tuple[float, float]:
+        def pair(key: str, *, open_end: bool = False) -> tuple[float, float]:
             parts = header[key].split()
             if len(parts) != 2:
                 raise bad(key, "two numbers")
-            return number(parts[0], key, nan_ok=True), number(parts[1], key, nan_ok=True)
+            far = math.inf if open_end and parts[1] == "inf" else number(parts[1], key, nan_ok=True)
+            return number(parts[0], key, nan_ok=True), far
 
         try:
             status = Status(header["status"])
@@ -270,7 +279,8 @@ class DistancesReport:
             if math.isinf(d) or math.isinf(s) or d == 0 or (math.isfinite(d) and d < 0):
                 raise FileFormatError(f"{where}: line {n}: a distance is positive or nan: {line!r}")
             sectors.append(SectorDistance(i, a0, a1, d, s, v))
-        near_m, far_m = pair("range_m")
+        near_m, far_m = pair("range_m", open_end=True)  # far: inf for a data set searched to infinity
+        recording = header.get("data_recording_s", _NONE)
         time, cycle = when("time"), integer("cycle")
         assert time is not None and cycle is not None  # required fields: never None
         return cls(time=time, cycle=cycle, rig="" if header["rig"] == _NONE else header["rig"],
@@ -278,7 +288,8 @@ class DistancesReport:
                    data_cycle=integer("data_cycle", optional=True), data_time=when("data_time", optional=True),
                    cycle_ms=number(header["cycle_ms"], "cycle_ms", nan_ok=True), near_m=near_m, far_m=far_m,
                    rows=pair("rows"), percentile=number(header["percentile"], "percentile"),
-                   sectors=tuple(sectors))
+                   sectors=tuple(sectors),
+                   data_recording_s=None if recording == _NONE else number(recording, "data_recording_s"))
 
 
 def write_distances(path: str | os.PathLike, report: DistancesReport) -> Path:

@@ -124,7 +124,7 @@ def plot_timeline(columns: dict[str, np.ndarray], changes: Sequence[HealthChange
         axes[0].annotate(f"frame {change.frame}: {change.after.value}", (change.time_s, 1.0),
                          xycoords=("data", "axes fraction"), xytext=(3, -12), textcoords="offset points", fontsize=7,
                          color=_SUSPECT if change.after is HealthState.SUSPECT else _OK)
-    axes[-1].set_xlabel("time (s)")
+    axes[-1].set_xlabel("time, seconds of the recording")
     fig.tight_layout()
     from epipolar.report.plots import figure_png
 
@@ -176,8 +176,10 @@ def timeline_report(table_path: str | os.PathLike, *, confirm: int | None = None
     n, failed = len(frames), int(np.sum(status != "ok"))
     checked = int(np.sum(c["health_state"] != ""))
     span = f"{np.nanmin(c['time_s']):.2f} .. {np.nanmax(c['time_s']):.2f} s" if n else "n/a"
-    rows = [["pairs", str(n)], ["failed", str(failed)], ["time", span], ["health checks", str(checked)],
-            ["health changes", str(len(changes))]]
+    rows = [["pairs", str(n)], ["failed", str(failed)], ["time", span]]
+    if manifest.get("time_from"):
+        rows.append(["times from", str(manifest["time_from"])])
+    rows += [["health checks", str(checked)], ["health changes", str(len(changes))]]
     suspect = int(np.sum(c["health_state"] == HealthState.SUSPECT.value))
     if checked:
         rows.append(["checks that said calibration-suspect", f"{suspect} of {checked}"])

@@ -5,6 +5,7 @@ from . import live as live
 from . import pairs as pairs
 from . import recording as recording
 from . import stereo as stereo
+from . import times as times
 from . import videos as videos
 from .arrays import (
     match_array_files as match_array_files,
@@ -53,6 +54,8 @@ from .stereo import ReadAhead as ReadAhead
 from .stereo import SideBySideSource as SideBySideSource
 from .stereo import StereoSource as StereoSource
 from .stereo import open_pairs as open_pairs
+from .times import RecordingTimes as RecordingTimes
+from .times import file_pair_times as file_pair_times
 from .videos import VideoPairs as VideoPairs
 from .videos import extract_pairs as extract_pairs
 from .videos import pair_videos as pair_videos

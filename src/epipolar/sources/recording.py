@@ -41,6 +41,7 @@ from epipolar.sources.frames import Frame, is_device_spec
 from epipolar.sources.images import IMAGE_SUFFIXES
 from epipolar.sources.pairs import PairLayout, StereoPair, pair_files, pair_side_by_side, split_side_by_side
 from epipolar.sources.stereo import FramePair
+from epipolar.sources.times import VIDEO_TIMES, RecordingTimes, file_pair_times, fps_times
 
 __all__ = [
     "open_recording", "PairChunk", "PairRef", "read_recording_list", "Recording", "RecordingKind",
@@ -75,6 +76,9 @@ class PairRef:
         two video paths; a side-by-side video has ``right == ""``.
     layout : PairLayout
         Files only: one file per view, or side by side.
+    time_s : float or None
+        The pair's time, seconds from the recording's first pair (:mod:`epipolar.sources.times`);
+        None for a video, whose frames bring their container's time stamps.
     """
 
     index: int
@@ -82,6 +86,7 @@ class PairRef:
     left: str
     right: str = ""
     layout: PairLayout = PairLayout.FILES
+    time_s: float | None = None
 
     @property
     def names(self) -> tuple[str, str]:
@@ -192,9 +197,10 @@ class PairChunk:
                 except EpipolarError as exc:
                     yield ref, exc
                     continue
-                names = ref.names
-                yield ref, FramePair(left_frame=Frame(left, ref.index, names[0], 0.0),
-                                     right_frame=Frame(right, ref.index, names[1], 0.0), name=names[0], time=utc_ms())
+                names, t = ref.names, ref.time_s or 0.0
+                yield ref, FramePair(left_frame=Frame(left, ref.index, names[0], t),
+                                     right_frame=Frame(right, ref.index, names[1], t), name=names[0], time=utc_ms(),
+                                     recording_s=ref.time_s)
             return
         readers: list[_VideoReader] = []
         try:
@@ -223,7 +229,7 @@ class PairChunk:
                 names = ref.names
                 yield ref, FramePair(left_frame=Frame(_grey(left, color), ref.index, names[0], t_l),
                                      right_frame=Frame(_grey(right, color), ref.index, names[1], t_r),
-                                     name=names[0], time=utc_ms())
+                                     name=names[0], time=utc_ms(), recording_s=t_l)
         finally:
             for reader in readers:
                 reader.close()
@@ -247,6 +253,8 @@ class Recording:
         Image files only: the pairs in order.
     videos : tuple of str
         Videos only: the left and right video (one path for a side-by-side video).
+    times : RecordingTimes
+        When each pair was taken, and where that comes from (:mod:`epipolar.sources.times`).
     """
 
     kind: RecordingKind
@@ -256,6 +264,13 @@ class Recording:
     inputs: tuple[Path, ...] = ()
     pairs: tuple[StereoPair, ...] = field(default=(), repr=False)
     videos: tuple[str, ...] = ()
+    times: RecordingTimes = field(default_factory=lambda: RecordingTimes(VIDEO_TIMES), repr=False, compare=False)
+
+    def times_for(self, fps: float | None) -> RecordingTimes:
+        """The times a job uses: ``i / fps`` when a frame rate is given, else the recording's own."""
+        if fps is not None:
+            return fps_times(self.n_pairs, fps, source=f"--fps {fps:g} (frame number / {fps:g})")
+        return self.times
 
     def __len__(self) -> int:
         return self.n_pairs
@@ -271,7 +286,7 @@ class Recording:
         index = check_int(index, "index", low=0, high=self.n_pairs - 1, what=f"a pair of the {self.n_pairs}")
         if self.kind is RecordingKind.FILES:
             p = self.pairs[index]
-            return PairRef(index, self.kind, str(p.left_path), str(p.right_path), p.layout)
+            return PairRef(index, self.kind, str(p.left_path), str(p.right_path), p.layout, self.times.at(index))
         return PairRef(index, self.kind, self.videos[0], self.videos[1] if len(self.videos) > 1 else "")
 
     def chunk(self, indices) -> PairChunk:
@@ -371,7 +386,8 @@ def open_recording(left: str | os.PathLike | None = None, right: str | os.PathLi
                              n_pairs=count, fps=fps, inputs=(Path(path),), videos=(path,))
         pairs = tuple(pair_side_by_side(specs[0]))
         return Recording(kind=RecordingKind.FILES, name=f"side-by-side images {specs[0]}", n_pairs=len(pairs),
-                         inputs=_folders(p.left_path for p in pairs), pairs=pairs)
+                         inputs=_folders(p.left_path for p in pairs), pairs=pairs,
+                         times=file_pair_times([p.left_path for p in pairs]))
     videos = [_is_video(s) for s in specs]
     if any(videos):
         if not all(videos):
@@ -393,7 +409,7 @@ def open_recording(left: str | os.PathLike | None = None, right: str | os.PathLi
     pairs = tuple(pair_files(specs[0], specs[1]))
     inputs = _folders([p.left_path for p in pairs] + [p.right_path for p in pairs])
     return Recording(kind=RecordingKind.FILES, name=f"images {specs[0]} and {specs[1]}", n_pairs=len(pairs),
-                     inputs=inputs, pairs=pairs)
+                     inputs=inputs, pairs=pairs, times=file_pair_times([p.left_path for p in pairs]))
 
 
 @dataclass(frozen=True, kw_only=True)

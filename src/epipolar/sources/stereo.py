@@ -38,6 +38,7 @@ from epipolar.core.errors import InputError
 from epipolar.sources.frames import Frame, Source, VideoSource, describe_spec, is_device_spec, open_source, source_fps
 from epipolar.sources.images import IMAGE_SUFFIXES
 from epipolar.sources.pairs import StereoPair, pair_files, pair_side_by_side
+from epipolar.sources.times import VIDEO_TIMES, RecordingTimes, file_pair_times
 
 __all__ = [
     "ArrayPairSource", "FilePairSource", "FramePair", "open_pairs", "PairSource", "ReadAhead", "SideBySideSource",
@@ -58,12 +59,17 @@ class FramePair:
         What the pair is, for messages (``left/003.png``, ``camera 0 and camera 1 #17``).
     time : datetime
         When it was acquired, UTC, whole milliseconds.
+    recording_s : float or None
+        Where in its recording the pair lies, seconds from the first pair (a video's time
+        stamp, a ``times.txt``, the file names: :mod:`epipolar.sources.times`); None for a
+        camera device.
     """
 
     left_frame: Frame = field(repr=False)
     right_frame: Frame = field(repr=False)
     name: str
     time: datetime
+    recording_s: float | None = None
 
     @property
     def left(self) -> np.ndarray:
@@ -110,6 +116,8 @@ class PairSource:
 
     name: str = "pairs"
     live: bool = False
+    #: Where :attr:`FramePair.recording_s` comes from, in words; "" when the pairs carry none (cameras).
+    time_from: str = ""
 
     def read(self) -> FramePair | None:  # pragma: no cover - interface
         raise NotImplementedError
@@ -153,7 +161,8 @@ class _FramesPairSource(PairSource):
                 raise InputError(f"{', '.join(describe_spec(f) for f in failed)} gave no frame")
             return None
         self._count += 1
-        return FramePair(left_frame=pair[0], right_frame=pair[1], name=f"{self.name} #{self._count}", time=t)
+        return FramePair(left_frame=pair[0], right_frame=pair[1], name=f"{self.name} #{self._count}", time=t,
+                         recording_s=pair[0].timestamp_s if self.time_from else None)
 
 
 class SideBySideSource(_FramesPairSource):
@@ -163,6 +172,7 @@ class SideBySideSource(_FramesPairSource):
         self.source = source
         self.live = source.live
         self.name = f"side-by-side {describe_spec(source.target) if source.target is not None else 'images'}"
+        self.time_from = VIDEO_TIMES if isinstance(source, VideoSource) and not source.live else ""
         self._failed: list[int] = []
 
     def failed(self) -> list[int]:
@@ -205,6 +215,8 @@ class StereoSource(_FramesPairSource):
         self.offsets_s: list[float] = []
         self.live = left.live or right.live
         self.name = f"{_what(left)} and {_what(right)}"
+        recorded = all(isinstance(s, VideoSource) and not s.live for s in (left, right))
+        self.time_from = VIDEO_TIMES if recorded else ""
         self._index = 0
         self._failed: list[int] = []
         lf, rf = source_fps(left), source_fps(right)
@@ -281,10 +293,13 @@ class FilePairSource(PairSource):
     A pair that cannot be loaded raises InputError for that cycle; the next read moves on.
     """
 
-    def __init__(self, pairs: Sequence[StereoPair], *, name: str = "image files", color: bool = False) -> None:
+    def __init__(self, pairs: Sequence[StereoPair], *, name: str = "image files", color: bool = False,
+                 times: RecordingTimes | None = None) -> None:
         self.pairs = list(pairs)
         self.name = name
         self.color = color
+        self.times = file_pair_times([p.left_path for p in self.pairs]) if times is None else times
+        self.time_from = self.times.source
         self._next = 0
 
     def read(self) -> FramePair | None:
@@ -295,8 +310,10 @@ class FilePairSource(PairSource):
         self._next += 1
         t = utc_ms()
         left, right = pair.load(color=self.color)
-        return FramePair(left_frame=Frame(left, index, pair.left_name, 0.0),
-                         right_frame=Frame(right, index, pair.right_name, 0.0), name=pair.left_name, time=t)
+        at = self.times.at(index)
+        return FramePair(left_frame=Frame(left, index, pair.left_name, at or 0.0),
+                         right_frame=Frame(right, index, pair.right_name, at or 0.0), name=pair.left_name, time=t,
+                         recording_s=at)
 
 
 class ArrayPairSource(PairSource):
@@ -348,7 +365,7 @@ class ReadAhead(PairSource):
         if inner.live:
             raise InputError("ReadAhead: a live source must not be read ahead (its frames would be old)")
         self.inner = inner
-        self.name = inner.name
+        self.name, self.time_from = inner.name, inner.time_from
         self.live = False
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="epipolar-read-ahead")
         self._pending: Future[FramePair | None] | None = None
