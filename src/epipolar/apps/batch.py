@@ -116,6 +116,8 @@ class RecordingResult:
     timeline : Path or None
     time_from : str
         Where ``time_s`` comes from, in words (:mod:`epipolar.sources.times`).
+    unpaired : str
+        A ROS bag's frames that found no partner, in words ('' when none).
     rows : int
         Pairs in the table.
     computed, skipped : int
@@ -133,6 +135,7 @@ class RecordingResult:
     table: Path | None
     timeline: Path | None
     time_from: str
+    unpaired: str
     rows: int
     computed: int
     skipped: int
@@ -185,7 +188,9 @@ def recording_folder_names(recordings: Sequence[Recording]) -> list[str]:
     """A distinct output subfolder name for each recording of a list (from its folder or video name)."""
     names = []
     for rec in recordings:
-        if rec.kind is RecordingKind.FILES:
+        if rec.kind is RecordingKind.BAG:
+            base = Path(rec.inputs[0]).stem
+        elif rec.kind is RecordingKind.FILES:
             folders = [Path(p) for p in rec.inputs]
             common = Path(*_common_parts(folders)) if folders else Path("recording")
             base = common.name if len(folders) > 1 else folders[0].name if folders else "recording"
@@ -379,7 +384,17 @@ class _Run:
             "rig_sha1": self.spec.rig_sha1, "spec_key": self.spec.key, "executor": executor,
             "confirm": self.confirm, "threshold_px": self.threshold_px,
             "threshold_deg": None if self.spec.health.threshold_px is not None else self.spec.health.threshold_deg,
-            "options": _plain_spec(self.spec), **extra})
+            "options": _plain_spec(self.spec), **self._bag_fields(), **extra})
+
+    def _bag_fields(self) -> dict:
+        bag = self.rec.bag
+        if bag is None:
+            return {}
+        return {"bag": {"path": bag.path, "left_topic": bag.left_topic, "right_topic": bag.right_topic,
+                        "stamp_tolerance_s": bag.tolerance_s, "pairs": len(bag),
+                        "unpaired_left": int(bag.unpaired_left_ns.size), "unpaired_right": int(bag.unpaired_right_ns.size),
+                        "unpaired_left_stamps_ns": bag.unpaired_left_ns[:_FAILURES_KEPT].tolist(),
+                        "unpaired_right_stamps_ns": bag.unpaired_right_ns[:_FAILURES_KEPT].tolist()}}
 
     def finish(self, executor: str) -> RecordingResult:
         timeline = HealthTimeline(confirm=self.confirm)
@@ -412,6 +427,7 @@ class _Run:
         changes = tuple(timeline.changes)
         self.result = RecordingResult(name=self.rec.name, folder=self.folder, table=table, timeline=page,
                                       time_from=self.times.source,
+                                      unpaired=self.rec.bag.unpaired_summary() if self.rec.bag is not None else "",
                                       rows=counts["rows"], computed=self.computed, skipped=self.skipped,
                                       failed=counts["failed"], failures=tuple(failures), changes=changes)
         state = "complete" if counts["failed"] == 0 else "complete-with-failures"

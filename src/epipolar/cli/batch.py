@@ -13,7 +13,7 @@ import click
 from epipolar.apps.batch import EXIT_FRAMES_FAILED, BatchProgress, BatchResult, run_batch
 from epipolar.apps.batch_exec import SCHEDULER_ENV, open_executor
 from epipolar.apps.batch_jobs import BatchJob, BatchSpec, SaveMode
-from epipolar.apps.run_options import parse_rows
+from epipolar.apps.run_options import parse_period, parse_rows
 from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, HealthOptions
 from epipolar.calibration.health_timeline import DEFAULT_CONFIRM
 from epipolar.cli._common import ParsedType, err_console
@@ -24,9 +24,11 @@ from epipolar.cli.track import TRACK_KNOBS, track_options
 from epipolar.cli.track import track as track_command
 from epipolar.core.errors import InputError
 from epipolar.io.rig_file import load_rig_file
-from epipolar.sources.recording import open_recording, read_recording_list
+from epipolar.sources.bags import DEFAULT_STAMP_TOLERANCE_S
+from epipolar.sources.recording import open_bag_recording, open_recording, read_recording_list
 
 ROWS = ParsedType("TOP..BOTTOM", parse_rows)
+PERIOD = ParsedType("TIME", parse_period)
 
 
 def _borrowed(command: click.Command, names) -> list[click.Parameter]:
@@ -50,6 +52,17 @@ def _common(f):
         click.option("--right", metavar="SRC", default=None, help="Right images or video, as --left."),
         click.option("--sbs", metavar="SRC", default=None,
                      help="One side-by-side source instead (images or a video; left view in the left half)."),
+        click.option("--bag", "bag_path", type=click.Path(), default=None,
+                     help="A ROS 1 bag, a ROS 2 bag (folder or .db3) or an MCAP file: its two image topics, paired "
+                          "by header stamp (needs epipolar[ros])."),
+        click.option("--left-topic", metavar="TOPIC", default=None,
+                     help="--bag: the left camera's image topic.  [default: the one image topic named *left*]"),
+        click.option("--right-topic", metavar="TOPIC", default=None,
+                     help="--bag: the right camera's image topic.  [default: the one image topic named *right*]"),
+        click.option("--stamp-tolerance", "stamp_tolerance_s", type=PERIOD,
+                     default=f"{1e3 * DEFAULT_STAMP_TOLERANCE_S:g}ms", show_default=True,
+                     help="--bag: a left and a right frame are a pair when their header stamps are each other's "
+                          "nearest and differ by at most this; the others are counted and reported unpaired."),
         click.option("--list", "list_path", type=click.Path(dir_okay=False), default=None,
                      help="A text file listing recordings, one per line: LEFT RIGHT, or one side-by-side SOURCE "
                           "(paths relative to the file). Each gets a subfolder of OUT."),
@@ -112,6 +125,8 @@ def batch() -> None:
     Examples:
       epipolar batch depth --rig rig.json --left left/ --right right/ -o drive/
       epipolar batch check --rig rig.json --left left.mp4 --right right.mp4 -o health/
+      epipolar batch depth --rig rig.json --bag drive.mcap --left-topic /stereo/left/image_raw \\
+          --right-topic /stereo/right/image_raw -o drive/
       epipolar batch track --rig rig.json --sbs 'run*/sbs_*.png' --color red -o track/
       epipolar batch depth --rig rig.json --list drives.txt -o all/ --scheduler tcp://10.0.0.5:8786
 
@@ -123,7 +138,14 @@ def batch() -> None:
     """
 
 
-def _recordings(left, right, sbs, list_path) -> list:
+def _recordings(left, right, sbs, list_path, bag=None, topics=(None, None), tolerance_s=None) -> list:
+    if bag is not None:
+        if left is not None or right is not None or sbs is not None or list_path is not None:
+            raise click.UsageError("give --bag, or --left and --right, or --sbs, or --list, not several")
+        kwargs = {} if tolerance_s is None else {"tolerance_s": tolerance_s}
+        return [open_bag_recording(bag, left_topic=topics[0], right_topic=topics[1], **kwargs)]
+    if topics != (None, None):
+        raise click.UsageError("--left-topic and --right-topic go with --bag")
     if list_path is not None:
         if left is not None or right is not None or sbs is not None:
             raise click.UsageError("give --list, or --left and --right, or --sbs, not several")
@@ -137,7 +159,7 @@ def _recordings(left, right, sbs, list_path) -> list:
     if sbs is not None and (left is not None or right is not None):
         raise click.UsageError("give --left and --right, or --sbs, not both")
     if sbs is None and (left is None or right is None):
-        raise click.UsageError("give --left SRC and --right SRC, or one side-by-side --sbs SRC, or a --list")
+        raise click.UsageError("give --left SRC and --right SRC, or one side-by-side --sbs SRC, or a --bag, or a --list")
     return [open_recording(left, right, sbs=sbs)]
 
 
@@ -180,7 +202,8 @@ def _report(result: BatchResult, as_json: bool) -> None:
             "frames_per_s": round(result.frames_per_s, 3), "workers": result.workers,
             "recordings": [{
                 "name": r.name, "folder": str(r.folder), "table": str(r.table) if r.table else None,
-                "timeline": str(r.timeline) if r.timeline else None, "time_from": r.time_from, "rows": r.rows,
+                "timeline": str(r.timeline) if r.timeline else None, "time_from": r.time_from,
+                "unpaired": r.unpaired, "rows": r.rows,
                 "computed": r.computed,
                 "skipped": r.skipped, "failed": r.failed, "failures": [list(f) for f in r.failures],
                 "health_changes": [{"frame": c.frame, "time_s": c.time_s, "confirmed_frame": c.confirmed_frame,
@@ -191,6 +214,8 @@ def _report(result: BatchResult, as_json: bool) -> None:
         click.echo(f"{r.name}: {r.rows} pairs in {r.table}; {r.computed} computed, {r.skipped} done before, "
                    f"{r.failed} failed")
         click.echo(f"  times: {r.time_from}")
+        if r.unpaired:
+            click.echo(f"  unpaired: {r.unpaired}")
         for frame, reason in r.failures[:5]:
             click.echo(f"  failed: pair {frame}: {reason}")
         if r.failed > 5:
@@ -204,7 +229,8 @@ def _report(result: BatchResult, as_json: bool) -> None:
 
 
 def _run(job: BatchJob, common: dict, **spec_fields) -> int:
-    recordings = _recordings(common["left"], common["right"], common["sbs"], common["list_path"])
+    recordings = _recordings(common["left"], common["right"], common["sbs"], common["list_path"], common["bag_path"],
+                             (common["left_topic"], common["right_topic"]), common["stamp_tolerance_s"])
     rig_path, rig_sha1 = _rig(common["rig_path"], job)
     spec = BatchSpec(job=job, rig_path=rig_path, rig_sha1=rig_sha1, rig_name=common["rig_path"], fps=common["fps"],
                      health=_health_options(common["threshold"]), **spec_fields)
@@ -222,7 +248,8 @@ def _run(job: BatchJob, common: dict, **spec_fields) -> int:
     return EXIT_FRAMES_FAILED if result.failed else 0
 
 
-_COMMON = ("rig_path", "left", "right", "sbs", "list_path", "out_dir", "workers", "scheduler", "timeout_s",
+_COMMON = ("rig_path", "left", "right", "sbs", "bag_path", "left_topic", "right_topic", "stamp_tolerance_s",
+           "list_path", "out_dir", "workers", "scheduler", "timeout_s",
            "max_frames", "chunk_frames", "fps", "threshold", "confirm", "no_timeline", "as_json", "quiet")
 
 

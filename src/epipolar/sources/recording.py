@@ -22,6 +22,7 @@ Camera devices are not recordings (their frames exist only now): ``epipolar run`
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import os
@@ -37,6 +38,7 @@ from epipolar.core.checks import check_int
 from epipolar.core.clock import utc_ms
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.core.files import read_text_file
+from epipolar.sources.bags import DEFAULT_STAMP_TOLERANCE_S, BagIndex, index_bag
 from epipolar.sources.frames import Frame, is_device_spec
 from epipolar.sources.images import IMAGE_SUFFIXES
 from epipolar.sources.pairs import PairLayout, StereoPair, pair_files, pair_side_by_side, split_side_by_side
@@ -44,7 +46,7 @@ from epipolar.sources.stereo import FramePair
 from epipolar.sources.times import VIDEO_TIMES, RecordingTimes, file_pair_times, fps_times
 
 __all__ = [
-    "open_recording", "PairChunk", "PairRef", "read_recording_list", "Recording", "RecordingKind",
+    "open_bag_recording", "open_recording", "PairChunk", "PairRef", "read_recording_list", "Recording", "RecordingKind",
     "RecordingSpec",
 ]
 
@@ -60,6 +62,7 @@ class RecordingKind(enum.StrEnum):
     FILES = "files"  # image files: one per view, or side-by-side images
     VIDEOS = "videos"  # two videos read in step
     SIDE_BY_SIDE_VIDEO = "sbs-video"  # one video whose frames hold both views
+    BAG = "bag"  # a ROS bag (or MCAP file): two image topics paired by header stamp
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,10 @@ class PairRef:
     time_s : float or None
         The pair's time, seconds from the recording's first pair (:mod:`epipolar.sources.times`);
         None for a video, whose frames bring their container's time stamps.
+    topics : (str, str)
+        A bag only: the left and right image topics.
+    messages : (int, int, int, int)
+        A bag only: the left message's log time and header stamp, then the right's (ns).
     """
 
     index: int
@@ -87,10 +94,15 @@ class PairRef:
     right: str = ""
     layout: PairLayout = PairLayout.FILES
     time_s: float | None = None
+    topics: tuple[str, str] = ("", "")
+    messages: tuple[int, int, int, int] = (0, 0, 0, 0)
 
     @property
     def names(self) -> tuple[str, str]:
-        """How the two views are named in tables and messages (a path, or ``video.mp4#17``)."""
+        """How the two views are named in tables and messages (a path, ``video.mp4#17``, ``drive.bag:/left@12.3``)."""
+        if self.kind is RecordingKind.BAG:
+            return tuple(f"{self.left}:{topic}@{stamp / 1e9:.6f}"  # type: ignore[return-value]
+                         for topic, stamp in zip(self.topics, self.messages[1::2]))
         if self.kind is RecordingKind.FILES:
             pair = StereoPair(Path(self.left), Path(self.right), self.layout)
             return pair.left_name, pair.right_name
@@ -190,6 +202,20 @@ class PairChunk:
         A pair that cannot be read does not end the chunk: the next one is tried.
         """
         kind = self.refs[0].kind
+        if kind is RecordingKind.BAG:
+            from epipolar.sources.bags import read_bag_pairs
+
+            first = self.refs[0]
+            reads = read_bag_pairs(first.left, first.topics, [r.messages for r in self.refs], color=color)
+            for ref, got in zip(self.refs, reads, strict=True):
+                if isinstance(got, EpipolarError):
+                    yield ref, got
+                    continue
+                names, t = ref.names, ref.time_s or 0.0
+                yield ref, FramePair(left_frame=Frame(got[0], ref.index, names[0], t),
+                                     right_frame=Frame(got[1], ref.index, names[1], t), name=names[0], time=utc_ms(),
+                                     recording_s=ref.time_s)
+            return
         if kind is RecordingKind.FILES:
             for ref in self.refs:
                 try:
@@ -255,6 +281,8 @@ class Recording:
         Videos only: the left and right video (one path for a side-by-side video).
     times : RecordingTimes
         When each pair was taken, and where that comes from (:mod:`epipolar.sources.times`).
+    bag : BagIndex or None
+        A ROS bag only: its pairs and the frames left unpaired (:mod:`epipolar.sources.bags`).
     """
 
     kind: RecordingKind
@@ -265,6 +293,7 @@ class Recording:
     pairs: tuple[StereoPair, ...] = field(default=(), repr=False)
     videos: tuple[str, ...] = ()
     times: RecordingTimes = field(default_factory=lambda: RecordingTimes(VIDEO_TIMES), repr=False, compare=False)
+    bag: BagIndex | None = field(default=None, repr=False, compare=False)
 
     def times_for(self, fps: float | None) -> RecordingTimes:
         """The times a job uses: ``i / fps`` when a frame rate is given, else the recording's own."""
@@ -287,6 +316,9 @@ class Recording:
         if self.kind is RecordingKind.FILES:
             p = self.pairs[index]
             return PairRef(index, self.kind, str(p.left_path), str(p.right_path), p.layout, self.times.at(index))
+        if self.bag is not None:
+            return PairRef(index, self.kind, self.bag.path, time_s=self.times.at(index),
+                           topics=(self.bag.left_topic, self.bag.right_topic), messages=self.bag.refs(index))
         return PairRef(index, self.kind, self.videos[0], self.videos[1] if len(self.videos) > 1 else "")
 
     def chunk(self, indices) -> PairChunk:
@@ -301,6 +333,8 @@ class Recording:
         """
         ref = self.ref(index)
         paths = [ref.left] + ([ref.right] if ref.right and ref.right != ref.left else [])
+        if self.kind is RecordingKind.BAG and Path(ref.left).is_dir():
+            paths = [str(p) for p in sorted(Path(ref.left).iterdir())]
         parts = []
         for p in paths:
             try:
@@ -308,7 +342,8 @@ class Recording:
                 parts.append(f"{os.path.abspath(p)}:{st.st_size}:{st.st_mtime_ns}")
             except OSError:
                 parts.append(f"{os.path.abspath(p)}:missing")
-        return "|".join(parts) + (f"#{index}" if self.kind is not RecordingKind.FILES else "")
+        at = f"#{':'.join(map(str, ref.messages))}" if self.kind is RecordingKind.BAG else f"#{index}"
+        return "|".join(parts) + (at if self.kind is not RecordingKind.FILES else "")
 
 
 def _is_video(spec: str) -> bool:
@@ -410,6 +445,27 @@ def open_recording(left: str | os.PathLike | None = None, right: str | os.PathLi
     inputs = _folders([p.left_path for p in pairs] + [p.right_path for p in pairs])
     return Recording(kind=RecordingKind.FILES, name=f"images {specs[0]} and {specs[1]}", n_pairs=len(pairs),
                      inputs=inputs, pairs=pairs, times=file_pair_times([p.left_path for p in pairs]))
+
+
+def open_bag_recording(path: str | os.PathLike, *, left_topic: str | None = None, right_topic: str | None = None,
+                       tolerance_s: float = DEFAULT_STAMP_TOLERANCE_S) -> Recording:
+    """Describe the stereo pairs of a ROS bag or MCAP file (:func:`epipolar.sources.bags.index_bag`).
+
+    The bag is read once here for its header stamps (not its images); each pair's time is
+    its left stamp, seconds from the first pair's. ``rec.bag`` holds the frames that found
+    no partner within ``tolerance_s``.
+
+    Raises
+    ------
+    InputError, FileFormatError
+        As :func:`~epipolar.sources.bags.index_bag`.
+    """
+    index = index_bag(path, left_topic=left_topic, right_topic=right_topic, tolerance_s=tolerance_s)
+    times = RecordingTimes(f"header stamps of {index.left_topic}", index.times_s(), origin_unix_s=index.origin_ns / 1e9)
+    where = os.path.abspath(path)
+    return Recording(kind=RecordingKind.BAG, name=f"ROS bag {path} ({index.left_topic}, {index.right_topic})",
+                     n_pairs=len(index), inputs=(Path(where),), times=times,
+                     bag=dataclasses.replace(index, path=where))
 
 
 @dataclass(frozen=True, kw_only=True)
