@@ -139,3 +139,15 @@ def test_check_exit_codes(world, capsys, tmp_path):
     assert main(["check", "--rig", str(folder / "rig.json"), str(blank), str(blank)]) == 4
     assert "not enough" in capsys.readouterr().out
     assert main(["check", "--rig", str(folder / "rig.json"), str(folder / "sbs.png"), "--split", "sbs"]) == 0
+
+
+def test_check_with_patterns_the_shell_expanded(world, capsys):
+    """`check --rig rig.json left*.png right*.png` unquoted got click's 'Got unexpected extra arguments'."""
+    folder, _rig, _scene = world
+    files = [str(folder / "left.png"), str(folder / "right.png"), str(folder / "left.png"), str(folder / "right.png")]
+    assert main(["check", "--rig", str(folder / "rig.json"), *files]) == 2
+    err = capsys.readouterr().err
+    assert "LEFT and RIGHT take one source each" in err and "quote each one" in err and "'left/*.png'" in err
+    assert "unexpected extra" not in err
+    assert main(["check", "--rig", str(folder / "rig.json")]) == 2  # other usage errors stay click's
+    assert "Missing argument 'LEFT'" in capsys.readouterr().err

@@ -79,3 +79,21 @@ def test_stereo_input_errors(stereo_set, tmp_path, capsys):
     assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), "--left", str(folder), "--right",
                  str(folder), "--split", "sbs"]) == 2
     assert "--left only" in capsys.readouterr().err
+
+
+def test_videos_to_standard_output_leave_no_frames_behind(stereo_set, tmp_path, capsys, monkeypatch):
+    """`calibrate-stereo -o -` with two videos wrote the frames it took from them into ./rig.frames, the
+    working folder; now they live in a temporary folder for as long as the command runs."""
+    for side in ("left", "right"):
+        writer = cv2.VideoWriter(str(tmp_path / f"{side}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 5, (640, 480))
+        for pair in stereo_set.pairs:
+            writer.write(cv2.imread(str(stereo_set.folder / getattr(pair, side).name)))
+        writer.release()
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    assert main(["calibrate-stereo", "--board", BOARD, "-o", "-", "--left", str(tmp_path / "left.avi"), "--right",
+                 str(tmp_path / "right.avi"), "--every", "1", "-q"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["format"] == "epipolar.rig/1"
+    assert list(work.iterdir()) == []  # no rig.frames, no detection caches

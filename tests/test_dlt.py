@@ -177,10 +177,26 @@ def test_point_files_csv_and_yaml(tmp_path):
     ("marker.yaml", "units: mm\ndictionary: DICT_9X9_1\npoints: [" + ",".join(f"[{i},{i},{i % 2},{i % 3}]" for i in range(8))
      + "]\n", "unknown marker dictionary"),
     ("x.txt.bin", "whatever", "unknown kind of file"),
+    # a point id of 1e308 ended in "OverflowError: Python int too large to convert to C long"
+    ("bigid.csv", "# units: mm\nid,x,y,z\n" + "".join(f"{i},{i},{i % 2},{i % 3}\n" for i in range(7)) + "1e308,1,0,1\n",
+     r"data line 8 id is '1e308'; a point id is a whole number within ±2147483647"),
+    ("bigid.yaml", "units: mm\npoints: [[1e20, 0, 0, 0]]\n", "a point id is a whole number within"),
+    # 1e300 mm passed the checks and the DLT then blamed the geometry; the file's value is the cause
+    ("far.csv", "# units: mm\nid,x,y,z\n" + "".join(f"{i},{i},{i % 2},{i % 3}\n" for i in range(7)) + "7,1e300,0,1\n",
+     r"point 7 lies 1e\+297 m from the origin; .* within 1e\+08 m \(is the unit, mm, right\?\)"),
 ])
 def test_point_file_errors(tmp_path, name, text, match):
     with pytest.raises(FileFormatError, match=match):
         load_points3d(_write(tmp_path / name, text))
+
+
+def test_a_target_built_in_code_is_checked_alike():
+    with pytest.raises(InputError, match="a point id is beyond"):
+        PointTarget(np.arange(8) * 2**40, np.eye(8, 3))
+    with pytest.raises(InputError, match="expected whole-number ids"):
+        PointTarget([10**30] * 8, np.eye(8, 3))
+    with pytest.raises(InputError, match="farther than 1e\\+08 m"):
+        PointTarget(np.arange(8), np.eye(8, 3) * 1e300)
 
 
 def test_point_file_hostile(tmp_path):

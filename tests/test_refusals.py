@@ -87,7 +87,62 @@ def test_run_refuses_to_write_the_distances_over_the_rig_file(photos, tmp_path, 
 def test_two_outputs_on_one_path_are_refused(photos, tmp_path, capsys):
     out = tmp_path / "camera.json"
     code = main(["calibrate", "--board", "chessboard:9x6:25mm", "-o", str(out), "--report", str(out), str(photos)])
-    assert code == 1 and "is given twice" in capsys.readouterr().err
+    assert code == 1 and "are the same path given twice" in capsys.readouterr().err
+
+
+def test_a_link_and_its_target_as_two_outputs_are_named_as_such(tmp_path):
+    """The message said "is given twice (also as ...)" of two different names: now it says how they are one file."""
+    target = tmp_path / "camera.json"
+    target.write_text("{}")
+    link = tmp_path / "report.html"
+    link.symlink_to(target)
+    with pytest.raises(InputError, match=rf"outputs '{link}' and '{target}' are one file \('{link}' is a link to "
+                                         rf"'{target}'\)"):
+        check_outputs([link, target])
+    os.link(target, tmp_path / "hard.json")  # a hard link was not caught at all
+    with pytest.raises(InputError, match="are one file \\(hard links: two names of the same file\\)"):
+        check_outputs([target, tmp_path / "hard.json"])
+
+
+def test_two_calibrations_onto_one_output_do_not_interleave(photos, tmp_path, capsys):
+    """Two `calibrate` runs onto one output appended to one detection cache and replaced one file in turn;
+    now the second is refused at once, in one line naming the first; a lock never outlives its process."""
+    import subprocess
+    import sys
+
+    from epipolar.core.files import output_lock
+
+    out = tmp_path / "camera.json"
+    with output_lock(out) as lock:
+        assert lock == tmp_path / "camera.json.lock" and lock.read_text() == f"{os.getpid()}\n"
+        code = main(["calibrate", "--board", "chessboard:9x6:25mm", "-o", str(out), str(photos)])
+        err = capsys.readouterr().err
+        assert code == 1 and err.count("\n") == 1
+        assert f"is being written by another epipolar run (process {os.getpid()}" in err
+        assert not (tmp_path / "camera.detections.jsonl").exists()
+        with pytest.raises(InputError, match="another epipolar run"):  # a link to it shares its lock
+            (tmp_path / "link.json").symlink_to(out)
+            with output_lock(tmp_path / "link.json"):
+                pass
+    assert not lock.exists()  # removed when the run ends
+    # a run killed while it holds the lock leaves the file, but not the lock: the next run takes over
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from epipolar.core.files import output_lock\n"
+                               f"with output_lock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline() == "held\n"
+        with pytest.raises(InputError, match=f"process {holder.pid}"), output_lock(out):
+            pass
+    finally:
+        holder.kill()
+        holder.wait()
+        holder.stdout.close()
+    assert (tmp_path / "camera.json.lock").exists()
+    with output_lock(out) as again:
+        assert again.read_text() == f"{os.getpid()}\n"
+    assert not again.exists()
+    assert main(["calibrate", "--board", "chessboard:9x6:25mm", "-o", "-", str(photos), "-q"]) == 1  # no lock for -
+    assert "another epipolar run" not in capsys.readouterr().err
 
 
 def test_writes_go_through_a_link_and_the_link_stays(tmp_path):

@@ -57,6 +57,25 @@ def test_collect_images_orders_naturally_and_refuses_nothing(tmp_path):
         collect_images([])
 
 
+def test_a_folder_says_what_it_does_not_read(tmp_path, caplog):
+    """A broken link and a subfolder were skipped without a word: the link is now an image whose
+    outcome says it is broken, and the subfolders are named in a warning."""
+    _png(tmp_path / "img1.png")
+    (tmp_path / "img3.png").symlink_to(tmp_path / "gone.png")
+    for name in ("rejected", "old"):
+        (tmp_path / name).mkdir()
+        _png(tmp_path / name / "img2.png")
+    with caplog.at_level("WARNING", logger="epipolar.sources.images"):
+        found = collect_images([tmp_path])
+    assert [p.name for p in found] == ["img1.png", "img3.png"]
+    assert [r.getMessage() for r in caplog.records] == [
+        f"{tmp_path}: 2 subfolders not read (old, rejected); give a subfolder as its own argument to use its images"]
+    r = read_image(found[1])
+    assert r.image is None and r.error == f"a broken link (to {str(tmp_path / 'gone.png')!r}, which does not exist)"
+    assert [p.name for p in collect_images([str(tmp_path / "img*.png")])] == ["img1.png", "img3.png"]
+    assert [p.name for p in collect_images([tmp_path / "img3.png"])] == ["img3.png"]
+
+
 def test_image_files_source_skips_unreadable(tmp_path):
     a = _png(tmp_path / "a.png", 10)
     (tmp_path / "b.png").write_bytes(b"junk")

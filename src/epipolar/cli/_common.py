@@ -25,7 +25,7 @@ from rich.progress import (
 
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import EpipolarError, InputError
-from epipolar.core.files import check_outputs
+from epipolar.core.files import check_outputs, output_lock
 from epipolar.core.units import parse_length, parse_range
 from epipolar.targets.board import Board, parse_board
 
@@ -274,6 +274,11 @@ def text_output(path, suffix: str) -> Iterator[Path]:
             sys.stdout.flush()
 
 
+def lock_output(path) -> contextlib.AbstractContextManager:
+    """The advisory lock of an output file (:func:`epipolar.core.files.output_lock`); none for ``-``."""
+    return contextlib.nullcontext() if path is None or is_stdout(path) else output_lock(path)
+
+
 @contextlib.contextmanager
 def messages_to_stderr(enabled: bool = True) -> Iterator[None]:
     """While standard output carries a file (``-o -``), the console's tables and lines go to stderr."""
@@ -404,3 +409,24 @@ class SourceCommand(click.Command):
                     f"{token} takes one source but got {len(extra) + 1} ({shown}): the shell expanded a "
                     f"pattern; quote it, as in {token} 'left*.jpg', or give the folder", ctx=None)
         return out
+
+
+class PairArgumentsCommand(click.Command):
+    """A command whose LEFT and RIGHT arguments each take one source (a file, a folder or a pattern).
+
+    ``check left/*.png right/*.png`` unquoted reaches us as many files; instead of click's
+    "Got unexpected extra arguments", the command says to quote the patterns.
+    """
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as exc:
+            if "unexpected extra argument" not in exc.format_message():
+                raise
+            files = [a for a in args if not a.startswith("-")]
+            shown = " ".join(files[-3:])
+            raise click.UsageError(
+                f"LEFT and RIGHT take one source each, but more were given (... {shown}): the shell expanded a "
+                "pattern; quote each one, as in 'left/*.png' 'right/*.png', or give the two folders", ctx=ctx) from None
+

@@ -23,6 +23,7 @@ from epipolar.cli._common import (
     err_console,
     guard_outputs,
     is_stdout,
+    lock_output,
     messages_to_stderr,
     progress_bar,
     status,
@@ -190,7 +191,7 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
     cache = None if no_cache or to_stdout else out.with_name(out.stem + ".detections.jsonl")
     manifests = [Path(i) / "manifest.json" for i in images if Path(i).is_dir()]  # a capture session's
     guard_outputs(text_outputs=[output], outputs=[cache, report_path], inputs=[*paths, *manifests])
-    with messages_to_stderr(to_stdout):
+    with messages_to_stderr(to_stdout), lock_output(output):  # a second run onto this output is refused
         quiet = quiet or as_json
         with progress_bar(f"detecting {board.kind}", len(paths), enabled=not quiet) as advance:
             detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
@@ -241,7 +242,7 @@ def _calibrate_object_files(target, images, pixels: str | None, image_size, outp
     to_stdout = is_stdout(output)
     if to_stdout and as_json:
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
-    with messages_to_stderr(to_stdout):
+    with messages_to_stderr(to_stdout), lock_output(output):
         if pixels is not None:
             detections = load_measured_pixels(pixels, target, image_size=image_size)
         else:

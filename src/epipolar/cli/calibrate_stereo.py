@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import tempfile
 from pathlib import Path
 
 import click
@@ -24,6 +26,7 @@ from epipolar.cli._common import (
     console,
     guard_outputs,
     is_stdout,
+    lock_output,
     messages_to_stderr,
     progress_bar,
     status,
@@ -179,58 +182,62 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
     out = Path(output) if not to_stdout else Path("rig.json")
     frames_dir = out.with_name(out.stem + ".frames")
-    guard_outputs(text_outputs=[output], outputs=[report_path],
-                  inputs=[*left, *right, left_camera, right_camera], folders=[frames_dir])
-    if split == "sbs":
-        if right:
-            raise click.UsageError("--split sbs takes the images with --left only (each holds both views)")
-        pairs = pair_side_by_side(list(left))
-    else:
-        if not right:
-            raise click.UsageError("give the right images with --right (or --split sbs for side-by-side images)")
-        if len(left) == 1 and len(right) == 1 and _is_video(left[0]) and _is_video(right[0]):
-            with status("reading the videos", enabled=not quiet):
-                pairs = extract_pairs(pair_videos(left[0], right[0], every_n=every), frames_dir)
-            if not pairs:
-                raise InputError(f"no frame pairs could be read from {left[0]} and {right[0]}")
+    with contextlib.ExitStack() as scratch:
+        if to_stdout:  # no folder beside a file on standard output: the frames live as long as the command
+            frames_dir = Path(scratch.enter_context(tempfile.TemporaryDirectory(prefix="epipolar-frames-")))
+        guard_outputs(text_outputs=[output], outputs=[report_path],
+                      inputs=[*left, *right, left_camera, right_camera], folders=[frames_dir])
+        scratch.enter_context(lock_output(output))  # a second run onto this output (and its frames) is refused
+        if split == "sbs":
+            if right:
+                raise click.UsageError("--split sbs takes the images with --left only (each holds both views)")
+            pairs = pair_side_by_side(list(left))
         else:
-            pairs = pair_files(list(left), list(right))
-    if any(p.layout is PairLayout.SIDE_BY_SIDE for p in pairs):
-        pairs = _split_to_files(pairs, frames_dir)
-    left_paths = [p.left_path for p in pairs]
-    right_paths = [p.right_path for p in pairs]
-    caches = {side: None if no_cache or to_stdout else out.with_name(f"{out.stem}.{side}.detections.jsonl")
-              for side in ("left", "right")}
-    guard_outputs(text_outputs=[output], outputs=[report_path, *caches.values()],
-                  inputs=[*left_paths, *right_paths, left_camera, right_camera])
-    quiet = quiet or as_json
-    detections = {}
-    with messages_to_stderr(to_stdout):
-        for side, paths in (("left", left_paths), ("right", right_paths)):
-            with progress_bar(f"detecting ({side})", len(paths), enabled=not quiet) as advance:
-                detections[side] = detect_images(paths, board, options=DetectOptions(), cache=caches[side],
-                                                 workers=workers, progress=lambda d: advance())
-        options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
-                                expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
-                                mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3))
-        cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
-        with status("calibrating the rig", enabled=not quiet) as update:
-            calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,
-                                     left_camera=cams["left"], right_camera=cams["right"], progress=update)
-        with text_output(output, ".json") as path:
-            save_rig(path, calib)
-        if report_path is not None:
-            from epipolar.report.rig import (
-                rig_report,  # matplotlib loads only when a report is asked for
-            )
+            if not right:
+                raise click.UsageError("give the right images with --right (or --split sbs for side-by-side images)")
+            if len(left) == 1 and len(right) == 1 and _is_video(left[0]) and _is_video(right[0]):
+                with status("reading the videos", enabled=not quiet):
+                    pairs = extract_pairs(pair_videos(left[0], right[0], every_n=every), frames_dir)
+                if not pairs:
+                    raise InputError(f"no frame pairs could be read from {left[0]} and {right[0]}")
+            else:
+                pairs = pair_files(list(left), list(right))
+        if any(p.layout is PairLayout.SIDE_BY_SIDE for p in pairs):
+            pairs = _split_to_files(pairs, frames_dir)
+        left_paths = [p.left_path for p in pairs]
+        right_paths = [p.right_path for p in pairs]
+        caches = {side: None if no_cache or to_stdout else out.with_name(f"{out.stem}.{side}.detections.jsonl")
+                  for side in ("left", "right")}
+        guard_outputs(text_outputs=[output], outputs=[report_path, *caches.values()],
+                      inputs=[*left_paths, *right_paths, left_camera, right_camera])
+        quiet = quiet or as_json
+        detections = {}
+        with messages_to_stderr(to_stdout):
+            for side, paths in (("left", left_paths), ("right", right_paths)):
+                with progress_bar(f"detecting ({side})", len(paths), enabled=not quiet) as advance:
+                    detections[side] = detect_images(paths, board, options=DetectOptions(), cache=caches[side],
+                                                     workers=workers, progress=lambda d: advance())
+            options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
+                                    expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
+                                    mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3))
+            cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
+            with status("calibrating the rig", enabled=not quiet) as update:
+                calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,
+                                         left_camera=cams["left"], right_camera=cams["right"], progress=update)
+            with text_output(output, ".json") as path:
+                save_rig(path, calib)
+            if report_path is not None:
+                from epipolar.report.rig import (
+                    rig_report,  # matplotlib loads only when a report is asked for
+                )
 
-            written = write_report_of(report_path, rig_report(calib, title=f"Stereo rig report: {out.name}"))
-        show = print_brief if quiet and not as_json else print_stereo_summary
-        code = finish(calib, "standard output" if to_stdout else out, as_json=as_json, fail_on=fail_on,
-                      summary=stereo_summary, show=show)
-        if report_path is not None and not as_json and not quiet:
-            console.print(f"wrote report {written}")
-    return code
+                written = write_report_of(report_path, rig_report(calib, title=f"Stereo rig report: {out.name}"))
+            show = print_brief if quiet and not as_json else print_stereo_summary
+            code = finish(calib, "standard output" if to_stdout else out, as_json=as_json, fail_on=fail_on,
+                          summary=stereo_summary, show=show)
+            if report_path is not None and not as_json and not quiet:
+                console.print(f"wrote report {written}")
+        return code
 
 
 def _split_to_files(pairs, folder: Path):

@@ -18,7 +18,7 @@ from epipolar.calibration.correction import (
     target_disparity_offset,
 )
 from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, HealthMonitor, HealthOptions
-from epipolar.cli._common import BOARD, ParsedType, guard_outputs
+from epipolar.cli._common import BOARD, PairArgumentsCommand, ParsedType, guard_outputs
 from epipolar.core.errors import InputError
 from epipolar.io.fields import now_utc
 from epipolar.io.rig_file import load_rig_corrections, load_rig_file, save_rig
@@ -64,7 +64,7 @@ def _pairs(left: str, right: str | None, split: str | None):
     return pair_files(left, right)
 
 
-@click.command()
+@click.command(cls=PairArgumentsCommand)
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), required=True,
               help="Rig file from 'epipolar calibrate-stereo'.")
 @click.argument("left")

@@ -22,8 +22,8 @@ from typing import TextIO
 from epipolar.core.errors import FileFormatError, InputError
 
 __all__ = [
-    "atomic_write_bytes", "atomic_write_text", "atomic_writer", "check_outputs", "encode_image", "MAX_TEXT_BYTES", "PathLike",
-    "read_text_file", "write_image",
+    "atomic_write_bytes", "atomic_write_text", "atomic_writer", "check_outputs", "encode_image", "MAX_TEXT_BYTES",
+    "output_lock", "PathLike", "read_text_file", "write_image",
 ]
 
 
@@ -178,6 +178,19 @@ def _identity(path: PathLike) -> tuple[str, tuple[int, int] | None]:
     return real, (st.st_dev, st.st_ino)
 
 
+def _same_file(a: str, b: str) -> str:
+    """How two names of outputs are one file, in words: the same path, a link and its target, two links."""
+    if os.path.abspath(a) == os.path.abspath(b):
+        return "the same path given twice"
+    links = [n for n in (a, b) if os.path.islink(n)]
+    if len(links) == 1:
+        link, target = links[0], b if links[0] == a else a
+        return f"one file ({link!r} is a link to {target!r})"
+    if len(links) == 2:
+        return f"one file (both links to {os.path.realpath(a)!r})"
+    return "one file (hard links: two names of the same file)"
+
+
 def _check_folder_writable(folder: Path, name: str) -> None:
     """The nearest existing folder of an output must let us create files (it is created below it)."""
     while not folder.exists() and folder != folder.parent:
@@ -226,6 +239,7 @@ def check_outputs(outputs: Iterable[PathLike | None] = (), *, inputs: Iterable[P
         if ident is not None:
             seen_ids.setdefault(ident, str(p))
     written: dict[str, str] = {}
+    written_ids: dict[tuple[int, int], str] = {}
     for p, is_stream in [(p, False) for p in outputs] + [(p, True) for p in streams]:
         if p is None or str(p) == "-":
             continue
@@ -236,10 +250,13 @@ def check_outputs(outputs: Iterable[PathLike | None] = (), *, inputs: Iterable[P
             same = "" if os.path.abspath(source) == os.path.abspath(name) else f" ({source!r} is the same file)"
             raise InputError(f"output {name!r} is one of this command's inputs{same}; writing it would destroy "
                              "it: choose another output path")
-        if real in written:
-            raise InputError(f"output {name!r} is given twice (also as {written[real]!r}); each output needs "
-                             "its own path")
+        other = written.get(real) or (written_ids.get(ident) if ident is not None else None)
+        if other is not None:
+            raise InputError(f"outputs {other!r} and {name!r} are {_same_file(other, name)}; each output needs its "
+                             "own path")
         written[real] = name
+        if ident is not None:
+            written_ids[ident] = name
         st = _stat(Path(real))
         if st is not None and not stat.S_ISREG(st.st_mode):
             if is_stream and (stat.S_ISFIFO(st.st_mode) or stat.S_ISCHR(st.st_mode)):
@@ -256,6 +273,58 @@ def check_outputs(outputs: Iterable[PathLike | None] = (), *, inputs: Iterable[P
             kind = "a file" if stat.S_ISREG(st.st_mode) else _kind(st.st_mode)
             raise InputError(f"output folder {str(p)!r} is {kind}, not a folder; give a folder (it is created "
                              "when missing)")
+
+
+@contextlib.contextmanager
+def output_lock(path: PathLike) -> Iterator[Path | None]:
+    """Hold an advisory lock on an output while the ``with`` block runs: ``<output>.lock`` beside it.
+
+    Two runs onto one output (and its caches) would interleave their writes; the second is
+    refused at once, in one line that names the first's process. The lock is the kernel's
+    (``flock`` on the lock file), so it ends with its process: a crash or a kill never leaves
+    a lock held, and the next run takes over a file a killed run left. The file is removed
+    when the block ends. Links are followed (two links to one file share its lock). Yields
+    the lock file, or None where the system has no ``flock`` (Windows: no lock).
+
+    Raises
+    ------
+    InputError
+        If another process holds the lock, or the lock file cannot be made.
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield None
+        return
+    target = Path(os.path.realpath(path))
+    lock = target.with_name(target.name + ".lock")
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise InputError(f"cannot lock {str(path)!r} ({lock}: {exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 32).decode("ascii", "replace").strip() or "?"
+            os.close(fd)
+            raise InputError(f"{str(path)!r} is being written by another epipolar run (process {holder[:12]}, lock "
+                             f"{lock}); wait for it to end, or write elsewhere") from None
+        try:  # the file locked must still be the one at that path (a run that ended removes it)
+            current = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            current = False
+        if current:
+            break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield lock
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock)  # while still held: a run waiting on this file sees it gone and makes its own
+        os.close(fd)
 
 
 def read_text_file(path: PathLike, what: str, *, max_bytes: int = MAX_TEXT_BYTES) -> str:

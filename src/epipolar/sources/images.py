@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import glob
 import hashlib
+import logging
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -15,6 +16,8 @@ import cv2
 import numpy as np
 
 from epipolar.core.errors import InputError
+
+log = logging.getLogger(__name__)
 
 __all__ = ["collect_images", "EXIF_ROTATION", "IMAGE_SUFFIXES", "ImageRead", "natural_key", "read_image"]
 
@@ -71,6 +74,8 @@ def read_image(path: str | os.PathLike, *, color: bool = False) -> ImageRead:
     ``image=None`` and ``error`` saying why.
     """
     p = str(path)
+    if _broken_link(Path(p)):
+        return ImageRead(p, None, f"a broken link (to {os.readlink(p)!r}, which does not exist)")
     try:
         data = Path(p).read_bytes()
     except OSError as exc:
@@ -93,7 +98,9 @@ def collect_images(inputs: Sequence[str | os.PathLike]) -> list[Path]:
     """Expand files, folders and glob patterns into a list of image paths.
 
     Folders give their image files in natural (number-aware) order; the order of the
-    arguments is kept. A path that matches nothing is an error.
+    arguments is kept. A path that matches nothing is an error. A folder's subfolders are not
+    read (a warning names them); a broken link named like an image is listed, so that its
+    outcome says it cannot be read.
 
     Raises
     ------
@@ -105,14 +112,22 @@ def collect_images(inputs: Sequence[str | os.PathLike]) -> list[Path]:
         s = str(item)
         p = Path(s)
         if p.is_dir():
-            files = [f for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES]
+            entries = list(p.iterdir())
+            # a broken link named like an image is kept: reading it fails, and the image's outcome says why
+            files = [f for f in entries if f.suffix.lower() in IMAGE_SUFFIXES and (f.is_file() or _broken_link(f))]
+            folders = sorted((f.name for f in entries if f.is_dir()), key=lambda n: natural_key(Path(n)))
+            if folders:
+                shown = ", ".join(folders[:3]) + (f" and {len(folders) - 3} more" if len(folders) > 3 else "")
+                log.warning("%s: %d subfolder%s not read (%s); give a subfolder as its own argument to use its "
+                            "images", s, len(folders), "s" if len(folders) != 1 else "", shown)
             if not files:
                 raise InputError(f"{s}: the folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
             out.extend(sorted(files, key=natural_key))
-        elif p.is_file():
+        elif p.is_file() or _broken_link(p):
             out.append(p)
         elif glob.has_magic(s):
-            matches = sorted((Path(m) for m in glob.glob(s) if Path(m).is_file()), key=natural_key)
+            matches = sorted((Path(m) for m in glob.glob(s) if Path(m).is_file() or _broken_link(Path(m))),
+                             key=natural_key)
             if not matches:
                 raise InputError(f"{s}: the pattern matches no files")
             out.extend(matches)
@@ -121,6 +136,10 @@ def collect_images(inputs: Sequence[str | os.PathLike]) -> list[Path]:
     if not out:
         raise InputError("no images given")
     return out
+
+
+def _broken_link(path: Path) -> bool:
+    return path.is_symlink() and not path.exists()
 
 
 def natural_key(path: Path) -> tuple:

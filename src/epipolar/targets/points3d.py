@@ -41,7 +41,8 @@ from epipolar.core.files import PathLike, read_text_file
 from epipolar.core.units import format_length
 
 __all__ = [
-    "load_points3d", "MAX_POINTS3D", "MAX_POINTS3D_BYTES", "MIN_POINTS3D", "parse_target", "PointTarget", "UNITS_M",
+    "load_points3d", "MAX_COORDINATE_M", "MAX_ID", "MAX_POINTS3D", "MAX_POINTS3D_BYTES", "MIN_POINTS3D",
+    "parse_target", "PointTarget", "UNITS_M",
 ]
 
 #: Units a 3-D point file may state, in metres.
@@ -55,6 +56,13 @@ MAX_POINTS3D_BYTES = 8 * 1024 * 1024
 
 #: Points a target may hold.
 MAX_POINTS3D = 100_000
+
+#: The largest point id (they index marker corners, 4 * marker + corner; OpenCV's ids are 32-bit).
+MAX_ID = 2**31 - 1
+
+#: A coordinate farther than this from the origin, metres, is an error in the file (100,000 km: a
+#: survey in UTM coordinates, northings up to 10,000 km, still fits).
+MAX_COORDINATE_M = 1e8
 
 _HEADER_UNIT = re.compile(r"^\s*([xyz])\s*(?:_|\[|\()\s*([a-zA-Z]+)\s*[\])]?\s*$")
 
@@ -85,8 +93,13 @@ class PointTarget:
     _index: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
-        pts = np.asarray(self.points_m, dtype=np.float64).reshape(-1, 3)
+        try:
+            ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
+            pts = np.asarray(self.points_m, dtype=np.float64).reshape(-1, 3)
+        except (OverflowError, TypeError, ValueError) as exc:
+            raise InputError(f"points3d: expected whole-number ids and (N, 3) coordinates ({exc})") from None
+        if ids.size and np.max(np.abs(ids)) > MAX_ID:
+            raise InputError(f"points3d: a point id is beyond ±{MAX_ID}")
         if len(ids) != len(pts):
             raise InputError(f"points3d: {len(ids)} ids for {len(pts)} points")
         if len(np.unique(ids)) != len(ids):
@@ -94,6 +107,8 @@ class PointTarget:
             raise InputError(f"points3d: point id {int(dup)} is given twice; every point needs its own id")
         if not np.all(np.isfinite(pts)):
             raise InputError("points3d: a coordinate is NaN or infinite")
+        if pts.size and np.max(np.abs(pts)) > MAX_COORDINATE_M:
+            raise InputError(f"points3d: a point lies farther than {MAX_COORDINATE_M:.0e} m from the origin")
         ids.setflags(write=False)
         pts.setflags(write=False)
         object.__setattr__(self, "ids", ids)
@@ -214,8 +229,11 @@ def _number(v, where: str, what: str) -> float:
 
 def _id(v, where: str, what: str) -> int:
     x = _number(v, where, what)
+    if abs(x) > MAX_ID:
+        raise FileFormatError(f"{where}: {what} is {str(v)[:30]!r}; a point id is a whole number within "
+                              f"±{MAX_ID}")
     if x != int(x):
-        raise FileFormatError(f"{where}: {what} is {v!r}, not a whole number")
+        raise FileFormatError(f"{where}: {what} is {str(v)[:30]!r}, not a whole number")
     return int(x)
 
 
@@ -230,8 +248,15 @@ def _finish(ids: list[int], pts: list[list[float]], unit: str | None, where: str
                               "(DLT has 11 unknowns)")
     if dictionary is not None:
         dictionary = _dictionary(dictionary, where)
+    points_m = np.array(pts, dtype=np.float64).reshape(-1, 3) * UNITS_M[unit]
+    far = np.nonzero(np.any(np.abs(points_m) > MAX_COORDINATE_M, axis=1))[0]
+    if far.size:
+        k = int(far[0])
+        raise FileFormatError(f"{where}: point {ids[k]} lies {float(np.max(np.abs(points_m[k]))):.3g} m from the "
+                              f"origin; a calibration object's or a survey's points lie within {MAX_COORDINATE_M:.0e} m "
+                              f"(is the unit, {unit}, right?)")
     try:
-        return PointTarget(np.array(ids), np.array(pts) * UNITS_M[unit], source, dictionary, unit)
+        return PointTarget(np.array(ids, dtype=np.int64), points_m, source, dictionary, unit)
     except InputError as exc:
         raise FileFormatError(f"{where}: {str(exc).removeprefix('points3d: ')}") from None
 
