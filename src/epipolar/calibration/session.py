@@ -198,7 +198,7 @@ class Session:
             for i, entry in enumerate(entries):
                 try:
                     view = KeptView.from_dict(entry)
-                except (KeyError, TypeError, ValueError, AttributeError):
+                except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
                     raise FileFormatError(f"{path}: {key}[{i}] is not a kept view: {describe_value(entry)}") from None
                 for rel in view.files.values():
                     target = os.path.realpath(os.path.join(root, rel))

@@ -12,7 +12,7 @@ import numpy as np
 
 from epipolar.core.errors import InputError
 
-__all__ = ["as_points", "look_at", "Pose", "rotation_about", "tilt_angle"]
+__all__ = ["as_points", "is_rotation", "look_at", "Pose", "rotation_about", "tilt_angle"]
 
 
 def as_points(points, *, dim: int, name: str) -> np.ndarray:
@@ -27,6 +27,17 @@ def as_points(points, *, dim: int, name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name}: contains NaN or infinite values")
     return arr
+
+
+def is_rotation(R: np.ndarray, *, atol: float = 1e-6) -> bool:
+    """Whether ``R`` is a 3x3 rotation matrix: finite, ``R @ R.T = I`` within ``atol``, ``det(R) > 0``.
+
+    Entries beyond ±1 are refused before any product, so a hostile 1e300 overflows nothing.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)) or np.max(np.abs(R)) > 1.0 + atol:
+        return False
+    return bool(np.allclose(R @ R.T, np.eye(3), atol=atol) and np.linalg.det(R) > 0)
 
 
 @dataclass(frozen=True)
@@ -47,7 +58,7 @@ class Pose:
     def __post_init__(self) -> None:
         R = np.asarray(self.R, dtype=np.float64).reshape(3, 3)
         t = np.asarray(self.t, dtype=np.float64).reshape(3)
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        if not is_rotation(R):
             raise InputError("Pose.R: not a rotation matrix (R @ R.T != I or det(R) < 0)")
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "t", t)

@@ -45,7 +45,8 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import ImageSize
-from epipolar.core.errors import InputError
+from epipolar.core.documents import parse_json
+from epipolar.core.errors import EpipolarError, InputError
 from epipolar.detection.charuco import detect_charuco
 from epipolar.detection.chessboard import detect_chessboard
 from epipolar.detection.circles import detect_circles
@@ -128,10 +129,10 @@ class DetectionCache:
             self._cut_short = bool(text) and not text.endswith("\n")
             for line in text.splitlines():
                 try:
-                    rec = json.loads(line)
+                    rec = parse_json(line, "detection cache")
                     self._entries[rec["key"]] = Detection.from_dict(rec["detection"])
-                except (ValueError, KeyError, TypeError):
-                    continue  # a line cut short by an interruption: that image is redone
+                except (ValueError, KeyError, TypeError, OverflowError, EpipolarError):
+                    continue  # a line cut short by an interruption, or damaged: that image is redone
 
     def key(self, path: str) -> str:
         try:

@@ -49,6 +49,7 @@ from epipolar.calibration.array_types import (
     pose_name,
 )
 from epipolar.calibration.stereo_types import ErrorStats
+from epipolar.core.checks import describe_value
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
 from epipolar.core.geometry import Pose
@@ -201,7 +202,8 @@ def array_from_dict(data, *, where: str) -> ArrayCalibration:
     known = set(cams)
     ref = field_string(require_field(data, "reference", where), "reference", where)
     if ref not in known:
-        raise bad_field(where, "reference", f"{ref!r} is not one of the cameras ({', '.join(sorted(known))})")
+        raise bad_field(where, "reference", f"{describe_value(ref)} is not one of the cameras "
+                                            f"({describe_value(', '.join(sorted(known)))})")
     try:
         board = parse_board(field_string(require_field(data, "board", where), "board", where))
     except EpipolarError as exc:

@@ -54,6 +54,8 @@ from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Severity, Verdict
 from epipolar.core.version import __version__
 from epipolar.io.fields import (
+    MAX_INTRINSIC_PX,
+    MAX_TRANSLATION_M,
     bad_field,
     check_distortion,
     check_format,
@@ -268,8 +270,9 @@ def field_pose(value, field: str, where: str) -> Pose | None:
         return None
     if not isinstance(value, dict):
         raise bad_field(where, field, f"expected {{'R': 3x3, 't': [x, y, z]}} or null, got {describe_value(value)}")
-    R = field_array(require_field(value, "R", where, f"{field}."), f"{field}.R", where, shape=(3, 3))
-    t = field_array(require_field(value, "t", where, f"{field}."), f"{field}.t", where, shape=(3,))
+    R = field_array(require_field(value, "R", where, f"{field}."), f"{field}.R", where, shape=(3, 3), max_abs=2.0)
+    t = field_array(require_field(value, "t", where, f"{field}."), f"{field}.t", where, shape=(3,),
+                    max_abs=MAX_TRANSLATION_M)
     try:
         return Pose(R, t)
     except InputError:
@@ -289,10 +292,10 @@ def _view_from_dict(value, field: str, where: str) -> ViewResult:
 
     corners = value.get("corners_px")
     corners = None if corners is None else field_array(corners, f"{field}.corners_px", where, shape=(None, 2),
-                                                 null_is_nan=True)
+                                                 null_is_nan=True, max_abs=MAX_INTRINSIC_PX)
     residuals = value.get("residuals_px")
     residuals = None if residuals is None else field_array(residuals, f"{field}.residuals_px", where,
-                                                     shape=(None, 2), null_is_nan=True)
+                                                     shape=(None, 2), null_is_nan=True, max_abs=MAX_INTRINSIC_PX)
     ids = value.get("ids")
     if ids is not None:
         if not isinstance(ids, list):

@@ -32,7 +32,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from epipolar.core.checks import check_2d
+from epipolar.core.checks import check_2d, describe_value
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import atomic_write_bytes, write_image
 from epipolar.core.version import __version__
@@ -557,7 +557,7 @@ def read_ply(path: PathLike) -> tuple[np.ndarray, np.ndarray | None]:
             continue
         if words[0] == "format":
             if len(words) < 2 or words[1] not in ("ascii", "binary_little_endian", "binary_big_endian"):
-                raise FileFormatError(f"{where}: line {n}: unknown format {line.strip()!r}; expected ascii, "
+                raise FileFormatError(f"{where}: line {n}: unknown format {describe_value(line.strip())}; expected ascii, "
                                       "binary_little_endian or binary_big_endian")
             fmt = words[1]
         elif words[0] == "element":
@@ -565,32 +565,37 @@ def read_ply(path: PathLike) -> tuple[np.ndarray, np.ndarray | None]:
                 elements.append((words[1], int(words[2]), []))
             except (IndexError, ValueError):
                 raise FileFormatError(f"{where}: line {n}: expected 'element <name> <count>', got "
-                                      f"{line.strip()!r}") from None
+                                      f"{describe_value(line.strip())}") from None
             if elements[-1][1] < 0:
                 raise FileFormatError(f"{where}: line {n}: negative element count")
         elif words[0] == "property":
             if not elements:
                 raise FileFormatError(f"{where}: line {n}: a property before any element")
+            prop: tuple[str, str | None]
             if len(words) >= 5 and words[1] == "list":
-                elements[-1][2].append((words[4], None))
+                prop = (words[4], None)
             elif len(words) == 3 and words[1] in _PLY_TYPES:
-                elements[-1][2].append((words[2], _PLY_TYPES[words[1]]))
+                prop = (words[2], _PLY_TYPES[words[1]])
             else:
-                raise FileFormatError(f"{where}: line {n}: cannot read property {line.strip()!r}")
+                raise FileFormatError(f"{where}: line {n}: cannot read property {describe_value(line.strip())}")
+            if any(prop[0] == name for name, _ in elements[-1][2]):
+                raise FileFormatError(f"{where}: line {n}: property {describe_value(prop[0])} is given twice in "
+                                      f"element {describe_value(elements[-1][0])}")
+            elements[-1][2].append(prop)
         else:
-            raise FileFormatError(f"{where}: line {n}: unexpected header line {line.strip()!r}")
+            raise FileFormatError(f"{where}: line {n}: unexpected header line {describe_value(line.strip())}")
     if fmt is None:
         raise FileFormatError(f"{where}: the header has no 'format' line")
     names = [e[0] for e in elements]
     if "vertex" not in names:
-        raise FileFormatError(f"{where}: no 'vertex' element (elements: {', '.join(names) or 'none'})")
+        raise FileFormatError(f"{where}: no 'vertex' element (elements: {describe_value(', '.join(names) or 'none')})")
     index = names.index("vertex")
     _, count, props = elements[index]
     prop_names = [p[0] for p in props]
     for axis in "xyz":
         if axis not in prop_names:
             raise FileFormatError(f"{where}: the vertices have no {axis!r} property (they have "
-                                  f"{', '.join(prop_names) or 'none'})")
+                                  f"{describe_value(', '.join(prop_names) or 'none')})")
     if any(t is None for _, t in props):
         raise FileFormatError(f"{where}: the vertices have a list property; only fixed-size vertex properties "
                               "can be read")

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
+from epipolar.core.checks import describe_value
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import atomic_write_text
 from epipolar.depth.sectors import SectorDistance
@@ -198,7 +199,7 @@ class DistancesReport:
                     raise FileFormatError(f"{where}: line {n}: a header line after the sector lines")
                 key, sep, value = line[1:].strip().partition(":")
                 if not sep:
-                    raise FileFormatError(f"{where}: line {n} is not '# key: value': {line!r}")
+                    raise FileFormatError(f"{where}: line {n} is not '# key: value': {describe_value(line)}")
                 header[key.strip()] = value.strip()
             elif line.strip():
                 body.append((n, line))
@@ -271,13 +272,14 @@ class DistancesReport:
             try:
                 values = [float(v) for v in parts[1:]]
             except ValueError:
-                raise FileFormatError(f"{where}: line {n} holds something that is not a number: {line!r}") from None
+                raise FileFormatError(f"{where}: line {n} holds something that is not a number: "
+                                      f"{describe_value(line)}") from None
             a0, a1, d, s, v = values
             if not (math.isfinite(a0) and math.isfinite(a1) and a0 < a1 and math.isfinite(v) and 0 <= v <= 1):
                 raise FileFormatError(f"{where}: line {n}: angles must be finite and increasing, valid_fraction "
-                                      f"0..1: {line!r}")
+                                      f"0..1: {describe_value(line)}")
             if math.isinf(d) or math.isinf(s) or d == 0 or (math.isfinite(d) and d < 0):
-                raise FileFormatError(f"{where}: line {n}: a distance is positive or nan: {line!r}")
+                raise FileFormatError(f"{where}: line {n}: a distance is positive or nan: {describe_value(line)}")
             sectors.append(SectorDistance(i, a0, a1, d, s, v))
         near_m, far_m = pair("range_m", open_end=True)  # far: inf for a data set searched to infinity
         recording = header.get("data_recording_s", _NONE)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import enum
 import json
 import math
+import sys
 from datetime import UTC, datetime
 from typing import Any, Literal, overload
 
@@ -20,7 +21,8 @@ __all__ = [
     "bad_field", "check_distortion", "check_format", "check_image_size", "check_intrinsics", "describe_format",
     "dumps", "field_array", "field_bool", "field_integer", "field_list", "field_matrix_or_null", "field_number",
     "field_object", "field_string", "FORMAT_NOUNS", "is_number", "jsonable", "MAX_DIST_COEFFICIENT",
-    "MAX_IMAGE_SIDE_PX", "MAX_INTRINSIC_PX", "now_utc", "OTHER_FORMATS", "require_field", "shape_text",
+    "MAX_FIELD_INTEGER", "MAX_IMAGE_SIDE_PX", "MAX_INTRINSIC_PX", "MAX_TRANSLATION_M",
+    "now_utc", "OTHER_FORMATS", "require_field", "shape_text",
 ]
 
 
@@ -89,7 +91,10 @@ def require_field(data: dict, key: str, where: str, prefix: str = ""):
 
 
 def is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    """A JSON number a float can hold (an integer of 400 digits is not: ``float()`` would overflow)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    return isinstance(value, float) or abs(value) <= sys.float_info.max
 
 
 @overload
@@ -106,11 +111,17 @@ def field_number(value, field: str, where: str, *, nullable: bool = False, null_
     return float(value)
 
 
+#: The largest integer a field holds (counts, sizes, ids, indices: all 32-bit in OpenCV and numpy).
+MAX_FIELD_INTEGER = 2**31 - 1
+
+
 def field_integer(value, field: str, where: str, *, minimum: int = 0) -> int:
     if not is_number(value) or not math.isfinite(value) or int(value) != value:
         raise bad_field(where, field, f"expected an integer, got {describe_value(value)}")
     if value < minimum:
         raise bad_field(where, field, f"must be at least {minimum}, got {describe_value(value)}")
+    if value > MAX_FIELD_INTEGER:
+        raise bad_field(where, field, f"must be at most {MAX_FIELD_INTEGER}, got {describe_value(value)}")
     return int(value)
 
 
@@ -130,11 +141,14 @@ def shape_text(shape: tuple[int | None, ...]) -> str:
     return "x".join("N" if n is None else str(n) for n in shape)
 
 
-def field_array(value, field: str, where: str, *, shape: tuple[int | None, ...], null_is_nan: bool = False) -> np.ndarray:
+def field_array(value, field: str, where: str, *, shape: tuple[int | None, ...], null_is_nan: bool = False,
+                max_abs: float | None = None) -> np.ndarray:
     """A float64 array of ``shape`` (None = any length) from nested JSON lists.
 
     ``null`` entries are NaN when ``null_is_nan``, else an error (they stand for NaN or
-    inf, which a matrix such as K cannot hold).
+    inf, which a matrix such as K cannot hold). ``max_abs``: the largest magnitude an entry
+    may have (pixels, metres: a value no camera or rig has is the file's error, not a
+    figure to compute with).
     """
     what = f"a {shape_text(shape)} array" if len(shape) > 1 else f"a list of {shape_text(shape)} numbers"
 
@@ -147,6 +161,8 @@ def field_array(value, field: str, where: str, *, shape: tuple[int | None, ...],
                 raise bad_field(where, field, f"entry {index} is {found}, not a number")
             if not math.isfinite(v) and not null_is_nan:
                 raise bad_field(where, field, f"entry {index} is {describe_value(v)}, not a finite number")
+            if max_abs is not None and abs(v) > max_abs:
+                raise bad_field(where, field, f"entry {index} is {describe_value(v)}, beyond ±{max_abs:g}")
             return float(v)
         if not isinstance(v, list):
             raise bad_field(where, field, f"expected {what}, got {describe_value(v)}" if depth == 0 else
@@ -170,6 +186,9 @@ MAX_IMAGE_SIDE_PX = 32767
 
 #: Largest focal length or principal point coordinate read, pixels (a 10 m lens on 1 µm pixels).
 MAX_INTRINSIC_PX = 1e7
+
+#: Largest translation read, metres (a board pose, a baseline): 1000 km.
+MAX_TRANSLATION_M = 1e6
 
 #: Largest distortion coefficient read, in absolute value. Real lenses stay far inside: a
 #: fisheye's Kannala-Brandt k1..k4 within ±2, a rational fit of a real lens within tens

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from epipolar.core.documents import parse_json
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, atomic_writer
 
@@ -298,7 +299,7 @@ def read_manifest(path: PathLike) -> dict | None:
     try:
         if p.stat().st_size > 10_000_000:
             raise FileFormatError(f"{str(p)!r}: too large for a batch manifest")
-        data = json.loads(p.read_text(encoding="utf-8"))
+        data = parse_json(p.read_text(encoding="utf-8"), f"{str(p)!r}")
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise FileFormatError(f"{str(p)!r}: not a batch manifest of 'epipolar batch' ({exc})") from None
     if not isinstance(data, dict) or str(data.get("format", "")).split("/")[0] != BATCH_FORMAT.split("/")[0]:

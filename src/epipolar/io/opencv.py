@@ -18,7 +18,7 @@ from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
-from epipolar.core.geometry import Pose
+from epipolar.core.geometry import Pose, is_rotation
 from epipolar.core.units import parse_length
 from epipolar.core.version import __version__
 from epipolar.io.camera_file import split_calibration
@@ -467,7 +467,7 @@ def _cv_rectification(fs, where: str, size: ImageSize, unit_m: float, baseline_u
     Q = _cv_fixed(fs, "Q", where, (4, 4), allow_nan=method is RectifyMethod.HARTLEY)  # Hartley: all NaN
     if method is RectifyMethod.BOUGUET:
         for key, R in (("R1", R1), ("R2", R2)):
-            if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            if not is_rotation(R):
                 raise FileFormatError(f"{where}: {key!r} is not a rotation matrix (R @ R.T != I or det(R) < 0)")
         # In T's unit, before scaling: a mismatch is the file's, not --unit's.
         check_rectification_fields(P2, Q, where, "", baseline_m=baseline_units, baseline_field="|T|")
@@ -567,7 +567,7 @@ def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, 
                 raise FileFormatError(f"{where}: no {key!r}; a stereo file holds R and T (right_from_left) as "
                                       f"stereoCalibrate returns them{hint}")
         R = _cv_fixed(fs, "R", where, (3, 3))
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        if not is_rotation(R):
             raise FileFormatError(f"{where}: 'R' is not a rotation matrix (R @ R.T != I or det(R) < 0)")
         T = _cv_fixed(fs, "T", where, (3, 1)).reshape(3)
         if not np.linalg.norm(T) > 0:

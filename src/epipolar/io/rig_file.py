@@ -24,6 +24,7 @@ from epipolar.core.checks import describe_value
 from epipolar.core.documents import parse_json
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
+from epipolar.core.geometry import is_rotation
 from epipolar.core.quality import Verdict
 from epipolar.core.version import __version__
 from epipolar.io.camera_file import (
@@ -330,7 +331,7 @@ def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
     if not uncalibrated:
         for key in ("R1", "R2"):
             R = mats[key]
-            if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            if not is_rotation(R):
                 raise bad_field(where, f"{f}{key}", "not a rotation matrix (R @ R.T != I or det(R) < 0)")
         check_rectification_fields(mats["P2"], mats["Q"], where, f, baseline_m=None if rig is None else rig.baseline_m,
                              baseline_field="|right_from_left.t|")

@@ -220,7 +220,7 @@ def _number(v, where: str, what: str) -> float:
         raise FileFormatError(f"{where}: {what} is {v!r}, not a number")
     try:
         x = float(v)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # an integer of 400 digits overflows a float
         raise FileFormatError(f"{where}: {what} is {str(v)[:30]!r}, not a number") from None
     if not math.isfinite(x):
         raise FileFormatError(f"{where}: {what} is {str(v)[:30]!r}, not a finite number")
@@ -355,14 +355,9 @@ def load_points3d(path: PathLike) -> PointTarget:
     text = read_text_file(p, "3-D point file")
     suffix = p.suffix.lower()
     if suffix in (".yaml", ".yml", ".json"):
-        import yaml
+        from epipolar.core.documents import parse_yaml
 
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise FileFormatError(f"{where}: not valid YAML ({str(exc).splitlines()[0][:80]})") from None
-        except RecursionError:
-            raise FileFormatError(f"{where}: nested too deeply") from None
+        data = parse_yaml(text, where)  # no aliases (a "billion laughs" file), no repeated keys, bounded nesting
         if not isinstance(data, dict):
             raise FileFormatError(f"{where}: expected a mapping with 'units' and 'points', got {type(data).__name__}")
         return _from_mapping(data, where, str(path))
