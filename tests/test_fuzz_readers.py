@@ -239,7 +239,7 @@ def _seed_ply(folder: Path) -> None:
 
 def _seed_cache(folder: Path) -> None:
     from epipolar.detection.detect import DetectionCache
-    from epipolar.detection.types import DetectOptions, Detection, DetectionStatus
+    from epipolar.detection.types import Detection, DetectionStatus, DetectOptions
     from epipolar.targets.board import parse_board
 
     board = parse_board("chessboard:9x6:25mm")

@@ -168,16 +168,17 @@ def _from_times_file(paths: Sequence[Path]) -> RecordingTimes | None:
     values = _read_times(found)
     if values is None:
         return None
-    where = os.path.relpath(found, paths[0].resolve().parent.parent) if len(found.parts) > 2 else str(found)
+    where = os.path.relpath(found, paths[0].resolve().parent)  # times.txt, or ../times.txt (KITTI's layout)
     stems = [p.stem for p in paths]
     if all(s.isdigit() for s in stems):
         numbers = np.asarray([int(s) for s in stems], dtype=np.int64)
         if numbers.max() < len(values):
             picked = values[numbers]
             if _increasing(picked):
-                return RecordingTimes(f"KITTI {TIMES_FILE} {where} (line = frame number)", _relative(picked))
+                return RecordingTimes(f"KITTI {TIMES_FILE} ({where} from the left images; line k for frame k)",
+                                      _relative(picked))
     if len(values) == len(paths) and _increasing(values):
-        return RecordingTimes(f"{TIMES_FILE} {where} (one line per pair)", _relative(values))
+        return RecordingTimes(f"{TIMES_FILE} ({where} from the left images; one line per pair)", _relative(values))
     return None
 
 
