@@ -382,3 +382,76 @@ def test_a_mutated_file_gives_a_result_or_one_short_line(reader, seeds, data):
         assert len(message) <= MAX_MESSAGE, message[:300]
     finally:
         path.write_bytes(seed)
+
+
+def _sub(pattern: str, repl: str, count: int = 1) -> Callable[[str], str]:
+    return lambda text: re.sub(pattern, repl, text, count=count, flags=re.S)
+
+
+# What the mutants found, each as a fixed example: it ended in a traceback (or a warning, an error in the
+# tests) or a message of kilobytes, and is now one short line of the project's errors.
+FOUND = [
+    ("camera file", _sub(r'"rms_px": [^,]+', '"rms_px": ' + "9" * 400), "expected a number"),  # OverflowError
+    ("camera file", _sub(r'("ids": \[)\d+', r"\g<1>4294967296"), "must be at most 2147483647"),  # int32
+    ("camera file", _sub(r'("corners_px": \[\s*\[)[-\d.e]+', r"\g<1>1e300"), r"beyond ±1e\+07"),  # overflow
+    ("camera file", _sub(r'("t": \[)[-\d.e]+', r"\g<1>1e300"), r"beyond ±1e\+06"),
+    ("camera file", _sub(r'("R": \[\s*\[)[-\d.e]+', r"\g<1>1e300"), r"beyond ±2"),  # R @ R.T overflowed
+    ("rig file", _sub(r'("t": \[)[-\d.e]+', r"\g<1>1e300"), r"beyond ±1e\+06"),
+    ("rig file", _sub(r'("E": \[\s*\[)[-\d.e]+', r"\g<1>1e308"), "E"),  # the norm of E overflowed
+    ("rig file", _sub(r'("P2": \[\s*\[)[-\d.e]+', r"\g<1>0"), "has a focal length of 0 px"),  # divide by zero
+    ("rig file", _sub(r'"disparity_range_px": null', '"disparity_range_px": [0, 1e300]'), None),
+    ("points3d YAML", _sub(r"- \[1, ", "- [" + "1" * 400 + ", "), "not a number"),  # OverflowError
+    ("batch manifest", lambda t: "[" * 100_000, "nested too deeply"),  # RecursionError
+    ("capture manifest", _sub(r'"x": 0.5', '"x": ' + "9" * 400), r"views\[0\] is not a kept view"),
+    ("PLY cloud", _sub(rb"property float y".decode(), "property float x"), "property 'x' is given twice"),
+    ("OpenCV stereo YAML", _sub(r"(T: !!opencv-matrix.*?data: \[ )[-\d.e]+", r"\g<1>1e300"), r"beyond 1e\+09"),
+    ("distances file", _sub(r"\n0 (\S+)", "\n0 \\g<1>" + "[" * 5000), "not a number"),  # a message of 5 kB
+]
+
+
+@pytest.mark.parametrize(("reader_name", "change", "needle"), FOUND, ids=[f"{r}-{k}" for k, (r, _, _) in enumerate(FOUND)])
+def test_what_the_mutants_found(reader_name, change, needle, seeds):
+    reader = next(r for r in READERS if r.name == reader_name)
+    path, seed = seeds[reader_name]
+    changed = change(seed.decode("latin-1")).encode("latin-1")
+    assert changed != seed or needle is None
+    path.write_bytes(changed)
+    try:
+        if needle is None:
+            with pytest.raises(EpipolarError):
+                reader.read(path)
+        else:
+            with pytest.raises(EpipolarError, match=needle) as info:
+                reader.read(path)
+            assert "\n" not in str(info.value) and len(str(info.value)) <= 600
+    finally:
+        path.write_bytes(seed)
+
+
+def test_a_cache_line_nested_thousands_deep_is_redone_not_a_traceback(seeds):
+    from epipolar.detection.detect import DetectionCache
+    from epipolar.detection.types import DetectOptions
+    from epipolar.targets.board import parse_board
+
+    path, seed = seeds["detection cache"]
+    path.write_bytes(b"[" * 100_000 + b"\n" + seed)
+    try:
+        assert len(DetectionCache(path, parse_board("chessboard:9x6:25mm"), DetectOptions())) == 2
+    finally:
+        path.write_bytes(seed)
+
+
+def test_every_error_is_one_short_line():
+    from epipolar.core.errors import MAX_MESSAGE, InputError
+
+    long = InputError("file 'x': field 'a': " + "[" * 5000 + " ; give a file epipolar wrote")
+    assert len(str(long)) <= MAX_MESSAGE and str(long).startswith("file 'x': field 'a': [[[")
+    assert str(long).endswith("; give a file epipolar wrote") and " … " in str(long)
+    assert str(InputError("two\nlines")) == "two lines"
+
+
+def test_a_rotation_of_huge_entries_is_no_rotation():
+    from epipolar.core.geometry import is_rotation
+
+    assert is_rotation(np.eye(3)) and not is_rotation(np.eye(3) * 1e300) and not is_rotation(np.full((3, 3), np.nan))
+    assert not is_rotation(-np.eye(3)) and not is_rotation(np.eye(2))

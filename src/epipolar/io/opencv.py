@@ -116,6 +116,10 @@ def refuse_epipolar_file(fmt, where: str) -> None:
                               f"use it as it is, or export it with `epipolar {command}`")
 
 
+#: The largest entry of a stereo file's T, in its own unit (1000 km in millimetres).
+_MAX_T = 1e9
+
+
 def cv_number(node) -> float | None:
     if node.isInt() or node.isReal():
         return float(node.real())
@@ -570,6 +574,9 @@ def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, 
         if not is_rotation(R):
             raise FileFormatError(f"{where}: 'R' is not a rotation matrix (R @ R.T != I or det(R) < 0)")
         T = _cv_fixed(fs, "T", where, (3, 1)).reshape(3)
+        if np.max(np.abs(T)) > _MAX_T:  # before the norm: entries of 1e300 must not overflow its squares
+            raise FileFormatError(f"{where}: 'T' is {describe_value(T.tolist())}: beyond {_MAX_T:g} in any unit, no rig's "
+                                  "baseline")
         if not np.linalg.norm(T) > 0:
             raise FileFormatError(f"{where}: 'T' is zero: the two cameras would sit at the same place")
 

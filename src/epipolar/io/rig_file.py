@@ -36,6 +36,7 @@ from epipolar.io.camera_file import (
     reason_from_dict,
 )
 from epipolar.io.fields import (
+    MAX_IMAGE_SIDE_PX,
     RIG_KIND,
     RIG_MAJOR,
     bad_field,
@@ -287,12 +288,15 @@ def check_rectification_fields(P2: np.ndarray, Q: np.ndarray, where: str, field:
                          baseline_m: float | None, baseline_field: str) -> None:
     """P2 and Q describe the same baseline (and ``baseline_m``'s when given), naming the field."""
     k = rectified_baseline_axis(P2)
-    b_p2 = abs(P2[k, 3] / P2[k, k])
+    f, p23, q32 = float(P2[k, k]), float(P2[k, 3]), float(Q[3, 2])  # Python floats: a hostile 1e308 gives inf, no warning
+    if not (math.isfinite(f) and f > 0):
+        raise bad_field(where, f"{field}P2", f"has a focal length of {f:g} px (P2[{k}, {k}]); expected a positive one")
+    b_p2 = abs(p23 / f)
     if not math.isfinite(b_p2) or b_p2 == 0:
         raise bad_field(where, f"{field}P2", f"has no baseline: P2[0, 3] and P2[1, 3] are both 0 ({P2.tolist()}); "
                    "expected -f·baseline in one of them")
-    if not math.isclose(-Q[3, 2] * P2[k, 3] / P2[k, k], 1.0, rel_tol=_BASELINE_RTOL):
-        b_q = abs(1.0 / Q[3, 2]) if Q[3, 2] != 0 else math.inf
+    if not math.isclose(-q32 * p23 / f, 1.0, rel_tol=_BASELINE_RTOL):
+        b_q = abs(1.0 / q32) if q32 != 0 else math.inf
         raise bad_field(where, f"{field}Q", f"gives a baseline of {b_q:.6g} (1/Q[3, 2]) but P2 gives {b_p2:.6g} "
                    f"(-P2[{k}, 3]/P2[{k}, {k}]); they belong to different rigs or units")
     if baseline_m is not None and not math.isclose(b_p2, baseline_m, rel_tol=_BASELINE_RTOL):
@@ -357,7 +361,7 @@ def _disparity_range(value, field: str, where: str) -> tuple[float, float] | Non
     """A data set's ``[lowest, highest]`` disparity, pixels, or None."""
     if value is None:
         return None
-    lo, hi = field_array(value, field, where, shape=(2,))
+    lo, hi = field_array(value, field, where, shape=(2,), max_abs=MAX_IMAGE_SIDE_PX)
     if not lo < hi:
         raise bad_field(where, field, f"needs lowest < highest disparity, got {lo:g} .. {hi:g} px")
     return float(lo), float(hi)
@@ -366,8 +370,13 @@ def _disparity_range(value, field: str, where: str) -> tuple[float, float] | Non
 def _matches(stored, computed: np.ndarray) -> bool:
     """Whether a stored E or F is the one ``computed`` from right_from_left (both scaled to unit norm;
     ``computed`` is not zero, as t is not)."""
+    stored = np.asarray(stored, dtype=np.float64)
+    scale = float(np.max(np.abs(stored))) if stored.size else 0.0
+    if not (math.isfinite(scale) and scale > 0):
+        return False
+    stored = stored / scale  # before the norm: entries of 1e300 must not overflow its squares
     norm_s = np.linalg.norm(stored)
-    return bool(norm_s > 0 and np.allclose(stored / norm_s, computed / np.linalg.norm(computed), rtol=0, atol=1e-6))
+    return bool(np.allclose(stored / norm_s, computed / np.linalg.norm(computed), rtol=0, atol=1e-6))
 
 
 def rig_from_dict(data, *, where: str) -> StereoRig:
