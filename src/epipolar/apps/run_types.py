@@ -41,8 +41,8 @@ class RunOptions:
     rows : (float, float)
         Row band, fractions of the image height.
     min_valid_fraction : float
-    near_m, far_m : float
-        Working range, metres: sets the disparity range.
+    near_m, far_m : float or None
+        Working range, metres (sets the disparity range); None: an imported data set's, else 1..10 m.
     preset : str
         Disparity preset (``fast``, ``balanced``, ``quality``), when ``disparity`` is not given.
     disparity : DisparityOptions or None
@@ -79,8 +79,8 @@ class RunOptions:
     percentile: float = 5.0
     rows: tuple[float, float] = (0.0, 1.0)
     min_valid_fraction: float = 0.02
-    near_m: float = 1.0
-    far_m: float = 10.0
+    near_m: float | None = None
+    far_m: float | None = None
     preset: str = "fast"
     disparity: DisparityOptions | None = None
     health_every: int = 10
@@ -100,8 +100,8 @@ class RunOptions:
         parse_rows(f"{self.rows[0]}..{self.rows[1]}")
         if not (0 <= self.percentile <= 100):
             raise InputError(f"percentile: expected 0..100, got {self.percentile!r}")
-        if not (0 < self.near_m < self.far_m):
-            raise InputError(f"range: need 0 < near < far, got {self.near_m} m .. {self.far_m} m")
+        if (self.near_m, self.far_m) != (None, None) and not (0 < (self.near_m or 0) < (self.far_m or 0)):
+            raise InputError(f"range: need 0 < near < far (or neither), got {self.near_m} m .. {self.far_m} m")
         for name in ("health_every", "retry"):
             value = getattr(self, name)
             low = 1 if name == "health_every" else 0

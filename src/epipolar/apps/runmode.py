@@ -26,6 +26,7 @@ import numpy as np
 
 from epipolar.apps.pipeline import PairPipeline, PairWork
 from epipolar.apps.run_health import RunHealth
+from epipolar.apps.run_options import DEFAULT_RANGE_M
 from epipolar.apps.run_signals import STOP_SIGNALS, StopRequested, stop_on_signals
 from epipolar.apps.run_types import (
     EXIT_INTERRUPTED,
@@ -42,6 +43,7 @@ from epipolar.core.clock import utc_ms
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.core.files import write_image
 from epipolar.depth.disparity import DisparityOptions
+from epipolar.depth.search_range import choose_range
 from epipolar.depth.sectors import SectorDistance, empty_sectors
 from epipolar.depth.stereo_depth import DepthFrame, StereoDepth
 from epipolar.io.distances import DistancesReport, Status, one_line, write_distances
@@ -123,9 +125,13 @@ class RunMode:
         corrections = tuple(corrections) or setup.corrections
         o = self.options
         disparity = DisparityOptions.preset(o.preset) if o.disparity is None else o.disparity
-        self.work = PairWork(rig, self.rect, disparity=disparity, near_m=o.near_m,
-                             far_m=o.far_m, calibration=calibration, n_sectors=o.n_sectors, percentile=o.percentile,
+        self.range = choose_range(self.rect, disparity, near_m=o.near_m, far_m=o.far_m, default_m=DEFAULT_RANGE_M,
+                                  auto=False)
+        near_m, far_m = self.range.engine_range()
+        self.work = PairWork(rig, self.rect, disparity=self.range.options, near_m=near_m, far_m=far_m,
+                             calibration=self.calibration, n_sectors=o.n_sectors, percentile=o.percentile,
                              rows=o.rows, min_valid_fraction=o.min_valid_fraction)
+        self.near_m, self.far_m = self.range.span_m(self.rect)
         self.out = Path(out)
         self.monitor = monitor
         self.rig_path = str(rig_path)
@@ -166,16 +172,23 @@ class RunMode:
         return self.health.checks
 
     @property
+    def time_from(self) -> str:
+        """Where the pairs' recording times come from, in words ("" for cameras, or before the first read)."""
+        return self._reader.time_from if self._reader is not None else ""
+
+    @property
     def engine(self) -> StereoDepth:
         """The depth engine of the current rig (rectification maps, matcher)."""
         return self.work.engine
 
     # --- one cycle ------------------------------------------------------------------------
     def _report(self, *, cycle: int, status: Status, detail: str, cycle_ms: float,
-                data: DistancesReport | None = None, sectors=None, data_time=None) -> DistancesReport:
+                data: DistancesReport | None = None, sectors=None, data_time=None,
+                recording_s: float | None = None) -> DistancesReport:
         o = self.options
         if data is not None:
-            sectors, data_cycle, data_time = data.sectors, data.data_cycle, data.data_time
+            sectors, data_cycle, data_time, recording_s = data.sectors, data.data_cycle, data.data_time, \
+                data.data_recording_s
         elif sectors is not None:
             data_cycle = cycle
         else:
@@ -183,8 +196,8 @@ class RunMode:
         health = self.health.line
         return DistancesReport(time=utc_ms(), cycle=cycle, rig=self.rig_path, status=status, detail=detail,
                                health=health, data_cycle=data_cycle, data_time=data_time,
-                               cycle_ms=cycle_ms, near_m=o.near_m, far_m=o.far_m, rows=o.rows,
-                               percentile=float(o.percentile), sectors=sectors)
+                               cycle_ms=cycle_ms, near_m=self.near_m, far_m=self.far_m, rows=o.rows,
+                               percentile=float(o.percentile), sectors=sectors, data_recording_s=recording_s)
 
     def write_startup(self) -> DistancesReport:
         """Write the start-up file (cycle 0, ``no-data``), so no earlier run's file is taken as fresh."""
@@ -282,7 +295,7 @@ class RunMode:
             status = Status.CALIBRATION_SUSPECT if self.health.suspect else Status.OK
             detail = self.health.text if self.health.suspect else ""
             report = self._report(cycle=n, status=status, detail=detail, cycle_ms=1e3 * (time.perf_counter() - t0),
-                                  sectors=measurement.sectors, data_time=pair.time)
+                                  sectors=measurement.sectors, data_time=pair.time, recording_s=pair.recording_s)
             self._last_good = report
             self.good_cycles += 1
         elif self._last_good is not None:

@@ -25,7 +25,7 @@ from rich.progress import (
 
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import EpipolarError, InputError
-from epipolar.core.files import PathLike, check_outputs
+from epipolar.core.files import PathLike, check_outputs, output_lock
 from epipolar.core.units import parse_length, parse_range
 from epipolar.targets.board import Board, parse_board
 
@@ -277,6 +277,11 @@ def text_output(path: PathLike, suffix: str) -> Iterator[Path]:
         if tmp.is_file():
             sys.stdout.write(tmp.read_text(encoding="utf-8"))
             sys.stdout.flush()
+
+
+def lock_output(path: PathLike | None) -> contextlib.AbstractContextManager[Any]:
+    """The advisory lock of an output file (:func:`epipolar.core.files.output_lock`); none for ``-``."""
+    return contextlib.nullcontext() if path is None or is_stdout(path) else output_lock(path)
 
 
 @contextlib.contextmanager

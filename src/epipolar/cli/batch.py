@@ -15,7 +15,7 @@ import click
 from epipolar.apps.batch import EXIT_FRAMES_FAILED, BatchProgress, BatchResult, run_batch
 from epipolar.apps.batch_exec import SCHEDULER_ENV, open_executor
 from epipolar.apps.batch_jobs import BatchJob, BatchSpec, SaveMode
-from epipolar.apps.run_options import parse_rows
+from epipolar.apps.run_options import parse_period, parse_rows
 from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, HealthOptions
 from epipolar.calibration.health_timeline import DEFAULT_CONFIRM
 from epipolar.cli._common import ParsedType, err_console
@@ -33,9 +33,11 @@ from epipolar.cli._vocabulary import QUIET, Command, output_option, pair_sources
 from epipolar.cli.check import THRESHOLD
 from epipolar.core.errors import InputError
 from epipolar.io.rig_file import open_rig
-from epipolar.sources.recording import Recording, open_recording, read_recording_list
+from epipolar.sources.bags import DEFAULT_STAMP_TOLERANCE_S
+from epipolar.sources.recording import Recording, open_bag_recording, open_recording, read_recording_list
 
 ROWS = ParsedType("TOP..BOTTOM", parse_rows)
+PERIOD = ParsedType("TIME", parse_period)
 
 
 def _common(f: F) -> F:
@@ -44,6 +46,17 @@ def _common(f: F) -> F:
         click.option("--rig", "rig_path", type=click.Path(dir_okay=False), required=True,
                      help="Rig file (rig.json) from 'epipolar calibrate-stereo' or 'epipolar import-rig'."),
         stereo_inputs(sbs_help="The one source is side by side (images or a video; left view in the left half)."),
+        click.option("--bag", "bag_path", type=click.Path(), default=None,
+                     help="A ROS 1 bag, a ROS 2 bag (folder or .db3) or an MCAP file: its two image topics, paired "
+                          "by header stamp (needs epipolar[ros])."),
+        click.option("--left-topic", metavar="TOPIC", default=None,
+                     help="--bag: the left camera's image topic.  [default: the one image topic named *left*]"),
+        click.option("--right-topic", metavar="TOPIC", default=None,
+                     help="--bag: the right camera's image topic.  [default: the one image topic named *right*]"),
+        click.option("--stamp-tolerance", "stamp_tolerance_s", type=PERIOD,
+                     default=f"{1e3 * DEFAULT_STAMP_TOLERANCE_S:g}ms", show_default=True,
+                     help="--bag: a left and a right frame are a pair when their header stamps are each other's "
+                          "nearest and differ by at most this; the others are counted and reported unpaired."),
         click.option("--list", "list_path", type=click.Path(dir_okay=False), default=None,
                      help="A text file listing recordings, one per line: LEFT RIGHT, or one side-by-side SOURCE "
                           "(paths relative to the file), instead of LEFT RIGHT. Each gets a subfolder of OUT."),
@@ -62,7 +75,8 @@ def _common(f: F) -> F:
         click.option("--chunk", "chunk_frames", type=click.IntRange(1, 10_000), default=None,
                      help="Pairs per task.  [default: 4 for image files, 16 for videos]"),
         click.option("--fps", type=click.FloatRange(0, None, min_open=True), default=None,
-                     help="Frame rate: pair i is at time i/FPS s.  [default: the video's, else 30]"),
+                     help="Frame rate: pair i is at time i/FPS s.  [default: the recording's own times: a video's "
+                          "time stamps, a KITTI times.txt, times in the file names, the files' times; else 30]"),
         click.option("--threshold", "threshold", type=THRESHOLD, default=f"{DEFAULT_THRESHOLD_DEG:g}deg",
                      show_default=True,
                      help="Vertical error above which the rig is suspect: an angle (0.1deg, the same at every "
@@ -110,6 +124,8 @@ def batch() -> None:
     Examples:
       epipolar batch depth --rig rig.json left/ right/ -o drive/
       epipolar batch check --rig rig.json left.mp4 right.mp4 -o health/
+      epipolar batch depth --rig rig.json --bag drive.mcap --left-topic /stereo/left/image_raw \\
+          --right-topic /stereo/right/image_raw -o drive/
       epipolar batch track --rig rig.json --sbs 'run*/sbs_*.png' --color red -o track/
       epipolar batch depth --rig rig.json --list drives.txt -o all/ --scheduler tcp://10.0.0.5:8786
 
@@ -121,7 +137,16 @@ def batch() -> None:
     """
 
 
-def _recordings(inputs: tuple[str, ...], sbs: bool, list_path: str | None) -> list[Recording]:
+def _recordings(inputs: tuple[str, ...], sbs: bool, list_path: str | None, bag: str | None = None,
+                topics: tuple[str | None, str | None] = (None, None),
+                tolerance_s: float | None = None) -> list[Recording]:
+    if bag is not None:
+        if inputs or sbs or list_path is not None:
+            raise click.UsageError("give --bag, or LEFT RIGHT, or --sbs SRC, or --list, not several")
+        kwargs = {} if tolerance_s is None else {"tolerance_s": tolerance_s}
+        return [open_bag_recording(bag, left_topic=topics[0], right_topic=topics[1], **kwargs)]
+    if topics != (None, None):
+        raise click.UsageError("--left-topic and --right-topic go with --bag")
     if list_path is not None:
         if inputs or sbs:
             raise click.UsageError("give --list, or LEFT RIGHT, or --sbs SRC, not several")
@@ -133,7 +158,7 @@ def _recordings(inputs: tuple[str, ...], sbs: bool, list_path: str | None) -> li
                 raise InputError(f"recording list {list_path!r}, line {spec.line}: {exc}") from None
         return recordings
     if not inputs:
-        raise click.UsageError("give LEFT RIGHT, or one side-by-side SRC with --sbs, or a --list")
+        raise click.UsageError("give LEFT RIGHT, or one side-by-side SRC with --sbs, or a --bag, or a --list")
     left, right, sbs_source = pair_sources(inputs, sbs)
     return [open_recording(left, right, sbs=sbs_source)]
 
@@ -176,7 +201,9 @@ def _report(result: BatchResult, as_json: bool) -> None:
             "frames_per_s": round(result.frames_per_s, 3), "workers": result.workers,
             "recordings": [{
                 "name": r.name, "folder": str(r.folder), "table": str(r.table) if r.table else None,
-                "timeline": str(r.timeline) if r.timeline else None, "rows": r.rows, "computed": r.computed,
+                "timeline": str(r.timeline) if r.timeline else None, "time_from": r.time_from,
+                "unpaired": r.unpaired, "rows": r.rows,
+                "computed": r.computed,
                 "skipped": r.skipped, "failed": r.failed, "failures": [list(f) for f in r.failures],
                 "health_changes": [{"frame": c.frame, "time_s": c.time_s, "confirmed_frame": c.confirmed_frame,
                                     "before": c.before.value, "after": c.after.value} for c in r.changes]}
@@ -185,6 +212,9 @@ def _report(result: BatchResult, as_json: bool) -> None:
     for r in result.recordings:
         click.echo(f"{r.name}: {r.rows} pairs in {r.table}; {r.computed} computed, {r.skipped} done before, "
                    f"{r.failed} failed")
+        click.echo(f"  times: {r.time_from}")
+        if r.unpaired:
+            click.echo(f"  unpaired: {r.unpaired}")
         for frame, reason in r.failures[:5]:
             click.echo(f"  failed: pair {frame}: {reason}")
         if r.failed > 5:
@@ -198,7 +228,8 @@ def _report(result: BatchResult, as_json: bool) -> None:
 
 
 def _run(job: BatchJob, common: dict[str, Any], **spec_fields: Any) -> int:
-    recordings = _recordings(common["inputs"], common["sbs"], common["list_path"])
+    recordings = _recordings(common["inputs"], common["sbs"], common["list_path"], common["bag_path"],
+                             (common["left_topic"], common["right_topic"]), common["stamp_tolerance_s"])
     rig_path, rig_sha1 = _rig(common["rig_path"], job)
     spec = BatchSpec(job=job, rig_path=rig_path, rig_sha1=rig_sha1, rig_name=common["rig_path"], fps=common["fps"],
                      health=_health_options(common["threshold"]), **spec_fields)
@@ -216,7 +247,8 @@ def _run(job: BatchJob, common: dict[str, Any], **spec_fields: Any) -> int:
     return EXIT_FRAMES_FAILED if result.failed else 0
 
 
-_COMMON = ("rig_path", "inputs", "sbs", "list_path", "out_dir", "workers", "scheduler", "timeout_s",
+_COMMON = ("rig_path", "inputs", "sbs", "bag_path", "left_topic", "right_topic", "stamp_tolerance_s",
+           "list_path", "out_dir", "workers", "scheduler", "timeout_s",
            "max_frames", "chunk_frames", "fps", "threshold", "confirm", "no_timeline", "as_json", "quiet")
 
 

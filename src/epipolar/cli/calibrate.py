@@ -24,6 +24,7 @@ from epipolar.cli._common import (
     err_console,
     guard_outputs,
     is_stdout,
+    lock_output,
     messages_to_stderr,
     progress_bar,
     status,
@@ -186,7 +187,7 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
     cache = None if no_cache or to_stdout else out.with_name(out.stem + ".detections.jsonl")
     manifests = [Path(i) / "manifest.json" for i in images if Path(i).is_dir()]  # a capture session's
     guard_outputs(text_outputs=[output], outputs=[cache, report_path], inputs=[*paths, *manifests])
-    with messages_to_stderr(to_stdout):
+    with messages_to_stderr(to_stdout), lock_output(output):  # a second run onto this output is refused
         quiet = quiet or as_json
         with progress_bar(f"detecting {board.kind}", len(paths), enabled=not quiet) as advance:
             detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
@@ -245,7 +246,7 @@ def _calibrate_object_files(target: PointTarget, images: tuple[str, ...], pixels
     to_stdout = is_stdout(output)
     if to_stdout and as_json:
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
-    with messages_to_stderr(to_stdout):
+    with messages_to_stderr(to_stdout), lock_output(output):
         if pixels is not None:
             assert image_size is not None  # --pixels needs --image-size, checked above
             detections = load_measured_pixels(pixels, target, image_size=image_size)

@@ -77,8 +77,9 @@ def _line(result: CycleResult) -> str:
               help="Equal angles across the field of view.")
 @click.option("--percentile", type=click.FloatRange(0, 100), default=5.0, show_default=True,
               help="Low percentile of a sector's measured ranges that is its distance.")
-@click.option("--range", "range_m", type=RANGE, default="1m..10m", show_default=True,
-              help="Working range, both ends with a unit; sets the disparity search.")
+@click.option("--range", "range_m", type=RANGE, default=None,
+              help="Working range, both ends with a unit; sets the disparity search.  [default: the data set's own "
+                   "range for a rig imported from Middlebury or KITTI, else 1m..10m]")
 @click.option("--rows", type=ROWS, default="0..1", show_default=True,
               help="Band of rows used, fractions of the image height from the top (0.3..0.9 leaves out "
                    "the sky and the ground).")
@@ -103,7 +104,7 @@ def _line(result: CycleResult) -> str:
 @QUIET
 def run(rig_path: str, inputs: tuple[str, ...], sbs: bool, out_path: str, trigger: str | None,
         interval_s: float | None, once: bool, max_cycles: int | None, n_sectors: int, percentile: float,
-        range_m: tuple[float, float], rows: tuple[float, float], health_every: int, no_health: bool,
+        range_m: tuple[float, float] | None, rows: tuple[float, float], health_every: int, no_health: bool,
         auto_correct: bool, retry: int, retry_delay_s: float, jsonl: str | None, show: tuple[str, ...],
         show_dir: str | None, quiet: bool, **knobs: Any) -> int:
     """Measure the distance to the nearest obstacle per sector, cycle after cycle, into a file.
@@ -147,7 +148,7 @@ def run(rig_path: str, inputs: tuple[str, ...], sbs: bool, out_path: str, trigge
 
     setup = open_rig(rig_path)
     setup.require_metric()
-    near_m, far_m = range_m
+    near_m, far_m = range_m if range_m is not None else (None, None)
     matcher = matcher_knobs(knobs)
     disparity = DepthSettings.from_knobs(**matcher).disparity
     options = RunOptions(n_sectors=n_sectors, percentile=percentile, rows=rows, near_m=near_m, far_m=far_m,
@@ -168,6 +169,8 @@ def run(rig_path: str, inputs: tuple[str, ...], sbs: bool, out_path: str, trigge
 
     def on_cycle(result: CycleResult) -> None:
         nonlocal applied
+        if not quiet and result.cycle == 1 and mode.time_from:
+            click.echo(f"recording times: {mode.time_from} (the distances file's data_recording_s)", err=True)
         if not quiet:
             click.echo(_line(result))
         if len(mode.corrections_applied) > applied:  # never silently, even with --quiet
@@ -178,8 +181,8 @@ def run(rig_path: str, inputs: tuple[str, ...], sbs: bool, out_path: str, trigge
     if not quiet:
         how = ("one per line on standard input" if trigger == "stdin" else
                f"every {interval_s:g} s" if interval_s is not None else "continuously")
-        click.echo(f"run mode: {rig_path}, {n_sectors} sectors, {near_m:g}..{far_m:g} m, cycles {how}; "
-                   f"writing {out_path}", err=True)
+        click.echo(f"run mode: {rig_path}, {n_sectors} sectors, {mode.near_m:.3g}..{mode.far_m:.3g} m "
+                   f"({mode.range.source}), cycles {how}; writing {out_path}", err=True)
     summary = mode.run(ticks, on_cycle=on_cycle)
     if summary.calibration_suspect:
         click.echo(f"calibration-suspect: {summary.health}", err=True)

@@ -75,8 +75,9 @@ def _remaining_frames(reader) -> str | None:
 @click.option("--show", "show_dir", type=click.Path(file_okay=False), default=None,
               help="Write the annotated left frames here (track_00000.png, ...).")
 @click.option("--fps", type=click.FloatRange(0, None, min_open=True), default=None,
-              help="Frame rate of recorded sources (files, videos): frame i is at i/FPS s. Default 30; live "
-                   "cameras use their acquisition times.")
+              help="Frame rate of recorded sources (files, videos): frame i is at i/FPS s. Default: the "
+                   "recording's own times (a video's time stamps, a KITTI times.txt, times in the file names, the "
+                   "files' times), else 30; live cameras use their acquisition times.")
 @track_options()
 @click.option("--max-frames", type=click.IntRange(1, None), default=None, help="Stop after N frames.")
 @QUIET
@@ -133,6 +134,8 @@ def track(rig_path: str, inputs: tuple[str, ...], sbs: bool, out_path: str | Non
             if reader.live and fps is None:
                 start = pair.time if start is None else start
                 t = (pair.time - start).total_seconds()
+            elif fps is None and pair.recording_s is not None:  # the recording's own time (as batch track)
+                t = pair.recording_s
             else:
                 t = n / rate
             point = tracker.update(pair.left, pair.right, t)
