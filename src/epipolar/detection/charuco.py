@@ -89,7 +89,8 @@ def charuco_spacing(board: Board, ids: np.ndarray, corners: np.ndarray) -> np.nd
     return np.linalg.norm(near - corners, axis=1)
 
 
-def check_charuco_corners(gray: np.ndarray, board: Board, ids: np.ndarray, corners: np.ndarray):
+def check_charuco_corners(gray: np.ndarray, board: Board, ids: np.ndarray,
+                          corners: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Fix or drop ChArUco corners that are not X-junctions.
 
     A marker read a little off on a reduced copy can put the interpolated start too far

@@ -116,7 +116,8 @@ def half_windows(spacing: np.ndarray, fraction: float, options: DetectOptions) -
     return np.clip(np.round(fraction * spacing), 2, options.max_half_window_px).astype(int)
 
 
-def corner_profile(gray: np.ndarray, corners: np.ndarray, radius_px: np.ndarray):
+def corner_profile(gray: np.ndarray, corners: np.ndarray,
+                   radius_px: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The image on a circle around each point: (contrast, asymmetry, sectors), each (N,).
 
     On a circle around a chessboard corner the image is point-symmetric (the same at

@@ -6,6 +6,7 @@ from __future__ import annotations
 import enum
 import json
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -137,7 +138,7 @@ class Detection:
             board_continues=bool(d.get("board_continues", False)),
         )
 
-    def replace(self, **changes) -> Detection:
+    def replace(self, **changes: Any) -> Detection:
         from dataclasses import replace
 
         return replace(self, **changes)

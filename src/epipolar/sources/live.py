@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
@@ -76,7 +77,7 @@ def _end_message(sources) -> str:
     return "the source has no more frames"
 
 
-def single_reader(source: Source, camera: str = "cam", **kwargs) -> FrameReader:
+def single_reader(source: Source, camera: str = "cam", **kwargs: Any) -> FrameReader:
     """A ``read`` for :func:`run_capture` from one source (``kwargs``: :class:`FrameReader`'s)."""
     def once():
         f = source.read()
@@ -85,7 +86,7 @@ def single_reader(source: Source, camera: str = "cam", **kwargs) -> FrameReader:
     return FrameReader(once, devices=devices, end_message=_end_message([source]), **kwargs)
 
 
-def stereo_reader(stereo: StereoSource | SideBySideSource, **kwargs) -> FrameReader:
+def stereo_reader(stereo: StereoSource | SideBySideSource, **kwargs: Any) -> FrameReader:
     """A ``read`` for :func:`run_capture` from a :class:`~epipolar.sources.stereo.StereoSource`
     (or a :class:`~epipolar.sources.stereo.SideBySideSource`): cameras ``left`` and ``right``."""
     def once():

@@ -27,7 +27,7 @@ import enum
 import math
 import os
 import shlex
-from collections.abc import Generator
+from collections.abc import Generator, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -321,7 +321,7 @@ class Recording:
                            topics=(self.bag.left_topic, self.bag.right_topic), messages=self.bag.refs(index))
         return PairRef(index, self.kind, self.videos[0], self.videos[1] if len(self.videos) > 1 else "")
 
-    def chunk(self, indices) -> PairChunk:
+    def chunk(self, indices: Iterable[int]) -> PairChunk:
         """The pairs ``indices`` (increasing) as one :class:`PairChunk`."""
         return PairChunk(tuple(self.ref(i) for i in sorted(indices)))
 

@@ -15,13 +15,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.stereo.rig import StereoRig
 
 __all__ = ["epipolar_distances", "epipolar_distances_normalized"]
 
 
-def epipolar_distances_normalized(rig: StereoRig, left_xy_n, right_xy_n) -> tuple[np.ndarray, np.ndarray]:
+def epipolar_distances_normalized(rig: StereoRig, left_xy_n: ArrayLike, right_xy_n: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Epipolar distances of matched points given in normalised coordinates, pixels.
 
     Parameters
@@ -64,7 +65,7 @@ def epipolar_distances_normalized(rig: StereoRig, left_xy_n, right_xy_n) -> tupl
     return d_r, d_l
 
 
-def epipolar_distances(rig: StereoRig, left_px, right_px) -> np.ndarray:
+def epipolar_distances(rig: StereoRig, left_px: ArrayLike, right_px: ArrayLike) -> np.ndarray:
     """Distances (2N,) of each point to its partner's epipolar line, both images, pixels.
 
     Parameters

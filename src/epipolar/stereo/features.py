@@ -25,7 +25,7 @@ __all__ = [
 
 
 # Feature matches, for Hartley's method and for checking any rectification
-def grey_image(image, name: str) -> np.ndarray:
+def grey_image(image: np.ndarray, name: str) -> np.ndarray:
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim not in (2, 3) or (
             image.ndim == 3 and image.shape[2] not in (1, 3, 4)):
         got = f"{image.dtype} array of shape {image.shape}" if isinstance(image, np.ndarray) else type(image).__name__

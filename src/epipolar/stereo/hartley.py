@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import CalibrationError, InputError
@@ -212,8 +213,9 @@ def _rq(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return U / U[2, 2], Q
 
 
-def rectify_uncalibrated(left_px, right_px, image_size: ImageSize, *, left_camera: CameraModel | None = None,
-                         right_camera: CameraModel | None = None, threshold_px: float = 1.0,
+def rectify_uncalibrated(left_px: ArrayLike, right_px: ArrayLike, image_size: ImageSize, *,
+                         left_camera: CameraModel | None = None, right_camera: CameraModel | None = None,
+                         threshold_px: float = 1.0,
                          alpha: float = 0.0) -> Rectification:
     """Hartley's rectification from matched points (``cv2.stereoRectifyUncalibrated``).
 

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import describe_value
@@ -169,13 +170,13 @@ class Rectification:
         return float(abs(self.P2[k, 3] / self.P2[k, k]))
 
 
-def check_image_size(value, name: str) -> ImageSize:
+def check_image_size(value: object, name: str) -> ImageSize:
     if not isinstance(value, ImageSize):
         raise InputError(f"{name}: expected an ImageSize(width, height), got {value!r}")
     return value
 
 
-def check_alpha(alpha) -> float:
+def check_alpha(alpha: float) -> float:
     a = float(alpha)
     if not 0.0 <= a <= 1.0:
         raise InputError(f"alpha: must be between 0 and 1, got {alpha}")
@@ -255,7 +256,7 @@ def _fisheye_projections(left: CameraModel, right: CameraModel, size: ImageSize,
     return P1, P2, Q
 
 
-def rectify_points(camera: CameraModel | None, R: np.ndarray, P: np.ndarray, pixels) -> np.ndarray:
+def rectify_points(camera: CameraModel | None, R: np.ndarray, P: np.ndarray, pixels: ArrayLike) -> np.ndarray:
     """Map (N, 2) raw pixels of ``camera`` into its rectified image (``R1, P1`` or ``R2, P2``).
 
     ``camera=None`` takes the pixels as they are (a Hartley rectification with
@@ -276,7 +277,8 @@ def rectify_points(camera: CameraModel | None, R: np.ndarray, P: np.ndarray, pix
     return out.reshape(-1, 2)
 
 
-def rectification_cameras(rect: Rectification, left: CameraModel | None, right: CameraModel | None):
+def rectification_cameras(rect: Rectification, left: CameraModel | None,
+                          right: CameraModel | None) -> tuple[CameraModel | None, CameraModel | None]:
     """Check that the cameras given suit ``rect``; (left, right) or (None, None)."""
     if (left is None) != (right is None):
         raise InputError("give both cameras or neither")
@@ -287,7 +289,7 @@ def rectification_cameras(rect: Rectification, left: CameraModel | None, right: 
     return left, right
 
 
-def rectified_offsets(rig: StereoRig | None, rect: Rectification, left_px, right_px) -> np.ndarray:
+def rectified_offsets(rig: StereoRig | None, rect: Rectification, left_px: ArrayLike, right_px: ArrayLike) -> np.ndarray:
     """Signed offset across the epipolar lines after rectification, (N,) pixels.
 
     For a horizontal rig the row difference ``y_right - y_left``; for a vertical rig the

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel
 from epipolar.core.geometry import Pose
@@ -13,7 +14,7 @@ from epipolar.core.geometry import Pose
 __all__ = ["skew", "StereoRig"]
 
 
-def skew(v) -> np.ndarray:
+def skew(v: ArrayLike) -> np.ndarray:
     """The cross-product matrix ``[v]x`` of a 3-vector."""
     x, y, z = np.asarray(v, dtype=np.float64).reshape(3)
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import InputError
@@ -53,8 +54,8 @@ def _projection_jacobian(p: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([1 / z, zero, -x / z**2], axis=1), np.stack([zero, 1 / z, -y / z**2], axis=1)], axis=1)
 
 
-def triangulate_points(rig: StereoRig, left_px, right_px, *, left_sigma_px=0.1,
-                       right_sigma_px=0.1, iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
+def triangulate_points(rig: StereoRig, left_px: ArrayLike, right_px: ArrayLike, *, left_sigma_px: ArrayLike = 0.1,
+                       right_sigma_px: ArrayLike = 0.1, iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Triangulate matching raw pixels of a rig, with the covariance of each point.
 
     Parameters
@@ -97,7 +98,8 @@ def triangulate_points(rig: StereoRig, left_px, right_px, *, left_sigma_px=0.1,
     return triangulate_normalized(rig, xy_l, J_l, sl, xy_r, J_r, sr, iterations)
 
 
-def triangulate_normalized(rig: StereoRig, xy_l, J_l, sl, xy_r, J_r, sr, iterations: int = 3):
+def triangulate_normalized(rig: StereoRig, xy_l: np.ndarray, J_l: np.ndarray, sl: np.ndarray, xy_r: np.ndarray,
+                           J_r: np.ndarray, sr: np.ndarray, iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
     R, t = rig.right_from_left.R, rig.right_from_left.t
     n = len(xy_l)
     # Measurement covariance in normalised coordinates: J diag(σ²) Jᵀ per camera.

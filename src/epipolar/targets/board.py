@@ -227,12 +227,12 @@ class Board:
         return self.pitch_m
 
     # --- OpenCV objects -------------------------------------------------------------
-    def cv_dictionary(self):
-        if self.kind is not BoardKind.CHARUCO:
+    def cv_dictionary(self) -> cv2.aruco.Dictionary:
+        if self.kind is not BoardKind.CHARUCO or self.dictionary is None:  # a ChArUco board has one (__post_init__)
             raise InputError("board: only ChArUco boards have a marker dictionary")
         return cv2.aruco.getPredefinedDictionary(_dictionary_id(self.dictionary)[1])
 
-    def cv_charuco(self, *, legacy: bool | None = None):
+    def cv_charuco(self, *, legacy: bool | None = None) -> cv2.aruco.CharucoBoard:
         """OpenCV's ``CharucoBoard`` for this board (``legacy`` overrides the layout)."""
         legacy = self.legacy if legacy is None else legacy
         key = ("charuco", legacy)

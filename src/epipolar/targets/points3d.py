@@ -33,12 +33,17 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, read_text_file
 from epipolar.core.units import format_length
+
+if TYPE_CHECKING:
+    from epipolar.targets.board import Board
 
 __all__ = [
     "load_points3d", "MAX_COORDINATE_M", "MAX_ID", "MAX_POINTS3D", "MAX_POINTS3D_BYTES", "MIN_POINTS3D",
@@ -136,7 +141,7 @@ class PointTarget:
         """(N, 3) points in id order of the file: ``points_board[rows_of(ids)]`` gives a view's points."""
         return self.points_m
 
-    def rows_of(self, ids) -> np.ndarray:
+    def rows_of(self, ids: ArrayLike) -> np.ndarray:
         """Row of each id in :attr:`points_m`.
 
         Raises
@@ -181,7 +186,7 @@ class PointTarget:
                 "points": [[int(i), *(float(v) / s for v in p)] for i, p in zip(self.ids, self.points_m)]}
 
     @classmethod
-    def from_dict(cls, data, *, where: str) -> PointTarget:
+    def from_dict(cls, data: Any, *, where: str) -> PointTarget:
         """From :meth:`to_dict`'s content (as embedded in a camera file).
 
         Raises
@@ -366,7 +371,7 @@ def load_points3d(path: PathLike) -> PointTarget:
     raise FileFormatError(f"{where}: unknown kind of file {suffix!r}; give a .csv or .yaml file")
 
 
-def parse_target(text: str):
+def parse_target(text: str) -> Board | PointTarget:
     """A board spec or ``points3d:FILE``: a :class:`~epipolar.targets.board.Board` or a :class:`PointTarget`.
 
     Raises

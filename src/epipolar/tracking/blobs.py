@@ -3,10 +3,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.tracking.color import ColorRange, check_color_image, parse_color
 
@@ -39,7 +41,7 @@ class Blob:
     label: int = 0
 
 
-def centroid_sigma_px(area_px, *, floor_px: float = 0.02) -> np.ndarray:
+def centroid_sigma_px(area_px: ArrayLike, *, floor_px: float = 0.02) -> np.ndarray:
     """One standard deviation of a thresholded blob's centroid along each axis, pixels.
 
     Only the pixels on the outline are in doubt: each is in or out by where the threshold
@@ -67,7 +69,7 @@ _KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
 
 
 def detect_blobs(image: np.ndarray, color: ColorRange | str, *, min_area_px: int = 6, max_blobs: int = 6,
-                 clean_px: int = 3, floor_sigma_px: float = 0.02, roi=None,
+                 clean_px: int = 3, floor_sigma_px: float = 0.02, roi: Sequence[int] | None = None,
                  labels_out: list | None = None) -> list[Blob]:
     """Regions of an object's colour in a BGR image, largest first.
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -123,7 +124,7 @@ def _check_roi(roi, size: ImageSize) -> tuple[int, int, int, int]:
     return x, y, w, h
 
 
-def pick_color(image: np.ndarray, roi, *, margin_hue: int = 5, margin_sv: int = 30) -> ColorRange:
+def pick_color(image: np.ndarray, roi: Sequence[int], *, margin_hue: int = 5, margin_sv: int = 30) -> ColorRange:
     """The HSV box that holds a sample region of an object, for :func:`parse_color` later.
 
     Hue is taken around its circular median (so a red sample across 0 gives a wrapping
@@ -171,7 +172,7 @@ def pick_color(image: np.ndarray, roi, *, margin_hue: int = 5, margin_sv: int = 
                       clip(v_hi + margin_sv))
 
 
-def check_color_image(image, name: str) -> np.ndarray:
+def check_color_image(image: np.ndarray, name: str) -> np.ndarray:
     if not isinstance(image, np.ndarray) or image.size == 0:
         raise InputError(f"{name}: expected an image array, got {type(image).__name__}")
     if image.dtype != np.uint8:

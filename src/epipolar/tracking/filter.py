@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.errors import InputError
 
@@ -37,7 +38,7 @@ class ConstantVelocityFilter:
     def reset(self) -> None:
         self.time_s = None
 
-    def start(self, position_m, covariance_m2, time_s: float) -> None:
+    def start(self, position_m: ArrayLike, covariance_m2: ArrayLike, time_s: float) -> None:
         """Start a track at a measured position (velocity zero, uncertain)."""
         self.x = np.concatenate([np.asarray(position_m, dtype=np.float64), np.zeros(3)])
         self.P = np.zeros((6, 6))
@@ -62,7 +63,7 @@ class ConstantVelocityFilter:
         F, Q = self._transition(max(0.0, float(time_s) - self.time_s))
         return F @ self.x, F @ self.P @ F.T + Q
 
-    def update(self, position_m, covariance_m2, time_s: float) -> None:
+    def update(self, position_m: ArrayLike, covariance_m2: ArrayLike, time_s: float) -> None:
         """Predict to ``time_s`` and take in a position measurement with its covariance."""
         x, P = self.predict(time_s)
         Hm = np.zeros((3, 6))
