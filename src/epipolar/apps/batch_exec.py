@@ -28,10 +28,13 @@ import os
 import re
 import time
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import TYPE_CHECKING, Any, Self
 
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
+
+if TYPE_CHECKING:
+    from distributed import Future
 
 __all__ = ["BatchExecutor", "DaskExecutor", "LocalExecutor", "open_executor", "SCHEDULER_ENV"]
 
@@ -65,7 +68,8 @@ class BatchExecutor:
         """``(done, not_done)`` once at least one future is done, or after ``timeout_s``."""
         raise NotImplementedError
 
-    def result(self, future) -> Any:  # pragma: no cover - interface
+    def result(self, future: Any) -> Any:  # pragma: no cover - interface
+        """What the task of ``future`` (one that :meth:`submit` returned) gave back."""
         raise NotImplementedError
 
     def workers(self) -> int:  # pragma: no cover - interface
@@ -79,7 +83,7 @@ class BatchExecutor:
     def close(self) -> None:
         pass
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -190,7 +194,7 @@ class DaskExecutor(BatchExecutor):
             time.sleep(pause)
             pause = min(2 * pause, 0.05)
 
-    def result(self, future) -> Any:
+    def result(self, future: Future) -> Any:
         return future.result()
 
     def workers(self) -> int:

@@ -191,8 +191,8 @@ def _layout(cameras: Sequence[CameraModel], free: Sequence[np.ndarray], tied: Se
     return intr_cols, pose_cols, frame_cols, col
 
 
-def jacobian_sparsity(observations: Sequence[Observation], intrinsic_columns, pose_columns, frame_columns,
-                      n_parameters: int) -> csr_matrix:
+def jacobian_sparsity(observations: Sequence[Observation], intrinsic_columns: Sequence[np.ndarray],
+                      pose_columns: Sequence[int], frame_columns: Sequence[int], n_parameters: int) -> csr_matrix:
     """(2·points, P) 0/1 pattern of the Jacobian: which parameters each residual depends on."""
     rows, cols = [], []
     r0 = 0

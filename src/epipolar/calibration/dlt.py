@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 import cv2
 import numpy as np
 import scipy.linalg
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.array import free_intrinsics
 from epipolar.calibration.bundle import Observation, bundle_adjust
@@ -43,7 +44,7 @@ COPLANAR_RATIO = 0.01
 FLAT_RATIO = 0.05
 
 
-def flatness(points_m) -> tuple[float, float]:
+def flatness(points_m: ArrayLike) -> tuple[float, float]:
     """``(thickness, spread)`` of (N, 3) points, metres: the RMS distance from their best plane and along
     their main axis."""
     p = as_points(points_m, dim=3, name="points_m")
@@ -71,7 +72,7 @@ def _normaliser(points: np.ndarray) -> np.ndarray:
     return T
 
 
-def dlt_projection(points_m, pixels) -> np.ndarray:
+def dlt_projection(points_m: ArrayLike, pixels: ArrayLike) -> np.ndarray:
     """The 3x4 projection matrix ``P`` with ``pixels ~ P [X; 1]``, by the normalised DLT.
 
     Parameters
@@ -120,7 +121,7 @@ def dlt_projection(points_m, pixels) -> np.ndarray:
     return P / np.linalg.norm(P)
 
 
-def decompose_projection(P) -> tuple[np.ndarray, Pose]:
+def decompose_projection(P: ArrayLike) -> tuple[np.ndarray, Pose]:
     """``K`` and ``cam_from_object`` of a projection matrix ``P ~ K [R | t]`` (RQ decomposition).
 
     Returns

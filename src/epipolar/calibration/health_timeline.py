@@ -61,12 +61,12 @@ class HealthChange:
                 f"confirmed at frame {self.confirmed_frame}")
 
 
-def _state(value) -> HealthState | None:
+def _state(value: str | float | None) -> HealthState | None:
     """A per-check state from a table cell: None for a frame that was not checked."""
     if value is None or value == "" or (isinstance(value, float) and math.isnan(value)):
         return None
     try:
-        return HealthState(value)
+        return HealthState(str(value))  # a float other than NaN is no state: the ValueError below
     except ValueError:
         raise InputError(f"health state: expected ok, calibration-suspect or unknown, got {value!r}") from None
 
@@ -98,7 +98,7 @@ class HealthTimeline:
         self._run_start: tuple[int, float] = (0, 0.0)
         self._run_length = 0
 
-    def update(self, frame: int, time_s: float, state) -> HealthState:
+    def update(self, frame: int, time_s: float, state: str | float | None) -> HealthState:
         """Add one frame's check (``state`` None or ``""`` when it was not checked); returns the rig's state."""
         s = _state(state)
         if s is None or s is HealthState.UNKNOWN:

@@ -24,7 +24,8 @@ def n_intrinsics(model: LensModel) -> int:
     return 4 + model.n_dist
 
 
-def project_with_jacobian(model: LensModel, obj: np.ndarray, rvec: np.ndarray, tvec: np.ndarray, intr: np.ndarray):
+def project_with_jacobian(model: LensModel, obj: np.ndarray, rvec: np.ndarray, tvec: np.ndarray,
+                          intr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixels (N, 2) and Jacobians: (2N, 6) wrt [rvec, tvec] and (2N, 4+n) wrt [fx fy cx cy dist]."""
     K = np.array([[intr[0], 0.0, intr[2]], [0.0, intr[1], intr[3]], [0.0, 0.0, 1.0]])
     dist = intr[4:]
@@ -53,7 +54,7 @@ def vector_pose(v: np.ndarray) -> Pose:
     return Pose.from_rvec_tvec(v[:3], v[3:6])
 
 
-def compose_jacobian(board_vec: np.ndarray, rig_vec: np.ndarray):
+def compose_jacobian(board_vec: np.ndarray, rig_vec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``right_from_board = rig @ left_from_board`` as a 6-vector, and its 6x6 Jacobians."""
     r3, t3, dr3dr1, dr3dt1, dr3dr2, dr3dt2, dt3dr1, dt3dt1, dt3dr2, dt3dt2 = cv2.composeRT(
         board_vec[:3].reshape(3, 1), board_vec[3:].reshape(3, 1), rig_vec[:3].reshape(3, 1), rig_vec[3:].reshape(3, 1))
@@ -70,7 +71,8 @@ class StereoSolve:
     left_from_board: list[Pose]
 
 
-def bundle_adjust_rig(model: LensModel, objs, lpx, rpx, left: CameraModel, right: CameraModel, rig: Pose,
+def bundle_adjust_rig(model: LensModel, objs: Sequence[np.ndarray], lpx: Sequence[np.ndarray],
+                      rpx: Sequence[np.ndarray], left: CameraModel, right: CameraModel, rig: Pose,
             poses: Sequence[Pose | None], *, free_left: np.ndarray, free_right: np.ndarray, same_focal: bool,
             solve_rig: bool = True) -> StereoSolve:
     """Joint Levenberg–Marquardt over intrinsics, rig pose and board poses (pixel residuals).

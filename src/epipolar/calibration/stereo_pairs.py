@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from epipolar.calibration.types import ViewResult
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
 from epipolar.detection.types import Detection
@@ -30,8 +31,10 @@ class StereoPairs:
 _MIN_PAIR_POINTS = 6
 
 
-def collect_pairs(left: Sequence[Detection], right: Sequence[Detection], board: Board, inlier_left, inlier_right,
-                   views_left, views_right) -> tuple[StereoPairs, dict[int, str]]:
+def collect_pairs(left: Sequence[Detection], right: Sequence[Detection], board: Board,
+                  inlier_left: Sequence[np.ndarray | None] | None, inlier_right: Sequence[np.ndarray | None] | None,
+                  views_left: Sequence[ViewResult] | None,
+                  views_right: Sequence[ViewResult] | None) -> tuple[StereoPairs, dict[int, str]]:
     """The usable pairs (board seen in both views, used by both mono fits) and why the others are not."""
     pairs = StereoPairs([], [], [], [])
     why: dict[int, str] = {}

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
 from epipolar.calibration.uncertainty_types import UncertaintyMap
@@ -35,7 +37,7 @@ class ErrorStats:
     max: float
 
     @classmethod
-    def of(cls, values) -> ErrorStats:
+    def of(cls, values: ArrayLike) -> ErrorStats:
         v = np.abs(np.asarray(values, dtype=np.float64).ravel())
         if v.size == 0:
             return cls(mean=float("nan"), median=float("nan"), p95=float("nan"), max=float("nan"))
@@ -232,7 +234,7 @@ class StereoThresholds:
     min_parallax_px: float = 1.0
 
 
-def positive_number(value, name: str, *, allow_zero: bool = False) -> float:
+def positive_number(value: Any, name: str, *, allow_zero: bool = False) -> float:
     return check_real(value, name, low=0.0, low_open=not allow_zero)
 
 

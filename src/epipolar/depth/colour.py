@@ -7,6 +7,7 @@ import math
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.checks import check_2d
 from epipolar.core.errors import InputError
@@ -48,7 +49,7 @@ def _tick_text(values: np.ndarray) -> list[str]:
     return texts
 
 
-def colorize(values, *, vmin: float, vmax: float, label: str, unit: str = "", cmap: int = cv2.COLORMAP_TURBO,
+def colorize(values: ArrayLike, *, vmin: float, vmax: float, label: str, unit: str = "", cmap: int = cv2.COLORMAP_TURBO,
              invalid_bgr: tuple[int, int, int] = (0, 0, 0)) -> np.ndarray:
     """A false-colour picture of a disparity or depth map, with a labelled colour bar on its right.
 

@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.checks import check_int, describe_value, is_real
 from epipolar.core.errors import InputError
@@ -210,7 +211,7 @@ class DisparityOptions:
                 raise InputError(f"{name}: expected a positive number, got {value!r}")
 
     @classmethod
-    def preset(cls, name: Preset | str = Preset.BALANCED, **overrides) -> DisparityOptions:
+    def preset(cls, name: Preset | str = Preset.BALANCED, **overrides: Any) -> DisparityOptions:
         """Options of a named preset, with any field overridden.
 
         ``fast``: SGBM 3-way, one refinement step (0.01 px from converged on a plane), no
@@ -314,7 +315,7 @@ def _check_q(rect: Rectification) -> np.ndarray:
     return Q
 
 
-def disparity_for_depth(rect: Rectification, depth_m) -> np.ndarray:
+def disparity_for_depth(rect: Rectification, depth_m: ArrayLike) -> np.ndarray:
     """The disparity, pixels, of points at depth ``depth_m`` (z in the rectified left frame).
 
     From ``Q``: ``Z = Q[2,3] / (Q[3,2]·d + Q[3,3])``, so ``d = (Q[2,3]/Z - Q[3,3]) / Q[3,2]``

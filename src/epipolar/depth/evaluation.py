@@ -16,18 +16,17 @@ algorithms", IJCV 2002 (the bad-pixel measure); Scharstein et al., GCPR 2014.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.errors import InputError
+from epipolar.core.files import PathLike
 
 __all__ = ["DisparityScores", "evaluate_disparity", "PathLike"]
 
-
-PathLike = str | os.PathLike
 
 
 @dataclass(frozen=True)
@@ -126,7 +125,7 @@ def _thresholds(thresholds_px) -> tuple[float, ...]:
     return values
 
 
-def evaluate_disparity(disparity, ground_truth, *, mask=None,
+def evaluate_disparity(disparity: ArrayLike, ground_truth: ArrayLike, *, mask: ArrayLike | None = None,
                        thresholds_px: Sequence[float] = (1.0, 2.0, 4.0)) -> DisparityScores:
     """Score a disparity map against ground truth, as Middlebury does.
 

@@ -8,6 +8,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -88,7 +89,7 @@ def focal_centre(rect: Rectification) -> tuple[float, float]:
     return f, cx
 
 
-def check_n_sectors(n_sectors) -> int:
+def check_n_sectors(n_sectors: Any) -> int:
     return check_int(n_sectors, "sectors", low=1, high=_MAX_SECTORS, what=f"a whole number from 1 to {_MAX_SECTORS}")
 
 
@@ -125,7 +126,7 @@ def empty_sectors(rect: Rectification, n_sectors: int = 9) -> tuple[SectorDistan
                  for i in range(len(edges) - 1))
 
 
-def row_band(rows, height: int) -> tuple[int, int]:
+def row_band(rows: tuple[float, float], height: int) -> tuple[int, int]:
     """First and one-past-last pixel rows whose centres lie in the band of fractions ``rows``."""
     try:
         a, b = (float(v) for v in rows)

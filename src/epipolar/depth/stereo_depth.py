@@ -20,9 +20,10 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.setups import RigLike, StereoSetup, stereo_setup
 from epipolar.core.errors import InputError
@@ -60,7 +61,7 @@ def _metric_q(rect: Rectification) -> np.ndarray:
     return np.asarray(rect.require_metric().Q, dtype=np.float64)
 
 
-def _check_disparity(disparity, rect: Rectification) -> np.ndarray:
+def _check_disparity(disparity: ArrayLike | DisparityMap, rect: Rectification) -> np.ndarray:
     if isinstance(disparity, DisparityMap):
         disparity = disparity.disparity
     d = np.asarray(disparity)
@@ -71,7 +72,7 @@ def _check_disparity(disparity, rect: Rectification) -> np.ndarray:
     return d
 
 
-def points_from_disparity(disparity, rect: Rectification) -> np.ndarray:
+def points_from_disparity(disparity: ArrayLike | DisparityMap, rect: Rectification) -> np.ndarray:
     """3-D points, (H, W, 3) float32, metres, rectified left frame; NaN where there is no disparity.
 
     ``[X Y Z W] = Q · [x y d 1]``, then divided by ``W``; points at or beyond infinity
@@ -103,7 +104,7 @@ def points_from_disparity(disparity, rect: Rectification) -> np.ndarray:
     return points.astype(np.float32)
 
 
-def depth_from_disparity(disparity, rect: Rectification) -> np.ndarray:
+def depth_from_disparity(disparity: ArrayLike | DisparityMap, rect: Rectification) -> np.ndarray:
     """Depth (z in the rectified left frame), (H, W) float32 metres; NaN where there is none.
 
     Raises
@@ -142,8 +143,14 @@ def _focal_baseline(rect: Rectification) -> float:
     return float(abs(Q[2, 3] / Q[3, 2]))
 
 
-def depth_sigma(rect: Rectification, depth_m, *, disparity_sigma_px: float = DEFAULT_DISPARITY_SIGMA_PX,
-                calibration_rel_sigma: float = 0.0, calibration_quad_sigma: float = 0.0) -> np.ndarray:
+@overload
+def depth_sigma(rect: Rectification, depth_m: float, *, disparity_sigma_px: float = ...,
+                calibration_rel_sigma: float = ..., calibration_quad_sigma: float = ...) -> float: ...
+@overload
+def depth_sigma(rect: Rectification, depth_m: ArrayLike, *, disparity_sigma_px: float = ...,
+                calibration_rel_sigma: float = ..., calibration_quad_sigma: float = ...) -> np.ndarray | float: ...
+def depth_sigma(rect: Rectification, depth_m: ArrayLike, *, disparity_sigma_px: float = DEFAULT_DISPARITY_SIGMA_PX,
+                calibration_rel_sigma: float = 0.0, calibration_quad_sigma: float = 0.0) -> np.ndarray | float:
     """One standard deviation of depth at ``depth_m``, metres.
 
     ``σ_Z = hypot(Z²·σ_d / (f·B), σ_cal(Z))``: the matching noise ``σ_d`` (pixels) through the
@@ -176,7 +183,7 @@ def depth_sigma(rect: Rectification, depth_m, *, disparity_sigma_px: float = DEF
     z = np.asarray(depth_m, dtype=np.float64)
     calibration = np.hypot(z * calibration_rel_sigma, z * z * calibration_quad_sigma)
     sigma = np.hypot(z * z * disparity_sigma_px / fB, calibration)
-    return sigma.astype(np.float32) if sigma.ndim else float(sigma)  # type: ignore[return-value]
+    return sigma.astype(np.float32) if sigma.ndim else float(sigma)
 
 
 def _check_parallax(rect: Rectification, calibration: StereoCalibration | None) -> None:
@@ -298,7 +305,7 @@ class DepthFrame:
     right_rect: np.ndarray = field(repr=False)
     disparity: DisparityMap = field(repr=False)
     depth_m: np.ndarray = field(repr=False)
-    sigma_fn: Callable[[np.ndarray], np.ndarray] = field(repr=False)
+    sigma_fn: Callable[[ArrayLike], np.ndarray | float] = field(repr=False)
     rectification: Rectification = field(repr=False)
     time_s: dict = field(default_factory=dict)
     left_camera: CameraModel | None = field(default=None, repr=False)
@@ -346,13 +353,13 @@ class DepthFrame:
             return PointAt(pixel_px=(u, v), rectified_px=(x, y), disparity_px=d, position_m=nan3,
                            depth_sigma_m=math.nan, sigma_m=math.nan, reason="the disparity there is at or beyond infinity")
         p = np.array([X, Y, Z]) / W
-        sigma_z = float(np.asarray(self.sigma_fn(float(p[2]))))  # type: ignore[arg-type]
+        sigma_z = float(np.asarray(self.sigma_fn(float(p[2]))))
         return PointAt(pixel_px=(u, v), rectified_px=(x, y), disparity_px=d, position_m=p, depth_sigma_m=sigma_z,
                        sigma_m=float(np.linalg.norm(p) / p[2] * sigma_z))
 
     @functools.cached_property
     def sigma_m(self) -> np.ndarray:
-        return self.sigma_fn(self.depth_m)
+        return np.asarray(self.sigma_fn(self.depth_m))  # (H, W) depths: an array
 
     @property
     def valid(self) -> np.ndarray:
@@ -486,7 +493,11 @@ class StereoDepth:
             self._matchers[search] = DisparityMatcher(o.with_range(*search), vertical=self.rectification.vertical)
         return self._matchers[search]
 
-    def sigma_at(self, depth_m):
+    @overload
+    def sigma_at(self, depth_m: float) -> float: ...
+    @overload
+    def sigma_at(self, depth_m: ArrayLike) -> np.ndarray | float: ...
+    def sigma_at(self, depth_m: ArrayLike) -> np.ndarray | float:
         """One standard deviation of a depth measured by this engine, metres (see :func:`depth_sigma`)."""
         fb = getattr(self, "_focal_baseline", None)
         if fb is not None and isinstance(depth_m, float | int):  # one depth (a sector's): plain arithmetic
