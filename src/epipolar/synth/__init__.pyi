@@ -31,6 +31,7 @@ from .ball import render_ball as render_ball
 from .ball import render_ball_sequence as render_ball_sequence
 from .boards import CHUNK_SAMPLES as CHUNK_SAMPLES
 from .boards import SHEET_MARGIN_QUIET_ZONES as SHEET_MARGIN_QUIET_ZONES
+from .boards import PlanarScene as PlanarScene
 from .boards import background_image as background_image
 from .boards import board_corners_px as board_corners_px
 from .boards import default_distances as default_distances
@@ -39,6 +40,7 @@ from .boards import outline_board as outline_board
 from .boards import plane_hits as plane_hits
 from .boards import random_board_poses as random_board_poses
 from .boards import render_board as render_board
+from .boards import render_reflectance as render_reflectance
 from .boards import rotation_to as rotation_to
 from .boards import sheet_rect as sheet_rect
 from .boards import supersample as supersample
@@ -72,7 +74,6 @@ from .drive import DRIVE_FORMAT as DRIVE_FORMAT
 from .drive import SyntheticDrive as SyntheticDrive
 from .drive import render_drive as render_drive
 from .markers import render_marker as render_marker
-from .markers import render_reflectance as render_reflectance
 from .options import STEREO_TRUTH_FORMAT as STEREO_TRUTH_FORMAT
 from .options import TRUTH_FORMAT as TRUTH_FORMAT
 from .options import Background as Background

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel
 from epipolar.core.checks import check_int
@@ -86,7 +87,7 @@ def ball_trajectory(n_frames: int, *, fps: float = 30.0, near_m: float = 2.0, fa
     return t, np.column_stack([x, y, z])
 
 
-def render_ball(camera: CameraModel, centre_cam, radius_m: float, background: np.ndarray, *,
+def render_ball(camera: CameraModel, centre_cam: ArrayLike, radius_m: float, background: np.ndarray, *,
                 color_bgr: tuple[float, float, float] = (0.12, 0.12, 0.85), supersample: int = 4,
                 black_level: float = 25.0, white_level: float = 225.0) -> np.ndarray:
     """Draw a shaded sphere into an image, exactly: each supersample ray is intersected with it.

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -41,7 +42,7 @@ from epipolar.targets.board import Board
 
 __all__ = [
     "background_image", "board_corners_px", "CHUNK_SAMPLES", "default_distances", "lighting",
-    "outline_board", "plane_hits", "random_board_poses", "render_board", "rotation_to",
+    "outline_board", "plane_hits", "PlanarScene", "random_board_poses", "render_board", "render_reflectance", "rotation_to",
     "SHEET_MARGIN_QUIET_ZONES", "sheet_rect", "supersample", "visible_points",
 ]
 
@@ -68,6 +69,16 @@ def plane_hits(origin_b: np.ndarray, rays_b: np.ndarray) -> tuple[np.ndarray, np
     hit = np.isfinite(lam) & (lam > 0)
     lam = np.where(hit, lam, 0.0)
     return hit, origin_b[0] + lam * rays_b[..., 0], origin_b[1] + lam * rays_b[..., 1]
+
+
+class PlanarScene(Protocol):
+    """What :func:`render_reflectance` asks of a scene: the rotation into the plane's frame, and what a ray finds."""
+
+    board_from_cam_R: np.ndarray  # (3, 3)
+
+    def reflectance(self, rays_b: np.ndarray) -> np.ndarray:
+        """(...,) reflectance along (..., 3) rays in the plane's frame; -1 where nothing is hit."""
+        ...
 
 
 class _Scene:
@@ -171,10 +182,20 @@ def render_board(camera: CameraModel, board: Board, cam_from_board: Pose, *,
     if rng is None:
         rng = np.random.default_rng(0)
     check_type(rng, np.random.Generator, "rng")
+    return render_reflectance(camera, _Scene(board, cam_from_board), options, rng, what=board.spec)
 
+
+def render_reflectance(camera: CameraModel, scene: PlanarScene, options: RenderOptions, rng: np.random.Generator, *,
+                       what: str = "a planar scene") -> np.ndarray:
+    """:func:`render_board`'s pipeline for any planar scene (a board, a marker, a cube's faces).
+
+    Reflectance is read at the pixel corners, pixels near an edge are supersampled, and the
+    background, levels, lighting, blur and noise of ``options`` are applied (``rng`` draws
+    them). ``what`` names the scene in the debug log. Arguments are not checked: the
+    ``render_*`` functions check theirs first.
+    """
     w, h = camera.image_size.cv
     rays, ray_ok = ray_map(camera)
-    scene = _Scene(board, cam_from_board)
     pixel_ok = ray_ok[:-1, :-1] & ray_ok[1:, :-1] & ray_ok[:-1, 1:] & ray_ok[1:, 1:]
 
     # Reflectance at the pixel corners decides which pixels need supersampling.
@@ -199,7 +220,7 @@ def render_board(camera: CameraModel, board: Board, cam_from_board: Pose, *,
         total, n_bg = supersample(rays_b.reshape(h + 1, w + 1, 3), idx, scene, options.supersample)
         rows, cols = idx[:, 0], idx[:, 1]
         refl[rows, cols] = (total + n_bg * background[rows, cols]) / options.supersample**2
-    log.debug("rendered %s: %d of %d pixels supersampled", board.spec, len(idx), w * h)
+    log.debug("rendered %s: %d of %d pixels supersampled", what, len(idx), w * h)
 
     grey: np.ndarray = options.black_level + (options.white_level - options.black_level) * refl
     light = lighting(camera, options, rng)
@@ -212,7 +233,7 @@ def render_board(camera: CameraModel, board: Board, cam_from_board: Pose, *,
     return np.clip(np.rint(grey), 0, 255).astype(np.uint8)
 
 
-def supersample(rays_b: np.ndarray, idx: np.ndarray, scene: _Scene, s: int) -> tuple[np.ndarray, np.ndarray]:
+def supersample(rays_b: np.ndarray, idx: np.ndarray, scene: PlanarScene, s: int) -> tuple[np.ndarray, np.ndarray]:
     """Sum of sheet reflectance and count of background samples over each listed pixel.
 
     ``rays_b`` is the (H+1, W+1, 3) corner-ray grid in the board frame, ``idx`` (M, 2) the

@@ -8,7 +8,7 @@ import json
 import math
 import os
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -106,8 +106,8 @@ def truth_camera_from_dict(cam: dict) -> CameraModel:
                        np.array(cam["dist"]))
 
 
-def set_poses(seed, n, poses, n_name: str, what: str, generate: Callable[[int], list[Pose]], *,
-               default: int = 20) -> list[Pose]:
+def set_poses(seed: int, n: int | None, poses: Iterable[Pose] | None, n_name: str, what: str,
+              generate: Callable[[int], list[Pose]], *, default: int = 20) -> list[Pose]:
     """Validate the seed, the count and the given poses of a data set, or generate the poses."""
     check_int(seed, "seed", low=0, what="a non-negative integer")
     if n is not None:
@@ -124,7 +124,7 @@ def set_poses(seed, n, poses, n_name: str, what: str, generate: Callable[[int], 
     return poses
 
 
-def output_folder(out_dir) -> Path:
+def output_folder(out_dir: str | os.PathLike) -> Path:
     folder = Path(out_dir)
     try:
         folder.mkdir(parents=True, exist_ok=True)

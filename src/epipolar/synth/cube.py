@@ -23,6 +23,7 @@ from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import atomic_write_bytes, atomic_write_text
 from epipolar.core.geometry import Pose, look_at, rotation_about
 from epipolar.detection.types import Detection, DetectionStatus
+from epipolar.synth.boards import render_reflectance
 from epipolar.synth.calibration_sets import (
     output_folder,
     read_truth_json,
@@ -30,7 +31,6 @@ from epipolar.synth.calibration_sets import (
     truth_camera_from_dict,
     truth_camera_to_dict,
 )
-from epipolar.synth.markers import render_reflectance
 from epipolar.synth.options import RenderOptions, check_number, check_type
 from epipolar.targets.points3d import PointTarget
 
@@ -185,7 +185,7 @@ def render_cube(camera: CameraModel, cube: MarkerCube, cam_from_object: Pose, *,
     check_type(cube, MarkerCube, "cube")
     check_type(cam_from_object, Pose, "cam_from_object")
     return render_reflectance(camera, _CubeScene(cube, cam_from_object), options,
-                              rng if rng is not None else np.random.default_rng(0))
+                              rng if rng is not None else np.random.default_rng(0), what="a marker cube")
 
 
 def _visible(camera: CameraModel, cube: MarkerCube, cam_from_object: Pose, margin_px: float):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -75,9 +76,9 @@ class SyntheticDrive:
 
 
 def render_drive(rig: StereoRig, out_dir: str | os.PathLike, *, n_frames: int = 300, knock_frame: int | None = None,
-                 knock_deg: float = 0.4, knock_axis=(1.0, 0.0, 0.0), amplitude_m: float = 0.1,
-                 period_frames: float = 60.0, ranges_m=(1, 2, 4, 8), supersample: int = 1, noise_sigma: float = 1.0,
-                 color: bool = True, seed: int = 0) -> SyntheticDrive:
+                 knock_deg: float = 0.4, knock_axis: Sequence[float] = (1.0, 0.0, 0.0), amplitude_m: float = 0.1,
+                 period_frames: float = 60.0, ranges_m: Sequence[float] = (1, 2, 4, 8), supersample: int = 1,
+                 noise_sigma: float = 1.0, color: bool = True, seed: int = 0) -> SyntheticDrive:
     """Render a drive past the depth scene (see the module) and write it as numbered image pairs.
 
     Parameters

@@ -10,11 +10,10 @@ from epipolar.core.camera import CameraModel
 from epipolar.core.checks import describe_value, is_int
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
-from epipolar.synth.boards import background_image, lighting, plane_hits, supersample
+from epipolar.synth.boards import plane_hits, render_reflectance
 from epipolar.synth.options import RenderOptions, check_number, check_type
-from epipolar.synth.rays import ray_map
 
-__all__ = ["render_marker", "render_reflectance"]
+__all__ = ["render_marker"]
 
 
 class _MarkerScene:
@@ -107,39 +106,5 @@ def render_marker(camera: CameraModel, dictionary: str, marker_id: int, size_m: 
         rng = np.random.default_rng(0)
     check_type(rng, np.random.Generator, "rng")
     scene = _MarkerScene(bits, size_m, quiet * size_m / n, cam_from_marker)
-    return render_reflectance(camera, scene, options, rng)
+    return render_reflectance(camera, scene, options, rng, what=f"{name} marker {int(marker_id)}")
 
-
-def render_reflectance(camera: CameraModel, scene, options: RenderOptions, rng: np.random.Generator) -> np.ndarray:
-    """:func:`render_board`'s pipeline for any planar scene with ``board_from_cam_R`` and ``reflectance``."""
-    w, h = camera.image_size.cv
-    rays, ray_ok = ray_map(camera)
-    pixel_ok = ray_ok[:-1, :-1] & ray_ok[1:, :-1] & ray_ok[:-1, 1:] & ray_ok[1:, 1:]
-    rays_b = rays.reshape(-1, 3).astype(np.float64) @ scene.board_from_cam_R.T
-    corner: np.ndarray = np.full(ray_ok.size, -1.0, dtype=np.float32)
-    ok = ray_ok.ravel()
-    corner[ok] = scene.reflectance(rays_b[ok])
-    corner = corner.reshape(h + 1, w + 1)
-    c00, c01, c10, c11 = corner[:-1, :-1], corner[:-1, 1:], corner[1:, :-1], corner[1:, 1:]
-    if options.adaptive and options.supersample > 1:
-        mixed = (c00 != c01) | (c00 != c10) | (c00 != c11)
-        mixed = cv2.dilate(mixed.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    else:
-        mixed = np.ones((h, w), dtype=bool)
-    mixed &= pixel_ok
-    background = background_image(camera.image_size, options, rng)
-    refl = np.where(pixel_ok & (c00 >= 0), c00, background)
-    idx = np.argwhere(mixed)
-    if len(idx):
-        total, n_bg = supersample(rays_b.reshape(h + 1, w + 1, 3), idx, scene, options.supersample)
-        rows, cols = idx[:, 0], idx[:, 1]
-        refl[rows, cols] = (total + n_bg * background[rows, cols]) / options.supersample**2
-    grey: np.ndarray = options.black_level + (options.white_level - options.black_level) * refl
-    light = lighting(camera, options, rng)
-    if light is not None:
-        grey *= light
-    if options.blur_sigma_px > 0:
-        grey = cv2.GaussianBlur(grey, (0, 0), options.blur_sigma_px, borderType=cv2.BORDER_REPLICATE)
-    if options.noise_sigma > 0:
-        grey += rng.normal(0.0, options.noise_sigma, grey.shape).astype(np.float32)
-    return np.clip(np.rint(grey), 0, 255).astype(np.uint8)

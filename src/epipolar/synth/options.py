@@ -6,6 +6,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import asdict, dataclass
+from typing import Any, TypeVar
 
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
@@ -27,7 +28,7 @@ class Background(enum.StrEnum):
     TEXTURE = "texture"
 
 
-def check_number(value, name: str, *, low: float | None = None, high: float | None = None,
+def check_number(value: Any, name: str, *, low: float | None = None, high: float | None = None,
                   low_open: bool = False, high_open: bool = False) -> float:
     """``value`` as a finite float within the bounds, or an InputError naming ``name``."""
     try:
@@ -45,7 +46,10 @@ def check_number(value, name: str, *, low: float | None = None, high: float | No
     return number
 
 
-def check_type(value, expected: type, name: str):
+_T = TypeVar("_T")
+
+
+def check_type(value: object, expected: type[_T], name: str) -> _T:
     if not isinstance(value, expected):
         raise InputError(f"{name}: expected a {expected.__name__}, got {type(value).__name__}")
     return value

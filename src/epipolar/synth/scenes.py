@@ -30,8 +30,10 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel
 from epipolar.core.checks import check_int
@@ -73,7 +75,7 @@ CENTRE_CACHE_SIZE = 4  # cameras
 MAX_PANELS = 256
 
 
-def check_vector(value, name: str) -> np.ndarray:
+def check_vector(value: ArrayLike, name: str) -> np.ndarray:
     """``value`` as a finite (3,) float64 array, or an InputError naming ``name``."""
     try:
         v = np.asarray(value, dtype=np.float64)
@@ -84,7 +86,7 @@ def check_vector(value, name: str) -> np.ndarray:
     return v
 
 
-def check_unit_vector(value, name: str) -> np.ndarray:
+def check_unit_vector(value: ArrayLike, name: str) -> np.ndarray:
     v = check_vector(value, name)
     n = float(np.linalg.norm(v))
     if n < 1e-12:
@@ -92,7 +94,7 @@ def check_unit_vector(value, name: str) -> np.ndarray:
     return v / n
 
 
-def check_seed(value, name: str) -> int:
+def check_seed(value: Any, name: str) -> int:
     return check_int(value, name, low=0, what="a non-negative integer")
 
 
@@ -191,7 +193,7 @@ class Panel:
         local = np.array([[-w, -h, 0.0], [w, -h, 0.0], [w, h, 0.0], [-w, h, 0.0]])
         return self.scene_from_panel.apply(local)
 
-    def texture(self, u, v) -> np.ndarray:
+    def texture(self, u: ArrayLike, v: ArrayLike) -> np.ndarray:
         """Reflectance (0.075 to 0.925) at in-plane coordinates, metres from the centre.
 
         Parameters
@@ -330,7 +332,7 @@ def feature_for(camera: CameraModel | StereoRig, depth_m: float, *, feature_px: 
     return feature_px * depth_m / (0.5 * (camera.fx + camera.fy))
 
 
-def left_camera_of(value, name: str) -> CameraModel:
+def left_camera_of(value: object, name: str) -> CameraModel:
     if isinstance(value, StereoRig):
         return value.left
     if not isinstance(value, CameraModel):
@@ -488,7 +490,7 @@ def depth_scene(rig: StereoRig, *, ranges_m: Sequence[float] = (1, 2, 3, 4, 5, 6
 
 
 def plane_scene(camera: CameraModel | StereoRig, depth_m: float, *, tilt_deg: float = 0.0,
-                tilt_axis=(0.0, 1.0, 0.0), feature_px: float = 4.0, seed: int = 0) -> DepthScene:
+                tilt_axis: ArrayLike = (0.0, 1.0, 0.0), feature_px: float = 4.0, seed: int = 0) -> DepthScene:
     """One textured plane filling the camera's view: fronto-parallel, or tilted.
 
     Parameters

@@ -8,6 +8,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -15,8 +16,12 @@ import numpy as np
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
+from epipolar.core.files import PathLike
 from epipolar.core.geometry import Pose, rotation_about
 from epipolar.targets.board import Board
+
+if TYPE_CHECKING:
+    from epipolar.stereo.rig import StereoRig
 
 __all__ = ["render_stereo_sweep_videos", "render_sweep_video", "StereoSweepTruth", "SweepTruth"]
 
@@ -103,7 +108,7 @@ def _video_writer(path: Path, fps: float, size: ImageSize) -> cv2.VideoWriter:
     return writer
 
 
-def render_sweep_video(camera: CameraModel, board: Board, path, *, n_stops: int = 10, hold_frames: int = 4,
+def render_sweep_video(camera: CameraModel, board: Board, path: PathLike, *, n_stops: int = 10, hold_frames: int = 4,
                        move_frames: int = 4, fps: float = 10.0, seed: int = 0, noise_sigma: float = 2.0,
                        supersample: int = 2) -> SweepTruth:
     """Render a board sweeping the view into a video file (MJPG AVI), with its truth.
@@ -191,7 +196,8 @@ class StereoSweepTruth:
     fps: float = 10.0
 
 
-def render_stereo_sweep_videos(rig, board: Board, left_path, right_path, *, n_stops: int = 8, hold_frames: int = 3,
+def render_stereo_sweep_videos(rig: StereoRig, board: Board, left_path: PathLike, right_path: PathLike, *,
+                               n_stops: int = 8, hold_frames: int = 3,
                                move_frames: int = 3, fps: float = 10.0, seed: int = 0, noise_sigma: float = 2.0,
                                supersample: int = 1) -> StereoSweepTruth:
     """Render a board sweeping the views of a stereo rig into two videos (MJPG AVI), with the truth.

@@ -113,7 +113,7 @@ def _parallel(fn, items) -> list:
         return list(pool.map(fn, items))
 
 
-def check_pose(value, name: str) -> Pose:
+def check_pose(value: Pose | None, name: str) -> Pose:
     if value is None:
         return Pose.identity()
     return check_type(value, Pose, name)
@@ -384,7 +384,7 @@ def render_scene(camera: CameraModel, scene: DepthScene, *, camera_from_scene: P
     label = np.where(mixed | (not options.adaptive), -2, c00)
     label[~pixel_ok] = -3
 
-    refl = np.zeros((h * w, channels), dtype=np.float32)
+    refl: np.ndarray = np.zeros((h * w, channels), dtype=np.float32)
     tints = np.array([p.tint for p in scene.panels], dtype=np.float32)
     step = max(1, CHUNK_RAYS // (s * s))
 
