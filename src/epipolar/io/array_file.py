@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -86,20 +87,20 @@ ARRAY_FORMAT = "epipolar.array/1"
 MAX_ARRAY_CAMERAS = 256
 
 
-def _camera_to_dict(cam: ArrayCamera) -> dict:
+def _camera_to_dict(cam: ArrayCamera) -> dict[str, Any]:
     data = camera_to_dict(cam.calibration)
     del data["software"], data["created"]
     data["array"] = {"mono_rms_px": cam.mono_rms_px, "n_views": cam.n_views, "n_shared_views": cam.n_shared_views}
     return data
 
 
-def _pose_to_dict(cam: ArrayCamera) -> dict:
+def _pose_to_dict(cam: ArrayCamera) -> dict[str, Any]:
     return {**cam.cam_from_ref.to_dict(), "R_std_deg": cam.R_std_deg, "t_std_m": cam.t_std_m,
             "rotation_std_deg": cam.rotation_std_deg, "translation_std_m": cam.translation_std_m,
             "covariance": cam.pose_covariance}
 
 
-def _pair_to_dict(p: ArrayPair) -> dict:
+def _pair_to_dict(p: ArrayPair) -> dict[str, Any]:
     return {"cameras": [p.a, p.b], "pose": p.name, "b_from_a": p.b_from_a.to_dict(), "n_shared_views": p.n_shared_views,
             "rms_px": p.rms_px, "epipolar_error_px": p.epipolar_error_px.to_dict(), "baseline_m": p.baseline_m,
             "baseline_std_m": p.baseline_std_m, "rotation_std_deg": p.rotation_std_deg,
@@ -107,7 +108,7 @@ def _pair_to_dict(p: ArrayPair) -> dict:
             "pose_spread_ratio": p.pose_spread_ratio}
 
 
-def array_to_dict(calib: ArrayCalibration | ArraySetup) -> dict:
+def array_to_dict(calib: ArrayCalibration | ArraySetup) -> dict[str, Any]:
     """The array file's content as plain JSON values.
 
     Raises
@@ -144,7 +145,7 @@ def save_array(path: PathLike, calib: ArrayCalibration | ArraySetup) -> Path:
     return atomic_write_text(path, dumps(array_to_dict(calib)) + "\n")
 
 
-def _names(value, field: str, where: str, known: set[str]) -> list[str]:
+def _names(value: Any, field: str, where: str, known: set[str]) -> list[str]:
     names = field_list(value, field, where)
     out = []
     for i, n in enumerate(names):
@@ -155,7 +156,7 @@ def _names(value, field: str, where: str, known: set[str]) -> list[str]:
     return out
 
 
-def _pair_from_dict(value, field: str, where: str, known: set[str]) -> ArrayPair:
+def _pair_from_dict(value: Any, field: str, where: str, known: set[str]) -> ArrayPair:
     value = field_object(value, field, where, "an object describing one pair of cameras")
     names = _names(require_field(value, "cameras", where, f"{field}."), f"{field}.cameras", where, known)
     if len(names) != 2 or names[0] == names[1]:
@@ -182,7 +183,7 @@ def _pair_from_dict(value, field: str, where: str, known: set[str]) -> ArrayPair
         pose_spread_ratio=num("pose_spread_ratio"))
 
 
-def array_from_dict(data, *, where: str) -> ArrayCalibration:
+def array_from_dict(data: Any, *, where: str) -> ArrayCalibration:
     """An array calibration from an array file's content, every field checked.
 
     Raises

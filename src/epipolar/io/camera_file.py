@@ -41,8 +41,10 @@ import json
 import warnings
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.setups import CameraLike, CameraSetup, camera_setup
 from epipolar.calibration.types import MonoCalibration, ViewResult
@@ -106,11 +108,11 @@ def split_calibration(obj: CameraLike, what: str = "camera") -> tuple[CameraMode
     return setup.camera, setup.calibration
 
 
-def _points_or_none(a) -> np.ndarray | None:
+def _points_or_none(a: ArrayLike | None) -> np.ndarray | None:
     return None if a is None else np.asarray(a, dtype=np.float64).reshape(-1, 2)
 
 
-def _view_to_dict(view: ViewResult) -> dict:
+def _view_to_dict(view: ViewResult) -> dict[str, Any]:
     pose = view.cam_from_board
     return {
         "file": str(view.name),  # a Path is welcome too
@@ -131,7 +133,7 @@ def _view_to_dict(view: ViewResult) -> dict:
     }
 
 
-def camera_to_dict(obj: CameraLike) -> dict:
+def camera_to_dict(obj: CameraLike) -> dict[str, Any]:
     """The camera file's content as plain JSON values.
 
     Parameters
@@ -150,7 +152,7 @@ def camera_to_dict(obj: CameraLike) -> dict:
         If ``obj`` is neither a CameraModel nor a MonoCalibration.
     """
     camera, calibration = split_calibration(obj)
-    data: dict = {
+    data: dict[str, Any] = {
         "format": CAMERA_FORMAT,
         "software": {"name": "epipolar", "version": __version__},
         "created": now_utc(),
@@ -205,7 +207,7 @@ def save_camera(path: PathLike, obj: CameraLike) -> Path:
     return atomic_write_text(path, dumps(camera_to_dict(obj)) + "\n")
 
 
-def camera_from_dict(data, *, where: str) -> CameraModel:
+def camera_from_dict(data: Any, *, where: str) -> CameraModel:
     """The camera model from a camera file's content (the calibration record is not read).
 
     Parameters
@@ -259,12 +261,12 @@ def camera_from_dict(data, *, where: str) -> CameraModel:
     return CameraModel(ImageSize(w, h), model, K, dist, covariance=cov)
 
 
-def has_calibration_record(data: dict) -> bool:
+def has_calibration_record(data: Any) -> bool:
     """Whether a camera file's content holds a calibration record (not only the model)."""
     return isinstance(data, dict) and any(key in data for key in CALIBRATION_FIELDS)
 
 
-def field_pose(value, field: str, where: str) -> Pose | None:
+def field_pose(value: Any, field: str, where: str) -> Pose | None:
     if value is None:
         return None
     if not isinstance(value, dict):
@@ -278,7 +280,7 @@ def field_pose(value, field: str, where: str) -> Pose | None:
         raise bad_field(where, f"{field}.R", "not a rotation matrix (R @ R.T != I or det(R) < 0)") from None
 
 
-def _view_from_dict(value, field: str, where: str) -> ViewResult:
+def _view_from_dict(value: Any, field: str, where: str) -> ViewResult:
     if not isinstance(value, dict):
         raise bad_field(where, field, f"expected an object describing one view, got {describe_value(value)}")
     name = field_string(require_field(value, "file", where, f"{field}."), f"{field}.file", where)
@@ -329,7 +331,7 @@ def _view_from_dict(value, field: str, where: str) -> ViewResult:
     )
 
 
-def reason_from_dict(value, field: str, where: str) -> Reason:
+def reason_from_dict(value: Any, field: str, where: str) -> Reason:
     if not isinstance(value, dict):
         raise bad_field(where, field, f"expected {{'code', 'severity', 'message'}}, got {describe_value(value)}")
     code = field_string(require_field(value, "code", where, f"{field}."), f"{field}.code", where)
@@ -341,7 +343,7 @@ def reason_from_dict(value, field: str, where: str) -> Reason:
     return Reason(code, Severity(severity), message)
 
 
-def _board(value, where: str) -> Board:
+def _board(value: Any, where: str) -> Board:
     spec = field_string(value, "board", where)
     if spec.strip().lower().endswith((".yaml", ".yml", ".json")):
         raise bad_field(where, "board", "expected a board spec such as 'chessboard:9x6:25mm', got a file name "
@@ -352,14 +354,14 @@ def _board(value, where: str) -> Board:
         raise bad_field(where, "board", str(exc)) from None
 
 
-def _target(data: dict, where: str) -> Board | PointTarget:
+def _target(data: dict[str, Any], where: str) -> Board | PointTarget:
     spec = require_field(data, "board", where)
     if isinstance(spec, str) and spec.strip().lower().startswith("points3d:"):
         return PointTarget.from_dict(require_field(data, "points3d", where), where=f"{where}: field 'points3d'")
     return _board(spec, where)
 
 
-def calibration_from_dict(data, *, where: str) -> MonoCalibration:
+def calibration_from_dict(data: Any, *, where: str) -> MonoCalibration:
     """A calibration from a camera file's content: the model and its calibration record.
 
     Parameters
@@ -432,7 +434,7 @@ def with_recomputed_covariance(calibration: MonoCalibration) -> MonoCalibration:
     return replace(calibration, camera=camera, uncertainty=umap)
 
 
-def _read_camera_json(path: PathLike) -> tuple[dict, str]:
+def _read_camera_json(path: PathLike) -> tuple[dict[str, Any], str]:
     where = f"camera file {str(path)!r}"
     text = read_text_file(path, "camera file")
     if not text.strip():

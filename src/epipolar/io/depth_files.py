@@ -24,17 +24,17 @@ create missing parent folders.
 from __future__ import annotations
 
 import math
-import os
 import re
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.checks import check_2d, describe_value
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import atomic_write_bytes, write_image
+from epipolar.core.files import PathLike, atomic_write_bytes, write_image
 from epipolar.core.version import __version__
 
 __all__ = [
@@ -43,8 +43,6 @@ __all__ = [
     "read_single_channel_image", "write_depth_png", "write_pfm", "write_ply",
 ]
 
-
-PathLike = str | os.PathLike
 
 #: The largest depth a 16-bit millimetre PNG holds, metres.
 DEPTH_PNG_MAX_M = 65.535
@@ -173,7 +171,7 @@ def read_pfm(path: PathLike) -> np.ndarray:
     return np.ascontiguousarray(values[::-1], dtype=np.float32)
 
 
-def write_pfm(path: PathLike, array) -> Path:
+def write_pfm(path: PathLike, array: ArrayLike) -> Path:
     """Write a float32 PFM file: little-endian (scale ``-1.0``), rows bottom to top.
 
     NaN is written as ``+inf``, Middlebury's mark for "no value", so the file reads back
@@ -317,7 +315,8 @@ def read_disparity(path: PathLike, *, scale: float | None = None) -> np.ndarray:
                              "scale= in Python); it is never guessed")
         values = raw.astype(np.float32)
         values[raw == 0] = np.nan
-        return values / np.float32(scale)
+        values /= np.float32(scale)
+        return values
     else:
         raise InputError(f"disparity file {str(path)!r}: unknown kind {path.suffix or '(no extension)'!r}; "
                          "expected .pfm (float), .npy (float array) or .png (integers = disparity x scale)")
@@ -327,7 +326,7 @@ def read_disparity(path: PathLike, *, scale: float | None = None) -> np.ndarray:
     return values
 
 
-def write_depth_png(path: PathLike, depth_m) -> int:
+def write_depth_png(path: PathLike, depth_m: ArrayLike) -> int:
     """Write depth as a 16-bit PNG of millimetres (rounded), 0 = invalid.
 
     NaN, infinite, zero and negative depths are written as 0. So are depths that a 16-bit
@@ -431,7 +430,8 @@ def _voxel_means(points: np.ndarray, colors: np.ndarray | None,
     return out_points, out_colors
 
 
-def write_ply(path: PathLike, points_m, colors=None, *, voxel_m: float | None = None) -> int:
+def write_ply(path: PathLike, points_m: ArrayLike, colors: ArrayLike | None = None, *,
+              voxel_m: float | None = None) -> int:
     """Write a point cloud as a binary little-endian PLY: float32 ``x y z`` (metres), optional ``uchar red green blue``.
 
     Points with a non-finite coordinate (where stereo found no depth) are left out. With

@@ -25,6 +25,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -56,10 +57,10 @@ class DepthOutputs:
 
     folder: Path
     files: tuple[Path, ...]
-    summary: dict = field(repr=False)
+    summary: dict[str, Any] = field(repr=False)
 
 
-def _stats(values: np.ndarray) -> dict:
+def _stats(values: np.ndarray) -> dict[str, Any]:
     v = values[np.isfinite(values)]
     if v.size == 0:
         return {"n": 0}

@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import enum
 import math
-import os
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import atomic_write_text
+from epipolar.core.files import PathLike, atomic_write_text
 from epipolar.depth.sectors import SectorDistance
 
 __all__ = [
@@ -45,7 +45,7 @@ class Status(enum.StrEnum):
     STOPPED = "stopped"  # the producer ended on a signal; the sector lines are its last ones
 
 
-def one_line(text) -> str:
+def one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
@@ -157,7 +157,7 @@ class DistancesReport:
                          f"{num(s.sigma_m, 3)} {s.valid_fraction:.3f}")
         return "\n".join(lines) + "\n"
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """The same report as plain JSON values (NaN as None), for the ``--jsonl`` file."""
         def num(value: float) -> float | None:
             return value if math.isfinite(value) else None
@@ -294,7 +294,7 @@ class DistancesReport:
                    data_recording_s=None if recording == _NONE else number(recording, "data_recording_s"))
 
 
-def write_distances(path: str | os.PathLike, report: DistancesReport) -> Path:
+def write_distances(path: PathLike, report: DistancesReport) -> Path:
     """Replace the distances file atomically (a reader sees the old file or the new one, never half).
 
     Parameters
@@ -316,7 +316,7 @@ def write_distances(path: str | os.PathLike, report: DistancesReport) -> Path:
     return atomic_write_text(path, report.to_text())
 
 
-def read_distances(path: str | os.PathLike) -> DistancesReport:
+def read_distances(path: PathLike) -> DistancesReport:
     """Read a distances file written by :func:`write_distances`.
 
     Raises

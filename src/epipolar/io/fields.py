@@ -8,10 +8,12 @@ import enum
 import json
 import math
 import sys
+from collections.abc import Iterable, Mapping
 from datetime import UTC, datetime
 from typing import Any, Literal, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import FileFormatError
@@ -39,8 +41,18 @@ OTHER_FORMATS = {"epipolar.camera": "a camera file", "epipolar.rig": "a stereo r
                   "epipolar.stereo": "a stereo rig file", "epipolar.array": "a camera array file"}
 
 
-def jsonable(obj):
-    """Plain JSON values from numpy arrays, enums and floats (NaN and inf become None)."""
+@overload
+def jsonable(obj: dict[Any, Any]) -> dict[str, Any]: ...
+@overload
+def jsonable(obj: list[Any] | tuple[Any, ...]) -> list[Any]: ...
+@overload
+def jsonable(obj: np.ndarray | np.generic | enum.Enum | str | float | None) -> Any: ...
+def jsonable(obj: object) -> Any:
+    """Plain JSON values from numpy arrays, enums and floats (NaN and inf become None).
+
+    A dict comes back a dict (keys as strings), a list or tuple a list, anything else the JSON value
+    it stands for (None, bool, int, float or str; a list for an array); another type is a TypeError.
+    """
     if obj is None or isinstance(obj, bool):
         return obj
     if isinstance(obj, enum.Enum):
@@ -63,7 +75,7 @@ def jsonable(obj):
     raise TypeError(f"cannot write a value of type {type(obj).__name__!r} to JSON")
 
 
-def dumps(obj, level: int = 0) -> str:
+def dumps(obj: Any, level: int = 0) -> str:
     """JSON with objects and nested lists indented, and lists of plain values on one line."""
     pad, inner = "  " * level, "  " * (level + 1)
     if isinstance(obj, dict):
@@ -84,13 +96,13 @@ def bad_field(where: str, field: str, message: str) -> FileFormatError:
     return FileFormatError(f"{where}: field {field!r}: {message}")
 
 
-def require_field(data: dict, key: str, where: str, prefix: str = ""):
+def require_field(data: Mapping[str, Any], key: str, where: str, prefix: str = "") -> Any:
     if key not in data:
         raise FileFormatError(f"{where}: missing field {prefix + key!r}")
     return data[key]
 
 
-def is_number(value) -> bool:
+def is_number(value: Any) -> bool:
     """A JSON number a float can hold (an integer of 400 digits is not: ``float()`` would overflow)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return False
@@ -102,7 +114,7 @@ def field_number(value: Any, field: str, where: str, *, nullable: Literal[False]
                  null_is_nan: bool = ...) -> float: ...
 @overload
 def field_number(value: Any, field: str, where: str, *, nullable: bool, null_is_nan: bool = ...) -> float | None: ...
-def field_number(value, field: str, where: str, *, nullable: bool = False, null_is_nan: bool = False) -> float | None:
+def field_number(value: Any, field: str, where: str, *, nullable: bool = False, null_is_nan: bool = False) -> float | None:
     """A float from a JSON number; ``null`` -> None (``nullable``) or NaN (``null_is_nan``)."""
     if value is None and (nullable or null_is_nan):
         return math.nan if null_is_nan else None
@@ -115,7 +127,7 @@ def field_number(value, field: str, where: str, *, nullable: bool = False, null_
 MAX_FIELD_INTEGER = 2**31 - 1
 
 
-def field_integer(value, field: str, where: str, *, minimum: int = 0) -> int:
+def field_integer(value: Any, field: str, where: str, *, minimum: int = 0) -> int:
     if not is_number(value) or not math.isfinite(value) or int(value) != value:
         raise bad_field(where, field, f"expected an integer, got {describe_value(value)}")
     if value < minimum:
@@ -129,7 +141,7 @@ def field_integer(value, field: str, where: str, *, minimum: int = 0) -> int:
 def field_string(value: Any, field: str, where: str, *, nullable: Literal[False] = ...) -> str: ...
 @overload
 def field_string(value: Any, field: str, where: str, *, nullable: bool) -> str | None: ...
-def field_string(value, field: str, where: str, *, nullable: bool = False) -> str | None:
+def field_string(value: Any, field: str, where: str, *, nullable: bool = False) -> str | None:
     if value is None and nullable:
         return None
     if not isinstance(value, str):
@@ -141,7 +153,7 @@ def shape_text(shape: tuple[int | None, ...]) -> str:
     return "x".join("N" if n is None else str(n) for n in shape)
 
 
-def field_array(value, field: str, where: str, *, shape: tuple[int | None, ...], null_is_nan: bool = False,
+def field_array(value: Any, field: str, where: str, *, shape: tuple[int | None, ...], null_is_nan: bool = False,
                 max_abs: float | None = None) -> np.ndarray:
     """A float64 array of ``shape`` (None = any length) from nested JSON lists.
 
@@ -152,7 +164,7 @@ def field_array(value, field: str, where: str, *, shape: tuple[int | None, ...],
     """
     what = f"a {shape_text(shape)} array" if len(shape) > 1 else f"a list of {shape_text(shape)} numbers"
 
-    def walk(v, depth: int, index: str):
+    def walk(v: Any, depth: int, index: str) -> float | list[Any]:
         if depth == len(shape):
             if v is None and null_is_nan:
                 return math.nan
@@ -204,7 +216,7 @@ def check_image_size(width: int, height: int, field: str, where: str) -> None:
                             "calibration has images of that size")
 
 
-def check_distortion(dist: np.ndarray, names, field: str, where: str) -> None:
+def check_distortion(dist: ArrayLike, names: Iterable[str], field: str, where: str) -> None:
     """Finite coefficients within ±MAX_DIST_COEFFICIENT (tilts τx, τy within ±90°), naming the coefficient."""
     for name, value in zip(names, np.asarray(dist, dtype=np.float64).reshape(-1), strict=False):
         if not math.isfinite(value):
@@ -232,7 +244,7 @@ def check_intrinsics(K: np.ndarray, field: str, where: str) -> None:
                    f"{K.tolist()}")
 
 
-def describe_format(fmt) -> str:
+def describe_format(fmt: object) -> str:
     kind = str(fmt).split("/")[0]
     if kind in OTHER_FORMATS:
         return OTHER_FORMATS[kind]
@@ -241,7 +253,7 @@ def describe_format(fmt) -> str:
     return "some other file"
 
 
-def check_format(data: dict, where: str, *, required: bool, kind: str = CAMERA_KIND,
+def check_format(data: Mapping[str, Any], where: str, *, required: bool, kind: str = CAMERA_KIND,
                   major: int = CAMERA_MAJOR) -> None:
     """Check ``format``: an epipolar file of ``kind`` (camera or rig) and a major version this reader knows."""
     expected, noun = f"{kind}/{major}", FORMAT_NOUNS[kind]
@@ -276,23 +288,23 @@ def check_format(data: dict, where: str, *, required: bool, kind: str = CAMERA_K
         raise FileFormatError(f"{where}: format {describe_value(fmt)} is older than any epipolar release; expected {expected!r}")
 
 
-def field_bool(value, field: str, where: str) -> bool:
+def field_bool(value: Any, field: str, where: str) -> bool:
     if not isinstance(value, bool):
         raise bad_field(where, field, f"expected true or false, got {describe_value(value)}")
     return value
 
 
-def field_object(value, field: str, where: str, what: str) -> dict:
+def field_object(value: Any, field: str, where: str, what: str) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise bad_field(where, field, f"expected {what}, got {describe_value(value)}")
     return value
 
 
-def field_list(value, field: str, where: str) -> list:
+def field_list(value: Any, field: str, where: str) -> list[Any]:
     if not isinstance(value, list):
         raise bad_field(where, field, f"expected a list, got {describe_value(value)}")
     return value
 
 
-def field_matrix_or_null(value, field: str, where: str, shape: tuple[int, int]) -> np.ndarray | None:
+def field_matrix_or_null(value: Any, field: str, where: str, shape: tuple[int, int]) -> np.ndarray | None:
     return None if value is None else field_array(value, field, where, shape=shape)

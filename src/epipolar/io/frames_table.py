@@ -35,6 +35,7 @@ import json
 import math
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -102,7 +103,7 @@ def frames_columns(job: str, *, n_sectors: int = 9) -> tuple[str, ...]:
     return FRAMES_BASE + middle + FRAMES_HEALTH + FRAMES_TAIL
 
 
-def format_cell(value) -> str:
+def format_cell(value: object) -> str:
     """One value as ``frames.csv`` writes it: ``""`` for None and NaN, ``repr`` for floats, words as they are."""
     if value is None:
         return ""
@@ -125,7 +126,7 @@ def _kind(column: str) -> str:
     return "str"
 
 
-def _parse(column: str, text: str, where: str):
+def _parse(column: str, text: str, where: str) -> str | int | float | None:
     kind = _kind(column)
     if kind == "str":
         return text
@@ -137,7 +138,7 @@ def _parse(column: str, text: str, where: str):
         raise FileFormatError(f"{where}: column {column!r} holds {text[:40]!r}, not a number") from None
 
 
-def _reader(f, where: str) -> tuple[csv.DictReader, list[str]]:
+def _reader(f: TextIO, where: str) -> tuple[csv.DictReader[str], list[str]]:
     reader = csv.DictReader(f)
     try:
         header = reader.fieldnames
@@ -148,7 +149,7 @@ def _reader(f, where: str) -> tuple[csv.DictReader, list[str]]:
     return reader, list(header)
 
 
-def _open_text(path: PathLike, what: str):
+def _open_text(path: PathLike, what: str) -> TextIO:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{what} {str(p)!r}: no such file")
@@ -158,7 +159,7 @@ def _open_text(path: PathLike, what: str):
         raise InputError(f"{what} {str(p)!r}: cannot read it ({exc.strerror or exc})") from None
 
 
-def read_frames_table(path: PathLike) -> Iterator[dict]:
+def read_frames_table(path: PathLike) -> Iterator[dict[str, Any]]:
     """The rows of a ``frames.csv``, one dict per pair, values typed by column (NaN / None for empty).
 
     Streamed: the file is never held whole.
@@ -191,7 +192,7 @@ def read_frames_columns(path: PathLike, columns: Sequence[str]) -> dict[str, np.
     InputError, FileFormatError
         As :func:`read_frames_table`.
     """
-    out: dict[str, list] = {c: [] for c in columns}
+    out: dict[str, list[Any]] = {c: [] for c in columns}
     for row in read_frames_table(path):
         for c in columns:
             v = row.get(c)
@@ -279,13 +280,13 @@ class RowBlocks:
                     yield stored[frame]
 
 
-def write_manifest(path: PathLike, manifest: Mapping) -> Path:
+def write_manifest(path: PathLike, manifest: Mapping[str, Any]) -> Path:
     """Write ``batch.json`` (atomically), with its format."""
     data = {"format": BATCH_FORMAT, **manifest}
     return atomic_write_text(path, json.dumps(data, indent=2, default=str) + "\n")
 
 
-def read_manifest(path: PathLike) -> dict | None:
+def read_manifest(path: PathLike) -> dict[str, Any] | None:
     """``batch.json`` of an output folder; None when there is none.
 
     Raises

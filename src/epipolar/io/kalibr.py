@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -14,6 +15,7 @@ from epipolar.core.camera import CameraModel, LensModel
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import InputError
 from epipolar.core.files import PathLike, atomic_write_text
+from epipolar.core.geometry import Pose
 from epipolar.core.version import __version__
 from epipolar.io.camera_file import split_calibration
 from epipolar.io.rig_file import split_rig
@@ -36,7 +38,7 @@ def _k3_shift_px(camera: CameraModel) -> float:
     return float(np.max(np.linalg.norm(without - border, axis=1)))
 
 
-def _kalibr_camera(camera: CameraModel, side: str, *, drop_k3: bool, rostopic: str) -> dict:
+def _kalibr_camera(camera: CameraModel, side: str, *, drop_k3: bool, rostopic: str) -> dict[str, Any]:
     """One camera as Kalibr writes it in a camchain (no T_cn_cnm1)."""
     if camera.model is LensModel.FISHEYE:
         model, coeffs = "equidistant", camera.dist
@@ -64,7 +66,7 @@ def _kalibr_camera(camera: CameraModel, side: str, *, drop_k3: bool, rostopic: s
     }
 
 
-def _check_topics(rostopics, n: int) -> None:
+def _check_topics(rostopics: tuple[str, ...], n: int) -> None:
     if len(rostopics) != n or not all(isinstance(t, str) and t.strip() for t in rostopics):
         raise InputError(f"Kalibr topics: expected {n} non-empty topic names, got {describe_value(rostopics)}")
 
@@ -143,7 +145,7 @@ def export_kalibr_camchain(path: PathLike, obj: RigLike, *, drop_k3: bool = Fals
     return atomic_write_text(path, header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
 
 
-def _matrix4(pose) -> list[list[float]]:
+def _matrix4(pose: Pose) -> list[list[float]]:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = pose.R, pose.t
     return [[float(v) for v in row] for row in T]

@@ -21,7 +21,8 @@ __all__ = ["import_kitti", "KITTI_DISPARITY_RANGE_PX"]
 KITTI_DISPARITY_RANGE_PX = (0.0, 192.0)
 
 
-def _kitti_cameras(cameras) -> tuple[int, int]:
+def _kitti_cameras(cameras: str | tuple[int, int] | list[int]) -> tuple[int, int]:
+    parts: list[str] | list[int]
     if isinstance(cameras, str):
         parts = [p.strip() for p in cameras.split(",")]
     elif isinstance(cameras, (tuple, list)):

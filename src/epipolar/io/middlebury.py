@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -132,7 +133,7 @@ def import_middlebury(path: PathLike) -> tuple[StereoRig, Rectification]:
     return rectified_pair(size, K0, K1, baseline_mm * 1e-3, doffs_px=doffs, disparity_range_px=disparities)
 
 
-def _disparities(fields: dict[str, str], number, where: str) -> tuple[float, float] | None:
+def _disparities(fields: dict[str, str], number: Callable[[str], float], where: str) -> tuple[float, float] | None:
     """The scene's disparity range from ``ndisp`` (else ``vmin``/``vmax``), pixels, or None."""
     if "ndisp" in fields:
         ndisp = number("ndisp")
@@ -179,7 +180,7 @@ def read_mask(path: PathLike) -> np.ndarray:
     if raw.max() == 1:
         raise FileFormatError(f"mask file {str(path)!r}: holds only 0 and 1; a Middlebury mask uses 255 for the "
                               "pixels to evaluate (128 = occluded, 0 = unknown); save it with 255 for 1")
-    return raw == 255
+    return np.asarray(raw == 255)
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,7 +257,7 @@ def _calib_ndisp(path: Path) -> int:
     return ndisp
 
 
-def _size_scale(table, width: int, layout: str, gt: Path) -> float:
+def _size_scale(table: tuple[tuple[int, int, float], ...], width: int, layout: str, gt: Path) -> float:
     for lo, hi, scale in table:
         if lo <= width <= hi:
             return scale

@@ -94,7 +94,7 @@ def export_opencv_yaml(path: PathLike, obj: CameraLike) -> Path:
     return atomic_write_text(path, fs.releaseAndGetString())
 
 
-def open_filestorage(text: str, where: str):
+def open_filestorage(text: str, where: str) -> cv2.FileStorage:
     try:
         fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
     except (cv2.error, SystemError) as exc:  # the binding wraps cv2.error in a SystemError
@@ -108,7 +108,7 @@ def open_filestorage(text: str, where: str):
     return fs
 
 
-def refuse_epipolar_file(fmt, where: str) -> None:
+def refuse_epipolar_file(fmt: object, where: str) -> None:
     if isinstance(fmt, str) and fmt.startswith("epipolar."):
         command = "export-rig" if fmt.startswith(("epipolar.rig", "epipolar.stereo")) else "export-camera"
         raise FileFormatError(f"{where}: this is already an epipolar file (format {fmt!r}), nothing to import; "
@@ -119,13 +119,13 @@ def refuse_epipolar_file(fmt, where: str) -> None:
 _MAX_T = 1e9
 
 
-def cv_number(node) -> float | None:
+def cv_number(node: cv2.FileNode) -> float | None:
     if node.isInt() or node.isReal():
         return float(node.real())
     return None
 
 
-def cv_matrix(fs, key: str, where: str) -> np.ndarray:
+def cv_matrix(fs: cv2.FileStorage, key: str, where: str) -> np.ndarray:
     """A matrix node (``!!opencv-matrix``) or a plain list of numbers, as float64."""
     node = fs.getNode(key)
     if node.isMap() and "dt" not in node.keys() and "data" in node.keys():  # noqa: SIM118 (a cv2.FileNode)
@@ -151,12 +151,12 @@ def cv_matrix(fs, key: str, where: str) -> np.ndarray:
     return np.asarray(mat, dtype=np.float64)
 
 
-def first_key(fs, keys: tuple[str, ...]) -> str | None:
+def first_key(fs: cv2.FileStorage, keys: tuple[str, ...]) -> str | None:
     present = set(fs.root().keys())
     return next((k for k in keys if k in present), None)
 
 
-def cv_image_size(fs, where: str) -> ImageSize | None:
+def cv_image_size(fs: cv2.FileStorage, where: str) -> ImageSize | None:
     present = set(fs.root().keys())
     if "image_width" in present or "image_height" in present:
         w, h = (cv_number(fs.getNode(k)) for k in ("image_width", "image_height"))
@@ -179,7 +179,7 @@ def cv_image_size(fs, where: str) -> ImageSize | None:
     return size
 
 
-def model_hint(fs, where: str, key: str = "distortion_model") -> LensModel | None:
+def model_hint(fs: cv2.FileStorage, where: str, key: str = "distortion_model") -> LensModel | None:
     """The model a file names: ``key`` (ours, ROS's or 'fisheye') or ``fisheye_model: 1``."""
     present = set(fs.root().keys())
     if "fisheye_model" in present and (cv_number(fs.getNode("fisheye_model")) or 0) != 0:
@@ -380,12 +380,12 @@ _CV_STEREO_KEYS = {
 _RECTIFICATION_KEYS = ("R1", "R2", "P1", "P2", "Q")
 
 
-def _cv_keys(fs) -> set[str]:
+def _cv_keys(fs: cv2.FileStorage) -> set[str]:
     """The top-level names of a FileStorage."""
     return set(fs.root().keys())
 
 
-def _check_unit(unit_m) -> float | None:
+def _check_unit(unit_m: float | None) -> float | None:
     if unit_m is None:
         return None
     if not is_number(unit_m) or not math.isfinite(unit_m) or unit_m <= 0:
@@ -394,7 +394,7 @@ def _check_unit(unit_m) -> float | None:
     return float(unit_m)
 
 
-def _cv_fixed(fs, key: str, where: str, shape: tuple[int, int], *, allow_nan: bool = False) -> np.ndarray:
+def _cv_fixed(fs: cv2.FileStorage, key: str, where: str, shape: tuple[int, int], *, allow_nan: bool = False) -> np.ndarray:
     mat = cv_matrix(fs, key, where)
     if mat.size != shape[0] * shape[1]:
         raise FileFormatError(f"{where}: {key!r} must be {shape[0]}x{shape[1]}, got {mat.size} numbers")
@@ -404,7 +404,7 @@ def _cv_fixed(fs, key: str, where: str, shape: tuple[int, int], *, allow_nan: bo
     return mat
 
 
-def _cv_stereo_camera(fs, index: int, where: str, model: LensModel | None, size: ImageSize) -> CameraModel:
+def _cv_stereo_camera(fs: cv2.FileStorage, index: int, where: str, model: LensModel | None, size: ImageSize) -> CameraModel:
     k_key = first_key(fs, _CV_STEREO_KEYS[f"M{index}"])
     d_key = first_key(fs, _CV_STEREO_KEYS[f"D{index}"])
     for key, names in ((k_key, f"M{index}"), (d_key, f"D{index}")):
@@ -441,7 +441,7 @@ def _cv_stereo_camera(fs, index: int, where: str, model: LensModel | None, size:
     return CameraModel(size, model, K, dist)
 
 
-def _cv_int(fs, key: str, where: str, default: int | None = None) -> int | None:
+def _cv_int(fs: cv2.FileStorage, key: str, where: str, default: int | None = None) -> int | None:
     if key not in _cv_keys(fs):
         return default
     value = cv_number(fs.getNode(key))
@@ -450,7 +450,8 @@ def _cv_int(fs, key: str, where: str, default: int | None = None) -> int | None:
     return int(value)
 
 
-def _cv_rectification(fs, where: str, size: ImageSize, unit_m: float, baseline_units: float) -> Rectification | None:
+def _cv_rectification(fs: cv2.FileStorage, where: str, size: ImageSize, unit_m: float,
+                      baseline_units: float) -> Rectification | None:
     """R1 R2 P1 P2 Q (all or none) with P's translations and Q's last row scaled from T's unit to metres."""
     present = set(_cv_keys(fs))
     have = [k for k in _RECTIFICATION_KEYS if k in present]

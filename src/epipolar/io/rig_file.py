@@ -8,8 +8,10 @@ import json
 import math
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.correction import CorrectionRecord, VerticalError
 from epipolar.calibration.setups import RigLike, StereoSetup, stereo_setup
@@ -119,14 +121,14 @@ def same_camera(a: CameraModel, b: CameraModel) -> bool:
             and np.array_equal(a.dist, b.dist))
 
 
-def _embedded_camera(camera: CameraModel | MonoCalibration) -> dict:
+def _embedded_camera(camera: CameraModel | MonoCalibration) -> dict[str, Any]:
     """camera_to_dict without the file-level ``software`` and ``created`` (the rig file has them)."""
     data = camera_to_dict(camera)
     del data["software"], data["created"]
     return data
 
 
-def _rectification_to_dict(rect: Rectification) -> dict:
+def _rectification_to_dict(rect: Rectification) -> dict[str, Any]:
     return {
         "method": rect.method,
         "image_size": [rect.image_size.width, rect.image_size.height],
@@ -147,7 +149,7 @@ def _rectification_to_dict(rect: Rectification) -> dict:
     }
 
 
-def _pair_to_dict(pair: PairResult) -> dict:
+def _pair_to_dict(pair: PairResult) -> dict[str, Any]:
     return {
         "left": str(pair.left_name),
         "right": str(pair.right_name),
@@ -161,14 +163,14 @@ def _pair_to_dict(pair: PairResult) -> dict:
     }
 
 
-def _depth_to_dict(row: DepthUncertainty) -> dict:
+def _depth_to_dict(row: DepthUncertainty) -> dict[str, Any]:
     return {"range_m": row.range_m, "sigma_m": row.sigma_m, "sigma_disparity_m": row.sigma_disparity_m,
             "sigma_calibration_m": row.sigma_calibration_m, "disparity_px": row.disparity_px,
             "sigma_projection_m": row.sigma_projection_m}
 
 
 def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
-                corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> dict:
+                corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> dict[str, Any]:
     """The rig file's content as plain JSON values.
 
     Parameters
@@ -201,7 +203,7 @@ def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
         Rectification or is given with a StereoCalibration.
     """
     rig, calibration, rect = rig_rectification(obj, rectification)
-    data: dict = {"format": RIG_FORMAT, "software": {"name": "epipolar", "version": __version__},
+    data: dict[str, Any] = {"format": RIG_FORMAT, "software": {"name": "epipolar", "version": __version__},
                   "created": now_utc()}
     monos = {}
     for side, camera in (("left", rig.left), ("right", rig.right)):
@@ -276,7 +278,7 @@ def save_rig(path: PathLike, obj: RigLike, *,
     return atomic_write_text(path, dumps(rig_to_dict(obj, rectification=rectification, corrections=corrections)) + "\n")
 
 
-def has_stereo_record(data: dict) -> bool:
+def has_stereo_record(data: Any) -> bool:
     """Whether a rig file's content holds a stereo calibration record (not only the rig)."""
     return isinstance(data, dict) and any(key in data for key in _STEREO_RECORD_FIELDS)
 
@@ -306,7 +308,7 @@ def check_rectification_fields(P2: np.ndarray, Q: np.ndarray, where: str, field:
                    f"{baseline_m:.6g} m; the rectification belongs to another rig, or the units differ")
 
 
-def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
+def rectification_from_dict(value: Any, where: str, *, rig: StereoRig | None,
                              field: str = "rectification") -> Rectification | None:
     if value is None:
         return None
@@ -359,7 +361,7 @@ def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
     )
 
 
-def _disparity_range(value, field: str, where: str) -> tuple[float, float] | None:
+def _disparity_range(value: Any, field: str, where: str) -> tuple[float, float] | None:
     """A data set's ``[lowest, highest]`` disparity, pixels, or None."""
     if value is None:
         return None
@@ -369,7 +371,7 @@ def _disparity_range(value, field: str, where: str) -> tuple[float, float] | Non
     return float(lo), float(hi)
 
 
-def _matches(stored, computed: np.ndarray) -> bool:
+def _matches(stored: ArrayLike, computed: np.ndarray) -> bool:
     """Whether a stored E or F is the one ``computed`` from right_from_left (both scaled to unit norm;
     ``computed`` is not zero, as t is not)."""
     stored = np.asarray(stored, dtype=np.float64)
@@ -381,7 +383,7 @@ def _matches(stored, computed: np.ndarray) -> bool:
     return bool(np.allclose(stored / norm_s, computed / np.linalg.norm(computed), rtol=0, atol=1e-6))
 
 
-def rig_from_dict(data, *, where: str) -> StereoRig:
+def rig_from_dict(data: Any, *, where: str) -> StereoRig:
     """The rig (two cameras and right_from_left) from a rig file's content.
 
     Parameters
@@ -424,13 +426,13 @@ def rig_from_dict(data, *, where: str) -> StereoRig:
     return rig
 
 
-def _error_stats_from_dict(value, field: str, where: str) -> ErrorStats:
+def _error_stats_from_dict(value: Any, field: str, where: str) -> ErrorStats:
     value = field_object(value, field, where, "{'mean', 'median', 'p95', 'max'}")
     return ErrorStats(**{key: field_number(require_field(value, key, where, f"{field}."), f"{field}.{key}", where,
                                       null_is_nan=True) for key in ("mean", "median", "p95", "max")})
 
 
-def _pair_from_dict(value, field: str, where: str) -> PairResult:
+def _pair_from_dict(value: Any, field: str, where: str) -> PairResult:
     value = field_object(value, field, where, "an object describing one image pair")
 
     def optional_number(key: str) -> float | None:
@@ -449,7 +451,7 @@ def _pair_from_dict(value, field: str, where: str) -> PairResult:
     )
 
 
-def _depth_from_dict(value, field: str, where: str) -> DepthUncertainty:
+def _depth_from_dict(value: Any, field: str, where: str) -> DepthUncertainty:
     value = field_object(value, field, where, "{'range_m', 'sigma_m', 'sigma_disparity_m', 'sigma_calibration_m', "
                     "'disparity_px'}")
     keys = ("range_m", "sigma_m", "sigma_disparity_m", "sigma_calibration_m", "disparity_px")
@@ -459,7 +461,7 @@ def _depth_from_dict(value, field: str, where: str) -> DepthUncertainty:
                                           null_is_nan=True) for k in keys}, **later)
 
 
-def _mono_from_rig_dict(data: dict, side: str, camera: CameraModel, where: str) -> MonoCalibration | None:
+def _mono_from_rig_dict(data: dict[str, Any], side: str, camera: CameraModel, where: str) -> MonoCalibration | None:
     """The mono calibration of one side: in ``left`` itself, or in ``left_mono_calibration``."""
     if has_calibration_record(data[side]):
         return calibration_from_dict(data[side], where=f"{where}, {side} camera")
@@ -472,7 +474,7 @@ def _mono_from_rig_dict(data: dict, side: str, camera: CameraModel, where: str) 
     return mono
 
 
-def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
+def stereo_calibration_from_dict(data: Any, *, where: str) -> StereoCalibration:
     """A stereo calibration from a rig file's content: the rig, its rectification and record.
 
     Parameters
@@ -539,13 +541,13 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
     )
 
 
-def _camera_map(data: dict, side: str, camera: CameraModel, where: str) -> UncertaintyMap | None:
+def _camera_map(data: dict[str, Any], side: str, camera: CameraModel, where: str) -> UncertaintyMap | None:
     """A camera's projection uncertainty map, as the rig file holds it beside the camera (None in older files)."""
     block = data[side].get(MAP_FIELD) if isinstance(data[side], dict) else None
     return None if block is None else map_from_dict(block, camera.image_size, f"{where}, {side} camera")
 
 
-def _vertical_error_from_dict(value, field: str, where: str) -> VerticalError:
+def _vertical_error_from_dict(value: Any, field: str, where: str) -> VerticalError:
     value = field_object(value, field, where, "{'median_px', 'worst_px', 'focal_px', 'n_matches'}")
 
     def number(key: str) -> float:
@@ -555,7 +557,7 @@ def _vertical_error_from_dict(value, field: str, where: str) -> VerticalError:
                          n_matches=field_integer(value.get("n_matches", 0), f"{field}.n_matches", where))
 
 
-def correction_from_dict(value, field: str, where: str) -> CorrectionRecord:
+def correction_from_dict(value: Any, field: str, where: str) -> CorrectionRecord:
     """One entry of a rig file's ``corrections``, every field checked."""
     value = field_object(value, field, where, "an object describing one correction of the rig")
     f = f"{field}."
@@ -587,7 +589,7 @@ def correction_from_dict(value, field: str, where: str) -> CorrectionRecord:
     )
 
 
-def rig_corrections_from_dict(data, *, where: str) -> tuple[CorrectionRecord, ...]:
+def rig_corrections_from_dict(data: Any, *, where: str) -> tuple[CorrectionRecord, ...]:
     """The corrections recorded in a rig file's content, oldest first (none in files without them)."""
     if not isinstance(data, dict) or data.get("corrections") is None:
         return ()
@@ -595,7 +597,7 @@ def rig_corrections_from_dict(data, *, where: str) -> tuple[CorrectionRecord, ..
     return tuple(correction_from_dict(item, f"corrections[{i}]", where) for i, item in enumerate(items))
 
 
-def _read_rig_json(path: PathLike) -> tuple[dict, str]:
+def _read_rig_json(path: PathLike) -> tuple[dict[str, Any], str]:
     where = f"rig file {str(path)!r}"
     text = read_text_file(path, "rig file")
     if not text.strip():
@@ -699,8 +701,8 @@ def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, Ster
 
 
 # Stereo exports: OpenCV stereo YAML, ROS camera_info pair, Kalibr camchain
-def export_parts(obj, rectification, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None,
-                                                                  Rectification]:
+def export_parts(obj: RigLike, rectification: Rectification | None,
+                 what: str = "rig") -> tuple[StereoRig, StereoCalibration | None, Rectification]:
     """The rig, its record, and the rectification to export (given, carried, else Bouguet with alpha 0)."""
     rig, calibration, rect = rig_rectification(obj, rectification, what)
     if rig.left.image_size != rig.right.image_size:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -68,7 +69,7 @@ def export_ros_yaml(path: PathLike, camera: CameraLike, *, camera_name: str = "c
 def ros_text(cam: CameraModel, camera_name: str, R: np.ndarray, P: np.ndarray) -> str:
     """camera_info YAML of ``cam`` with rectification ``R`` and projection ``P``."""
 
-    def matrix(a: np.ndarray) -> dict:
+    def matrix(a: np.ndarray) -> dict[str, Any]:
         a = np.atleast_2d(a)
         return {"rows": int(a.shape[0]), "cols": int(a.shape[1]), "data": [float(v) for v in a.ravel()]}
 
@@ -82,10 +83,11 @@ def ros_text(cam: CameraModel, camera_name: str, R: np.ndarray, P: np.ndarray) -
         "rectification_matrix": matrix(R),
         "projection_matrix": matrix(P),
     }
-    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+    text: str = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+    return text
 
 
-def _ros_matrix(data: dict, key: str, where: str, *, rows: int | None, cols: int | None) -> np.ndarray:
+def _ros_matrix(data: dict[str, Any], key: str, where: str, *, rows: int | None, cols: int | None) -> np.ndarray:
     value = require_field(data, key, where)
     if not isinstance(value, dict):
         raise bad_field(where, key, f"expected {{rows, cols, data}}, got {describe_value(value)}")

@@ -11,11 +11,12 @@ import math
 import os
 import socket
 from pathlib import Path
-from typing import Self, TextIO
+from typing import Any, Self, TextIO
 
 import numpy as np
 
 from epipolar.core.errors import FileFormatError, InputError
+from epipolar.core.files import PathLike
 from epipolar.tracking.tracker import DenseStats, TrackPoint, TrackState
 
 __all__ = ["parse_udp_address", "read_track_csv", "TRACK_COLUMNS", "TrackCsvWriter", "UdpSender"]
@@ -59,7 +60,7 @@ class TrackCsvWriter:
         If the file cannot be created.
     """
 
-    def __init__(self, path: str | os.PathLike | TextIO) -> None:
+    def __init__(self, path: PathLike | TextIO) -> None:
         self.path: Path | None = None
         self._file: TextIO
         self._own = isinstance(path, (str, os.PathLike))  # a stream (standard output) is written to, not closed
@@ -87,11 +88,11 @@ class TrackCsvWriter:
     def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
-def read_track_csv(path: str | os.PathLike) -> list[TrackPoint]:
+def read_track_csv(path: PathLike) -> list[TrackPoint]:
     """Read a track CSV written by :class:`TrackCsvWriter` (``covariance_m2`` is not stored: None).
 
     Raises
@@ -180,7 +181,7 @@ class UdpSender:
         self._sockaddr = sockaddr
         self._socket = socket.socket(family, socket.SOCK_DGRAM)
 
-    def send(self, message: TrackPoint | dict) -> None:
+    def send(self, message: TrackPoint | dict[str, Any]) -> None:
         data = message.to_dict() if isinstance(message, TrackPoint) else message
         # nobody listening, a full buffer: a datagram may be lost, the track goes on
         with contextlib.suppress(OSError):
@@ -192,5 +193,5 @@ class UdpSender:
     def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

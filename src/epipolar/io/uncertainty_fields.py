@@ -20,6 +20,8 @@ one checks it as strictly as any other field::
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from epipolar.calibration.uncertainty import parameter_names
@@ -47,7 +49,7 @@ MAP_FIELD = "uncertainty"
 _MAX_CELLS = 256  # per side: a coarse map, never an image
 
 
-def covariance_to_dict(cov: ProjectionCovariance, model: LensModel) -> dict:
+def covariance_to_dict(cov: ProjectionCovariance, model: LensModel) -> dict[str, Any]:
     return {
         "method": cov.method,
         "noise_px": cov.noise_px,
@@ -57,7 +59,7 @@ def covariance_to_dict(cov: ProjectionCovariance, model: LensModel) -> dict:
     }
 
 
-def covariance_from_dict(value, model: LensModel, where: str) -> ProjectionCovariance:
+def covariance_from_dict(value: Any, model: LensModel, where: str) -> ProjectionCovariance:
     """The covariance block of a camera, checked against the camera's lens model."""
     f = COVARIANCE_FIELD
     block = field_object(value, f, where, "the projection covariance")
@@ -79,7 +81,7 @@ def covariance_from_dict(value, model: LensModel, where: str) -> ProjectionCovar
         raise bad_field(where, f"{f}.matrix", str(exc).split(": ", 1)[-1]) from None
 
 
-def map_to_dict(umap: UncertaintyMap) -> dict:
+def map_to_dict(umap: UncertaintyMap) -> dict[str, Any]:
     return {
         "distance_m": umap.distance_m,
         "cells": list(umap.cells),
@@ -92,7 +94,7 @@ def map_to_dict(umap: UncertaintyMap) -> dict:
     }
 
 
-def map_from_dict(value, size: ImageSize, where: str, field: str = MAP_FIELD) -> UncertaintyMap:
+def map_from_dict(value: Any, size: ImageSize, where: str, field: str = MAP_FIELD) -> UncertaintyMap:
     """The coarse uncertainty map of a camera of ``size``."""
     block = field_object(value, field, where, "the projection uncertainty map")
     cells = require_field(block, "cells", where, f"{field}.")
