@@ -65,6 +65,7 @@ from epipolar.io.fields import (
     check_format,
     dumps,
     field_array,
+    field_enum,
     field_integer,
     field_list,
     field_number,
@@ -248,15 +249,12 @@ def array_from_dict(data: Any, *, where: str) -> ArrayCalibration:
             files={str(k): field_string(v, f"frames[{i}].files.{k}", where) for k, v in files.items()},
             ref_from_board=field_pose(f.get("ref_from_board"), f"frames[{i}].ref_from_board", where),
             used_by=tuple(_names(f.get("used_by", []), f"frames[{i}].used_by", where, known))))
-    verdict = field_string(require_field(data, "verdict", where), "verdict", where)
-    if verdict not in {v.value for v in Verdict}:
-        raise bad_field(where, "verdict", f"unknown verdict {verdict!r}; expected one of "
-                        + ", ".join(v.value for v in Verdict))
+    verdict = field_enum(require_field(data, "verdict", where), "verdict", where, Verdict, "verdict")
     reasons = field_list(require_field(data, "reasons", where), "reasons", where)
     return ArrayCalibration(
         cameras=tuple(cameras), reference=ref, board=board, frames=tuple(frames), pairs=tuple(pairs),
         rms_px=field_number(require_field(data, "rms_px", where), "rms_px", where, null_is_nan=True),
-        verdict=Verdict(verdict), reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
+        verdict=verdict, reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         std_method=field_string(data.get("std_method", "formal"), "std_method", where),
         solver=field_string(data.get("solver", "least-squares"), "solver", where),
         view_fit_ratio=field_number(data.get("view_fit_ratio"), "view_fit_ratio", where, null_is_nan=True))

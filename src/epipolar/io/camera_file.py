@@ -68,6 +68,7 @@ from epipolar.io.fields import (
     dumps,
     field_array,
     field_bool,
+    field_enum,
     field_integer,
     field_number,
     field_string,
@@ -335,12 +336,10 @@ def reason_from_dict(value: Any, field: str, where: str) -> Reason:
     if not isinstance(value, dict):
         raise bad_field(where, field, f"expected {{'code', 'severity', 'message'}}, got {describe_value(value)}")
     code = field_string(require_field(value, "code", where, f"{field}."), f"{field}.code", where)
-    severity = field_string(require_field(value, "severity", where, f"{field}."), f"{field}.severity", where)
+    severity = field_enum(require_field(value, "severity", where, f"{field}."), f"{field}.severity", where, Severity,
+                          "severity")
     message = field_string(require_field(value, "message", where, f"{field}."), f"{field}.message", where)
-    if severity not in {s.value for s in Severity}:
-        raise bad_field(where, f"{field}.severity", f"unknown severity {describe_value(severity)}; expected one of "
-                   + ", ".join(s.value for s in Severity))
-    return Reason(code, Severity(severity), message)
+    return Reason(code, severity, message)
 
 
 def _board(value: Any, where: str) -> Board:
@@ -390,10 +389,7 @@ def calibration_from_dict(data: Any, *, where: str) -> MonoCalibration:
     n = camera.model.n_dist
     K_std = field_array(require_field(data, "K_std", where), "K_std", where, shape=(3, 3), null_is_nan=True)
     dist_std = field_array(require_field(data, "dist_std", where), "dist_std", where, shape=(n,), null_is_nan=True)
-    verdict = field_string(require_field(data, "verdict", where), "verdict", where)
-    if verdict not in {v.value for v in Verdict}:
-        raise bad_field(where, "verdict", f"unknown verdict {describe_value(verdict)}; expected one of "
-                   + ", ".join(v.value for v in Verdict))
+    verdict = field_enum(require_field(data, "verdict", where), "verdict", where, Verdict, "verdict")
     reasons = require_field(data, "reasons", where)
     if not isinstance(reasons, list):
         raise bad_field(where, "reasons", f"expected a list, got {describe_value(reasons)}")
@@ -411,7 +407,7 @@ def calibration_from_dict(data: Any, *, where: str) -> MonoCalibration:
         views=tuple(_view_from_dict(v, f"views[{i}]", where) for i, v in enumerate(views)),
         coverage=field_number(require_field(data, "coverage", where), "coverage", where, null_is_nan=True),
         tilt_spread_deg=field_number(require_field(data, "tilt_spread_deg", where), "tilt_spread_deg", where, null_is_nan=True),
-        verdict=Verdict(verdict),
+        verdict=verdict,
         reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         std_method=field_string(data.get("std_method", "formal"), "std_method", where),
         uncertainty=umap,

@@ -10,7 +10,7 @@ import math
 import sys
 from collections.abc import Iterable, Mapping
 from datetime import UTC, datetime
-from typing import Any, Literal, overload
+from typing import Any, Literal, TypeVar, overload
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -21,7 +21,7 @@ from epipolar.core.version import __version__
 
 __all__ = [
     "bad_field", "check_distortion", "check_format", "check_image_size", "check_intrinsics", "describe_format",
-    "dumps", "field_array", "field_bool", "field_integer", "field_list", "field_matrix_or_null", "field_number",
+    "dumps", "field_array", "field_bool", "field_enum", "field_integer", "field_list", "field_matrix_or_null", "field_number",
     "field_object", "field_string", "FORMAT_NOUNS", "is_number", "jsonable", "MAX_DIST_COEFFICIENT",
     "MAX_FIELD_INTEGER", "MAX_IMAGE_SIDE_PX", "MAX_INTRINSIC_PX", "MAX_TRANSLATION_M",
     "now_utc", "OTHER_FORMATS", "require_field", "shape_text",
@@ -147,6 +147,18 @@ def field_string(value: Any, field: str, where: str, *, nullable: bool = False) 
     if not isinstance(value, str):
         raise bad_field(where, field, f"expected a string, got {describe_value(value)}")
     return value
+
+
+_Choice = TypeVar("_Choice", bound=enum.Enum)
+
+
+def field_enum(value: Any, field: str, where: str, choices: type[_Choice], noun: str) -> _Choice:
+    """The member of ``choices`` a JSON string names: ``"unknown {noun} 'x'; expected one of ..."`` otherwise."""
+    text = field_string(value, field, where)
+    if text not in {c.value for c in choices}:
+        raise bad_field(where, field, f"unknown {noun} {describe_value(text)}; expected one of "
+                        + ", ".join(str(c.value) for c in choices))
+    return choices(text)
 
 
 def shape_text(shape: tuple[int | None, ...]) -> str:

@@ -49,6 +49,7 @@ from epipolar.io.fields import (
     dumps,
     field_array,
     field_bool,
+    field_enum,
     field_integer,
     field_list,
     field_matrix_or_null,
@@ -314,11 +315,7 @@ def rectification_from_dict(value: Any, where: str, *, rig: StereoRig | None,
         return None
     value = field_object(value, field, where, "an object with method, image_size, R1, R2, P1, P2, Q, ...")
     f = f"{field}."
-    method = field_string(require_field(value, "method", where, f), f"{f}method", where)
-    if method not in {m.value for m in RectifyMethod}:
-        raise bad_field(where, f"{f}method", f"unknown method {describe_value(method)}; expected one of "
-                   + ", ".join(m.value for m in RectifyMethod))
-    method = RectifyMethod(method)
+    method = field_enum(require_field(value, "method", where, f), f"{f}method", where, RectifyMethod, "method")
     size = require_field(value, "image_size", where, f)
     if not isinstance(size, list) or len(size) != 2:
         raise bad_field(where, f"{f}image_size", f"expected [width, height] in pixels, got {describe_value(size)}")
@@ -504,10 +501,7 @@ def stereo_calibration_from_dict(data: Any, *, where: str) -> StereoCalibration:
     rect = rectification_from_dict(require_field(data, "rectification", where), where, rig=rig)
     if rect is None:
         raise bad_field(where, "rectification", "a stereo calibration record needs its rectification, got null")
-    verdict = field_string(require_field(data, "verdict", where), "verdict", where)
-    if verdict not in {v.value for v in Verdict}:
-        raise bad_field(where, "verdict", f"unknown verdict {describe_value(verdict)}; expected one of "
-                   + ", ".join(v.value for v in Verdict))
+    verdict = field_enum(require_field(data, "verdict", where), "verdict", where, Verdict, "verdict")
     reasons = field_list(require_field(data, "reasons", where), "reasons", where)
     pairs = field_list(require_field(data, "pairs", where), "pairs", where)
     depth = field_list(require_field(data, "depth_uncertainty", where), "depth_uncertainty", where)
@@ -530,7 +524,7 @@ def stereo_calibration_from_dict(data: Any, *, where: str) -> StereoCalibration:
         rotation_std_deg=number("rotation_std_deg"),
         depth_uncertainty=tuple(_depth_from_dict(d, f"depth_uncertainty[{i}]", where) for i, d in enumerate(depth)),
         disparity_sigma_px=number("disparity_sigma_px"),
-        verdict=Verdict(verdict),
+        verdict=verdict,
         reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         # added after the first files were written: optional, with the dataclass's defaults
         **{key: field_string(data[key], key, where) for key in _STEREO_LATER_STRINGS if key in data},  # type: ignore[arg-type]

@@ -31,10 +31,10 @@ from epipolar.core.errors import InputError
 from epipolar.io.fields import (
     bad_field,
     field_array,
+    field_enum,
     field_integer,
     field_number,
     field_object,
-    field_string,
     require_field,
 )
 
@@ -67,10 +67,7 @@ def covariance_from_dict(value: Any, model: LensModel, where: str) -> Projection
     if block.get("parameters") != names:
         raise bad_field(where, f"{f}.parameters", f"expected the {model} model's {names!r}, got "
                         f"{block.get('parameters')!r}")
-    method = field_string(require_field(block, "method", where, f"{f}."), f"{f}.method", where)
-    if method not in {m.value for m in FrameMethod}:
-        raise bad_field(where, f"{f}.method", f"unknown method {method!r}; expected one of "
-                        + ", ".join(m.value for m in FrameMethod))
+    method = field_enum(require_field(block, "method", where, f"{f}."), f"{f}.method", where, FrameMethod, "method").value
     n = len(names)
     matrix = field_array(require_field(block, "matrix", where, f"{f}."), f"{f}.matrix", where, shape=(n, n))
     noise = field_number(require_field(block, "noise_px", where, f"{f}."), f"{f}.noise_px", where)
