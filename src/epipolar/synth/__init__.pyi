@@ -83,9 +83,11 @@ from .options import check_type as check_type
 from .rays import RAY_CACHE_SIZE as RAY_CACHE_SIZE
 from .rays import ROUND_TRIP_TOL_PX as ROUND_TRIP_TOL_PX
 from .rays import camera_key as camera_key
+from .rays import per_camera_cache as per_camera_cache
 from .rays import ray_map as ray_map
 from .rays import sample_weights as sample_weights
 from .rays import unproject_checked as unproject_checked
+from .rays import unproject_in_threads as unproject_in_threads
 from .scenes import CENTRE_CACHE_SIZE as CENTRE_CACHE_SIZE
 from .scenes import CHUNK_RAYS as CHUNK_RAYS
 from .scenes import DEFAULT_OPTIONS as DEFAULT_OPTIONS

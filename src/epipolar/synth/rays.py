@@ -3,17 +3,21 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
 
 import numpy as np
 
 from epipolar.core.camera import CameraModel
 
 __all__ = [
-    "camera_key", "RAY_CACHE_SIZE", "ray_map", "ROUND_TRIP_TOL_PX", "sample_weights", "unproject_checked",
+    "camera_key", "per_camera_cache", "RAY_CACHE_SIZE", "ray_map", "ROUND_TRIP_TOL_PX", "sample_weights",
+    "unproject_checked", "unproject_in_threads",
 ]
 
 
@@ -24,15 +28,52 @@ ROUND_TRIP_TOL_PX = 1e-3
 
 RAY_CACHE_SIZE = 8  # cameras; 15 MB each at 1280x960
 
-_ray_cache: OrderedDict = OrderedDict()
-
-_ray_lock = threading.Lock()
+_Arrays = TypeVar("_Arrays", bound=tuple[np.ndarray, ...])
 
 
-def camera_key(camera: CameraModel) -> tuple:
+def camera_key(camera: CameraModel) -> tuple[str, tuple[int, int], bytes, bytes]:
     return (camera.model.value, camera.image_size.cv, camera.K.tobytes(), camera.dist.tobytes())
 
 
+def per_camera_cache(size: int) -> Callable[[Callable[[CameraModel], _Arrays]], Callable[[CameraModel], _Arrays]]:
+    """Keep what a function of a camera returns (a tuple of arrays, made read-only) for the last ``size``
+    cameras it was called with (:func:`camera_key`; least recently used dropped first; thread-safe)."""
+
+    def decorate(fn: Callable[[CameraModel], _Arrays]) -> Callable[[CameraModel], _Arrays]:
+        cache: OrderedDict[tuple[str, tuple[int, int], bytes, bytes], _Arrays] = OrderedDict()
+        lock = threading.Lock()
+
+        @functools.wraps(fn)
+        def cached(camera: CameraModel) -> _Arrays:
+            key = camera_key(camera)
+            with lock:
+                if key in cache:
+                    cache.move_to_end(key)
+                    return cache[key]
+            result = fn(camera)
+            for arr in result:
+                arr.setflags(write=False)
+            with lock:
+                cache[key] = result
+                while len(cache) > size:
+                    cache.popitem(last=False)
+            return result
+
+        return cached
+
+    return decorate
+
+
+def unproject_in_threads(camera: CameraModel, pixels: np.ndarray) -> np.ndarray:
+    """:func:`unproject_checked` of many pixels, in a few threads (OpenCV releases the GIL)."""
+    n_jobs = max(1, min(8, os.cpu_count() or 1, len(pixels) // 50_000))
+    if n_jobs == 1:
+        return unproject_checked(camera, pixels)
+    with ThreadPoolExecutor(n_jobs) as pool:
+        return np.concatenate(list(pool.map(lambda part: unproject_checked(camera, part), np.array_split(pixels, n_jobs))))
+
+
+@per_camera_cache(RAY_CACHE_SIZE)
 def ray_map(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
     """Unit rays through the pixel corners, and whether each is trustworthy (cached).
 
@@ -45,31 +86,11 @@ def ray_map(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
         False where the lens model cannot un-project (outside a fisheye's field); those
         rays are zero.
     """
-    key = camera_key(camera)
-    with _ray_lock:
-        if key in _ray_cache:
-            _ray_cache.move_to_end(key)
-            return _ray_cache[key]
     w, h = camera.image_size.cv
     ys, xs = np.mgrid[0 : h + 1, 0 : w + 1].astype(np.float64) - 0.5
-    corners_px = np.column_stack([xs.ravel(), ys.ravel()])
-    # OpenCV releases the GIL: un-project the rows in a few threads.
-    n_jobs = max(1, min(8, os.cpu_count() or 1, len(corners_px) // 50_000))
-    parts = np.array_split(corners_px, n_jobs)
-    if n_jobs == 1:
-        rays = unproject_checked(camera, corners_px)
-    else:
-        with ThreadPoolExecutor(n_jobs) as pool:
-            rays = np.concatenate(list(pool.map(lambda part: unproject_checked(camera, part), parts)))
+    rays = unproject_in_threads(camera, np.column_stack([xs.ravel(), ys.ravel()]))
     valid = rays[:, 2] > 0
-    result = (rays.astype(np.float32).reshape(h + 1, w + 1, 3), valid.reshape(h + 1, w + 1))
-    for arr in result:
-        arr.setflags(write=False)
-    with _ray_lock:
-        _ray_cache[key] = result
-        while len(_ray_cache) > RAY_CACHE_SIZE:
-            _ray_cache.popitem(last=False)
-    return result
+    return rays.astype(np.float32).reshape(h + 1, w + 1, 3), valid.reshape(h + 1, w + 1)
 
 
 def unproject_checked(camera: CameraModel, pixels: np.ndarray) -> np.ndarray:

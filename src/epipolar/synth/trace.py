@@ -5,8 +5,6 @@ camera, and the rendered image.
 from __future__ import annotations
 
 import os
-import threading
-from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
@@ -18,7 +16,7 @@ from epipolar.core.geometry import Pose
 from epipolar.stereo.rectification import Rectification
 from epipolar.synth.boards import lighting
 from epipolar.synth.options import RenderOptions, check_type
-from epipolar.synth.rays import ray_map, sample_weights, unproject_checked
+from epipolar.synth.rays import per_camera_cache, ray_map, sample_weights, unproject_in_threads
 from epipolar.synth.scenes import (
     CENTRE_CACHE_SIZE,
     CHUNK_RAYS,
@@ -140,37 +138,14 @@ def _trace_depth(tracer: _Tracer, rays: np.ndarray, ok: np.ndarray) -> tuple[np.
     return z, index
 
 
-# Exact (not interpolated) rays through the pixel centres, per camera.
-_centre_cache: OrderedDict = OrderedDict()
-
-_centre_lock = threading.Lock()
-
-
+@per_camera_cache(CENTRE_CACHE_SIZE)
 def _centre_rays(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
-    """(H*W, 3) float64 unit rays through the pixel centres (row by row) and (H*W,) validity."""
-    key = (camera.model.value, camera.image_size.cv, camera.K.tobytes(), camera.dist.tobytes())
-    with _centre_lock:
-        if key in _centre_cache:
-            _centre_cache.move_to_end(key)
-            return _centre_cache[key]
+    """(H*W, 3) float64 unit rays through the pixel centres (row by row) and (H*W,) validity: exact, not
+    interpolated (cached)."""
     w, h = camera.image_size.cv
     ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
-    px = np.column_stack([xs.ravel(), ys.ravel()])
-    n_jobs = max(1, min(8, os.cpu_count() or 1, len(px) // 50_000))
-    if n_jobs == 1:
-        rays = unproject_checked(camera, px)
-    else:  # OpenCV releases the GIL
-        with ThreadPoolExecutor(n_jobs) as pool:
-            rays = np.concatenate(list(pool.map(lambda part: unproject_checked(camera, part),
-                                                np.array_split(px, n_jobs))))
-    result = (rays, rays[:, 2] > 0)
-    for a in result:
-        a.setflags(write=False)
-    with _centre_lock:
-        _centre_cache[key] = result
-        while len(_centre_cache) > CENTRE_CACHE_SIZE:
-            _centre_cache.popitem(last=False)
-    return result
+    rays = unproject_in_threads(camera, np.column_stack([xs.ravel(), ys.ravel()]))
+    return rays, rays[:, 2] > 0
 
 
 def _camera_trace(camera, scene, camera_from_scene) -> tuple[np.ndarray, np.ndarray]:
