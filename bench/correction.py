@@ -103,8 +103,7 @@ def _synthetic(folder: Path, size: ImageSize, num, met, key, cmd) -> tuple[list[
                      num(true["vertical_px"], 3), str(fix["n_matches"]), f"{100 * before_err:.2f}",
                      f"**{100 * err:.3f}**", f"measured {100 * valid:.0f} %", met(ok), cmd(key)])
     # the good rig: never corrected
-    code, result = _check(folder / "true.json", str(lp), str(rp), "--fix", "-o", str(folder / "fixed.json"))
-    applied = (int(code == 0), int(result.get("status") == "calibration-suspect"))
+    applied = _good_rig(folder / "true.json", str(lp), str(rp), folder / "fixed.json")
     # one far plane: refused with the reason
     far = plane_scene(rig, 10.0)
     fl, fr = folder / "far_l.png", folder / "far_r.png"
@@ -115,6 +114,23 @@ def _synthetic(folder: Path, size: ImageSize, num, met, key, cmd) -> tuple[list[
     refusals = [[f"synthetic {size}", "one plane at 10 m, pitch 0.5°", str(code), fix.get("refusal", "–"),
                  fix.get("reason", "–"), met(code == 5 and fix.get("refusal") == "one-distance"), cmd(key)]]
     return rows, refusals, applied
+
+
+def _good_rig(rig_path: Path, left: str, right: str, out: Path) -> tuple[int, int]:
+    """``check --fix`` of a rig that needs no correction: (1 if it corrected it anyway, 1 if it called it suspect)."""
+    code, result = _check(rig_path, left, right, "--fix", "-o", str(out))
+    return int(code == 0), int(result.get("status") == "calibration-suspect")
+
+
+def _real_row(label: str, kind: str, deg: float, code: int, fix: dict, true: dict, num, met, key, cmd) -> list[str]:
+    """One row of a real set turned by ``deg`` of ``kind``: what ``check --fix`` fitted against the true rig."""
+    after = fix.get("vertical_error_after", {}).get("median_px", math.nan)
+    got = fix.get("pitch_deg" if kind == "pitch" else "roll_deg") or math.nan
+    ok = code == 0 and after <= true["vertical_px"] + 0.1
+    return [label, f"{kind} {deg:g}°",
+            f"{got:+.3f} ± {fix.get(kind + '_std_deg') or 0:.4f}°" if code == 0 else fix.get("reason", "?"),
+            num(fix.get("vertical_error_before", {}).get("median_px"), 2), f"**{num(after, 3)}**",
+            num(true["vertical_px"], 3), str(fix.get("n_matches", 0)), "–", "–", "–", met(ok), cmd(key)]
 
 
 def _opencv(ctx, folder: Path, num, met, key, cmd) -> tuple[list[list[str]], int, int]:
@@ -133,20 +149,11 @@ def _opencv(ctx, folder: Path, num, met, key, cmd) -> tuple[list[list[str]], int
         believed = rotate_right_camera(rig, rect, *_turn(kind, deg))
         save_rig(folder / "sample_believed.json", believed)
         code, fix = _fix(folder / "sample_believed.json", lefts, rights, folder / "sample_fixed.json")
-        after = fix.get("vertical_error_after", {}).get("median_px", math.nan)
-        got = fix.get("pitch_deg" if kind == "pitch" else "roll_deg") or math.nan
-        ok = code == 0 and after <= true["vertical_px"] + 0.1
-        rows.append([f"OpenCV sample, {len(pairs)} pairs", f"{kind} {deg:g}°",
-                     f"{got:+.3f} ± {fix.get(kind + '_std_deg') or 0:.4f}°" if code == 0 else fix.get("reason", "?"),
-                     num(fix.get("vertical_error_before", {}).get("median_px"), 2), f"**{num(after, 3)}**",
-                     num(true["vertical_px"], 3), str(fix.get("n_matches", 0)), "–", "–", "–", met(ok), cmd(key)])
+        rows.append(_real_row(f"OpenCV sample, {len(pairs)} pairs", kind, deg, code, fix, true, num, met, key, cmd))
     applied = tried = suspect = 0
     for p in pairs:  # the good rig, pair by pair: never corrected
-        code, result = _check(folder / "sample_true.json", str(p.left_path), str(p.right_path), "--fix", "-o",
-                              str(folder / "sample_fixed.json"))
-        applied += int(code == 0)
-        suspect += int(result.get("status") == "calibration-suspect")
-        tried += 1
+        fixed, suspected = _good_rig(folder / "sample_true.json", str(p.left_path), str(p.right_path), folder / "sample_fixed.json")
+        applied, suspect, tried = applied + fixed, suspect + suspected, tried + 1
     return rows, (applied, suspect), tried
 
 
@@ -172,11 +179,8 @@ def _middlebury(ctx, folder: Path, num, met, key, cmd) -> tuple[list[list[str]],
         lp, rp = folder / "mb_l.png", folder / "mb_r.png"
         cv2.imwrite(str(lp), scene.left)
         cv2.imwrite(str(rp), scene.right)
-        code, result = _check(folder / "mb_believed.json", str(lp), str(rp), "--fix", "-o",
-                              str(folder / "mb_fixed.json"))  # the good rig
-        applied += int(code == 0)
-        suspect += int(result.get("status") == "calibration-suspect")
-        tried += 1
+        fixed, suspected = _good_rig(folder / "mb_believed.json", str(lp), str(rp), folder / "mb_fixed.json")
+        applied, suspect, tried = applied + fixed, suspect + suspected, tried + 1
         h, w = scene.left.shape[:2]
         K = rig.right.K
         for kind, deg in TURNS:
@@ -190,13 +194,7 @@ def _middlebury(ctx, folder: Path, num, met, key, cmd) -> tuple[list[list[str]],
             save_rig(folder / "mb_true.json", true_rig, rectification=true_rect)
             _, true = _check(folder / "mb_true.json", str(lp), str(rp))
             code, fix = _fix(folder / "mb_believed.json", str(lp), str(rp), folder / "mb_fixed.json")
-            after = fix.get("vertical_error_after", {}).get("median_px", math.nan)
-            got = fix.get("pitch_deg" if kind == "pitch" else "roll_deg") or math.nan
-            ok = code == 0 and after <= true["vertical_px"] + 0.1
-            rows.append([f"Middlebury {scene.name} ({how})", f"{kind} {deg:g}°",
-                         f"{got:+.3f} ± {fix.get(kind + '_std_deg') or 0:.4f}°" if code == 0 else fix.get("reason", "?"),
-                         num(fix.get("vertical_error_before", {}).get("median_px"), 2), f"**{num(after, 3)}**",
-                         num(true["vertical_px"], 3), str(fix.get("n_matches", 0)), "–", "–", "–", met(ok), cmd(key)])
+            rows.append(_real_row(f"Middlebury {scene.name} ({how})", kind, deg, code, fix, true, num, met, key, cmd))
         cv2.imwrite(str(rp), scene.right)
     return rows, (applied, suspect), tried
 
