@@ -130,7 +130,6 @@ __all__ = [
     "RunSummary", "STOP_SIGNALS", "time_cycles",
 ]
 
-
 log = logging.getLogger(__name__)
 
 
@@ -155,8 +154,8 @@ class RunOptions:
     min_valid_fraction : float
     near_m, far_m : float
         Working range, metres: sets the disparity range.
-    preset : str
-        Disparity preset (``fast``, ``balanced``, ``quality``).
+    preset, matcher : str
+        Disparity preset (``fast``, ``balanced``, ``quality``); matcher (``sgbm``, ``bm``, ``mccnn``).
     health_every : int
         Check the calibration on the first good cycle and then every this many good cycles.
     retry : int
@@ -191,6 +190,7 @@ class RunOptions:
     near_m: float = 1.0
     far_m: float = 10.0
     preset: str = "fast"
+    matcher: str = "sgbm"
     health_every: int = 10
     retry: int = 0
     retry_delay_s: float = 1.0
@@ -385,9 +385,9 @@ class RunMode:
         self.rect = rectify_calibrated(rig) if rect is None else rect
         self.calibration = calibration
         o = self.options
-        self.work = PairWork(rig, self.rect, disparity=DisparityOptions.preset(o.preset), near_m=o.near_m,
-                             far_m=o.far_m, calibration=calibration, n_sectors=o.n_sectors, percentile=o.percentile,
-                             rows=o.rows, min_valid_fraction=o.min_valid_fraction)
+        self.work = PairWork(rig, self.rect, disparity=DisparityOptions.preset(o.preset, matcher=o.matcher),
+                             near_m=o.near_m, far_m=o.far_m, calibration=calibration, n_sectors=o.n_sectors,
+                             percentile=o.percentile, rows=o.rows, min_valid_fraction=o.min_valid_fraction)
         self.out = Path(out)
         self.monitor = monitor
         self.rig_path = str(rig_path)

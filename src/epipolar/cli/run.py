@@ -17,7 +17,7 @@ from epipolar.apps.show import ShowKind
 from epipolar.apps.triggers import continuous_trigger, lines_trigger, period_trigger
 from epipolar.cli._common import RANGE, ParsedType, SourceCommand, guard_outputs
 from epipolar.core.errors import InputError
-from epipolar.depth.disparity import Preset
+from epipolar.depth.disparity import Matcher, Preset
 from epipolar.io.rig_file import load_rig_corrections, load_rig_file
 from epipolar.sources.stereo import open_pairs
 from epipolar.stereo.rectification import rectify_calibrated
@@ -82,6 +82,9 @@ def _line(result: CycleResult) -> str:
                    "the sky and the ground).")
 @click.option("--preset", type=click.Choice([p.value for p in Preset]), default="fast", show_default=True,
               help="Disparity settings.")
+@click.option("--matcher", type=click.Choice([m.value for m in Matcher]), default=Matcher.SGBM.value, show_default=True,
+              help="sgbm, bm, or mccnn: a learned matching cost (MC-CNN) with semi-global matching; fewer errors on "
+                   "new scenes, several times SGBM's time (docs/learned-depth.md).")
 @click.option("--health-every", type=click.IntRange(1, None), default=10, show_default=True,
               help="Check the calibration on the first cycle and then every N good cycles.")
 @click.option("--no-health", is_flag=True, help="Do not check the calibration.")
@@ -101,7 +104,7 @@ def _line(result: CycleResult) -> str:
               help="Folder for the --show pictures (edges.png, ...). Default: the folder of --out.")
 @click.option("-q", "--quiet", is_flag=True, help="No line per cycle (warnings and the final message still).")
 def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles, n_sectors, percentile, range_m,
-        rows, preset, health_every, no_health, auto_correct, retry, retry_delay_s, jsonl, show, show_dir,
+        rows, preset, matcher, health_every, no_health, auto_correct, retry, retry_delay_s, jsonl, show, show_dir,
         quiet) -> int:
     """Measure the distance to the nearest obstacle per sector, cycle after cycle, into a file.
 
@@ -153,7 +156,7 @@ def run(rig_path, out_path, left, right, sbs, trigger, every_s, once, max_cycles
                          "calibrate the rig with 'epipolar calibrate-stereo'")
     near_m, far_m = range_m
     options = RunOptions(n_sectors=n_sectors, percentile=percentile, rows=rows, near_m=near_m, far_m=far_m,
-                         preset=preset, health_every=health_every, retry=retry, retry_delay_s=retry_delay_s,
+                         preset=preset, matcher=matcher, health_every=health_every, retry=retry, retry_delay_s=retry_delay_s,
                          max_cycles=1 if once else max_cycles, jsonl=jsonl, show=tuple(show), show_dir=show_dir,
                          auto_correct=auto_correct)
     monitor = _monitor(rig, rect, calibration, not no_health)

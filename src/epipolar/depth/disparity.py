@@ -44,6 +44,7 @@ import numpy as np
 
 from epipolar.core.checks import check_int, describe_value, is_real
 from epipolar.core.errors import InputError
+from epipolar.depth.learned import LearnedWeights
 from epipolar.depth.refine import fill_holes, refine_disparity
 
 if TYPE_CHECKING:
@@ -65,10 +66,13 @@ _STRIP_BLOCK = 9
 
 
 class Matcher(enum.StrEnum):
-    """``sgbm``: semi-global matching (default). ``bm``: block matching (faster, grey only, more holes)."""
+    """``sgbm``: semi-global matching (default). ``bm``: block matching (faster, grey only, more holes).
+    ``mccnn``: a learned matching cost (MC-CNN) aggregated by semi-global matching
+    (:mod:`epipolar.depth.learned`; slower, fewer errors on scenes nobody tuned it to)."""
 
     SGBM = "sgbm"
     BM = "bm"
+    MCCNN = "mccnn"
 
 
 class SgbmMode(enum.StrEnum):
@@ -148,6 +152,14 @@ class DisparityOptions:
         run, so it costs about two matchings); gives a confidence map.
     wls_lambda, wls_sigma : float
         The WLS filter's smoothness and edge sensitivity.
+    weights : str
+        ``mccnn`` only: the network's weights (:class:`~epipolar.depth.learned.LearnedWeights`:
+        ``mb``, ``mb-full``, ``dfc``; which scenes each was trained on is said there).
+    sgm_paths : int
+        ``mccnn`` only: 8 or 4 aggregation paths.
+    cost_p1, cost_p2 : float
+        ``mccnn`` only: SGM penalties for a disparity step of one pixel and of more, in units
+        of the learned cost (one minus the cosine similarity of two pixels' features).
     """
 
     matcher: Matcher = Matcher.SGBM
@@ -172,9 +184,14 @@ class DisparityOptions:
     wls: bool = False
     wls_lambda: float = 8000.0
     wls_sigma: float = 1.5
+    weights: LearnedWeights = LearnedWeights.MB
+    sgm_paths: int = 8
+    cost_p1: float = 0.2
+    cost_p2: float = 1.6
 
     def __post_init__(self) -> None:
-        for name, enum_type in (("matcher", Matcher), ("mode", SgbmMode), ("lr_check", LRCheck)):
+        for name, enum_type in (("matcher", Matcher), ("mode", SgbmMode), ("lr_check", LRCheck),
+                                ("weights", LearnedWeights)):
             value = getattr(self, name)
             try:
                 object.__setattr__(self, name, enum_type(value))
@@ -203,10 +220,16 @@ class DisparityOptions:
                 check_int(value, name, low=0, what="a non-negative whole number or None")
         if self.p1 is not None and self.p2 is not None and self.p2 <= self.p1:
             raise InputError(f"p2 ({self.p2}) must be larger than p1 ({self.p1})")
-        for name in ("lr_tolerance_px", "wls_lambda", "wls_sigma"):
+        for name in ("lr_tolerance_px", "wls_lambda", "wls_sigma", "cost_p2"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise InputError(f"{name}: expected a positive number, got {value!r}")
+        if not is_real(self.cost_p1) or not 0 <= self.cost_p1 < self.cost_p2:
+            raise InputError(f"cost_p1: expected a number from 0 to below cost_p2 ({self.cost_p2}), got {self.cost_p1!r}")
+        if self.sgm_paths not in (4, 8):
+            raise InputError(f"sgm_paths: expected 4 or 8, got {self.sgm_paths!r}")
+        if self.matcher is Matcher.MCCNN and self.wls:
+            raise InputError("wls: the WLS filter needs OpenCV's matchers (sgbm, bm), not mccnn")
 
     @classmethod
     def preset(cls, name: Preset | str = Preset.BALANCED, **overrides) -> DisparityOptions:
@@ -425,10 +448,19 @@ class DisparityMatcher:
         self._left: Any = None  # cv2.StereoBM or cv2.StereoSGBM once built
         self._right: Any = None
         self._strip: Any = None  # the right matcher of the strip check
+        self._learned: Any = None  # the learned cost (matcher mccnn)
+        self._raw_right: Any = None  # the last right-to-left disparity (for WLS)
         self._workspace: dict = {}
 
     def _build(self, channels: int) -> None:
         o = self.options
+        if o.matcher is Matcher.MCCNN:
+            from epipolar.depth.learned import LearnedCost
+
+            self._learned = LearnedCost(weights=o.weights, p1=float(o.cost_p1), p2=float(o.cost_p2), paths=o.sgm_paths)
+            self._left = self._right = self._strip = None
+            self._channels = channels
+            return
         if o.matcher is Matcher.BM:
             m: Any = cv2.StereoBM_create(  # type: ignore[attr-defined]
                 numDisparities=o.num_disparities, blockSize=o.block_size)
@@ -486,7 +518,75 @@ class DisparityMatcher:
             self._build(channels)
         times: dict[str, float] = {}
         t0 = t = time.perf_counter()
+        if self._learned is not None:
+            d = self._match_learned(left, right, times)
+        else:
+            d = self._match_opencv(left, right, times)
 
+        t = time.perf_counter()
+        d = refine_disparity(left, right, d, iterations=o.refine_iterations, window=o.refine_window,
+                             workspace=self._workspace)
+        times["refine"] = time.perf_counter() - t
+        measured = np.isfinite(d)
+
+        confidence = None
+        if o.wls:
+            t = time.perf_counter()
+            # Not createDisparityWLSFilter(matcher): that one also switches off the matcher's
+            # own left-right check and speckle filter, for every later call.
+            wls = cv2.ximgproc.createDisparityWLSFilterGeneric(True)
+            wls.setDepthDiscontinuityRadius(int(math.ceil(0.33 * o.block_size)))
+            wls.setLambda(float(o.wls_lambda))
+            wls.setSigmaColor(float(o.wls_sigma))
+            invalid_raw = (o.min_disparity - 1) * _FIXED
+            fixed = np.where(measured, np.round(d * _FIXED), invalid_raw).astype(np.int16)
+            filtered = wls.filter(fixed, left, disparity_map_right=self._raw_right).astype(np.float32) / np.float32(_FIXED)
+            confidence = (wls.getConfidenceMap().astype(np.float32) / np.float32(255.0)).clip(0, 1)
+            filtered[filtered <= o.min_disparity - 1] = np.nan
+            # Keep the refined value where it was measured; WLS supplies the rest.
+            d = np.where(measured, d, filtered).astype(np.float32)
+            times["wls"] = time.perf_counter() - t
+
+        if o.fill:
+            t = time.perf_counter()
+            d = fill_holes(d)
+            times["fill"] = time.perf_counter() - t
+
+        if self.vertical:
+            d, measured = np.ascontiguousarray(d.T), np.ascontiguousarray(measured.T)
+            if confidence is not None:
+                confidence = np.ascontiguousarray(confidence.T)
+        times["total"] = time.perf_counter() - t0
+        return DisparityMap(disparity=d, measured=measured, confidence=confidence, options=o, time_s=times)
+
+    def _match_learned(self, left: np.ndarray, right: np.ndarray, times: dict) -> np.ndarray:
+        """The learned cost's disparity (before refinement), checked left against right and despeckled."""
+        o = self.options
+        t = time.perf_counter()
+        d, d_right = self._learned(left, right, o.min_disparity, o.num_disparities)
+        times["match"] = time.perf_counter() - t
+        t = time.perf_counter()
+        width = d.shape[1]
+        # a match whose window reaches past the right image's edge is a guess (as with padding above)
+        edge = max(5, o.refine_window // 2 if o.refine_iterations else 0)
+        xs = np.arange(width, dtype=np.float32)[None, :]
+        with np.errstate(invalid="ignore"):
+            d[(xs - d < edge - 0.5) | (xs - d > width - 0.5 - edge)] = np.nan
+        if o.lr_check is not LRCheck.OFF:  # internal and full alike: the right disparity comes from the same volume
+            d = _lr_consistent_right(d, d_right, o.lr_tolerance_px)
+        if o.speckle_window > 0:
+            fixed = np.where(np.isfinite(d), np.round(d * _FIXED), (o.min_disparity - 1) * _FIXED).astype(np.int16)
+            cv2.filterSpeckles(fixed, (o.min_disparity - 1) * _FIXED, o.speckle_window, o.speckle_range * _FIXED)
+            d[fixed == (o.min_disparity - 1) * _FIXED] = np.nan
+        times["lr"] = time.perf_counter() - t
+        self._raw_right = None
+        return d
+
+    def _match_opencv(self, left: np.ndarray, right: np.ndarray, times: dict) -> np.ndarray:
+        """OpenCV's matcher's disparity (before refinement), with the blind strip recovered."""
+        o = self.options
+        width = left.shape[1]
+        t = time.perf_counter()
         pad_l, pad_r = _padding(o) if o.edge_padding else (0, 0)
         if pad_l or pad_r:
             left_p, right_p = (cv2.copyMakeBorder(im, 0, 0, pad_l, pad_r, cv2.BORDER_REPLICATE) for im in (left, right))
@@ -519,41 +619,8 @@ class DisparityMatcher:
             t = time.perf_counter()
             d = self._check_strip(d, left_p, right_p, pad_l)
             times["strip"] = time.perf_counter() - t
-
-        t = time.perf_counter()
-        d = refine_disparity(left, right, d, iterations=o.refine_iterations, window=o.refine_window,
-                             workspace=self._workspace)
-        times["refine"] = time.perf_counter() - t
-        measured = np.isfinite(d)
-
-        confidence = None
-        if o.wls:
-            t = time.perf_counter()
-            # Not createDisparityWLSFilter(matcher): that one also switches off the matcher's
-            # own left-right check and speckle filter, for every later call.
-            wls = cv2.ximgproc.createDisparityWLSFilterGeneric(True)
-            wls.setDepthDiscontinuityRadius(int(math.ceil(0.33 * o.block_size)))
-            wls.setLambda(float(o.wls_lambda))
-            wls.setSigmaColor(float(o.wls_sigma))
-            fixed = np.where(measured, np.round(d * _FIXED), invalid_raw).astype(np.int16)
-            filtered = wls.filter(fixed, left, disparity_map_right=raw_right).astype(np.float32) / np.float32(_FIXED)
-            confidence = (wls.getConfidenceMap().astype(np.float32) / np.float32(255.0)).clip(0, 1)
-            filtered[filtered <= o.min_disparity - 1] = np.nan
-            # Keep the refined value where it was measured; WLS supplies the rest.
-            d = np.where(measured, d, filtered).astype(np.float32)
-            times["wls"] = time.perf_counter() - t
-
-        if o.fill:
-            t = time.perf_counter()
-            d = fill_holes(d)
-            times["fill"] = time.perf_counter() - t
-
-        if self.vertical:
-            d, measured = np.ascontiguousarray(d.T), np.ascontiguousarray(measured.T)
-            if confidence is not None:
-                confidence = np.ascontiguousarray(confidence.T)
-        times["total"] = time.perf_counter() - t0
-        return DisparityMap(disparity=d, measured=measured, confidence=confidence, options=o, time_s=times)
+        self._raw_right = raw_right
+        return d
 
     def _check_strip(self, d: np.ndarray, left_p: np.ndarray, right_p: np.ndarray, pad_l: int) -> np.ndarray:
         """The left–right check of the columns OpenCV would leave blind.
@@ -637,6 +704,21 @@ def _lr_consistent(d_left: np.ndarray, raw_right: np.ndarray, tolerance_px: floa
     # partners would lie beyond the left image's edge): no verdict there, keep the value.
     blind = inside & np.isnan(partner) & (x_match >= w - max_disparity)
     ok = (inside & (np.abs(partner - d_left) <= tolerance_px)) | blind
+    return np.where(ok, d_left, np.float32(np.nan)).astype(np.float32)
+
+
+def _lr_consistent_right(d_left: np.ndarray, d_right: np.ndarray, tolerance_px: float) -> np.ndarray:
+    """NaN where the right image's disparity ``d_right`` at the matched pixel ``x - d`` (whole
+    pixels, NaN for none) differs from the left one by more than ``tolerance_px``."""
+    h, w = d_left.shape
+    xs = np.arange(w, dtype=np.float32)[None, :]
+    x_match = np.rint(xs - np.nan_to_num(d_left, nan=-1e6)).astype(np.int64)
+    inside = np.isfinite(d_left) & (x_match >= 0) & (x_match < w)
+    rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
+    partner = np.full((h, w), np.nan, np.float32)
+    partner[inside] = d_right[rows[inside], x_match[inside]]
+    with np.errstate(invalid="ignore"):
+        ok = inside & (np.abs(partner - d_left) <= tolerance_px)
     return np.where(ok, d_left, np.float32(np.nan)).astype(np.float32)
 
 

@@ -15,6 +15,7 @@ uncertainty — set up once (maps, matcher) and called per pair, as run mode doe
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -29,6 +30,7 @@ from epipolar.depth.disparity import (
     DisparityMap,
     DisparityMatcher,
     DisparityOptions,
+    Matcher,
     disparity_range,
 )
 from epipolar.stereo.rectification import Rectification
@@ -315,24 +317,35 @@ class StereoDepth:
         Its depth uncertainty's calibration part goes into ``sigma_m``; its
         ``disparity_sigma_px`` is the matching noise unless one is given.
     disparity_sigma_px : float, optional
+    matcher : Matcher or str, optional
+        Replaces the options' matcher: ``sgbm``, ``bm`` or ``mccnn`` (the learned cost,
+        :mod:`epipolar.depth.learned`).
 
     Examples
     --------
     >>> engine = StereoDepth(rig, rect, near_m=1.0, far_m=10.0)   # doctest: +SKIP
     >>> frame = engine(left_raw, right_raw)                        # doctest: +SKIP
+    >>> learned = StereoDepth(rig, rect, near_m=1.0, far_m=10.0, matcher="mccnn")   # doctest: +SKIP
     >>> np.nanmedian(frame.depth_m)                                # doctest: +SKIP
     """
 
     def __init__(self, rig: StereoRig, rect: Rectification | None = None, *,
                  options: DisparityOptions | None = None, near_m: float | None = None, far_m: float | None = None,
                  auto_range: bool = False, calibration: StereoCalibration | None = None,
-                 disparity_sigma_px: float | None = None) -> None:
+                 disparity_sigma_px: float | None = None, matcher: Matcher | str | None = None) -> None:
         from epipolar.stereo.rectification import rectify_calibrated
 
         rect = rectify_calibrated(rig) if rect is None else rect
         _metric_q(rect)
         _check_parallax(rect, calibration)
         options = DisparityOptions.preset() if options is None else options
+        if not isinstance(options, DisparityOptions):
+            raise InputError(f"options: expected DisparityOptions, got {type(options).__name__}")
+        if matcher is not None:
+            try:
+                options = dataclasses.replace(options, matcher=Matcher(matcher))
+            except ValueError:
+                raise InputError(f"matcher: {matcher!r} is not one of {', '.join(m.value for m in Matcher)}") from None
         if (near_m is None) != (far_m is None):
             raise InputError("working range: give both near_m and far_m, or neither")
         if near_m is not None and far_m is not None:
