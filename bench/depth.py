@@ -164,13 +164,13 @@ def section_planes(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     return lines
 
 
-def run_cycles(rig, rect, folder: Path, n_frames: int) -> dict:
+def run_cycles(rig, rect, folder: Path, n_frames: int, matcher: str = "sgbm") -> dict:
     """``epipolar run`` as the vehicle runs it, from two image folders: per-cycle seconds."""
     from epipolar.apps.runmode import RunMode, RunOptions
     from epipolar.sources.stereo import open_pairs
 
     times = []
-    options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", max_cycles=n_frames)
+    options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", matcher=matcher, max_cycles=n_frames)
     run = RunMode(rig, folder / "distances.txt", open_pairs(left=str(folder / "left"), right=str(folder / "right"),
                                                            read_ahead=True),
                   rect=rect, options=options, monitor=None, rig_path="bench")

@@ -39,6 +39,7 @@ import capture as capture_bench
 import correction as correction_bench
 import cycles as cycles_bench
 import depth as depth_bench
+import learned as learned_bench
 import tracking as tracking_bench
 import uncertainty as uncertainty_bench
 from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, data_label, met, num, skipped, table
@@ -83,6 +84,14 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "depth.defaults": ("depth", lambda ctx, key: depth_bench.section_defaults(
         ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
     "depth.cycles": ("depth", lambda ctx, key: cycles_bench.section_cycles(
+        ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "depth.learned": ("depth", lambda ctx, key: learned_bench.section_middlebury(
+        ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
+    "depth.learned-synthetic": ("depth", lambda ctx, key: learned_bench.section_synthetic(
+        ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "depth.learned-kitti": ("depth", lambda ctx, key: learned_bench.section_kitti(
+        ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "depth.learned-speed": ("depth", lambda ctx, key: learned_bench.section_speed(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "tracking.ball": ("tracking", lambda ctx, key: tracking_bench.section_ball(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
