@@ -8,8 +8,8 @@ Adirondack and Tsukuba are **unseen**; Cones sits in the script's test split (no
 but used to follow the training, and the issue counts it as seen: it is reported apart);
 Motorcycle, Pipes and Reindeer were **trained on**. The "dfc" weights were trained on satellite
 images only and have seen no Middlebury scene. The synthetic scenes and the KITTI frames were
-seen by no weights. Parameters (penalties 0.2 / 1.6, 8 paths) were chosen on the trained-on
-scenes only.
+seen by no weights. Parameters (penalties 0.6 / 4.8, divided by 4 at intensity edges of 20 grey
+levels, 8 paths) were chosen on the trained-on scenes only.
 """
 
 from __future__ import annotations
@@ -125,7 +125,8 @@ def section_middlebury(ctx, key: str, *, cmd, num, table, skipped, met) -> list[
                          for k in unseen) + ")", met(r_meas <= 0.7 and dens_ok), cmd(key)]])
     lines += ["", ("`mccnn` is `--matcher mccnn` with the `balanced` preset: MC-CNN's fast network (CNES's "
                    "weights) gives each pixel 64 features, the cost is one minus their cosine, 8-path semi-global "
-                   "matching (penalties 0.2 and 1.6, chosen on the trained-on scenes), arg-min and parabola, the "
+                   "matching (penalties 0.6 and 4.8, divided by 4 where the left image steps by 20 grey levels or "
+                   "more along a path; chosen on the trained-on scenes only), arg-min and parabola, the "
                    "left-right check from the same aggregated volume, speckle filter, two Gauss–Newton sub-pixel "
                    "steps and hole filling, as for SGBM. `mb`: the depthwise-separable fast network trained on "
                    "Middlebury; `dfc`: the paper's fast network trained on satellite images (Data Fusion Contest "

@@ -93,8 +93,9 @@ def test_weights_say_where_they_come_from_and_what_they_saw():
         mccnn_features(np.zeros((8, 8), np.float32))
 
 
-def _naive_sgm(C: np.ndarray, p1: float, p2: float, directions) -> np.ndarray:
-    """Hirschmüller's recursion pixel by pixel; C is (H, W, D)."""
+def _naive_sgm(C: np.ndarray, p1: float, p2: float, directions, guide=None, edge=(20.0, 4.0)) -> np.ndarray:
+    """Hirschmüller's recursion pixel by pixel; C is (H, W, D); penalties divided by edge[1] where
+    the guide image changes by edge[0] or more from the previous pixel on the path."""
     h, w, nd = C.shape
     total = np.zeros(C.shape)
     for dy, dx in directions:
@@ -109,9 +110,10 @@ def _naive_sgm(C: np.ndarray, p1: float, p2: float, directions) -> np.ndarray:
                     continue
                 prev = L[py, px]
                 m = prev.min()
-                best = np.minimum(prev, m + p2)
-                best[1:] = np.minimum(best[1:], prev[:-1] + p1)
-                best[:-1] = np.minimum(best[:-1], prev[1:] + p1)
+                f = 1.0 if guide is None or abs(guide[y, x] - guide[py, px]) < edge[0] else 1.0 / edge[1]
+                best = np.minimum(prev, m + p2 * f)
+                best[1:] = np.minimum(best[1:], prev[:-1] + p1 * f)
+                best[:-1] = np.minimum(best[:-1], prev[1:] + p1 * f)
                 L[y, x] = C[y, x] + best - m
         total += L
     return total
@@ -125,6 +127,22 @@ def test_sgm_is_hirschmullers_recursion(paths, threads, rng):
     ref = _naive_sgm(C.astype(np.float64), 0.1, 0.5, directions)
     got = sgm_aggregate(np.ascontiguousarray(C.transpose(0, 2, 1)), p1=0.1, p2=0.5, paths=paths, threads=threads)
     np.testing.assert_allclose(got.transpose(0, 2, 1), ref, atol=1e-5)
+
+
+def test_sgm_penalties_drop_at_edges_of_the_guide(rng):
+    C = rng.random((6, 8, 5)).astype(np.float32)
+    guide = rng.integers(0, 60, (6, 8)).astype(np.float32)  # about a third of the steps are edges (>= 20)
+    directions = [(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)]
+    ref = _naive_sgm(C.astype(np.float64), 0.2, 0.9, directions, guide=guide, edge=(20.0, 4.0))
+    got = sgm_aggregate(np.ascontiguousarray(C.transpose(0, 2, 1)), p1=0.2, p2=0.9, guide=guide, edge_step=20.0,
+                        edge_divisor=4.0)
+    np.testing.assert_allclose(got.transpose(0, 2, 1), ref, atol=1e-5)
+    plain = sgm_aggregate(np.ascontiguousarray(C.transpose(0, 2, 1)), p1=0.2, p2=0.9)
+    assert not np.allclose(plain, got)  # the guide made a difference
+    with pytest.raises(InputError, match="guide: expected an image of 8x6, got 6x8"):
+        sgm_aggregate(np.ascontiguousarray(C.transpose(0, 2, 1)), p1=0.2, p2=0.9, guide=guide.T)
+    with pytest.raises(InputError, match="need edge_step > 0 and edge_divisor >= 1"):
+        sgm_aggregate(np.ascontiguousarray(C.transpose(0, 2, 1)), p1=0.2, p2=0.9, guide=guide, edge_divisor=0.5)
 
 
 def test_sgm_refuses_what_it_cannot_aggregate():
@@ -204,6 +222,8 @@ def test_mccnn_options_refuse_what_does_not_fit():
         DisparityOptions(matcher="mccnn", sgm_paths=5)
     with pytest.raises(InputError, match="cost_p1: expected a number from 0 to below cost_p2"):
         DisparityOptions(matcher="mccnn", cost_p1=2.0, cost_p2=1.0)
+    with pytest.raises(InputError, match="cost_edge_divisor: expected a number >= 1, got 0.5"):
+        DisparityOptions(matcher="mccnn", cost_edge_divisor=0.5)
     with pytest.raises(InputError, match="weights: 'imagenet' is not one of mb, mb-full, dfc"):
         DisparityOptions(matcher="mccnn", weights="imagenet")
     with pytest.raises(InputError, match="matcher: 'census' is not one of sgbm, bm, mccnn"):

@@ -160,6 +160,9 @@ class DisparityOptions:
     cost_p1, cost_p2 : float
         ``mccnn`` only: SGM penalties for a disparity step of one pixel and of more, in units
         of the learned cost (one minus the cosine similarity of two pixels' features).
+    cost_edge_step, cost_edge_divisor : float
+        ``mccnn`` only: both penalties are divided by ``cost_edge_divisor`` where the left
+        image changes by ``cost_edge_step`` grey levels or more along a path (1: off).
     """
 
     matcher: Matcher = Matcher.SGBM
@@ -186,8 +189,10 @@ class DisparityOptions:
     wls_sigma: float = 1.5
     weights: LearnedWeights = LearnedWeights.MB
     sgm_paths: int = 8
-    cost_p1: float = 0.2
-    cost_p2: float = 1.6
+    cost_p1: float = 0.6
+    cost_p2: float = 4.8
+    cost_edge_step: float = 20.0
+    cost_edge_divisor: float = 4.0
 
     def __post_init__(self) -> None:
         for name, enum_type in (("matcher", Matcher), ("mode", SgbmMode), ("lr_check", LRCheck),
@@ -220,12 +225,14 @@ class DisparityOptions:
                 check_int(value, name, low=0, what="a non-negative whole number or None")
         if self.p1 is not None and self.p2 is not None and self.p2 <= self.p1:
             raise InputError(f"p2 ({self.p2}) must be larger than p1 ({self.p1})")
-        for name in ("lr_tolerance_px", "wls_lambda", "wls_sigma", "cost_p2"):
+        for name in ("lr_tolerance_px", "wls_lambda", "wls_sigma", "cost_p2", "cost_edge_step"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise InputError(f"{name}: expected a positive number, got {value!r}")
         if not is_real(self.cost_p1) or not 0 <= self.cost_p1 < self.cost_p2:
             raise InputError(f"cost_p1: expected a number from 0 to below cost_p2 ({self.cost_p2}), got {self.cost_p1!r}")
+        if not is_real(self.cost_edge_divisor) or not 1 <= self.cost_edge_divisor < math.inf:
+            raise InputError(f"cost_edge_divisor: expected a number >= 1, got {self.cost_edge_divisor!r}")
         if self.sgm_paths not in (4, 8):
             raise InputError(f"sgm_paths: expected 4 or 8, got {self.sgm_paths!r}")
         if self.matcher is Matcher.MCCNN and self.wls:
@@ -239,7 +246,8 @@ class DisparityOptions:
         hole filling (what run mode needs: distances use measured pixels only).
         ``balanced``: SGBM 3-way, two refinement steps, holes filled. ``quality``: SGBM
         with 8 paths (about twice the time and memory), three refinement steps, holes
-        filled. On the Middlebury scenes ``balanced`` and ``quality`` score alike (bad-2
+        filled. With ``matcher="mccnn"`` ``fast`` aggregates 4 paths, the others 8.
+        On the Middlebury scenes ``balanced`` and ``quality`` score alike (bad-2
         8.8 % and 8.9 %); a full left–right check or WLS make them worse after filling
         (9.8 % and 10.2 %), so neither is on by default.
 
@@ -253,7 +261,7 @@ class DisparityOptions:
         except ValueError:
             raise InputError(f"preset: {name!r} is not one of {', '.join(p.value for p in Preset)}") from None
         base = {
-            Preset.FAST: {"mode": SgbmMode.THREE_WAY, "refine_iterations": 1, "fill": False},
+            Preset.FAST: {"mode": SgbmMode.THREE_WAY, "refine_iterations": 1, "fill": False, "sgm_paths": 4},
             Preset.BALANCED: {"mode": SgbmMode.THREE_WAY, "refine_iterations": 2, "fill": True},
             Preset.QUALITY: {"mode": SgbmMode.HH, "refine_iterations": 3, "fill": True},
         }[preset]
@@ -457,7 +465,8 @@ class DisparityMatcher:
         if o.matcher is Matcher.MCCNN:
             from epipolar.depth.learned import LearnedCost
 
-            self._learned = LearnedCost(weights=o.weights, p1=float(o.cost_p1), p2=float(o.cost_p2), paths=o.sgm_paths)
+            self._learned = LearnedCost(weights=o.weights, p1=float(o.cost_p1), p2=float(o.cost_p2), paths=o.sgm_paths,
+                                        edge_step=float(o.cost_edge_step), edge_divisor=float(o.cost_edge_divisor))
             self._left = self._right = self._strip = None
             self._channels = channels
             return

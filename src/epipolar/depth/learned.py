@@ -6,7 +6,8 @@ small network of 3x3 convolutions turns every pixel of a rectified image into 64
 ``x - d`` is ``1 - <f_left(x), f_right(x - d)>`` (one minus the cosine similarity: 0 for the
 same patch, 1 for unrelated ones). Semi-global matching (Hirschmüller, PAMI 2008) then
 aggregates that cost along 8 (or 4) paths through the image, with a penalty ``p1`` for a
-disparity step of one pixel and ``p2`` for a larger one, and the disparity is the aggregated
+disparity step of one pixel and ``p2`` for a larger one (both divided by 4 where the left image
+has an intensity edge along the path, as MC-CNN's own SGM does), and the disparity is the aggregated
 cost's arg-min with a parabola through its neighbours. :class:`~epipolar.depth.disparity.DisparityMatcher`
 does the rest, as for SGBM: left-right check, speckle filter, Gauss–Newton sub-pixel
 refinement, hole filling.
@@ -176,8 +177,8 @@ def _run_rows(net: MccnnNetwork, padded: np.ndarray, y0: int, y1: int) -> np.nda
             assert X is not None
             if X.shape[0] == 1:
                 Y = layer.weight[:, :1] * X
-            else:
-                Y = layer.weight @ X
+            else:  # OpenCV's gemm: a quarter faster than NumPy's BLAS on this shape (64x64 by 64xN)
+                Y = cv2.gemm(layer.weight, X, 1.0, None, 0.0)
             Y += layer.bias[:, None]
             X = Y
         else:  # full 3x3: nine matrix products over the flattened tile, shifted by each tap
@@ -278,25 +279,49 @@ def _step(prev: np.ndarray, tmp: np.ndarray, m: np.ndarray, mp: np.ndarray, p1, 
     return tmp
 
 
-def _scan_rows(C: np.ndarray, acc: np.ndarray, p1, p2, *, reverse: bool, shifts: tuple[int, ...]) -> None:
+def _scan_rows(C: np.ndarray, acc: np.ndarray, p1, p2, *, reverse: bool, shifts: tuple[int, ...],
+               guide: np.ndarray | None = None, edge: tuple[float, float] = (0.0, 1.0)) -> None:
     """Add the costs of the paths that step from row to row of ``C`` (``(rows, D, n)``; down, or up
     with ``reverse``), moving ``shift`` pixels along each row per step (0: straight, ±1: diagonal),
     to ``acc``; the paths run stacked, one set of array operations per row for all of them.
 
     ``L(p) = C(p) + min(L(q, d), L(q, d±1) + p1, min_k L(q, k) + p2) - min_k L(q, k)``, ``q``
     the previous pixel on the path (Hirschmüller 2008); a path starts (``L = C``) where ``q``
-    falls outside the image.
+    falls outside the image. With a ``guide`` image (``(rows, n)``, grey levels) both penalties
+    are divided by ``edge[1]`` where the guide changes by ``edge[0]`` or more from ``q`` to ``p``
+    (a disparity step is likelier at an intensity edge: MC-CNN's own SGM, Zbontar & LeCun 2016).
     """
     h, nd, w = C.shape
     k = len(shifts)
+    pen1 = np.full((k, 1, w), p1, C.dtype)
+    pen2 = np.full((k, 1, w), p2, C.dtype)
+    diff = np.empty(w, C.dtype)
+    low = C.dtype.type(1.0 / edge[1])
     prev = np.full((k, nd + 2, w), _BIG, C.dtype)  # the previous row's path costs, aligned with this row
     prev[:, 1:-1] = 0  # "no previous pixel": the step adds nothing, L = C
     tmp = np.empty((k, nd, w), C.dtype)
     m = np.empty((k, 1, w), C.dtype)
     mp = np.empty_like(m)
     total = np.empty((nd, w), C.dtype)
+    y_prev = -1
     for y in (range(h - 1, -1, -1) if reverse else range(h)):
-        _step(prev, tmp, m, mp, p1, p2)
+        if guide is not None and y_prev >= 0:
+            for j, sh in enumerate(shifts):  # |guide(p) - guide(q)|, q = (y_prev, x - sh)
+                diff.fill(0)
+                a, b = guide[y], guide[y_prev]
+                if sh == 0:
+                    np.subtract(a, b, out=diff)
+                elif sh > 0:
+                    np.subtract(a[sh:], b[:-sh], out=diff[sh:])
+                else:
+                    np.subtract(a[:sh], b[-sh:], out=diff[:sh])
+                factor = np.where(np.abs(diff) >= edge[0], low, C.dtype.type(1.0))
+                np.multiply(factor, p1, out=pen1[j, 0])
+                np.multiply(factor, p2, out=pen2[j, 0])
+            _step(prev, tmp, m, mp, pen1, pen2)
+        else:
+            _step(prev, tmp, m, mp, p1, p2)
+        y_prev = y
         tmp += C[y]
         if k == 1:
             acc[y] += tmp[0]
@@ -320,6 +345,7 @@ _BIG = np.float32(1e30)
 
 
 def sgm_aggregate(cost: np.ndarray, *, p1: float, p2: float, paths: int = 8, threads: int = 2,
+                  guide: np.ndarray | None = None, edge_step: float = 20.0, edge_divisor: float = 4.0,
                   cost_t: np.ndarray | None = None, workspace: dict | None = None) -> np.ndarray:
     """Semi-global aggregation of a cost volume: the sum of ``paths`` path costs, ``(H, D, W)`` float32.
 
@@ -335,6 +361,10 @@ def sgm_aggregate(cost: np.ndarray, *, p1: float, p2: float, paths: int = 8, thr
     threads : int
         2: the horizontal paths run on a second thread (NumPy releases the GIL inside each
         step), on a transposed copy of the volume (two more volumes of memory).
+    guide : (H, W) float32 ndarray, optional
+        The left image, grey levels: where it changes by ``edge_step`` or more between two
+        neighbours on a path, both penalties are divided by ``edge_divisor`` there.
+    edge_step, edge_divisor : float
     cost_t : (W, D, H) float32 ndarray, optional
         ``cost`` turned to ``(W, D, H)``, if the caller has it (else it is made here).
     workspace : dict, optional
@@ -355,6 +385,14 @@ def sgm_aggregate(cost: np.ndarray, *, p1: float, p2: float, paths: int = 8, thr
         raise InputError(f"penalties: need 0 <= p1 < p2, got p1={p1!r}, p2={p2!r}")
     straight = (0,) if paths == 4 else (0, 1, -1)
     q1, q2 = np.float32(p1), np.float32(p2)
+    edge = (float(edge_step), float(edge_divisor))
+    g = None
+    if guide is not None:
+        g = np.asarray(guide, np.float32)
+        if g.shape != (C.shape[0], C.shape[2]):
+            raise InputError(f"guide: expected an image of {C.shape[2]}x{C.shape[0]}, got {g.shape[1]}x{g.shape[0]}")
+        if not (edge_divisor >= 1 and edge_step > 0):
+            raise InputError(f"edge: need edge_step > 0 and edge_divisor >= 1, got {edge_step!r}, {edge_divisor!r}")
     ws = {} if workspace is None else workspace
     acc = _buffer(ws, "sum", C.shape)
     acc.fill(0)
@@ -363,15 +401,16 @@ def sgm_aggregate(cost: np.ndarray, *, p1: float, p2: float, paths: int = 8, thr
 
     def scan(kind: str) -> None:
         if kind == "vertical":
-            _scan_rows(C, acc, q1, q2, reverse=False, shifts=straight)
-            _scan_rows(C, acc, q1, q2, reverse=True, shifts=straight)
+            _scan_rows(C, acc, q1, q2, reverse=False, shifts=straight, guide=g, edge=edge)
+            _scan_rows(C, acc, q1, q2, reverse=True, shifts=straight, guide=g, edge=edge)
         else:  # along the rows: the same scans over the volume turned to (W, D, H)
             Ct = cost_t
             if Ct is None:
                 Ct = _buffer(ws, "cost_t", acc_t.shape)
                 np.copyto(Ct, C.transpose(2, 1, 0))
-            _scan_rows(Ct, acc_t, q1, q2, reverse=False, shifts=(0,))
-            _scan_rows(Ct, acc_t, q1, q2, reverse=True, shifts=(0,))
+            gt = None if g is None else np.ascontiguousarray(g.T)
+            _scan_rows(Ct, acc_t, q1, q2, reverse=False, shifts=(0,), guide=gt, edge=edge)
+            _scan_rows(Ct, acc_t, q1, q2, reverse=True, shifts=(0,), guide=gt, edge=edge)
 
     if threads > 1:
         _in_threads(scan, ["vertical", "horizontal"])
@@ -403,6 +442,9 @@ class LearnedCost:
         SGM penalties in units of the cost (``1 - cosine``).
     paths : int
         4 or 8.
+    edge_step, edge_divisor : float
+        Both penalties are divided by ``edge_divisor`` where the left image changes by
+        ``edge_step`` grey levels or more along a path (1: constant penalties).
     threads : int
     max_volume_mib : float
         Memory for the cost volume and its sums, MiB: the image is matched in bands of rows
@@ -410,10 +452,12 @@ class LearnedCost:
     """
 
     weights: LearnedWeights = LearnedWeights.MB
-    p1: float = 0.2
-    p2: float = 1.6
+    p1: float = 0.6
+    p2: float = 4.8
     paths: int = 8
     threads: int = 2
+    edge_step: float = 20.0
+    edge_divisor: float = 4.0
     max_volume_mib: float = 768.0
     _workspace: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -453,7 +497,12 @@ class LearnedCost:
                                C[r - b0:r1 - b0], Ct[:, :, r - b0:r1 - b0])
 
             _in_threads(fill, [starts[k::self.threads] for k in range(max(1, min(self.threads, len(starts))))])
-            S = sgm_aggregate(C, p1=self.p1, p2=self.p2, paths=self.paths, threads=self.threads, cost_t=Ct,
+            guide = None
+            if self.edge_divisor > 1:
+                grey = left if left.ndim == 2 else cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
+                guide = grey[b0:b1].astype(np.float32)
+            S = sgm_aggregate(C, p1=self.p1, p2=self.p2, paths=self.paths, threads=self.threads, guide=guide,
+                              edge_step=self.edge_step, edge_divisor=max(self.edge_divisor, 1.0), cost_t=Ct,
                               workspace=ws)
             keep = slice(y0 - b0, y1 - b0)
             d_left[y0:y1] = _winner(S[keep], int(min_disparity))
