@@ -164,6 +164,15 @@ def section_planes(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     return lines
 
 
+def write_frames(folder: Path, left, right, n_frames: int) -> Path:
+    """``folder/left/left_000.png ..`` and ``folder/right/..``: one pair ``n_frames`` times, for run mode."""
+    for side, image in (("left", left), ("right", right)):
+        (folder / side).mkdir()
+        for i in range(n_frames):
+            cv2.imwrite(str(folder / side / f"{side}_{i:03d}.png"), image)
+    return folder
+
+
 def run_cycles(rig, rect, folder: Path, n_frames: int, matcher: str = "sgbm") -> dict:
     """``epipolar run`` as the vehicle runs it, from two image folders: per-cycle seconds."""
     from epipolar.apps.runmode import RunMode, RunOptions
@@ -200,14 +209,8 @@ def section_runmode(ctx, key: str, *, cmd, num, table, met) -> list[str]:
         left = render_scene(rig.left, scene)
         right = render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
         with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
-            folder = Path(tmp)
-            n_frames = 40
-            (folder / "left").mkdir()
-            (folder / "right").mkdir()
-            for i in range(n_frames):
-                cv2.imwrite(str(folder / "left" / f"left_{i:03d}.png"), left)
-                cv2.imwrite(str(folder / "right" / f"right_{i:03d}.png"), right)
-            result = run_cycles(rig, rect, folder, n_frames)
+            folder = write_frames(Path(tmp), left, right, 40)
+            result = run_cycles(rig, rect, folder, 40)
         engine = StereoDepth(rig, rect, options=DisparityOptions.preset("fast"), near_m=1.0, far_m=10.0)
         left_r, right_r = engine.rectify(left, right)
         sgbm = baseline_sgbm(64, 0, channels=1)

@@ -288,7 +288,7 @@ def section_kitti(ctx, key: str, *, cmd, num, table, met) -> list[str]:
 
 
 _MEMORY_SCRIPT = r"""
-import json, resource, sys, time
+import json, sys, time
 import numpy as np
 from epipolar.depth.disparity import DisparityMatcher, DisparityOptions
 w, h, n = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
@@ -297,12 +297,16 @@ base = rng.integers(0, 256, (h, w + n), dtype=np.uint8)
 import cv2
 base = cv2.GaussianBlur(base, (0, 0), 1.0)
 left, right = base[:, :w].copy(), base[:, n // 2:n // 2 + w].copy()  # a plane at disparity n / 2
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+def hwm():  # peak resident memory of this process image, MiB (ru_maxrss would count the parent's from fork)
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+before = hwm()
 t = time.perf_counter()
 m = DisparityMatcher(DisparityOptions.preset("balanced", matcher="mccnn").with_range(0, n))
 r = m(left, right)
 d = r.measured_only()
-print(json.dumps({"peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "before_mib": before / 1024,
+print(json.dumps({"peak_mib": hwm(), "before_mib": before,
                   "wall_s": time.perf_counter() - t, "measured": float(r.measured_fraction),
                   "median_px": float(np.nanmedian(d))}))
 """
@@ -334,7 +338,9 @@ def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                  f"{mem['wall_s']:.1f} s", "", "", "", f"peak memory {mem['peak_mib']:.0f} MiB (the process; "
                  f"{mem['before_mib']:.0f} before matching) ≤ 2048: {met(mem['peak_mib'] <= 2048)}",
                  f"median {mem['median_px']:.2f} px, {100 * mem['measured']:.1f} % measured", cmd(key)])
-    from depth import run_cycles
+    import tempfile
+
+    from depth import run_cycles, write_frames
 
     size = ImageSize(320, 240)
     rig = demo_rig(image_size=size)
@@ -342,15 +348,8 @@ def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     scene = depth_scene(rig, rect=rect)
     left = render_scene(rig.left, scene)
     right = render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
-    import tempfile
-
     with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
-        folder_run = Path(tmp)
-        (folder_run / "left").mkdir()
-        (folder_run / "right").mkdir()
-        for i in range(8):
-            cv2.imwrite(str(folder_run / "left" / f"left_{i:03d}.png"), left)
-            cv2.imwrite(str(folder_run / "right" / f"right_{i:03d}.png"), right)
+        folder_run = write_frames(Path(tmp), left, right, 8)
         result = run_cycles(rig, rect, folder_run, 8, matcher="mccnn")
     rows.append(["run mode, 320x240, `--preset fast --matcher mccnn --range 1m..10m`, 8 cycles",
                  f"{1000 * result['median_s']:.0f} ms per cycle (median), p95 {1000 * result['p95_s']:.0f} ms", "", "",

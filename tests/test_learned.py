@@ -175,7 +175,7 @@ def test_learned_cost_finds_a_known_shift_left_and_right(rng):
 def test_bands_of_rows_give_the_whole_image_s_answer(rng):
     left, right = _shifted_pair(rng, 5, h=150, w=64)
     whole = LearnedCost()(left, right, -2, 16)[0]
-    banded_cost = LearnedCost(max_volume_mib=0.5)  # 0.5 MiB: bands of 80 rows
+    banded_cost = LearnedCost(max_volume_mib=0.5)  # 0.5 MiB: bands of 48 rows, 16 of them overlap
     assert banded_cost.band_rows(64, 16) < 150
     banded = banded_cost(left, right, -2, 16)[0]
     inner = (slice(6, -6), slice(12, -6))

@@ -43,8 +43,8 @@ DEFAULT_RANGE = (0.5, 20.0)
               show_default=True, help="Matcher settings; the options below override single knobs.")
 @click.option("--matcher", type=click.Choice([m.value for m in Matcher]), default=None,
               help="sgbm (default), bm, or mccnn: a learned matching cost (MC-CNN, weights shipped with epipolar) "
-                   "with semi-global matching; fewer errors on new scenes, several times SGBM's time "
-                   "(docs/learned-depth.md).")
+                   "with semi-global matching, tens of times SGBM's time; docs/learned-depth.md says where it "
+                   "beats SGBM and which scenes its weights have seen.")
 @click.option("--mode", type=click.Choice([m.value for m in SgbmMode]), default=None, help="SGBM path mode.")
 @click.option("--block", "block_size", type=click.IntRange(1, 255), default=None, help="Matching window, odd, pixels.")
 @click.option("--disparities", "disparities", default=None, metavar="MIN..MAX",

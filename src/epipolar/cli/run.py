@@ -83,8 +83,8 @@ def _line(result: CycleResult) -> str:
 @click.option("--preset", type=click.Choice([p.value for p in Preset]), default="fast", show_default=True,
               help="Disparity settings.")
 @click.option("--matcher", type=click.Choice([m.value for m in Matcher]), default=Matcher.SGBM.value, show_default=True,
-              help="sgbm, bm, or mccnn: a learned matching cost (MC-CNN) with semi-global matching; fewer errors on "
-                   "new scenes, several times SGBM's time (docs/learned-depth.md).")
+              help="sgbm, bm, or mccnn: a learned matching cost (MC-CNN) with semi-global matching, tens of times "
+                   "SGBM's cycle time (docs/learned-depth.md).")
 @click.option("--health-every", type=click.IntRange(1, None), default=10, show_default=True,
               help="Check the calibration on the first cycle and then every N good cycles.")
 @click.option("--no-health", is_flag=True, help="Do not check the calibration.")

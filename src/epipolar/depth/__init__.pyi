@@ -1,6 +1,7 @@
 from . import colour as colour
 from . import disparity as disparity
 from . import evaluation as evaluation
+from . import learned as learned
 from . import refine as refine
 from . import search_range as search_range
 from . import sectors as sectors
@@ -21,6 +22,11 @@ from .disparity import disparity_range as disparity_range
 from .evaluation import DisparityScores as DisparityScores
 from .evaluation import PathLike as PathLike
 from .evaluation import evaluate_disparity as evaluate_disparity
+from .learned import LearnedCost as LearnedCost
+from .learned import LearnedWeights as LearnedWeights
+from .learned import load_network as load_network
+from .learned import mccnn_features as mccnn_features
+from .learned import sgm_aggregate as sgm_aggregate
 from .refine import REFINE_SIGMA as REFINE_SIGMA
 from .refine import fill_holes as fill_holes
 from .refine import grey_float as grey_float

@@ -68,7 +68,7 @@ _STRIP_BLOCK = 9
 class Matcher(enum.StrEnum):
     """``sgbm``: semi-global matching (default). ``bm``: block matching (faster, grey only, more holes).
     ``mccnn``: a learned matching cost (MC-CNN) aggregated by semi-global matching
-    (:mod:`epipolar.depth.learned`; slower, fewer errors on scenes nobody tuned it to)."""
+    (:mod:`epipolar.depth.learned`; tens of times slower; docs/learned-depth.md says where it wins)."""
 
     SGBM = "sgbm"
     BM = "bm"
@@ -700,25 +700,18 @@ def _lr_consistent(d_left: np.ndarray, raw_right: np.ndarray, tolerance_px: floa
     disparities negated (fixed point), with ``-max`` as "no estimate"; a left pixel ``x``
     with disparity ``d`` matches right pixel ``x - d``, whose disparity must be ``d`` too.
     """
-    h, w = d_left.shape
     d_right = -raw_right.astype(np.float32) / np.float32(_FIXED)
     d_right[raw_right <= -max_disparity * _FIXED] = np.nan
-    xs = np.arange(w, dtype=np.float32)[None, :]
-    x_match = np.rint(xs - np.nan_to_num(d_left, nan=-1e6)).astype(np.int64)
-    inside = np.isfinite(d_left) & (x_match >= 0) & (x_match < w)
-    rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
-    partner = np.full((h, w), np.nan, np.float32)
-    partner[inside] = d_right[rows[inside], x_match[inside]]
     # The right matcher cannot see the last ``max_disparity`` columns of the right image (its
     # partners would lie beyond the left image's edge): no verdict there, keep the value.
-    blind = inside & np.isnan(partner) & (x_match >= w - max_disparity)
-    ok = (inside & (np.abs(partner - d_left) <= tolerance_px)) | blind
-    return np.where(ok, d_left, np.float32(np.nan)).astype(np.float32)
+    return _lr_consistent_right(d_left, d_right, tolerance_px, blind_from=d_left.shape[1] - max_disparity)
 
 
-def _lr_consistent_right(d_left: np.ndarray, d_right: np.ndarray, tolerance_px: float) -> np.ndarray:
-    """NaN where the right image's disparity ``d_right`` at the matched pixel ``x - d`` (whole
-    pixels, NaN for none) differs from the left one by more than ``tolerance_px``."""
+def _lr_consistent_right(d_left: np.ndarray, d_right: np.ndarray, tolerance_px: float, *,
+                         blind_from: int | None = None) -> np.ndarray:
+    """NaN where the right image's disparity ``d_right`` at the matched pixel ``x - d`` (NaN for
+    none) differs from the left one by more than ``tolerance_px``; right columns from
+    ``blind_from`` on without a value give no verdict (the value is kept)."""
     h, w = d_left.shape
     xs = np.arange(w, dtype=np.float32)[None, :]
     x_match = np.rint(xs - np.nan_to_num(d_left, nan=-1e6)).astype(np.int64)
@@ -728,6 +721,8 @@ def _lr_consistent_right(d_left: np.ndarray, d_right: np.ndarray, tolerance_px: 
     partner[inside] = d_right[rows[inside], x_match[inside]]
     with np.errstate(invalid="ignore"):
         ok = inside & (np.abs(partner - d_left) <= tolerance_px)
+    if blind_from is not None:
+        ok |= inside & np.isnan(partner) & (x_match >= blind_from)
     return np.where(ok, d_left, np.float32(np.nan)).astype(np.float32)
 
 

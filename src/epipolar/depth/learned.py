@@ -30,11 +30,11 @@ CPU for Adirondack's volume (718x496x80), most of the time budget alone; the vec
 here runs 8 paths on two threads or 4 paths, and works in bands of rows so that memory stays
 bounded however large the image.
 
-**Memory.** Features are computed for 32 rows at a time and turned into cost rows at once;
-the cost volume and its aggregation (three float32 volumes: cost, and one sum per thread)
-are kept for a band of rows at most ``max_volume_mib`` (768 MiB) large, bands overlapping by
-:data:`BAND_OVERLAP` rows so that the vertical paths have a run-up. A 6 MP pair with 256
-disparities stays under 1.2 GiB (BENCHMARKS.md).
+**Memory.** Features are computed for 64 rows at a time and turned into cost rows at once;
+the cost volume and its aggregation (four float32 volumes: the cost and its sum, in the
+vertical and the horizontal paths' layouts) are kept for a band of rows at most
+``max_volume_mib`` (1200 MiB) large, bands overlapping by :data:`BAND_OVERLAP` rows so that
+the vertical paths have a run-up. BENCHMARKS.md gives the peak memory of a 6 MP pair.
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ WEIGHT_FILES = {LearnedWeights.MB: "mccnn_fast_dw_mb.npz", LearnedWeights.MB_FUL
                 LearnedWeights.DFC: "mccnn_fast_dfc.npz"}
 
 #: Rows by which consecutive bands of the cost volume overlap (the vertical paths' run-up).
-BAND_OVERLAP = 32
+BAND_OVERLAP = 16
 
 _HALO = 5  # the network's 11x11 receptive field: 5 rows and columns each side
 
@@ -208,7 +208,7 @@ def mccnn_features(image: np.ndarray, weights: LearnedWeights | str = LearnedWei
 
     The image is converted to grey and normalised (zero mean, unit standard deviation), padded
     by 5 pixels (edge values) so that every pixel has a feature, and run through the network
-    32 rows at a time. The cosine similarity of two pixels' features is the network's
+    64 rows at a time. The cosine similarity of two pixels' features is the network's
     similarity of their 11x11 patches.
 
     Parameters
@@ -448,7 +448,7 @@ class LearnedCost:
     threads : int
     max_volume_mib : float
         Memory for the cost volume and its sums, MiB: the image is matched in bands of rows
-        that fit it.
+        that fit it (a 718x496 pair with 80 disparities needs 435 MiB: one band).
     """
 
     weights: LearnedWeights = LearnedWeights.MB
@@ -458,7 +458,7 @@ class LearnedCost:
     threads: int = 2
     edge_step: float = 20.0
     edge_divisor: float = 4.0
-    max_volume_mib: float = 768.0
+    max_volume_mib: float = 1200.0
     _workspace: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def band_rows(self, width: int, num: int) -> int:
