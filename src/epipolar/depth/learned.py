@@ -33,7 +33,7 @@ bounded however large the image.
 **Memory.** Features are computed for 64 rows at a time and turned into cost rows at once;
 the cost volume and its aggregation (four float32 volumes: the cost and its sum, in the
 vertical and the horizontal paths' layouts) are kept for a band of rows at most
-``max_volume_mib`` (1200 MiB) large, bands overlapping by :data:`BAND_OVERLAP` rows so that
+``max_volume_mib`` (900 MiB) large, bands overlapping by :data:`BAND_OVERLAP` rows so that
 the vertical paths have a run-up. BENCHMARKS.md gives the peak memory of a 6 MP pair.
 """
 
@@ -458,7 +458,7 @@ class LearnedCost:
     threads: int = 2
     edge_step: float = 20.0
     edge_divisor: float = 4.0
-    max_volume_mib: float = 1200.0
+    max_volume_mib: float = 900.0
     _workspace: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def band_rows(self, width: int, num: int) -> int:
