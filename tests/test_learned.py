@@ -182,6 +182,14 @@ def test_bands_of_rows_give_the_whole_image_s_answer(rng):
     assert np.mean(np.abs(banded[inner] - whole[inner]) < 0.1) > 0.98
 
 
+def test_a_search_too_wide_for_the_memory_is_refused_before_any_work():
+    with pytest.raises(InputError, match="search fewer disparities"):
+        LearnedCost(max_volume_mib=1.0).band_rows(4000, 1024)
+    big = np.zeros((60, 4000), np.uint8)
+    with pytest.raises(InputError, match="needs 3000 MiB"):
+        LearnedCost(max_volume_mib=1.0)(big, big, 0, 1024)
+
+
 @pytest.fixture(scope="module")
 def plane_world():
     rig = demo_rig(image_size=ImageSize(160, 120))

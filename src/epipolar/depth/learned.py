@@ -24,8 +24,8 @@ trained on (Motorcycle, Pipes, Reindeer, ...) says nothing about a new scene.
 
 **Why our own network code and SGM.** The network is nine small layers: OpenCV's
 ``filter2D`` (the 3x3 depthwise layers) and a BLAS matrix product (the 1x1 layers) run it as
-fast as onnxruntime does (Adirondack, one thread: 0.36 s against 0.57 s a view, same load),
-so no runtime is needed. CNES's ``libsgm`` aggregates only all 8 paths, on one core: 1.1 s of
+fast as onnxruntime does (Adirondack, one thread: 0.36 s against 0.57 s a view, measured
+minutes apart on a shared machine), so no runtime is needed. CNES's ``libsgm`` aggregates only all 8 paths, on one core: 1.1 s of
 CPU for Adirondack's volume (718x496x80), most of the time budget alone; the vectorised SGM
 here runs 8 paths on two threads or 4 paths, and works in bands of rows so that memory stays
 bounded however large the image.
@@ -178,7 +178,7 @@ def _run_rows(net: MccnnNetwork, padded: np.ndarray, y0: int, y1: int) -> np.nda
             if X.shape[0] == 1:
                 Y = layer.weight[:, :1] * X
             else:  # OpenCV's gemm: a quarter faster than NumPy's BLAS on this shape (64x64 by 64xN)
-                Y = cv2.gemm(layer.weight, X, 1.0, None, 0.0)
+                Y = cv2.gemm(layer.weight, X, 1.0, None, 0.0)  # type: ignore[call-overload]
             Y += layer.bias[:, None]
             X = Y
         else:  # full 3x3: nine matrix products over the flattened tile, shifted by each tap
@@ -462,9 +462,20 @@ class LearnedCost:
     _workspace: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def band_rows(self, width: int, num: int) -> int:
-        """Rows of one band (overlap included) whose volumes fit ``max_volume_mib``."""
-        per_row = width * num * 4 * (4 if self.threads > 1 else 3)  # cost, sum (and the transposed pair)
-        return max(2 * BAND_OVERLAP + 16, int(self.max_volume_mib * 2**20 // per_row))
+        """Rows of one band (overlap included) whose volumes fit ``max_volume_mib``.
+
+        Raises
+        ------
+        InputError
+            If even the smallest band (48 rows) would need more than twice that memory.
+        """
+        per_row = width * num * 4 * 4  # the cost and its sum, in both layouts
+        fewest = 2 * BAND_OVERLAP + 16
+        if fewest * per_row > 2 * self.max_volume_mib * 2**20:
+            raise InputError(f"a search of {num} disparities over {width} px needs {fewest * per_row / 2**20:.0f} MiB "
+                             f"for the learned cost's smallest band of rows (the limit is {self.max_volume_mib:g} MiB):"
+                             " search fewer disparities (a working range) or use the sgbm matcher")
+        return max(fewest, int(self.max_volume_mib * 2**20 // per_row))
 
     def __call__(self, left: np.ndarray, right: np.ndarray, min_disparity: int, num_disparities: int,
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -474,13 +485,13 @@ class LearnedCost:
         is the whole-pixel disparity of right pixel ``x`` (left ``x + d``) from the same
         aggregated volume, for the left-right check.
         """
-        net = load_network(self.weights)
         h, w = left.shape[:2]
         num = int(num_disparities)
+        rows = self.band_rows(w, num)
+        net = load_network(self.weights)
         pl, pr = _normalised_grey(left), _normalised_grey(right)
         d_left = np.full((h, w), np.nan, np.float32)
         d_right = np.full((h, w), np.nan, np.float32)
-        rows = self.band_rows(w, num)
         step = h if rows >= h else rows - 2 * BAND_OVERLAP
         for y0 in range(0, h, step):
             y1 = min(h, y0 + step)
