@@ -164,6 +164,15 @@ def section_planes(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     return lines
 
 
+def depth_scene_pair(size: ImageSize):
+    """The demo rig at ``size``, its rectification, and a grey rendered pair of the synthetic depth scene."""
+    rig = demo_rig(image_size=size)
+    rect = rectify_calibrated(rig)
+    scene = depth_scene(rig, rect=rect)
+    left = render_scene(rig.left, scene)
+    return rig, rect, left, render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
+
+
 def write_frames(folder: Path, left, right, n_frames: int) -> Path:
     """``folder/left/left_000.png ..`` and ``folder/right/..``: one pair ``n_frames`` times, for run mode."""
     for side, image in (("left", left), ("right", right)):
@@ -203,11 +212,7 @@ def section_runmode(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     lines = ["### 5c. Run mode: full cycles per second from image files", ""]
     rows = []
     for size, target in ((ImageSize(320, 240), 60.0), (ImageSize(640, 480), 20.0)):
-        rig = demo_rig(image_size=size)
-        rect = rectify_calibrated(rig)
-        scene = depth_scene(rig, rect=rect)
-        left = render_scene(rig.left, scene)
-        right = render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
+        rig, rect, left, right = depth_scene_pair(size)
         with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
             folder = write_frames(Path(tmp), left, right, 40)
             result = run_cycles(rig, rect, folder, 40)

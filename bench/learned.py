@@ -340,14 +340,9 @@ def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                  f"median {mem['median_px']:.2f} px, {100 * mem['measured']:.1f} % measured", cmd(key)])
     import tempfile
 
-    from depth import run_cycles, write_frames
+    from depth import depth_scene_pair, run_cycles, write_frames
 
-    size = ImageSize(320, 240)
-    rig = demo_rig(image_size=size)
-    rect = rectify_calibrated(rig)
-    scene = depth_scene(rig, rect=rect)
-    left = render_scene(rig.left, scene)
-    right = render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
+    rig, rect, left, right = depth_scene_pair(ImageSize(320, 240))
     with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
         folder_run = write_frames(Path(tmp), left, right, 8)
         result = run_cycles(rig, rect, folder_run, 8, matcher="mccnn")

@@ -44,7 +44,7 @@ import numpy as np
 
 from epipolar.core.checks import check_int, describe_value, is_real
 from epipolar.core.errors import InputError
-from epipolar.depth.learned import LearnedWeights
+from epipolar.depth.learned import LearnedCost, LearnedWeights
 from epipolar.depth.refine import fill_holes, refine_disparity
 
 if TYPE_CHECKING:
@@ -187,12 +187,12 @@ class DisparityOptions:
     wls: bool = False
     wls_lambda: float = 8000.0
     wls_sigma: float = 1.5
-    weights: LearnedWeights = LearnedWeights.MB
-    sgm_paths: int = 8
-    cost_p1: float = 0.6
-    cost_p2: float = 4.8
-    cost_edge_step: float = 20.0
-    cost_edge_divisor: float = 4.0
+    weights: LearnedWeights = LearnedCost.weights
+    sgm_paths: int = LearnedCost.paths
+    cost_p1: float = LearnedCost.p1
+    cost_p2: float = LearnedCost.p2
+    cost_edge_step: float = LearnedCost.edge_step
+    cost_edge_divisor: float = LearnedCost.edge_divisor
 
     def __post_init__(self) -> None:
         for name, enum_type in (("matcher", Matcher), ("mode", SgbmMode), ("lr_check", LRCheck),
