@@ -245,7 +245,7 @@ def _cost_rows(fl: np.ndarray, fr: np.ndarray, min_d: int, num: int, out: np.nda
     frp = np.zeros((rows, pad_l + w + pad_r, c), np.float32)
     frp[:, pad_l:pad_l + w] = fr
     frt = frp.transpose(0, 2, 1)
-    block = max(64, 2 * num)
+    block = 32  # small blocks: less of each product is thrown away (measured: 32 beats num and 2·num)
     for x0 in range(0, w, block):
         b = min(block, w - x0)
         width = b + num - 1
@@ -516,8 +516,16 @@ class LearnedCost:
                               edge_step=self.edge_step, edge_divisor=max(self.edge_divisor, 1.0), cost_t=Ct,
                               workspace=ws)
             keep = slice(y0 - b0, y1 - b0)
-            d_left[y0:y1] = _winner(S[keep], int(min_disparity))
-            d_right[y0:y1] = _winner_right(S[keep], int(min_disparity))
+
+            def winners(side: str, y0=y0, y1=y1, keep=keep, S=S) -> None:
+                if side == "left":
+                    d_left[y0:y1] = _winner(S[keep], int(min_disparity))
+                else:
+                    d_right[y0:y1] = _winner_right(S[keep], int(min_disparity))
+
+            _in_threads(winners, ["left", "right"] if self.threads > 1 else ["left"])
+            if self.threads <= 1:
+                winners("right")
         return d_left, d_right
 
 
