@@ -18,7 +18,7 @@ from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
-from epipolar.core.geometry import Pose
+from epipolar.core.geometry import Pose, is_rotation
 from epipolar.core.units import parse_length
 from epipolar.core.version import __version__
 from epipolar.io.camera_file import split_calibration
@@ -114,6 +114,10 @@ def refuse_epipolar_file(fmt, where: str) -> None:
         command = "export-rig" if fmt.startswith(("epipolar.rig", "epipolar.stereo")) else "export-camera"
         raise FileFormatError(f"{where}: this is already an epipolar file (format {fmt!r}), nothing to import; "
                               f"use it as it is, or export it with `epipolar {command}`")
+
+
+#: The largest entry of a stereo file's T, in its own unit (1000 km in millimetres).
+_MAX_T = 1e9
 
 
 def cv_number(node) -> float | None:
@@ -467,7 +471,7 @@ def _cv_rectification(fs, where: str, size: ImageSize, unit_m: float, baseline_u
     Q = _cv_fixed(fs, "Q", where, (4, 4), allow_nan=method is RectifyMethod.HARTLEY)  # Hartley: all NaN
     if method is RectifyMethod.BOUGUET:
         for key, R in (("R1", R1), ("R2", R2)):
-            if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            if not is_rotation(R):
                 raise FileFormatError(f"{where}: {key!r} is not a rotation matrix (R @ R.T != I or det(R) < 0)")
         # In T's unit, before scaling: a mismatch is the file's, not --unit's.
         check_rectification_fields(P2, Q, where, "", baseline_m=baseline_units, baseline_field="|T|")
@@ -567,9 +571,12 @@ def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, 
                 raise FileFormatError(f"{where}: no {key!r}; a stereo file holds R and T (right_from_left) as "
                                       f"stereoCalibrate returns them{hint}")
         R = _cv_fixed(fs, "R", where, (3, 3))
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        if not is_rotation(R):
             raise FileFormatError(f"{where}: 'R' is not a rotation matrix (R @ R.T != I or det(R) < 0)")
         T = _cv_fixed(fs, "T", where, (3, 1)).reshape(3)
+        if np.max(np.abs(T)) > _MAX_T:  # before the norm: entries of 1e300 must not overflow its squares
+            raise FileFormatError(f"{where}: 'T' is {describe_value(T.tolist())}: beyond {_MAX_T:g} in any unit, no rig's "
+                                  "baseline")
         if not np.linalg.norm(T) > 0:
             raise FileFormatError(f"{where}: 'T' is zero: the two cameras would sit at the same place")
 
