@@ -188,7 +188,10 @@ def run_cycles(rig, rect, folder: Path, n_frames: int, matcher: str = "sgbm") ->
     from epipolar.sources.stereo import open_pairs
 
     times = []
-    options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", matcher=matcher, max_cycles=n_frames)
+    from epipolar.depth.disparity import DisparityOptions
+
+    options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", disparity=DisparityOptions.preset("fast", matcher=matcher),
+                         max_cycles=n_frames)
     run = RunMode(rig, folder / "distances.txt", open_pairs(left=str(folder / "left"), right=str(folder / "right"),
                                                            read_ahead=True),
                   rect=rect, options=options, monitor=None, rig_path="bench")

@@ -302,7 +302,7 @@ def _readers() -> list[Reader]:
     from epipolar.detection.detect import DetectionCache
     from epipolar.detection.types import DetectOptions
     from epipolar.io.array_file import load_array
-    from epipolar.io.camera_file import load_camera_file
+    from epipolar.io.camera_file import open_camera_file
     from epipolar.io.depth_files import read_depth_png, read_pfm, read_ply
     from epipolar.io.distances import read_distances
     from epipolar.io.frames_table import read_frames_table, read_manifest
@@ -310,7 +310,7 @@ def _readers() -> list[Reader]:
     from epipolar.io.measured_pixels import load_measured_pixels
     from epipolar.io.middlebury import import_middlebury, read_mask
     from epipolar.io.opencv import import_opencv_stereo, import_opencv_yaml
-    from epipolar.io.rig_file import load_rig_file
+    from epipolar.io.rig_file import open_rig
     from epipolar.io.ros import import_ros_yaml
     from epipolar.io.tracks import read_track_csv
     from epipolar.sources.recording import read_recording_list
@@ -320,8 +320,8 @@ def _readers() -> list[Reader]:
 
     board = parse_board("chessboard:9x6:25mm")
     return [
-        _reader("camera file", "camera.json", _seed_camera, load_camera_file),
-        _reader("rig file", "rig.json", _seed_rig, load_rig_file),
+        _reader("camera file", "camera.json", _seed_camera, open_camera_file),
+        _reader("rig file", "rig.json", _seed_rig, open_rig),
         _reader("array file", "array.json", _seed_array, load_array),
         _reader("points3d CSV", "cube.csv", _seed_points_csv, load_points3d),
         _reader("points3d YAML", "cube.yaml", _seed_points_yaml, load_points3d),

@@ -260,8 +260,8 @@ def test_run_with_the_learned_matcher(plane_world, tmp_path):
         (tmp_path / side).mkdir()
         cv2.imwrite(str(tmp_path / side / "000.png"), image)
     out = tmp_path / "d.txt"
-    assert main(["run", "--rig", str(tmp_path / "rig.json"), "--left", str(tmp_path / "left"), "--right",
-                 str(tmp_path / "right"), "--out", str(out), "--no-health", "--once", "--matcher", "mccnn",
+    assert main(["run", "--rig", str(tmp_path / "rig.json"), str(tmp_path / "left"), str(tmp_path / "right"),
+                 "-o", str(out), "--no-health", "--once", "--matcher", "mccnn",
                  "--range", "80cm..6m", "-q"]) == 0
     text = out.read_text()
     assert "status: ok" in text
