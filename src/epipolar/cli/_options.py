@@ -49,7 +49,10 @@ def disparity_options(*, preset: str = Preset.BALANCED.value) -> Callable[[F], F
     return apply(
         click.option("--preset", type=click.Choice([p.value for p in Preset]), default=preset, show_default=True,
                      help="Matcher settings; the options below override single knobs."),
-        click.option("--matcher", type=click.Choice([m.value for m in Matcher]), default=None, help="sgbm or bm."),
+        click.option("--matcher", type=click.Choice([m.value for m in Matcher]), default=None,
+                     help="sgbm (default), bm, or mccnn: a learned matching cost (MC-CNN, weights shipped with "
+                          "epipolar) with semi-global matching, tens of times SGBM's time; docs/learned-depth.md "
+                          "says where it beats SGBM and which scenes its weights have seen."),
         click.option("--mode", type=click.Choice([m.value for m in SgbmMode]), default=None, help="SGBM path mode."),
         click.option("--block", "block_size", type=click.IntRange(1, 255), default=None,
                      help="Matching window, odd, pixels."),

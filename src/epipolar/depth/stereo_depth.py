@@ -15,6 +15,7 @@ uncertainty — set up once (maps, matcher) and called per pair, as run mode doe
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -31,6 +32,7 @@ from epipolar.depth.disparity import (
     DisparityMap,
     DisparityMatcher,
     DisparityOptions,
+    Matcher,
     disparity_range,
 )
 from epipolar.sources.images import ImageLike, as_image
@@ -439,22 +441,33 @@ class StereoDepth:
         ``disparity_sigma_px`` is the matching noise unless one is given. Default: the
         setup's.
     disparity_sigma_px : float, optional
+    matcher : Matcher or str, optional
+        Replaces the options' matcher: ``sgbm``, ``bm`` or ``mccnn`` (the learned cost,
+        :mod:`epipolar.depth.learned`).
 
     Examples
     --------
     >>> engine = StereoDepth(epipolar.open_rig("rig.json"), near_m=1.0, far_m=10.0)   # doctest: +SKIP
     >>> frame = engine("left.png", "right.png")                   # arrays, paths or ImageReads  # doctest: +SKIP
     >>> np.nanmedian(frame.depth_m), frame.point_at(320, 240)     # doctest: +SKIP
+    >>> learned = StereoDepth(epipolar.open_rig("rig.json"), near_m=1.0, far_m=10.0, matcher="mccnn")  # doctest: +SKIP
     """
 
     def __init__(self, rig: RigLike, rect: Rectification | None = None, *,
                  options: DisparityOptions | None = None, near_m: float | None = None, far_m: float | None = None,
                  auto_range: bool = False, calibration: StereoCalibration | None = None,
-                 disparity_sigma_px: float | None = None) -> None:
+                 disparity_sigma_px: float | None = None, matcher: Matcher | str | None = None) -> None:
         setup = stereo_setup(rig, rectification=rect, calibration=calibration)
         rig, rect, calibration = setup.rig, setup.require_metric(), setup.calibration
         _check_parallax(rect, calibration)
         options = DisparityOptions.preset() if options is None else options
+        if not isinstance(options, DisparityOptions):
+            raise InputError(f"options: expected DisparityOptions, got {type(options).__name__}")
+        if matcher is not None:
+            try:
+                options = dataclasses.replace(options, matcher=Matcher(matcher))
+            except ValueError:
+                raise InputError(f"matcher: {matcher!r} is not one of {', '.join(m.value for m in Matcher)}") from None
         if (near_m is None) != (far_m is None):
             raise InputError("working range: give both near_m and far_m, or neither")
         if near_m is not None and far_m is not None:
