@@ -152,7 +152,8 @@ def _opencv(ctx, folder: Path, num, met, key, cmd) -> tuple[list[list[str]], int
         rows.append(_real_row(f"OpenCV sample, {len(pairs)} pairs", kind, deg, code, fix, true, num, met, key, cmd))
     applied = tried = suspect = 0
     for p in pairs:  # the good rig, pair by pair: never corrected
-        fixed, suspected = _good_rig(folder / "sample_true.json", str(p.left_path), str(p.right_path), folder / "sample_fixed.json")
+        fixed, suspected = _good_rig(folder / "sample_true.json", str(p.left_path), str(p.right_path),
+                                     folder / "sample_fixed.json")
         applied, suspect, tried = applied + fixed, suspect + suspected, tried + 1
     return rows, (applied, suspect), tried
 
