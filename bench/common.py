@@ -1,4 +1,5 @@
-"""What every benchmark section shares: the run's context, detection caches, and table formatting.
+"""What every benchmark section shares: the run's context, detection caches, table formatting, and the
+synthetic depth scene's pair.
 """
 
 from __future__ import annotations
@@ -16,9 +17,14 @@ import numpy as np
 
 import tutorial
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.core.camera import ImageSize
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import Detection
 from epipolar.sources.images import natural_key
+from epipolar.stereo.rectification import rectify_calibrated
+from epipolar.synth.cameras import demo_rig
+from epipolar.synth.scenes import depth_scene
+from epipolar.synth.trace import render_scene
 from epipolar.targets.board import Board
 
 REPO = Path(__file__).resolve().parents[1]
@@ -170,3 +176,21 @@ def ratio_x(value: float | None, base: float | None) -> str:
 def short_error(message: str) -> str:
     """OpenCV's error text without its leading '>' and its '(expected: ...)' tail."""
     return message.lstrip("> ").split(" (expected")[0].strip()[:90]
+
+
+def depth_scene_pair(size: ImageSize):
+    """The demo rig at ``size``, its rectification, and a grey rendered pair of the synthetic depth scene."""
+    rig = demo_rig(image_size=size)
+    rect = rectify_calibrated(rig)
+    scene = depth_scene(rig, rect=rect)
+    left = render_scene(rig.left, scene)
+    return rig, rect, left, render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
+
+
+def write_frames(folder: Path, left, right, n_frames: int) -> Path:
+    """``folder/left/left_000.png ..`` and ``folder/right/..``: one pair ``n_frames`` times, for run mode."""
+    for side, image in (("left", left), ("right", right)):
+        (folder / side).mkdir()
+        for i in range(n_frames):
+            cv2.imwrite(str(folder / side / f"{side}_{i:03d}.png"), image)
+    return folder

@@ -19,6 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from common import depth_scene_pair, write_frames
 from epipolar.apps.runmode import RunMode, RunOptions
 from epipolar.apps.triggers import lines_trigger
 from epipolar.calibration.health import HealthMonitor
@@ -26,10 +27,6 @@ from epipolar.core.camera import ImageSize
 from epipolar.depth.disparity import DisparityOptions
 from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.sources.stereo import open_pairs
-from epipolar.stereo.rectification import rectify_calibrated
-from epipolar.synth.cameras import demo_rig
-from epipolar.synth.scenes import depth_scene
-from epipolar.synth.trace import render_scene
 
 ROUNDS = 3
 
@@ -111,21 +108,12 @@ def section_cycles(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     lines = ["### 5f. Run mode at the matcher's own rate: cycles per second, cycle time, latency", ""]
     rows, spread_rows = [], []
     for size, n in ((ImageSize(320, 240), 80), (ImageSize(640, 480), 40)):
-        rig = demo_rig(image_size=size)
-        rect = rectify_calibrated(rig)
-        scene = depth_scene(rig, rect=rect)
-        left = render_scene(rig.left, scene)
-        right = render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
+        rig, rect, left, right = depth_scene_pair(size)
         engine = StereoDepth(rig, rect, options=DisparityOptions.preset("fast"), near_m=1.0, far_m=10.0)
         lo, num_d = engine.options.min_disparity, engine.options.num_disparities
         left_r, right_r = engine.rectify(left, right)
         with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
-            folder = Path(tmp)
-            (folder / "left").mkdir()
-            (folder / "right").mkdir()
-            for i in range(n):
-                cv2.imwrite(str(folder / "left" / f"left_{i:03d}.png"), left)
-                cv2.imwrite(str(folder / "right" / f"right_{i:03d}.png"), right)
+            folder = write_frames(Path(tmp), left, right, n)
             rounds = []
             for _ in range(ROUNDS):  # interleaved, so that the machine's load changes hit all alike
                 plain, plain_cpu = _plain_fps(left_r, right_r, lo, num_d, n)

@@ -17,6 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from common import depth_scene_pair, write_frames
 from epipolar.core.camera import ImageSize
 from epipolar.depth.disparity import DisparityMatcher, DisparityOptions
 from epipolar.depth.evaluation import evaluate_disparity
@@ -162,24 +163,6 @@ def section_planes(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                    "`StereoDepth` reports with its default matching noise of 0.25 px: the measured disparity RMS "
                    "shows that on clean texture it is pessimistic, on purpose (real images are not this clean)."), ""]
     return lines
-
-
-def depth_scene_pair(size: ImageSize):
-    """The demo rig at ``size``, its rectification, and a grey rendered pair of the synthetic depth scene."""
-    rig = demo_rig(image_size=size)
-    rect = rectify_calibrated(rig)
-    scene = depth_scene(rig, rect=rect)
-    left = render_scene(rig.left, scene)
-    return rig, rect, left, render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
-
-
-def write_frames(folder: Path, left, right, n_frames: int) -> Path:
-    """``folder/left/left_000.png ..`` and ``folder/right/..``: one pair ``n_frames`` times, for run mode."""
-    for side, image in (("left", left), ("right", right)):
-        (folder / side).mkdir()
-        for i in range(n_frames):
-            cv2.imwrite(str(folder / side / f"{side}_{i:03d}.png"), image)
-    return folder
 
 
 def run_cycles(rig, rect, folder: Path, n_frames: int, matcher: str = "sgbm") -> dict:

@@ -340,7 +340,8 @@ def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                  f"median {mem['median_px']:.2f} px, {100 * mem['measured']:.1f} % measured", cmd(key)])
     import tempfile
 
-    from depth import depth_scene_pair, run_cycles, write_frames
+    from common import depth_scene_pair, write_frames
+    from depth import run_cycles
 
     rig, rect, left, right = depth_scene_pair(ImageSize(320, 240))
     with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
