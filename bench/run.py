@@ -39,6 +39,7 @@ import capture as capture_bench
 import correction as correction_bench
 import cycles as cycles_bench
 import depth as depth_bench
+import grading as grading_bench
 import tracking as tracking_bench
 import uncertainty as uncertainty_bench
 from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, data_label, met, num, skipped, table
@@ -99,6 +100,9 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
                                                                              met=met))
        for name, fn in (("truth", uncertainty_bench.section_truth), ("speed", uncertainty_bench.section_speed),
                         ("mrcal", uncertainty_bench.section_mrcal), ("diff", uncertainty_bench.section_diff))},
+    **{f"grading.{name}": ("grading", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table, met=met))
+       for name, fn in (("honesty", grading_bench.section_honesty), ("sample", grading_bench.section_sample),
+                        ("array", grading_bench.section_array))},
     **{f"batch.{name}": ("batch", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table, met=met))
        for name, fn in (("scaling", batch_bench.section_scaling), ("cluster", batch_bench.section_cluster),
                         ("drive", batch_bench.section_drive), ("memory", batch_bench.section_memory),
@@ -118,6 +122,7 @@ GROUP_TITLES = {
     "array": "## 9. Camera arrays (one joint solve) and 3-D calibration objects (DLT), against known truth",
     "uncertainty": "## 10. Projection uncertainty and calibration differencing: against truth and mrcal",
     "batch": "## 11. Whole recordings: `epipolar batch` on worker processes and on a Dask cluster",
+    "grading": "## 12. One grade from one rule: cameras, rigs and arrays, and the σ it rests on (issue 22)",
 }
 
 

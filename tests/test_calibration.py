@@ -27,8 +27,10 @@ from epipolar import (
     Pose,
     parse_board,
 )
+from epipolar.calibration.grading import GradeOptions, grade_calibration
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.calibration.uncertainty_types import UseRegion
 from epipolar.calibration.view_groups import same_pose_groups
 from epipolar.core.geometry import rotation_about, tilt_angle
 from epipolar.core.quality import Severity, Verdict
@@ -170,8 +172,17 @@ def test_round_trip_recovers_the_camera(model, rng):
     expected = expected_rms_px(sigma_px, n_corners, 4 + truth.model.n_dist + 6 * n_views)
     assert calib.rms_px == pytest.approx(expected, rel=0.05)
     assert calib.holdout_rms_px == pytest.approx(expected, rel=0.10)
-    assert calib.verdict is Verdict.GOOD, calib.reasons
-    assert codes(calib) == ["ok"]
+    # over the part of the image the partly visible boards cover (a tenth of margin) every model is good
+    inner = grade_calibration(calib, GradeOptions(use_region=UseRegion(64, 48, 575, 431)))
+    assert inner.verdict is Verdict.GOOD, inner.reasons
+    assert codes(inner) == ["ok"]
+    # over the whole image the four exact corners count (no board reaches the very corner pixel): the
+    # verdict is good exactly when the worst figure is within the corner limit and no richer model costs it
+    u = calib.uncertainty
+    th = CalibrationOptions().thresholds
+    within = u.worst_px <= max(th.projection_warn_px, th.projection_corner_ratio * u.centre_px)
+    assert (calib.verdict is Verdict.GOOD) == (within and "model-too-rich" not in codes(calib)), calib.reasons
+    assert calib.verdict is Verdict.GOOD or any(f"{u.worst_px:.2f} px" in r.message for r in calib.reasons)
     # the model averages the noise of about 1000 corners: it puts points within a fraction of
     # one corner's noise of the truth (measured: max 0.05-0.11 px, RMS 0.01-0.02 px at 0.15 px)
     error_px = projection_error_px(calib.camera, truth, np.random.default_rng(7))

@@ -308,17 +308,20 @@ def test_imported_rectified_rig_reports_no_noise_and_no_rectification_it_never_h
 def test_a_reason_has_one_severity_everywhere_in_a_rig_report(reports):
     from epipolar.core.quality import Reason, Severity
 
+    from epipolar.calibration.grading import grade_calibration
+
     calib = load_stereo_calibration(reports["root"] / "rig.json")
-    note = "no board corners reached the top-left of the image: the distortion there is extrapolated"
+    note = "the board was blurred in 3 views (edge width above 4 px): hold it still"
     left = dataclasses.replace(calib.left_calibration,
-                               reasons=(*calib.left_calibration.reasons, Reason("corners", Severity.WARNING, note)))
-    # the stereo verdict passes a camera's warning on as a note, as calibrate_stereo does
-    rig_reasons = (*calib.reasons, Reason("left-corners", Severity.INFO, f"left camera: {note}"))
-    html = rig_report(dataclasses.replace(calib, left_calibration=left, reasons=rig_reasons))
+                               reasons=(*calib.left_calibration.reasons, Reason("blurred", Severity.WARNING, note)))
+    # the rig is graded with each camera's findings at their own severity (issue 22: they were notes)
+    graded = grade_calibration(dataclasses.replace(calib, left_calibration=left))
+    assert Reason("left-blurred", Severity.WARNING, f"left camera: {note}") in graded.reasons
+    assert graded.verdict.rank >= left.verdict.worst(Severity.WARNING.verdict).rank
+    html = rig_report(graded)
     seen = {sev for sev, text in _reasons(html) if text.endswith(note)}
-    assert seen == {"info"}  # the rig's verdict and the left camera's section say the same
-    assert "Its warnings count as notes here" in html
-    # the camera's own report still calls it a warning
+    assert seen == {"warning"}  # the rig's verdict and the left camera's section say the same
+    assert "at their own severity" in html
     assert ("warning", note) in _reasons(camera_report(left))
 
 

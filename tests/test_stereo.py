@@ -20,6 +20,8 @@ import pytest
 from numpy.testing import assert_allclose
 
 from conftest import data_dir
+from epipolar.calibration.grading import GradeOptions, grade_calibration
+from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.stereo_types import (
     IntrinsicsMode,
@@ -28,6 +30,7 @@ from epipolar.calibration.stereo_types import (
 )
 from epipolar.calibration.stereo_verdict import check_rectification, check_stereo
 from epipolar.calibration.types import CalibrationOptions
+from epipolar.calibration.uncertainty_types import UseRegion
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, rotation_about
@@ -45,6 +48,13 @@ SIZE = ImageSize(960, 720)
 BOARD = parse_board("chessboard:9x6:40mm")
 NOISE_PX = 0.15
 N_PAIRS = 15
+def _covered(*sets) -> UseRegion:
+    """The part of the image the boards covered well: from the 20th to the 80th percentile of the corners'
+    positions, over every view of both cameras (what a user would crop to)."""
+    pts = np.concatenate([d.corners_px for dets in sets for d in dets])
+    x0, y0 = np.ceil(np.percentile(pts, 20, axis=0))
+    x1, y1 = np.floor(np.percentile(pts, 80, axis=0))
+    return UseRegion(x0, y0, x1, y1)
 
 
 # --- the synthetic stereo world -------------------------------------------------------------
@@ -117,7 +127,7 @@ def calibrated(world) -> StereoCalibration:
 # --- synthetic round trips ---------------------------------------------------------------------
 
 def test_synthetic_round_trip(world, calibrated):
-    left, right, truth, _, _, poses = world
+    left, right, truth, lefts, rights, poses = world
     r = calibrated
     assert r.intrinsics_mode == IntrinsicsMode.REFINE == StereoOptions().intrinsics
     assert r.n_used == N_PAIRS and all(p.used for p in r.pairs)
@@ -141,8 +151,16 @@ def test_synthetic_round_trip(world, calibrated):
     assert check_rectification(r.rig, true_left, true_right).median < 0.1
     assert r.epipolar_error_px.mean < 0.2
     assert r.pose_spread_ratio < 2.0  # about 1 for ideal corners
-    assert r.verdict is Verdict.GOOD, [str(x) for x in r.reasons]
-    assert "ok" in _codes(r)
+    # the boards (whole in both views, 0.8-1.6 m) never reach the image corners: over the whole image each
+    # camera alone is usable (its corners extrapolated), and so is the rig, with the cameras' findings at
+    # their own severity; over the part of the image the boards covered, it is good
+    assert r.verdict is Verdict.USABLE and r.verdict is r.left_calibration.verdict.worst(r.right_calibration.verdict)
+    side = [x for x in r.reasons if x.code.startswith(("left-", "right-"))]
+    assert side and all(x.severity is Severity.WARNING for x in side), [str(x) for x in r.reasons]
+    assert r.reasons[0].severity is Severity.WARNING  # the reasons that set the grade come first
+    inner = grade_calibration(r, GradeOptions(use_region=_covered(lefts, rights)))
+    assert inner.verdict is Verdict.GOOD, [str(x) for x in inner.reasons]
+    assert _codes(inner) == {"ok"}
     assert r.rig.right_from_left.t[0] < 0  # right camera to the right: negative x (conventions)
     # the refined intrinsics are no worse than 0.5 % / 3 px off (mono std about 1 px)
     for cam, true in ((r.rig.left, left), (r.rig.right, right)):
@@ -205,7 +223,9 @@ def test_fisheye_round_trip():
     assert _rotation_error_deg(r.rig.right_from_left, truth) < 0.15
     assert 0.17 < r.rms_px < 0.25
     assert r.vertical_error_px.median < 0.2
-    assert r.verdict is Verdict.GOOD, [str(x) for x in r.reasons]
+    # the image corners lie beyond what the boards covered: good over the part they covered
+    inner = grade_calibration(r, GradeOptions(use_region=_covered(lefts, rights)))
+    assert inner.verdict is Verdict.GOOD, [str(x) for x in inner.reasons]
 
 
 # --- perturbed and broken rigs ----------------------------------------------------------------
@@ -234,8 +254,9 @@ def test_perturbed_rig_is_caught(world, calibrated):
     assert vertical.severity is Severity.PROBLEM and "depth from this rig will be wrong" in vertical.message
     assert "project" not in vertical.message  # the user's files and next step only (issue 16)
     assert "moved since it was calibrated" in vertical.message
-    # the rig as calibrated passes the same check
-    assert check_stereo(rig, lefts, rights, BOARD).verdict is Verdict.GOOD
+    # the rig as calibrated passes the same check, graded over the part of the image the boards covered
+    inner = StereoOptions(mono=CalibrationOptions(use_region=_covered(lefts, rights)))
+    assert check_stereo(rig, lefts, rights, BOARD, options=inner).verdict is Verdict.GOOD
 
 
 def test_unsynchronised_pairs_are_dropped():
@@ -516,7 +537,15 @@ def test_opencv_sample(opencv_sample):
     assert r.epipolar_error_px.mean < 0.15  # measured 0.099
     # the reference (OpenCV's stereo_calib sample) gives |T| = 3.343 squares
     assert r.rig.baseline_m / 0.025 == pytest.approx(3.343, rel=0.01)
-    assert r.verdict is Verdict.GOOD, [str(x) for x in r.reasons]
+    # the rig's own figures are good, but no rig is better than its cameras: each camera alone is usable
+    # (issue 22: this said good beside 6-7 px of projection σ at the image corners, shown as notes)
+    left, right = (calibrate_camera(d, board) for d in (lefts, rights))
+    assert left.verdict is Verdict.USABLE and right.verdict is Verdict.USABLE
+    assert r.verdict is Verdict.USABLE
+    assert not [x for x in r.reasons if x.code.startswith(("left-", "right-")) and x.severity is Severity.INFO]
+    worst = max(left.uncertainty.worst_px, r.left_uncertainty.worst_px)
+    assert worst > 5  # the bottom-left corner pixel, which no board reached: about 12 px
+    assert any(f"{r.left_uncertainty.worst_px:.2f} px" in x.message for x in r.reasons if x.code.startswith("left-"))
 
 
 @pytest.mark.realdata

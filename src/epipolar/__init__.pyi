@@ -11,6 +11,8 @@ from . import synth as synth
 from . import targets as targets
 from . import tracking as tracking
 from .calibration.diff import diff_calibrations as diff_calibrations
+from .calibration.grading import GradeOptions as GradeOptions
+from .calibration.grading import grade_calibration as grade_calibration
 from .calibration.health import check_pair as check_pair
 from .calibration.mono import calibrate_camera as calibrate_camera
 from .calibration.stereo import calibrate_stereo as calibrate_stereo
@@ -19,6 +21,7 @@ from .calibration.stereo_types import StereoOptions as StereoOptions
 from .calibration.types import CalibrationOptions as CalibrationOptions
 from .calibration.types import MonoCalibration as MonoCalibration
 from .calibration.uncertainty import projection_uncertainty as projection_uncertainty
+from .calibration.uncertainty_types import UseRegion as UseRegion
 from .core.camera import CameraModel as CameraModel
 from .core.camera import ImageSize as ImageSize
 from .core.camera import LensModel as LensModel

@@ -9,8 +9,11 @@ from . import correction as correction
 from . import diff as diff
 from . import dlt as dlt
 from . import dlt_types as dlt_types
+from . import grading as grading
 from . import health as health
 from . import health_timeline as health_timeline
+from . import lens_field as lens_field
+from . import model_choice as model_choice
 from . import mono as mono
 from . import mono_verdict as mono_verdict
 from . import session as session
@@ -27,6 +30,7 @@ from . import uncertainty_types as uncertainty_types
 from . import view_groups as view_groups
 from .array import calibrate_array as calibrate_array
 from .array import free_intrinsics as free_intrinsics
+from .array import relative_pose_jacobian as relative_pose_jacobian
 from .array import solve_opencv_multiview as solve_opencv_multiview
 from .array_graph import best_paths as best_paths
 from .array_graph import check_connected as check_connected
@@ -91,6 +95,18 @@ from .dlt import pose_from_points3d as pose_from_points3d
 from .dlt_types import (
     ObjectPose as ObjectPose,
 )
+from .grading import REGION_CODES as REGION_CODES
+from .grading import GradeOptions as GradeOptions
+from .grading import corner_figures as corner_figures
+from .grading import grade_array as grade_array
+from .grading import grade_calibration as grade_calibration
+from .grading import grade_camera as grade_camera
+from .grading import grade_rig as grade_rig
+from .grading import judge_region as judge_region
+from .grading import judge_richness as judge_richness
+from .grading import order_reasons as order_reasons
+from .grading import prefixed as prefixed
+from .grading import uncovered_corners as uncovered_corners
 from .health import DEFAULT_THRESHOLD_DEG as DEFAULT_THRESHOLD_DEG
 from .health import HealthCheck as HealthCheck
 from .health import HealthMonitor as HealthMonitor
@@ -105,20 +121,23 @@ from .health_timeline import DEFAULT_CONFIRM as DEFAULT_CONFIRM
 from .health_timeline import HealthChange as HealthChange
 from .health_timeline import HealthTimeline as HealthTimeline
 from .health_timeline import health_changes as health_changes
+from .lens_field import field_limit as field_limit
+from .lens_field import forward_with_jacobian as forward_with_jacobian
+from .lens_field import project_in_field as project_in_field
+from .lens_field import unproject_in_field as unproject_in_field
+from .model_choice import AUTO_MODELS as AUTO_MODELS
+from .model_choice import calibrate_auto as calibrate_auto
+from .model_choice import model_label as model_label
 from .mono import calibrate_camera as calibrate_camera
 from .mono import pinhole_flags as pinhole_flags
-from .mono_verdict import back_uncovered as back_uncovered
 from .mono_verdict import corner_coverage as corner_coverage
 from .mono_verdict import judge_camera as judge_camera
-from .mono_verdict import judge_projection as judge_projection
 from .mono_verdict import judge_smear as judge_smear
 from .mono_verdict import judge_smear_shift as judge_smear_shift
 from .mono_verdict import larger_board as larger_board
 from .mono_verdict import pose_diversity as pose_diversity
-from .mono_verdict import region_sigma as region_sigma
 from .mono_verdict import smeared_views as smeared_views
 from .mono_verdict import smooth_residuals as smooth_residuals
-from .mono_verdict import uncovered_corners as uncovered_corners
 from .mono_verdict import view_stretch as view_stretch
 from .session import FORMAT as FORMAT
 from .session import FORMAT_VERSION as FORMAT_VERSION
@@ -159,6 +178,7 @@ from .stereo_types import DepthUncertainty as DepthUncertainty
 from .stereo_types import ErrorStats as ErrorStats
 from .stereo_types import IntrinsicsMode as IntrinsicsMode
 from .stereo_types import PairResult as PairResult
+from .stereo_types import RigPoseUncertainty as RigPoseUncertainty
 from .stereo_types import StereoCalibration as StereoCalibration
 from .stereo_types import StereoOptions as StereoOptions
 from .stereo_types import StereoThresholds as StereoThresholds
@@ -170,6 +190,7 @@ from .stereo_verdict import check_rectification as check_rectification
 from .stereo_verdict import check_stereo as check_stereo
 from .stereo_verdict import depth_table as depth_table
 from .stereo_verdict import evaluate_rig as evaluate_rig
+from .stereo_verdict import grade_options as grade_options
 from .types import CalibrationOptions as CalibrationOptions
 from .types import MonoCalibration as MonoCalibration
 from .types import VerdictThresholds as VerdictThresholds
@@ -185,10 +206,12 @@ from .uncertainty import projection_jacobian as projection_jacobian
 from .uncertainty import projection_uncertainty as projection_uncertainty
 from .uncertainty import uncertainty_map as uncertainty_map
 from .uncertainty import worst_direction as worst_direction
+from .uncertainty_types import CORNER_NAMES as CORNER_NAMES
 from .uncertainty_types import DEFAULT_CELLS as DEFAULT_CELLS
 from .uncertainty_types import CalibrationDiff as CalibrationDiff
 from .uncertainty_types import FrameMethod as FrameMethod
 from .uncertainty_types import UncertaintyMap as UncertaintyMap
+from .uncertainty_types import UseRegion as UseRegion
 from .uncertainty_types import cell_centres as cell_centres
 from .view_groups import (
     same_pose_groups as same_pose_groups,

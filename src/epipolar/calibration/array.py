@@ -23,16 +23,19 @@ from epipolar.calibration.array_types import (
 )
 from epipolar.calibration.array_verdict import judge_array, pair_figures, view_fit_ratio
 from epipolar.calibration.bundle import BundleResult, Observation, bundle_adjust
+from epipolar.calibration.grading import REGION_CODES, GradeOptions, grade_calibration
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import MonoCalibration, ViewResult
-from epipolar.core.camera import CameraModel, LensModel
+from epipolar.calibration.uncertainty import uncertainty_map
+from epipolar.core.camera import CameraModel, LensModel, ProjectionCovariance
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, tilt_angle
 from epipolar.core.quality import verdict_of
 from epipolar.detection.types import Detection
 from epipolar.targets.board import Board
 
-__all__ = ["calibrate_array", "free_intrinsics", "solve_opencv_multiview"]
+__all__ = ["calibrate_array", "free_intrinsics", "joint_projection_covariance", "relative_pose_jacobian",
+           "solve_opencv_multiview"]
 
 
 @dataclass
@@ -271,24 +274,39 @@ def _inflate(formal: np.ndarray, jack: np.ndarray | None) -> np.ndarray:
     return formal * np.outer(s, s)
 
 
-def _relative_covariance(res: BundleResult, names, a: str, b: str) -> np.ndarray:
-    """6x6 covariance of ``b_from_a`` (left rotation, translation) from the joint covariance, first order."""
-    idx = {n: k for k, n in enumerate(names)}
-    C = res.poses_covariance([idx[a], idx[b]])  # (12, 12): both poses, left perturbations
-    pa, pb = res.cam_from_ref[idx[a]], res.cam_from_ref[idx[b]]
-    base = pb @ pa.inverse()
+def relative_pose_jacobian(a_from_ref: Pose, b_from_ref: Pose) -> np.ndarray:
+    """d (b_from_a) / d (a_from_ref, b_from_ref), analytically: (6, 12).
 
-    def f(vec: np.ndarray) -> np.ndarray:
-        qa = Pose(cv2.Rodrigues(vec[0:3].reshape(3, 1))[0] @ pa.R, pa.t + vec[3:6])
-        qb = Pose(cv2.Rodrigues(vec[6:9].reshape(3, 1))[0] @ pb.R, pb.t + vec[9:12])
-        q = qb @ qa.inverse()
-        return np.concatenate([Pose(q.R @ base.R.T, np.zeros(3)).rvec, q.t - base.t])
+    Each pose is perturbed as the bundle adjustment perturbs it, a rotation ``ω`` applied on
+    the left and the translation added: ``(exp(ω) R, t + τ)``; the relative pose
+    ``b_from_a = b_from_ref · a_from_ref⁻¹`` (``R = R_b R_aᵀ``, ``t = t_b − R t_a``) moves by
 
+    - ``ω_ba = ω_b − R ω_a``
+    - ``τ_ba = τ_b − R τ_a + [R t_a]× ω_b − R [t_a]× ω_a``
+
+    to first order, in the same parametrisation (rows: ω, τ of ``b_from_a``; columns: ω_a,
+    τ_a, ω_b, τ_b). A finite difference through ``cv2.Rodrigues`` cannot stand in for it: a
+    rotation below 1e-5 rad comes back from OpenCV as exactly zero, and every rotation σ
+    came out 0.
+    """
+    R = b_from_ref.R @ a_from_ref.R.T
+    t_a = a_from_ref.t
+    cross = _cross
     J = np.zeros((6, 12))
-    for k in range(12):
-        step = np.zeros(12)
-        step[k] = 1e-7
-        J[:, k] = (f(step) - f(-step)) / 2e-7
+    J[0:3, 0:3] = -R
+    J[0:3, 6:9] = np.eye(3)
+    J[3:6, 0:3] = -R @ cross(t_a)
+    J[3:6, 3:6] = -R
+    J[3:6, 6:9] = cross(R @ t_a)
+    J[3:6, 9:12] = np.eye(3)
+    return J
+
+
+def _relative_covariance(res: BundleResult, names, a: str, b: str) -> np.ndarray:
+    """6x6 covariance of ``b_from_a`` (left rotation, translation) from the joint covariance of both poses."""
+    idx = {n: k for k, n in enumerate(names)}
+    C = res.poses_covariance([idx[a], idx[b]])  # (12, 12): both poses, left perturbations, with their correlation
+    J = relative_pose_jacobian(res.cam_from_ref[idx[a]], res.cam_from_ref[idx[b]])
     return J @ C @ J.T
 
 
@@ -389,9 +407,63 @@ def calibrate_array(
     return _result(names, ref, monos, detections, obs, res, jack, dropped, board, options, n_frames)
 
 
+def _cross(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def joint_projection_covariance(res: BundleResult, k: int, frames: Sequence[int]) -> ProjectionCovariance | None:
+    """A camera's projection covariance from the joint solve: its intrinsics and the motion of its boards' frame.
+
+    The camera sees frame j's board through ``cam_from_board = cam_from_ref · ref_from_frame_j``;
+    perturbing both poses as the solve does (left rotations, added translations) moves it by
+    ``ε_ω = ω_c + R_c ω_j`` and ``ε_τ = τ_c + R_c τ_j − [R_c t_j]× ω_c + [t]× ε_ω`` (a motion on the
+    left of the camera frame, as :mod:`epipolar.calibration.uncertainty` defines it). The
+    boards' frame moves by the mean of those over the camera's frames (``mean-frames``); its
+    joint covariance with the intrinsics comes from the whole solve's covariance, so what the
+    other cameras' views pin down of the shared board poses counts too. None when it is not
+    positive in floating point.
+    """
+    cam = res.cameras[k]
+    n_int = 4 + cam.model.n_dist
+    A = np.zeros((n_int + 6, res.covariance.shape[0]))
+    cols = res.intrinsic_columns[k]
+    for i, c in enumerate(cols):
+        if c >= 0:
+            A[i, c] = 1.0
+    if cols[0] < 0 and cols[1] >= 0:  # fx follows fy (a fixed aspect ratio)
+        A[0, cols[1]] = cam.fx / cam.fy
+    pose = res.cam_from_ref[k]
+    c0 = res.pose_columns[k]
+    used = [j for j in frames if res.ref_from_frame[j] is not None and res.frame_columns[j] >= 0]
+    if not used:
+        return None
+    w, tau = slice(n_int, n_int + 3), slice(n_int + 3, n_int + 6)
+    for j in used:
+        frame = res.ref_from_frame[j]
+        assert frame is not None  # filtered above
+        t = (pose @ frame).t
+        f0 = res.frame_columns[j]
+        m = 1.0 / len(used)
+        if c0 >= 0:
+            A[w, c0:c0 + 3] += m * np.eye(3)
+            A[tau, c0:c0 + 3] += m * (_cross(t) - _cross(pose.R @ frame.t))
+            A[tau, c0 + 3:c0 + 6] += m * np.eye(3)
+        A[w, f0:f0 + 3] += m * pose.R
+        A[tau, f0:f0 + 3] += m * _cross(t) @ pose.R
+        A[tau, f0 + 3:f0 + 6] += m * pose.R
+    C = A @ res.covariance @ A.T
+    try:
+        return ProjectionCovariance(matrix=0.5 * (C + C.T), method="mean-frames", noise_px=float(res.sigma_px),
+                                    n_views=len(used))
+    except InputError:
+        return None
+
+
 def _camera_calibration(name: str, k: int, mono: MonoCalibration, dets: Sequence[Detection], obs: Sequence[_Obs],
                         res: BundleResult, jack, dropped: Mapping, board: Board) -> MonoCalibration:
-    """The camera as the joint solve leaves it, in the shape of a mono calibration (views under the joint model)."""
+    """The camera as the joint solve leaves it, in the shape of a mono calibration (views under the joint model),
+    carrying its projection covariance from the joint solve and its map; its own calibration's findings,
+    less those of its projection alone, which the grading makes again from the joint map."""
     cam = res.cameras[k]
     std = res.intrinsics_std(k)
     if jack is not None:
@@ -437,10 +509,16 @@ def _camera_calibration(name: str, k: int, mono: MonoCalibration, dets: Sequence
     from epipolar.calibration.mono_verdict import corner_coverage
 
     coverage = corner_coverage(np.concatenate(pts), cam.image_size) if pts else 0.0
+    cov = joint_projection_covariance(res, k, sorted(mine))
+    if cov is not None:
+        cam = replace(cam, covariance=cov)
+    own = tuple(r for r in mono.reasons if r.code not in REGION_CODES and r.code != "model-too-rich")
     return MonoCalibration(camera=cam, board=board, K_std=K_std, dist_std=std[4:], rms_px=rms,
                            holdout_rms_px=mono.holdout_rms_px, views=tuple(views), coverage=coverage,
-                           tilt_spread_deg=float(max(tilts) - min(tilts)) if tilts else 0.0, verdict=mono.verdict,
-                           reasons=mono.reasons, std_method="formal" if jack is None else "max(formal, jackknife)")
+                           tilt_spread_deg=float(max(tilts) - min(tilts)) if tilts else 0.0,
+                           verdict=verdict_of(own), reasons=own,
+                           std_method="formal" if jack is None else "max(formal, jackknife)",
+                           uncertainty=uncertainty_map(cam) if cov is not None else None)
 
 
 def _result(names, ref, monos, detections, obs: list[_Obs], res: BundleResult, jack, dropped, board: Board,
@@ -464,7 +542,10 @@ def _result(names, ref, monos, detections, obs: list[_Obs], res: BundleResult, j
     rms = math.sqrt(float(np.mean(np.sum(all_res**2, axis=1))))
     fit_ratio = view_fit_ratio(cameras, obs, res, board)
     reasons = judge_array(cameras, pairs, ref, rms, dropped, options, fit_ratio=fit_ratio)
-    return ArrayCalibration(cameras=tuple(cameras), reference=ref, board=board, frames=frames, pairs=tuple(pairs),
-                            rms_px=rms, verdict=verdict_of(reasons), reasons=tuple(reasons),
-                            std_method="formal" if jack is None else "max(formal, jackknife)",
-                            solver=options.solver.value, view_fit_ratio=fit_ratio)
+    result = ArrayCalibration(cameras=tuple(cameras), reference=ref, board=board, frames=frames, pairs=tuple(pairs),
+                              rms_px=rms, verdict=verdict_of(reasons), reasons=tuple(reasons),
+                              std_method="formal" if jack is None else "max(formal, jackknife)",
+                              solver=options.solver.value, view_fit_ratio=fit_ratio)
+    mono = options.camera_options
+    return grade_calibration(result, GradeOptions(use_region=mono.use_region, distance_m=mono.distance_m,
+                                                 thresholds=mono.thresholds))

@@ -80,7 +80,11 @@ class ArrayThresholds:
     poses against their formal noise, as for stereo rigs. ``view_fit_ratio``/``view_fit_ratio_poor``:
     the median over views of a view's RMS under the shared board pose against its RMS under a
     pose of its own (about 1.03 for ideal corners: the own pose has 6 more unknowns), above
-    which the cameras did not see the same board pose (warning, problem).
+    which the cameras did not see the same board pose (warning, problem). The information floor
+    of a pair, as for stereo rigs: shared corners within ``same_views_px`` of each other are one
+    camera's images twice (a problem); a baseline below ``baseline_min_sigma`` of its standard
+    deviation, or under ``min_parallax_px`` of disparity at the boards' distance, is no parallax
+    (a warning: a panoramic array needs none, but no depth comes from that pair).
     """
 
     rms_good_px: float = 0.5
@@ -93,10 +97,14 @@ class ArrayThresholds:
     pose_spread_ratio_poor: float = 25.0
     view_fit_ratio: float = 1.3
     view_fit_ratio_poor: float = 2.0
+    same_views_px: float = 0.5
+    baseline_min_sigma: float = 3.0
+    min_parallax_px: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("rms_good_px", "rms_usable_px", "camera_rms_ratio", "epipolar_good_px", "epipolar_usable_px",
-                     "pose_spread_ratio", "pose_spread_ratio_poor", "view_fit_ratio", "view_fit_ratio_poor"):
+                     "pose_spread_ratio", "pose_spread_ratio_poor", "view_fit_ratio", "view_fit_ratio_poor",
+                     "same_views_px", "baseline_min_sigma", "min_parallax_px"):
             object.__setattr__(self, name, check_real(getattr(self, name), name, low=0.0, low_open=True))
         check_int(self.recommended_shared_views, "recommended_shared_views", low=1)
 
@@ -274,6 +282,14 @@ class ArrayPair:
         about the joint solution; NaN with fewer than 2 shared views.
     pose_spread_ratio : float
         That scatter against the per-view formal noise (about 1 for ideal data).
+    corner_offset_px : float
+        Median distance between a shared corner in the two images (under ``same_views_px``:
+        one camera's images given twice); NaN when unknown.
+    parallax_px : float
+        The disparity the baseline gives at the boards' median distance from ``a``, pixels.
+    pose_covariance : (6, 6) ndarray or None
+        Of ``b_from_a`` as (rotation applied on the left, radians; translation, metres), from
+        both poses' joint covariance (raised to the jackknife's where larger); None when unknown.
     """
 
     a: str
@@ -288,6 +304,9 @@ class ArrayPair:
     pose_spread_deg: float = math.nan
     pose_spread_m: float = math.nan
     pose_spread_ratio: float = math.nan
+    corner_offset_px: float = math.nan
+    parallax_px: float = math.nan
+    pose_covariance: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def name(self) -> str:

@@ -26,10 +26,6 @@ from epipolar.targets.board import Board
 
 __all__ = ["judge_array", "pair_figures", "view_fit_ratio"]
 
-#: Reasons of a camera's own calibration that the array re-judges itself (its fit is the joint one).
-_REJUDGED = ("rms-high", "rms-fair")
-
-
 def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequence, res, board: Board,
                  covariance: Callable[[str, str], np.ndarray]) -> list[ArrayPair]:
     """The figures of every pair of cameras that used a frame together.
@@ -52,7 +48,7 @@ def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequ
             cov = covariance(a, b)
             rig = StereoRig(cam[a].camera, cam[b].camera, b_from_a)
             sq, n_sq, epi = 0.0, 0, []
-            devs, dists = [], []
+            devs, dists, offsets, depths = [], [], [], []
             for j in frames:
                 (oa, ra), (ob, rb) = by[a][j], by[b][j]
                 sq += float(np.sum(ra**2) + np.sum(rb**2))
@@ -63,6 +59,7 @@ def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequ
                     continue
                 pa, pb = oa.pixels[oa.keep][ja], ob.pixels[ob.keep][jb]
                 epi.append(epipolar_distances(rig, pa, pb))
+                offsets.append(float(np.median(np.linalg.norm(pa - pb, axis=1))))
                 if len(common) < 6:
                     continue
                 obj = board.points_board[common]
@@ -70,6 +67,7 @@ def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequ
                 if la is None or lb is None:
                     continue
                 rel = lb @ la.inverse()
+                depths.append(float(la.t[2]))
                 devs.append(pose_deviation(rel, b_from_a))
                 c6 = relative_pose_covariance(la, lb, pose_covariance(rig.left, obj, pa, la),
                                               pose_covariance(rig.right, obj, pb, lb))
@@ -90,7 +88,10 @@ def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequ
                 rotation_std_deg=math.degrees(math.sqrt(max(float(np.trace(cov[:3, :3])), 0.0))),
                 rms_px=math.sqrt(sq / n_sq) if n_sq else math.nan,
                 epipolar_error_px=ErrorStats.of(np.concatenate(epi) if epi else []),
-                pose_spread_deg=spread_deg, pose_spread_m=spread_m, pose_spread_ratio=ratio))
+                pose_spread_deg=spread_deg, pose_spread_m=spread_m, pose_spread_ratio=ratio,
+                corner_offset_px=float(np.median(offsets)) if offsets else math.nan, pose_covariance=cov,
+                parallax_px=cam[a].camera.fx * baseline / float(np.median(depths)) if depths and np.median(depths) > 0
+                else math.nan))
     return out
 
 
@@ -125,7 +126,8 @@ def _mm(m: float) -> str:
 
 def judge_array(cameras: Sequence[ArrayCamera], pairs: Sequence[ArrayPair], reference: str, rms_px: float,
                 dropped: Mapping, options: ArrayOptions, *, fit_ratio: float = math.nan) -> list[Reason]:
-    """The plain-language findings behind an array's verdict, worst first.
+    """The plain-language findings of an array's own figures and its pairs' (the grading adds each camera
+    graded alone, and makes the verdict).
 
     ``fit_ratio`` is :func:`view_fit_ratio`'s figure.
     """
@@ -166,16 +168,12 @@ def judge_array(cameras: Sequence[ArrayCamera], pairs: Sequence[ArrayPair], refe
             R.append(Reason("few-shared-views", Severity.WARNING,
                             f"camera {c.name} shares only {c.n_shared_views} view(s) with other cameras (recommended "
                             f"{th.recommended_shared_views}); its pose rests on them: "
-                            f"{pose_name(c.name, reference)} ± {_mm(c.translation_std_m)}, ± {c.rotation_std_deg:.3f}°; "
-                            "add views where it and a neighbour see the board at once"))
-        # each camera's own findings: a poor camera makes a poor array; its warnings are passed on
-        # as notes (as for stereo rigs), because the array's figures measure what the array needs
-        mono = c.mono if c.mono is not None else c.calibration
-        for r in mono.reasons:
-            if r.severity is not Severity.INFO and r.code not in _REJUDGED:
-                sev = Severity.PROBLEM if r.severity is Severity.PROBLEM else Severity.INFO
-                R.append(Reason(f"{c.name}-{r.code}", sev, f"camera {c.name}: {r.message}"))
+                            f"{pose_name(c.name, reference)} ± {_mm(c.translation_std_m)}, ± {c.rotation_std_deg:.3f}°"
+                            f"{_with_reference(c.name, reference, pairs)}; add views where it and a neighbour see the "
+                            "board at once"))
+        # each camera graded alone by the camera rule: calibration.grading (grade_array)
     for p in pairs:
+        R += _parallax_floor(p, th)
         e = p.epipolar_error_px.mean
         if math.isfinite(e) and e > th.epipolar_usable_px:
             R.append(Reason("epipolar-high", Severity.PROBLEM,
@@ -201,13 +199,34 @@ def judge_array(cameras: Sequence[ArrayCamera], pairs: Sequence[ArrayPair], refe
         worst = max(cameras, key=lambda c: c.rms_px)
         R.append(Reason("limits", Severity.INFO,
                         f"what limits the array: the least certain pose is {pose_name(weakest.name, reference)} "
-                        f"(± {_mm(weakest.translation_std_m)}, ± {weakest.rotation_std_deg:.3f}°, on "
-                        f"{weakest.n_shared_views} shared views); the worst fit is camera {worst.name} "
-                        f"(RMS {worst.rms_px:.2f} px jointly, {worst.mono_rms_px:.2f} px alone)"))
-    if all(r.severity is Severity.INFO for r in R):
-        epi = [p.epipolar_error_px.mean for p in pairs if math.isfinite(p.epipolar_error_px.mean)]
-        R.insert(0, Reason("ok", Severity.INFO,
-                           f"joint RMS {rms_px:.2f} px over {len(cameras)} cameras and {len(pairs)} pairs that shared "
-                           "views" + (f", mean epipolar error at most {max(epi):.2f} px" if epi else "")))
-    order = {Severity.PROBLEM: 0, Severity.WARNING: 1, Severity.INFO: 2}
-    return sorted(R, key=lambda r: order[r.severity])
+                        f"(± {_mm(weakest.translation_std_m)}, ± {weakest.rotation_std_deg:.3f}°"
+                        f"{_with_reference(weakest.name, reference, pairs)}, {weakest.n_shared_views} with any other "
+                        f"camera); the worst fit is camera {worst.name} (RMS {worst.rms_px:.2f} px jointly, "
+                        f"{worst.mono_rms_px:.2f} px alone)"))
+    return R
+
+
+def _parallax_floor(p: ArrayPair, th) -> list[Reason]:
+    """The information floor of a pair: the same views twice (a problem), or no parallax between them (a warning:
+    their relative rotation is determined, as a panoramic array needs, but no depth can come from this pair)."""
+    if math.isfinite(p.corner_offset_px) and p.corner_offset_px < th.same_views_px:
+        return [Reason("same-views", Severity.PROBLEM,
+                       f"cameras {p.a} and {p.b} show the board at the same pixels (shared corners "
+                       f"{p.corner_offset_px:.3f} px apart, median over {p.n_shared_views} views; limit "
+                       f"{th.same_views_px:g} px): they are one camera's images given twice, which carry no "
+                       "information about a second camera; give each camera its own images")]
+    zero = math.isfinite(p.baseline_std_m) and p.baseline_m < th.baseline_min_sigma * p.baseline_std_m
+    if zero or (math.isfinite(p.parallax_px) and p.parallax_px < th.min_parallax_px):
+        return [Reason("no-parallax", Severity.WARNING,
+                       f"cameras {p.a} and {p.b} see the board from one place: baseline {1000 * p.baseline_m:.2f} "
+                       f"± {1000 * p.baseline_std_m:.2f} mm, {p.parallax_px:.2g} px of disparity at the boards' "
+                       f"distance (limit {th.min_parallax_px:g} px): their relative rotation is determined, but "
+                       "no depth can be measured with this pair")]
+    return []
+
+
+def _with_reference(name: str, reference: str, pairs: Sequence[ArrayPair]) -> str:
+    """How many views a camera shares with the reference, in words (its pose's own direct evidence)."""
+    shared = next((p.n_shared_views for p in pairs if {p.a, p.b} == {name, reference}), 0)
+    return (f"; from {shared} view(s) shared with {reference}" if shared else
+            f"; it shares no view with {reference}: its pose comes through the other cameras")

@@ -184,8 +184,14 @@ class VerticalError:
         return cls(median_px=median, worst_px=worst, focal_px=float(focal_px), n_matches=len(offsets))
 
     def describe(self) -> str:
-        return (f"{self.median_px:.2f} px median, up to {self.worst_px:.2f} px ({self.worst_deg:.3f}°) across the "
-                "image")
+        """The median over the matches, and the largest offset of the field fitted across the image.
+
+        The field (a pitch, a roll, a focal change) carries no matching noise, so after a good
+        correction it may lie below the median of the single matches: it is named for what it
+        is, never called the worst of them.
+        """
+        return (f"{self.median_px:.2f} px median per match, and the offset field fitted across the image reaches "
+                f"{self.worst_px:.2f} px ({self.worst_deg:.3f}°)")
 
     def to_dict(self) -> dict:
         return {k: _num(v, 4) for k, v in (("median_px", self.median_px), ("worst_px", self.worst_px),

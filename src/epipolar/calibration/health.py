@@ -234,9 +234,9 @@ class HealthStatus:
             threshold = f"{self.threshold_px:g} px" + (f" = {self.threshold_deg:.3f}°" if angles else "")
         else:
             threshold = f"{self.threshold_deg:g}° = {self.threshold_px:.2f} px"
-        parts = [f"vertical disparity {self.vertical_px:.2f} px median, up to {worst} across the "
-                 f"image ({self.n_matches} matches in {self.n_checks} check{'s' if self.n_checks != 1 else ''}, "
-                 f"threshold {threshold}"]
+        parts = [f"vertical disparity {self.vertical_px:.2f} px median per match, the offset field fitted across "
+                 f"the image reaching {worst} ({self.n_matches} matches in {self.n_checks} "
+                 f"check{'s' if self.n_checks != 1 else ''}, threshold {threshold}"]
         if math.isfinite(self.calibration_vertical_px) and self.calibration_vertical_px > 0:
             parts.append(f"; median {self.vertical_px / self.calibration_vertical_px:.1f}x the "
                          f"{self.calibration_vertical_px:.2f} px at calibration")

@@ -12,18 +12,16 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from epipolar.calibration.grading import GradeOptions, grade_camera, judge_richness, uncovered_corners
 from epipolar.calibration.mono_verdict import (
-    back_uncovered,
     corner_coverage,
     judge_camera,
-    judge_projection,
     judge_smear,
     judge_smear_shift,
     smeared_views,
     smooth_residuals,
-    uncovered_corners,
 )
-from epipolar.calibration.types import CalibrationOptions, MonoCalibration, ViewResult
+from epipolar.calibration.types import CalibrationOptions, MonoCalibration, SimplerModel, ViewResult
 from epipolar.calibration.uncertainty import covariance_from_points, uncertainty_map
 from epipolar.calibration.view_groups import same_pose_groups
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
@@ -422,6 +420,8 @@ def calibrate_camera(
     if size_or_none is None:  # pragma: no cover - a found board always has its image size
         raise InputError(f"{usable[0].name}: the detection does not record the image size")
     size: ImageSize = size_or_none
+    grading = GradeOptions(use_region=options.use_region, distance_m=options.distance_m, thresholds=th)
+    region = grading.region(size)  # a region outside the images is refused before any work
     objs_all = [board.points_board[d.ids] for d in usable]
     imgs_all = [d.corners_px.astype(np.float64) for d in usable]
     inlier = [np.ones(len(d.ids), dtype=bool) for d in usable]
@@ -538,7 +538,8 @@ def calibrate_camera(
         first = np.unique(groups, return_index=True)[1]
         camera = _with_covariance(camera, [objs[k] for k in first], [imgs[k] for k in first],
                                   [fit.poses[k] for k in first], free, options)
-    umap = uncertainty_map(camera) if camera.covariance is not None else None
+    umap = uncertainty_map(camera, distance_m=options.distance_m,
+                           region=None if region.is_whole(size) else region) if camera.covariance is not None else None
     # --- per-view results -------------------------------------------------------------
     views: list[ViewResult] = []
     pose_of = {i: fit.poses[k] for k, i in enumerate(sel)}
@@ -595,14 +596,96 @@ def calibrate_camera(
     smooth = smooth_residuals(objs, residuals, board.min_spacing_m)
     extra, K_std, dist_std, std_method = _smear_check(camera, objs, imgs, views, free, options, K_std, dist_std,
                                                       std_method)
-    extra += judge_projection(umap, th, uncovered=uncovered_corners(pts, size, th))
+    say("comparing with the simpler lens model")
+    simpler = _simpler(camera, umap, fit, objs, imgs, groups, size, options, holdout_rms, dist_std,
+                       uncovered_corners(pts, region, th))
     reasons = judge_camera(camera, views, pts, all_res, rms, holdout_rms, K_std, tilts_arr, th, model, size,
                      n_images=len(detections), rejected=rejected, smooth=smooth, extra=extra, pose_groups=groups)
-    reasons = back_uncovered(reasons, umap, th)
-    verdict = verdict_of(reasons)
-    return MonoCalibration(camera=camera, board=board, K_std=K_std, dist_std=dist_std, rms_px=rms, holdout_rms_px=holdout_rms,
-                           views=tuple(views), coverage=coverage, tilt_spread_deg=tilt_spread,
-                           verdict=verdict, reasons=tuple(reasons), std_method=std_method, uncertainty=umap)
+    calib = MonoCalibration(camera=camera, board=board, K_std=K_std, dist_std=dist_std, rms_px=rms,
+                            holdout_rms_px=holdout_rms, views=tuple(views), coverage=coverage,
+                            tilt_spread_deg=tilt_spread, verdict=verdict_of(reasons), reasons=tuple(reasons),
+                            std_method=std_method, uncertainty=umap, simpler_model=simpler)
+    verdict, graded, umap = grade_camera(calib, grading)
+    return replace(calib, verdict=verdict, reasons=graded, uncertainty=umap)
+
+
+#: The nested model a richer one is compared with, and how to ask for it.
+_SIMPLER = {LensModel.RATIONAL: (LensModel.STANDARD, "5-parameter", "--model standard"),
+            LensModel.THIN_PRISM: (LensModel.RATIONAL, "rational", "--model rational"),
+            LensModel.TILTED: (LensModel.THIN_PRISM, "thin-prism", "--model thin-prism")}
+
+
+def _simpler(camera: CameraModel, umap, fit: _Fit, objs, imgs, groups: np.ndarray, size: ImageSize,
+             options: CalibrationOptions, holdout_rms: float | None, dist_std: np.ndarray,
+             uncovered: list[str]) -> SimplerModel | None:
+    """The nested simpler model on the same corners, for ``model-too-rich`` (``grading.judge_richness``).
+
+    The simpler model (the 5-parameter one with k3 held at 0 for the standard model, the
+    standard for the rational, ...) is solved on the same corners from this solution (else
+    from OpenCV's own start) and given its covariance; only when the richer model costs
+    precision over the use region is it cross-validated too (the same folds), to see whether
+    the extra terms predict anything it does not.
+    """
+    model, th = options.model, options.thresholds
+    if umap is None or holdout_rms is None or camera.covariance is None:
+        return None
+    if model is LensModel.STANDARD and not options.fix_k3:
+        simpler, label, how, terms = LensModel.STANDARD, "4-parameter (k3 held at 0)", "--fix-k3", "k3 term is"
+        simple_opts = replace(options, fix_k3=True)
+    elif model in _SIMPLER:
+        simpler, label, how = _SIMPLER[model]
+        terms = "extra terms are"
+        simple_opts = replace(options, model=simpler)
+    else:
+        return None
+    dist0 = fit.dist[: simpler.n_dist].copy()
+    if simple_opts.fix_k3:
+        dist0[4] = 0.0
+    fits = []
+    for init in (_Fit(fit.K, dist0, fit.poses, fit.rms_px), None):  # from this solution, else OpenCV's own start
+        try:
+            trial = _solve(simpler, objs, imgs, size, simple_opts, init=init)
+            trial_cam = CameraModel(size, simpler, trial.K, trial.dist)
+        except (CalibrationError, InputError):
+            continue
+        fits.append((trial, trial_cam))
+        if trial.rms_px < 1.5 * fit.rms_px:
+            break
+    if not fits:
+        return None
+    simple, simple_cam = min(fits, key=lambda f: f[0].rms_px if np.isfinite(f[0].rms_px) else np.inf)
+    first = np.unique(groups, return_index=True)[1]
+    simple_cam = _with_covariance(simple_cam, [objs[k] for k in first], [imgs[k] for k in first],
+                                  [simple.poses[k] for k in first], _free_intrinsics(simple_opts), simple_opts)
+    if simple_cam.covariance is None:
+        return None
+    record = SimplerModel(camera=simple_cam, label=label, how=how, terms=terms, holdout_rms_px=math.nan,
+                          evidence=_trade_evidence(camera, dist_std))
+    simple_map = uncertainty_map(simple_cam, distance_m=options.distance_m, region=umap.region)
+    # the held-out error only where the richer model costs precision (as if it predicted no better)
+    if judge_richness(str(model), record, rich=umap, simple=simple_map, rich_holdout_px=holdout_rms,
+                      simple_holdout_px=holdout_rms, uncovered=uncovered, th=th):
+        simple_holdout, _ = _crossvalidate(simpler, objs, imgs, size, simple_opts, simple, groups)
+        record = replace(record, holdout_rms_px=math.nan if simple_holdout is None else simple_holdout)
+    return record
+
+
+def _trade_evidence(camera: CameraModel, dist_std: np.ndarray) -> str:
+    """The leading radial coefficient when it is smaller than its own std (else the radial coefficient
+    least determined relative to its value), and the coefficient it trades with most, in words."""
+    names = camera.model.dist_names
+    radial = [i for i, n in enumerate(names) if n.startswith("k")]
+    ratio = [float(dist_std[i]) / max(abs(float(camera.dist[i])), 1e-300) for i in radial]
+    i = radial[0] if ratio[0] > 1 else radial[int(np.argmax(ratio))]
+    C = camera.covariance.matrix if camera.covariance is not None else None
+    text = f"{names[i]} = {camera.dist[i]:+.3g} ± {dist_std[i]:.2g}"
+    if C is not None:
+        d = np.sqrt(np.clip(np.diag(C)[4 : 4 + len(names)], 1e-300, None))
+        rho = C[4 : 4 + len(names), 4 : 4 + len(names)] / np.outer(d, d)
+        rho[i, i] = 0.0
+        j = int(np.argmax(np.abs(rho[i])))
+        text += f", trading with {names[j]} at a correlation of {rho[i, j]:+.3f}"
+    return text
 
 
 def _smear_check(camera: CameraModel, objs, imgs, views, free: np.ndarray, options: CalibrationOptions,
@@ -649,6 +732,6 @@ def _with_covariance(camera: CameraModel, objs, imgs, poses, free: np.ndarray, o
     """The camera carrying its projection covariance (``calibration.uncertainty``); unchanged when singular."""
     try:
         cov = covariance_from_points(camera, objs, imgs, poses, free=free, fix_aspect=options.fix_aspect_ratio)
-    except CalibrationError:
+    except (CalibrationError, InputError):  # singular, or not positive in floating point
         return camera
     return replace(camera, covariance=cov)

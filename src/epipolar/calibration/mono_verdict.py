@@ -1,5 +1,7 @@
-"""The verdict on a camera calibration: too few or too similar views, frontoparallel sets, uncovered
-corners, residuals that grow towards the edge, blur and over-fitting, in plain words.
+"""The findings of a camera calibration's own figures: too few or too similar views, frontoparallel sets,
+residuals that grow towards the edge, blur and over-fitting, in plain words. What the projection over
+the use region says (uncovered corners, uncertainty, the model's field) is judged in
+:mod:`epipolar.calibration.grading`, which makes the verdict of both.
 """
 
 from __future__ import annotations
@@ -11,14 +13,12 @@ from collections.abc import Sequence
 import numpy as np
 
 from epipolar.calibration.types import VerdictThresholds, ViewResult
-from epipolar.calibration.uncertainty_types import UncertaintyMap
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.quality import Reason, Severity
 
 __all__ = [
-    "back_uncovered", "corner_coverage", "judge_camera", "judge_projection", "judge_smear", "judge_smear_shift",
-    "larger_board", "pose_diversity", "region_sigma", "smeared_views", "smooth_residuals", "uncovered_corners",
-    "view_stretch",
+    "corner_coverage", "judge_camera", "judge_smear", "judge_smear_shift", "larger_board", "pose_diversity",
+    "smeared_views", "smooth_residuals", "view_stretch",
 ]
 
 def corner_coverage(points: np.ndarray, size: ImageSize, *, cells=(10, 10)) -> float:
@@ -114,7 +114,8 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
            rejected: Sequence[tuple[np.ndarray, np.ndarray]] = (),
            smooth: tuple[float, float] | None = None, extra: Sequence[Reason] = (),
            pose_groups: np.ndarray | None = None) -> list[Reason]:
-    """The plain-language findings behind the verdict.
+    """The plain-language findings of the calibration's own figures (the grading adds those of the
+    projection over the use region, and makes the verdict).
 
     ``rejected`` holds, per view, its (N, 2) corners and an (N,) mask of those farther from
     the final model than the outlier limit (dropped views included); ``smooth`` is
@@ -153,20 +154,8 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
         R.append(Reason("focal-uncertain", sev,
                         f"the focal length is uncertain: fx = {camera.fx:.1f} ± {K_std[0, 0]:.1f} px "
                         f"({100 * fx_rel:.1f} %); add views at other angles and distances"))
-    # 4. coverage of the image corners
-    c = th.corner_region
+    # 4. coverage of the image corners: judged with the projection over the use region (calibration.grading)
     w, h = size.cv
-    regions = {"top-left": (0, 0), "top-right": (1, 0), "bottom-left": (0, 1), "bottom-right": (1, 1)}
-    empty = []
-    for name, (rx, ry) in regions.items():
-        inx = pts[:, 0] < c * w if rx == 0 else pts[:, 0] > (1 - c) * w
-        iny = pts[:, 1] < c * h if ry == 0 else pts[:, 1] > (1 - c) * h
-        if not np.any(inx & iny):
-            empty.append(name)
-    if empty:
-        R.append(Reason("corners-uncovered", Severity.WARNING,
-                        f"no board corners reached the {', '.join(empty)} of the image: the distortion there is "
-                        "extrapolated; add views with the board near those corners"))
     # 5. structured residuals
     # radii relative to the farthest corner from the principal point (at most the half diagonal):
     # a barrel or fisheye lens may never put a corner in the image corners
@@ -246,95 +235,11 @@ def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_s
                         f"{len(exif)} image(s) carry an EXIF rotation that was not applied: the calibration is for the "
                         "pixels as stored; rotate images the same way before using this camera file on them"))
     R.extend(extra)
-    if not R or all(r.severity is Severity.INFO for r in R):
-        R.insert(0, Reason("ok", Severity.INFO,
-                           f"RMS {rms:.2f} px" + (f", held-out {holdout_rms:.2f} px" if holdout_rms else "")
-                           + f" over {n} views covering {100 * corner_coverage(pts, size):.0f} % of the image"))
     return R
 
 
 def _basename(name: str) -> str:
     return os.path.basename(name)
-
-
-# --- projection uncertainty (calibration.uncertainty) -------------------------------------
-_REGIONS = {"top-left": (0, 0), "top-right": (1, 0), "bottom-left": (0, 1), "bottom-right": (1, 1)}
-
-
-def uncovered_corners(pts: np.ndarray, size: ImageSize, th: VerdictThresholds) -> list[str]:
-    """The image-corner regions (``corner_region`` of width and height) that no corner reached."""
-    c = th.corner_region
-    w, h = size.cv
-    empty = []
-    for name, (rx, ry) in _REGIONS.items():
-        inx = pts[:, 0] < c * w if rx == 0 else pts[:, 0] > (1 - c) * w
-        iny = pts[:, 1] < c * h if ry == 0 else pts[:, 1] > (1 - c) * h
-        if not np.any(inx & iny):
-            empty.append(name)
-    return empty
-
-
-def region_sigma(umap: UncertaintyMap, th: VerdictThresholds) -> dict[str, float]:
-    """The worst cell of the map in each image-corner region (cells whose centre lies in it), pixels."""
-    x, y = umap.cell_centres_px()
-    w, h = umap.image_size.cv
-    c = th.corner_region
-    out = {}
-    for name, (rx, ry) in _REGIONS.items():
-        cols = x < c * w if rx == 0 else x > (1 - c) * w
-        rows = y < c * h if ry == 0 else y > (1 - c) * h
-        if not cols.any():
-            cols = np.arange(len(x)) == (0 if rx == 0 else len(x) - 1)
-        if not rows.any():
-            rows = np.arange(len(y)) == (0 if ry == 0 else len(y) - 1)
-        cell = umap.sigma_px[np.ix_(rows, cols)]
-        out[name] = float(np.nanmax(cell)) if np.any(np.isfinite(cell)) else float("nan")
-    return out
-
-
-def judge_projection(umap: UncertaintyMap | None, th: VerdictThresholds, *,
-                     uncovered: Sequence[str] = ()) -> list[Reason]:
-    """Findings from the projection uncertainty map: image corners the model is unsure of, and a camera
-    unsure over most of the image. Corners named in ``uncovered`` get their figure in the
-    uncovered-corner finding instead (:func:`back_uncovered`)."""
-    if umap is None:
-        return []
-    R: list[Reason] = []
-    if umap.median_px > th.projection_poor_px:
-        R.append(Reason("projection-uncertain", Severity.PROBLEM,
-                        f"the projection is uncertain by {umap.median_px:.2f} px over half of the image (median; "
-                        f"{umap.centre_px:.2f} px at the centre, {umap.worst_px:.2f} px at worst): the views do not "
-                        "pin the camera down; add views with the board at varied angles, distances and positions"))
-        return R
-    limit = max(th.projection_warn_px, th.projection_corner_ratio * umap.centre_px)
-    regions = {k: v for k, v in region_sigma(umap, th).items() if k not in uncovered and v > limit}
-    if regions:
-        worst = max(regions, key=lambda k: regions[k])
-        others = [k for k in regions if k != worst]
-        R.append(Reason("projection-uncertain", Severity.WARNING,
-                        f"the projection is uncertain by {regions[worst]:.2f} px at the {worst} corner"
-                        + (f" (and above {limit:.2f} px at the {', '.join(others)})" if others else "")
-                        + f" ({umap.centre_px:.2f} px at the centre): add views with the board there"))
-    return R
-
-
-def back_uncovered(reasons: Sequence[Reason], umap: UncertaintyMap | None, th: VerdictThresholds) -> list[Reason]:
-    """The reasons with the uncovered-corner finding backed by the projection uncertainty in those corners."""
-    if umap is None:
-        return list(reasons)
-    sig = region_sigma(umap, th)
-    out = []
-    for r in reasons:
-        if r.code == "corners-uncovered":
-            names = [k for k in _REGIONS if f" {k}" in r.message.split(" of the image")[0]]
-            if names:
-                figures = ", ".join(f"{sig[k]:.2f} px at the {k}" for k in names)
-                r = Reason(r.code, r.severity,
-                           f"no board corners reached the {', '.join(names)} of the image: the projection there is "
-                           f"uncertain by {figures} ({umap.centre_px:.2f} px at the centre), the distortion "
-                           "extrapolated; add views with the board near those corners")
-        out.append(r)
-    return out
 
 
 # --- smeared views: motion blur, rolling-shutter-like smear ---------------------------

@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from epipolar.calibration.grading import grade_calibration
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.stereo_bundle import StereoSolve
 from epipolar.calibration.stereo_pairs import (
@@ -34,7 +35,7 @@ from epipolar.calibration.stereo_types import (
     StereoOptions,
 )
 from epipolar.calibration.stereo_uncertainty import rig_cameras_with_covariance, with_projection_uncertainty
-from epipolar.calibration.stereo_verdict import evaluate_rig
+from epipolar.calibration.stereo_verdict import evaluate_rig, grade_options
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import CalibrationError, InputError
@@ -194,7 +195,9 @@ def calibrate_stereo(
     calib = evaluate_rig(rig, pairs, keep, solve.left_from_board, dropped, why, left, right, options,
                       mono_l, mono_r, mode, given=given)
     say("estimating the rig's uncertainty")
-    return with_projection_uncertainty(_jackknife(calib, pairs, keep, cam_l, cam_r, mode, mono_opts, solve, options))
+    calib = with_projection_uncertainty(_jackknife(calib, pairs, keep, cam_l, cam_r, mode, mono_opts, solve, options))
+    say("grading the rig and each camera alone")
+    return grade_calibration(calib, grade_options(options))
 
 
 def _jackknife(calib: StereoCalibration, pairs: StereoPairs, keep: list[int], cam_l: CameraModel, cam_r: CameraModel,

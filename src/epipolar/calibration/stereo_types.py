@@ -20,9 +20,35 @@ from epipolar.stereo.rectification import Rectification
 from epipolar.stereo.rig import StereoRig
 
 __all__ = [
-    "DepthUncertainty", "ErrorStats", "IntrinsicsMode", "PairResult", "positive_number", "StereoCalibration",
-    "StereoOptions", "StereoThresholds",
+    "DepthUncertainty", "ErrorStats", "IntrinsicsMode", "PairResult", "positive_number", "RigPoseUncertainty",
+    "StereoCalibration", "StereoOptions", "StereoThresholds",
 ]
+
+
+@dataclass(frozen=True, kw_only=True)
+class RigPoseUncertainty:
+    """One standard deviation of a rig's ``right_from_left`` that another solve measured (an array's pair).
+
+    Attributes
+    ----------
+    baseline_std_m : float
+        Of the baseline length, metres.
+    rotation_std_deg : float
+        RMS size of the relative rotation's error (square root of the trace of its covariance), degrees.
+    covariance : (6, 6) ndarray or None
+        Of ``right_from_left`` as (rotation applied on the left, radians; translation, metres).
+    source : str
+        Where it comes from, in words (``"array.json, pair c1-c2 (joint solve)"``).
+    """
+
+    baseline_std_m: float
+    rotation_std_deg: float
+    covariance: np.ndarray | None = field(default=None, repr=False)
+    source: str = ""
+
+    def to_dict(self) -> dict:
+        return {"baseline_std_m": self.baseline_std_m, "rotation_std_deg": self.rotation_std_deg,
+                "covariance": self.covariance, "source": self.source}
 
 
 @dataclass(frozen=True, kw_only=True)

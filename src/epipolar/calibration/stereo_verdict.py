@@ -10,6 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from epipolar.calibration.grading import GradeOptions, grade_calibration
 from epipolar.calibration.stereo_bundle import bundle_adjust_rig, n_intrinsics
 from epipolar.calibration.stereo_pairs import (
     StereoPairs,
@@ -48,7 +49,13 @@ from epipolar.stereo.rectification import (
 from epipolar.stereo.rig import StereoRig
 from epipolar.targets.board import Board
 
-__all__ = ["check_rectification", "check_stereo", "depth_table", "evaluate_rig"]
+__all__ = ["check_rectification", "check_stereo", "depth_table", "evaluate_rig", "grade_options"]
+
+
+def grade_options(options: StereoOptions) -> GradeOptions:
+    """How a rig is graded: the use region, working distance and thresholds of its cameras' options."""
+    mono = options.mono_options
+    return GradeOptions(use_region=mono.use_region, distance_m=mono.distance_m, thresholds=mono.thresholds)
 
 
 def check_rectification(rig: StereoRig, left_px, right_px, *, rect: Rectification | None = None) -> ErrorStats:
@@ -160,8 +167,9 @@ def check_stereo(
     none = np.zeros(n_intrinsics(rig.left.model), dtype=bool)
     posed = bundle_adjust_rig(rig.left.model, sub.objs, sub.left_px, sub.right_px, rig.left, rig.right, rig.right_from_left,
                     poses0, free_left=none, free_right=none, same_focal=False, solve_rig=False)
-    return evaluate_rig(rig, pairs, keep, posed.left_from_board, dropped, why, left, right, options, None, None,
-                     IntrinsicsMode.FIXED, given=True, checking=True)
+    calib = evaluate_rig(rig, pairs, keep, posed.left_from_board, dropped, why, left, right, options, None, None,
+                         IntrinsicsMode.FIXED, given=True, checking=True)
+    return grade_calibration(calib, grade_options(options))
 
 
 def _offsets(rig: StereoRig, rect: Rectification, left_px: np.ndarray, right_px: np.ndarray, degenerate: bool):
@@ -324,7 +332,7 @@ def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float,
            results: list[PairResult], rot_spread_deg: float, t_spread_m: float, spread_ratio: float, mono_l, mono_r,
            mode: IntrinsicsMode, options: StereoOptions, *, given: bool, checking: bool,
            no_parallax: Reason | None = None) -> list[Reason]:
-    """The plain-language findings behind the stereo verdict."""
+    """The plain-language findings of the rig's own figures (the grading adds its cameras', and the verdict)."""
     th = options.thresholds
     R: list[Reason] = [] if no_parallax is None else [no_parallax]
     monos = [m for m in (mono_l, mono_r) if m is not None]
@@ -428,19 +436,5 @@ def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float,
     if given:
         R.append(Reason("intrinsics-given", Severity.INFO,
                         "the cameras were given and kept fixed" + ("" if checking else "; only the rig pose was solved")))
-    # 9. the mono calibrations: a poor camera makes a poor rig; their warnings are passed on as
-    # notes, because the stereo figures above measure what the rig needs directly
-    for side, mono in (("left", mono_l), ("right", mono_r)):
-        if mono is None:
-            continue
-        for r in mono.reasons:
-            if r.severity is Severity.INFO:
-                continue
-            sev = Severity.PROBLEM if r.severity is Severity.PROBLEM else Severity.INFO
-            R.append(Reason(f"{side}-{r.code}", sev, f"{side} camera: {r.message}"))
-    if all(r.severity is Severity.INFO for r in R):
-        R.insert(0, Reason("ok", Severity.INFO,
-                           f"stereo RMS {rms_px:.2f} px over {len(used)} pairs, epipolar error {epi.mean:.2f} px, "
-                           f"rectified vertical error {vert.median:.2f} px (95 % within {vert.p95:.2f} px), baseline "
-                           f"{1000 * b:.1f} mm"))
+    # 9. each camera graded alone by the camera rule, and the "ok" line: calibration.grading (grade_rig)
     return R

@@ -9,16 +9,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from epipolar.calibration.uncertainty_types import UncertaintyMap
+from epipolar.calibration.uncertainty_types import UncertaintyMap, UseRegion
 from epipolar.core.camera import CameraModel, LensModel
-from epipolar.core.checks import check_int
+from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Verdict
 from epipolar.targets.board import Board
 from epipolar.targets.points3d import PointTarget
 
-__all__ = ["CalibrationOptions", "MonoCalibration", "VerdictThresholds", "ViewResult"]
+__all__ = ["CalibrationOptions", "MonoCalibration", "SimplerModel", "VerdictThresholds", "ViewResult"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,6 +75,35 @@ class ViewResult:
 
 
 @dataclass(frozen=True, kw_only=True)
+class SimplerModel:
+    """The nested simpler lens model fitted to the same corners: what a richer model is weighed against.
+
+    Attributes
+    ----------
+    camera : CameraModel
+        The simpler model's solution, carrying its projection covariance.
+    label : str
+        Its name in words (``"5-parameter"``, ``"4-parameter (k3 held at 0)"``).
+    how : str
+        How to ask for it (``"--model standard"``, ``"--fix-k3"``).
+    terms : str
+        What the richer model adds, with its verb (``"k3 term is"``).
+    holdout_rms_px : float
+        Its held-out RMS on the same folds; NaN when not measured (it is measured only where
+        the richer model costs precision).
+    evidence : str
+        The richer model's coefficients that trade, in words.
+    """
+
+    camera: CameraModel
+    label: str
+    how: str
+    terms: str
+    holdout_rms_px: float
+    evidence: str
+
+
+@dataclass(frozen=True, kw_only=True)
 class MonoCalibration:
     """A calibrated camera with the evidence for trusting it.
 
@@ -103,9 +132,13 @@ class MonoCalibration:
         views of one board pose count once in both). ``"undetermined (N board poses)"`` when the
         views show fewer than ``min_distinct_poses`` poses: then the free parameters' std is inf.
     uncertainty : UncertaintyMap or None
-        Projection uncertainty over the image at infinity (16x12 cells, with its median,
-        95th percentile and worst cell; ``calibration.uncertainty``), None when unknown
-        (also when the views show fewer than ``min_distinct_poses`` board poses).
+        Projection uncertainty over the image (16x12 cells) with the figures of the use region
+        at the working distance (median, 95th percentile, worst with the exact corners, the share
+        outside the model's field; ``calibration.uncertainty``), None when unknown (also when the
+        views show fewer than ``min_distinct_poses`` board poses).
+    simpler_model : SimplerModel or None
+        The nested simpler model on the same corners (``model-too-rich`` weighs the two over
+        the use region); None for the simplest models, and when not recorded (files).
     """
 
     camera: CameraModel
@@ -121,6 +154,7 @@ class MonoCalibration:
     reasons: tuple[Reason, ...]
     std_method: str = "formal"
     uncertainty: UncertaintyMap | None = None
+    simpler_model: SimplerModel | None = field(default=None, repr=False, compare=False)
 
     @property
     def used_views(self) -> tuple[ViewResult, ...]:
@@ -156,15 +190,30 @@ class VerdictThresholds:
     inside rate. Or residuals shared by neighbouring corners above ``smooth_min_px`` and above
     the corner noise.
 
-    Projection uncertainty (``calibration.uncertainty``, at infinity): an image-corner region
-    whose worst cell is above ``projection_warn_px`` and above ``projection_corner_ratio`` times
-    the centre's is a warning (the model is extrapolated there; the figure also backs the
+    Projection uncertainty (``calibration.uncertainty``, over the use region at the working
+    distance): a corner of the region whose exact corner pixel (or, where the model maps no ray
+    to it, the worst cell beside it) is above ``projection_warn_px`` and above
+    ``projection_corner_ratio`` times the centre's is a warning (the model is extrapolated there; the figure also backs the
     uncovered-corner finding); a median over the image above ``projection_poor_px`` is a
     problem (15 stereo-style views of a small board at 1 m, 0.15 px noise, 1280x960, give a
     median of 0.8-1.0 px at infinity; sets of 4-6 views, 1.1-3.3 px at 640x480). A set of 20
     well spread views with 0.15 px corner noise (640x480) gives about 0.17 px at the centre
-    and 0.6 px at the corners (3.8x); one whose boards never reached a corner gives 10-25x
-    there.
+    and 0.6 px at the corner cells (3.8x), 2-4x at the exact corner pixels for the standard
+    model and 2-10x for the rational ones on partly visible boards; one whose boards never
+    reached a corner gives 10-25x there.
+
+    The projection over the use region (``calibration.grading``): a share of the region above
+    ``outside_poor_fraction`` where the lens model maps no ray is a problem, above
+    ``outside_warn_fraction`` a warning, any share at all a note (a seam a pixel or two wide
+    where a fitted rational numerator and denominator nearly cancel); a 95th percentile above
+    ``projection_p95_poor_px`` is a problem (one twentieth of the region is then off by several
+    pixels at one sigma: nothing measured there holds). The worst figure, which the corner
+    warning weighs against the centre, includes the region's four exact corners.
+
+    A richer lens model than the views determine (``model-too-rich``, a warning): its nested
+    simpler model predicts views left out of the fit within ``richer_model_gain`` (a
+    fraction) of its held-out RMS, while the richer one's worst projection uncertainty over
+    the region is above ``richer_model_factor`` times the simpler one's.
 
     Smeared views (motion blur, rolling-shutter-like smear bias corners along the motion): a
     used view is smeared when its edge width is above ``blur_limit_px`` or its residuals are
@@ -206,6 +255,11 @@ class VerdictThresholds:
     projection_warn_px: float = 0.5
     projection_poor_px: float = 2.0
     projection_corner_ratio: float = 5.0
+    projection_p95_poor_px: float = 5.0
+    outside_warn_fraction: float = 0.005
+    outside_poor_fraction: float = 0.05
+    richer_model_factor: float = 2.0
+    richer_model_gain: float = 0.02
     smear_ratio: float = 2.0
     smear_min_corners: int = 20
     smear_min_views: int = 3
@@ -236,12 +290,18 @@ class CalibrationOptions:
         ``k3`` at 0 (``CALIB_FIX_K3``, Bouguet's toolbox default, what Kalibr's ``radtan``
         holds); pinhole models only.
     thresholds : VerdictThresholds
+    use_region : UseRegion or None
+        The part of the image the camera will be used in: the verdict judges the projection
+        uncertainty there (``--use-region``); None: the whole image.
+    distance_m : float or None
+        The working distance the projection uncertainty is judged at, metres (``--distance``);
+        None: at infinity (the rotation part only, the largest for most uses).
 
     Raises
     ------
     InputError
         On an unknown model, fewer than 2 folds, non-positive outlier factors, or
-        ``fix_aspect_ratio`` or ``fix_k3`` with the fisheye model.
+        ``fix_aspect_ratio`` or ``fix_k3`` with the fisheye model, a bad region or distance.
     """
 
     model: LensModel = LensModel.STANDARD
@@ -253,8 +313,14 @@ class CalibrationOptions:
     zero_tangent_dist: bool = False
     fix_k3: bool = False
     thresholds: VerdictThresholds = field(default_factory=VerdictThresholds)
+    use_region: UseRegion | None = None
+    distance_m: float | None = None
 
     def __post_init__(self) -> None:
+        if self.use_region is not None and not isinstance(self.use_region, UseRegion):
+            raise InputError(f"use_region: expected a UseRegion, got {type(self.use_region).__name__}")
+        if self.distance_m is not None:
+            object.__setattr__(self, "distance_m", check_real(self.distance_m, "distance_m", low=0.0, low_open=True))
         model = self.model if isinstance(self.model, LensModel) else LensModel.parse(self.model)
         object.__setattr__(self, "model", model)
         check_int(self.holdout_folds, "holdout_folds", low=2)

@@ -26,8 +26,16 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from epipolar.calibration.lens_field import forward_with_jacobian, unproject_in_field
 from epipolar.calibration.types import MonoCalibration, ViewResult
-from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, FrameMethod, UncertaintyMap, cell_centres
+from epipolar.calibration.uncertainty_types import (
+    CORNER_NAMES,
+    DEFAULT_CELLS,
+    FrameMethod,
+    UncertaintyMap,
+    UseRegion,
+    cell_centres,
+)
 from epipolar.core.camera import CameraModel, LensModel, ProjectionCovariance
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import CalibrationError, InputError
@@ -36,15 +44,14 @@ from epipolar.targets.board import Board
 from epipolar.targets.points3d import PointTarget
 
 __all__ = [
-    "board_frame_motion", "covariance_after_rotation", "covariance_from_points", "covariance_of", "free_parameters",
-    "parameter_names",
+    "board_frame_motion", "covariance_after_rotation", "covariance_from_points", "covariance_of",
+    "free_parameters", "parameter_names",
     "projection_covariance", "projection_jacobian", "projection_uncertainty", "uncertainty_map",
     "worst_direction",
 ]
 
 _CHUNK = 65536  # pixels per block of the Jacobian (bounded memory for whole-image maps)
 
-_ROUND_TRIP_PX = 0.01  # a pixel whose ray does not project back within this is outside the lens's view
 
 
 def parameter_names(model: LensModel) -> tuple[str, ...]:
@@ -310,9 +317,9 @@ def projection_jacobian(camera: CameraModel, pixels, *, distance_m: float | None
     Returns
     -------
     J : (N, 2, n) ndarray
-        Columns in :func:`parameter_names` order; NaN rows where the lens does not see the pixel.
+        Columns in :func:`parameter_names` order; NaN rows where the model maps no ray to the pixel.
     ok : (N,) bool ndarray
-        Pixels whose ray projects back onto them.
+        Pixels in the model's field (:func:`unproject_in_field`).
     """
     camera = _camera_of(camera)
     px = as_points(pixels, dim=2, name="pixels")
@@ -322,11 +329,13 @@ def projection_jacobian(camera: CameraModel, pixels, *, distance_m: float | None
     ok = np.zeros(len(px), dtype=bool)
     for start in range(0, len(px), _CHUNK):
         q = px[start : start + _CHUNK]
-        rays = camera.unproject(q)
-        pts = rays * (d if d is not None else 1.0)
-        back, J_int, J_left = _jacobian(camera, pts, Pose.identity())
-        good = np.all(np.isfinite(back), axis=1) & (np.linalg.norm(back - q, axis=1) <= _ROUND_TRIP_PX)
-        J = np.concatenate([J_int, J_left], axis=1).reshape(len(q), 2, n_int + 6)
+        rays, good = unproject_in_field(camera, q)
+        pts = np.where(good[:, None], rays, 0.0) * (d if d is not None else 1.0)
+        pts[~good, 2] = 1.0
+        back, J_int, J_p = forward_with_jacobian(camera, pts)
+        n = len(q)
+        J_w = np.matmul(J_p.reshape(n, 2, 3), -_skew(pts)).reshape(2 * n, 3)
+        J = np.concatenate([J_int, J_w, J_p], axis=1).reshape(n, 2, n_int + 6)
         if d is None:
             J[:, :, n_int + 3 :] = 0.0
         J[~good] = np.nan
@@ -459,9 +468,13 @@ def covariance_after_rotation(camera, pixels, *, fit_cells: tuple[int, int] = (3
     return _sandwich(M, C)
 
 
-def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS,
-                    distance_m: float | None = None) -> UncertaintyMap:
-    """Projection uncertainty at the centres of a grid of cells over the image, with its figures.
+def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS, distance_m: float | None = None,
+                    region: UseRegion | None = None) -> UncertaintyMap:
+    """Projection uncertainty at the centres of a grid of cells over the image, with its figures, computed once.
+
+    The figures (median, 95th percentile, worst, centre, the four exact corners, the share
+    outside the model's field) are those of ``region``: the whole image by default. Every
+    verdict, report, plot title and summary reads them from the result.
 
     Parameters
     ----------
@@ -469,6 +482,9 @@ def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS,
     cells : (int, int)
         Columns and rows (16x12 in camera files; finer for figures).
     distance_m : float, optional
+        The working distance, metres; default: at infinity.
+    region : UseRegion, optional
+        The part of the image the camera will be used in (``--use-region``).
 
     Returns
     -------
@@ -477,7 +493,7 @@ def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS,
     Raises
     ------
     InputError
-        A camera without a calibration record, or bad cells.
+        A camera without a calibration record, bad cells, or a region outside the image.
     """
     camera = _camera_of(camera)
     _covariance_required(camera, "camera")
@@ -486,22 +502,74 @@ def uncertainty_map(camera, *, cells: tuple[int, int] = DEFAULT_CELLS,
     cols = check_int(cells[0], "cells", low=1, high=4096)
     rows = check_int(cells[1], "cells", low=1, high=4096)
     size = camera.image_size
+    whole = UseRegion.whole(size)
+    if region is not None and not isinstance(region, UseRegion):
+        raise InputError(f"region: expected a UseRegion, got {type(region).__name__}")
+    use = whole if region is None else region.check_inside(size)
     x, y = cell_centres(size, (cols, rows))
     gx, gy = np.meshgrid(x, y)
-    centre = np.array([[(size.width - 1) / 2, (size.height - 1) / 2]])
-    sig = projection_uncertainty(camera, np.vstack([np.column_stack([gx.ravel(), gy.ravel()]), centre]),
-                                 distance_m=distance_m)
-    grid = sig[:-1].reshape(rows, cols)
-    finite = grid[np.isfinite(grid)]
+    image_cells = np.column_stack([gx.ravel(), gy.ravel()])
+    if use == whole:
+        rx, ry, region_cells = x, y, image_cells
+    else:
+        rx, ry = use.grid((cols, rows))
+        mx, my = np.meshgrid(rx, ry)
+        region_cells = np.column_stack([mx.ravel(), my.ravel()])
+    corners, centre = use.corners_px, use.centre_px.reshape(1, 2)
+    queries = [image_cells, corners, centre] + ([] if use == whole else [region_cells])
+    sig = projection_uncertainty(camera, np.vstack(queries), distance_m=distance_m)
+    n_img = len(image_cells)
+    grid = sig[:n_img].reshape(rows, cols)
+    corner_sig = sig[n_img : n_img + 4]
+    centre_sig = float(sig[n_img + 4])
+    region_sig = grid.ravel() if use == whole else sig[n_img + 5 :]
+    finite = region_sig[np.isfinite(region_sig)]
+    candidates = np.concatenate([region_sig, corner_sig])
+    where = np.vstack([region_cells, corners])
     if finite.size == 0:
         med = p95 = worst = float("nan")
         at = centre[0]
     else:
-        med, p95, worst = float(np.median(finite)), float(np.percentile(finite, 95)), float(finite.max())
-        k = int(np.nanargmax(grid))
-        at = np.array([gx.ravel()[k], gy.ravel()[k]])
+        med, p95 = float(np.median(finite)), float(np.percentile(finite, 95))
+        k = int(np.nanargmax(candidates))
+        worst, at = float(candidates[k]), where[k]
+    outside, outside_where = _outside(camera, use, (cols, rows))
     return UncertaintyMap(image_size=size, sigma_px=grid, distance_m=_distance(distance_m), median_px=med,
-                          p95_px=p95, worst_px=worst, worst_at_px=at, centre_px=float(sig[-1]))
+                          p95_px=p95, worst_px=worst, worst_at_px=at, centre_px=centre_sig,
+                          region=None if use == whole else use, corner_sigma_px=corner_sig,
+                          outside_fraction=outside, outside_where=outside_where)
+
+
+def _outside(camera: CameraModel, region: UseRegion, cells: tuple[int, int]) -> tuple[float, str]:
+    """Share of ``region`` outside the model's field (a grid four times finer than ``cells``), and where, in words."""
+    fx, fy = region.grid((4 * cells[0], 4 * cells[1]))
+    gx, gy = np.meshgrid(fx, fy)
+    _, ok = unproject_in_field(camera, np.column_stack([gx.ravel(), gy.ravel()]))
+    _, corner_ok = unproject_in_field(camera, region.corners_px)
+    share = float(np.mean(~ok))
+    if share == 0.0 and corner_ok.all():
+        return 0.0, ""
+    # where: the corner regions (a fifth of width and height), else the edges, else the middle
+    u = (gx.ravel() - region.x0) / max(region.x1 - region.x0, 1e-9)
+    v = (gy.ravel() - region.y0) / max(region.y1 - region.y0, 1e-9)
+    names = []
+    for name, (cu, cv) in zip(CORNER_NAMES, ((0, 0), (1, 0), (0, 1), (1, 1))):
+        inside = ((u < 0.2) if cu == 0 else (u > 0.8)) & ((v < 0.2) if cv == 0 else (v > 0.8))
+        if np.any(~ok & inside) or not corner_ok[CORNER_NAMES.index(name)]:
+            names.append(name)
+    in_corners = ((u < 0.2) | (u > 0.8)) & ((v < 0.2) | (v > 0.8))
+    rest = np.any(~ok & ~in_corners)
+    if len(names) == 4:
+        text = "all four corners"
+    elif names:
+        text = "the " + " and ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names) + \
+            (" corner" if len(names) == 1 else " corners")
+    else:
+        text = ""
+    if rest:
+        text = (text + " and " if text else "") + "along the edges"
+    # exact corners outside a grid that is all inside: the share is below one sample's
+    return (share if share > 0 else 0.5 / gx.size), text
 
 
 def board_frame_motion(calibration: MonoCalibration, cam_from_board_other: Sequence[Pose], *,

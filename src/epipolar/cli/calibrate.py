@@ -17,6 +17,7 @@ from epipolar.calibration.types import (
 )
 from epipolar.cli._common import (
     IMAGE_SIZE,
+    LENGTH,
     QUIET,
     ParsedType,
     console,
@@ -49,6 +50,52 @@ def _parse_target(text: str):
 #: ``--board``: a board spec or file, or ``points3d:FILE`` (a 3-D object's points).
 TARGET = ParsedType("SPEC", _parse_target)
 
+
+def _parse_region(text: str):
+    from epipolar.calibration.uncertainty_types import UseRegion
+
+    return UseRegion.parse(text)
+
+
+#: ``--use-region X0,Y0,X1,Y1``: the part of the image the camera will be used in.
+USE_REGION = ParsedType("X0,Y0,X1,Y1", _parse_region)
+
+#: The help of ``--use-region`` and ``--distance``, the same in every calibrating command.
+USE_REGION_HELP = ("The part of the image you will use, X0,Y0,X1,Y1 in pixels (top-left and bottom-right pixels, "
+                   "e.g. 160,120,1119,839): the verdict judges the projection uncertainty there, its corners "
+                   "included (default: the whole image).")
+DISTANCE_HELP = ("The working distance, e.g. 2m: the verdict judges the projection uncertainty of points at this "
+                 "distance (default: at infinity).")
+
+
+def uncertainty_summary(umap) -> dict | None:
+    """The figures of an uncertainty map as the JSON summaries give them (None without a map): the same
+    numbers the camera file, the report, the plot title and the verdict show."""
+    if umap is None:
+        return None
+    from epipolar.calibration.uncertainty_types import CORNER_NAMES
+
+    return {"distance_m": umap.distance_m, "region_px": None if umap.region is None else umap.region.to_list(),
+            "centre_px": umap.centre_px, "median_px": umap.median_px, "p95_px": umap.p95_px,
+            "worst_px": umap.worst_px, "worst_at_px": [float(v) for v in umap.worst_at_px],
+            "worst_where": umap.worst_where,
+            "corners_px": {k: (None if v != v else float(v)) for k, v in zip(CORNER_NAMES, umap.corner_sigma_px)},
+            "outside_fraction": umap.outside_fraction, "outside_where": umap.outside_where}
+
+
+def uncertainty_rows(umap) -> list[tuple[str, str]]:
+    """The map's figures as (name, value) rows of the summary tables (the verdict's figures)."""
+    if umap is None:
+        return []
+    where = "" if umap.region is None else f" in {umap.region.text()}"
+    at = "at infinity" if umap.distance_m is None else f"at {umap.distance_m:g} m"
+    rows = [(f"projection σ ({at}{where})", f"centre {umap.centre_px:.3f}, median {umap.median_px:.3f}, "
+             f"p95 {umap.p95_px:.3f} px"),
+            ("projection σ worst", f"{umap.worst_px:.3f} px at {umap.worst_where}")]
+    if umap.outside_fraction > 0:
+        rows.append(("outside the model's field", f"{100 * umap.outside_fraction:.1f} % ({umap.outside_where})"))
+    return rows
+
 def calibration_summary(calib: MonoCalibration) -> dict:
     """The machine-readable summary printed by ``--json``."""
     cam = calib.camera
@@ -64,6 +111,7 @@ def calibration_summary(calib: MonoCalibration) -> dict:
         "rms_px": calib.rms_px, "holdout_rms_px": calib.holdout_rms_px,
         "views_used": calib.n_used, "views_total": len(calib.views),
         "coverage": calib.coverage, "tilt_spread_deg": calib.tilt_spread_deg, "std_method": calib.std_method,
+        "uncertainty": uncertainty_summary(calib.uncertainty),
         "views": [{"file": v.name, "used": v.used, "rms_px": v.rms_px, "reason": v.reason} for v in calib.views],
     }
 
@@ -86,6 +134,8 @@ def print_summary(calib: MonoCalibration, output: Path | str) -> None:
     t.add_row("views used", f"{calib.n_used} of {len(calib.views)}", "", "")
     t.add_row("coverage", f"{100 * calib.coverage:.0f}", "", "% of image")
     t.add_row("tilt spread", f"{calib.tilt_spread_deg:.0f}", "", "deg")
+    for figure, text in uncertainty_rows(calib.uncertainty):
+        t.add_row(figure, text, "", "")
     console.print(t)
     skipped = [v for v in calib.views if not v.used]
     if skipped:
@@ -113,8 +163,11 @@ def print_verdict(verdict: Verdict, reasons) -> None:
 @click.argument("images", nargs=-1)
 @click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), required=True,
               help="Camera file to write (JSON); '-' writes it to standard output.")
-@click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
-              help="standard (k1 k2 p1 p2 k3), rational (8), thin-prism (12), tilted (14), fisheye (Kannala-Brandt).")
+@click.option("--model", type=click.Choice([m.value for m in LensModel] + ["auto"]), default="standard",
+              show_default=True,
+              help="standard (k1 k2 p1 p2 k3), rational (8), thin-prism (12), tilted (14), fisheye (Kannala-Brandt); "
+                   "auto: the richest of rational, standard and standard with k3 held at 0 that the views "
+                   "determine (the verdict says which and why).")
 @click.option("--fix-aspect-ratio", is_flag=True, help="Constrain fx/fy to its initial value (square pixels).")
 @click.option("--fix-principal-point", is_flag=True, help="Keep the principal point at the image centre.")
 @click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
@@ -126,6 +179,8 @@ def print_verdict(verdict: Verdict, reasons) -> None:
               help="RMS (px) below which the fit counts as good.")
 @click.option("--rms-usable", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="RMS (px) below which the fit counts as usable (raise it for 4K images).")
+@click.option("--use-region", "use_region", type=USE_REGION, default=None, help=USE_REGION_HELP)
+@click.option("--distance", "distance_m", type=LENGTH, default=None, help=DISTANCE_HELP)
 @click.option("--fail-on", type=click.Choice(["poor", "usable"]), default=None,
               help="Exit with code 3 when the verdict is this bad or worse (for scripts).")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary instead of the table.")
@@ -139,8 +194,8 @@ def print_verdict(verdict: Verdict, reasons) -> None:
               help="With --pixels: the size of the images the pixels were measured in.")
 @QUIET
 def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_point, zero_tangent, fix_k3, folds,
-              rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path, pixels, image_size,
-              quiet) -> int:
+              rms_good, rms_usable, use_region, distance_m, fail_on, as_json, workers, no_cache, report_path, pixels,
+              image_size, quiet) -> int:
     """Calibrate one camera from photos of a board.
 
     IMAGES are files, folders or glob patterns, or one capture session folder
@@ -151,12 +206,20 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
 
     Lengths in the result are metres: the square size in --board must carry its unit.
 
+    The verdict (good, usable, poor) is one rule for cameras, rigs and arrays: the fit and the
+    held-out error, the information in the views, a model richer than they determine, and the
+    projection uncertainty over the part of the image you will use (--use-region; the whole
+    image by default, its four corners included) at your working distance (--distance). Each
+    reason carries its figure; the ones that set the verdict come first.
+
     \b
     Examples:
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/
       epipolar calibrate --board chessboard:9x6:24.23mm --model fisheye -o fisheye.json 'left*.jpg'
       epipolar calibrate --board charuco:5x7:40mm:30mm:DICT_5X5_100 -o camera.json shots/
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --json --fail-on poor
+      epipolar calibrate --board chessboard:9x6:25mm --model auto -o camera.json photos/
+      epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --use-region 80,60,559,419 --distance 2m
       epipolar calibrate --board points3d:cube.yaml -o camera.json cube_shots/
       epipolar calibrate --board points3d:survey.csv --pixels clicked.csv --image-size 1920x1080 -o camera.json
 
@@ -173,13 +236,19 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
     if to_stdout and as_json:
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
     out = Path(output)
+    auto = model == "auto"
+    if auto and fix_k3:
+        raise click.UsageError("--model auto chooses whether k3 is held at 0 itself; leave --fix-k3 out, or name a model")
     options = CalibrationOptions(
-        model=LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
+        model=LensModel.STANDARD if auto else LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
         fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent, fix_k3=fix_k3,
-        thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
+        thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)),
+        use_region=use_region, distance_m=distance_m)
     from epipolar.targets.points3d import PointTarget
 
     if isinstance(board, PointTarget):
+        if auto:
+            raise click.UsageError("--model auto chooses among board calibrations; a 3-D object takes a named model")
         return _calibrate_object_files(board, images, pixels, image_size, output, options, as_json=as_json,
                                        fail_on=fail_on, report_path=report_path)
     if pixels is not None or image_size is not None:
@@ -195,11 +264,14 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
         with progress_bar(f"detecting {board.kind}", len(paths), enabled=not quiet) as advance:
             detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
                                        progress=lambda d: advance())
+        solve = calibrate_camera
+        if auto:
+            from epipolar.calibration.model_choice import calibrate_auto as solve
         if quiet:
-            calib = calibrate_camera(detections, board, options=options)
+            calib = solve(detections, board, options=options)
         else:
             with status("calibrating") as update:
-                calib = calibrate_camera(detections, board, options=options, progress=update)
+                calib = solve(detections, board, options=options, progress=update)
         with text_output(output, ".json") as path:
             save_camera(path, calib)
         name = "standard output" if to_stdout else str(out)

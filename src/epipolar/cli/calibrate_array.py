@@ -19,9 +19,18 @@ from epipolar.calibration.array_types import (
     check_camera_name,
     pose_name,
 )
+from epipolar.calibration.stereo_types import RigPoseUncertainty
 from epipolar.calibration.types import CalibrationOptions, VerdictThresholds
-from epipolar.cli._common import BOARD, console, guard_outputs, progress_bar, status
-from epipolar.cli.calibrate import finish, print_verdict, write_report_of
+from epipolar.cli._common import BOARD, LENGTH, console, guard_outputs, progress_bar, status
+from epipolar.cli.calibrate import (
+    DISTANCE_HELP,
+    USE_REGION,
+    USE_REGION_HELP,
+    finish,
+    print_verdict,
+    uncertainty_summary,
+    write_report_of,
+)
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
 from epipolar.detection.detect import detect_images
@@ -92,7 +101,9 @@ def array_summary(calib: ArrayCalibration) -> dict:
         "reference": ref, "std_method": calib.std_method, "solver": calib.solver, "view_fit_ratio": calib.view_fit_ratio,
         "cameras": [{"name": c.name, "model": c.camera.model.value, "fx": c.camera.fx, "fy": c.camera.fy,
                      "cx": c.camera.cx, "cy": c.camera.cy, "rms_px": c.rms_px, "mono_rms_px": c.mono_rms_px,
-                     "n_views": c.n_views, "n_shared_views": c.n_shared_views} for c in calib.cameras],
+                     "n_views": c.n_views, "n_shared_views": c.n_shared_views,
+                     "uncertainty": uncertainty_summary((c.mono or c.calibration).uncertainty)}
+                    for c in calib.cameras],
         "poses": {pose_name(c.name, ref): {"t_m": c.cam_from_ref.t.tolist(), "t_std_m": c.t_std_m.tolist(),
                                            "rotation_deg": math.degrees(c.cam_from_ref.angle),
                                            "rotation_std_deg": c.rotation_std_deg,
@@ -100,7 +111,8 @@ def array_summary(calib: ArrayCalibration) -> dict:
                   for c in calib.cameras if c.name != ref},
         "pairs": [{"cameras": [p.a, p.b], "n_shared_views": p.n_shared_views, "rms_px": p.rms_px,
                    "epipolar_error_px": p.epipolar_error_px.to_dict(), "baseline_m": p.baseline_m,
-                   "baseline_std_m": p.baseline_std_m, "pose_spread_ratio": p.pose_spread_ratio}
+                   "baseline_std_m": p.baseline_std_m, "rotation_std_deg": p.rotation_std_deg,
+                   "pose_spread_ratio": p.pose_spread_ratio}
                   for p in calib.pairs],
     }
 
@@ -132,12 +144,14 @@ def print_array_summary(calib: ArrayCalibration, output: Path) -> None:
     console.print(p)
     if calib.pairs:
         q = Table(title="pairs that shared views", show_edge=False)
-        for col in ("pair", "shared views", "RMS px", "epipolar mean px", "baseline mm", "pose spread / noise"):
+        for col in ("pair", "shared views", "RMS px", "epipolar mean px", "baseline mm", "rotation ± deg",
+                    "pose spread / noise"):
             q.add_column(col, justify="right")
         for pr in calib.pairs:
             q.add_row(f"{pr.a}–{pr.b}", str(pr.n_shared_views), _f(pr.rms_px, ".3f"),
                       _f(pr.epipolar_error_px.mean, ".3f"),
-                      f"{1000 * pr.baseline_m:.2f} ± {1000 * pr.baseline_std_m:.2f}", _f(pr.pose_spread_ratio, ".1f"))
+                      f"{1000 * pr.baseline_m:.2f} ± {1000 * pr.baseline_std_m:.2f}", _f(pr.rotation_std_deg, ".4f"),
+                      _f(pr.pose_spread_ratio, ".1f"))
         console.print(q)
     skipped = [(c.name, v) for c in calib.cameras for v in c.calibration.views if not v.used]
     if skipped:
@@ -173,6 +187,8 @@ def print_array_summary(calib: ArrayCalibration, output: Path) -> None:
               help="RMS (px) below which a fit counts as good.")
 @click.option("--rms-usable", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="RMS (px) below which a fit counts as usable.")
+@click.option("--use-region", "use_region", type=USE_REGION, default=None, help=USE_REGION_HELP)
+@click.option("--distance", "distance_m", type=LENGTH, default=None, help=DISTANCE_HELP)
 @click.option("--fail-on", type=click.Choice(["poor", "usable"]), default=None,
               help="Exit with code 3 when the verdict is this bad or worse.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary instead of the tables.")
@@ -181,7 +197,8 @@ def print_array_summary(calib: ArrayCalibration, output: Path) -> None:
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write an HTML report of the array (one self-contained file).")
 def calibrate_array_cmd(session, board, cameras, output, models, reference, solver, folds, jackknife, fix_principal_point,
-                        zero_tangent, rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path) -> int:
+                        zero_tangent, rms_good, rms_usable, use_region, distance_m, fail_on, as_json, workers, no_cache,
+                        report_path) -> int:
     """Calibrate an array of cameras in one joint solve: intrinsics, poses and board poses together.
 
     Each camera is calibrated alone first, then one bundle adjustment refines everything.
@@ -192,7 +209,9 @@ def calibrate_array_cmd(session, board, cameras, output, models, reference, solv
     may be a capture session folder of several cameras instead of --camera options.
 
     The file holds every camera (as a camera file does), each pose <camera>_from_<reference>
-    in metres with standard deviations, each pair's RMS and epipolar error, and the verdict.
+    in metres with standard deviations, each pair's RMS and epipolar error, and the verdict:
+    never better than its worst pair, or its worst camera graded alone by the rule of
+    'epipolar calibrate' (over --use-region, at --distance).
 
     \b
     Examples:
@@ -224,7 +243,8 @@ def calibrate_array_cmd(session, board, cameras, output, models, reference, solv
     options = ArrayOptions(
         model=default_model, models=per_model, reference=reference, solver=ArraySolver(solver), jackknife_groups=jackknife,
         mono=CalibrationOptions(model=default_model, holdout_folds=folds, fix_principal_point=fix_principal_point,
-                                zero_tangent_dist=zero_tangent, thresholds=th),
+                                zero_tangent_dist=zero_tangent, thresholds=th, use_region=use_region,
+                                distance_m=distance_m),
         thresholds=ArrayThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
     with status("calibrating the array") as update:
         calib = calibrate_array(detections, board, options=options, progress=update)
@@ -262,14 +282,36 @@ def extract_rig(array_json, left, right, output, alpha) -> int:
     calib = load_array(array_json)
     rig = calib.rig(left, right)
     rect = rectify_calibrated(rig, alpha=alpha)
-    save_rig(out, rig, rectification=rect)
     pair = calib.pair(left, right)
-    std = f" ± {1000 * pair.baseline_std_m:.2f}" if pair is not None else ""
+    pose_std = None
+    if pair is not None:
+        cov = pair.pose_covariance
+        if cov is not None and pair.a != left:  # stored as b_from_a with a before b: the rig's is its inverse
+            cov = _inverse_pose_covariance(calib.pose(pair.b, pair.a), cov)
+        pose_std = RigPoseUncertainty(baseline_std_m=pair.baseline_std_m, rotation_std_deg=pair.rotation_std_deg,
+                                      covariance=cov, source=f"{Path(array_json).name}, pair {pair.a}-{pair.b} "
+                                                             f"(joint solve, {calib.std_method})")
+    save_rig(out, rig, rectification=rect, pose_uncertainty=pose_std)
+    std = (f" ± {1000 * pair.baseline_std_m:.2f} mm, rotation ± {pair.rotation_std_deg:.4f}°" if pair is not None
+           else " mm")
     shared = (f", {pair.n_shared_views} shared views" if pair is not None else
-              f"; {left} and {right} shared no views: their pose comes through the other cameras")
-    click.echo(f"wrote {out}: {left} (left) and {right} (right), baseline {1000 * rig.baseline_m:.2f}{std} mm, "
-               f"rectified ({'vertical' if rect.vertical else 'horizontal'}){shared}")
+              f"; {left} and {right} shared no views: their pose comes through the other cameras (no pose σ written)")
+    click.echo(f"wrote {out}: {left} (left) and {right} (right), baseline {1000 * rig.baseline_m:.2f}"
+               f"{std if pair is not None else ' mm'}, rectified ({'vertical' if rect.vertical else 'horizontal'})"
+               f"{shared}")
     return 0
+
+
+def _inverse_pose_covariance(b_from_a, cov):
+    """The covariance of ``a_from_b`` from that of ``b_from_a`` (left rotation, translation), first order."""
+    import numpy as np
+
+    from epipolar.calibration.array import relative_pose_jacobian
+    from epipolar.core.geometry import Pose
+
+    # a_from_b = identity · b_from_a⁻¹: the relative pose of an identity "a" and b_from_a as "b"
+    J = relative_pose_jacobian(b_from_a, Pose.identity())[:, :6]
+    return J @ np.asarray(cov) @ J.T
 
 
 COMMANDS = [calibrate_array_cmd, extract_rig]

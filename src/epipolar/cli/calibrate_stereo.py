@@ -29,7 +29,17 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
-from epipolar.cli.calibrate import finish, print_brief, print_verdict, write_report_of
+from epipolar.cli.calibrate import (
+    DISTANCE_HELP,
+    USE_REGION,
+    USE_REGION_HELP,
+    finish,
+    print_brief,
+    print_verdict,
+    uncertainty_rows,
+    uncertainty_summary,
+    write_report_of,
+)
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
@@ -68,6 +78,8 @@ def stereo_summary(calib: StereoCalibration) -> dict:
         "vertical_error_px": calib.vertical_error_px.to_dict(),
         "pairs_used": calib.n_used, "pairs_total": len(calib.pairs),
         "depth_uncertainty": [{"range_m": d.range_m, "sigma_m": d.sigma_m} for d in calib.depth_uncertainty],
+        "left_uncertainty": uncertainty_summary(calib.left_uncertainty),
+        "right_uncertainty": uncertainty_summary(calib.right_uncertainty),
         "pairs": [{"left": p.left_name, "right": p.right_name, "used": p.used, "reason": p.reason,
                    "rms_px": p.rms_px} for p in calib.pairs],
     }
@@ -91,6 +103,9 @@ def print_stereo_summary(calib: StereoCalibration, output: Path | str) -> None:
     t.add_row("epipolar error", f"mean {e.mean:.3f}, p95 {e.p95:.3f} px", "")
     t.add_row("rectified |Δy|", f"median {v.median:.3f}, p95 {v.p95:.3f} px", "")
     t.add_row("pairs used", f"{calib.n_used} of {len(calib.pairs)}", "")
+    for side, umap in (("left", calib.left_uncertainty), ("right", calib.right_uncertainty)):
+        for figure, text in uncertainty_rows(umap):
+            t.add_row(f"{side} {figure}", text, "")
     console.print(t)
     if calib.depth_uncertainty:
         d = Table(title=f"depth uncertainty (disparity noise {calib.disparity_sigma_px:g} px assumed)",
@@ -139,6 +154,8 @@ def _length(m: float) -> str:
               help="The baseline you built, e.g. 40cm; a solved baseline more than 5 %% off is a problem.")
 @click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="Rectification: 0 keeps valid pixels only, 1 keeps every source pixel.")
+@click.option("--use-region", "use_region", type=USE_REGION, default=None, help=USE_REGION_HELP)
+@click.option("--distance", "distance_m", type=LENGTH, default=None, help=DISTANCE_HELP)
 @click.option("--fail-on", type=click.Choice(["poor", "usable"]), default=None,
               help="Exit with code 3 when the verdict is this bad or worse.")
 @click.option("--json", "as_json", is_flag=True, help="Print a machine-readable summary instead of the table.")
@@ -148,8 +165,8 @@ def _length(m: float) -> str:
               help="Also write an HTML report (one self-contained file) of the rig.")
 @QUIET
 def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3, intrinsics, left_camera,
-                         right_camera, expect_baseline, alpha, fail_on, as_json, workers, no_cache, report_path,
-                         quiet) -> int:
+                         right_camera, expect_baseline, alpha, use_region, distance_m, fail_on, as_json, workers,
+                         no_cache, report_path, quiet) -> int:
     """Calibrate a stereo rig from pairs of board photos, and check that it holds together.
 
     Each camera is calibrated on its own first (or taken from --left-camera/--right-camera,
@@ -158,7 +175,8 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3
     pose disagrees with the rest are dropped and reported. The result says, in plain words,
     how far to trust the rig: stereo RMS, epipolar error, rectified vertical error (the
     error that breaks depth), the spread of the per-pair poses, the baseline, and depth
-    uncertainty versus range.
+    uncertainty versus range. The verdict is never better than either camera's graded alone
+    by the same rule as 'epipolar calibrate' (over --use-region, at --distance).
 
     \b
     Examples:
@@ -212,7 +230,8 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3
                                                  workers=workers, progress=lambda d: advance())
         options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
                                 expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
-                                mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3))
+                                mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3, use_region=use_region,
+                                                        distance_m=distance_m))
         cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
         with status("calibrating the rig", enabled=not quiet) as update:
             calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,

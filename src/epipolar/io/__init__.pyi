@@ -142,11 +142,13 @@ from .rig_file import has_stereo_record as has_stereo_record
 from .rig_file import load_rig as load_rig
 from .rig_file import load_rig_corrections as load_rig_corrections
 from .rig_file import load_rig_file as load_rig_file
+from .rig_file import load_rig_pose_uncertainty as load_rig_pose_uncertainty
 from .rig_file import load_stereo_calibration as load_stereo_calibration
 from .rig_file import rectification_from_dict as rectification_from_dict
 from .rig_file import rectified_baseline_axis as rectified_baseline_axis
 from .rig_file import rig_corrections_from_dict as rig_corrections_from_dict
 from .rig_file import rig_from_dict as rig_from_dict
+from .rig_file import rig_pose_uncertainty_from_dict as rig_pose_uncertainty_from_dict
 from .rig_file import rig_rectification as rig_rectification
 from .rig_file import rig_to_dict as rig_to_dict
 from .rig_file import same_camera as same_camera

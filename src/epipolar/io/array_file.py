@@ -36,6 +36,7 @@ Pose covariances are of (rotation applied on the left, radians; translation, met
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -100,7 +101,8 @@ def _pair_to_dict(p: ArrayPair) -> dict:
             "rms_px": p.rms_px, "epipolar_error_px": p.epipolar_error_px.to_dict(), "baseline_m": p.baseline_m,
             "baseline_std_m": p.baseline_std_m, "rotation_std_deg": p.rotation_std_deg,
             "pose_spread_deg": p.pose_spread_deg, "pose_spread_m": p.pose_spread_m,
-            "pose_spread_ratio": p.pose_spread_ratio}
+            "pose_spread_ratio": p.pose_spread_ratio, "corner_offset_px": p.corner_offset_px,
+            "parallax_px": p.parallax_px, "covariance": p.pose_covariance}
 
 
 def array_to_dict(calib: ArrayCalibration) -> dict:
@@ -164,6 +166,9 @@ def _pair_from_dict(value, field: str, where: str, known: set[str]) -> ArrayPair
     def num(key: str) -> float:
         return field_number(require_field(value, key, where, f"{field}."), f"{field}.{key}", where, null_is_nan=True)
 
+    def optional(key: str) -> float:
+        return field_number(value.get(key), f"{field}.{key}", where, null_is_nan=True) if key in value else math.nan
+
     pose = field_pose(require_field(value, "b_from_a", where, f"{field}."), f"{field}.b_from_a", where)
     if pose is None:
         raise bad_field(where, f"{field}.b_from_a", "expected {'R': 3x3, 't': [x, y, z]}, got null")
@@ -176,7 +181,11 @@ def _pair_from_dict(value, field: str, where: str, known: set[str]) -> ArrayPair
                                                         f"{field}.epipolar_error_px.{k}", where, null_is_nan=True)
                                         for k in ("mean", "median", "p95", "max")}),
         pose_spread_deg=num("pose_spread_deg"), pose_spread_m=num("pose_spread_m"),
-        pose_spread_ratio=num("pose_spread_ratio"))
+        pose_spread_ratio=num("pose_spread_ratio"),
+        # written since the pairs' information floor (older files: unknown)
+        corner_offset_px=optional("corner_offset_px"), parallax_px=optional("parallax_px"),
+        pose_covariance=None if value.get("covariance") is None else
+        field_array(value["covariance"], f"{field}.covariance", where, shape=(6, 6)))
 
 
 def array_from_dict(data, *, where: str) -> ArrayCalibration:

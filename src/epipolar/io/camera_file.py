@@ -16,7 +16,8 @@ The camera file (``camera.json``) is versioned JSON in metres and pixels::
       "std_method", "verdict", "reasons", "board", "views",
       ... and the projection uncertainty (optional; see :mod:`epipolar.io.uncertainty_fields`):
       "projection_covariance" (what ``projection_uncertainty`` needs), "uncertainty" (the
-      16x12 map with its median, 95th percentile and worst cell)
+      16x12 map with the figures of the use region: median, 95th percentile, the worst with the exact
+      corners, the share outside the model's field)
     }
 
 Floats that are NaN or infinite are written as ``null``. Readers accept any ``1.x`` file and

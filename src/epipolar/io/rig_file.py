@@ -15,6 +15,7 @@ from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
     PairResult,
+    RigPoseUncertainty,
     StereoCalibration,
 )
 from epipolar.calibration.types import MonoCalibration
@@ -63,9 +64,10 @@ from epipolar.stereo.rig import StereoRig
 
 __all__ = [
     "check_rectification_fields", "correction_from_dict", "export_parts", "has_stereo_record", "load_rig",
-    "load_rig_corrections", "load_rig_file", "load_stereo_calibration", "rectification_from_dict",
-    "rectified_baseline_axis", "RIG_FORMAT", "rig_corrections_from_dict", "rig_from_dict", "rig_rectification",
-    "rig_to_dict", "same_camera", "save_rig", "split_rig", "stereo_calibration_from_dict",
+    "load_rig_corrections", "load_rig_file", "load_rig_pose_uncertainty", "load_stereo_calibration",
+    "rectification_from_dict", "rectified_baseline_axis", "RIG_FORMAT", "rig_corrections_from_dict", "rig_from_dict",
+    "rig_pose_uncertainty_from_dict", "rig_rectification", "rig_to_dict", "same_camera", "save_rig", "split_rig",
+    "stereo_calibration_from_dict",
 ]
 
 
@@ -164,7 +166,8 @@ def _depth_to_dict(row: DepthUncertainty) -> dict:
 
 
 def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectification | None = None,
-                corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> dict:
+                corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = (),
+                pose_uncertainty: RigPoseUncertainty | None = None) -> dict:
     """The rig file's content as plain JSON values.
 
     Parameters
@@ -178,6 +181,9 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
     corrections : sequence of CorrectionRecord
         The corrections made to the rig since it was calibrated or imported, oldest first
         (``epipolar check --fix``, run mode's ``--auto-correct``).
+    pose_uncertainty : RigPoseUncertainty, optional
+        For a StereoRig from another solve (``epipolar extract-rig``): the standard deviations
+        of its pose, written as ``pose_uncertainty`` (:func:`load_rig_pose_uncertainty`).
 
     Returns
     -------
@@ -223,6 +229,10 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
             raise InputError(f"corrections[{i}]: expected a CorrectionRecord, got {type(record).__name__}")
     if records:
         data["corrections"] = [record.to_dict() for record in records]
+    if pose_uncertainty is not None:
+        if not isinstance(pose_uncertainty, RigPoseUncertainty):
+            raise InputError(f"pose_uncertainty: expected a RigPoseUncertainty, got {type(pose_uncertainty).__name__}")
+        data["pose_uncertainty"] = pose_uncertainty.to_dict()
     if calibration is not None:
         c = calibration
         data.update({
@@ -247,7 +257,8 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
 
 def save_rig(path: PathLike, obj: StereoRig | StereoCalibration, *,
              rectification: Rectification | None = None,
-             corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> Path:
+             corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = (),
+             pose_uncertainty: RigPoseUncertainty | None = None) -> Path:
     """Write a rig file (atomically; parent folders are created).
 
     Parameters
@@ -259,6 +270,8 @@ def save_rig(path: PathLike, obj: StereoRig | StereoCalibration, *,
         As in :func:`rig_to_dict`.
     corrections : sequence of CorrectionRecord
         As in :func:`rig_to_dict`.
+    pose_uncertainty : RigPoseUncertainty, optional
+        As in :func:`rig_to_dict`.
 
     Returns
     -------
@@ -269,7 +282,8 @@ def save_rig(path: PathLike, obj: StereoRig | StereoCalibration, *,
     InputError
         As :func:`rig_to_dict`, or if the file cannot be written.
     """
-    return atomic_write_text(path, dumps(rig_to_dict(obj, rectification=rectification, corrections=corrections)) + "\n")
+    return atomic_write_text(path, dumps(rig_to_dict(obj, rectification=rectification, corrections=corrections,
+                                                     pose_uncertainty=pose_uncertainty)) + "\n")
 
 
 def has_stereo_record(data: dict) -> bool:
@@ -648,6 +662,43 @@ def load_rig_corrections(path: PathLike) -> tuple[CorrectionRecord, ...]:
     """
     data, where = _read_rig_json(path)
     return rig_corrections_from_dict(data, where=where)
+
+
+def rig_pose_uncertainty_from_dict(data: dict, *, where: str) -> RigPoseUncertainty | None:
+    """The ``pose_uncertainty`` block of a rig file (``epipolar extract-rig``), None when there is none."""
+    value = data.get("pose_uncertainty")
+    if value is None:
+        return None
+    f = "pose_uncertainty"
+    block = field_object(value, f, where, "{'baseline_std_m', 'rotation_std_deg', 'covariance', 'source'}")
+
+    def std(key: str) -> float:
+        v = field_number(require_field(block, key, where, f"{f}."), f"{f}.{key}", where, null_is_nan=True)
+        if v < 0:
+            raise bad_field(where, f"{f}.{key}", f"expected a standard deviation (0 or more), got {v!r}")
+        return v
+
+    cov = None if block.get("covariance") is None else field_array(block["covariance"], f"{f}.covariance", where,
+                                                                     shape=(6, 6))
+    source = block.get("source", "")
+    if not isinstance(source, str) or len(source) > 500:
+        raise bad_field(where, f"{f}.source", "expected a short text")
+    return RigPoseUncertainty(baseline_std_m=std("baseline_std_m"), rotation_std_deg=std("rotation_std_deg"),
+                              covariance=cov, source=source)
+
+
+def load_rig_pose_uncertainty(path: PathLike) -> RigPoseUncertainty | None:
+    """The standard deviations of a rig's pose that another solve measured (``epipolar extract-rig``), or None.
+
+    Raises
+    ------
+    InputError
+        If the file does not exist.
+    FileFormatError
+        If it is not a rig file, or the block is malformed.
+    """
+    data, where = _read_rig_json(path)
+    return rig_pose_uncertainty_from_dict(data, where=where)
 
 
 def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, StereoCalibration | None]:

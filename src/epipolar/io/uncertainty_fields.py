@@ -13,9 +13,15 @@ one checks it as strictly as any other field::
       "distance_m": null,                       # null: points at infinity
       "cells": [16, 12],
       "sigma_px": [[...16 values...], ... 12 rows],
-      "median_px": 0.16, "p95_px": 0.28, "worst_px": 0.56, "worst_at_px": [39.5, 39.5],
-      "centre_px": 0.05
+      "median_px": 0.16, "p95_px": 0.28, "worst_px": 0.61, "worst_at_px": [0, 0],
+      "centre_px": 0.05,
+      "region_px": null,                        # [x0, y0, x1, y1] of --use-region; null: the whole image
+      "corner_sigma_px": [0.61, 0.55, 0.58, 0.52],   # at the region's four exact corners (null: no ray)
+      "outside_fraction": 0.0, "outside_where": ""   # share of the region the model maps no ray to
     }
+
+The figures (median, p95, worst, centre, corners, outside) are those of the region; ``sigma_px``
+covers the whole image. Files written before the region fields load with the whole image.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from epipolar.calibration.uncertainty import parameter_names
-from epipolar.calibration.uncertainty_types import FrameMethod, UncertaintyMap
+from epipolar.calibration.uncertainty_types import FrameMethod, UncertaintyMap, UseRegion
 from epipolar.core.camera import ImageSize, LensModel, ProjectionCovariance
 from epipolar.core.errors import InputError
 from epipolar.io.fields import (
@@ -89,6 +95,10 @@ def map_to_dict(umap: UncertaintyMap) -> dict:
         "worst_px": umap.worst_px,
         "worst_at_px": umap.worst_at_px,
         "centre_px": umap.centre_px,
+        "region_px": None if umap.region is None else umap.region.to_list(),
+        "corner_sigma_px": umap.corner_sigma_px,
+        "outside_fraction": umap.outside_fraction,
+        "outside_where": umap.outside_where,
     }
 
 
@@ -115,6 +125,26 @@ def map_from_dict(value, size: ImageSize, where: str, field: str = MAP_FIELD) ->
         raise bad_field(where, f"{field}.distance_m", f"expected a positive distance in metres or null, got {distance!r}")
     at = field_array(require_field(block, "worst_at_px", where, f"{field}."), f"{field}.worst_at_px", where,
                      shape=(2,), null_is_nan=True)
+    region = None
+    if block.get("region_px") is not None:
+        box = field_array(block["region_px"], f"{field}.region_px", where, shape=(4,))
+        try:
+            region = UseRegion(*box.tolist()).check_inside(size, f"{field}.region_px")
+        except InputError as exc:
+            raise bad_field(where, f"{field}.region_px", str(exc).split(": ", 1)[-1]) from None
+    corners = np.full(4, np.nan)
+    if block.get("corner_sigma_px") is not None:
+        corners = field_array(block["corner_sigma_px"], f"{field}.corner_sigma_px", where, shape=(4,),
+                              null_is_nan=True)
+        if np.any(corners < 0):
+            raise bad_field(where, f"{field}.corner_sigma_px", "holds a negative standard deviation")
+    outside = field_number(block.get("outside_fraction", 0.0), f"{field}.outside_fraction", where)
+    if not 0.0 <= outside <= 1.0:
+        raise bad_field(where, f"{field}.outside_fraction", f"expected a share from 0 to 1, got {outside!r}")
+    outside_where = block.get("outside_where", "")
+    if not isinstance(outside_where, str) or len(outside_where) > 200:
+        raise bad_field(where, f"{field}.outside_where", "expected a short text")
     return UncertaintyMap(image_size=size, sigma_px=sigma, distance_m=distance, median_px=number("median_px"),
                           p95_px=number("p95_px"), worst_px=number("worst_px"), worst_at_px=at,
-                          centre_px=number("centre_px"))
+                          centre_px=number("centre_px"), region=region, corner_sigma_px=corners,
+                          outside_fraction=outside, outside_where=outside_where)

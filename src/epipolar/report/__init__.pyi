@@ -19,6 +19,7 @@ from .camera import camera_report as camera_report
 from .camera import find_image as find_image
 from .camera import image_folders as image_folders
 from .camera import read_report_image as read_report_image
+from .camera import uncertainty_text as uncertainty_text
 from .depth import (
     depth_report as depth_report,
 )
@@ -63,3 +64,4 @@ from .uncertainty_plots import contour_levels as contour_levels
 from .uncertainty_plots import plot_diff_map as plot_diff_map
 from .uncertainty_plots import plot_uncertainty_map as plot_uncertainty_map
 from .uncertainty_plots import uncertainty_grid as uncertainty_grid
+from .uncertainty_plots import uncertainty_title as uncertainty_title

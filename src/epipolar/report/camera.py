@@ -28,7 +28,7 @@ from epipolar.report.html import (
 )
 from epipolar.report.uncertainty_plots import plot_uncertainty_map
 
-__all__ = ["camera_body", "camera_report", "find_image", "image_folders", "read_report_image"]
+__all__ = ["camera_body", "camera_report", "find_image", "image_folders", "read_report_image", "uncertainty_text"]
 
 
 def find_image(name: str, folders: Sequence[PathLike]) -> Path | None:
@@ -161,13 +161,26 @@ def _distortion_section(camera: CameraModel, caption: str) -> str:
 
 def _uncertainty_body(calib: MonoCalibration) -> str:
     u = calib.uncertainty
-    figures = "" if u is None else para(
-        f"At infinity: {u.centre_px:.3f} px at the centre, median {u.median_px:.3f} px, 95 % of the image under "
-        f"{u.p95_px:.3f} px, worst cell {u.worst_px:.3f} px at ({u.worst_at_px[0]:.0f}, {u.worst_at_px[1]:.0f}).")
-    return img(plot_uncertainty_map(calib), "projection uncertainty map",
+    figures = "" if u is None else para(uncertainty_text(u))
+    return img(plot_uncertainty_map(calib, distance_m=None if u is None else u.distance_m),
+               "projection uncertainty map",
                "One standard deviation (worst direction) of the projection of a world point seen at each pixel, from "
                "the calibration's noise in the intrinsics and the board poses together; red dots are the corners "
-               "used. Where the boards never went the model is extrapolated and the figure grows.") + figures
+               "used, the cross the worst place (the image's four exact corners included), a dashed box the use "
+               "region. Where the boards never went the model is extrapolated and the figure grows; where the model "
+               "maps no ray the map is empty.") + figures
+
+
+def uncertainty_text(u) -> str:
+    """The map's figures in one sentence, as the verdict and the file give them."""
+    where = "At infinity" if u.distance_m is None else f"At {u.distance_m:g} m"
+    region = "the image" if u.region is None else f"the use region {u.region.text()}"
+    text = (f"{where}, over {region}: {u.centre_px:.3f} px at the centre, median {u.median_px:.3f} px, 95 % under "
+            f"{u.p95_px:.3f} px, worst {u.worst_px:.3f} px at {u.worst_where} (the four exact corners included).")
+    if u.outside_fraction > 0:
+        text += (f" The model maps no ray to {100 * u.outside_fraction:.1f} % of it ({u.outside_where}): the camera "
+                 "file is not valid there.")
+    return text
 
 
 def _thumbnails(calib: MonoCalibration, folders: Sequence[Path]) -> str:

@@ -4,7 +4,6 @@ depth uncertainty, and both cameras.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 from collections.abc import Sequence
@@ -17,7 +16,6 @@ from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import EpipolarError, InputError
-from epipolar.core.quality import Reason, verdict_of
 from epipolar.report import plots
 from epipolar.report.camera import (
     camera_body,
@@ -121,22 +119,6 @@ def _rectification_text(rect: Rectification, rig: StereoRig) -> str:
         return f"none needed: the images come rectified (as imported), {layout}"
     alpha = f"alpha {rect.alpha:g}" if math.isfinite(rect.alpha) else "alpha not recorded"
     return f"{rect.method}, {alpha}, {layout}"
-
-
-def _as_in_rig(mono: MonoCalibration, calib: StereoCalibration | None, side: str) -> MonoCalibration:
-    """A camera's calibration with each reason at the severity the rig's verdict gives it.
-
-    The rig verdict passes a camera's warnings on as notes (the stereo figures measure what
-    the rig needs); the camera's section of the same report says the same, so that one
-    reason never carries two severities on one page.
-    """
-    if calib is None:
-        return mono
-    in_rig = {r.message: r.severity for r in calib.reasons}
-    reasons = tuple(Reason(r.code, in_rig.get(f"{side} camera: {r.message}", r.severity), r.message)
-                    for r in mono.reasons)
-    explained = mono.verdict is verdict_of(mono.reasons)  # else a floor set it: keep it
-    return dataclasses.replace(mono, reasons=reasons, verdict=verdict_of(reasons) if explained else mono.verdict)
 
 
 def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rectification | None = None,
@@ -254,7 +236,7 @@ def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rec
 
     for side, mono, camera in (("left", None if calib is None else calib.left_calibration, rig.left),
                                ("right", None if calib is None else calib.right_calibration, rig.right)):
-        shown = _as_in_rig(mono, calib, side) if mono is not None else camera
+        shown = mono if mono is not None else camera
         body, _ = camera_body(shown, prefix=f"{side}-", folders=folders, level=3, with_verdict=mono is not None)
         if mono is None:
             body = para(f"No calibration record of the {side} camera in this file: only its model is shown.",
@@ -262,8 +244,8 @@ def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rec
         elif calib is not None and calib.intrinsics_mode != "fixed":
             body = para(f"This is the {side} camera's own calibration, which started the stereo solve; the rig's "
                       f"refined {side} camera is fx {camera.fx:.2f}, fy {camera.fy:.2f}, cx {camera.cx:.2f}, "
-                      f"cy {camera.cy:.2f} px. Its warnings count as notes here, as in the rig's verdict: the "
-                      "stereo figures above measure what the rig needs.") + body
+                      f"cy {camera.cy:.2f} px. Its findings count in the rig's verdict at their own severity: a rig is "
+                      "never graded better than either of its cameras alone.") + body
         add(f"{side}-camera", f"{side.capitalize()} camera", body)
     subtitle = f"{rig.left.model} cameras, {rig.left.image_size} px, baseline {1000 * rig.baseline_m:.1f} mm"
     return page(title or "Stereo rig report", subtitle, "".join(parts), nav)

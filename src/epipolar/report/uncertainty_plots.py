@@ -10,13 +10,13 @@ from matplotlib.figure import Figure
 
 from epipolar.calibration.diff import WITHIN_NOISE_RATIO
 from epipolar.calibration.types import MonoCalibration
-from epipolar.calibration.uncertainty import projection_uncertainty
+from epipolar.calibration.uncertainty import projection_uncertainty, uncertainty_map
 from epipolar.calibration.uncertainty_types import CalibrationDiff, UncertaintyMap, cell_centres
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import InputError
 from epipolar.report.plots import figure_png
 
-__all__ = ["contour_levels", "plot_diff_map", "plot_uncertainty_map", "uncertainty_grid"]
+__all__ = ["contour_levels", "plot_diff_map", "plot_uncertainty_map", "uncertainty_grid", "uncertainty_title"]
 
 matplotlib.use("Agg", force=True)
 
@@ -89,17 +89,19 @@ def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *,
     """
     calib = obj if isinstance(obj, MonoCalibration) else None
     if isinstance(obj, UncertaintyMap):
+        umap = obj
         size = obj.image_size
         x, y = obj.cell_centres_px()
         values = obj.sigma_px
-        where = "at infinity" if obj.distance_m is None else f"at {obj.distance_m:g} m"
     else:
         camera = calib.camera if calib is not None else obj
         if not isinstance(camera, CameraModel):
             raise InputError(f"an uncertainty map figure: expected a calibration, a camera or a map, got {type(obj).__name__}")
         size = camera.image_size
         x, y, values = uncertainty_grid(camera, cells=cells, distance_m=distance_m)
-        where = "at infinity" if distance_m is None else f"at {distance_m:g} m"
+        # the figures are the calibration's own (computed once, as its file and verdict give them)
+        umap = calib.uncertainty if calib is not None and calib.uncertainty is not None and \
+            calib.uncertainty.distance_m == distance_m else uncertainty_map(camera, distance_m=distance_m)
     fig = _figure(size)
     ax = _map_axes(fig, size, x, y, values, label="projection σ (px, worst direction)")
     if calib is not None:
@@ -108,11 +110,24 @@ def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *,
         if pts:
             p = np.concatenate(pts)
             ax.plot(p[:, 0], p[:, 1], ".", ms=1.2, color="#ff8080", alpha=0.5)
-    finite = values[np.isfinite(values)]
-    if finite.size:
-        ax.set_title(f"projection uncertainty {where}: median {np.median(finite):.2f} px, 95 % under "
-                     f"{np.percentile(finite, 95):.2f} px, worst {finite.max():.2f} px", fontsize=9)
+    if umap.region is not None:
+        r = umap.region
+        ax.plot([r.x0, r.x1, r.x1, r.x0, r.x0], [r.y0, r.y0, r.y1, r.y1, r.y0], "--", color="white", lw=1.0)
+    ax.plot(*umap.worst_at_px, "x", color="red", ms=7, mew=1.5)
+    ax.set_title(uncertainty_title(umap), fontsize=9)
     return figure_png(fig)
+
+
+def uncertainty_title(umap: UncertaintyMap) -> str:
+    """The figure's title: the map's own figures (the ones the file, the text and the verdict give)."""
+    where = "at infinity" if umap.distance_m is None else f"at {umap.distance_m:g} m"
+    region = "" if umap.region is None else f" in {umap.region.text()}"
+    if not np.isfinite(umap.worst_px):
+        return f"projection uncertainty {where}{region}: the model maps no ray there"
+    outside = (f"; no ray in {100 * umap.outside_fraction:.1f} % ({umap.outside_where})"
+               if umap.outside_fraction > 0 else "")
+    return (f"projection uncertainty {where}{region}: median {umap.median_px:.2f} px, 95 % under "
+            f"{umap.p95_px:.2f} px, worst {umap.worst_px:.2f} px at {umap.worst_where}{outside}")
 
 
 def plot_diff_map(diff: CalibrationDiff) -> bytes:
