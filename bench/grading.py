@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 import uncertainty as ubench
-from common import Context, detect_cached
+from common import Context, detect_cached, skipped
 from epipolar import synth
 from epipolar.calibration.array import calibrate_array, relative_pose_jacobian
 from epipolar.calibration.lens_field import project_in_field, unproject_in_field
@@ -145,14 +145,14 @@ def section_honesty(ctx, key: str, *, cmd, num, table, met, n_seeds: int = 20) -
             c = np.vstack(cells)
             finite = c[np.isfinite(c)]
             within = float(np.mean(np.abs(finite - 1) <= 0.25))
-            per_cell = np.nanmedian(c, axis=0)
-            worst_k = int(np.nanargmax(np.abs(per_cell - 1)))
+            # beyond the constant noise scale: each seed's cells about that seed's own median ratio
+            shape = np.abs(c / np.nanmedian(c, axis=1, keepdims=True) - 1)
+            worst_k = np.unravel_index(int(np.nanargmax(shape)), shape.shape)[1]
             where = ("an exact corner pixel" if worst_k >= len(q) - 4 else
                      f"the cell at ({q[worst_k, 0]:.0f}, {q[worst_k, 1]:.0f}) px")
             mrows.append([str(model), MRCAL[model], str(len(cells)), f"{np.median(finite):.3f}",
                           f"{np.percentile(finite, 1):.3f}–{np.percentile(finite, 99):.3f}", f"{100 * within:.1f} %",
-                          f"{np.nanmin(per_cell):.3f}–{np.nanmax(per_cell):.3f}", where,
-                          met(within >= 0.95), cmd(key)])
+                          f"{100 * float(np.nanmax(shape)):.2f} % ({where})", met(within >= 0.95), cmd(key)])
     out += table(["model", "region", "cells × seeds", "RMS actual ÷ predicted (pooled)", "per seed (range)",
                   "target", "met?", "command"], rows) + [""]
     out.append(
@@ -176,15 +176,17 @@ def section_honesty(ctx, key: str, *, cmd, num, table, met, n_seeds: int = 20) -
                 "python3-mrcal`)._", ""]
     else:
         out += table(["model", "mrcal model", "seeds", "median ours ÷ mrcal (cells × seeds)", "1st–99th percentile",
-                      "cells within 25 %", "per-cell median, range", "farthest from mrcal", "≥ 95 % within 25 %?",
-                      "command"], mrows) + [""]
+                      "cells within 25 %", "largest departure from the seed's own ratio (where)",
+                      "≥ 95 % within 25 %?", "command"], mrows) + [""]
         out.append(
             "The same corners of the same seeds, re-solved by mrcal (Debian python3-mrcal, `bench/mrcal_side.py` under "
             "/usr/bin/python3, regularisation and outlier rejection off so both minimise one cost) from our "
             "solution; `mrcal.projection_uncertainty(..., atinfinity=True, what='worstdirection-stdev')` against "
             "ours (worst direction, mean-frames) cell by cell, the exact corner pixels included. mrcal scales by the "
-            "residuals' standard deviation over all coordinates, we by sqrt(SSR / (2N − parameters)), about 3 % "
-            "apart for 20 views.")
+            "residuals' standard deviation over all coordinates, we by sqrt(SSR / (2N − parameters)): "
+            "sqrt(2N / (2N − parameters)), about 4 % for 20 partly visible views, the same at every pixel. That "
+            "constant is where the two differ; the last column is what is left of the difference once it is "
+            "taken out, cell by cell and seed by seed.")
         out.append("")
     return out
 
@@ -200,8 +202,6 @@ def section_sample(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     out = ["### 12b. The OpenCV stereo sample graded by one rule", ""]
     folder = ctx.data / "opencv_stereo_sample"
     if not folder.is_dir():
-        from common import skipped
-
         return out + skipped("opencv_stereo_sample", folder)
     from epipolar.cli.calibrate import calibration_summary
     from epipolar.sources.images import natural_key
@@ -300,8 +300,6 @@ def section_array(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     out = ["### 12c. pyCamSet: each pair's rotation σ against the camera poses' covariance", ""]
     folder = ctx.data / "charuco_multicam_pycamset"
     if not folder.is_dir():
-        from common import skipped
-
         return out + skipped("charuco_multicam_pycamset", folder)
     board = parse_board("charuco:20x20:4mm:3.2mm:DICT_4X4_1000")
     frames = match_array_files({f"c{k}": str(folder / str(k) / "cal*.jpg") for k in (1, 2, 3)})

@@ -140,8 +140,11 @@ def test_rig_report_holds_both_cameras_and_the_stereo_figures(reports):
     imgs = images(html)
     calib = load_stereo_calibration(reports["root"] / "rig.json")
     n_views = len(calib.left_calibration.views) + len(calib.right_calibration.views)
-    # rig, 2 histograms, rectified pair, depth curve + per camera 7 figures + thumbnails
-    assert len(imgs) == 5 + 14 + n_views
+    # rig, 2 histograms, rectified pair, depth curve + per camera 7 figures (and the map of the camera as the
+    # rig solve left it, whose figures the rig's verdict grades) + thumbnails
+    in_rig = sum(getattr(calib, f"{side}_uncertainty") is not None for side in ("left", "right"))
+    assert in_rig == 2
+    assert len(imgs) == 5 + 14 + in_rig + n_views
     assert any(im.shape[1] == 2 * 640 and im.shape[0] == 480 for im in imgs), "the rectified pair, side by side"
     assert f"{1000 * calib.rig.baseline_m:.3f} mm" in html
 

@@ -328,8 +328,8 @@ def _camera_ok(calib: MonoCalibration, umap: UncertaintyMap | None) -> Reason:
     if umap is not None and math.isfinite(umap.worst_px):
         where = "image" if umap.region is None else "use region"
         at = "" if umap.distance_m is None else f" at {umap.distance_m:g} m"
-        text += (f"; the projection is certain to {umap.worst_px:.2f} px everywhere in the {where}{at} "
-                 f"({umap.centre_px:.2f} px at the centre)")
+        text += (f"; the projection is uncertain by at most {umap.worst_px:.2f} px anywhere in the {where}{at}, "
+                 f"its corners included ({umap.centre_px:.2f} px at the centre)")
     return Reason("ok", Severity.INFO, text)
 
 

@@ -9,6 +9,7 @@ pixel the model maps one to, and to know where it maps none ("outside the model'
 
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
@@ -47,9 +48,14 @@ def field_limit(camera: CameraModel) -> float:
     float
         Normalised radius (pinhole models, at most 20, 87° from the axis) or angle in radians (fisheye).
     """
-    k = camera.dist
-    tol = 0.5 / max(camera.fx, camera.fy)  # a fold of less than half a pixel is no fold
-    if camera.is_fisheye:
+    return _field_limit(bool(camera.is_fisheye), tuple(float(v) for v in camera.dist), max(camera.fx, camera.fy))
+
+
+@functools.lru_cache(maxsize=64)
+def _field_limit(fisheye: bool, dist: tuple[float, ...], focal_px: float) -> float:
+    k = np.asarray(dist)
+    tol = 0.5 / focal_px  # a fold of less than half a pixel is no fold
+    if fisheye:
         t = np.linspace(0.0, math.pi, 20001)[1:]
         t2 = t * t
         return float(_first_fold(t, t * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])))), tol, math.pi))
@@ -246,14 +252,22 @@ def _radial_scan(camera: CameraModel, q: np.ndarray, pinhole: np.ndarray, limit:
 
 
 def _newton_unproject(camera: CameraModel, q: np.ndarray, xy: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Newton on ``project(x, y, 1) = q`` from ``xy``; the points and whether each is a ray in the field."""
+    """Gauss-Newton on ``project(x, y, 1) = q`` from ``xy``; the points and whether each is a ray in the field.
+
+    Only the points not yet on their pixel (1e-6 px) take further steps.
+    """
     xy = np.where(np.isfinite(xy), xy, 0.0)
+    active = np.ones(len(xy), dtype=bool)
     for _ in range(_NEWTON_STEPS):
-        px, _, J_p = forward_with_jacobian(camera, np.column_stack([xy, np.ones(len(xy))]))
-        J = J_p.reshape(-1, 2, 3)[:, :, :2]
-        err = px - q
-        if np.all(np.linalg.norm(err, axis=1) <= 1e-6):
+        idx = np.flatnonzero(active)
+        if not len(idx):
             break
+        px, _, J_p = forward_with_jacobian(camera, np.column_stack([xy[idx], np.ones(len(idx))]))
+        J = J_p.reshape(-1, 2, 3)[:, :, :2]
+        err = px - q[idx]
+        moving = np.linalg.norm(err, axis=1) > 1e-6
+        active[idx[~moving]] = False
+        idx, err, J = idx[moving], err[moving], J[moving]
         det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
         safe = np.abs(det) > 1e-300
         inv_det = np.where(safe, 1.0 / np.where(safe, det, 1.0), 0.0)
@@ -262,9 +276,9 @@ def _newton_unproject(camera: CameraModel, q: np.ndarray, xy: np.ndarray, limit:
         # at most a quarter of the way to the field's edge per step: Newton never jumps over a fold
         norm = np.linalg.norm(step, axis=1, keepdims=True)
         step *= np.minimum(1.0, 0.25 * limit / np.maximum(norm, 1e-300))
-        xy = xy - step
-        r = np.linalg.norm(xy, axis=1, keepdims=True)
-        xy = np.where(r > limit, xy * limit / np.maximum(r, 1e-300), xy)
+        moved = xy[idx] - step
+        r = np.linalg.norm(moved, axis=1, keepdims=True)
+        xy[idx] = np.where(r > limit, moved * limit / np.maximum(r, 1e-300), moved)
     px, _, J_p = forward_with_jacobian(camera, np.column_stack([xy, np.ones(len(xy))]))
     J = J_p.reshape(-1, 2, 3)[:, :, :2]
     det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]

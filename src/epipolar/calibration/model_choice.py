@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from epipolar.calibration.grading import order_reasons
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.calibration.uncertainty import uncertainty_map
 from epipolar.core.camera import LensModel
 from epipolar.core.quality import Reason, Severity
 from epipolar.detection.types import Detection
@@ -31,8 +32,8 @@ AUTO_MODELS: tuple[tuple[LensModel, bool], ...] = (
 
 
 def model_label(model: LensModel, fix_k3: bool) -> str:
-    """A model as the reports name it: ``"rational"``, ``"standard"``, ``"standard with k3 held at 0"``."""
-    return f"{model} with k3 held at 0" if fix_k3 else str(model)
+    """A model as the reports name it: ``"rational model"``, ``"standard model with k3 held at 0"``."""
+    return f"{model} model" + (" with k3 held at 0" if fix_k3 else "")
 
 
 def calibrate_auto(detections: Sequence[Detection], board: Board, *,
@@ -65,29 +66,34 @@ def calibrate_auto(detections: Sequence[Detection], board: Board, *,
     label = ""
     for model, fix_k3 in AUTO_MODELS:
         label = model_label(model, fix_k3)
-        say(f"--model auto: trying the {label} model")
+        say(f"--model auto: trying the {label}")
         calib = calibrate_camera(detections, board, options=dataclasses.replace(options, model=model, fix_k3=fix_k3),
                                  progress=progress)
-        rich = next((r for r in calib.reasons if r.code == "model-too-rich"), None)
-        if rich is None:
+        if not any(r.code == "model-too-rich" for r in calib.reasons):
             break
-        rejected.append(f"the {label} model is too rich for them ({_short(rich.message)})")
+        rejected.append(_rejected(label, calib))
     assert calib is not None  # AUTO_MODELS is not empty
     why = "; ".join(rejected) + ("; " if rejected else "")
     held = f"held-out RMS {calib.holdout_rms_px:.3f} px, " if calib.holdout_rms_px is not None else ""
     worst = calib.uncertainty.worst_px if calib.uncertainty is not None else float("nan")
     last = label == model_label(*AUTO_MODELS[-1])
-    verdict_words = ("it is the simplest candidate, so the views decide no further" if last else
-                     "its terms are determined by these views (a simpler model would predict them worse, or "
-                     "cost no precision)")
+    kept = ("the simplest model auto considers" if last else
+            "its terms are determined by these views: the simpler model predicts them worse, or its extra terms "
+            "cost no precision")
     note = Reason("model-auto", Severity.INFO,
-                  f"--model auto chose the {label} model: {why}{verdict_words}; {held}projection uncertain by "
-                  f"{worst:.2f} px at worst")
+                  f"--model auto chose the {label}: {why}{kept}; {held}projection uncertain by {worst:.2f} px at "
+                  "worst")
     return dataclasses.replace(calib, reasons=order_reasons([*calib.reasons, note]))
 
 
-def _short(message: str) -> str:
-    """The evidence of a ``model-too-rich`` finding: what it extrapolates to, against what."""
-    start = message.find("(")
-    end = message.find("; use ")
-    return message[start + 1 : end].replace("), so", ":", 1) if 0 <= start < end else message
+def _rejected(label: str, calib: MonoCalibration) -> str:
+    """Why a candidate was passed over, in short: its worst figure against its simpler model's, and the held-out RMS."""
+    simpler = calib.simpler_model
+    u = calib.uncertainty
+    if simpler is None or u is None:
+        return f"the {label} is too rich for them"
+    s = uncertainty_map(simpler.camera, distance_m=u.distance_m, region=u.region)
+    cost = (f"no ray in {100 * u.outside_fraction:.1f} % of the image" if u.outside_fraction > 0 else
+            f"{u.worst_px:.2f} px at worst")
+    return (f"the {label} is too rich for them ({cost} against {s.worst_px:.2f} px for the {simpler.label} model, "
+            f"held-out RMS {calib.holdout_rms_px:.3f} px against {simpler.holdout_rms_px:.3f} px)")

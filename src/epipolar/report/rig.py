@@ -22,6 +22,7 @@ from epipolar.report.camera import (
     find_image,
     image_folders,
     read_report_image,
+    uncertainty_text,
 )
 from epipolar.report.html import (
     PAIR_PX,
@@ -34,6 +35,7 @@ from epipolar.report.html import (
     table,
     verdict_html,
 )
+from epipolar.report.uncertainty_plots import plot_uncertainty_map
 from epipolar.stereo.epipolar import epipolar_distances
 from epipolar.stereo.rectification import (
     Rectification,
@@ -246,6 +248,14 @@ def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rec
                       f"refined {side} camera is fx {camera.fx:.2f}, fy {camera.fy:.2f}, cx {camera.cx:.2f}, "
                       f"cy {camera.cy:.2f} px. Its findings count in the rig's verdict at their own severity: a rig is "
                       "never graded better than either of its cameras alone.") + body
+        umap = None if calib is None else getattr(calib, f"{side}_uncertainty")
+        if umap is not None and camera.covariance is not None:
+            body += ("<h4>Projection uncertainty of the camera as the rig solve left it</h4>"
+                     + img(plot_uncertainty_map(camera, distance_m=umap.distance_m, figures=umap),
+                           f"{side} camera's projection uncertainty in the rig",
+                           "The same figure for the rig's refined camera, from its own view of the pairs; the rig's "
+                           "verdict grades the camera by the worse of this and its own calibration.")
+                     + para(uncertainty_text(umap)))
         add(f"{side}-camera", f"{side.capitalize()} camera", body)
     subtitle = f"{rig.left.model} cameras, {rig.left.image_size} px, baseline {1000 * rig.baseline_m:.1f} mm"
     return page(title or "Stereo rig report", subtitle, "".join(parts), nav)

@@ -71,7 +71,7 @@ def _map_axes(fig: Figure, size: ImageSize, x, y, values, *, label: str, cmap: s
 
 
 def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *, cells: tuple[int, int] = (64, 48),
-                         distance_m: float | None = None) -> bytes:
+                         distance_m: float | None = None, figures: UncertaintyMap | None = None) -> bytes:
     """The projection uncertainty over the image (colour, with labelled contours), and where the corners were.
 
     Parameters
@@ -81,6 +81,9 @@ def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *,
     cells : (int, int)
     distance_m : float, optional
         Distance of the world points, metres (default: at infinity).
+    figures : UncertaintyMap, optional
+        The map whose figures the title gives (default: the calibration's own, else one made here):
+        the numbers its file and its verdict give.
 
     Raises
     ------
@@ -100,8 +103,9 @@ def plot_uncertainty_map(obj: MonoCalibration | CameraModel | UncertaintyMap, *,
         size = camera.image_size
         x, y, values = uncertainty_grid(camera, cells=cells, distance_m=distance_m)
         # the figures are the calibration's own (computed once, as its file and verdict give them)
-        umap = calib.uncertainty if calib is not None and calib.uncertainty is not None and \
-            calib.uncertainty.distance_m == distance_m else uncertainty_map(camera, distance_m=distance_m)
+        umap = figures if figures is not None else calib.uncertainty if calib is not None and \
+            calib.uncertainty is not None and calib.uncertainty.distance_m == distance_m else \
+            uncertainty_map(camera, distance_m=distance_m)
     fig = _figure(size)
     ax = _map_axes(fig, size, x, y, values, label="projection σ (px, worst direction)")
     if calib is not None:
