@@ -24,7 +24,7 @@ from epipolar.core.geometry import Pose
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.io.array_file import array_to_dict, load_array, save_array
 from epipolar.io.kalibr import export_kalibr_array
-from epipolar.io.rig_file import load_rig_file
+from epipolar.io.rig_file import load_rig_file, load_rig_pose_uncertainty
 from epipolar.sources.arrays import match_array_files
 from epipolar.synth.array_sets import (
     array_detections,
@@ -90,6 +90,28 @@ def test_pairs_have_their_errors(bar):
         assert p.name == pose_name(p.b, p.a)
     assert calib.verdict.value in ("good", "usable")
     assert any(r.code == "limits" for r in calib.reasons)
+    # each pair's rotation σ from both poses' joint covariance (issue 22: a 1e-7 step through cv2.Rodrigues
+    # gave 0.0 for every pair): for a pair with the reference it is that camera's own pose σ
+    from epipolar.calibration.array import relative_pose_jacobian
+
+    cams = {c.name: c for c in calib.cameras}
+    for p in calib.pairs:
+        a, b = cams[p.a], cams[p.b]
+        C = np.zeros((12, 12))
+        C[:6, :6], C[6:, 6:] = a.pose_covariance, b.pose_covariance
+        J = relative_pose_jacobian(a.cam_from_ref, b.cam_from_ref)
+        implied = math.degrees(math.sqrt(np.trace((J @ C @ J.T)[:3, :3])))
+        assert 0.5 * implied <= p.rotation_std_deg <= 2 * implied, (p.name, p.rotation_std_deg, implied)
+        assert p.pose_covariance is not None and p.n_shared_views == sum(
+            1 for f in calib.frames if p.a in f.used_by and p.b in f.used_by)
+    # the verdict counts the views a pose rests on directly: those shared with the reference
+    limits = next(r.message for r in calib.reasons if r.code == "limits")
+    weakest = re.search(r"least certain pose is (c\d)_from_c1", limits).group(1)
+    assert f"from {calib.pair('c1', weakest).n_shared_views} view(s) shared with c1" in limits
+    # every camera is graded with the joint solve's projection covariance, tighter than alone
+    for c in calib.cameras:
+        assert c.camera.covariance is not None and c.calibration.uncertainty is not None
+        assert c.calibration.uncertainty.centre_px < c.mono.uncertainty.centre_px
     # ideal corners: a view fits its frame's shared pose about as well as a pose of its own (6 more unknowns of ~70)
     assert 0.95 < calib.view_fit_ratio < 1.15 and "views-disagree" not in {r.code for r in calib.reasons}
 
@@ -267,9 +289,29 @@ def test_cli_calibrate_array_extract_export(tmp_path, rendered, capsys):
         # rendered and detected corners (about 0.05 px at 320x240) on 7 frames: within 5 mm and 4 reported stds
         assert np.linalg.norm(c.cam_from_ref.t - truth.t) < max(4 * c.translation_std_m, 1e-4) + 5e-3
     rig_path = tmp_path / "rig.json"
+    capsys.readouterr()
     assert main(["extract-rig", str(out), "--left", "c1", "--right", "c2", "-o", str(rig_path)]) == 0
+    printed = capsys.readouterr().out
     rig, rect, record = load_rig_file(rig_path)
-    assert rect is not None and record is None and abs(rig.baseline_m - array.pair("c1", "c2").baseline_m) < 1e-12
+    pair = array.pair("c1", "c2")
+    assert rect is not None and record is None and abs(rig.baseline_m - pair.baseline_m) < 1e-12
+    # it writes the σ it prints (issue 22: it printed them and saved none)
+    std = load_rig_pose_uncertainty(rig_path)
+    assert std is not None and std.rotation_std_deg == pair.rotation_std_deg > 0
+    assert std.baseline_std_m == pair.baseline_std_m
+    assert f"± {1000 * std.baseline_std_m:.2f} mm, rotation ± {std.rotation_std_deg:.4f}°" in printed
+    assert_allclose(std.covariance, pair.pose_covariance, rtol=0, atol=0)
+    # the other way round the covariance is that of the inverse pose: the same rotation size
+    back_path = tmp_path / "rig_back.json"
+    assert main(["extract-rig", str(out), "--left", "c2", "--right", "c1", "-o", str(back_path)]) == 0
+    back_std = load_rig_pose_uncertainty(back_path)
+    assert math.degrees(math.sqrt(np.trace(back_std.covariance[:3, :3]))) == pytest.approx(std.rotation_std_deg,
+                                                                                            rel=1e-9)
+    hostile = json.loads(rig_path.read_text())
+    hostile["pose_uncertainty"]["rotation_std_deg"] = -1
+    rig_path.write_text(json.dumps(hostile))
+    with pytest.raises(FileFormatError, match="'pose_uncertainty.rotation_std_deg': expected a standard deviation"):
+        load_rig_pose_uncertainty(rig_path)
     cam = tmp_path / "camchain.yaml"
     assert main(["export-rig", str(out), "--format", "kalibr", "--drop-k3", "-o", str(cam)]) == 0
     assert list(yaml.safe_load(cam.read_text())) == ["cam0", "cam1", "cam2"]

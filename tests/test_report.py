@@ -309,9 +309,8 @@ def test_imported_rectified_rig_reports_no_noise_and_no_rectification_it_never_h
 
 
 def test_a_reason_has_one_severity_everywhere_in_a_rig_report(reports):
-    from epipolar.core.quality import Reason, Severity
-
     from epipolar.calibration.grading import grade_calibration
+    from epipolar.core.quality import Reason, Severity
 
     calib = load_stereo_calibration(reports["root"] / "rig.json")
     note = "the board was blurred in 3 views (edge width above 4 px): hold it still"
