@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
+from epipolar.core.checks import describe_value
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import atomic_write_text
 from epipolar.depth.sectors import SectorDistance
@@ -83,6 +84,10 @@ class DistancesReport:
         Row band, fractions of the image height.
     percentile : float
     sectors : tuple of SectorDistance
+    data_recording_s : float or None
+        Where in a recording the distances were measured: seconds from its first pair (a
+        video's time stamp, a ``times.txt``, the file names); None for cameras or no data.
+        The header line ``data_recording_s`` is optional for readers (files before 0.2 lack it).
     """
 
     time: datetime
@@ -99,6 +104,7 @@ class DistancesReport:
     rows: tuple[float, float]
     percentile: float
     sectors: tuple[SectorDistance, ...]
+    data_recording_s: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "status", Status(self.status))
@@ -137,8 +143,9 @@ class DistancesReport:
             "data_cycle": _NONE if self.data_cycle is None else str(self.data_cycle),
             "data_time": time_text(self.data_time),
             "data_age_s": num(self.data_age_s, 3),
+            "data_recording_s": _NONE if self.data_recording_s is None else num(self.data_recording_s, 3),
             "cycle_ms": num(self.cycle_ms, 1),
-            "range_m": f"{num(self.near_m, 3)} {num(self.far_m, 3)}",
+            "range_m": f"{num(self.near_m, 3)} {'inf' if self.far_m == math.inf else num(self.far_m, 3)}",
             "rows": f"{self.rows[0]:.3f} {self.rows[1]:.3f}",
             "percentile": f"{self.percentile:.1f}",
             "sectors": str(len(self.sectors)),
@@ -160,7 +167,9 @@ class DistancesReport:
             "format": DISTANCES_FORMAT, "time": time_text(self.time), "cycle": self.cycle, "rig": self.rig,
             "status": self.status.value, "detail": self.detail, "health": self.health,
             "data_cycle": self.data_cycle, "data_time": None if self.data_time is None else time_text(self.data_time),
-            "data_age_s": num(round(self.data_age_s, 3)), "cycle_ms": num(round(self.cycle_ms, 1)),
+            "data_age_s": num(round(self.data_age_s, 3)),
+            "data_recording_s": None if self.data_recording_s is None else num(round(self.data_recording_s, 3)),
+            "cycle_ms": num(round(self.cycle_ms, 1)),
             "range_m": [num(self.near_m), num(self.far_m)], "rows": list(self.rows), "percentile": self.percentile,
             "nearest_m": None if nearest is None else round(nearest.distance_m, 3),
             "sectors": [{"index": s.index, "angle_from_deg": round(s.angle_from_deg, 3),
@@ -190,7 +199,7 @@ class DistancesReport:
                     raise FileFormatError(f"{where}: line {n}: a header line after the sector lines")
                 key, sep, value = line[1:].strip().partition(":")
                 if not sep:
-                    raise FileFormatError(f"{where}: line {n} is not '# key: value': {line!r}")
+                    raise FileFormatError(f"{where}: line {n} is not '# key: value': {describe_value(line)}")
                 header[key.strip()] = value.strip()
             elif line.strip():
                 body.append((n, line))
@@ -235,11 +244,12 @@ class DistancesReport:
             except ValueError:
                 raise bad(key, "a UTC time like 2026-02-01T10:15:30.123Z") from None
 
-        def pair(key: str) -> tuple[float, float]:
+        def pair(key: str, *, open_end: bool = False) -> tuple[float, float]:
             parts = header[key].split()
             if len(parts) != 2:
                 raise bad(key, "two numbers")
-            return number(parts[0], key, nan_ok=True), number(parts[1], key, nan_ok=True)
+            far = math.inf if open_end and parts[1] == "inf" else number(parts[1], key, nan_ok=True)
+            return number(parts[0], key, nan_ok=True), far
 
         try:
             status = Status(header["status"])
@@ -262,15 +272,17 @@ class DistancesReport:
             try:
                 values = [float(v) for v in parts[1:]]
             except ValueError:
-                raise FileFormatError(f"{where}: line {n} holds something that is not a number: {line!r}") from None
+                raise FileFormatError(f"{where}: line {n} holds something that is not a number: "
+                                      f"{describe_value(line)}") from None
             a0, a1, d, s, v = values
             if not (math.isfinite(a0) and math.isfinite(a1) and a0 < a1 and math.isfinite(v) and 0 <= v <= 1):
                 raise FileFormatError(f"{where}: line {n}: angles must be finite and increasing, valid_fraction "
-                                      f"0..1: {line!r}")
+                                      f"0..1: {describe_value(line)}")
             if math.isinf(d) or math.isinf(s) or d == 0 or (math.isfinite(d) and d < 0):
-                raise FileFormatError(f"{where}: line {n}: a distance is positive or nan: {line!r}")
+                raise FileFormatError(f"{where}: line {n}: a distance is positive or nan: {describe_value(line)}")
             sectors.append(SectorDistance(i, a0, a1, d, s, v))
-        near_m, far_m = pair("range_m")
+        near_m, far_m = pair("range_m", open_end=True)  # far: inf for a data set searched to infinity
+        recording = header.get("data_recording_s", _NONE)
         time, cycle = when("time"), integer("cycle")
         assert time is not None and cycle is not None  # required fields: never None
         return cls(time=time, cycle=cycle, rig="" if header["rig"] == _NONE else header["rig"],
@@ -278,7 +290,8 @@ class DistancesReport:
                    data_cycle=integer("data_cycle", optional=True), data_time=when("data_time", optional=True),
                    cycle_ms=number(header["cycle_ms"], "cycle_ms", nan_ok=True), near_m=near_m, far_m=far_m,
                    rows=pair("rows"), percentile=number(header["percentile"], "percentile"),
-                   sectors=tuple(sectors))
+                   sectors=tuple(sectors),
+                   data_recording_s=None if recording == _NONE else number(recording, "data_recording_s"))
 
 
 def write_distances(path: str | os.PathLike, report: DistancesReport) -> Path:
