@@ -203,8 +203,11 @@ def section_stereo_sample(ctx: Context, key: str) -> list[str]:
                                 model=model)
     res = calibrate_stereo(inp.dets_left, inp.dets_right, board, options=StereoOptions(model=model))
     n = inp.n
+    # the rig is never graded better than either camera alone (issue 22: it said good beside 6-7 px of
+    # projection σ at the cameras' uncovered image corners)
+    cameras = res.left_calibration.verdict.worst(res.right_calibration.verdict)
     ok = (res.n_used == n and res.rms_px <= 0.20 and res.vertical_error_px.median <= 0.10
-          and res.verdict is Verdict.GOOD)
+          and res.verdict.rank >= cameras.rank)
     rows = [
         _plain_row(f"tutorial: findChessboardCorners + cornerSubPix ({hw},{hw}) + calibrateCamera ×2 + "
                    "stereoCalibrate(FIX_INTRINSIC)", f"OpenCV ({hw},{hw})", plain[hw], inp, squares=True, key=key)
@@ -212,7 +215,8 @@ def section_stereo_sample(ctx: Context, key: str) -> list[str]:
     rows.append(_plain_row("epipolar corners + the same calibrateCamera ×2 + stereoCalibrate(FIX_INTRINSIC)",
                            "epipolar's", epi_corners, inp, squares=True, key=key))
     rows.append(_epipolar_row(res, inp, model, squares=True, ok=ok, key=key,
-                              target=f"{n}/{n}, RMS ≤ 0.20 px, vertical median ≤ 0.10 px, good"))
+                              target=f"{n}/{n}, RMS ≤ 0.20 px, vertical median ≤ 0.10 px, no better than its "
+                                     f"cameras ({cameras})"))
     rows.append(["mrcal joint solve (quoted in issue 3, not run here)", "mrcal's", "13/13", "0.21", "–", "–", "–", "–",
                  "–", "–", "issue 3"])
     out += table(STEREO_HEADER, rows) + [""]

@@ -154,8 +154,8 @@ def section_truth(ctx, key: str, *, cmd, num, table, met, n_seeds: int = 20, n_v
     out.append("")
     out.append(
         f"The demo set itself: predicted {u.centre_px:.3f} px at the centre, {float(np.max(sig_a[br.ravel()])):.3f} px "
-        f"at worst in the uncovered bottom-right corner region (median {u.median_px:.3f} px, worst cell "
-        f"{u.worst_px:.3f} px); actual {float(np.median(err_a)):.3f} px median, "
+        f"at worst in the uncovered bottom-right corner region (median {u.median_px:.3f} px, worst "
+        f"{u.worst_px:.3f} px, the exact corner pixels included); actual {float(np.median(err_a)):.3f} px median, "
         f"{float(np.max(err_a[br.ravel()])):.3f} px at worst in that corner. Projected through the recovered model "
         f"without the frame the boards fix (the true camera frame taken as the calibration's) the error is "
         f"{float(np.mean(naive)):.2f} px on average and {float(np.max(naive)):.2f} px at worst: almost all of it is the "
