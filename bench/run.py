@@ -40,12 +40,13 @@ import correction as correction_bench
 import cycles as cycles_bench
 import depth as depth_bench
 import grading as grading_bench
+import learned as learned_bench
 import tracking as tracking_bench
 import uncertainty as uncertainty_bench
 from common import DEFAULT_DATA, REPO, RUNNER, Context, cmd, data_label, met, num, skipped, table
 from detect import section_detect_12mp, section_detect_accuracy, section_detect_board, section_detect_noboard
 from mono import section_mono_6mp, section_mono_charuco, section_mono_fisheye, section_mono_stereo
-from package import section_import
+from package import section_cli, section_import
 from stereo import (
     section_stereo_fisheye,
     section_stereo_rendered,
@@ -85,6 +86,14 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
         ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
     "depth.cycles": ("depth", lambda ctx, key: cycles_bench.section_cycles(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "depth.learned": ("depth", lambda ctx, key: learned_bench.section_middlebury(
+        ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
+    "depth.learned-synthetic": ("depth", lambda ctx, key: learned_bench.section_synthetic(
+        ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "depth.learned-kitti": ("depth", lambda ctx, key: learned_bench.section_kitti(
+        ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "depth.learned-speed": ("depth", lambda ctx, key: learned_bench.section_speed(
+        ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "tracking.ball": ("tracking", lambda ctx, key: tracking_bench.section_ball(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "tracking.markers": ("tracking", lambda ctx, key: tracking_bench.section_markers(
@@ -92,6 +101,7 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "capture.sweep": ("capture", lambda ctx, key: capture_bench.section_sweep(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "package.import": ("package", section_import),
+    "package.cli": ("package", section_cli),
     "array.synth": ("array", array_bench.section_array_synth),
     "array.pycamset": ("array", array_bench.section_array_pycamset),
     "array.sample": ("array", array_bench.section_array_sample),

@@ -13,6 +13,7 @@ import pytest
 import yaml
 from numpy.testing import assert_allclose
 
+import epipolar
 from conftest import data_dir
 from epipolar.calibration.array import calibrate_array
 from epipolar.calibration.array_types import ArrayOptions, ArraySolver, check_camera_name, pose_name
@@ -24,7 +25,7 @@ from epipolar.core.geometry import Pose
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.io.array_file import array_to_dict, load_array, save_array
 from epipolar.io.kalibr import export_kalibr_array
-from epipolar.io.rig_file import load_rig_file, load_rig_pose_uncertainty
+from epipolar.io.rig_file import open_rig
 from epipolar.sources.arrays import match_array_files
 from epipolar.synth.array_sets import (
     array_detections,
@@ -179,6 +180,19 @@ def test_rig_from_two_cameras(bar):
         calib.rig("c1", "c7")
 
 
+def test_open_array_gives_each_camera_and_the_rig_of_any_two(tmp_path, bar):
+    path = save_array(tmp_path / "array.json", bar[2])
+    array = epipolar.open_array(path)
+    assert array.names == ["c1", "c2", "c3"] and array.source == str(path)
+    pair = array.rig("c1", "c2")
+    assert pair is array.rig("c1", "c2") and pair.stored_rectification is not None
+    assert_allclose(pair.rig.left.K, array.camera("c1").camera.K, rtol=0, atol=0)
+    assert array.camera("c2").calibration is not None
+    assert array_to_dict(array)["reference"] == "c1"  # the writers take the setup too
+    with pytest.raises(InputError, match="camera 'c9': the array has c1, c2, c3"):
+        array.camera("c9")
+
+
 def test_kalibr_camchain_of_an_array(tmp_path, bar):
     _, _, calib = bar
     path = export_kalibr_array(tmp_path / "camchain.yaml", calib, drop_k3=True)
@@ -292,11 +306,12 @@ def test_cli_calibrate_array_extract_export(tmp_path, rendered, capsys):
     capsys.readouterr()
     assert main(["extract-rig", str(out), "--left", "c1", "--right", "c2", "-o", str(rig_path)]) == 0
     printed = capsys.readouterr().out
-    rig, rect, record = load_rig_file(rig_path)
+    setup = open_rig(rig_path)
+    rig, rect, record = setup.rig, setup.stored_rectification, setup.calibration
     pair = array.pair("c1", "c2")
     assert rect is not None and record is None and abs(rig.baseline_m - pair.baseline_m) < 1e-12
     # it writes the σ it prints (issue 22: it printed them and saved none)
-    std = load_rig_pose_uncertainty(rig_path)
+    std = setup.pose_uncertainty
     assert std is not None and std.rotation_std_deg == pair.rotation_std_deg > 0
     assert std.baseline_std_m == pair.baseline_std_m
     assert f"± {1000 * std.baseline_std_m:.2f} mm, rotation ± {std.rotation_std_deg:.4f}°" in printed
@@ -304,14 +319,14 @@ def test_cli_calibrate_array_extract_export(tmp_path, rendered, capsys):
     # the other way round the covariance is that of the inverse pose: the same rotation size
     back_path = tmp_path / "rig_back.json"
     assert main(["extract-rig", str(out), "--left", "c2", "--right", "c1", "-o", str(back_path)]) == 0
-    back_std = load_rig_pose_uncertainty(back_path)
+    back_std = open_rig(back_path).pose_uncertainty
     assert math.degrees(math.sqrt(np.trace(back_std.covariance[:3, :3]))) == pytest.approx(std.rotation_std_deg,
                                                                                             rel=1e-9)
     hostile = json.loads(rig_path.read_text())
     hostile["pose_uncertainty"]["rotation_std_deg"] = -1
     rig_path.write_text(json.dumps(hostile))
     with pytest.raises(FileFormatError, match="'pose_uncertainty.rotation_std_deg': expected a standard deviation"):
-        load_rig_pose_uncertainty(rig_path)
+        open_rig(rig_path)
     cam = tmp_path / "camchain.yaml"
     assert main(["export-rig", str(out), "--format", "kalibr", "--drop-k3", "-o", str(cam)]) == 0
     assert list(yaml.safe_load(cam.read_text())) == ["cam0", "cam1", "cam2"]

@@ -29,13 +29,12 @@ from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.calibration.uncertainty import uncertainty_map
 from epipolar.core.camera import CameraModel, LensModel, ProjectionCovariance
 from epipolar.core.errors import CalibrationError, InputError
-from epipolar.core.geometry import Pose, tilt_angle
+from epipolar.core.geometry import Pose, cross_matrix, relative_pose_jacobian, tilt_angle
 from epipolar.core.quality import verdict_of
 from epipolar.detection.types import Detection
 from epipolar.targets.board import Board
 
-__all__ = ["calibrate_array", "free_intrinsics", "joint_projection_covariance", "relative_pose_jacobian",
-           "solve_opencv_multiview"]
+__all__ = ["calibrate_array", "free_intrinsics", "joint_projection_covariance", "solve_opencv_multiview"]
 
 
 @dataclass
@@ -274,34 +273,6 @@ def _inflate(formal: np.ndarray, jack: np.ndarray | None) -> np.ndarray:
     return formal * np.outer(s, s)
 
 
-def relative_pose_jacobian(a_from_ref: Pose, b_from_ref: Pose) -> np.ndarray:
-    """d (b_from_a) / d (a_from_ref, b_from_ref), analytically: (6, 12).
-
-    Each pose is perturbed as the bundle adjustment perturbs it, a rotation ``ω`` applied on
-    the left and the translation added: ``(exp(ω) R, t + τ)``; the relative pose
-    ``b_from_a = b_from_ref · a_from_ref⁻¹`` (``R = R_b R_aᵀ``, ``t = t_b − R t_a``) moves by
-
-    - ``ω_ba = ω_b − R ω_a``
-    - ``τ_ba = τ_b − R τ_a + [R t_a]× ω_b − R [t_a]× ω_a``
-
-    to first order, in the same parametrisation (rows: ω, τ of ``b_from_a``; columns: ω_a,
-    τ_a, ω_b, τ_b). A finite difference through ``cv2.Rodrigues`` cannot stand in for it: a
-    rotation below 1e-5 rad comes back from OpenCV as exactly zero, and every rotation σ
-    came out 0.
-    """
-    R = b_from_ref.R @ a_from_ref.R.T
-    t_a = a_from_ref.t
-    cross = _cross
-    J = np.zeros((6, 12))
-    J[0:3, 0:3] = -R
-    J[0:3, 6:9] = np.eye(3)
-    J[3:6, 0:3] = -R @ cross(t_a)
-    J[3:6, 3:6] = -R
-    J[3:6, 6:9] = cross(R @ t_a)
-    J[3:6, 9:12] = np.eye(3)
-    return J
-
-
 def _relative_covariance(res: BundleResult, names, a: str, b: str) -> np.ndarray:
     """6x6 covariance of ``b_from_a`` (left rotation, translation) from the joint covariance of both poses."""
     idx = {n: k for k, n in enumerate(names)}
@@ -407,10 +378,6 @@ def calibrate_array(
     return _result(names, ref, monos, detections, obs, res, jack, dropped, board, options, n_frames)
 
 
-def _cross(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 def joint_projection_covariance(res: BundleResult, k: int, frames: Sequence[int]) -> ProjectionCovariance | None:
     """A camera's projection covariance from the joint solve: its intrinsics and the motion of its boards' frame.
 
@@ -446,10 +413,10 @@ def joint_projection_covariance(res: BundleResult, k: int, frames: Sequence[int]
         m = 1.0 / len(used)
         if c0 >= 0:
             A[w, c0:c0 + 3] += m * np.eye(3)
-            A[tau, c0:c0 + 3] += m * (_cross(t) - _cross(pose.R @ frame.t))
+            A[tau, c0:c0 + 3] += m * (cross_matrix(t) - cross_matrix(pose.R @ frame.t))
             A[tau, c0 + 3:c0 + 6] += m * np.eye(3)
         A[w, f0:f0 + 3] += m * pose.R
-        A[tau, f0:f0 + 3] += m * _cross(t) @ pose.R
+        A[tau, f0:f0 + 3] += m * cross_matrix(t) @ pose.R
         A[tau, f0 + 3:f0 + 6] += m * pose.R
     C = A @ res.covariance @ A.T
     try:

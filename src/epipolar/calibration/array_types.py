@@ -13,12 +13,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from epipolar.calibration.stereo_types import ErrorStats
+from epipolar.calibration.stereo_types import ErrorStats, RigPoseUncertainty
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
 from epipolar.core.camera import CameraModel, LensModel
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
-from epipolar.core.geometry import Pose
+from epipolar.core.geometry import Pose, relative_pose_jacobian
 from epipolar.core.quality import Reason, Verdict
 from epipolar.stereo.rig import StereoRig
 from epipolar.targets.board import Board
@@ -401,6 +401,22 @@ class ArrayCalibration:
             if {p.a, p.b} == {a, b}:
                 return p
         return None
+
+    def rig_pose_uncertainty(self, left: str, right: str) -> RigPoseUncertainty | None:
+        """The standard deviations of the rig ``right_from_left`` of two cameras that shared views, from
+        their pair's covariance (that of ``b_from_a``, turned into its inverse when ``left`` is ``b``);
+        None when the two shared no views (their pose comes through the other cameras)."""
+        pair = self.pair(left, right)
+        if pair is None:
+            return None
+        cov = pair.pose_covariance
+        if cov is not None and pair.a != left:
+            # a_from_b = identity · b_from_a⁻¹: the relative pose of b_from_a (as "a") and an identity
+            J = relative_pose_jacobian(self.pose(pair.b, pair.a), Pose.identity())[:, :6]
+            cov = J @ np.asarray(cov) @ J.T
+        return RigPoseUncertainty(baseline_std_m=pair.baseline_std_m, rotation_std_deg=pair.rotation_std_deg,
+                                  covariance=cov, source=f"pair {pair.a}-{pair.b} of an array's joint solve "
+                                                         f"({self.std_method})")
 
     def rig(self, left: str, right: str) -> StereoRig:
         """The stereo rig of two of the cameras: ``right_from_left`` from their poses.
