@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
+from epipolar.calibration.uncertainty_types import UseRegion
 from epipolar.cli._common import LENGTH, RANGE, ParsedType
 from epipolar.cli._vocabulary import QUIET
 from epipolar.depth.disparity import LRCheck, Matcher, Preset, SgbmMode
@@ -19,8 +20,8 @@ from epipolar.depth.settings import DEFAULT_RANGE_M, MATCHER_KNOBS, DepthSetting
 from epipolar.tracking.color import COLORS, parse_color
 
 __all__ = [
-    "F", "COLOR", "DISPARITIES", "SPECKLE", "TRACK_KNOBS", "apply", "calibration_run_options", "depth_settings",
-    "disparity_options", "matcher_knobs", "rms_options",
+    "F", "COLOR", "DISPARITIES", "SPECKLE", "TRACK_KNOBS", "USE_REGION", "apply", "calibration_run_options",
+    "depth_settings", "disparity_options", "grading_options", "matcher_knobs", "rms_options",
     "pair_image_options", "range_options", "track_options", "tracker_options",
 ]
 
@@ -30,6 +31,8 @@ if TYPE_CHECKING:
 F = TypeVar("F", bound=Callable[..., Any])
 
 DISPARITIES = ParsedType("MIN..MAX", parse_disparities)
+#: ``--use-region X0,Y0,X1,Y1``: the part of the image a camera will be used in.
+USE_REGION = ParsedType("X0,Y0,X1,Y1", UseRegion.parse)
 COLOR = ParsedType("NAME|H-H,S-S,V-V", parse_color)
 SPECKLE = ParsedType("WINDOW/RANGE", parse_speckle)
 
@@ -181,6 +184,20 @@ def rms_options(*, usable_note: str = "") -> Callable[[F], F]:
                      help="RMS (px) below which a fit counts as good."),
         click.option("--rms-usable", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
                      help=f"RMS (px) below which a fit counts as usable{usable_note}."),
+    )
+
+
+def grading_options() -> Callable[[F], F]:
+    """Where the verdict judges the projection: ``--use-region`` (the part of the image in use) and ``--distance``
+    (the working distance); the same in every calibrating command (``calibration.grading``)."""
+    return apply(
+        click.option("--use-region", "use_region", type=USE_REGION, default=None,
+                     help="The part of the image you will use, X0,Y0,X1,Y1 in pixels (top-left and bottom-right "
+                          "pixels, e.g. 160,120,1119,839): the verdict judges the projection uncertainty there, its "
+                          "corners included (default: the whole image)."),
+        click.option("--distance", "distance_m", type=LENGTH, default=None,
+                     help="The working distance, e.g. 2m: the verdict judges the projection uncertainty of points at "
+                          "this distance (default: at infinity)."),
     )
 
 

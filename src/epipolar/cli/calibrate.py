@@ -6,7 +6,7 @@ import json
 import os
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -30,7 +30,7 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
-from epipolar.cli._options import calibration_run_options, rms_options
+from epipolar.cli._options import calibration_run_options, grading_options, rms_options
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.files import PathLike
 from epipolar.core.quality import Reason, Severity, Verdict
@@ -40,6 +40,9 @@ from epipolar.io.camera_file import save_camera
 from epipolar.sources.images import collect_images
 from epipolar.targets.board import Board
 from epipolar.targets.points3d import PointTarget
+
+if TYPE_CHECKING:
+    from epipolar.calibration.uncertainty_types import UncertaintyMap, UseRegion
 
 VERDICT_STYLE = {"good": "bold green", "usable": "bold yellow", "poor": "bold red"}
 SEVERITY_MARK = {Severity.INFO: "[dim]·[/]", Severity.WARNING: "[yellow]![/]", Severity.PROBLEM: "[red]✗[/]"}
@@ -54,6 +57,35 @@ def _parse_target(text: str) -> Board | PointTarget:
 
 #: ``--board``: a board spec or file, or ``points3d:FILE`` (a 3-D object's points).
 TARGET = ParsedType("SPEC", _parse_target)
+
+
+def uncertainty_summary(umap: UncertaintyMap | None) -> dict | None:
+    """The figures of an uncertainty map as the JSON summaries give them (None without a map): the same
+    numbers the camera file, the report, the plot title and the verdict show."""
+    if umap is None:
+        return None
+    from epipolar.calibration.uncertainty_types import CORNER_NAMES
+
+    return {"distance_m": umap.distance_m, "region_px": None if umap.region is None else umap.region.to_list(),
+            "centre_px": umap.centre_px, "median_px": umap.median_px, "p95_px": umap.p95_px,
+            "worst_px": umap.worst_px, "worst_at_px": [float(v) for v in umap.worst_at_px],
+            "worst_where": umap.worst_where,
+            "corners_px": {k: (None if v != v else float(v)) for k, v in zip(CORNER_NAMES, umap.corner_sigma_px)},
+            "outside_fraction": umap.outside_fraction, "outside_where": umap.outside_where}
+
+
+def uncertainty_rows(umap: UncertaintyMap | None) -> list[tuple[str, str]]:
+    """The map's figures as (name, value) rows of the summary tables (the verdict's figures)."""
+    if umap is None:
+        return []
+    where = "" if umap.region is None else f" in {umap.region.text()}"
+    at = "at infinity" if umap.distance_m is None else f"at {umap.distance_m:g} m"
+    rows = [(f"projection σ ({at}{where})", f"centre {umap.centre_px:.3f}, median {umap.median_px:.3f}, "
+             f"p95 {umap.p95_px:.3f} px"),
+            ("projection σ worst", f"{umap.worst_px:.3f} px at {umap.worst_where}")]
+    if umap.outside_fraction > 0:
+        rows.append(("outside the model's field", f"{100 * umap.outside_fraction:.1f} % ({umap.outside_where})"))
+    return rows
 
 def calibration_summary(calib: MonoCalibration) -> dict:
     """The machine-readable summary printed by ``--json``."""
@@ -70,6 +102,7 @@ def calibration_summary(calib: MonoCalibration) -> dict:
         "rms_px": calib.rms_px, "holdout_rms_px": calib.holdout_rms_px,
         "views_used": calib.n_used, "views_total": len(calib.views),
         "coverage": calib.coverage, "tilt_spread_deg": calib.tilt_spread_deg, "std_method": calib.std_method,
+        "uncertainty": uncertainty_summary(calib.uncertainty),
         "views": [{"file": v.name, "used": v.used, "rms_px": v.rms_px, "reason": v.reason} for v in calib.views],
     }
 
@@ -92,6 +125,8 @@ def print_summary(calib: MonoCalibration, output: Path | str) -> None:
     t.add_row("views used", f"{calib.n_used} of {len(calib.views)}", "", "")
     t.add_row("coverage", f"{100 * calib.coverage:.0f}", "", "% of image")
     t.add_row("tilt spread", f"{calib.tilt_spread_deg:.0f}", "", "deg")
+    for figure, text in uncertainty_rows(calib.uncertainty):
+        t.add_row(figure, text, "", "")
     console.print(t)
     skipped = [v for v in calib.views if not v.used]
     if skipped:
@@ -119,8 +154,11 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
 @click.argument("images", nargs=-1)
 @click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), required=True,
               help="Camera file to write (JSON); '-' writes it to standard output.")
-@click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
-              help="standard (k1 k2 p1 p2 k3), rational (8), thin-prism (12), tilted (14), fisheye (Kannala-Brandt).")
+@click.option("--model", type=click.Choice([m.value for m in LensModel] + ["auto"]), default="standard",
+              show_default=True,
+              help="standard (k1 k2 p1 p2 k3), rational (8), thin-prism (12), tilted (14), fisheye (Kannala-Brandt); "
+                   "auto: the richest of rational, standard and standard with k3 held at 0 that the views "
+                   "determine (the verdict says which and why).")
 @click.option("--fix-aspect-ratio", is_flag=True, help="Constrain fx/fy to its initial value (square pixels).")
 @click.option("--fix-principal-point", is_flag=True, help="Keep the principal point at the image centre.")
 @click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
@@ -129,6 +167,7 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
 @click.option("--folds", type=click.IntRange(min=2), default=10, show_default=True,
               help="k of the k-fold cross-validation behind the held-out RMS.")
 @rms_options(usable_note=" (raise it for 4K images)")
+@grading_options()
 @calibration_run_options(what="calibration")
 @click.option("--pixels", "pixels", type=click.Path(dir_okay=False), default=None,
               help="With points3d: a CSV image,id,x,y of the points measured in each image (instead of markers).")
@@ -136,8 +175,9 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
               help="With --pixels: the size of the images the pixels were measured in.")
 def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, model: str, fix_aspect_ratio: bool,
               fix_principal_point: bool, zero_tangent: bool, fix_k3: bool, folds: int, rms_good: float,
-              rms_usable: float, fail_on: str | None, as_json: bool, workers: int | None, no_cache: bool,
-              report_path: str | None, pixels: str | None, image_size: ImageSize | None, quiet: bool) -> int:
+              rms_usable: float, use_region: UseRegion | None, distance_m: float | None, fail_on: str | None,
+              as_json: bool, workers: int | None, no_cache: bool, report_path: str | None, pixels: str | None,
+              image_size: ImageSize | None, quiet: bool) -> int:
     """Calibrate one camera from photos of a board.
 
     IMAGES are files, folders or glob patterns, or one capture session folder
@@ -148,12 +188,20 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
 
     Lengths in the result are metres: the square size in --board must carry its unit.
 
+    The verdict (good, usable, poor) is one rule for cameras, rigs and arrays: the fit and the
+    held-out error, the information in the views, a model richer than they determine, and the
+    projection uncertainty over the part of the image you will use (--use-region; the whole
+    image by default, its four corners included) at your working distance (--distance). Each
+    reason carries its figure; the ones that set the verdict come first.
+
     \b
     Examples:
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/
       epipolar calibrate --board chessboard:9x6:24.23mm --model fisheye -o fisheye.json 'left*.jpg'
       epipolar calibrate --board charuco:5x7:40mm:30mm:DICT_5X5_100 -o camera.json shots/
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --json --fail-on poor
+      epipolar calibrate --board chessboard:9x6:25mm --model auto -o camera.json photos/
+      epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --use-region 80,60,559,419 --distance 2m
       epipolar calibrate --board points3d:cube.yaml -o camera.json cube_shots/
       epipolar calibrate --board points3d:survey.csv --pixels clicked.csv --image-size 1920x1080 -o camera.json
 
@@ -170,13 +218,19 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
     if to_stdout and as_json:
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
     out = Path(output)
+    auto = model == "auto"
+    if auto and fix_k3:
+        raise click.UsageError("--model auto chooses whether k3 is held at 0 itself; leave --fix-k3 out, or name a model")
     options = CalibrationOptions(
-        model=LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
+        model=LensModel.STANDARD if auto else LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
         fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent, fix_k3=fix_k3,
-        thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
+        thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)),
+        use_region=use_region, distance_m=distance_m)
     from epipolar.targets.points3d import PointTarget
 
     if isinstance(board, PointTarget):
+        if auto:
+            raise click.UsageError("--model auto chooses among board calibrations; a 3-D object takes a named model")
         return _calibrate_object_files(board, images, pixels, image_size, output, options, as_json=as_json,
                                        fail_on=fail_on, report_path=report_path, quiet=quiet or as_json)
     if pixels is not None or image_size is not None:
@@ -192,11 +246,14 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
         with progress_bar(f"detecting {board.kind}", len(paths), enabled=not quiet) as advance:
             detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
                                        progress=lambda d: advance())
+        solve = calibrate_camera
+        if auto:
+            from epipolar.calibration.model_choice import calibrate_auto as solve
         if quiet:
-            calib = calibrate_camera(detections, board, options=options)
+            calib = solve(detections, board, options=options)
         else:
             with status("calibrating") as update:
-                calib = calibrate_camera(detections, board, options=options, progress=update)
+                calib = solve(detections, board, options=options, progress=update)
         return _save_and_print(calib, output, report_path=report_path, as_json=as_json, fail_on=fail_on,
                                quiet=quiet)
 

@@ -6,6 +6,7 @@ import contextlib
 import os
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -30,9 +31,16 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
-from epipolar.cli._options import calibration_run_options
+from epipolar.cli._options import calibration_run_options, grading_options
 from epipolar.cli._vocabulary import Command, deprecated, output_option, stereo_inputs, stereo_sources
-from epipolar.cli.calibrate import finish, print_brief, print_verdict, write_report_of
+from epipolar.cli.calibrate import (
+    finish,
+    print_brief,
+    print_verdict,
+    uncertainty_rows,
+    uncertainty_summary,
+    write_report_of,
+)
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
@@ -50,6 +58,9 @@ INTRINSICS_HELP = {
     "fixed": "keep each camera's own calibration; solve only for the pose between them",
     "same-focal": "refine, with one focal length for both (two identical cameras and lenses only)",
 }
+
+if TYPE_CHECKING:
+    from epipolar.calibration.uncertainty_types import UseRegion
 
 
 def _is_video(path: str) -> bool:
@@ -72,6 +83,8 @@ def stereo_summary(calib: StereoCalibration) -> dict:
         "vertical_error_px": calib.vertical_error_px.to_dict(),
         "pairs_used": calib.n_used, "pairs_total": len(calib.pairs),
         "depth_uncertainty": [{"range_m": d.range_m, "sigma_m": d.sigma_m} for d in calib.depth_uncertainty],
+        "left_uncertainty": uncertainty_summary(calib.left_uncertainty),
+        "right_uncertainty": uncertainty_summary(calib.right_uncertainty),
         "pairs": [{"left": p.left_name, "right": p.right_name, "used": p.used, "reason": p.reason,
                    "rms_px": p.rms_px} for p in calib.pairs],
     }
@@ -95,6 +108,9 @@ def print_stereo_summary(calib: StereoCalibration, output: Path | str) -> None:
     t.add_row("epipolar error", f"mean {e.mean:.3f}, p95 {e.p95:.3f} px", "")
     t.add_row("rectified |Δy|", f"median {v.median:.3f}, p95 {v.p95:.3f} px", "")
     t.add_row("pairs used", f"{calib.n_used} of {len(calib.pairs)}", "")
+    for side, umap in (("left", calib.left_uncertainty), ("right", calib.right_uncertainty)):
+        for figure, text in uncertainty_rows(umap):
+            t.add_row(f"{side} {figure}", text, "")
     console.print(t)
     if calib.depth_uncertainty:
         d = Table(title=f"depth uncertainty (disparity noise {calib.disparity_sigma_px:g} px assumed)",
@@ -160,11 +176,13 @@ def _image_inputs(inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
               help="The baseline you built, e.g. 40cm; a solved baseline more than 5 %% off is a problem.")
 @click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
               help="Rectification: 0 keeps valid pixels only, 1 keeps every source pixel.")
+@grading_options()
 @calibration_run_options(what="rig")
 def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
                          old_right: tuple[str, ...], output: str, every: int, model: str, fix_k3: bool,
                          intrinsics: str, left_camera: str | None, right_camera: str | None,
-                         expect_baseline: float | None, alpha: float, fail_on: str | None, as_json: bool,
+                         expect_baseline: float | None, alpha: float, use_region: UseRegion | None,
+                         distance_m: float | None, fail_on: str | None, as_json: bool,
                          workers: int | None, no_cache: bool, report_path: str | None, quiet: bool) -> int:
     """Calibrate a stereo rig from pairs of board photos, and check that it holds together.
 
@@ -175,7 +193,8 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
     pose disagrees with the rest are dropped and reported. The result says, in plain words,
     how far to trust the rig: stereo RMS, epipolar error, rectified vertical error (the
     error that breaks depth), the spread of the per-pair poses, the baseline, and depth
-    uncertainty versus range.
+    uncertainty versus range. The verdict is never better than either camera's graded alone
+    by the same rule as 'epipolar calibrate' (over --use-region, at --distance).
 
     \b
     Examples:
@@ -229,7 +248,8 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
                                                      workers=workers, progress=lambda d: advance())
             options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
                                     expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
-                                    mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3))
+                                    mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3,
+                                                            use_region=use_region, distance_m=distance_m))
             cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
             with status("calibrating the rig", enabled=not quiet) as update:
                 calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,

@@ -151,6 +151,7 @@ from .rig_file import rectification_from_dict as rectification_from_dict
 from .rig_file import rectified_baseline_axis as rectified_baseline_axis
 from .rig_file import rig_corrections_from_dict as rig_corrections_from_dict
 from .rig_file import rig_from_dict as rig_from_dict
+from .rig_file import rig_pose_uncertainty_from_dict as rig_pose_uncertainty_from_dict
 from .rig_file import rig_rectification as rig_rectification
 from .rig_file import rig_to_dict as rig_to_dict
 from .rig_file import same_camera as same_camera

@@ -19,6 +19,7 @@ from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
     PairResult,
+    RigPoseUncertainty,
     StereoCalibration,
 )
 from epipolar.calibration.types import MonoCalibration
@@ -71,8 +72,9 @@ from epipolar.stereo.rig import StereoRig
 __all__ = [
     "check_rectification_fields", "correction_from_dict", "export_parts", "has_stereo_record", "load_rig",
     "load_rig_corrections", "load_rig_file", "load_stereo_calibration", "open_rig", "rectification_from_dict",
-    "rectified_baseline_axis", "RIG_FORMAT", "rig_corrections_from_dict", "rig_from_dict", "rig_rectification",
-    "rig_to_dict", "same_camera", "save_rig", "split_rig", "stereo_calibration_from_dict",
+    "rectified_baseline_axis", "RIG_FORMAT", "rig_corrections_from_dict", "rig_from_dict",
+    "rig_pose_uncertainty_from_dict", "rig_rectification", "rig_to_dict", "same_camera", "save_rig", "split_rig",
+    "stereo_calibration_from_dict",
 ]
 
 
@@ -171,7 +173,8 @@ def _depth_to_dict(row: DepthUncertainty) -> dict[str, Any]:
 
 
 def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
-                corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> dict[str, Any]:
+                corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = (),
+                pose_uncertainty: RigPoseUncertainty | None = None) -> dict[str, Any]:
     """The rig file's content as plain JSON values.
 
     Parameters
@@ -185,6 +188,10 @@ def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
     corrections : sequence of CorrectionRecord
         The corrections made to the rig since it was calibrated or imported, oldest first
         (``epipolar check --fix``, run mode's ``--auto-correct``).
+    pose_uncertainty : RigPoseUncertainty, optional
+        For a rig from another solve (``epipolar extract-rig``): the standard deviations of its
+        pose, written as ``pose_uncertainty`` (``open_rig(path).pose_uncertainty`` reads it);
+        default: the setup's own.
 
     Returns
     -------
@@ -230,6 +237,12 @@ def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
             raise InputError(f"corrections[{i}]: expected a CorrectionRecord, got {type(record).__name__}")
     if records:
         data["corrections"] = [record.to_dict() for record in records]
+    if pose_uncertainty is None and isinstance(obj, StereoSetup) and calibration is None:
+        pose_uncertainty = obj.pose_uncertainty
+    if pose_uncertainty is not None:
+        if not isinstance(pose_uncertainty, RigPoseUncertainty):
+            raise InputError(f"pose_uncertainty: expected a RigPoseUncertainty, got {type(pose_uncertainty).__name__}")
+        data["pose_uncertainty"] = pose_uncertainty.to_dict()
     if calibration is not None:
         c = calibration
         data.update({
@@ -254,7 +267,8 @@ def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
 
 def save_rig(path: PathLike, obj: RigLike, *,
              rectification: Rectification | None = None,
-             corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> Path:
+             corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = (),
+             pose_uncertainty: RigPoseUncertainty | None = None) -> Path:
     """Write a rig file (atomically; parent folders are created).
 
     Parameters
@@ -266,6 +280,8 @@ def save_rig(path: PathLike, obj: RigLike, *,
         As in :func:`rig_to_dict`.
     corrections : sequence of CorrectionRecord
         As in :func:`rig_to_dict`.
+    pose_uncertainty : RigPoseUncertainty, optional
+        As in :func:`rig_to_dict`.
 
     Returns
     -------
@@ -276,7 +292,8 @@ def save_rig(path: PathLike, obj: RigLike, *,
     InputError
         As :func:`rig_to_dict`, or if the file cannot be written.
     """
-    return atomic_write_text(path, dumps(rig_to_dict(obj, rectification=rectification, corrections=corrections)) + "\n")
+    return atomic_write_text(path, dumps(rig_to_dict(obj, rectification=rectification, corrections=corrections,
+                                                     pose_uncertainty=pose_uncertainty)) + "\n")
 
 
 def has_stereo_record(data: Any) -> bool:
@@ -658,6 +675,29 @@ def load_rig_corrections(path: PathLike) -> tuple[CorrectionRecord, ...]:
     return rig_corrections_from_dict(data, where=where)
 
 
+def rig_pose_uncertainty_from_dict(data: dict[str, Any], *, where: str) -> RigPoseUncertainty | None:
+    """The ``pose_uncertainty`` block of a rig file (``epipolar extract-rig``), None when there is none."""
+    value = data.get("pose_uncertainty")
+    if value is None:
+        return None
+    f = "pose_uncertainty"
+    block = field_object(value, f, where, "{'baseline_std_m', 'rotation_std_deg', 'covariance', 'source'}")
+
+    def std(key: str) -> float:
+        v = field_number(require_field(block, key, where, f"{f}."), f"{f}.{key}", where, null_is_nan=True)
+        if v < 0:
+            raise bad_field(where, f"{f}.{key}", f"expected a standard deviation (0 or more), got {v!r}")
+        return v
+
+    cov = None if block.get("covariance") is None else field_array(block["covariance"], f"{f}.covariance", where,
+                                                                     shape=(6, 6))
+    source = block.get("source", "")
+    if not isinstance(source, str) or len(source) > 500:
+        raise bad_field(where, f"{f}.source", "expected a short text")
+    return RigPoseUncertainty(baseline_std_m=std("baseline_std_m"), rotation_std_deg=std("rotation_std_deg"),
+                              covariance=cov, source=source)
+
+
 def open_rig(path: PathLike) -> StereoSetup:
     """Whatever a rig file holds, read once, as a :class:`~epipolar.calibration.setups.StereoSetup`: the
     rig, its rectification (the file's, else Bouguet's when first needed), its calibration record
@@ -680,7 +720,8 @@ def open_rig(path: PathLike) -> StereoSetup:
         return StereoSetup(rig=calibration.rig, calibration=calibration, corrections=corrections, source=str(path))
     rig = rig_from_dict(data, where=where)
     return StereoSetup(rig=rig, stored_rectification=rectification_from_dict(data.get("rectification"), where, rig=rig),
-                       corrections=corrections, source=str(path))
+                       corrections=corrections, source=str(path),
+                       pose_uncertainty=rig_pose_uncertainty_from_dict(data, where=where))
 
 
 def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, StereoCalibration | None]:

@@ -4,7 +4,6 @@ depth uncertainty, and both cameras.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 from collections.abc import Sequence
@@ -18,13 +17,13 @@ from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import EpipolarError
-from epipolar.core.quality import Reason, verdict_of
 from epipolar.report import plots
 from epipolar.report.camera import (
     camera_body,
     find_image,
     image_folders,
     read_report_image,
+    uncertainty_text,
 )
 from epipolar.report.html import (
     PAIR_PX,
@@ -37,6 +36,7 @@ from epipolar.report.html import (
     table,
     verdict_html,
 )
+from epipolar.report.uncertainty_plots import plot_uncertainty_map
 from epipolar.stereo.epipolar import epipolar_distances
 from epipolar.stereo.rectification import (
     Rectification,
@@ -121,22 +121,6 @@ def _rectification_text(rect: Rectification, rig: StereoRig) -> str:
         return f"none needed: the images come rectified (as imported), {layout}"
     alpha = f"alpha {rect.alpha:g}" if math.isfinite(rect.alpha) else "alpha not recorded"
     return f"{rect.method}, {alpha}, {layout}"
-
-
-def _as_in_rig(mono: MonoCalibration, calib: StereoCalibration | None, side: str) -> MonoCalibration:
-    """A camera's calibration with each reason at the severity the rig's verdict gives it.
-
-    The rig verdict passes a camera's warnings on as notes (the stereo figures measure what
-    the rig needs); the camera's section of the same report says the same, so that one
-    reason never carries two severities on one page.
-    """
-    if calib is None:
-        return mono
-    in_rig = {r.message: r.severity for r in calib.reasons}
-    reasons = tuple(Reason(r.code, in_rig.get(f"{side} camera: {r.message}", r.severity), r.message)
-                    for r in mono.reasons)
-    explained = mono.verdict is verdict_of(mono.reasons)  # else a floor set it: keep it
-    return dataclasses.replace(mono, reasons=reasons, verdict=verdict_of(reasons) if explained else mono.verdict)
 
 
 def rig_report(calibration: RigLike, *, rectification: Rectification | None = None,
@@ -249,7 +233,7 @@ def rig_report(calibration: RigLike, *, rectification: Rectification | None = No
 
     for side, mono, camera in (("left", None if calib is None else calib.left_calibration, rig.left),
                                ("right", None if calib is None else calib.right_calibration, rig.right)):
-        shown = _as_in_rig(mono, calib, side) if mono is not None else camera
+        shown = mono if mono is not None else camera
         body, _ = camera_body(shown, prefix=f"{side}-", folders=folders, level=3, with_verdict=mono is not None)
         if mono is None:
             body = para(f"No calibration record of the {side} camera in this file: only its model is shown.",
@@ -257,8 +241,16 @@ def rig_report(calibration: RigLike, *, rectification: Rectification | None = No
         elif calib is not None and calib.intrinsics_mode != "fixed":
             body = para(f"This is the {side} camera's own calibration, which started the stereo solve; the rig's "
                       f"refined {side} camera is fx {camera.fx:.2f}, fy {camera.fy:.2f}, cx {camera.cx:.2f}, "
-                      f"cy {camera.cy:.2f} px. Its warnings count as notes here, as in the rig's verdict: the "
-                      "stereo figures above measure what the rig needs.") + body
+                      f"cy {camera.cy:.2f} px. Its findings count in the rig's verdict at their own severity: a rig is "
+                      "never graded better than either of its cameras alone.") + body
+        umap = None if calib is None else getattr(calib, f"{side}_uncertainty")
+        if umap is not None and camera.covariance is not None:
+            body += ("<h4>Projection uncertainty of the camera as the rig solve left it</h4>"
+                     + img(plot_uncertainty_map(camera, distance_m=umap.distance_m, figures=umap),
+                           f"{side} camera's projection uncertainty in the rig",
+                           "The same figure for the rig's refined camera, from its own view of the pairs; the rig's "
+                           "verdict grades the camera by the worse of this and its own calibration.")
+                     + para(uncertainty_text(umap)))
         add(f"{side}-camera", f"{side.capitalize()} camera", body)
     subtitle = f"{rig.left.model} cameras, {rig.left.image_size} px, baseline {1000 * rig.baseline_m:.1f} mm"
     return page(title or "Stereo rig report", subtitle, "".join(parts), nav)
