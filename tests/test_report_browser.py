@@ -27,8 +27,11 @@ def driver():
 @pytest.mark.parametrize("name", REPORTS)
 def test_report_loads_offline_without_errors(name, driver, tmp_path_factory, tmp_path):
     path = built(tmp_path_factory)[name]
+    from selenium.webdriver.support.ui import WebDriverWait
+
     driver.get(path.resolve().as_uri())
-    assert driver.execute_script("return document.readyState") == "complete"
+    # a large report can still be parsing when get() returns on a loaded machine: wait for it, boundedly
+    WebDriverWait(driver, 60).until(lambda d: d.execute_script("return document.readyState") == "complete")
     severe = [entry for entry in driver.get_log("browser") if entry["level"] == "SEVERE"]
     assert severe == [], f"console errors in the {name} report: {severe}"
     widths = driver.execute_script("return Array.from(document.images).map(i => i.complete ? i.naturalWidth : 0)")
