@@ -39,6 +39,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from epipolar.apps.batch_exec import BatchExecutor, LocalExecutor
 from epipolar.apps.batch_jobs import BatchJob, BatchSpec, outputs_exist, run_chunk
@@ -372,7 +373,7 @@ class _Run:
                 self.blocks.save(block, entry["rows"])
                 entry["dirty"] = False
 
-    def manifest(self, state: str, executor: str, **extra) -> None:
+    def manifest(self, state: str, executor: str, **extra: object) -> None:
         write_manifest(self.folder / MANIFEST_NAME, {
             "job": self.spec.job.value, "state": state, "started": self.started.isoformat(),
             "recording": {"name": self.rec.name, "kind": self.rec.kind.value, "pairs": self.rec.n_pairs,
@@ -440,7 +441,7 @@ def _plain_spec(spec: BatchSpec) -> dict:
     import dataclasses
     import enum
 
-    def plain(value):
+    def plain(value: object) -> Any:  # JSON's plain values
         if dataclasses.is_dataclass(value):
             return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
         if isinstance(value, enum.Enum):

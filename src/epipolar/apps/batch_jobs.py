@@ -37,6 +37,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -49,7 +50,7 @@ from epipolar.depth.settings import DepthSettings
 from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.sources.recording import PairChunk, PairRef
 from epipolar.sources.times import DEFAULT_FPS  # the frame rate a recording without times is given
-from epipolar.tracking.tracker import TrackOptions
+from epipolar.tracking.tracker import TrackOptions, TrackPoint
 
 __all__ = ["BatchJob", "BatchSpec", "DEFAULT_FPS", "frame_folder", "outputs_exist", "run_chunk", "SaveMode"]
 
@@ -162,7 +163,7 @@ class BatchSpec:
     @property
     def key(self) -> str:
         """A digest of the rig and of every option that changes a row or a file (not of the workers)."""
-        def plain(value):
+        def plain(value: object) -> Any:  # JSON's plain values
             if dataclasses.is_dataclass(value):
                 return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
             if isinstance(value, enum.Enum):
@@ -280,7 +281,7 @@ def _depth(engines: _Engines, spec: BatchSpec, ref: PairRef, left: np.ndarray, r
     return row
 
 
-def _track(point) -> dict:
+def _track(point: TrackPoint) -> dict:
     x, y, z = (float(v) for v in point.position_m)
     return {"track_state": point.state.value, "x_m": x, "y_m": y, "z_m": z, "sigma_m": point.sigma_m,
             "epipolar_px": point.epipolar_px, "track_detail": point.detail}
@@ -291,7 +292,7 @@ def _reason(exc: BaseException) -> str:
     return " ".join(text.split()) or type(exc).__name__
 
 
-def _time_s(ref: PairRef, pair, spec: BatchSpec, fps: float) -> float:
+def _time_s(ref: PairRef, pair: object, spec: BatchSpec, fps: float) -> float:
     """A pair's ``time_s``: ``--fps``'s, else the recording's (its times, a video frame's stamp), else i / fps."""
     if spec.fps is not None:
         return ref.index / spec.fps

@@ -25,7 +25,8 @@ import logging
 import secrets
 import socket
 import threading
-from typing import Self
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Self
 
 import cv2
 import numpy as np
@@ -33,6 +34,10 @@ import numpy as np
 from epipolar.calibration.capture import Capture
 from epipolar.core.errors import InputError
 from epipolar.detection.drawing import draw_detection
+
+if TYPE_CHECKING:
+    from aiohttp import web
+    from aiohttp.typedefs import Handler
 
 __all__ = ["CaptureServer", "check_address", "check_port", "PAGE", "TOKEN_HEADER"]
 
@@ -250,7 +255,7 @@ class CaptureServer:
             return name == "localhost" or (_is_ip(name) and ipaddress.ip_address(name).is_loopback)
         return _is_ip(name)
 
-    def refusal(self, method: str, headers) -> str | None:
+    def refusal(self, method: str, headers: Mapping[str, str]) -> str | None:
         """Why a request is refused (one line), or None when it may go through."""
         host = headers.get("Host")
         if not self.host_allowed(host):
@@ -262,39 +267,39 @@ class CaptureServer:
                 return "refused: the request does not carry this session's token; reload the page"
         return None
 
-    def _app(self):
+    def _app(self) -> web.Application:
         from aiohttp import web
 
         @web.middleware
-        async def guard(request, handler):
+        async def guard(request: web.Request, handler: Handler) -> web.StreamResponse:
             why = self.refusal(request.method, request.headers)
             if why is not None:
                 log.warning("capture page: %s", why)
                 return web.Response(status=403, text=why + "\n")
             return await handler(request)
 
-        async def page(request):
+        async def page(request: web.Request) -> web.Response:
             return web.Response(text=PAGE.replace("__TOKEN__", self.token), content_type="text/html",
                                 headers={"Cache-Control": "no-store", "X-Frame-Options": "DENY",
                                          "Referrer-Policy": "no-referrer"})
 
-        async def frame(request):
+        async def frame(request: web.Request) -> web.Response:
             data = await asyncio.get_running_loop().run_in_executor(None, self._jpeg)
             self.frames_served += 1
             return web.Response(body=data, content_type="image/jpeg", headers={"Cache-Control": "no-store"})
 
-        async def status(request):
+        async def status(request: web.Request) -> web.Response:
             return web.json_response(self._status(), dumps=json.dumps)
 
-        async def keep(request):
+        async def keep(request: web.Request) -> web.Response:
             self.capture.request_keep()
             return web.json_response(self._status())
 
-        async def drop(request):
+        async def drop(request: web.Request) -> web.Response:
             await asyncio.get_running_loop().run_in_executor(None, self.capture.drop_last)
             return web.json_response(self._status())
 
-        async def finish(request):
+        async def finish(request: web.Request) -> web.Response:
             self.capture.finish()
             return web.json_response(self._status())
 
@@ -357,5 +362,5 @@ class CaptureServer:
         self.start()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()

@@ -7,6 +7,8 @@ import contextlib
 import signal
 import threading
 from collections.abc import Callable
+from types import FrameType
+from typing import NoReturn
 
 __all__ = ["STOP_SIGNALS", "StopRequested", "stop_on_signals"]
 
@@ -28,7 +30,7 @@ def stop_on_signals() -> Callable[[], None]:
     (main thread only); returns what puts the old handlers back."""
     previous = {}
     if threading.current_thread() is threading.main_thread():
-        def handler(signum, frame):
+        def handler(signum: int, frame: FrameType | None) -> NoReturn:
             if signum == signal.SIGINT:
                 raise KeyboardInterrupt
             raise StopRequested(signum)

@@ -51,6 +51,8 @@ from epipolar.sources.stereo import ArrayPairSource, FramePair, PairSource
 from epipolar.stereo.rectification import Rectification
 
 if TYPE_CHECKING:
+    from datetime import datetime
+
     from epipolar.calibration.stereo_types import StereoCalibration
     from epipolar.stereo.rig import StereoRig
 
@@ -183,7 +185,8 @@ class RunMode:
 
     # --- one cycle ------------------------------------------------------------------------
     def _report(self, *, cycle: int, status: Status, detail: str, cycle_ms: float,
-                data: DistancesReport | None = None, sectors=None, data_time=None,
+                data: DistancesReport | None = None, sectors: tuple[SectorDistance, ...] | None = None,
+                data_time: datetime | None = None,
                 recording_s: float | None = None) -> DistancesReport:
         o = self.options
         if data is not None:

@@ -25,7 +25,7 @@ from epipolar.calibration.array_verdict import judge_array, pair_figures, view_f
 from epipolar.calibration.bundle import BundleResult, Observation, bundle_adjust
 from epipolar.calibration.grading import REGION_CODES, GradeOptions, grade_calibration
 from epipolar.calibration.mono import calibrate_camera
-from epipolar.calibration.types import MonoCalibration, ViewResult
+from epipolar.calibration.types import CalibrationOptions, MonoCalibration, ViewResult
 from epipolar.calibration.uncertainty import uncertainty_map
 from epipolar.core.camera import CameraModel, LensModel, ProjectionCovariance
 from epipolar.core.errors import CalibrationError, InputError
@@ -48,7 +48,7 @@ class _Obs:
     keep: np.ndarray  # corners the joint solve uses
 
 
-def free_intrinsics(model: LensModel, mono) -> np.ndarray:
+def free_intrinsics(model: LensModel, mono: CalibrationOptions) -> np.ndarray:
     """Mask over [fx, fy, cx, cy, dist...] of what the joint solve may change, from the mono options."""
     free = np.ones(4 + model.n_dist, dtype=bool)
     if mono.fix_principal_point:
@@ -78,7 +78,8 @@ def _check_inputs(detections: Mapping[str, Sequence[Detection]], options: ArrayO
     return names, reference, counts[names[0]]
 
 
-def _mono(name: str, dets: Sequence[Detection], board: Board, options: ArrayOptions, say) -> MonoCalibration:
+def _mono(name: str, dets: Sequence[Detection], board: Board, options: ArrayOptions,
+          say: Callable[[str], None]) -> MonoCalibration:
     mono_opts = replace(options.camera_options, model=options.model_of(name))
     try:
         return calibrate_camera(dets, board, options=mono_opts, progress=lambda m: say(f"{name}: {m}"))
@@ -98,7 +99,7 @@ def _observations(monos: Mapping[str, MonoCalibration]) -> dict[tuple[str, int],
     return out
 
 
-def _solve(names, ref, cams: Mapping[str, CameraModel], poses: Mapping[str, Pose], frames: Mapping[int, Pose],
+def _solve(names: Sequence[str], ref: str, cams: Mapping[str, CameraModel], poses: Mapping[str, Pose], frames: Mapping[int, Pose],
            obs: Sequence[_Obs], board: Board, options: ArrayOptions, n_frames: int, *, solve: bool = True,
            boards_only: bool = False, max_iterations: int = 10) -> BundleResult:
     """The bundle adjustment of these views; ``boards_only`` keeps every camera and camera pose fixed."""
@@ -113,7 +114,7 @@ def _solve(names, ref, cams: Mapping[str, CameraModel], poses: Mapping[str, Pose
         pose_free=[n != ref and not boards_only for n in names], solve=solve, max_iterations=max_iterations)
 
 
-def _unpack(names, res: BundleResult) -> tuple[dict[str, CameraModel], dict[str, Pose], dict[int, Pose]]:
+def _unpack(names: Sequence[str], res: BundleResult) -> tuple[dict[str, CameraModel], dict[str, Pose], dict[int, Pose]]:
     cams = dict(zip(names, res.cameras))
     poses = dict(zip(names, res.cam_from_ref))
     frames = {j: p for j, p in enumerate(res.ref_from_frame) if p is not None}
@@ -212,8 +213,8 @@ def _drop_outliers(obs: list[_Obs], res: BundleResult, options: ArrayOptions, dr
     return changed
 
 
-def _jackknife(names, ref, obs: list[_Obs], res: BundleResult, board: Board, options: ArrayOptions, n_frames: int,
-               groups: int) -> dict | None:
+def _jackknife(names: Sequence[str], ref: str, obs: list[_Obs], res: BundleResult, board: Board, options: ArrayOptions,
+               n_frames: int, groups: int) -> dict[str, dict] | None:
     """Delete-a-group jackknife over frames: per camera, the spread of its pose and intrinsics.
 
     Returns ``{"pose": {name: (6, 6) cov of (omega, t)}, "intrinsics": {name: (4+n,) std}, "pairs":
@@ -273,7 +274,7 @@ def _inflate(formal: np.ndarray, jack: np.ndarray | None) -> np.ndarray:
     return formal * np.outer(s, s)
 
 
-def _relative_covariance(res: BundleResult, names, a: str, b: str) -> np.ndarray:
+def _relative_covariance(res: BundleResult, names: Sequence[str], a: str, b: str) -> np.ndarray:
     """6x6 covariance of ``b_from_a`` (left rotation, translation) from the joint covariance of both poses."""
     idx = {n: k for k, n in enumerate(names)}
     C = res.poses_covariance([idx[a], idx[b]])  # (12, 12): both poses, left perturbations, with their correlation
@@ -427,7 +428,8 @@ def joint_projection_covariance(res: BundleResult, k: int, frames: Sequence[int]
 
 
 def _camera_calibration(name: str, k: int, mono: MonoCalibration, dets: Sequence[Detection], obs: Sequence[_Obs],
-                        res: BundleResult, jack, dropped: Mapping, board: Board) -> MonoCalibration:
+                        res: BundleResult, jack: Mapping[str, dict] | None, dropped: Mapping[tuple[str, int], str],
+                        board: Board) -> MonoCalibration:
     """The camera as the joint solve leaves it, in the shape of a mono calibration (views under the joint model),
     carrying its projection covariance from the joint solve and its map; its own calibration's findings,
     less those of its projection alone, which the grading makes again from the joint map."""
@@ -488,7 +490,9 @@ def _camera_calibration(name: str, k: int, mono: MonoCalibration, dets: Sequence
                            uncertainty=uncertainty_map(cam) if cov is not None else None)
 
 
-def _result(names, ref, monos, detections, obs: list[_Obs], res: BundleResult, jack, dropped, board: Board,
+def _result(names: Sequence[str], ref: str, monos: Mapping[str, MonoCalibration],
+            detections: Mapping[str, Sequence[Detection]], obs: list[_Obs], res: BundleResult,
+            jack: Mapping[str, dict] | None, dropped: Mapping[tuple[str, int], str], board: Board,
             options: ArrayOptions, n_frames: int) -> ArrayCalibration:
     used = {n: {o.frame for o in obs if o.camera == n} for n in names}
     cameras = []

@@ -129,7 +129,9 @@ def disconnected_message(groups: list[list[str]], reference: str, frame_names: S
     return text
 
 
-def check_connected(names: Sequence[str], reference: str, shared, min_shared: int, frame_names, found, used) -> None:
+def check_connected(names: Sequence[str], reference: str, shared: Mapping[tuple[str, str], list[int]], min_shared: int,
+                    frame_names: Sequence[Mapping[str, str]], found: Mapping[str, Sequence[bool]],
+                    used: Mapping[str, set[int]]) -> None:
     """Raise CalibrationError naming the cameras not connected to the reference (and the views that would)."""
     groups = components(names, shared, min_shared)
     if len(groups) > 1:

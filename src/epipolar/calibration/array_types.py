@@ -31,7 +31,7 @@ __all__ = [
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 
 
-def check_camera_name(name, what: str = "camera name") -> str:
+def check_camera_name(name: object, what: str = "camera name") -> str:
     """A camera name: a letter, then letters, digits, ``_`` or ``-`` (at most 32), e.g. ``c1``, ``left``.
 
     Names become file keys (``c2_from_c1``) and folder names, so nothing else is allowed.

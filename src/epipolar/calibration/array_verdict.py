@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from epipolar.calibration.array_types import ArrayCamera, ArrayOptions, ArrayPair, pose_name
+from epipolar.calibration.array_types import ArrayCamera, ArrayOptions, ArrayPair, ArrayThresholds, pose_name
 from epipolar.calibration.stereo_poses import (
     CHI2_6_MEDIAN,
     pose_covariance,
@@ -24,10 +25,13 @@ from epipolar.stereo.epipolar import epipolar_distances
 from epipolar.stereo.rig import StereoRig
 from epipolar.targets.board import Board
 
+if TYPE_CHECKING:
+    from epipolar.calibration.bundle import BundleResult
+
 __all__ = ["judge_array", "pair_figures", "view_fit_ratio"]
 
-def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequence, res, board: Board,
-                 covariance: Callable[[str, str], np.ndarray]) -> list[ArrayPair]:
+def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequence, res: BundleResult,
+                 board: Board, covariance: Callable[[str, str], np.ndarray]) -> list[ArrayPair]:
     """The figures of every pair of cameras that used a frame together.
 
     ``obs`` are the joint solve's views (``camera``, ``frame``, ``ids``, ``pixels``, ``keep``)
@@ -95,7 +99,7 @@ def pair_figures(names: Sequence[str], cameras: Sequence[ArrayCamera], obs: Sequ
     return out
 
 
-def view_fit_ratio(cameras: Sequence[ArrayCamera], obs: Sequence, res, board: Board) -> float:
+def view_fit_ratio(cameras: Sequence[ArrayCamera], obs: Sequence, res: BundleResult, board: Board) -> float:
     """Median over views of (RMS under the frame's shared board pose) / (RMS under the view's own PnP pose).
 
     Both with the joint intrinsics; views of frames no other camera used are left out (their
@@ -206,7 +210,7 @@ def judge_array(cameras: Sequence[ArrayCamera], pairs: Sequence[ArrayPair], refe
     return R
 
 
-def _parallax_floor(p: ArrayPair, th) -> list[Reason]:
+def _parallax_floor(p: ArrayPair, th: ArrayThresholds) -> list[Reason]:
     """The information floor of a pair: the same views twice (a problem), or no parallax between them (a warning:
     their relative rotation is determined, as a panoramic array needs, but no depth can come from this pair)."""
     if math.isfinite(p.corner_offset_px) and p.corner_offset_px < th.same_views_px:

@@ -40,6 +40,9 @@ from epipolar.core.geometry import Pose
 
 __all__ = ["bundle_adjust", "BundleResult", "jacobian_sparsity", "left_jacobian", "Observation"]
 
+#: A pose in the solve: rotation, translation, and the rotation's left Jacobian (None when it is held fixed).
+_Rt = tuple[np.ndarray, np.ndarray, np.ndarray | None]
+
 
 @dataclass(frozen=True, eq=False)
 class Observation:
@@ -307,7 +310,7 @@ def bundle_adjust(
     rows_nz, cols_nz = pattern.row[order], pattern.col[order]
     indptr = np.concatenate([[0], np.cumsum(np.bincount(rows_nz, minlength=n_res))])
 
-    def intrinsics_of(x, c):
+    def intrinsics_of(x: np.ndarray, c: int) -> np.ndarray:
         v = intr0[c].copy()
         ok = intr_cols[c] >= 0
         v[ok] = x[intr_cols[c][ok]]
@@ -315,9 +318,10 @@ def bundle_adjust(
             v[0] = ratio[c] * v[1]
         return v
 
-    def poses_of(x):
+    def poses_of(x: np.ndarray) -> tuple[list[_Rt], dict[int, _Rt]]:
         """Rotation, translation and left Jacobian of every camera and frame at ``x``."""
-        cams, frames = [], {}
+        cams: list[_Rt] = []
+        frames: dict[int, _Rt] = {}
         for c in range(n_cam):
             c0 = pose_cols[c]
             if c0 < 0:
@@ -332,7 +336,7 @@ def bundle_adjust(
                 frames[j] = (_exp(w) @ base_frame[j], x[f0 + 3:f0 + 6], left_jacobian(w))
         return cams, frames
 
-    def rebase(x):
+    def rebase(x: np.ndarray) -> np.ndarray:
         """Move the base rotations to ``x``'s and return ``x`` with every rotation parameter at 0."""
         cams, frames = poses_of(x)
         x = x.copy()
@@ -345,7 +349,8 @@ def bundle_adjust(
             x[frame_cols[j]:frame_cols[j] + 3] = 0.0
         return x
 
-    def evaluate(x, want_jac: bool):
+    def evaluate(x: np.ndarray, want_jac: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The residuals, and the Jacobian's entries in the pattern's order (empty unless ``want_jac``)."""
         cams, frames = poses_of(x)
         res = []
         blocks = []
@@ -383,14 +388,14 @@ def bundle_adjust(
             blocks.append(parts.ravel())  # row-major: matches the pattern's lexsorted order
         r = np.concatenate(res)
         if not want_jac:
-            return r
+            return r, np.empty(0)
         return r, np.concatenate(blocks)
 
-    def fun(x):
-        r = evaluate(x, False)
+    def fun(x: np.ndarray) -> np.ndarray:
+        r, _ = evaluate(x, False)
         return np.where(np.isfinite(r), r, 1e6)
 
-    def jac(x):
+    def jac(x: np.ndarray) -> csr_matrix:
         _, data = evaluate(x, True)
         return csr_matrix((np.where(np.isfinite(data), data, 0.0), cols_nz, indptr), shape=(n_res, n_par))
 

@@ -42,6 +42,7 @@ from epipolar.calibration.capture_rules import (
     FrameOutcome,
     KeepRule,
     Target,
+    ViewFeatures,
     advice,
     board_motion,
     coverage_of,
@@ -239,7 +240,7 @@ class Capture:
     def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     @property
@@ -327,7 +328,8 @@ class Capture:
         return FrameOutcome(i, False, f"not new: {dist[j]:.2f} from kept view {self.session.views[j].index} "
                             f"(≤ {rule.min_distance:g})", "not-new", feats, motion)
 
-    def _keep(self, frames, feats, motion, reason) -> FrameOutcome:
+    def _keep(self, frames: dict[str, Frame], feats: tuple[ViewFeatures, ...], motion: float | None,
+              reason: str) -> FrameOutcome:
         first = frames[self.session.cameras[0]]
         view = self.session.add({c: f.image for c, f in frames.items()}, frame=first.index, time_s=first.timestamp_s,
                                 reason=reason, features=feats)

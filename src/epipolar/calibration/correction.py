@@ -622,7 +622,8 @@ def correct_rig(rig: StereoRig, rect: Rectification, matches: Sequence[tuple[np.
     focal = offset_focal_px(rect)
     nan = math.nan
 
-    def refuse(refusal: CorrectionRefusal, reason: str, before: VerticalError, *, fit=(nan, nan, nan, nan),
+    def refuse(refusal: CorrectionRefusal, reason: str, before: VerticalError, *,
+               fit: tuple[float, float, float, float] = (nan, nan, nan, nan),
                after: VerticalError | None = None) -> RigCorrection:
         return RigCorrection(applied=False, refusal=refusal, reason=reason, pitch_deg=fit[0], roll_deg=fit[1],
                              pitch_std_deg=fit[2], roll_std_deg=fit[3], n_matches=n, n_pairs=n_pairs, before=before,

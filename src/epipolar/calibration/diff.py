@@ -25,7 +25,7 @@ import numpy as np
 from epipolar.calibration.setups import CameraLike, camera_model
 from epipolar.calibration.uncertainty import projection_covariance, projection_jacobian
 from epipolar.calibration.uncertainty_types import CalibrationDiff, cell_centres
-from epipolar.core.camera import CameraModel
+from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
@@ -67,7 +67,7 @@ def _fit_motion(a: np.ndarray, b: np.ndarray, w: np.ndarray, *, translation: boo
     return Pose(R, cb - R @ ca)
 
 
-def _where(q: np.ndarray, size) -> str:
+def _where(q: np.ndarray, size: ImageSize) -> str:
     """Where in the image a pixel lies, in words."""
     w, h = size.cv
     fx, fy = (q[0] + 0.5) / w, (q[1] + 0.5) / h

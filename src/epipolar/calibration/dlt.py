@@ -12,7 +12,7 @@ Hartley & Zisserman, *Multiple View Geometry*, 2nd ed., §4.4 (normalised DLT) a
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -20,7 +20,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike
 
 from epipolar.calibration.array import free_intrinsics
-from epipolar.calibration.bundle import Observation, bundle_adjust
+from epipolar.calibration.bundle import BundleResult, Observation, bundle_adjust
 from epipolar.calibration.dlt_types import ObjectPose
 from epipolar.calibration.mono_verdict import corner_coverage
 from epipolar.calibration.stereo_poses import pose_from_points
@@ -356,8 +356,10 @@ def calibrate_object(
     return _result(detections, target, camera0, res, views, poses, keep, objs, pixels, free, note, options, limit)
 
 
-def _result(detections, target: PointTarget, camera: CameraModel, res, views, poses, keep, objs, pixels, free,
-            note, options: CalibrationOptions, limit: float) -> MonoCalibration:
+def _result(detections: Sequence[Detection], target: PointTarget, camera: CameraModel, res: BundleResult,
+            views: list[int], poses: Mapping[int, Pose], keep: Mapping[int, np.ndarray], objs: Mapping[int, np.ndarray],
+            pixels: Mapping[int, np.ndarray], free: np.ndarray, note: str | None, options: CalibrationOptions,
+            limit: float) -> MonoCalibration:
     std = res.intrinsics_std(0)
     K_std = np.zeros((3, 3))
     K_std[0, 0], K_std[1, 1], K_std[0, 2], K_std[1, 2] = std[:4]

@@ -53,7 +53,7 @@ class ObjectPose:
         return math.degrees(math.sqrt(max(float(np.trace(self.covariance[:3, :3])), 0.0)))
 
     def to_dict(self) -> dict:
-        def num(v):
+        def num(v: float) -> float | None:
             v = float(v)
             return v if math.isfinite(v) else None
 

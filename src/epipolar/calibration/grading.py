@@ -394,7 +394,8 @@ def grade_calibration(result: StereoCalibration, options: GradeOptions | None = 
 def grade_calibration(result: ArrayCalibration, options: GradeOptions | None = None) -> ArrayCalibration: ...
 
 
-def grade_calibration(result, options=None):
+def grade_calibration(result: MonoCalibration | StereoCalibration | ArrayCalibration,
+                      options: GradeOptions | None = None) -> MonoCalibration | StereoCalibration | ArrayCalibration:
     """Grade a calibration by the one rule: the public entry point for cameras, rigs and arrays.
 
     ``calibrate_camera``, ``calibrate_stereo`` and ``calibrate_array`` end with it (with the

@@ -251,7 +251,7 @@ class HealthStatus:
         return "".join(parts)
 
     def to_dict(self) -> dict:
-        def num(x: float):
+        def num(x: float) -> float | None:
             return None if not math.isfinite(x) else round(float(x), 4)
 
         return {"status": self.status, "vertical_px": num(self.vertical_px), "worst_px": num(self.worst_px),

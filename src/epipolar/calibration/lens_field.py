@@ -11,13 +11,18 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import as_points
+
+if TYPE_CHECKING:
+    from epipolar.calibration.types import MonoCalibration
 
 __all__ = ["field_limit", "forward_with_jacobian", "project_in_field", "unproject_in_field"]
 
@@ -26,7 +31,7 @@ _ROUND_TRIP_PX = 0.01  # a ray must project back onto its pixel within this
 _NEWTON_STEPS = 30  # Gauss-Newton steps of the unprojection of a pixel the OpenCV iteration left off its ray
 
 
-def _camera(camera) -> CameraModel:
+def _camera(camera: object) -> CameraModel:
     camera = getattr(camera, "camera", camera)  # a calibration carries its camera
     if not isinstance(camera, CameraModel):
         raise InputError(f"camera: expected a CameraModel or a calibration, got {type(camera).__name__}")
@@ -132,7 +137,7 @@ def _fisheye_forward(camera: CameraModel, points: np.ndarray) -> tuple[np.ndarra
     return px, J_int.reshape(2 * n, 8), J_p.reshape(2 * n, 3)
 
 
-def forward_with_jacobian(camera: CameraModel, points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def forward_with_jacobian(camera: CameraModel, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixels (N, 2), d pixels / d intrinsics (2N, 4 + n_dist) and d pixels / d point (2N, 3) of camera-frame points.
 
     The pinhole models through ``cv2.projectPoints``; the fisheye model on its whole field
@@ -147,7 +152,7 @@ def forward_with_jacobian(camera: CameraModel, points) -> tuple[np.ndarray, np.n
     return px.reshape(-1, 2), np.asarray(J[:, 6 : 6 + n_int], dtype=np.float64), np.asarray(J[:, 3:6])
 
 
-def project_in_field(camera: CameraModel, points_cam) -> np.ndarray:
+def project_in_field(camera: CameraModel, points_cam: ArrayLike) -> np.ndarray:
     """Project (N, 3) camera-frame points to (N, 2) pixels through the lens model, on its whole field.
 
     The same numbers as :meth:`CameraModel.project` in front of the camera; for the fisheye
@@ -159,7 +164,7 @@ def project_in_field(camera: CameraModel, points_cam) -> np.ndarray:
     return forward_with_jacobian(_camera(camera), pts)[0]
 
 
-def unproject_in_field(camera, pixels) -> tuple[np.ndarray, np.ndarray]:
+def unproject_in_field(camera: CameraModel | MonoCalibration, pixels: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Unit rays of pixels wherever the lens model maps one, and where it maps none.
 
     OpenCV's undistortion iterates a fixed number of times and can stop off the ray near the

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Literal, overload
 
 import cv2
 import numpy as np
@@ -23,11 +24,12 @@ from epipolar.calibration.mono_verdict import (
 )
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration, SimplerModel, ViewResult
 from epipolar.calibration.uncertainty import covariance_from_points, uncertainty_map
+from epipolar.calibration.uncertainty_types import UncertaintyMap
 from epipolar.calibration.view_groups import same_pose_groups
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, tilt_angle
-from epipolar.core.quality import verdict_of
+from epipolar.core.quality import Reason, verdict_of
 from epipolar.detection.types import Detection
 from epipolar.targets.board import Board
 
@@ -47,7 +49,7 @@ _MIN_POINTS = {"chessboard": 4, "charuco": 6, "circles": 4}
 _MAX_ROUNDS = 8  # solve / drop-outliers rounds
 
 
-def _criteria():
+def _criteria() -> tuple[int, int, float]:
     return (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 
 
@@ -77,7 +79,14 @@ def _free_intrinsics(options: CalibrationOptions) -> np.ndarray:
     return free
 
 
-def _project(model: LensModel, obj: np.ndarray, pose: Pose, K: np.ndarray, dist: np.ndarray, *, jacobian=False):
+@overload
+def _project(model: LensModel, obj: np.ndarray, pose: Pose, K: np.ndarray, dist: np.ndarray, *,
+             jacobian: Literal[False] = False) -> np.ndarray: ...
+@overload
+def _project(model: LensModel, obj: np.ndarray, pose: Pose, K: np.ndarray, dist: np.ndarray, *,
+             jacobian: Literal[True]) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+def _project(model: LensModel, obj: np.ndarray, pose: Pose, K: np.ndarray, dist: np.ndarray, *,
+             jacobian: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray, np.ndarray]:
     pts = obj.reshape(-1, 1, 3)
     if model is LensModel.FISHEYE:
         px, J = cv2.fisheye.projectPoints(pts, pose.rvec.reshape(3, 1), pose.t.reshape(3, 1), K, dist.reshape(4, 1))
@@ -91,7 +100,8 @@ def _project(model: LensModel, obj: np.ndarray, pose: Pose, K: np.ndarray, dist:
     return px.reshape(-1, 2), J[:, 6 : 10 + len(dist)], J[:, :6]
 
 
-def _solve(model, objs, imgs, size: ImageSize, options: CalibrationOptions, init: _Fit | None = None) -> _Fit:
+def _solve(model: LensModel, objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], size: ImageSize,
+           options: CalibrationOptions, init: _Fit | None = None) -> _Fit:
     """One nonlinear least-squares calibration (OpenCV), from ``init`` when given.
 
     Without ``init``, OpenCV's own start (poses from homographies that ignore distortion)
@@ -133,7 +143,8 @@ def _solve(model, objs, imgs, size: ImageSize, options: CalibrationOptions, init
     return min(fits, key=lambda f: f.rms_px if np.isfinite(f.rms_px) else np.inf)
 
 
-def _solve_pinhole(model, objs, imgs, size: ImageSize, options: CalibrationOptions, init: _Fit | None) -> _Fit:
+def _solve_pinhole(model: LensModel, objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], size: ImageSize,
+                   options: CalibrationOptions, init: _Fit | None) -> _Fit:
     flags = pinhole_flags(options)
     K0 = dist0 = None
     if init is not None:
@@ -152,7 +163,8 @@ def _solve_pinhole(model, objs, imgs, size: ImageSize, options: CalibrationOptio
     return _Fit(np.asarray(K, dtype=np.float64), dist, poses, float(rms))
 
 
-def _fisheye_once(objs, imgs, size, K0, D0, flags):
+def _fisheye_once(objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], size: ImageSize, K0: np.ndarray,
+                  D0: np.ndarray, flags: int) -> _Fit:
     rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
         [o.reshape(-1, 1, 3).astype(np.float64) for o in objs], [i.reshape(-1, 1, 2).astype(np.float64) for i in imgs],
         size.cv, K0, D0, flags=flags, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12))
@@ -160,7 +172,8 @@ def _fisheye_once(objs, imgs, size, K0, D0, flags):
     return _Fit(np.asarray(K, dtype=np.float64), np.asarray(D, dtype=np.float64).reshape(4), poses, float(rms))
 
 
-def _solve_fisheye(objs, imgs, size: ImageSize, init: _Fit | None, *, fix_principal_point: bool = False) -> _Fit:
+def _solve_fisheye(objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], size: ImageSize, init: _Fit | None, *,
+                   fix_principal_point: bool = False) -> _Fit:
     """``cv2.fisheye.calibrate`` with the starting guesses it needs and will not make itself.
 
     Without a guess it fails in its extrinsic initialisation on real lenses. We start from
@@ -198,12 +211,12 @@ def _solve_fisheye(objs, imgs, size: ImageSize, init: _Fit | None, *, fix_princi
     return best
 
 
-def _residuals(model, objs, imgs, fit: _Fit) -> list[np.ndarray]:
+def _residuals(model: LensModel, objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], fit: _Fit) -> list[np.ndarray]:
     return [img - _project(model, obj, pose, fit.K, fit.dist) for obj, img, pose in zip(objs, imgs, fit.poses)]
 
 
-def _covariance(model, objs, fit: _Fit, residuals, free: np.ndarray, *, fix_aspect: bool,
-                weights: np.ndarray | None = None) -> np.ndarray:
+def _covariance(model: LensModel, objs: Sequence[np.ndarray], fit: _Fit, residuals: Sequence[np.ndarray], free: np.ndarray,
+                *, fix_aspect: bool, weights: np.ndarray | None = None) -> np.ndarray:
     """Covariance of [fx, fy, cx, cy, dist...] from the Gauss-Newton normal equations.
 
     The poses are eliminated with the Schur complement; sigma² is the residual variance
@@ -253,7 +266,7 @@ def _covariance(model, objs, fit: _Fit, residuals, free: np.ndarray, *, fix_aspe
     return cov
 
 
-def _pose_view(model, K, dist, obj, img) -> Pose | None:
+def _pose_view(model: LensModel, K: np.ndarray, dist: np.ndarray, obj: np.ndarray, img: np.ndarray) -> Pose | None:
     """Pose of a view with fixed intrinsics, refined on the pixel error (None if none is found).
 
     Two starts: OpenCV's solvePnP, and IPPE (exact for a flat board) on the points
@@ -286,7 +299,8 @@ def _pose_view(model, K, dist, obj, img) -> Pose | None:
     return best
 
 
-def _refine_pose(model, K, dist, obj, img, pose: Pose) -> tuple[Pose, float]:
+def _refine_pose(model: LensModel, K: np.ndarray, dist: np.ndarray, obj: np.ndarray, img: np.ndarray,
+                 pose: Pose) -> tuple[Pose, float]:
     """Gauss-Newton on the pixel error over the pose alone; returns the pose and its sum of squares."""
     best = pose
     best_ssr = float(np.sum((img - _project(model, obj, best, K, dist)) ** 2))
@@ -311,7 +325,9 @@ def _folds(groups: np.ndarray, k: int) -> list[np.ndarray]:
     return [np.flatnonzero(groups % k == i) for i in range(k)]
 
 
-def _crossvalidate(model, objs, imgs, size, options, full: _Fit, groups: np.ndarray):
+def _crossvalidate(model: LensModel, objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], size: ImageSize,
+                   options: CalibrationOptions, full: _Fit,
+                   groups: np.ndarray) -> tuple[float, np.ndarray] | tuple[None, None]:
     """k-fold: intrinsics from the other folds, each held-out view posed with them (:func:`_pose_view`).
 
     Folds are made of board poses (``groups``, see :func:`same_pose_groups`), never of single
@@ -573,8 +589,8 @@ def calibrate_camera(
         n_out = int((~inlier[i]).sum())
         note = d.reason
         if n_out:
-            extra = f"{n_out} corner(s) dropped as outliers (residual > {limit:.2f} px)"
-            note = extra if note is None else f"{note}; {extra}"
+            dropped_text = f"{n_out} corner(s) dropped as outliers (residual > {limit:.2f} px)"
+            note = dropped_text if note is None else f"{note}; {dropped_text}"
         views.append(ViewResult(name=d.name, used=True, reason=note, rms_px=math.sqrt(float(np.mean(np.sum(r_in**2, axis=1)))),
                                 n_corners=len(d.ids), n_outliers=n_out, cam_from_board=pose, tilt_deg=tilt, detector=d.detector,
                                 sharpness_px=d.sharpness_px, corners_px=d.corners_px, ids=d.ids,
@@ -615,7 +631,8 @@ _SIMPLER = {LensModel.RATIONAL: (LensModel.STANDARD, "5-parameter", "--model sta
             LensModel.TILTED: (LensModel.THIN_PRISM, "thin-prism", "--model thin-prism")}
 
 
-def _simpler(camera: CameraModel, umap, fit: _Fit, objs, imgs, groups: np.ndarray, size: ImageSize,
+def _simpler(camera: CameraModel, umap: UncertaintyMap | None, fit: _Fit, objs: Sequence[np.ndarray],
+             imgs: Sequence[np.ndarray], groups: np.ndarray, size: ImageSize,
              options: CalibrationOptions, holdout_rms: float | None, dist_std: np.ndarray,
              uncovered: list[str]) -> SimplerModel | None:
     """The nested simpler model on the same corners, for ``model-too-rich`` (``grading.judge_richness``).
@@ -688,8 +705,10 @@ def _trade_evidence(camera: CameraModel, dist_std: np.ndarray) -> str:
     return text
 
 
-def _smear_check(camera: CameraModel, objs, imgs, views, free: np.ndarray, options: CalibrationOptions,
-                 K_std: np.ndarray, dist_std: np.ndarray, std_method: str):
+def _smear_check(camera: CameraModel, objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray],
+                 views: Sequence[ViewResult], free: np.ndarray, options: CalibrationOptions,
+                 K_std: np.ndarray, dist_std: np.ndarray,
+                 std_method: str) -> tuple[list[Reason], np.ndarray, np.ndarray, str]:
     """Smeared views (blurred, or residuals stretched along the motion): a set made mostly of them is
     judged as such; with enough clean views the calibration is repeated on those alone, and an
     intrinsic that moves beyond their noise is a problem whose shift the stds then cover.
@@ -728,7 +747,8 @@ def _smear_check(camera: CameraModel, objs, imgs, views, free: np.ndarray, optio
     return reasons, K_std, dist_std, std_method
 
 
-def _with_covariance(camera: CameraModel, objs, imgs, poses, free: np.ndarray, options: CalibrationOptions) -> CameraModel:
+def _with_covariance(camera: CameraModel, objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray],
+                     poses: Sequence[Pose], free: np.ndarray, options: CalibrationOptions) -> CameraModel:
     """The camera carrying its projection covariance (``calibration.uncertainty``); unchanged when singular."""
     try:
         cov = covariance_from_points(camera, objs, imgs, poses, free=free, fix_aspect=options.fix_aspect_ratio)

@@ -21,7 +21,7 @@ __all__ = [
     "smeared_views", "smooth_residuals", "view_stretch",
 ]
 
-def corner_coverage(points: np.ndarray, size: ImageSize, *, cells=(10, 10)) -> float:
+def corner_coverage(points: np.ndarray, size: ImageSize, *, cells: tuple[int, int] = (10, 10)) -> float:
     if len(points) == 0:
         return 0.0
     gx = np.clip((points[:, 0] + 0.5) / size.width * cells[0], 0, cells[0] - 1).astype(int)
@@ -29,7 +29,7 @@ def corner_coverage(points: np.ndarray, size: ImageSize, *, cells=(10, 10)) -> f
     return len(set(zip(gx.tolist(), gy.tolist()))) / (cells[0] * cells[1])
 
 
-def smooth_residuals(objs, residuals, spacing_m: float) -> tuple[float, float] | None:
+def smooth_residuals(objs: Sequence[np.ndarray], residuals: Sequence[np.ndarray], spacing_m: float) -> tuple[float, float] | None:
     """(smooth, noise): RMS of the part of the residuals that is smooth across the board, and of the rest, px.
 
     Independent corner noise of variance s² per axis gives second differences along a row
@@ -90,7 +90,7 @@ def pose_diversity(pose_groups: np.ndarray, th: VerdictThresholds) -> list[Reaso
                    "uncertainty and kept together in the cross-validation")]
 
 
-def larger_board(views) -> list[Reason]:
+def larger_board(views: Sequence[ViewResult]) -> list[Reason]:
     """The finding on views in which the chessboard goes on beyond the corners found (``board-larger``).
 
     ``--board chessboard:8x6`` on photos of a 9x6 board finds an 8x6 part of it in most
@@ -109,8 +109,9 @@ def larger_board(views) -> list[Reason]:
                    "meet) along each side and give that --board")]
 
 
-def judge_camera(camera: CameraModel, views, pts, all_res, rms, holdout_rms, K_std, tilts, th: VerdictThresholds,
-           model: LensModel, size: ImageSize, *, n_images: int,
+def judge_camera(camera: CameraModel, views: Sequence[ViewResult], pts: np.ndarray, all_res: np.ndarray, rms: float,
+           holdout_rms: float | None, K_std: np.ndarray, tilts: np.ndarray, th: VerdictThresholds, model: LensModel,
+           size: ImageSize, *, n_images: int,
            rejected: Sequence[tuple[np.ndarray, np.ndarray]] = (),
            smooth: tuple[float, float] | None = None, extra: Sequence[Reason] = (),
            pose_groups: np.ndarray | None = None) -> list[Reason]:

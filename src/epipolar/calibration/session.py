@@ -84,7 +84,8 @@ class Session:
 
     # construction
     @classmethod
-    def create(cls, folder, board: Board, cameras: Sequence[str], *, target: Target | None = None) -> Session:
+    def create(cls, folder: str | os.PathLike[str], board: Board, cameras: Sequence[str], *,
+               target: Target | None = None) -> Session:
         """Start a new session in ``folder`` (created; it must not hold a session already).
 
         Raises
@@ -111,7 +112,7 @@ class Session:
         return s
 
     @staticmethod
-    def check_new(folder) -> None:
+    def check_new(folder: str | os.PathLike[str]) -> None:
         """Raise unless a new session can start in ``folder`` (before anything is opened or written).
 
         Raises
@@ -140,7 +141,7 @@ class Session:
                     made.rmdir()  # only when empty
 
     @classmethod
-    def open(cls, folder, *, adopt: bool = True) -> Session:
+    def open(cls, folder: str | os.PathLike[str], *, adopt: bool = True) -> Session:
         """Open an existing session (to resume or to calibrate it).
 
         Raises
@@ -352,7 +353,7 @@ def _is_plain_name(name: str) -> bool:
     return bool(name) and name not in (".", "..") and not any(c in name for c in "/\\\0") and len(name) <= 64
 
 
-def session_folder(path) -> Path | None:
+def session_folder(path: str | os.PathLike[str]) -> Path | None:
     """``path`` as a session folder when it holds a capture manifest, else None."""
     p = Path(path)
     return p if p.is_dir() and (p / MANIFEST).is_file() else None

@@ -158,12 +158,13 @@ def calibrate_stereo(
         poses0 = [pose_from_points(cam_l, o, p) for o, p in zip(sub.objs, sub.left_px)]
         say(f"stereo solve on {len(keep)} pairs")
         solve = solve_stereo(sub, cam_l, cam_r, mode, mono_opts,
-                              solve.right_from_left if solve else median_pose([rel0[k] for k in keep]), poses0)
+                              solve.right_from_left if solve
+                              else median_pose([p for k in keep if (p := rel0[k]) is not None]), poses0)
         if mode is not IntrinsicsMode.FIXED:
             rel, cov = relative_poses(pairs, solve.left, solve.right, with_cov=True)
         # each kept pair's own relative pose against the consensus, in its own noise units
-        centre = median_pose([rel[k] for k in keep if rel[k] is not None])
-        dev = np.array([pose_deviation(rel[k], centre) if rel[k] is not None else (np.inf, np.inf) for k in keep])
+        centre = median_pose([p for k in keep if (p := rel[k]) is not None])
+        dev = np.array([pose_deviation(p, centre) if (p := rel[k]) is not None else (np.inf, np.inf) for k in keep])
         dist = np.array([pose_mahalanobis(rel[k], centre, cov[k]) for k in keep])
         baseline = max(float(np.linalg.norm(centre.t)), 1e-9)
         lim_dist = options.pair_outlier_factor * float(np.median(dist))

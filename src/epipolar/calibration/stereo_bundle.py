@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import cv2
 import numpy as np
@@ -114,13 +115,20 @@ def bundle_adjust_rig(model: LensModel, objs: Sequence[np.ndarray], lpx: Sequenc
         raise CalibrationError("the board pose of a pair could not be found (solvePnP failed): drop that pair")
     p = np.array([pose_vector(q) for q in poses if q is not None]).reshape(n, 6)
 
-    def unpack(g):
+    def unpack(g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         il, ir = il0.copy(), ir0.copy()
         il[col_left >= 0] = g[col_left[col_left >= 0]]
         ir[col_right >= 0] = g[col_right[col_right >= 0]]
         return il, ir, (g[col_rig:col_rig + 6] if solve_rig else rig0)
 
-    def pair(i, il, ir, rv, pv, jac):
+    @overload
+    def pair(i: int, il: np.ndarray, ir: np.ndarray, rv: np.ndarray, pv: np.ndarray,
+             jac: Literal[False]) -> np.ndarray: ...
+    @overload
+    def pair(i: int, il: np.ndarray, ir: np.ndarray, rv: np.ndarray, pv: np.ndarray,
+             jac: Literal[True]) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+    def pair(i: int, il: np.ndarray, ir: np.ndarray, rv: np.ndarray, pv: np.ndarray,
+             jac: bool) -> np.ndarray | tuple[np.ndarray, np.ndarray, np.ndarray]:
         px_l, Jp_l, Ji_l = project_with_jacobian(model, objs[i], pv[:3], pv[3:], il)
         rvec_r, d_board, d_rig = compose_jacobian(pv, rv)
         px_r, Jp_r, Ji_r = project_with_jacobian(model, objs[i], rvec_r[:3], rvec_r[3:], ir)
@@ -139,7 +147,7 @@ def bundle_adjust_rig(model: LensModel, objs: Sequence[np.ndarray], lpx: Sequenc
         Jl = np.vstack([Jp_l, Jp_r @ d_board])
         return r, Jg, Jl
 
-    def cost(g, p):
+    def cost(g: np.ndarray, p: np.ndarray) -> float:
         il, ir, rv = unpack(g)
         return sum(float(np.sum(pair(i, il, ir, rv, p[i], False) ** 2)) for i in range(n))
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Literal, overload
 
 import cv2
 import numpy as np
@@ -53,10 +54,10 @@ def pose_from_points(camera: CameraModel, obj: np.ndarray, px: np.ndarray) -> Po
     model = camera.model
     intr = intrinsics_vector(camera)
 
-    def fun(v):
+    def fun(v: np.ndarray) -> np.ndarray:
         return (project_with_jacobian(model, obj, v[:3], v[3:], intr)[0] - px).ravel()
 
-    def jac(v):
+    def jac(v: np.ndarray) -> np.ndarray:
         return project_with_jacobian(model, obj, v[:3], v[3:], intr)[1]
 
     from scipy.optimize import least_squares  # SciPy loads when a fit runs, not with the module
@@ -111,7 +112,14 @@ def solve_stereo(pairs: StereoPairs, left: CameraModel, right: CameraModel, mode
     return StereoSolve(cam_l, cam_r, Pose(R, T), [Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs)])
 
 
-def relative_poses(pairs: StereoPairs, left: CameraModel, right: CameraModel, *, with_cov: bool = False):
+@overload
+def relative_poses(pairs: StereoPairs, left: CameraModel, right: CameraModel, *,
+                   with_cov: Literal[False] = False) -> list[Pose | None]: ...
+@overload
+def relative_poses(pairs: StereoPairs, left: CameraModel, right: CameraModel, *,
+                   with_cov: Literal[True]) -> tuple[list[Pose | None], list[np.ndarray | None]]: ...
+def relative_poses(pairs: StereoPairs, left: CameraModel, right: CameraModel, *, with_cov: bool = False
+                   ) -> list[Pose | None] | tuple[list[Pose | None], list[np.ndarray | None]]:
     """Each pair's own ``right_from_left`` (from its two PnP board poses), None where PnP fails.
 
     With ``with_cov``, also the formal 6x6 covariance of each (or None).

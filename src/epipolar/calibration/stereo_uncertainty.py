@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -30,11 +31,13 @@ from epipolar.calibration.uncertainty import (
 )
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import CalibrationError, InputError
+from epipolar.core.geometry import Pose
 
 __all__ = ["projection_depth_part", "rig_cameras_with_covariance", "with_projection_uncertainty"]
 
 
-def _camera_with_covariance(camera: CameraModel, objs, imgs, poses, mono: MonoCalibration | None,
+def _camera_with_covariance(camera: CameraModel, objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray],
+                            poses: Sequence[Pose], mono: MonoCalibration | None,
                             start: CameraModel) -> CameraModel:
     if camera.covariance is not None:
         return camera

@@ -9,6 +9,7 @@ import os
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.grading import GradeOptions, grade_calibration
 from epipolar.calibration.stereo_bundle import bundle_adjust_rig, n_intrinsics
@@ -58,7 +59,8 @@ def grade_options(options: StereoOptions) -> GradeOptions:
     return GradeOptions(use_region=mono.use_region, distance_m=mono.distance_m, thresholds=mono.thresholds)
 
 
-def check_rectification(rig: StereoRig, left_px, right_px, *, rect: Rectification | None = None) -> ErrorStats:
+def check_rectification(rig: StereoRig, left_px: ArrayLike, right_px: ArrayLike, *,
+                        rect: Rectification | None = None) -> ErrorStats:
     """Rectified vertical error of matching points: the direct test of a rig's rectification.
 
     Parameters
@@ -98,7 +100,7 @@ def check_rectification(rig: StereoRig, left_px, right_px, *, rect: Rectificatio
 
 
 def depth_table(focal_px: float, baseline_m: float, f_rel_std: float, baseline_std_m: float,
-                 sigma_d_px: float, ranges_m) -> tuple[DepthUncertainty, ...]:
+                 sigma_d_px: float, ranges_m: Sequence[float]) -> tuple[DepthUncertainty, ...]:
     rows = []
     b_rel = baseline_std_m / baseline_m if baseline_m > 0 else float("inf")
     for z in ranges_m:
@@ -172,7 +174,7 @@ def check_stereo(
     return grade_calibration(calib, grade_options(options))
 
 
-def _offsets(rig: StereoRig, rect: Rectification, left_px: np.ndarray, right_px: np.ndarray, degenerate: bool):
+def _offsets(rig: StereoRig, rect: Rectification, left_px: np.ndarray, right_px: np.ndarray, degenerate: bool) -> np.ndarray:
     """Signed rectified offsets across the rows, pixels (see ``rectified_offsets``).
 
     When the rectification is degenerate (OpenCV's fisheye rectification can choose a
@@ -190,7 +192,8 @@ def _offsets(rig: StereoRig, rect: Rectification, left_px: np.ndarray, right_px:
 
 
 def evaluate_rig(rig: StereoRig, pairs: StereoPairs, keep: list[int], left_from_board: list[Pose],
-              dropped: dict[int, str], why: dict[int, str], left, right, options: StereoOptions,
+              dropped: dict[int, str], why: dict[int, str], left: Sequence[Detection], right: Sequence[Detection],
+              options: StereoOptions,
               mono_l: MonoCalibration | None, mono_r: MonoCalibration | None, mode: IntrinsicsMode, *,
               given: bool, checking: bool = False) -> StereoCalibration:
     """Quality figures, rectification, depth table and verdict of a solved (or given) rig."""
@@ -235,16 +238,17 @@ def evaluate_rig(rig: StereoRig, pairs: StereoPairs, keep: list[int], left_from_
 
     # spread of the per-pair relative poses: absolute, and against their own formal noise
     used_k = [k for k in keep if rel[k] is not None]
+    used_rel = [p for k in used_k if (p := rel[k]) is not None]
     n = len(used_k)
-    dev_rot = np.array([Pose(rel[k].R @ rig.right_from_left.R.T, np.zeros(3)).rvec for k in used_k]).reshape(-1, 3)
-    dev_t = np.array([rel[k].t - rig.right_from_left.t for k in used_k]).reshape(-1, 3)
+    dev_rot = np.array([Pose(p.R @ rig.right_from_left.R.T, np.zeros(3)).rvec for p in used_rel]).reshape(-1, 3)
+    dev_t = np.array([p.t - rig.right_from_left.t for p in used_rel]).reshape(-1, 3)
     d2 = [pose_mahalanobis(rel[k], rig.right_from_left, covs[k]) ** 2 for k in used_k]
     d2 = [v for v in d2 if math.isfinite(v)]
     spread_ratio = math.sqrt(float(np.median(d2)) / CHI2_6_MEDIAN) if d2 else float("nan")
     if n > 1:
         rot_spread_deg = math.degrees(math.sqrt(float(np.sum(np.var(dev_rot, axis=0, ddof=1)))))
         t_spread_m = math.sqrt(float(np.sum(np.var(dev_t, axis=0, ddof=1))))
-        baselines = np.array([np.linalg.norm(rel[k].t) for k in used_k])
+        baselines = np.array([np.linalg.norm(p.t) for p in used_rel])
         baseline_std = float(np.std(baselines, ddof=1) / math.sqrt(n))
         rotation_std = rot_spread_deg / math.sqrt(n)
     else:
@@ -329,7 +333,8 @@ def _parallax_reason(rig: StereoRig, focal_px: float, offsets_px: Sequence[float
 
 
 def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float, epi: ErrorStats, vert: ErrorStats,
-           results: list[PairResult], rot_spread_deg: float, t_spread_m: float, spread_ratio: float, mono_l, mono_r,
+           results: list[PairResult], rot_spread_deg: float, t_spread_m: float, spread_ratio: float,
+           mono_l: MonoCalibration | None, mono_r: MonoCalibration | None,
            mode: IntrinsicsMode, options: StereoOptions, *, given: bool, checking: bool,
            no_parallax: Reason | None = None) -> list[Reason]:
     """The plain-language findings of the rig's own figures (the grading adds its cameras', and the verdict)."""
@@ -343,8 +348,8 @@ def _judge(rig: StereoRig, rect: Rectification, degenerate: bool, rms_px: float,
         sev = Severity.PROBLEM if rms_px > th.rms_usable_px else Severity.WARNING
         limit = th.rms_usable_px if sev is Severity.PROBLEM else th.rms_good_px
         if mono_fine or (len(monos) == 2 and rms_px > th.mono_rms_factor * max(m.rms_px for m in monos)):
-            hint = (f"each camera alone fits {'well' if mono_fine else 'far better'} (RMS {mono_l.rms_px:.2f} and "
-                    f"{mono_r.rms_px:.2f} px), so the two cameras are probably not synchronised, or the board moved "
+            hint = (f"each camera alone fits {'well' if mono_fine else 'far better'} (RMS {monos[0].rms_px:.2f} and "
+                    f"{monos[1].rms_px:.2f} px), so the two cameras are probably not synchronised, or the board moved "
                     "between them; hold the board still for each pair, or trigger both cameras together")
         else:
             hint = "the corners of the two views do not agree with one rigid rig"

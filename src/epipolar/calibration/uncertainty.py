@@ -291,11 +291,12 @@ def _covariance_required(camera: CameraModel, name: str) -> ProjectionCovariance
     return camera.covariance
 
 
-def _distance(distance_m) -> float | None:
+def _distance(distance_m: float | None) -> float | None:
     return None if distance_m is None else check_real(distance_m, "distance_m", low=0.0, low_open=True)
 
 
-def projection_jacobian(camera: CameraModel, pixels, *, distance_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def projection_jacobian(camera: CameraModel, pixels: ArrayLike, *,
+                        distance_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """d q⁺ / d (θ, ω, τ) at each pixel: the sensitivity of the projection of the world point seen there.
 
     Parameters
@@ -416,7 +417,7 @@ def projection_uncertainty(camera: CameraLike, pixels: ArrayLike, *, distance_m:
     return worst_direction(projection_covariance(camera, pixels, distance_m=distance_m))
 
 
-def covariance_after_rotation(camera, pixels, *, fit_cells: tuple[int, int] = (32, 24)) -> np.ndarray:
+def covariance_after_rotation(camera: CameraLike, pixels: ArrayLike, *, fit_cells: tuple[int, int] = (32, 24)) -> np.ndarray:
     """The 2x2 covariance (at infinity) of the projection error that is left once the rotation that best
     explains the error over the whole image is taken out.
 
@@ -444,8 +445,8 @@ def covariance_after_rotation(camera, pixels, *, fit_cells: tuple[int, int] = (3
         A camera without a calibration record, or bad pixels.
     """
     camera = camera_model(camera)
-    C = _covariance_required(camera, "camera").matrix
-    n_int = camera.covariance.n_intrinsics
+    covariance = _covariance_required(camera, "camera")
+    C, n_int = covariance.matrix, covariance.n_intrinsics
     x, y = cell_centres(camera.image_size, fit_cells)
     gx, gy = np.meshgrid(x, y)
     J_g, ok = projection_jacobian(camera, np.column_stack([gx.ravel(), gy.ravel()]))

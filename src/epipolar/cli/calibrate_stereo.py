@@ -60,7 +60,10 @@ INTRINSICS_HELP = {
 }
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from epipolar.calibration.uncertainty_types import UseRegion
+    from epipolar.sources.pairs import StereoPair
 
 
 def _is_video(path: str) -> bool:
@@ -270,7 +273,7 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
         return code
 
 
-def _split_to_files(pairs, folder: Path):
+def _split_to_files(pairs: Sequence[StereoPair], folder: Path) -> list[StereoPair]:
     """Side-by-side images become left/right files (so detection caches and reports name them)."""
 
     from epipolar.sources.pairs import StereoPair

@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
-from epipolar.calibration.capture_rules import Target
+from epipolar.calibration.capture_rules import FrameOutcome, Target
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
 from epipolar.cli._common import BOARD, console, err_console, guard_outputs
@@ -38,7 +38,7 @@ class TargetType(click.ParamType):
             self.fail(str(exc), param, ctx)
 
 
-def _progress_line(capture: Capture, out) -> str:
+def _progress_line(capture: Capture, out: FrameOutcome) -> str:
     s = capture.status()
     c = s.coverage
     def bar(v: float) -> str:
@@ -126,6 +126,7 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
     elif board is None:
         raise click.UsageError("--board is needed for a new session")
     else:
+        assert output is not None  # -o or --resume, checked above
         Session.check_new(output)  # refused before any device is opened or anything is written
     if ui:
         from epipolar.apps.capture_web import check_address
@@ -174,9 +175,9 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
             raise
         console.print(f"live view at {server.url} (Finish on the page, or Ctrl-C, ends the capture)")
     try:
-        warned = [None]
+        warned: list[str | None] = [None]
 
-        def show(out):
+        def show(out: FrameOutcome) -> None:
             s = cap.status()
             if s.warning and s.warning != warned[0]:
                 err_console.print(f"warning: {s.warning}", markup=False, highlight=False)

@@ -5,7 +5,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 import numpy as np
@@ -34,14 +37,21 @@ from epipolar.synth.stereo_sets import render_stereo_set
 from epipolar.synth.trace import rectified_depth, rectified_panel_index
 from epipolar.targets.board import parse_board
 
+if TYPE_CHECKING:
+    from epipolar.stereo.rectification import Rectification
+    from epipolar.stereo.rig import StereoRig
+    from epipolar.synth.depth_sets import SyntheticDepthPair
+    from epipolar.synth.scenes import DepthScene
+    from epipolar.targets.board import Board
+
 _SHOW_PROGRESS = [True]  # -q turns the progress bars and spinners off
 
 
-def _bar(description: str, total: int):
+def _bar(description: str, total: int) -> AbstractContextManager[Callable[..., None]]:
     return progress_bar(description, total, enabled=_SHOW_PROGRESS[0])
 
 
-def _spin(message: str):
+def _spin(message: str) -> AbstractContextManager[Callable[[str], None]]:
     return status(message, enabled=_SHOW_PROGRESS[0])
 
 
@@ -124,7 +134,7 @@ def demo(out_dir: str, model: str, image_size: ImageSize, views: int, seed: int,
     return 0
 
 
-def _demo_stereo(out: Path, lens: LensModel, rig_true, board, options: RenderOptions, n_pairs: int,
+def _demo_stereo(out: Path, lens: LensModel, rig_true: StereoRig, board: Board, options: RenderOptions, n_pairs: int,
                  seed: int) -> StereoCalibration:
     """Part 2: a synthetic rig of two different cameras, calibrated and compared with the truth."""
     t0 = time.perf_counter()
@@ -159,7 +169,7 @@ def _demo_stereo(out: Path, lens: LensModel, rig_true, board, options: RenderOpt
     return calib
 
 
-def _demo_depth(out: Path, rig_true, calib: StereoCalibration | None, options: RenderOptions, seed: int) -> None:
+def _demo_depth(out: Path, rig_true: StereoRig, calib: StereoCalibration | None, options: RenderOptions, seed: int) -> None:
     """Part 3: a scene of textured strips at 1..10 m, through the true rig, measured with the calibrated one."""
     rig = calib.rig if calib is not None else rig_true
     rect = calib.rectification if calib is not None else rectify_calibrated(rig)
@@ -212,7 +222,8 @@ def _demo_depth(out: Path, rig_true, calib: StereoCalibration | None, options: R
     _demo_run_cycle(out, rig, rect, calib, pair, scene)
 
 
-def _demo_run_cycle(out: Path, rig, rect, calib, pair, scene) -> None:
+def _demo_run_cycle(out: Path, rig: StereoRig, rect: Rectification, calib: StereoCalibration | None,
+                    pair: SyntheticDepthPair, scene: DepthScene) -> None:
     """Part 4: one run-mode cycle on the same pair: the distances file the vehicle would read."""
     from epipolar.apps.runmode import RunMode, RunOptions
     from epipolar.calibration.health import HealthMonitor

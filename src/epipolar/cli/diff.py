@@ -52,7 +52,7 @@ def diff(first: str, second: str, distance_m: float | None, side: str | None, pl
 
         atomic_write_bytes(plot_path, plot_diff_map(result))
     if as_json:
-        def grid(v):
+        def grid(v: np.ndarray | None) -> list[list[float | None]] | None:
             return None if v is None else [[None if not np.isfinite(x) else round(float(x), 4) for x in row] for row in v]
 
         click.echo(json.dumps({

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import math
+from typing import TYPE_CHECKING
 
 import click
 
@@ -21,11 +22,14 @@ from epipolar.sources.frames import open_source
 from epipolar.sources.stereo import open_pairs
 from epipolar.tracking.markers import estimate_marker_pose, triangulate_marker
 
+if TYPE_CHECKING:
+    import numpy as np
+
 POSE_COLUMNS = ("frame", "time_s", "marker_id", "x_m", "y_m", "z_m", "sigma_m", "state", "rx_rad", "ry_rad",
                 "rz_rad", "rotation_sigma_deg", "reprojection_px", "alternative_px", "ambiguity", "method")
 
 
-def _f(v, digits: int = 6) -> str:
+def _f(v: float, digits: int = 6) -> str:
     v = float(v)
     return f"{v:.{digits}f}" if math.isfinite(v) else "nan"
 
@@ -103,7 +107,7 @@ def pose(inputs: tuple[str, ...], camera_path: str | None, rig_path: str | None,
             camera = open_camera(camera_path).camera
             source = stack.enter_context(open_source(int(src) if src.isdigit() else src, color=False))
 
-            def read(source=source):
+            def read() -> tuple[np.ndarray, np.ndarray | None] | None:
                 frame = source.read()
                 return None if frame is None else (frame.image, None)
         else:
@@ -111,7 +115,7 @@ def pose(inputs: tuple[str, ...], camera_path: str | None, rig_path: str | None,
             rig = open_rig(rig_path).rig
             reader = stack.enter_context(open_pairs(left, right, sbs=sbs_source))
 
-            def read(reader=reader):
+            def read() -> tuple[np.ndarray, np.ndarray | None] | None:
                 pair = reader.read()
                 return None if pair is None else (pair.left, pair.right)
         writer = None

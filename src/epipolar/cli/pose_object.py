@@ -26,7 +26,7 @@ OBJECT_COLUMNS = ("frame", "time_s", "marker_id", "x_m", "y_m", "z_m", "sigma_m"
 __all__ = ["emit_record", "lost_row", "object_poses", "OBJECT_COLUMNS"]
 
 
-def _f(v, digits: int = 6) -> str:
+def _f(v: float, digits: int = 6) -> str:
     v = float(v)
     return f"{v:.{digits}f}" if math.isfinite(v) else "nan"
 

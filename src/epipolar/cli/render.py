@@ -104,8 +104,8 @@ def render(board: Board, out_dir: str, model: str, views: int, seed: int, image_
     click.echo(f"wrote the truth (camera, poses, corners) to {result.truth_path}")
 
 
-def _render_stereo(board, out_dir, model, n_pairs, seed, image_size, options, partial, baseline_m,
-                   quiet: bool) -> None:
+def _render_stereo(board: Board, out_dir: str, model: str, n_pairs: int, seed: int, image_size: ImageSize,
+                   options: RenderOptions, partial: bool, baseline_m: float, quiet: bool) -> None:
     rig = demo_rig(LensModel(model), image_size=image_size, baseline_m=baseline_m)
     with progress_bar("rendering", n_pairs, enabled=not quiet) as advance:
         result = render_stereo_set(rig, board, out_dir, n_pairs=n_pairs, seed=seed, options=options,

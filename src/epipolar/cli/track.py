@@ -19,7 +19,7 @@ from epipolar.core.files import write_image
 from epipolar.io.rig_file import open_rig
 from epipolar.io.tracks import TrackCsvWriter, UdpSender, parse_udp_address
 from epipolar.sources.images import as_image
-from epipolar.sources.stereo import StereoSource, open_pairs
+from epipolar.sources.stereo import PairSource, StereoSource, open_pairs
 from epipolar.tracking.color import pick_color
 from epipolar.tracking.tracker import Tracker, TrackPoint, draw_track
 
@@ -47,7 +47,7 @@ def _line(p: TrackPoint) -> str:
     return text + (f"  [{p.detail}]" if p.detail else "")
 
 
-def _remaining_frames(reader) -> str | None:
+def _remaining_frames(reader: PairSource) -> str | None:
     """After a two-stream source ended: which side still had frames (they are of different lengths)."""
     if not isinstance(reader, StereoSource):
         return None

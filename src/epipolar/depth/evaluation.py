@@ -104,7 +104,7 @@ class DisparityScores:
         }
 
 
-def _real_2d(array, name: str) -> np.ndarray:
+def _real_2d(array: ArrayLike, name: str) -> np.ndarray:
     a = np.asarray(array)
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[..., 0]
@@ -115,7 +115,7 @@ def _real_2d(array, name: str) -> np.ndarray:
     return a
 
 
-def _thresholds(thresholds_px) -> tuple[float, ...]:
+def _thresholds(thresholds_px: Sequence[float]) -> tuple[float, ...]:
     try:
         values = tuple(float(t) for t in thresholds_px)
     except (TypeError, ValueError):

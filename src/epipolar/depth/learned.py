@@ -43,7 +43,9 @@ import enum
 import functools
 import importlib.resources
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import cv2
 import numpy as np
@@ -260,7 +262,8 @@ def _cost_rows(fl: np.ndarray, fr: np.ndarray, min_d: int, num: int, out: np.nda
             np.copyto(out_t[x0:x0 + b], out[:, :, x0:x0 + b].transpose(2, 1, 0))
 
 
-def _step(prev: np.ndarray, tmp: np.ndarray, m: np.ndarray, mp: np.ndarray, p1, p2) -> np.ndarray:
+def _step(prev: np.ndarray, tmp: np.ndarray, m: np.ndarray, mp: np.ndarray, p1: np.ndarray | np.float32,
+          p2: np.ndarray | np.float32) -> np.ndarray:
     """``min(L(q, d), L(q, d±1) + p1, min_k L(q, k) + p2) - min_k L(q, k)`` for a stack of
     previous path costs ``prev`` (``(k, D + 2, n)``: disparity on the middle axis, padded with a
     large value at both ends), into ``tmp`` (``(k, D, n)``).
@@ -279,7 +282,7 @@ def _step(prev: np.ndarray, tmp: np.ndarray, m: np.ndarray, mp: np.ndarray, p1, 
     return tmp
 
 
-def _scan_rows(C: np.ndarray, acc: np.ndarray, p1, p2, *, reverse: bool, shifts: tuple[int, ...],
+def _scan_rows(C: np.ndarray, acc: np.ndarray, p1: np.float32, p2: np.float32, *, reverse: bool, shifts: tuple[int, ...],
                guide: np.ndarray | None = None, edge: tuple[float, float] = (0.0, 1.0)) -> None:
     """Add the costs of the paths that step from row to row of ``C`` (``(rows, D, n)``; down, or up
     with ``reverse``), moving ``shift`` pixels along each row per step (0: straight, ±1: diagonal),
@@ -501,7 +504,7 @@ class LearnedCost:
             Ct = _buffer(ws, "cost_t", (w, num, b1 - b0))
             starts = list(range(b0, b1, _FEATURE_ROWS))
 
-            def fill(part: list[int], b0=b0, b1=b1, C=C, Ct=Ct) -> None:
+            def fill(part: list[int], b0: int = b0, b1: int = b1, C: np.ndarray = C, Ct: np.ndarray = Ct) -> None:
                 for r in part:
                     r1 = min(b1, r + _FEATURE_ROWS)
                     _cost_rows(_run_rows(net, pl, r, r1), _run_rows(net, pr, r, r1), int(min_disparity), num,
@@ -517,7 +520,7 @@ class LearnedCost:
                               workspace=ws)
             keep = slice(y0 - b0, y1 - b0)
 
-            def winners(side: str, y0=y0, y1=y1, keep=keep, S=S) -> None:
+            def winners(side: str, y0: int = y0, y1: int = y1, keep: slice = keep, S: np.ndarray = S) -> None:
                 if side == "left":
                     d_left[y0:y1] = _winner(S[keep], int(min_disparity))
                 else:
@@ -529,12 +532,15 @@ class LearnedCost:
         return d_left, d_right
 
 
-def _in_threads(fn, parts: list) -> None:
+_Part = TypeVar("_Part")
+
+
+def _in_threads(fn: Callable[[_Part], None], parts: list[_Part]) -> None:
     """``fn(part)`` for each part, the first in this thread and the others in threads of their own;
     an exception in any is raised here."""
     errors: list[BaseException] = []
 
-    def run(part) -> None:
+    def run(part: _Part) -> None:
         try:
             fn(part)
         except BaseException as exc:  # re-raised below

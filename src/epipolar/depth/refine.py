@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from numpy.typing import DTypeLike
 
 __all__ = ["fill_holes", "grey_float", "refine_disparity", "REFINE_SIGMA"]
 
@@ -137,7 +138,7 @@ class _Workspace:
             ws = store["refine"] = cls(h, w)
         return ws
 
-    def buffer(self, name: str, shape: tuple[int, ...], dtype=np.float32) -> np.ndarray:
+    def buffer(self, name: str, shape: tuple[int, ...], dtype: DTypeLike = np.float32) -> np.ndarray:
         b = self._buffers.get(name)
         if b is None or b.shape != shape or b.dtype != dtype:
             b = self._buffers[name] = np.empty(shape, dtype)

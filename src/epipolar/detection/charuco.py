@@ -4,6 +4,8 @@ and the check of the layout (legacy or not) against the markers found.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import cv2
 import numpy as np
 
@@ -15,7 +17,7 @@ from epipolar.targets.board import Board
 __all__ = ["charuco_spacing", "check_charuco_corners", "detect_charuco"]
 
 
-def _marker_params(reduced: bool):
+def _marker_params(reduced: bool) -> cv2.aruco.DetectorParameters:
     params = cv2.aruco.DetectorParameters()
     if reduced:
         # markers on a reduced copy are small: two threshold windows instead of three, and
@@ -30,7 +32,8 @@ def _marker_params(reduced: bool):
 _SMALL_MARKER_PX = 20  # median marker side on the reduced copy below which it is looked for again
 
 
-def _find_markers(gray: np.ndarray, board: Board, options: DetectOptions):
+def _find_markers(gray: np.ndarray, board: Board,
+                  options: DetectOptions) -> tuple[Sequence[np.ndarray], np.ndarray | None]:
     """ArUco markers of the board's dictionary: (list of (1, 4, 2) full-res corners, (M, 1) ids).
 
     Large images are searched on a reduced copy. When the markers found there are small
@@ -63,7 +66,8 @@ def _find_markers(gray: np.ndarray, board: Board, options: DetectOptions):
     return m_corners, m_ids
 
 
-def _charuco_corners(gray: np.ndarray, board: Board, legacy: bool, m_corners, m_ids):
+def _charuco_corners(gray: np.ndarray, board: Board, legacy: bool, m_corners: Sequence[np.ndarray],
+                     m_ids: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """ChArUco corners interpolated from the markers and refined by OpenCV at full resolution."""
     # OpenCV's default: a corner needs both of its neighbouring markers (with one, a marker
     # read with a wrong id or corner puts corners far off)

@@ -71,7 +71,8 @@ def detect_chessboard(gray: np.ndarray, board: Board, options: DetectOptions) ->
     large = max(gray.shape) > 2 * options.coarse_side_px
     quick = reduced_again(coarse, options.quick_side_px) if large else coarse
 
-    def attempt(copy: ReducedCopy, detector: str, corners: np.ndarray | None):
+    def attempt(copy: ReducedCopy, detector: str,
+                corners: np.ndarray | None) -> tuple[np.ndarray, str, ReducedCopy] | None:
         return None if corners is None else (corners, detector, copy)
 
     # the classic detector's thresholding makes thousands of false quads out of pixel noise
@@ -195,7 +196,8 @@ def _board_continues(gray: np.ndarray, pts: np.ndarray, gc: int, gr: int) -> boo
     return False
 
 
-def _diagnose_chessboard(gray: np.ndarray, coarse: ReducedCopy, grid, board: Board, options: DetectOptions) -> Detection:
+def _diagnose_chessboard(gray: np.ndarray, coarse: ReducedCopy, grid: tuple[np.ndarray, int, int] | None, board: Board,
+                         options: DetectOptions) -> Detection:
     """Why no board was found, from the grid SB found instead (if any) and the image's edges.
 
     A grid one corner smaller each way, standing free: squares were counted. A grid that

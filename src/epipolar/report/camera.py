@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import cv2
@@ -12,6 +12,7 @@ import numpy as np
 
 from epipolar.calibration.setups import CameraLike, camera_setup
 from epipolar.calibration.types import MonoCalibration
+from epipolar.calibration.uncertainty_types import UncertaintyMap
 from epipolar.core.camera import CameraModel
 from epipolar.report import plots
 from epipolar.report.html import (
@@ -48,7 +49,7 @@ def read_report_image(path: Path) -> np.ndarray | None:
     return cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
 
 
-def image_folders(images) -> list[Path]:
+def image_folders(images: str | os.PathLike[str] | Iterable[str | os.PathLike[str]] | None) -> list[Path]:
     if images is None:
         return []
     if isinstance(images, (str, os.PathLike)):
@@ -169,7 +170,7 @@ def _uncertainty_body(calib: MonoCalibration) -> str:
                "maps no ray the map is empty.") + figures
 
 
-def uncertainty_text(u) -> str:
+def uncertainty_text(u: UncertaintyMap) -> str:
     """The map's figures in one sentence, as the verdict and the file give them."""
     where = "At infinity" if u.distance_m is None else f"At {u.distance_m:g} m"
     region = "the image" if u.region is None else f"the use region {u.region.text()}"

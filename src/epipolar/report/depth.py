@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -25,10 +26,15 @@ from epipolar.report.html import (
     viewer_html,
 )
 
+if TYPE_CHECKING:
+    from epipolar.depth.sectors import SectorDistance
+    from epipolar.depth.stereo_depth import DepthFrame
+
 __all__ = ["depth_report"]
 
 
-def _depth_reasons(frame, sectors, calibration: StereoCalibration | None) -> list[Reason]:
+def _depth_reasons(frame: DepthFrame, sectors: Sequence[SectorDistance] | None,
+                   calibration: StereoCalibration | None) -> list[Reason]:
     reasons = []
     m = frame.disparity.measured_fraction
     filled = float(frame.disparity.filled.mean()) if frame.disparity.measured.size else 0.0
@@ -59,7 +65,7 @@ def _depth_reasons(frame, sectors, calibration: StereoCalibration | None) -> lis
     return reasons
 
 
-def depth_report(frame, summary: dict | None = None, *, sectors: Sequence | None = None,
+def depth_report(frame: DepthFrame, summary: dict | None = None, *, sectors: Sequence[SectorDistance] | None = None,
                  calibration: StereoCalibration | None = None, title: str | None = None) -> str:
     """The HTML report of one depth frame.
 

@@ -98,7 +98,7 @@ document.querySelectorAll('canvas.v3d').forEach(setup);
 """
 
 
-def esc(text) -> str:
+def esc(text: object) -> str:
     return _html.escape(str(text), quote=True)
 
 
@@ -169,7 +169,7 @@ def page(title: str, subtitle: str, body: str, nav: Sequence[tuple[str, str]]) -
             f"{body}\n</main><script>{_JS}</script></body></html>\n")
 
 
-def fmt(value, digits: int = 3, unit: str = "") -> str:
+def fmt(value: float | None, digits: int = 3, unit: str = "") -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
     return f"{value:.{digits}f}{(' ' + unit) if unit else ''}"

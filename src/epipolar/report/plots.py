@@ -15,6 +15,7 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import matplotlib
@@ -22,11 +23,16 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from mpl_toolkits.mplot3d.axes3d import Axes3D
 
 __all__ = [
     "board_outlines_cam", "board_poses_figure", "distortion_shift_px", "figure_png", "plan_axes", "plot_board_poses",
@@ -60,7 +66,7 @@ def figure_png(fig: Figure) -> bytes:
     return buffer.getvalue()
 
 
-def plan_axes(ax, j: int, title: str) -> None:
+def plan_axes(ax: Axes, j: int, title: str) -> None:
     """A top (x, z) or front (x, y) view in metres of a camera frame: equal scales, y down."""
     ax.set_aspect("equal", adjustable="datalim")
     if j == 1:
@@ -78,7 +84,7 @@ def png_bytes(image: np.ndarray) -> bytes:
     return data.tobytes()
 
 
-def _image_axes(ax, size: ImageSize) -> None:
+def _image_axes(ax: Axes, size: ImageSize) -> None:
     ax.set_xlim(-0.5, size.width - 0.5)
     ax.set_ylim(size.height - 0.5, -0.5)
     ax.set_aspect("equal")
@@ -305,8 +311,8 @@ def frustum_lines(camera: CameraModel, depth_m: float, cam_from_this: Pose | Non
     return strips
 
 
-def _axes3d(fig: Figure, points: np.ndarray):
-    ax = fig.add_subplot(projection="3d")
+def _axes3d(fig: Figure, points: np.ndarray) -> Axes3D:
+    ax: Axes3D = fig.add_subplot(projection="3d")
     lo, hi = points.min(axis=0), points.max(axis=0)
     centre, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) + 1e-6
     # plot (x, z, -y): z forward is the depth axis, y down is drawn downwards
@@ -324,7 +330,7 @@ def _axes3d(fig: Figure, points: np.ndarray):
     return ax
 
 
-def _line3d(ax, p: np.ndarray, **kw) -> None:
+def _line3d(ax: Axes3D, p: np.ndarray, **kw: Any) -> None:
     ax.plot(p[:, 0], p[:, 2], -p[:, 1], **kw)
 
 
@@ -371,7 +377,7 @@ def thumbnail(image: np.ndarray, view: ViewResult, *, width_px: int = 320) -> np
     inlier = (np.ones(len(corners), dtype=bool) if view.inlier is None
               else np.asarray(view.inlier, dtype=bool).reshape(-1))
 
-    def at(p):  # pixel centre convention: (x + 0.5) * s - 0.5
+    def at(p: np.ndarray) -> tuple[int, int]:  # pixel centre convention: (x + 0.5) * s - 0.5
         return (int(round(((p[0] + 0.5) * s - 0.5) * 16)), int(round(((p[1] + 0.5) * s - 0.5) * 16)))
 
     for p, ok in zip(corners, inlier):
@@ -386,7 +392,7 @@ def thumbnail(image: np.ndarray, view: ViewResult, *, width_px: int = 320) -> np
     return small
 
 
-def plot_error_histogram(values, *, title: str, xlabel: str, limit_px: float | None = None) -> bytes:
+def plot_error_histogram(values: ArrayLike, *, title: str, xlabel: str, limit_px: float | None = None) -> bytes:
     """Histogram of a per-corner error (px), with its median and 95th percentile marked."""
     v = np.abs(np.asarray(values, dtype=np.float64).ravel())
     v = v[np.isfinite(v)]

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from epipolar.calibration.setups import RigLike, stereo_setup
-from epipolar.calibration.stereo_types import StereoCalibration
+from epipolar.calibration.stereo_types import PairResult, StereoCalibration
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import EpipolarError
@@ -81,7 +81,7 @@ def matched_corners(calib: StereoCalibration) -> list[tuple[int, np.ndarray, np.
     return out
 
 
-def _rectified_pair(calib_pairs, rig: StereoRig, rect: Rectification, folders: Sequence[Path]) -> str:
+def _rectified_pair(calib_pairs: Sequence[PairResult], rig: StereoRig, rect: Rectification, folders: Sequence[Path]) -> str:
     if rect.raw_pixels:
         cams: tuple[CameraModel | None, CameraModel | None] = (None, None)
     else:

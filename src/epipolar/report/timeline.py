@@ -21,8 +21,9 @@ listed in a table below with the frame that confirmed each.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +32,9 @@ from epipolar.calibration.health_timeline import DEFAULT_CONFIRM, HealthChange, 
 from epipolar.core.errors import EpipolarError, InputError
 from epipolar.io.frames_table import MANIFEST_NAME, read_frames_columns, read_manifest
 from epipolar.report.html import fmt, img, page, para, section, table, write_report
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 __all__ = ["plot_timeline", "timeline_report", "write_timeline"]
 
@@ -131,7 +135,7 @@ def plot_timeline(columns: dict[str, np.ndarray], changes: Sequence[HealthChange
     return figure_png(fig)
 
 
-def _shade_suspect(axes, t: np.ndarray, changes: Sequence[HealthChange]) -> None:
+def _shade_suspect(axes: Iterable[Axes], t: np.ndarray, changes: Sequence[HealthChange]) -> None:
     start = None
     for change in changes:
         if change.after is HealthState.SUSPECT:
@@ -230,6 +234,7 @@ def _manifest(path: Path) -> dict:
     return data
 
 
-def write_timeline(path: str | os.PathLike, table_path: str | os.PathLike, **kwargs) -> Path:
+def write_timeline(path: str | os.PathLike, table_path: str | os.PathLike, *, confirm: int | None = None,
+                   title: str | None = None, threshold_px: float | None = None) -> Path:
     """:func:`timeline_report` written to ``path`` (atomically); returns the path."""
-    return write_report(path, timeline_report(table_path, **kwargs))
+    return write_report(path, timeline_report(table_path, confirm=confirm, title=title, threshold_px=threshold_px))

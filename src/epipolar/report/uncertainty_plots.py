@@ -4,6 +4,8 @@ Agg backend): a colour map of the image with labelled contours.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
@@ -15,6 +17,9 @@ from epipolar.calibration.uncertainty_types import CalibrationDiff, UncertaintyM
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import InputError
 from epipolar.report.plots import figure_png
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 __all__ = ["contour_levels", "plot_diff_map", "plot_uncertainty_map", "uncertainty_grid", "uncertainty_title"]
 
@@ -49,7 +54,8 @@ def uncertainty_grid(camera: CameraModel, *, cells: tuple[int, int] = (64, 48),
     return x, y, sigma.reshape(len(y), len(x))
 
 
-def _map_axes(fig: Figure, size: ImageSize, x, y, values, *, label: str, cmap: str = "viridis"):
+def _map_axes(fig: Figure, size: ImageSize, x: np.ndarray, y: np.ndarray, values: np.ndarray, *, label: str,
+              cmap: str = "viridis") -> Axes:
     ax = fig.add_subplot()
     edges_x = (-0.5, size.width - 0.5)
     edges_y = (size.height - 0.5, -0.5)

@@ -28,12 +28,16 @@ import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
+
+if TYPE_CHECKING:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys.store import Typestore
 
 __all__ = [
     "BagIndex", "DEFAULT_STAMP_TOLERANCE_S", "IMAGE_TYPES", "image_from_message", "index_bag", "is_bag",
@@ -65,7 +69,7 @@ def is_bag(spec: str | os.PathLike) -> bool:
     return p.is_file() and p.suffix.lower() in (".bag", ".mcap", ".db3")
 
 
-def _rosbags():
+def _rosbags() -> tuple[type[AnyReader], Typestore]:
     try:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
@@ -79,7 +83,7 @@ def _damaged(path: str, exc: BaseException) -> FileFormatError:
     return FileFormatError(f"ROS bag {path!r}: cannot be read ({text})")
 
 
-def _open(path: str):
+def _open(path: str) -> AnyReader:
     """An open AnyReader of a bag; errors as one line."""
     AnyReader, typestore = _rosbags()
     if not Path(path).exists():
@@ -94,7 +98,7 @@ def _open(path: str):
     return reader
 
 
-def _image_topics(reader) -> dict[str, str]:
+def _image_topics(reader: AnyReader) -> dict[str, str]:
     return {name: info.msgtype for name, info in sorted(reader.topics.items()) if info.msgtype in IMAGE_TYPES}
 
 
@@ -120,7 +124,7 @@ def _pick_topics(path: str, topics: dict[str, str], left: str | None, right: str
     return chosen["left"], chosen["right"]
 
 
-def _stamp_ns(message) -> int:
+def _stamp_ns(message: Any) -> int:  # a deserialised message: its class is made at run time
     stamp = message.header.stamp
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
@@ -326,7 +330,7 @@ def image_from_message(message: Any, msgtype: str, *, color: bool = True, what: 
 _LOCAL = threading.local()
 
 
-def _cached_reader(path: str):
+def _cached_reader(path: str) -> AnyReader:
     """One open reader per thread and bag, kept for the thread's later chunks (reopened when the bag changed)."""
     key = (path, _signature(path))
     cached = getattr(_LOCAL, "reader", None)

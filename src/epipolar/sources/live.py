@@ -71,7 +71,7 @@ class FrameReader:
             time.sleep(self.retry_s)
 
 
-def _end_message(sources) -> str:
+def _end_message(sources: Sequence[Source]) -> str:
     if all(isinstance(s.target, str) for s in sources):
         return "the video ended" if len(sources) == 1 else "the videos ended"
     return "the source has no more frames"
@@ -79,7 +79,7 @@ def _end_message(sources) -> str:
 
 def single_reader(source: Source, camera: str = "cam", **kwargs: Any) -> FrameReader:
     """A ``read`` for :func:`run_capture` from one source (``kwargs``: :class:`FrameReader`'s)."""
-    def once():
+    def once() -> dict[str, Frame] | None:
         f = source.read()
         return None if f is None else {camera: f}
     devices = [int(source.target)] if source.live and source.target is not None else []
@@ -89,7 +89,7 @@ def single_reader(source: Source, camera: str = "cam", **kwargs: Any) -> FrameRe
 def stereo_reader(stereo: StereoSource | SideBySideSource, **kwargs: Any) -> FrameReader:
     """A ``read`` for :func:`run_capture` from a :class:`~epipolar.sources.stereo.StereoSource`
     (or a :class:`~epipolar.sources.stereo.SideBySideSource`): cameras ``left`` and ``right``."""
-    def once():
+    def once() -> dict[str, Frame] | None:
         pair = stereo.read_pair()
         return None if pair is None else {"left": pair[0], "right": pair[1]}
     sources = [stereo.left, stereo.right] if isinstance(stereo, StereoSource) else [stereo.source]

@@ -372,7 +372,7 @@ def _video_info(path: str, side: str) -> tuple[int, float | None, tuple[int, int
         cap.release()
 
 
-def _folders(paths) -> tuple[Path, ...]:
+def _folders(paths: Iterable[str | os.PathLike[str]]) -> tuple[Path, ...]:
     seen = dict.fromkeys(Path(os.path.abspath(p)).parent for p in paths)
     return tuple(seen)
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -339,6 +340,6 @@ def rectified_pair(size: ImageSize, K_left: np.ndarray, K_right: np.ndarray, bas
     return rig, rect
 
 
-def _roi(values) -> tuple[int, int, int, int]:
+def _roi(values: Sequence[int]) -> tuple[int, int, int, int]:
     x, y, w, h = (int(v) for v in values)
     return (x, y, w, h)

@@ -55,7 +55,8 @@ def _content_key(rect: Rectification, left: CameraModel | None, right: CameraMod
     return h.hexdigest()
 
 
-def _build_map(camera: CameraModel | None, R: np.ndarray, P: np.ndarray, size: ImageSize):
+def _build_map(camera: CameraModel | None, R: np.ndarray, P: np.ndarray,
+               size: ImageSize) -> tuple[np.ndarray, np.ndarray]:
     """For each rectified pixel, the source pixel (fixed-point maps, 1/32 px)."""
     if camera is None:
         m1, m2 = cv2.initUndistortRectifyMap(np.eye(3), None, R, P, size.cv, cv2.CV_16SC2)

@@ -188,7 +188,8 @@ def render_cube(camera: CameraModel, cube: MarkerCube, cam_from_object: Pose, *,
                               rng if rng is not None else np.random.default_rng(0), what="a marker cube")
 
 
-def _visible(camera: CameraModel, cube: MarkerCube, cam_from_object: Pose, margin_px: float):
+def _visible(camera: CameraModel, cube: MarkerCube, cam_from_object: Pose,
+             margin_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ids, (N, 3) points and (N, 2) true pixels of the marker corners the camera sees."""
     ids, pts = cube.corners_m()
     centre_obj = cam_from_object.inverse().t

@@ -471,7 +471,7 @@ def depth_scene(rig: StereoRig, *, ranges_m: Sequence[float] = (1, 2, 3, 4, 5, 6
     slot = np.empty(len(ranges), dtype=int)
     slot[order] = np.arange(len(ranges)) if d_near >= 0 else np.arange(len(ranges))[::-1]
 
-    def panel(z: float, k_lo: float, k_hi: float, o_lo: float, o_hi: float, **kw) -> Panel:
+    def panel(z: float, k_lo: float, k_hi: float, o_lo: float, o_hi: float, **kw: Any) -> Panel:
         lo_hi = {k: (k_lo, k_hi), other: (o_lo, o_hi)}
         centre = np.array([0.5 * (lo_hi[0][0] + lo_hi[0][1]) * z, 0.5 * (lo_hi[1][0] + lo_hi[1][1]) * z, z])
         return Panel(centre=to_left @ centre, width_m=(lo_hi[0][1] - lo_hi[0][0]) * z,

@@ -95,7 +95,7 @@ def _sweep_poses(stops: Sequence[Pose], hold_frames: int, move_frames: int) -> t
     return poses, still
 
 
-def _check_counts(**counts) -> None:
+def _check_counts(**counts: int) -> None:
     for name, v in counts.items():
         check_int(v, name, low=1)
 

@@ -5,7 +5,9 @@ camera, and the rendered image.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
 
 import cv2
 import numpy as np
@@ -56,7 +58,7 @@ class _Tracer:
         self.Mn, self.Mx, self.My = R @ N.T, R @ X.T, R @ Y.T
         self.P = len(scene.panels)
 
-    def hit(self, rays: np.ndarray, *, uv: bool = False):
+    def hit(self, rays: np.ndarray, *, uv: bool = False) -> tuple[np.ndarray, ...]:
         """Nearest hit along (N, 3) rays: ``lam`` (N,) (inf on a miss) and panel ``index``
         (N,) (-1 on a miss); with ``uv`` also the hit's in-plane coordinates ``u``, ``v``
         (N,) (meaningless on a miss)."""
@@ -100,7 +102,11 @@ def _bilinear(weights: np.ndarray, a00: np.ndarray, a01: np.ndarray, a10: np.nda
     return out
 
 
-def _parallel(fn, items) -> list:
+_Item = TypeVar("_Item")
+_Out = TypeVar("_Out")
+
+
+def _parallel(fn: Callable[[_Item], _Out], items: Iterable[_Item]) -> list[_Out]:
     """``[fn(item) for item in items]``, in a few threads: numpy releases the GIL in its
     heavy loops, so chunks of rays trace in parallel."""
     items = list(items)
@@ -148,7 +154,7 @@ def _centre_rays(camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
     return rays, rays[:, 2] > 0
 
 
-def _camera_trace(camera, scene, camera_from_scene) -> tuple[np.ndarray, np.ndarray]:
+def _camera_trace(camera: CameraModel, scene: DepthScene, camera_from_scene: Pose | None) -> tuple[np.ndarray, np.ndarray]:
     check_type(camera, CameraModel, "camera")
     check_type(scene, DepthScene, "scene")
     pose = check_pose(camera_from_scene, "camera_from_scene")
@@ -192,7 +198,8 @@ def scene_panel_index(camera: CameraModel, scene: DepthScene, *,
     return _camera_trace(camera, scene, camera_from_scene)[1]
 
 
-def _rect_trace(rect, scene, left_from_scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _rect_trace(rect: Rectification, scene: DepthScene,
+                left_from_scene: Pose | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rectified-left rays (H*W, 3) (z = 1), their depth z (H*W,) and panel index (H*W,)."""
     check_type(rect, Rectification, "rect")
     check_type(scene, DepthScene, "scene")

@@ -346,7 +346,7 @@ class Board:
         pts = self.points_board
         return np.column_stack([pts[:, 0], pts[:, 1], np.full(len(pts), self.circle_diameter_m / 2)])
 
-    def _charuco_layout(self):
+    def _charuco_layout(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         key = "layout"
         if key not in self._cache:
             cvb = self.cv_charuco()
@@ -369,7 +369,7 @@ class Board:
                 (cv2.aruco.generateImageMarker(d, int(i), n_bits, borderBits=1) > 127).astype(np.float32) for i in ids
             ])
             self._cache[key] = (black, marker_of_square, bits)
-            offset = (self.pitch_m - self.marker_m) / 2  # markers sit centred in their squares
+            offset = (self.pitch_m - self.marker_length_m) / 2  # markers sit centred in their squares
             origins = np.zeros((len(obj), 2))
             for j in range(self.rows):
                 for i in range(self.cols):

@@ -199,7 +199,7 @@ class PointTarget:
         return _from_mapping(data, where, str(data.get("source", "")))
 
 
-def _unit(text, where: str) -> str:
+def _unit(text: object, where: str) -> str:
     u = str(text).strip().lower().replace("µ", "u")
     if u in ("metre", "metres", "meter", "meters"):
         u = "m"
@@ -220,7 +220,7 @@ def _dictionary(name: str, where: str) -> str:
     return key
 
 
-def _number(v, where: str, what: str) -> float:
+def _number(v: Any, where: str, what: str) -> float:  # a value as a document parsed it
     if isinstance(v, bool):
         raise FileFormatError(f"{where}: {what} is {v!r}, not a number")
     try:
@@ -232,7 +232,7 @@ def _number(v, where: str, what: str) -> float:
     return x
 
 
-def _id(v, where: str, what: str) -> int:
+def _id(v: Any, where: str, what: str) -> int:
     x = _number(v, where, what)
     if abs(x) > MAX_ID:
         raise FileFormatError(f"{where}: {what} is {str(v)[:30]!r}; a point id is a whole number within "

@@ -114,7 +114,7 @@ def parse_color(text: str | ColorRange) -> ColorRange:
     return ColorRange(*(int(g) for g in m.groups()))
 
 
-def _check_roi(roi, size: ImageSize) -> tuple[int, int, int, int]:
+def _check_roi(roi: Sequence[int], size: ImageSize) -> tuple[int, int, int, int]:
     try:
         x, y, w, h = (int(v) for v in roi)
     except (TypeError, ValueError):

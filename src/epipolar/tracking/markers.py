@@ -66,7 +66,7 @@ class MarkerPose:
         return self.cam_from_marker.t
 
     def to_dict(self) -> dict:
-        def num(v):
+        def num(v: float) -> float | None:
             v = float(v)
             return v if math.isfinite(v) else None
 
@@ -77,7 +77,7 @@ class MarkerPose:
                 "ambiguity": num(self.ambiguity), "method": self.method}
 
 
-def _check_size(size_m) -> float:
+def _check_size(size_m: float) -> float:
     try:
         s = float(size_m)
     except (TypeError, ValueError):

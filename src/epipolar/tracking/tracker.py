@@ -35,7 +35,7 @@ import math
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -54,6 +54,9 @@ from epipolar.stereo.triangulation import (
 from epipolar.tracking.blobs import Blob, detect_blobs
 from epipolar.tracking.color import COLORS, ColorRange, check_color_image, parse_color
 from epipolar.tracking.filter import ConstantVelocityFilter
+
+if TYPE_CHECKING:
+    from epipolar.depth.stereo_depth import StereoDepth
 
 __all__ = [
     "DenseStats", "draw_track", "TRACK_FORMAT", "track_pairs", "Tracker", "TrackOptions", "TrackPoint",
@@ -219,11 +222,11 @@ class TrackPoint:
 
     def to_dict(self) -> dict:
         """The JSON form (``docs/tracking.md``); NaN becomes null."""
-        def num(v):
+        def num(v: float) -> float | None:
             v = float(v)
             return v if math.isfinite(v) else None
 
-        def vec(a):
+        def vec(a: np.ndarray) -> list[float | None]:
             return [num(v) for v in np.asarray(a).ravel()]
 
         return {
@@ -243,7 +246,7 @@ class TrackPoint:
         }
 
 
-def _check_frame(image, side: str, camera: CameraModel) -> np.ndarray:
+def _check_frame(image: np.ndarray, side: str, camera: CameraModel) -> np.ndarray:
     image = check_color_image(image, f"{side} frame")
     size = ImageSize.of(image)
     if size != camera.image_size:
@@ -281,13 +284,13 @@ class Tracker:
         self.frame = 0
         self._last_seen_s: float | None = None
         self._rect = rect
-        self._dense = None
+        self._dense: StereoDepth | None = None
 
     def reset(self) -> None:
         self.filter.reset()
         self._last_seen_s = None
 
-    def _dense_engine(self):
+    def _dense_engine(self) -> StereoDepth:
         if self._dense is None:
             from epipolar.depth.stereo_depth import StereoDepth
 
@@ -337,7 +340,7 @@ class Tracker:
                 break
         candidates = (len(blobs_l), len(blobs_r))
 
-        def lost(detail: str, rejected: int = 0, **kw) -> TrackPoint:
+        def lost(detail: str, rejected: int = 0, **kw: Any) -> TrackPoint:
             t_c = time.perf_counter()
             if self.filter.active:
                 self.filter.coast(time_s)
@@ -399,7 +402,7 @@ class Tracker:
                           epipolar_px=float(epi[k]), candidates=candidates, rejected=rejected, detail=detail, dense=dense,
                           timings_ms=timings)
 
-    def _pair(self, blobs_l: list[Blob], blobs_r: list[Blob]):
+    def _pair(self, blobs_l: list[Blob], blobs_r: list[Blob]) -> tuple[np.ndarray, ...]:
         """Every left blob against every right blob: centroids, pair indices, epipolar distances,
         gates, triangulated points and covariances, and which pairs pass."""
         o = self.options
@@ -417,7 +420,8 @@ class Tracker:
         ok = (epi <= gate) & np.all(np.isfinite(points), axis=1)
         return pl, pr, il, ir, epi, gate, points, covs, ok
 
-    def _windows(self, predicted) -> tuple[tuple[int, int, int, int], tuple[int, int, int, int]] | None:
+    def _windows(self, predicted: tuple[np.ndarray, np.ndarray]
+                 ) -> tuple[tuple[int, int, int, int], tuple[int, int, int, int]] | None:
         """Search windows around the predicted position in both views (None if it is not in front)."""
         x_pred, P_pred = predicted
         p = x_pred[:3]
@@ -433,7 +437,7 @@ class Tracker:
             out.append((int(c[0] - half), int(c[1] - half), int(2 * half) + 1, int(2 * half) + 1))
         return out[0], out[1]
 
-    def _dense_stats(self, left, right, labels: np.ndarray, label: int) -> DenseStats | None:
+    def _dense_stats(self, left: np.ndarray, right: np.ndarray, labels: np.ndarray, label: int) -> DenseStats | None:
         """Disparity over the object's pixels (the source's way), reprojected to the left frame."""
         engine = self._dense_engine()
         rect = engine.rectification
@@ -451,7 +455,7 @@ class Tracker:
         return DenseStats(p_left.mean(axis=0), p_left.min(axis=0), p_left.max(axis=0), int(sel.sum()))
 
 
-def _remap_to_rectified(mask: np.ndarray, engine) -> np.ndarray:
+def _remap_to_rectified(mask: np.ndarray, engine: StereoDepth) -> np.ndarray:
     """A raw left-image mask in the rectified left image, through the engine's own maps."""
     rectified, _ = engine.rectify(cv2.merge([mask * 255] * 3), cv2.merge([mask * 0] * 3))
     grey = rectified[:, :, 0] if rectified.ndim == 3 else rectified
