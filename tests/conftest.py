@@ -1,4 +1,5 @@
-"""Shared fixtures: a seeded rng, and the path to the real data sets (skip when absent).
+"""Shared fixtures: a seeded rng, and the path to the real data sets (skip when absent); and
+:func:`edited`, a copy of a file's content with one field changed, for the readers' error tests.
 
 The data sets are looked for in ``$EPIPOLAR_DATA`` when it is set, else in ``../shared/data``
 beside the repository (docs/data.md lists them).
@@ -6,6 +7,7 @@ beside the repository (docs/data.md lists them).
 
 from __future__ import annotations
 
+import copy
 import os
 from pathlib import Path
 
@@ -35,6 +37,26 @@ def shared_data() -> Path:
     if not DATA.is_dir():
         pytest.skip(f"real data sets not present at {DATA} (set EPIPOLAR_DATA to their folder)")
     return DATA
+
+
+#: As the value given to :func:`edited`: the field is removed.
+DELETE = object()
+
+
+def edited(data: dict, keys: tuple, value) -> dict:
+    """A deep copy of ``data`` with the field at ``keys`` set to ``value`` (a callable: applied to the
+    field's value; :data:`DELETE`: removed)."""
+    out = copy.deepcopy(data)
+    target = out
+    for key in keys[:-1]:
+        target = target[key]
+    if value is DELETE:
+        del target[keys[-1]]
+    elif callable(value):
+        target[keys[-1]] = value(target[keys[-1]])
+    else:
+        target[keys[-1]] = value
+    return out
 
 
 def data_dir(name: str) -> Path:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import os
@@ -17,6 +16,7 @@ import yaml
 from numpy.testing import assert_allclose, assert_array_equal
 
 import epipolar
+from conftest import DELETE, edited
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.cli import main
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
@@ -296,21 +296,6 @@ def test_atomic_write_keeps_permissions(tmp_path):
 
 
 # --- camera file errors: each names the field --------------------------------------------
-DELETE = object()
-
-
-def edited(data: dict, keys: tuple, value) -> dict:
-    out = copy.deepcopy(data)
-    target = out
-    for key in keys[:-1]:
-        target = target[key]
-    if value is DELETE:
-        del target[keys[-1]]
-    else:
-        target[keys[-1]] = value
-    return out
-
-
 CAMERA_ERRORS = [
     (("format",), DELETE, r"not an epipolar camera file: no 'format' field \(expected 'epipolar\.camera/1'\)"),
     (("format",), "epipolar.rig/1", r"this is a stereo rig file \(format 'epipolar\.rig/1'\), not a camera file; "

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 import math
@@ -14,7 +13,7 @@ import pytest
 import yaml
 from numpy.testing import assert_allclose
 
-from conftest import data_dir
+from conftest import DELETE, data_dir, edited
 from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
@@ -372,23 +371,6 @@ def test_save_rig_creates_folders(tmp_path, calibration):
 
 
 # --- rig file errors: each names the field ---------------------------------------------------------
-DELETE = object()
-
-
-def edited(data: dict, keys: tuple, value) -> dict:
-    out = copy.deepcopy(data)
-    target = out
-    for key in keys[:-1]:
-        target = target[key]
-    if value is DELETE:
-        del target[keys[-1]]
-    elif callable(value):
-        target[keys[-1]] = value(target[keys[-1]])
-    else:
-        target[keys[-1]] = value
-    return out
-
-
 def scaled_last_column(factor):
     return lambda P: [row[:3] + [row[3] * factor] for row in P]
 
