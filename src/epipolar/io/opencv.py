@@ -261,9 +261,7 @@ def import_opencv_yaml(path: PathLike, *, image_size: ImageSize | None = None,
         d_key = first_key(fs, _CV_DIST_KEYS)
         if d_key is None:
             raise FileFormatError(f"{where}: no distortion coefficients; looked for " + ", ".join(_CV_DIST_KEYS))
-        dist = cv_matrix(fs, d_key, where).reshape(-1)
-        if not np.all(np.isfinite(dist)):
-            raise FileFormatError(f"{where}: {d_key!r} contains NaN or infinite values")
+        dist = _cv_distortion(fs, d_key, where)
 
         if model is not None:
             check_count(model, dist.size, where, "you asked for", InputError)
@@ -404,6 +402,14 @@ def _cv_fixed(fs: cv2.FileStorage, key: str, where: str, shape: tuple[int, int],
     return mat
 
 
+def _cv_distortion(fs: cv2.FileStorage, key: str, where: str) -> np.ndarray:
+    """The distortion coefficients under ``key``, flat; NaN or infinite ones are refused."""
+    dist = cv_matrix(fs, key, where).reshape(-1)
+    if not np.all(np.isfinite(dist)):
+        raise FileFormatError(f"{where}: {key!r} contains NaN or infinite values")
+    return dist
+
+
 def _cv_stereo_camera(fs: cv2.FileStorage, index: int, where: str, model: LensModel | None, size: ImageSize) -> CameraModel:
     k_key = first_key(fs, _CV_STEREO_KEYS[f"M{index}"])
     d_key = first_key(fs, _CV_STEREO_KEYS[f"D{index}"])
@@ -415,9 +421,7 @@ def _cv_stereo_camera(fs: cv2.FileStorage, index: int, where: str, model: LensMo
     assert k_key is not None and d_key is not None  # both found, checked above
     K = _cv_fixed(fs, k_key, where, (3, 3))
     check_intrinsics(K, k_key, where)
-    dist = cv_matrix(fs, d_key, where).reshape(-1)
-    if not np.all(np.isfinite(dist)):
-        raise FileFormatError(f"{where}: {d_key!r} contains NaN or infinite values")
+    dist = _cv_distortion(fs, d_key, where)
     if model is not None:
         check_count(model, dist.size, where, "you asked for", InputError)
     else:
