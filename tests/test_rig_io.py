@@ -307,13 +307,18 @@ def test_vertical_rig_round_trip(tmp_path):
     assert_rectification_equal(loaded, rect)
 
 
+def hartley_of(rig, **fields):
+    """A rectification of ``rig`` in Hartley's form (no scale: Q all NaN; homographies H1, H2), with ``fields``."""
+    bouguet = rectify_calibrated(rig)
+    H = np.array([[1.01, 0.002, -3.5], [-0.001, 0.99, 2.25], [1e-6, -2e-6, 1.0]])
+    return dataclasses.replace(bouguet, method=RectifyMethod.HARTLEY, P2=bouguet.P1.copy(), Q=np.full((4, 4), np.nan),
+                               H1=H, H2=H.T, **fields)
+
+
 def test_hartley_rectification_round_trip(tmp_path):
     """Hartley's rectification has no scale: Q is all NaN (written as nulls) and H1, H2, F are kept."""
     rig = make_rig()
-    bouguet = rectify_calibrated(rig)
-    H = np.array([[1.01, 0.002, -3.5], [-0.001, 0.99, 2.25], [1e-6, -2e-6, 1.0]])
-    rect = dataclasses.replace(bouguet, method=RectifyMethod.HARTLEY, P2=bouguet.P1.copy(), Q=np.full((4, 4), np.nan),
-                               H1=H, H2=H.T, F=rig.F, n_matches=412, n_inliers=398, offset_median_px=0.21)
+    rect = hartley_of(rig, F=rig.F, n_matches=412, n_inliers=398, offset_median_px=0.21)
     path = save_rig(tmp_path / "rig.json", rig, rectification=rect)
     assert json.loads(path.read_text())["rectification"]["Q"][0] == [None] * 4
     loaded = open_rig(path).stored_rectification
@@ -322,10 +327,7 @@ def test_hartley_rectification_round_trip(tmp_path):
 
 def test_hartley_rectification_through_opencv_yaml(tmp_path):
     rig = make_rig()
-    bouguet = rectify_calibrated(rig)
-    H = np.array([[1.01, 0.002, -3.5], [-0.001, 0.99, 2.25], [1e-6, -2e-6, 1.0]])
-    rect = dataclasses.replace(bouguet, method=RectifyMethod.HARTLEY, P2=bouguet.P1.copy(), Q=np.full((4, 4), np.nan),
-                               H1=H, H2=H.T)
+    rect = hartley_of(rig)
     _, loaded = import_opencv_stereo(export_opencv_stereo(tmp_path / "s.yaml", rig, rectification=rect))
     assert loaded.method is RectifyMethod.HARTLEY and np.all(np.isnan(loaded.Q))
     for name in ("R1", "R2", "P1", "P2", "H1", "H2"):
@@ -945,14 +947,19 @@ def test_an_imported_data_set_knows_it_is_rectified_and_its_disparity_range(tmp_
         dataclasses.replace(rect, disparity_range_px=(5, 5))
 
 
-def middlebury_with(**changes) -> str:
-    lines = dict(line.split("=", 1) for line in SYNTHETIC_MIDDLEBURY.splitlines())
+def lines_with(text: str, separator: str, changes: dict) -> str:
+    """``text`` of ``key<separator>value`` lines with some values changed (or, given DELETE, the line removed)."""
+    lines = dict(line.split(separator, 1) for line in text.splitlines())
     for key, value in changes.items():
         if value is DELETE:
             del lines[key]
         else:
             lines[key] = value
-    return "\n".join(f"{k}={v}" for k, v in lines.items()) + "\n"
+    return "\n".join(f"{k}{separator}{v}" for k, v in lines.items()) + "\n"
+
+
+def middlebury_with(**changes) -> str:
+    return lines_with(SYNTHETIC_MIDDLEBURY, "=", changes)
 
 
 @pytest.mark.parametrize(("text", "match"), [
@@ -1040,13 +1047,7 @@ def test_kitti_import_of_a_raw_cam_to_cam_file(tmp_path):
 
 
 def kitti_with(**changes) -> str:
-    lines = dict(line.split(": ", 1) for line in SYNTHETIC_KITTI_RAW.splitlines())
-    for key, value in changes.items():
-        if value is DELETE:
-            del lines[key]
-        else:
-            lines[key] = value
-    return "\n".join(f"{k}: {v}" for k, v in lines.items()) + "\n"
+    return lines_with(SYNTHETIC_KITTI_RAW, ": ", changes)
 
 
 @pytest.mark.parametrize(("text", "kwargs", "error", "match"), [
