@@ -88,6 +88,7 @@ from .fields import field_string as field_string
 from .fields import is_number as is_number
 from .fields import jsonable as jsonable
 from .fields import now_utc as now_utc
+from .fields import read_json_object as read_json_object
 from .fields import require_field as require_field
 from .fields import shape_text as shape_text
 from .frames_table import BATCH_FORMAT as BATCH_FORMAT

@@ -38,7 +38,6 @@ The rig file is :mod:`epipolar.io.rig_file`; foreign formats are :mod:`epipolar.
 
 from __future__ import annotations
 
-import json
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -52,9 +51,8 @@ from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.calibration.uncertainty import covariance_of, uncertainty_map
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import describe_value
-from epipolar.core.documents import parse_json
 from epipolar.core.errors import CalibrationError, EpipolarError, FileFormatError, InputError
-from epipolar.core.files import PathLike, atomic_write_text, read_text_file
+from epipolar.core.files import PathLike, atomic_write_text
 from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Severity, Verdict
 from epipolar.core.version import __version__
@@ -75,6 +73,7 @@ from epipolar.io.fields import (
     field_string,
     jsonable,
     now_utc,
+    read_json_object,
     require_field,
 )
 from epipolar.io.uncertainty_fields import (
@@ -431,21 +430,15 @@ def with_recomputed_covariance(calibration: MonoCalibration) -> MonoCalibration:
     return replace(calibration, camera=camera, uncertainty=umap)
 
 
+def _camera_hint(text: str) -> str:
+    """What a camera file that is not JSON may be instead."""
+    if text.lstrip().startswith("%YAML") or "camera_matrix" in text:
+        return "; if it is an OpenCV or ROS YAML file, import it with `epipolar import-camera`"
+    return ""
+
+
 def _read_camera_json(path: PathLike) -> tuple[dict[str, Any], str]:
-    where = f"camera file {str(path)!r}"
-    text = read_text_file(path, "camera file")
-    if not text.strip():
-        raise FileFormatError(f"{where}: the file is empty")
-    try:
-        data = parse_json(text, where)
-    except json.JSONDecodeError as exc:
-        hint = ""
-        if text.lstrip().startswith("%YAML") or "camera_matrix" in text:
-            hint = "; if it is an OpenCV or ROS YAML file, import it with `epipolar import-camera`"
-        raise FileFormatError(f"{where}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}){hint}") \
-            from None
-    if not isinstance(data, dict):
-        raise FileFormatError(f"{where}: expected a JSON object with the camera's fields, got a {type(data).__name__}")
+    data, where = read_json_object(path, "camera file", "camera", _camera_hint)
     check_format(data, where, required=True)
     return data, where
 

@@ -8,7 +8,7 @@ import enum
 import json
 import math
 import sys
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from datetime import UTC, datetime
 from typing import Any, Literal, TypeVar, overload
 
@@ -16,7 +16,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from epipolar.core.checks import describe_value
+from epipolar.core.documents import parse_json
 from epipolar.core.errors import FileFormatError
+from epipolar.core.files import PathLike, read_text_file
 from epipolar.core.version import __version__
 
 __all__ = [
@@ -24,7 +26,7 @@ __all__ = [
     "dumps", "field_array", "field_bool", "field_enum", "field_integer", "field_list", "field_matrix_or_null", "field_number",
     "field_object", "field_string", "FORMAT_NOUNS", "is_number", "jsonable", "MAX_DIST_COEFFICIENT",
     "MAX_FIELD_INTEGER", "MAX_IMAGE_SIDE_PX", "MAX_INTRINSIC_PX", "MAX_TRANSLATION_M",
-    "now_utc", "OTHER_FORMATS", "require_field", "shape_text",
+    "now_utc", "OTHER_FORMATS", "read_json_object", "require_field", "shape_text",
 ]
 
 
@@ -90,6 +92,33 @@ def dumps(obj: Any, level: int = 0) -> str:
 
 def now_utc() -> str:
     return datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
+def read_json_object(path: PathLike, kind: str, noun: str, hint: Callable[[str], str]) -> tuple[dict[str, Any], str]:
+    """The JSON object a ``kind`` file holds (``"camera file"``), and how messages name the file.
+
+    ``hint(text)`` is added to the message when the text is not JSON (what it looks like instead, and
+    how to import it); ``noun`` names the object ("camera": "a JSON object with the camera's fields").
+
+    Raises
+    ------
+    InputError
+        If the file cannot be read.
+    FileFormatError
+        If it is empty, not JSON, or not a JSON object.
+    """
+    where = f"{kind} {str(path)!r}"
+    text = read_text_file(path, kind)
+    if not text.strip():
+        raise FileFormatError(f"{where}: the file is empty")
+    try:
+        data = parse_json(text, where)
+    except json.JSONDecodeError as exc:
+        raise FileFormatError(f"{where}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}){hint(text)}") \
+            from None
+    if not isinstance(data, dict):
+        raise FileFormatError(f"{where}: expected a JSON object with the {noun}'s fields, got a {type(data).__name__}")
+    return data, where
 
 
 def bad_field(where: str, field: str, message: str) -> FileFormatError:

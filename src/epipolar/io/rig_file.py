@@ -4,7 +4,6 @@ the calibration record, written and read back with every field checked.
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from pathlib import Path
@@ -26,9 +25,8 @@ from epipolar.calibration.types import MonoCalibration
 from epipolar.calibration.uncertainty_types import UncertaintyMap
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.checks import describe_value
-from epipolar.core.documents import parse_json
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import PathLike, atomic_write_text, read_text_file
+from epipolar.core.files import PathLike, atomic_write_text
 from epipolar.core.geometry import is_rotation
 from epipolar.core.quality import Verdict
 from epipolar.core.version import __version__
@@ -59,6 +57,7 @@ from epipolar.io.fields import (
     field_string,
     jsonable,
     now_utc,
+    read_json_object,
     require_field,
 )
 from epipolar.io.uncertainty_fields import MAP_FIELD, map_from_dict, map_to_dict
@@ -608,25 +607,19 @@ def rig_corrections_from_dict(data: Any, *, where: str) -> tuple[CorrectionRecor
     return tuple(correction_from_dict(item, f"corrections[{i}]", where) for i, item in enumerate(items))
 
 
+def _rig_hint(text: str) -> str:
+    """What a rig file that is not JSON may be instead."""
+    if text.lstrip().startswith("%YAML") or "!!opencv-matrix" in text:
+        return "; if it is an OpenCV stereo YAML file, import it with `epipolar import-rig --format opencv`"
+    if "cam0=" in text:
+        return "; it looks like a Middlebury calib.txt: import it with `epipolar import-rig --format middlebury`"
+    if text.lstrip().startswith(("P0:", "P_rect_")):
+        return "; it looks like a KITTI calib.txt: import it with `epipolar import-rig --format kitti`"
+    return ""
+
+
 def _read_rig_json(path: PathLike) -> tuple[dict[str, Any], str]:
-    where = f"rig file {str(path)!r}"
-    text = read_text_file(path, "rig file")
-    if not text.strip():
-        raise FileFormatError(f"{where}: the file is empty")
-    try:
-        data = parse_json(text, where)
-    except json.JSONDecodeError as exc:
-        hint = ""
-        if text.lstrip().startswith("%YAML") or "!!opencv-matrix" in text:
-            hint = "; if it is an OpenCV stereo YAML file, import it with `epipolar import-rig --format opencv`"
-        elif "cam0=" in text:
-            hint = "; it looks like a Middlebury calib.txt: import it with `epipolar import-rig --format middlebury`"
-        elif text.lstrip().startswith(("P0:", "P_rect_")):
-            hint = "; it looks like a KITTI calib.txt: import it with `epipolar import-rig --format kitti`"
-        raise FileFormatError(f"{where}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}){hint}") \
-            from None
-    if not isinstance(data, dict):
-        raise FileFormatError(f"{where}: expected a JSON object with the rig's fields, got a {type(data).__name__}")
+    data, where = read_json_object(path, "rig file", "rig", _rig_hint)
     check_format(data, where, required=True, kind=RIG_KIND, major=RIG_MAJOR)
     return data, where
 
