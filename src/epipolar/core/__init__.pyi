@@ -33,6 +33,7 @@ from .files import PathLike as PathLike
 from .files import atomic_write_bytes as atomic_write_bytes
 from .files import atomic_write_text as atomic_write_text
 from .files import atomic_writer as atomic_writer
+from .files import check_input_file as check_input_file
 from .files import check_outputs as check_outputs
 from .files import encode_image as encode_image
 from .files import read_text_file as read_text_file

@@ -25,8 +25,8 @@ if TYPE_CHECKING:
     import numpy as np
 
 __all__ = [
-    "atomic_write_bytes", "atomic_write_text", "atomic_writer", "check_outputs", "encode_image", "MAX_TEXT_BYTES",
-    "output_lock", "PathLike", "read_text_file", "write_image",
+    "atomic_write_bytes", "atomic_write_text", "atomic_writer", "check_input_file", "check_outputs", "encode_image",
+    "MAX_TEXT_BYTES", "output_lock", "PathLike", "read_text_file", "write_image",
 ]
 
 
@@ -330,17 +330,23 @@ def output_lock(path: PathLike) -> Iterator[Path | None]:
         os.close(fd)
 
 
+def check_input_file(path: PathLike, what: str) -> Path:
+    """``path`` as a Path, or an InputError that names it (missing, a folder)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{what} {str(path)!r}: no such file")
+    if path.is_dir():
+        raise InputError(f"{what} {str(path)!r}: is a folder, not a file")
+    return path
+
+
 def read_text_file(path: PathLike, what: str, *, max_bytes: int = MAX_TEXT_BYTES) -> str:
     """The text of a file, or an InputError (missing, a folder, too large) / FileFormatError (not text).
 
     At most ``max_bytes`` are read: a larger file (or an endless one such as a device) is
     refused without reading it into memory.
     """
-    path = Path(path)
-    if not path.exists():
-        raise InputError(f"{what} {str(path)!r}: no such file")
-    if path.is_dir():
-        raise InputError(f"{what} {str(path)!r}: is a folder, not a file")
+    path = check_input_file(path, what)
     try:
         with path.open("rb") as f:
             raw = f.read(max_bytes + 1)

@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike
 
 from epipolar.core.checks import check_2d, describe_value
 from epipolar.core.errors import FileFormatError, InputError
-from epipolar.core.files import PathLike, atomic_write_bytes, write_image
+from epipolar.core.files import PathLike, atomic_write_bytes, check_input_file, write_image
 from epipolar.core.version import __version__
 
 __all__ = [
@@ -54,16 +54,6 @@ _SCALE_HELP = (
     "2003 quarter size (Cones, Teddy disp2.png) x4, 2005/2006 half size (disp1.png) x2, third size x3, "
     "KITTI 16-bit x256, OpenCV StereoSGBM/StereoBM fixed point x16"
 )
-
-
-def check_input_file(path: PathLike, what: str) -> Path:
-    """``path`` as a Path, or an InputError that names it (missing, a folder)."""
-    path = Path(path)
-    if not path.exists():
-        raise InputError(f"{what} {str(path)!r}: no such file")
-    if path.is_dir():
-        raise InputError(f"{what} {str(path)!r}: is a folder, not a file")
-    return path
 
 
 def read_input_bytes(path: PathLike, what: str) -> bytes:
