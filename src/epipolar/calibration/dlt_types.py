@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from epipolar.core.documents import json_number
 from epipolar.core.geometry import Pose
 
 __all__ = ["ObjectPose"]
@@ -53,11 +54,8 @@ class ObjectPose:
         return math.degrees(math.sqrt(max(float(np.trace(self.covariance[:3, :3])), 0.0)))
 
     def to_dict(self) -> dict:
-        def num(v: float) -> float | None:
-            v = float(v)
-            return v if math.isfinite(v) else None
-
         x, y, z = self.position_m
-        return {"cam_from_object": self.cam_from_object.to_dict(), "x_m": num(x), "y_m": num(y), "z_m": num(z),
-                "sigma_m": num(self.sigma_m), "rotation_sigma_deg": num(self.rotation_sigma_deg),
-                "reprojection_px": num(self.reprojection_px), "n_points": int(self.n_points)}
+        return {"cam_from_object": self.cam_from_object.to_dict(),
+                "x_m": json_number(x), "y_m": json_number(y), "z_m": json_number(z),
+                "sigma_m": json_number(self.sigma_m), "rotation_sigma_deg": json_number(self.rotation_sigma_deg),
+                "reprojection_px": json_number(self.reprojection_px), "n_points": int(self.n_points)}

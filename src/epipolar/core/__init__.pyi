@@ -22,6 +22,7 @@ from .clock import (
     utc_ms as utc_ms,
 )
 from .documents import MAX_DEPTH as MAX_DEPTH
+from .documents import json_number as json_number
 from .documents import parse_json as parse_json
 from .documents import parse_yaml as parse_yaml
 from .errors import CalibrationError as CalibrationError

@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 from typing import Any
 
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import FileFormatError
 
-__all__ = ["MAX_DEPTH", "parse_json", "parse_yaml"]
+__all__ = ["json_number", "MAX_DEPTH", "parse_json", "parse_yaml"]
 
 
 #: Deepest nesting of lists and mappings read. The project's files nest a handful of levels.
@@ -127,3 +128,9 @@ def parse_json(text: str, where: str) -> Any:
     if not _depth_ok(data):
         raise FileFormatError(f"{where}: nested more than {MAX_DEPTH} levels deep, which no epipolar file is")
     return data
+
+
+def json_number(value: float) -> float | None:
+    """``value`` as a float for a JSON document: None (null) for NaN or an infinity, which JSON cannot hold."""
+    v = float(value)
+    return v if math.isfinite(v) else None

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel
+from epipolar.core.documents import json_number
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 from epipolar.detection.markers import MarkerDetection, marker_corners_m
@@ -66,15 +67,12 @@ class MarkerPose:
         return self.cam_from_marker.t
 
     def to_dict(self) -> dict:
-        def num(v: float) -> float | None:
-            v = float(v)
-            return v if math.isfinite(v) else None
-
         return {"id": self.id, "cam_from_marker": self.cam_from_marker.to_dict(),
-                "x_m": num(self.position_m[0]), "y_m": num(self.position_m[1]), "z_m": num(self.position_m[2]),
-                "sigma_m": num(self.sigma_m), "rotation_sigma_deg": num(self.rotation_sigma_deg),
-                "reprojection_px": num(self.reprojection_px), "alternative_px": num(self.alternative_px),
-                "ambiguity": num(self.ambiguity), "method": self.method}
+                "x_m": json_number(self.position_m[0]), "y_m": json_number(self.position_m[1]),
+                "z_m": json_number(self.position_m[2]),
+                "sigma_m": json_number(self.sigma_m), "rotation_sigma_deg": json_number(self.rotation_sigma_deg),
+                "reprojection_px": json_number(self.reprojection_px), "alternative_px": json_number(self.alternative_px),
+                "ambiguity": json_number(self.ambiguity), "method": self.method}
 
 
 def _check_size(size_m: float) -> float:

@@ -43,6 +43,7 @@ import numpy as np
 from epipolar.calibration.setups import RigLike, stereo_setup
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.checks import check_int, check_real
+from epipolar.core.documents import json_number
 from epipolar.core.errors import InputError
 from epipolar.sources.images import ImageLike, as_image
 from epipolar.stereo.epipolar import epipolar_distances_normalized
@@ -222,23 +223,20 @@ class TrackPoint:
 
     def to_dict(self) -> dict:
         """The JSON form (``docs/tracking.md``); NaN becomes null."""
-        def num(v: float) -> float | None:
-            v = float(v)
-            return v if math.isfinite(v) else None
-
         def vec(a: np.ndarray) -> list[float | None]:
-            return [num(v) for v in np.asarray(a).ravel()]
+            return [json_number(v) for v in np.asarray(a).ravel()]
 
         return {
-            "format": TRACK_FORMAT, "frame": int(self.frame), "time_s": num(self.time_s),
+            "format": TRACK_FORMAT, "frame": int(self.frame), "time_s": json_number(self.time_s),
             "state": self.state.value,
-            "x_m": num(self.position_m[0]), "y_m": num(self.position_m[1]), "z_m": num(self.position_m[2]),
-            "sigma_m": num(self.sigma_m),
+            "x_m": json_number(self.position_m[0]), "y_m": json_number(self.position_m[1]),
+            "z_m": json_number(self.position_m[2]),
+            "sigma_m": json_number(self.sigma_m),
             "covariance_m2": None if self.covariance_m2 is None or not self.tracked
             else [vec(row) for row in self.covariance_m2],
             "measured_m": vec(self.measured_m) if self.tracked else None,
-            "measured_sigma_m": num(self.measured_sigma_m),
-            "left_px": vec(self.left_px), "right_px": vec(self.right_px), "epipolar_px": num(self.epipolar_px),
+            "measured_sigma_m": json_number(self.measured_sigma_m),
+            "left_px": vec(self.left_px), "right_px": vec(self.right_px), "epipolar_px": json_number(self.epipolar_px),
             "candidates": list(self.candidates), "rejected": int(self.rejected), "detail": self.detail,
             "dense": None if self.dense is None else {
                 "mean_m": vec(self.dense.mean_m), "min_m": vec(self.dense.min_m), "max_m": vec(self.dense.max_m),
