@@ -11,7 +11,7 @@ import click
 
 from epipolar.cli._common import LENGTH, guard_outputs, is_stdout, open_stream
 from epipolar.cli._vocabulary import QUIET, Command, output_option, pair_sources
-from epipolar.cli.pose_object import emit_record, lost_row, object_poses
+from epipolar.cli.pose_object import OBJECT_COLUMNS, csv_number, emit_record, lost_row, object_poses
 from epipolar.cli.track import UDP
 from epipolar.core.errors import InputError
 from epipolar.detection.markers import detect_markers, parse_dictionary
@@ -25,13 +25,7 @@ from epipolar.tracking.markers import estimate_marker_pose, triangulate_marker
 if TYPE_CHECKING:
     import numpy as np
 
-POSE_COLUMNS = ("frame", "time_s", "marker_id", "x_m", "y_m", "z_m", "sigma_m", "state", "rx_rad", "ry_rad",
-                "rz_rad", "rotation_sigma_deg", "reprojection_px", "alternative_px", "ambiguity", "method")
-
-
-def _f(v: float, digits: int = 6) -> str:
-    v = float(v)
-    return f"{v:.{digits}f}" if math.isfinite(v) else "nan"
+POSE_COLUMNS = OBJECT_COLUMNS  # the same columns, one marker a row
 
 
 @click.command("pose", cls=Command, renamed={"--out": "--output"}, to_inputs=("--left", "--right"))
@@ -148,9 +142,10 @@ def pose(inputs: tuple[str, ...], camera_path: str | None, rig_path: str | None,
                 records.append(rec)
                 if writer is not None:
                     rv = r.cam_from_marker.rvec
-                    writer.writerow([n, _f(t), r.id, *(_f(v) for v in r.position_m), _f(r.sigma_m), "tracked",
-                                     *(_f(v) for v in rv), _f(r.rotation_sigma_deg, 4), _f(r.reprojection_px, 4),
-                                     _f(r.alternative_px, 4), _f(r.ambiguity, 4), r.method])
+                    writer.writerow([n, csv_number(t), r.id, *(csv_number(v) for v in r.position_m),
+                                     csv_number(r.sigma_m), "tracked", *(csv_number(v) for v in rv),
+                                     csv_number(r.rotation_sigma_deg, 4), csv_number(r.reprojection_px, 4),
+                                     csv_number(r.alternative_px, 4), csv_number(r.ambiguity, 4), r.method])
                 if not quiet:
                     x, y, z = r.position_m
                     amb = f"  ambiguity {r.ambiguity:.2f}" if math.isfinite(r.ambiguity) else ""

@@ -23,17 +23,18 @@ from epipolar.targets.points3d import PointTarget, load_points3d
 OBJECT_COLUMNS = ("frame", "time_s", "marker_id", "x_m", "y_m", "z_m", "sigma_m", "state", "rx_rad", "ry_rad",
                   "rz_rad", "rotation_sigma_deg", "reprojection_px", "alternative_px", "ambiguity", "method")
 
-__all__ = ["emit_record", "lost_row", "object_poses", "OBJECT_COLUMNS"]
+__all__ = ["csv_number", "emit_record", "lost_row", "object_poses", "OBJECT_COLUMNS"]
 
 
-def _f(v: float, digits: int = 6) -> str:
+def csv_number(v: float, digits: int = 6) -> str:
+    """A number as the pose CSVs write it: fixed-point with ``digits`` decimals, ``nan`` where not finite."""
     v = float(v)
     return f"{v:.{digits}f}" if math.isfinite(v) else "nan"
 
 
 def lost_row(frame: int, time_s: float) -> list[str]:
     """The CSV row of a frame without a pose."""
-    return [str(frame), _f(time_s), "", "nan", "nan", "nan", "nan", "lost"] + ["nan"] * 7 + [""]
+    return [str(frame), csv_number(time_s), "", "nan", "nan", "nan", "nan", "lost"] + ["nan"] * 7 + [""]
 
 
 def emit_record(rec: dict[str, Any], *, to_stdout: bool, json_file: TextIO | None, sender: UdpSender | None) -> None:
@@ -90,10 +91,10 @@ def object_poses(src: str, camera_path: str, points3d: str, dictionary: str | No
                 rec = {"frame": n, "time_s": t, "state": "tracked", "id": "object", **result.to_dict(),
                        "method": "pnp"}
                 if writer is not None:
-                    writer.writerow([n, _f(t), "object", *(_f(v) for v in result.position_m), _f(result.sigma_m),
-                                     "tracked", *(_f(v) for v in result.cam_from_object.rvec),
-                                     _f(result.rotation_sigma_deg, 4), _f(result.reprojection_px, 4), "nan", "nan",
-                                     "pnp"])
+                    writer.writerow([n, csv_number(t), "object", *(csv_number(v) for v in result.position_m),
+                                     csv_number(result.sigma_m), "tracked", *(csv_number(v) for v in result.cam_from_object.rvec),
+                                     csv_number(result.rotation_sigma_deg, 4), csv_number(result.reprojection_px, 4),
+                                     "nan", "nan", "pnp"])
                 if not quiet:
                     x, y, z = result.position_m
                     human(f"{n:5d}  object  X {x:+.4f}  Y {y:+.4f}  Z {z:.4f} m  ± {1000 * result.sigma_m:.1f} mm  "
