@@ -128,15 +128,21 @@ def print_summary(calib: MonoCalibration, output: Path | str) -> None:
     for figure, text in uncertainty_rows(calib.uncertainty):
         t.add_row(figure, text, "", "")
     console.print(t)
-    skipped = [v for v in calib.views if not v.used]
-    if skipped:
-        console.print(f"[bold]not used[/] ({len(skipped)}):")
-        for v in skipped[:20]:
-            console.print(f"  {os.path.basename(v.name)}: {v.reason}", markup=False, highlight=False)
-        if len(skipped) > 20:
-            console.print(f"  … and {len(skipped) - 20} more (see {output})")
+    print_not_used("not used", [f"{os.path.basename(v.name)}: {v.reason}" for v in calib.views if not v.used], output)
     print_verdict(calib.verdict, calib.reasons)
     console.print(f"wrote {output}")
+
+
+def print_not_used(title: str, lines: Sequence[str], output: Path | str) -> None:
+    """The first 20 of what a calibration left out, one a line, and how many more the file lists (nothing
+    when it left out nothing)."""
+    if not lines:
+        return
+    console.print(f"[bold]{title}[/] ({len(lines)}):")
+    for line in lines[:20]:
+        console.print(f"  {line}", markup=False, highlight=False)
+    if len(lines) > 20:
+        console.print(f"  … and {len(lines) - 20} more (see {output})")
 
 
 def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:

@@ -23,7 +23,7 @@ from epipolar.calibration.types import CalibrationOptions, VerdictThresholds
 from epipolar.cli._common import BOARD, Table, console, guard_outputs, progress_bar, status
 from epipolar.cli._options import calibration_run_options, grading_options, rms_options
 from epipolar.cli._vocabulary import QUIET, Command, deprecated, output_option
-from epipolar.cli.calibrate import finish, print_brief, print_verdict, uncertainty_summary, write_report_of
+from epipolar.cli.calibrate import finish, print_brief, print_not_used, print_verdict, uncertainty_summary, write_report_of
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
 from epipolar.detection.detect import detect_images
@@ -165,13 +165,8 @@ def print_array_summary(calib: ArrayCalibration, output: Path | str) -> None:
                       f"{1000 * pr.baseline_m:.2f} ± {1000 * pr.baseline_std_m:.2f}", _f(pr.rotation_std_deg, ".4f"),
                       _f(pr.pose_spread_ratio, ".1f"))
         console.print(q)
-    skipped = [(c.name, v) for c in calib.cameras for v in c.calibration.views if not v.used]
-    if skipped:
-        console.print(f"[bold]views not used[/] ({len(skipped)}):")
-        for name, v in skipped[:20]:
-            console.print(f"  {name} {os.path.basename(v.name)}: {v.reason}", markup=False, highlight=False)
-        if len(skipped) > 20:
-            console.print(f"  … and {len(skipped) - 20} more (see {output})")
+    print_not_used("views not used", [f"{c.name} {os.path.basename(v.name)}: {v.reason}"
+                                      for c in calib.cameras for v in c.calibration.views if not v.used], output)
     print_verdict(calib.verdict, calib.reasons)
     console.print(f"wrote {output}")
 
