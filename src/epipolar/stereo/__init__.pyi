@@ -32,6 +32,7 @@ from .rectifier import MAPS_FORMAT as MAPS_FORMAT
 from .rectifier import Rectifier as Rectifier
 from .rectifier import draw_rectified_pair as draw_rectified_pair
 from .rig import StereoRig as StereoRig
+from .rig import matched_pixels as matched_pixels
 from .rig import skew as skew
 from .triangulation import normalize_with_jacobian as normalize_with_jacobian
 from .triangulation import triangulate_normalized as triangulate_normalized

@@ -10,7 +10,6 @@ from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import CalibrationError, InputError
-from epipolar.core.geometry import as_points
 from epipolar.stereo.rectification import (
     MIN_MATCHES,
     Rectification,
@@ -18,6 +17,7 @@ from epipolar.stereo.rectification import (
     check_alpha,
     check_image_size,
 )
+from epipolar.stereo.rig import matched_pixels
 
 __all__ = ["estimate_fundamental", "fit_rectified_window", "pinhole_pixels", "rectify_uncalibrated"]
 
@@ -260,10 +260,7 @@ def rectify_uncalibrated(left_px: ArrayLike, right_px: ArrayLike, image_size: Im
     ----------
     R. Hartley, "Theory and practice of projective rectification", IJCV 35(2), 1999.
     """
-    a = as_points(left_px, dim=2, name="left_px")
-    b = as_points(right_px, dim=2, name="right_px")
-    if len(a) != len(b):
-        raise InputError(f"left_px and right_px: need the same number of points, got {len(a)} and {len(b)}")
+    a, b = matched_pixels(left_px, right_px)
     if len(a) < MIN_MATCHES:
         raise InputError(f"need at least {MIN_MATCHES} matched points, got {len(a)}")
     size = check_image_size(image_size, "image_size")

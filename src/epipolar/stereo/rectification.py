@@ -32,7 +32,7 @@ from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose, as_points
-from epipolar.stereo.rig import StereoRig
+from epipolar.stereo.rig import StereoRig, matched_pixels
 
 __all__ = [
     "check_alpha", "check_image_size", "MIN_MATCHES", "Rectification", "rectification_cameras",
@@ -303,10 +303,7 @@ def rectified_offsets(rig: StereoRig | None, rect: Rectification, left_px: Array
         If the point arrays differ in length, or ``rig`` does not suit ``rect``.
     """
     left, right = rectification_cameras(rect, *((rig.left, rig.right) if rig is not None else (None, None)))
-    a = as_points(left_px, dim=2, name="left_px")
-    b = as_points(right_px, dim=2, name="right_px")
-    if len(a) != len(b):
-        raise InputError(f"left_px and right_px: need the same number of points, got {len(a)} and {len(b)}")
+    a, b = matched_pixels(left_px, right_px)
     a = rectify_points(left, rect.R1, rect.P1, a)
     b = rectify_points(right, rect.R2, rect.P2, b)
     k = 0 if rect.vertical else 1

@@ -9,9 +9,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel
-from epipolar.core.geometry import Pose
+from epipolar.core.errors import InputError
+from epipolar.core.geometry import Pose, as_points
 
-__all__ = ["skew", "StereoRig"]
+__all__ = ["matched_pixels", "skew", "StereoRig"]
 
 
 def skew(v: ArrayLike) -> np.ndarray:
@@ -51,3 +52,18 @@ class StereoRig:
         """Fundamental matrix for undistorted pixel coordinates: ``u_right^T F u_left = 0``."""
         F = np.linalg.inv(self.right.K).T @ self.E @ np.linalg.inv(self.left.K)
         return F / np.linalg.norm(F)
+
+
+def matched_pixels(left_px: ArrayLike, right_px: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """The (N, 2) pixels of the same N points in the left and the right view, checked to pair up.
+
+    Raises
+    ------
+    InputError
+        If either is not an array of 2-D points, or they hold different numbers of points.
+    """
+    a = as_points(left_px, dim=2, name="left_px")
+    b = as_points(right_px, dim=2, name="right_px")
+    if len(a) != len(b):
+        raise InputError(f"left_px and right_px: need the same number of points, got {len(a)} and {len(b)}")
+    return a, b

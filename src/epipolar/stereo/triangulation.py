@@ -8,7 +8,7 @@ from numpy.typing import ArrayLike
 
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import InputError
-from epipolar.stereo.rig import StereoRig
+from epipolar.stereo.rig import StereoRig, matched_pixels
 
 __all__ = ["normalize_with_jacobian", "triangulate_normalized", "triangulate_points"]
 
@@ -80,12 +80,7 @@ def triangulate_points(rig: StereoRig, left_px: ArrayLike, right_px: ArrayLike, 
     InputError
         If the arrays do not match in shape.
     """
-    from epipolar.core.geometry import as_points
-
-    pl = as_points(left_px, dim=2, name="left_px")
-    pr = as_points(right_px, dim=2, name="right_px")
-    if len(pl) != len(pr):
-        raise InputError(f"left_px and right_px: need the same number of points, got {len(pl)} and {len(pr)}")
+    pl, pr = matched_pixels(left_px, right_px)
     n = len(pl)
     if n == 0:
         return np.zeros((0, 3)), np.zeros((0, 3, 3))
