@@ -85,6 +85,7 @@ from .fields import field_matrix_or_null as field_matrix_or_null
 from .fields import field_number as field_number
 from .fields import field_object as field_object
 from .fields import field_string as field_string
+from .fields import file_or_given_size as file_or_given_size
 from .fields import is_number as is_number
 from .fields import jsonable as jsonable
 from .fields import now_utc as now_utc

@@ -15,16 +15,17 @@ from typing import Any, Literal, TypeVar, overload
 import numpy as np
 from numpy.typing import ArrayLike
 
+from epipolar.core.camera import ImageSize
 from epipolar.core.checks import describe_value
 from epipolar.core.documents import parse_json
-from epipolar.core.errors import FileFormatError
+from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, read_text_file
 from epipolar.core.version import __version__
 
 __all__ = [
     "bad_field", "check_distortion", "check_format", "check_image_size", "check_intrinsics", "describe_format",
     "dumps", "field_array", "field_bool", "field_enum", "field_integer", "field_list", "field_matrix_or_null", "field_number",
-    "field_object", "field_string", "FORMAT_NOUNS", "is_number", "jsonable", "MAX_DIST_COEFFICIENT",
+    "field_object", "field_string", "file_or_given_size", "FORMAT_NOUNS", "is_number", "jsonable", "MAX_DIST_COEFFICIENT",
     "MAX_FIELD_INTEGER", "MAX_IMAGE_SIDE_PX", "MAX_INTRINSIC_PX", "MAX_TRANSLATION_M",
     "now_utc", "OTHER_FORMATS", "read_json_object", "require_field", "shape_text",
 ]
@@ -247,6 +248,24 @@ MAX_TRANSLATION_M = 1e6
 #: fisheye's Kannala-Brandt k1..k4 within ±2, a rational fit of a real lens within tens
 #: (the OpenCV stereo sample: ±19; tilted: ±15). Beyond this no image comes out of the model.
 MAX_DIST_COEFFICIENT = 1e4
+
+
+def file_or_given_size(in_file: ImageSize | None, given: ImageSize | None, *, missing: str,
+                       differs: str) -> ImageSize:
+    """The image size a foreign file gives, else the one the user gave (``--image-size``).
+
+    Raises
+    ------
+    InputError
+        With ``missing`` when neither gives one, with ``differs`` when both do and they disagree.
+    """
+    if in_file is None and given is None:
+        raise InputError(missing)
+    if in_file is not None and given is not None and in_file != given:
+        raise InputError(differs)
+    size = in_file or given
+    assert size is not None  # one of the two, checked above
+    return size
 
 
 def check_image_size(width: int, height: int, field: str, where: str) -> None:

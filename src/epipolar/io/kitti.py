@@ -9,7 +9,7 @@ from epipolar.core.camera import ImageSize
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, read_text_file
-from epipolar.io.fields import check_image_size, check_intrinsics
+from epipolar.io.fields import check_image_size, check_intrinsics, file_or_given_size
 from epipolar.stereo.rectification import Rectification, rectified_pair
 from epipolar.stereo.rig import StereoRig
 
@@ -127,14 +127,10 @@ def import_kitti(path: PathLike, *, cameras: str | tuple[int, int] = "2,3",
             size = ImageSize(w, h)
         except InputError as exc:
             raise FileFormatError(f"{where}: {s_key!r}: {exc}") from None
-    if size is None and image_size is None:
-        raise InputError(f"{where}: the file gives no image size (KITTI odometry's calib.txt does not); pass it with "
-                         "--image-size WxH (1241x376 for odometry sequences 00-02; any image of the sequence "
-                         "tells)")
-    if size is not None and image_size is not None and size != image_size:
-        raise InputError(f"{where}: {s_key} says the image size is {size} but {image_size} was given "
-                         "(leave --image-size out)")
-    size = size or image_size
-    assert size is not None  # one of the two, checked above
+    size = file_or_given_size(
+        size, image_size,
+        missing=f"{where}: the file gives no image size (KITTI odometry's calib.txt does not); pass it with "
+                "--image-size WxH (1241x376 for odometry sequences 00-02; any image of the sequence tells)",
+        differs=f"{where}: {s_key} says the image size is {size} but {image_size} was given (leave --image-size out)")
     check_image_size(size.width, size.height, s_key if s_key in values else "--image-size", where)
     return rectified_pair(size, K, K.copy(), float(baseline_m), disparity_range_px=KITTI_DISPARITY_RANGE_PX)

@@ -21,7 +21,7 @@ from epipolar.core.geometry import Pose, is_rotation
 from epipolar.core.units import parse_length
 from epipolar.core.version import __version__
 from epipolar.io.camera_file import split_calibration
-from epipolar.io.fields import check_distortion, check_image_size, check_intrinsics, is_number, now_utc
+from epipolar.io.fields import check_distortion, check_image_size, check_intrinsics, file_or_given_size, is_number, now_utc
 from epipolar.io.rig_file import (
     check_rectification_fields,
     export_parts,
@@ -283,14 +283,12 @@ def import_opencv_yaml(path: PathLike, *, image_size: ImageSize | None = None,
         size = cv_image_size(fs, where)
     finally:
         fs.release()
-    if size is None and image_size is None:
-        raise InputError(f"{where}: the file gives no image size (image_width/image_height or image_size), and "
-                         "K is only valid for the size it was calibrated at; pass it with --image-size WxH")
-    if size is not None and image_size is not None and image_size != size:
-        raise InputError(f"{where}: the file says the image size is {size} but {image_size} was given; "
-                         "K is only valid for the size it was calibrated at (leave --image-size out)")
-    size = size if size is not None else image_size
-    assert size is not None  # one of the two, checked above
+    size = file_or_given_size(
+        size, image_size,
+        missing=f"{where}: the file gives no image size (image_width/image_height or image_size), and K is only "
+                "valid for the size it was calibrated at; pass it with --image-size WxH",
+        differs=f"{where}: the file says the image size is {size} but {image_size} was given; K is only valid for "
+                "the size it was calibrated at (leave --image-size out)")
     check_image_size(size.width, size.height, "--image-size", where)
     check_distortion(dist, model.dist_names, d_key, where)
     return CameraModel(size, model, K, dist)
@@ -602,15 +600,12 @@ def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, 
         if len(sizes) == 2 and sizes[0] != sizes[1]:
             raise FileFormatError(f"{where}: says the image size is {sizes[0]} but {where_k} says {sizes[1]}")
         size = sizes[0] if sizes else None
-        if size is None and image_size is None:
-            raise InputError(f"{where}: the file gives no image size (image_width/image_height or image_size), and "
-                             "M1, M2 are only valid for the size they were calibrated at; pass it with "
-                             "--image-size WxH")
-        if size is not None and image_size is not None and size != image_size:
-            raise InputError(f"{where}: the file says the image size is {size} but {image_size} was given; "
-                             "M1, M2 are only valid for the size they were calibrated at (leave --image-size out)")
-        size = size or image_size
-        assert size is not None  # one of the two, checked above
+        size = file_or_given_size(
+            size, image_size,
+            missing=f"{where}: the file gives no image size (image_width/image_height or image_size), and M1, M2 "
+                    "are only valid for the size they were calibrated at; pass it with --image-size WxH",
+            differs=f"{where}: the file says the image size is {size} but {image_size} was given; M1, M2 are only "
+                    "valid for the size they were calibrated at (leave --image-size out)")
         check_image_size(size.width, size.height, "--image-size", where)
         left = _cv_stereo_camera(fs_k, 1, where_k, model, size)
         right = _cv_stereo_camera(fs_k, 2, where_k, model, size)
