@@ -37,7 +37,9 @@ from .live import stereo_reader as stereo_reader
 from .pairs import Inputs as Inputs
 from .pairs import PairLayout as PairLayout
 from .pairs import StereoPair as StereoPair
+from .pairs import collect_inputs as collect_inputs
 from .pairs import file_number as file_number
+from .pairs import number_listing as number_listing
 from .pairs import pair_files as pair_files
 from .pairs import pair_side_by_side as pair_side_by_side
 from .pairs import read_pair as read_pair

@@ -4,40 +4,17 @@ number in their names (as stereo pairs are, :mod:`epipolar.sources.pairs`), else
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from pathlib import Path
 
 from epipolar.core.errors import InputError
-from epipolar.sources.images import collect_images
-from epipolar.sources.pairs import Inputs, file_number
+from epipolar.sources.pairs import Inputs, collect_inputs, file_number, number_listing
 
 __all__ = ["match_array_files"]
 
-_LIST_AT_MOST = 10
-
-
-def _listing(numbers: list[str]) -> str:
-    shown = ", ".join(numbers[:_LIST_AT_MOST])
-    more = len(numbers) - _LIST_AT_MOST
-    return ("number " if len(numbers) == 1 else "numbers ") + shown + (f" and {more} more" if more > 0 else "")
-
 
 def _collect(name: str, inputs: Inputs) -> list[Path]:
-    items = [inputs] if isinstance(inputs, (str, os.PathLike)) else list(inputs)
-    if not items:
-        raise InputError(f"camera {name}: no images given")
-    try:
-        paths = collect_images(items)
-    except InputError as exc:
-        raise InputError(f"camera {name}: {exc}") from None
-    seen: set[Path] = set()
-    for p in paths:
-        key = p.resolve()
-        if key in seen:
-            raise InputError(f"camera {name}: {p} is given twice")
-        seen.add(key)
-    return paths
+    return collect_inputs(inputs, f"camera {name}", none="no images given")
 
 
 def match_array_files(inputs: Mapping[str, Inputs]) -> list[dict[str, Path]]:
@@ -104,7 +81,7 @@ def match_array_files(inputs: Mapping[str, Inputs]) -> list[dict[str, Path]]:
                 lack = sorted(every - sets[n])
                 if lack:
                     digits = [next(numbered[m][1][k] for m in names if k in numbered[m][1]) for k in lack]
-                    parts.append(f"camera {n} has no image for {_listing(digits)}")
+                    parts.append(f"camera {n} has no image for {number_listing(digits)}")
             raise InputError(f"the cameras' image numbers differ (images per camera: {counts}): " + "; ".join(parts))
     if len({len(files[n]) for n in names}) != 1:
         raise InputError(f"every camera needs one image per frame, but the counts differ ({counts}) and the file names "

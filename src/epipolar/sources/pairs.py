@@ -32,8 +32,8 @@ from epipolar.core.errors import InputError
 from epipolar.sources.images import ImageLike, ImageRead, as_image, collect_images, read_image
 
 __all__ = [
-    "file_number", "Inputs", "pair_files", "pair_side_by_side", "PairLayout", "read_pair", "split_side_by_side",
-    "StereoPair",
+    "collect_inputs", "file_number", "Inputs", "number_listing", "pair_files", "pair_side_by_side", "PairLayout",
+    "read_pair", "split_side_by_side", "StereoPair",
 ]
 
 
@@ -197,23 +197,36 @@ def _as_list(inputs: Inputs) -> list:
 
 
 def _collect(inputs: Inputs, side: str) -> list[Path]:
+    return collect_inputs(inputs, f"{side} images", none="none given")
+
+
+def collect_inputs(inputs: Inputs, what: str, *, none: str) -> list[Path]:
+    """The image files of one camera's inputs (files, folders, globs), none of them twice.
+
+    Raises
+    ------
+    InputError
+        Starting with ``what``: ``none`` when there are no inputs, or naming a missing input or a
+        file given twice.
+    """
     items = _as_list(inputs)
     if not items:
-        raise InputError(f"{side} images: none given")
+        raise InputError(f"{what}: {none}")
     try:
         paths = collect_images(items)
     except InputError as exc:
-        raise InputError(f"{side} images: {exc}") from None
-    seen: dict[Path, Path] = {}
+        raise InputError(f"{what}: {exc}") from None
+    seen: set[Path] = set()
     for p in paths:
         key = p.resolve()
         if key in seen:
-            raise InputError(f"{side} images: {p} is given twice")
-        seen[key] = p
+            raise InputError(f"{what}: {p} is given twice")
+        seen.add(key)
     return paths
 
 
-def _listing(numbers: Sequence[str | None]) -> str:
+def number_listing(numbers: Sequence[str | None]) -> str:
+    """``number 7`` or ``numbers 3, 4, 9`` (the first ten, then ``and N more``), for messages."""
     shown = ", ".join(str(n) for n in numbers[:_LIST_AT_MOST])
     more = len(numbers) - _LIST_AT_MOST
     word = "number" if len(numbers) == 1 else "numbers"
@@ -242,7 +255,7 @@ def _missing(left: dict[int, Path], right: dict[int, Path]) -> str:
     for have, lack, other in ((left, right, "right"), (right, left, "left")):
         absent = sorted(set(have) - set(lack))
         if absent:
-            parts.append(f"no {other} image for {_listing([file_number(have[n]) for n in absent])}")
+            parts.append(f"no {other} image for {number_listing([file_number(have[n]) for n in absent])}")
     return "; ".join(parts)
 
 
@@ -304,7 +317,7 @@ def pair_files(left_inputs: Inputs, right_inputs: Inputs) -> list[StereoPair]:
             # No number in common (say, two free-running cameras stamping their own
             # times) and equal counts: pair in order, below.
         elif len(left) != len(right):
-            dups = "; ".join(f"{side} repeats {_listing(d)}" for side, d in (("left", dup_l), ("right", dup_r)) if d)
+            dups = "; ".join(f"{side} repeats {number_listing(d)}" for side, d in (("left", dup_l), ("right", dup_r)) if d)
             raise InputError(f"{counts}, and the file numbers cannot match them: {dups}")
     if len(left) != len(right):
         which = "the file names carry no number" if numbered_l is None and numbered_r is None else (
