@@ -56,6 +56,7 @@ from .calibration_sets import to_json as to_json
 from .calibration_sets import truth_board_from_dict as truth_board_from_dict
 from .calibration_sets import truth_camera_from_dict as truth_camera_from_dict
 from .calibration_sets import truth_camera_to_dict as truth_camera_to_dict
+from .calibration_sets import truth_fields as truth_fields
 from .cameras import demo_camera as demo_camera
 from .cameras import demo_rig as demo_rig
 from .cube import CUBE_TRUTH_FORMAT as CUBE_TRUTH_FORMAT

@@ -19,7 +19,7 @@ import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import check_int
-from epipolar.core.errors import FileFormatError, InputError
+from epipolar.core.errors import InputError
 from epipolar.core.files import atomic_write_bytes
 from epipolar.core.geometry import Pose, look_at, rotation_about
 from epipolar.detection.types import Detection, DetectionStatus
@@ -31,6 +31,7 @@ from epipolar.synth.calibration_sets import (
     truth_board_from_dict,
     truth_camera_from_dict,
     truth_camera_to_dict,
+    truth_fields,
 )
 from epipolar.synth.cameras import demo_camera
 from epipolar.synth.options import RenderOptions, check_number, check_type
@@ -454,7 +455,7 @@ def load_array_truth(path: str | os.PathLike) -> SyntheticArraySet:
         If it is not an array truth file.
     """
     path, data, where = read_truth_json(path, ARRAY_TRUTH_FORMAT)
-    try:
+    with truth_fields(where, AttributeError):
         cams = tuple(SyntheticArrayCamera(name, truth_camera_from_dict(c), Pose.from_dict(c["cam_from_world"]))
                      for name, c in data["cameras"].items())
         board = truth_board_from_dict(data["board"], where)
@@ -467,8 +468,4 @@ def load_array_truth(path: str | os.PathLike) -> SyntheticArraySet:
                 {n: np.asarray(v["corners_px"], dtype=np.float64).reshape(-1, 2) for n, v in views.items()}))
         result = SyntheticArraySet(cams, board, tuple(frames), RenderOptions(**data["options"]), int(data["seed"]),
                                    path.parent)
-    except KeyError as exc:
-        raise FileFormatError(f"{where}: missing field {exc.args[0]!r}") from None
-    except (TypeError, ValueError, AttributeError) as exc:
-        raise FileFormatError(f"{where}: {exc}") from None
     return result

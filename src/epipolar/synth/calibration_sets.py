@@ -4,11 +4,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import re
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +27,7 @@ from epipolar.targets.board import Board, BoardKind, parse_board
 __all__ = [
     "load_truth", "output_folder", "read_truth_json", "render_calibration_set", "set_poses", "SyntheticSet",
     "SyntheticView", "to_json", "truth_board_from_dict", "truth_camera_from_dict", "truth_camera_to_dict",
+    "truth_fields",
 ]
 
 
@@ -239,6 +241,19 @@ def read_truth_json(path: str | os.PathLike, fmt: str) -> tuple[Path, dict, str]
     return path, data, where
 
 
+@contextlib.contextmanager
+def truth_fields(where: str, *more: type[Exception]) -> Iterator[None]:
+    """Reading a truth file's fields: a missing one, or a wrong value (TypeError, ValueError, which includes
+    InputError from the value types, and ``more``), is a FileFormatError that names the file."""
+    wrong: tuple[type[Exception], ...] = (TypeError, ValueError, *more)
+    try:
+        yield
+    except KeyError as exc:
+        raise FileFormatError(f"{where}: missing field {exc.args[0]!r}") from None
+    except wrong as exc:
+        raise FileFormatError(f"{where}: {exc}") from None
+
+
 def load_truth(path: str | os.PathLike) -> SyntheticSet:
     """Read a set written by :func:`render_calibration_set`.
 
@@ -259,7 +274,7 @@ def load_truth(path: str | os.PathLike) -> SyntheticSet:
         If it is not a truth file of this format.
     """
     path, data, where = read_truth_json(path, TRUTH_FORMAT)
-    try:
+    with truth_fields(where):
         camera = truth_camera_from_dict(data["camera"])
         board = truth_board_from_dict(data["board"], where)
         options = RenderOptions(**data["options"])
@@ -269,8 +284,4 @@ def load_truth(path: str | os.PathLike) -> SyntheticSet:
             for v in data["views"]
         )
         seed = int(data["seed"])
-    except KeyError as exc:
-        raise FileFormatError(f"{where}: missing field {exc.args[0]!r}") from None
-    except (TypeError, ValueError) as exc:  # includes InputError from the value types
-        raise FileFormatError(f"{where}: {exc}") from None
     return SyntheticSet(camera, board, views, options, seed, path.parent)

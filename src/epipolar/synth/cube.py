@@ -19,7 +19,7 @@ import numpy as np
 
 from epipolar.core.camera import CameraModel
 from epipolar.core.checks import check_int
-from epipolar.core.errors import FileFormatError, InputError
+from epipolar.core.errors import InputError
 from epipolar.core.files import atomic_write_bytes, atomic_write_text
 from epipolar.core.geometry import Pose, look_at, rotation_about
 from epipolar.detection.types import Detection, DetectionStatus
@@ -30,6 +30,7 @@ from epipolar.synth.calibration_sets import (
     to_json,
     truth_camera_from_dict,
     truth_camera_to_dict,
+    truth_fields,
 )
 from epipolar.synth.options import RenderOptions, check_number, check_type
 from epipolar.targets.points3d import PointTarget
@@ -379,14 +380,10 @@ def load_cube_truth(path: str | os.PathLike) -> SyntheticCubeSet:
         If it is not a cube truth file.
     """
     path, data, where = read_truth_json(path, CUBE_TRUTH_FORMAT)
-    try:
+    with truth_fields(where):
         views = tuple(SyntheticCubeView(v["file"], Pose.from_dict(v["cam_from_object"]),
                                         np.asarray(v["ids"], dtype=np.int64),
                                         np.asarray(v["corners_px"], dtype=np.float64).reshape(-1, 2))
                       for v in data["views"])
         return SyntheticCubeSet(truth_camera_from_dict(data["camera"]), MarkerCube(**data["cube"]), views,
                                 int(data["seed"]), path.parent)
-    except KeyError as exc:
-        raise FileFormatError(f"{where}: missing field {exc.args[0]!r}") from None
-    except (TypeError, ValueError) as exc:
-        raise FileFormatError(f"{where}: {exc}") from None

@@ -17,7 +17,7 @@ from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.core.geometry import Pose
 from epipolar.io.rig_file import rig_from_dict, rig_to_dict
 from epipolar.stereo.rig import StereoRig
-from epipolar.synth.calibration_sets import to_json
+from epipolar.synth.calibration_sets import to_json, truth_fields
 from epipolar.synth.options import RenderOptions, check_type
 from epipolar.synth.scenes import DEFAULT_OPTIONS, SCENE_FORMAT, DepthScene, check_seed
 from epipolar.synth.trace import check_pose, render_scene, scene_depth
@@ -195,7 +195,7 @@ def load_depth_scene(path: str | os.PathLike) -> SyntheticDepthPair:
     if not isinstance(data, dict) or data.get("format") != SCENE_FORMAT:
         found = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise FileFormatError(f"{where}: expected format {SCENE_FORMAT!r}, got {found!r}")
-    try:
+    with truth_fields(where, AttributeError):
         rig = rig_from_dict(data["rig"], where=f"{where}, rig")
         left_from_scene = Pose.from_dict(data["left_from_scene"])
         scene = DepthScene.from_dict(data["scene"])
@@ -209,10 +209,6 @@ def load_depth_scene(path: str | os.PathLike) -> SyntheticDepthPair:
         if names != list(_FILE_NAMES):
             raise InputError(f"files: expected {dict(zip(('left', 'right', 'depth_left'), _FILE_NAMES))}, "
                              f"got {files!r}")
-    except KeyError as exc:
-        raise FileFormatError(f"{where}: missing field {exc.args[0]!r}") from None
-    except (TypeError, ValueError, AttributeError) as exc:  # includes InputError from the value types
-        raise FileFormatError(f"{where}: {exc}") from None
     folder = path.parent
     images = []
     for name in names[:2]:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from epipolar.core.checks import check_int
-from epipolar.core.errors import FileFormatError, InputError
+from epipolar.core.errors import InputError
 from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.core.geometry import Pose
 from epipolar.stereo.rig import StereoRig
@@ -33,6 +33,7 @@ from epipolar.synth.calibration_sets import (
     truth_board_from_dict,
     truth_camera_from_dict,
     truth_camera_to_dict,
+    truth_fields,
 )
 from epipolar.synth.options import (
     STEREO_TRUTH_FORMAT,
@@ -303,7 +304,7 @@ def load_stereo_truth(path: str | os.PathLike) -> SyntheticStereoSet:
         If it is not a stereo truth file of this format.
     """
     path, data, where = read_truth_json(path, STEREO_TRUTH_FORMAT)
-    try:
+    with truth_fields(where):
         rig = StereoRig(truth_camera_from_dict(data["left_camera"]), truth_camera_from_dict(data["right_camera"]),
                         Pose.from_dict(data["right_from_left"]))
         board = truth_board_from_dict(data["board"], where)
@@ -318,8 +319,4 @@ def load_stereo_truth(path: str | os.PathLike) -> SyntheticStereoSet:
             ]
             pairs.append(SyntheticStereoPair(left_from_board, *views))
         seed = int(data["seed"])
-    except KeyError as exc:
-        raise FileFormatError(f"{where}: missing field {exc.args[0]!r}") from None
-    except (TypeError, ValueError) as exc:  # includes InputError from the value types
-        raise FileFormatError(f"{where}: {exc}") from None
     return SyntheticStereoSet(rig, board, tuple(pairs), options, seed, path.parent)
