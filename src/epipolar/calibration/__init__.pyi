@@ -224,6 +224,7 @@ from .uncertainty_types import FrameMethod as FrameMethod
 from .uncertainty_types import UncertaintyMap as UncertaintyMap
 from .uncertainty_types import UseRegion as UseRegion
 from .uncertainty_types import cell_centres as cell_centres
+from .uncertainty_types import checked_use as checked_use
 from .view_groups import (
     same_pose_groups as same_pose_groups,
 )

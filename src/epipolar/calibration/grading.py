@@ -40,9 +40,8 @@ from epipolar.calibration.array_types import ArrayCalibration
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration, SimplerModel, VerdictThresholds
 from epipolar.calibration.uncertainty import uncertainty_map
-from epipolar.calibration.uncertainty_types import CORNER_NAMES, UncertaintyMap, UseRegion
+from epipolar.calibration.uncertainty_types import CORNER_NAMES, UncertaintyMap, UseRegion, checked_use
 from epipolar.core.camera import CameraModel, ImageSize
-from epipolar.core.checks import check_real
 from epipolar.core.errors import InputError
 from epipolar.core.quality import Reason, Severity, Verdict, verdict_of
 
@@ -75,10 +74,7 @@ class GradeOptions:
     thresholds: VerdictThresholds = field(default_factory=VerdictThresholds)
 
     def __post_init__(self) -> None:
-        if self.use_region is not None and not isinstance(self.use_region, UseRegion):
-            raise InputError(f"use_region: expected a UseRegion, got {type(self.use_region).__name__}")
-        if self.distance_m is not None:
-            object.__setattr__(self, "distance_m", check_real(self.distance_m, "distance_m", low=0.0, low_open=True))
+        object.__setattr__(self, "distance_m", checked_use(self.use_region, self.distance_m))
 
     def region(self, size: ImageSize) -> UseRegion:
         return UseRegion.whole(size) if self.use_region is None else self.use_region.check_inside(size)

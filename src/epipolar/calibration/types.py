@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from epipolar.calibration.uncertainty_types import UncertaintyMap, UseRegion
+from epipolar.calibration.uncertainty_types import UncertaintyMap, UseRegion, checked_use
 from epipolar.core.camera import CameraModel, LensModel
-from epipolar.core.checks import check_int, check_real
+from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 from epipolar.core.quality import Reason, Verdict
@@ -317,10 +317,7 @@ class CalibrationOptions:
     distance_m: float | None = None
 
     def __post_init__(self) -> None:
-        if self.use_region is not None and not isinstance(self.use_region, UseRegion):
-            raise InputError(f"use_region: expected a UseRegion, got {type(self.use_region).__name__}")
-        if self.distance_m is not None:
-            object.__setattr__(self, "distance_m", check_real(self.distance_m, "distance_m", low=0.0, low_open=True))
+        object.__setattr__(self, "distance_m", checked_use(self.use_region, self.distance_m))
         model = self.model if isinstance(self.model, LensModel) else LensModel.parse(self.model)
         object.__setattr__(self, "model", model)
         check_int(self.holdout_folds, "holdout_folds", low=2)

@@ -10,10 +10,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from epipolar.core.camera import ImageSize
+from epipolar.core.checks import check_real
 from epipolar.core.errors import InputError
 
 __all__ = ["CORNER_NAMES", "DEFAULT_CELLS", "CalibrationDiff", "FrameMethod", "UncertaintyMap", "UseRegion",
-           "cell_centres"]
+           "cell_centres", "checked_use"]
 
 #: Cells of the coarse uncertainty map stored in camera and rig files (columns, rows).
 DEFAULT_CELLS = (16, 12)
@@ -205,6 +206,19 @@ class UncertaintyMap:
         """Share of the image (cells) whose uncertainty is at most ``limit_px`` (NaN cells count as above)."""
         s = self.sigma_px
         return float(np.mean(np.where(np.isfinite(s), s <= limit_px, False)))
+
+
+def checked_use(use_region: UseRegion | None, distance_m: float | None) -> float | None:
+    """Check an options object's use region and working distance; returns the distance as a float (or None).
+
+    Raises
+    ------
+    InputError
+        If ``use_region`` is not a UseRegion, or ``distance_m`` is not a positive number of metres.
+    """
+    if use_region is not None and not isinstance(use_region, UseRegion):
+        raise InputError(f"use_region: expected a UseRegion, got {type(use_region).__name__}")
+    return None if distance_m is None else check_real(distance_m, "distance_m", low=0.0, low_open=True)
 
 
 def cell_centres(size: ImageSize, cells: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
