@@ -1,5 +1,6 @@
 """Shared fixtures: a seeded rng, and the path to the real data sets (skip when absent); and
-:func:`edited`, a copy of a file's content with one field changed, for the readers' error tests.
+:func:`edited`, a copy of a file's content with one field changed, for the readers' error tests, and
+:func:`truth_detections`, a board's true corners with noise.
 
 The data sets are looked for in ``$EPIPOLAR_DATA`` when it is set, else in ``../shared/data``
 beside the repository (docs/data.md lists them).
@@ -56,6 +57,21 @@ def edited(data: dict, keys: tuple, value) -> dict:
         target[keys[-1]] = value(target[keys[-1]])
     else:
         target[keys[-1]] = value
+    return out
+
+
+def truth_detections(camera, board, poses, rng: np.random.Generator, noise_px: float) -> list:
+    """Found detections of ``board`` at ``poses`` (``view_00.png``, ...): its true corners in ``camera`` plus
+    N(0, noise_px²) per axis, drawn from ``rng`` view by view."""
+    from epipolar.detection.types import Detection, DetectionStatus
+    from epipolar.synth.boards import board_corners_px
+
+    out = []
+    for k, pose in enumerate(poses):
+        ids, px = board_corners_px(camera, board, pose)
+        out.append(Detection(name=f"view_{k:02d}.png", status=DetectionStatus.FOUND, image_size=camera.image_size,
+                             ids=ids, corners_px=px + rng.normal(0.0, noise_px, px.shape), detector="classic",
+                             sharpness_px=2.0))
     return out
 
 

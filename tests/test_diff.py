@@ -10,18 +10,18 @@ import numpy as np
 import pytest
 
 import epipolar
+from conftest import truth_detections
 from epipolar.calibration.diff import WITHIN_NOISE_RATIO, diff_calibrations
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.cli import main
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
-from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.io.camera_file import save_camera
 from epipolar.io.camera_source import load_camera_from
 from epipolar.io.rig_file import save_rig
 from epipolar.stereo.rig import StereoRig
-from epipolar.synth.boards import board_corners_px, random_board_poses
+from epipolar.synth.boards import random_board_poses
 from epipolar.synth.cameras import demo_camera
 from epipolar.targets.board import parse_board
 
@@ -30,13 +30,7 @@ BOARD = parse_board("chessboard:9x6:30mm")
 
 
 def _calibrate(camera, poses, seed, sigma_px=0.1):
-    rng = np.random.default_rng(seed)
-    dets = []
-    for k, pose in enumerate(poses):
-        ids, px = board_corners_px(camera, BOARD, pose)
-        dets.append(Detection(name=f"view_{k:02d}.png", status=DetectionStatus.FOUND, image_size=camera.image_size,
-                              ids=ids, corners_px=px + rng.normal(0.0, sigma_px, px.shape), detector="classic",
-                              sharpness_px=2.0))
+    dets = truth_detections(camera, BOARD, poses, np.random.default_rng(seed), sigma_px)
     return calibrate_camera(dets, BOARD)
 
 

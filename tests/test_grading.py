@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from conftest import data_dir
+from conftest import data_dir, truth_detections
 from epipolar.calibration.grading import GradeOptions, grade_calibration, judge_region, order_reasons
 from epipolar.calibration.lens_field import field_limit, project_in_field, unproject_in_field
 from epipolar.calibration.model_choice import calibrate_auto
@@ -28,10 +28,10 @@ from epipolar.core.camera import CameraModel, ImageSize, LensModel, ProjectionCo
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.geometry import Pose, rotation_about
 from epipolar.core.quality import Reason, Severity, Verdict
-from epipolar.detection.types import Detection, DetectionStatus
+from epipolar.detection.types import Detection
 from epipolar.io.camera_file import load_calibration
 from epipolar.report.uncertainty_plots import uncertainty_title
-from epipolar.synth.boards import board_corners_px, random_board_poses
+from epipolar.synth.boards import random_board_poses
 from epipolar.synth.cameras import demo_camera
 from epipolar.targets.board import parse_board
 
@@ -40,13 +40,7 @@ BOARD = parse_board("chessboard:9x6:20mm")
 
 
 def _detections(camera, poses, rng, noise_px=0.15) -> list[Detection]:
-    out = []
-    for k, pose in enumerate(poses):
-        ids, px = board_corners_px(camera, BOARD, pose)
-        out.append(Detection(name=f"view_{k:02d}.png", status=DetectionStatus.FOUND, image_size=camera.image_size,
-                             ids=ids, corners_px=px + rng.normal(0.0, noise_px, px.shape), detector="classic",
-                             sharpness_px=2.0))
-    return out
+    return truth_detections(camera, BOARD, poses, rng, noise_px)
 
 
 def _with_covariance(camera: CameraModel) -> CameraModel:
