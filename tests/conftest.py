@@ -75,6 +75,15 @@ def truth_detections(camera, board, poses, rng: np.random.Generator, noise_px: f
     return out
 
 
+def refusing(write, name: str):
+    """``write(path, data)`` that fails with EACCES for the file called ``name``, for the write-error tests."""
+    def refuse(path, data):
+        if path.name == name:
+            raise PermissionError(13, "Permission denied")
+        return write(path, data)
+    return refuse
+
+
 def data_dir(name: str) -> Path:
     """A data set folder under ../shared/data, or skip the test with the reason."""
     path = DATA / name

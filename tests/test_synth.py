@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from conftest import refusing
 from epipolar import (
     Board,
     BoardKind,
@@ -536,14 +537,9 @@ def test_render_calibration_set_errors(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="cannot create it"):
         render_calibration_set(cam, CHESS, tmp_path / "file" / "sub", poses=[pose])
 
-    def refuse(path, data, *, name):
-        if path.name == name:
-            raise PermissionError(13, "Permission denied")
-        return original(path, data)
-
     original = calibration_sets.atomic_write_bytes
     for name in ("view_000.png", "truth.json"):
-        monkeypatch.setattr(calibration_sets, "atomic_write_bytes", functools.partial(refuse, name=name))
+        monkeypatch.setattr(calibration_sets, "atomic_write_bytes", refusing(original, name))
         with pytest.raises(InputError, match=f"cannot write {name} \\(Permission denied\\)"):
             render_calibration_set(cam, CHESS, tmp_path / "out", poses=[pose])
     assert not list((tmp_path / "out").glob(".*.tmp"))
