@@ -56,6 +56,13 @@ from stereo import (
 )
 from synthetic import section_synth_projected, section_synth_rendered
 
+
+def _given_helpers(fn: Callable[..., list[str]], *, with_skipped: bool = False) -> Callable[[Context, str], list[str]]:
+    """A section of a module that takes common's helpers as keywords (cmd, num, table, met, and skipped)."""
+    extra = {"skipped": skipped} if with_skipped else {}
+    return lambda ctx, key: fn(ctx, key, cmd=cmd, num=num, table=table, met=met, **extra)
+
+
 SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "mono.stereo": ("mono", section_mono_stereo),
     "mono.fisheye": ("mono", section_mono_fisheye),
@@ -72,48 +79,33 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "stereo.webcam": ("stereo", section_stereo_webcam),
     "stereo.synth": ("stereo", section_stereo_synth),
     "stereo.rendered": ("stereo", section_stereo_rendered),
-    "stereo.correction": ("stereo", lambda ctx, key: correction_bench.section_correction(
-        ctx, key, cmd=cmd, num=num, table=table, met=met, skipped=skipped)),
-    "depth.middlebury": ("depth", lambda ctx, key: depth_bench.section_middlebury(
-        ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
-    "depth.planes": ("depth", lambda ctx, key: depth_bench.section_planes(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
-    "depth.runmode": ("depth", lambda ctx, key: depth_bench.section_runmode(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
-    "depth.health": ("depth", lambda ctx, key: depth_bench.section_health(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
-    "depth.defaults": ("depth", lambda ctx, key: depth_bench.section_defaults(
-        ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
-    "depth.cycles": ("depth", lambda ctx, key: cycles_bench.section_cycles(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
-    "depth.learned": ("depth", lambda ctx, key: learned_bench.section_middlebury(
-        ctx, key, cmd=cmd, num=num, table=table, skipped=skipped, met=met)),
-    "depth.learned-synthetic": ("depth", lambda ctx, key: learned_bench.section_synthetic(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
-    "depth.learned-kitti": ("depth", lambda ctx, key: learned_bench.section_kitti(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
-    "depth.learned-speed": ("depth", lambda ctx, key: learned_bench.section_speed(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
-    "tracking.ball": ("tracking", lambda ctx, key: tracking_bench.section_ball(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
-    "tracking.markers": ("tracking", lambda ctx, key: tracking_bench.section_markers(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
-    "capture.sweep": ("capture", lambda ctx, key: capture_bench.section_sweep(
-        ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    "stereo.correction": ("stereo", _given_helpers(correction_bench.section_correction, with_skipped=True)),
+    "depth.middlebury": ("depth", _given_helpers(depth_bench.section_middlebury, with_skipped=True)),
+    "depth.planes": ("depth", _given_helpers(depth_bench.section_planes)),
+    "depth.runmode": ("depth", _given_helpers(depth_bench.section_runmode)),
+    "depth.health": ("depth", _given_helpers(depth_bench.section_health)),
+    "depth.defaults": ("depth", _given_helpers(depth_bench.section_defaults, with_skipped=True)),
+    "depth.cycles": ("depth", _given_helpers(cycles_bench.section_cycles)),
+    "depth.learned": ("depth", _given_helpers(learned_bench.section_middlebury, with_skipped=True)),
+    "depth.learned-synthetic": ("depth", _given_helpers(learned_bench.section_synthetic)),
+    "depth.learned-kitti": ("depth", _given_helpers(learned_bench.section_kitti)),
+    "depth.learned-speed": ("depth", _given_helpers(learned_bench.section_speed)),
+    "tracking.ball": ("tracking", _given_helpers(tracking_bench.section_ball)),
+    "tracking.markers": ("tracking", _given_helpers(tracking_bench.section_markers)),
+    "capture.sweep": ("capture", _given_helpers(capture_bench.section_sweep)),
     "package.import": ("package", section_import),
     "package.cli": ("package", section_cli),
     "array.synth": ("array", array_bench.section_array_synth),
     "array.pycamset": ("array", array_bench.section_array_pycamset),
     "array.sample": ("array", array_bench.section_array_sample),
     "dlt.cube": ("array", array_bench.section_dlt_cube),
-    **{f"uncertainty.{name}": ("uncertainty", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table,
-                                                                             met=met))
+    **{f"uncertainty.{name}": ("uncertainty", _given_helpers(fn))
        for name, fn in (("truth", uncertainty_bench.section_truth), ("speed", uncertainty_bench.section_speed),
                         ("mrcal", uncertainty_bench.section_mrcal), ("diff", uncertainty_bench.section_diff))},
-    **{f"grading.{name}": ("grading", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table, met=met))
+    **{f"grading.{name}": ("grading", _given_helpers(fn))
        for name, fn in (("honesty", grading_bench.section_honesty), ("sample", grading_bench.section_sample),
                         ("array", grading_bench.section_array))},
-    **{f"batch.{name}": ("batch", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table, met=met))
+    **{f"batch.{name}": ("batch", _given_helpers(fn))
        for name, fn in (("scaling", batch_bench.section_scaling), ("cluster", batch_bench.section_cluster),
                         ("drive", batch_bench.section_drive), ("memory", batch_bench.section_memory),
                         ("video", batch_bench.section_video), ("kitti", batch_bench.section_kitti))},
