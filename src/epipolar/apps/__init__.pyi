@@ -33,6 +33,7 @@ from .batch_jobs import BatchSpec as BatchSpec
 from .batch_jobs import SaveMode as SaveMode
 from .batch_jobs import frame_folder as frame_folder
 from .batch_jobs import outputs_exist as outputs_exist
+from .batch_jobs import plain_values as plain_values
 from .batch_jobs import run_chunk as run_chunk
 from .capture_web import PAGE as PAGE
 from .capture_web import TOKEN_HEADER as TOKEN_HEADER

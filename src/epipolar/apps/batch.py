@@ -39,10 +39,9 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from epipolar.apps.batch_exec import BatchExecutor, LocalExecutor
-from epipolar.apps.batch_jobs import BatchJob, BatchSpec, outputs_exist, run_chunk
+from epipolar.apps.batch_jobs import BatchJob, BatchSpec, outputs_exist, plain_values, run_chunk
 from epipolar.calibration.health_timeline import DEFAULT_CONFIRM, HealthChange, HealthTimeline
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.clock import utc_ms
@@ -383,7 +382,7 @@ class _Run:
             "rig_sha1": self.spec.rig_sha1, "spec_key": self.spec.key, "executor": executor,
             "confirm": self.confirm, "threshold_px": self.threshold_px,
             "threshold_deg": None if self.spec.health.threshold_px is not None else self.spec.health.threshold_deg,
-            "options": _plain_spec(self.spec), **self._bag_fields(), **extra})
+            "options": plain_values(self.spec), **self._bag_fields(), **extra})
 
     def _bag_fields(self) -> dict:
         bag = self.rec.bag
@@ -435,22 +434,6 @@ class _Run:
                       health_changes=[{"frame": c.frame, "time_s": c.time_s, "confirmed_frame": c.confirmed_frame,
                                        "before": c.before.value, "after": c.after.value} for c in changes])
         return self.result
-
-
-def _plain_spec(spec: BatchSpec) -> dict:
-    import dataclasses
-    import enum
-
-    def plain(value: object) -> Any:  # JSON's plain values
-        if dataclasses.is_dataclass(value):
-            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-        if isinstance(value, enum.Enum):
-            return value.value
-        if isinstance(value, tuple):
-            return [plain(v) for v in value]
-        return value
-
-    return plain(spec)
 
 
 def run_batch(recordings: Sequence[Recording], spec: BatchSpec, out: str | Path, *,

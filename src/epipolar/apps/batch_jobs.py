@@ -52,10 +52,24 @@ from epipolar.sources.recording import PairChunk, PairRef
 from epipolar.sources.times import DEFAULT_FPS  # the frame rate a recording without times is given
 from epipolar.tracking.tracker import TrackOptions, TrackPoint
 
-__all__ = ["BatchJob", "BatchSpec", "DEFAULT_FPS", "frame_folder", "outputs_exist", "run_chunk", "SaveMode"]
+__all__ = [
+    "BatchJob", "BatchSpec", "DEFAULT_FPS", "frame_folder", "outputs_exist", "plain_values", "run_chunk", "SaveMode",
+]
 
 
 log = logging.getLogger(__name__)
+
+
+def plain_values(value: object) -> Any:
+    """``value`` in JSON's plain values: a dataclass as a dict of its fields, an enum as its value, a tuple
+    or list as a list, each in turn; anything else as it is."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: plain_values(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, (tuple, list)):
+        return [plain_values(v) for v in value]
+    return value
 
 
 
@@ -163,16 +177,7 @@ class BatchSpec:
     @property
     def key(self) -> str:
         """A digest of the rig and of every option that changes a row or a file (not of the workers)."""
-        def plain(value: object) -> Any:  # JSON's plain values
-            if dataclasses.is_dataclass(value):
-                return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-            if isinstance(value, enum.Enum):
-                return value.value
-            if isinstance(value, (tuple, list)):
-                return [plain(v) for v in value]
-            return value
-
-        fields = {k: v for k, v in plain(self).items() if k not in ("rig_path", "rig_name")}
+        fields = {k: v for k, v in plain_values(self).items() if k not in ("rig_path", "rig_name")}
         return hashlib.sha1(json.dumps(fields, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def fps_for(self, video_fps: float | None) -> float:
