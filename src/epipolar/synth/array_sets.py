@@ -14,13 +14,12 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes
+from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.core.geometry import Pose, look_at, rotation_about
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.synth.boards import board_corners_px, outline_board, random_board_poses, render_board, visible_points
@@ -399,11 +398,9 @@ def render_array_set(cameras: Sequence[SyntheticArrayCamera], board: Board, out_
             for k, c in enumerate(cameras):
                 image = render_board(c.camera, board, c.cam_from_world @ frame.world_from_board, options=options,
                                      rng=np.random.default_rng([int(seed), 1, j, k]))
-                ok, png = cv2.imencode(".png", image)
-                if not ok:  # pragma: no cover - encoding a uint8 grey image does not fail
-                    raise RuntimeError("cv2.imencode failed on a uint8 image")
+                png = encode_image(image)
                 try:
-                    atomic_write_bytes(folder / frame.files[c.name], png.tobytes())
+                    atomic_write_bytes(folder / frame.files[c.name], png)
                 except OSError as exc:
                     raise InputError(f"out_dir {str(folder)!r}: cannot write {frame.files[c.name]} "
                                      f"({exc.strerror})") from None

@@ -20,7 +20,7 @@ import numpy as np
 from epipolar.core.camera import CameraModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes, atomic_write_text
+from epipolar.core.files import atomic_write_bytes, atomic_write_text, encode_image
 from epipolar.core.geometry import Pose, look_at, rotation_about
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.synth.boards import render_reflectance
@@ -341,10 +341,7 @@ def render_cube_set(camera: CameraModel, out_dir: str | os.PathLike | None, *, c
         for k, v in enumerate(views):
             image = render_cube(camera, cube, v.cam_from_object, options=options,
                                 rng=np.random.default_rng([int(seed), 1, k]))
-            ok, png = cv2.imencode(".png", image)
-            if not ok:  # pragma: no cover - encoding a uint8 grey image does not fail
-                raise RuntimeError("cv2.imencode failed on a uint8 image")
-            atomic_write_bytes(folder / v.name, png.tobytes())
+            atomic_write_bytes(folder / v.name, encode_image(image))
         atomic_write_text(folder / "cube.yaml", cube.points3d_yaml())
         atomic_write_bytes(folder / "truth.json", to_json(result.to_dict()).encode())
     return result
