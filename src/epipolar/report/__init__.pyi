@@ -33,6 +33,7 @@ from .html import img as img
 from .html import page as page
 from .html import para as para
 from .html import section as section
+from .html import sections as sections
 from .html import table as table
 from .html import verdict_html as verdict_html
 from .html import viewer_html as viewer_html

@@ -11,7 +11,7 @@ from epipolar.calibration.array_types import ArrayCalibration, pose_name
 from epipolar.calibration.setups import ArraySetup, array_calibration
 from epipolar.report import array_plots
 from epipolar.report.camera import camera_body, image_folders
-from epipolar.report.html import PathLike, fmt, img, page, para, section, table, verdict_html, viewer_html
+from epipolar.report.html import PathLike, fmt, img, page, para, sections, table, verdict_html, viewer_html
 
 __all__ = ["array_report"]
 
@@ -42,11 +42,7 @@ def array_report(calibration: ArrayCalibration | ArraySetup, *, images: Sequence
     calib = array_calibration(calibration, "a camera array report")
     ref = calib.reference
     folders = image_folders(images)
-    parts, nav = [], []
-
-    def add(sid: str, name: str, body: str) -> None:
-        parts.append(section(sid, name, body))
-        nav.append((sid, name))
+    parts, nav, add = sections()
 
     add("verdict", "Verdict", verdict_html(calib.verdict, calib.reasons, what="camera array"))
     rows = [[c.name, str(c.camera.model), str(c.camera.image_size), f"{c.camera.fx:.2f}", f"{c.camera.fy:.2f}",

@@ -20,7 +20,7 @@ from epipolar.report.html import (
     img,
     page,
     para,
-    section,
+    sections,
     table,
     verdict_html,
     viewer_html,
@@ -96,11 +96,7 @@ def depth_report(frame: DepthFrame, summary: dict | None = None, *, sectors: Seq
         raise InputError(f"the depth report needs a DepthFrame, got {type(frame).__name__}")
     sectors = tuple(sectors or ())
     reasons = _depth_reasons(frame, sectors, calibration)
-    parts, nav = [], []
-
-    def add(sid: str, name: str, body: str) -> None:
-        parts.append(section(sid, name, body))
-        nav.append((sid, name))
+    parts, nav, add = sections()
 
     add("verdict", "Verdict", verdict_html(verdict_of(reasons), reasons, what="depth frame"))
     dmap = frame.disparity

@@ -20,7 +20,7 @@ import html as _html
 import json
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +30,7 @@ from epipolar.core.files import atomic_write_text
 from epipolar.core.quality import Reason, Verdict
 
 __all__ = [
-    "esc", "fmt", "img", "MAX_CLOUD_POINTS", "page", "PAIR_PX", "para", "PathLike", "section", "table",
+    "esc", "fmt", "img", "MAX_CLOUD_POINTS", "page", "PAIR_PX", "para", "PathLike", "section", "sections", "table",
     "THUMB_PX", "verdict_html", "viewer_html", "write_report",
 ]
 
@@ -110,6 +110,19 @@ def img(png: bytes, alt: str, caption: str | None = None) -> str:
 
 def section(sid: str, title: str, body: str, level: int = 2) -> str:
     return f'<section id="{esc(sid)}"><h{level}>{esc(title)}</h{level}>\n{body}\n</section>\n'
+
+
+def sections() -> tuple[list[str], list[tuple[str, str]], Callable[[str, str, str], None]]:
+    """A page's sections as they are added: their HTML, the navigation entries (id, name), and the
+    ``add(sid, name, body)`` that appends a :func:`section` to both."""
+    parts: list[str] = []
+    nav: list[tuple[str, str]] = []
+
+    def add(sid: str, name: str, body: str) -> None:
+        parts.append(section(sid, name, body))
+        nav.append((sid, name))
+
+    return parts, nav, add
 
 
 def table(header: Sequence[str], rows: Sequence[Sequence], *, text_cols: Sequence[int] = ()) -> str:

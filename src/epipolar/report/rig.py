@@ -32,7 +32,7 @@ from epipolar.report.html import (
     img,
     page,
     para,
-    section,
+    sections,
     table,
     verdict_html,
 )
@@ -150,11 +150,7 @@ def rig_report(calibration: RigLike, *, rectification: Rectification | None = No
     calib, rig = setup.calibration, setup.rig
     rect = rectification if rectification is not None else setup.rectification
     folders = image_folders(images)
-    parts, nav = [], []
-
-    def add(sid: str, name: str, body: str) -> None:
-        parts.append(section(sid, name, body))
-        nav.append((sid, name))
+    parts, nav, add = sections()
 
     if calib is None:
         add("verdict", "Verdict", verdict_html(None, (), what="rig", none_text=(
