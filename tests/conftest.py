@@ -9,6 +9,7 @@ beside the repository (docs/data.md lists them).
 from __future__ import annotations
 
 import copy
+import math
 import os
 from pathlib import Path
 
@@ -82,6 +83,36 @@ def refusing(write, name: str):
             raise PermissionError(13, "Permission denied")
         return write(path, data)
     return refuse
+
+
+def write_file(tmp_path: Path, name: str, text: str) -> Path:
+    """``text`` written to ``tmp_path / name``; returns the path."""
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def png_file(path: Path, array: np.ndarray) -> Path:
+    """``array`` written to ``path`` as a PNG; returns the path."""
+    ok, data = cv2.imencode(".png", array)
+    assert ok
+    path.write_bytes(data.tobytes())
+    return path
+
+
+def rotation_between_deg(a, b) -> float:
+    """The angle of the rotation between two poses' rotations, degrees."""
+    from epipolar.core.geometry import Pose
+
+    return math.degrees(Pose(a.R @ b.R.T, np.zeros(3)).angle)
+
+
+def assert_optional_equal(a, b) -> None:
+    """Both None, or both the same numbers exactly (NaN equal to NaN)."""
+    from numpy.testing import assert_allclose
+
+    assert (a is None) == (b is None)
+    assert_allclose(np.nan if a is None else a, np.nan if b is None else b, equal_nan=True, rtol=0, atol=0)
 
 
 def data_dir(name: str) -> Path:

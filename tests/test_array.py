@@ -14,7 +14,7 @@ import yaml
 from numpy.testing import assert_allclose
 
 import epipolar
-from conftest import data_dir
+from conftest import data_dir, rotation_between_deg
 from epipolar.calibration.array import calibrate_array
 from epipolar.calibration.array_types import ArrayOptions, ArraySolver, check_camera_name, pose_name
 from epipolar.calibration.types import CalibrationOptions
@@ -41,10 +41,6 @@ NOISE_PX = 0.1
 FAST = CalibrationOptions(holdout_folds=3)
 
 
-def _angle_deg(a: Pose, b: Pose) -> float:
-    return math.degrees(Pose(a.R @ b.R.T, np.zeros(3)).angle)
-
-
 @pytest.fixture(scope="module")
 def bar():
     """Three cameras on a bar, 12 frames, true corners with 0.1 px noise, and their joint calibration."""
@@ -62,7 +58,7 @@ def test_joint_solve_recovers_the_true_poses(bar):
     for c in calib.cameras[1:]:
         truth = world.cam_from_ref(c.name)
         err_t = float(np.linalg.norm(c.cam_from_ref.t - truth.t))
-        err_r = _angle_deg(c.cam_from_ref, truth)
+        err_r = rotation_between_deg(c.cam_from_ref, truth)
         # the reported std is honest: errors within 4 of its sqrt(trace) (a 4-sigma band for a 3-D error)
         assert err_t < 4 * c.translation_std_m and err_r < 4 * c.rotation_std_deg
         # and the std is of the size 0.1 px noise allows on 14 views at 640x480 (about 1 mm and 0.1-0.3°, the

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from conftest import data_dir
+from conftest import data_dir, png_file
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.depth.colour import colorize, nice_ticks
 from epipolar.io.depth_files import (
@@ -20,13 +20,6 @@ from epipolar.io.depth_files import (
     write_pfm,
     write_ply,
 )
-
-
-def _png(path, array):
-    ok, data = cv2.imencode(".png", array)
-    assert ok
-    path.write_bytes(data.tobytes())
-    return path
 
 
 # --- PFM -------------------------------------------------------------------------------
@@ -125,19 +118,19 @@ def test_writers_create_missing_folders_like_io(tmp_path):
 # --- disparity -------------------------------------------------------------------------
 def test_read_disparity_png_with_scale(tmp_path):
     raw = np.array([[0, 4, 8], [10, 255, 1]], np.uint8)
-    path = _png(tmp_path / "disp2.png", raw)
+    path = png_file(tmp_path / "disp2.png", raw)
     d = read_disparity(path, scale=4)
     assert d.dtype == np.float32
     assert np.isnan(d[0, 0])
     assert_allclose(d[~np.isnan(d)], [1.0, 2.0, 2.5, 63.75, 0.25])
     raw16 = np.array([[0, 256 * 40 + 128]], np.uint16)
-    d16 = read_disparity(_png(tmp_path / "kitti.png", raw16), scale=256)
+    d16 = read_disparity(png_file(tmp_path / "kitti.png", raw16), scale=256)
     assert np.isnan(d16[0, 0]) and d16[0, 1] == pytest.approx(40.5)
 
 
 def test_read_disparity_png_scale_from_info_txt(tmp_path):
     (tmp_path / "info.txt").write_text("16\n15")
-    path = _png(tmp_path / "groundtruth.png", np.array([[0, 80, 224]], np.uint8))
+    path = png_file(tmp_path / "groundtruth.png", np.array([[0, 80, 224]], np.uint8))
     d = read_disparity(path)
     assert np.isnan(d[0, 0])
     assert_allclose(d[0, 1:], [5.0, 14.0])
@@ -146,27 +139,27 @@ def test_read_disparity_png_scale_from_info_txt(tmp_path):
 
 def test_read_disparity_png_grey_stored_as_rgb(tmp_path):
     grey = np.array([[0, 8], [16, 32]], np.uint8)
-    path = _png(tmp_path / "g.png", np.dstack([grey] * 3))
+    path = png_file(tmp_path / "g.png", np.dstack([grey] * 3))
     assert_allclose(read_disparity(path, scale=8)[1], [2.0, 4.0])
     colour = np.dstack([grey, grey, grey + 1])
     with pytest.raises(FileFormatError, match="channels differ"):
-        read_disparity(_png(tmp_path / "c.png", colour), scale=8)
+        read_disparity(png_file(tmp_path / "c.png", colour), scale=8)
 
 
 def test_read_disparity_png_without_scale_is_never_guessed(tmp_path):
-    path = _png(tmp_path / "disp2.png", np.array([[0, 40]], np.uint8))
+    path = png_file(tmp_path / "disp2.png", np.array([[0, 40]], np.uint8))
     with pytest.raises(InputError) as info:
         read_disparity(path)
     text = str(info.value)
     assert "disp2.png" in text and "8-bit" in text and "never guessed" in text
     assert "x4" in text and "x16" in text and "x256" in text and "--gt-scale" in text
     with pytest.raises(InputError, match="16-bit"):
-        read_disparity(_png(tmp_path / "k.png", np.array([[0, 40]], np.uint16)))
+        read_disparity(png_file(tmp_path / "k.png", np.array([[0, 40]], np.uint16)))
 
 
 def test_read_disparity_bad_info_txt_and_bad_scale(tmp_path):
     (tmp_path / "info.txt").write_text("sixteen\n")
-    path = _png(tmp_path / "gt.png", np.array([[1]], np.uint8))
+    path = png_file(tmp_path / "gt.png", np.array([[1]], np.uint8))
     with pytest.raises(FileFormatError, match="info.txt"):
         read_disparity(path)
     for bad in (0, -2, math.nan, "x"):
@@ -221,7 +214,7 @@ def test_depth_png_errors(tmp_path):
     with pytest.raises(InputError, match="2-D"):
         write_depth_png(tmp_path / "depth.png", np.ones(3))
     with pytest.raises(FileFormatError, match="8-bit"):
-        read_depth_png(_png(tmp_path / "eight.png", np.ones((2, 2), np.uint8)))
+        read_depth_png(png_file(tmp_path / "eight.png", np.ones((2, 2), np.uint8)))
     with pytest.raises(InputError, match="no such file"):
         read_depth_png(tmp_path / "none.png")
 

@@ -4,12 +4,12 @@ the pose of a known object, measured-pixel files, the marker cube, the CLI, and 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from conftest import rotation_between_deg
 from epipolar.calibration.dlt import (
     calibrate_object,
     decompose_projection,
@@ -37,17 +37,13 @@ CUBE = MarkerCube()
 TARGET = CUBE.target()
 
 
-def _angle_deg(a: Pose, b: Pose) -> float:
-    return math.degrees(Pose(a.R @ b.R.T, np.zeros(3)).angle)
-
-
 def test_dlt_is_exact_on_a_pinhole_camera():
     world = render_cube_set(PINHOLE, None, n_views=1, seed=1)
     d = cube_detections(world, TARGET)[0]
     K, pose = decompose_projection(dlt_projection(TARGET.points_m[d.ids], d.corners_px))
     assert_allclose(K, PINHOLE.K, rtol=0, atol=1e-6)  # noise-free pinhole projections: exact up to rounding
     assert_allclose(pose.t, world.views[0].cam_from_object.t, atol=1e-9)
-    assert _angle_deg(pose, world.views[0].cam_from_object) < 1e-6
+    assert rotation_between_deg(pose, world.views[0].cam_from_object) < 1e-6
 
 
 def test_dlt_alone_on_one_noise_free_view_within_one_percent():
@@ -132,7 +128,7 @@ def test_pose_of_a_known_object_with_its_uncertainty():
         pose = pose_from_points3d(CAMERA, TARGET, d, corner_sigma_px=0.2)
         assert pose.n_points == 48 and pose.reprojection_px < 0.4
         ratios.append(np.linalg.norm(pose.position_m - truth.cam_from_object.t) / pose.sigma_m)
-        assert _angle_deg(pose.cam_from_object, truth.cam_from_object) < 4 * pose.rotation_sigma_deg
+        assert rotation_between_deg(pose.cam_from_object, truth.cam_from_object) < 4 * pose.rotation_sigma_deg
     assert max(ratios) < 4  # the position error within 4 of its sqrt(trace) sigma
     with pytest.raises(InputError, match="a pose needs at least 4"):
         pose_from_points3d(CAMERA, TARGET, Detection(name="v", status=DetectionStatus.FOUND, image_size=SIZE,

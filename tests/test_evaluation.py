@@ -8,19 +8,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from conftest import data_dir
+from conftest import data_dir, png_file
 from epipolar.cli import main
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.depth.evaluation import DisparityScores, evaluate_disparity
 from epipolar.io.depth_files import write_pfm
 from epipolar.io.middlebury import load_middlebury_scene, middlebury_scenes, read_mask
-
-
-def _png(path, array):
-    ok, data = cv2.imencode(".png", array)
-    assert ok
-    path.write_bytes(data.tobytes())
-    return path
 
 
 # --- scores ----------------------------------------------------------------------------
@@ -93,15 +86,15 @@ def test_evaluation_errors():
 # --- masks -----------------------------------------------------------------------------
 def test_read_mask_keeps_only_255(tmp_path):
     raw = np.array([[0, 128, 255], [255, 254, 1]], np.uint8)
-    assert_array_equal(read_mask(_png(tmp_path / "m.png", raw)), [[False, False, True], [True, False, False]])
-    assert_array_equal(read_mask(_png(tmp_path / "rgb.png", np.dstack([raw] * 3)))[0], [False, False, True])
+    assert_array_equal(read_mask(png_file(tmp_path / "m.png", raw)), [[False, False, True], [True, False, False]])
+    assert_array_equal(read_mask(png_file(tmp_path / "rgb.png", np.dstack([raw] * 3)))[0], [False, False, True])
 
 
 def test_read_mask_refuses_a_0_1_mask_and_16_bits(tmp_path):
     with pytest.raises(FileFormatError, match="only 0 and 1"):
-        read_mask(_png(tmp_path / "m01.png", np.array([[0, 1]], np.uint8)))
+        read_mask(png_file(tmp_path / "m01.png", np.array([[0, 1]], np.uint8)))
     with pytest.raises(FileFormatError, match="16-bit"):
-        read_mask(_png(tmp_path / "m16.png", np.array([[0, 255]], np.uint16)))
+        read_mask(png_file(tmp_path / "m16.png", np.array([[0, 255]], np.uint16)))
     with pytest.raises(InputError, match="no such file"):
         read_mask(tmp_path / "none.png")
 
@@ -109,8 +102,8 @@ def test_read_mask_refuses_a_0_1_mask_and_16_bits(tmp_path):
 # --- Middlebury scenes (synthetic folders) ---------------------------------------------
 def _pair(folder, left, right, w, h):
     rng = np.random.default_rng(1)
-    _png(folder / left, rng.integers(0, 256, (h, w, 3), dtype=np.uint8))
-    _png(folder / right, rng.integers(0, 256, (h, w, 3), dtype=np.uint8))
+    png_file(folder / left, rng.integers(0, 256, (h, w, 3), dtype=np.uint8))
+    png_file(folder / right, rng.integers(0, 256, (h, w, 3), dtype=np.uint8))
 
 
 def test_load_2014_scene(tmp_path):
@@ -122,7 +115,7 @@ def test_load_2014_scene(tmp_path):
     write_pfm(folder / "disp0GT.pfm", gt)
     mask = np.full((4, 6), 255, np.uint8)
     mask[1, 1], mask[2, 2] = 128, 0
-    _png(folder / "mask0nocc.png", mask)
+    png_file(folder / "mask0nocc.png", mask)
     (folder / "calib.txt").write_text("cam0=[1 0 0; 0 1 0; 0 0 1]\nndisp=40\nvmin=12\n")
     scene = load_middlebury_scene(folder)
     assert scene.name == "Toy-2014" and scene.ndisp == 40 and scene.calib_path == folder / "calib.txt"
@@ -140,10 +133,10 @@ def test_load_2001_scene_scale_from_info_txt(tmp_path):
     _pair(folder, "imL.png", "imR.png", 5, 3)
     raw = np.full((3, 5), 160, np.uint8)
     raw[0] = 0
-    _png(folder / "groundtruth.png", np.dstack([raw] * 3))
+    png_file(folder / "groundtruth.png", np.dstack([raw] * 3))
     nonocc = np.full((3, 5), 255, np.uint8)
     nonocc[2, 4] = 0
-    _png(folder / "nonocc.png", nonocc)
+    png_file(folder / "nonocc.png", nonocc)
     (folder / "info.txt").write_text("16\n15")
     scene = load_middlebury_scene(folder)
     assert scene.ndisp == 15 and scene.calib_path is None
@@ -162,7 +155,7 @@ def test_load_2003_and_2005_scenes_scale_from_size(tmp_path):
     raw = np.full((375, 450), 100, np.uint8)
     raw[:, :10] = 0
     raw[0, 20] = 221
-    _png(cones / "disp2.png", raw)
+    png_file(cones / "disp2.png", raw)
     scene = load_middlebury_scene(cones)
     assert np.nanmax(scene.disparity) == pytest.approx(55.25) and scene.ndisp == 56
     assert scene.mask.sum() == 375 * 440 and scene.calib_path is None
@@ -170,7 +163,7 @@ def test_load_2003_and_2005_scenes_scale_from_size(tmp_path):
     reindeer = tmp_path / "reindeer"
     reindeer.mkdir()
     _pair(reindeer, "view1.png", "view5.png", 671, 20)
-    _png(reindeer / "disp1.png", np.full((20, 671), 201, np.uint8))
+    png_file(reindeer / "disp1.png", np.full((20, 671), 201, np.uint8))
     scene = load_middlebury_scene(reindeer)
     assert np.nanmax(scene.disparity) == 100.5 and scene.ndisp == 101
     assert load_middlebury_scene(reindeer, gt_scale=1).ndisp == 201
@@ -178,7 +171,7 @@ def test_load_2003_and_2005_scenes_scale_from_size(tmp_path):
     odd = tmp_path / "odd"
     odd.mkdir()
     _pair(odd, "view1.png", "view5.png", 300, 20)
-    _png(odd / "disp1.png", np.full((20, 300), 50, np.uint8))
+    png_file(odd / "disp1.png", np.full((20, 300), 50, np.uint8))
     with pytest.raises(InputError, match="300 px wide is not one of the known sizes.*gt_scale"):
         load_middlebury_scene(odd)
 
@@ -200,7 +193,7 @@ def test_scene_errors(tmp_path):
     with pytest.raises(FileFormatError, match="no known disparity"):
         load_middlebury_scene(empty)
     write_pfm(empty / "disp0GT.pfm", np.ones((3, 4)))
-    _png(empty / "mask0nocc.png", np.full((2, 4), 255, np.uint8))
+    png_file(empty / "mask0nocc.png", np.full((2, 4), 255, np.uint8))
     with pytest.raises(FileFormatError, match="mask mask0nocc.png is 4x2"):
         load_middlebury_scene(empty)
 
@@ -243,10 +236,10 @@ def test_cli_table(disp_files, capsys):
 def test_cli_json_with_mask_and_png_scale(disp_files, capsys):
     raw = np.full((4, 5), 40, np.uint8)  # 10 px at x4
     raw[0, 0] = 0
-    _png(disp_files / "gt.png", raw)
+    png_file(disp_files / "gt.png", raw)
     mask = np.full((4, 5), 255, np.uint8)
     mask[1, 0] = 128
-    _png(disp_files / "mask.png", mask)
+    png_file(disp_files / "mask.png", mask)
     code = main(["eval-disparity", str(disp_files / "disp.pfm"), str(disp_files / "gt.png"), "--gt-scale", "4",
                  "--mask", str(disp_files / "mask.png"), "--thresholds", "0.25,1", "--json"])
     assert code == 0
@@ -258,7 +251,7 @@ def test_cli_json_with_mask_and_png_scale(disp_files, capsys):
 
 
 def test_cli_errors(disp_files, capsys):
-    _png(disp_files / "gt.png", np.full((4, 5), 40, np.uint8))
+    png_file(disp_files / "gt.png", np.full((4, 5), 40, np.uint8))
     assert main(["eval-disparity", str(disp_files / "disp.pfm"), str(disp_files / "gt.png")]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "--gt-scale" in err

@@ -16,7 +16,7 @@ import yaml
 from numpy.testing import assert_allclose, assert_array_equal
 
 import epipolar
-from conftest import DELETE, edited
+from conftest import DELETE, assert_optional_equal, edited, write_file
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.cli import main
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
@@ -101,11 +101,6 @@ def assert_camera_equal(a: CameraModel, b: CameraModel) -> None:
     assert a.model is b.model
     assert_allclose(a.K, b.K, **EXACT)
     assert_allclose(a.dist, b.dist, **EXACT)
-
-
-def assert_optional_equal(a, b) -> None:
-    assert (a is None) == (b is None)
-    assert_allclose(np.nan if a is None else a, np.nan if b is None else b, equal_nan=True, **EXACT)
 
 
 def assert_calibration_equal(a: MonoCalibration, b: MonoCalibration) -> None:
@@ -479,12 +474,6 @@ def test_opencv_round_trip(tmp_path, model):
     assert_camera_equal(back, camera)
 
 
-def write(tmp_path: Path, name: str, text: str) -> Path:
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
 def cv_matrix(rows: int, cols: int, values) -> str:
     return f"!!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {', '.join(map(str, values))} ]\n"
 
@@ -511,13 +500,13 @@ K_FLAT = [v for row in K_TRUE for v in row]
      f"D: {DIST_TRUE[LensModel.TILTED]}\n", None, LensModel.TILTED),
 ])
 def test_opencv_import_accepts_common_key_names(tmp_path, body, image_size, model):
-    path = write(tmp_path, "calib.yml", "%YAML:1.0\n---\n" + body)
+    path = write_file(tmp_path, "calib.yml", "%YAML:1.0\n---\n" + body)
     camera = import_opencv_yaml(path, image_size=image_size)
     assert_camera_equal(camera, make_camera(model))
 
 
 def test_opencv_import_four_coefficients_as_pinhole(tmp_path):
-    path = write(tmp_path, "calib.yml", f"%YAML:1.0\n---\nimage_width: 1920\nimage_height: 1080\n"
+    path = write_file(tmp_path, "calib.yml", f"%YAML:1.0\n---\nimage_width: 1920\nimage_height: 1080\n"
                  f"camera_matrix: {cv_matrix(3, 3, K_FLAT)}"
                  f"distortion_coefficients: {cv_matrix(1, 4, [0.1, 0.2, 0.3, 0.4])}")
     camera = import_opencv_yaml(path, model=LensModel.STANDARD)
@@ -579,7 +568,7 @@ GOOD_D = f"distortion_coefficients: {cv_matrix(5, 1, DIST_TRUE[LensModel.STANDAR
      r"this is already an epipolar file \(format 'epipolar\.camera/1'\), nothing to import"),
 ])
 def test_opencv_import_errors(tmp_path, text, kwargs, error, match):
-    path = write(tmp_path, "calib.yml", text)
+    path = write_file(tmp_path, "calib.yml", text)
     with pytest.raises(error, match=match) as info:
         import_opencv_yaml(path, **kwargs)
     assert f"OpenCV file {str(path)!r}" in str(info.value)
@@ -664,7 +653,7 @@ projection_matrix:
 
 
 def test_ros_import_of_a_camera_calibration_parsers_file(tmp_path):
-    camera = import_ros_yaml(write(tmp_path, "narrow_stereo.yaml", ROS_FILE))
+    camera = import_ros_yaml(write_file(tmp_path, "narrow_stereo.yaml", ROS_FILE))
     assert camera.image_size == ImageSize(640, 480) and camera.model is LensModel.STANDARD
     assert_allclose(camera.K, [[430.15433, 0, 311.71339], [0, 430.60920, 221.06824], [0, 0, 1]], **EXACT)
     assert_allclose(camera.dist, [-0.363528858080088, 0.16117037733986861, -8.1109585007538829e-05,
@@ -673,7 +662,7 @@ def test_ros_import_of_a_camera_calibration_parsers_file(tmp_path):
 
 def test_ros_import_of_plumb_bob_with_four_coefficients(tmp_path):
     text = ROS_FILE.replace("cols: 5", "cols: 4").replace(", -0.00044776712298447841, 0]", ", -0.00044776712298447841]")
-    camera = import_ros_yaml(write(tmp_path, "camera_info.yaml", text))
+    camera = import_ros_yaml(write_file(tmp_path, "camera_info.yaml", text))
     assert camera.model is LensModel.STANDARD
     assert_allclose(camera.dist[4], 0.0, **EXACT)  # k3 = 0, as ROS and OpenCV read four coefficients
 
@@ -712,7 +701,7 @@ def ros_edit(old: str, new: str) -> str:
     ('{"format": "epipolar.camera/1"}', r"this is already an epipolar file"),
 ])
 def test_ros_import_errors(tmp_path, text, match):
-    path = write(tmp_path, "camera_info.yaml", text)
+    path = write_file(tmp_path, "camera_info.yaml", text)
     with pytest.raises(FileFormatError, match=match) as info:
         import_ros_yaml(path)
     assert f"ROS camera_info file {str(path)!r}" in str(info.value)
@@ -770,7 +759,7 @@ def test_cli_export_kalibr_camera(tmp_path, capsys):
 
 
 def test_cli_import_opencv_then_use_it(tmp_path):
-    src = write(tmp_path, "calib.yml", f"%YAML:1.0\n---\n{GOOD_K}{GOOD_D}")
+    src = write_file(tmp_path, "calib.yml", f"%YAML:1.0\n---\n{GOOD_K}{GOOD_D}")
     out = tmp_path / "camera.json"
     assert main(["import-camera", str(src), "--format", "opencv", "--image-size", "1920x1080", "-o", str(out)]) == 0
     assert_camera_equal(load_camera(out), make_camera())
@@ -783,7 +772,7 @@ def test_cli_import_opencv_then_use_it(tmp_path):
 
 
 def test_cli_import_opencv_fisheye_with_model(tmp_path):
-    src = write(tmp_path, "calib.yml", f"%YAML:1.0\n---\n{GOOD_SIZE}{GOOD_K}"
+    src = write_file(tmp_path, "calib.yml", f"%YAML:1.0\n---\n{GOOD_SIZE}{GOOD_K}"
                                        f"D: {cv_matrix(4, 1, DIST_TRUE[LensModel.FISHEYE])}")
     out = tmp_path / "camera.json"
     assert main(["import-camera", str(src), "--format", "opencv", "--model", "fisheye", "-o", str(out)]) == 0
@@ -791,14 +780,14 @@ def test_cli_import_opencv_fisheye_with_model(tmp_path):
 
 
 def test_cli_import_ros(tmp_path):
-    src = write(tmp_path, "narrow_stereo.yaml", ROS_FILE)
+    src = write_file(tmp_path, "narrow_stereo.yaml", ROS_FILE)
     out = tmp_path / "cams" / "narrow.json"
     assert main(["import-camera", str(src), "--format", "ros", "-o", str(out)]) == 0
     assert_camera_equal(load_camera(out), import_ros_yaml(src))
 
 
 def test_cli_corrupt_camera_file(tmp_path, capsys):
-    broken = write(tmp_path, "broken_camera.json", '{"format": "epipolar.camera/1", "K": [1, ')
+    broken = write_file(tmp_path, "broken_camera.json", '{"format": "epipolar.camera/1", "K": [1, ')
     assert main(["export-camera", str(broken), "--format", "opencv", "-o", str(tmp_path / "out.yaml")]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "broken_camera.json" in err and "not valid JSON" in err
@@ -806,7 +795,7 @@ def test_cli_corrupt_camera_file(tmp_path, capsys):
 
 
 def test_cli_missing_image_size(tmp_path, capsys):
-    src = write(tmp_path, "calib.yml", f"%YAML:1.0\n---\n{GOOD_K}{GOOD_D}")
+    src = write_file(tmp_path, "calib.yml", f"%YAML:1.0\n---\n{GOOD_K}{GOOD_D}")
     assert main(["import-camera", str(src), "--format", "opencv", "-o", str(tmp_path / "camera.json")]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "--image-size WxH" in err
@@ -831,7 +820,7 @@ def test_cli_ros_refusal(tmp_path, capsys):
 def test_cli_usage_errors(tmp_path, monkeypatch, args):
     monkeypatch.chdir(tmp_path)
     save_camera(tmp_path / "camera.json", make_camera())
-    write(tmp_path, "calib.yml", f"%YAML:1.0\n---\n{GOOD_SIZE}{GOOD_K}{GOOD_D}")
+    write_file(tmp_path, "calib.yml", f"%YAML:1.0\n---\n{GOOD_SIZE}{GOOD_K}{GOOD_D}")
     assert main(args) == 2
     assert not (tmp_path / "out.yaml").exists()
 

@@ -13,7 +13,7 @@ import pytest
 import yaml
 from numpy.testing import assert_allclose
 
-from conftest import DELETE, data_dir, edited
+from conftest import DELETE, assert_optional_equal, data_dir, edited, write_file
 from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
@@ -166,11 +166,6 @@ def assert_rectification_equal(a: Rectification, b: Rectification) -> None:
             assert_allclose(va, vb, equal_nan=True, err_msg=f.name, **EXACT)
         else:
             assert va == vb, f.name
-
-
-def assert_optional_equal(a, b) -> None:
-    assert (a is None) == (b is None)
-    assert_allclose(np.nan if a is None else a, np.nan if b is None else b, equal_nan=True, **EXACT)
 
 
 def assert_mono_equal(a: MonoCalibration | None, b: MonoCalibration | None) -> None:
@@ -588,15 +583,9 @@ MM_PARTS = {
 }
 
 
-def write(tmp_path: Path, name: str, text: str) -> Path:
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
 def test_opencv_import_scales_t_p2_and_q_to_metres(tmp_path):
     """T in mm with --unit mm gives the metre rig; P2's translation and Q's depth come out in metres."""
-    path = write(tmp_path, "stereo.yml", cv_text(MM_PARTS))
+    path = write_file(tmp_path, "stereo.yml", cv_text(MM_PARTS))
     rig, rect = import_opencv_stereo(path, image_size=SIZE, unit_m=0.001)
     assert_allclose(rig.right_from_left.t, MM_RIG.right_from_left.t, **ULPS)
     metres = rectify_calibrated(MM_RIG)
@@ -613,7 +602,7 @@ def test_opencv_import_scales_t_p2_and_q_to_metres(tmp_path):
 
 def test_opencv_import_without_rectification(tmp_path):
     parts = {k: v for k, v in MM_PARTS.items() if k not in ("R1", "R2", "P1", "P2", "Q")}
-    rig, rect = import_opencv_stereo(write(tmp_path, "s.yml", cv_text(parts)), image_size=SIZE, unit_m=0.001)
+    rig, rect = import_opencv_stereo(write_file(tmp_path, "s.yml", cv_text(parts)), image_size=SIZE, unit_m=0.001)
     assert rect is None and rig.left.model is LensModel.STANDARD
 
 
@@ -622,7 +611,7 @@ def test_opencv_import_trims_zero_coefficients_to_the_smallest_model(tmp_path):
     rational = np.array(DIST[LensModel.RATIONAL][0])
     parts = MM_PARTS | {"D1": np.concatenate([rational, np.zeros(6)]).reshape(1, 14),
                         "D2": np.concatenate([rational[:5], np.zeros(9)]).reshape(1, 14)}
-    rig, _ = import_opencv_stereo(write(tmp_path, "s.yml", cv_text(parts)), image_size=SIZE, unit_m=0.001)
+    rig, _ = import_opencv_stereo(write_file(tmp_path, "s.yml", cv_text(parts)), image_size=SIZE, unit_m=0.001)
     assert rig.left.model is LensModel.RATIONAL and rig.right.model is LensModel.STANDARD
     assert_allclose(rig.left.dist, rational, **EXACT)
 
@@ -632,8 +621,8 @@ def test_opencv_import_two_files_and_model(tmp_path):
     intrinsics |= {"D1": np.array(DIST[LensModel.FISHEYE][0]).reshape(1, 4),
                    "D2": np.array(DIST[LensModel.FISHEYE][1]).reshape(1, 4)}
     extrinsics = {k: MM_PARTS[k] for k in ("R", "T")}
-    intr = write(tmp_path, "intrinsics.yml", cv_text(intrinsics | {"image_width": 1280, "image_height": 720}))
-    extr = write(tmp_path, "extrinsics.yml", cv_text(extrinsics))
+    intr = write_file(tmp_path, "intrinsics.yml", cv_text(intrinsics | {"image_width": 1280, "image_height": 720}))
+    extr = write_file(tmp_path, "extrinsics.yml", cv_text(extrinsics))
     rig, rect = import_opencv_stereo(extr, intrinsics=intr, unit_m=0.001, model=LensModel.FISHEYE)
     assert rig.left.model is rig.right.model is LensModel.FISHEYE and rig.left.image_size == SIZE
     assert rect is None
@@ -714,7 +703,7 @@ OPENCV_ERRORS = [
 
 @pytest.mark.parametrize(("text", "kwargs", "error", "match"), OPENCV_ERRORS)
 def test_opencv_import_errors(tmp_path, text, kwargs, error, match):
-    path = write(tmp_path, "stereo.yml", text)
+    path = write_file(tmp_path, "stereo.yml", text)
     with pytest.raises(error, match=match) as info:
         import_opencv_stereo(path, **({"image_size": SIZE, "unit_m": 0.001} | kwargs))
     if error is FileFormatError and "unit_m" not in kwargs:
@@ -722,9 +711,9 @@ def test_opencv_import_errors(tmp_path, text, kwargs, error, match):
 
 
 def test_opencv_import_intrinsics_file_disagrees_on_size(tmp_path):
-    intr = write(tmp_path, "intrinsics.yml", cv_text({k: MM_PARTS[k] for k in ("M1", "D1", "M2", "D2")}
+    intr = write_file(tmp_path, "intrinsics.yml", cv_text({k: MM_PARTS[k] for k in ("M1", "D1", "M2", "D2")}
                                                      | {"image_width": 640, "image_height": 480}))
-    extr = write(tmp_path, "extrinsics.yml", cv_text({"R": MM_PARTS["R"], "T": MM_PARTS["T"]} | SIZE_LINES))
+    extr = write_file(tmp_path, "extrinsics.yml", cv_text({"R": MM_PARTS["R"], "T": MM_PARTS["T"]} | SIZE_LINES))
     with pytest.raises(FileFormatError, match=r"extrinsics\.yml'.* says the image size is 1280x720 but OpenCV "
                                               r"intrinsics file '.*intrinsics\.yml' says 640x480"):
         import_opencv_stereo(extr, intrinsics=intr, unit_m=0.001)
@@ -733,7 +722,7 @@ def test_opencv_import_intrinsics_file_disagrees_on_size(tmp_path):
 def test_opencv_import_missing_files(tmp_path):
     with pytest.raises(InputError, match=r"OpenCV stereo file '.*nope\.yml': no such file"):
         import_opencv_stereo(tmp_path / "nope.yml", image_size=SIZE)
-    extr = write(tmp_path, "extrinsics.yml", cv_text({"R": MM_PARTS["R"], "T": MM_PARTS["T"]}))
+    extr = write_file(tmp_path, "extrinsics.yml", cv_text({"R": MM_PARTS["R"], "T": MM_PARTS["T"]}))
     with pytest.raises(InputError, match=r"OpenCV intrinsics file '.*intr\.yml': no such file"):
         import_opencv_stereo(extr, intrinsics=tmp_path / "intr.yml", image_size=SIZE)
 
@@ -791,7 +780,7 @@ def test_ros_stereo_export_errors(tmp_path):
     for names in (("left", "left"), ("left",), ("", "right"), ("a/b", "c"), "left,right"):
         with pytest.raises(InputError, match=r"camera_names must be two different non-empty names without '/'"):
             export_ros_stereo(tmp_path, rig, camera_names=names)
-    a_file = write(tmp_path, "ros", "")
+    a_file = write_file(tmp_path, "ros", "")
     with pytest.raises(InputError, match=r"'.*ros' is a file; give a folder for left\.yaml and right\.yaml"):
         export_ros_stereo(a_file, rig)
 
@@ -898,7 +887,7 @@ vmax=180
 
 
 def test_middlebury_import_of_a_synthetic_calib(tmp_path):
-    rig, rect = import_middlebury(write(tmp_path, "calib.txt", SYNTHETIC_MIDDLEBURY))
+    rig, rect = import_middlebury(write_file(tmp_path, "calib.txt", SYNTHETIC_MIDDLEBURY))
     assert rig.left.model is LensModel.STANDARD and not np.any(rig.left.dist) and not np.any(rig.right.dist)
     assert_allclose(rig.right_from_left.R, np.eye(3), **EXACT)
     assert_allclose(rig.right_from_left.t, [-0.1205, 0.0, 0.0], **EXACT)
@@ -924,11 +913,11 @@ def test_middlebury_import_of_a_synthetic_calib(tmp_path):
 def test_an_imported_data_set_knows_it_is_rectified_and_its_disparity_range(tmp_path):
     """ndisp=200 gives the search 0..199 (Middlebury's allowed bound); without ndisp the tight
     vmin..vmax; without either none. The rig file keeps it, and an old file without it loads."""
-    _, rect = import_middlebury(write(tmp_path, "calib.txt", SYNTHETIC_MIDDLEBURY))
+    _, rect = import_middlebury(write_file(tmp_path, "calib.txt", SYNTHETIC_MIDDLEBURY))
     assert rect.given and rect.disparity_range_px == (0.0, 199.0)
-    _, tight = import_middlebury(write(tmp_path, "tight.txt", middlebury_with(ndisp=DELETE)))
+    _, tight = import_middlebury(write_file(tmp_path, "tight.txt", middlebury_with(ndisp=DELETE)))
     assert tight.disparity_range_px == (20.0, 180.0)
-    _, none = import_middlebury(write(tmp_path, "none.txt", middlebury_with(ndisp=DELETE, vmin=DELETE)))
+    _, none = import_middlebury(write_file(tmp_path, "none.txt", middlebury_with(ndisp=DELETE, vmin=DELETE)))
     assert none.given and none.disparity_range_px is None
     rig, _ = import_middlebury(tmp_path / "calib.txt")
     path = save_rig(tmp_path / "rig.json", rig, rectification=rect)
@@ -937,12 +926,12 @@ def test_an_imported_data_set_knows_it_is_rectified_and_its_disparity_range(tmp_
     assert open_rig(path).stored_rectification.disparity_range_px == (0.0, 199.0)
     for key in ("given", "disparity_range_px"):  # a rig file written before these fields
         del data["rectification"][key]
-    old = write(tmp_path, "old.json", json.dumps(data))
+    old = write_file(tmp_path, "old.json", json.dumps(data))
     back = open_rig(old).stored_rectification
     assert not back.given and back.disparity_range_px is None
     data["rectification"]["disparity_range_px"] = [50.0, 10.0]
     with pytest.raises(FileFormatError, match=r"rectification\.disparity_range_px.*needs lowest < highest"):
-        open_rig(write(tmp_path, "bad.json", json.dumps(data)))
+        open_rig(write_file(tmp_path, "bad.json", json.dumps(data)))
     with pytest.raises(InputError, match=r"disparity_range_px: need finite lowest < highest, got 5 .. 5 px"):
         dataclasses.replace(rect, disparity_range_px=(5, 5))
 
@@ -984,7 +973,7 @@ def middlebury_with(**changes) -> str:
 ])
 def test_middlebury_import_errors(tmp_path, text, match):
     with pytest.raises(FileFormatError, match=match) as info:
-        import_middlebury(write(tmp_path, "calib.txt", text))
+        import_middlebury(write_file(tmp_path, "calib.txt", text))
     assert str(info.value).startswith("Middlebury calib file ") and "calib.txt" in str(info.value)
 
 
@@ -1037,7 +1026,7 @@ SYNTHETIC_KITTI_RAW = (
 
 def test_kitti_import_of_a_raw_cam_to_cam_file(tmp_path):
     """The raw data's calib_cam_to_cam.txt: P_rect_02/03 and the size in S_rect_02."""
-    rig, rect = import_kitti(write(tmp_path, "calib_cam_to_cam.txt", SYNTHETIC_KITTI_RAW))
+    rig, rect = import_kitti(write_file(tmp_path, "calib_cam_to_cam.txt", SYNTHETIC_KITTI_RAW))
     assert rig.left.image_size == rect.image_size == ImageSize(1242, 375)
     assert rect.given and rect.disparity_range_px == (0.0, 192.0)
     assert_allclose(rig.baseline_m, (44.85728 + 339.5242) / 721.5377, **ULPS)
@@ -1067,14 +1056,14 @@ def kitti_with(**changes) -> str:
 ])
 def test_kitti_import_errors(tmp_path, text, kwargs, error, match):
     with pytest.raises(error, match=match) as info:
-        import_kitti(write(tmp_path, "calib.txt", text), **kwargs)
+        import_kitti(write_file(tmp_path, "calib.txt", text), **kwargs)
     assert str(info.value).startswith("KITTI calib file ")
 
 
 @pytest.mark.parametrize("cameras", ["2", "2,2", "4,5", "a,b", (2, 3, 1), 23])
 def test_kitti_cameras_must_be_two_of_0_to_3(tmp_path, cameras):
     with pytest.raises(InputError, match=r"cameras: expected two different KITTI cameras LEFT,RIGHT from 0-3"):
-        import_kitti(write(tmp_path, "calib.txt", SYNTHETIC_KITTI_RAW), cameras=cameras)
+        import_kitti(write_file(tmp_path, "calib.txt", SYNTHETIC_KITTI_RAW), cameras=cameras)
 
 
 def test_kitti_missing_file(tmp_path):
@@ -1084,7 +1073,7 @@ def test_kitti_missing_file(tmp_path):
 
 # --- CLI ------------------------------------------------------------------------------------------------
 def test_cli_import_middlebury_then_export_everything(tmp_path, capsys):
-    src = write(tmp_path, "calib.txt", SYNTHETIC_MIDDLEBURY)
+    src = write_file(tmp_path, "calib.txt", SYNTHETIC_MIDDLEBURY)
     rig_json = tmp_path / "rig.json"
     assert main(["import-rig", "--format", "middlebury", str(src), "-o", str(rig_json)]) == 0
     assert f"wrote {rig_json}: baseline 0.1205 m" in capsys.readouterr().out
@@ -1107,7 +1096,7 @@ def test_cli_import_middlebury_then_export_everything(tmp_path, capsys):
 
 
 def test_cli_import_opencv_with_unit_and_image_size(tmp_path):
-    src = write(tmp_path, "stereo.yml", cv_text(MM_PARTS))
+    src = write_file(tmp_path, "stereo.yml", cv_text(MM_PARTS))
     out = tmp_path / "rig.json"
     assert main(["import-rig", "--format", "opencv", str(src), "--image-size", "1280x720", "--unit", "mm",
                  "-o", str(out)]) == 0
@@ -1122,7 +1111,7 @@ def test_cli_import_opencv_with_unit_and_image_size(tmp_path):
 
 
 def test_cli_import_kitti(tmp_path, capsys):
-    src = write(tmp_path, "calib.txt", kitti_with(S_rect_02=DELETE, S_rect_03=DELETE))
+    src = write_file(tmp_path, "calib.txt", kitti_with(S_rect_02=DELETE, S_rect_03=DELETE))
     out = tmp_path / "rig.json"
     assert main(["import-rig", "--format", "kitti", str(src), "-o", str(out)]) == 1
     err = capsys.readouterr().err
@@ -1157,7 +1146,7 @@ def test_cli_errors_exit_1(tmp_path, capsys):
     camera_json = save_camera(tmp_path / "camera.json", make_rig().left)
     assert main(["export-rig", str(camera_json), "--format", "opencv", "-o", str(tmp_path / "s.yaml")]) == 1
     assert "error: rig file " in capsys.readouterr().err
-    broken = write(tmp_path, "broken_rig.json", '{"format": "epipolar.rig/1", "left": ')
+    broken = write_file(tmp_path, "broken_rig.json", '{"format": "epipolar.rig/1", "left": ')
     assert main(["export-rig", str(broken), "--format", "opencv", "-o", str(tmp_path / "s.yaml")]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "broken_rig.json" in err and "not valid JSON" in err
@@ -1182,7 +1171,7 @@ def test_cli_errors_exit_1(tmp_path, capsys):
 ])
 def test_cli_usage_errors(tmp_path, monkeypatch, args):
     monkeypatch.chdir(tmp_path)
-    write(tmp_path, "calib.txt", SYNTHETIC_MIDDLEBURY)
+    write_file(tmp_path, "calib.txt", SYNTHETIC_MIDDLEBURY)
     save_rig(tmp_path / "in_rig.json", make_rig())
     assert main(args) == 2
     assert not (tmp_path / "out.yaml").exists() and not (tmp_path / "rig.json").exists()

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from conftest import data_dir
+from conftest import data_dir, rotation_between_deg
 from epipolar.calibration.grading import GradeOptions, grade_calibration
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.stereo import calibrate_stereo
@@ -103,10 +103,6 @@ def _pairs(left: CameraModel, right: CameraModel, right_from_left: Pose, rng: np
     return lefts, rights, poses
 
 
-def _rotation_error_deg(a: Pose, b: Pose) -> float:
-    return math.degrees(Pose(a.R @ b.R.T, np.zeros(3)).angle)
-
-
 def _codes(result: StereoCalibration) -> set[str]:
     return {r.code for r in result.reasons}
 
@@ -140,7 +136,7 @@ def test_synthetic_round_trip(world, calibrated):
     assert r.baseline_std_m < 0.5e-3
     assert_allclose(r.rig.right_from_left.t, truth.t, atol=1.5e-3)
     # rotation errors were 0.036° RMS, 0.067° at worst: 0.15° is above 4 sigma
-    assert _rotation_error_deg(r.rig.right_from_left, truth) < 0.15
+    assert rotation_between_deg(r.rig.right_from_left, truth) < 0.15
     # stereo RMS of 0.15 px/axis noise is about 0.15 * sqrt(2) = 0.21 px
     assert 0.17 < r.rms_px < 0.25
     # on the noisy corners the median |Δy| is that of the noise, 0.6745 * sqrt(2) * 0.15 = 0.143 px;
@@ -169,7 +165,7 @@ def test_synthetic_round_trip(world, calibrated):
     # the per-pair results carry their own figures
     p = r.pairs[0]
     assert p.n_points == BOARD.n_points and p.rms_px < 0.4 and p.vertical_error_px < 0.3
-    assert p.right_from_left is not None and _rotation_error_deg(p.right_from_left, truth) < 0.5
+    assert p.right_from_left is not None and rotation_between_deg(p.right_from_left, truth) < 0.5
 
 
 def test_modes_and_given_cameras(world, calibrated):
@@ -179,7 +175,7 @@ def test_modes_and_given_cameras(world, calibrated):
     assert "intrinsics-given" in _codes(given)
     assert np.array_equal(given.rig.left.K, left.K)
     # with the true intrinsics fixed the pose is at least as good as the refined one
-    assert _rotation_error_deg(given.rig.right_from_left, truth) < 0.15
+    assert rotation_between_deg(given.rig.right_from_left, truth) < 0.15
     assert abs(given.rig.baseline_m - np.linalg.norm(truth.t)) < 1e-3
     same = calibrate_stereo(lefts, rights, BOARD, options=StereoOptions(intrinsics="same-focal"))
     assert same.rig.left.fx == same.rig.right.fx
@@ -220,7 +216,7 @@ def test_fisheye_round_trip():
     assert r.rig.left.is_fisheye and r.n_used == N_PAIRS
     # 3 seeds of this world: baseline errors 0.01-0.19 mm, rotation errors 0.02-0.03°
     assert abs(r.rig.baseline_m - np.linalg.norm(truth.t)) < 1e-3
-    assert _rotation_error_deg(r.rig.right_from_left, truth) < 0.15
+    assert rotation_between_deg(r.rig.right_from_left, truth) < 0.15
     assert 0.17 < r.rms_px < 0.25
     assert r.vertical_error_px.median < 0.2
     # the image corners lie beyond what the boards covered: good over the part they covered
@@ -272,7 +268,7 @@ def test_unsynchronised_pairs_are_dropped():
         assert r.pairs[i].reason.startswith("dropped:")
         assert "moved between the two exposures" in r.pairs[i].reason
     assert "pairs-skipped" in _codes(r)
-    assert r.rms_px < 0.25 and _rotation_error_deg(r.rig.right_from_left, truth) < 0.15
+    assert r.rms_px < 0.25 and rotation_between_deg(r.rig.right_from_left, truth) < 0.15
     # without dropping, the same set is judged poor for what it is
     kept = calibrate_stereo(lefts, rights, BOARD, left_camera=left, right_camera=right,
                             options=StereoOptions(max_dropped_fraction=0.0))
