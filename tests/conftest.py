@@ -9,6 +9,7 @@ beside the repository (docs/data.md lists them).
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import os
 from pathlib import Path
@@ -113,6 +114,33 @@ def assert_optional_equal(a, b) -> None:
 
     assert (a is None) == (b is None)
     assert_allclose(np.nan if a is None else a, np.nan if b is None else b, equal_nan=True, rtol=0, atol=0)
+
+
+@functools.cache
+def camera(model: str = "standard", size=None):
+    """The demo camera of lens ``model`` at ``size`` (default 640x480), made once a session."""
+    from epipolar.core.camera import ImageSize, LensModel
+    from epipolar.synth.cameras import demo_camera
+
+    return demo_camera(LensModel(model), image_size=ImageSize(640, 480) if size is None else size)
+
+
+@functools.cache
+def poses(model: str, spec: str, n: int, seed: int, size=None, max_tilt_deg: float = 50.0):
+    """``n`` random poses of the board ``spec`` that :func:`camera` sees (seeded), made once a session."""
+    from epipolar.synth.boards import random_board_poses
+    from epipolar.targets.board import parse_board
+
+    return tuple(random_board_poses(camera(model, size), parse_board(spec), n, rng=np.random.default_rng(seed),
+                                    max_tilt_deg=max_tilt_deg))
+
+
+def facing(distance_m: float, centre_b, *, roll_deg: float = 0.0, tilt_deg: float = 0.0):
+    """A pose putting board point ``centre_b`` on the optical axis at ``distance_m``."""
+    from epipolar.core.geometry import Pose, rotation_about
+
+    R = rotation_about([1.0, 0.3, 0.0], math.radians(tilt_deg)) @ rotation_about([0, 0, 1], math.radians(roll_deg))
+    return Pose(R, np.array([0.0, 0.0, distance_m]) - R @ np.asarray(centre_b, dtype=float))
 
 
 def data_dir(name: str) -> Path:

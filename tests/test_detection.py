@@ -3,10 +3,8 @@ the image-set pipeline (order, parallel, cache) and the real data sets when pres
 
 from __future__ import annotations
 
-import functools
 import io
 import json
-import math
 from pathlib import Path
 
 import cv2
@@ -14,9 +12,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from conftest import data_dir
-from epipolar import ImageSize, LensModel, Pose, parse_board
-from epipolar.core.geometry import rotation_about
+from conftest import camera, data_dir, facing, poses
+from epipolar import ImageSize, Pose, parse_board
 from epipolar.detection import charuco, common, detect
 from epipolar.detection.detect import (
     DetectionCache,
@@ -41,17 +38,6 @@ CHARUCO = parse_board("charuco:5x7:40mm:25mm:DICT_4X4_50")
 Status = DetectionStatus
 
 
-@functools.cache
-def camera(model: str = "standard", size: ImageSize = SMALL):
-    return demo_camera(LensModel(model), image_size=size)
-
-
-@functools.cache
-def poses(model: str, spec: str, n: int, seed: int, size: ImageSize = SMALL, max_tilt_deg: float = 50.0):
-    return tuple(random_board_poses(camera(model, size), parse_board(spec), n, rng=np.random.default_rng(seed),
-                                    max_tilt_deg=max_tilt_deg))
-
-
 _renders: dict = {}
 
 
@@ -64,12 +50,6 @@ def render(model: str, spec: str, pose: Pose, size: ImageSize = SMALL, blur_sigm
         image.setflags(write=False)
         _renders[key] = image
     return _renders[key]
-
-
-def facing(distance_m: float, centre_b, *, roll_deg: float = 0.0, tilt_deg: float = 0.0) -> Pose:
-    """A pose putting board point ``centre_b`` on the optical axis at ``distance_m``."""
-    R = rotation_about([1.0, 0.3, 0.0], math.radians(tilt_deg)) @ rotation_about([0, 0, 1], math.radians(roll_deg))
-    return Pose(R, np.array([0.0, 0.0, distance_m]) - R @ np.asarray(centre_b, dtype=float))
 
 
 CENTRE = [0.08, 0.05, 0.0]  # the middle of CHESS's corners

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 
@@ -11,7 +10,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from conftest import refusing
+from conftest import camera, facing, poses, refusing
 from epipolar import (
     Board,
     BoardKind,
@@ -24,7 +23,7 @@ from epipolar import (
     parse_board,
 )
 from epipolar.cli import main
-from epipolar.core.geometry import rotation_about, tilt_angle
+from epipolar.core.geometry import tilt_angle
 from epipolar.synth import calibration_sets
 from epipolar.synth.boards import board_corners_px, random_board_poses, render_board
 from epipolar.synth.calibration_sets import (
@@ -41,26 +40,9 @@ CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 40, 1e-3)
 CHESS = parse_board("chessboard:9x6:20mm")
 
 
-@functools.cache
-def camera(model: str = "standard", size: ImageSize = SMALL) -> CameraModel:
-    return demo_camera(LensModel(model), image_size=size)
-
-
-@functools.cache
-def poses(model: str, spec: str, n: int, seed: int, size: ImageSize = SMALL, max_tilt_deg: float = 50.0):
-    return tuple(random_board_poses(camera(model, size), parse_board(spec), n, rng=np.random.default_rng(seed),
-                                    max_tilt_deg=max_tilt_deg))
-
-
 def pinhole(size: ImageSize = SMALL) -> CameraModel:
     """The demo camera without distortion."""
     return CameraModel(size, LensModel.STANDARD, camera("standard", size).K, np.zeros(5))
-
-
-def facing(distance_m: float, centre_b, *, roll_deg: float = 0.0, tilt_deg: float = 0.0) -> Pose:
-    """A pose putting board point ``centre_b`` on the optical axis at ``distance_m``."""
-    R = rotation_about([1.0, 0.3, 0.0], math.radians(tilt_deg)) @ rotation_about([0, 0, 1], math.radians(roll_deg))
-    return Pose(R, np.array([0.0, 0.0, distance_m]) - R @ np.asarray(centre_b, dtype=float))
 
 
 def detect_chessboard(image: np.ndarray, board: Board) -> np.ndarray:
