@@ -88,6 +88,7 @@ from .fields import field_string as field_string
 from .fields import file_or_given_size as file_or_given_size
 from .fields import is_number as is_number
 from .fields import jsonable as jsonable
+from .fields import member_number as member_number
 from .fields import now_utc as now_utc
 from .fields import read_json_object as read_json_object
 from .fields import require_field as require_field

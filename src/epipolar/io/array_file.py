@@ -73,6 +73,7 @@ from epipolar.io.fields import (
     field_object,
     field_string,
     jsonable,
+    member_number,
     now_utc,
     require_field,
 )
@@ -169,7 +170,7 @@ def _pair_from_dict(value: Any, field: str, where: str, known: set[str]) -> Arra
                      "{'mean', 'median', 'p95', 'max'}")
 
     def num(key: str) -> float:
-        return field_number(require_field(value, key, where, f"{field}."), f"{field}.{key}", where, null_is_nan=True)
+        return member_number(value, key, field, where)
 
     def optional(key: str) -> float:
         return field_number(value.get(key), f"{field}.{key}", where, null_is_nan=True) if key in value else math.nan
@@ -182,8 +183,7 @@ def _pair_from_dict(value: Any, field: str, where: str, known: set[str]) -> Arra
                                                f"{field}.n_shared_views", where),
         b_from_a=pose, baseline_m=num("baseline_m"), baseline_std_m=num("baseline_std_m"),
         rotation_std_deg=num("rotation_std_deg"), rms_px=num("rms_px"),
-        epipolar_error_px=ErrorStats(**{k: field_number(require_field(e, k, where, f"{field}.epipolar_error_px."),
-                                                        f"{field}.epipolar_error_px.{k}", where, null_is_nan=True)
+        epipolar_error_px=ErrorStats(**{k: member_number(e, k, f"{field}.epipolar_error_px", where)
                                         for k in ("mean", "median", "p95", "max")}),
         pose_spread_deg=num("pose_spread_deg"), pose_spread_m=num("pose_spread_m"),
         pose_spread_ratio=num("pose_spread_ratio"),

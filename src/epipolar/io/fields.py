@@ -26,7 +26,7 @@ __all__ = [
     "bad_field", "check_distortion", "check_format", "check_image_size", "check_intrinsics", "describe_format",
     "dumps", "field_array", "field_bool", "field_enum", "field_integer", "field_list", "field_matrix_or_null", "field_number",
     "field_object", "field_string", "file_or_given_size", "FORMAT_NOUNS", "is_number", "jsonable", "MAX_DIST_COEFFICIENT",
-    "MAX_FIELD_INTEGER", "MAX_IMAGE_SIDE_PX", "MAX_INTRINSIC_PX", "MAX_TRANSLATION_M",
+    "MAX_FIELD_INTEGER", "MAX_IMAGE_SIDE_PX", "MAX_INTRINSIC_PX", "MAX_TRANSLATION_M", "member_number",
     "now_utc", "OTHER_FORMATS", "read_json_object", "require_field", "shape_text",
 ]
 
@@ -130,6 +130,11 @@ def require_field(data: Mapping[str, Any], key: str, where: str, prefix: str = "
     if key not in data:
         raise FileFormatError(f"{where}: missing field {prefix + key!r}")
     return data[key]
+
+
+def member_number(obj: Mapping[str, Any], key: str, field: str, where: str) -> float:
+    """The number under ``key`` of the object at ``field`` (required; null is NaN), named ``field.key``."""
+    return field_number(require_field(obj, key, where, f"{field}."), f"{field}.{key}", where, null_is_nan=True)
 
 
 def is_number(value: Any) -> bool:

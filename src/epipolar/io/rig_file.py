@@ -56,6 +56,7 @@ from epipolar.io.fields import (
     field_object,
     field_string,
     jsonable,
+    member_number,
     now_utc,
     read_json_object,
     require_field,
@@ -441,8 +442,7 @@ def rig_from_dict(data: Any, *, where: str) -> StereoRig:
 
 def _error_stats_from_dict(value: Any, field: str, where: str) -> ErrorStats:
     value = field_object(value, field, where, "{'mean', 'median', 'p95', 'max'}")
-    return ErrorStats(**{key: field_number(require_field(value, key, where, f"{field}."), f"{field}.{key}", where,
-                                      null_is_nan=True) for key in ("mean", "median", "p95", "max")})
+    return ErrorStats(**{key: member_number(value, key, field, where) for key in ("mean", "median", "p95", "max")})
 
 
 def _pair_from_dict(value: Any, field: str, where: str) -> PairResult:
@@ -470,8 +470,7 @@ def _depth_from_dict(value: Any, field: str, where: str) -> DepthUncertainty:
     keys = ("range_m", "sigma_m", "sigma_disparity_m", "sigma_calibration_m", "disparity_px")
     later = {k: field_number(value[k], f"{field}.{k}", where, null_is_nan=True)  # optional: newer files
              for k in ("sigma_projection_m",) if k in value}
-    return DepthUncertainty(**{k: field_number(require_field(value, k, where, f"{field}."), f"{field}.{k}", where,
-                                          null_is_nan=True) for k in keys}, **later)
+    return DepthUncertainty(**{k: member_number(value, k, field, where) for k in keys}, **later)
 
 
 def _mono_from_rig_dict(data: dict[str, Any], side: str, camera: CameraModel, where: str) -> MonoCalibration | None:
@@ -561,7 +560,7 @@ def _vertical_error_from_dict(value: Any, field: str, where: str) -> VerticalErr
     value = field_object(value, field, where, "{'median_px', 'worst_px', 'focal_px', 'n_matches'}")
 
     def number(key: str) -> float:
-        return field_number(require_field(value, key, where, f"{field}."), f"{field}.{key}", where, null_is_nan=True)
+        return member_number(value, key, field, where)
 
     return VerticalError(median_px=number("median_px"), worst_px=number("worst_px"), focal_px=number("focal_px"),
                          n_matches=field_integer(value.get("n_matches", 0), f"{field}.n_matches", where))
@@ -677,7 +676,7 @@ def rig_pose_uncertainty_from_dict(data: dict[str, Any], *, where: str) -> RigPo
     block = field_object(value, f, where, "{'baseline_std_m', 'rotation_std_deg', 'covariance', 'source'}")
 
     def std(key: str) -> float:
-        v = field_number(require_field(block, key, where, f"{f}."), f"{f}.{key}", where, null_is_nan=True)
+        v = member_number(block, key, f, where)
         if v < 0:
             raise bad_field(where, f"{f}.{key}", f"expected a standard deviation (0 or more), got {v!r}")
         return v

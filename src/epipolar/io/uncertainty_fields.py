@@ -41,6 +41,7 @@ from epipolar.io.fields import (
     field_integer,
     field_number,
     field_object,
+    member_number,
     require_field,
 )
 
@@ -117,7 +118,7 @@ def map_from_dict(value: Any, size: ImageSize, where: str, field: str = MAP_FIEL
         raise bad_field(where, f"{field}.sigma_px", "holds a negative standard deviation")
 
     def number(key: str) -> float:
-        return field_number(require_field(block, key, where, f"{field}."), f"{field}.{key}", where, null_is_nan=True)
+        return member_number(block, key, field, where)
 
     distance = field_number(block.get("distance_m"), f"{field}.distance_m", where, nullable=True)
     if distance is not None and not distance > 0:
