@@ -87,7 +87,7 @@ def test_rule_refuses_moving_and_blurred_frames():
 
     with tempfile.TemporaryDirectory() as tmp:
         s = Session.create(f"{tmp}/s", BOARD, ["cam"])
-        cap = Capture(s, options=CaptureOptions(rule=KeepRule(max_sharpness_px=0.5)))
+        cap = Capture(s, options=CaptureOptions(rule=KeepRule(max_edge_width_px=0.5)))
         first = cap.process({"cam": Frame(img, 0, "a", 0.0)})
         assert not first.kept and first.code == "blurred"
         shifted = np.roll(img, 6, axis=1)
@@ -399,7 +399,7 @@ def test_cli_reports_a_stopped_camera(board_image, tmp_path, capsys, monkeypatch
 
     monkeypatch.setattr(cli_capture, "open_source", lambda spec, **kw: _fake_source([board_image] * 3, 2))
     out = tmp_path / "s"
-    code = main(["capture", "--board", BOARD.spec, "--camera", "2", "-o", str(out), "--no-calibrate"])
+    code = main(["capture", "--board", BOARD.spec, "--camera", "2", "-o", str(out), "--no-calibrate", "--guide", "off"])
     captured = capsys.readouterr()
     text, err = " ".join(captured.out.split()), " ".join(captured.err.split())  # the console wraps lines
     assert code == 0

@@ -1,28 +1,28 @@
-"""Guided calibration capture: keep only views that add information, and say when to stop.
+"""Guided calibration capture: keep only views that add information, say where to hold the board
+next, and say when to stop.
 
-A capture watches a stream of frames (one camera, or the two of a stereo pair), looks for
-the board in each, and keeps a frame only when
+A capture watches a stream of frames (one camera, or the two of a stereo pair) or judges a folder
+of stills, looks for the board in each, and keeps a frame only when
 
-1. the board is found, whole, in every view needed;
-2. it is **sharp**: the detector's edge width (``sharpness_px``) is at most
-   ``KeepRule.max_sharpness_px``;
-3. it is **still**: the board's corners moved at most ``KeepRule.max_motion_px`` (mean,
-   full-resolution pixels) since the previous frame, so rolling shutter and motion blur
-   have not bent it;
-4. it is **new**: its features ``(x, y, size, skew)`` — computed exactly as ROS's
-   ``camera_calibration`` does — are more than ``KeepRule.min_distance`` (0.2, ROS's value)
-   away in L1 distance from every kept view, **or** its corners reach a cell of a 4x4 grid
-   over the image that no kept view has reached (image corners and edges are where the
-   distortion terms are decided, and ROS's distance alone can call a view at the image
-   corner "old" when a view of similar mean position but smaller size was kept).
-
-So every view ROS would keep is kept here too (the same distance test), plus the views that
-extend the image coverage; and views ROS would keep but that are blurred are refused.
+1. the board is found, whole (a chessboard or circle grid), or with at least
+   ``KeepRule.min_charuco_points`` corners (ChArUco), in every view needed;
+2. it is **sharp**: its edges, measured along the board's two directions
+   (:mod:`~epipolar.calibration.capture_sharpness`), are not wider than ``KeepRule.max_edge_width_px``
+   nor smeared along one direction by more than ``KeepRule.max_motion_blur_px`` (both scaled with
+   the image diagonal);
+3. it is **still** (live frames): the board's corners moved at most ``KeepRule.max_motion_px``
+   since the previous frame, so rolling shutter and motion blur have not bent it;
+4. it is **new**: live and unguided, its features ``(x, y, size, skew)`` — computed exactly as
+   ROS's ``camera_calibration`` does — are more than ``KeepRule.min_distance`` (0.2) from every
+   kept view in L1 distance, or its corners reach a cell of a 4x4 image grid no kept view has
+   reached (``capture_rules.novelty``); live and guided, it matches the ghost of the suggested
+   pose (:mod:`~epipolar.calibration.capture_guide`); a still, it is not a copy of a kept
+   photo's board pose (corners within ``KeepRule.same_pose_px``).
 
 Kept frames go to a :class:`Session` folder as they are taken (images first, then the
-manifest, both written atomically), so an interruption loses nothing already kept. A
-running calibration every few kept views gives a verdict and the predicted uncertainty of
-fx, fy, cx, cy; the capture is done when that meets a :class:`Target`.
+manifest, both written atomically), so an interruption loses nothing already kept. A running
+calibration after kept views gives the verdict and the target's figure; the guide plans the next
+pose from it; the capture is done when the figure meets the :class:`Target`.
 """
 
 from __future__ import annotations
@@ -37,25 +37,33 @@ from typing import Self
 
 import numpy as np
 
+from epipolar.calibration.capture_guide import MATCH_TOLERANCE, Guide, Suggestion, ghost_distance
 from epipolar.calibration.capture_rules import (
     Coverage,
     FrameOutcome,
     KeepRule,
     Target,
     advice,
+    blur_reason,
     board_motion,
     coverage_of,
+    novelty,
     view_features,
 )
+from epipolar.calibration.capture_sharpness import edge_widths
+from epipolar.calibration.information import view_influence
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import KeptView, Session
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.calibration.view_groups import same_pose_groups
+from epipolar.core.camera import ImageSize
 from epipolar.core.checks import check_int
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_board
 from epipolar.detection.types import Detection, DetectionStatus, DetectOptions
 from epipolar.sources.frames import Frame
 from epipolar.sources.images import read_image
+from epipolar.targets.board import BoardKind
 
 __all__ = ["Capture", "CaptureOptions", "CaptureStatus", "run_capture"]
 
@@ -79,6 +87,17 @@ class CaptureOptions:
     never_found_s : float
         After this long (stream time) without a board, :attr:`CaptureStatus.warning` says
         what the frames show instead.
+    guide : bool
+        Plan the next pose after each solve and keep a live frame when it matches the suggested
+        pose's ghost (the ROS novelty rule keeps frames when off). The running calibration then
+        runs after every kept view from the third.
+    stills : bool
+        The frames are photos taken one by one (a folder or a glob): each is judged on its own,
+        with no motion test between unrelated files, and is new unless it repeats a kept photo's
+        board pose.
+    match_tolerance : float
+        A live board matches the ghost when its outer corners lie within this fraction of the image
+        diagonal of the ghost's (``capture_guide.ghost_distance``).
     """
 
     rule: KeepRule = field(default_factory=KeepRule)
@@ -88,6 +107,9 @@ class CaptureOptions:
     calibration: CalibrationOptions = field(default_factory=lambda: CalibrationOptions(holdout_folds=5))
     detect: DetectOptions = field(default_factory=DetectOptions)
     never_found_s: float = 30.0
+    guide: bool = False
+    stills: bool = False
+    match_tolerance: float = MATCH_TOLERANCE
 
     def __post_init__(self) -> None:
         for name, low in (("calibrate_every", 1), ("min_views", 3)):
@@ -95,6 +117,18 @@ class CaptureOptions:
             check_int(v, f"CaptureOptions.{name}", low=low)
         if not (math.isfinite(self.never_found_s) and self.never_found_s > 0):
             raise InputError(f"CaptureOptions.never_found_s: expected a positive number, got {self.never_found_s!r}")
+        if not (math.isfinite(self.match_tolerance) and 0 < self.match_tolerance <= 1):
+            raise InputError(f"CaptureOptions.match_tolerance: expected a number in (0, 1], got {self.match_tolerance!r}")
+
+    @property
+    def every(self) -> int:
+        """Kept views between running calibrations."""
+        return 1 if self.guide else self.calibrate_every
+
+    @property
+    def first(self) -> int:
+        """Kept views before the first running calibration."""
+        return 3 if self.guide else self.min_views
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -123,6 +157,17 @@ class CaptureStatus:
         The target, in words.
     calibrating : bool
         A running calibration is at work (its result is not shown yet).
+    suggestion : dict or None
+        The next pose (``Suggestion.to_dict``: words, ghost outline, figure now and after), with
+        ``distance`` of the live board from its ghost (fraction of the diagonal) and ``matches``.
+    views : tuple of dict
+        The kept views: ``index``, ``files``, ``reason``, and ``rms_px`` / ``influence`` from the
+        latest running calibration.
+    map : dict or None
+        The running calibration's projection uncertainty map: ``sigma_px`` (rows of cells, None
+        where the lens does not see), ``worst_px``, ``p95_px``.
+    limit : float or None
+        The target's limit, in ``uncertainty_unit``.
     """
 
     frames: int
@@ -137,15 +182,21 @@ class CaptureStatus:
     warning: str | None
     target: str | None = None
     calibrating: bool = False
+    suggestion: dict | None = None
+    views: tuple[dict, ...] = ()
+    map: dict | None = None
+    limit: float | None = None
 
     def to_dict(self) -> dict:
         last = None
         if self.last is not None:
             last = {"index": self.last.index, "kept": self.last.kept, "reason": self.last.reason, "code": self.last.code}
+        unc = self.uncertainty if self.uncertainty is None or math.isfinite(self.uncertainty) else None
         return {"frames": self.frames, "kept": self.kept, "coverage": self.coverage.to_dict(), "advice": self.advice,
-                "last": last, "verdict": self.verdict, "uncertainty": self.uncertainty,
+                "last": last, "verdict": self.verdict, "uncertainty": unc,
                 "uncertainty_unit": self.uncertainty_unit, "done": self.done, "warning": self.warning,
-                "target": self.target, "calibrating": self.calibrating}
+                "target": self.target, "calibrating": self.calibrating, "suggestion": self.suggestion,
+                "views": list(self.views), "map": self.map, "limit": self.limit}
 
 
 def _what_is_seen(detections: Sequence[Detection]) -> str:
@@ -170,10 +221,10 @@ def _what_is_seen(detections: Sequence[Detection]) -> str:
 
 
 class Capture:
-    """The live capture: judge each frame, keep the good new ones, calibrate as it goes.
+    """The live capture: judge each frame, keep the good new ones, calibrate and plan as it goes.
 
-    Thread-safe: a web page may call :meth:`request_keep`, :meth:`drop_last`,
-    :meth:`finish` and :meth:`status` while another thread feeds :meth:`process`.
+    Thread-safe: a web page may call :meth:`request_keep`, :meth:`drop`, :meth:`finish` and
+    :meth:`status` while another thread feeds :meth:`process`.
 
     Parameters
     ----------
@@ -187,13 +238,14 @@ class Capture:
         self.options = options
         self._lock = threading.RLock()
         self._features = [v.features for v in session.views]
+        self._kept_dets: list[dict[str, Detection] | None] = [None] * len(self._features)  # detected lazily
         self._prev: dict[str, Detection] = {}
         self._frames = 0
         self._last: FrameOutcome | None = None
         self._keep_requested = False
         self._finished = threading.Event()
         self._calib: MonoCalibration | None = None
-        self._calib_at = 0
+        self._influence: dict[str, float] = {}
         self._first_t: float | None = None
         self._found_any = False
         self._misses: list[Detection] = []
@@ -201,14 +253,25 @@ class Capture:
         self.latest: dict[str, tuple[np.ndarray, Detection]] = {}
         self.outcomes: list[FrameOutcome] = []
         self.stop_message: str | None = None
+        self._guide: Guide | None = None
+        self._suggestion: Suggestion | None = None
+        self._avoid: list[tuple[tuple[float, float], int]] = []  # places skipped, and at how many kept views
         # the running calibration: one worker thread, off the frame loop
         self._executor: ThreadPoolExecutor | None = None
         self._future: Future | None = None
         self._running = False
         self._pending = False
         self._asked_at = 0
-        self._generation = 0  # bumped by drop_last: results of older view sets are stale
+        self._generation = 0  # bumped by a drop: results of older view sets are stale
+        self._solves = 0  # finished running calibrations (the map's version)
         self._calib_generation = 0
+        size = session.image_size
+        if options.guide and size is not None:
+            self._start_guide(size)
+
+    def _start_guide(self, size) -> None:
+        self._guide = Guide(self.board, size, target=self.options.target, model=self.options.calibration.model)
+        self._suggestion = self._guide.start(len(self.session))
 
     # controls
     def request_keep(self) -> None:
@@ -217,14 +280,47 @@ class Capture:
             self._keep_requested = True
 
     def drop_last(self) -> KeptView | None:
+        """Drop the last kept view (:meth:`drop`)."""
         with self._lock:
-            v = self.session.drop_last()
-            if v is not None:
-                self._features.pop()
-                self._generation += 1
-                self._calib_at = -1  # recalibrate at the next chance
-                self._asked_at = -1
-            return v
+            views = self.session.views
+            return self.drop(views[-1].index) if views else None
+
+    def drop(self, index: int) -> KeptView | None:
+        """Drop the kept view with this index: its images move to ``dropped/``, the calibration and the
+        plan are made again without it. None when no kept view has that index."""
+        with self._lock:
+            order = [v.index for v in self.session.views]
+            if index not in order:
+                return None
+            k = order.index(index)
+            v = self.session.drop(index)
+            self._features.pop(k)
+            self._kept_dets.pop(k)
+            self._generation += 1
+            self._asked_at = -1  # recalibrate at the next chance
+        if len(self.session) >= self.options.first:
+            self.calibrate_soon()
+        elif self._guide is not None:
+            with self._lock:
+                self._suggestion = self._guide.start(len(self.session))
+        return v
+
+    def skip(self) -> Suggestion | None:
+        """The person cannot hold the suggested pose: no pose near it is proposed for the next three kept
+        views, and another one is planned (in this thread). Returns it (None when not guiding)."""
+        with self._lock:
+            s, guide = self.suggestion, self._guide
+            if s is None or guide is None:
+                return None
+            n = len(self.session)
+            self._avoid.append((s.pose.centre, n))
+            avoid = [c for c, at in self._avoid if n - at < 3]
+            calib = self._calib if self._calib_generation == self._generation else None
+        plan = guide.plan(calib, n, avoid=avoid)
+        with self._lock:
+            if len(self.session) == n:
+                self._suggestion = plan
+        return plan
 
     def finish(self) -> None:
         self._finished.set()
@@ -249,6 +345,13 @@ class Capture:
     @property
     def calibration(self) -> MonoCalibration | None:
         return self._calib
+
+    @property
+    def suggestion(self) -> Suggestion | None:
+        """The pose to hold next (guided captures), None while the next one is being planned."""
+        with self._lock:
+            s = self._suggestion
+            return s if s is not None and s.step == len(self.session) else None
 
     # judging
     def process(self, frames: dict[str, Frame]) -> FrameOutcome:
@@ -282,16 +385,28 @@ class Capture:
             self._maybe_calibrate()
         return outcome
 
+    def _enough_points(self, c: str, d: Detection, i: int) -> FrameOutcome | None:
+        rule = self.options.rule
+        if not d.found:
+            code = "partial" if d.status is DetectionStatus.PARTIAL else "no-board"
+            return FrameOutcome(i, False, f"{c}: {d.reason or d.status.value}", code)
+        if self.board.kind is BoardKind.CHARUCO:
+            if len(d.ids) < rule.min_charuco_points:
+                return FrameOutcome(i, False, f"{c}: only {len(d.ids)} ChArUco corners seen (a view needs "
+                                    f"{rule.min_charuco_points})", "partial")
+        elif len(d.ids) < rule.min_fraction * self.board.n_points:
+            return FrameOutcome(i, False, f"{c}: only {len(d.ids)} of {self.board.n_points} board points seen",
+                                "partial")
+        return None
+
     def _judge(self, first: Frame, frames: dict[str, Frame], dets: dict[str, Detection]) -> FrameOutcome:
-        rule, i = self.options.rule, first.index
+        o, i = self.options, first.index
+        rule = o.rule
         forced = self._keep_requested
         for c, d in dets.items():
-            if not d.found:
-                code = "partial" if d.status is DetectionStatus.PARTIAL else "no-board"
-                return FrameOutcome(i, False, f"{c}: {d.reason or d.status.value}", code)
-            if len(d.ids) < rule.min_fraction * self.board.n_points:
-                return FrameOutcome(i, False, f"{c}: only {len(d.ids)} of {self.board.n_points} board points seen",
-                                    "partial")
+            short = self._enough_points(c, d, i)
+            if short is not None:
+                return short
         maybe = tuple(view_features(dets[c], self.board) for c in dets)
         if any(f is None for f in maybe):
             return FrameOutcome(i, False, "the board's outer corners are not all seen", "partial")
@@ -300,38 +415,68 @@ class Capture:
         motion = None if any(m is None for m in motions) else max(m for m in motions if m is not None)
         if forced:
             self._keep_requested = False
-            return self._keep(frames, feats, motion, "kept on request")
+            return self._keep(frames, dets, feats, motion, "kept on request")
         for c, d in dets.items():
-            # values far beyond any blur are OpenCV's "could not be measured", not a verdict
-            if d.sharpness_px is not None and rule.max_sharpness_px < d.sharpness_px < 100.0:
-                return FrameOutcome(i, False, f"{c}: blurred (edge width {d.sharpness_px:.1f} px > "
-                                    f"{rule.max_sharpness_px:g})", "blurred", feats, motion)
+            why = blur_reason(edge_widths(frames[c].image, d, self.board), ImageSize.of(frames[c].image), rule)
+            if why is not None:
+                return FrameOutcome(i, False, f"{c}: {why}", "blurred", feats, motion)
+        if o.stills:
+            return self._judge_still(frames, dets, feats)
         if motion is None:
             return FrameOutcome(i, False, "not known to be still yet (no board in the previous frame)", "moving",
                                 feats, motion)
         if motion > rule.max_motion_px:
             return FrameOutcome(i, False, f"moving ({motion:.1f} px per frame > {rule.max_motion_px:g})", "moving",
                                 feats, motion)
-        if not self._features:
-            return self._keep(frames, feats, motion, "new: the first view")
-        dist = [max(f.distance(k) for f, k in zip(feats, kept)) for kept in self._features]
-        j = int(np.argmin(dist))
-        if dist[j] > rule.min_distance:
-            return self._keep(frames, feats, motion, f"new: {dist[j]:.2f} from the nearest kept view "
-                              f"(> {rule.min_distance:g})")
-        if rule.use_coverage:
-            reached = {c for kept in self._features for c in kept[0].cells}
-            fresh = set(feats[0].cells) - reached
-            if fresh:
-                return self._keep(frames, feats, motion, f"new: reaches {len(fresh)} image cell(s) no kept view reached")
-        return FrameOutcome(i, False, f"not new: {dist[j]:.2f} from kept view {self.session.views[j].index} "
-                            f"(≤ {rule.min_distance:g})", "not-new", feats, motion)
+        if o.guide:
+            if self._guide is None:
+                self._start_guide(ImageSize.of(frames[self.session.cameras[0]].image))
+            s = self.suggestion
+            if s is None:
+                return FrameOutcome(i, False, "planning the next pose", "not-new", feats, motion)
+            far = ghost_distance(dets[self.session.cameras[0]], s, self.board)
+            if far <= o.match_tolerance:
+                return self._keep(frames, dets, feats, motion, f"matches the suggested pose ({s.pose.label}; "
+                                  f"{100 * far:.0f} % of the diagonal off)")
+            return FrameOutcome(i, False, f"not the suggested pose yet: {100 * far:.0f} % of the diagonal from its "
+                                f"outline (≤ {100 * o.match_tolerance:.0f} % keeps it)", "not-new", feats, motion)
+        new, reason = novelty(feats, self._features, rule, [v.index for v in self.session.views])
+        if new:
+            return self._keep(frames, dets, feats, motion, reason)
+        return FrameOutcome(i, False, reason, "not-new", feats, motion)
 
-    def _keep(self, frames, feats, motion, reason) -> FrameOutcome:
+    def _judge_still(self, frames, dets: dict[str, Detection], feats) -> FrameOutcome:
+        """A photo is new unless its board pose repeats a kept photo's (in every camera)."""
+        first = frames[self.session.cameras[0]]
+        tol = self.options.rule.same_pose_px
+        for view, kept in zip(self.session.views, self._kept_view_dets()):
+            if kept is not None and all(_same_pose(dets[c], kept[c], tol) for c in dets):
+                return FrameOutcome(first.index, False, f"the same board pose as kept view {view.index} "
+                                    f"(corners within {tol:g} px): a copy adds nothing", "not-new", feats)
+        return self._keep(frames, dets, feats, None, "new: a board pose no kept photo shows")
+
+    def _kept_view_dets(self) -> list[dict[str, Detection] | None]:
+        """The detections of the kept views (read back from the session for views kept before a resume)."""
+        views = self.session.views
+        for k, v in enumerate(views):
+            if self._kept_dets[k] is None:
+                dets = {}
+                for c, rel in v.files.items():
+                    r = read_image(self.session.folder / rel)
+                    if r.image is not None:
+                        dets[c] = detect_board(r.image, self.board, options=self.options.detect).replace(
+                            name=str(self.session.folder / rel))
+                self._kept_dets[k] = dets if len(dets) == len(v.files) else None
+        return self._kept_dets
+
+    def _keep(self, frames, dets, feats, motion, reason) -> FrameOutcome:
         first = frames[self.session.cameras[0]]
         view = self.session.add({c: f.image for c, f in frames.items()}, frame=first.index, time_s=first.timestamp_s,
                                 reason=reason, features=feats)
         self._features.append(feats)
+        self._kept_dets.append({c: d.replace(name=str(self.session.folder / view.files[c])) for c, d in dets.items()})
+        if self._guide is not None and len(self.session) < self.options.first:
+            self._suggestion = self._guide.start(len(self.session))
         return FrameOutcome(first.index, True, reason, "kept", feats, motion, view.index)
 
     def _watch(self, first: Frame, dets: dict[str, Detection]) -> None:
@@ -352,13 +497,13 @@ class Capture:
         n = len(self.session)
         o = self.options
         with self._lock:
-            if n < o.min_views or (self._asked_at >= 0 and n - self._asked_at < o.calibrate_every):
+            if n < o.first or (self._asked_at >= 0 and n - self._asked_at < o.every):
                 return
             self._asked_at = n
         self.calibrate_soon()
 
     def calibrate_soon(self) -> None:
-        """Start the running calibration in the worker thread; returns at once.
+        """Start the running calibration (and the plan of the next pose) in the worker thread; returns at once.
 
         Only one calibration runs at a time: asked while one runs, another runs after it
         (on the views kept by then), so the latest result always catches up. The frame
@@ -415,23 +560,43 @@ class Capture:
                 raise CalibrationError(f"the running calibration did not finish in {timeout_s:g} s") from None
 
     def calibrate_now(self) -> MonoCalibration | None:
-        """Calibrate the first camera from the kept views, in this thread (None when it cannot be done yet)."""
+        """Calibrate the first camera from the kept views, in this thread, then plan the next pose (None when
+        it cannot be done yet)."""
+        cam = self.session.cameras[0]
         with self._lock:
-            paths = self.session.image_paths(self.session.cameras[0])
-            n = len(paths)
             generation = self._generation
-        dets = []
-        for p in paths:
-            r = read_image(p)
-            if r.image is not None:
-                dets.append(detect_board(r.image, self.board, options=self.options.detect).replace(name=str(p)))
+            kept = list(zip(self.session.views, self._kept_view_dets()))
+            n = len(kept)
+        dets = [d[cam] for _, d in kept if d is not None]
         try:
             calib = calibrate_camera(dets, self.board, options=self.options.calibration)
         except (CalibrationError, InputError):
-            return None
+            calib = None
+        influence = {v.name: v.growth for v in view_influence(calib)} if calib is not None else {}
         with self._lock:
-            self._calib, self._calib_at, self._calib_generation = calib, n, generation
+            avoid = [c for c, at in self._avoid if n - at < 3]
+        plan = self._guide.plan(calib, n, avoid=avoid) if self._guide is not None else None
+        with self._lock:
+            if generation != self._generation:
+                return calib  # a view was dropped meanwhile: the pending run redoes it
+            if calib is not None:
+                self._calib, self._calib_generation, self._influence = calib, generation, influence
+                self._solves += 1
+            if plan is not None and len(self.session) == n:
+                self._suggestion = plan
         return calib
+
+    def _views_status(self) -> tuple[dict, ...]:
+        calib = self._calib
+        rms = {v.name: v.rms_px for v in calib.views} if calib is not None else {}
+        cam = self.session.cameras[0]
+        out = []
+        for v in self.session.views:
+            name = str(self.session.folder / v.files[cam])
+            g = self._influence.get(name)
+            out.append({"index": v.index, "files": dict(v.files), "reason": v.reason, "rms_px": rms.get(name),
+                        "influence": None if g is None or not math.isfinite(g) else round(g, 4)})
+        return tuple(out)
 
     def status(self) -> CaptureStatus:
         with self._lock:
@@ -441,16 +606,49 @@ class Capture:
             if calib is not None:
                 t = target or Target(std_px=1.0)
                 unc = t.measure(calib)
-                unit = "px" if t.depth_error_m is None else "m"
+                unit = t.unit
                 # the latest finished result decides (views kept since only add to it), unless a
                 # view it used was dropped since
                 done = target is not None and unc <= target.limit and calib.verdict.value != "poor" \
                     and self._calib_generation == self._generation
+            sug = None
+            s = self.suggestion
+            if s is not None:
+                live = self.latest.get(self.session.cameras[0], (None, None))[1]
+                sug = s.to_dict(self.board, live if live is not None and live.found else None)
+                far = ghost_distance(live, s, self.board) if live is not None and live.found else math.inf
+                sug["distance"] = round(far, 4) if math.isfinite(far) else None
+                sug["matches"] = bool(far <= self.options.match_tolerance)
+            umap = None
+            if calib is not None and calib.uncertainty is not None:
+                u = calib.uncertainty
+                umap = {"sigma_px": [[None if not math.isfinite(x) else round(float(x), 4) for x in row]
+                                     for row in u.sigma_px], "worst_px": _finite(u.worst_px), "p95_px": _finite(u.p95_px),
+                        "version": self._solves}
             return CaptureStatus(frames=self._frames, kept=len(self.session), coverage=coverage_of(firsts),
-                                 advice=advice(firsts), last=self._last,
-                                 verdict=calib.verdict.value if calib else None, uncertainty=unc, uncertainty_unit=unit,
-                                 done=done, warning=self._warning,
-                                 target=target.describe() if target else None, calibrating=self._running)
+                                 advice=sug["words"] if sug is not None else advice(firsts),
+                                 last=self._last, verdict=calib.verdict.value if calib else None, uncertainty=unc,
+                                 uncertainty_unit=unit, done=done, warning=self._warning,
+                                 target=target.describe() if target else None, calibrating=self._running,
+                                 suggestion=sug, views=self._views_status(), map=umap,
+                                 limit=target.limit if target is not None else None)
+
+    def corners_seen(self, camera: str) -> np.ndarray:
+        """(N, 2): every corner of the kept views in one camera, pixels (the page's coverage overlay)."""
+        with self._lock:
+            dets = [d[camera] for d in self._kept_dets if d is not None and camera in d]
+        return np.concatenate([d.corners_px for d in dets]) if dets else np.zeros((0, 2))
+
+
+def _finite(x: float) -> float | None:
+    return round(float(x), 4) if math.isfinite(x) else None
+
+
+def _same_pose(a: Detection, b: Detection, tolerance_px: float) -> bool:
+    """Two detections show one board pose: their common corners (half of the smaller view, 4 at least) lie
+    within ``tolerance_px`` RMS (``calibration.view_groups``' rule)."""
+    groups = same_pose_groups([a.corners_px, b.corners_px], [a.ids, b.ids], tolerance_px=tolerance_px)
+    return bool(groups[0] == groups[1])
 
 
 def run_capture(capture: Capture, read: Callable[[], dict[str, Frame] | None], *,

@@ -158,6 +158,9 @@ def _fisheye_once(objs, imgs, size, K0, D0, flags):
     rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
         [o.reshape(-1, 1, 3).astype(np.float64) for o in objs], [i.reshape(-1, 1, 2).astype(np.float64) for i in imgs],
         size.cv, K0, D0, flags=flags, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12))
+    if not (np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0):  # diverged (seen with 3 views): no solution
+        raise cv2.error("the fisheye solver diverged to a focal length of "
+                        f"{float(K[0, 0]):.4g} x {float(K[1, 1]):.4g} px")
     poses = [Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs)]
     return _Fit(np.asarray(K, dtype=np.float64), np.asarray(D, dtype=np.float64).reshape(4), poses, float(rms))
 
@@ -192,6 +195,22 @@ def _solve_fisheye(objs, imgs, size: ImageSize, init: _Fit | None, *, fix_princi
             best = fit
         if best is not None and best.rms_px < 1.0:
             break
+    if (best is None or best.rms_px >= 1.0) and len(objs) > 3 and init is None:
+        # Boards near the rim of a wide fisheye make OpenCV's per-iteration re-posing (its homography
+        # start) fail from every guess: solve the views nearest the image centre first, then all of
+        # them from that solution with the poses started once.
+        centre = np.array([(size.width - 1) / 2, (size.height - 1) / 2])
+        reach = [float(np.max(np.linalg.norm(i.reshape(-1, 2) - centre, axis=1))) for i in imgs]
+        near = np.argsort(reach)[: max(3, len(objs) // 2)]
+        try:
+            inner = _solve_fisheye([objs[k] for k in near], [imgs[k] for k in near], size, None,
+                                   fix_principal_point=fix_principal_point)
+            fit = _fisheye_once(objs, imgs, size, inner.K.copy(), inner.dist.copy().reshape(4, 1),
+                                flags & ~cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC)
+            if np.isfinite(fit.rms_px) and (best is None or fit.rms_px < best.rms_px):
+                best = fit
+        except (cv2.error, CalibrationError) as exc:
+            last_error = exc  # type: ignore[assignment]  # reported below as OpenCV's or ours
     if best is None:
         raise CalibrationError(
             "the fisheye solver did not converge from any starting focal length "

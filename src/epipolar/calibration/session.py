@@ -303,7 +303,16 @@ class Session:
         with self._lock:
             if not self._m["views"]:
                 return None
-            d = self._m["views"][-1]
+            return self.drop(int(self._m["views"][-1]["index"]))
+
+    def drop(self, index: int) -> KeptView | None:
+        """Drop the kept view with this index (``KeptView.index``): its images move to ``dropped/``, the
+        manifest lists it there. None when no kept view has that index."""
+        with self._lock:
+            at = [k for k, v in enumerate(self._m["views"]) if int(v["index"]) == int(index)]
+            if not at:
+                return None
+            d = self._m["views"][at[0]]
             moved = {}
             for cam, rel in d["files"].items():
                 src, dst = self.folder / rel, self.folder / "dropped" / rel
@@ -311,7 +320,7 @@ class Session:
                 if src.exists():
                     src.replace(dst)
                 moved[cam] = f"dropped/{rel}"
-            self._m["views"].pop()
+            self._m["views"].pop(at[0])
             self._m["dropped"].append({**d, "files": moved})
             self._save()
             return KeptView.from_dict(d)

@@ -37,6 +37,7 @@ from epipolar.targets.points3d import PointTarget
 
 __all__ = [
     "board_frame_motion", "covariance_after_rotation", "covariance_from_points", "covariance_of", "free_parameters",
+    "view_jacobian",
     "parameter_names",
     "projection_covariance", "projection_jacobian", "projection_uncertainty", "uncertainty_map",
     "worst_direction",
@@ -81,7 +82,7 @@ def _skew(p: np.ndarray) -> np.ndarray:
     return out
 
 
-def _jacobian(camera: CameraModel, points: np.ndarray, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def view_jacobian(camera: CameraModel, points: np.ndarray, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixels (N, 2), d pixels / d intrinsics (2N, n_int) and d pixels / d (ω, τ) (2N, 6).
 
     (ω, τ) is a small motion applied on the left, in the camera frame: ``p_cam + ω × p_cam + τ``.
@@ -200,7 +201,7 @@ def covariance_from_points(
     for obj, img, pose in zip(objs, imgs, poses):
         obj = np.asarray(obj, dtype=np.float64).reshape(-1, 3)
         img = np.asarray(img, dtype=np.float64).reshape(-1, 2)
-        px, J_int, J_left = _jacobian(camera, obj, pose)
+        px, J_int, J_left = view_jacobian(camera, obj, pose)
         Jf = J_int @ P
         # the intrinsics' columns less what the view's own pose explains: stacked, their normal
         # matrix is the Schur complement of the poses, and its inverse from an SVD stays
@@ -324,7 +325,7 @@ def projection_jacobian(camera: CameraModel, pixels, *, distance_m: float | None
         q = px[start : start + _CHUNK]
         rays = camera.unproject(q)
         pts = rays * (d if d is not None else 1.0)
-        back, J_int, J_left = _jacobian(camera, pts, Pose.identity())
+        back, J_int, J_left = view_jacobian(camera, pts, Pose.identity())
         good = np.all(np.isfinite(back), axis=1) & (np.linalg.norm(back - q, axis=1) <= _ROUND_TRIP_PX)
         J = np.concatenate([J_int, J_left], axis=1).reshape(len(q), 2, n_int + 6)
         if d is None:
@@ -541,7 +542,7 @@ def board_frame_motion(calibration: MonoCalibration, cam_from_board_other: Seque
         rel = pose @ other.inverse()
         eps.append(np.concatenate([rel.rvec.reshape(3), rel.t]))
         if method is FrameMethod.CROSS_REPROJECTION:
-            _, _, J_left = _jacobian(calibration.camera, obj, pose)
+            _, _, J_left = view_jacobian(calibration.camera, obj, pose)
             weights.append(J_left.T @ J_left)
         else:
             weights.append(np.eye(6))

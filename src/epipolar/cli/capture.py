@@ -10,13 +10,13 @@ from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
 from epipolar.calibration.capture_rules import Target
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
-from epipolar.cli._common import BOARD, QUIET, SourceCommand, console, err_console, guard_outputs
+from epipolar.cli._common import BOARD, LENGTH, QUIET, SourceCommand, console, err_console, guard_outputs
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
-from epipolar.io.camera_file import save_camera
+from epipolar.io.camera_file import load_camera, save_camera
 from epipolar.io.rig_file import save_rig
-from epipolar.sources.frames import CameraSettings, open_source
+from epipolar.sources.frames import CameraSettings, ImageFilesSource, is_device_spec, open_source
 from epipolar.sources.live import single_reader, stereo_reader
 from epipolar.sources.stereo import SideBySideSource, StereoSource
 
@@ -41,8 +41,13 @@ def _progress_line(capture: Capture, out) -> str:
 
     unc = "–" if s.uncertainty is None else (f"{s.uncertainty:.2f} px" if s.uncertainty_unit == "px"
                                             else f"{100 * s.uncertainty:.2f} cm")
-    return (f"frame {out.index:5d}  kept {s.kept:3d}  X {bar(c.x)} Y {bar(c.y)} size {bar(c.size)} tilt {bar(c.tilt)}"
+    if s.limit is not None and s.uncertainty is not None:
+        unc += f" (target {s.limit:g})" if s.uncertainty_unit == "px" else f" (target {100 * s.limit:g} cm)"
+    line = (f"frame {out.index:5d}  kept {s.kept:3d}  X {bar(c.x)} Y {bar(c.y)} size {bar(c.size)} tilt {bar(c.tilt)}"
             f"  verdict {s.verdict or '–'}  ± {unc}  | {out.reason}")
+    if s.suggestion is not None:
+        line += f"\n    next: {s.suggestion['words']}"
+    return line
 
 
 def calibrate_session(session: Session, *, progress=None):
@@ -62,17 +67,29 @@ def calibrate_session(session: Session, *, progress=None):
 
 @click.command(cls=SourceCommand, quote=("--camera", "--left", "--right", "--sbs"))
 @click.option("--board", "board", type=BOARD, default=None, help="Board spec (chessboard:9x6:25mm counts INNER corners).")
-@click.option("--camera", "camera", default=None, help="One camera: device index, video file or image folder.")
+@click.option("--camera", "camera", default=None,
+              help="One camera: device index, video file, or a folder or glob of photos (each judged on its own).")
 @click.option("--left", "left", default=None, help="Stereo: the left camera (index, video or folder).")
 @click.option("--right", "right", default=None, help="Stereo: the right camera.")
 @click.option("--sbs", "sbs", default=None,
               help="Stereo from one device or video whose frames hold both views side by side (left view on the left).")
-@click.option("-o", "--output", "output", type=click.Path(file_okay=False), default=None, help="Session folder to create.")
+@click.option("-o", "--output", "output", type=click.Path(allow_dash=False), default=None,
+              help="Session folder to create (with --simulate: the camera or rig file to write).")
 @click.option("--resume", "resume", type=click.Path(file_okay=False), default=None, help="Continue this session folder.")
-@click.option("--target", "target", type=TargetType(), default=None,
+@click.option("--target", "target_text", default=None, metavar="TARGET",
               help="Stop when met: intrinsics std (0.2px), depth error at a range (1cm@2m), or projection "
                    "uncertainty over a share of the image (0.2px@95%).")
+@click.option("--distance", "distance_m", type=LENGTH, default=None,
+              help="With a projection target: of points at this distance (default: at infinity).")
+@click.option("--guide", type=click.Choice(["auto", "on", "off"]), default="auto", show_default=True,
+              help="Suggest the next pose (a ghost outline and words) and keep the frame when the board matches it; "
+                   "off: keep any still, new view (ROS's rule). auto: on for a camera device and --simulate.")
 @click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Stop after this many frames.")
+@click.option("--simulate", "simulate", type=click.Path(dir_okay=False, exists=True), default=None, metavar="TRUTH",
+              help="Simulate the session against this camera (or rig) file: a person holds the board where told "
+                   "(with a hand's error), or as an unguided person does with --guide off.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="With --simulate: the seed.")
+@click.option("--json", "as_json", is_flag=True, help="With --simulate: print one JSON line with the result.")
 @click.option("--ui", is_flag=True, help="Serve the live view as a local web page.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="Address of the page (loopback unless asked).")
 @click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True)
@@ -82,23 +99,38 @@ def calibrate_session(session: Session, *, progress=None):
 @click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=None, help="Ask devices for this frame rate.")
 @click.option("--no-calibrate", is_flag=True, help="Only capture; calibrate later with `epipolar calibrate SESSION`.")
 @QUIET
-def capture(board, camera, left, right, sbs, output, resume, target, max_frames, ui, host, port, allow_remote,
-            width_px, height_px, fps, no_calibrate, quiet) -> int:
-    """Capture calibration views live, keeping only still, sharp, new ones, into a session folder.
+def capture(board, camera, left, right, sbs, output, resume, target_text, distance_m, guide, max_frames, simulate, seed,
+            as_json, ui, host, port, allow_remote, width_px, height_px, fps, no_calibrate, quiet) -> int:
+    """Capture calibration views, keeping only still, sharp, new ones, into a session folder.
 
-    The board's position, size and tilt are compared with every kept view; a frame is
-    kept when it is far enough from all of them (docs/capture.md). Kept images are written
-    as they are taken, so Ctrl-C or an unplugged camera loses nothing. At the end (target
-    met, end of a video, Ctrl-C, or Finish on the page) the session is calibrated.
+    A live camera is guided: after each kept view the calibration is solved and the pose
+    that most lowers the --target figure is shown as a ghost outline on the live image and in
+    words; when the board matches it and is still, the frame is kept by itself. A folder of
+    photos is judged photo by photo (sharp, board found, not a copy of a kept pose). Kept
+    images are written as they are taken, so Ctrl-C or an unplugged camera loses nothing. At
+    the end (target met, end of a video, Ctrl-C, or Finish on the page) the session is
+    calibrated (docs/capture.md).
 
     \b
     Examples:
-      epipolar capture --board chessboard:9x6:25mm --camera 0 -o session/ --target 0.3px
-      epipolar capture --board chessboard:9x6:25mm --left 0 --right 1 -o rig-session/ --ui
-      epipolar capture --board chessboard:9x6:25mm --sbs 0 -o rig-session/
+      epipolar capture --board chessboard:9x6:25mm --camera 0 -o session/ --target 0.3px@95% --ui
+      epipolar capture --board chessboard:9x6:25mm --camera photos/ -o session/
+      epipolar capture --board chessboard:9x6:25mm --left 0 --right 1 -o rig-session/ --target 1cm@2m
       epipolar capture --resume session/ --camera 0
-      epipolar calibrate --board chessboard:9x6:25mm -o camera.json session/
+      epipolar capture --simulate camera.json --board chessboard:9x6:25mm --guide on --target 0.3px@95% \\
+          --max-frames 80 --seed 1 -o cam.json --json
     """
+    try:
+        target = Target.parse(target_text, distance_m=distance_m) if target_text is not None else None
+    except InputError as exc:
+        raise click.BadParameter(str(exc), param_hint="--target") from None
+    if distance_m is not None and target is None:
+        raise click.UsageError("--distance goes with a projection --target like 0.3px@95%")
+    if simulate is not None:
+        return _simulate(simulate, board, output, target, guide, max_frames, seed, as_json, quiet,
+                         given=[x for x in (camera, left, right, sbs, resume) if x is not None] or ([True] if ui else []))
+    if as_json:
+        raise click.UsageError("--json goes with --simulate")
     if sum(x is not None for x in (camera, left or right, sbs)) != 1:
         raise click.UsageError("give one of --camera, --left and --right, or --sbs")
     if (left is None) != (right is None):
@@ -124,6 +156,7 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
         check_address(host, port, allow_remote=allow_remote)  # a refused page leaves no session behind
     settings = CameraSettings(width_px, height_px, fps)
     stereo = None
+    source = None
     if camera is not None:
         source = open_source(camera, settings=settings)
         read, closer = single_reader(source), source.close
@@ -147,7 +180,13 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
     except BaseException:
         closer()
         raise
-    cap = Capture(session, options=CaptureOptions(target=target))
+    stills = isinstance(source, ImageFilesSource) if camera is not None else False
+    live = camera is not None and is_device_spec(camera) or (left is not None and is_device_spec(left)) or (
+        sbs is not None and is_device_spec(sbs))
+    guided = guide == "on" or (guide == "auto" and live)
+    if guided and stills:
+        raise click.UsageError("--guide on: photos already taken cannot follow a suggestion; leave --guide out")
+    cap = Capture(session, options=CaptureOptions(target=target, guide=guided, stills=stills))
     server = None
     why = "interrupted"
     if ui:
@@ -172,7 +211,7 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
                 warned[0] = s.warning
             if not ui and not quiet:
                 console.print(_progress_line(cap, out), markup=False, highlight=False)
-        why = run_capture(cap, read, max_frames=max_frames, on_frame=show)
+        why = run_capture(cap, read, max_frames=max_frames, on_frame=show, stop_when_done=not stills)
         if ui and why in ("end", "max-frames", "device"):
             console.print("the source has no more frames; press Finish on the page (or Ctrl-C)")
             while not cap.finished:
@@ -207,6 +246,56 @@ def capture(board, camera, left, right, sbs, output, resume, target, max_frames,
         console.print(f"continue with: epipolar capture --resume {session.folder} ...")
         return 1
     console.print(f"calibrated: verdict {result.verdict.value}; wrote {path}")
+    return 0
+
+
+def _simulate(truth_path: str, board, output: str | None, target, guide: str, max_frames: int | None, seed: int,
+              as_json: bool, quiet: bool, *, given: list) -> int:
+    """``capture --simulate``: a session against a known camera or rig, the result written and said."""
+    import json
+    import math
+
+    from epipolar.apps.capture_sim import SimulationOptions, simulate_capture
+    from epipolar.io.camera_source import file_kind
+    from epipolar.io.rig_file import load_rig
+
+    if given:
+        raise click.UsageError("--simulate makes its own views: give no --camera, --left, --right, --sbs, --resume "
+                               "or --ui")
+    if board is None:
+        raise click.UsageError("--simulate needs --board")
+    if output is None:
+        raise click.UsageError("--simulate needs -o CAMERA.json (the calibrated camera is written there)")
+    guard_outputs(text_outputs=[output], inputs=[truth_path])
+    if file_kind(truth_path) == "rig":
+        from epipolar.apps.capture_sim_rig import simulate_rig_capture
+
+        return simulate_rig_capture(load_rig(truth_path), board, output, target=target, guide=guide != "off",
+                                    max_frames=max_frames, seed=seed, as_json=as_json, quiet=quiet)
+    truth = load_camera(truth_path)
+    options = SimulationOptions(guide=guide != "off", seed=seed, max_frames=max_frames or 80,
+                                **({"target": target} if target is not None else {}))
+
+    def say(frame: int, views: int, figure: float) -> None:
+        if not quiet and not as_json:
+            console.print(f"frame {frame:3d}  kept {views:3d}  {options.target.format(figure if math.isfinite(figure) else None)}"
+                          f" (target {options.target.format(options.target.limit)})", markup=False, highlight=False)
+
+    result = simulate_capture(truth, board, options=options, progress=say)
+    if result.calibration is not None:
+        save_camera(output, result.calibration)
+    line = {**result.to_dict(), "guide": options.guide, "seed": seed, "target": options.target.describe(),
+            "output": output if result.calibration is not None else None}
+    if as_json:
+        click.echo(json.dumps(line))
+    elif not quiet:
+        met = "met" if result.target_met else "not met"
+        console.print(f"{result.views} views kept in {result.frames} frames; target {met} "
+                      f"({options.target.format(result.figure)}); predicted worst {result.predicted_worst_px:.2f} px, "
+                      f"actual worst {result.actual_worst_px:.2f} px; wrote {output}", markup=False, highlight=False)
+    if result.calibration is None:
+        err_console.print("not calibrated: fewer than three views were kept", markup=False, highlight=False)
+        return 1
     return 0
 
 

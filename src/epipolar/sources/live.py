@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.sources.frames import DeviceStoppedError, Frame, Source
+from epipolar.sources.frames import DeviceStoppedError, Frame, ImageFilesSource, Source
 from epipolar.sources.stereo import SideBySideSource, StereoSource
 
 __all__ = ["FrameReader", "single_reader", "stereo_reader"]
@@ -71,6 +71,9 @@ class FrameReader:
 
 
 def _end_message(sources) -> str:
+    if all(isinstance(s, ImageFilesSource) for s in sources):
+        n = len(sources[0].paths)
+        return f"all {n} photo{'' if n == 1 else 's'} judged"
     if all(isinstance(s.target, str) for s in sources):
         return "the video ended" if len(sources) == 1 else "the videos ended"
     return "the source has no more frames"

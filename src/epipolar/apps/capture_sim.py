@@ -1,0 +1,343 @@
+"""Guided capture, simulated: a person holds a board in front of a known camera, with or without
+guidance, until the target is met; the written camera is then checked against the truth.
+
+The synthetic world projects the board through the truth camera (its image size and lens,
+``synth.board_corners_px``) with Gaussian corner noise (0.1 px per coordinate by default). Each
+frame is one pose the person holds still:
+
+- **guide on**: the person matches the ghost outline of the suggested pose
+  (:class:`~epipolar.calibration.capture_guide.Guide`), which is drawn with the running
+  calibration; the pose held is the one whose true image is that outline (solved through the
+  truth), off by the hand's error: about 5 % of the field across the image and 5 % of the
+  distance in depth, and a tilt of about 5° about a random axis in the board's plane. The view
+  is kept when the live board is as near the ghost as the live capture asks
+  (``capture_guide.MATCH_TOLERANCE``); else the person holds it again (a frame is spent).
+- **guide off**: poses like an unguided person's, with ROS-style bars as the only feedback: the
+  whole board in view with its centre anywhere it can be (drawn over 10-90 % of the image's width
+  and height, and drawn again until the whole sheet is in view), up to 45° of tilt
+  in any direction, rolled up to 20°, at distances where it spans 25-70 % of the width; kept
+  by ROS's novelty rule (``capture_rules.novelty``), as the live capture keeps them.
+
+After each kept view a running solve (:func:`~epipolar.calibration.capture_guide.quick_solve`)
+gives the predicted figure; once it reaches the target, the full calibration
+(:func:`~epipolar.calibration.mono.calibrate_camera`, what ``calibrate`` runs) decides, and its
+verdict and figure are the ones reported and written.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from epipolar.calibration.capture_guide import MATCH_TOLERANCE, Guide, QuickSolve, Suggestion, ghost_distance, quick_solve
+from epipolar.calibration.capture_poses import SPAN_FAR, SPAN_NEAR, in_view, outline_px, place_board, sheet_outline
+from epipolar.calibration.capture_rules import KeepRule, Target, novelty, view_features
+from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.types import CalibrationOptions, MonoCalibration
+from epipolar.calibration.uncertainty import board_frame_motion
+from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, cell_centres
+from epipolar.core.camera import CameraModel, LensModel
+from epipolar.core.checks import check_int
+from epipolar.core.errors import CalibrationError, InputError
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.detection.types import Detection, DetectionStatus
+from epipolar.synth.boards import board_corners_px
+from epipolar.targets.board import Board
+
+__all__ = ["SimulationOptions", "SimulationResult", "actual_projection_error", "simulate_capture"]
+
+_TRIES = 3  # holds of one suggestion before the person skips it
+_FORGET = 3  # kept views after which a skipped place may be proposed again (the estimate has moved)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationOptions:
+    """How the simulated person and capture behave.
+
+    Attributes
+    ----------
+    guide : bool
+    target : Target
+    max_frames : int
+        Poses held (kept or not) before giving up.
+    seed : int
+    noise_px : float
+        Corner noise, one standard deviation per coordinate.
+    hand_field : float
+        The hand's position error: the board's direction off by this fraction of the horizontal field of
+        view (one standard deviation about each image axis), its distance by this fraction.
+    hand_tilt_deg : float
+        The hand's tilt error, one standard deviation, about a random axis in the board's plane.
+    match_tolerance : float
+        How near the live board must be to the ghost for the view to be kept (``capture_guide.ghost_distance``).
+    unguided_tilt_deg : float
+        Largest tilt of the unguided person.
+    rule : KeepRule
+        The novelty rule of the unguided arm.
+    """
+
+    guide: bool = True
+    target: Target = field(default_factory=lambda: Target(projection_px=0.3, image_fraction=0.95))
+    max_frames: int = 80
+    seed: int = 0
+    noise_px: float = 0.1
+    hand_field: float = 0.05
+    hand_tilt_deg: float = 5.0
+    match_tolerance: float = MATCH_TOLERANCE
+    unguided_tilt_deg: float = 45.0
+    rule: KeepRule = field(default_factory=KeepRule)
+
+    def __post_init__(self) -> None:
+        check_int(self.max_frames, "max_frames", low=1, high=100000)
+        check_int(self.seed, "seed", low=0)
+        for name in ("noise_px", "hand_field", "hand_tilt_deg", "match_tolerance", "unguided_tilt_deg"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(f"SimulationOptions.{name}: expected a number of at least 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """What a simulated capture ended with.
+
+    Attributes
+    ----------
+    views : int
+        Views kept.
+    frames : int
+        Poses held.
+    target_met : bool
+        By the final calibration (its figure and a verdict that is not poor).
+    figure : float
+        The target's figure of the final calibration (inf when none).
+    calibration : MonoCalibration or None
+    predicted_worst_px, actual_worst_px : float
+        The written camera's worst projection σ over its 16x12 map, and its actual worst
+        projection error against the truth over the same cells (after the rigid motion its board
+        poses imply against the true ones; at infinity).
+    history : tuple of (int, int, float)
+        (frame, views, running figure) after each kept view.
+    """
+
+    views: int
+    frames: int
+    target_met: bool
+    figure: float
+    calibration: MonoCalibration | None
+    predicted_worst_px: float
+    actual_worst_px: float
+    history: tuple[tuple[int, int, float], ...]
+
+    def to_dict(self) -> dict:
+        def num(x: float) -> float | None:
+            return round(float(x), 5) if math.isfinite(x) else None
+
+        c = self.calibration
+        return {"views": self.views, "frames": self.frames, "target_met": self.target_met, "figure": num(self.figure),
+                "verdict": c.verdict.value if c is not None else None,
+                "predicted_worst_px": num(self.predicted_worst_px), "actual_worst_px": num(self.actual_worst_px),
+                "ratio": num(self.actual_worst_px / self.predicted_worst_px) if self.predicted_worst_px > 0 else None}
+
+
+class _World:
+    """The truth camera, the board and the person's hands."""
+
+    def __init__(self, truth: CameraModel, board: Board, options: SimulationOptions) -> None:
+        self.truth, self.board, self.o = truth, board, options
+        self.rng = np.random.default_rng(options.seed)
+        x0, y0, x1, y1 = board.extent_m()
+        self.centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+
+    def observe(self, pose: Pose, name: str) -> Detection | None:
+        ids, px = board_corners_px(self.truth, self.board, pose)
+        if len(ids) < self.board.n_points:
+            return None
+        noisy = px + self.rng.normal(0.0, self.o.noise_px, px.shape)
+        return Detection(name=name, status=DetectionStatus.FOUND, image_size=self.truth.image_size,
+                         corners_px=noisy, ids=ids)
+
+    def matching(self, suggestion: Suggestion) -> Pose | None:
+        """The pose whose true image is the ghost: the outline solved through the truth camera."""
+        sheet = sheet_outline(self.board)
+        ghost = outline_px(suggestion.camera, self.board, suggestion.pose.cam_from_board)
+        t = self.truth
+        try:
+            if t.model is LensModel.FISHEYE:
+                ok, rvec, tvec = cv2.fisheye.solvePnP(sheet.reshape(-1, 1, 3), ghost.reshape(-1, 1, 2), t.K,
+                                                      t.dist.reshape(4, 1))
+            else:
+                ok, rvec, tvec = cv2.solvePnP(sheet, ghost, t.K, t.dist)
+        except cv2.error:
+            return None
+        if not ok or not np.all(np.isfinite(tvec)) or float(tvec.ravel()[2]) <= 0:
+            return None
+        return Pose.from_rvec_tvec(rvec, tvec)
+
+    def hand(self, pose: Pose) -> Pose:
+        """``pose`` as a hand holds it: its direction off by 5 % of the field of view (about each image axis),
+        its distance by 5 %, and its tilt by 5° about a random axis in the board's plane."""
+        rng, o, t = self.rng, self.o, self.truth
+        centre = pose.apply(self.centre_b[None])[0]
+        w, h = t.image_size.cv
+        rays = t.unproject(np.array([[-0.5, (h - 1) / 2], [w - 0.5, (h - 1) / 2]]))
+        fov = float(np.arccos(np.clip(rays[0] @ rays[1], -1.0, 1.0))) if np.all(np.isfinite(rays)) else math.pi
+        turn = (rotation_about([0.0, 1.0, 0.0], rng.normal(0, o.hand_field * fov))
+                @ rotation_about([1.0, 0.0, 0.0], rng.normal(0, o.hand_field * fov)))
+        moved = turn @ centre * (1.0 + rng.normal(0, o.hand_field))
+        a = rng.uniform(0, 2 * math.pi)
+        axis = pose.R @ np.array([math.cos(a), math.sin(a), 0.0])
+        R = rotation_about(axis, math.radians(rng.normal(0, o.hand_tilt_deg))) @ turn @ pose.R
+        return Pose(R, moved - R @ self.centre_b)
+
+    def unguided(self) -> Pose:
+        rng, o = self.rng, self.o
+        for _ in range(400):
+            centre = (float(rng.uniform(0.1, 0.9)), float(rng.uniform(0.1, 0.9)))
+            span = math.exp(rng.uniform(math.log(SPAN_FAR), math.log(SPAN_NEAR)))
+            tilt = o.unguided_tilt_deg * math.sqrt(rng.uniform())
+            hp = place_board(self.truth, self.board, centre, span, tilt, float(rng.uniform(0, 360)))
+            if hp is None:
+                continue
+            roll = rotation_about([0.0, 0.0, 1.0], math.radians(rng.uniform(-20, 20)))
+            pose = hp.cam_from_board
+            R = pose.R @ roll
+            pose = Pose(R, pose.apply(self.centre_b[None])[0] - R @ self.centre_b)
+            if in_view(self.truth, self.board, pose):
+                return pose
+        raise InputError(f"the board ({self.board.describe()}) cannot be held whole in view of this camera")
+
+
+def actual_projection_error(calibration: MonoCalibration, truth: CameraModel, true_poses: list[Pose]) -> np.ndarray:
+    """The written camera's actual projection error against the truth at its map's cells, pixels.
+
+    The calibration's camera frame sits against the true one as its board poses say
+    (``board_frame_motion`` of the used views against their true poses); a direction seen by
+    the truth at a cell's centre, carried by that motion (a rotation, at infinity), is projected
+    through the calibration. NaN where either lens does not see.
+    """
+    motion = board_frame_motion(calibration, true_poses)
+    x, y = cell_centres(truth.image_size, DEFAULT_CELLS)
+    gx, gy = np.meshgrid(x, y)
+    q = np.column_stack([gx.ravel(), gy.ravel()])
+    rays = truth.unproject(q)
+    with np.errstate(invalid="ignore"):
+        seen = np.all(np.isfinite(rays), axis=1) & (rays[:, 2] > 1e-6)
+        seen &= np.linalg.norm(truth.project(np.where(seen[:, None], rays, 1.0)) - q, axis=1) <= 0.01
+        back = calibration.camera.project(np.where(seen[:, None], rays, 1.0) @ motion.R.T)
+    err = np.where(seen, np.linalg.norm(back - q, axis=1), np.nan)
+    return err.reshape(gy.shape)
+
+
+def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOptions = SimulationOptions(),
+                     progress: Callable[[int, int, float], None] | None = None) -> SimulationResult:
+    """Simulate a capture session against a known camera (module docstring).
+
+    Parameters
+    ----------
+    truth : CameraModel
+        Any camera (a camera file's): its image size, model and lens make the synthetic views.
+    board : Board
+    options : SimulationOptions
+    progress : callable, optional
+        Called with (frame, views, running figure) after each kept view.
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    InputError
+        A board that cannot be held whole in view.
+    """
+    o = options
+    world = _World(truth, board, o)
+    target = o.target
+    calib_opts = CalibrationOptions(model=truth.model, holdout_folds=5)
+    guide = Guide(board, truth.image_size, target=target, model=truth.model)
+    dets: list[Detection] = []
+    true_poses: list[Pose] = []
+    kept_features: list = []
+    solve: QuickSolve | None = None
+    full: MonoCalibration | None = None
+    history: list[tuple[int, int, float]] = []
+    frames = misses = 0
+    met = False
+    avoid: list[tuple[tuple[float, float], int]] = []  # places the person could not reach, and when
+    while frames < o.max_frames and not met:
+        frames += 1
+        name = f"view_{frames:04d}"
+        if o.guide:
+            places = [c for c, at in avoid if len(dets) - at < _FORGET]
+            suggestion = guide.plan_from(solve, len(dets), avoid=places) if solve is not None else guide.start(
+                len(dets), full.camera if full is not None else None, avoid=places)
+            matched = world.matching(suggestion)
+            pose = world.hand(matched) if matched is not None else None
+            det = world.observe(pose, name) if pose is not None and in_view(truth, board, pose) else None
+            if pose is None or det is None or ghost_distance(det, suggestion, board) > o.match_tolerance:
+                misses += 1
+                if misses >= _TRIES:  # held three times without a match: the person skips this pose
+                    avoid.append((suggestion.pose.centre, len(dets)))
+                    misses = 0
+                continue
+            misses = 0
+        else:
+            pose = world.unguided()
+            det = world.observe(pose, name)
+            feats = view_features(det, board) if det is not None else None
+            if det is None or feats is None:
+                continue
+            new, _ = novelty((feats,), kept_features, o.rule)
+            if not new:
+                continue
+            kept_features.append((feats,))
+        dets.append(det)
+        true_poses.append(pose)
+        figure = math.inf
+        if len(dets) >= 3:
+            try:
+                if solve is None:  # no running solve to start from: the full calibration gives one
+                    full = calibrate_camera(dets, board, options=calib_opts)
+                    start = full.camera
+                else:
+                    start = solve.camera
+                solve = quick_solve(dets, board, start, options=calib_opts)
+                mj = solve.information.map_jacobian(distance_m=target.distance_m) \
+                    if target.projection_px is not None else None
+                std, sig = solve.information.figures(mj=mj)
+                figure = float(target.predict(std[None], None if sig is None else sig[None], solve.camera.K)[0])
+            except (CalibrationError, InputError, np.linalg.LinAlgError):
+                solve = None
+        if figure <= 1.05 * target.limit:  # the full calibration decides
+            try:
+                full = calibrate_camera(dets, board, options=calib_opts)
+                figure = target.measure(full)
+                met = figure <= target.limit and full.verdict.value != "poor"
+            except CalibrationError:
+                pass
+        history.append((frames, len(dets), figure))
+        if progress is not None:
+            progress(frames, len(dets), figure)
+    final: MonoCalibration | None = None
+    if len(dets) >= 3:
+        try:  # what `calibrate` gives on the kept views: its options, its verdict
+            final = calibrate_camera(dets, board, options=CalibrationOptions(model=truth.model))
+        except CalibrationError:
+            final = None
+    if final is None:
+        return SimulationResult(len(dets), frames, False, math.inf, None, math.nan, math.nan, tuple(history))
+    figure = target.measure(final)
+    predicted = actual = math.nan
+    if final.uncertainty is not None:
+        by_name = dict(zip((d.name for d in dets), true_poses))
+        used_poses = [by_name[v.name] for v in final.used_views]
+        err = actual_projection_error(final, truth, used_poses)
+        seen = np.isfinite(final.uncertainty.sigma_px) & np.isfinite(err)
+        predicted = float(np.max(final.uncertainty.sigma_px[seen])) if seen.any() else math.nan
+        actual = float(np.max(err[seen])) if seen.any() else math.nan
+    return SimulationResult(len(dets), frames, figure <= target.limit and final.verdict.value != "poor", figure,
+                            final, predicted, actual, tuple(history))

@@ -1,0 +1,280 @@
+"""Board poses a person can hold in front of a camera, as guided capture proposes them: the
+candidates, the start sequence, the ghost outline drawn on the live image, the overlap of the
+live board with it, and the pose in words.
+
+A pose is made as a person makes one: the board's centre placed at a point of the image, at a
+distance, facing the camera, then tilted about an axis in its own plane (one edge or corner
+away) by up to about 50°. Only poses whose whole pattern, with its quiet zone, stays in view
+are proposed: a board half out of view cannot be matched against its outline.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.geometry import Pose, rotation_about
+from epipolar.detection.types import Detection
+from epipolar.targets.board import Board, BoardKind
+
+__all__ = [
+    "board_quad", "describe_move", "guess_camera", "HeldPose", "holdable_poses", "in_view", "outline_px", "overlap",
+    "place_board", "quad_px", "sheet_outline", "start_sequence",
+]
+
+#: Widths of the image the board (pattern and quiet zone) spans at the nearest and farthest pose proposed.
+SPAN_NEAR, SPAN_FAR = 0.7, 0.25
+
+_EDGE_WORDS = ["right edge", "bottom-right corner", "bottom edge", "bottom-left corner", "left edge",
+               "top-left corner", "top edge", "top-right corner"]
+
+
+@dataclass(frozen=True)
+class HeldPose:
+    """A board pose as guidance proposes it.
+
+    Attributes
+    ----------
+    cam_from_board : Pose
+        In the frame of the camera estimate it was made with, metres.
+    centre : (float, float)
+        Where the board's centre sits, as a fraction of the image width and height.
+    span : float
+        Width of the image the board spans (pattern and quiet zone), 0..1.
+    tilt_deg : float
+        Angle between the board's normal and the line of sight to its centre.
+    away_deg : float
+        Direction, in the board's plane, of the edge that is turned away (0: its right edge,
+        90: its bottom edge; image-like, y down).
+    label : str
+        What it is for ("start: facing the camera", "next best").
+    """
+
+    cam_from_board: Pose
+    centre: tuple[float, float]
+    span: float
+    tilt_deg: float
+    away_deg: float
+    label: str = ""
+
+
+def _rotation_to(direction: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking +z to the unit vector ``direction``."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, direction)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        return np.eye(3)
+    return rotation_about(axis / s, math.atan2(s, float(direction @ z)))
+
+
+def _sheet_side_m(board: Board) -> float:
+    x0, y0, x1, y1 = board.extent_m()
+    return max(x1 - x0, y1 - y0) + 2 * board.quiet_zone_m
+
+
+def sheet_outline(board: Board, per_side: int = 12) -> np.ndarray:
+    """Points around the pattern and its quiet zone, board frame (the sheet a person holds)."""
+    x0, y0, x1, y1 = board.extent_m()
+    q = board.quiet_zone_m
+    x0, y0, x1, y1 = x0 - q, y0 - q, x1 + q, y1 + q
+    t = np.linspace(0.0, 1.0, per_side, endpoint=False)
+    xs = np.concatenate([x0 + t * (x1 - x0), np.full(per_side, x1), x1 - t * (x1 - x0), np.full(per_side, x0)])
+    ys = np.concatenate([np.full(per_side, y0), y0 + t * (y1 - y0), np.full(per_side, y1), y1 - t * (y1 - y0)])
+    return np.column_stack([xs, ys, np.zeros_like(xs)])
+
+
+def _pattern_corners(board: Board) -> np.ndarray:
+    """The four outermost board points (first row's ends, last row's ends), board frame, in quad order."""
+    if board.kind is BoardKind.CHARUCO:
+        cols, rows = board.cols - 1, board.rows - 1
+    else:
+        cols, rows = board.pattern_size
+    pts = board.points_board
+    return pts[[0, cols - 1, rows * cols - 1, (rows - 1) * cols]]
+
+
+def guess_camera(size: ImageSize, model: LensModel = LensModel.STANDARD) -> CameraModel:
+    """A camera to draw the first outlines with, before any calibration: a 60° lens across the
+    width (pinhole models), or an equidistant fisheye of 180° across the diagonal."""
+    w, h = size.cv
+    if model is LensModel.FISHEYE:
+        f = 0.5 * math.hypot(w, h) / (math.pi / 2)
+        return CameraModel(size, model, np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]]), np.zeros(4))
+    f = 0.5 * w / math.tan(math.radians(30))
+    return CameraModel(size, model, np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]]),
+                       np.zeros(model.n_dist))
+
+
+def place_board(camera: CameraModel, board: Board, centre: tuple[float, float], span: float, tilt_deg: float,
+                away_deg: float, *, label: str = "") -> HeldPose | None:
+    """The pose with the board's centre at ``centre`` (fractions of the image), spanning about ``span`` of
+    its width when facing the camera, then turned by ``tilt_deg`` with its ``away_deg`` edge away.
+
+    Returns None when the centre lies outside the lens's field.
+    """
+    w, h = camera.image_size.cv
+    q = np.array([[centre[0] * w - 0.5, centre[1] * h - 0.5]])
+    ray = camera.unproject(q)[0]
+    if not np.all(np.isfinite(ray)) or ray[2] <= 1e-6:
+        return None
+    # the distance at which the sheet spans `span` of the width, from the focal length near that ray
+    distance = camera.fx * _sheet_side_m(board) / (span * w) * (1.0 if camera.model is not LensModel.FISHEYE else
+                                                                1.0 / max(ray[2], 0.3))
+    x0, y0, x1, y1 = board.extent_m()
+    centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    a = math.radians(away_deg)
+    axis = np.array([math.cos(a + math.pi / 2), math.sin(a + math.pi / 2), 0.0])  # the edge at `away` goes to +z
+    R = _rotation_to(ray / np.linalg.norm(ray)) @ rotation_about(axis, -math.radians(tilt_deg))
+    pose = Pose(R, distance * ray / np.linalg.norm(ray) - R @ centre_b)
+    return HeldPose(pose, (float(centre[0]), float(centre[1])), float(span), float(tilt_deg), float(away_deg) % 360,
+                    label)
+
+
+def _in_view(camera: CameraModel, points_b: np.ndarray, pose: Pose, margin_px: float) -> bool:
+    p = pose.apply(points_b)
+    if np.any(p[:, 2] <= 1e-6):
+        return False
+    px = camera.project(p)
+    w, h = camera.image_size.cv
+    if not np.all(np.isfinite(px)):
+        return False
+    if np.any(px[:, 0] < margin_px - 0.5) or np.any(px[:, 1] < margin_px - 0.5) or \
+            np.any(px[:, 0] > w - 0.5 - margin_px) or np.any(px[:, 1] > h - 0.5 - margin_px):
+        return False
+    if camera.model is LensModel.FISHEYE:  # inside the field the model inverts (round trip)
+        back = camera.project(camera.unproject(px))
+        if not np.all(np.isfinite(back)) or np.max(np.abs(back - px)) > 0.5:
+            return False
+    return True
+
+
+def in_view(camera: CameraModel, board: Board, pose: Pose, *, margin_px: float = 4.0) -> bool:
+    """Whether the whole sheet (pattern and quiet zone) is in view."""
+    return _in_view(camera, sheet_outline(board), pose, margin_px)
+
+
+def holdable_poses(camera: CameraModel, board: Board, *, max_tilt_deg: float = 50.0,
+                   positions: tuple[int, int] = (5, 4), spans: Sequence[float] = (0.6, 0.42, 0.3),
+                   tilts_deg: Sequence[float] = (0.0, 25.0, 45.0), n_away: int = 8) -> list[HeldPose]:
+    """Candidate poses over the whole image: centres on a grid, three distances, tilts up to ``max_tilt_deg``
+    in ``n_away`` directions; only those whose whole sheet stays in view."""
+    out = []
+    us = np.linspace(0.14, 0.86, positions[0])
+    vs = np.linspace(0.14, 0.86, positions[1])
+    outline = sheet_outline(board)
+    margin = 0.03 * camera.image_size.width  # room for the hand's error
+    for span in spans:
+        for v in vs:
+            for u in us:
+                for tilt in tilts_deg:
+                    if tilt > max_tilt_deg:
+                        continue
+                    for k in range(1 if tilt == 0 else n_away):
+                        hp = place_board(camera, board, (float(u), float(v)), span, tilt, 360.0 * k / n_away)
+                        if hp is not None and _in_view(camera, outline, hp.cam_from_board, margin):
+                            out.append(hp)
+    return out
+
+
+def start_sequence(camera: CameraModel, board: Board) -> list[HeldPose]:
+    """The first views, before a calibration exists: facing the camera, tilted about each axis, then
+    two image corners tilted, so the first solve sees the focal length and the distortion."""
+    plan = [((0.5, 0.5), 0.55, 0.0, 0.0, "start: facing the camera, in the middle"),
+            ((0.5, 0.5), 0.5, 40.0, 180.0, "start: tilted, left edge away"),
+            ((0.5, 0.5), 0.5, 40.0, 270.0, "start: tilted, top edge away"),
+            ((0.3, 0.3), 0.35, 30.0, 225.0, "start: near the top-left corner"),
+            ((0.7, 0.7), 0.35, 30.0, 45.0, "start: near the bottom-right corner")]
+    out = []
+    outline = sheet_outline(board)
+    for centre, span, tilt, away, label in plan:
+        for s in (span, 0.8 * span, 0.6 * span, 0.45 * span):  # farther until it fits this lens
+            hp = place_board(camera, board, centre, s, tilt, away, label=label)
+            if hp is not None and _in_view(camera, outline, hp.cam_from_board, 4.0):
+                out.append(hp)
+                break
+    return out
+
+
+def outline_px(camera: CameraModel, board: Board, pose: Pose, *, per_side: int = 12) -> np.ndarray:
+    """The sheet's outline (pattern and quiet zone) in the image, pixels (the ghost)."""
+    return camera.project(pose.apply(sheet_outline(board, per_side)))
+
+
+def quad_px(camera: CameraModel, board: Board, pose: Pose) -> np.ndarray:
+    """(4, 2): the outermost board points in the image, in quad order."""
+    return camera.project(pose.apply(_pattern_corners(board)))
+
+
+def board_quad(det: Detection, board: Board) -> np.ndarray | None:
+    """(4, 2): the outermost board points of a detection; for a partial view, from its homography."""
+    if not det.found or len(det.ids) < 4:
+        return None
+    want = _pattern_corners(board)
+    pts = board.points_board
+    pos = {int(i): p for i, p in zip(det.ids, det.corners_px)}
+    ids = [int(np.flatnonzero(np.all(pts == w, axis=1))[0]) for w in want]
+    if all(i in pos for i in ids):
+        return np.array([pos[i] for i in ids], dtype=np.float64)
+    if len(det.ids) < 6:
+        return None
+    H, _ = cv2.findHomography(pts[det.ids, :2].astype(np.float64), det.corners_px.astype(np.float64))
+    if H is None:
+        return None
+    q = cv2.perspectiveTransform(want[:, :2].reshape(-1, 1, 2).astype(np.float64), H)
+    return q.reshape(4, 2)
+
+
+def overlap(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two quads (their convex hulls), 0..1."""
+    ha = cv2.convexHull(np.asarray(a, dtype=np.float32))
+    hb = cv2.convexHull(np.asarray(b, dtype=np.float32))
+    area_a, area_b = float(cv2.contourArea(ha)), float(cv2.contourArea(hb))
+    if area_a <= 0 or area_b <= 0:
+        return 0.0
+    inter, _ = cv2.intersectConvexConvex(ha, hb)
+    inter = float(inter)
+    return max(0.0, inter / (area_a + area_b - inter))
+
+
+def _place_words(centre: tuple[float, float]) -> str:
+    col = 0 if centre[0] < 0.37 else (2 if centre[0] > 0.63 else 1)
+    row = 0 if centre[1] < 0.37 else (2 if centre[1] > 0.63 else 1)
+    return {(0, 0): "upper left", (1, 0): "top", (2, 0): "upper right", (0, 1): "left", (1, 1): "middle",
+            (2, 1): "right", (0, 2): "lower left", (1, 2): "bottom", (2, 2): "lower right"}[(col, row)]
+
+
+def describe_move(target: HeldPose, camera: CameraModel, board: Board, live: Detection | None = None) -> str:
+    """The pose in words, relative to the live board when there is one.
+
+    "move the board to the lower left, a little closer, and turn its top edge away about 30°".
+    """
+    tilt = round(target.tilt_deg / 5) * 5
+    k = int(round(target.away_deg / 45.0)) % 8
+    turn = "face the camera squarely" if tilt < 10 else f"turn its {_EDGE_WORDS[k]} away about {tilt:.0f}°"
+    place = _place_words(target.centre)
+    quad = board_quad(live, board) if live is not None else None
+    if quad is None:
+        size = "filling about half the view" if target.span >= 0.5 else (
+            "about a third of the view wide" if target.span >= 0.35 else "about a quarter of the view wide")
+        where = "in the middle of the view" if place == "middle" else f"at the {place} of the view"
+        return f"hold the board {where}, {size}, and {turn}"
+    w, h = camera.image_size.cv
+    want = quad_px(camera, board, target.cam_from_board)
+    shift = (want.mean(axis=0) - quad.mean(axis=0)) / np.array([w, h])
+    parts = []
+    if float(np.hypot(*shift)) > 0.08:
+        parts.append(f"move the board to the {place}" if place != "middle" else "move the board to the middle")
+    ratio = math.sqrt(max(cv2.contourArea(want.astype(np.float32)), 1.0) /
+                      max(cv2.contourArea(quad.astype(np.float32)), 1.0))
+    if ratio > 1.15:
+        parts.append("closer" if ratio < 1.6 else "much closer")
+    elif ratio < 0.87:
+        parts.append("farther away" if ratio > 0.6 else "much farther away")
+    parts.append(turn)
+    return ", ".join(parts[:-1]) + (" and " if len(parts) > 1 else "") + parts[-1]
