@@ -33,10 +33,21 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from epipolar.calibration.capture_guide import MATCH_TOLERANCE, Guide, QuickSolve, Suggestion, ghost_distance, quick_solve
+from epipolar.calibration.capture_guide import (
+    MATCH_TOLERANCE,
+    Guide,
+    QuickSolve,
+    RigGuide,
+    Suggestion,
+    ghost_distance,
+    quick_solve,
+)
 from epipolar.calibration.capture_poses import SPAN_FAR, SPAN_NEAR, in_view, outline_px, place_board, sheet_outline
 from epipolar.calibration.capture_rules import KeepRule, Target, novelty, view_features
 from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.rig_information import RigSolve, quick_rig_solve, triangulated_depth_m
+from epipolar.calibration.stereo import calibrate_stereo
+from epipolar.calibration.stereo_types import StereoCalibration, StereoOptions
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
 from epipolar.calibration.uncertainty import board_frame_motion
 from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, cell_centres
@@ -45,10 +56,12 @@ from epipolar.core.checks import check_int
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, rotation_about
 from epipolar.detection.types import Detection, DetectionStatus
+from epipolar.stereo.rig import StereoRig
 from epipolar.synth.boards import board_corners_px
 from epipolar.targets.board import Board
 
-__all__ = ["SimulationOptions", "SimulationResult", "actual_projection_error", "simulate_capture"]
+__all__ = ["RigSimulationResult", "SimulationOptions", "SimulationResult", "actual_projection_error",
+           "simulate_capture", "simulate_rig_capture"]
 
 _TRIES = 3  # holds of one suggestion before the person skips it
 _FORGET = 3  # kept views after which a skipped place may be proposed again (the estimate has moved)
@@ -341,3 +354,176 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
         actual = float(np.max(err[seen])) if seen.any() else math.nan
     return SimulationResult(len(dets), frames, figure <= target.limit and final.verdict.value != "poor", figure,
                             final, predicted, actual, tuple(history))
+
+
+@dataclass(frozen=True)
+class RigSimulationResult:
+    """What a simulated rig capture ended with.
+
+    Attributes
+    ----------
+    views : int
+        Pairs kept.
+    frames : int
+    target_met : bool
+        By the final calibration: the calibration part of its depth σ at the range (the rig file's
+        depth table, ``sigma_calibration_m``) and a verdict that is not poor.
+    figure : float
+        That σ, metres (inf when none).
+    calibration : StereoCalibration or None
+    predicted_m, actual_m : float
+        The written rig's depth σ at the range (calibration part) and its actual depth error there: a
+        point on the true left optical axis at the range, seen at its true pixels, triangulated with the
+        written rig.
+    history : tuple of (int, int, float)
+    """
+
+    views: int
+    frames: int
+    target_met: bool
+    figure: float
+    calibration: StereoCalibration | None
+    predicted_m: float
+    actual_m: float
+    history: tuple[tuple[int, int, float], ...]
+
+    def to_dict(self) -> dict:
+        def num(x: float) -> float | None:
+            return round(float(x), 6) if math.isfinite(x) else None
+
+        c = self.calibration
+        return {"views": self.views, "frames": self.frames, "target_met": self.target_met, "figure_m": num(self.figure),
+                "verdict": c.verdict.value if c is not None else None, "predicted_depth_sigma_m": num(self.predicted_m),
+                "actual_depth_error_m": num(self.actual_m),
+                "ratio": num(self.actual_m / self.predicted_m) if self.predicted_m > 0 else None}
+
+
+def _depth_row(calib: StereoCalibration, range_m: float) -> float:
+    rows = [r for r in calib.depth_uncertainty if abs(r.range_m - range_m) < 1e-9]
+    return float(rows[0].sigma_calibration_m) if rows else math.inf
+
+
+def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationOptions,
+                         progress: Callable[[int, int, float], None] | None = None) -> RigSimulationResult:
+    """Simulate a stereo capture against a known pinhole rig, towards a depth target (``1cm@2m``).
+
+    As :func:`simulate_capture`, with pairs: the board is held whole in both views; guided, the ghost
+    is drawn in the left image for the pose whose pair most lowers the depth σ at the range
+    (``capture_guide.RigGuide``); unguided, kept when new in either view (the live stereo rule). The
+    running solve is ``rig_information.quick_rig_solve``; the full calibration
+    (:func:`~epipolar.calibration.stereo.calibrate_stereo`, what ``calibrate-stereo`` runs, with the
+    target's range in its depth table) decides and is written.
+
+    Raises
+    ------
+    InputError
+        A target that is not a depth target, or a fisheye rig.
+    """
+    o = options
+    target = o.target
+    if target.depth_error_m is None or target.range_m is None:
+        raise InputError(f"a rig is simulated towards a depth target like 1cm@2m, not {target.describe()}")
+    if truth.left.is_fisheye or truth.right.is_fisheye:
+        raise InputError("the rig simulation is for pinhole rigs (the running rig solve is cv2.stereoCalibrate's)")
+    range_m = float(target.range_m)
+    left_world = _World(truth.left, board, o)
+    rl_true = truth.right_from_left
+    ranges = tuple(sorted({*StereoOptions().ranges_m, range_m}))
+    stereo_opts = StereoOptions(model=truth.left.model, ranges_m=ranges,
+                                mono=CalibrationOptions(model=truth.left.model, holdout_folds=5))
+    guide = RigGuide(board, truth.left.image_size, target=target)
+    lefts: list[Detection] = []
+    rights: list[Detection] = []
+    true_poses: list[Pose] = []
+    kept_features: list = []
+    solve: RigSolve | None = None
+    history: list[tuple[int, int, float]] = []
+    frames = misses = 0
+    met = False
+    avoid: list[tuple[tuple[float, float], int]] = []
+    while frames < o.max_frames and not met:
+        frames += 1
+        name = f"{frames:04d}"
+        if o.guide:
+            places = [c for c, at in avoid if len(lefts) - at < _FORGET]
+            seen = np.concatenate([d.corners_px for d in lefts]) if lefts else None
+            suggestion = guide.plan(solve, len(lefts), avoid=places, seen_px=seen)
+            matched = left_world.matching(suggestion)
+            pose = left_world.hand(matched) if matched is not None else None
+            ok = pose is not None and in_view(truth.left, board, pose) and in_view(truth.right, board, rl_true @ pose)
+            dl = left_world.observe(pose, f"left_{name}") if ok and pose is not None else None
+            if pose is None or dl is None or ghost_distance(dl, suggestion, board) > o.match_tolerance:
+                misses += 1
+                if misses >= _TRIES:
+                    avoid.append((suggestion.pose.centre, len(lefts)))
+                    misses = 0
+                continue
+            misses = 0
+            dr = _observe_right(left_world, truth, board, pose, f"right_{name}")
+            if dr is None:
+                continue
+        else:
+            pose = left_world.unguided()
+            if not in_view(truth.right, board, rl_true @ pose):
+                continue
+            dl = left_world.observe(pose, f"left_{name}")
+            dr = _observe_right(left_world, truth, board, pose, f"right_{name}")
+            fl = view_features(dl, board) if dl is not None else None
+            fr = view_features(dr, board) if dr is not None else None
+            if dl is None or dr is None or fl is None or fr is None:
+                continue
+            new, _ = novelty((fl, fr), kept_features, o.rule)
+            if not new:
+                continue
+            kept_features.append((fl, fr))
+        lefts.append(dl)
+        rights.append(dr)
+        true_poses.append(pose)
+        figure = math.inf
+        if len(lefts) >= 3:
+            try:
+                if solve is None:
+                    full = calibrate_stereo(lefts, rights, board, options=stereo_opts)
+                    start = (full.rig.left, full.rig.right, full.rig.right_from_left)
+                else:
+                    start = (solve.left, solve.right, solve.right_from_left)
+                solve = quick_rig_solve(lefts, rights, board, *start)
+                figure = solve.information.depth_sigma_m(range_m)
+            except (CalibrationError, InputError, np.linalg.LinAlgError):
+                solve = None
+        if figure <= 1.05 * target.limit:
+            try:
+                full = calibrate_stereo(lefts, rights, board, options=stereo_opts)
+                figure = _depth_row(full, range_m)
+                met = figure <= target.limit and full.verdict.value != "poor"
+            except (CalibrationError, InputError):
+                pass
+        history.append((frames, len(lefts), figure))
+        if progress is not None:
+            progress(frames, len(lefts), figure)
+    final: StereoCalibration | None = None
+    if len(lefts) >= 3:
+        try:  # what `calibrate-stereo` gives on the kept pairs, with the range in its depth table
+            final = calibrate_stereo(lefts, rights, board, options=StereoOptions(model=truth.left.model,
+                                                                                ranges_m=ranges))
+        except (CalibrationError, InputError):
+            final = None
+    if final is None:
+        return RigSimulationResult(len(lefts), frames, False, math.inf, None, math.nan, math.nan, tuple(history))
+    figure = _depth_row(final, range_m)
+    ray = truth.left.unproject(np.array([[truth.left.cx, truth.left.cy]]))[0]
+    point = ray / ray[2] * range_m
+    ql = truth.left.project(point[None])
+    qr = truth.right.project(rl_true.apply(point[None]))
+    r = final.rig
+    actual = abs(float(triangulated_depth_m(r.left, r.right, r.right_from_left, ql, qr)[0]) - range_m)
+    return RigSimulationResult(len(lefts), frames, figure <= target.limit and final.verdict.value != "poor", figure,
+                               final, figure, actual, tuple(history))
+
+
+def _observe_right(world: _World, truth: StereoRig, board: Board, pose: Pose, name: str) -> Detection | None:
+    ids, px = board_corners_px(truth.right, board, truth.right_from_left @ pose)
+    if len(ids) < board.n_points:
+        return None
+    return Detection(name=name, status=DetectionStatus.FOUND, image_size=truth.right.image_size,
+                     corners_px=px + world.rng.normal(0.0, world.o.noise_px, px.shape), ids=ids)

@@ -30,6 +30,7 @@ from epipolar.calibration.capture_poses import (
     describe_move,
     guess_camera,
     holdable_poses,
+    in_view,
     outline_px,
     overlap,
     quad_px,
@@ -38,6 +39,7 @@ from epipolar.calibration.capture_poses import (
 from epipolar.calibration.capture_rules import Target
 from epipolar.calibration.information import CalibrationInformation
 from epipolar.calibration.mono import pinhole_flags
+from epipolar.calibration.rig_information import RigSolve
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import CalibrationError, InputError
@@ -45,8 +47,8 @@ from epipolar.core.geometry import Pose
 from epipolar.detection.types import Detection
 from epipolar.targets.board import Board
 
-__all__ = ["DEFAULT_AIM", "MATCH_TOLERANCE", "Guide", "QuickSolve", "Suggestion", "ghost_distance", "ghost_overlap",
-           "quick_solve"]
+__all__ = ["DEFAULT_AIM", "MATCH_TOLERANCE", "Guide", "QuickSolve", "RigGuide", "Suggestion", "ghost_distance",
+           "ghost_overlap", "quick_solve"]
 
 #: What guidance aims at when no target is given.
 DEFAULT_AIM = Target(projection_px=0.2, image_fraction=0.95)
@@ -342,3 +344,56 @@ def _with_model(options: CalibrationOptions, model: LensModel) -> CalibrationOpt
     import dataclasses
 
     return options if options.model is model else dataclasses.replace(options, model=model)
+
+
+class RigGuide:
+    """Plans the next pair pose for a pinhole rig: the pose, held whole in both views, whose pair most
+    lowers the depth σ at the target's range (:class:`~epipolar.calibration.rig_information.RigInformation`);
+    the left camera's start sequence before the first solve.
+
+    Parameters
+    ----------
+    board : Board
+    image_size : ImageSize
+        The left camera's.
+    target : Target
+        A depth target (``1cm@2m``).
+    max_tilt_deg : float
+
+    Raises
+    ------
+    InputError
+        A target that is not a depth target.
+    """
+
+    def __init__(self, board: Board, image_size: ImageSize, *, target: Target, max_tilt_deg: float = 50.0) -> None:
+        if target.depth_error_m is None or target.range_m is None:
+            raise InputError(f"a rig is guided towards a depth target like 1cm@2m, not {target.describe()}")
+        self.board, self.target, self.max_tilt_deg = board, target, float(max_tilt_deg)
+        self._mono = Guide(board, image_size, target=target, max_tilt_deg=max_tilt_deg)
+
+    def plan(self, solve: RigSolve | None, step: int, *, avoid: Sequence[tuple[float, float]] = (),
+             seen_px: np.ndarray | None = None) -> Suggestion:
+        """The next pair pose (the ghost is drawn in the left image)."""
+        if solve is None or step < _START_VIEWS:
+            return self._mono.start(step, None if solve is None else solve.left, avoid=avoid)
+        left, right, rl = solve.left, solve.right, solve.right_from_left
+        candidates = [c for c in holdable_poses(left, self.board, max_tilt_deg=self.max_tilt_deg)
+                      if not _near(c.centre, avoid) and in_view(right, self.board, rl @ c.cam_from_board,
+                                                                margin_px=0.03 * right.image_size.width)]
+        candidates = self._mono._reachable(left, candidates, seen_px)
+        if not candidates:
+            return self._mono.start(step, left, avoid=avoid)
+        assert self.target.range_m is not None  # a depth target, checked above
+        try:
+            now = solve.information.depth_sigma_m(self.target.range_m)
+            figure = solve.information.score_poses(self.board.points_board, [c.cam_from_board for c in candidates],
+                                                   self.target.range_m)
+        except (InputError, CalibrationError, np.linalg.LinAlgError):
+            return self._mono.start(step, left, avoid=avoid)
+        if not np.any(np.isfinite(figure)):
+            return self._mono.start(step, left, avoid=avoid)
+        k = int(np.argmin(np.where(np.isfinite(figure), figure, np.inf)))
+        c = candidates[k]
+        best = HeldPose(c.cam_from_board, c.centre, c.span, c.tilt_deg, c.away_deg, "next best pair")
+        return self._mono._suggest(best, left, now, float(figure[k]), step)

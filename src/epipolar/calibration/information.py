@@ -35,7 +35,7 @@ from epipolar.core.geometry import Pose
 from epipolar.targets.board import Board
 from epipolar.targets.points3d import PointTarget
 
-__all__ = ["CalibrationInformation", "MapJacobian", "ViewInfluence", "view_influence"]
+__all__ = ["CalibrationInformation", "MapJacobian", "ViewInfluence", "pair_influence", "view_influence"]
 
 
 def _reparametrisation(camera: CameraModel, free: np.ndarray | None, fix_aspect: bool) -> np.ndarray:
@@ -412,3 +412,19 @@ def view_influence(calibration: MonoCalibration) -> tuple[ViewInfluence, ...]:
         assert without is not None
         out.append(ViewInfluence(v.name, v.rms_px, worst, float(np.max(without))))
     return tuple(out)
+
+
+def pair_influence(calibration) -> list[tuple[float | None, float | None]]:
+    """Per pair of a stereo calibration, the influence of its left and right views on each camera's own
+    calibration (:func:`view_influence` of ``left_calibration`` and ``right_calibration``: how much that
+    camera's worst projection σ grows without the view); None where unknown (cameras given fixed, a
+    view not used)."""
+    sides = []
+    for mono in (calibration.left_calibration, calibration.right_calibration):
+        sides.append({v.name: v.growth for v in view_influence(mono)} if mono is not None else {})
+    out = []
+    for p in calibration.pairs:
+        gl, gr = sides[0].get(p.left_name), sides[1].get(p.right_name)
+        out.append((gl if gl is not None and math.isfinite(gl) else None,
+                    gr if gr is not None and math.isfinite(gr) else None))
+    return out

@@ -354,6 +354,48 @@ def group_verbosity(ctx, count: int) -> None:
     set_verbosity(count)
 
 
+EXCLUDE = click.option(
+    "--exclude", "exclude", multiple=True, metavar="VIEW",
+    help="Leave this view out: its number as the summary and the report list them (from 0) or its file name "
+         "(a glob like 'left0*.jpg' works); repeat for more. Excluded views are listed, not used.")
+
+
+def excluded_views(names: list[str], specs: Iterable[str], *, what: str = "image",
+                   also: list[str] | None = None) -> dict[int, str]:
+    """The indices into ``names`` that ``--exclude`` specs name, each with the spec that named it.
+
+    A spec is a number (an index, from 0), a file name or path, or a glob over file names;
+    ``also``: a second name for each index (a pair's right image), matched the same way.
+
+    Raises
+    ------
+    InputError
+        A spec that names none of them (the message shows how they are named).
+    """
+    import fnmatch
+
+    out: dict[int, str] = {}
+    lists = [list(names)] + ([list(also)] if also is not None else [])
+    for spec in specs:
+        s = str(spec).strip()
+        if s.isdigit():
+            k = int(s)
+            if not 0 <= k < len(names):
+                raise InputError(f"--exclude {s}: there are {len(names)} {what}s, numbered 0 to {len(names) - 1}")
+            out.setdefault(k, s)
+            continue
+        hit = sorted({k for group in lists for k, n in enumerate(group)
+                      if s in (str(n), os.path.basename(str(n))) or os.path.abspath(s) == os.path.abspath(str(n))
+                      or fnmatch.fnmatchcase(os.path.basename(str(n)), s)})
+        if not hit:
+            bases = [os.path.basename(str(n)) for n in names]
+            example = ", ".join(bases[:3]) + (" …" if len(bases) > 3 else "")
+            raise InputError(f"--exclude {s}: no {what} of that name among the {len(names)} given ({example})")
+        for k in hit:
+            out.setdefault(k, s)
+    return out
+
+
 QUIET = click.option("-q", "--quiet", is_flag=True, help="No progress bars or lines; warnings, errors and the "
                      "final result only.")
 

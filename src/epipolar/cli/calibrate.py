@@ -16,11 +16,13 @@ from epipolar.calibration.types import (
     VerdictThresholds,
 )
 from epipolar.cli._common import (
+    EXCLUDE,
     IMAGE_SIZE,
     QUIET,
     ParsedType,
     console,
     err_console,
+    excluded_views,
     guard_outputs,
     is_stdout,
     messages_to_stderr,
@@ -31,7 +33,7 @@ from epipolar.cli._common import (
 from epipolar.core.camera import LensModel
 from epipolar.core.quality import Severity, Verdict
 from epipolar.detection.detect import detect_images
-from epipolar.detection.types import DetectOptions
+from epipolar.detection.types import Detection, DetectionStatus, DetectOptions
 from epipolar.io.camera_file import save_camera
 from epipolar.sources.images import collect_images
 
@@ -51,7 +53,15 @@ TARGET = ParsedType("SPEC", _parse_target)
 
 def calibration_summary(calib: MonoCalibration) -> dict:
     """The machine-readable summary printed by ``--json``."""
+    from epipolar.calibration.information import view_influence
+
     cam = calib.camera
+    growth = {v.name: v.growth for v in view_influence(calib)}
+
+    def influence(name: str) -> float | None:
+        g = growth.get(name)
+        return None if g is None or not (g < float("inf")) else round(g, 4)
+
     return {
         "verdict": calib.verdict.value,
         "reasons": [r.to_dict() for r in calib.reasons],
@@ -64,8 +74,30 @@ def calibration_summary(calib: MonoCalibration) -> dict:
         "rms_px": calib.rms_px, "holdout_rms_px": calib.holdout_rms_px,
         "views_used": calib.n_used, "views_total": len(calib.views),
         "coverage": calib.coverage, "tilt_spread_deg": calib.tilt_spread_deg, "std_method": calib.std_method,
-        "views": [{"file": v.name, "used": v.used, "rms_px": v.rms_px, "reason": v.reason} for v in calib.views],
+        "views": [{"index": k, "file": v.name, "used": v.used, "rms_px": v.rms_px, "reason": v.reason,
+                   "influence": influence(v.name)} for k, v in enumerate(calib.views)],
     }
+
+
+def print_influence(calib: MonoCalibration) -> None:
+    """Each used view's residual and influence, most influential first: the views to keep, and the ones to retake."""
+    from epipolar.calibration.information import view_influence
+
+    rows = view_influence(calib)
+    if not rows:
+        return
+    index = {v.name: k for k, v in enumerate(calib.views)}
+    t = Table(title="views: residual and influence (how much the worst projection σ grows without the view)",
+              show_edge=False)
+    for col in ("#", "view", "RMS px", "worst σ without it"):
+        t.add_column(col, justify="right" if col != "view" else "left")
+    ordered = sorted(rows, key=lambda r: -r.growth)
+    shown = ordered if len(ordered) <= 12 else ordered[:6] + ordered[-6:]
+    for r in shown:
+        grow = "undetermined" if not r.growth < float("inf") else f"{r.worst_without_px:.2f} px (×{r.growth:.2f})"
+        t.add_row(str(index.get(r.name, "?")), os.path.basename(r.name), "–" if r.rms_px is None else f"{r.rms_px:.3f}",
+                  grow)
+    console.print(t)
 
 
 def print_summary(calib: MonoCalibration, output: Path | str) -> None:
@@ -94,6 +126,7 @@ def print_summary(calib: MonoCalibration, output: Path | str) -> None:
             console.print(f"  {os.path.basename(v.name)}: {v.reason}", markup=False, highlight=False)
         if len(skipped) > 20:
             console.print(f"  … and {len(skipped) - 20} more (see {output})")
+    print_influence(calib)
     print_verdict(calib.verdict, calib.reasons)
     console.print(f"wrote {output}")
 
@@ -137,10 +170,11 @@ def print_verdict(verdict: Verdict, reasons) -> None:
               help="With points3d: a CSV image,id,x,y of the points measured in each image (instead of markers).")
 @click.option("--image-size", "image_size", type=IMAGE_SIZE, default=None,
               help="With --pixels: the size of the images the pixels were measured in.")
+@EXCLUDE
 @QUIET
 def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_point, zero_tangent, fix_k3, folds,
               rms_good, rms_usable, fail_on, as_json, workers, no_cache, report_path, pixels, image_size,
-              quiet) -> int:
+              exclude, quiet) -> int:
     """Calibrate one camera from photos of a board.
 
     IMAGES are files, folders or glob patterns, or one capture session folder
@@ -157,6 +191,7 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
       epipolar calibrate --board chessboard:9x6:24.23mm --model fisheye -o fisheye.json 'left*.jpg'
       epipolar calibrate --board charuco:5x7:40mm:30mm:DICT_5X5_100 -o camera.json shots/
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --json --fail-on poor
+      epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --exclude 3 --exclude IMG_0042.jpg
       epipolar calibrate --board points3d:cube.yaml -o camera.json cube_shots/
       epipolar calibrate --board points3d:survey.csv --pixels clicked.csv --image-size 1920x1080 -o camera.json
 
@@ -180,6 +215,8 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
     from epipolar.targets.points3d import PointTarget
 
     if isinstance(board, PointTarget):
+        if exclude:
+            raise click.UsageError("--exclude goes with a board's photos (leave the point out of --pixels instead)")
         return _calibrate_object_files(board, images, pixels, image_size, output, options, as_json=as_json,
                                        fail_on=fail_on, report_path=report_path)
     if pixels is not None or image_size is not None:
@@ -187,6 +224,7 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
     if not images:
         raise click.UsageError("give the IMAGES (files, folders or globs) to calibrate from")
     paths = session_images(images) or collect_images(images)
+    left_out = excluded_views([str(p) for p in paths], exclude)
     cache = None if no_cache or to_stdout else out.with_name(out.stem + ".detections.jsonl")
     manifests = [Path(i) / "manifest.json" for i in images if Path(i).is_dir()]  # a capture session's
     guard_outputs(text_outputs=[output], outputs=[cache, report_path], inputs=[*paths, *manifests])
@@ -195,6 +233,7 @@ def calibrate(board, images, output, model, fix_aspect_ratio, fix_principal_poin
         with progress_bar(f"detecting {board.kind}", len(paths), enabled=not quiet) as advance:
             detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
                                        progress=lambda d: advance())
+        detections = exclude_detections(detections, left_out)
         if quiet:
             calib = calibrate_camera(detections, board, options=options)
         else:
@@ -260,6 +299,12 @@ def _calibrate_object_files(target, images, pixels: str | None, image_size, outp
         if report_path is not None and not as_json:
             console.print(f"wrote report {written}")
     return code
+
+
+def exclude_detections(detections: list[Detection], left_out: dict[int, str]) -> list[Detection]:
+    """The detections with those ``--exclude`` named marked excluded (listed with the reason, never used)."""
+    return [d.replace(status=DetectionStatus.EXCLUDED, reason=f"excluded with --exclude {left_out[k]}")
+            if k in left_out else d for k, d in enumerate(detections)]
 
 
 def print_brief(result, output) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 from rich.table import Table
 
+from epipolar.calibration.information import pair_influence
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.stereo_types import (
     IntrinsicsMode,
@@ -18,10 +19,12 @@ from epipolar.calibration.stereo_types import (
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.cli._common import (
     BOARD,
+    EXCLUDE,
     LENGTH,
     QUIET,
     SourceCommand,
     console,
+    excluded_views,
     guard_outputs,
     is_stdout,
     messages_to_stderr,
@@ -29,7 +32,7 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
-from epipolar.cli.calibrate import finish, print_brief, print_verdict, write_report_of
+from epipolar.cli.calibrate import exclude_detections, finish, print_brief, print_verdict, write_report_of
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
 from epipolar.core.files import write_image
@@ -68,9 +71,14 @@ def stereo_summary(calib: StereoCalibration) -> dict:
         "vertical_error_px": calib.vertical_error_px.to_dict(),
         "pairs_used": calib.n_used, "pairs_total": len(calib.pairs),
         "depth_uncertainty": [{"range_m": d.range_m, "sigma_m": d.sigma_m} for d in calib.depth_uncertainty],
-        "pairs": [{"left": p.left_name, "right": p.right_name, "used": p.used, "reason": p.reason,
-                   "rms_px": p.rms_px} for p in calib.pairs],
+        "pairs": [{"index": k, "left": p.left_name, "right": p.right_name, "used": p.used, "reason": p.reason,
+                   "rms_px": p.rms_px, "influence_left": _round(g[0]), "influence_right": _round(g[1])}
+                  for k, (p, g) in enumerate(zip(calib.pairs, pair_influence(calib)))],
     }
+
+
+def _round(x: float | None) -> float | None:
+    return None if x is None else round(x, 4)
 
 
 def print_stereo_summary(calib: StereoCalibration, output: Path | str) -> None:
@@ -107,6 +115,13 @@ def print_stereo_summary(calib: StereoCalibration, output: Path | str) -> None:
         for p in skipped[:20]:
             console.print(f"  {os.path.basename(p.left_name)} / {os.path.basename(p.right_name)}: {p.reason}",
                           markup=False, highlight=False)
+    growth = pair_influence(calib)
+    ranked = sorted(((max(g for g in pair if g is not None), k) for k, pair in enumerate(growth)
+                     if any(g is not None for g in pair)), reverse=True)
+    if ranked:
+        words = ", ".join(f"#{k} {os.path.basename(calib.pairs[k].left_name)} ×{g:.2f}" for g, k in ranked[:3])
+        console.print(f"most influential pairs (a camera's worst projection σ without them): {words}",
+                      markup=False, highlight=False)
     print_verdict(calib.verdict, calib.reasons)
     console.print(f"wrote {output}")
 
@@ -146,10 +161,11 @@ def _length(m: float) -> str:
 @click.option("--no-cache", is_flag=True, help="Do not read or write the detection caches beside the output.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Also write an HTML report (one self-contained file) of the rig.")
+@EXCLUDE
 @QUIET
 def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3, intrinsics, left_camera,
                          right_camera, expect_baseline, alpha, fail_on, as_json, workers, no_cache, report_path,
-                         quiet) -> int:
+                         exclude, quiet) -> int:
     """Calibrate a stereo rig from pairs of board photos, and check that it holds together.
 
     Each camera is calibrated on its own first (or taken from --left-camera/--right-camera,
@@ -168,6 +184,7 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3
           --left imgs/left*.jpg --right imgs/right*.jpg
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left sbs/ --split sbs
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left L.mp4 --right R.mp4 --every 30
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left 'l*.jpg' --right 'r*.jpg' --exclude 4
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --left L/ --right R/ \\
           --left-camera left.json --right-camera right.json --expect-baseline 40cm --fail-on poor
 
@@ -199,6 +216,8 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3
         pairs = _split_to_files(pairs, frames_dir)
     left_paths = [p.left_path for p in pairs]
     right_paths = [p.right_path for p in pairs]
+    left_out = excluded_views([str(p) for p in left_paths], exclude, what="pair",
+                              also=[str(p) for p in right_paths])
     caches = {side: None if no_cache or to_stdout else out.with_name(f"{out.stem}.{side}.detections.jsonl")
               for side in ("left", "right")}
     guard_outputs(text_outputs=[output], outputs=[report_path, *caches.values()],
@@ -208,8 +227,9 @@ def calibrate_stereo_cmd(board, left, right, output, split, every, model, fix_k3
     with messages_to_stderr(to_stdout):
         for side, paths in (("left", left_paths), ("right", right_paths)):
             with progress_bar(f"detecting ({side})", len(paths), enabled=not quiet) as advance:
-                detections[side] = detect_images(paths, board, options=DetectOptions(), cache=caches[side],
-                                                 workers=workers, progress=lambda d: advance())
+                detections[side] = exclude_detections(
+                    detect_images(paths, board, options=DetectOptions(), cache=caches[side], workers=workers,
+                                  progress=lambda d: advance()), left_out)
         options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
                                 expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
                                 mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3))

@@ -255,7 +255,7 @@ def _simulate(truth_path: str, board, output: str | None, target, guide: str, ma
     import json
     import math
 
-    from epipolar.apps.capture_sim import SimulationOptions, simulate_capture
+    from epipolar.apps.capture_sim import SimulationOptions, simulate_capture, simulate_rig_capture
     from epipolar.io.camera_source import file_kind
     from epipolar.io.rig_file import load_rig
 
@@ -265,35 +265,42 @@ def _simulate(truth_path: str, board, output: str | None, target, guide: str, ma
     if board is None:
         raise click.UsageError("--simulate needs --board")
     if output is None:
-        raise click.UsageError("--simulate needs -o CAMERA.json (the calibrated camera is written there)")
+        raise click.UsageError("--simulate needs -o FILE (the calibrated camera or rig is written there)")
     guard_outputs(text_outputs=[output], inputs=[truth_path])
-    if file_kind(truth_path) == "rig":
-        from epipolar.apps.capture_sim_rig import simulate_rig_capture
-
-        return simulate_rig_capture(load_rig(truth_path), board, output, target=target, guide=guide != "off",
-                                    max_frames=max_frames, seed=seed, as_json=as_json, quiet=quiet)
-    truth = load_camera(truth_path)
+    rig = file_kind(truth_path) == "rig"
+    if rig and target is None:
+        raise click.UsageError("--simulate with a rig needs a depth --target like 1cm@2m")
     options = SimulationOptions(guide=guide != "off", seed=seed, max_frames=max_frames or 80,
                                 **({"target": target} if target is not None else {}))
+    t = options.target
 
     def say(frame: int, views: int, figure: float) -> None:
         if not quiet and not as_json:
-            console.print(f"frame {frame:3d}  kept {views:3d}  {options.target.format(figure if math.isfinite(figure) else None)}"
-                          f" (target {options.target.format(options.target.limit)})", markup=False, highlight=False)
+            console.print(f"frame {frame:3d}  kept {views:3d}  {t.format(figure if math.isfinite(figure) else None)}"
+                          f" (target {t.format(t.limit)})", markup=False, highlight=False)
 
-    result = simulate_capture(truth, board, options=options, progress=say)
-    if result.calibration is not None:
-        save_camera(output, result.calibration)
-    line = {**result.to_dict(), "guide": options.guide, "seed": seed, "target": options.target.describe(),
-            "output": output if result.calibration is not None else None}
+    if rig:
+        rresult = simulate_rig_capture(load_rig(truth_path), board, options=options, progress=say)
+        if rresult.calibration is not None:
+            save_rig(output, rresult.calibration)
+        line, calibrated = rresult.to_dict(), rresult.calibration is not None
+        words = (f"{rresult.views} pairs kept in {rresult.frames} frames; target "
+                 f"{'met' if rresult.target_met else 'not met'} ({t.format(rresult.figure)}); predicted depth σ "
+                 f"{t.format(rresult.predicted_m)}, actual depth error {t.format(rresult.actual_m)}")
+    else:
+        result = simulate_capture(load_camera(truth_path), board, options=options, progress=say)
+        if result.calibration is not None:
+            save_camera(output, result.calibration)
+        line, calibrated = result.to_dict(), result.calibration is not None
+        words = (f"{result.views} views kept in {result.frames} frames; target "
+                 f"{'met' if result.target_met else 'not met'} ({t.format(result.figure)}); predicted worst "
+                 f"{result.predicted_worst_px:.2f} px, actual worst {result.actual_worst_px:.2f} px")
+    line = {**line, "guide": options.guide, "seed": seed, "target": t.describe(), "output": output if calibrated else None}
     if as_json:
         click.echo(json.dumps(line))
     elif not quiet:
-        met = "met" if result.target_met else "not met"
-        console.print(f"{result.views} views kept in {result.frames} frames; target {met} "
-                      f"({options.target.format(result.figure)}); predicted worst {result.predicted_worst_px:.2f} px, "
-                      f"actual worst {result.actual_worst_px:.2f} px; wrote {output}", markup=False, highlight=False)
-    if result.calibration is None:
+        console.print(words + (f"; wrote {output}" if calibrated else ""), markup=False, highlight=False)
+    if not calibrated:
         err_console.print("not calibrated: fewer than three views were kept", markup=False, highlight=False)
         return 1
     return 0

@@ -29,6 +29,7 @@ class DetectionStatus(enum.StrEnum):
     WRONG_BOARD = "wrong-board"
     WRONG_LAYOUT = "wrong-layout"
     TOO_FEW_POINTS = "too-few-points"
+    EXCLUDED = "excluded"  # left out by the user (``--exclude``)
 
 
 @dataclass(frozen=True)

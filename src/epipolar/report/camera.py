@@ -10,6 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from epipolar.calibration.information import view_influence
 from epipolar.calibration.types import MonoCalibration
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import InputError
@@ -118,14 +119,20 @@ def camera_body(obj: MonoCalibration | CameraModel, *, prefix: str, folders: Seq
 
     # per view
     rows = []
-    for v in calib.views:
-        rows.append([os.path.basename(v.name), "yes" if v.used else "no", fmt(v.rms_px, 3),
+    growth = {v.name: v.growth for v in view_influence(calib)}
+    for k, v in enumerate(calib.views):
+        g = growth.get(v.name)
+        rows.append([str(k), os.path.basename(v.name), "yes" if v.used else "no", fmt(v.rms_px, 3),
+                     "–" if g is None or not g < float("inf") else f"×{g:.2f}",
                      str(v.n_corners), str(v.n_outliers), fmt(v.tilt_deg, 1), fmt(v.sharpness_px, 2),
                      v.reason or ""])
     add("views", "Views", img(plots.plot_view_rms(calib), "per-view RMS bars",
                                "Reprojection RMS of each view; red bars are views not used, with the reason.")
-        + table(["view", "used", "RMS px", "corners", "outliers", "tilt deg", "edge width px", "note"], rows,
-                 text_cols=(0, 1, 7)))
+        + table(["#", "view", "used", "RMS px", "influence", "corners", "outliers", "tilt deg", "edge width px", "note"],
+                rows, text_cols=(1, 2, 9))
+        + para("Influence: how much the worst projection uncertainty (the map below) grows without the view; "
+               "×1.00 means the other views cover what it shows. A view with a large RMS and little influence is "
+               "the one to retake; calibrate --exclude N leaves view N out."))
     add("coverage", "Coverage", img(plots.plot_coverage(calib), "corner coverage heat-map",
                                      "Corners of the used views over the image; dashed boxes are the image-corner "
                                      "regions the verdict checks. Empty cells are parts of the image the lens model "

@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from epipolar.calibration.information import pair_influence
 from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel
@@ -232,11 +233,16 @@ def rig_report(calibration: StereoCalibration | StereoRig, *, rectification: Rec
             hist = para("The corners of the pairs are not in this file (the cameras were given fixed), so only the "
                       "summary figures above are known.", "missing")
         add("errors", "Epipolar and rectified vertical error", hist)
-        rows = [[os.path.basename(p.left_name), os.path.basename(p.right_name), "yes" if p.used else "no",
+        growth = pair_influence(calib)
+        rows = [[str(k), os.path.basename(p.left_name), os.path.basename(p.right_name), "yes" if p.used else "no",
                  fmt(p.rms_px, 3), fmt(p.epipolar_error_px, 3), fmt(p.vertical_error_px, 3), str(p.n_points),
-                 p.reason or ""] for p in calib.pairs]
-        add("pairs", "Pairs", table(["left", "right", "used", "RMS px", "epipolar px", "|Δy| px", "points", "note"],
-                                     rows, text_cols=(0, 1, 2, 7)))
+                 "–" if g[0] is None else f"×{g[0]:.2f}", "–" if g[1] is None else f"×{g[1]:.2f}", p.reason or ""]
+                for k, (p, g) in enumerate(zip(calib.pairs, growth))]
+        add("pairs", "Pairs", table(["#", "left", "right", "used", "RMS px", "epipolar px", "|Δy| px", "points",
+                                     "influence left", "influence right", "note"], rows, text_cols=(1, 2, 3, 10))
+            + para("Influence: how much that camera's worst projection uncertainty grows without the view (×1.00: "
+                   "the other views cover it). A pair with a large RMS and little influence is the one to retake; "
+                   "calibrate-stereo --exclude N leaves pair N out."))
     add("rectified", "Rectified pair", _rectified_pair(calib.pairs if calib is not None else (), rig, rect, folders)
         if calib is not None else para("This file lists no image pairs; no rectified pair can be drawn.", "missing"))
     if calib is not None and calib.depth_uncertainty:
