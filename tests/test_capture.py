@@ -22,7 +22,7 @@ from epipolar.io.camera_file import load_camera
 from epipolar.sources.frames import Frame, Source, VideoSource, open_source
 from epipolar.sources.live import single_reader
 from epipolar.sources.stereo import StereoSource
-from epipolar.synth.boards import render_board
+from epipolar.synth.boards import random_board_poses, render_board
 from epipolar.synth.cameras import demo_camera
 from epipolar.synth.sweeps import render_sweep_video
 from epipolar.targets.board import parse_board
@@ -536,4 +536,145 @@ def test_a_page_served_to_other_machines_takes_addresses_not_names(tmp_path):
     server.port = 8765
     assert server.host_allowed("192.168.1.20:8765") and server.host_allowed("[::1]:8765")
     assert not server.host_allowed("attacker.example:8765") and not server.host_allowed("192.168.1.20:80")
+    cap.close()
+
+
+# --- stills, guidance, any view dropped (issue 21) ----------------------------------------------
+
+@pytest.fixture(scope="module")
+def stills(tmp_path_factory):
+    """A folder of photos: six distinct sharp poses, a copy of the first, one smeared by a moving board."""
+    from epipolar.calibration.capture_poses import place_board
+
+    cam = demo_camera(image_size=ImageSize(640, 480))
+    folder = tmp_path_factory.mktemp("photos")
+    plan = [((0.5, 0.5), 0.5, 0, 0), ((0.5, 0.5), 0.5, 35, 180), ((0.5, 0.5), 0.5, 35, 270), ((0.3, 0.3), 0.35, 30, 225),
+            ((0.7, 0.7), 0.35, 30, 45), ((0.7, 0.3), 0.35, 30, 315)]
+    images = [render_board(cam, BOARD, place_board(cam, BOARD, *p).cam_from_board) for p in plan]
+    for k, im in enumerate(images):
+        cv2.imwrite(str(folder / f"IMG_{k:02d}.png"), im)
+    cv2.imwrite(str(folder / "IMG_06.png"), images[0])  # the same photo saved twice
+    k = np.zeros((9, 9), np.float32)
+    k[4, :] = 1 / 9  # 9 px along the image x
+    pose = place_board(cam, BOARD, (0.3, 0.7), 0.4, 20, 0).cam_from_board
+    cv2.imwrite(str(folder / "IMG_07.png"), cv2.filter2D(render_board(cam, BOARD, pose), -1, k))
+    return folder
+
+
+def test_a_folder_of_stills_is_judged_photo_by_photo(stills, tmp_path, capsys):
+    out = tmp_path / "session"
+    code = main(["capture", "--board", BOARD.spec, "--camera", str(stills), "-o", str(out)])
+    text = " ".join(capsys.readouterr().out.split())
+    assert code == 0, text
+    assert "all 8 photos judged: 6 views kept" in text
+    assert "the same board pose as kept view 0" in text and "smeared" in text and "the board moved" in text
+    session = Session.open(out)
+    assert len(session) == 6 and (out / "camera.json").is_file()
+    # the written file carries the verdict calibrate gives on the kept views
+    assert main(["calibrate", "--board", BOARD.spec, "-o", str(tmp_path / "c.json"), "--no-cache", "--json", str(out)]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert json.loads((out / "camera.json").read_text())["verdict"] == again["verdict"]
+    assert main(["capture", "--board", BOARD.spec, "--camera", str(stills), "-o", str(tmp_path / "x"), "--guide", "on"]) == 2
+
+
+@pytest.mark.realdata
+def test_the_opencv_samples_stills_are_kept(tmp_path):
+    from conftest import data_dir
+
+    folder = data_dir("opencv_stereo_sample")
+    cap = Capture(Session.create(tmp_path / "s", BOARD, ["cam"]), options=CaptureOptions(stills=True))
+    with open_source(str(folder / "left*.jpg")) as src:
+        run_capture(cap, single_reader(src), stop_when_done=False)
+    assert len(cap.session) >= 12, [o.reason for o in cap.outcomes if not o.kept]
+
+
+def test_a_guided_capture_keeps_the_frame_that_matches_the_ghost(tmp_path):
+    from epipolar.calibration.capture_guide import Suggestion
+
+    cam = demo_camera(image_size=ImageSize(640, 480))
+    cap = Capture(Session.create(tmp_path / "s", BOARD, ["cam"]), options=CaptureOptions(guide=True))
+    s = cap.suggestion
+    assert s is None  # no image size yet: the first frame starts the guide
+
+    def frame(image, i):
+        return {"cam": Frame(image, i, f"f{i}", i / 10)}
+
+    elsewhere = render_board(cam, BOARD, random_board_poses(cam, BOARD, 1, rng=np.random.default_rng(9))[0])
+    for i in range(2):
+        o = cap.process(frame(elsewhere, i))
+    assert not o.kept and o.reason.startswith("not the suggested pose yet")
+    s = cap.suggestion
+    assert isinstance(s, Suggestion) and s.pose.label.startswith("start: facing")
+    st = cap.status().to_dict()
+    assert st["suggestion"]["words"].startswith("move the board") and not st["suggestion"]["matches"]
+    at = render_board(cam, BOARD, s.pose.cam_from_board)
+    cap.process(frame(at, 2))
+    o = cap.process(frame(at, 3))  # still: kept by itself
+    assert o.kept and o.reason.startswith("matches the suggested pose (start: facing the camera")
+    assert cap.suggestion.pose.label.startswith("start: tilted")
+    before = cap.suggestion.pose.centre
+    assert cap.skip() is not None  # the person cannot hold it: another place
+    assert cap.suggestion.pose.centre != before or cap.suggestion.pose.label != "start: tilted, left edge away"
+    cap.close()
+
+
+def test_any_kept_view_can_be_dropped_and_the_calibration_follows(captured, tmp_path):
+    import shutil
+
+    shutil.copytree(captured[0].session.folder, tmp_path / "s")
+    cap = Capture(Session.open(tmp_path / "s"), options=CaptureOptions(target=Target(std_px=50.0)))
+    cap.calibrate_soon()
+    first = cap.wait_for_calibration()
+    n = len(cap.session)
+    middle = cap.session.views[n // 2].index
+    v = cap.drop(middle)
+    assert v is not None and v.index == middle and len(cap.session) == n - 1
+    assert middle not in [x.index for x in cap.session.views]
+    assert (tmp_path / "s" / "dropped" / v.files["cam"]).is_file()
+    assert cap.drop(999) is None
+    again = cap.wait_for_calibration()
+    assert again is not first and again.n_used == n - 1
+    views = cap.status().views
+    assert len(views) == n - 1 and all(x["rms_px"] is not None and x["influence"] is not None for x in views)
+    m = json.loads((tmp_path / "s" / "manifest.json").read_text())
+    assert [d["index"] for d in m["dropped"]][-1] == middle
+    cap.close()
+
+
+def _raw(port: int, data: bytes) -> bytes:
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+        s.sendall(data)
+        chunks = []
+        while True:
+            try:
+                c = s.recv(4096)
+            except TimeoutError:
+                break
+            if not c:
+                break
+            chunks.append(c)
+    return b"".join(chunks)
+
+
+def test_capture_page_answers_malformed_requests_itself_and_stops_cleanly(tmp_path, caplog):
+    import logging
+
+    cap = Capture(Session.create(tmp_path / "s", BOARD, ["cam"]))
+    caplog.set_level(logging.DEBUG)
+    with CaptureServer(cap, port=0) as server:
+        port = server.port
+        for request, why in ((b"GET / HTTP/1.1\r\n\r\n", b"Missing 'Host' header"),
+                             (f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nHost: 127.0.0.1:{port}\r\n\r\n".encode(),
+                              b"Duplicate 'Host' header"),
+                             (b"\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03", b"HTTPS traffic")):
+            answer = _raw(port, request)
+            assert answer.startswith(b"HTTP/1.0 400") and b"400 bad request: " in answer and why in answer
+            assert b"the capture page answers plain HTTP/1.1 requests with one Host header" in answer
+        # a connection left half-way through its request when the page stops
+        half = socket.create_connection(("127.0.0.1", port))
+        half.sendall(f"GET /status.json HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n".encode())
+    half.close()
+    lines = [r for r in caplog.records if "malformed" in r.getMessage()]
+    assert len(lines) == 3 and all(r.exc_info is None for r in lines)
+    assert not [r for r in caplog.records if r.exc_info is not None or "Task was destroyed" in r.getMessage()]
     cap.close()

@@ -86,3 +86,84 @@ def test_page_updates_keeps_and_finishes(driver, tmp_path):
     m = json.loads((tmp_path / "session" / "manifest.json").read_text())
     assert [v["reason"] for v in m["views"]] == ["new: the first view", "kept on request"]
     assert all(Path(tmp_path / "session" / v["files"]["cam"]).is_file() for v in m["views"])
+
+
+def _shot(driver) -> np.ndarray:
+    import cv2
+
+    return cv2.imdecode(np.frombuffer(driver.get_screenshot_as_png(), np.uint8), cv2.IMREAD_COLOR)
+
+
+def _rect(driver, script: str) -> tuple[int, int, int, int]:
+    r = driver.execute_script(f"const r = {script}.getBoundingClientRect(); return [r.left, r.top, r.width, r.height];")
+    return tuple(int(round(v)) for v in r)
+
+
+def test_page_draws_the_ghost_thumbnails_and_the_map_and_drops_a_view(driver, tmp_path):
+    from epipolar.calibration.capture import CaptureOptions
+    from epipolar.calibration.capture_poses import place_board
+
+    cam = demo_camera(image_size=ImageSize(640, 480))
+    elsewhere = render_board(cam, BOARD, place_board(cam, BOARD, (0.25, 0.75), 0.3, 20.0, 0.0).cam_from_board)
+    session = Session.create(tmp_path / "session", BOARD, ["cam"])
+    cap = Capture(session, options=CaptureOptions(guide=True))
+    follow = threading.Event()  # the person holds the board where the page says (else elsewhere)
+    count = [0]
+    cache: dict = {}
+
+    def read():
+        time.sleep(0.05)
+        count[0] += 1
+        s = cap.suggestion
+        if follow.is_set() and s is not None:
+            key = id(s)
+            if key not in cache:
+                cache.clear()
+                cache[key] = render_board(cam, BOARD, s.pose.cam_from_board)
+            image = cache[key]
+        else:
+            image = elsewhere
+        return {"cam": Frame(image, count[0], f"live#{count[0]}", count[0] * 0.05)}
+
+    loop = threading.Thread(target=run_capture, args=(cap, read), kwargs={"stop_when_done": False}, daemon=True)
+    with CaptureServer(cap, port=0) as server:
+        loop.start()
+        driver.get(server.url)
+        assert _wait(lambda: "move the board" in driver.find_element("id", "advice").text)
+        time.sleep(1.0)  # a frame drawn with the ghost
+        live = _rect(driver, "document.getElementById('live')")
+        shot = _shot(driver)
+        x, y, w, h = live
+        img = shot[y : y + h, x : x + w].astype(int)
+        ghost = (img[..., 2] > 200) & (img[..., 1] < 90) & (img[..., 0] > 200)  # magenta (BGR 255, 0, 255)
+        assert ghost.sum() > 300, "the ghost outline of the suggested pose is drawn on the live image"
+        follow.set()
+        assert _wait(lambda: int(driver.find_element("id", "kept").text) >= 4, 60)
+        assert _wait(lambda: driver.execute_script("return document.getElementById('map').naturalWidth") == 320, 60)
+        time.sleep(1.0)
+        follow.clear()
+        kept = int(driver.find_element("id", "kept").text)
+        thumbs = driver.execute_script("return Array.from(document.querySelectorAll('#thumbs .thumb img'))"
+                                       ".map(i => i.complete && i.naturalWidth > 0)")
+        assert len(thumbs) == kept == len(cap.session) and all(thumbs)
+        driver.execute_script("document.getElementById('thumbs').scrollIntoView()")
+        shot = _shot(driver)
+        for k in range(kept):
+            tx, ty, tw, th = _rect(driver, f"document.querySelectorAll('#thumbs .thumb img')[{k}]")
+            assert tw > 100 and th > 50 and shot[ty : ty + th, tx : tx + tw].std() > 20, "each thumbnail shows its view"
+        driver.execute_script("document.getElementById('map').scrollIntoView()")
+        shot = _shot(driver)
+        mx, my, mw, mh = _rect(driver, "document.getElementById('map')")
+        assert mw >= 320 and shot[my : my + mh, mx : mx + mw].std() > 10, "the uncertainty map is drawn"
+        dropped = cap.session.views[1].index
+        driver.execute_script(f"document.querySelector('#thumbs .thumb[data-view=\"{dropped}\"] .drop').click()")
+        assert _wait(lambda: len(driver.find_elements("css selector", "#thumbs .thumb")) == kept - 1)
+        assert int(driver.find_element("id", "kept").text) == kept - 1 == len(cap.session)
+        assert dropped not in [v.index for v in cap.session.views]
+        shot = os.environ.get("EPIPOLAR_CAPTURE_SCREENSHOT")
+        if shot:
+            driver.save_screenshot(shot)
+        driver.find_element("id", "finish").click()
+        loop.join(10.0)
+        assert not loop.is_alive()
+    cap.close()

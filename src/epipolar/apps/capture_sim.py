@@ -39,7 +39,7 @@ from epipolar.calibration.capture_guide import (
     QuickSolve,
     RigGuide,
     Suggestion,
-    ghost_distance,
+    ghost_matches,
     quick_solve,
 )
 from epipolar.calibration.capture_poses import SPAN_FAR, SPAN_NEAR, in_view, outline_px, place_board, sheet_outline
@@ -291,7 +291,7 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
             matched = world.matching(suggestion)
             pose = world.hand(matched) if matched is not None else None
             det = world.observe(pose, name) if pose is not None and in_view(truth, board, pose) else None
-            if pose is None or det is None or ghost_distance(det, suggestion, board) > o.match_tolerance:
+            if pose is None or det is None or not ghost_matches(det, suggestion, board, tolerance=o.match_tolerance):
                 misses += 1
                 if misses >= _TRIES:  # held three times without a match: the person skips this pose
                     avoid.append((suggestion.pose.centre, len(dets)))
@@ -452,7 +452,7 @@ def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationO
             pose = left_world.hand(matched) if matched is not None else None
             ok = pose is not None and in_view(truth.left, board, pose) and in_view(truth.right, board, rl_true @ pose)
             dl = left_world.observe(pose, f"left_{name}") if ok and pose is not None else None
-            if pose is None or dl is None or ghost_distance(dl, suggestion, board) > o.match_tolerance:
+            if pose is None or dl is None or not ghost_matches(dl, suggestion, board, tolerance=o.match_tolerance):
                 misses += 1
                 if misses >= _TRIES:
                     avoid.append((suggestion.pose.centre, len(lefts)))

@@ -42,7 +42,7 @@ import numpy as np
 from aiohttp import web
 
 from epipolar.calibration.capture import Capture
-from epipolar.calibration.capture_guide import ghost_distance
+from epipolar.calibration.capture_guide import ghost_matches
 from epipolar.core.errors import InputError
 from epipolar.detection.drawing import draw_detection
 from epipolar.sources.images import read_image
@@ -168,7 +168,9 @@ setInterval(tick, 300);
 """
 
 #: Colours (BGR) of the overlays on the live image.
-GHOST_BGR, MATCHED_BGR, COVERED_BGR = (255, 0, 255), (0, 220, 0), (60, 200, 60)
+GHOST_BGR = (255, 0, 255)
+MATCHED_BGR = (0, 220, 0)
+COVERED_BGR = (60, 200, 60)
 
 
 def _loopback(host: str) -> bool:
@@ -343,7 +345,7 @@ class CaptureServer:
                 v = draw_detection(im, det, cap.board)
                 _overlay_coverage(v, cap.corners_seen(cam))
                 if k == 0 and suggestion is not None:
-                    matched = det.found and ghost_distance(det, suggestion, cap.board) <= cap.options.match_tolerance
+                    matched = det.found and ghost_matches(det, suggestion, cap.board, tolerance=cap.options.match_tolerance)
                     pts = np.round(suggestion.outline_px).astype(np.int32).reshape(-1, 1, 2)
                     thick = max(2, round(v.shape[1] / 320))
                     cv2.polylines(v, [pts], True, MATCHED_BGR if matched else GHOST_BGR, thick, cv2.LINE_AA)
@@ -489,7 +491,12 @@ class CaptureServer:
             self._ready.set()
             await self._stop.wait()
         finally:
+            await asyncio.sleep(0.05)  # connections being accepted now are made before they are closed
+            for conn in server.connections:  # a request left half-way is not waited for
+                conn.force_close()
             await runner.cleanup()
+            for conn in server.connections:
+                conn.force_close()
             await server.shutdown(1.0)
 
     def _run(self) -> None:

@@ -30,16 +30,23 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Self
 
 import numpy as np
 
-from epipolar.calibration.capture_guide import MATCH_TOLERANCE, Guide, Suggestion, ghost_distance
+from epipolar.calibration.capture_guide import (
+    MATCH_TILT_DEG,
+    MATCH_TOLERANCE,
+    Guide,
+    RigGuide,
+    Suggestion,
+    ghost_distance,
+    ghost_tilt_error_deg,
+)
 from epipolar.calibration.capture_rules import (
-    Coverage,
     FrameOutcome,
     KeepRule,
     Target,
@@ -51,12 +58,15 @@ from epipolar.calibration.capture_rules import (
     view_features,
 )
 from epipolar.calibration.capture_sharpness import edge_widths
+from epipolar.calibration.capture_status import CaptureStatus, depth_figure, finite_or_none, same_pose, what_is_seen
 from epipolar.calibration.information import view_influence
 from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.rig_information import RigSolve, quick_rig_solve
 from epipolar.calibration.session import KeptView, Session
+from epipolar.calibration.stereo import calibrate_stereo
+from epipolar.calibration.stereo_types import StereoCalibration, StereoOptions
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
-from epipolar.calibration.view_groups import same_pose_groups
-from epipolar.core.camera import ImageSize
+from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_board
@@ -131,95 +141,6 @@ class CaptureOptions:
         return 3 if self.guide else self.min_views
 
 
-@dataclass(frozen=True, kw_only=True)
-class CaptureStatus:
-    """What the live display shows.
-
-    Attributes
-    ----------
-    frames : int
-        Frames seen.
-    kept : int
-    coverage : Coverage
-    advice : str
-    last : FrameOutcome or None
-    verdict : str or None
-        Of the last running calibration.
-    uncertainty : float or None
-        The target's figure (px, or metres of depth error), or the intrinsics std in px
-        when no target was given.
-    uncertainty_unit : str
-    done : bool
-        The target is met (by the latest finished running calibration).
-    warning : str or None
-        A board not found for ``never_found_s``: what the frames show instead.
-    target : str or None
-        The target, in words.
-    calibrating : bool
-        A running calibration is at work (its result is not shown yet).
-    suggestion : dict or None
-        The next pose (``Suggestion.to_dict``: words, ghost outline, figure now and after), with
-        ``distance`` of the live board from its ghost (fraction of the diagonal) and ``matches``.
-    views : tuple of dict
-        The kept views: ``index``, ``files``, ``reason``, and ``rms_px`` / ``influence`` from the
-        latest running calibration.
-    map : dict or None
-        The running calibration's projection uncertainty map: ``sigma_px`` (rows of cells, None
-        where the lens does not see), ``worst_px``, ``p95_px``.
-    limit : float or None
-        The target's limit, in ``uncertainty_unit``.
-    """
-
-    frames: int
-    kept: int
-    coverage: Coverage
-    advice: str
-    last: FrameOutcome | None
-    verdict: str | None
-    uncertainty: float | None
-    uncertainty_unit: str
-    done: bool
-    warning: str | None
-    target: str | None = None
-    calibrating: bool = False
-    suggestion: dict | None = None
-    views: tuple[dict, ...] = ()
-    map: dict | None = None
-    limit: float | None = None
-
-    def to_dict(self) -> dict:
-        last = None
-        if self.last is not None:
-            last = {"index": self.last.index, "kept": self.last.kept, "reason": self.last.reason, "code": self.last.code}
-        unc = self.uncertainty if self.uncertainty is None or math.isfinite(self.uncertainty) else None
-        return {"frames": self.frames, "kept": self.kept, "coverage": self.coverage.to_dict(), "advice": self.advice,
-                "last": last, "verdict": self.verdict, "uncertainty": unc,
-                "uncertainty_unit": self.uncertainty_unit, "done": self.done, "warning": self.warning,
-                "target": self.target, "calibrating": self.calibrating, "suggestion": self.suggestion,
-                "views": list(self.views), "map": self.map, "limit": self.limit}
-
-
-def _what_is_seen(detections: Sequence[Detection]) -> str:
-    """In words, what frames without the board show: nothing, a partial board, another board."""
-    counts: dict[DetectionStatus, int] = {}
-    example: dict[DetectionStatus, str] = {}
-    for d in detections:
-        counts[d.status] = counts.get(d.status, 0) + 1
-        if d.reason and d.status not in example:
-            example[d.status] = d.reason
-    if not counts:
-        return "no frames"
-    words = {DetectionStatus.NO_BOARD: "nothing like a board", DetectionStatus.PARTIAL: "a partial board",
-             DetectionStatus.WRONG_BOARD: "a board of other dimensions", DetectionStatus.WRONG_LAYOUT: "another board layout",
-             DetectionStatus.BLURRED: "nothing sharp (blurred, out of focus or covered)",
-             DetectionStatus.TOO_FEW_POINTS: "too few board points"}
-    top = max(counts, key=lambda s: counts[s])
-    text = f"{words.get(top, top.value)} in {counts[top]} of {len(detections)} frames"
-    if top in example:
-        text += f" ({example[top]})"
-    return text
-
-
 class Capture:
     """The live capture: judge each frame, keep the good new ones, calibrate and plan as it goes.
 
@@ -253,9 +174,11 @@ class Capture:
         self.latest: dict[str, tuple[np.ndarray, Detection]] = {}
         self.outcomes: list[FrameOutcome] = []
         self.stop_message: str | None = None
-        self._guide: Guide | None = None
+        self._guide: Guide | RigGuide | None = None
         self._suggestion: Suggestion | None = None
         self._avoid: list[tuple[tuple[float, float], int]] = []  # places skipped, and at how many kept views
+        self._rig: StereoCalibration | None = None
+        self._rig_solve: RigSolve | None = None
         # the running calibration: one worker thread, off the frame loop
         self._executor: ThreadPoolExecutor | None = None
         self._future: Future | None = None
@@ -269,9 +192,26 @@ class Capture:
         if options.guide and size is not None:
             self._start_guide(size)
 
+    @property
+    def rig_mode(self) -> bool:
+        """A stereo session towards a depth target with pinhole lenses: the running calibration is the rig's."""
+        t = self.options.target
+        return (len(self.session.cameras) == 2 and t is not None and t.depth_error_m is not None
+                and self.options.calibration.model is not LensModel.FISHEYE)
+
     def _start_guide(self, size) -> None:
-        self._guide = Guide(self.board, size, target=self.options.target, model=self.options.calibration.model)
-        self._suggestion = self._guide.start(len(self.session))
+        if self.rig_mode:
+            assert self.options.target is not None  # rig_mode needs a depth target
+            self._guide = RigGuide(self.board, size, target=self.options.target)
+        else:
+            self._guide = Guide(self.board, size, target=self.options.target, model=self.options.calibration.model)
+        self._suggestion = self._start_pose(len(self.session))
+
+    def _start_pose(self, n: int) -> Suggestion | None:
+        g = self._guide
+        if g is None:
+            return None
+        return g.plan(None, n) if isinstance(g, RigGuide) else g.start(n)
 
     # controls
     def request_keep(self) -> None:
@@ -302,7 +242,7 @@ class Capture:
             self.calibrate_soon()
         elif self._guide is not None:
             with self._lock:
-                self._suggestion = self._guide.start(len(self.session))
+                self._suggestion = self._start_pose(len(self.session))
         return v
 
     def skip(self) -> Suggestion | None:
@@ -316,7 +256,11 @@ class Capture:
             self._avoid.append((s.pose.centre, n))
             avoid = [c for c, at in self._avoid if n - at < 3]
             calib = self._calib if self._calib_generation == self._generation else None
-        plan = guide.plan(calib, n, avoid=avoid)
+            solve = self._rig_solve
+        if isinstance(guide, RigGuide):
+            plan = guide.plan(solve, n, avoid=avoid, seen_px=self.corners_seen(self.session.cameras[0]))
+        else:
+            plan = guide.plan(calib, n, avoid=avoid)
         with self._lock:
             if len(self.session) == n:
                 self._suggestion = plan
@@ -373,6 +317,8 @@ class Capture:
         dets = {c: detect_board(frames[c].image, self.board, options=self.options.detect) for c in cams}
         first = frames[cams[0]]
         with self._lock:
+            if self.options.guide and self._guide is None:  # the first frame says the image size
+                self._start_guide(ImageSize.of(first.image))
             self._frames += 1
             self.latest = {c: (frames[c].image, dets[c]) for c in cams}
             outcome = self._judge(first, frames, dets)
@@ -429,17 +375,17 @@ class Capture:
             return FrameOutcome(i, False, f"moving ({motion:.1f} px per frame > {rule.max_motion_px:g})", "moving",
                                 feats, motion)
         if o.guide:
-            if self._guide is None:
-                self._start_guide(ImageSize.of(frames[self.session.cameras[0]].image))
             s = self.suggestion
             if s is None:
                 return FrameOutcome(i, False, "planning the next pose", "not-new", feats, motion)
-            far = ghost_distance(dets[self.session.cameras[0]], s, self.board)
-            if far <= o.match_tolerance:
+            live = dets[self.session.cameras[0]]
+            far, tilt = ghost_distance(live, s, self.board), ghost_tilt_error_deg(live, s, self.board)
+            if far <= o.match_tolerance and tilt <= MATCH_TILT_DEG:
                 return self._keep(frames, dets, feats, motion, f"matches the suggested pose ({s.pose.label}; "
-                                  f"{100 * far:.0f} % of the diagonal off)")
-            return FrameOutcome(i, False, f"not the suggested pose yet: {100 * far:.0f} % of the diagonal from its "
-                                f"outline (≤ {100 * o.match_tolerance:.0f} % keeps it)", "not-new", feats, motion)
+                                  f"{100 * far:.0f} % of the diagonal and {tilt:.0f}° off)")
+            why = (f"{100 * far:.0f} % of the diagonal from its outline (≤ {100 * o.match_tolerance:.0f} % keeps it)"
+                   if far > o.match_tolerance else f"tilted {tilt:.0f}° from it (≤ {MATCH_TILT_DEG:.0f}° keeps it)")
+            return FrameOutcome(i, False, f"not the suggested pose yet: {why}", "not-new", feats, motion)
         new, reason = novelty(feats, self._features, rule, [v.index for v in self.session.views])
         if new:
             return self._keep(frames, dets, feats, motion, reason)
@@ -450,7 +396,7 @@ class Capture:
         first = frames[self.session.cameras[0]]
         tol = self.options.rule.same_pose_px
         for view, kept in zip(self.session.views, self._kept_view_dets()):
-            if kept is not None and all(_same_pose(dets[c], kept[c], tol) for c in dets):
+            if kept is not None and all(same_pose(dets[c], kept[c], tol) for c in dets):
                 return FrameOutcome(first.index, False, f"the same board pose as kept view {view.index} "
                                     f"(corners within {tol:g} px): a copy adds nothing", "not-new", feats)
         return self._keep(frames, dets, feats, None, "new: a board pose no kept photo shows")
@@ -476,7 +422,7 @@ class Capture:
         self._features.append(feats)
         self._kept_dets.append({c: d.replace(name=str(self.session.folder / view.files[c])) for c, d in dets.items()})
         if self._guide is not None and len(self.session) < self.options.first:
-            self._suggestion = self._guide.start(len(self.session))
+            self._suggestion = self._start_pose(len(self.session))
         return FrameOutcome(first.index, True, reason, "kept", feats, motion, view.index)
 
     def _watch(self, first: Frame, dets: dict[str, Detection]) -> None:
@@ -491,7 +437,7 @@ class Capture:
         self._misses = self._misses[-300:]
         if first.timestamp_s - self._first_t >= self.options.never_found_s:
             self._warning = (f"no {self.board.spec} board found in {first.timestamp_s - self._first_t:.0f} s; "
-                             f"the frames show {_what_is_seen(self._misses)}")
+                             f"the frames show {what_is_seen(self._misses)}")
 
     def _maybe_calibrate(self) -> None:
         n = len(self.session)
@@ -560,31 +506,69 @@ class Capture:
                 raise CalibrationError(f"the running calibration did not finish in {timeout_s:g} s") from None
 
     def calibrate_now(self) -> MonoCalibration | None:
-        """Calibrate the first camera from the kept views, in this thread, then plan the next pose (None when
-        it cannot be done yet)."""
-        cam = self.session.cameras[0]
+        """Calibrate the kept views, in this thread, then plan the next pose (None when it cannot be done yet).
+
+        The first camera's calibration (its map and its views' influence); in :attr:`rig_mode` the rig
+        (``calibrate_stereo``, the target's range in its depth table), whose left camera's calibration
+        is then the one returned.
+        """
+        cams = self.session.cameras
         with self._lock:
             generation = self._generation
             kept = list(zip(self.session.views, self._kept_view_dets()))
             n = len(kept)
-        dets = [d[cam] for _, d in kept if d is not None]
-        try:
-            calib = calibrate_camera(dets, self.board, options=self.options.calibration)
-        except (CalibrationError, InputError):
-            calib = None
+        dets = [d for _, d in kept if d is not None]
+        rig = solve = None
+        calib: MonoCalibration | None = None
+        if self.rig_mode:
+            rig, solve = self._calibrate_rig([d[cams[0]] for d in dets], [d[cams[1]] for d in dets])
+            calib = rig.left_calibration if rig is not None else None
+        else:
+            try:
+                calib = calibrate_camera([d[cams[0]] for d in dets], self.board, options=self.options.calibration)
+            except (CalibrationError, InputError):
+                calib = None
         influence = {v.name: v.growth for v in view_influence(calib)} if calib is not None else {}
         with self._lock:
             avoid = [c for c, at in self._avoid if n - at < 3]
-        plan = self._guide.plan(calib, n, avoid=avoid) if self._guide is not None else None
+        plan = None
+        if isinstance(self._guide, RigGuide):
+            plan = self._guide.plan(solve, n, avoid=avoid, seen_px=np.concatenate([d[cams[0]].corners_px for d in dets])
+                                    if dets else None)
+        elif self._guide is not None:
+            plan = self._guide.plan(calib, n, avoid=avoid)
         with self._lock:
             if generation != self._generation:
                 return calib  # a view was dropped meanwhile: the pending run redoes it
             if calib is not None:
                 self._calib, self._calib_generation, self._influence = calib, generation, influence
+                self._rig, self._rig_solve = rig, solve
                 self._solves += 1
             if plan is not None and len(self.session) == n:
                 self._suggestion = plan
         return calib
+
+    def _calibrate_rig(self, lefts: list[Detection], rights: list[Detection]):
+        """The rig of the kept pairs and a running solve of it for planning (either None when not possible)."""
+        t = self.options.target
+        assert t is not None and t.range_m is not None  # rig mode has a depth target
+        model = self.options.calibration.model
+        options = StereoOptions(model=model, ranges_m=tuple(sorted({*StereoOptions().ranges_m, float(t.range_m)})),
+                                mono=self.options.calibration)
+        try:
+            rig = calibrate_stereo(lefts, rights, self.board, options=options)
+        except (CalibrationError, InputError):
+            return None, None
+        try:
+            solve = quick_rig_solve(lefts, rights, self.board, rig.rig.left, rig.rig.right, rig.rig.right_from_left)
+        except (CalibrationError, InputError, np.linalg.LinAlgError):
+            solve = None
+        return rig, solve
+
+    @property
+    def rig(self) -> StereoCalibration | None:
+        """The latest running rig calibration (:attr:`rig_mode`)."""
+        return self._rig
 
     def _views_status(self) -> tuple[dict, ...]:
         calib = self._calib
@@ -603,7 +587,11 @@ class Capture:
             firsts = [f[0] for f in self._features]
             calib, target = self._calib, self.options.target
             unc, unit, done = None, "px", False
-            if calib is not None:
+            if self.rig_mode and self._rig is not None and target is not None:
+                unc, unit = depth_figure(self._rig, target), "m"
+                done = unc <= target.limit and self._rig.verdict.value != "poor" \
+                    and self._calib_generation == self._generation
+            elif calib is not None:
                 t = target or Target(std_px=1.0)
                 unc = t.measure(calib)
                 unit = t.unit
@@ -617,14 +605,16 @@ class Capture:
                 live = self.latest.get(self.session.cameras[0], (None, None))[1]
                 sug = s.to_dict(self.board, live if live is not None and live.found else None)
                 far = ghost_distance(live, s, self.board) if live is not None and live.found else math.inf
+                tilt = ghost_tilt_error_deg(live, s, self.board) if live is not None and live.found else math.inf
                 sug["distance"] = round(far, 4) if math.isfinite(far) else None
-                sug["matches"] = bool(far <= self.options.match_tolerance)
+                sug["tilt_error_deg"] = round(tilt, 1) if math.isfinite(tilt) else None
+                sug["matches"] = bool(far <= self.options.match_tolerance and tilt <= MATCH_TILT_DEG)
             umap = None
             if calib is not None and calib.uncertainty is not None:
                 u = calib.uncertainty
                 umap = {"sigma_px": [[None if not math.isfinite(x) else round(float(x), 4) for x in row]
-                                     for row in u.sigma_px], "worst_px": _finite(u.worst_px), "p95_px": _finite(u.p95_px),
-                        "version": self._solves}
+                                     for row in u.sigma_px], "worst_px": finite_or_none(u.worst_px),
+                        "p95_px": finite_or_none(u.p95_px), "version": self._solves}
             return CaptureStatus(frames=self._frames, kept=len(self.session), coverage=coverage_of(firsts),
                                  advice=sug["words"] if sug is not None else advice(firsts),
                                  last=self._last, verdict=calib.verdict.value if calib else None, uncertainty=unc,
@@ -638,17 +628,6 @@ class Capture:
         with self._lock:
             dets = [d[camera] for d in self._kept_dets if d is not None and camera in d]
         return np.concatenate([d.corners_px for d in dets]) if dets else np.zeros((0, 2))
-
-
-def _finite(x: float) -> float | None:
-    return round(float(x), 4) if math.isfinite(x) else None
-
-
-def _same_pose(a: Detection, b: Detection, tolerance_px: float) -> bool:
-    """Two detections show one board pose: their common corners (half of the smaller view, 4 at least) lie
-    within ``tolerance_px`` RMS (``calibration.view_groups``' rule)."""
-    groups = same_pose_groups([a.corners_px, b.corners_px], [a.ids, b.ids], tolerance_px=tolerance_px)
-    return bool(groups[0] == groups[1])
 
 
 def run_capture(capture: Capture, read: Callable[[], dict[str, Frame] | None], *,

@@ -47,8 +47,8 @@ from epipolar.core.geometry import Pose
 from epipolar.detection.types import Detection
 from epipolar.targets.board import Board
 
-__all__ = ["DEFAULT_AIM", "MATCH_TOLERANCE", "Guide", "QuickSolve", "RigGuide", "Suggestion", "ghost_distance",
-           "ghost_overlap", "quick_solve"]
+__all__ = ["DEFAULT_AIM", "MATCH_TILT_DEG", "MATCH_TOLERANCE", "Guide", "QuickSolve", "RigGuide", "Suggestion",
+           "ghost_distance", "ghost_matches", "ghost_overlap", "ghost_tilt_error_deg", "quick_solve"]
 
 #: What guidance aims at when no target is given.
 DEFAULT_AIM = Target(projection_px=0.2, image_fraction=0.95)
@@ -58,8 +58,12 @@ _START_VIEWS = 3  # views of the start sequence (facing, tilted about each axis)
 #: A live board matches the ghost when its four outer corners lie, on average, within this fraction
 #: of the image diagonal of the ghost's: about twice what a hand holding still misses by (5 % of the
 #: field across, 5 % of the distance, 5° of tilt), and near enough that the view carries nearly the
-#: information the suggestion was chosen for.
+#: information the suggestion was chosen for ...
 MATCH_TOLERANCE = 0.1
+
+#: ... and its normal within this many degrees of the suggested pose's (three times the hand's 5°):
+#: the tilt is what the view is for, and a facing board's outline is near a tilted one's.
+MATCH_TILT_DEG = 15.0
 
 
 @dataclass(frozen=True)
@@ -109,6 +113,41 @@ def ghost_overlap(det: Detection, suggestion: Suggestion, board: Board) -> float
     """How much a live board overlaps the ghost: intersection over union of the two quads, 0..1."""
     quad = board_quad(det, board)
     return 0.0 if quad is None else overlap(quad, suggestion.quad_px)
+
+
+def ghost_tilt_error_deg(det: Detection, suggestion: Suggestion, board: Board) -> float:
+    """The angle between the live board's normal (its pose through the suggestion's camera) and the
+    suggested pose's, degrees (inf when the pose cannot be found).
+
+    A flat board's pose has two solutions that the image may barely tell apart (IPPE gives both);
+    when their fits are within a factor 1.5 of each other the one nearer the suggestion is taken.
+    """
+    if not det.found or len(det.ids) < 4:
+        return math.inf
+    cam = suggestion.camera
+    obj = board.points_board[det.ids].astype(np.float64)
+    xy = cam.normalize(det.corners_px.astype(np.float64))
+    if not np.all(np.isfinite(xy)):
+        return math.inf
+    try:
+        n, rvecs, _, errs = cv2.solvePnPGeneric(obj, xy.reshape(-1, 1, 2), np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
+    except cv2.error:
+        return math.inf
+    if not n:
+        return math.inf
+    n_want = suggestion.pose.cam_from_board.R[:, 2]
+    angles = [math.degrees(math.acos(max(-1.0, min(1.0, float(cv2.Rodrigues(r)[0][:, 2] @ n_want))))) for r in rvecs]
+    errs = np.asarray(errs, dtype=np.float64).reshape(-1)
+    best = int(np.argmin(errs))
+    near = [k for k in range(len(angles)) if errs[k] <= 1.5 * errs[best] + 1e-12]
+    return min(angles[k] for k in near)
+
+
+def ghost_matches(det: Detection, suggestion: Suggestion, board: Board, *, tolerance: float = MATCH_TOLERANCE,
+                  tilt_deg: float = MATCH_TILT_DEG) -> bool:
+    """Whether a live board matches the ghost: near it (:func:`ghost_distance`) and tilted as it is."""
+    return ghost_distance(det, suggestion, board) <= tolerance and \
+        ghost_tilt_error_deg(det, suggestion, board) <= tilt_deg
 
 
 def ghost_distance(det: Detection, suggestion: Suggestion, board: Board) -> float:

@@ -147,11 +147,11 @@ def _in_view(camera: CameraModel, points_b: np.ndarray, pose: Pose, margin_px: f
     if np.any(px[:, 0] < margin_px - 0.5) or np.any(px[:, 1] < margin_px - 0.5) or \
             np.any(px[:, 0] > w - 0.5 - margin_px) or np.any(px[:, 1] > h - 0.5 - margin_px):
         return False
-    if camera.model is LensModel.FISHEYE:  # inside the field the model inverts (round trip)
-        back = camera.project(camera.unproject(px))
-        if not np.all(np.isfinite(back)) or np.max(np.abs(back - px)) > 0.5:
-            return False
-    return True
+    # inside the field where the lens model inverts: a distortion extrapolated past its data folds back,
+    # and an outline drawn there is no shape a board can make
+    rays = camera.unproject(px)
+    off = np.linalg.norm(rays - p / np.linalg.norm(p, axis=1, keepdims=True), axis=1)
+    return bool(np.all(np.isfinite(rays)) and np.max(off) <= 1e-3)
 
 
 def in_view(camera: CameraModel, board: Board, pose: Pose, *, margin_px: float = 4.0) -> bool:
