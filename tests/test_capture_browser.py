@@ -140,17 +140,21 @@ def test_page_draws_the_ghost_thumbnails_and_the_map_and_drops_a_view(driver, tm
         follow.set()
         assert _wait(lambda: int(driver.find_element("id", "kept").text) >= 4, 60)
         assert _wait(lambda: driver.execute_script("return document.getElementById('map').naturalWidth") == 320, 60)
-        time.sleep(1.0)
         follow.clear()
+        time.sleep(0.5)
+        cap.wait_for_calibration()  # the views and their figures settle: the page stops redrawing them
+        time.sleep(1.0)
         kept = int(driver.find_element("id", "kept").text)
         thumbs = driver.execute_script("return Array.from(document.querySelectorAll('#thumbs .thumb img'))"
                                        ".map(i => i.complete && i.naturalWidth > 0)")
         assert len(thumbs) == kept == len(cap.session) and all(thumbs)
-        driver.execute_script("document.getElementById('thumbs').scrollIntoView()")
-        shot = _shot(driver)
         for k in range(kept):
-            tx, ty, tw, th = _rect(driver, f"document.querySelectorAll('#thumbs .thumb img')[{k}]")
-            assert tw > 100 and th > 50 and shot[ty : ty + th, tx : tx + tw].std() > 20, "each thumbnail shows its view"
+            el = f"document.querySelectorAll('#thumbs .thumb img')[{k}]"
+            driver.execute_script(f"{el}.scrollIntoView()")
+            shot = _shot(driver)
+            tx, ty, tw, th = _rect(driver, el)
+            crop = shot[max(ty, 0) : ty + th, max(tx, 0) : tx + tw]
+            assert tw > 100 and th > 50 and crop.size > 0 and crop.std() > 20, "each thumbnail shows its view"
         driver.execute_script("document.getElementById('map').scrollIntoView()")
         shot = _shot(driver)
         mx, my, mw, mh = _rect(driver, "document.getElementById('map')")

@@ -34,6 +34,7 @@ from epipolar.calibration.capture_poses import (
     outline_px,
     overlap,
     quad_px,
+    quads_px,
     start_sequence,
 )
 from epipolar.calibration.capture_rules import Target
@@ -247,8 +248,8 @@ class Guide:
         c = np.array([camera.cx, camera.cy])
         size = camera.image_size
         reach = 1.3 * float(np.max(np.linalg.norm(seen_px - c, axis=1))) + 0.05 * math.hypot(size.width, size.height)
-        ok = [c_ for c_ in candidates
-              if float(np.max(np.linalg.norm(quad_px(camera, self.board, c_.cam_from_board) - c, axis=1))) <= reach]
+        far = np.linalg.norm(quads_px(camera, self.board, [k.cam_from_board for k in candidates]) - c, axis=2).max(axis=1)
+        ok = [k for k, f in zip(candidates, far) if f <= reach]
         return ok or candidates
 
     def _trusted(self, camera: CameraModel, info: CalibrationInformation, candidates: list[HeldPose]) -> list[HeldPose]:
@@ -257,7 +258,7 @@ class Guide:
         estimate cannot place is one a person cannot match: the guidance grows outwards as it firms up."""
         if not candidates:
             return candidates
-        quads = np.concatenate([quad_px(camera, self.board, c.cam_from_board) for c in candidates])
+        quads = quads_px(camera, self.board, [c.cam_from_board for c in candidates]).reshape(-1, 2)
         mj = info.pixel_jacobian(quads)
         _, sig = info.figures(mj=mj)
         assert sig is not None  # asked with pixels

@@ -24,7 +24,7 @@ from epipolar.targets.board import Board, BoardKind
 
 __all__ = [
     "board_quad", "describe_move", "guess_camera", "HeldPose", "holdable_poses", "in_view", "outline_px", "overlap",
-    "place_board", "quad_px", "sheet_outline", "start_sequence",
+    "place_board", "quad_px", "quads_px", "sheet_outline", "start_sequence",
 ]
 
 #: Widths of the image the board (pattern and quiet zone) spans at the nearest and farthest pose proposed.
@@ -159,27 +159,62 @@ def in_view(camera: CameraModel, board: Board, pose: Pose, *, margin_px: float =
     return _in_view(camera, sheet_outline(board), pose, margin_px)
 
 
+def _in_view_many(camera: CameraModel, points_b: np.ndarray, R: np.ndarray, t: np.ndarray,
+                  margin_px: float) -> np.ndarray:
+    """:func:`_in_view` for many poses at once (``R`` (K, 3, 3), ``t`` (K, 3)): one projection and one inversion
+    of all their points."""
+    if not len(R):
+        return np.zeros(0, dtype=bool)
+    pts = np.einsum("kij,nj->kni", R, points_b) + t[:, None, :]  # (K, N, 3)
+    ok = np.all(pts[..., 2] > 1e-6, axis=1)
+    flat = np.where(ok[:, None, None], pts, np.array([0.0, 0.0, 1.0])).reshape(-1, 3)
+    px = camera.project(flat)
+    w, h = camera.image_size.cv
+    with np.errstate(invalid="ignore"):
+        inside = (np.isfinite(px).all(axis=1) & (px[:, 0] >= margin_px - 0.5) & (px[:, 1] >= margin_px - 0.5)
+                  & (px[:, 0] <= w - 0.5 - margin_px) & (px[:, 1] <= h - 0.5 - margin_px))
+        rays = camera.unproject(np.where(np.isfinite(px), px, 0.0))
+        off = np.linalg.norm(rays - flat / np.linalg.norm(flat, axis=1, keepdims=True), axis=1)
+    inside &= np.isfinite(off) & (off <= 1e-3)
+    return ok & inside.reshape(len(R), -1).all(axis=1)
+
+
 def holdable_poses(camera: CameraModel, board: Board, *, max_tilt_deg: float = 50.0,
                    positions: tuple[int, int] = (5, 4), spans: Sequence[float] = (0.6, 0.42, 0.3),
                    tilts_deg: Sequence[float] = (0.0, 25.0, 45.0), n_away: int = 8) -> list[HeldPose]:
     """Candidate poses over the whole image: centres on a grid, three distances, tilts up to ``max_tilt_deg``
-    in ``n_away`` directions; only those whose whole sheet stays in view."""
-    out = []
-    us = np.linspace(0.14, 0.86, positions[0])
-    vs = np.linspace(0.14, 0.86, positions[1])
-    outline = sheet_outline(board)
-    margin = 0.03 * camera.image_size.width  # room for the hand's error
+    in ``n_away`` directions; only those whose whole sheet stays in view (with 3 % of the width to spare
+    for the hand's error). The same poses as :func:`place_board` makes, made all at once."""
+    w, h = camera.image_size.cv
+    us, vs = np.linspace(0.14, 0.86, positions[0]), np.linspace(0.14, 0.86, positions[1])
+    centres = [(float(u), float(v)) for v in vs for u in us]
+    rays = camera.unproject(np.array([[u * w - 0.5, v * h - 0.5] for u, v in centres]))
+    turns = [(float(tilt), 360.0 * k / n_away) for tilt in tilts_deg if tilt <= max_tilt_deg
+             for k in range(1 if tilt == 0 else n_away)]
+    R_turn = [rotation_about([math.cos(math.radians(a) + math.pi / 2), math.sin(math.radians(a) + math.pi / 2), 0.0],
+                             -math.radians(tilt)) for tilt, a in turns]
+    x0, y0, x1, y1 = board.extent_m()
+    centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    side = _sheet_side_m(board)
+    meta, Rs, ts = [], [], []
     for span in spans:
-        for v in vs:
-            for u in us:
-                for tilt in tilts_deg:
-                    if tilt > max_tilt_deg:
-                        continue
-                    for k in range(1 if tilt == 0 else n_away):
-                        hp = place_board(camera, board, (float(u), float(v)), span, tilt, 360.0 * k / n_away)
-                        if hp is not None and _in_view(camera, outline, hp.cam_from_board, margin):
-                            out.append(hp)
-    return out
+        for (u, v), ray in zip(centres, rays):
+            if not np.all(np.isfinite(ray)) or ray[2] <= 1e-6:
+                continue
+            unit = ray / np.linalg.norm(ray)
+            distance = camera.fx * side / (span * w) * (1.0 if camera.model is not LensModel.FISHEYE
+                                                        else 1.0 / max(ray[2], 0.3))
+            R_to = _rotation_to(unit)
+            for (tilt, away), Rt in zip(turns, R_turn):
+                R = R_to @ Rt
+                Rs.append(R)
+                ts.append(distance * unit - R @ centre_b)
+                meta.append(((u, v), span, tilt, away % 360))
+    if not Rs:
+        return []
+    keep = _in_view_many(camera, sheet_outline(board, per_side=8), np.array(Rs), np.array(ts),
+                         0.03 * camera.image_size.width)
+    return [HeldPose(Pose(Rs[k], ts[k]), m[0], float(m[1]), m[2], m[3]) for k, m in enumerate(meta) if keep[k]]
 
 
 def start_sequence(camera: CameraModel, board: Board) -> list[HeldPose]:
@@ -209,6 +244,17 @@ def outline_px(camera: CameraModel, board: Board, pose: Pose, *, per_side: int =
 def quad_px(camera: CameraModel, board: Board, pose: Pose) -> np.ndarray:
     """(4, 2): the outermost board points in the image, in quad order."""
     return camera.project(pose.apply(_pattern_corners(board)))
+
+
+def quads_px(camera: CameraModel, board: Board, poses: Sequence[Pose]) -> np.ndarray:
+    """(K, 4, 2): :func:`quad_px` of many poses, in one projection."""
+    if not poses:
+        return np.zeros((0, 4, 2))
+    corners = _pattern_corners(board)
+    R = np.array([p.R for p in poses])
+    t = np.array([p.t for p in poses])
+    pts = np.einsum("kij,nj->kni", R, corners) + t[:, None, :]
+    return camera.project(pts.reshape(-1, 3)).reshape(len(poses), 4, 2)
 
 
 def board_quad(det: Detection, board: Board) -> np.ndarray | None:
