@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import socket
 
@@ -30,7 +31,7 @@ from epipolar.depth.search_range import choose_range
 from epipolar.depth.sectors import sector_distances
 from epipolar.depth.stereo_depth import StereoDepth
 from epipolar.io.frames_table import read_frames_columns, read_frames_table, read_manifest
-from epipolar.io.rig_file import load_rig_file, save_rig
+from epipolar.io.rig_file import open_rig, save_rig
 from epipolar.sources.images import read_image
 from epipolar.sources.recording import open_recording
 from epipolar.stereo.rectification import rectify_calibrated
@@ -40,6 +41,7 @@ from epipolar.synth.drive import render_drive
 
 N_FRAMES = 8
 KNOCK = 4
+T0_NS, STEP_NS = 1_700_000_000 * 10**9, 100_000_000  # the files' modification times: 10 Hz
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +50,9 @@ def world(tmp_path_factory):
     rig = demo_rig(image_size=ImageSize(320, 240))
     save_rig(root / "rig.json", rig)
     drive = render_drive(rig, root / "drive", n_frames=N_FRAMES, knock_frame=KNOCK, knock_deg=0.4)
+    for folder in (drive.left_dir, drive.right_dir):  # a 10 Hz camera's files: their times are the recording's
+        for k, path in enumerate(sorted(folder.iterdir())):
+            os.utime(path, ns=(T0_NS + k * STEP_NS, T0_NS + k * STEP_NS))
     return root, rig, drive
 
 
@@ -115,7 +120,10 @@ def test_the_table_has_one_row_per_pair_with_units_in_the_column_names(local_run
     columns = set(rows[0])
     assert {"time_s", "measured_fraction", "nearest_m", "nearest_sigma_m", "sector3_m", "sector3_sigma_m",
             "vertical_px", "vertical_worst_px", "matches", "health_state", "rig_state"} <= columns
-    assert_allclose([r["time_s"] for r in rows], np.arange(N_FRAMES) / 30.0, rtol=0, atol=1e-12)  # 30 fps default
+    # the recording's own times: these files hold no other than their modification times, 0.1 s apart
+    assert_allclose([r["time_s"] for r in rows], np.arange(N_FRAMES) * 0.1, rtol=0, atol=1e-9)
+    manifest = read_manifest(local_run / "batch.json")
+    assert "modification times" in manifest["time_from"] and manifest["time_origin_unix_s"] == 1_700_000_000
     # The strips are at 1, 2, 4 and 8 m; the nearest obstacle is the 1 m strip (its horizontal range a little more).
     nearest = np.array([r["nearest_m"] for r in rows])
     assert np.all((nearest > 0.98) & (nearest < 1.1)) and np.all(np.array([r["nearest_sigma_m"] for r in rows]) > 0)
@@ -126,7 +134,8 @@ def test_the_table_has_one_row_per_pair_with_units_in_the_column_names(local_run
 def test_per_pair_results_are_those_of_epipolar_depth_and_check(world, local_run, tmp_path, capsys):
     root, _rig, drive = world
     rows = _rows(local_run)
-    rig, rect, calibration = load_rig_file(root / "rig.json")
+    setup = open_rig(root / "rig.json")
+    rig, rect, calibration = setup.rig, setup.stored_rectification, setup.calibration
     engine = _depth_engine(rig, rect, calibration)
     for k in (0, 6):
         single = tmp_path / f"single{k}"
@@ -159,7 +168,8 @@ def test_per_pair_results_are_those_of_epipolar_depth_and_check(world, local_run
 
 def test_the_threshold_is_an_angle_or_pixels_as_in_epipolar_check(world, local_run, tmp_path, capsys):
     manifest = read_manifest(local_run / "batch.json")
-    rig, rect, _ = load_rig_file(world[0] / "rig.json")
+    setup = open_rig(world[0] / "rig.json")
+    rig, rect = setup.rig, setup.stored_rectification
     rect = rectify_calibrated(rig) if rect is None else rect
     assert manifest["threshold_deg"] == 0.1
     assert_allclose(manifest["threshold_px"], abs(rect.P1[1, 1]) * np.tan(np.radians(0.1)), rtol=1e-9)
@@ -308,7 +318,8 @@ def test_a_side_by_side_video_is_read_by_the_workers_in_chunks(world, cluster, t
     for _ in range(6):
         ok, image = cap.read()
     cap.release()
-    rig, rect, calibration = load_rig_file(root / "rig.json")
+    setup = open_rig(root / "rig.json")
+    rig, rect, calibration = setup.rig, setup.stored_rectification, setup.calibration
     engine = _depth_engine(rig, rect, calibration)
     frame = engine(image[:, :320], image[:, 320:])
     assert rows[5]["measured_fraction"] == frame.disparity.measured_fraction
@@ -415,7 +426,7 @@ def test_bad_input_is_one_clear_line(world, tmp_path, capsys, case, words):
         (tmp_path / "list.txt").write_text("a b\na b c\n")
         args = ["check", "--rig", str(root / "rig.json"), "--list", str(tmp_path / "list.txt"), "-o", out]
     else:
-        args = ["check", "--rig", str(root / "rig.json"), "--left", left, "--right", right, "-o", out, *extra]
+        args = ["check", "--rig", str(root / "rig.json"), left, right, "-o", out, *extra]
     code = main(["batch", *args])
     err = capsys.readouterr().err
     assert code == 1, err
@@ -428,12 +439,12 @@ def test_usage_errors_and_a_folder_of_another_job(world, local_run, tmp_path, ca
     root, _rig, drive = world
     base = ["--rig", str(root / "rig.json"), "-o", str(tmp_path / "x")]
     assert main(["batch", "check", *base, "--left", str(drive.left_dir)]) == 2
-    assert main(["batch", "check", *base, "--sbs", "a", "--left", "b", "--right", "c"]) == 2
-    assert main(["batch", "check", *base, "--left", str(drive.left_dir), "--right", str(drive.right_dir),
-                 "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert main(["batch", "check", *base, "--sbs", "a", "b", "c"]) == 2
+    assert main(["batch", "check", *base, str(drive.left_dir), str(drive.right_dir), "--workers", "2", "--scheduler",
+                 "tcp://127.0.0.1:1"]) == 2
     capsys.readouterr()
-    code = main(["batch", "check", "--rig", str(root / "rig.json"), "--left", str(drive.left_dir), "--right",
-                 str(drive.right_dir), "-o", str(local_run)])
+    code = main(["batch", "check", "--rig", str(root / "rig.json"), str(drive.left_dir), str(drive.right_dir), "-o",
+                 str(local_run)])
     assert code == 1 and "holds a 'batch depth' run; give another folder for 'batch check'" in capsys.readouterr().err
 
 
@@ -455,6 +466,10 @@ def test_the_kitti_frames_run_end_to_end(tmp_path, capsys):
     assert code == 0, summary
     rows = _rows(tmp_path / "out")
     assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
+    # the data set's own times (times.txt, about 10 Hz), not an invented 1/30 s
+    assert summary["recordings"][0]["time_from"].startswith("KITTI times.txt")
+    assert rows[1]["time_s"] == pytest.approx(0.1036117, abs=1e-9)
+    assert "times from" in (tmp_path / "out" / "timeline.html").read_text()
     # A street scene: parked cars and walls a few metres to tens of metres away, most pixels measured, and the
     # rectified (imported) rig healthy.
     assert all(0.3 < r["measured_fraction"] <= 1 and 2 < r["nearest_m"] < 30 for r in rows)

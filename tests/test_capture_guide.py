@@ -256,7 +256,7 @@ def test_cli_simulate_prints_one_json_line_and_writes_the_camera(tmp_path, capsy
     assert d["target_met"] is True and d["guide"] is True and d["seed"] == 2 and d["views"] >= 3
     assert d["predicted_worst_px"] > 0 and d["actual_worst_px"] > 0 and d["output"] == str(out)
     assert load_camera(out).image_size == SIZE
-    assert main(["capture", "--simulate", str(truth), "--board", BOARD.spec, "-o", str(out), "--camera", "0"]) == 2
+    assert main(["capture", "--simulate", str(truth), "--board", BOARD.spec, "-o", str(out), "0"]) == 2
     assert main(["capture", "--simulate", str(truth), "--board", BOARD.spec]) == 2
 
 

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import click
 
@@ -10,7 +13,8 @@ from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
 from epipolar.calibration.capture_rules import Target
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
-from epipolar.cli._common import BOARD, LENGTH, QUIET, SourceCommand, console, err_console, guard_outputs
+from epipolar.cli._common import BOARD, LENGTH, console, err_console, guard_outputs
+from epipolar.cli._vocabulary import QUIET, Command, pair_sources
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
@@ -19,18 +23,7 @@ from epipolar.io.rig_file import save_rig
 from epipolar.sources.frames import CameraSettings, ImageFilesSource, is_device_spec, open_source
 from epipolar.sources.live import single_reader, stereo_reader
 from epipolar.sources.stereo import SideBySideSource, StereoSource
-
-
-class TargetType(click.ParamType):
-    name = "TARGET"
-
-    def convert(self, value, param, ctx) -> Target:
-        if isinstance(value, Target):
-            return value
-        try:
-            return Target.parse(value)
-        except InputError as exc:
-            self.fail(str(exc), param, ctx)
+from epipolar.targets.board import Board
 
 
 def _progress_line(capture: Capture, out) -> str:
@@ -50,35 +43,39 @@ def _progress_line(capture: Capture, out) -> str:
     return line
 
 
-def calibrate_session(session: Session, *, progress=None):
-    """Calibrate a session's kept views; writes camera.json (mono) or rig.json (stereo) into it."""
+def calibrate_session(session: Session, *, progress: Callable[[str], None] | None = None,
+                      target: Target | None = None) -> tuple[Path, Any]:
+    """Calibrate a session's kept views as ``calibrate`` (``calibrate-stereo``) would, with their default
+    options: writes camera.json (mono) or rig.json (stereo, with a depth target's range in its depth
+    table) into it."""
     board = session.board
     if len(session.cameras) == 1:
         dets = detect_images(session.image_paths(), board, options=DetectOptions(), workers=1)
         calib = calibrate_camera(dets, board)
         return save_camera(session.folder / "camera.json", calib), calib
     from epipolar.calibration.stereo import calibrate_stereo
+    from epipolar.calibration.stereo_types import StereoOptions
 
     left = detect_images(session.image_paths("left"), board, options=DetectOptions(), workers=1)
     right = detect_images(session.image_paths("right"), board, options=DetectOptions(), workers=1)
-    res = calibrate_stereo(left, right, board)
+    options = StereoOptions()
+    if target is not None and target.range_m is not None:
+        options = StereoOptions(ranges_m=tuple(sorted({*options.ranges_m, float(target.range_m)})))
+    res = calibrate_stereo(left, right, board, options=options)
     return save_rig(session.folder / "rig.json", res), res
 
 
-@click.command(cls=SourceCommand, quote=("--camera", "--left", "--right", "--sbs"))
+@click.command(cls=Command, to_inputs=("--camera", "--left", "--right"))
 @click.option("--board", "board", type=BOARD, default=None, help="Board spec (chessboard:9x6:25mm counts INNER corners).")
-@click.option("--camera", "camera", default=None,
-              help="One camera: device index, video file, or a folder or glob of photos (each judged on its own).")
-@click.option("--left", "left", default=None, help="Stereo: the left camera (index, video or folder).")
-@click.option("--right", "right", default=None, help="Stereo: the right camera.")
-@click.option("--sbs", "sbs", default=None,
+@click.argument("inputs", nargs=-1, metavar="SRC | LEFT RIGHT")
+@click.option("--sbs", is_flag=True,
               help="Stereo from one device or video whose frames hold both views side by side (left view on the left).")
-@click.option("-o", "--output", "output", type=click.Path(allow_dash=False), default=None,
+@click.option("-o", "--output", "output", type=click.Path(), default=None,
               help="Session folder to create (with --simulate: the camera or rig file to write).")
 @click.option("--resume", "resume", type=click.Path(file_okay=False), default=None, help="Continue this session folder.")
 @click.option("--target", "target_text", default=None, metavar="TARGET",
-              help="Stop when met: intrinsics std (0.2px), depth error at a range (1cm@2m), or projection "
-                   "uncertainty over a share of the image (0.2px@95%).")
+              help="Aim at and stop when met: projection uncertainty over a share of the image (0.3px@95%), "
+                   "intrinsics std (0.2px), or depth error at a range (1cm@2m; for a rig, its depth σ there).")
 @click.option("--distance", "distance_m", type=LENGTH, default=None,
               help="With a projection target: of points at this distance (default: at infinity).")
 @click.option("--guide", type=click.Choice(["auto", "on", "off"]), default="auto", show_default=True,
@@ -87,7 +84,7 @@ def calibrate_session(session: Session, *, progress=None):
 @click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Stop after this many frames.")
 @click.option("--simulate", "simulate", type=click.Path(dir_okay=False, exists=True), default=None, metavar="TRUTH",
               help="Simulate the session against this camera (or rig) file: a person holds the board where told "
-                   "(with a hand's error), or as an unguided person does with --guide off.")
+                   "(with a hand's error), or as an unguided person does with --guide off; -o is the file written.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="With --simulate: the seed.")
 @click.option("--json", "as_json", is_flag=True, help="With --simulate: print one JSON line with the result.")
 @click.option("--ui", is_flag=True, help="Serve the live view as a local web page.")
@@ -99,8 +96,10 @@ def calibrate_session(session: Session, *, progress=None):
 @click.option("--fps", type=click.FloatRange(min=0, min_open=True), default=None, help="Ask devices for this frame rate.")
 @click.option("--no-calibrate", is_flag=True, help="Only capture; calibrate later with `epipolar calibrate SESSION`.")
 @QUIET
-def capture(board, camera, left, right, sbs, output, resume, target_text, distance_m, guide, max_frames, simulate, seed,
-            as_json, ui, host, port, allow_remote, width_px, height_px, fps, no_calibrate, quiet) -> int:
+def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str | None, resume: str | None,
+            target_text: str | None, distance_m: float | None, guide: str, max_frames: int | None,
+            simulate: str | None, seed: int, as_json: bool, ui: bool, host: str, port: int, allow_remote: bool,
+            width_px: int | None, height_px: int | None, fps: float | None, no_calibrate: bool, quiet: bool) -> int:
     """Capture calibration views, keeping only still, sharp, new ones, into a session folder.
 
     A live camera is guided: after each kept view the calibration is solved and the pose
@@ -113,10 +112,11 @@ def capture(board, camera, left, right, sbs, output, resume, target_text, distan
 
     \b
     Examples:
-      epipolar capture --board chessboard:9x6:25mm --camera 0 -o session/ --target 0.3px@95% --ui
-      epipolar capture --board chessboard:9x6:25mm --camera photos/ -o session/
-      epipolar capture --board chessboard:9x6:25mm --left 0 --right 1 -o rig-session/ --target 1cm@2m
-      epipolar capture --resume session/ --camera 0
+      epipolar capture --board chessboard:9x6:25mm 0 -o session/ --target 0.3px@95% --ui
+      epipolar capture --board chessboard:9x6:25mm photos/ -o session/
+      epipolar capture --board chessboard:9x6:25mm 0 1 -o rig-session/ --target 1cm@2m
+      epipolar capture --board chessboard:9x6:25mm --sbs 0 -o rig-session/
+      epipolar capture --resume session/ 0
       epipolar capture --simulate camera.json --board chessboard:9x6:25mm --guide on --target 0.3px@95% \\
           --max-frames 80 --seed 1 -o cam.json --json
     """
@@ -128,24 +128,29 @@ def capture(board, camera, left, right, sbs, output, resume, target_text, distan
         raise click.UsageError("--distance goes with a projection --target like 0.3px@95%")
     if simulate is not None:
         return _simulate(simulate, board, output, target, guide, max_frames, seed, as_json, quiet,
-                         given=[x for x in (camera, left, right, sbs, resume) if x is not None] or ([True] if ui else []))
+                         given=bool(inputs or sbs or resume or ui))
     if as_json:
         raise click.UsageError("--json goes with --simulate")
-    if sum(x is not None for x in (camera, left or right, sbs)) != 1:
-        raise click.UsageError("give one of --camera, --left and --right, or --sbs")
-    if (left is None) != (right is None):
-        raise click.UsageError("stereo needs both --left and --right")
+    camera = left = right = sbs_source = None
+    if sbs or len(inputs) == 2:
+        left, right, sbs_source = pair_sources(inputs, sbs)
+    elif len(inputs) == 1:
+        camera = inputs[0]
+    else:
+        raise click.UsageError("give one camera SRC, or LEFT RIGHT for a rig (or one side-by-side SRC with --sbs)"
+                               + (f"; got {len(inputs)} inputs: if the shell expanded a pattern, quote it" if inputs
+                                  else ""))
     if (output is None) == (resume is None):
         raise click.UsageError("give either -o SESSION_DIR (new) or --resume SESSION_DIR")
     cameras = ["cam"] if camera is not None else ["left", "right"]
-    guard_outputs(folders=[output], inputs=[camera, left, right, sbs])
+    guard_outputs(folders=[output], inputs=[camera, left, right, sbs_source])
     if resume is not None:
         session = Session.open(resume)
         if board is not None and board.spec != session.board.spec:
             raise InputError(f"--board {board.spec} differs from the session's {session.board.spec}")
         if session.cameras != cameras:
             raise InputError(f"the session holds cameras {', '.join(session.cameras)}, "
-                             f"but {'--camera' if camera else ('--sbs' if sbs else '--left/--right')} was given")
+                             f"but {'one camera' if camera else ('--sbs' if sbs else 'LEFT RIGHT')} was given")
     elif board is None:
         raise click.UsageError("--board is needed for a new session")
     else:
@@ -160,10 +165,11 @@ def capture(board, camera, left, right, sbs, output, resume, target_text, distan
     if camera is not None:
         source = open_source(camera, settings=settings)
         read, closer = single_reader(source), source.close
-    elif sbs is not None:
-        side_by_side = SideBySideSource(open_source(sbs, settings=settings))
+    elif sbs_source is not None:
+        side_by_side = SideBySideSource(open_source(sbs_source, settings=settings))
         read, closer = stereo_reader(side_by_side), side_by_side.close
     else:
+        assert left is not None and right is not None  # LEFT RIGHT were given
         first = open_source(left, settings=settings)
         try:
             stereo = StereoSource(first, open_source(right, settings=settings))
@@ -176,15 +182,18 @@ def capture(board, camera, left, right, sbs, output, resume, target_text, distan
             session.note("resumed")
             console.print(f"resuming {resume}: {len(session)} views kept so far")
         else:
+            assert output is not None and board is not None  # checked above for a new session
             session = Session.create(output, board, cameras, target=target)
     except BaseException:
         closer()
         raise
-    stills = isinstance(source, ImageFilesSource) if camera is not None else False
-    live = camera is not None and is_device_spec(camera) or (left is not None and is_device_spec(left)) or (
-        sbs is not None and is_device_spec(sbs))
+    stills = isinstance(source, ImageFilesSource)
+    live = any(s is not None and is_device_spec(s) for s in (camera, left, sbs_source))
     guided = guide == "on" or (guide == "auto" and live)
     if guided and stills:
+        closer()
+        if resume is None:
+            session.discard()
         raise click.UsageError("--guide on: photos already taken cannot follow a suggestion; leave --guide out")
     cap = Capture(session, options=CaptureOptions(target=target, guide=guided, stills=stills))
     server = None
@@ -240,7 +249,7 @@ def capture(board, camera, left, right, sbs, output, resume, target_text, distan
     if no_calibrate:
         return 0
     try:
-        path, result = calibrate_session(session)
+        path, result = calibrate_session(session, target=target)
     except CalibrationError as exc:
         err_console.print(f"not calibrated yet: {exc}", markup=False, highlight=False)
         console.print(f"continue with: epipolar capture --resume {session.folder} ...")
@@ -249,8 +258,8 @@ def capture(board, camera, left, right, sbs, output, resume, target_text, distan
     return 0
 
 
-def _simulate(truth_path: str, board, output: str | None, target, guide: str, max_frames: int | None, seed: int,
-              as_json: bool, quiet: bool, *, given: list) -> int:
+def _simulate(truth_path: str, board: Board | None, output: str | None, target: Target | None, guide: str,
+              max_frames: int | None, seed: int, as_json: bool, quiet: bool, *, given: bool) -> int:
     """``capture --simulate``: a session against a known camera or rig, the result written and said."""
     import json
     import math
@@ -260,8 +269,7 @@ def _simulate(truth_path: str, board, output: str | None, target, guide: str, ma
     from epipolar.io.rig_file import load_rig
 
     if given:
-        raise click.UsageError("--simulate makes its own views: give no --camera, --left, --right, --sbs, --resume "
-                               "or --ui")
+        raise click.UsageError("--simulate makes its own views: give no SRC, LEFT RIGHT, --sbs, --resume or --ui")
     if board is None:
         raise click.UsageError("--simulate needs --board")
     if output is None:
@@ -271,7 +279,7 @@ def _simulate(truth_path: str, board, output: str | None, target, guide: str, ma
     if rig and target is None:
         raise click.UsageError("--simulate with a rig needs a depth --target like 1cm@2m")
     options = SimulationOptions(guide=guide != "off", seed=seed, max_frames=max_frames or 80,
-                                **({"target": target} if target is not None else {}))
+                                target=target if target is not None else SimulationOptions().target)
     t = options.target
 
     def say(frame: int, views: int, figure: float) -> None:

@@ -12,13 +12,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from epipolar.calibration.stereo_types import StereoCalibration
-from epipolar.calibration.types import MonoCalibration
+from epipolar.calibration.setups import CameraLike, RigLike
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
-from epipolar.core.geometry import Pose
+from epipolar.core.geometry import Pose, is_rotation
 from epipolar.core.units import parse_length
 from epipolar.core.version import __version__
 from epipolar.io.camera_file import split_calibration
@@ -55,7 +54,7 @@ MAX_OPENCV_BYTES = 16 * 2**20
 MODEL_BY_COUNT = {5: LensModel.STANDARD, 8: LensModel.RATIONAL, 12: LensModel.THIN_PRISM, 14: LensModel.TILTED}
 
 
-def export_opencv_yaml(path: PathLike, obj: CameraModel | MonoCalibration) -> Path:
+def export_opencv_yaml(path: PathLike, obj: CameraLike) -> Path:
     """Write a camera as OpenCV ``cv::FileStorage`` YAML, as OpenCV's calibration sample does.
 
     Keys: ``calibration_time``, ``image_width``, ``image_height``, ``distortion_model``
@@ -114,6 +113,10 @@ def refuse_epipolar_file(fmt, where: str) -> None:
         command = "export-rig" if fmt.startswith(("epipolar.rig", "epipolar.stereo")) else "export-camera"
         raise FileFormatError(f"{where}: this is already an epipolar file (format {fmt!r}), nothing to import; "
                               f"use it as it is, or export it with `epipolar {command}`")
+
+
+#: The largest entry of a stereo file's T, in its own unit (1000 km in millimetres).
+_MAX_T = 1e9
 
 
 def cv_number(node) -> float | None:
@@ -295,7 +298,7 @@ def import_opencv_yaml(path: PathLike, *, image_size: ImageSize | None = None,
     return CameraModel(size, model, K, dist)
 
 
-def export_opencv_stereo(path: PathLike, obj: StereoRig | StereoCalibration, *,
+def export_opencv_stereo(path: PathLike, obj: RigLike, *,
                          rectification: Rectification | None = None) -> Path:
     """Write a rig as OpenCV ``cv::FileStorage`` YAML with the names of OpenCV's stereo sample.
 
@@ -467,7 +470,7 @@ def _cv_rectification(fs, where: str, size: ImageSize, unit_m: float, baseline_u
     Q = _cv_fixed(fs, "Q", where, (4, 4), allow_nan=method is RectifyMethod.HARTLEY)  # Hartley: all NaN
     if method is RectifyMethod.BOUGUET:
         for key, R in (("R1", R1), ("R2", R2)):
-            if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            if not is_rotation(R):
                 raise FileFormatError(f"{where}: {key!r} is not a rotation matrix (R @ R.T != I or det(R) < 0)")
         # In T's unit, before scaling: a mismatch is the file's, not --unit's.
         check_rectification_fields(P2, Q, where, "", baseline_m=baseline_units, baseline_field="|T|")
@@ -567,9 +570,12 @@ def import_opencv_stereo(path: PathLike, *, intrinsics: PathLike | None = None, 
                 raise FileFormatError(f"{where}: no {key!r}; a stereo file holds R and T (right_from_left) as "
                                       f"stereoCalibrate returns them{hint}")
         R = _cv_fixed(fs, "R", where, (3, 3))
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        if not is_rotation(R):
             raise FileFormatError(f"{where}: 'R' is not a rotation matrix (R @ R.T != I or det(R) < 0)")
         T = _cv_fixed(fs, "T", where, (3, 1)).reshape(3)
+        if np.max(np.abs(T)) > _MAX_T:  # before the norm: entries of 1e300 must not overflow its squares
+            raise FileFormatError(f"{where}: 'T' is {describe_value(T.tolist())}: beyond {_MAX_T:g} in any unit, no rig's "
+                                  "baseline")
         if not np.linalg.norm(T) > 0:
             raise FileFormatError(f"{where}: 'T' is zero: the two cameras would sit at the same place")
 

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from epipolar.calibration.correction import CorrectionRecord, VerticalError
+from epipolar.calibration.setups import RigLike, StereoSetup, stereo_setup
 from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
@@ -24,6 +26,7 @@ from epipolar.core.checks import describe_value
 from epipolar.core.documents import parse_json
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text, read_text_file
+from epipolar.core.geometry import is_rotation
 from epipolar.core.quality import Verdict
 from epipolar.core.version import __version__
 from epipolar.io.camera_file import (
@@ -35,6 +38,7 @@ from epipolar.io.camera_file import (
     reason_from_dict,
 )
 from epipolar.io.fields import (
+    MAX_IMAGE_SIDE_PX,
     RIG_KIND,
     RIG_MAJOR,
     bad_field,
@@ -63,7 +67,7 @@ from epipolar.stereo.rig import StereoRig
 
 __all__ = [
     "check_rectification_fields", "correction_from_dict", "export_parts", "has_stereo_record", "load_rig",
-    "load_rig_corrections", "load_rig_file", "load_stereo_calibration", "rectification_from_dict",
+    "load_rig_corrections", "load_rig_file", "load_stereo_calibration", "open_rig", "rectification_from_dict",
     "rectified_baseline_axis", "RIG_FORMAT", "rig_corrections_from_dict", "rig_from_dict", "rig_rectification",
     "rig_to_dict", "same_camera", "save_rig", "split_rig", "stereo_calibration_from_dict",
 ]
@@ -87,19 +91,19 @@ _STEREO_LATER_NUMBERS = ("pose_spread_deg", "pose_spread_m", "pose_spread_ratio"
 _BASELINE_RTOL = 1e-3
 
 
-def split_rig(obj, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None]:
+def split_rig(obj: RigLike, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None]:
     """The rig and its calibration record (None for a bare StereoRig); ``what`` names the argument."""
-    if isinstance(obj, StereoCalibration):
-        return obj.rig, obj
-    if isinstance(obj, StereoRig):
-        return obj, None
-    raise InputError(f"{what}: expected a StereoRig or a StereoCalibration, got {type(obj).__name__}")
+    setup = stereo_setup(obj, what=what)
+    return setup.rig, setup.calibration
 
 
-def rig_rectification(obj, rectification, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None,
-                                                                       Rectification | None]:
+def rig_rectification(obj: RigLike, rectification: Rectification | None,
+                      what: str = "rig") -> tuple[StereoRig, StereoCalibration | None, Rectification | None]:
     """The rig, its calibration record and the rectification to write (given or carried)."""
-    rig, calibration = split_rig(obj, what)
+    setup = stereo_setup(obj, what=what)
+    rig, calibration = setup.rig, setup.calibration
+    if rectification is None and calibration is None:
+        rectification = setup.stored_rectification
     if rectification is not None:
         if not isinstance(rectification, Rectification):
             raise InputError(f"rectification: expected a Rectification, got {type(rectification).__name__}")
@@ -163,7 +167,7 @@ def _depth_to_dict(row: DepthUncertainty) -> dict:
             "sigma_projection_m": row.sigma_projection_m}
 
 
-def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectification | None = None,
+def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
                 corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> dict:
     """The rig file's content as plain JSON values.
 
@@ -245,7 +249,7 @@ def rig_to_dict(obj: StereoRig | StereoCalibration, *, rectification: Rectificat
     return jsonable(data)
 
 
-def save_rig(path: PathLike, obj: StereoRig | StereoCalibration, *,
+def save_rig(path: PathLike, obj: RigLike, *,
              rectification: Rectification | None = None,
              corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> Path:
     """Write a rig file (atomically; parent folders are created).
@@ -286,12 +290,15 @@ def check_rectification_fields(P2: np.ndarray, Q: np.ndarray, where: str, field:
                          baseline_m: float | None, baseline_field: str) -> None:
     """P2 and Q describe the same baseline (and ``baseline_m``'s when given), naming the field."""
     k = rectified_baseline_axis(P2)
-    b_p2 = abs(P2[k, 3] / P2[k, k])
+    f, p23, q32 = float(P2[k, k]), float(P2[k, 3]), float(Q[3, 2])  # Python floats: a hostile 1e308 gives inf, no warning
+    if not (math.isfinite(f) and f > 0):
+        raise bad_field(where, f"{field}P2", f"has a focal length of {f:g} px (P2[{k}, {k}]); expected a positive one")
+    b_p2 = abs(p23 / f)
     if not math.isfinite(b_p2) or b_p2 == 0:
         raise bad_field(where, f"{field}P2", f"has no baseline: P2[0, 3] and P2[1, 3] are both 0 ({P2.tolist()}); "
                    "expected -f·baseline in one of them")
-    if not math.isclose(-Q[3, 2] * P2[k, 3] / P2[k, k], 1.0, rel_tol=_BASELINE_RTOL):
-        b_q = abs(1.0 / Q[3, 2]) if Q[3, 2] != 0 else math.inf
+    if not math.isclose(-q32 * p23 / f, 1.0, rel_tol=_BASELINE_RTOL):
+        b_q = abs(1.0 / q32) if q32 != 0 else math.inf
         raise bad_field(where, f"{field}Q", f"gives a baseline of {b_q:.6g} (1/Q[3, 2]) but P2 gives {b_p2:.6g} "
                    f"(-P2[{k}, 3]/P2[{k}, {k}]); they belong to different rigs or units")
     if baseline_m is not None and not math.isclose(b_p2, baseline_m, rel_tol=_BASELINE_RTOL):
@@ -330,7 +337,7 @@ def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
     if not uncalibrated:
         for key in ("R1", "R2"):
             R = mats[key]
-            if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            if not is_rotation(R):
                 raise bad_field(where, f"{f}{key}", "not a rotation matrix (R @ R.T != I or det(R) < 0)")
         check_rectification_fields(mats["P2"], mats["Q"], where, f, baseline_m=None if rig is None else rig.baseline_m,
                              baseline_field="|right_from_left.t|")
@@ -356,7 +363,7 @@ def _disparity_range(value, field: str, where: str) -> tuple[float, float] | Non
     """A data set's ``[lowest, highest]`` disparity, pixels, or None."""
     if value is None:
         return None
-    lo, hi = field_array(value, field, where, shape=(2,))
+    lo, hi = field_array(value, field, where, shape=(2,), max_abs=MAX_IMAGE_SIDE_PX)
     if not lo < hi:
         raise bad_field(where, field, f"needs lowest < highest disparity, got {lo:g} .. {hi:g} px")
     return float(lo), float(hi)
@@ -365,8 +372,13 @@ def _disparity_range(value, field: str, where: str) -> tuple[float, float] | Non
 def _matches(stored, computed: np.ndarray) -> bool:
     """Whether a stored E or F is the one ``computed`` from right_from_left (both scaled to unit norm;
     ``computed`` is not zero, as t is not)."""
+    stored = np.asarray(stored, dtype=np.float64)
+    scale = float(np.max(np.abs(stored))) if stored.size else 0.0
+    if not (math.isfinite(scale) and scale > 0):
+        return False
+    stored = stored / scale  # before the norm: entries of 1e300 must not overflow its squares
     norm_s = np.linalg.norm(stored)
-    return bool(norm_s > 0 and np.allclose(stored / norm_s, computed / np.linalg.norm(computed), rtol=0, atol=1e-6))
+    return bool(np.allclose(stored / norm_s, computed / np.linalg.norm(computed), rtol=0, atol=1e-6))
 
 
 def rig_from_dict(data, *, where: str) -> StereoRig:
@@ -484,7 +496,7 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
     if not has_stereo_record(data):
         raise FileFormatError(
             f"{where}: holds only a rig (cameras, right_from_left, rectification), no stereo calibration record "
-            "(no rms_px, pairs, ...); it was imported or saved from a StereoRig. Use load_rig or load_rig_file, "
+            "(no rms_px, pairs, ...); it was imported or saved from a StereoRig. Use load_rig or epipolar.open_rig, "
             "or run `epipolar calibrate-stereo` to get the record"
         )
     rect = rectification_from_dict(require_field(data, "rectification", where), where, rig=rig)
@@ -650,8 +662,10 @@ def load_rig_corrections(path: PathLike) -> tuple[CorrectionRecord, ...]:
     return rig_corrections_from_dict(data, where=where)
 
 
-def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, StereoCalibration | None]:
-    """Whatever a rig file holds: the rig, its rectification (or None) and its calibration record (or None).
+def open_rig(path: PathLike) -> StereoSetup:
+    """Whatever a rig file holds, read once, as a :class:`~epipolar.calibration.setups.StereoSetup`: the
+    rig, its rectification (the file's, else Bouguet's when first needed), its calibration record
+    and its corrections.
 
     An imported rectified data set (Middlebury, KITTI) has a rectification and no record; a
     calibration has both (the rectification is then the calibration's).
@@ -664,11 +678,24 @@ def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, Ster
         If it is not a rig file, or naming the field that is missing or wrong.
     """
     data, where = _read_rig_json(path)
+    corrections = rig_corrections_from_dict(data, where=where)
     if has_stereo_record(data):
         calibration = stereo_calibration_from_dict(data, where=where)
-        return calibration.rig, calibration.rectification, calibration
+        return StereoSetup(rig=calibration.rig, calibration=calibration, corrections=corrections, source=str(path))
     rig = rig_from_dict(data, where=where)
-    return rig, rectification_from_dict(data.get("rectification"), where, rig=rig), None
+    return StereoSetup(rig=rig, stored_rectification=rectification_from_dict(data.get("rectification"), where, rig=rig),
+                       corrections=corrections, source=str(path))
+
+
+def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, StereoCalibration | None]:
+    """The rig, its rectification (or None) and its calibration record (or None) of a rig file.
+
+    Deprecated: :func:`epipolar.open_rig` gives one value that answers for all three.
+    """
+    warnings.warn("load_rig_file is deprecated: epipolar.open_rig(path) gives a StereoSetup "
+                  "(.rig, .rectification, .calibration)", DeprecationWarning, stacklevel=2)
+    setup = open_rig(path)
+    return setup.rig, setup.stored_rectification, setup.calibration
 
 
 # Stereo exports: OpenCV stereo YAML, ROS camera_info pair, Kalibr camchain
