@@ -4,7 +4,7 @@ from numpy.testing import assert_allclose
 
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import InputError
-from epipolar.core.geometry import Pose, look_at, rotation_about, tilt_angle
+from epipolar.core.geometry import Pose, is_rotation, look_at, rotation_about, rotation_to, tilt_angle
 from epipolar.synth.cameras import demo_camera
 
 
@@ -75,3 +75,17 @@ def test_look_at_and_tilt():
     assert_allclose(np.degrees(tilt_angle(cam_from_board)), 30.0, rtol=1e-9)
     with pytest.raises(InputError, match="parallel to 'up'"):
         look_at([0, 0, 0], [0, 1, 0])
+
+
+@pytest.mark.parametrize("direction", [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.0, 0.0, -3.0], [0.3, -0.5, 0.8],
+                                       [1.0, 0.0, 0.0], [0.2, 0.1, -0.9], [1e-13, 0.0, -1.0]])
+def test_rotation_to_takes_z_to_the_direction_by_the_shortest_turn(direction):
+    d = np.asarray(direction) / np.linalg.norm(direction)
+    R = rotation_to(direction)
+    assert is_rotation(R, atol=1e-12)
+    assert_allclose(R @ [0.0, 0.0, 1.0], d, atol=1e-12)
+    # the smallest such rotation turns by the angle between +z and the direction (a half turn for -z)
+    assert_allclose(Pose(R, np.zeros(3)).angle, np.arccos(np.clip(d[2], -1.0, 1.0)), atol=1e-9)
+    with pytest.raises(InputError, match="direction: expected a non-zero finite vector"):
+        rotation_to([0.0, 0.0, 0.0])
+

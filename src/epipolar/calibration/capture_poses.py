@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
-from epipolar.core.geometry import Pose, rotation_about
+from epipolar.core.geometry import Pose, rotation_about, rotation_to
 from epipolar.detection.types import Detection
 from epipolar.targets.board import Board, BoardKind
 
@@ -61,16 +61,6 @@ class HeldPose:
     tilt_deg: float
     away_deg: float
     label: str = ""
-
-
-def _rotation_to(direction: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking +z to the unit vector ``direction``."""
-    z = np.array([0.0, 0.0, 1.0])
-    axis = np.cross(z, direction)
-    s = float(np.linalg.norm(axis))
-    if s < 1e-12:
-        return np.eye(3)
-    return rotation_about(axis / s, math.atan2(s, float(direction @ z)))
 
 
 def _sheet_side_m(board: Board) -> float:
@@ -130,7 +120,7 @@ def place_board(camera: CameraModel, board: Board, centre: tuple[float, float], 
     centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
     a = math.radians(away_deg)
     axis = np.array([math.cos(a + math.pi / 2), math.sin(a + math.pi / 2), 0.0])  # the edge at `away` goes to +z
-    R = _rotation_to(ray / np.linalg.norm(ray)) @ rotation_about(axis, -math.radians(tilt_deg))
+    R = rotation_to(ray / np.linalg.norm(ray)) @ rotation_about(axis, -math.radians(tilt_deg))
     pose = Pose(R, distance * ray / np.linalg.norm(ray) - R @ centre_b)
     return HeldPose(pose, (float(centre[0]), float(centre[1])), float(span), float(tilt_deg), float(away_deg) % 360,
                     label)
@@ -204,7 +194,7 @@ def holdable_poses(camera: CameraModel, board: Board, *, max_tilt_deg: float = 5
             unit = ray / np.linalg.norm(ray)
             distance = camera.fx * side / (span * w) * (1.0 if camera.model is not LensModel.FISHEYE
                                                         else 1.0 / max(ray[2], 0.3))
-            R_to = _rotation_to(unit)
+            R_to = rotation_to(unit)
             for (tilt, away), Rt in zip(turns, R_turn):
                 R = R_to @ Rt
                 Rs.append(R)

@@ -5,6 +5,7 @@ Poses follow ``docs/conventions.md``: ``cam_from_board`` maps board points into 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -15,7 +16,7 @@ from numpy.typing import ArrayLike
 
 from epipolar.core.errors import InputError
 
-__all__ = ["as_points", "is_rotation", "look_at", "Pose", "rotation_about", "tilt_angle"]
+__all__ = ["as_points", "is_rotation", "look_at", "Pose", "rotation_about", "rotation_to", "tilt_angle"]
 
 
 def as_points(points: ArrayLike, *, dim: int, name: str) -> np.ndarray:
@@ -112,6 +113,33 @@ def rotation_about(axis: ArrayLike, angle: float) -> np.ndarray:
     axis = np.asarray(axis, dtype=np.float64).reshape(3)
     axis = axis / np.linalg.norm(axis)
     return np.asarray(cv2.Rodrigues(axis * angle)[0])
+
+
+def rotation_to(direction: ArrayLike) -> np.ndarray:
+    """The smallest rotation taking +z to ``direction`` (3,), any non-zero length.
+
+    For ``direction`` along -z every axis in the x-y plane is as short; the half turn about x is taken.
+
+    Raises
+    ------
+    InputError
+        A direction that is zero or not finite.
+
+    Examples
+    --------
+    >>> bool(np.allclose(rotation_to([0.0, 0.0, -2.0]) @ [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]))
+    True
+    """
+    d = np.asarray(direction, dtype=np.float64).reshape(3)
+    norm = float(np.linalg.norm(d))
+    if not (math.isfinite(norm) and norm > 0):
+        raise InputError(f"direction: expected a non-zero finite vector, got {d.tolist()}")
+    d = d / norm
+    axis = np.cross([0.0, 0.0, 1.0], d)
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        return np.eye(3) if d[2] > 0 else np.diag([1.0, -1.0, -1.0])
+    return rotation_about(axis, math.atan2(s, float(d[2])))
 
 
 def look_at(eye: ArrayLike, target: ArrayLike, *, up: ArrayLike = (0.0, -1.0, 0.0)) -> Pose:

@@ -34,7 +34,7 @@ import numpy as np
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.core.geometry import Pose, rotation_about
+from epipolar.core.geometry import Pose, rotation_about, rotation_to
 from epipolar.synth.options import Background, RenderOptions, check_number, check_type
 from epipolar.synth.rays import ray_map, sample_weights, unproject_checked
 from epipolar.targets.board import Board
@@ -318,16 +318,6 @@ def default_distances(camera: CameraModel, board: Board) -> tuple[float, float]:
     side_m = max(x1 - x0, y1 - y0) + 2 * board.quiet_zone_m
     w = camera.image_size.width
     return camera.fx * side_m / (0.7 * w), camera.fx * side_m / (0.2 * w)
-
-
-def rotation_to(direction: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking +z to the unit vector ``direction``."""
-    z = np.array([0.0, 0.0, 1.0])
-    axis = np.cross(z, direction)
-    s = np.linalg.norm(axis)
-    if s < 1e-12:
-        return np.eye(3)
-    return rotation_about(axis, math.atan2(s, float(direction @ z)))
 
 
 def random_board_poses(camera: CameraModel, board: Board, n: int, *, rng: np.random.Generator,
