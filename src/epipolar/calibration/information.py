@@ -35,7 +35,8 @@ from epipolar.core.geometry import Pose
 from epipolar.targets.board import Board
 from epipolar.targets.points3d import PointTarget
 
-__all__ = ["CalibrationInformation", "MapJacobian", "ViewInfluence", "pair_influence", "view_influence"]
+__all__ = ["CalibrationInformation", "MapJacobian", "ViewInfluence", "equilibrated_inverse", "pair_influence",
+           "view_influence"]
 
 
 def _reparametrisation(camera: CameraModel, free: np.ndarray | None, fix_aspect: bool) -> np.ndarray:
@@ -54,7 +55,7 @@ def _reparametrisation(camera: CameraModel, free: np.ndarray | None, fix_aspect:
     return P
 
 
-def _inv(M: np.ndarray) -> np.ndarray:
+def equilibrated_inverse(M: np.ndarray) -> np.ndarray:
     """Inverse of (..., n, n) symmetric positive matrices, scales equilibrated; inf where singular or not finite."""
     n = M.shape[-1]
     flat = M.reshape(-1, n, n)
@@ -177,7 +178,7 @@ class CalibrationInformation:
         _, J_int, J_left = view_jacobian(self.camera, obj, pose)
         Jf = J_int @ self.P
         C = J_left.T @ J_left
-        return _Parts(Jf.T @ Jf, Jf.T @ J_left, _inv(C))
+        return _Parts(Jf.T @ Jf, Jf.T @ J_left, equilibrated_inverse(C))
 
     def _parts_many(self, obj: np.ndarray, poses: Sequence[Pose]) -> _Parts:
         """The pieces of many views of the same points (one per pose), batched."""
@@ -188,7 +189,7 @@ class CalibrationInformation:
             Jls.append(J_left)
         Jf, Jl = np.array(Jfs), np.array(Jls)
         JfT = np.swapaxes(Jf, 1, 2)
-        return _Parts(JfT @ Jf, JfT @ Jl, _inv(np.swapaxes(Jl, 1, 2) @ Jl))
+        return _Parts(JfT @ Jf, JfT @ Jl, equilibrated_inverse(np.swapaxes(Jl, 1, 2) @ Jl))
 
     @property
     def n_views(self) -> int:
@@ -251,7 +252,7 @@ class CalibrationInformation:
         """(K, n_int) intrinsics std and (K, M) map σ from stacks of sums."""
         sigma2 = self.noise_px ** 2
         n_arr = np.asarray(n, dtype=np.float64).reshape(-1, 1, 1)
-        tt = sigma2 * _inv(S)
+        tt = sigma2 * equilibrated_inverse(S)
         std = np.sqrt(np.clip(np.einsum("ip,kpq,iq->ki", self.P, tt, self.P), 0.0, None))
         std = np.where(np.isfinite(std), std, np.inf)
         if mj is None:

@@ -20,8 +20,9 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from epipolar.calibration.information import equilibrated_inverse
 from epipolar.calibration.uncertainty import view_jacobian
-from epipolar.core.camera import CameraModel, LensModel
+from epipolar.core.camera import CameraModel
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose
 from epipolar.detection.types import Detection
@@ -37,24 +38,6 @@ def _skew(p: np.ndarray) -> np.ndarray:
     return out
 
 
-def _inv(M: np.ndarray) -> np.ndarray:
-    """Inverse of (..., n, n) symmetric matrices with equilibrated scales; inf where singular or not finite."""
-    n = M.shape[-1]
-    flat = M.reshape(-1, n, n)
-    out = np.full_like(flat, np.inf)
-    ok = np.all(np.isfinite(flat.reshape(len(flat), -1)), axis=1)
-    if ok.any():
-        d = np.sqrt(np.clip(np.diagonal(flat[ok], axis1=-2, axis2=-1), 1e-300, None))
-        scale = d[:, :, None] * d[:, None, :]
-        Mn = flat[ok] / scale
-        good = np.linalg.cond(Mn) < 1e13
-        res = np.full_like(Mn, np.inf)
-        if good.any():
-            res[good] = np.linalg.inv(Mn[good]) / scale[good]
-        out[ok] = res
-    return out.reshape(M.shape)
-
-
 def triangulated_depth_m(left: CameraModel, right: CameraModel, right_from_left: Pose, left_px: np.ndarray,
                          right_px: np.ndarray) -> np.ndarray:
     """Depth (left camera z, metres) of the midpoint of the two rays through matching pixels."""
@@ -68,10 +51,6 @@ def triangulated_depth_m(left: CameraModel, right: CameraModel, right_from_left:
     u = (ab * ca - cb) / np.where(np.abs(den) > 1e-15, den, np.nan)
     mid = 0.5 * (s[:, None] * a + (c + u[:, None] * b))
     return mid[:, 2]
-
-
-def _free_mask(model: LensModel) -> np.ndarray:
-    return np.ones(4 + model.n_dist, dtype=bool)
 
 
 class RigInformation:
@@ -109,7 +88,7 @@ class RigInformation:
         n = self.n_global
         self._S = np.zeros((n, n))
         for A, B, C in parts:
-            self._S += A - B @ _inv(C) @ B.T
+            self._S += A - B @ equilibrated_inverse(C) @ B.T
 
     @property
     def n_global(self) -> int:
@@ -166,7 +145,7 @@ class RigInformation:
     def depth_sigma_m(self, range_m: float) -> float:
         """σ of the depth at ``range_m`` on the left optical axis, from these pairs."""
         g = self._gradient(range_m)
-        C = self.noise_px ** 2 * _inv(self._S[None])[0]
+        C = self.noise_px ** 2 * equilibrated_inverse(self._S[None])[0]
         v = float(g @ C @ g)
         return math.sqrt(v) if math.isfinite(v) and v >= 0 else math.inf
 
@@ -177,11 +156,11 @@ class RigInformation:
         add = []
         for pose in poses:
             A, B, C = self._parts(obj, pose)
-            add.append(A - B @ _inv(C) @ B.T)
+            add.append(A - B @ equilibrated_inverse(C) @ B.T)
         if not add:
             return np.zeros(0)
         S = self._S[None] + np.array(add)
-        cov = self.noise_px ** 2 * _inv(S)
+        cov = self.noise_px ** 2 * equilibrated_inverse(S)
         v = np.einsum("i,kij,j->k", g, cov, g)
         return np.where(np.isfinite(v) & (v >= 0), np.sqrt(np.clip(v, 0, None)), np.inf)
 
