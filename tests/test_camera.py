@@ -89,3 +89,19 @@ def test_rotation_to_takes_z_to_the_direction_by_the_shortest_turn(direction):
     with pytest.raises(InputError, match="direction: expected a non-zero finite vector"):
         rotation_to([0.0, 0.0, 0.0])
 
+
+def test_adjoint_carries_a_small_motion_into_the_other_frame(rng):
+    for _ in range(5):
+        a_from_b = Pose(rotation_about(rng.normal(size=3), rng.uniform(0.1, 3.0)), rng.normal(size=3))
+        p_b = rng.normal(size=(7, 3))
+        p_a = a_from_b.apply(p_b)
+        motion_b = rng.normal(size=6)
+        motion_a = a_from_b.adjoint() @ motion_b
+        # to first order both sides are linear in the motion, so they agree exactly
+        assert_allclose(a_from_b.apply(p_b + np.cross(motion_b[:3], p_b) + motion_b[3:]),
+                        p_a + np.cross(motion_a[:3], p_a) + motion_a[3:], atol=1e-12)
+        # a finite motion exp(εω), ετ in b and the adjoint's in a part by O(ε²)
+        eps = 1e-5
+        moved_b = Pose(rotation_about(motion_b[:3], eps * np.linalg.norm(motion_b[:3])), eps * motion_b[3:])
+        moved_a = Pose(rotation_about(motion_a[:3], eps * np.linalg.norm(motion_a[:3])), eps * motion_a[3:])
+        assert_allclose((a_from_b @ moved_b).apply(p_b), (moved_a @ a_from_b).apply(p_b), atol=1e-8)

@@ -27,9 +27,11 @@ from epipolar.calibration.capture_sharpness import edge_widths, resolution_scale
 from epipolar.calibration.information import CalibrationInformation, view_influence
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.rig_information import quick_rig_solve, triangulated_depth_m
+from epipolar.calibration.uncertainty import view_jacobian
 from epipolar.cli import main
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.errors import InputError
+from epipolar.core.geometry import Pose
 from epipolar.detection.detect import detect_board
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.io.camera_file import load_camera, save_camera
@@ -205,6 +207,36 @@ def test_quick_solve_agrees_with_the_calibration(calibrated):
 
 
 # --- the rig ---------------------------------------------------------------------------------
+
+def test_rig_pair_jacobian_moves_the_board_in_the_left_frame(rng):
+    """The rig's information moves each pair's board in the left camera's frame; the right camera sees that motion
+    through ``right_from_left.adjoint()``: the same as the point-by-point chain rule, and as a finite difference."""
+    rig = demo_rig(image_size=SIZE)
+    rl = rig.right_from_left
+    obj = BOARD.points_board
+    for pose in random_board_poses(rig.left, BOARD, 3, rng=rng):
+        _, _, J_right = view_jacobian(rig.right, obj, rl @ pose)
+        J = J_right @ rl.adjoint()
+        # the chain rule point by point: a motion (ω, τ) moves p_left by ω × p_left + τ, p_right by R of that
+        p_left = pose.apply(obj)
+        dq_dp = J_right[:, 3:].reshape(-1, 2, 3)
+        skew = np.zeros((len(p_left), 3, 3))  # [p_left]×, as the rig's information wrote it before the adjoint
+        skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -p_left[:, 2], p_left[:, 1], -p_left[:, 0]
+        skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = p_left[:, 2], -p_left[:, 1], p_left[:, 0]
+        chain = np.concatenate([dq_dp @ rl.R @ -skew, dq_dp @ rl.R], axis=2).reshape(-1, 6)
+        assert_allclose(J, chain, rtol=1e-10, atol=1e-9)
+        # central differences of the right pixels under a small motion of the board in the left frame
+        fd = np.zeros_like(J)
+        for k in range(6):
+            e = np.zeros(6)
+            e[k] = 1e-6
+            moved = [Pose(cv2.Rodrigues(m[:3].reshape(3, 1))[0], m[3:]) @ pose for m in (e, -e)]
+            px = [rig.right.project((rl @ m).apply(obj)) for m in moved]
+            fd[:, k] = (px[0] - px[1]).reshape(-1) / 2e-6
+        # entries up to ~600 px per unit, step 1e-6: central differences good to ~1e-7; leaving out the
+        # t × Rω term (a 12 cm baseline) is off by ~70
+        assert_allclose(J, fd, rtol=0, atol=1e-5)
+
 
 def test_rig_information_predicts_the_depth_error(tmp_path):
     rig = demo_rig(image_size=SIZE)

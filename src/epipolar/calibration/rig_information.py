@@ -31,13 +31,6 @@ from epipolar.targets.board import Board
 __all__ = ["RigInformation", "RigSolve", "quick_rig_solve", "triangulated_depth_m"]
 
 
-def _skew(p: np.ndarray) -> np.ndarray:
-    out = np.zeros((len(p), 3, 3))
-    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -p[:, 2], p[:, 1], -p[:, 0]
-    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = p[:, 2], -p[:, 1], p[:, 0]
-    return out
-
-
 def triangulated_depth_m(left: CameraModel, right: CameraModel, right_from_left: Pose, left_px: np.ndarray,
                          right_px: np.ndarray) -> np.ndarray:
     """Depth (left camera z, metres) of the midpoint of the two rays through matching pixels."""
@@ -100,10 +93,7 @@ class RigInformation:
         _, JLt, JLp = view_jacobian(self.left, obj, pose)
         right_pose = rl @ pose
         _, JRt, JRrl = view_jacobian(self.right, obj, right_pose)
-        p_left = pose.apply(obj)
-        dq_dp = JRrl[:, 3:].reshape(-1, 2, 3)  # d q_right / d p_right
-        # the pair's board motion (ω, τ) in the left frame moves p_right by R (ω × p_left + τ)
-        JRp = np.concatenate([np.matmul(dq_dp @ rl.R, -_skew(p_left)), dq_dp @ rl.R], axis=2).reshape(-1, 6)
+        JRp = JRrl @ rl.adjoint()  # the pair's board motion in the left frame, seen in the right one
         nl, nr, m = self.n_left, self.n_right, len(obj)
         Jg = np.zeros((4 * m, self.n_global))
         Jg[: 2 * m, :nl] = JLt[:, :nl]

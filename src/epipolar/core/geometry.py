@@ -95,6 +95,18 @@ class Pose:
         """Compose: ``(a_from_b @ b_from_c) == a_from_c``."""
         return Pose(self.R @ other.R, self.R @ other.t + self.t)
 
+    def adjoint(self) -> np.ndarray:
+        """(6, 6): a small motion ``(ω, τ)`` of frame ``b`` (``p_b + ω × p_b + τ``) as the same motion seen in
+        frame ``a``: ``(R ω, R τ + t × R ω)``, for ``a_from_b = (R, t)``.
+
+        A point that moves by ``ω × p_b + τ`` in ``b`` moves by ``R (ω × p_b + τ)`` in ``a``, which is
+        ``R ω × p_a + R τ + t × R ω`` with ``p_a = R p_b + t``.
+        """
+        out = np.zeros((6, 6))
+        out[:3, :3] = out[3:, 3:] = self.R
+        out[3:, :3] = np.cross(self.t, self.R.T).T  # the columns of [t]× R
+        return out
+
     def apply(self, points_b: ArrayLike) -> np.ndarray:
         """Map (N, 3) points from frame b to frame a."""
         pts = as_points(points_b, dim=3, name="points_b")
