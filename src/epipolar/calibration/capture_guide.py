@@ -12,7 +12,7 @@ given), the intrinsics' largest std, or the depth error at the range. Without a 
 95th percentile of the projection σ is aimed at.
 
 A :class:`Suggestion` carries the pose, its ghost outline in the live image, its words, and
-the figure now and after; :func:`ghost_overlap` says how well a live board matches it.
+the figure now and after; :func:`ghost_matches` says whether a live board matches it.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from epipolar.calibration.capture_poses import (
     holdable_poses,
     in_view,
     outline_px,
-    overlap,
     quad_px,
     quads_px,
     start_sequence,
@@ -49,7 +48,7 @@ from epipolar.detection.types import Detection
 from epipolar.targets.board import Board
 
 __all__ = ["DEFAULT_AIM", "MATCH_TILT_DEG", "MATCH_TOLERANCE", "Guide", "QuickSolve", "RigGuide", "Suggestion",
-           "ghost_distance", "ghost_matches", "ghost_overlap", "ghost_tilt_error_deg", "quick_solve"]
+           "ghost_distance", "ghost_matches", "ghost_tilt_error_deg", "quick_solve"]
 
 #: What guidance aims at when no target is given.
 DEFAULT_AIM = Target(projection_px=0.2, image_fraction=0.95)
@@ -108,12 +107,6 @@ class Suggestion:
 
 def _num(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
-
-
-def ghost_overlap(det: Detection, suggestion: Suggestion, board: Board) -> float:
-    """How much a live board overlaps the ghost: intersection over union of the two quads, 0..1."""
-    quad = board_quad(det, board)
-    return 0.0 if quad is None else overlap(quad, suggestion.quad_px)
 
 
 def ghost_tilt_error_deg(det: Detection, suggestion: Suggestion, board: Board) -> float:

@@ -23,7 +23,7 @@ from epipolar.detection.types import Detection
 from epipolar.targets.board import Board, BoardKind
 
 __all__ = [
-    "board_quad", "describe_move", "guess_camera", "HeldPose", "holdable_poses", "in_view", "outline_px", "overlap",
+    "board_quad", "describe_move", "guess_camera", "HeldPose", "holdable_poses", "in_view", "outline_px",
     "place_board", "quad_px", "quads_px", "sheet_outline", "start_sequence",
 ]
 
@@ -264,18 +264,6 @@ def board_quad(det: Detection, board: Board) -> np.ndarray | None:
         return None
     q = cv2.perspectiveTransform(want[:, :2].reshape(-1, 1, 2).astype(np.float64), H)
     return q.reshape(4, 2)
-
-
-def overlap(a: np.ndarray, b: np.ndarray) -> float:
-    """Intersection over union of two quads (their convex hulls), 0..1."""
-    ha = cv2.convexHull(np.asarray(a, dtype=np.float32))
-    hb = cv2.convexHull(np.asarray(b, dtype=np.float32))
-    area_a, area_b = float(cv2.contourArea(ha)), float(cv2.contourArea(hb))
-    if area_a <= 0 or area_b <= 0:
-        return 0.0
-    inter, _ = cv2.intersectConvexConvex(ha, hb)
-    inter = float(inter)
-    return max(0.0, inter / (area_a + area_b - inter))
 
 
 def _place_words(centre: tuple[float, float]) -> str:
