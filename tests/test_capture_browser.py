@@ -165,7 +165,10 @@ def test_page_draws_the_ghost_thumbnails_and_the_map_and_drops_a_view(driver, tm
         assert int(driver.find_element("id", "kept").text) == kept - 1 == len(cap.session)
         assert dropped not in [v.index for v in cap.session.views]
         shot = os.environ.get("EPIPOLAR_CAPTURE_SCREENSHOT")
-        if shot:
+        if shot:  # the page as the README shows it: the person following the ghost
+            follow.set()
+            driver.execute_script("window.scrollTo(0, 0)")
+            time.sleep(1.5)
             driver.save_screenshot(shot)
         driver.find_element("id", "finish").click()
         loop.join(10.0)

@@ -155,3 +155,29 @@ def test_version_help_and_unknown_command(capsys):
     assert main(["calibrate", "--help"]) == 0
     assert "Examples" in capsys.readouterr().out
     assert main(["frobnicate"]) == 2
+
+
+def test_calibrate_excludes_views_by_number_or_name_and_lists_their_influence(synthetic, tmp_path, capsys):
+    out = tmp_path / "camera.json"
+    names = sorted(p.name for p in synthetic.folder.glob("*.png"))
+    code = main(["calibrate", "--board", BOARD, "-o", str(out), str(synthetic.folder), "--json", "--no-cache",
+                 "--exclude", "2", "--exclude", names[5], "--exclude", "view_01[01].png"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["views_used"] == 8 and summary["views_total"] == 12
+    by_index = {v["index"]: v for v in summary["views"]}
+    excluded = [k for k, v in by_index.items() if not v["used"]]
+    assert excluded == [2, 5, 10, 11]
+    assert by_index[2]["reason"] == "excluded with --exclude 2"
+    assert by_index[10]["reason"] == "excluded with --exclude view_01[01].png"
+    used = [v for v in summary["views"] if v["used"]]
+    assert all(v["influence"] is not None and v["influence"] > 0.9 for v in used)  # ~1.0: the others cover most
+    assert max(v["influence"] for v in used) > 1.0
+    # the table says it too, and a name that is no image's is refused in one line
+    assert main(["calibrate", "--board", BOARD, "-o", str(out), str(synthetic.folder), "--no-cache"]) == 0
+    text = capsys.readouterr().out
+    assert "worst σ without it" in text and "×1." in text
+    assert main(["calibrate", "--board", BOARD, "-o", str(out), str(synthetic.folder), "--exclude", "nope.png"]) == 1
+    err = capsys.readouterr().err
+    assert "--exclude nope.png: no image of that name among the 12 given (view_000.png" in err
+    assert main(["calibrate", "--board", BOARD, "-o", str(out), str(synthetic.folder), "--exclude", "12"]) == 1
+    assert "there are 12 images, numbered 0 to 11" in capsys.readouterr().err

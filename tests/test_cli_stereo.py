@@ -99,3 +99,20 @@ def test_videos_to_standard_output_leave_no_frames_behind(stereo_set, tmp_path, 
     out = capsys.readouterr()
     assert json.loads(out.out)["format"] == "epipolar.rig/1"
     assert list(work.iterdir()) == []  # no rig.frames, no detection caches
+
+
+def test_calibrate_stereo_excludes_pairs_and_lists_their_influence(stereo_set, tmp_path, capsys):
+    out = tmp_path / "rig.json"
+    folder = stereo_set.folder
+    right_names = sorted(p.name for p in folder.glob("right_*.png"))
+    code = main(["calibrate-stereo", "--board", BOARD, "-o", str(out), str(folder / "left_*.png"),
+                 str(folder / "right_*.png"), "--json", "--no-cache", "--exclude", "1", "--exclude", right_names[4]])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["pairs_used"] == 6 and summary["pairs_total"] == 8
+    pairs = summary["pairs"]
+    assert [p["index"] for p in pairs if not p["used"]] == [1, 4]
+    assert "excluded with --exclude 1" in pairs[1]["reason"]
+    assert all(p["influence_left"] is not None and p["influence_right"] is not None for p in pairs if p["used"])
+    assert main(["calibrate-stereo", "--board", BOARD, "-o", str(out), str(folder / "left_*.png"),
+                 str(folder / "right_*.png"), "--exclude", "9"]) == 1
+    assert "there are 8 pairs, numbered 0 to 7" in capsys.readouterr().err
