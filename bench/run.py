@@ -36,6 +36,7 @@ import numpy as np
 import arrays as array_bench
 import batch as batch_bench
 import capture as capture_bench
+import capture_guided as guided_bench
 import correction as correction_bench
 import cycles as cycles_bench
 import depth as depth_bench
@@ -90,6 +91,9 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
     "capture.sweep": ("capture", lambda ctx, key: capture_bench.section_sweep(
         ctx, key, cmd=cmd, num=num, table=table, met=met)),
+    **{f"capture.{name}": ("capture", lambda ctx, key, fn=fn: fn(ctx, key, cmd=cmd, num=num, table=table, met=met))
+       for name, fn in (("stills", guided_bench.section_stills), ("simulate", guided_bench.section_simulate),
+                        ("rig", guided_bench.section_rig), ("speed", guided_bench.section_speed))},
     "package.import": ("package", section_import),
     "package.cli": ("package", section_cli),
     "array.synth": ("array", array_bench.section_array_synth),
@@ -114,7 +118,7 @@ GROUP_TITLES = {
               "CALIB_FIX_INTRINSIC) vs epipolar, same images",
     "depth": "## 5. Depth: plain OpenCV SGBM vs epipolar, same images",
     "tracking": "## 6. Tracking: a coloured ball and fiducial markers against known truth",
-    "capture": "## 7. Guided capture: views kept and accuracy against fixed-interval capture",
+    "capture": "## 7. Capture: what is kept, and how many views guidance needs",
     "package": "## 8. The package",
     "array": "## 9. Camera arrays (one joint solve) and 3-D calibration objects (DLT), against known truth",
     "uncertainty": "## 10. Projection uncertainty and calibration differencing: against truth and mrcal",

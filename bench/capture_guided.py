@@ -1,0 +1,274 @@
+"""Benchmark part for guided capture (issue 21): stills kept from the real sets, the simulated sessions with and
+without guidance (a camera, a fisheye, a rig), and what a suggestion costs."""
+
+from __future__ import annotations
+
+import math
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from common import images, skipped
+from epipolar.apps.capture_sim import SimulationOptions, simulate_capture, simulate_rig_capture
+from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
+from epipolar.calibration.capture_guide import Guide
+from epipolar.calibration.capture_rules import Target
+from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.session import Session
+from epipolar.calibration.stereo import calibrate_stereo
+from epipolar.calibration.types import CalibrationOptions
+from epipolar.core.camera import ImageSize, LensModel
+from epipolar.detection.detect import detect_images
+from epipolar.detection.types import Detection, DetectionStatus
+from epipolar.sources.frames import VideoSource, open_source
+from epipolar.sources.live import single_reader
+from epipolar.synth.boards import board_corners_px, random_board_poses
+from epipolar.synth.cameras import demo_camera
+from epipolar.synth.sweeps import render_sweep_video
+from epipolar.targets.board import parse_board
+
+SEEDS = (0, 1, 2, 3, 4)
+NEVER = 80  # an unguided session that never meets the target counts as this many views
+
+STILL_SETS = [
+    ("OpenCV sample, left", "opencv_stereo_sample", "left*.jpg", "chessboard:9x6:25mm"),
+    ("OpenCV sample, right", "opencv_stereo_sample", "right*.jpg", "chessboard:9x6:25mm"),
+    ("6 MP phone set", "chessboard_6mp_visual_servoing", "I*.jpg", "chessboard:8x6:25mm"),
+    ("ChArUco 4K", "charuco_mono3d", "Calibration_Day5_Fyra-*.jpg", "charuco:5x10:55mm:43mm:DICT_4X4_50:legacy"),
+    ("ChArUco pyCamSet cam 1", "charuco_multicam_pycamset/1", "cal*.jpg", "charuco:20x20:4mm:3.2mm:DICT_4X4_1000"),
+    ("ChArUco pyCamSet cam 2", "charuco_multicam_pycamset/2", "cal*.jpg", "charuco:20x20:4mm:3.2mm:DICT_4X4_1000"),
+    ("ChArUco pyCamSet cam 3", "charuco_multicam_pycamset/3", "cal*.jpg", "charuco:20x20:4mm:3.2mm:DICT_4X4_1000"),
+    ("fisheye set, left (extra)", "fisheye_stereo_sourishg", "left*.jpg", "chessboard:9x6:24.23mm"),
+    ("webcam rig, left (extra: motion-blurred)", "stereo_webcam_1280x720_bakaaayush", "left_*.png",
+     "chessboard:7x10:23mm"),
+]
+
+
+def _judge_stills(paths, board, tmp: Path) -> tuple[Capture, list[str]]:
+    cap = Capture(Session.create(tmp, board, ["cam"]), options=CaptureOptions(stills=True))
+    with open_source([str(p) for p in paths]) as src:
+        run_capture(cap, single_reader(src), stop_when_done=False)
+    cap.close()
+    return cap, [str(p) for p in paths]
+
+
+def section_stills(ctx, key: str, *, cmd, num, table, met) -> list[str]:
+    """Each real set as a folder of stills: what capture keeps against what calibrate uses."""
+    lines = ["### 7b. Stills judged photo by photo: the real sets as folders", ""]
+    rows, targets = [], []
+    with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
+        for k, (label, folder, pattern, spec) in enumerate(STILL_SETS):
+            path = ctx.data / folder
+            if not path.is_dir():
+                lines += skipped(folder, path)
+                continue
+            board = parse_board(spec)
+            paths = images(path, pattern)
+            t0 = time.perf_counter()
+            cap, names = _judge_stills(paths, board, Path(tmp) / f"s{k}")
+            dt = time.perf_counter() - t0
+            kept = {names[o.index] for o in cap.outcomes if o.kept}
+            calib = calibrate_camera(detect_images(names, board, workers=1), board,
+                                     options=CalibrationOptions(model=LensModel.FISHEYE if "fisheye" in folder
+                                                                else LensModel.STANDARD))
+            used = {v.name for v in calib.views if v.used}
+            missing = sorted(os.path.basename(n) for n in used - kept)
+            refused = [f"{os.path.basename(names[o.index])}: {o.reason}" for o in cap.outcomes
+                       if not o.kept and names[o.index] in used]
+            if label.startswith("OpenCV sample, left"):
+                targets.append(("OpenCV sample's 13 left stills: at least 12 kept", len(kept) >= 12))
+            if label.startswith(("6 MP", "ChArUco")):
+                targets.append((f"{label}: every image calibrate uses is kept", not missing))
+            rows.append([label, str(len(paths)), str(len(kept)), str(len(used)), ", ".join(missing) or "–",
+                         "; ".join(refused[:2]) or "–", num(dt / max(len(paths), 1) * 1000, 0), cmd(key)])
+    lines += table(["set", "photos", "kept by capture", "used by calibrate", "used but not kept", "why not kept",
+                    "ms per photo", "command"], rows)
+    lines += ["", "Capture judges each photo on its own (`capture SRC` with a folder or a glob): the board found "
+              "(ChArUco: 12 corners or more), sharp (edge widths along the board's two directions: a smear along "
+              "one direction over 2.3 px, or edges over 8 px, at an 800 px diagonal, scaled with the diagonal), and "
+              "not a copy of a kept photo's board pose (corners within 1 px RMS, the rule calibrate counts copies "
+              "by). The fisheye set's left1/left2 are one pose on a tripod (0.3 px apart): calibrate counts them "
+              "once, capture keeps one. The webcam set's refused views are the motion-blurred ones its verdict "
+              "calls smeared."]
+    sweep = _sweep_as_stills(ctx)
+    lines += ["", sweep]
+    for what, ok in targets:
+        lines.append(f"Target — {what}: {met(ok)}.")
+    return lines + [""]
+
+
+def _sweep_as_stills(ctx) -> str:
+    """The capture bench's sweep video (the motion-blurred frames behind the biased fixed-interval sets) as stills."""
+    board = parse_board("chessboard:9x6:25mm")
+    out = []
+    with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
+        for seed in (0, 1, 2):
+            sweep = render_sweep_video(demo_camera(image_size=ImageSize(640, 480)), board, Path(tmp) / f"v{seed}.avi",
+                                       n_stops=16, seed=seed)
+            folder = Path(tmp) / f"f{seed}"
+            folder.mkdir()
+            with VideoSource(str(sweep.path)) as src:
+                for f in src:
+                    cv2.imwrite(str(folder / f"frame{f.index:04d}.png"), f.image)
+            cap, names = _judge_stills(images(folder, "*.png"), board, Path(tmp) / f"s{seed}")
+            moving = [o for o in cap.outcomes if sweep.motion_px[o.index] > 1.5 and o.code not in ("no-board", "partial")]
+            kept = [o for o in moving if o.kept]
+            out.append(f"seed {seed}: {len(moving)} moving frames with the board whole, {len(kept)} kept"
+                       + (" (" + ", ".join(f"{sweep.motion_px[o.index]:.1f} px" for o in kept) + " of motion)"
+                          if kept else ""))
+    return ("The synthetic sweep videos (`render_sweep_video(demo_camera(640x480), chessboard:9x6:25mm, n_stops=16)`) "
+            "as folders of stills: " + "; ".join(out) + ". Seed 0 is the video behind section 7a's fixed-interval "
+            "sets, whose moving frames bias the calibration; every one of them is refused. The ones kept on other "
+            "seeds moved along a diagonal of the board, which widens both of its edge directions alike and so "
+            "reads as a soft lens (a limit of measuring along the board's two directions).")
+
+
+def _truths(ctx):
+    out = []
+    for label, folder, pattern, spec, model in (
+            ("OpenCV sample, left camera", "opencv_stereo_sample", "left*.jpg", "chessboard:9x6:25mm", LensModel.STANDARD),
+            ("fisheye set, left camera", "fisheye_stereo_sourishg", "left*.jpg", "chessboard:9x6:24.23mm",
+             LensModel.FISHEYE)):
+        path = ctx.data / folder
+        if not path.is_dir():
+            continue
+        board = parse_board(spec)
+        calib = calibrate_camera(detect_images([str(p) for p in images(path, pattern)], board, workers=1), board,
+                                 options=CalibrationOptions(model=model))
+        out.append((label, calib.camera, board))
+    return out
+
+
+def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
+    """Guided against unguided sessions in simulation, 5 seeds, the target 0.3px@95%, 80 frames at most."""
+    lines = ["### 7c. Guided capture in simulation: views to reach 0.3 px over 95 % of the image", ""]
+    truths = _truths(ctx)
+    if not truths:
+        return lines + skipped("opencv_stereo_sample", ctx.data / "opencv_stereo_sample")
+    target = Target.parse("0.3px@95%")
+    rows, verdicts = [], []
+    for label, truth, board in truths:
+        counted = {True: [], False: []}
+        ratios = []
+        t_arm = {True: 0.0, False: 0.0}
+        for guide in (True, False):
+            for seed in SEEDS:
+                t0 = time.perf_counter()
+                r = simulate_capture(truth, board, options=SimulationOptions(guide=guide, seed=seed, target=target,
+                                                                             max_frames=80))
+                t_arm[guide] += time.perf_counter() - t0
+                counted[guide].append(r.views if r.target_met else NEVER)
+                ratio = r.actual_worst_px / r.predicted_worst_px if r.predicted_worst_px > 0 else math.nan
+                ratios.append((guide, ratio))
+                rows.append([label, "on" if guide else "off", str(seed), str(r.views), str(r.frames),
+                             met(r.target_met), num(r.figure, 3), num(r.predicted_worst_px, 3), num(r.actual_worst_px, 3),
+                             num(ratio, 2), r.calibration.verdict.value if r.calibration else "–",
+                             f"`epipolar capture --simulate TRUTH.json --board {board.spec} --guide "
+                             f"{'on' if guide else 'off'} --target 0.3px@95% --max-frames 80 --seed {seed} -o cam.json "
+                             f"--json`"])
+        g, u = statistics.median(counted[True]), statistics.median(counted[False])
+        guided_ratios = [x for gd, x in ratios if gd and math.isfinite(x)]
+        verdicts.append((label, g, u, g / u, guided_ratios, t_arm))
+    lines += table(["truth", "guide", "seed", "views kept", "frames", "target met", "0.3px@95% figure px",
+                    "predicted worst px", "actual worst px", "actual / predicted", "verdict", "command"], rows)
+    lines.append("")
+    for label, g, u, ratio, gr, t_arm in verdicts:
+        within = sum(x <= 1.5 for x in gr)
+        lines.append(f"{label}: guided {g:g} views (median of {len(SEEDS)} seeds), unguided {u:g} (never met counts "
+                     f"{NEVER}); ratio {ratio:.2f} — target at most 0.6x: {met(ratio <= 0.6)}. Guided sessions' actual "
+                     f"worst projection error against the truth within 1.5x of the predicted worst σ: {within} of "
+                     f"{len(gr)} seeds (median {statistics.median(gr):.2f}x). Time: guided {t_arm[True]:.0f} s, "
+                     f"unguided {t_arm[False]:.0f} s for the {len(SEEDS)} seeds.")
+    lines += ["", "The truths are the calibrations of the real sets (`calibrate` on the OpenCV sample's left images; on "
+              "the fisheye set's left images with `--model fisheye`). Corners: the synthetic world's projection "
+              "through the truth plus 0.1 px of Gaussian noise per coordinate. Guided: the person holds the pose "
+              "whose true image is the ghost, off by 5 % of the field of view in direction, 5 % in distance and 5° "
+              "of tilt, and holds it again (a frame spent) until it matches; a pose not matched in three holds is "
+              "skipped. Unguided: the whole board in view, its centre anywhere it can be, tilted up to 45° in any "
+              "direction, kept by ROS's novelty rule. The figure and the verdict are `calibrate`'s on the kept "
+              "views; 'actual worst' is the written camera's largest error over its 16x12 map cells against the "
+              "truth (after the rigid motion its board poses imply, at infinity), 'predicted worst' its map's worst "
+              "cell. The worst of 192 correlated cells is a maximum: with honest σ the ratio scatters around 1, "
+              "above 1.5 on some seeds."]
+    return lines + [""]
+
+
+def section_rig(ctx, key: str, *, cmd, num, table, met) -> list[str]:
+    """A stereo rig in simulation with the depth-σ target."""
+    lines = ["### 7d. Guided rig capture in simulation: pairs to reach a depth σ of 2 mm at 2 m", ""]
+    path = ctx.data / "opencv_stereo_sample"
+    if not path.is_dir():
+        return lines + skipped("opencv_stereo_sample", path)
+    board = parse_board("chessboard:9x6:25mm")
+    left = detect_images([str(p) for p in images(path, "left*.jpg")], board, workers=1)
+    right = detect_images([str(p) for p in images(path, "right*.jpg")], board, workers=1)
+    truth = calibrate_stereo(left, right, board).rig
+    target = Target.parse("2mm@2m")
+    rows, counted, ratios = [], {True: [], False: []}, []
+    for guide in (True, False):
+        for seed in SEEDS:
+            r = simulate_rig_capture(truth, board, options=SimulationOptions(guide=guide, seed=seed, target=target,
+                                                                             max_frames=80))
+            counted[guide].append(r.views if r.target_met else NEVER)
+            ratio = r.actual_m / r.predicted_m if r.predicted_m > 0 else math.nan
+            if guide:
+                ratios.append(ratio)
+            rows.append(["on" if guide else "off", str(seed), str(r.views), str(r.frames), met(r.target_met),
+                         num(1000 * r.figure, 2), num(1000 * r.actual_m, 2), num(ratio, 2),
+                         r.calibration.verdict.value if r.calibration else "–",
+                         f"`epipolar capture --simulate RIG.json --board {board.spec} --guide {'on' if guide else 'off'} "
+                         f"--target 2mm@2m --max-frames 80 --seed {seed} -o rig.json --json`"])
+    lines += table(["guide", "seed", "pairs kept", "frames", "target met", "depth σ at 2 m mm (calibration part)",
+                    "actual depth error mm", "actual / predicted", "verdict", "command"], rows)
+    g, u = statistics.median(counted[True]), statistics.median(counted[False])
+    finite = [x for x in ratios if math.isfinite(x)]
+    lines += ["", f"Truth: `calibrate-stereo` on the OpenCV sample (baseline {1000 * truth.baseline_m:.1f} mm in 25 mm "
+              f"squares). Guided {g:g} pairs (median of {len(SEEDS)} seeds), unguided {u:g}: ratio {g / u:.2f} — target "
+              f"at most 0.6x: {met(g / u <= 0.6)}. The figure is the written rig file's own: the calibration part of its "
+              f"depth table at 2 m (`sigma_calibration_m`, the jackknife of `calibrate-stereo`); the guidance aims at "
+              f"its linearised form (`rig_information`). Actual: a point on the true left optical axis at 2 m, seen "
+              f"at its true pixels, triangulated with the written rig; one point's error against its σ scatters as "
+              f"|N(0,1)| (above 1.5 about 13 % of the time): {sum(x <= 1.5 for x in finite)} of {len(finite)} guided "
+              f"seeds within 1.5x."]
+    return lines + [""]
+
+
+def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
+    """What one suggestion costs: 1280x720, 30 views, against the running calibration it follows."""
+    lines = ["### 7e. The cost of a suggestion: 1280x720, 30 kept views", ""]
+    board = parse_board("chessboard:9x6:25mm")
+    cam = demo_camera(image_size=ImageSize(1280, 720))
+    rng = np.random.default_rng(0)
+    dets = []
+    for k, pose in enumerate(random_board_poses(cam, board, 30, rng=rng)):
+        ids, px = board_corners_px(cam, board, pose)
+        dets.append(Detection(name=f"view{k}", status=DetectionStatus.FOUND, image_size=cam.image_size,
+                              corners_px=px + rng.normal(0, 0.1, px.shape), ids=ids))
+    load0 = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.process_time()
+    calib = calibrate_camera(dets, board, options=CalibrationOptions(holdout_folds=5))
+    t_cal, c_cal = time.perf_counter() - t0, time.process_time() - c0
+    guide = Guide(board, cam.image_size, target=Target.parse("0.3px@95%"))
+    walls, cpus = [], []
+    for _ in range(max(ctx.reps, 5)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        s = guide.plan(calib, 30)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    load1 = os.getloadavg()[0]
+    wall, cpu = statistics.median(walls), statistics.median(cpus)
+    lines += table(["step", "wall ms (median)", "CPU ms (median)", "command"],
+                   [["the suggestion (holdable poses scored by the target's figure)", num(1000 * wall, 0),
+                     num(1000 * cpu, 0), cmd(key)],
+                    ["the running calibration it follows (calibrate_camera, 5 folds)", num(1000 * t_cal, 0),
+                     num(1000 * c_cal, 0), cmd(key)]])
+    lines += ["", f"Machine load (1-minute average) {load0:.1f} at the start, {load1:.1f} at the end, on "
+              f"{os.cpu_count()} cores shared with other work: wall time includes waiting for a core, CPU time does "
+              f"not. Suggested: {s.pose.label}, predicted {s.figure_after:.3f} px from {s.figure_now:.3f} px. Target: "
+              f"under 200 ms per kept view — wall {met(wall < 0.2)}, CPU {met(cpu < 0.2)}."]
+    return lines + [""]
