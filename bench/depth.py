@@ -17,6 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from common import depth_scene_pair, write_frames
 from epipolar.core.camera import ImageSize
 from epipolar.depth.disparity import DisparityMatcher, DisparityOptions
 from epipolar.depth.evaluation import evaluate_disparity
@@ -164,13 +165,16 @@ def section_planes(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     return lines
 
 
-def run_cycles(rig, rect, folder: Path, n_frames: int) -> dict:
+def run_cycles(rig, rect, folder: Path, n_frames: int, matcher: str = "sgbm") -> dict:
     """``epipolar run`` as the vehicle runs it, from two image folders: per-cycle seconds."""
     from epipolar.apps.runmode import RunMode, RunOptions
     from epipolar.sources.stereo import open_pairs
 
     times = []
-    options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", max_cycles=n_frames)
+    from epipolar.depth.disparity import DisparityOptions
+
+    options = RunOptions(near_m=1.0, far_m=10.0, preset="fast", disparity=DisparityOptions.preset("fast", matcher=matcher),
+                         max_cycles=n_frames)
     run = RunMode(rig, folder / "distances.txt", open_pairs(left=str(folder / "left"), right=str(folder / "right"),
                                                            read_ahead=True),
                   rect=rect, options=options, monitor=None, rig_path="bench")
@@ -194,20 +198,10 @@ def section_runmode(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     lines = ["### 5c. Run mode: full cycles per second from image files", ""]
     rows = []
     for size, target in ((ImageSize(320, 240), 60.0), (ImageSize(640, 480), 20.0)):
-        rig = demo_rig(image_size=size)
-        rect = rectify_calibrated(rig)
-        scene = depth_scene(rig, rect=rect)
-        left = render_scene(rig.left, scene)
-        right = render_scene(rig.right, scene, camera_from_scene=rig.right_from_left)
+        rig, rect, left, right = depth_scene_pair(size)
         with tempfile.TemporaryDirectory(dir=ctx.tmp) as tmp:
-            folder = Path(tmp)
-            n_frames = 40
-            (folder / "left").mkdir()
-            (folder / "right").mkdir()
-            for i in range(n_frames):
-                cv2.imwrite(str(folder / "left" / f"left_{i:03d}.png"), left)
-                cv2.imwrite(str(folder / "right" / f"right_{i:03d}.png"), right)
-            result = run_cycles(rig, rect, folder, n_frames)
+            folder = write_frames(Path(tmp), left, right, 40)
+            result = run_cycles(rig, rect, folder, 40)
         engine = StereoDepth(rig, rect, options=DisparityOptions.preset("fast"), near_m=1.0, far_m=10.0)
         left_r, right_r = engine.rectify(left, right)
         sgbm = baseline_sgbm(64, 0, channels=1)

@@ -27,7 +27,9 @@ from epipolar.calibration.capture_sharpness import edge_widths, resolution_scale
 from epipolar.calibration.information import CalibrationInformation, view_influence
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.rig_information import quick_rig_solve, triangulated_depth_m
+from epipolar.calibration.types import CalibrationOptions
 from epipolar.calibration.uncertainty import view_jacobian
+from epipolar.calibration.uncertainty_types import UseRegion
 from epipolar.cli import main
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.errors import InputError
@@ -141,6 +143,12 @@ def test_view_influence_names_the_view_that_matters(camera):
     rows = {r.name: r for r in view_influence(calib)}
     assert rows["view5"].growth > max(rows[f"view{k}"].growth for k in (0, 2, 3, 4))
     assert rows["view1"].growth == pytest.approx(1.0) and rows["copy-of-view1"].growth == pytest.approx(1.0)
+    assert all(r.worst_px == pytest.approx(calib.uncertainty.worst_px, rel=1e-6) for r in rows.values())
+    # the worst σ is the one the verdict judges: over a use region, its corners included, at a working distance
+    region = UseRegion(80.0, 60.0, 559.0, 419.0)
+    calib = calibrate_camera(dets, BOARD, options=CalibrationOptions(use_region=region, distance_m=0.6))
+    assert calib.uncertainty.region == region and calib.uncertainty.distance_m == 0.6
+    rows = {r.name: r for r in view_influence(calib)}
     assert all(r.worst_px == pytest.approx(calib.uncertainty.worst_px, rel=1e-6) for r in rows.values())
 
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from epipolar.calibration.types import MonoCalibration, VerdictThresholds, ViewResult
 from epipolar.calibration.uncertainty import free_parameters, projection_jacobian, view_jacobian
-from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, cell_centres
+from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, UseRegion, cell_centres
 from epipolar.calibration.view_groups import same_pose_groups
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import CalibrationError, InputError
@@ -350,7 +350,7 @@ class ViewInfluence:
     rms_px : float or None
         The view's reprojection RMS.
     worst_px : float
-        The worst cell of the projection uncertainty map (at infinity) with every used view.
+        The calibration's worst projection σ (its map's cells and corners) with every used view.
     worst_without_px : float
         The same without this view (inf when the rest do not determine the camera).
     """
@@ -374,14 +374,30 @@ def _finite(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
 
 
+def _map_distance(calibration: MonoCalibration) -> float | None:
+    return None if calibration.uncertainty is None else calibration.uncertainty.distance_m
+
+
+def _worst_points(calibration: MonoCalibration) -> np.ndarray:
+    """(M, 2) pixels over which the calibration's map takes its worst σ: the cells and the four corners of its
+    use region (the whole image by default), as :func:`~epipolar.calibration.uncertainty.uncertainty_map` does."""
+    size = calibration.camera.image_size
+    region = None if calibration.uncertainty is None else calibration.uncertainty.region
+    use = UseRegion.whole(size) if region is None else region
+    x, y = cell_centres(size, DEFAULT_CELLS) if region is None else use.grid(DEFAULT_CELLS)
+    gx, gy = np.meshgrid(x, y)
+    return np.vstack([np.column_stack([gx.ravel(), gy.ravel()]), use.corners_px])
+
+
 def view_influence(calibration: MonoCalibration) -> tuple[ViewInfluence, ...]:
     """Each used view's residual and influence: how much the worst projection σ grows without it.
 
-    The figure is the worst cell of the 16x12 uncertainty map at infinity (as the camera file
-    carries), recomputed with the view taken out of the information (noise held at the
-    calibration's); a view whose loss doubles it is the one to keep, a view at 1.00x is one
-    the others already cover, and the views to retake are those with a large RMS and little
-    influence.
+    The figure is the calibration's worst projection σ as its uncertainty map takes it (the
+    16x12 cells and the four exact corners of the image, or of its use region, at its working
+    distance: the worst σ the camera file and the verdict carry), recomputed with the view taken
+    out of the information (noise held at the calibration's); a view whose loss doubles it is the
+    one to keep, a view at 1.00x is one the others already cover, and the views to retake are
+    those with a large RMS and little influence.
 
     Returns
     -------
@@ -394,7 +410,7 @@ def view_influence(calibration: MonoCalibration) -> tuple[ViewInfluence, ...]:
     except InputError:
         return ()
     try:
-        mj = info.map_jacobian()
+        mj = info.pixel_jacobian(_worst_points(calibration), distance_m=_map_distance(calibration))
     except (InputError, CalibrationError):
         return ()
     if not len(mj.cells):

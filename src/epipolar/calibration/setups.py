@@ -19,7 +19,7 @@ import functools
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
-from epipolar.calibration.stereo_types import StereoCalibration
+from epipolar.calibration.stereo_types import RigPoseUncertainty, StereoCalibration
 from epipolar.calibration.types import MonoCalibration
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import InputError
@@ -105,6 +105,9 @@ class StereoSetup:
         The corrections the file records (``epipolar check --fix``), oldest first.
     source : str
         Where it came from (a file name), for messages; ``""`` when made in memory.
+    pose_uncertainty : RigPoseUncertainty or None
+        The standard deviations of ``right_from_left`` another solve measured (a pair of an
+        array: ``ArraySetup.rig``, ``epipolar extract-rig``); a calibration carries its own.
     """
 
     rig: StereoRig
@@ -112,6 +115,7 @@ class StereoSetup:
     stored_rectification: Rectification | None = None
     corrections: tuple[Any, ...] = ()  # CorrectionRecord: calibration.correction needs this module
     source: str = ""
+    pose_uncertainty: RigPoseUncertainty | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.rig, StereoRig):
@@ -253,7 +257,8 @@ class ArraySetup:
         if key not in self._rigs:
             rig = self.calibration.rig(left, right)
             self._rigs[key] = StereoSetup(rig=rig, stored_rectification=rectify_calibrated(rig, alpha=alpha),
-                                          source=f"{self.name} ({left}, {right})")
+                                          source=f"{self.name} ({left}, {right})",
+                                          pose_uncertainty=self.calibration.rig_pose_uncertainty(left, right))
         return self._rigs[key]
 
 

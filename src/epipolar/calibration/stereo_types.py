@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
 from epipolar.calibration.uncertainty_types import UncertaintyMap
@@ -20,9 +22,35 @@ from epipolar.stereo.rectification import Rectification
 from epipolar.stereo.rig import StereoRig
 
 __all__ = [
-    "DepthUncertainty", "ErrorStats", "IntrinsicsMode", "PairResult", "positive_number", "StereoCalibration",
-    "StereoOptions", "StereoThresholds",
+    "DepthUncertainty", "ErrorStats", "IntrinsicsMode", "PairResult", "positive_number", "RigPoseUncertainty",
+    "StereoCalibration", "StereoOptions", "StereoThresholds",
 ]
+
+
+@dataclass(frozen=True, kw_only=True)
+class RigPoseUncertainty:
+    """One standard deviation of a rig's ``right_from_left`` that another solve measured (an array's pair).
+
+    Attributes
+    ----------
+    baseline_std_m : float
+        Of the baseline length, metres.
+    rotation_std_deg : float
+        RMS size of the relative rotation's error (square root of the trace of its covariance), degrees.
+    covariance : (6, 6) ndarray or None
+        Of ``right_from_left`` as (rotation applied on the left, radians; translation, metres).
+    source : str
+        Where it comes from, in words (``"array.json, pair c1-c2 (joint solve)"``).
+    """
+
+    baseline_std_m: float
+    rotation_std_deg: float
+    covariance: np.ndarray | None = field(default=None, repr=False)
+    source: str = ""
+
+    def to_dict(self) -> dict:
+        return {"baseline_std_m": self.baseline_std_m, "rotation_std_deg": self.rotation_std_deg,
+                "covariance": self.covariance, "source": self.source}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -35,7 +63,7 @@ class ErrorStats:
     max: float
 
     @classmethod
-    def of(cls, values) -> ErrorStats:
+    def of(cls, values: ArrayLike) -> ErrorStats:
         v = np.abs(np.asarray(values, dtype=np.float64).ravel())
         if v.size == 0:
             return cls(mean=float("nan"), median=float("nan"), p95=float("nan"), max=float("nan"))
@@ -232,7 +260,7 @@ class StereoThresholds:
     min_parallax_px: float = 1.0
 
 
-def positive_number(value, name: str, *, allow_zero: bool = False) -> float:
+def positive_number(value: Any, name: str, *, allow_zero: bool = False) -> float:
     return check_real(value, name, low=0.0, low_open=not allow_zero)
 
 

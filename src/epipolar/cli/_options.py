@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
+from epipolar.calibration.uncertainty_types import UseRegion
 from epipolar.cli._common import LENGTH, RANGE, ParsedType
 from epipolar.cli._vocabulary import QUIET
 from epipolar.core.errors import InputError
@@ -22,8 +23,9 @@ from epipolar.depth.settings import DEFAULT_RANGE_M, MATCHER_KNOBS, DepthSetting
 from epipolar.tracking.color import COLORS, parse_color
 
 __all__ = [
-    "F", "COLOR", "DISPARITIES", "SPECKLE", "TRACK_KNOBS", "apply", "calibration_run_options", "depth_settings",
-    "disparity_options", "exclude_option", "excluded_views", "matcher_knobs", "rms_options",
+    "F", "COLOR", "DISPARITIES", "SPECKLE", "TRACK_KNOBS", "USE_REGION", "apply", "calibration_run_options",
+    "depth_settings", "disparity_options", "exclude_option", "excluded_views", "grading_options", "matcher_knobs",
+    "rms_options",
     "pair_image_options", "range_options", "track_options", "tracker_options",
 ]
 
@@ -33,6 +35,8 @@ if TYPE_CHECKING:
 F = TypeVar("F", bound=Callable[..., Any])
 
 DISPARITIES = ParsedType("MIN..MAX", parse_disparities)
+#: ``--use-region X0,Y0,X1,Y1``: the part of the image a camera will be used in.
+USE_REGION = ParsedType("X0,Y0,X1,Y1", UseRegion.parse)
 COLOR = ParsedType("NAME|H-H,S-S,V-V", parse_color)
 SPECKLE = ParsedType("WINDOW/RANGE", parse_speckle)
 
@@ -52,7 +56,10 @@ def disparity_options(*, preset: str = Preset.BALANCED.value) -> Callable[[F], F
     return apply(
         click.option("--preset", type=click.Choice([p.value for p in Preset]), default=preset, show_default=True,
                      help="Matcher settings; the options below override single knobs."),
-        click.option("--matcher", type=click.Choice([m.value for m in Matcher]), default=None, help="sgbm or bm."),
+        click.option("--matcher", type=click.Choice([m.value for m in Matcher]), default=None,
+                     help="sgbm (default), bm, or mccnn: a learned matching cost (MC-CNN, weights shipped with "
+                          "epipolar) with semi-global matching, tens of times SGBM's time; docs/learned-depth.md "
+                          "says where it beats SGBM and which scenes its weights have seen."),
         click.option("--mode", type=click.Choice([m.value for m in SgbmMode]), default=None, help="SGBM path mode."),
         click.option("--block", "block_size", type=click.IntRange(1, 255), default=None,
                      help="Matching window, odd, pixels."),
@@ -181,6 +188,20 @@ def rms_options(*, usable_note: str = "") -> Callable[[F], F]:
                      help="RMS (px) below which a fit counts as good."),
         click.option("--rms-usable", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
                      help=f"RMS (px) below which a fit counts as usable{usable_note}."),
+    )
+
+
+def grading_options() -> Callable[[F], F]:
+    """Where the verdict judges the projection: ``--use-region`` (the part of the image in use) and ``--distance``
+    (the working distance); the same in every calibrating command (``calibration.grading``)."""
+    return apply(
+        click.option("--use-region", "use_region", type=USE_REGION, default=None,
+                     help="The part of the image you will use, X0,Y0,X1,Y1 in pixels (top-left and bottom-right "
+                          "pixels, e.g. 160,120,1119,839): the verdict judges the projection uncertainty there, its "
+                          "corners included (default: the whole image)."),
+        click.option("--distance", "distance_m", type=LENGTH, default=None,
+                     help="The working distance, e.g. 2m: the verdict judges the projection uncertainty of points at "
+                          "this distance (default: at infinity)."),
     )
 
 

@@ -7,6 +7,7 @@ import math
 import os
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
@@ -20,9 +21,9 @@ from epipolar.calibration.array_types import (
 )
 from epipolar.calibration.types import CalibrationOptions, VerdictThresholds
 from epipolar.cli._common import BOARD, Table, console, guard_outputs, progress_bar, status
-from epipolar.cli._options import calibration_run_options, rms_options
+from epipolar.cli._options import calibration_run_options, grading_options, rms_options
 from epipolar.cli._vocabulary import QUIET, Command, deprecated, output_option
-from epipolar.cli.calibrate import finish, print_brief, print_verdict, write_report_of
+from epipolar.cli.calibrate import finish, print_brief, print_verdict, uncertainty_summary, write_report_of
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
 from epipolar.detection.detect import detect_images
@@ -33,6 +34,9 @@ from epipolar.sources.arrays import match_array_files
 from epipolar.targets.board import Board
 
 _CAMERA_INPUT = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*=")
+
+if TYPE_CHECKING:
+    from epipolar.calibration.uncertainty_types import UseRegion
 
 
 def _split(text: str, option: str) -> tuple[str, str]:
@@ -109,7 +113,9 @@ def array_summary(calib: ArrayCalibration) -> dict:
         "reference": ref, "std_method": calib.std_method, "solver": calib.solver, "view_fit_ratio": calib.view_fit_ratio,
         "cameras": [{"name": c.name, "model": c.camera.model.value, "fx": c.camera.fx, "fy": c.camera.fy,
                      "cx": c.camera.cx, "cy": c.camera.cy, "rms_px": c.rms_px, "mono_rms_px": c.mono_rms_px,
-                     "n_views": c.n_views, "n_shared_views": c.n_shared_views} for c in calib.cameras],
+                     "n_views": c.n_views, "n_shared_views": c.n_shared_views,
+                     "uncertainty": uncertainty_summary((c.mono or c.calibration).uncertainty)}
+                    for c in calib.cameras],
         "poses": {pose_name(c.name, ref): {"t_m": c.cam_from_ref.t.tolist(), "t_std_m": c.t_std_m.tolist(),
                                            "rotation_deg": math.degrees(c.cam_from_ref.angle),
                                            "rotation_std_deg": c.rotation_std_deg,
@@ -117,7 +123,8 @@ def array_summary(calib: ArrayCalibration) -> dict:
                   for c in calib.cameras if c.name != ref},
         "pairs": [{"cameras": [p.a, p.b], "n_shared_views": p.n_shared_views, "rms_px": p.rms_px,
                    "epipolar_error_px": p.epipolar_error_px.to_dict(), "baseline_m": p.baseline_m,
-                   "baseline_std_m": p.baseline_std_m, "pose_spread_ratio": p.pose_spread_ratio}
+                   "baseline_std_m": p.baseline_std_m, "rotation_std_deg": p.rotation_std_deg,
+                   "pose_spread_ratio": p.pose_spread_ratio}
                   for p in calib.pairs],
     }
 
@@ -149,12 +156,14 @@ def print_array_summary(calib: ArrayCalibration, output: Path | str) -> None:
     console.print(p)
     if calib.pairs:
         q = Table(title="pairs that shared views", show_edge=False)
-        for col in ("pair", "shared views", "RMS px", "epipolar mean px", "baseline mm", "pose spread / noise"):
+        for col in ("pair", "shared views", "RMS px", "epipolar mean px", "baseline mm", "rotation ± deg",
+                    "pose spread / noise"):
             q.add_column(col, justify="right")
         for pr in calib.pairs:
             q.add_row(f"{pr.a}–{pr.b}", str(pr.n_shared_views), _f(pr.rms_px, ".3f"),
                       _f(pr.epipolar_error_px.mean, ".3f"),
-                      f"{1000 * pr.baseline_m:.2f} ± {1000 * pr.baseline_std_m:.2f}", _f(pr.pose_spread_ratio, ".1f"))
+                      f"{1000 * pr.baseline_m:.2f} ± {1000 * pr.baseline_std_m:.2f}", _f(pr.rotation_std_deg, ".4f"),
+                      _f(pr.pose_spread_ratio, ".1f"))
         console.print(q)
     skipped = [(c.name, v) for c in calib.cameras for v in c.calibration.views if not v.used]
     if skipped:
@@ -185,12 +194,13 @@ def print_array_summary(calib: ArrayCalibration, output: Path | str) -> None:
 @click.option("--fix-principal-point", is_flag=True, help="Keep every principal point at its image centre.")
 @click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
 @rms_options()
+@grading_options()
 @calibration_run_options(what="array")
 def calibrate_array_cmd(inputs: tuple[str, ...], board: Board, old_cameras: tuple[str, ...], output: str,
                         models: tuple[str, ...], reference: str | None, solver: str, folds: int, jackknife: int,
                         fix_principal_point: bool, zero_tangent: bool, rms_good: float, rms_usable: float,
-                        fail_on: str | None, as_json: bool, workers: int | None, no_cache: bool,
-                        report_path: str | None, quiet: bool) -> int:
+                        use_region: UseRegion | None, distance_m: float | None, fail_on: str | None, as_json: bool,
+                        workers: int | None, no_cache: bool, report_path: str | None, quiet: bool) -> int:
     """Calibrate an array of cameras in one joint solve: intrinsics, poses and board poses together.
 
     Each camera is calibrated alone first, then one bundle adjustment refines everything.
@@ -203,7 +213,9 @@ def calibrate_array_cmd(inputs: tuple[str, ...], board: Board, old_cameras: tupl
     stand instead.
 
     The file holds every camera (as a camera file does), each pose <camera>_from_<reference>
-    in metres with standard deviations, each pair's RMS and epipolar error, and the verdict.
+    in metres with standard deviations, each pair's RMS and epipolar error, and the verdict:
+    never better than its worst pair, or its worst camera graded alone by the rule of
+    'epipolar calibrate' (over --use-region, at --distance).
 
     \b
     Examples:
@@ -235,7 +247,8 @@ def calibrate_array_cmd(inputs: tuple[str, ...], board: Board, old_cameras: tupl
     options = ArrayOptions(
         model=default_model, models=per_model, reference=reference, solver=ArraySolver(solver), jackknife_groups=jackknife,
         mono=CalibrationOptions(model=default_model, holdout_folds=folds, fix_principal_point=fix_principal_point,
-                                zero_tangent_dist=zero_tangent, thresholds=th),
+                                zero_tangent_dist=zero_tangent, thresholds=th, use_region=use_region,
+                                distance_m=distance_m),
         thresholds=ArrayThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)))
     from epipolar.calibration.array import calibrate_array  # the joint solve (SciPy) loads when it runs
 
@@ -275,17 +288,18 @@ def extract_rig(array_json: str, left: str, right: str, output: str, alpha: floa
     out = Path(output)
     guard_outputs(outputs=[out], inputs=[array_json])
     array = open_array(array_json)
-    setup = array.rig(left, right, alpha=alpha)
+    setup = array.rig(left, right, alpha=alpha)  # with the pair's pose σ, when the two shared views
     rig, rect = setup.rig, setup.rectification
     save_rig(out, setup)
     pair = array.calibration.pair(left, right)
-    std = f" ± {1000 * pair.baseline_std_m:.2f}" if pair is not None else ""
+    std = (f" ± {1000 * pair.baseline_std_m:.2f} mm, rotation ± {pair.rotation_std_deg:.4f}°" if pair is not None
+           else " mm")
     shared = (f", {pair.n_shared_views} shared views" if pair is not None else
-              f"; {left} and {right} shared no views: their pose comes through the other cameras")
+              f"; {left} and {right} shared no views: their pose comes through the other cameras (no pose σ written)")
     if quiet:
         click.echo(f"wrote {out}")
         return 0
-    click.echo(f"wrote {out}: {left} (left) and {right} (right), baseline {1000 * rig.baseline_m:.2f}{std} mm, "
+    click.echo(f"wrote {out}: {left} (left) and {right} (right), baseline {1000 * rig.baseline_m:.2f}{std}, "
                f"rectified ({'vertical' if rect.vertical else 'horizontal'}){shared}")
     return 0
 

@@ -16,7 +16,8 @@ from numpy.typing import ArrayLike
 
 from epipolar.core.errors import InputError
 
-__all__ = ["as_points", "is_rotation", "look_at", "Pose", "rotation_about", "rotation_to", "tilt_angle"]
+__all__ = ["as_points", "cross_matrix", "is_rotation", "look_at", "Pose", "relative_pose_jacobian", "rotation_about",
+           "rotation_to", "tilt_angle"]
 
 
 def as_points(points: ArrayLike, *, dim: int, name: str) -> np.ndarray:
@@ -104,7 +105,7 @@ class Pose:
         """
         out = np.zeros((6, 6))
         out[:3, :3] = out[3:, 3:] = self.R
-        out[3:, :3] = np.cross(self.t, self.R.T).T  # the columns of [t]× R
+        out[3:, :3] = cross_matrix(self.t) @ self.R
         return out
 
     def apply(self, points_b: ArrayLike) -> np.ndarray:
@@ -174,3 +175,36 @@ def tilt_angle(cam_from_board: Pose) -> float:
     """Angle between the board normal and the camera's optical axis, radians (0 = frontoparallel)."""
     normal_cam = cam_from_board.R[:, 2]
     return float(np.arccos(np.clip(abs(normal_cam[2]), 0.0, 1.0)))
+
+
+def cross_matrix(v: np.ndarray) -> np.ndarray:
+    """``[v]×``, the 3x3 matrix of the cross product with ``v``."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def relative_pose_jacobian(a_from_ref: Pose, b_from_ref: Pose) -> np.ndarray:
+    """d (b_from_a) / d (a_from_ref, b_from_ref), analytically: (6, 12).
+
+    Each pose is perturbed as the bundle adjustment perturbs it, a rotation ``ω`` applied on
+    the left and the translation added: ``(exp(ω) R, t + τ)``; the relative pose
+    ``b_from_a = b_from_ref · a_from_ref⁻¹`` (``R = R_b R_aᵀ``, ``t = t_b − R t_a``) moves by
+
+    - ``ω_ba = ω_b − R ω_a``
+    - ``τ_ba = τ_b − R τ_a + [R t_a]× ω_b − R [t_a]× ω_a``
+
+    to first order, in the same parametrisation (rows: ω, τ of ``b_from_a``; columns: ω_a,
+    τ_a, ω_b, τ_b). A finite difference through ``cv2.Rodrigues`` cannot stand in for it: a
+    rotation below 1e-5 rad comes back from OpenCV as exactly zero, and every rotation σ
+    came out 0.
+    """
+    R = b_from_ref.R @ a_from_ref.R.T
+    t_a = a_from_ref.t
+    cross = cross_matrix
+    J = np.zeros((6, 12))
+    J[0:3, 0:3] = -R
+    J[0:3, 6:9] = np.eye(3)
+    J[3:6, 0:3] = -R @ cross(t_a)
+    J[3:6, 3:6] = -R
+    J[3:6, 6:9] = cross(R @ t_a)
+    J[3:6, 9:12] = np.eye(3)
+    return J

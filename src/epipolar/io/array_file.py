@@ -36,7 +36,9 @@ Pose covariances are of (rotation applied on the left, radians; translation, met
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -64,6 +66,7 @@ from epipolar.io.fields import (
     check_format,
     dumps,
     field_array,
+    field_enum,
     field_integer,
     field_list,
     field_number,
@@ -86,28 +89,29 @@ ARRAY_FORMAT = "epipolar.array/1"
 MAX_ARRAY_CAMERAS = 256
 
 
-def _camera_to_dict(cam: ArrayCamera) -> dict:
+def _camera_to_dict(cam: ArrayCamera) -> dict[str, Any]:
     data = camera_to_dict(cam.calibration)
     del data["software"], data["created"]
     data["array"] = {"mono_rms_px": cam.mono_rms_px, "n_views": cam.n_views, "n_shared_views": cam.n_shared_views}
     return data
 
 
-def _pose_to_dict(cam: ArrayCamera) -> dict:
+def _pose_to_dict(cam: ArrayCamera) -> dict[str, Any]:
     return {**cam.cam_from_ref.to_dict(), "R_std_deg": cam.R_std_deg, "t_std_m": cam.t_std_m,
             "rotation_std_deg": cam.rotation_std_deg, "translation_std_m": cam.translation_std_m,
             "covariance": cam.pose_covariance}
 
 
-def _pair_to_dict(p: ArrayPair) -> dict:
+def _pair_to_dict(p: ArrayPair) -> dict[str, Any]:
     return {"cameras": [p.a, p.b], "pose": p.name, "b_from_a": p.b_from_a.to_dict(), "n_shared_views": p.n_shared_views,
             "rms_px": p.rms_px, "epipolar_error_px": p.epipolar_error_px.to_dict(), "baseline_m": p.baseline_m,
             "baseline_std_m": p.baseline_std_m, "rotation_std_deg": p.rotation_std_deg,
             "pose_spread_deg": p.pose_spread_deg, "pose_spread_m": p.pose_spread_m,
-            "pose_spread_ratio": p.pose_spread_ratio}
+            "pose_spread_ratio": p.pose_spread_ratio, "corner_offset_px": p.corner_offset_px,
+            "parallax_px": p.parallax_px, "covariance": p.pose_covariance}
 
 
-def array_to_dict(calib: ArrayCalibration | ArraySetup) -> dict:
+def array_to_dict(calib: ArrayCalibration | ArraySetup) -> dict[str, Any]:
     """The array file's content as plain JSON values.
 
     Raises
@@ -144,7 +148,7 @@ def save_array(path: PathLike, calib: ArrayCalibration | ArraySetup) -> Path:
     return atomic_write_text(path, dumps(array_to_dict(calib)) + "\n")
 
 
-def _names(value, field: str, where: str, known: set[str]) -> list[str]:
+def _names(value: Any, field: str, where: str, known: set[str]) -> list[str]:
     names = field_list(value, field, where)
     out = []
     for i, n in enumerate(names):
@@ -155,7 +159,7 @@ def _names(value, field: str, where: str, known: set[str]) -> list[str]:
     return out
 
 
-def _pair_from_dict(value, field: str, where: str, known: set[str]) -> ArrayPair:
+def _pair_from_dict(value: Any, field: str, where: str, known: set[str]) -> ArrayPair:
     value = field_object(value, field, where, "an object describing one pair of cameras")
     names = _names(require_field(value, "cameras", where, f"{field}."), f"{field}.cameras", where, known)
     if len(names) != 2 or names[0] == names[1]:
@@ -166,6 +170,9 @@ def _pair_from_dict(value, field: str, where: str, known: set[str]) -> ArrayPair
 
     def num(key: str) -> float:
         return field_number(require_field(value, key, where, f"{field}."), f"{field}.{key}", where, null_is_nan=True)
+
+    def optional(key: str) -> float:
+        return field_number(value.get(key), f"{field}.{key}", where, null_is_nan=True) if key in value else math.nan
 
     pose = field_pose(require_field(value, "b_from_a", where, f"{field}."), f"{field}.b_from_a", where)
     if pose is None:
@@ -179,10 +186,14 @@ def _pair_from_dict(value, field: str, where: str, known: set[str]) -> ArrayPair
                                                         f"{field}.epipolar_error_px.{k}", where, null_is_nan=True)
                                         for k in ("mean", "median", "p95", "max")}),
         pose_spread_deg=num("pose_spread_deg"), pose_spread_m=num("pose_spread_m"),
-        pose_spread_ratio=num("pose_spread_ratio"))
+        pose_spread_ratio=num("pose_spread_ratio"),
+        # written since the pairs' information floor (older files: unknown)
+        corner_offset_px=optional("corner_offset_px"), parallax_px=optional("parallax_px"),
+        pose_covariance=None if value.get("covariance") is None else
+        field_array(value["covariance"], f"{field}.covariance", where, shape=(6, 6)))
 
 
-def array_from_dict(data, *, where: str) -> ArrayCalibration:
+def array_from_dict(data: Any, *, where: str) -> ArrayCalibration:
     """An array calibration from an array file's content, every field checked.
 
     Raises
@@ -247,15 +258,12 @@ def array_from_dict(data, *, where: str) -> ArrayCalibration:
             files={str(k): field_string(v, f"frames[{i}].files.{k}", where) for k, v in files.items()},
             ref_from_board=field_pose(f.get("ref_from_board"), f"frames[{i}].ref_from_board", where),
             used_by=tuple(_names(f.get("used_by", []), f"frames[{i}].used_by", where, known))))
-    verdict = field_string(require_field(data, "verdict", where), "verdict", where)
-    if verdict not in {v.value for v in Verdict}:
-        raise bad_field(where, "verdict", f"unknown verdict {verdict!r}; expected one of "
-                        + ", ".join(v.value for v in Verdict))
+    verdict = field_enum(require_field(data, "verdict", where), "verdict", where, Verdict, "verdict")
     reasons = field_list(require_field(data, "reasons", where), "reasons", where)
     return ArrayCalibration(
         cameras=tuple(cameras), reference=ref, board=board, frames=tuple(frames), pairs=tuple(pairs),
         rms_px=field_number(require_field(data, "rms_px", where), "rms_px", where, null_is_nan=True),
-        verdict=Verdict(verdict), reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
+        verdict=verdict, reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         std_method=field_string(data.get("std_method", "formal"), "std_method", where),
         solver=field_string(data.get("solver", "least-squares"), "solver", where),
         view_fit_ratio=field_number(data.get("view_fit_ratio"), "view_fit_ratio", where, null_is_nan=True))

@@ -16,7 +16,8 @@ The camera file (``camera.json``) is versioned JSON in metres and pixels::
       "std_method", "verdict", "reasons", "board", "views",
       ... and the projection uncertainty (optional; see :mod:`epipolar.io.uncertainty_fields`):
       "projection_covariance" (what ``projection_uncertainty`` needs), "uncertainty" (the
-      16x12 map with its median, 95th percentile and worst cell)
+      16x12 map with the figures of the use region: median, 95th percentile, the worst with the exact
+      corners, the share outside the model's field)
     }
 
 Floats that are NaN or infinite are written as ``null``. Readers accept any ``1.x`` file and
@@ -41,8 +42,10 @@ import json
 import warnings
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.setups import CameraLike, CameraSetup, camera_setup
 from epipolar.calibration.types import MonoCalibration, ViewResult
@@ -66,6 +69,7 @@ from epipolar.io.fields import (
     dumps,
     field_array,
     field_bool,
+    field_enum,
     field_integer,
     field_number,
     field_string,
@@ -106,11 +110,11 @@ def split_calibration(obj: CameraLike, what: str = "camera") -> tuple[CameraMode
     return setup.camera, setup.calibration
 
 
-def _points_or_none(a) -> np.ndarray | None:
+def _points_or_none(a: ArrayLike | None) -> np.ndarray | None:
     return None if a is None else np.asarray(a, dtype=np.float64).reshape(-1, 2)
 
 
-def _view_to_dict(view: ViewResult) -> dict:
+def _view_to_dict(view: ViewResult) -> dict[str, Any]:
     pose = view.cam_from_board
     return {
         "file": str(view.name),  # a Path is welcome too
@@ -131,7 +135,7 @@ def _view_to_dict(view: ViewResult) -> dict:
     }
 
 
-def camera_to_dict(obj: CameraLike) -> dict:
+def camera_to_dict(obj: CameraLike) -> dict[str, Any]:
     """The camera file's content as plain JSON values.
 
     Parameters
@@ -150,7 +154,7 @@ def camera_to_dict(obj: CameraLike) -> dict:
         If ``obj`` is neither a CameraModel nor a MonoCalibration.
     """
     camera, calibration = split_calibration(obj)
-    data: dict = {
+    data: dict[str, Any] = {
         "format": CAMERA_FORMAT,
         "software": {"name": "epipolar", "version": __version__},
         "created": now_utc(),
@@ -205,7 +209,7 @@ def save_camera(path: PathLike, obj: CameraLike) -> Path:
     return atomic_write_text(path, dumps(camera_to_dict(obj)) + "\n")
 
 
-def camera_from_dict(data, *, where: str) -> CameraModel:
+def camera_from_dict(data: Any, *, where: str) -> CameraModel:
     """The camera model from a camera file's content (the calibration record is not read).
 
     Parameters
@@ -259,12 +263,12 @@ def camera_from_dict(data, *, where: str) -> CameraModel:
     return CameraModel(ImageSize(w, h), model, K, dist, covariance=cov)
 
 
-def has_calibration_record(data: dict) -> bool:
+def has_calibration_record(data: Any) -> bool:
     """Whether a camera file's content holds a calibration record (not only the model)."""
     return isinstance(data, dict) and any(key in data for key in CALIBRATION_FIELDS)
 
 
-def field_pose(value, field: str, where: str) -> Pose | None:
+def field_pose(value: Any, field: str, where: str) -> Pose | None:
     if value is None:
         return None
     if not isinstance(value, dict):
@@ -278,7 +282,7 @@ def field_pose(value, field: str, where: str) -> Pose | None:
         raise bad_field(where, f"{field}.R", "not a rotation matrix (R @ R.T != I or det(R) < 0)") from None
 
 
-def _view_from_dict(value, field: str, where: str) -> ViewResult:
+def _view_from_dict(value: Any, field: str, where: str) -> ViewResult:
     if not isinstance(value, dict):
         raise bad_field(where, field, f"expected an object describing one view, got {describe_value(value)}")
     name = field_string(require_field(value, "file", where, f"{field}."), f"{field}.file", where)
@@ -329,19 +333,17 @@ def _view_from_dict(value, field: str, where: str) -> ViewResult:
     )
 
 
-def reason_from_dict(value, field: str, where: str) -> Reason:
+def reason_from_dict(value: Any, field: str, where: str) -> Reason:
     if not isinstance(value, dict):
         raise bad_field(where, field, f"expected {{'code', 'severity', 'message'}}, got {describe_value(value)}")
     code = field_string(require_field(value, "code", where, f"{field}."), f"{field}.code", where)
-    severity = field_string(require_field(value, "severity", where, f"{field}."), f"{field}.severity", where)
+    severity = field_enum(require_field(value, "severity", where, f"{field}."), f"{field}.severity", where, Severity,
+                          "severity")
     message = field_string(require_field(value, "message", where, f"{field}."), f"{field}.message", where)
-    if severity not in {s.value for s in Severity}:
-        raise bad_field(where, f"{field}.severity", f"unknown severity {describe_value(severity)}; expected one of "
-                   + ", ".join(s.value for s in Severity))
-    return Reason(code, Severity(severity), message)
+    return Reason(code, severity, message)
 
 
-def _board(value, where: str) -> Board:
+def _board(value: Any, where: str) -> Board:
     spec = field_string(value, "board", where)
     if spec.strip().lower().endswith((".yaml", ".yml", ".json")):
         raise bad_field(where, "board", "expected a board spec such as 'chessboard:9x6:25mm', got a file name "
@@ -352,14 +354,14 @@ def _board(value, where: str) -> Board:
         raise bad_field(where, "board", str(exc)) from None
 
 
-def _target(data: dict, where: str) -> Board | PointTarget:
+def _target(data: dict[str, Any], where: str) -> Board | PointTarget:
     spec = require_field(data, "board", where)
     if isinstance(spec, str) and spec.strip().lower().startswith("points3d:"):
         return PointTarget.from_dict(require_field(data, "points3d", where), where=f"{where}: field 'points3d'")
     return _board(spec, where)
 
 
-def calibration_from_dict(data, *, where: str) -> MonoCalibration:
+def calibration_from_dict(data: Any, *, where: str) -> MonoCalibration:
     """A calibration from a camera file's content: the model and its calibration record.
 
     Parameters
@@ -388,10 +390,7 @@ def calibration_from_dict(data, *, where: str) -> MonoCalibration:
     n = camera.model.n_dist
     K_std = field_array(require_field(data, "K_std", where), "K_std", where, shape=(3, 3), null_is_nan=True)
     dist_std = field_array(require_field(data, "dist_std", where), "dist_std", where, shape=(n,), null_is_nan=True)
-    verdict = field_string(require_field(data, "verdict", where), "verdict", where)
-    if verdict not in {v.value for v in Verdict}:
-        raise bad_field(where, "verdict", f"unknown verdict {describe_value(verdict)}; expected one of "
-                   + ", ".join(v.value for v in Verdict))
+    verdict = field_enum(require_field(data, "verdict", where), "verdict", where, Verdict, "verdict")
     reasons = require_field(data, "reasons", where)
     if not isinstance(reasons, list):
         raise bad_field(where, "reasons", f"expected a list, got {describe_value(reasons)}")
@@ -409,7 +408,7 @@ def calibration_from_dict(data, *, where: str) -> MonoCalibration:
         views=tuple(_view_from_dict(v, f"views[{i}]", where) for i, v in enumerate(views)),
         coverage=field_number(require_field(data, "coverage", where), "coverage", where, null_is_nan=True),
         tilt_spread_deg=field_number(require_field(data, "tilt_spread_deg", where), "tilt_spread_deg", where, null_is_nan=True),
-        verdict=Verdict(verdict),
+        verdict=verdict,
         reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         std_method=field_string(data.get("std_method", "formal"), "std_method", where),
         uncertainty=umap,
@@ -432,7 +431,7 @@ def with_recomputed_covariance(calibration: MonoCalibration) -> MonoCalibration:
     return replace(calibration, camera=camera, uncertainty=umap)
 
 
-def _read_camera_json(path: PathLike) -> tuple[dict, str]:
+def _read_camera_json(path: PathLike) -> tuple[dict[str, Any], str]:
     where = f"camera file {str(path)!r}"
     text = read_text_file(path, "camera file")
     if not text.strip():

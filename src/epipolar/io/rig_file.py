@@ -8,8 +8,10 @@ import json
 import math
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from epipolar.calibration.correction import CorrectionRecord, VerticalError
 from epipolar.calibration.setups import RigLike, StereoSetup, stereo_setup
@@ -17,6 +19,7 @@ from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
     PairResult,
+    RigPoseUncertainty,
     StereoCalibration,
 )
 from epipolar.calibration.types import MonoCalibration
@@ -47,6 +50,7 @@ from epipolar.io.fields import (
     dumps,
     field_array,
     field_bool,
+    field_enum,
     field_integer,
     field_list,
     field_matrix_or_null,
@@ -68,8 +72,9 @@ from epipolar.stereo.rig import StereoRig
 __all__ = [
     "check_rectification_fields", "correction_from_dict", "export_parts", "has_stereo_record", "load_rig",
     "load_rig_corrections", "load_rig_file", "load_stereo_calibration", "open_rig", "rectification_from_dict",
-    "rectified_baseline_axis", "RIG_FORMAT", "rig_corrections_from_dict", "rig_from_dict", "rig_rectification",
-    "rig_to_dict", "same_camera", "save_rig", "split_rig", "stereo_calibration_from_dict",
+    "rectified_baseline_axis", "RIG_FORMAT", "rig_corrections_from_dict", "rig_from_dict",
+    "rig_pose_uncertainty_from_dict", "rig_rectification", "rig_to_dict", "same_camera", "save_rig", "split_rig",
+    "stereo_calibration_from_dict",
 ]
 
 
@@ -119,14 +124,14 @@ def same_camera(a: CameraModel, b: CameraModel) -> bool:
             and np.array_equal(a.dist, b.dist))
 
 
-def _embedded_camera(camera: CameraModel | MonoCalibration) -> dict:
+def _embedded_camera(camera: CameraModel | MonoCalibration) -> dict[str, Any]:
     """camera_to_dict without the file-level ``software`` and ``created`` (the rig file has them)."""
     data = camera_to_dict(camera)
     del data["software"], data["created"]
     return data
 
 
-def _rectification_to_dict(rect: Rectification) -> dict:
+def _rectification_to_dict(rect: Rectification) -> dict[str, Any]:
     return {
         "method": rect.method,
         "image_size": [rect.image_size.width, rect.image_size.height],
@@ -147,7 +152,7 @@ def _rectification_to_dict(rect: Rectification) -> dict:
     }
 
 
-def _pair_to_dict(pair: PairResult) -> dict:
+def _pair_to_dict(pair: PairResult) -> dict[str, Any]:
     return {
         "left": str(pair.left_name),
         "right": str(pair.right_name),
@@ -161,14 +166,15 @@ def _pair_to_dict(pair: PairResult) -> dict:
     }
 
 
-def _depth_to_dict(row: DepthUncertainty) -> dict:
+def _depth_to_dict(row: DepthUncertainty) -> dict[str, Any]:
     return {"range_m": row.range_m, "sigma_m": row.sigma_m, "sigma_disparity_m": row.sigma_disparity_m,
             "sigma_calibration_m": row.sigma_calibration_m, "disparity_px": row.disparity_px,
             "sigma_projection_m": row.sigma_projection_m}
 
 
 def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
-                corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> dict:
+                corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = (),
+                pose_uncertainty: RigPoseUncertainty | None = None) -> dict[str, Any]:
     """The rig file's content as plain JSON values.
 
     Parameters
@@ -182,6 +188,10 @@ def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
     corrections : sequence of CorrectionRecord
         The corrections made to the rig since it was calibrated or imported, oldest first
         (``epipolar check --fix``, run mode's ``--auto-correct``).
+    pose_uncertainty : RigPoseUncertainty, optional
+        For a rig from another solve (``epipolar extract-rig``): the standard deviations of its
+        pose, written as ``pose_uncertainty`` (``open_rig(path).pose_uncertainty`` reads it);
+        default: the setup's own.
 
     Returns
     -------
@@ -201,7 +211,7 @@ def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
         Rectification or is given with a StereoCalibration.
     """
     rig, calibration, rect = rig_rectification(obj, rectification)
-    data: dict = {"format": RIG_FORMAT, "software": {"name": "epipolar", "version": __version__},
+    data: dict[str, Any] = {"format": RIG_FORMAT, "software": {"name": "epipolar", "version": __version__},
                   "created": now_utc()}
     monos = {}
     for side, camera in (("left", rig.left), ("right", rig.right)):
@@ -227,6 +237,12 @@ def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
             raise InputError(f"corrections[{i}]: expected a CorrectionRecord, got {type(record).__name__}")
     if records:
         data["corrections"] = [record.to_dict() for record in records]
+    if pose_uncertainty is None and isinstance(obj, StereoSetup) and calibration is None:
+        pose_uncertainty = obj.pose_uncertainty
+    if pose_uncertainty is not None:
+        if not isinstance(pose_uncertainty, RigPoseUncertainty):
+            raise InputError(f"pose_uncertainty: expected a RigPoseUncertainty, got {type(pose_uncertainty).__name__}")
+        data["pose_uncertainty"] = pose_uncertainty.to_dict()
     if calibration is not None:
         c = calibration
         data.update({
@@ -251,7 +267,8 @@ def rig_to_dict(obj: RigLike, *, rectification: Rectification | None = None,
 
 def save_rig(path: PathLike, obj: RigLike, *,
              rectification: Rectification | None = None,
-             corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = ()) -> Path:
+             corrections: tuple[CorrectionRecord, ...] | list[CorrectionRecord] = (),
+             pose_uncertainty: RigPoseUncertainty | None = None) -> Path:
     """Write a rig file (atomically; parent folders are created).
 
     Parameters
@@ -263,6 +280,8 @@ def save_rig(path: PathLike, obj: RigLike, *,
         As in :func:`rig_to_dict`.
     corrections : sequence of CorrectionRecord
         As in :func:`rig_to_dict`.
+    pose_uncertainty : RigPoseUncertainty, optional
+        As in :func:`rig_to_dict`.
 
     Returns
     -------
@@ -273,10 +292,11 @@ def save_rig(path: PathLike, obj: RigLike, *,
     InputError
         As :func:`rig_to_dict`, or if the file cannot be written.
     """
-    return atomic_write_text(path, dumps(rig_to_dict(obj, rectification=rectification, corrections=corrections)) + "\n")
+    return atomic_write_text(path, dumps(rig_to_dict(obj, rectification=rectification, corrections=corrections,
+                                                     pose_uncertainty=pose_uncertainty)) + "\n")
 
 
-def has_stereo_record(data: dict) -> bool:
+def has_stereo_record(data: Any) -> bool:
     """Whether a rig file's content holds a stereo calibration record (not only the rig)."""
     return isinstance(data, dict) and any(key in data for key in _STEREO_RECORD_FIELDS)
 
@@ -306,17 +326,13 @@ def check_rectification_fields(P2: np.ndarray, Q: np.ndarray, where: str, field:
                    f"{baseline_m:.6g} m; the rectification belongs to another rig, or the units differ")
 
 
-def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
+def rectification_from_dict(value: Any, where: str, *, rig: StereoRig | None,
                              field: str = "rectification") -> Rectification | None:
     if value is None:
         return None
     value = field_object(value, field, where, "an object with method, image_size, R1, R2, P1, P2, Q, ...")
     f = f"{field}."
-    method = field_string(require_field(value, "method", where, f), f"{f}method", where)
-    if method not in {m.value for m in RectifyMethod}:
-        raise bad_field(where, f"{f}method", f"unknown method {describe_value(method)}; expected one of "
-                   + ", ".join(m.value for m in RectifyMethod))
-    method = RectifyMethod(method)
+    method = field_enum(require_field(value, "method", where, f), f"{f}method", where, RectifyMethod, "method")
     size = require_field(value, "image_size", where, f)
     if not isinstance(size, list) or len(size) != 2:
         raise bad_field(where, f"{f}image_size", f"expected [width, height] in pixels, got {describe_value(size)}")
@@ -359,7 +375,7 @@ def rectification_from_dict(value, where: str, *, rig: StereoRig | None,
     )
 
 
-def _disparity_range(value, field: str, where: str) -> tuple[float, float] | None:
+def _disparity_range(value: Any, field: str, where: str) -> tuple[float, float] | None:
     """A data set's ``[lowest, highest]`` disparity, pixels, or None."""
     if value is None:
         return None
@@ -369,7 +385,7 @@ def _disparity_range(value, field: str, where: str) -> tuple[float, float] | Non
     return float(lo), float(hi)
 
 
-def _matches(stored, computed: np.ndarray) -> bool:
+def _matches(stored: ArrayLike, computed: np.ndarray) -> bool:
     """Whether a stored E or F is the one ``computed`` from right_from_left (both scaled to unit norm;
     ``computed`` is not zero, as t is not)."""
     stored = np.asarray(stored, dtype=np.float64)
@@ -381,7 +397,7 @@ def _matches(stored, computed: np.ndarray) -> bool:
     return bool(np.allclose(stored / norm_s, computed / np.linalg.norm(computed), rtol=0, atol=1e-6))
 
 
-def rig_from_dict(data, *, where: str) -> StereoRig:
+def rig_from_dict(data: Any, *, where: str) -> StereoRig:
     """The rig (two cameras and right_from_left) from a rig file's content.
 
     Parameters
@@ -424,13 +440,13 @@ def rig_from_dict(data, *, where: str) -> StereoRig:
     return rig
 
 
-def _error_stats_from_dict(value, field: str, where: str) -> ErrorStats:
+def _error_stats_from_dict(value: Any, field: str, where: str) -> ErrorStats:
     value = field_object(value, field, where, "{'mean', 'median', 'p95', 'max'}")
     return ErrorStats(**{key: field_number(require_field(value, key, where, f"{field}."), f"{field}.{key}", where,
                                       null_is_nan=True) for key in ("mean", "median", "p95", "max")})
 
 
-def _pair_from_dict(value, field: str, where: str) -> PairResult:
+def _pair_from_dict(value: Any, field: str, where: str) -> PairResult:
     value = field_object(value, field, where, "an object describing one image pair")
 
     def optional_number(key: str) -> float | None:
@@ -449,7 +465,7 @@ def _pair_from_dict(value, field: str, where: str) -> PairResult:
     )
 
 
-def _depth_from_dict(value, field: str, where: str) -> DepthUncertainty:
+def _depth_from_dict(value: Any, field: str, where: str) -> DepthUncertainty:
     value = field_object(value, field, where, "{'range_m', 'sigma_m', 'sigma_disparity_m', 'sigma_calibration_m', "
                     "'disparity_px'}")
     keys = ("range_m", "sigma_m", "sigma_disparity_m", "sigma_calibration_m", "disparity_px")
@@ -459,7 +475,7 @@ def _depth_from_dict(value, field: str, where: str) -> DepthUncertainty:
                                           null_is_nan=True) for k in keys}, **later)
 
 
-def _mono_from_rig_dict(data: dict, side: str, camera: CameraModel, where: str) -> MonoCalibration | None:
+def _mono_from_rig_dict(data: dict[str, Any], side: str, camera: CameraModel, where: str) -> MonoCalibration | None:
     """The mono calibration of one side: in ``left`` itself, or in ``left_mono_calibration``."""
     if has_calibration_record(data[side]):
         return calibration_from_dict(data[side], where=f"{where}, {side} camera")
@@ -472,7 +488,7 @@ def _mono_from_rig_dict(data: dict, side: str, camera: CameraModel, where: str) 
     return mono
 
 
-def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
+def stereo_calibration_from_dict(data: Any, *, where: str) -> StereoCalibration:
     """A stereo calibration from a rig file's content: the rig, its rectification and record.
 
     Parameters
@@ -502,10 +518,7 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
     rect = rectification_from_dict(require_field(data, "rectification", where), where, rig=rig)
     if rect is None:
         raise bad_field(where, "rectification", "a stereo calibration record needs its rectification, got null")
-    verdict = field_string(require_field(data, "verdict", where), "verdict", where)
-    if verdict not in {v.value for v in Verdict}:
-        raise bad_field(where, "verdict", f"unknown verdict {describe_value(verdict)}; expected one of "
-                   + ", ".join(v.value for v in Verdict))
+    verdict = field_enum(require_field(data, "verdict", where), "verdict", where, Verdict, "verdict")
     reasons = field_list(require_field(data, "reasons", where), "reasons", where)
     pairs = field_list(require_field(data, "pairs", where), "pairs", where)
     depth = field_list(require_field(data, "depth_uncertainty", where), "depth_uncertainty", where)
@@ -528,7 +541,7 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
         rotation_std_deg=number("rotation_std_deg"),
         depth_uncertainty=tuple(_depth_from_dict(d, f"depth_uncertainty[{i}]", where) for i, d in enumerate(depth)),
         disparity_sigma_px=number("disparity_sigma_px"),
-        verdict=Verdict(verdict),
+        verdict=verdict,
         reasons=tuple(reason_from_dict(r, f"reasons[{i}]", where) for i, r in enumerate(reasons)),
         # added after the first files were written: optional, with the dataclass's defaults
         **{key: field_string(data[key], key, where) for key in _STEREO_LATER_STRINGS if key in data},  # type: ignore[arg-type]
@@ -539,13 +552,13 @@ def stereo_calibration_from_dict(data, *, where: str) -> StereoCalibration:
     )
 
 
-def _camera_map(data: dict, side: str, camera: CameraModel, where: str) -> UncertaintyMap | None:
+def _camera_map(data: dict[str, Any], side: str, camera: CameraModel, where: str) -> UncertaintyMap | None:
     """A camera's projection uncertainty map, as the rig file holds it beside the camera (None in older files)."""
     block = data[side].get(MAP_FIELD) if isinstance(data[side], dict) else None
     return None if block is None else map_from_dict(block, camera.image_size, f"{where}, {side} camera")
 
 
-def _vertical_error_from_dict(value, field: str, where: str) -> VerticalError:
+def _vertical_error_from_dict(value: Any, field: str, where: str) -> VerticalError:
     value = field_object(value, field, where, "{'median_px', 'worst_px', 'focal_px', 'n_matches'}")
 
     def number(key: str) -> float:
@@ -555,7 +568,7 @@ def _vertical_error_from_dict(value, field: str, where: str) -> VerticalError:
                          n_matches=field_integer(value.get("n_matches", 0), f"{field}.n_matches", where))
 
 
-def correction_from_dict(value, field: str, where: str) -> CorrectionRecord:
+def correction_from_dict(value: Any, field: str, where: str) -> CorrectionRecord:
     """One entry of a rig file's ``corrections``, every field checked."""
     value = field_object(value, field, where, "an object describing one correction of the rig")
     f = f"{field}."
@@ -587,7 +600,7 @@ def correction_from_dict(value, field: str, where: str) -> CorrectionRecord:
     )
 
 
-def rig_corrections_from_dict(data, *, where: str) -> tuple[CorrectionRecord, ...]:
+def rig_corrections_from_dict(data: Any, *, where: str) -> tuple[CorrectionRecord, ...]:
     """The corrections recorded in a rig file's content, oldest first (none in files without them)."""
     if not isinstance(data, dict) or data.get("corrections") is None:
         return ()
@@ -595,7 +608,7 @@ def rig_corrections_from_dict(data, *, where: str) -> tuple[CorrectionRecord, ..
     return tuple(correction_from_dict(item, f"corrections[{i}]", where) for i, item in enumerate(items))
 
 
-def _read_rig_json(path: PathLike) -> tuple[dict, str]:
+def _read_rig_json(path: PathLike) -> tuple[dict[str, Any], str]:
     where = f"rig file {str(path)!r}"
     text = read_text_file(path, "rig file")
     if not text.strip():
@@ -662,6 +675,29 @@ def load_rig_corrections(path: PathLike) -> tuple[CorrectionRecord, ...]:
     return rig_corrections_from_dict(data, where=where)
 
 
+def rig_pose_uncertainty_from_dict(data: dict[str, Any], *, where: str) -> RigPoseUncertainty | None:
+    """The ``pose_uncertainty`` block of a rig file (``epipolar extract-rig``), None when there is none."""
+    value = data.get("pose_uncertainty")
+    if value is None:
+        return None
+    f = "pose_uncertainty"
+    block = field_object(value, f, where, "{'baseline_std_m', 'rotation_std_deg', 'covariance', 'source'}")
+
+    def std(key: str) -> float:
+        v = field_number(require_field(block, key, where, f"{f}."), f"{f}.{key}", where, null_is_nan=True)
+        if v < 0:
+            raise bad_field(where, f"{f}.{key}", f"expected a standard deviation (0 or more), got {v!r}")
+        return v
+
+    cov = None if block.get("covariance") is None else field_array(block["covariance"], f"{f}.covariance", where,
+                                                                     shape=(6, 6))
+    source = block.get("source", "")
+    if not isinstance(source, str) or len(source) > 500:
+        raise bad_field(where, f"{f}.source", "expected a short text")
+    return RigPoseUncertainty(baseline_std_m=std("baseline_std_m"), rotation_std_deg=std("rotation_std_deg"),
+                              covariance=cov, source=source)
+
+
 def open_rig(path: PathLike) -> StereoSetup:
     """Whatever a rig file holds, read once, as a :class:`~epipolar.calibration.setups.StereoSetup`: the
     rig, its rectification (the file's, else Bouguet's when first needed), its calibration record
@@ -684,7 +720,8 @@ def open_rig(path: PathLike) -> StereoSetup:
         return StereoSetup(rig=calibration.rig, calibration=calibration, corrections=corrections, source=str(path))
     rig = rig_from_dict(data, where=where)
     return StereoSetup(rig=rig, stored_rectification=rectification_from_dict(data.get("rectification"), where, rig=rig),
-                       corrections=corrections, source=str(path))
+                       corrections=corrections, source=str(path),
+                       pose_uncertainty=rig_pose_uncertainty_from_dict(data, where=where))
 
 
 def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, StereoCalibration | None]:
@@ -699,8 +736,8 @@ def load_rig_file(path: PathLike) -> tuple[StereoRig, Rectification | None, Ster
 
 
 # Stereo exports: OpenCV stereo YAML, ROS camera_info pair, Kalibr camchain
-def export_parts(obj, rectification, what: str = "rig") -> tuple[StereoRig, StereoCalibration | None,
-                                                                  Rectification]:
+def export_parts(obj: RigLike, rectification: Rectification | None,
+                 what: str = "rig") -> tuple[StereoRig, StereoCalibration | None, Rectification]:
     """The rig, its record, and the rectification to export (given, carried, else Bouguet with alpha 0)."""
     rig, calibration, rect = rig_rectification(obj, rectification, what)
     if rig.left.image_size != rig.right.image_size:

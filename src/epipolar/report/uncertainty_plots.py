@@ -10,13 +10,13 @@ from matplotlib.figure import Figure
 
 from epipolar.calibration.diff import WITHIN_NOISE_RATIO
 from epipolar.calibration.setups import CameraLike, camera_setup
-from epipolar.calibration.uncertainty import projection_uncertainty
+from epipolar.calibration.uncertainty import projection_uncertainty, uncertainty_map
 from epipolar.calibration.uncertainty_types import CalibrationDiff, UncertaintyMap, cell_centres
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.errors import InputError
 from epipolar.report.plots import figure_png
 
-__all__ = ["contour_levels", "plot_diff_map", "plot_uncertainty_map", "uncertainty_grid"]
+__all__ = ["contour_levels", "plot_diff_map", "plot_uncertainty_map", "uncertainty_grid", "uncertainty_title"]
 
 matplotlib.use("Agg", force=True)
 
@@ -71,7 +71,7 @@ def _map_axes(fig: Figure, size: ImageSize, x, y, values, *, label: str, cmap: s
 
 
 def plot_uncertainty_map(obj: CameraLike | UncertaintyMap, *, cells: tuple[int, int] = (64, 48),
-                         distance_m: float | None = None) -> bytes:
+                         distance_m: float | None = None, figures: UncertaintyMap | None = None) -> bytes:
     """The projection uncertainty over the image (colour, with labelled contours), and where the corners were.
 
     Parameters
@@ -81,6 +81,9 @@ def plot_uncertainty_map(obj: CameraLike | UncertaintyMap, *, cells: tuple[int, 
     cells : (int, int)
     distance_m : float, optional
         Distance of the world points, metres (default: at infinity).
+    figures : UncertaintyMap, optional
+        The map whose figures the title gives (default: the calibration's own, else one made here):
+        the numbers its file and its verdict give.
 
     Raises
     ------
@@ -89,10 +92,10 @@ def plot_uncertainty_map(obj: CameraLike | UncertaintyMap, *, cells: tuple[int, 
     """
     calib = None
     if isinstance(obj, UncertaintyMap):
+        umap = obj
         size = obj.image_size
         x, y = obj.cell_centres_px()
         values = obj.sigma_px
-        where = "at infinity" if obj.distance_m is None else f"at {obj.distance_m:g} m"
     else:
         try:
             setup = camera_setup(obj)
@@ -102,7 +105,10 @@ def plot_uncertainty_map(obj: CameraLike | UncertaintyMap, *, cells: tuple[int, 
         calib, camera = setup.calibration, setup.camera
         size = camera.image_size
         x, y, values = uncertainty_grid(camera, cells=cells, distance_m=distance_m)
-        where = "at infinity" if distance_m is None else f"at {distance_m:g} m"
+        # the figures are the calibration's own (computed once, as its file and verdict give them)
+        umap = figures if figures is not None else calib.uncertainty if calib is not None and \
+            calib.uncertainty is not None and calib.uncertainty.distance_m == distance_m else \
+            uncertainty_map(camera, distance_m=distance_m)
     fig = _figure(size)
     ax = _map_axes(fig, size, x, y, values, label="projection σ (px, worst direction)")
     if calib is not None:
@@ -111,11 +117,24 @@ def plot_uncertainty_map(obj: CameraLike | UncertaintyMap, *, cells: tuple[int, 
         if pts:
             p = np.concatenate(pts)
             ax.plot(p[:, 0], p[:, 1], ".", ms=1.2, color="#ff8080", alpha=0.5)
-    finite = values[np.isfinite(values)]
-    if finite.size:
-        ax.set_title(f"projection uncertainty {where}: median {np.median(finite):.2f} px, 95 % under "
-                     f"{np.percentile(finite, 95):.2f} px, worst {finite.max():.2f} px", fontsize=9)
+    if umap.region is not None:
+        r = umap.region
+        ax.plot([r.x0, r.x1, r.x1, r.x0, r.x0], [r.y0, r.y0, r.y1, r.y1, r.y0], "--", color="white", lw=1.0)
+    ax.plot(*umap.worst_at_px, "x", color="red", ms=7, mew=1.5)
+    ax.set_title(uncertainty_title(umap), fontsize=9)
     return figure_png(fig)
+
+
+def uncertainty_title(umap: UncertaintyMap) -> str:
+    """The figure's title: the map's own figures (the ones the file, the text and the verdict give)."""
+    where = "at infinity" if umap.distance_m is None else f"at {umap.distance_m:g} m"
+    region = "" if umap.region is None else f" in {umap.region.text()}"
+    if not np.isfinite(umap.worst_px):
+        return f"projection uncertainty {where}{region}: the model maps no ray there"
+    outside = (f"; no ray in {100 * umap.outside_fraction:.1f} % ({umap.outside_where})"
+               if umap.outside_fraction > 0 else "")
+    return (f"projection uncertainty {where}{region}: median {umap.median_px:.2f} px, 95 % under "
+            f"{umap.p95_px:.2f} px, worst {umap.worst_px:.2f} px at {umap.worst_where}{outside}")
 
 
 def plot_diff_map(diff: CalibrationDiff) -> bytes:
