@@ -324,13 +324,7 @@ def board_corners_px(camera: CameraModel, board: Board, cam_from_board: Pose, *,
 
 def outline_board(board: Board, *, per_side: int = 16) -> np.ndarray:
     """(4 * per_side, 3) points around the pattern plus its quiet zone, board frame."""
-    x0, y0, x1, y1 = board.extent_m()
-    q = board.quiet_zone_m
-    x0, y0, x1, y1 = x0 - q, y0 - q, x1 + q, y1 + q
-    t = np.linspace(0.0, 1.0, per_side, endpoint=False)
-    xs = np.concatenate([x0 + t * (x1 - x0), np.full(per_side, x1), x1 - t * (x1 - x0), np.full(per_side, x0)])
-    ys = np.concatenate([np.full(per_side, y0), y0 + t * (y1 - y0), np.full(per_side, y1), y1 - t * (y1 - y0)])
-    return np.column_stack([xs, ys, np.zeros_like(xs)])
+    return board.sheet_outline_m(per_side)
 
 
 def default_distances(camera: CameraModel, board: Board) -> tuple[float, float]:

@@ -226,6 +226,17 @@ class Board:
         """White margin the detectors need around the pattern, metres."""
         return self.pitch_m
 
+    def sheet_outline_m(self, per_side: int = 16) -> np.ndarray:
+        """``(4 * per_side, 3)`` points around the pattern and its quiet zone, board frame, metres:
+        the sheet a person holds, clockwise from the top-left."""
+        x0, y0, x1, y1 = self.extent_m()
+        q = self.quiet_zone_m
+        x0, y0, x1, y1 = x0 - q, y0 - q, x1 + q, y1 + q
+        t = np.linspace(0.0, 1.0, per_side, endpoint=False)
+        xs = np.concatenate([x0 + t * (x1 - x0), np.full(per_side, x1), x1 - t * (x1 - x0), np.full(per_side, x0)])
+        ys = np.concatenate([np.full(per_side, y0), y0 + t * (y1 - y0), np.full(per_side, y1), y1 - t * (y1 - y0)])
+        return np.column_stack([xs, ys, np.zeros_like(xs)])
+
     # --- OpenCV objects -------------------------------------------------------------
     def cv_dictionary(self) -> cv2.aruco.Dictionary:
         if self.kind is not BoardKind.CHARUCO or self.dictionary is None:  # a ChArUco board has one (__post_init__)
