@@ -81,14 +81,14 @@ def section_middlebury(ctx, key: str, *, cmd, num, table, skipped, met) -> list[
         sfm = evaluate_disparity(df.measured_only(), scene.disparity, mask=scene.mask)
         per[name] = {"sgbm": sb.bad_at(2.0), "sgbm_meas": sb.bad_at(2.0, estimated=True), "sgbm_density": sb.density,
                          "ours": so.bad_at(2.0), "mb": sl.bad_at(2.0), "mb_meas": slm.bad_at(2.0, estimated=True),
-                         "mb_density": dl.measured_fraction, "dfc": sf.bad_at(2.0), "tl": tl, "tb": tb}
+                         "mb_density": slm.density, "dfc": sf.bad_at(2.0), "tl": tl, "tb": tb}
         h, w = scene.left.shape[:2]
         rows.append([name, SEEN[name], f"{w}x{h}", str(n), num(100 * sb.bad_at(2.0), 1),
                      num(100 * sb.bad_at(2.0, estimated=True), 1), num(100 * sb.density, 1),
                      num(100 * so.bad_at(2.0), 1), f"**{num(100 * sl.bad_at(2.0), 1)}**",
-                     num(100 * slm.bad_at(2.0, estimated=True), 1), num(100 * dl.measured_fraction, 1),
+                     num(100 * slm.bad_at(2.0, estimated=True), 1), num(100 * slm.density, 1),
                      num(100 * sf.bad_at(2.0), 1), num(100 * sfm.bad_at(2.0, estimated=True), 1),
-                     num(100 * df.measured_fraction, 1), num(1000 * tb, 0), num(1000 * to, 0), num(1000 * tl, 0),
+                     num(100 * sfm.density, 1), num(1000 * tb, 0), num(1000 * to, 0), num(1000 * tl, 0),
                      num(1000 * cl, 0), f"{tl / tb:.0f}×", cmd(key)])
 
     def mean(names, field):
@@ -131,7 +131,9 @@ def section_middlebury(ctx, key: str, *, cmd, num, table, skipped, met) -> list[
                    "steps and hole filling, as for SGBM. `mb`: the depthwise-separable fast network trained on "
                    "Middlebury; `dfc`: the paper's fast network trained on satellite images (Data Fusion Contest "
                    "2019), which has seen no Middlebury scene. A figure on a trained-on scene says nothing about "
-                   "a new scene. Missing pixels count as bad; non-occluded pixels where the scene has a mask. "
+                   "a new scene. Missing pixels count as bad; non-occluded pixels where the scene has a mask; "
+                   "every density and measured share is over those same pixels (until 2026-12-25 the mccnn columns "
+                   "counted the whole image, occluded borders included, against SGBM's non-occluded pixels). "
                    f"Times: medians of {ctx.reps} runs after a warm-up, one process, the three matchers "
                    "interleaved per scene; mccnn uses two threads (features, and the SGM's horizontal and "
                    "vertical paths), OpenCV its own pool."), ""]
