@@ -42,7 +42,7 @@ calibrate-array calibrate_array.calibrate_array_cmd
 calibrate-stereo calibrate_stereo.calibrate_stereo_cmd
     Calibrate a stereo rig from pairs of board photos, and check that it holds together.
 capture capture.capture
-    Capture calibration views live, keeping only still, sharp, new ones, into a session folder.
+    Capture calibration views, keeping only still, sharp, new ones, into a session folder.
 check check.check
     Check a rig's calibration on ordinary pairs of images (no board needed), and repair it.
 demo demo.demo

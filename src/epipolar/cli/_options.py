@@ -7,7 +7,9 @@ the parsed values to the one builder of the library's options object.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import fnmatch
+import os
+from collections.abc import Callable, Iterable, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
@@ -15,13 +17,15 @@ import click
 from epipolar.calibration.uncertainty_types import UseRegion
 from epipolar.cli._common import LENGTH, RANGE, ParsedType
 from epipolar.cli._vocabulary import QUIET
+from epipolar.core.errors import InputError
 from epipolar.depth.disparity import LRCheck, Matcher, Preset, SgbmMode
 from epipolar.depth.settings import DEFAULT_RANGE_M, MATCHER_KNOBS, DepthSettings, parse_disparities, parse_speckle
 from epipolar.tracking.color import COLORS, parse_color
 
 __all__ = [
     "F", "COLOR", "DISPARITIES", "SPECKLE", "TRACK_KNOBS", "USE_REGION", "apply", "calibration_run_options",
-    "depth_settings", "disparity_options", "grading_options", "matcher_knobs", "rms_options",
+    "depth_settings", "disparity_options", "exclude_option", "excluded_views", "grading_options", "matcher_knobs",
+    "rms_options",
     "pair_image_options", "range_options", "track_options", "tracker_options",
 ]
 
@@ -215,3 +219,45 @@ def calibration_run_options(*, what: str) -> Callable[[F], F]:
                      help=f"Also write an HTML report (one self-contained file) of the {what}."),
         QUIET,
     )
+
+
+def exclude_option(*, what: str = "view") -> Callable[[F], F]:
+    """``--exclude VIEW`` (repeatable): a view (``what``) left out by its number or its file name."""
+    return click.option(
+        "--exclude", "exclude", multiple=True, metavar=what.upper(),
+        help=f"Leave this {what} out: its number as the summary and the report list them (from 0) or a file name "
+             "(a glob like 'left0*.jpg' works); repeat for more. It is listed, not used.")
+
+
+def excluded_views(names: Sequence[str], specs: Iterable[str], *, what: str = "image",
+                   also: Sequence[str] | None = None) -> dict[int, str]:
+    """The indices into ``names`` that ``--exclude`` specs name, each with the spec that named it.
+
+    A spec is a number (an index, from 0), a file name or path, or a glob over file names;
+    ``also``: a second name for each index (a pair's right image), matched the same way.
+
+    Raises
+    ------
+    InputError
+        A spec that names none of them (the message shows how they are named).
+    """
+    out: dict[int, str] = {}
+    lists = [list(names)] + ([list(also)] if also is not None else [])
+    for spec in specs:
+        s = str(spec).strip()
+        if s.isdigit():
+            k = int(s)
+            if not 0 <= k < len(names):
+                raise InputError(f"--exclude {s}: there are {len(names)} {what}s, numbered 0 to {len(names) - 1}")
+            out.setdefault(k, s)
+            continue
+        hit = sorted({k for group in lists for k, n in enumerate(group)
+                      if s in (str(n), os.path.basename(str(n))) or os.path.abspath(s) == os.path.abspath(str(n))
+                      or fnmatch.fnmatchcase(os.path.basename(str(n)), s)})
+        if not hit:
+            bases = [os.path.basename(str(n)) for n in names]
+            example = ", ".join(bases[:3]) + (" …" if len(bases) > 3 else "")
+            raise InputError(f"--exclude {s}: no {what} of that name among the {len(names)} given ({example})")
+        for k in hit:
+            out.setdefault(k, s)
+    return out

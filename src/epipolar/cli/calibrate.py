@@ -30,12 +30,12 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
-from epipolar.cli._options import calibration_run_options, grading_options, rms_options
+from epipolar.cli._options import calibration_run_options, exclude_option, excluded_views, grading_options, rms_options
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.files import PathLike
 from epipolar.core.quality import Reason, Severity, Verdict
 from epipolar.detection.detect import detect_images
-from epipolar.detection.types import DetectOptions
+from epipolar.detection.types import Detection, DetectionStatus, DetectOptions
 from epipolar.io.camera_file import save_camera
 from epipolar.sources.images import collect_images
 from epipolar.targets.board import Board
@@ -89,7 +89,15 @@ def uncertainty_rows(umap: UncertaintyMap | None) -> list[tuple[str, str]]:
 
 def calibration_summary(calib: MonoCalibration) -> dict:
     """The machine-readable summary printed by ``--json``."""
+    from epipolar.calibration.information import view_influence
+
     cam = calib.camera
+    growth = {v.name: v.growth for v in view_influence(calib)}
+
+    def influence(name: str) -> float | None:
+        g = growth.get(name)
+        return None if g is None or not g < float("inf") else round(g, 4)
+
     return {
         "verdict": calib.verdict.value,
         "reasons": [r.to_dict() for r in calib.reasons],
@@ -103,8 +111,29 @@ def calibration_summary(calib: MonoCalibration) -> dict:
         "views_used": calib.n_used, "views_total": len(calib.views),
         "coverage": calib.coverage, "tilt_spread_deg": calib.tilt_spread_deg, "std_method": calib.std_method,
         "uncertainty": uncertainty_summary(calib.uncertainty),
-        "views": [{"file": v.name, "used": v.used, "rms_px": v.rms_px, "reason": v.reason} for v in calib.views],
+        "views": [{"index": k, "file": v.name, "used": v.used, "rms_px": v.rms_px, "reason": v.reason,
+                   "influence": influence(v.name)} for k, v in enumerate(calib.views)],
     }
+
+
+def print_influence(calib: MonoCalibration) -> None:
+    """Each used view's residual and influence, most influential first: the views to keep, and the ones to retake."""
+    from epipolar.calibration.information import view_influence
+
+    rows = view_influence(calib)
+    if not rows:
+        return
+    index = {v.name: k for k, v in enumerate(calib.views)}
+    t = Table(title="views: residual and influence (how much the worst projection σ grows without the view)",
+              show_edge=False)
+    for col in ("#", "view", "RMS px", "worst σ without it"):
+        t.add_column(col, justify="left" if col == "view" else "right")
+    ordered = sorted(rows, key=lambda r: -r.growth)
+    for r in ordered if len(ordered) <= 12 else ordered[:6] + ordered[-6:]:
+        grow = "undetermined" if not r.growth < float("inf") else f"{r.worst_without_px:.2f} px (×{r.growth:.2f})"
+        t.add_row(str(index.get(r.name, "?")), os.path.basename(r.name), "–" if r.rms_px is None else f"{r.rms_px:.3f}",
+                  grow)
+    console.print(t)
 
 
 def print_summary(calib: MonoCalibration, output: Path | str) -> None:
@@ -129,6 +158,7 @@ def print_summary(calib: MonoCalibration, output: Path | str) -> None:
         t.add_row(figure, text, "", "")
     console.print(t)
     print_not_used("not used", [f"{os.path.basename(v.name)}: {v.reason}" for v in calib.views if not v.used], output)
+    print_influence(calib)
     print_verdict(calib.verdict, calib.reasons)
     console.print(f"wrote {output}")
 
@@ -179,11 +209,12 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
               help="With points3d: a CSV image,id,x,y of the points measured in each image (instead of markers).")
 @click.option("--image-size", "image_size", type=IMAGE_SIZE, default=None,
               help="With --pixels: the size of the images the pixels were measured in.")
+@exclude_option()
 def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, model: str, fix_aspect_ratio: bool,
               fix_principal_point: bool, zero_tangent: bool, fix_k3: bool, folds: int, rms_good: float,
               rms_usable: float, use_region: UseRegion | None, distance_m: float | None, fail_on: str | None,
               as_json: bool, workers: int | None, no_cache: bool, report_path: str | None, pixels: str | None,
-              image_size: ImageSize | None, quiet: bool) -> int:
+              image_size: ImageSize | None, exclude: tuple[str, ...], quiet: bool) -> int:
     """Calibrate one camera from photos of a board.
 
     IMAGES are files, folders or glob patterns, or one capture session folder
@@ -206,6 +237,7 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
       epipolar calibrate --board chessboard:9x6:24.23mm --model fisheye -o fisheye.json 'left*.jpg'
       epipolar calibrate --board charuco:5x7:40mm:30mm:DICT_5X5_100 -o camera.json shots/
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --json --fail-on poor
+      epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --exclude 3 --exclude IMG_0042.jpg
       epipolar calibrate --board chessboard:9x6:25mm --model auto -o camera.json photos/
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --use-region 80,60,559,419 --distance 2m
       epipolar calibrate --board points3d:cube.yaml -o camera.json cube_shots/
@@ -237,6 +269,8 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
     if isinstance(board, PointTarget):
         if auto:
             raise click.UsageError("--model auto chooses among board calibrations; a 3-D object takes a named model")
+        if exclude:
+            raise click.UsageError("--exclude goes with a board's photos (leave the point out of --pixels instead)")
         return _calibrate_object_files(board, images, pixels, image_size, output, options, as_json=as_json,
                                        fail_on=fail_on, report_path=report_path, quiet=quiet or as_json)
     if pixels is not None or image_size is not None:
@@ -244,6 +278,7 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
     if not images:
         raise click.UsageError("give the IMAGES (files, folders or globs) to calibrate from")
     paths = session_images(images) or collect_images(images)
+    left_out = excluded_views([str(p) for p in paths], exclude)
     cache = None if no_cache or to_stdout else out.with_name(out.stem + ".detections.jsonl")
     manifests = [Path(i) / "manifest.json" for i in images if Path(i).is_dir()]  # a capture session's
     guard_outputs(text_outputs=[output], outputs=[cache, report_path], inputs=[*paths, *manifests])
@@ -252,6 +287,7 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
         with progress_bar(f"detecting {board.kind}", len(paths), enabled=not quiet) as advance:
             detections = detect_images(paths, board, options=DetectOptions(), cache=cache, workers=workers,
                                        progress=lambda d: advance())
+        detections = exclude_detections(detections, left_out)
         solve = calibrate_camera
         if auto:
             from epipolar.calibration.model_choice import calibrate_auto as solve
@@ -320,6 +356,12 @@ def _calibrate_object_files(target: PointTarget, images: tuple[str, ...], pixels
             calib = calibrate_object(detections, target, options=options, progress=update)
         return _save_and_print(calib, output, report_path=report_path, as_json=as_json, fail_on=fail_on,
                                quiet=quiet)
+
+
+def exclude_detections(detections: list[Detection], left_out: dict[int, str]) -> list[Detection]:
+    """The detections with those ``--exclude`` named marked excluded (listed with the reason, never used)."""
+    return [d.replace(status=DetectionStatus.EXCLUDED, reason=f"excluded with --exclude {left_out[k]}")
+            if k in left_out else d for k, d in enumerate(detections)]
 
 
 def print_brief(result: Any, output: Path | str) -> None:

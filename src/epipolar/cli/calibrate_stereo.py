@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 import click
 
+from epipolar.calibration.information import pair_influence
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.stereo_types import (
     IntrinsicsMode,
@@ -31,9 +32,10 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
-from epipolar.cli._options import calibration_run_options, grading_options
+from epipolar.cli._options import calibration_run_options, exclude_option, excluded_views, grading_options
 from epipolar.cli._vocabulary import Command, deprecated, output_option, stereo_inputs, stereo_sources
 from epipolar.cli.calibrate import (
+    exclude_detections,
     finish,
     print_brief,
     print_verdict,
@@ -88,9 +90,14 @@ def stereo_summary(calib: StereoCalibration) -> dict:
         "depth_uncertainty": [{"range_m": d.range_m, "sigma_m": d.sigma_m} for d in calib.depth_uncertainty],
         "left_uncertainty": uncertainty_summary(calib.left_uncertainty),
         "right_uncertainty": uncertainty_summary(calib.right_uncertainty),
-        "pairs": [{"left": p.left_name, "right": p.right_name, "used": p.used, "reason": p.reason,
-                   "rms_px": p.rms_px} for p in calib.pairs],
+        "pairs": [{"index": k, "left": p.left_name, "right": p.right_name, "used": p.used, "reason": p.reason,
+                   "rms_px": p.rms_px, "influence_left": _round(g[0]), "influence_right": _round(g[1])}
+                  for k, (p, g) in enumerate(zip(calib.pairs, pair_influence(calib)))],
     }
+
+
+def _round(x: float | None) -> float | None:
+    return None if x is None else round(x, 4)
 
 
 def print_stereo_summary(calib: StereoCalibration, output: Path | str) -> None:
@@ -130,6 +137,13 @@ def print_stereo_summary(calib: StereoCalibration, output: Path | str) -> None:
         for p in skipped[:20]:
             console.print(f"  {os.path.basename(p.left_name)} / {os.path.basename(p.right_name)}: {p.reason}",
                           markup=False, highlight=False)
+    growth = pair_influence(calib)
+    ranked = sorted(((max(g for g in pair if g is not None), k) for k, pair in enumerate(growth)
+                     if any(g is not None for g in pair)), reverse=True)
+    if ranked:
+        words = ", ".join(f"#{k} {os.path.basename(calib.pairs[k].left_name)} ×{g:.2f}" for g, k in ranked[:3])
+        console.print(f"most influential pairs (a camera's worst projection σ without them): {words}",
+                      markup=False, highlight=False)
     print_verdict(calib.verdict, calib.reasons)
     console.print(f"wrote {output}")
 
@@ -181,12 +195,14 @@ def _image_inputs(inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
               help="Rectification: 0 keeps valid pixels only, 1 keeps every source pixel.")
 @grading_options()
 @calibration_run_options(what="rig")
+@exclude_option(what="pair")
 def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
                          old_right: tuple[str, ...], output: str, every: int, model: str, fix_k3: bool,
                          intrinsics: str, left_camera: str | None, right_camera: str | None,
                          expect_baseline: float | None, alpha: float, use_region: UseRegion | None,
                          distance_m: float | None, fail_on: str | None, as_json: bool,
-                         workers: int | None, no_cache: bool, report_path: str | None, quiet: bool) -> int:
+                         workers: int | None, no_cache: bool, report_path: str | None, exclude: tuple[str, ...],
+                         quiet: bool) -> int:
     """Calibrate a stereo rig from pairs of board photos, and check that it holds together.
 
     LEFT and RIGHT are the two cameras' images (folders, quoted globs or files) or two videos.
@@ -206,6 +222,7 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
           'imgs/left*.jpg' 'imgs/right*.jpg'
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --sbs sbs/
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json L.mp4 R.mp4 --every 30
+      epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json 'l*.jpg' 'r*.jpg' --exclude 4
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json L/ R/ \\
           --left-camera left.json --right-camera right.json --expect-baseline 40cm --fail-on poor
 
@@ -238,6 +255,8 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
             pairs = _split_to_files(pairs, frames_dir)
         left_paths = [p.left_path for p in pairs]
         right_paths = [p.right_path for p in pairs]
+        left_out = excluded_views([str(p) for p in left_paths], exclude, what="pair",
+                                  also=[str(p) for p in right_paths])
         caches = {side: None if no_cache or to_stdout else out.with_name(f"{out.stem}.{side}.detections.jsonl")
                   for side in ("left", "right")}
         guard_outputs(text_outputs=[output], outputs=[report_path, *caches.values()],
@@ -247,8 +266,9 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
         with messages_to_stderr(to_stdout):
             for side, paths in (("left", left_paths), ("right", right_paths)):
                 with progress_bar(f"detecting ({side})", len(paths), enabled=not quiet) as advance:
-                    detections[side] = detect_images(paths, board, options=DetectOptions(), cache=caches[side],
-                                                     workers=workers, progress=lambda d: advance())
+                    detections[side] = exclude_detections(
+                        detect_images(paths, board, options=DetectOptions(), cache=caches[side], workers=workers,
+                                      progress=lambda d: advance()), left_out)
             options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
                                     expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
                                     mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3,

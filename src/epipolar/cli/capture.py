@@ -13,29 +13,17 @@ from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
 from epipolar.calibration.capture_rules import FrameOutcome, Target
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
-from epipolar.cli._common import BOARD, console, err_console, guard_outputs
+from epipolar.cli._common import BOARD, LENGTH, console, err_console, guard_outputs
 from epipolar.cli._vocabulary import QUIET, Command, pair_sources
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
-from epipolar.io.camera_file import save_camera
+from epipolar.io.camera_file import load_camera, save_camera
 from epipolar.io.rig_file import save_rig
-from epipolar.sources.frames import CameraSettings, open_source
+from epipolar.sources.frames import CameraSettings, ImageFilesSource, is_device_spec, open_source
 from epipolar.sources.live import single_reader, stereo_reader
 from epipolar.sources.stereo import SideBySideSource, StereoSource
 from epipolar.targets.board import Board
-
-
-class TargetType(click.ParamType):
-    name = "TARGET"
-
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Target:
-        if isinstance(value, Target):
-            return value
-        try:
-            return Target.parse(value)
-        except InputError as exc:
-            self.fail(str(exc), param, ctx)
 
 
 def _progress_line(capture: Capture, out: FrameOutcome) -> str:
@@ -46,22 +34,34 @@ def _progress_line(capture: Capture, out: FrameOutcome) -> str:
 
     unc = "–" if s.uncertainty is None else (f"{s.uncertainty:.2f} px" if s.uncertainty_unit == "px"
                                             else f"{100 * s.uncertainty:.2f} cm")
-    return (f"frame {out.index:5d}  kept {s.kept:3d}  X {bar(c.x)} Y {bar(c.y)} size {bar(c.size)} tilt {bar(c.tilt)}"
+    if s.limit is not None and s.uncertainty is not None:
+        unc += f" (target {s.limit:g})" if s.uncertainty_unit == "px" else f" (target {100 * s.limit:g} cm)"
+    line = (f"frame {out.index:5d}  kept {s.kept:3d}  X {bar(c.x)} Y {bar(c.y)} size {bar(c.size)} tilt {bar(c.tilt)}"
             f"  verdict {s.verdict or '–'}  ± {unc}  | {out.reason}")
+    if s.suggestion is not None:
+        line += f"\n    next: {s.suggestion['words']}"
+    return line
 
 
-def calibrate_session(session: Session, *, progress: Callable[[str], None] | None = None) -> tuple[Path, Any]:
-    """Calibrate a session's kept views; writes camera.json (mono) or rig.json (stereo) into it."""
+def calibrate_session(session: Session, *, progress: Callable[[str], None] | None = None,
+                      target: Target | None = None) -> tuple[Path, Any]:
+    """Calibrate a session's kept views as ``calibrate`` (``calibrate-stereo``) would, with their default
+    options: writes camera.json (mono) or rig.json (stereo, with a depth target's range in its depth
+    table) into it."""
     board = session.board
     if len(session.cameras) == 1:
         dets = detect_images(session.image_paths(), board, options=DetectOptions(), workers=1)
         calib = calibrate_camera(dets, board)
         return save_camera(session.folder / "camera.json", calib), calib
     from epipolar.calibration.stereo import calibrate_stereo
+    from epipolar.calibration.stereo_types import StereoOptions
 
     left = detect_images(session.image_paths("left"), board, options=DetectOptions(), workers=1)
     right = detect_images(session.image_paths("right"), board, options=DetectOptions(), workers=1)
-    res = calibrate_stereo(left, right, board)
+    options = StereoOptions()
+    if target is not None and target.range_m is not None:
+        options = StereoOptions(ranges_m=tuple(sorted({*options.ranges_m, float(target.range_m)})))
+    res = calibrate_stereo(left, right, board, options=options)
     return save_rig(session.folder / "rig.json", res), res
 
 
@@ -70,12 +70,23 @@ def calibrate_session(session: Session, *, progress: Callable[[str], None] | Non
 @click.argument("inputs", nargs=-1, metavar="SRC | LEFT RIGHT")
 @click.option("--sbs", is_flag=True,
               help="Stereo from one device or video whose frames hold both views side by side (left view on the left).")
-@click.option("-o", "--output", "output", type=click.Path(file_okay=False), default=None, help="Session folder to create.")
+@click.option("-o", "--output", "output", type=click.Path(), default=None,
+              help="Session folder to create (with --simulate: the camera or rig file to write).")
 @click.option("--resume", "resume", type=click.Path(file_okay=False), default=None, help="Continue this session folder.")
-@click.option("--target", "target", type=TargetType(), default=None,
-              help="Stop when met: intrinsics std (0.2px), depth error at a range (1cm@2m), or projection "
-                   "uncertainty over a share of the image (0.2px@95%).")
+@click.option("--target", "target_text", default=None, metavar="TARGET",
+              help="Aim at and stop when met: projection uncertainty over a share of the image (0.3px@95%), "
+                   "intrinsics std (0.2px), or depth error at a range (1cm@2m; for a rig, its depth σ there).")
+@click.option("--distance", "distance_m", type=LENGTH, default=None,
+              help="With a projection target: of points at this distance (default: at infinity).")
+@click.option("--guide", type=click.Choice(["auto", "on", "off"]), default="auto", show_default=True,
+              help="Suggest the next pose (a ghost outline and words) and keep the frame when the board matches it; "
+                   "off: keep any still, new view (ROS's rule). auto: on for a camera device and --simulate.")
 @click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Stop after this many frames.")
+@click.option("--simulate", "simulate", type=click.Path(dir_okay=False, exists=True), default=None, metavar="TRUTH",
+              help="Simulate the session against this camera (or rig) file: a person holds the board where told "
+                   "(with a hand's error), or as an unguided person does with --guide off; -o is the file written.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="With --simulate: the seed.")
+@click.option("--json", "as_json", is_flag=True, help="With --simulate: print one JSON line with the result.")
 @click.option("--ui", is_flag=True, help="Serve the live view as a local web page.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="Address of the page (loopback unless asked).")
 @click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True)
@@ -86,23 +97,40 @@ def calibrate_session(session: Session, *, progress: Callable[[str], None] | Non
 @click.option("--no-calibrate", is_flag=True, help="Only capture; calibrate later with `epipolar calibrate SESSION`.")
 @QUIET
 def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str | None, resume: str | None,
-            target: Target | None, max_frames: int | None, ui: bool, host: str, port: int, allow_remote: bool,
+            target_text: str | None, distance_m: float | None, guide: str, max_frames: int | None,
+            simulate: str | None, seed: int, as_json: bool, ui: bool, host: str, port: int, allow_remote: bool,
             width_px: int | None, height_px: int | None, fps: float | None, no_calibrate: bool, quiet: bool) -> int:
-    """Capture calibration views live, keeping only still, sharp, new ones, into a session folder.
+    """Capture calibration views, keeping only still, sharp, new ones, into a session folder.
 
-    The board's position, size and tilt are compared with every kept view; a frame is
-    kept when it is far enough from all of them (docs/capture.md). Kept images are written
-    as they are taken, so Ctrl-C or an unplugged camera loses nothing. At the end (target
-    met, end of a video, Ctrl-C, or Finish on the page) the session is calibrated.
+    A live camera is guided: after each kept view the calibration is solved and the pose
+    that most lowers the --target figure is shown as a ghost outline on the live image and in
+    words; when the board matches it and is still, the frame is kept by itself. A folder of
+    photos is judged photo by photo (sharp, board found, not a copy of a kept pose). Kept
+    images are written as they are taken, so Ctrl-C or an unplugged camera loses nothing. At
+    the end (target met, end of a video, Ctrl-C, or Finish on the page) the session is
+    calibrated (docs/capture.md).
 
     \b
     Examples:
-      epipolar capture --board chessboard:9x6:25mm 0 -o session/ --target 0.3px
-      epipolar capture --board chessboard:9x6:25mm 0 1 -o rig-session/ --ui
+      epipolar capture --board chessboard:9x6:25mm 0 -o session/ --target 0.3px@95% --ui
+      epipolar capture --board chessboard:9x6:25mm photos/ -o session/
+      epipolar capture --board chessboard:9x6:25mm 0 1 -o rig-session/ --target 1cm@2m
       epipolar capture --board chessboard:9x6:25mm --sbs 0 -o rig-session/
       epipolar capture --resume session/ 0
-      epipolar calibrate --board chessboard:9x6:25mm -o camera.json session/
+      epipolar capture --simulate camera.json --board chessboard:9x6:25mm --guide on --target 0.3px@95% \\
+          --max-frames 80 --seed 1 -o cam.json --json
     """
+    try:
+        target = Target.parse(target_text, distance_m=distance_m) if target_text is not None else None
+    except InputError as exc:
+        raise click.BadParameter(str(exc), param_hint="--target") from None
+    if distance_m is not None and target is None:
+        raise click.UsageError("--distance goes with a projection --target like 0.3px@95%")
+    if simulate is not None:
+        return _simulate(simulate, board, output, target, guide, max_frames, seed, as_json, quiet,
+                         given=bool(inputs or sbs or resume or ui))
+    if as_json:
+        raise click.UsageError("--json goes with --simulate")
     camera = left = right = sbs_source = None
     if sbs or len(inputs) == 2:
         left, right, sbs_source = pair_sources(inputs, sbs)
@@ -134,6 +162,7 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
         check_address(host, port, allow_remote=allow_remote)  # a refused page leaves no session behind
     settings = CameraSettings(width_px, height_px, fps)
     stereo = None
+    source = None
     if camera is not None:
         source = open_source(camera, settings=settings)
         read, closer = single_reader(source), source.close
@@ -159,7 +188,15 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
     except BaseException:
         closer()
         raise
-    cap = Capture(session, options=CaptureOptions(target=target))
+    stills = isinstance(source, ImageFilesSource)
+    live = any(s is not None and is_device_spec(s) for s in (camera, left, sbs_source))
+    guided = guide == "on" or (guide == "auto" and live)
+    if guided and stills:
+        closer()
+        if resume is None:
+            session.discard()
+        raise click.UsageError("--guide on: photos already taken cannot follow a suggestion; leave --guide out")
+    cap = Capture(session, options=CaptureOptions(target=target, guide=guided, stills=stills))
     server = None
     why = "interrupted"
     if ui:
@@ -184,7 +221,7 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
                 warned[0] = s.warning
             if not ui and not quiet:
                 console.print(_progress_line(cap, out), markup=False, highlight=False)
-        why = run_capture(cap, read, max_frames=max_frames, on_frame=show)
+        why = run_capture(cap, read, max_frames=max_frames, on_frame=show, stop_when_done=not stills)
         if ui and why in ("end", "max-frames", "device"):
             console.print("the source has no more frames; press Finish on the page (or Ctrl-C)")
             while not cap.finished:
@@ -213,12 +250,68 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
     if no_calibrate:
         return 0
     try:
-        path, result = calibrate_session(session)
+        path, result = calibrate_session(session, target=target)
     except CalibrationError as exc:
         err_console.print(f"not calibrated yet: {exc}", markup=False, highlight=False)
         console.print(f"continue with: epipolar capture --resume {session.folder} ...")
         return 1
     console.print(f"calibrated: verdict {result.verdict.value}; wrote {path}")
+    return 0
+
+
+def _simulate(truth_path: str, board: Board | None, output: str | None, target: Target | None, guide: str,
+              max_frames: int | None, seed: int, as_json: bool, quiet: bool, *, given: bool) -> int:
+    """``capture --simulate``: a session against a known camera or rig, the result written and said."""
+    import json
+    import math
+
+    from epipolar.apps.capture_sim import SimulationOptions, simulate_capture, simulate_rig_capture
+    from epipolar.io.camera_source import file_kind
+    from epipolar.io.rig_file import load_rig
+
+    if given:
+        raise click.UsageError("--simulate makes its own views: give no SRC, LEFT RIGHT, --sbs, --resume or --ui")
+    if board is None:
+        raise click.UsageError("--simulate needs --board")
+    if output is None:
+        raise click.UsageError("--simulate needs -o FILE (the calibrated camera or rig is written there)")
+    guard_outputs(text_outputs=[output], inputs=[truth_path])
+    rig = file_kind(truth_path) == "rig"
+    if rig and target is None:
+        raise click.UsageError("--simulate with a rig needs a depth --target like 1cm@2m")
+    options = SimulationOptions(guide=guide != "off", seed=seed, max_frames=max_frames or 80,
+                                target=target if target is not None else SimulationOptions().target)
+    t = options.target
+
+    def say(frame: int, views: int, figure: float) -> None:
+        if not quiet and not as_json:
+            console.print(f"frame {frame:3d}  kept {views:3d}  {t.format(figure if math.isfinite(figure) else None)}"
+                          f" (target {t.format(t.limit)})", markup=False, highlight=False)
+
+    if rig:
+        rresult = simulate_rig_capture(load_rig(truth_path), board, options=options, progress=say)
+        if rresult.calibration is not None:
+            save_rig(output, rresult.calibration)
+        line, calibrated = rresult.to_dict(), rresult.calibration is not None
+        words = (f"{rresult.views} pairs kept in {rresult.frames} frames; target "
+                 f"{'met' if rresult.target_met else 'not met'} ({t.format(rresult.figure)}); predicted depth σ "
+                 f"{t.format(rresult.predicted_m)}, actual depth error {t.format(rresult.actual_m)}")
+    else:
+        result = simulate_capture(load_camera(truth_path), board, options=options, progress=say)
+        if result.calibration is not None:
+            save_camera(output, result.calibration)
+        line, calibrated = result.to_dict(), result.calibration is not None
+        words = (f"{result.views} views kept in {result.frames} frames; target "
+                 f"{'met' if result.target_met else 'not met'} ({t.format(result.figure)}); predicted worst "
+                 f"{result.predicted_worst_px:.2f} px, actual worst {result.actual_worst_px:.2f} px")
+    line = {**line, "guide": options.guide, "seed": seed, "target": t.describe(), "output": output if calibrated else None}
+    if as_json:
+        click.echo(json.dumps(line))
+    elif not quiet:
+        console.print(words + (f"; wrote {output}" if calibrated else ""), markup=False, highlight=False)
+    if not calibrated:
+        err_console.print("not calibrated: fewer than three views were kept", markup=False, highlight=False)
+        return 1
     return 0
 
 

@@ -35,7 +35,7 @@ import numpy as np
 from epipolar.core.camera import CameraModel, ImageSize
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.core.geometry import Pose, rotation_about
+from epipolar.core.geometry import Pose, rotation_about, rotation_to
 from epipolar.synth.options import Background, RenderOptions, check_number, check_type
 from epipolar.synth.rays import ray_map, sample_weights, unproject_checked
 from epipolar.targets.board import Board
@@ -324,13 +324,7 @@ def board_corners_px(camera: CameraModel, board: Board, cam_from_board: Pose, *,
 
 def outline_board(board: Board, *, per_side: int = 16) -> np.ndarray:
     """(4 * per_side, 3) points around the pattern plus its quiet zone, board frame."""
-    x0, y0, x1, y1 = board.extent_m()
-    q = board.quiet_zone_m
-    x0, y0, x1, y1 = x0 - q, y0 - q, x1 + q, y1 + q
-    t = np.linspace(0.0, 1.0, per_side, endpoint=False)
-    xs = np.concatenate([x0 + t * (x1 - x0), np.full(per_side, x1), x1 - t * (x1 - x0), np.full(per_side, x0)])
-    ys = np.concatenate([np.full(per_side, y0), y0 + t * (y1 - y0), np.full(per_side, y1), y1 - t * (y1 - y0)])
-    return np.column_stack([xs, ys, np.zeros_like(xs)])
+    return board.sheet_outline_m(per_side)
 
 
 def default_distances(camera: CameraModel, board: Board) -> tuple[float, float]:
@@ -339,16 +333,6 @@ def default_distances(camera: CameraModel, board: Board) -> tuple[float, float]:
     side_m = max(x1 - x0, y1 - y0) + 2 * board.quiet_zone_m
     w = camera.image_size.width
     return camera.fx * side_m / (0.7 * w), camera.fx * side_m / (0.2 * w)
-
-
-def rotation_to(direction: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking +z to the unit vector ``direction``."""
-    z = np.array([0.0, 0.0, 1.0])
-    axis = np.cross(z, direction)
-    s = np.linalg.norm(axis)
-    if s < 1e-12:
-        return np.eye(3)
-    return rotation_about(axis, math.atan2(s, float(direction @ z)))
 
 
 def random_board_poses(camera: CameraModel, board: Board, n: int, *, rng: np.random.Generator,
