@@ -124,6 +124,32 @@ def test_no_private_name_crosses_a_module():
     assert _private_imports(files) == []
 
 
+#: The calibration records; a stage takes them through the setups (calibration.setups), not by asking their type.
+RECORDS = {"MonoCalibration", "StereoCalibration", "ArrayCalibration"}
+
+
+def _record_type_tests(path: Path) -> list[str]:
+    """``isinstance(x, R)`` (or a tuple holding R) for a calibration record R, as ``file:line``."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "isinstance" \
+                and len(node.args) == 2:
+            kinds = node.args[1].elts if isinstance(node.args[1], ast.Tuple) else [node.args[1]]
+            if any(isinstance(k, ast.Name) and k.id in RECORDS for k in kinds):
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    return found
+
+
+def test_only_the_setups_ask_a_calibration_record_its_type():
+    """Issue 23's rule: one place turns a record into what a stage needs (calibration/setups.py)."""
+    found = [hit for name, path in _modules().items() if name != "epipolar.calibration.setups"
+             for hit in _record_type_tests(path)]
+    assert found == [], f"isinstance on a calibration record outside calibration/setups.py: {found}"
+    # the check sees what it looks for
+    setups = _modules()["epipolar.calibration.setups"]
+    assert _record_type_tests(setups), "calibration/setups.py asks no record its type: the check looks for nothing"
+
+
 def test_modules_stay_small():
     sizes = {p: len(p.read_text(encoding="utf-8").splitlines()) for p in list(SRC.rglob("*.py")) + list(
         (ROOT / "bench").glob("*.py"))}

@@ -29,9 +29,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import overload
+from typing import Any, overload
 
 import cv2
 import numpy as np
@@ -426,13 +426,9 @@ def grade_calibration(result: MonoCalibration | StereoCalibration | ArrayCalibra
     options = GradeOptions() if options is None else options
     if not isinstance(options, GradeOptions):
         raise InputError(f"options: expected GradeOptions, got {type(options).__name__}")
-    if isinstance(result, MonoCalibration):
-        verdict, reasons, umap = grade_camera(result, options)
-        return dataclasses.replace(result, verdict=verdict, reasons=reasons, uncertainty=umap)
-    if isinstance(result, StereoCalibration):
-        return grade_rig(result, options)
-    if isinstance(result, ArrayCalibration):
-        return grade_array(result, options)
+    grader = _GRADERS.get(type(result))
+    if grader is not None:
+        return grader(result, options)
     raise InputError(f"result: expected a MonoCalibration, StereoCalibration or ArrayCalibration, got "
                      f"{type(result).__name__}")
 
@@ -512,3 +508,13 @@ def grade_array(calib: ArrayCalibration, options: GradeOptions) -> ArrayCalibrat
                                      + "; each camera is good by the camera rule too"))
     return dataclasses.replace(calib, cameras=tuple(cameras), verdict=verdict_of(reasons_all),
                                reasons=order_reasons(reasons_all))
+
+
+def _grade_mono(calib: MonoCalibration, options: GradeOptions) -> MonoCalibration:
+    verdict, reasons, umap = grade_camera(calib, options)
+    return dataclasses.replace(calib, verdict=verdict, reasons=reasons, uncertainty=umap)
+
+
+#: The rule's entry for each kind of calibration record (:func:`grade_calibration`).
+_GRADERS: dict[type, Callable[[Any, GradeOptions], Any]] = {
+    MonoCalibration: _grade_mono, StereoCalibration: grade_rig, ArrayCalibration: grade_array}
