@@ -15,6 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import click
 import cv2
 import numpy as np
 import pytest
@@ -563,7 +564,7 @@ def test_verbose_before_or_after_the_command_and_no_third_party_debug(tmp_path, 
 
 def test_quiet_on_every_command_that_prints_progress():
     for name in ("calibrate", "calibrate-stereo", "capture", "demo", "pose", "render", "run", "track", "undistort"):
-        opts = {o for p in cli.commands[name].params for o in getattr(p, "opts", ())}
+        opts = {o for p in cli.get_command(click.Context(cli), name).params for o in getattr(p, "opts", ())}
         assert "-q" in opts, name
 
 
