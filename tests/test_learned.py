@@ -13,10 +13,18 @@ import pytest
 from epipolar.cli import main
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
-from epipolar.depth.disparity import DisparityMatcher, DisparityOptions, Matcher
+from epipolar.depth.disparity import (
+    DisparityMatcher,
+    DisparityOptions,
+    Matcher,
+    _lr_consistent_between,
+    _lr_consistent_right,
+)
 from epipolar.depth.learned import (
     LearnedCost,
     LearnedWeights,
+    _winner,
+    _winner_right,
     load_network,
     mccnn_features,
     sgm_aggregate,
@@ -166,10 +174,39 @@ def test_learned_cost_finds_a_known_shift_left_and_right(rng):
     inner = (slice(6, -6), slice(20, -6))
     assert np.nanmedian(np.abs(d_left[inner] - 7)) < 0.05
     assert np.mean(np.abs(d_left[inner] - 7) < 0.5) > 0.98
-    assert np.mean(d_right[6:-6, 6:-20] == 7) > 0.98
+    assert np.nanmedian(np.abs(d_right[6:-6, 6:-20] - 7)) < 0.05  # sub-pixel, with the left side's parabola
+    assert np.mean(np.abs(d_right[6:-6, 6:-20] - 7) < 0.5) > 0.98
     # no match is ever left of the right image's edge (there the true one is not in the image)
     edge = d_left[:, :7]
     assert np.all(np.isnan(edge) | (edge <= np.arange(7) + 0.5))
+
+
+def test_the_right_disparity_has_the_left_one_s_parabola():
+    # a volume whose every diagonal (right pixel x, disparity d at left x + d) is the parabola
+    # (d - 4.3)^2: the right winner must come out 4.3 wherever the diagonal holds d = 3, 4, 5
+    h, nd, w = 2, 8, 20
+    d = np.arange(nd, dtype=np.float32)[None, :, None]
+    S = np.broadcast_to((d - 4.3) ** 2, (h, nd, w)).astype(np.float32)
+    right = _winner_right(S, 0)
+    assert np.allclose(right[:, :w - 5], 4.3, atol=1e-4)
+    left = _winner(S, 0)
+    assert np.allclose(left, np.where(np.arange(w) - 4.3 < -0.5, np.nan, 4.3), atol=1e-4, equal_nan=True)
+
+
+def test_the_learned_left_right_check_tries_both_right_pixels_beside_the_match():
+    # left x = 10 at 3.4 px matches right 6.6: right pixel 6 says 3.3 (agrees), right 7 says 8
+    # (the other side of an edge); the nearest-pixel check (7) drops it
+    d_left = np.full((1, 16), np.nan, np.float32)
+    d_left[0, 10] = 3.4
+    d_right = np.full((1, 16), 8.0, np.float32)
+    d_right[0, 6] = 3.3
+    assert np.isnan(_lr_consistent_right(d_left, d_right, 1.0)[0, 10])
+    kept = _lr_consistent_between(d_left, d_right, 1.0)
+    assert kept[0, 10] == np.float32(3.4) and np.isnan(kept).sum() == 15
+    d_right[0, 6] = 2.3  # 1.1 px off: neither agrees
+    assert np.isnan(_lr_consistent_between(d_left, d_right, 1.0)[0, 10])
+    d_right[0, 6], d_right[0, 7] = 8.0, 4.3  # the other one agrees
+    assert _lr_consistent_between(d_left, d_right, 1.0)[0, 10] == np.float32(3.4)
 
 
 def test_bands_of_rows_give_the_whole_image_s_answer(rng):

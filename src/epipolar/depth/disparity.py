@@ -584,7 +584,7 @@ class DisparityMatcher:
         with np.errstate(invalid="ignore"):
             d[(xs - d < edge - 0.5) | (xs - d > width - 0.5 - edge)] = np.nan
         if o.lr_check is not LRCheck.OFF:  # internal and full alike: the right disparity comes from the same volume
-            d = _lr_consistent_right(d, d_right, o.lr_tolerance_px)
+            d = _lr_consistent_between(d, d_right, o.lr_tolerance_px)
         if o.speckle_window > 0:
             fixed = np.where(np.isfinite(d), np.round(d * _FIXED), (o.min_disparity - 1) * _FIXED).astype(np.int16)
             cv2.filterSpeckles(fixed, (o.min_disparity - 1) * _FIXED, o.speckle_window, o.speckle_range * _FIXED)
@@ -725,6 +725,34 @@ def _lr_consistent_right(d_left: np.ndarray, d_right: np.ndarray, tolerance_px: 
         ok = inside & (np.abs(partner - d_left) <= tolerance_px)
     if blind_from is not None:
         ok |= inside & np.isnan(partner) & (x_match >= blind_from)
+    return np.where(ok, d_left, np.float32(np.nan)).astype(np.float32)
+
+
+def _lr_consistent_between(d_left: np.ndarray, d_right: np.ndarray, tolerance_px: float) -> np.ndarray:
+    """NaN where neither right pixel beside the match ``x - d`` (``floor`` and ``ceil`` of it)
+    has a disparity (NaN for none) within ``tolerance_px`` of the left one: OpenCV's own check
+    (``disp12MaxDiff``) tries both, since the match lies between them; here both sides are
+    sub-pixel values (the learned matcher's, each with its parabola).
+
+    Comparing a sub-pixel left value with the right pixel nearest to the match, as
+    :func:`_lr_consistent_right` does, drops pixels whose match lies near the middle of two
+    right pixels when the nearer one belongs to the other side of an edge. Chosen on the
+    scenes the mb weights were trained on (Motorcycle, Pipes, Reindeer): 0.81 points more
+    measured pixels there at 0.45 points more bad-2 among them (the pixels it keeps are right
+    about two times in three); see docs/learned-depth.md.
+    """
+    h, w = d_left.shape
+    xs = np.arange(w, dtype=np.float32)[None, :]
+    x_match = xs - np.nan_to_num(d_left, nan=-1e6)
+    rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
+    ok = np.zeros((h, w), bool)
+    for side in (np.floor(x_match), np.ceil(x_match)):
+        xm = side.astype(np.int64)
+        inside = np.isfinite(d_left) & (xm >= 0) & (xm < w)
+        partner = np.full((h, w), np.nan, np.float32)
+        partner[inside] = d_right[rows[inside], xm[inside]]
+        with np.errstate(invalid="ignore"):
+            ok |= inside & (np.abs(partner - d_left) <= tolerance_px)
     return np.where(ok, d_left, np.float32(np.nan)).astype(np.float32)
 
 

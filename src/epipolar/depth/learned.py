@@ -435,7 +435,7 @@ def _buffer(ws: dict, name: str, shape: tuple[int, ...]) -> np.ndarray:
 
 @dataclass
 class LearnedCost:
-    """The learned-cost matcher's core: left and right disparity of a rectified pair, whole pixels
+    """The learned-cost matcher's core: left and right disparity of a rectified pair, arg-min
     and a parabola (:class:`~epipolar.depth.disparity.DisparityMatcher` runs it for ``matcher="mccnn"``).
 
     Parameters
@@ -485,8 +485,8 @@ class LearnedCost:
         """``(disparity_left, disparity_right)``, ``(H, W)`` float32 pixels, NaN where there is none.
 
         ``disparity_left[y, x]`` matches left ``x`` with right ``x - d``; ``disparity_right[y, x]``
-        is the whole-pixel disparity of right pixel ``x`` (left ``x + d``) from the same
-        aggregated volume, for the left-right check.
+        is the disparity of right pixel ``x`` (left ``x + d``) from the same aggregated volume,
+        with the same parabola, for the left-right check.
         """
         h, w = left.shape[:2]
         num = int(num_disparities)
@@ -580,10 +580,12 @@ def _winner(S: np.ndarray, min_d: int) -> np.ndarray:
 
 
 def _winner_right(S: np.ndarray, min_d: int) -> np.ndarray:
-    """Whole-pixel disparity of each right pixel ``x``: arg-min over ``d`` of ``S[y, d, x + d]``."""
+    """Disparity of each right pixel ``x``: arg-min over ``d`` of ``S[y, d, x + d]`` with a parabola
+    through its neighbours on the same diagonal (``d ± 1`` at left ``x + d ± 1``), as the left
+    image's disparity has one (:func:`_winner`); NaN where no left pixel can match ``x``."""
     h, nd, w = S.shape
     best = np.full((h, w), np.inf, np.float32)
-    arg = np.full((h, w), np.nan, np.float32)
+    arg = np.full((h, w), -1, np.intp)
     better = np.empty((h, w), bool)
     for k in range(nd):
         d = min_d + k
@@ -593,5 +595,22 @@ def _winner_right(S: np.ndarray, min_d: int) -> np.ndarray:
         col = S[:, k, lo + d:hi + d]
         b = np.less(col, best[:, lo:hi], out=better[:, lo:hi])
         np.copyto(best[:, lo:hi], col, where=b)
-        arg[:, lo:hi][b] = d
-    return arg
+        arg[:, lo:hi][b] = k
+    out = np.full((h, w), np.nan, np.float32)
+    ys, xs = np.nonzero(arg >= 0)
+    k = arg[ys, xs]
+
+    def neighbour(step: int) -> np.ndarray:  # S at disparity k + step on x's diagonal; inf outside
+        kk = k + step
+        xl = xs + min_d + kk
+        ok = (kk >= 0) & (kk < nd) & (xl >= 0) & (xl < w)
+        v = np.full(k.shape, np.inf, np.float32)
+        v[ok] = S[ys[ok], kk[ok], xl[ok]]
+        return v
+
+    c0, c1, c2 = neighbour(-1), best[ys, xs], neighbour(1)
+    den = c0 - 2 * c1 + c2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        off = np.where(np.isfinite(den) & (den > 0), (c0 - c2) / (2 * den), 0.0)
+    out[ys, xs] = (k + min_d).astype(np.float32) + np.clip(off, -0.5, 0.5).astype(np.float32)
+    return out
