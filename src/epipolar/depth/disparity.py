@@ -737,9 +737,9 @@ def _lr_consistent_between(d_left: np.ndarray, d_right: np.ndarray, tolerance_px
     Comparing a sub-pixel left value with the right pixel nearest to the match, as
     :func:`_lr_consistent_right` does, drops pixels whose match lies near the middle of two
     right pixels when the nearer one belongs to the other side of an edge. Chosen on the
-    scenes the mb weights were trained on (Motorcycle, Pipes, Reindeer): 0.81 points more
-    measured pixels there at 0.45 points more bad-2 among them (the pixels it keeps are right
-    about two times in three); see docs/learned-depth.md.
+    scenes the mb weights were trained on (Motorcycle, Pipes, Reindeer): 1.08 points more
+    measured pixels there at 0.45 points more bad-2 among them (of the pixels it adds, 52-70 %
+    are right, by scene); see docs/learned-depth.md.
     """
     h, w = d_left.shape
     xs = np.arange(w, dtype=np.float32)[None, :]
