@@ -598,13 +598,13 @@ def _winner_right(S: np.ndarray, min_d: int) -> np.ndarray:
         arg[:, lo:hi][b] = k
     out = np.full((h, w), np.nan, np.float32)
     ys, xs = np.nonzero(arg >= 0)
-    k = arg[ys, xs]
+    won = arg[ys, xs]
 
-    def neighbour(step: int) -> np.ndarray:  # S at disparity k + step on x's diagonal; inf outside
-        kk = k + step
+    def neighbour(step: int) -> np.ndarray:  # S at disparity won + step on x's diagonal; inf outside
+        kk = won + step
         xl = xs + min_d + kk
         ok = (kk >= 0) & (kk < nd) & (xl >= 0) & (xl < w)
-        v = np.full(k.shape, np.inf, np.float32)
+        v = np.full(won.shape, np.inf, np.float32)
         v[ok] = S[ys[ok], kk[ok], xl[ok]]
         return v
 
@@ -612,5 +612,5 @@ def _winner_right(S: np.ndarray, min_d: int) -> np.ndarray:
     den = c0 - 2 * c1 + c2
     with np.errstate(divide="ignore", invalid="ignore"):
         off = np.where(np.isfinite(den) & (den > 0), (c0 - c2) / (2 * den), 0.0)
-    out[ys, xs] = (k + min_d).astype(np.float32) + np.clip(off, -0.5, 0.5).astype(np.float32)
+    out[ys, xs] = (won + min_d).astype(np.float32) + np.clip(off, -0.5, 0.5).astype(np.float32)
     return out
