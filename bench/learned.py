@@ -9,7 +9,8 @@ but used to follow the training, and the issue counts it as seen: it is reported
 Motorcycle, Pipes and Reindeer were **trained on**. The "dfc" weights were trained on satellite
 images only and have seen no Middlebury scene. The synthetic scenes and the KITTI frames were
 seen by no weights. Parameters (penalties 0.6 / 4.8, divided by 4 at intensity edges of 20 grey
-levels, 8 paths) were chosen on the trained-on scenes only.
+levels, 8 paths) and the left-right check's form (sub-pixel values on both sides, either right
+pixel beside the match) were chosen on the trained-on scenes only.
 """
 
 from __future__ import annotations
@@ -128,7 +129,14 @@ def section_middlebury(ctx, key: str, *, cmd, num, table, skipped, met) -> list[
                    "matching (penalties 0.6 and 4.8, divided by 4 where the left image steps by 20 grey levels or "
                    "more along a path; chosen on the trained-on scenes only), arg-min and parabola, the "
                    "left-right check from the same aggregated volume, speckle filter, two Gauss–Newton sub-pixel "
-                   "steps and hole filling, as for SGBM. `mb`: the depthwise-separable fast network trained on "
+                   "steps and hole filling, as for SGBM. The left-right check compares sub-pixel values on both "
+                   "sides (the right image's winner gets the same parabola) and keeps a pixel when either right "
+                   "pixel beside its match x − d agrees within 1 px, as OpenCV's own check tries both; until "
+                   "2026-12-25 it compared the left value with the whole-pixel winner of the nearest right pixel "
+                   "only (Tsukuba then: 98.6 % measured against SGBM's 98.8 %). The change was chosen on the "
+                   "trained-on scenes only (Motorcycle, Pipes, Reindeer: 11 variants of the check, scored by right "
+                   "minus wrong measured pixels; measured 90.1 → 91.2 %, bad-2 of measured 4.67 → 5.12 %) and "
+                   "then measured here on the unseen ones. `mb`: the depthwise-separable fast network trained on "
                    "Middlebury; `dfc`: the paper's fast network trained on satellite images (Data Fusion Contest "
                    "2019), which has seen no Middlebury scene. A figure on a trained-on scene says nothing about "
                    "a new scene. Missing pixels count as bad; non-occluded pixels where the scene has a mask; "
@@ -136,8 +144,13 @@ def section_middlebury(ctx, key: str, *, cmd, num, table, skipped, met) -> list[
                    "counted the whole image, occluded borders included, against SGBM's non-occluded pixels). "
                    f"Times: medians of {ctx.reps} runs after a warm-up, one process, the three matchers "
                    "interleaved per scene; mccnn uses two threads (features, and the SGM's horizontal and "
-                   "vertical paths), OpenCV its own pool."), ""]
+                   "vertical paths), OpenCV its own pool. 1-minute load average when this part ended: "
+                   f"{_load():.1f} on {os.cpu_count()} cores."), ""]
     return lines
+
+
+def _load() -> float:
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
 
 
 def _low_texture(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -213,7 +226,11 @@ def section_synthetic(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                    "texture's contrast cut to 12 % around mid-grey plus Gaussian noise of 1.5 grey levels "
                    "(seeded), coarse features (12 px on the planes, 8 px in the world). The RMS columns are over "
                    "inliers (within 1 px): the spread the σ model describes, which StereoDepth reports with "
-                   "σ_d = 0.25 px unless a rig file says otherwise; both matchers share the sub-pixel refinement."),
+                   "σ_d = 0.25 px unless a rig file says otherwise; both matchers share the sub-pixel refinement. "
+                   "mccnn's left-right check is 5g's (since 2026-12-25: sub-pixel values on both sides, either "
+                   "right pixel beside the match; before it, mccnn measured 83.1 %, 86.2 % and 85.9 % of the three "
+                   "low-texture scenes at bad-1 35.30 %, 34.86 % and 21.24 %, and the textured world 90.1 % at "
+                   "5.12 %)."),
               ""]
     return lines
 
