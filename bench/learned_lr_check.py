@@ -23,19 +23,30 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-import epipolar.depth.learned as learned
-from epipolar.depth.disparity import _FIXED, _lr_consistent_between, _lr_consistent_right
+from epipolar.depth.disparity import DisparityMatcher, DisparityOptions
 from epipolar.depth.evaluation import evaluate_disparity
+from epipolar.depth.learned import LearnedCost, mccnn_features, sgm_aggregate
 from epipolar.depth.refine import fill_holes, refine_disparity
 from epipolar.io.middlebury import middlebury_scenes
+
+_FIXED = 16.0  # OpenCV's fixed point, for its speckle filter
 
 TRAINED = ("Motorcycle", "Pipes", "Reindeer")
 UNSEEN = ("Adirondack", "Tsukuba", "Cones")
 
 
-def _whole_right(S: np.ndarray) -> np.ndarray:
-    """The right winner without its parabola (whole pixels), as before 2026-12-25."""
-    h, nd, w = S.shape
+def _whole_right(left: np.ndarray, right: np.ndarray, n: int) -> np.ndarray:
+    """The right winner without its parabola (whole pixels), as before 2026-12-25, from the
+    same volume rebuilt with the public pieces (features, one minus the cosine, 8-path SGM with
+    the matcher's penalties and edge rule): its left winners agree with the matcher's on
+    99.6-100 % of the pixels (Motorcycle, Tsukuba; the rest mostly outside the right image)."""
+    fl, fr = mccnn_features(left), mccnn_features(right)
+    h, w, _ = fl.shape
+    C = np.ones((h, n, w), np.float32)
+    for d in range(n):
+        C[:, d, d:] = 1 - np.einsum("ywc,ywc->yw", fl[:, d:], fr[:, :w - d])
+    S = sgm_aggregate(C, p1=0.6, p2=4.8, paths=8, guide=cv2.cvtColor(left, cv2.COLOR_BGR2GRAY).astype(np.float32))
+    nd = n
     best = np.full((h, w), np.inf, np.float32)
     arg = np.full((h, w), np.nan, np.float32)
     for k in range(nd):
@@ -56,12 +67,14 @@ def _partner(d_right: np.ndarray, xm: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return p, inside
 
 
-def _check(variant: str, d: np.ndarray, whole: np.ndarray, sub: np.ndarray) -> np.ndarray:
+def _check(variant: str, d: np.ndarray, whole: np.ndarray, sub: np.ndarray, chosen: np.ndarray) -> np.ndarray:
     xs = np.arange(d.shape[1])[None, :]
     fin, dz = np.isfinite(d), np.nan_to_num(d, nan=-1e6)
     if variant.startswith("nearest"):  # sub-pixel left against the whole-pixel right winner, tolerance as named
-        return _lr_consistent_right(d, whole, float(variant.partition(" ")[2] or 1.0))
-    if variant == "whole pixels":  # both winners in whole pixels, 1 px
+        p, inside = _partner(whole, np.rint(xs - dz).astype(np.int64))
+        with np.errstate(invalid="ignore"):
+            ok = fin & inside & (np.abs(p - d) <= float(variant.partition(" ")[2]))
+    elif variant == "whole pixels":  # both winners in whole pixels, 1 px
         k = np.rint(dz).astype(np.int64)
         p, inside = _partner(whole, xs - k)
         with np.errstate(invalid="ignore"):
@@ -87,8 +100,8 @@ def _check(variant: str, d: np.ndarray, whole: np.ndarray, sub: np.ndarray) -> n
         p1, i1 = _partner(sub, k0 + 1)
         with np.errstate(invalid="ignore"):
             ok = fin & i0 & i1 & (np.abs((1 - t) * p0 + t * p1 - d) <= 1)
-    elif variant == "sub-pixel, either beside (chosen)":
-        return _lr_consistent_between(d, sub, 1.0)
+    elif variant == "sub-pixel, either beside (chosen)":  # the matcher's own check, as shipped
+        return chosen
     else:
         raise ValueError(variant)
     return np.where(ok, d, np.float32(np.nan)).astype(np.float32)
@@ -102,22 +115,18 @@ VARIANTS = ("nearest 1.0", "nearest 1.146", "nearest 1.5", "nearest 2.0", "whole
 def main() -> None:
     names = UNSEEN if "--unseen" in sys.argv else TRAINED
     data = Path(__file__).resolve().parents[2] / "shared" / "data" / "middlebury"
-    captured: dict[str, np.ndarray] = {}
-    winner_right = learned._winner_right
-
-    def keep_volume(S: np.ndarray, min_d: int) -> np.ndarray:
-        captured["S"] = S.copy()
-        return winner_right(S, min_d)
-
-    learned._winner_right = keep_volume  # type: ignore[assignment]
     res: dict[tuple[str, str], tuple[float, float, float]] = {}
     for scene in middlebury_scenes(data):
         name = scene.name.split("-")[0]
         if name not in names:
             continue
         n = int(math.ceil(scene.ndisp / 16) * 16)
-        d0, sub = learned.LearnedCost()(scene.left, scene.right, 0, n)
-        whole = _whole_right(captured["S"])
+        d0, sub = LearnedCost()(scene.left, scene.right, 0, n)
+        whole = _whole_right(scene.left, scene.right, n)
+        # the shipped check alone: the edge rule and the check, no speckle filter, refinement or filling
+        chosen = DisparityMatcher(DisparityOptions.preset("balanced", matcher="mccnn", speckle_window=0,
+                                                          refine_iterations=0, fill=False).with_range(0, n))(
+            scene.left, scene.right).measured_only()
         w = d0.shape[1]
         xs = np.arange(w, dtype=np.float32)[None, :]
         base = d0.copy()
@@ -126,7 +135,7 @@ def main() -> None:
         mask = scene.mask & np.isfinite(scene.disparity)
         raw_err = np.abs(refine_disparity(scene.left, scene.right, d0, iterations=2, window=9) - scene.disparity)
         for v in VARIANTS:
-            d = _check(v, base, whole, sub)
+            d = _check(v, base, whole, sub, chosen)
             checked = d.copy()
             fixed = np.where(np.isfinite(d), np.round(d * _FIXED), -_FIXED).astype(np.int16)
             cv2.filterSpeckles(fixed, -_FIXED, 100, 2 * _FIXED)

@@ -13,18 +13,10 @@ import pytest
 from epipolar.cli import main
 from epipolar.core.camera import ImageSize
 from epipolar.core.errors import InputError
-from epipolar.depth.disparity import (
-    DisparityMatcher,
-    DisparityOptions,
-    Matcher,
-    _lr_consistent_between,
-    _lr_consistent_right,
-)
+from epipolar.depth.disparity import DisparityMatcher, DisparityOptions, Matcher
 from epipolar.depth.learned import (
     LearnedCost,
     LearnedWeights,
-    _winner,
-    _winner_right,
     load_network,
     mccnn_features,
     sgm_aggregate,
@@ -181,32 +173,35 @@ def test_learned_cost_finds_a_known_shift_left_and_right(rng):
     assert np.all(np.isnan(edge) | (edge <= np.arange(7) + 0.5))
 
 
-def test_the_right_disparity_has_the_left_one_s_parabola():
-    # a volume whose every diagonal (right pixel x, disparity d at left x + d) is the parabola
-    # (d - 4.3)^2: the right winner must come out 4.3 wherever the diagonal holds d = 3, 4, 5
-    h, nd, w = 2, 8, 20
-    d = np.arange(nd, dtype=np.float32)[None, :, None]
-    S = np.broadcast_to((d - 4.3) ** 2, (h, nd, w)).astype(np.float32)
-    right = _winner_right(S, 0)
-    assert np.allclose(right[:, :w - 5], 4.3, atol=1e-4)
-    left = _winner(S, 0)
-    assert np.allclose(left, np.where(np.arange(w) - 4.3 < -0.5, np.nan, 4.3), atol=1e-4, equal_nan=True)
+def test_the_right_disparity_is_sub_pixel_as_the_left_one(rng):
+    # a shift of 7.5 px: a whole-pixel right winner is 0.5 px off everywhere, a parabola is not
+    h, w = 48, 96
+    fine = cv2.GaussianBlur(rng.integers(0, 256, (h, 2 * w + 16), dtype=np.uint8), (0, 0), 2.0)
+    # each image pixel averages two fine columns: right x averages fine 2x + 15, 2x + 16, which is left x + 7.5
+    left = cv2.resize(fine[:, 0:2 * w], (w, h), interpolation=cv2.INTER_AREA)
+    right = cv2.resize(fine[:, 15:15 + 2 * w], (w, h), interpolation=cv2.INTER_AREA)
+    d_left, d_right = LearnedCost()(left, right, 0, 16)
+    assert abs(np.nanmedian(d_left[6:-6, 20:-6]) - 7.5) < 0.15
+    inner = d_right[6:-6, 6:-20]
+    assert abs(np.nanmedian(inner) - 7.5) < 0.15
+    assert np.mean(np.abs(inner - 7.5) < 0.3) > 0.8
 
 
-def test_the_learned_left_right_check_tries_both_right_pixels_beside_the_match():
+def test_the_learned_left_right_check_tries_both_right_pixels_beside_the_match(monkeypatch):
     # left x = 10 at 3.4 px matches right 6.6: right pixel 6 says 3.3 (agrees), right 7 says 8
-    # (the other side of an edge); the nearest-pixel check (7) drops it
-    d_left = np.full((1, 16), np.nan, np.float32)
-    d_left[0, 10] = 3.4
-    d_right = np.full((1, 16), 8.0, np.float32)
-    d_right[0, 6] = 3.3
-    assert np.isnan(_lr_consistent_right(d_left, d_right, 1.0)[0, 10])
-    kept = _lr_consistent_between(d_left, d_right, 1.0)
-    assert kept[0, 10] == np.float32(3.4) and np.isnan(kept).sum() == 15
-    d_right[0, 6] = 2.3  # 1.1 px off: neither agrees
-    assert np.isnan(_lr_consistent_between(d_left, d_right, 1.0)[0, 10])
-    d_right[0, 6], d_right[0, 7] = 8.0, 4.3  # the other one agrees
-    assert _lr_consistent_between(d_left, d_right, 1.0)[0, 10] == np.float32(3.4)
+    # (the other side of an edge); the nearest right pixel alone (7) would drop it
+    d_left = np.full((4, 32), np.nan, np.float32)
+    d_left[:, 10] = 3.4
+    d_right = np.full((4, 32), 8.0, np.float32)
+    cases = [(3.3, 8.0, True), (2.3, 8.0, False), (8.0, 4.3, True), (8.0, 2.3, False)]  # right 6, right 7, kept?
+    for row, (r6, r7, _) in enumerate(cases):
+        d_right[row, 6], d_right[row, 7] = r6, r7
+    monkeypatch.setattr(LearnedCost, "__call__", lambda self, left, right, lo, num: (d_left.copy(), d_right.copy()))
+    options = DisparityOptions.preset("balanced", matcher="mccnn", speckle_window=0, refine_iterations=0, fill=False)
+    image = np.zeros((4, 32), np.uint8)
+    result = DisparityMatcher(options.with_range(0, 16))(image, image)
+    assert [bool(result.measured[row, 10]) for row in range(4)] == [kept for *_, kept in cases]
+    assert result.measured.sum() == 2 and np.all(result.disparity[result.measured] == np.float32(3.4))
 
 
 def test_bands_of_rows_give_the_whole_image_s_answer(rng):
