@@ -166,10 +166,42 @@ def test_learned_cost_finds_a_known_shift_left_and_right(rng):
     inner = (slice(6, -6), slice(20, -6))
     assert np.nanmedian(np.abs(d_left[inner] - 7)) < 0.05
     assert np.mean(np.abs(d_left[inner] - 7) < 0.5) > 0.98
-    assert np.mean(d_right[6:-6, 6:-20] == 7) > 0.98
+    assert np.nanmedian(np.abs(d_right[6:-6, 6:-20] - 7)) < 0.05  # sub-pixel, with the left side's parabola
+    assert np.mean(np.abs(d_right[6:-6, 6:-20] - 7) < 0.5) > 0.98
     # no match is ever left of the right image's edge (there the true one is not in the image)
     edge = d_left[:, :7]
     assert np.all(np.isnan(edge) | (edge <= np.arange(7) + 0.5))
+
+
+def test_the_right_disparity_is_sub_pixel_as_the_left_one(rng):
+    # a shift of 7.5 px: a whole-pixel right winner is 0.5 px off everywhere, a parabola is not
+    h, w = 48, 96
+    fine = cv2.GaussianBlur(rng.integers(0, 256, (h, 2 * w + 16), dtype=np.uint8), (0, 0), 2.0)
+    # each image pixel averages two fine columns: right x averages fine 2x + 15, 2x + 16, which is left x + 7.5
+    left = cv2.resize(fine[:, 0:2 * w], (w, h), interpolation=cv2.INTER_AREA)
+    right = cv2.resize(fine[:, 15:15 + 2 * w], (w, h), interpolation=cv2.INTER_AREA)
+    d_left, d_right = LearnedCost()(left, right, 0, 16)
+    assert abs(np.nanmedian(d_left[6:-6, 20:-6]) - 7.5) < 0.15
+    inner = d_right[6:-6, 6:-20]
+    assert abs(np.nanmedian(inner) - 7.5) < 0.15
+    assert np.mean(np.abs(inner - 7.5) < 0.3) > 0.8
+
+
+def test_the_learned_left_right_check_tries_both_right_pixels_beside_the_match(monkeypatch):
+    # left x = 10 at 3.4 px matches right 6.6: right pixel 6 says 3.3 (agrees), right 7 says 8
+    # (the other side of an edge); the nearest right pixel alone (7) would drop it
+    d_left = np.full((4, 32), np.nan, np.float32)
+    d_left[:, 10] = 3.4
+    d_right = np.full((4, 32), 8.0, np.float32)
+    cases = [(3.3, 8.0, True), (2.3, 8.0, False), (8.0, 4.3, True), (8.0, 2.3, False)]  # right 6, right 7, kept?
+    for row, (r6, r7, _) in enumerate(cases):
+        d_right[row, 6], d_right[row, 7] = r6, r7
+    monkeypatch.setattr(LearnedCost, "__call__", lambda self, left, right, lo, num: (d_left.copy(), d_right.copy()))
+    options = DisparityOptions.preset("balanced", matcher="mccnn", speckle_window=0, refine_iterations=0, fill=False)
+    image = np.zeros((4, 32), np.uint8)
+    result = DisparityMatcher(options.with_range(0, 16))(image, image)
+    assert [bool(result.measured[row, 10]) for row in range(4)] == [kept for *_, kept in cases]
+    assert result.measured.sum() == 2 and np.all(result.disparity[result.measured] == np.float32(3.4))
 
 
 def test_bands_of_rows_give_the_whole_image_s_answer(rng):
