@@ -44,6 +44,7 @@ from epipolar.calibration.capture_guide import (
 )
 from epipolar.calibration.capture_poses import SPAN_FAR, SPAN_NEAR, in_view, outline_px, place_board, sheet_outline
 from epipolar.calibration.capture_rules import KeepRule, Target, novelty, view_features
+from epipolar.calibration.lens_field import field_limit
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.rig_information import RigSolve, quick_rig_solve, triangulated_depth_m
 from epipolar.calibration.stereo import calibrate_stereo
@@ -51,7 +52,7 @@ from epipolar.calibration.stereo_types import StereoCalibration, StereoOptions
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
 from epipolar.calibration.uncertainty import board_frame_motion
 from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, cell_centres
-from epipolar.core.camera import CameraModel, LensModel
+from epipolar.core.camera import CameraModel, ImageCircle, LensModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, rotation_about
@@ -224,6 +225,27 @@ class _World:
         raise InputError(f"the board ({self.board.describe()}) cannot be held whole in view of this camera")
 
 
+def lit_disc(truth: CameraModel) -> ImageCircle | None:
+    """The image circle of the synthetic world: the lens lights the pixels the truth maps rays to, and no
+    more than its own image circle; None when that is the whole image (a pinhole truth).
+
+    A fisheye truth's field ends where its θ(1 + k1 θ² + …) stops growing (``field_limit``): the disc of
+    that radius about the principal point (the smaller focal length's), or the truth's measured circle
+    where that is smaller."""
+    if not truth.is_fisheye:
+        return truth.image_circle
+    theta = field_limit(truth)
+    t2 = theta * theta
+    k = truth.dist
+    radius = min(truth.fx, truth.fy) * theta * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
+    disc = ImageCircle(np.array([truth.cx, truth.cy]), radius)
+    if truth.image_circle is not None and truth.image_circle.radius_px < radius:
+        disc = truth.image_circle
+    w, h = truth.image_size.width, truth.image_size.height
+    corners = np.array([[0.0, 0.0], [w - 1.0, 0.0], [0.0, h - 1.0], [w - 1.0, h - 1.0]])
+    return None if disc.contains(corners).all() else disc
+
+
 def actual_projection_error(calibration: MonoCalibration, truth: CameraModel, true_poses: list[Pose]) -> np.ndarray:
     """The written camera's actual projection error against the truth at its map's cells, pixels.
 
@@ -270,7 +292,8 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
     o = options
     world = _World(truth, board, o)
     target = o.target
-    calib_opts = CalibrationOptions(model=truth.model, holdout_folds=5)
+    disc = lit_disc(truth)
+    calib_opts = CalibrationOptions(model=truth.model, holdout_folds=5, image_circle=disc)
     guide = Guide(board, truth.image_size, target=target, model=truth.model)
     dets: list[Detection] = []
     true_poses: list[Pose] = []
@@ -338,7 +361,7 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
     final: MonoCalibration | None = None
     if len(dets) >= 3:
         try:  # what `calibrate` gives on the kept views: its options, its verdict
-            final = calibrate_camera(dets, board, options=CalibrationOptions(model=truth.model))
+            final = calibrate_camera(dets, board, options=CalibrationOptions(model=truth.model, image_circle=disc))
         except CalibrationError:
             final = None
     if final is None:

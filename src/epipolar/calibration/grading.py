@@ -41,7 +41,7 @@ from epipolar.calibration.stereo_types import StereoCalibration
 from epipolar.calibration.types import MonoCalibration, SimplerModel, VerdictThresholds
 from epipolar.calibration.uncertainty import uncertainty_map
 from epipolar.calibration.uncertainty_types import CORNER_NAMES, UncertaintyMap, UseRegion, checked_use
-from epipolar.core.camera import CameraModel, ImageSize
+from epipolar.core.camera import CameraModel, ImageCircle, ImageSize
 from epipolar.core.errors import InputError
 from epipolar.core.quality import Reason, Severity, Verdict, verdict_of
 
@@ -51,7 +51,8 @@ __all__ = [
 ]
 
 #: Reason codes the use region decides (recomputed when a calibration is graded for another region).
-REGION_CODES = frozenset({"corners-uncovered", "projection-uncertain", "outside-field", "model-too-rich", "ok"})
+REGION_CODES = frozenset({"corners-uncovered", "projection-uncertain", "outside-field", "model-too-rich", "image-circle",
+                          "ok"})
 
 _ORDER = {Severity.PROBLEM: 0, Severity.WARNING: 1, Severity.INFO: 2}
 
@@ -93,17 +94,20 @@ def prefixed(reasons: Sequence[Reason], code: str, words: str, *, notes: bool = 
 
 
 # --- the projection over the use region -------------------------------------------------------
-def uncovered_corners(points_px: np.ndarray, region: UseRegion, th: VerdictThresholds) -> list[str]:
+def uncovered_corners(points_px: np.ndarray, region: UseRegion, th: VerdictThresholds,
+                      circle: ImageCircle | None = None) -> list[str]:
     """The corners of ``region`` the model is extrapolated to: no board corner in its corner zone
     (``corner_region`` of the region's width and height), and the corner pixel itself outside the
     convex hull of the board corners (inside it, the model interpolates between views, and the
-    projection uncertainty there says all there is to say)."""
+    projection uncertainty there says all there is to say). With the lens's image ``circle``, a
+    corner in the dark stands for the rim point nearest it: the farthest a board can be seen there."""
     pts = np.asarray(points_px, dtype=np.float64).reshape(-1, 2)
+    corners = region.corners_px if circle is None else circle.nearest_inside(region.corners_px)
     c = th.corner_region
     w, h = region.x1 - region.x0, region.y1 - region.y0
     hull = cv2.convexHull(pts.astype(np.float32)) if len(pts) >= 3 else None
     empty = []
-    for name, corner, (rx, ry) in zip(CORNER_NAMES, region.corners_px, ((0, 0), (1, 0), (0, 1), (1, 1))):
+    for name, corner, (rx, ry) in zip(CORNER_NAMES, corners, ((0, 0), (1, 0), (0, 1), (1, 1))):
         inx = pts[:, 0] < region.x0 + c * w if rx == 0 else pts[:, 0] > region.x1 - c * w
         iny = pts[:, 1] < region.y0 + c * h if ry == 0 else pts[:, 1] > region.y1 - c * h
         inside = (pts[:, 0] >= region.x0 - 0.5) & (pts[:, 0] <= region.x1 + 0.5) & (pts[:, 1] >= region.y0 - 0.5) \
@@ -175,7 +179,8 @@ def judge_region(umap: UncertaintyMap | None, points_px: np.ndarray | None, th: 
         ``corners-uncovered`` (a warning, with the figure there when there is a map).
     """
     use = umap.graded_region if umap is not None else (region if region is not None else UseRegion.whole(size))
-    uncovered = uncovered_corners(points_px, use, th) if points_px is not None and len(points_px) else []
+    circle = umap.image_circle if umap is not None else None
+    uncovered = uncovered_corners(points_px, use, th, circle) if points_px is not None and len(points_px) else []
     R: list[Reason] = []
     if umap is None:
         if uncovered:
@@ -185,17 +190,24 @@ def judge_region(umap: UncertaintyMap | None, points_px: np.ndarray | None, th: 
                             "extrapolated; add views with the board near those corners"))
         return R
     on = _of_region(umap)
+    of = "of the image" if circle is None else "of the lens's image circle"
+    if circle is not None and umap.dark_fraction > 0:
+        R.append(Reason("image-circle", Severity.INFO,
+                        f"the lens lights a disc ({circle.text()}): {_share(umap.dark_fraction)} of the "
+                        f"{'image' if umap.region is None else 'use region'} is dark in every view, where no board "
+                        "and no scene is ever seen; the grade judges the model over the disc"))
     if umap.outside_fraction > th.outside_warn_fraction:
         sev = Severity.PROBLEM if umap.outside_fraction > th.outside_poor_fraction else Severity.WARNING
         R.append(Reason("outside-field", sev,
-                        f"the lens model is not valid in {_share(umap.outside_fraction)} of the image{on}, in "
+                        f"the lens model is not valid in {_share(umap.outside_fraction)} {of}{on}, in "
                         f"{umap.outside_where or 'its outer part'}: it maps no ray to those pixels (the fitted "
-                        "distortion folds over, or its field ends, before the image does), so nothing measured "
+                        f"distortion folds over, or its field ends, before the {'image' if circle is None else 'disc'} does), so "
+                        "nothing measured "
                         "there can be trusted; add views with the board there, use a simpler model, or keep to "
                         "the part of the image the views cover (--use-region)"))
     elif umap.outside_fraction > 0:
         R.append(Reason("outside-field", Severity.INFO,
-                        f"the lens model maps no ray to a sliver of {_share(umap.outside_fraction)} of the image{on} "
+                        f"the lens model maps no ray to a sliver of {_share(umap.outside_fraction)} {of}{on} "
                         f"({umap.outside_where or 'in its outer part'}): a seam where the fitted distortion's "
                         "numerator and denominator nearly cancel, or where its field ends just inside the image"))
     centre = umap.centre_px
@@ -214,11 +226,15 @@ def judge_region(umap: UncertaintyMap | None, points_px: np.ndarray | None, th: 
     limit = max(th.projection_warn_px, th.projection_corner_ratio * centre)
     corners = corner_figures(umap, th)
     if uncovered:
+        dark_corner = ([False] * 4 if circle is None else list(~circle.contains(use.corners_px)))
+
         def figure(k: str) -> str:
+            dark = dark_corner[CORNER_NAMES.index(k)]
             if not math.isfinite(corners[k]):
-                return f"no ray at the {k}"
+                return f"no ray near the {k}, inside the lens's image circle" if dark else f"no ray at the {k}"
             exact = math.isfinite(umap.corner_sigma_px[CORNER_NAMES.index(k)])
             return (f"{corners[k]:.2f} px at the {k}" if exact else
+                    f"{corners[k]:.2f} px near the {k} (the corner itself is dark)" if dark else
                     f"{corners[k]:.2f} px near the {k} (the model maps no ray to the corner itself)")
         figures = ", ".join(figure(k) for k in uncovered)
         R.append(Reason("corners-uncovered", Severity.WARNING,
@@ -372,7 +388,8 @@ def _richness(calib: MonoCalibration, cam: CameraModel, umap: UncertaintyMap | N
     simple = _region_map(simpler.camera, None, options)
     if simple is None:
         return []
-    uncovered = uncovered_corners(pts, umap.graded_region, options.thresholds) if pts is not None else []
+    uncovered = (uncovered_corners(pts, umap.graded_region, options.thresholds, umap.image_circle)
+                 if pts is not None else [])
     return judge_richness(str(cam.model), simpler, rich=umap, simple=simple, rich_holdout_px=calib.holdout_rms_px,
                           uncovered=uncovered, th=options.thresholds)
 

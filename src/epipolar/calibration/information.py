@@ -216,7 +216,10 @@ class CalibrationInformation:
         size = self.camera.image_size
         x, y = cell_centres(size, cells)
         gx, gy = np.meshgrid(x, y)
-        J, ok = projection_jacobian(self.camera, np.column_stack([gx.ravel(), gy.ravel()]), distance_m=distance_m)
+        q = np.column_stack([gx.ravel(), gy.ravel()])
+        J, ok = projection_jacobian(self.camera, q, distance_m=distance_m)
+        if self.camera.image_circle is not None:  # the cells the lens lights, as the map's figures
+            ok &= self.camera.image_circle.contains(q)
         n_int = self.P.shape[0]
         J = J[ok]
         return MapJacobian(theta=J[:, :, :n_int] @ self.P, frame=J[:, :, n_int:], cells=np.flatnonzero(ok),

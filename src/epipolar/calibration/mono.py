@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from epipolar.calibration.grading import GradeOptions, grade_camera, judge_richness, uncovered_corners
+from epipolar.calibration.image_circle import image_circle_of
 from epipolar.calibration.mono_verdict import (
     corner_coverage,
     judge_camera,
@@ -567,7 +568,9 @@ def calibrate_camera(
     K_std[0, 0], K_std[1, 1], K_std[0, 2], K_std[1, 2] = std[:4]
     dist_std = std[4:]
 
-    camera = CameraModel(size, model, fit.K, fit.dist)
+    circle = options.image_circle if options.image_circle is not None else image_circle_of(
+        [d.thumbnail for d in usable], size)
+    camera = CameraModel(size, model, fit.K, fit.dist, image_circle=circle)
     if n_poses >= th.min_distinct_poses:
         # one view per board pose: its copies repeat the same corners, not independent ones
         first = np.unique(groups, return_index=True)[1]
@@ -633,7 +636,7 @@ def calibrate_camera(
                                                       std_method)
     say("comparing with the simpler lens model")
     simpler = _simpler(camera, umap, fit, objs, imgs, groups, size, options, holdout_rms, dist_std,
-                       uncovered_corners(pts, region, th))
+                       uncovered_corners(pts, region, th, camera.image_circle))
     reasons = judge_camera(camera, views, pts, all_res, rms, holdout_rms, K_std, tilts_arr, th, model, size,
                      n_images=len(detections), rejected=rejected, smooth=smooth, extra=extra, pose_groups=groups)
     calib = MonoCalibration(camera=camera, board=board, K_std=K_std, dist_std=dist_std, rms_px=rms,

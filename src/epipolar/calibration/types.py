@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from epipolar.calibration.uncertainty_types import UncertaintyMap, UseRegion, checked_use
-from epipolar.core.camera import CameraModel, LensModel
+from epipolar.core.camera import CameraModel, ImageCircle, LensModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
@@ -296,6 +296,9 @@ class CalibrationOptions:
     distance_m : float or None
         The working distance the projection uncertainty is judged at, metres (``--distance``);
         None: at infinity (the rotation part only, the largest for most uses).
+    image_circle : ImageCircle or None
+        The disc the lens lights, when known beforehand (a simulation's truth); None: measured
+        from the detections' thumbnails (a circular fisheye's dark outside), or none.
 
     Raises
     ------
@@ -315,9 +318,12 @@ class CalibrationOptions:
     thresholds: VerdictThresholds = field(default_factory=VerdictThresholds)
     use_region: UseRegion | None = None
     distance_m: float | None = None
+    image_circle: ImageCircle | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "distance_m", checked_use(self.use_region, self.distance_m))
+        if self.image_circle is not None and not isinstance(self.image_circle, ImageCircle):
+            raise InputError(f"image_circle: expected an ImageCircle or None, got {type(self.image_circle).__name__}")
         model = self.model if isinstance(self.model, LensModel) else LensModel.parse(self.model)
         object.__setattr__(self, "model", model)
         check_int(self.holdout_folds, "holdout_folds", low=2)

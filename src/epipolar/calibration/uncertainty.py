@@ -512,6 +512,9 @@ def uncertainty_map(camera: CameraLike, *, cells: tuple[int, int] = DEFAULT_CELL
     corners, centre = use.corners_px, use.centre_px.reshape(1, 2)
     queries = [image_cells, corners, centre] + ([] if use == whole else [region_cells])
     sig = projection_uncertainty(camera, np.vstack(queries), distance_m=distance_m)
+    circle = camera.image_circle
+    if circle is not None:  # the lens lights no pixel outside its image circle: nothing to judge there
+        sig = np.where(circle.contains(np.vstack(queries)), sig, np.nan)
     n_img = len(image_cells)
     grid = sig[:n_img].reshape(rows, cols)
     corner_sig = sig[n_img : n_img + 4]
@@ -527,22 +530,35 @@ def uncertainty_map(camera: CameraLike, *, cells: tuple[int, int] = DEFAULT_CELL
         med, p95 = float(np.median(finite)), float(np.percentile(finite, 95))
         k = int(np.nanargmax(candidates))
         worst, at = float(candidates[k]), where[k]
-    outside, outside_where = _outside(camera, use, (cols, rows))
+    outside, outside_where, dark = _outside(camera, use, (cols, rows))
     return UncertaintyMap(image_size=size, sigma_px=grid, distance_m=_distance(distance_m), median_px=med,
                           p95_px=p95, worst_px=worst, worst_at_px=at, centre_px=centre_sig,
                           region=None if use == whole else use, corner_sigma_px=corner_sig,
-                          outside_fraction=outside, outside_where=outside_where)
+                          outside_fraction=outside, outside_where=outside_where, image_circle=circle,
+                          dark_fraction=dark)
 
 
-def _outside(camera: CameraModel, region: UseRegion, cells: tuple[int, int]) -> tuple[float, str]:
-    """Share of ``region`` outside the model's field (a grid four times finer than ``cells``), and where, in words."""
+def _outside(camera: CameraModel, region: UseRegion, cells: tuple[int, int]) -> tuple[float, str, float]:
+    """Share of ``region`` outside the model's field (a grid four times finer than ``cells``), where, in words,
+    and the share of the region outside the lens's image circle (0 without one).
+
+    With an image circle, the share outside the field is of the part of the region the lens lights."""
     fx, fy = region.grid((4 * cells[0], 4 * cells[1]))
     gx, gy = np.meshgrid(fx, fy)
-    _, ok = unproject_in_field(camera, np.column_stack([gx.ravel(), gy.ravel()]))
+    samples = np.column_stack([gx.ravel(), gy.ravel()])
+    _, ok = unproject_in_field(camera, samples)
     _, corner_ok = unproject_in_field(camera, region.corners_px)
-    share = float(np.mean(~ok))
+    circle = camera.image_circle
+    lit = np.ones(len(samples), dtype=bool) if circle is None else circle.contains(samples)
+    corner_lit = np.ones(4, dtype=bool) if circle is None else circle.contains(region.corners_px)
+    dark = float(1.0 - np.mean(lit))
+    if not lit.any():
+        return 0.0, "", dark
+    ok |= ~lit  # dark pixels: no fault of the model
+    corner_ok |= ~corner_lit
+    share = float(np.sum(~ok) / np.sum(lit))
     if share == 0.0 and corner_ok.all():
-        return 0.0, ""
+        return 0.0, "", dark
     # where: the corner regions (a fifth of width and height), else the edges, else the middle
     u = (gx.ravel() - region.x0) / max(region.x1 - region.x0, 1e-9)
     v = (gy.ravel() - region.y0) / max(region.y1 - region.y0, 1e-9)
@@ -563,7 +579,7 @@ def _outside(camera: CameraModel, region: UseRegion, cells: tuple[int, int]) -> 
     if rest:
         text = (text + " and " if text else "") + "along the edges"
     # exact corners outside a grid that is all inside: the share is below one sample's
-    return (share if share > 0 else 0.5 / gx.size), text
+    return (share if share > 0 else 0.5 / gx.size), text, dark
 
 
 def board_frame_motion(calibration: MonoCalibration, cam_from_board_other: Sequence[Pose], *,

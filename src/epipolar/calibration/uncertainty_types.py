@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from epipolar.core.camera import ImageSize
+from epipolar.core.camera import ImageCircle, ImageSize
 from epipolar.core.checks import check_real
 from epipolar.core.errors import InputError
 
@@ -148,6 +148,11 @@ class UncertaintyMap:
         over, or its field ends), sampled on a grid four times finer than the cells.
     outside_where : str
         Where that share lies, in words ("the top-left and bottom-left corners"); empty when none.
+    image_circle : ImageCircle or None
+        The camera's image circle (a circular fisheye): cells and corners outside it are NaN
+        and in no figure, and ``outside_fraction`` is a share of the part of the region it lights.
+    dark_fraction : float
+        Share of the region outside the image circle (0 without one).
     """
 
     image_size: ImageSize
@@ -162,6 +167,8 @@ class UncertaintyMap:
     corner_sigma_px: np.ndarray = field(default_factory=lambda: np.full(4, np.nan), repr=False)
     outside_fraction: float = 0.0
     outside_where: str = ""
+    image_circle: ImageCircle | None = None
+    dark_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         s = np.asarray(self.sigma_px, dtype=np.float64)
@@ -170,6 +177,11 @@ class UncertaintyMap:
         object.__setattr__(self, "sigma_px", s)
         object.__setattr__(self, "worst_at_px", np.asarray(self.worst_at_px, dtype=np.float64).reshape(2))
         object.__setattr__(self, "corner_sigma_px", np.asarray(self.corner_sigma_px, dtype=np.float64).reshape(4))
+        if self.image_circle is not None and not isinstance(self.image_circle, ImageCircle):
+            raise InputError(f"UncertaintyMap.image_circle: expected an ImageCircle or None, got "
+                             f"{type(self.image_circle).__name__}")
+        if not 0.0 <= float(self.dark_fraction) <= 1.0:
+            raise InputError(f"UncertaintyMap.dark_fraction: expected a share from 0 to 1, got {self.dark_fraction!r}")
         if not 0.0 <= float(self.outside_fraction) <= 1.0:
             raise InputError(f"UncertaintyMap.outside_fraction: expected a share from 0 to 1, got "
                              f"{self.outside_fraction!r}")
@@ -202,10 +214,22 @@ class UncertaintyMap:
         """x of the columns' centres (cols,) and y of the rows' centres (rows,), pixels."""
         return cell_centres(self.image_size, self.cells)
 
+    def lit_cells(self) -> np.ndarray:
+        """(rows, cols) bool: the cells whose centre the lens lights (all of them without an image circle)."""
+        if self.image_circle is None:
+            return np.ones(self.sigma_px.shape, dtype=bool)
+        x, y = self.cell_centres_px()
+        gx, gy = np.meshgrid(x, y)
+        return self.image_circle.contains(np.column_stack([gx.ravel(), gy.ravel()])).reshape(self.sigma_px.shape)
+
     def fraction_below(self, limit_px: float) -> float:
-        """Share of the image (cells) whose uncertainty is at most ``limit_px`` (NaN cells count as above)."""
+        """Share of the image (cells) whose uncertainty is at most ``limit_px`` (NaN cells count as above;
+        with an image circle, a share of the cells it lights)."""
         s = self.sigma_px
-        return float(np.mean(np.where(np.isfinite(s), s <= limit_px, False)))
+        lit = self.lit_cells()
+        if not lit.any():
+            return 0.0
+        return float(np.mean(np.where(np.isfinite(s), s <= limit_px, False)[lit]))
 
 
 def checked_use(use_region: UseRegion | None, distance_m: float | None) -> float | None:

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose, as_points
 
-__all__ = ["CameraModel", "ImageSize", "LensModel", "ProjectionCovariance"]
+__all__ = ["CameraModel", "ImageCircle", "ImageSize", "LensModel", "ProjectionCovariance"]
 
 
 @dataclass(frozen=True, order=True)
@@ -151,6 +151,62 @@ class ProjectionCovariance:
 
 
 @dataclass(frozen=True)
+class ImageCircle:
+    """The disc of the sensor a lens lights: a circular fisheye leaves the rest of the image dark.
+
+    Measured from the images (:func:`epipolar.calibration.image_circle.image_circle_of`):
+    pixels outside it are dark in every view, so no scene and no board is ever seen there and
+    nothing about the lens model is judged there.
+
+    Attributes
+    ----------
+    centre_px : (2,) ndarray
+        Centre of the disc, pixels (it may lie off the principal point by a few pixels).
+    radius_px : float
+        Its radius, pixels; the disc may reach beyond the image edges.
+    """
+
+    centre_px: np.ndarray
+    radius_px: float
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.centre_px, dtype=np.float64).reshape(-1)
+        r = float(self.radius_px)
+        if c.shape != (2,) or not np.all(np.isfinite(c)) or not (np.isfinite(r) and r > 0):
+            raise InputError(f"ImageCircle: expected a centre (x, y) and a positive radius in pixels, got "
+                             f"{np.asarray(self.centre_px).tolist()!r} and {self.radius_px!r}")
+        c.setflags(write=False)
+        object.__setattr__(self, "centre_px", c)
+        object.__setattr__(self, "radius_px", r)
+
+    def __eq__(self, other: object) -> bool:
+        return (isinstance(other, ImageCircle) and bool(np.array_equal(self.centre_px, other.centre_px))
+                and self.radius_px == other.radius_px)
+
+    def __hash__(self) -> int:
+        return hash((float(self.centre_px[0]), float(self.centre_px[1]), self.radius_px))
+
+    def contains(self, pixels: ArrayLike) -> np.ndarray:
+        """(N,) bool: which of (N, 2) pixels lie in the disc."""
+        q = as_points(pixels, dim=2, name="pixels")
+        return np.asarray(np.hypot(q[:, 0] - self.centre_px[0], q[:, 1] - self.centre_px[1]) <= self.radius_px)
+
+    def nearest_inside(self, pixels: ArrayLike) -> np.ndarray:
+        """(N, 2): each pixel, or where it lies outside, the point of the disc's rim nearest it."""
+        q = as_points(pixels, dim=2, name="pixels")
+        d = q - self.centre_px
+        r = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+        return np.where((r > self.radius_px)[:, None], self.centre_px + d * (self.radius_px / r)[:, None], q)
+
+    def scaled(self, factor: float) -> ImageCircle:
+        """The same disc for images resized by ``factor`` (pixel-centre convention kept)."""
+        return ImageCircle((self.centre_px + 0.5) * factor - 0.5, self.radius_px * factor)
+
+    def text(self) -> str:
+        return f"centre ({self.centre_px[0]:.0f}, {self.centre_px[1]:.0f}) px, radius {self.radius_px:.0f} px"
+
+
+@dataclass(frozen=True)
 class CameraModel:
     """A calibrated camera: intrinsics, distortion and the image size they belong to.
 
@@ -167,6 +223,10 @@ class CameraModel:
         None for a camera typed in or imported. Not part of equality. It belongs to these
         intrinsics: ``scaled`` drops it, and a ``dataclasses.replace`` that changes ``K`` or
         ``dist`` should pass ``covariance=None`` too.
+    image_circle : ImageCircle or None
+        The disc the lens lights when it leaves part of the image dark (a circular fisheye),
+        measured from the calibration's images; None: the whole image is lit. Not part of
+        equality; ``scaled`` scales it.
     """
 
     image_size: ImageSize
@@ -174,6 +234,7 @@ class CameraModel:
     K: np.ndarray
     dist: np.ndarray
     covariance: ProjectionCovariance | None = field(default=None, compare=False, repr=False)
+    image_circle: ImageCircle | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         model = LensModel(self.model)
@@ -198,6 +259,9 @@ class CameraModel:
                                             or self.covariance.n_intrinsics != 4 + model.n_dist):
             raise InputError(f"CameraModel.covariance: expected a ProjectionCovariance of {4 + model.n_dist + 6} "
                              f"parameters for the {model} model")
+        if self.image_circle is not None and not isinstance(self.image_circle, ImageCircle):
+            raise InputError(f"CameraModel.image_circle: expected an ImageCircle or None, got "
+                             f"{type(self.image_circle).__name__}")
 
     # --- named parameters -------------------------------------------------------------
     @property
@@ -274,4 +338,5 @@ class CameraModel:
         K[:2, :2] *= factor
         K[:2, 2] = (K[:2, 2] + 0.5) * factor - 0.5
         size = ImageSize(round(self.image_size.width * factor), round(self.image_size.height * factor))
-        return CameraModel(size, self.model, K, self.dist.copy())
+        circle = None if self.image_circle is None else self.image_circle.scaled(factor)
+        return CameraModel(size, self.model, K, self.dist.copy(), image_circle=circle)

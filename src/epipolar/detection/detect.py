@@ -55,6 +55,7 @@ from epipolar.detection.types import (
     Detection,
     DetectionStatus,
     DetectOptions,
+    thumbnail_of,
 )
 from epipolar.sources.images import EXIF_ROTATION, ImageLike, ImageRead, read_image
 from epipolar.targets.board import Board, BoardKind
@@ -92,7 +93,7 @@ def detect_board(image: ImageLike, board: Board, *, options: DetectOptions = Det
         det = detect_charuco(gray, board, options)
     else:
         det = detect_circles(gray, board, options)
-    return det.replace(elapsed_s=time.perf_counter() - t0)
+    return det.replace(elapsed_s=time.perf_counter() - t0, thumbnail=thumbnail_of(gray))
 
 
 def detect_file(path: str, board: Board, options: DetectOptions) -> Detection:

@@ -3,20 +3,49 @@
 
 from __future__ import annotations
 
+import base64
+import binascii
 import enum
 import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from epipolar.core.camera import ImageSize
 
-__all__ = ["Detection", "DetectionStatus", "DetectOptions", "DETECTOR_VERSION"]
+__all__ = ["Detection", "DetectionStatus", "DetectOptions", "DETECTOR_VERSION", "THUMBNAIL_PX", "thumbnail_of"]
+
+#: The long side of a detection's thumbnail, pixels.
+THUMBNAIL_PX = 160
+
+
+def thumbnail_of(gray: np.ndarray) -> np.ndarray:
+    """The grey image shrunk to :data:`THUMBNAIL_PX` on its long side (areas averaged; smaller ones kept)."""
+    h, w = gray.shape[:2]
+    scale = THUMBNAIL_PX / max(h, w)
+    if scale >= 1:
+        return np.ascontiguousarray(gray, dtype=np.uint8)
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    return np.asarray(cv2.resize(gray, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+
+
+def _thumbnail_from(d: Any) -> np.ndarray | None:
+    """A cached thumbnail, or None when the entry has none or a damaged one (the cache is only a cache)."""
+    if not isinstance(d, dict) or not isinstance(d.get("png_b64"), str) or len(d["png_b64"]) > 4 * THUMBNAIL_PX ** 2:
+        return None
+    try:
+        img = cv2.imdecode(np.frombuffer(base64.b64decode(d["png_b64"], validate=True), np.uint8), cv2.IMREAD_GRAYSCALE)
+    except (binascii.Error, ValueError, cv2.error):
+        return None
+    if img is None or max(img.shape) > THUMBNAIL_PX or list(img.shape) != d.get("shape"):
+        return None
+    return np.asarray(img, dtype=np.uint8)
 
 
 #: Bump when detection results would change, so caches made by older code are not reused.
-DETECTOR_VERSION = 5
+DETECTOR_VERSION = 6  # 6: detections carry a thumbnail (the image circle)
 
 
 class DetectionStatus(enum.StrEnum):
@@ -99,6 +128,9 @@ class Detection:
     board_continues : bool
         Chessboards: the corners found are part of a larger chessboard (the board goes on
         beyond them); ``--board`` names a smaller board than the one in the image.
+    thumbnail : (h, w) uint8 ndarray or None
+        The grey image shrunk to at most :data:`THUMBNAIL_PX` on its long side (pixel areas
+        averaged): what the views' image circle is measured from. Not part of equality.
     """
 
     name: str
@@ -113,6 +145,7 @@ class Detection:
     sha1: str | None = None
     elapsed_s: float = 0.0
     board_continues: bool = False
+    thumbnail: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @property
     def found(self) -> bool:
@@ -126,6 +159,9 @@ class Detection:
             "detector": self.detector, "sharpness_px": self.sharpness_px,
             "exif_orientation": self.exif_orientation, "sha1": self.sha1, "elapsed_s": self.elapsed_s,
             "board_continues": self.board_continues,
+            "thumbnail": None if self.thumbnail is None else {
+                "shape": list(self.thumbnail.shape),
+                "png_b64": base64.b64encode(cv2.imencode(".png", self.thumbnail)[1].tobytes()).decode("ascii")},
         }
 
     @classmethod
@@ -136,7 +172,7 @@ class Detection:
             corners_px=np.asarray(d.get("corners_px") or np.zeros((0, 2)), dtype=np.float64).reshape(-1, 2),
             ids=np.asarray(d.get("ids") or [], dtype=int), detector=d.get("detector"), sharpness_px=d.get("sharpness_px"),
             exif_orientation=d.get("exif_orientation"), sha1=d.get("sha1"), elapsed_s=float(d.get("elapsed_s", 0.0)),
-            board_continues=bool(d.get("board_continues", False)),
+            board_continues=bool(d.get("board_continues", False)), thumbnail=_thumbnail_from(d.get("thumbnail")),
         )
 
     def replace(self, **changes: Any) -> Detection:

@@ -38,6 +38,7 @@ The rig file is :mod:`epipolar.io.rig_file`; foreign formats are :mod:`epipolar.
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import replace
 from pathlib import Path
@@ -49,7 +50,7 @@ from numpy.typing import ArrayLike
 from epipolar.calibration.setups import CameraLike, CameraSetup, camera_setup
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.calibration.uncertainty import covariance_of, uncertainty_map
-from epipolar.core.camera import CameraModel, ImageSize, LensModel
+from epipolar.core.camera import CameraModel, ImageCircle, ImageSize, LensModel
 from epipolar.core.checks import describe_value
 from epipolar.core.errors import CalibrationError, EpipolarError, FileFormatError, InputError
 from epipolar.core.files import PathLike, atomic_write_text
@@ -70,6 +71,7 @@ from epipolar.io.fields import (
     field_enum,
     field_integer,
     field_number,
+    field_object,
     field_string,
     jsonable,
     now_utc,
@@ -165,6 +167,8 @@ def camera_to_dict(obj: CameraLike) -> dict[str, Any]:
     }
     if camera.covariance is not None:
         data[COVARIANCE_FIELD] = covariance_to_dict(camera.covariance, camera.model)
+    if camera.image_circle is not None:
+        data[CIRCLE_FIELD] = {"centre_px": camera.image_circle.centre_px, "radius_px": camera.image_circle.radius_px}
     if calibration is not None and calibration.uncertainty is not None:
         data[MAP_FIELD] = map_to_dict(calibration.uncertainty)
     if calibration is not None:
@@ -259,7 +263,24 @@ def camera_from_dict(data: Any, *, where: str) -> CameraModel:
         raise bad_field(where, "dist_names", f"{describe_value(data['dist_names'])} does not match the {model} model's "
                    f"{list(model.dist_names)!r}")
     cov = covariance_from_dict(data[COVARIANCE_FIELD], model, where) if data.get(COVARIANCE_FIELD) is not None else None
-    return CameraModel(ImageSize(w, h), model, K, dist, covariance=cov)
+    circle = _circle_from(data[CIRCLE_FIELD], where) if data.get(CIRCLE_FIELD) is not None else None
+    return CameraModel(ImageSize(w, h), model, K, dist, covariance=cov, image_circle=circle)
+
+
+#: The disc a circular fisheye lights (``CameraModel.image_circle``); absent: the whole image.
+CIRCLE_FIELD = "image_circle"
+
+
+def _circle_from(value: Any, where: str) -> ImageCircle:
+    block = field_object(value, CIRCLE_FIELD, where, "the lens's image circle")
+    centre = field_array(require_field(block, "centre_px", where, f"{CIRCLE_FIELD}."), f"{CIRCLE_FIELD}.centre_px",
+                         where, shape=(2,))
+    radius = field_number(require_field(block, "radius_px", where, f"{CIRCLE_FIELD}."), f"{CIRCLE_FIELD}.radius_px",
+                          where)
+    if not (math.isfinite(radius) and radius > 0) or not np.all(np.isfinite(centre)):
+        raise bad_field(where, CIRCLE_FIELD, f"expected a finite centre and a positive radius in pixels, got "
+                        f"centre {centre.tolist()} and radius {radius!r}")
+    return ImageCircle(centre, radius)
 
 
 def has_calibration_record(data: Any) -> bool:
@@ -396,7 +417,8 @@ def calibration_from_dict(data: Any, *, where: str) -> MonoCalibration:
     views = require_field(data, "views", where)
     if not isinstance(views, list):
         raise bad_field(where, "views", f"expected a list, got {describe_value(views)}")
-    umap = map_from_dict(data[MAP_FIELD], camera.image_size, where) if data.get(MAP_FIELD) is not None else None
+    umap = (replace(map_from_dict(data[MAP_FIELD], camera.image_size, where), image_circle=camera.image_circle)
+            if data.get(MAP_FIELD) is not None else None)
     calibration = MonoCalibration(
         camera=camera,
         board=_target(data, where),

@@ -99,6 +99,7 @@ def map_to_dict(umap: UncertaintyMap) -> dict[str, Any]:
         "corner_sigma_px": umap.corner_sigma_px,
         "outside_fraction": umap.outside_fraction,
         "outside_where": umap.outside_where,
+        **({"dark_fraction": umap.dark_fraction} if umap.image_circle is not None else {}),
     }
 
 
@@ -144,7 +145,10 @@ def map_from_dict(value: Any, size: ImageSize, where: str, field: str = MAP_FIEL
     outside_where = block.get("outside_where", "")
     if not isinstance(outside_where, str) or len(outside_where) > 200:
         raise bad_field(where, f"{field}.outside_where", "expected a short text")
+    dark = field_number(block.get("dark_fraction", 0.0), f"{field}.dark_fraction", where)
+    if not 0.0 <= dark <= 1.0:
+        raise bad_field(where, f"{field}.dark_fraction", f"expected a share from 0 to 1, got {dark!r}")
     return UncertaintyMap(image_size=size, sigma_px=sigma, distance_m=distance, median_px=number("median_px"),
                           p95_px=number("p95_px"), worst_px=number("worst_px"), worst_at_px=at,
                           centre_px=number("centre_px"), region=region, corner_sigma_px=corners,
-                          outside_fraction=outside, outside_where=outside_where)
+                          outside_fraction=outside, outside_where=outside_where, dark_fraction=dark)

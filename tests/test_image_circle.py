@@ -1,0 +1,185 @@
+"""The image circle of a circular fisheye: measured from the views, left out of the grade, kept in the file."""
+
+from __future__ import annotations
+
+import glob
+import json
+import math
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import camera, data_dir, poses, truth_detections
+from epipolar.calibration.image_circle import image_circle_of
+from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.types import CalibrationOptions
+from epipolar.calibration.uncertainty import uncertainty_map
+from epipolar.core.camera import ImageCircle, ImageSize
+from epipolar.core.errors import FileFormatError, InputError
+from epipolar.detection.types import THUMBNAIL_PX, Detection, DetectionStatus, thumbnail_of
+from epipolar.io.camera_file import camera_from_dict, camera_to_dict, load_calibration, save_camera
+from epipolar.targets.board import parse_board
+
+SIZE = ImageSize(960, 600)
+
+
+def disc_views(n: int, centre: tuple[float, float], radius: float, rng: np.random.Generator, *, black: int = 9,
+               size: ImageSize = SIZE) -> list[np.ndarray]:
+    """``n`` grey views of a textured scene seen through a disc, the rest of the sensor at ``black``."""
+    h, w = size.height, size.width
+    yy, xx = np.mgrid[0:h, 0:w]
+    inside = np.hypot(xx - centre[0], yy - centre[1]) <= radius
+    views = []
+    for _ in range(n):
+        scene = cv2.GaussianBlur(rng.uniform(60, 250, (h, w)).astype(np.float32), (0, 0), 4)
+        img = np.where(inside, scene, black + rng.normal(0, 1.0, (h, w))).clip(0, 255).astype(np.uint8)
+        views.append(img)
+    return views
+
+
+def test_a_disc_is_found_where_every_view_is_dark_outside_it(rng):
+    views = disc_views(6, (470.0, 305.0), 380.0, rng)
+    circle = image_circle_of([thumbnail_of(v) for v in views], SIZE)
+    assert circle is not None
+    assert np.hypot(*(circle.centre_px - [470.0, 305.0])) < 8.0  # a thumbnail pixel is 6 image pixels
+    assert abs(circle.radius_px - 380.0) < 8.0
+
+
+def test_a_lit_image_and_dark_corners_that_are_no_rim_have_no_circle(rng):
+    h, w = SIZE.height, SIZE.width
+    lit = [cv2.GaussianBlur(rng.uniform(60, 250, (h, w)).astype(np.float32), (0, 0), 4).astype(np.uint8)
+           for _ in range(5)]
+    assert image_circle_of([thumbnail_of(v) for v in lit], SIZE) is None
+    # strong vignetting: the corners fall off smoothly to near black, no sharp rim
+    yy, xx = np.mgrid[0:h, 0:w]
+    fall = np.clip(1.0 - (np.hypot(xx - w / 2, yy - h / 2) / (0.62 * math.hypot(w, h))) ** 4, 0.0, 1.0)
+    vignetted = [(v * fall).astype(np.uint8) for v in lit]
+    assert image_circle_of([thumbnail_of(v) for v in vignetted], SIZE) is None
+    # one dark wall in every view inside an otherwise lit image
+    walled = [v.copy() for v in lit]
+    for v in walled:
+        v[:, :200] = 8
+    assert image_circle_of([thumbnail_of(v) for v in walled], SIZE) is None
+
+
+def test_no_thumbnails_or_odd_ones_give_no_circle():
+    assert image_circle_of([], SIZE) is None
+    assert image_circle_of([None, None], SIZE) is None
+    assert image_circle_of([np.zeros((4, 4), np.uint8)], SIZE) is None
+    assert image_circle_of([np.zeros((100, 160), np.uint8)] * 3, SIZE) is None  # all black: no contrast
+
+
+def test_the_image_circle_value_refuses_nonsense():
+    with pytest.raises(InputError):
+        ImageCircle(np.array([1.0, 2.0]), -3.0)
+    with pytest.raises(InputError):
+        ImageCircle(np.array([np.nan, 2.0]), 3.0)
+    c = ImageCircle(np.array([10.0, 20.0]), 5.0)
+    assert c.contains([[10, 24], [10, 26]]).tolist() == [True, False]
+    assert np.allclose(c.nearest_inside([[10, 40]]), [[10, 25]])
+    assert c.scaled(2.0).radius_px == 10.0
+
+
+def _fisheye_with_disc(radius: float) -> tuple:
+    cam = camera("fisheye", SIZE)
+    return replace(cam, image_circle=ImageCircle(np.array([cam.cx, cam.cy]), radius)), cam
+
+
+def test_the_map_leaves_the_dark_out_of_its_figures_and_of_the_share_outside_the_field(rng):
+    board = parse_board("chessboard:9x6:30mm")
+    cam = camera("fisheye", SIZE)
+    dets = truth_detections(cam, board, poses("fisheye", "chessboard:9x6:30mm", 20, 3, SIZE), rng, 0.1)
+    calib = calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye", holdout_folds=3))
+    radius = 0.45 * SIZE.width
+    lit_cam = replace(calib.camera, image_circle=ImageCircle(np.array([calib.camera.cx, calib.camera.cy]), radius))
+    plain, dark = uncertainty_map(calib.camera), uncertainty_map(lit_cam)
+    assert plain.dark_fraction == 0.0 and dark.dark_fraction > 0.1
+    lit = dark.lit_cells()
+    assert not np.any(np.isfinite(dark.sigma_px[~lit]))  # nothing judged in the dark
+    assert np.allclose(dark.sigma_px[lit], plain.sigma_px[lit], equal_nan=True)
+    assert dark.outside_fraction <= plain.outside_fraction
+    assert dark.worst_px <= plain.worst_px
+    # the target's share is of the cells the lens lights
+    limit = float(np.nanmax(dark.sigma_px))
+    assert dark.fraction_below(limit) == 1.0
+    assert plain.fraction_below(limit) < 1.0
+
+
+def test_calibrate_takes_the_circle_given_and_the_grade_says_so(rng):
+    board = parse_board("chessboard:9x6:30mm")
+    cam = camera("fisheye", SIZE)
+    dets = truth_detections(cam, board, poses("fisheye", "chessboard:9x6:30mm", 20, 3, SIZE), rng, 0.1)
+    circle = ImageCircle(np.array([cam.cx, cam.cy]), 0.45 * SIZE.width)
+    calib = calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye", holdout_folds=3,
+                                                                     image_circle=circle))
+    assert calib.camera.image_circle == circle
+    notes = [r for r in calib.reasons if r.code == "image-circle"]
+    assert len(notes) == 1 and "dark in every view" in notes[0].message
+    assert calib.uncertainty is not None and calib.uncertainty.image_circle == circle
+
+
+def test_calibrate_measures_the_circle_from_the_detections_thumbnails(rng):
+    board = parse_board("chessboard:9x6:30mm")
+    cam = camera("fisheye", SIZE)
+    dets = truth_detections(cam, board, poses("fisheye", "chessboard:9x6:30mm", 12, 3, SIZE), rng, 0.1)
+    views = disc_views(len(dets), (cam.cx, cam.cy), 0.45 * SIZE.width, rng)
+    dets = [d.replace(thumbnail=thumbnail_of(v)) for d, v in zip(dets, views)]
+    calib = calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye", holdout_folds=3))
+    c = calib.camera.image_circle
+    assert c is not None and abs(c.radius_px - 0.45 * SIZE.width) < 8
+
+
+def test_the_circle_goes_into_the_camera_file_and_comes_back(tmp_path, rng):
+    lit, _ = _fisheye_with_disc(400.0)
+    back = camera_from_dict(json.loads(json.dumps(camera_to_dict(lit), default=float)), where="t")
+    assert back.image_circle == lit.image_circle
+    board = parse_board("chessboard:9x6:30mm")
+    cam = camera("fisheye", SIZE)
+    dets = truth_detections(cam, board, poses("fisheye", "chessboard:9x6:30mm", 12, 3, SIZE), rng, 0.1)
+    circle = ImageCircle(np.array([cam.cx, cam.cy]), 0.45 * SIZE.width)
+    calib = calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye", holdout_folds=3,
+                                                                     image_circle=circle))
+    path = save_camera(tmp_path / "fisheye.json", calib)
+    again = load_calibration(path)
+    assert again.camera.image_circle == circle
+    assert again.uncertainty is not None and again.uncertainty.image_circle == circle
+    assert again.uncertainty.dark_fraction == pytest.approx(calib.uncertainty.dark_fraction)
+
+
+@pytest.mark.parametrize("value", [{"centre_px": [1, 2]}, {"centre_px": [1, 2], "radius_px": -1},
+                                   {"centre_px": [1], "radius_px": 5}, "disc", {"centre_px": [1e400, 2], "radius_px": 3}])
+def test_a_damaged_circle_in_a_camera_file_is_refused_by_name(value):
+    data = json.loads(json.dumps(camera_to_dict(camera("fisheye", SIZE)), default=float))
+    data["image_circle"] = value
+    with pytest.raises(FileFormatError, match="image_circle"):
+        camera_from_dict(data, where="cam.json")
+
+
+def test_a_detection_keeps_its_thumbnail_through_the_cache_and_a_damaged_one_is_dropped():
+    img = np.tile(np.arange(0, 250, 0.25, dtype=np.float32)[:960], (600, 1)).astype(np.uint8)
+    thumb = thumbnail_of(img)
+    assert max(thumb.shape) == THUMBNAIL_PX
+    det = Detection(name="a.png", status=DetectionStatus.NO_BOARD, image_size=SIZE, thumbnail=thumb)
+    back = Detection.from_dict(json.loads(json.dumps(det.to_dict())))
+    assert back.thumbnail is not None and np.array_equal(back.thumbnail, thumb)
+    for bad in ({"shape": [100, 160], "png_b64": "!!!"}, {"shape": [1, 1], "png_b64": det.to_dict()["thumbnail"]["png_b64"]},
+                {"png_b64": "A" * 10**6}, "x"):
+        rec = det.to_dict()
+        rec["thumbnail"] = bad
+        assert Detection.from_dict(rec).thumbnail is None
+
+
+def test_the_fisheye_sets_disc_is_found_and_the_other_real_sets_have_none():
+    folder = data_dir("fisheye_stereo_sourishg")
+    thumbs = [thumbnail_of(cv2.imread(f, cv2.IMREAD_GRAYSCALE)) for f in sorted(glob.glob(str(folder / "left*.jpg")))]
+    circle = image_circle_of(thumbs, SIZE)
+    assert circle is not None
+    # the lens's rim, about the principal point cv2.fisheye finds (471, 306): SOURCES.md
+    assert np.hypot(*(circle.centre_px - [471.4, 305.8])) < 15
+    assert 360 < circle.radius_px < 410
+    sample = data_dir("opencv_stereo_sample")
+    files = sorted(glob.glob(str(sample / "*.jpg")))
+    thumbs = [thumbnail_of(cv2.imread(f, cv2.IMREAD_GRAYSCALE)) for f in files]
+    assert image_circle_of(thumbs, ImageSize(640, 480)) is None
