@@ -183,3 +183,38 @@ def test_the_fisheye_sets_disc_is_found_and_the_other_real_sets_have_none():
     files = sorted(glob.glob(str(sample / "*.jpg")))
     thumbs = [thumbnail_of(cv2.imread(f, cv2.IMREAD_GRAYSCALE)) for f in files]
     assert image_circle_of(thumbs, ImageSize(640, 480)) is None
+
+
+def test_a_session_does_not_stop_while_its_verdict_asks_for_more_views():
+    from epipolar.calibration.capture_rules import Target, may_stop
+    from epipolar.core.quality import Reason, Severity, Verdict
+
+    target = Target.parse("0.3px@95%")
+    few = Reason("few-views", Severity.WARNING, "only 5 views were usable")
+    rig_few = Reason("left-few-views", Severity.WARNING, "left camera: only 5 views were usable")
+    other = Reason("tilt-low", Severity.WARNING, "tilt")
+    assert may_stop(0.2, target, Verdict.USABLE, [other])
+    assert not may_stop(0.2, target, Verdict.USABLE, [few])
+    assert not may_stop(0.2, target, Verdict.USABLE, [rig_few])
+    assert not may_stop(0.2, target, Verdict.POOR, [other])
+    assert not may_stop(0.4, target, Verdict.GOOD, [])
+
+
+def test_the_simulated_fisheye_lights_the_disc_its_truth_maps_rays_to():
+    from epipolar.apps.capture_sim import lit_disc
+    from epipolar.calibration.lens_field import unproject_in_field
+    from epipolar.core.camera import CameraModel
+
+    assert lit_disc(camera("standard", SIZE)) is None
+    assert lit_disc(camera("fisheye", SIZE)) is None  # the demo fisheye maps rays to the whole image
+    # the fisheye set's lens as cv2.fisheye fits it (SOURCES.md): its polynomial folds at 90.8°, 338 px out
+    K = np.array([[227.4, 0, 471.4], [0, 226.6, 305.8], [0, 0, 1]])
+    folding = CameraModel(SIZE, "fisheye", K, np.array([0.0254, -0.0255, 0.0223, -0.0080]))
+    disc = lit_disc(folding)
+    assert disc is not None and 330 < disc.radius_px < 340
+    _, ok = unproject_in_field(folding, disc.centre_px + np.array([[0.0, disc.radius_px - 3.0], [disc.radius_px - 3, 0]]))
+    assert ok.all()
+    _, ok = unproject_in_field(folding, disc.centre_px + np.array([[disc.radius_px + 3, 0.0]]))
+    assert not ok.any()
+    smaller = replace(folding, image_circle=ImageCircle(disc.centre_px, 300.0))
+    assert lit_disc(smaller).radius_px == 300.0

@@ -43,7 +43,7 @@ from epipolar.calibration.capture_guide import (
     quick_solve,
 )
 from epipolar.calibration.capture_poses import SPAN_FAR, SPAN_NEAR, in_view, outline_px, place_board, sheet_outline
-from epipolar.calibration.capture_rules import KeepRule, Target, novelty, view_features
+from epipolar.calibration.capture_rules import KeepRule, Target, may_stop, novelty, view_features
 from epipolar.calibration.lens_field import field_limit
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.rig_information import RigSolve, quick_rig_solve, triangulated_depth_m
@@ -262,6 +262,8 @@ def actual_projection_error(calibration: MonoCalibration, truth: CameraModel, tr
     with np.errstate(invalid="ignore"):
         seen = np.all(np.isfinite(rays), axis=1) & (rays[:, 2] > 1e-6)
         seen &= np.linalg.norm(truth.project(np.where(seen[:, None], rays, 1.0)) - q, axis=1) <= 0.01
+        if calibration.camera.image_circle is not None:  # the cells its map judges: those the lens lights
+            seen &= calibration.camera.image_circle.contains(q)
         back = calibration.camera.project(np.where(seen[:, None], rays, 1.0) @ motion.R.T)
     err = np.where(seen, np.linalg.norm(back - q, axis=1), np.nan)
     return err.reshape(gy.shape)
@@ -352,7 +354,7 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
             try:
                 full = calibrate_camera(dets, board, options=calib_opts)
                 figure = target.measure(full)
-                met = figure <= target.limit and full.verdict.value != "poor"
+                met = may_stop(figure, target, full.verdict, full.reasons)
             except CalibrationError:
                 pass
         history.append((frames, len(dets), figure))
@@ -375,7 +377,7 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
         seen = np.isfinite(final.uncertainty.sigma_px) & np.isfinite(err)
         predicted = float(np.max(final.uncertainty.sigma_px[seen])) if seen.any() else math.nan
         actual = float(np.max(err[seen])) if seen.any() else math.nan
-    return SimulationResult(len(dets), frames, figure <= target.limit and final.verdict.value != "poor", figure,
+    return SimulationResult(len(dets), frames, may_stop(figure, target, final.verdict, final.reasons), figure,
                             final, predicted, actual, tuple(history))
 
 
@@ -518,7 +520,7 @@ def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationO
             try:
                 full = calibrate_stereo(lefts, rights, board, options=stereo_opts)
                 figure = _depth_row(full, range_m)
-                met = figure <= target.limit and full.verdict.value != "poor"
+                met = may_stop(figure, target, full.verdict, full.reasons)
             except (CalibrationError, InputError):
                 pass
         history.append((frames, len(lefts), figure))
@@ -540,7 +542,7 @@ def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationO
     qr = truth.right.project(rl_true.apply(point[None]))
     r = final.rig
     actual = abs(float(triangulated_depth_m(r.left, r.right, r.right_from_left, ql, qr)[0]) - range_m)
-    return RigSimulationResult(len(lefts), frames, figure <= target.limit and final.verdict.value != "poor", figure,
+    return RigSimulationResult(len(lefts), frames, may_stop(figure, target, final.verdict, final.reasons), figure,
                                final, figure, actual, tuple(history))
 
 

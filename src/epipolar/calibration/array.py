@@ -180,7 +180,8 @@ def solve_opencv_multiview(names: Sequence[str], ref: str, cams: Mapping[str, Ca
     out_c, out_p = {}, {}
     for k, n in enumerate(order):
         dist = np.asarray(dists[k], np.float64).ravel()[:cams[n].model.n_dist]
-        out_c[n] = CameraModel(cams[n].image_size, cams[n].model, np.asarray(Ks[k], np.float64), dist)
+        out_c[n] = CameraModel(cams[n].image_size, cams[n].model, np.asarray(Ks[k], np.float64), dist,
+                               image_circle=cams[n].image_circle)
         out_p[n] = Pose.from_rvec_tvec(np.asarray(Rs[k], np.float64).ravel(), np.asarray(Ts[k], np.float64).ravel())
     return out_c, out_p
 

@@ -55,6 +55,7 @@ from epipolar.calibration.capture_rules import (
     blur_reason,
     board_motion,
     coverage_of,
+    may_stop,
     novelty,
     view_features,
 )
@@ -593,7 +594,7 @@ class Capture:
             unc, unit, done = None, "px", False
             if self.rig_mode and self._rig is not None and target is not None:
                 unc, unit = depth_figure(self._rig, target), "m"
-                done = unc <= target.limit and self._rig.verdict.value != "poor" \
+                done = may_stop(unc, target, self._rig.verdict, self._rig.reasons) \
                     and self._calib_generation == self._generation
             elif calib is not None:
                 t = target or Target(std_px=1.0)
@@ -601,7 +602,7 @@ class Capture:
                 unit = t.unit
                 # the latest finished result decides (views kept since only add to it), unless a
                 # view it used was dropped since
-                done = target is not None and unc <= target.limit and calib.verdict.value != "poor" \
+                done = target is not None and may_stop(unc, target, calib.verdict, calib.reasons) \
                     and self._calib_generation == self._generation
             sug = None
             s = self.suggestion

@@ -359,7 +359,7 @@ def quick_solve(detections: Sequence[Detection], board: Board, start: CameraMode
     if not (math.isfinite(rms) and np.all(np.isfinite(K)) and np.all(np.isfinite(D)) and K[0, 0] > 0 and K[1, 1] > 0
             and abs(math.log(K[0, 0] / start.K[0, 0])) < 0.7):
         raise CalibrationError("the running solve diverged from its start")
-    camera = CameraModel(size, start.model, K, D)
+    camera = CameraModel(size, start.model, K, D, image_circle=start.image_circle)
     poses = tuple(Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs))
     free = _free(_with_model(options, start.model))
     ssr = sum(float(np.sum((i - camera.project(p.apply(o))) ** 2)) for o, i, p in zip(objs, imgs, poses))

@@ -17,13 +17,14 @@ from epipolar.calibration.types import MonoCalibration
 from epipolar.core.camera import ImageSize
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
+from epipolar.core.quality import Reason, Verdict
 from epipolar.core.units import parse_length
 from epipolar.detection.types import Detection
 from epipolar.targets.board import Board
 
 __all__ = [
     "advice", "blur_reason", "board_motion", "Coverage", "coverage_of", "FrameOutcome", "GRID_CELLS", "KeepRule",
-    "novelty", "Target", "view_features", "ViewFeatures",
+    "may_stop", "novelty", "Target", "view_features", "ViewFeatures",
 ]
 
 
@@ -477,3 +478,11 @@ def advice(features: Sequence[ViewFeatures]) -> str:
     if max(f.skew for f in features) < 0.5:
         return "tilt the board more (about 40°), at any place"
     return "coverage is complete: keep holding still views anywhere until the target is met"
+
+
+def may_stop(figure: float, target: Target, verdict: Verdict, reasons: Sequence[Reason]) -> bool:
+    """Whether a session has what it came for: the target's figure met, by a calibration whose own verdict is
+    not poor and does not ask for more views (``few-views``, for a rig ``left-few-views`` and the like): a
+    figure met on four views of a fisheye is met on a solve that says its intrinsics cannot be trusted yet."""
+    return (figure <= target.limit and verdict is not Verdict.POOR
+            and not any(r.code == "few-views" or r.code.endswith("-few-views") for r in reasons))

@@ -225,17 +225,17 @@ def judge_region(umap: UncertaintyMap | None, points_px: np.ndarray | None, th: 
                         "of the image the views cover (--use-region)"))
     limit = max(th.projection_warn_px, th.projection_corner_ratio * centre)
     corners = corner_figures(umap, th)
+    dark_corner = [False] * 4 if circle is None else list(~circle.contains(use.corners_px))
     if uncovered:
-        dark_corner = ([False] * 4 if circle is None else list(~circle.contains(use.corners_px)))
 
         def figure(k: str) -> str:
             dark = dark_corner[CORNER_NAMES.index(k)]
+            at = f"the rim of the lens's image circle nearest the {k}" if dark else f"the {k}"
             if not math.isfinite(corners[k]):
-                return f"no ray near the {k}, inside the lens's image circle" if dark else f"no ray at the {k}"
+                return f"no ray at {at}"
             exact = math.isfinite(umap.corner_sigma_px[CORNER_NAMES.index(k)])
-            return (f"{corners[k]:.2f} px at the {k}" if exact else
-                    f"{corners[k]:.2f} px near the {k} (the corner itself is dark)" if dark else
-                    f"{corners[k]:.2f} px near the {k} (the model maps no ray to the corner itself)")
+            return (f"{corners[k]:.2f} px at {at}" if exact else
+                    f"{corners[k]:.2f} px near {at} (the model maps no ray to the {'rim' if dark else 'corner'} itself)")
         figures = ", ".join(figure(k) for k in uncovered)
         R.append(Reason("corners-uncovered", Severity.WARNING,
                         f"no board corners reached the {_names(uncovered)} of the "
@@ -249,7 +249,9 @@ def judge_region(umap: UncertaintyMap | None, points_px: np.ndarray | None, th: 
         worst = max(above, key=lambda k: above[k])
         others = [k for k in above if k != worst]
         R.append(Reason("projection-uncertain", Severity.WARNING,
-                        f"the projection is uncertain by {above[worst]:.2f} px at the {worst} corner{on}"
+                        f"the projection is uncertain by {above[worst]:.2f} px at the "
+                        + (f"rim of the lens's image circle nearest the {worst} corner{on}"
+                           if dark_corner[CORNER_NAMES.index(worst)] else f"{worst} corner{on}")
                         + (f" (and above {limit:.2f} px at the {', '.join(others)})" if others else "")
                         + f" ({centre:.2f} px at the centre): add views with the board there"))
     elif not uncovered and umap.worst_px > limit and "corner" not in umap.worst_where:

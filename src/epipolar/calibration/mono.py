@@ -684,7 +684,7 @@ def _simpler(camera: CameraModel, umap: UncertaintyMap | None, fit: _Fit, objs: 
     for init in (_Fit(fit.K, dist0, fit.poses, fit.rms_px), None):  # from this solution, else OpenCV's own start
         try:
             trial = _solve(simpler, objs, imgs, size, simple_opts, init=init)
-            trial_cam = CameraModel(size, simpler, trial.K, trial.dist)
+            trial_cam = CameraModel(size, simpler, trial.K, trial.dist, image_circle=camera.image_circle)
         except (CalibrationError, InputError):
             continue
         fits.append((trial, trial_cam))

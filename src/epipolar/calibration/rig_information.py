@@ -211,8 +211,10 @@ def quick_rig_solve(left: Sequence[Detection], right: Sequence[Detection], board
     if not ok or abs(math.log(K1[0, 0] / start_left.K[0, 0])) > 0.7:
         raise CalibrationError("the running rig solve diverged from its start")
     n_l, n_r = start_left.model.n_dist, start_right.model.n_dist
-    lcam = CameraModel(start_left.image_size, start_left.model, K1, np.asarray(D1).reshape(-1)[:n_l])
-    rcam = CameraModel(start_right.image_size, start_right.model, K2, np.asarray(D2).reshape(-1)[:n_r])
+    lcam = CameraModel(start_left.image_size, start_left.model, K1, np.asarray(D1).reshape(-1)[:n_l],
+                       image_circle=start_left.image_circle)
+    rcam = CameraModel(start_right.image_size, start_right.model, K2, np.asarray(D2).reshape(-1)[:n_r],
+                       image_circle=start_right.image_circle)
     rl = Pose(np.asarray(R, dtype=np.float64), np.asarray(T, dtype=np.float64).reshape(3))
     poses = tuple(Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs))
     ssr, n_obs = 0.0, 0

@@ -44,7 +44,7 @@ def intrinsics_vector(camera: CameraModel) -> np.ndarray:
 
 def camera_from_vector(template: CameraModel, intr: np.ndarray) -> CameraModel:
     K = np.array([[intr[0], 0.0, intr[2]], [0.0, intr[1], intr[3]], [0.0, 0.0, 1.0]])
-    return CameraModel(template.image_size, template.model, K, intr[4:].copy())
+    return CameraModel(template.image_size, template.model, K, intr[4:].copy(), image_circle=template.image_circle)
 
 
 def pose_vector(pose: Pose) -> np.ndarray:

@@ -107,8 +107,8 @@ def solve_stereo(pairs: StereoPairs, left: CameraModel, right: CameraModel, mode
         raise CalibrationError(f"OpenCV's stereo calibration failed: {exc.err}") from None
     _, K1, D1, K2, D2, R, T, _, _, rvecs, tvecs, _ = out
     n = left.model.n_dist
-    cam_l = CameraModel(left.image_size, model, K1, np.asarray(D1).ravel()[:n])
-    cam_r = CameraModel(right.image_size, model, K2, np.asarray(D2).ravel()[:n])
+    cam_l = CameraModel(left.image_size, model, K1, np.asarray(D1).ravel()[:n], image_circle=left.image_circle)
+    cam_r = CameraModel(right.image_size, model, K2, np.asarray(D2).ravel()[:n], image_circle=right.image_circle)
     return StereoSolve(cam_l, cam_r, Pose(R, T), [Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs)])
 
 

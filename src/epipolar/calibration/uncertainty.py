@@ -38,7 +38,7 @@ from epipolar.calibration.uncertainty_types import (
     UseRegion,
     cell_centres,
 )
-from epipolar.core.camera import CameraModel, LensModel, ProjectionCovariance
+from epipolar.core.camera import CameraModel, ImageCircle, LensModel, ProjectionCovariance
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, as_points
@@ -510,9 +510,11 @@ def uncertainty_map(camera: CameraLike, *, cells: tuple[int, int] = DEFAULT_CELL
         mx, my = np.meshgrid(rx, ry)
         region_cells = np.column_stack([mx.ravel(), my.ravel()])
     corners, centre = use.corners_px, use.centre_px.reshape(1, 2)
+    circle = camera.image_circle
+    if circle is not None:  # a corner in the dark stands for the point of the lit disc nearest it
+        corners = ImageCircle(circle.centre_px, max(circle.radius_px - 0.5, 0.5)).nearest_inside(corners)
     queries = [image_cells, corners, centre] + ([] if use == whole else [region_cells])
     sig = projection_uncertainty(camera, np.vstack(queries), distance_m=distance_m)
-    circle = camera.image_circle
     if circle is not None:  # the lens lights no pixel outside its image circle: nothing to judge there
         sig = np.where(circle.contains(np.vstack(queries)), sig, np.nan)
     n_img = len(image_cells)
