@@ -234,6 +234,13 @@ def test_cli_capture_then_calibrate_session(sweep, tmp_path, capsys):
     code = main(["calibrate", "--board", BOARD.spec, "-o", str(tmp_path / "c.json"), "--no-cache", str(out)])
     assert code == 0 and (tmp_path / "c.json").is_file()
     assert main(["capture", "--board", BOARD.spec, str(sweep.path)]) == 2
+    # a projection target at a distance: the written camera is graded there, as `calibrate --distance` grades
+    from epipolar.calibration.capture_rules import Target
+    from epipolar.cli.capture import calibrate_session
+
+    _, calib = calibrate_session(Session.open(out), target=Target.parse("1px@90%", distance_m=1.5))
+    assert calib.uncertainty is not None and calib.uncertainty.distance_m == 1.5
+    assert load_camera(out / "camera.json").image_size == sweep.camera.image_size
 
 
 # --- stereo capture, end to end -------------------------------------------------------------

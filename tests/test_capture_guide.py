@@ -284,6 +284,13 @@ def test_simulated_capture_meets_a_loose_target_and_checks_itself(camera):
     assert unguided.frames <= 20 and unguided.views >= 3
 
 
+def test_a_simulated_target_at_a_distance_grades_the_written_camera_there(camera):
+    target = Target.parse("1px@90%", distance_m=2.0)
+    r = simulate_capture(camera, BOARD, options=SimulationOptions(target=target, max_frames=20, seed=1))
+    assert r.calibration is not None and r.calibration.uncertainty is not None
+    assert r.calibration.uncertainty.distance_m == 2.0
+
+
 def test_cli_simulate_prints_one_json_line_and_writes_the_camera(tmp_path, capsys, camera):
     truth = tmp_path / "truth.json"
     save_camera(truth, camera)

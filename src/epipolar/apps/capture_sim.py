@@ -295,7 +295,7 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
     world = _World(truth, board, o)
     target = o.target
     disc = lit_disc(truth)
-    calib_opts = CalibrationOptions(model=truth.model, holdout_folds=5, image_circle=disc)
+    calib_opts = CalibrationOptions(model=truth.model, holdout_folds=5, image_circle=disc, distance_m=target.distance_m)
     guide = Guide(board, truth.image_size, target=target, model=truth.model)
     dets: list[Detection] = []
     true_poses: list[Pose] = []
@@ -363,7 +363,8 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
     final: MonoCalibration | None = None
     if len(dets) >= 3:
         try:  # what `calibrate` gives on the kept views: its options, its verdict
-            final = calibrate_camera(dets, board, options=CalibrationOptions(model=truth.model, image_circle=disc))
+            final = calibrate_camera(dets, board, options=CalibrationOptions(model=truth.model, image_circle=disc,
+                                                                             distance_m=target.distance_m))
         except CalibrationError:
             final = None
     if final is None:

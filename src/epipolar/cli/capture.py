@@ -13,6 +13,7 @@ from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
 from epipolar.calibration.capture_rules import FrameOutcome, Target
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
+from epipolar.calibration.types import CalibrationOptions
 from epipolar.cli._common import BOARD, LENGTH, console, err_console, guard_outputs
 from epipolar.cli._vocabulary import QUIET, Command, pair_sources
 from epipolar.core.errors import CalibrationError, InputError
@@ -46,12 +47,13 @@ def _progress_line(capture: Capture, out: FrameOutcome) -> str:
 def calibrate_session(session: Session, *, progress: Callable[[str], None] | None = None,
                       target: Target | None = None) -> tuple[Path, Any]:
     """Calibrate a session's kept views as ``calibrate`` (``calibrate-stereo``) would, with their default
-    options: writes camera.json (mono) or rig.json (stereo, with a depth target's range in its depth
-    table) into it."""
+    options: writes camera.json (mono, graded at a projection target's ``--distance`` as ``calibrate
+    --distance`` grades) or rig.json (stereo, with a depth target's range in its depth table) into it."""
     board = session.board
     if len(session.cameras) == 1:
         dets = detect_images(session.image_paths(), board, options=DetectOptions(), workers=1)
-        calib = calibrate_camera(dets, board)
+        at = None if target is None else target.distance_m
+        calib = calibrate_camera(dets, board, options=CalibrationOptions(distance_m=at))
         return save_camera(session.folder / "camera.json", calib), calib
     from epipolar.calibration.stereo import calibrate_stereo
     from epipolar.calibration.stereo_types import StereoOptions
@@ -196,7 +198,8 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
         if resume is None:
             session.discard()
         raise click.UsageError("--guide on: photos already taken cannot follow a suggestion; leave --guide out")
-    cap = Capture(session, options=CaptureOptions(target=target, guide=guided, stills=stills))
+    running = CalibrationOptions(holdout_folds=5, distance_m=None if target is None else target.distance_m)
+    cap = Capture(session, options=CaptureOptions(target=target, guide=guided, stills=stills, calibration=running))
     server = None
     why = "interrupted"
     if ui:
