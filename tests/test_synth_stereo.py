@@ -23,7 +23,7 @@ from epipolar import (
 from epipolar.cli import main
 from epipolar.detection.detect import detect_board
 from epipolar.stereo.rig import StereoRig
-from epipolar.synth import stereo_sets
+from epipolar.synth import calibration_sets
 from epipolar.synth.boards import board_corners_px
 from epipolar.synth.calibration_sets import render_calibration_set
 from epipolar.synth.cameras import demo_camera, demo_rig
@@ -277,9 +277,9 @@ def test_render_stereo_set_errors(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="cannot create it"):
         render_stereo_set(r, CHESS, tmp_path / "file" / "sub", poses=[pose])
 
-    original = stereo_sets.atomic_write_bytes
+    original = calibration_sets.atomic_write_bytes  # the stereo set writes through calibration_sets.write_set_file
     for name in ("left_000.png", "right_000.png", "truth.json"):
-        monkeypatch.setattr(stereo_sets, "atomic_write_bytes", refusing(original, name))
+        monkeypatch.setattr(calibration_sets, "atomic_write_bytes", refusing(original, name))
         with pytest.raises(InputError, match=f"cannot write {name} \\(Permission denied\\)"):
             render_stereo_set(r, CHESS, tmp_path / "out", poses=[pose])
     assert not list((tmp_path / "out").glob(".*.tmp"))

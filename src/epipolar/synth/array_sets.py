@@ -19,7 +19,7 @@ import numpy as np
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes, encode_image
+from epipolar.core.files import encode_image
 from epipolar.core.geometry import Pose, look_at, rotation_about
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.synth.boards import board_corners_px, outline_board, random_board_poses, render_board, visible_points
@@ -31,6 +31,7 @@ from epipolar.synth.calibration_sets import (
     truth_camera_from_dict,
     truth_camera_to_dict,
     truth_fields,
+    write_set_file,
 )
 from epipolar.synth.cameras import demo_camera
 from epipolar.synth.options import RenderOptions, check_number, check_type
@@ -398,20 +399,12 @@ def render_array_set(cameras: Sequence[SyntheticArrayCamera], board: Board, out_
             for k, c in enumerate(cameras):
                 image = render_board(c.camera, board, c.cam_from_world @ frame.world_from_board, options=options,
                                      rng=np.random.default_rng([int(seed), 1, j, k]))
-                png = encode_image(image)
-                try:
-                    atomic_write_bytes(folder / frame.files[c.name], png)
-                except OSError as exc:
-                    raise InputError(f"out_dir {str(folder)!r}: cannot write {frame.files[c.name]} "
-                                     f"({exc.strerror})") from None
+                write_set_file(folder, frame.files[c.name], encode_image(image))
             if progress is not None:
                 progress(frame)
     result = SyntheticArraySet(cameras, board, tuple(frames), options, int(seed), folder)
     if folder is not None:
-        try:
-            atomic_write_bytes(result.truth_path, to_json(result.to_dict()).encode())
-        except OSError as exc:
-            raise InputError(f"out_dir {str(folder)!r}: cannot write truth.json ({exc.strerror})") from None
+        write_set_file(folder, "truth.json", to_json(result.to_dict()).encode())
     return result
 
 

@@ -27,7 +27,7 @@ from epipolar.targets.board import Board, BoardKind, parse_board
 __all__ = [
     "load_truth", "output_folder", "read_truth_json", "render_calibration_set", "set_poses", "SyntheticSet",
     "SyntheticView", "to_json", "truth_board_from_dict", "truth_camera_from_dict", "truth_camera_to_dict",
-    "truth_fields",
+    "truth_fields", "write_set_file",
 ]
 
 
@@ -135,6 +135,15 @@ def output_folder(out_dir: str | os.PathLike) -> Path:
     return folder
 
 
+def write_set_file(folder: Path, name: str, data: bytes) -> None:
+    """Write one file of a data set (an image, the truth file) into ``folder``, atomically; a failure is an
+    InputError that names the folder and the file."""
+    try:
+        atomic_write_bytes(folder / name, data)
+    except OSError as exc:
+        raise InputError(f"out_dir {str(folder)!r}: cannot write {name} ({exc.strerror})") from None
+
+
 def to_json(data: dict) -> str:
     """Indented JSON with each innermost list of numbers on one line."""
     text = json.dumps(data, indent=1)
@@ -189,21 +198,14 @@ def render_calibration_set(camera: CameraModel, board: Board, out_dir: str | os.
         image = render_board(camera, board, pose, options=options,
                              rng=np.random.default_rng([int(seed), 1, index]))
         name = f"view_{index:03d}.png"
-        png = encode_image(image)
-        try:
-            atomic_write_bytes(folder / name, png)
-        except OSError as exc:
-            raise InputError(f"out_dir {str(folder)!r}: cannot write {name} ({exc.strerror})") from None
+        write_set_file(folder, name, encode_image(image))
         ids, corners = board_corners_px(camera, board, pose)
         view = SyntheticView(name, pose, ids, corners)
         views.append(view)
         if progress is not None:
             progress(view)
     result = SyntheticSet(camera, board, tuple(views), options, int(seed), folder)
-    try:
-        atomic_write_bytes(result.truth_path, to_json(result.to_dict()).encode())
-    except OSError as exc:
-        raise InputError(f"out_dir {str(folder)!r}: cannot write truth.json ({exc.strerror})") from None
+    write_set_file(folder, "truth.json", to_json(result.to_dict()).encode())
     return result
 
 

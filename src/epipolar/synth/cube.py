@@ -20,7 +20,7 @@ import numpy as np
 from epipolar.core.camera import CameraModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes, atomic_write_text, encode_image
+from epipolar.core.files import encode_image
 from epipolar.core.geometry import Pose, look_at, rotation_about
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.synth.boards import render_reflectance
@@ -31,6 +31,7 @@ from epipolar.synth.calibration_sets import (
     truth_camera_from_dict,
     truth_camera_to_dict,
     truth_fields,
+    write_set_file,
 )
 from epipolar.synth.options import RenderOptions, check_number, check_type
 from epipolar.targets.points3d import PointTarget
@@ -341,9 +342,9 @@ def render_cube_set(camera: CameraModel, out_dir: str | os.PathLike | None, *, c
         for k, v in enumerate(views):
             image = render_cube(camera, cube, v.cam_from_object, options=options,
                                 rng=np.random.default_rng([int(seed), 1, k]))
-            atomic_write_bytes(folder / v.name, encode_image(image))
-        atomic_write_text(folder / "cube.yaml", cube.points3d_yaml())
-        atomic_write_bytes(folder / "truth.json", to_json(result.to_dict()).encode())
+            write_set_file(folder, v.name, encode_image(image))
+        write_set_file(folder, "cube.yaml", cube.points3d_yaml().encode())
+        write_set_file(folder, "truth.json", to_json(result.to_dict()).encode())
     return result
 
 

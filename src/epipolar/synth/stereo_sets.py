@@ -14,7 +14,7 @@ import numpy as np
 
 from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
-from epipolar.core.files import atomic_write_bytes, encode_image
+from epipolar.core.files import encode_image
 from epipolar.core.geometry import Pose
 from epipolar.stereo.rig import StereoRig
 from epipolar.synth.boards import (
@@ -34,6 +34,7 @@ from epipolar.synth.calibration_sets import (
     truth_camera_from_dict,
     truth_camera_to_dict,
     truth_fields,
+    write_set_file,
 )
 from epipolar.synth.options import (
     STEREO_TRUTH_FORMAT,
@@ -267,19 +268,12 @@ def render_stereo_set(rig: StereoRig, board: Board, out_dir: str | os.PathLike, 
         for side, camera, view in ((0, rig.left, pair.left), (1, rig.right, pair.right)):
             image = render_board(camera, board, view.cam_from_board, options=options,
                                  rng=np.random.default_rng([int(seed), 1, index, side]))
-            png = encode_image(image)
-            try:
-                atomic_write_bytes(folder / view.name, png)
-            except OSError as exc:
-                raise InputError(f"out_dir {str(folder)!r}: cannot write {view.name} ({exc.strerror})") from None
+            write_set_file(folder, view.name, encode_image(image))
         pairs.append(pair)
         if progress is not None:
             progress(pair)
     result = SyntheticStereoSet(rig, board, tuple(pairs), options, int(seed), folder)
-    try:
-        atomic_write_bytes(result.truth_path, to_json(result.to_dict()).encode())
-    except OSError as exc:
-        raise InputError(f"out_dir {str(folder)!r}: cannot write truth.json ({exc.strerror})") from None
+    write_set_file(folder, "truth.json", to_json(result.to_dict()).encode())
     return result
 
 
