@@ -72,6 +72,7 @@ from epipolar.io.fields import (
     field_number,
     field_object,
     field_string,
+    fields_object,
     jsonable,
     member_number,
     now_utc,
@@ -201,8 +202,7 @@ def array_from_dict(data: Any, *, where: str) -> ArrayCalibration:
     FileFormatError
         Naming the field that is missing or wrong.
     """
-    if not isinstance(data, dict):
-        raise FileFormatError(f"{where}: expected a JSON object with the array's fields, got {type(data).__name__}")
+    data = fields_object(data, where, "array")
     check_format(data, where, required=True, kind=ARRAY_KIND, major=ARRAY_MAJOR)
     cams = field_object(require_field(data, "cameras", where), "cameras", where, "an object of cameras by name")
     if not 2 <= len(cams) <= MAX_ARRAY_CAMERAS:

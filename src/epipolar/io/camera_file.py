@@ -69,8 +69,10 @@ from epipolar.io.fields import (
     field_bool,
     field_enum,
     field_integer,
+    field_list,
     field_number,
     field_string,
+    fields_object,
     jsonable,
     now_utc,
     read_json_object,
@@ -228,8 +230,7 @@ def camera_from_dict(data: Any, *, where: str) -> CameraModel:
     FileFormatError
         Naming the field that is missing or wrong.
     """
-    if not isinstance(data, dict):
-        raise FileFormatError(f"{where}: expected a JSON object with the camera's fields, got {type(data).__name__}")
+    data = fields_object(data, where, "camera")
     check_format(data, where, required=False)
 
     size = require_field(data, "image_size", where)
@@ -390,12 +391,8 @@ def calibration_from_dict(data: Any, *, where: str) -> MonoCalibration:
     K_std = field_array(require_field(data, "K_std", where), "K_std", where, shape=(3, 3), null_is_nan=True)
     dist_std = field_array(require_field(data, "dist_std", where), "dist_std", where, shape=(n,), null_is_nan=True)
     verdict = field_enum(require_field(data, "verdict", where), "verdict", where, Verdict, "verdict")
-    reasons = require_field(data, "reasons", where)
-    if not isinstance(reasons, list):
-        raise bad_field(where, "reasons", f"expected a list, got {describe_value(reasons)}")
-    views = require_field(data, "views", where)
-    if not isinstance(views, list):
-        raise bad_field(where, "views", f"expected a list, got {describe_value(views)}")
+    reasons = field_list(require_field(data, "reasons", where), "reasons", where)
+    views = field_list(require_field(data, "views", where), "views", where)
     umap = map_from_dict(data[MAP_FIELD], camera.image_size, where) if data.get(MAP_FIELD) is not None else None
     calibration = MonoCalibration(
         camera=camera,

@@ -25,7 +25,8 @@ from epipolar.core.version import __version__
 __all__ = [
     "bad_field", "check_distortion", "check_format", "check_image_size", "check_intrinsics", "describe_format",
     "dumps", "field_array", "field_bool", "field_enum", "field_integer", "field_list", "field_matrix_or_null", "field_number",
-    "field_object", "field_string", "file_or_given_size", "FORMAT_NOUNS", "is_number", "jsonable", "MAX_DIST_COEFFICIENT",
+    "field_object", "fields_object", "field_string", "file_or_given_size", "FORMAT_NOUNS", "is_number", "jsonable",
+    "MAX_DIST_COEFFICIENT",
     "MAX_FIELD_INTEGER", "MAX_IMAGE_SIDE_PX", "MAX_INTRINSIC_PX", "MAX_TRANSLATION_M", "member_number",
     "now_utc", "OTHER_FORMATS", "read_json_object", "require_field", "shape_text",
 ]
@@ -120,6 +121,13 @@ def read_json_object(path: PathLike, kind: str, noun: str, hint: Callable[[str],
     if not isinstance(data, dict):
         raise FileFormatError(f"{where}: expected a JSON object with the {noun}'s fields, got a {type(data).__name__}")
     return data, where
+
+
+def fields_object(data: Any, where: str, noun: str) -> dict[str, Any]:
+    """``data`` when it is a JSON object (the fields of a camera, rig or array file), else a FileFormatError."""
+    if not isinstance(data, dict):
+        raise FileFormatError(f"{where}: expected a JSON object with the {noun}'s fields, got {type(data).__name__}")
+    return data
 
 
 def bad_field(where: str, field: str, message: str) -> FileFormatError:

@@ -55,6 +55,7 @@ from epipolar.io.fields import (
     field_number,
     field_object,
     field_string,
+    fields_object,
     jsonable,
     member_number,
     now_utc,
@@ -417,8 +418,7 @@ def rig_from_dict(data: Any, *, where: str) -> StereoRig:
         Naming the field that is missing or wrong (``left``'s fields as
         ``"..., left camera: field 'K'"``, ``right_from_left.R``, ``baseline_m``, ``E``, ...).
     """
-    if not isinstance(data, dict):
-        raise FileFormatError(f"{where}: expected a JSON object with the rig's fields, got {type(data).__name__}")
+    data = fields_object(data, where, "rig")
     check_format(data, where, required=False, kind=RIG_KIND, major=RIG_MAJOR)
     left = camera_from_dict(require_field(data, "left", where), where=f"{where}, left camera")
     right = camera_from_dict(require_field(data, "right", where), where=f"{where}, right camera")
