@@ -86,6 +86,33 @@ def refusing(write, name: str):
     return refuse
 
 
+def set_argument_cases(pose, n_name: str, what: str) -> list[tuple[dict, str]]:
+    """The argument errors every synthetic-set renderer shares (its seed, count, poses and options), as
+    ``(keyword arguments, message pattern)``; ``n_name`` is the count's keyword, ``what`` what it counts."""
+    return [
+        ({"seed": -1}, "seed: expected a non-negative integer, got -1"),
+        ({n_name: 0}, f"{n_name}: expected a positive number of {what}, got 0"),
+        ({n_name: 2, "poses": [pose]}, f"{n_name}: 2 does not match the 1 poses given"),
+        ({"poses": []}, "poses: expected at least one pose, got none"),
+        ({"poses": [pose, "pose"]}, r"poses\[1\]: expected a Pose, got str"),
+        ({"options": None}, "options: expected a RenderOptions, got NoneType"),
+    ]
+
+
+def assert_refuses_writes(monkeypatch, names, render) -> None:
+    """``render()`` fails naming each file of ``names`` when that one cannot be written (every set
+    writes through ``calibration_sets.write_set_file``)."""
+    from epipolar.core.errors import InputError
+    from epipolar.synth import calibration_sets
+
+    original = calibration_sets.atomic_write_bytes
+    for name in names:
+        monkeypatch.setattr(calibration_sets, "atomic_write_bytes", refusing(original, name))
+        with pytest.raises(InputError, match=f"cannot write {name} \\(Permission denied\\)"):
+            render()
+    monkeypatch.setattr(calibration_sets, "atomic_write_bytes", original)
+
+
 def write_file(tmp_path: Path, name: str, text: str) -> Path:
     """``text`` written to ``tmp_path / name``; returns the path."""
     path = tmp_path / name

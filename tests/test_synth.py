@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from conftest import camera, facing, poses, refusing
+from conftest import assert_refuses_writes, camera, facing, poses, set_argument_cases
 from epipolar import (
     Board,
     BoardKind,
@@ -24,7 +24,6 @@ from epipolar import (
 )
 from epipolar.cli import main
 from epipolar.core.geometry import tilt_angle
-from epipolar.synth import calibration_sets
 from epipolar.synth.boards import board_corners_px, random_board_poses, render_board
 from epipolar.synth.calibration_sets import (
     SyntheticSet,
@@ -504,14 +503,7 @@ def test_truth_keeps_a_circle_diameter(tmp_path):
 def test_render_calibration_set_errors(tmp_path, monkeypatch):
     cam = camera("standard", ImageSize(160, 120))
     pose = facing(0.5, [0.08, 0.05, 0])
-    cases = [
-        ({"seed": -1}, "seed: expected a non-negative integer, got -1"),
-        ({"n_views": 0}, "n_views: expected a positive number of views, got 0"),
-        ({"n_views": 2, "poses": [pose]}, "n_views: 2 does not match the 1 poses given"),
-        ({"poses": []}, "poses: expected at least one pose, got none"),
-        ({"poses": [pose, "pose"]}, r"poses\[1\]: expected a Pose, got str"),
-        ({"options": None}, "options: expected a RenderOptions, got NoneType"),
-    ]
+    cases = set_argument_cases(pose, "n_views", "views")
     for kwargs, match in cases:
         with pytest.raises(InputError, match=match):
             render_calibration_set(cam, CHESS, tmp_path, **kwargs)
@@ -519,11 +511,8 @@ def test_render_calibration_set_errors(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="cannot create it"):
         render_calibration_set(cam, CHESS, tmp_path / "file" / "sub", poses=[pose])
 
-    original = calibration_sets.atomic_write_bytes
-    for name in ("view_000.png", "truth.json"):
-        monkeypatch.setattr(calibration_sets, "atomic_write_bytes", refusing(original, name))
-        with pytest.raises(InputError, match=f"cannot write {name} \\(Permission denied\\)"):
-            render_calibration_set(cam, CHESS, tmp_path / "out", poses=[pose])
+    assert_refuses_writes(monkeypatch, ("view_000.png", "truth.json"),
+                          lambda: render_calibration_set(cam, CHESS, tmp_path / "out", poses=[pose]))
     assert not list((tmp_path / "out").glob(".*.tmp"))
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from conftest import refusing
+from conftest import assert_refuses_writes, set_argument_cases
 from epipolar import (
     FileFormatError,
     ImageSize,
@@ -23,7 +23,6 @@ from epipolar import (
 from epipolar.cli import main
 from epipolar.detection.detect import detect_board
 from epipolar.stereo.rig import StereoRig
-from epipolar.synth import calibration_sets
 from epipolar.synth.boards import board_corners_px
 from epipolar.synth.calibration_sets import render_calibration_set
 from epipolar.synth.cameras import demo_camera, demo_rig
@@ -258,14 +257,7 @@ def test_stereo_set_is_deterministic(tmp_path):
 def test_render_stereo_set_errors(tmp_path, monkeypatch):
     r = rig("standard", TINY, 0.06)
     pose = random_stereo_board_poses(r, CHESS, 1, rng=np.random.default_rng(1))[0]
-    cases = [
-        ({"seed": -1}, "seed: expected a non-negative integer, got -1"),
-        ({"n_pairs": 0}, "n_pairs: expected a positive number of pairs, got 0"),
-        ({"n_pairs": 2, "poses": [pose]}, "n_pairs: 2 does not match the 1 poses given"),
-        ({"poses": []}, "poses: expected at least one pose, got none"),
-        ({"poses": [pose, "pose"]}, r"poses\[1\]: expected a Pose, got str"),
-        ({"options": None}, "options: expected a RenderOptions, got NoneType"),
-    ]
+    cases = set_argument_cases(pose, "n_pairs", "pairs")
     for kwargs, match in cases:
         with pytest.raises(InputError, match=match):
             render_stereo_set(r, CHESS, tmp_path, **kwargs)
@@ -277,11 +269,8 @@ def test_render_stereo_set_errors(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="cannot create it"):
         render_stereo_set(r, CHESS, tmp_path / "file" / "sub", poses=[pose])
 
-    original = calibration_sets.atomic_write_bytes  # the stereo set writes through calibration_sets.write_set_file
-    for name in ("left_000.png", "right_000.png", "truth.json"):
-        monkeypatch.setattr(calibration_sets, "atomic_write_bytes", refusing(original, name))
-        with pytest.raises(InputError, match=f"cannot write {name} \\(Permission denied\\)"):
-            render_stereo_set(r, CHESS, tmp_path / "out", poses=[pose])
+    assert_refuses_writes(monkeypatch, ("left_000.png", "right_000.png", "truth.json"),
+                          lambda: render_stereo_set(r, CHESS, tmp_path / "out", poses=[pose]))
     assert not list((tmp_path / "out").glob(".*.tmp"))
 
 
