@@ -17,7 +17,7 @@ from epipolar.core.checks import check_int
 from epipolar.core.errors import InputError
 from epipolar.core.files import atomic_write_bytes, encode_image
 from epipolar.stereo.rig import StereoRig
-from epipolar.synth.calibration_sets import output_folder, to_json, truth_camera_to_dict
+from epipolar.synth.calibration_sets import output_folder, to_json, truth_rig_to_dict
 from epipolar.synth.markers import render_marker
 from epipolar.synth.options import RenderOptions, check_number, check_type
 from epipolar.synth.rays import ray_map, sample_weights
@@ -220,9 +220,7 @@ class BallSequence:
     def to_dict(self) -> dict:
         return {
             "format": BALL_TRUTH_FORMAT,
-            "left_camera": truth_camera_to_dict(self.rig.left),
-            "right_camera": truth_camera_to_dict(self.rig.right),
-            "right_from_left": self.rig.right_from_left.to_dict(),
+            **truth_rig_to_dict(self.rig),
             "radius_m": self.radius_m,
             "color_bgr": list(self.color_bgr),
             "frames": [

@@ -12,6 +12,7 @@ import re
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,10 +25,13 @@ from epipolar.synth.boards import board_corners_px, random_board_poses, render_b
 from epipolar.synth.options import TRUTH_FORMAT, RenderOptions, check_type
 from epipolar.targets.board import Board, BoardKind, parse_board
 
+if TYPE_CHECKING:
+    from epipolar.stereo.rig import StereoRig
+
 __all__ = [
     "load_truth", "output_folder", "read_truth_json", "render_calibration_set", "set_poses", "SyntheticSet",
     "SyntheticView", "to_json", "truth_board_from_dict", "truth_camera_from_dict", "truth_camera_to_dict",
-    "truth_fields", "write_set_file",
+    "truth_fields", "truth_rig_to_dict", "write_set_file",
 ]
 
 
@@ -101,6 +105,12 @@ class SyntheticSet:
 def truth_camera_to_dict(cam: CameraModel) -> dict:
     return {"image_size": list(cam.image_size.cv), "model": cam.model.value, "K": cam.K.tolist(),
             "dist": cam.dist.tolist()}
+
+
+def truth_rig_to_dict(rig: StereoRig) -> dict:
+    """A rig's fields in a truth file (the stereo set's and the ball sequence's): both cameras and the pose."""
+    return {"left_camera": truth_camera_to_dict(rig.left), "right_camera": truth_camera_to_dict(rig.right),
+            "right_from_left": rig.right_from_left.to_dict()}
 
 
 def truth_camera_from_dict(cam: dict) -> CameraModel:

@@ -32,8 +32,8 @@ from epipolar.synth.calibration_sets import (
     to_json,
     truth_board_from_dict,
     truth_camera_from_dict,
-    truth_camera_to_dict,
     truth_fields,
+    truth_rig_to_dict,
     write_set_file,
 )
 from epipolar.synth.options import (
@@ -196,9 +196,7 @@ class SyntheticStereoSet:
     def to_dict(self) -> dict:
         return {
             "format": STEREO_TRUTH_FORMAT,
-            "left_camera": truth_camera_to_dict(self.rig.left),
-            "right_camera": truth_camera_to_dict(self.rig.right),
-            "right_from_left": self.rig.right_from_left.to_dict(),
+            **truth_rig_to_dict(self.rig),
             "baseline_m": self.rig.baseline_m,
             "board": self.board.to_dict(),
             "options": self.options.to_dict(),
