@@ -113,6 +113,17 @@ def assert_refuses_writes(monkeypatch, names, render) -> None:
     monkeypatch.setattr(calibration_sets, "atomic_write_bytes", original)
 
 
+def refusal(read, path: Path, content: bytes | str, match: str) -> str:
+    """The message of the FileFormatError (matching ``match``) that ``read(path)`` raises once ``content``
+    is written to ``path``, for the caller to check that it names the file."""
+    from epipolar.core.errors import FileFormatError
+
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    with pytest.raises(FileFormatError, match=match) as info:
+        read(path)
+    return str(info.value)
+
+
 def write_file(tmp_path: Path, name: str, text: str) -> Path:
     """``text`` written to ``tmp_path / name``; returns the path."""
     path = tmp_path / name

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from conftest import data_dir, png_file
+from conftest import data_dir, png_file, refusal
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.depth.colour import colorize, nice_ticks
 from epipolar.io.depth_files import (
@@ -81,11 +81,7 @@ def test_pfm_header_on_separate_lines_and_crlf(tmp_path):
     (b"", "not a PFM file"),
 ])
 def test_pfm_bad_files_are_file_format_errors(tmp_path, content, message):
-    path = tmp_path / "bad.pfm"
-    path.write_bytes(content)
-    with pytest.raises(FileFormatError, match=message) as info:
-        read_pfm(path)
-    assert "bad.pfm" in str(info.value)
+    assert "bad.pfm" in refusal(read_pfm, tmp_path / "bad.pfm", content, message)
 
 
 def test_pfm_missing_file_and_folder_are_input_errors(tmp_path):
@@ -335,11 +331,7 @@ def test_read_big_endian_ply_after_another_element(tmp_path):
      "not integers in 0..255"),
 ])
 def test_read_ply_errors(tmp_path, content, message):
-    path = tmp_path / "bad.ply"
-    path.write_bytes(content)
-    with pytest.raises(FileFormatError, match=message) as info:
-        read_ply(path)
-    assert "bad.ply" in str(info.value)
+    assert "bad.ply" in refusal(read_ply, tmp_path / "bad.ply", content, message)
 
 
 def test_write_ply_argument_errors(tmp_path):

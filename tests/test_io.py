@@ -16,7 +16,7 @@ import yaml
 from numpy.testing import assert_allclose, assert_array_equal
 
 import epipolar
-from conftest import DELETE, assert_optional_equal, edited, write_file
+from conftest import DELETE, assert_optional_equal, edited, refusal, write_file
 from epipolar.calibration.types import MonoCalibration, ViewResult
 from epipolar.cli import main
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
@@ -334,10 +334,8 @@ CAMERA_ERRORS = [
 @pytest.mark.parametrize(("keys", "value", "match"), CAMERA_ERRORS)
 def test_load_camera_names_what_is_wrong(tmp_path, keys, value, match):
     path = tmp_path / "broken.json"
-    path.write_text(json.dumps(edited(camera_to_dict(make_camera()), keys, value)))
-    with pytest.raises(FileFormatError, match=match) as info:
-        load_camera(path)
-    assert f"camera file {str(path)!r}" in str(info.value)
+    text = json.dumps(edited(camera_to_dict(make_camera()), keys, value))
+    assert f"camera file {str(path)!r}" in refusal(load_camera, path, text, match)
 
 
 CALIBRATION_ERRORS = [
@@ -382,10 +380,8 @@ CALIBRATION_ERRORS = [
 @pytest.mark.parametrize(("keys", "value", "match"), CALIBRATION_ERRORS)
 def test_load_calibration_names_what_is_wrong(tmp_path, calibration, keys, value, match):
     path = tmp_path / "broken.json"
-    path.write_text(json.dumps(edited(camera_to_dict(calibration), keys, value)))
-    with pytest.raises(FileFormatError, match=match) as info:
-        load_calibration(path)
-    assert f"camera file {str(path)!r}" in str(info.value)
+    text = json.dumps(edited(camera_to_dict(calibration), keys, value))
+    assert f"camera file {str(path)!r}" in refusal(load_calibration, path, text, match)
 
 
 def test_load_camera_ignores_the_calibration_record(tmp_path, calibration):
@@ -405,11 +401,7 @@ def test_load_camera_ignores_the_calibration_record(tmp_path, calibration):
                                                          r"calibration: import it with `epipolar import-camera`"),
 ])
 def test_load_camera_refuses_files_that_are_not_camera_files(tmp_path, text, match):
-    path = tmp_path / "camera.json"
-    path.write_text(text)
-    with pytest.raises(FileFormatError, match=match) as info:
-        load_camera(path)
-    assert "camera.json" in str(info.value)
+    assert "camera.json" in refusal(load_camera, tmp_path / "camera.json", text, match)
 
 
 def test_load_camera_refuses_binary_files(tmp_path):
@@ -701,10 +693,8 @@ def ros_edit(old: str, new: str) -> str:
     ('{"format": "epipolar.camera/1"}', r"this is already an epipolar file"),
 ])
 def test_ros_import_errors(tmp_path, text, match):
-    path = write_file(tmp_path, "camera_info.yaml", text)
-    with pytest.raises(FileFormatError, match=match) as info:
-        import_ros_yaml(path)
-    assert f"ROS camera_info file {str(path)!r}" in str(info.value)
+    path = tmp_path / "camera_info.yaml"
+    assert f"ROS camera_info file {str(path)!r}" in refusal(import_ros_yaml, path, text, match)
 
 
 def test_ros_import_missing_file(tmp_path):

@@ -13,7 +13,7 @@ import pytest
 import yaml
 from numpy.testing import assert_allclose
 
-from conftest import DELETE, assert_optional_equal, data_dir, edited, write_file
+from conftest import DELETE, assert_optional_equal, data_dir, edited, refusal, write_file
 from epipolar.calibration.stereo_types import (
     DepthUncertainty,
     ErrorStats,
@@ -447,11 +447,9 @@ RIG_ERRORS = [
 
 @pytest.mark.parametrize(("keys", "value", "match"), RIG_ERRORS)
 def test_load_rig_file_names_what_is_wrong(tmp_path, calibration, keys, value, match):
-    path = tmp_path / "broken_rig.json"
-    path.write_text(json.dumps(edited(rig_to_dict(calibration), keys, value)))
-    with pytest.raises(FileFormatError, match=match) as info:
-        open_rig(path)
-    assert str(info.value).startswith("rig file ") and "broken_rig.json" in str(info.value)
+    text = json.dumps(edited(rig_to_dict(calibration), keys, value))
+    message = refusal(open_rig, tmp_path / "broken_rig.json", text, match)
+    assert message.startswith("rig file ") and "broken_rig.json" in message
 
 
 def test_rectification_of_another_rig_is_refused(tmp_path, calibration):
@@ -972,9 +970,8 @@ def middlebury_with(**changes) -> str:
     ("P0: 1 0 0 0 0 1 0 0 0 0 1 0\n", r"line 1 is not 'name=value'.*looks like a KITTI calib\.txt: use --format kitti"),
 ])
 def test_middlebury_import_errors(tmp_path, text, match):
-    with pytest.raises(FileFormatError, match=match) as info:
-        import_middlebury(write_file(tmp_path, "calib.txt", text))
-    assert str(info.value).startswith("Middlebury calib file ") and "calib.txt" in str(info.value)
+    message = refusal(import_middlebury, tmp_path / "calib.txt", text, match)
+    assert message.startswith("Middlebury calib file ") and "calib.txt" in message
 
 
 def test_middlebury_missing_file(tmp_path):
