@@ -97,37 +97,6 @@ class LengthType(click.ParamType):
             self.fail(str(exc), param, ctx)
 
 
-class ImageSizeType(click.ParamType):
-    """``WxH``, e.g. ``1280x720``."""
-
-    name = "WxH"
-
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> ImageSize:
-        if isinstance(value, ImageSize):
-            return value
-        try:
-            return ImageSize.parse(value)
-        except EpipolarError as exc:
-            self.fail(str(exc), param, ctx)
-
-
-class RangeType(click.ParamType):
-    """A working range ``NEAR..FAR`` with units, e.g. ``1m..10m`` or ``50cm..4m``; metres.
-
-    ``FAR`` may be ``inf`` (everything beyond ``NEAR``).
-    """
-
-    name = "NEAR..FAR"
-
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> tuple[float, float]:
-        if isinstance(value, tuple):
-            return value
-        try:
-            return parse_range(value, name="range")
-        except EpipolarError as exc:
-            self.fail(str(exc), param, ctx)
-
-
 class ParsedType(click.ParamType):
     """A click type around one of the library's parsers: its EpipolarError becomes a usage error."""
 
@@ -145,9 +114,12 @@ class ParsedType(click.ParamType):
 
 
 BOARD = BoardType()
-IMAGE_SIZE = ImageSizeType()
+#: ``WxH``, e.g. ``1280x720``.
+IMAGE_SIZE = ParsedType("WxH", ImageSize.parse)
 LENGTH = LengthType()
-RANGE = RangeType()
+#: A working range ``NEAR..FAR`` with units, e.g. ``1m..10m`` or ``50cm..4m``; metres. ``FAR`` may be ``inf``
+#: (everything beyond ``NEAR``).
+RANGE = ParsedType("NEAR..FAR", parse_range)
 
 
 @contextlib.contextmanager
