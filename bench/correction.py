@@ -214,20 +214,14 @@ def section_correction(ctx, key: str, *, cmd, num, table, met, skipped) -> list[
             rows += r
             refusals += refused
             good.append([f"synthetic {size}", "1", str(suspect), str(applied), met(applied == 0), cmd(key)])
-        if (ctx.data / "opencv_stereo_sample").is_dir():
-            r, (applied, suspect), tried = _opencv(ctx, folder, num, met, key, cmd)
+        for name, label, measure in (("opencv_stereo_sample", "OpenCV sample, each pair alone", _opencv),
+                                     ("middlebury", "Middlebury, each scene", _middlebury)):
+            if not (ctx.data / name).is_dir():
+                lines += skipped(name, ctx.data / name)
+                continue
+            r, (applied, suspect), tried = measure(ctx, folder, num, met, key, cmd)
             rows += r
-            good.append(["OpenCV sample, each pair alone", str(tried), str(suspect), str(applied), met(applied == 0),
-                         cmd(key)])
-        else:
-            lines += skipped("opencv_stereo_sample", ctx.data / "opencv_stereo_sample")
-        if (ctx.data / "middlebury").is_dir():
-            r, (applied, suspect), tried = _middlebury(ctx, folder, num, met, key, cmd)
-            rows += r
-            good.append(["Middlebury, each scene", str(tried), str(suspect), str(applied), met(applied == 0),
-                         cmd(key)])
-        else:
-            lines += skipped("middlebury", ctx.data / "middlebury")
+            good.append([label, str(tried), str(suspect), str(applied), met(applied == 0), cmd(key)])
     lines += table(header, rows) + [""]
     lines += table(["good rig on", "pairs checked", "checks that said suspect", "corrections applied", "zero?",
                     "command"], good) + [""]
