@@ -79,6 +79,15 @@ def _blur_motion(img: np.ndarray, prev_px: np.ndarray | None, px: np.ndarray) ->
     return img, motion
 
 
+def _write_frame(writer: cv2.VideoWriter, img: np.ndarray, prev_px: np.ndarray | None, px: np.ndarray,
+                 rng: np.random.Generator, noise_sigma: float) -> float:
+    """Blur a rendered frame along the board's motion, add its noise and write it; returns the motion (px)."""
+    img, motion = _blur_motion(img, prev_px, px)
+    noisy = img.astype(np.float32) + rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
+    writer.write(np.clip(noisy + 0.5, 0, 255).astype(np.uint8))
+    return motion
+
+
 def _sweep_poses(stops: Sequence[Pose], hold_frames: int, move_frames: int) -> tuple[list[Pose], list[bool]]:
     """Poses of a sweep: a pause of ``hold_frames`` at each stop, eased moves between them."""
     poses, still = [], []
@@ -156,10 +165,8 @@ def render_sweep_video(camera: CameraModel, board: Board, path: PathLike, *, n_s
         for i, pose in enumerate(poses):
             _, px = board_corners_px(camera, board, pose)
             img = render_board(camera, board, pose, options=opts, rng=np.random.default_rng(seed))
-            img, motion[i] = _blur_motion(img, prev_px, px)
+            motion[i] = _write_frame(writer, img, prev_px, px, rng, noise_sigma)
             prev_px = px
-            noisy = img.astype(np.float32) + rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
-            writer.write(np.clip(noisy + 0.5, 0, 255).astype(np.uint8))
     finally:
         writer.release()
     return SweepTruth(path, camera, board, tuple(poses), np.array(still), motion, fps)
@@ -257,10 +264,8 @@ def render_stereo_sweep_videos(rig: StereoRig, board: Board, left_path: PathLike
                 ids, px = board_corners_px(cam, board, p)
                 whole[i, side] = len(ids) == board.n_points
                 img = render_board(cam, board, p, options=opts, rng=np.random.default_rng([seed, side]))
-                img, motion[i, side] = _blur_motion(img, prev[side], px)
+                motion[i, side] = _write_frame(writer, img, prev[side], px, rng, noise_sigma)
                 prev[side] = px
-                noisy = img.astype(np.float32) + rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
-                writer.write(np.clip(noisy + 0.5, 0, 255).astype(np.uint8))
     finally:
         for w in writers:
             w.release()
