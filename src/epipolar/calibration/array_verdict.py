@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from epipolar.calibration.array_types import ArrayCamera, ArrayOptions, ArrayPair, ArrayThresholds, pose_name
+from epipolar.calibration.mono_verdict import rms_reasons
 from epipolar.calibration.stereo_poses import (
     CHI2_6_MEDIAN,
     pose_covariance,
@@ -145,14 +146,9 @@ def judge_array(cameras: Sequence[ArrayCamera], pairs: Sequence[ArrayPair], refe
                         "when they agree); the board moved between the cameras' exposures (unsynchronised or "
                         "rolling shutters, a hand-held board) or the cameras moved; this, not the cameras, limits "
                         "the joint fit"))
-    if rms_px > th.rms_usable_px:
-        R.append(Reason("rms-high", Severity.PROBLEM,
-                        f"the joint solve's RMS {rms_px:.2f} px is above {th.rms_usable_px:g} px: corners are not where "
-                        "the array puts them (a camera that moved, unsynchronised cameras, a bent board)"))
-    elif rms_px > th.rms_good_px:
-        R.append(Reason("rms-fair", Severity.WARNING,
-                        f"the joint solve's RMS {rms_px:.2f} px is above {th.rms_good_px:g} px (acceptable up to "
-                        f"{th.rms_usable_px:g} px)"))
+    R += rms_reasons(rms_px, th.rms_good_px, th.rms_usable_px, "the joint solve's RMS",
+                     "corners are not where the array puts them (a camera that moved, unsynchronised cameras, a bent "
+                     "board)")
     for c in cameras:
         if c.rms_px > th.rms_usable_px:
             R.append(Reason("camera-fits-badly", Severity.PROBLEM,

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from epipolar.calibration.array import free_intrinsics
 from epipolar.calibration.bundle import BundleResult, Observation, bundle_adjust
 from epipolar.calibration.dlt_types import ObjectPose
-from epipolar.calibration.mono_verdict import corner_coverage
+from epipolar.calibration.mono_verdict import corner_coverage, rms_reasons
 from epipolar.calibration.stereo_poses import pose_from_points
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration, ViewResult
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
@@ -391,15 +391,9 @@ def _result(detections: Sequence[Detection], target: PointTarget, camera: Camera
     pts_cat, res_cat = np.concatenate(pts), np.concatenate(res_all)
     rms = math.sqrt(float(np.mean(np.sum(res_cat**2, axis=1))))
     th = options.thresholds
-    R: list[Reason] = []
-    if rms > th.rms_usable_px:
-        R.append(Reason("rms-high", Severity.PROBLEM,
-                        f"reprojection RMS {rms:.2f} px is above {th.rms_usable_px:g} px: the points are not where the "
-                        "model puts them (wrong coordinates or ids in the 3-D file, a wrong unit, a bent object)"))
-    elif rms > th.rms_good_px:
-        R.append(Reason("rms-fair", Severity.WARNING,
-                        f"reprojection RMS {rms:.2f} px is above {th.rms_good_px:g} px (acceptable up to "
-                        f"{th.rms_usable_px:g} px)"))
+    R: list[Reason] = rms_reasons(rms, th.rms_good_px, th.rms_usable_px, "reprojection RMS",
+                                  "the points are not where the model puts them (wrong coordinates or ids in the 3-D "
+                                  "file, a wrong unit, a bent object)")
     fx_rel = K_std[0, 0] / camera.fx
     if fx_rel > th.max_focal_rel_std:
         sev = Severity.PROBLEM if fx_rel > 5 * th.max_focal_rel_std else Severity.WARNING

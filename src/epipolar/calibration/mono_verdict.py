@@ -18,7 +18,7 @@ from epipolar.core.quality import Reason, Severity
 
 __all__ = [
     "corner_coverage", "judge_camera", "judge_smear", "judge_smear_shift", "larger_board", "pose_diversity",
-    "smeared_views", "smooth_residuals", "view_stretch",
+    "rms_reasons", "smeared_views", "smooth_residuals", "view_stretch",
 ]
 
 def corner_coverage(points: np.ndarray, size: ImageSize, *, cells: tuple[int, int] = (10, 10)) -> float:
@@ -109,6 +109,20 @@ def larger_board(views: Sequence[ViewResult]) -> list[Reason]:
                    "meet) along each side and give that --board")]
 
 
+def rms_reasons(rms: float, good_px: float, usable_px: float, what: str, causes: str, *,
+                fair_note: str = "") -> list[Reason]:
+    """The fit-quality rule of the camera, the DLT and the array verdicts: ``rms-high`` (a problem)
+    above ``usable_px``, ``rms-fair`` (a warning) above ``good_px``, nothing otherwise (or for NaN).
+    ``what`` names the RMS, ``causes`` says what a high one means, ``fair_note`` ends the fair one's
+    parenthesis."""
+    if rms > usable_px:
+        return [Reason("rms-high", Severity.PROBLEM, f"{what} {rms:.2f} px is above {usable_px:g} px: {causes}")]
+    if rms > good_px:
+        return [Reason("rms-fair", Severity.WARNING,
+                       f"{what} {rms:.2f} px is above {good_px:g} px (acceptable up to {usable_px:g} px{fair_note})")]
+    return []
+
+
 def judge_camera(camera: CameraModel, views: Sequence[ViewResult], pts: np.ndarray, all_res: np.ndarray, rms: float,
            holdout_rms: float | None, K_std: np.ndarray, tilts: np.ndarray, th: VerdictThresholds, model: LensModel,
            size: ImageSize, *, n_images: int,
@@ -128,14 +142,10 @@ def judge_camera(camera: CameraModel, views: Sequence[ViewResult], pts: np.ndarr
     used = [v for v in views if v.used]
     n = len(used)
     # 1. fit quality
-    if rms > th.rms_usable_px:
-        R.append(Reason("rms-high", Severity.PROBLEM,
-                        f"reprojection RMS {rms:.2f} px is above {th.rms_usable_px:g} px: corners are not where the model "
-                        "puts them (blur, a bent or badly printed board, wrong board spec, or a model too weak for the lens)"))
-    elif rms > th.rms_good_px:
-        R.append(Reason("rms-fair", Severity.WARNING,
-                        f"reprojection RMS {rms:.2f} px is above {th.rms_good_px:g} px (acceptable up to "
-                        f"{th.rms_usable_px:g} px; at 4K you may accept more with --rms-good/--rms-usable)"))
+    R += rms_reasons(rms, th.rms_good_px, th.rms_usable_px, "reprojection RMS",
+                     "corners are not where the model puts them (blur, a bent or badly printed board, wrong board spec, "
+                     "or a model too weak for the lens)",
+                     fair_note="; at 4K you may accept more with --rms-good/--rms-usable")
     # 2. number of views
     if n < th.recommended_views:
         R.append(Reason("few-views", Severity.WARNING,
