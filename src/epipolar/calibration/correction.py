@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, offset_focal_px, vertical_field_px
+from epipolar.calibration.health import DEFAULT_THRESHOLD_DEG, offset_deg, offset_focal_px, vertical_field_px
 from epipolar.core.checks import check_int, check_real
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose, as_points
@@ -165,16 +165,13 @@ class VerticalError:
     focal_px: float
     n_matches: int
 
-    def _deg(self, px: float) -> float:
-        return math.degrees(math.atan(px / self.focal_px)) if self.focal_px > 0 else math.nan
-
     @property
     def median_deg(self) -> float:
-        return self._deg(self.median_px)
+        return offset_deg(self.median_px, self.focal_px)
 
     @property
     def worst_deg(self) -> float:
-        return self._deg(self.worst_px)
+        return offset_deg(self.worst_px, self.focal_px)
 
     @classmethod
     def of(cls, offsets_px: np.ndarray, positions_px: np.ndarray, focal_px: float) -> VerticalError:

@@ -40,7 +40,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "check_pair", "DEFAULT_THRESHOLD_DEG", "HealthCheck", "health_check", "HealthMonitor", "HealthOptions", "HealthState",
-    "HealthStatus", "offset_focal_px", "vertical_field_px",
+    "HealthStatus", "offset_deg", "offset_focal_px", "vertical_field_px",
 ]
 
 
@@ -110,6 +110,11 @@ def offset_focal_px(rect: Rectification) -> float:
     for a vertical rig, whose offsets are along x."""
     k = 0 if rect.vertical else 1
     return float(abs(rect.P1[k, k]))
+
+
+def offset_deg(px: float, focal_px: float) -> float:
+    """An offset of ``px`` pixels at a focal length of ``focal_px`` as an angle, degrees (NaN without a focal length)."""
+    return math.degrees(math.atan(px / focal_px)) if focal_px > 0 else math.nan
 
 
 @dataclass(frozen=True)
@@ -202,18 +207,15 @@ class HealthStatus:
     threshold_deg: float = float("nan")
     threshold_in_px: bool = False
 
-    def _deg(self, px: float) -> float:
-        return math.degrees(math.atan(px / self.focal_px)) if self.focal_px > 0 else float("nan")
-
     @property
     def vertical_deg(self) -> float:
         """:attr:`vertical_px` as an angle, degrees."""
-        return self._deg(self.vertical_px)
+        return offset_deg(self.vertical_px, self.focal_px)
 
     @property
     def worst_deg(self) -> float:
         """:attr:`worst_px` as an angle, degrees."""
-        return self._deg(self.worst_px)
+        return offset_deg(self.worst_px, self.focal_px)
 
     @property
     def status(self) -> str:
@@ -431,8 +433,7 @@ class HealthMonitor:
         worst, _rms = _field_fit(checks)
         focal = offset_focal_px(self.rectification)
         threshold_px = o.threshold_for(focal)
-        threshold_deg = (o.threshold_deg if o.threshold_px is None
-                         else math.degrees(math.atan(o.threshold_px / focal)) if focal > 0 else float("nan"))
+        threshold_deg = o.threshold_deg if o.threshold_px is None else offset_deg(o.threshold_px, focal)
         common: dict[str, Any] = {"trend_px_per_check": trend, "survived_fraction": survived, "n_matches": len(offsets),
                   "n_checks": len(checks), "threshold_px": threshold_px, "threshold_deg": threshold_deg,
                   "focal_px": focal, "calibration_vertical_px": self.calibration_vertical_px,
