@@ -3,21 +3,19 @@
 from __future__ import annotations
 
 import contextlib
-import csv
 import math
 from typing import TYPE_CHECKING
 
 import click
 
-from epipolar.cli._common import LENGTH, guard_outputs, is_stdout, open_stream
+from epipolar.cli._common import LENGTH, guard_outputs, is_stdout
 from epipolar.cli._vocabulary import QUIET, Command, output_option, pair_sources
-from epipolar.cli.pose_object import OBJECT_COLUMNS, csv_number, emit_record, lost_row, object_poses
+from epipolar.cli.pose_object import OBJECT_COLUMNS, emit_record, lost_row, object_poses, open_sinks, tracked_row
 from epipolar.cli.track import UDP
 from epipolar.core.errors import InputError
 from epipolar.detection.markers import detect_markers, parse_dictionary
 from epipolar.io.camera_source import open_camera
 from epipolar.io.rig_file import open_rig
-from epipolar.io.tracks import UdpSender
 from epipolar.sources.frames import open_source
 from epipolar.sources.stereo import open_pairs
 from epipolar.tracking.markers import estimate_marker_pose, triangulate_marker
@@ -112,12 +110,7 @@ def pose(inputs: tuple[str, ...], camera_path: str | None, rig_path: str | None,
             def read() -> tuple[np.ndarray, np.ndarray | None] | None:
                 pair = reader.read()
                 return None if pair is None else (pair.left, pair.right)
-        writer = None
-        if out_path:
-            writer = csv.writer(open_stream(stack, out_path, newline=""), lineterminator="\n")
-            writer.writerow(POSE_COLUMNS)
-        json_file = open_stream(stack, jsonl) if jsonl and not to_stdout else None
-        sender = stack.enter_context(UdpSender(udp)) if udp else None
+        writer, json_file, sender = open_sinks(stack, out_path, jsonl, udp)
         n = seen = 0
         while max_frames is None or n < max_frames:
             item = read()
@@ -141,11 +134,9 @@ def pose(inputs: tuple[str, ...], camera_path: str | None, rig_path: str | None,
                 rec = {"frame": n, "time_s": t, "state": "tracked", **r.to_dict()}
                 records.append(rec)
                 if writer is not None:
-                    rv = r.cam_from_marker.rvec
-                    writer.writerow([n, csv_number(t), r.id, *(csv_number(v) for v in r.position_m),
-                                     csv_number(r.sigma_m), "tracked", *(csv_number(v) for v in rv),
-                                     csv_number(r.rotation_sigma_deg, 4), csv_number(r.reprojection_px, 4),
-                                     csv_number(r.alternative_px, 4), csv_number(r.ambiguity, 4), r.method])
+                    writer.writerow(tracked_row(n, t, r.id, r.position_m, r.sigma_m, r.cam_from_marker.rvec,
+                                                r.rotation_sigma_deg, r.reprojection_px, r.alternative_px, r.ambiguity,
+                                                r.method))
                 if not quiet:
                     x, y, z = r.position_m
                     amb = f"  ambiguity {r.ambiguity:.2f}" if math.isfinite(r.ambiguity) else ""

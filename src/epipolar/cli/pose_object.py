@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import sys
+from collections.abc import Iterable
 from typing import Any, TextIO
 
 import click
@@ -23,7 +24,7 @@ from epipolar.targets.points3d import PointTarget, load_points3d
 OBJECT_COLUMNS = ("frame", "time_s", "marker_id", "x_m", "y_m", "z_m", "sigma_m", "state", "rx_rad", "ry_rad",
                   "rz_rad", "rotation_sigma_deg", "reprojection_px", "alternative_px", "ambiguity", "method")
 
-__all__ = ["csv_number", "emit_record", "lost_row", "object_poses", "OBJECT_COLUMNS"]
+__all__ = ["csv_number", "emit_record", "lost_row", "object_poses", "OBJECT_COLUMNS", "open_sinks", "tracked_row"]
 
 
 def csv_number(v: float, digits: int = 6) -> str:
@@ -35,6 +36,28 @@ def csv_number(v: float, digits: int = 6) -> str:
 def lost_row(frame: int, time_s: float) -> list[str]:
     """The CSV row of a frame without a pose."""
     return [str(frame), csv_number(time_s), "", "nan", "nan", "nan", "nan", "lost"] + ["nan"] * 7 + [""]
+
+
+def tracked_row(frame: int, time_s: float, marker_id: object, position_m: Iterable[float], sigma_m: float,
+                rvec: Iterable[float], rotation_sigma_deg: float, reprojection_px: float, alternative_px: float,
+                ambiguity: float, method: str) -> list[Any]:
+    """The CSV row of a frame's pose (of a marker, or of the object)."""
+    return [frame, csv_number(time_s), marker_id, *(csv_number(v) for v in position_m), csv_number(sigma_m), "tracked",
+            *(csv_number(v) for v in rvec), csv_number(rotation_sigma_deg, 4), csv_number(reprojection_px, 4),
+            csv_number(alternative_px, 4), csv_number(ambiguity, 4), method]
+
+
+def open_sinks(stack: contextlib.ExitStack, out_path: str | None, jsonl: str | None,
+               udp: tuple[str, int] | None) -> tuple[Any, TextIO | None, UdpSender | None]:
+    """Where ``pose`` writes its rows: the CSV writer (its header written), the JSON-lines file (None when
+    the lines go to standard output) and the UDP sender, each None when not asked for."""
+    writer = None
+    if out_path:
+        writer = csv.writer(open_stream(stack, out_path, newline=""), lineterminator="\n")
+        writer.writerow(OBJECT_COLUMNS)
+    json_file = open_stream(stack, jsonl) if jsonl and not is_stdout(jsonl) else None
+    sender = stack.enter_context(UdpSender(udp)) if udp else None
+    return writer, json_file, sender
 
 
 def emit_record(rec: dict[str, Any], *, to_stdout: bool, json_file: TextIO | None, sender: UdpSender | None) -> None:
@@ -69,12 +92,7 @@ def object_poses(src: str, camera_path: str, points3d: str, dictionary: str | No
     n = seen = 0
     with contextlib.ExitStack() as stack:
         source = stack.enter_context(open_source(src if not str(src).isdigit() else int(src), color=False))
-        writer = None
-        if out_path:
-            writer = csv.writer(open_stream(stack, out_path, newline=""), lineterminator="\n")
-            writer.writerow(OBJECT_COLUMNS)
-        json_file = open_stream(stack, jsonl) if jsonl and not is_stdout(jsonl) else None
-        sender = stack.enter_context(UdpSender(udp)) if udp else None
+        writer, json_file, sender = open_sinks(stack, out_path, jsonl, udp)
         while max_frames is None or n < max_frames:
             frame = source.read()
             if frame is None:
@@ -91,10 +109,9 @@ def object_poses(src: str, camera_path: str, points3d: str, dictionary: str | No
                 rec = {"frame": n, "time_s": t, "state": "tracked", "id": "object", **result.to_dict(),
                        "method": "pnp"}
                 if writer is not None:
-                    writer.writerow([n, csv_number(t), "object", *(csv_number(v) for v in result.position_m),
-                                     csv_number(result.sigma_m), "tracked", *(csv_number(v) for v in result.cam_from_object.rvec),
-                                     csv_number(result.rotation_sigma_deg, 4), csv_number(result.reprojection_px, 4),
-                                     "nan", "nan", "pnp"])
+                    writer.writerow(tracked_row(n, t, "object", result.position_m, result.sigma_m,
+                                                result.cam_from_object.rvec, result.rotation_sigma_deg,
+                                                result.reprojection_px, math.nan, math.nan, "pnp"))
                 if not quiet:
                     x, y, z = result.position_m
                     human(f"{n:5d}  object  X {x:+.4f}  Y {y:+.4f}  Z {z:.4f} m  ± {1000 * result.sigma_m:.1f} mm  "
