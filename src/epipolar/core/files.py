@@ -70,6 +70,24 @@ def _prepare_write(path: Path) -> tuple[Path, Path, os.stat_result | None]:
     return target, target.with_name(f".{target.name}.{secrets.token_hex(4)}.tmp"), st
 
 
+def _install(tmp: Path, target: Path, st: os.stat_result | None) -> None:
+    """Put a written temporary file in place of ``target``, keeping an existing file's permissions."""
+    if st is not None:
+        with contextlib.suppress(OSError):
+            os.chmod(tmp, stat.S_IMODE(st.st_mode))
+    os.replace(tmp, target)
+
+
+def _discard(tmp: Path | None, path: Path, exc: BaseException) -> None:
+    """After a failed write: remove the temporary file (None: none was created); an OSError is
+    raised again as an InputError naming ``path``."""
+    if tmp is not None:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    if isinstance(exc, OSError):
+        raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+
+
 def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` so that readers see the old file or the new one, never half.
 
@@ -106,16 +124,9 @@ def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        if st is not None:
-            with contextlib.suppress(OSError):
-                os.chmod(tmp, stat.S_IMODE(st.st_mode))  # keep an existing file's permissions
-        os.replace(tmp, target)
+        _install(tmp, target, st)
     except BaseException as exc:
-        if created:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+        _discard(tmp if created else None, path, exc)
         raise
     return path
 
@@ -159,15 +170,9 @@ def atomic_writer(path: PathLike, *, encoding: str = "utf-8") -> Iterator[TextIO
             yield f
             f.flush()
             os.fsync(f.fileno())
-        if st is not None:
-            with contextlib.suppress(OSError):
-                os.chmod(tmp, stat.S_IMODE(st.st_mode))
-        os.replace(tmp, target)
+        _install(tmp, target, st)
     except BaseException as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise InputError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+        _discard(tmp, path, exc)
         raise
 
 
