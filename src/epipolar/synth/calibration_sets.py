@@ -12,6 +12,7 @@ import re
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,10 +25,13 @@ from epipolar.synth.boards import board_corners_px, random_board_poses, render_b
 from epipolar.synth.options import TRUTH_FORMAT, RenderOptions, check_type
 from epipolar.targets.board import Board, BoardKind, parse_board
 
+if TYPE_CHECKING:
+    from epipolar.stereo.rig import StereoRig
+
 __all__ = [
     "load_truth", "output_folder", "read_truth_json", "render_calibration_set", "set_poses", "SyntheticSet",
     "SyntheticView", "to_json", "truth_board_from_dict", "truth_camera_from_dict", "truth_camera_to_dict",
-    "truth_fields",
+    "truth_fields", "truth_rig_to_dict", "write_set_file",
 ]
 
 
@@ -103,6 +107,12 @@ def truth_camera_to_dict(cam: CameraModel) -> dict:
             "dist": cam.dist.tolist()}
 
 
+def truth_rig_to_dict(rig: StereoRig) -> dict:
+    """A rig's fields in a truth file (the stereo set's and the ball sequence's): both cameras and the pose."""
+    return {"left_camera": truth_camera_to_dict(rig.left), "right_camera": truth_camera_to_dict(rig.right),
+            "right_from_left": rig.right_from_left.to_dict()}
+
+
 def truth_camera_from_dict(cam: dict) -> CameraModel:
     return CameraModel(ImageSize(*cam["image_size"]), LensModel(cam["model"]), np.array(cam["K"]),
                        np.array(cam["dist"]))
@@ -133,6 +143,15 @@ def output_folder(out_dir: str | os.PathLike) -> Path:
     except OSError as exc:
         raise InputError(f"out_dir {str(folder)!r}: cannot create it ({exc.strerror})") from None
     return folder
+
+
+def write_set_file(folder: Path, name: str, data: bytes) -> None:
+    """Write one file of a data set (an image, the truth file) into ``folder``, atomically; a failure is an
+    InputError that names the folder and the file."""
+    try:
+        atomic_write_bytes(folder / name, data)
+    except OSError as exc:
+        raise InputError(f"out_dir {str(folder)!r}: cannot write {name} ({exc.strerror})") from None
 
 
 def to_json(data: dict) -> str:
@@ -189,21 +208,14 @@ def render_calibration_set(camera: CameraModel, board: Board, out_dir: str | os.
         image = render_board(camera, board, pose, options=options,
                              rng=np.random.default_rng([int(seed), 1, index]))
         name = f"view_{index:03d}.png"
-        png = encode_image(image)
-        try:
-            atomic_write_bytes(folder / name, png)
-        except OSError as exc:
-            raise InputError(f"out_dir {str(folder)!r}: cannot write {name} ({exc.strerror})") from None
+        write_set_file(folder, name, encode_image(image))
         ids, corners = board_corners_px(camera, board, pose)
         view = SyntheticView(name, pose, ids, corners)
         views.append(view)
         if progress is not None:
             progress(view)
     result = SyntheticSet(camera, board, tuple(views), options, int(seed), folder)
-    try:
-        atomic_write_bytes(result.truth_path, to_json(result.to_dict()).encode())
-    except OSError as exc:
-        raise InputError(f"out_dir {str(folder)!r}: cannot write truth.json ({exc.strerror})") from None
+    write_set_file(folder, "truth.json", to_json(result.to_dict()).encode())
     return result
 
 
