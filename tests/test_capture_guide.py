@@ -316,7 +316,8 @@ def test_rig_simulation_towards_a_depth_target(tmp_path, capsys):
                  "--seed", "0", "-o", str(out), "--json"])
     d = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert code == 0 and d["views"] >= 3 and d["predicted_depth_sigma_m"] > 0 and d["actual_depth_error_m"] >= 0
-    assert d["target_met"] == (d["figure_m"] <= 0.02 and d["verdict"] != "poor")
+    # met: the figure, by a rig whose verdict is not poor and asks for no more views (10 at least)
+    assert d["target_met"] == (d["figure_m"] <= 0.02 and d["verdict"] != "poor" and d["views"] >= 10)
     assert load_rig(out).baseline_m == pytest.approx(rig.baseline_m, rel=0.05)
     with pytest.raises(InputError, match="depth target"):
         simulate_rig_capture(rig, BOARD, options=SimulationOptions(target=Target.parse("0.3px@95%")))

@@ -63,13 +63,13 @@ class RigInformation:
     Raises
     ------
     InputError
-        A fisheye camera, mismatched lengths or a noise that is not positive.
+        One fisheye and one pinhole camera, mismatched lengths or a noise that is not positive.
     """
 
     def __init__(self, left: CameraModel, right: CameraModel, right_from_left: Pose, objs: Sequence[np.ndarray],
                  poses: Sequence[Pose], *, noise_px: float) -> None:
-        if left.is_fisheye or right.is_fisheye:
-            raise InputError("the rig's depth information is for pinhole models (standard, rational, ...)")
+        if left.is_fisheye != right.is_fisheye:
+            raise InputError("the rig's depth information needs both cameras fisheye, or both pinhole")
         if len(objs) != len(poses):
             raise InputError(f"objs and poses: expected one of each per pair, got {len(objs)} and {len(poses)}")
         if not (math.isfinite(noise_px) and noise_px > 0):
@@ -169,18 +169,19 @@ class RigSolve:
 
 def quick_rig_solve(left: Sequence[Detection], right: Sequence[Detection], board: Board, start_left: CameraModel,
                     start_right: CameraModel, start_right_from_left: Pose) -> RigSolve:
-    """One joint least-squares solve of a pinhole rig from a start (``cv2.stereoCalibrateExtended``, intrinsics
-    refined), with its information: what planning needs between full calibrations.
+    """One joint least-squares solve of a rig from a start (``cv2.stereoCalibrateExtended``, or
+    ``cv2.fisheye.stereoCalibrate`` for two fisheyes; intrinsics refined), with its information: what
+    planning needs between full calibrations.
 
     Raises
     ------
     CalibrationError
         When OpenCV's solver fails or diverges.
     InputError
-        Fewer than three pairs with the board in both views, or a fisheye start.
+        Fewer than three pairs with the board in both views, or one fisheye and one pinhole camera.
     """
-    if start_left.is_fisheye or start_right.is_fisheye:
-        raise InputError("the running rig solve is for pinhole models")
+    if start_left.is_fisheye != start_right.is_fisheye:
+        raise InputError("the running rig solve needs both cameras fisheye, or both pinhole")
     objs, il, ir = [], [], []
     for a, b in zip(left, right):
         if not (a.found and b.found):
@@ -195,18 +196,27 @@ def quick_rig_solve(left: Sequence[Detection], right: Sequence[Detection], board
         ir.append(np.array([pb[int(i)] for i in common], dtype=np.float32))
     if len(objs) < 3:
         raise InputError(f"need at least 3 pairs with the board in both views, got {len(objs)}")
-    flags = cv2.CALIB_USE_INTRINSIC_GUESS | start_left.model.cv_flags
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
     R0 = start_right_from_left.R.copy()
     T0 = start_right_from_left.t.reshape(3, 1).copy()
     try:
-        out = cv2.stereoCalibrateExtended(objs, il, ir, start_left.K.copy(), start_left.dist.copy(), start_right.K.copy(),
-                                          start_right.dist.copy(), start_left.image_size.cv, R0, T0, flags=flags,
-                                          criteria=crit)
+        if start_left.is_fisheye:  # cv2.fisheye's own joint solve, as calibrate_stereo's fisheye path
+            fout = cv2.fisheye.stereoCalibrate(
+                [o.reshape(-1, 1, 3).astype(np.float64) for o in objs], [p.reshape(-1, 1, 2).astype(np.float64) for p in il],
+                [p.reshape(-1, 1, 2).astype(np.float64) for p in ir], start_left.K.copy(),
+                start_left.dist.reshape(4, 1).copy(), start_right.K.copy(), start_right.dist.reshape(4, 1).copy(),
+                start_left.image_size.cv, R0, T0,
+                flags=cv2.fisheye.CALIB_USE_INTRINSIC_GUESS | cv2.fisheye.CALIB_FIX_SKEW, criteria=crit)
+            rms, K1, D1, K2, D2, R, T, rvecs, tvecs = fout[:9]
+        else:
+            out = cv2.stereoCalibrateExtended(objs, il, ir, start_left.K.copy(), start_left.dist.copy(),
+                                              start_right.K.copy(), start_right.dist.copy(), start_left.image_size.cv,
+                                              R0, T0, flags=cv2.CALIB_USE_INTRINSIC_GUESS | start_left.model.cv_flags,
+                                              criteria=crit)
+            rms, K1, D1, K2, D2, R, T = out[:7]
+            rvecs, tvecs = out[9], out[10]
     except cv2.error as exc:
         raise CalibrationError(f"OpenCV could not solve the rig: {exc.err}") from None
-    rms, K1, D1, K2, D2, R, T = out[:7]
-    rvecs, tvecs = out[9], out[10]
     ok = all(np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0 for K in (K1, K2)) and math.isfinite(rms)
     if not ok or abs(math.log(K1[0, 0] / start_left.K[0, 0])) > 0.7:
         raise CalibrationError("the running rig solve diverged from its start")

@@ -1,0 +1,58 @@
+"""A rig of two fisheyes in the running solve and the depth information that plans its next pair."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import truth_detections
+from epipolar.calibration.rig_information import RigInformation, quick_rig_solve
+from epipolar.core.camera import ImageSize
+from epipolar.core.errors import InputError
+from epipolar.core.geometry import Pose
+from epipolar.synth.boards import random_board_poses
+from epipolar.synth.cameras import demo_camera, demo_rig
+from epipolar.targets.board import parse_board
+
+SIZE = ImageSize(640, 480)
+BOARD = parse_board("chessboard:9x6:40mm")
+
+
+def _pairs(rig, n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    poses = random_board_poses(rig.left, BOARD, n, rng=rng, distance_m=(0.5, 1.2), max_tilt_deg=40)
+    poses = [p for p in poses if len(truth_detections(rig.right, BOARD, [rig.right_from_left @ p], rng, 0.0)[0].ids)
+             == BOARD.n_points][:n]
+    left = truth_detections(rig.left, BOARD, poses, rng, 0.1)
+    right = truth_detections(rig.right, BOARD, [rig.right_from_left @ p for p in poses], rng, 0.1)
+    return poses, left, right
+
+
+def test_the_running_rig_solve_takes_two_fisheyes_and_finds_the_rig():
+    rig = demo_rig("fisheye", image_size=SIZE)
+    poses, left, right = _pairs(rig, 10, 4)
+    start_l = rig.left.scaled(1.0)
+    K = start_l.K.copy()
+    K[0, 0] *= 1.03
+    K[1, 1] *= 1.03
+    from dataclasses import replace
+
+    start = replace(start_l, K=K, covariance=None)
+    nudge = Pose.from_rvec_tvec(np.array([0.01, -0.005, 0.0]), np.array([0.004, 0.0, 0.002])) @ rig.right_from_left
+    solve = quick_rig_solve(left, right, BOARD, start, replace(rig.right, covariance=None), nudge)
+    assert solve.left.is_fisheye and solve.right.is_fisheye
+    assert solve.left.fx == pytest.approx(rig.left.fx, rel=0.005)
+    assert np.linalg.norm(solve.right_from_left.t) == pytest.approx(rig.baseline_m, rel=0.01)
+    assert 0.05 < solve.rms_px < 0.2  # the corners' 0.1 px noise
+    sigma = solve.information.depth_sigma_m(2.0)
+    assert np.isfinite(sigma) and sigma > 0
+    # one more pair can only add information
+    more = solve.information.score_poses(BOARD.points_board, poses[:3], 2.0)
+    assert np.all(more <= sigma * (1 + 1e-9))
+
+
+def test_a_rig_of_a_fisheye_and_a_pinhole_is_refused_in_words():
+    fish = demo_camera("fisheye", image_size=SIZE)
+    pin = demo_camera("standard", image_size=SIZE)
+    with pytest.raises(InputError, match="both cameras fisheye, or both pinhole"):
+        RigInformation(fish, pin, Pose.identity(), [BOARD.points_board], [Pose.identity()], noise_px=0.1)
