@@ -21,6 +21,7 @@ from epipolar.calibration.capture_rules import Target
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
 from epipolar.calibration.stereo import calibrate_stereo
+from epipolar.calibration.stereo_types import StereoOptions
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.detection.detect import detect_images
@@ -198,43 +199,68 @@ def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     return lines + [""]
 
 
+def _rig_truths(ctx):
+    """(label, folder, board, truth rig, model) of the real rigs the simulation takes as truth."""
+    out = []
+    for label, folder, spec, model in (("OpenCV sample rig", "opencv_stereo_sample", "chessboard:9x6:25mm",
+                                        LensModel.STANDARD),
+                                       ("fisheye set rig", "fisheye_stereo_sourishg", "chessboard:9x6:24.23mm",
+                                        LensModel.FISHEYE)):
+        path = ctx.data / folder
+        if not path.is_dir():
+            continue
+        board = parse_board(spec)
+        lefts = images(path, "left*.jpg")
+        rights = [p.with_name(p.name.replace("left", "right")) for p in lefts]
+        left = detect_images([str(p) for p in lefts], board, workers=1)
+        right = detect_images([str(p) for p in rights], board, workers=1)
+        truth = calibrate_stereo(left, right, board, options=StereoOptions(model=model)).rig
+        out.append((label, folder, board, truth))
+    return out
+
+
 def section_rig(ctx, key: str, *, cmd, num, table, met) -> list[str]:
-    """A stereo rig in simulation with the depth-σ target."""
+    """Stereo rigs in simulation with the depth-σ target: a pinhole rig and a fisheye rig."""
     lines = ["### 7d. Guided rig capture in simulation: pairs to reach a depth σ of 2 mm at 2 m", ""]
-    path = ctx.data / "opencv_stereo_sample"
-    if not path.is_dir():
-        return lines + skipped("opencv_stereo_sample", path)
-    board = parse_board("chessboard:9x6:25mm")
-    left = detect_images([str(p) for p in images(path, "left*.jpg")], board, workers=1)
-    right = detect_images([str(p) for p in images(path, "right*.jpg")], board, workers=1)
-    truth = calibrate_stereo(left, right, board).rig
+    truths = _rig_truths(ctx)
+    if not truths:
+        return lines + skipped("opencv_stereo_sample", ctx.data / "opencv_stereo_sample")
     target = Target.parse("2mm@2m")
-    rows, counted, ratios = [], {True: [], False: []}, []
-    for guide in (True, False):
-        for seed in SEEDS:
-            r = simulate_rig_capture(truth, board, options=SimulationOptions(guide=guide, seed=seed, target=target,
-                                                                             max_frames=80))
-            counted[guide].append(r.views if r.target_met else NEVER)
-            ratio = r.actual_m / r.predicted_m if r.predicted_m > 0 else math.nan
-            if guide:
-                ratios.append(ratio)
-            rows.append(["on" if guide else "off", str(seed), str(r.views), str(r.frames), met(r.target_met),
-                         num(1000 * r.figure, 2), num(1000 * r.actual_m, 2), num(ratio, 2),
-                         r.calibration.verdict.value if r.calibration else "–",
-                         f"`epipolar capture --simulate RIG.json --board {board.spec} --guide {'on' if guide else 'off'} "
-                         f"--target 2mm@2m --max-frames 80 --seed {seed} -o rig.json --json`"])
-    lines += table(["guide", "seed", "pairs kept", "frames", "target met", "depth σ at 2 m mm (calibration part)",
-                    "actual depth error mm", "actual / predicted", "verdict", "command"], rows)
-    g, u = statistics.median(counted[True]), statistics.median(counted[False])
-    finite = [x for x in ratios if math.isfinite(x)]
-    lines += ["", f"Truth: `calibrate-stereo` on the OpenCV sample (baseline {1000 * truth.baseline_m:.1f} mm in 25 mm "
-              f"squares). Guided {g:g} pairs (median of {len(SEEDS)} seeds), unguided {u:g}: ratio {g / u:.2f} — target "
-              f"at most 0.6x: {met(g / u <= 0.6)}. The figure is the written rig file's own: the calibration part of its "
-              f"depth table at 2 m (`sigma_calibration_m`, the jackknife of `calibrate-stereo`); the guidance aims at "
-              f"its linearised form (`rig_information`). Actual: a point on the true left optical axis at 2 m, seen "
-              f"at its true pixels, triangulated with the written rig; one point's error against its σ scatters as "
-              f"|N(0,1)| (above 1.5 about 13 % of the time): {sum(x <= 1.5 for x in finite)} of {len(finite)} guided "
-              f"seeds within 1.5x."]
+    rows, words = [], []
+    for label, folder, board, truth in truths:
+        counted, ratios = {True: [], False: []}, []
+        for guide in (True, False):
+            for seed in SEEDS:
+                r = simulate_rig_capture(truth, board, options=SimulationOptions(guide=guide, seed=seed, target=target,
+                                                                                 max_frames=80))
+                counted[guide].append(r.views if r.target_met else NEVER)
+                ratio = r.actual_m / r.predicted_m if r.predicted_m > 0 else math.nan
+                if guide:
+                    ratios.append(ratio)
+                rows.append([label, "on" if guide else "off", str(seed), str(r.views), str(r.frames), met(r.target_met),
+                             num(1000 * r.figure, 2), num(1000 * r.actual_m, 2), num(ratio, 2),
+                             r.calibration.verdict.value if r.calibration else "–",
+                             f"`epipolar capture --simulate RIG.json --board {board.spec} --guide "
+                             f"{'on' if guide else 'off'} --target 2mm@2m --max-frames 80 --seed {seed} -o rig.json "
+                             f"--json`"])
+        g, u = statistics.median(counted[True]), statistics.median(counted[False])
+        finite = [x for x in ratios if math.isfinite(x)]
+        words.append(f"{label} (`calibrate-stereo{' --model fisheye' if truth.left.is_fisheye else ''}` on "
+                     f"{folder}, baseline {1000 * truth.baseline_m:.1f} mm): guided {g:g} pairs (median of "
+                     f"{len(SEEDS)} seeds), unguided {u:g}: ratio {g / u:.2f} — target at most 0.6x: "
+                     f"{met(g / u <= 0.6)}; {sum(x <= 1.5 for x in finite)} of {len(finite)} guided seeds' actual error "
+                     "within 1.5x of the predicted σ.")
+    lines += table(["truth", "guide", "seed", "pairs kept", "frames", "target met",
+                    "depth σ at 2 m mm (calibration part)", "actual depth error mm", "actual / predicted", "verdict",
+                    "command"], rows)
+    lines += [""] + words + ["", "The figure is the written rig file's own: the calibration part of its depth table "
+              "at 2 m (`sigma_calibration_m`, the jackknife of `calibrate-stereo`); the guidance aims at its linearised "
+              "form (`rig_information`; for two fisheyes its running solve is `cv2.fisheye.stereoCalibrate`). A session "
+              "stops when the figure is met by a rig whose verdict is not poor and asks for no more views (10 pairs at "
+              "least). Actual: a point on the true left optical axis at 2 m, seen at its true pixels, triangulated with "
+              "the written rig; one point's error against its σ scatters as |N(0,1)| (above 1.5 about 13 % of the "
+              "time). The fisheye world lights each camera's image circle as the real set's images do (its thumbnails "
+              "are discs), and the written rig is graded over those discs."]
     return lines + [""]
 
 

@@ -56,3 +56,22 @@ def test_a_rig_of_a_fisheye_and_a_pinhole_is_refused_in_words():
     pin = demo_camera("standard", image_size=SIZE)
     with pytest.raises(InputError, match="both cameras fisheye, or both pinhole"):
         RigInformation(fish, pin, Pose.identity(), [BOARD.points_board], [Pose.identity()], noise_px=0.1)
+
+
+def test_a_fisheye_rig_is_simulated_and_guided_towards_a_depth_target():
+    from epipolar.apps.capture_sim import SimulationOptions, simulate_rig_capture
+    from epipolar.calibration.capture_rules import Target
+
+    rig = demo_rig("fisheye", image_size=SIZE)
+    r = simulate_rig_capture(rig, BOARD, options=SimulationOptions(target=Target.parse("2cm@2m"), max_frames=12, seed=0))
+    assert r.calibration is not None and r.calibration.rig.left.is_fisheye and r.views >= 6
+    assert r.frames <= 12 and np.isfinite(r.predicted_m) and np.isfinite(r.actual_m)
+    mixed = replace_right(rig, demo_camera("standard", image_size=SIZE))
+    with pytest.raises(InputError, match="both cameras fisheye, or both pinhole"):
+        simulate_rig_capture(mixed, BOARD, options=SimulationOptions(target=Target.parse("2cm@2m")))
+
+
+def replace_right(rig, right):
+    from dataclasses import replace
+
+    return replace(rig, right=right)

@@ -56,7 +56,7 @@ from epipolar.core.camera import CameraModel, ImageCircle, LensModel
 from epipolar.core.checks import check_int
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.core.geometry import Pose, rotation_about
-from epipolar.detection.types import Detection, DetectionStatus
+from epipolar.detection.types import THUMBNAIL_PX, Detection, DetectionStatus
 from epipolar.stereo.rig import StereoRig
 from epipolar.synth.boards import board_corners_px
 from epipolar.targets.board import Board
@@ -165,6 +165,7 @@ class _World:
         self.rng = np.random.default_rng(options.seed)
         x0, y0, x1, y1 = board.extent_m()
         self.centre_b = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+        self.thumbnail = disc_thumbnail(truth)
 
     def observe(self, pose: Pose, name: str) -> Detection | None:
         ids, px = board_corners_px(self.truth, self.board, pose)
@@ -172,7 +173,7 @@ class _World:
             return None
         noisy = px + self.rng.normal(0.0, self.o.noise_px, px.shape)
         return Detection(name=name, status=DetectionStatus.FOUND, image_size=self.truth.image_size,
-                         corners_px=noisy, ids=ids)
+                         corners_px=noisy, ids=ids, thumbnail=self.thumbnail)
 
     def matching(self, suggestion: Suggestion) -> Pose | None:
         """The pose whose true image is the ghost: the outline solved through the truth camera."""
@@ -223,6 +224,20 @@ class _World:
             if in_view(self.truth, self.board, pose):
                 return pose
         raise InputError(f"the board ({self.board.describe()}) cannot be held whole in view of this camera")
+
+
+def disc_thumbnail(camera: CameraModel) -> np.ndarray | None:
+    """What a frame of the synthetic world looks like at thumbnail size: lit over :func:`lit_disc`, dark
+    outside it (None when the whole image is lit), so that the calibration measures the circle itself."""
+    disc = lit_disc(camera)
+    if disc is None:
+        return None
+    w, h = camera.image_size.width, camera.image_size.height
+    scale = THUMBNAIL_PX / max(w, h)
+    tw, th = max(1, round(w * scale)), max(1, round(h * scale))
+    yy, xx = np.mgrid[0:th, 0:tw]
+    centres = np.column_stack([(xx.ravel() + 0.5) * w / tw - 0.5, (yy.ravel() + 0.5) * h / th - 0.5])
+    return np.where(disc.contains(centres), 200, 8).astype(np.uint8).reshape(th, tw)
 
 
 def lit_disc(truth: CameraModel) -> ImageCircle | None:
@@ -431,7 +446,7 @@ def _depth_row(calib: StereoCalibration, range_m: float) -> float:
 
 def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationOptions,
                          progress: Callable[[int, int, float], None] | None = None) -> RigSimulationResult:
-    """Simulate a stereo capture against a known pinhole rig, towards a depth target (``1cm@2m``).
+    """Simulate a stereo capture against a known rig (pinhole or fisheye), towards a depth target (``1cm@2m``).
 
     As :func:`simulate_capture`, with pairs: the board is held whole in both views; guided, the ghost
     is drawn in the left image for the pose whose pair most lowers the depth σ at the range
@@ -443,21 +458,21 @@ def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationO
     Raises
     ------
     InputError
-        A target that is not a depth target, or a fisheye rig.
+        A target that is not a depth target, or a rig of a fisheye and a pinhole camera.
     """
     o = options
     target = o.target
     if target.depth_error_m is None or target.range_m is None:
         raise InputError(f"a rig is simulated towards a depth target like 1cm@2m, not {target.describe()}")
-    if truth.left.is_fisheye or truth.right.is_fisheye:
-        raise InputError("the rig simulation is for pinhole rigs (the running rig solve is cv2.stereoCalibrate's)")
+    if truth.left.is_fisheye != truth.right.is_fisheye:
+        raise InputError("the rig simulation needs both cameras fisheye, or both pinhole")
     range_m = float(target.range_m)
     left_world = _World(truth.left, board, o)
     rl_true = truth.right_from_left
     ranges = tuple(sorted({*StereoOptions().ranges_m, range_m}))
     stereo_opts = StereoOptions(model=truth.left.model, ranges_m=ranges,
                                 mono=CalibrationOptions(model=truth.left.model, holdout_folds=5))
-    guide = RigGuide(board, truth.left.image_size, target=target)
+    guide = RigGuide(board, truth.left.image_size, target=target, model=truth.left.model)
     lefts: list[Detection] = []
     rights: list[Detection] = []
     true_poses: list[Pose] = []
@@ -552,4 +567,5 @@ def _observe_right(world: _World, truth: StereoRig, board: Board, pose: Pose, na
     if len(ids) < board.n_points:
         return None
     return Detection(name=name, status=DetectionStatus.FOUND, image_size=truth.right.image_size,
-                     corners_px=px + world.rng.normal(0.0, world.o.noise_px, px.shape), ids=ids)
+                     corners_px=px + world.rng.normal(0.0, world.o.noise_px, px.shape), ids=ids,
+                     thumbnail=disc_thumbnail(truth.right))

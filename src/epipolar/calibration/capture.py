@@ -204,7 +204,7 @@ class Capture:
     def _start_guide(self, size: ImageSize) -> None:
         if self.rig_mode:
             assert self.options.target is not None  # rig_mode needs a depth target
-            self._guide = RigGuide(self.board, size, target=self.options.target)
+            self._guide = RigGuide(self.board, size, target=self.options.target, model=self.options.calibration.model)
         else:
             self._guide = Guide(self.board, size, target=self.options.target, model=self.options.calibration.model)
         self._suggestion = self._start_pose(len(self.session))

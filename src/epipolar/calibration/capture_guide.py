@@ -391,6 +391,8 @@ class RigGuide:
         The left camera's.
     target : Target
         A depth target (``1cm@2m``).
+    model : LensModel
+        The cameras' lens model (the first outlines are drawn with a guess of it).
     max_tilt_deg : float
 
     Raises
@@ -399,11 +401,12 @@ class RigGuide:
         A target that is not a depth target.
     """
 
-    def __init__(self, board: Board, image_size: ImageSize, *, target: Target, max_tilt_deg: float = 50.0) -> None:
+    def __init__(self, board: Board, image_size: ImageSize, *, target: Target, model: LensModel = LensModel.STANDARD,
+                 max_tilt_deg: float = 50.0) -> None:
         if target.depth_error_m is None or target.range_m is None:
             raise InputError(f"a rig is guided towards a depth target like 1cm@2m, not {target.describe()}")
         self.board, self.target, self.max_tilt_deg = board, target, float(max_tilt_deg)
-        self._mono = Guide(board, image_size, target=target, max_tilt_deg=max_tilt_deg)
+        self._mono = Guide(board, image_size, target=target, model=model, max_tilt_deg=max_tilt_deg)
 
     def plan(self, solve: RigSolve | None, step: int, *, avoid: Sequence[tuple[float, float]] = (),
              seen_px: np.ndarray | None = None) -> Suggestion:
