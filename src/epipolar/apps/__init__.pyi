@@ -40,6 +40,8 @@ from .capture_sim import RigSimulationResult as RigSimulationResult
 from .capture_sim import SimulationOptions as SimulationOptions
 from .capture_sim import SimulationResult as SimulationResult
 from .capture_sim import actual_projection_error as actual_projection_error
+from .capture_sim import actual_projection_vectors as actual_projection_vectors
+from .capture_sim import predicted_worst_draws as predicted_worst_draws
 from .capture_sim import simulate_capture as simulate_capture
 from .capture_sim import simulate_rig_capture as simulate_rig_capture
 from .capture_web import GHOST_BGR as GHOST_BGR

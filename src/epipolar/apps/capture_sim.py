@@ -49,7 +49,7 @@ from epipolar.calibration.rig_information import RigSolve, quick_rig_solve, tria
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.stereo_types import StereoCalibration, StereoOptions
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
-from epipolar.calibration.uncertainty import board_frame_motion
+from epipolar.calibration.uncertainty import board_frame_motion, projection_jacobian
 from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, cell_centres
 from epipolar.core.camera import CameraModel, LensModel
 from epipolar.core.checks import check_int
@@ -61,10 +61,11 @@ from epipolar.synth.boards import board_corners_px
 from epipolar.targets.board import Board
 
 __all__ = ["RigSimulationResult", "SimulationOptions", "SimulationResult", "actual_projection_error",
-           "simulate_capture", "simulate_rig_capture"]
+           "actual_projection_vectors", "predicted_worst_draws", "simulate_capture", "simulate_rig_capture"]
 
 _TRIES = 3  # holds of one suggestion before the person skips it
 _FORGET = 3  # kept views after which a skipped place may be proposed again (the estimate has moved)
+WORST_DRAWS = 200  # draws of the predicted worst error over the map's cells
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -134,6 +135,14 @@ class SimulationResult:
         poses imply against the true ones; at infinity).
     history : tuple of (int, int, float)
         (frame, views, running figure) after each kept view.
+    predicted_worst_median_px : float
+        The median of the worst error over the same cells as the written camera's own
+        covariance predicts it (:func:`predicted_worst_draws`, 200 draws): what the actual worst
+        is to be compared with. The largest σ is not: the worst of many correlated cells' error
+        lengths is neither one cell's worst-direction σ nor its 2-D length.
+    actual_worst_percentile : float
+        Where the actual worst falls among those draws (0-1): with an honest covariance it is
+        uniform over sessions of fixed views.
     """
 
     views: int
@@ -144,6 +153,8 @@ class SimulationResult:
     predicted_worst_px: float
     actual_worst_px: float
     history: tuple[tuple[int, int, float], ...]
+    predicted_worst_median_px: float = math.nan
+    actual_worst_percentile: float = math.nan
 
     def to_dict(self) -> dict:
         def num(x: float) -> float | None:
@@ -153,7 +164,9 @@ class SimulationResult:
         return {"views": self.views, "frames": self.frames, "target_met": self.target_met, "figure": num(self.figure),
                 "verdict": c.verdict.value if c is not None else None,
                 "predicted_worst_px": num(self.predicted_worst_px), "actual_worst_px": num(self.actual_worst_px),
-                "ratio": num(self.actual_worst_px / self.predicted_worst_px) if self.predicted_worst_px > 0 else None}
+                "ratio": num(self.actual_worst_px / self.predicted_worst_px) if self.predicted_worst_px > 0 else None,
+                "predicted_worst_median_px": num(self.predicted_worst_median_px),
+                "actual_worst_percentile": num(self.actual_worst_percentile)}
 
 
 class _World:
@@ -224,25 +237,66 @@ class _World:
         raise InputError(f"the board ({self.board.describe()}) cannot be held whole in view of this camera")
 
 
-def actual_projection_error(calibration: MonoCalibration, truth: CameraModel, true_poses: list[Pose]) -> np.ndarray:
-    """The written camera's actual projection error against the truth at its map's cells, pixels.
+def actual_projection_vectors(calibration: MonoCalibration, truth: CameraModel, true_poses: list[Pose],
+                              pixels: np.ndarray) -> np.ndarray:
+    """The written camera's actual projection error against the truth at ``pixels``: (N, 2) vectors, pixels.
 
     The calibration's camera frame sits against the true one as its board poses say
     (``board_frame_motion`` of the used views against their true poses); a direction seen by
-    the truth at a cell's centre, carried by that motion (a rotation, at infinity), is projected
-    through the calibration. NaN where either lens does not see.
+    the truth at each pixel, carried by that motion (a rotation, at infinity), is projected
+    through the calibration, less the pixel. NaN where either lens does not see.
     """
     motion = board_frame_motion(calibration, true_poses)
-    x, y = cell_centres(truth.image_size, DEFAULT_CELLS)
-    gx, gy = np.meshgrid(x, y)
-    q = np.column_stack([gx.ravel(), gy.ravel()])
+    q = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     rays = truth.unproject(q)
     with np.errstate(invalid="ignore"):
         seen = np.all(np.isfinite(rays), axis=1) & (rays[:, 2] > 1e-6)
         seen &= np.linalg.norm(truth.project(np.where(seen[:, None], rays, 1.0)) - q, axis=1) <= 0.01
         back = calibration.camera.project(np.where(seen[:, None], rays, 1.0) @ motion.R.T)
-    err = np.where(seen, np.linalg.norm(back - q, axis=1), np.nan)
-    return err.reshape(gy.shape)
+    return np.where(seen[:, None], back - q, np.nan)
+
+
+def actual_projection_error(calibration: MonoCalibration, truth: CameraModel, true_poses: list[Pose]) -> np.ndarray:
+    """The written camera's actual projection error against the truth at its map's cells, pixels.
+
+    The lengths of :func:`actual_projection_vectors` at the centres of the 16x12 cells, as a
+    (rows, cols) grid; NaN where either lens does not see.
+    """
+    x, y = cell_centres(truth.image_size, DEFAULT_CELLS)
+    gx, gy = np.meshgrid(x, y)
+    err = actual_projection_vectors(calibration, truth, true_poses, np.column_stack([gx.ravel(), gy.ravel()]))
+    return np.linalg.norm(err, axis=1).reshape(gy.shape)
+
+
+def predicted_worst_draws(camera: CameraModel, pixels: np.ndarray, *, draws: int = WORST_DRAWS,
+                          rng: np.random.Generator) -> np.ndarray:
+    """The worst projection error over ``pixels`` as the camera's own covariance predicts it: one per draw.
+
+    Each draw is an error of all the parameters at once (intrinsics and the boards' frame) from
+    their joint covariance (``camera.covariance``), carried to every pixel by the projection's
+    Jacobian (linearised, at infinity, as :func:`~epipolar.calibration.uncertainty.projection_uncertainty`
+    is); the draw's figure is the longest error over the pixels. Its distribution is the honest
+    reference for one calibration's actual worst error over the same pixels.
+
+    Returns
+    -------
+    (draws,) ndarray
+        Pixels; NaN everywhere when no pixel is seen.
+
+    Raises
+    ------
+    InputError
+        A camera without a covariance.
+    """
+    if camera.covariance is None:
+        raise InputError("predicted_worst_draws: the camera carries no covariance")
+    J, ok = projection_jacobian(camera, pixels)
+    if not ok.any():
+        return np.full(draws, np.nan)
+    C = camera.covariance.matrix
+    b = rng.multivariate_normal(np.zeros(len(C)), C, size=draws, method="eigh")  # (draws, n)
+    e = np.einsum("nij,dj->dni", J[ok], b)
+    return np.max(np.linalg.norm(e, axis=2), axis=1)
 
 
 def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOptions = SimulationOptions(),
@@ -344,16 +398,23 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
     if final is None:
         return SimulationResult(len(dets), frames, False, math.inf, None, math.nan, math.nan, tuple(history))
     figure = target.measure(final)
-    predicted = actual = math.nan
+    predicted = actual = median_worst = percentile = math.nan
     if final.uncertainty is not None:
         by_name = dict(zip((d.name for d in dets), true_poses))
         used_poses = [by_name[v.name] for v in final.used_views]
         err = actual_projection_error(final, truth, used_poses)
         seen = np.isfinite(final.uncertainty.sigma_px) & np.isfinite(err)
-        predicted = float(np.max(final.uncertainty.sigma_px[seen])) if seen.any() else math.nan
-        actual = float(np.max(err[seen])) if seen.any() else math.nan
+        if seen.any():
+            predicted = float(np.max(final.uncertainty.sigma_px[seen]))
+            actual = float(np.max(err[seen]))
+            x, y = cell_centres(truth.image_size, DEFAULT_CELLS)
+            gx, gy = np.meshgrid(x, y)
+            # a stream of its own: the session's draws (hands, noise) stay as they were
+            worst = predicted_worst_draws(final.camera, np.column_stack([gx[seen], gy[seen]]),
+                                          rng=np.random.default_rng([o.seed, 21]))
+            median_worst, percentile = float(np.median(worst)), float(np.mean(worst < actual))
     return SimulationResult(len(dets), frames, figure <= target.limit and final.verdict.value != "poor", figure,
-                            final, predicted, actual, tuple(history))
+                            final, predicted, actual, tuple(history), median_worst, percentile)
 
 
 @dataclass(frozen=True)
