@@ -12,9 +12,16 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy import stats
 
 from common import images, skipped
-from epipolar.apps.capture_sim import SimulationOptions, simulate_capture, simulate_rig_capture
+from epipolar.apps.capture_sim import (
+    SimulationOptions,
+    actual_projection_vectors,
+    predicted_worst_draws,
+    simulate_capture,
+    simulate_rig_capture,
+)
 from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
 from epipolar.calibration.capture_guide import Guide
 from epipolar.calibration.capture_rules import Target
@@ -22,6 +29,13 @@ from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
 from epipolar.calibration.stereo import calibrate_stereo
 from epipolar.calibration.types import CalibrationOptions
+from epipolar.calibration.uncertainty import (
+    board_frame_motion,
+    projection_covariance,
+    projection_jacobian,
+    worst_direction,
+)
+from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, cell_centres
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import Detection, DetectionStatus
@@ -155,6 +169,7 @@ def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     for label, truth, board in truths:
         counted = {True: [], False: []}
         ratios = []
+        honesty: list[tuple[float, float]] = []
         t_arm = {True: 0.0, False: 0.0}
         for guide in (True, False):
             for seed in SEEDS:
@@ -164,26 +179,40 @@ def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                 t_arm[guide] += time.perf_counter() - t0
                 counted[guide].append(r.views if r.target_met else NEVER)
                 ratio = r.actual_worst_px / r.predicted_worst_px if r.predicted_worst_px > 0 else math.nan
+                honest = (r.actual_worst_px / r.predicted_worst_median_px if r.predicted_worst_median_px > 0
+                          else math.nan)
                 ratios.append((guide, ratio))
+                if guide:
+                    honesty.append((honest, r.actual_worst_percentile))
                 rows.append([label, "on" if guide else "off", str(seed), str(r.views), str(r.frames),
                              met(r.target_met), num(r.figure, 3), num(r.predicted_worst_px, 3), num(r.actual_worst_px, 3),
-                             num(ratio, 2), r.calibration.verdict.value if r.calibration else "–",
+                             num(ratio, 2), num(r.predicted_worst_median_px, 3), num(honest, 2),
+                             num(100 * r.actual_worst_percentile, 0),
+                             r.calibration.verdict.value if r.calibration else "–",
                              f"`epipolar capture --simulate TRUTH.json --board {board.spec} --guide "
                              f"{'on' if guide else 'off'} --target 0.3px@95% --max-frames 80 --seed {seed} -o cam.json "
                              f"--json`"])
         g, u = statistics.median(counted[True]), statistics.median(counted[False])
         guided_ratios = [x for gd, x in ratios if gd and math.isfinite(x)]
-        verdicts.append((label, g, u, g / u, guided_ratios, t_arm))
+        verdicts.append((label, g, u, g / u, guided_ratios, t_arm, honesty))
     lines += table(["truth", "guide", "seed", "views kept", "frames", "target met", "0.3px@95% figure px",
-                    "predicted worst px", "actual worst px", "actual / predicted", "verdict", "command"], rows)
+                    "predicted worst px", "actual worst px", "actual / predicted", "predicted median worst px (draws)",
+                    "actual / median worst", "actual worst's percentile %", "verdict", "command"], rows)
     lines.append("")
-    for label, g, u, ratio, gr, t_arm in verdicts:
+    for label, g, u, ratio, gr, t_arm, hon in verdicts:
         within = sum(x <= 1.5 for x in gr)
+        med_ratio = statistics.median(gr)
+        pct = ", ".join(f"{100 * p:.0f}" for _, p in hon)
         lines.append(f"{label}: guided {g:g} views (median of {len(SEEDS)} seeds), unguided {u:g} (never met counts "
                      f"{NEVER}); ratio {ratio:.2f} — target at most 0.6x: {met(ratio <= 0.6)}. Guided sessions' actual "
                      f"worst projection error against the truth within 1.5x of the predicted worst σ: {within} of "
-                     f"{len(gr)} seeds (median {statistics.median(gr):.2f}x). Time: guided {t_arm[True]:.0f} s, "
-                     f"unguided {t_arm[False]:.0f} s for the {len(SEEDS)} seeds.")
+                     f"{len(gr)} seeds (median {med_ratio:.2f}x) — target as the issue states it: "
+                     f"{met(within == len(gr))} on every seed, {met(med_ratio <= 1.5)} by the median. Against what "
+                     f"each camera's covariance predicts for the same figure (the worst of the same cells, 200 draws): "
+                     f"actual / predicted median worst {statistics.median(h for h, _ in hon):.2f}x (median of the "
+                     f"guided seeds); the actual worst's percentile among the draws {pct} (honest: uniform over "
+                     f"0-100). Time: guided {t_arm[True]:.0f} s, unguided {t_arm[False]:.0f} s for the {len(SEEDS)} "
+                     "seeds.")
     lines += ["", "The truths are the calibrations of the real sets (`calibrate` on the OpenCV sample's left images; on "
               "the fisheye set's left images with `--model fisheye`). Corners: the synthetic world's projection "
               "through the truth plus 0.1 px of Gaussian noise per coordinate. Guided: the person holds the pose "
@@ -193,8 +222,13 @@ def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
               "direction, kept by ROS's novelty rule. The figure and the verdict are `calibrate`'s on the kept "
               "views; 'actual worst' is the written camera's largest error over its 16x12 map cells against the "
               "truth (after the rigid motion its board poses imply, at infinity), 'predicted worst' its map's worst "
-              "cell. The worst of 192 correlated cells is a maximum: with honest σ the ratio scatters around 1, "
-              "above 1.5 on some seeds."]
+              "cell. 'Predicted median worst' is the median, over 200 parameter errors drawn from the written camera's "
+              "full covariance (intrinsics and boards' frame, linearised, at infinity: "
+              "`capture_sim.predicted_worst_draws`), of the longest error over the same cells, and the percentile is "
+              "the share of those draws below the actual worst: that is the like-for-like prediction of a maximum "
+              "of correlated 2-D error lengths, which the largest worst-direction σ is not. Whether the covariance "
+              "itself is honest, measured over many seeds of fixed views and of whole sessions: section 7f "
+              "(`bench/run.py --only capture.honesty`)."]
     return lines + [""]
 
 
@@ -271,4 +305,139 @@ def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
               f"{os.cpu_count()} cores shared with other work: wall time includes waiting for a core, CPU time does "
               f"not. Suggested: {s.pose.label}, predicted {s.figure_after:.3f} px from {s.figure_now:.3f} px. Target: "
               f"under 200 ms per kept view — wall {met(wall < 0.2)}, CPU {met(cpu < 0.2)}."]
+    return lines + [""]
+
+
+HONESTY_TRIALS = 100  # fresh noise on one fixed set of views
+HONESTY_SESSIONS = 30  # guided sessions, seeds 0..29 (the first five are 7c's)
+
+
+def _cells(size: ImageSize) -> np.ndarray:
+    x, y = cell_centres(size, DEFAULT_CELLS)
+    gx, gy = np.meshgrid(x, y)
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def _normalised(calib, truth, true_poses, rng: np.random.Generator) -> dict:
+    """One calibration's actual error against its own covariance: the parameter error's chi-square, each cell's
+    2-D error's chi-square (and the model variance of their mean), the worst over the cells against the
+    covariance's draws, and the issue's ratio."""
+    cam = calib.camera
+    q = _cells(truth.image_size)
+    e = actual_projection_vectors(calib, truth, true_poses, q)
+    C = cam.covariance.matrix
+    motion = board_frame_motion(calib, true_poses)
+    b = np.concatenate([[cam.fx - truth.fx, cam.fy - truth.fy, cam.cx - truth.cx, cam.cy - truth.cy],
+                        cam.dist - truth.dist, motion.rvec.reshape(3), motion.t])
+    free = np.diag(C) > 0
+    Cf = C[np.ix_(free, free)]
+    J, ok = projection_jacobian(cam, q)
+    ok &= np.all(np.isfinite(e), axis=1)
+    S = projection_covariance(cam, q[ok])
+    S_inv = np.linalg.inv(S)
+    Jf = J[ok][:, :, free]
+    A = np.einsum("nji,njk,nkl->il", Jf, S_inv, Jf) / ok.sum()
+    AC = A @ Cf
+    err = np.linalg.norm(e[ok], axis=1)
+    draws = predicted_worst_draws(cam, q[ok], rng=rng)
+    worst = float(err.max())
+    return {"k": int(free.sum()), "chi_par": float(b[free] @ np.linalg.solve(Cf, b[free])),
+            "d2": np.einsum("ni,nij,nj->n", e[ok], S_inv, e[ok]), "var_d2": 2.0 * float(np.trace(AC @ AC)),
+            "pct": float(np.mean(draws < worst)), "pct_small": float(np.mean(draws / 1.5 < worst)),
+            "pct_large": float(np.mean(draws * 1.5 < worst)), "stated": worst / float(worst_direction(S).max()),
+            "honest": worst / float(np.median(draws)), "median_over_sigma": float(np.median(draws)) /
+            float(worst_direction(S).max()), "noise": cam.covariance.noise_px}
+
+
+def _fixed_views(truth, board, poses, model, trials: int) -> list[dict]:
+    out = []
+    for trial in range(trials):
+        rng = np.random.default_rng([trial, 21])
+        dets = []
+        for k, pose in enumerate(poses):
+            ids, px = board_corners_px(truth, board, pose)
+            dets.append(Detection(name=f"v{k:03d}", status=DetectionStatus.FOUND, image_size=truth.image_size,
+                                  ids=ids, corners_px=px + rng.normal(0.0, 0.1, px.shape)))
+        calib = calibrate_camera(dets, board, options=CalibrationOptions(model=model, holdout_folds=2))
+        if calib.camera.covariance is None:
+            continue
+        used = [poses[int(v.name[1:])] for v in calib.used_views]
+        out.append(_normalised(calib, truth, used, rng))
+    return out
+
+
+def _honesty_row(label: str, what: str, runs: list[dict], cmd_text: str) -> list[str]:
+    n = len(runs)
+    k = runs[0]["k"]
+    chi = np.array([r["chi_par"] for r in runs])
+    d2 = np.concatenate([r["d2"] for r in runs])
+    d2_mean = float(np.mean([np.mean(r["d2"]) for r in runs]))
+    d2_sd = math.sqrt(sum(r["var_d2"] for r in runs)) / n
+    pct = np.array([r["pct"] for r in runs])
+    stated = np.array([r["stated"] for r in runs])
+    honest = np.array([r["honest"] for r in runs])
+    noise = np.array([r["noise"] for r in runs])
+    chi_p = stats.kstest(chi, "chi2", args=(k,)).pvalue
+    return [label, what, str(n), f"{np.mean(noise):.4f}", f"{np.mean(chi) / k:.3f} (k {k}; p {chi_p:.2f})",
+            f"{d2_mean:.2f} ± {d2_sd:.2f}", f"{100 * np.mean(d2 > 5.991):.1f}",
+            f"{np.mean(pct):.2f} (p {stats.kstest(pct, 'uniform').pvalue:.2f})",
+            f"{np.median([r['median_over_sigma'] for r in runs]):.2f}", f"{np.median(honest):.2f}",
+            f"{np.median(stated):.2f}", f"{100 * np.mean(stated <= 1.5):.0f}",
+            f"{np.mean([r['pct_small'] for r in runs]):.2f} / {np.mean([r['pct_large'] for r in runs]):.2f}", cmd_text]
+
+
+def section_honesty(ctx, key: str, *, cmd, num, table, met) -> list[str]:
+    """Is the projection uncertainty honest? Fixed views under fresh noise, and whole guided sessions."""
+    lines = ["### 7f. Is the predicted uncertainty honest? Normalised errors against their reference distributions",
+             ""]
+    truths = _truths(ctx)
+    if not truths:
+        return lines + skipped("opencv_stereo_sample", ctx.data / "opencv_stereo_sample")
+    target = Target.parse("0.3px@95%")
+    rows, sessions = [], []
+    t0 = time.perf_counter()
+    for label, truth, board in truths:
+        if truth.model is LensModel.FISHEYE:  # its guided sessions run 80 frames each: random poses instead
+            poses = random_board_poses(truth, board, 20, rng=np.random.default_rng(1))
+            what = "20 fixed views (`random_board_poses`, rng 1, the whole board in view)"
+        else:
+            r = simulate_capture(truth, board, options=SimulationOptions(guide=True, seed=1, target=target))
+            poses = list(r.true_poses)
+            what = f"{len(poses)} fixed views: guided session seed 1's kept poses (7c's 1.68x)"
+        runs = _fixed_views(truth, board, poses, truth.model, HONESTY_TRIALS)
+        rows.append(_honesty_row(label, what, runs, cmd(key)))
+        if truth.model is not LensModel.FISHEYE:
+            for seed in range(HONESTY_SESSIONS):
+                r = simulate_capture(truth, board, options=SimulationOptions(guide=True, seed=seed, target=target))
+                calib = r.calibration
+                if calib is None or calib.camera.covariance is None:
+                    continue
+                true_of = dict(zip((v.name for v in calib.views), r.true_poses))  # the views in the order kept
+                sessions.append(_normalised(calib, truth, [true_of[v.name] for v in calib.used_views],
+                                            np.random.default_rng([seed, 21])))
+            rows.append(_honesty_row(label, f"{len(sessions)} guided sessions (seeds 0-{HONESTY_SESSIONS - 1}, "
+                                     "views chosen and stopped on the running estimate)", sessions, cmd(key)))
+    dt = time.perf_counter() - t0
+    lines += table(["truth", "views", "calibrations", "noise estimate px (truth 0.1)",
+                    "parameter chi² ÷ k (KS p vs chi²_k)", "cells' mean d² (chi²₂: 2) ± model sd",
+                    "cells with d² > 5.99 % (chi²₂: 5)", "actual worst's percentile: mean (uniform: 0.50; KS p)",
+                    "predicted median worst ÷ largest σ", "actual worst ÷ predicted median worst (median)",
+                    "actual worst ÷ largest σ (median; the issue's ratio)", "within 1.5x of largest σ %",
+                    "mean percentile were σ 1.5x too small / too large", "command"], rows)
+    lines += ["", f"Each calibration is `calibrate_camera` (the noise estimated from its residuals, "
+              "`sqrt(SSR / (2N − parameters))`; holdout_folds=2, which the covariance does not depend on) on the "
+              "true corners plus N(0, 0.1²) px per coordinate, at the 16x12 cells of the camera file's map, at "
+              "infinity; the actual error is the true ray carried into the calibration's camera frame by the motion "
+              "its board poses imply against the true ones (`board_frame_motion`, the frame the covariance is "
+              "defined in), projected through the calibration, less the pixel. d² = eᵀ Σ⁻¹ e with Σ the cell's 2x2 "
+              "covariance (`projection_covariance`), chi-square with 2 degrees of freedom for an honest Σ; the "
+              "parameter error (intrinsics less the truth's, and the frame's motion) under the full covariance is "
+              "chi-square with k (the free parameters). One calibration's cells are correlated (a few parameter "
+              "directions carry the error everywhere at once), so the mean d² scatters by the model sd shown "
+              "(`2 tr((A C)²)`, A the cells' mean JᵀΣ⁻¹J). The percentile is the share of 200 draws of the worst "
+              "error over the cells (`capture_sim.predicted_worst_draws`) below the actual worst. A covariance off "
+              "by 1.5x in σ would put the chi² ratios and the mean d² at 2.25x or 0.44x their values, and the mean "
+              "percentile where the last column puts it (the same actual errors against draws scaled by 1/1.5 or "
+              "1.5). "
+              f"Whole section: {dt:.0f} s."]
     return lines + [""]

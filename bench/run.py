@@ -96,7 +96,8 @@ SECTIONS: dict[str, tuple[str, Callable[[Context, str], list[str]]]] = {
     "capture.sweep": ("capture", _given_helpers(capture_bench.section_sweep)),
     **{f"capture.{name}": ("capture", _given_helpers(fn))
        for name, fn in (("stills", guided_bench.section_stills), ("simulate", guided_bench.section_simulate),
-                        ("rig", guided_bench.section_rig), ("speed", guided_bench.section_speed))},
+                        ("rig", guided_bench.section_rig), ("speed", guided_bench.section_speed),
+                        ("honesty", guided_bench.section_honesty))},
     "package.import": ("package", section_import),
     "package.cli": ("package", section_cli),
     "array.synth": ("array", array_bench.section_array_synth),

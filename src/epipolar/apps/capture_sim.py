@@ -143,6 +143,9 @@ class SimulationResult:
     actual_worst_percentile : float
         Where the actual worst falls among those draws (0-1): with an honest covariance it is
         uniform over sessions of fixed views.
+    true_poses : tuple of Pose
+        The true ``cam_from_board`` of each kept view, in the order kept (the views are named
+        ``view_NNNN`` by frame).
     """
 
     views: int
@@ -155,6 +158,7 @@ class SimulationResult:
     history: tuple[tuple[int, int, float], ...]
     predicted_worst_median_px: float = math.nan
     actual_worst_percentile: float = math.nan
+    true_poses: tuple[Pose, ...] = ()
 
     def to_dict(self) -> dict:
         def num(x: float) -> float | None:
@@ -396,7 +400,8 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
         except CalibrationError:
             final = None
     if final is None:
-        return SimulationResult(len(dets), frames, False, math.inf, None, math.nan, math.nan, tuple(history))
+        return SimulationResult(len(dets), frames, False, math.inf, None, math.nan, math.nan, tuple(history),
+                                true_poses=tuple(true_poses))
     figure = target.measure(final)
     predicted = actual = median_worst = percentile = math.nan
     if final.uncertainty is not None:
@@ -414,7 +419,7 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
                                           rng=np.random.default_rng([o.seed, 21]))
             median_worst, percentile = float(np.median(worst)), float(np.mean(worst < actual))
     return SimulationResult(len(dets), frames, figure <= target.limit and final.verdict.value != "poor", figure,
-                            final, predicted, actual, tuple(history), median_worst, percentile)
+                            final, predicted, actual, tuple(history), median_worst, percentile, tuple(true_poses))
 
 
 @dataclass(frozen=True)
