@@ -279,6 +279,9 @@ def test_simulated_capture_meets_a_loose_target_and_checks_itself(camera):
     assert 0.2 < guided.actual_worst_px / guided.predicted_worst_px < 2.0
     d = guided.to_dict()
     assert {"views", "target_met", "predicted_worst_px", "actual_worst_px"} <= set(d)
+    # beside it, what the covariance predicts for the worst of the same cells, and where the actual one falls
+    assert 0.0 <= d["actual_worst_percentile"] <= 1.0 and d["predicted_worst_median_px"] > 0
+    assert len(guided.true_poses) == guided.views
     unguided = simulate_capture(camera, BOARD, options=SimulationOptions(target=Target.parse("1px@90%"), max_frames=20,
                                                                          seed=1, guide=False))
     assert unguided.frames <= 20 and unguided.views >= 3

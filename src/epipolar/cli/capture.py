@@ -303,7 +303,9 @@ def _simulate(truth_path: str, board: Board | None, output: str | None, target: 
         line, calibrated = result.to_dict(), result.calibration is not None
         words = (f"{result.views} views kept in {result.frames} frames; target "
                  f"{'met' if result.target_met else 'not met'} ({t.format(result.figure)}); predicted worst "
-                 f"{result.predicted_worst_px:.2f} px, actual worst {result.actual_worst_px:.2f} px")
+                 f"{result.predicted_worst_px:.2f} px, actual worst {result.actual_worst_px:.2f} px (the covariance "
+                 f"predicts {result.predicted_worst_median_px:.2f} px for the worst of the same cells, median; the "
+                 f"actual one is at its {100 * result.actual_worst_percentile:.0f}th percentile)")
     line = {**line, "guide": options.guide, "seed": seed, "target": t.describe(), "output": output if calibrated else None}
     if as_json:
         click.echo(json.dumps(line))
