@@ -309,7 +309,7 @@ def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
 
 
 HONESTY_TRIALS = 100  # fresh noise on one fixed set of views
-HONESTY_SESSIONS = 30  # guided sessions, seeds 0..29 (the first five are 7c's)
+HONESTY_SESSIONS = 60  # guided sessions, seeds 0..59 (the first five are 7c's)
 
 
 def _cells(size: ImageSize) -> np.ndarray:
