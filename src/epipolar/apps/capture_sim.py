@@ -22,6 +22,11 @@ After each kept view a running solve (:func:`~epipolar.calibration.capture_guide
 gives the predicted figure; once it reaches the target, the full calibration
 (:func:`~epipolar.calibration.mono.calibrate_camera`, what ``calibrate`` runs) decides, and its
 verdict and figure are the ones reported and written.
+
+The written camera is then checked against the truth: its actual worst projection error over
+the 16x12 map's cells (:func:`actual_projection_error`), beside its largest σ and beside what its
+own covariance predicts for that same figure, the worst over the same cells
+(:func:`predicted_worst_draws`), with the percentile at which the actual worst falls.
 """
 
 from __future__ import annotations
