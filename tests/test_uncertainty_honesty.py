@@ -36,6 +36,7 @@ from epipolar.calibration.types import CalibrationOptions
 from epipolar.calibration.uncertainty import board_frame_motion, projection_covariance, projection_jacobian
 from epipolar.calibration.uncertainty_types import DEFAULT_CELLS, cell_centres
 from epipolar.core.camera import ImageSize, LensModel
+from epipolar.core.errors import InputError
 from epipolar.detection.types import Detection, DetectionStatus
 from epipolar.synth.boards import board_corners_px, random_board_poses
 from epipolar.synth.cameras import demo_camera
@@ -150,3 +151,5 @@ def test_predicted_worst_draws_scale_with_the_covariance(trials):
     b = predicted_worst_draws(doubled, q, rng=np.random.default_rng(1))
     np.testing.assert_allclose(b, 2.0 * a, rtol=1e-9)
     assert a.shape == (200,) and np.all(a > 0)
+    with pytest.raises(InputError, match="no calibration record"):
+        predicted_worst_draws(dataclasses.replace(cam, covariance=None), q, rng=np.random.default_rng(1))

@@ -298,7 +298,8 @@ def predicted_worst_draws(camera: CameraModel, pixels: np.ndarray, *, draws: int
         A camera without a covariance.
     """
     if camera.covariance is None:
-        raise InputError("predicted_worst_draws: the camera carries no covariance")
+        raise InputError("this camera carries no calibration record (no covariance), so the worst projection error it "
+                         "predicts is unknown; calibrate it with `epipolar calibrate`")
     J, ok = projection_jacobian(camera, pixels)
     if not ok.any():
         return np.full(draws, np.nan)
