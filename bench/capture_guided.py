@@ -159,8 +159,13 @@ def _truths(ctx):
     return out
 
 
+#: The simulation's arms: guided, unguided, and the fixed corners-and-edges plan.
+ARMS = ("on", "off", "fixed")
+
+
 def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
-    """Guided against unguided sessions in simulation, 5 seeds, the target 0.3px@95%, 80 frames at most."""
+    """Guided against unguided sessions (and a fixed corners-and-edges plan) in simulation, 5 seeds, the target
+    0.3px@95%, 80 frames at most."""
     lines = ["### 7c. Guided capture in simulation: views to reach 0.3 px over 95 % of the image", ""]
     truths = _truths(ctx)
     if not truths:
@@ -168,59 +173,65 @@ def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     target = Target.parse("0.3px@95%")
     rows, verdicts = [], []
     for label, truth, board in truths:
-        counted = {True: [], False: []}
+        counted: dict[str, list[int]] = {arm: [] for arm in ARMS}
         ratios = []
         honesty: list[tuple[float, float]] = []
-        t_arm = {True: 0.0, False: 0.0}
-        for guide in (True, False):
+        t_arm = dict.fromkeys(ARMS, 0.0)
+        for arm in ARMS:
+            guide = arm == "on"
             for seed in SEEDS:
                 t0 = time.perf_counter()
-                r = simulate_capture(truth, board, options=SimulationOptions(guide=guide, seed=seed, target=target,
-                                                                             max_frames=80))
-                t_arm[guide] += time.perf_counter() - t0
-                counted[guide].append(r.views if r.target_met else NEVER)
+                r = simulate_capture(truth, board, options=SimulationOptions(guide=guide, fixed_plan=arm == "fixed",
+                                                                             seed=seed, target=target, max_frames=80))
+                t_arm[arm] += time.perf_counter() - t0
+                counted[arm].append(r.views if r.target_met else NEVER)
                 ratio = r.actual_worst_px / r.predicted_worst_px if r.predicted_worst_px > 0 else math.nan
                 honest = (r.actual_worst_px / r.predicted_worst_median_px if r.predicted_worst_median_px > 0
                           else math.nan)
                 ratios.append((guide, ratio))
                 if guide:
                     honesty.append((honest, r.actual_worst_percentile))
-                rows.append([label, "on" if guide else "off", str(seed), str(r.views), str(r.frames),
+                rows.append([label, arm, str(seed), str(r.views), str(r.frames),
                              met(r.target_met), num(r.figure, 3), num(r.predicted_worst_px, 3), num(r.actual_worst_px, 3),
                              num(ratio, 2), num(r.predicted_worst_median_px, 3), num(honest, 2),
                              num(100 * r.actual_worst_percentile, 0),
                              r.calibration.verdict.value if r.calibration else "–",
-                             f"`epipolar capture --simulate TRUTH.json --board {board.spec} --guide "
-                             f"{'on' if guide else 'off'} --target 0.3px@95% --max-frames 80 --seed {seed} -o cam.json "
-                             f"--json`"])
-        g, u = statistics.median(counted[True]), statistics.median(counted[False])
+                             f"`epipolar capture --simulate TRUTH.json --board {board.spec} --guide {arm} "
+                             f"--target 0.3px@95% --max-frames 80 --seed {seed} -o cam.json --json`"])
+        g, u, f = (statistics.median(counted[arm]) for arm in ARMS)
         guided_ratios = [x for gd, x in ratios if gd and math.isfinite(x)]
-        verdicts.append((label, g, u, g / u, guided_ratios, t_arm, honesty))
+        verdicts.append((label, g, u, f, guided_ratios, t_arm, honesty))
     lines += table(["truth", "guide", "seed", "views kept", "frames", "target met", "0.3px@95% figure px",
                     "predicted worst px", "actual worst px", "actual / predicted", "predicted median worst px (draws)",
                     "actual / median worst", "actual worst's percentile %", "verdict", "command"], rows)
     lines.append("")
-    for label, g, u, ratio, gr, t_arm, hon in verdicts:
+    for label, g, u, f, gr, t_arm, hon in verdicts:
+        ratio = g / u
         within = sum(x <= 1.5 for x in gr)
         med_ratio = statistics.median(gr)
         pct = ", ".join(f"{100 * p:.0f}" for _, p in hon)
         lines.append(f"{label}: guided {g:g} views (median of {len(SEEDS)} seeds), unguided {u:g} (never met counts "
-                     f"{NEVER}); ratio {ratio:.2f} — target at most 0.6x: {met(ratio <= 0.6)}. Guided sessions' actual "
+                     f"{NEVER}); ratio {ratio:.2f} — target at most 0.6x: {met(ratio <= 0.6)}; the fixed plan {f:g} "
+                     f"(guided ÷ fixed {g / f:.2f}: guidance beats the fixed plan: {met(g < f)}). Guided sessions' actual "
                      f"worst projection error against the truth within 1.5x of the predicted worst σ: {within} of "
                      f"{len(gr)} seeds (median {med_ratio:.2f}x) — target as the issue states it: "
                      f"{met(within == len(gr))} on every seed, {met(med_ratio <= 1.5)} by the median. Against what "
                      f"each camera's covariance predicts for the same figure (the worst of the same cells, 200 draws): "
                      f"actual / predicted median worst {statistics.median(h for h, _ in hon):.2f}x (median of the "
                      f"guided seeds); the actual worst's percentile among the draws {pct} (honest: uniform over "
-                     f"0-100). Time: guided {t_arm[True]:.0f} s, unguided {t_arm[False]:.0f} s for the {len(SEEDS)} "
-                     "seeds.")
+                     f"0-100). Time: guided {t_arm['on']:.0f} s, unguided {t_arm['off']:.0f} s, fixed plan "
+                     f"{t_arm['fixed']:.0f} s for the {len(SEEDS)} seeds.")
     lines += ["", "The truths are the calibrations of the real sets (`calibrate` on the OpenCV sample's left images; on "
               "the fisheye set's left images with `--model fisheye`). Corners: the synthetic world's projection "
               "through the truth plus 0.1 px of Gaussian noise per coordinate. Guided: the person holds the pose "
               "whose true image is the ghost, off by 5 % of the field of view in direction, 5 % in distance and 5° "
               "of tilt, and holds it again (a frame spent) until it matches; a pose not matched in three holds is "
               "skipped. Unguided: the whole board in view, its centre anywhere it can be, tilted up to 45° in any "
-              "direction, kept by ROS's novelty rule. The figure and the verdict are `calibrate`'s on the kept "
+              "direction, kept by ROS's novelty rule. Fixed (the issue's 'for scale' plan, `--guide fixed`): the "
+              "board into each corner, each edge and the centre (at 20 %, 50 % and 80 % of the image), tilted 30°, "
+              "45°, 15°, 40°, 10°, 25° in turn rounds with its outer edge away, held with the same hand's error, every "
+              "shot kept. Every arm stops by capture's rule: the figure met by a calibration whose verdict is not poor "
+              "and asks for no more views (10 at least). The figure and the verdict are `calibrate`'s on the kept "
               "views; 'actual worst' is the written camera's largest error over its 16x12 map cells against the "
               "truth (after the rigid motion its board poses imply, at infinity), 'predicted worst' its map's worst "
               "cell. 'Predicted median worst' is the median, over 200 parameter errors drawn from the written camera's "

@@ -333,3 +333,22 @@ def test_simulation_of_a_fisheye_keeps_to_what_its_lens_sees():
     assert r.calibration is not None and r.calibration.camera.is_fisheye and r.views >= 3
     assert math.isfinite(r.actual_worst_px) and math.isfinite(r.predicted_worst_px)
     assert quad_px(fish, BOARD, place_board(fish, BOARD, (0.5, 0.5), 0.5, 0, 0).cam_from_board).shape == (4, 2)
+
+
+def test_the_fixed_plan_puts_the_board_into_corners_and_edges_and_is_for_simulation_only(tmp_path, camera):
+    from epipolar.apps.capture_sim import FIXED_PLAN
+
+    options = SimulationOptions(guide=False, fixed_plan=True, target=Target.parse("1px@90%"), max_frames=12, seed=0)
+    r = simulate_capture(camera, BOARD, options=options)
+    assert r.views >= 9 and r.frames <= 12 and r.calibration is not None
+    # the first nine views go where the plan says: their board centres spread over the whole image
+    centres = np.array([np.mean(p, axis=0) for p in (camera.project(pose.apply(BOARD.points_board))
+                                                     for pose in r.true_poses[:len(FIXED_PLAN)])])
+    w, h = camera.image_size.cv
+    assert centres[:, 0].min() < 0.35 * w and centres[:, 0].max() > 0.65 * w
+    assert centres[:, 1].min() < 0.35 * h and centres[:, 1].max() > 0.65 * h
+    with pytest.raises(InputError, match="fixed plan"):
+        SimulationOptions(guide=True, fixed_plan=True)
+    truth = tmp_path / "truth.json"
+    save_camera(truth, camera)
+    assert main(["capture", "--board", BOARD.spec, "--guide", "fixed", str(tmp_path), "-o", str(tmp_path / "s")]) == 2

@@ -98,6 +98,10 @@ class SimulationOptions:
         Largest tilt of the unguided person.
     rule : KeepRule
         The novelty rule of the unguided arm.
+    fixed_plan : bool
+        With ``guide`` off: the person follows a fixed plan instead of holding the board anywhere
+        (:data:`FIXED_PLAN`: the board into each corner, each edge and the centre, tilted 10–45° with
+        its outer edge away, in turn, then again with other tilts), with the hand's error.
     """
 
     guide: bool = True
@@ -110,8 +114,11 @@ class SimulationOptions:
     match_tolerance: float = MATCH_TOLERANCE
     unguided_tilt_deg: float = 45.0
     rule: KeepRule = field(default_factory=KeepRule)
+    fixed_plan: bool = False
 
     def __post_init__(self) -> None:
+        if self.fixed_plan and self.guide:
+            raise InputError("SimulationOptions: a fixed plan is the unguided person's; set guide=False with it")
         check_int(self.max_frames, "max_frames", low=1, high=100000)
         check_int(self.seed, "seed", low=0)
         for name in ("noise_px", "hand_field", "hand_tilt_deg", "match_tolerance", "unguided_tilt_deg"):
@@ -230,6 +237,21 @@ class _World:
         R = rotation_about(axis, math.radians(rng.normal(0, o.hand_tilt_deg))) @ turn @ pose.R
         return Pose(R, moved - R @ self.centre_b)
 
+    def planned(self, k: int) -> Pose:
+        """The ``k``-th pose of :data:`FIXED_PLAN` as the person holds it (the hand's error added)."""
+        (cx, cy), tilt = FIXED_PLAN[k % len(FIXED_PLAN)], _PLAN_TILTS[(k // len(FIXED_PLAN)) % len(_PLAN_TILTS)]
+        tilt = tilt if (cx, cy) != (0.5, 0.5) else tilt / 2
+        away = math.degrees(math.atan2(cy - 0.5, cx - 0.5)) if (cx, cy) != (0.5, 0.5) else 90.0 * k
+        for span in (SPAN_NEAR, 0.8 * SPAN_NEAR, 0.6 * SPAN_NEAR, SPAN_FAR):
+            hp = place_board(self.truth, self.board, (cx, cy), span, tilt, away)
+            if hp is None:
+                continue
+            for _ in range(20):
+                pose = self.hand(hp.cam_from_board)
+                if in_view(self.truth, self.board, pose):
+                    return pose
+        return self.unguided()  # a plan's place this lens cannot show whole: the person holds it anywhere
+
     def unguided(self) -> Pose:
         rng, o = self.rng, self.o
         for _ in range(400):
@@ -246,6 +268,13 @@ class _World:
             if in_view(self.truth, self.board, pose):
                 return pose
         raise InputError(f"the board ({self.board.describe()}) cannot be held whole in view of this camera")
+
+
+#: The fixed plan of the "for scale" arm: the board into each corner, each edge and the centre (fractions of
+#: the image), tilted by :data:`_PLAN_TILTS` in turn with its outer edge away from the image centre.
+FIXED_PLAN = ((0.2, 0.2), (0.8, 0.2), (0.2, 0.8), (0.8, 0.8), (0.5, 0.2), (0.8, 0.5), (0.5, 0.8), (0.2, 0.5),
+              (0.5, 0.5))
+_PLAN_TILTS = (30.0, 45.0, 15.0, 40.0, 10.0, 25.0)
 
 
 def disc_thumbnail(camera: CameraModel) -> np.ndarray | None:
@@ -402,6 +431,11 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
                     misses = 0
                 continue
             misses = 0
+        elif o.fixed_plan:  # every shot of the plan is taken: the plan is the selection
+            pose = world.planned(frames - 1)
+            det = world.observe(pose, name)
+            if det is None:
+                continue
         else:
             pose = world.unguided()
             det = world.observe(pose, name)
@@ -538,6 +572,8 @@ def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationO
         raise InputError(f"a rig is simulated towards a depth target like 1cm@2m, not {target.describe()}")
     if truth.left.is_fisheye != truth.right.is_fisheye:
         raise InputError("the rig simulation needs both cameras fisheye, or both pinhole")
+    if o.fixed_plan:
+        raise InputError("the fixed plan is simulated for one camera; a rig is guided or unguided")
     range_m = float(target.range_m)
     left_world = _World(truth.left, board, o)
     rl_true = truth.right_from_left

@@ -80,9 +80,11 @@ def calibrate_session(session: Session, *, progress: Callable[[str], None] | Non
                    "intrinsics std (0.2px), or depth error at a range (1cm@2m; for a rig, its depth σ there).")
 @click.option("--distance", "distance_m", type=LENGTH, default=None,
               help="With a projection target: of points at this distance (default: at infinity).")
-@click.option("--guide", type=click.Choice(["auto", "on", "off"]), default="auto", show_default=True,
+@click.option("--guide", type=click.Choice(["auto", "on", "off", "fixed"]), default="auto", show_default=True,
               help="Suggest the next pose (a ghost outline and words) and keep the frame when the board matches it; "
-                   "off: keep any still, new view (ROS's rule). auto: on for a camera device and --simulate.")
+                   "off: keep any still, new view (ROS's rule). auto: on for a camera device and --simulate. "
+                   "fixed (--simulate only): the person follows a fixed plan, the board into each corner, edge and "
+                   "the centre, tilted 10-45 deg.")
 @click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Stop after this many frames.")
 @click.option("--simulate", "simulate", type=click.Path(dir_okay=False, exists=True), default=None, metavar="TRUTH",
               help="Simulate the session against this camera (or rig) file: a person holds the board where told "
@@ -133,6 +135,8 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
                          given=bool(inputs or sbs or resume or ui))
     if as_json:
         raise click.UsageError("--json goes with --simulate")
+    if guide == "fixed":
+        raise click.UsageError("--guide fixed is a simulated person's fixed plan: it goes with --simulate")
     camera = left = right = sbs_source = None
     if sbs or len(inputs) == 2:
         left, right, sbs_source = pair_sources(inputs, sbs)
@@ -282,7 +286,8 @@ def _simulate(truth_path: str, board: Board | None, output: str | None, target: 
     rig = file_kind(truth_path) == "rig"
     if rig and target is None:
         raise click.UsageError("--simulate with a rig needs a depth --target like 1cm@2m")
-    options = SimulationOptions(guide=guide != "off", seed=seed, max_frames=max_frames or 80,
+    options = SimulationOptions(guide=guide not in ("off", "fixed"), fixed_plan=guide == "fixed", seed=seed,
+                                max_frames=max_frames or 80,
                                 target=target if target is not None else SimulationOptions().target)
     t = options.target
 
@@ -309,7 +314,8 @@ def _simulate(truth_path: str, board: Board | None, output: str | None, target: 
                  f"{result.predicted_worst_px:.2f} px, actual worst {result.actual_worst_px:.2f} px (the covariance "
                  f"predicts {result.predicted_worst_median_px:.2f} px for the worst of the same cells, median; the "
                  f"actual one is at its {100 * result.actual_worst_percentile:.0f}th percentile)")
-    line = {**line, "guide": options.guide, "seed": seed, "target": t.describe(), "output": output if calibrated else None}
+    line = {**line, "guide": options.guide, "fixed_plan": options.fixed_plan, "seed": seed, "target": t.describe(),
+            "output": output if calibrated else None}
     if as_json:
         click.echo(json.dumps(line))
     elif not quiet:
