@@ -166,13 +166,17 @@ ARMS = ("on", "off", "fixed")
 def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     """Guided against unguided sessions (and a fixed corners-and-edges plan) in simulation, 5 seeds, the target
     0.3px@95%, 80 frames at most."""
-    lines = ["### 7c. Guided capture in simulation: views to reach 0.3 px over 95 % of the image", ""]
+    lines = ["### 7c. Guided capture in simulation: views to reach 0.3 px over 95 % of the image (and the fisheye at "
+             "0.1 px)", ""]
     truths = _truths(ctx)
     if not truths:
         return lines + skipped("opencv_stereo_sample", ctx.data / "opencv_stereo_sample")
-    target = Target.parse("0.3px@95%")
+    # the fisheye meets 0.3 px at the 10-view floor in every arm: it is run again at 0.1 px, where the arms differ
+    runs = [(label, truth, board, "0.3px@95%") for label, truth, board in truths]
+    runs += [(f"{label}, at 0.1 px", truth, board, "0.1px@95%") for label, truth, board in truths if truth.is_fisheye]
     rows, verdicts = [], []
-    for label, truth, board in truths:
+    for label, truth, board, target_text in runs:
+        target = Target.parse(target_text)
         counted: dict[str, list[int]] = {arm: [] for arm in ARMS}
         ratios = []
         honesty: list[tuple[float, float]] = []
@@ -197,11 +201,11 @@ def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                              num(100 * r.actual_worst_percentile, 0),
                              r.calibration.verdict.value if r.calibration else "–",
                              f"`epipolar capture --simulate TRUTH.json --board {board.spec} --guide {arm} "
-                             f"--target 0.3px@95% --max-frames 80 --seed {seed} -o cam.json --json`"])
+                             f"--target {target_text} --max-frames 80 --seed {seed} -o cam.json --json`"])
         g, u, f = (statistics.median(counted[arm]) for arm in ARMS)
         guided_ratios = [x for gd, x in ratios if gd and math.isfinite(x)]
         verdicts.append((label, g, u, f, guided_ratios, t_arm, honesty))
-    lines += table(["truth", "guide", "seed", "views kept", "frames", "target met", "0.3px@95% figure px",
+    lines += table(["truth", "guide", "seed", "views kept", "frames", "target met", "target figure px",
                     "predicted worst px", "actual worst px", "actual / predicted", "predicted median worst px (draws)",
                     "actual / median worst", "actual worst's percentile %", "verdict", "command"], rows)
     lines.append("")

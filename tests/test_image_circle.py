@@ -218,3 +218,20 @@ def test_the_simulated_fisheye_lights_the_disc_its_truth_maps_rays_to():
     assert not ok.any()
     smaller = replace(folding, image_circle=ImageCircle(disc.centre_px, 300.0))
     assert lit_disc(smaller).radius_px == 300.0
+
+
+def test_a_board_past_the_rim_of_the_image_circle_is_not_in_view():
+    from epipolar.calibration.capture_poses import holdable_poses, in_view, place_board
+
+    board = parse_board("chessboard:9x6:30mm")
+    cam = camera("fisheye", SIZE)
+    hp = place_board(cam, board, (0.2, 0.5), 0.3, 0.0, 0.0)
+    assert hp is not None and in_view(cam, board, hp.cam_from_board)
+    small = replace(cam, image_circle=ImageCircle(np.array([cam.cx, cam.cy]), 0.25 * SIZE.width))
+    assert not in_view(small, board, hp.cam_from_board)  # the sheet's left part is in the dark
+    inside = holdable_poses(small, board)
+    assert inside and len(inside) < len(holdable_poses(cam, board))
+    for p in inside:  # every candidate's sheet lies within the disc
+        assert in_view(replace(small, image_circle=ImageCircle(small.image_circle.centre_px,
+                                                               small.image_circle.radius_px + 1)),
+                       board, p.cam_from_board, margin_px=0.0)

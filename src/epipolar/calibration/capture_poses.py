@@ -120,6 +120,14 @@ def place_board(camera: CameraModel, board: Board, centre: tuple[float, float], 
                     label)
 
 
+def _lit(camera: CameraModel, px: np.ndarray, margin_px: float) -> np.ndarray:
+    """(N,) bool: the pixels within ``margin_px`` inside the camera's image circle (all, without one)."""
+    c = camera.image_circle
+    if c is None:
+        return np.ones(len(px), dtype=bool)
+    return np.asarray(np.hypot(px[:, 0] - c.centre_px[0], px[:, 1] - c.centre_px[1]) <= c.radius_px - margin_px)
+
+
 def _in_view(camera: CameraModel, points_b: np.ndarray, pose: Pose, margin_px: float) -> bool:
     p = pose.apply(points_b)
     if np.any(p[:, 2] <= 1e-6):
@@ -130,6 +138,8 @@ def _in_view(camera: CameraModel, points_b: np.ndarray, pose: Pose, margin_px: f
         return False
     if np.any(px[:, 0] < margin_px - 0.5) or np.any(px[:, 1] < margin_px - 0.5) or \
             np.any(px[:, 0] > w - 0.5 - margin_px) or np.any(px[:, 1] > h - 0.5 - margin_px):
+        return False
+    if not _lit(camera, px, margin_px).all():  # a circular fisheye shows nothing outside its image circle
         return False
     # inside the field where the lens model inverts: a distortion extrapolated past its data folds back,
     # and an outline drawn there is no shape a board can make
@@ -157,6 +167,9 @@ def _in_view_many(camera: CameraModel, points_b: np.ndarray, R: np.ndarray, t: n
     with np.errstate(invalid="ignore"):
         inside = (np.isfinite(px).all(axis=1) & (px[:, 0] >= margin_px - 0.5) & (px[:, 1] >= margin_px - 0.5)
                   & (px[:, 0] <= w - 0.5 - margin_px) & (px[:, 1] <= h - 0.5 - margin_px))
+        # the rim, with no margin: a view reaching it is what pins the lens down there (the hand's error
+        # that takes the sheet past it costs a frame, not a wrong view)
+        inside &= _lit(camera, np.where(np.isfinite(px), px, 0.0), 0.0)
         rays = camera.unproject(np.where(np.isfinite(px), px, 0.0))
         off = np.linalg.norm(rays - flat / np.linalg.norm(flat, axis=1, keepdims=True), axis=1)
     inside &= np.isfinite(off) & (off <= 1e-3)
