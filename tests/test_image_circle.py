@@ -107,13 +107,18 @@ def test_the_map_leaves_the_dark_out_of_its_figures_and_of_the_share_outside_the
     assert plain.fraction_below(limit) < 1.0
 
 
-def test_calibrate_takes_the_circle_given_and_the_grade_says_so(rng):
+def _calibrated_with_disc(rng, n_views: int):
+    """A fisheye calibrated from ``n_views`` projected views, told its image circle (0.45 of the width)."""
     board = parse_board("chessboard:9x6:30mm")
     cam = camera("fisheye", SIZE)
-    dets = truth_detections(cam, board, poses("fisheye", "chessboard:9x6:30mm", 20, 3, SIZE), rng, 0.1)
+    dets = truth_detections(cam, board, poses("fisheye", "chessboard:9x6:30mm", n_views, 3, SIZE), rng, 0.1)
     circle = ImageCircle(np.array([cam.cx, cam.cy]), 0.45 * SIZE.width)
-    calib = calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye", holdout_folds=3,
-                                                                     image_circle=circle))
+    return calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye", holdout_folds=3,
+                                                                    image_circle=circle)), circle
+
+
+def test_calibrate_takes_the_circle_given_and_the_grade_says_so(rng):
+    calib, circle = _calibrated_with_disc(rng, 20)
     assert calib.camera.image_circle == circle
     notes = [r for r in calib.reasons if r.code == "image-circle"]
     assert len(notes) == 1 and "dark in every view" in notes[0].message
@@ -135,12 +140,7 @@ def test_the_circle_goes_into_the_camera_file_and_comes_back(tmp_path, rng):
     lit, _ = _fisheye_with_disc(400.0)
     back = camera_from_dict(json.loads(json.dumps(camera_to_dict(lit), default=float)), where="t")
     assert back.image_circle == lit.image_circle
-    board = parse_board("chessboard:9x6:30mm")
-    cam = camera("fisheye", SIZE)
-    dets = truth_detections(cam, board, poses("fisheye", "chessboard:9x6:30mm", 12, 3, SIZE), rng, 0.1)
-    circle = ImageCircle(np.array([cam.cx, cam.cy]), 0.45 * SIZE.width)
-    calib = calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye", holdout_folds=3,
-                                                                     image_circle=circle))
+    calib, circle = _calibrated_with_disc(rng, 12)
     path = save_camera(tmp_path / "fisheye.json", calib)
     again = load_calibration(path)
     assert again.camera.image_circle == circle
