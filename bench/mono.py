@@ -29,6 +29,7 @@ from common import (
     table,
     times_x,
 )
+from epipolar.calibration.lens_field import field_limit
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.core.camera import LensModel
@@ -160,7 +161,39 @@ def section_mono_fisheye(ctx: Context, key: str) -> list[str]:
         + f". epipolar, with no guess and no window to choose, uses {L['cal'].n_used}/{L['n']} and "
         f"{R['cal'].n_used}/{R['n']} views at held-out {num(L['cal'].holdout_rms_px, 2)}/"
         f"{num(R['cal'].holdout_rms_px, 2)} px (detection + calibration {L['epipolar_s']:.0f}/{R['epipolar_s']:.0f} s).")
-    return out + [""]
+    return out + [""] + _fisheye_terms(ctx, key, folder, board)
+
+
+def _fisheye_terms(ctx: Context, key: str, folder: Path, board: Board) -> list[str]:
+    """The fisheye model's Kannala-Brandt terms (``--fisheye-terms``) on the same detections: fit, held-out error,
+    where each fit's field ends against the lens's image circle, and the verdict."""
+    rows = []
+    for side in ("left", "right"):
+        dets = detect_images([str(p) for p in images(folder, f"{side}*.jpg")], board, workers=1)
+        for terms in (4, 3, 2):
+            cal = calibrate_camera(dets, board, options=CalibrationOptions(model=LensModel.FISHEYE,
+                                                                           fisheye_terms=terms))
+            cam, u = cal.camera, cal.uncertainty
+            theta = field_limit(cam)
+            t2, k = theta * theta, cam.dist
+            reach = min(cam.fx, cam.fy) * theta * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
+            circle = cam.image_circle
+            codes = ", ".join(f"{r.code} ({r.severity})" for r in cal.reasons if r.severity.value != "info") or "–"
+            rows.append([side, str(terms), num(cal.rms_px), num(cal.holdout_rms_px),
+                         f"{np.degrees(theta):.1f}° at {reach:.0f} px",
+                         "–" if circle is None else f"{circle.radius_px:.0f} px",
+                         "–" if u is None else f"{100 * u.outside_fraction:.1f}",
+                         "–" if u is None else num(u.p95_px, 2), cal.verdict.value, codes,
+                         f"`epipolar calibrate --board {board.spec} --model fisheye --fisheye-terms {terms} "
+                         f"'{side}*.jpg'`"])
+    lines = ["The fisheye model's terms on the same detections (`--fisheye-terms`; epipolar only):", ""]
+    lines += table(["camera", "terms", "fit RMS px", "held-out RMS px", "field ends", "image circle radius",
+                    "no ray, % of the disc", "σ p95 px", "verdict", "findings", "command"], rows)
+    lines += ["", "The field ends where the fitted θ(1 + k1 θ² + …) stops growing; beyond it the model maps no ray. "
+              "The image circle is measured from the views (their brightest values fall to black at its rim). "
+              "`model-too-rich` names the nested fit with one term fewer when it predicts the held-out views as "
+              "well and covers more of the disc.", ""]
+    return lines
 
 
 

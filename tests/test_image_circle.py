@@ -16,6 +16,7 @@ from epipolar.calibration.image_circle import image_circle_of
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.calibration.uncertainty import uncertainty_map
+from epipolar.cli import main
 from epipolar.core.camera import ImageCircle, ImageSize
 from epipolar.core.errors import FileFormatError, InputError
 from epipolar.detection.types import THUMBNAIL_PX, Detection, DetectionStatus, thumbnail_of
@@ -235,3 +236,34 @@ def test_a_board_past_the_rim_of_the_image_circle_is_not_in_view():
         assert in_view(replace(small, image_circle=ImageCircle(small.image_circle.centre_px,
                                                                small.image_circle.radius_px + 1)),
                        board, p.cam_from_board, margin_px=0.0)
+
+
+def test_fisheye_terms_hold_the_last_kannala_brandt_terms_at_zero(rng):
+    with pytest.raises(InputError, match="fisheye_terms"):
+        CalibrationOptions(model="standard", fisheye_terms=3)
+    with pytest.raises(InputError, match="fisheye_terms"):
+        CalibrationOptions(model="fisheye", fisheye_terms=5)
+    board = parse_board("chessboard:9x6:30mm")
+    cam = camera("fisheye", SIZE)
+    dets = truth_detections(cam, board, poses("fisheye", "chessboard:9x6:30mm", 15, 3, SIZE), rng, 0.1)
+    two = calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye", holdout_folds=3, fisheye_terms=2))
+    assert np.all(two.camera.dist[2:] == 0.0) and np.all(two.dist_std[2:] == 0.0)
+    assert two.rms_px < 0.2 and np.all(two.dist_std[:2] > 0)
+    assert main(["calibrate", "--board", board.spec, "--fisheye-terms", "3", "-o", "/dev/null", "x.png"]) == 2
+
+
+def test_the_fisheye_sets_four_terms_are_too_rich_and_three_cover_its_disc():
+    from epipolar.detection.detect import detect_images
+
+    folder = data_dir("fisheye_stereo_sourishg")
+    board = parse_board("chessboard:9x6:24.23mm")
+    dets = detect_images(sorted(glob.glob(str(folder / "left*.jpg"))), board, workers=1)
+    four = calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye"))
+    rich = [r for r in four.reasons if r.code == "model-too-rich"]
+    assert rich and "--fisheye-terms 3" in rich[0].message
+    assert any(r.code == "outside-field" and r.severity.value == "problem" for r in four.reasons)
+    three = calibrate_camera(dets, board, options=CalibrationOptions(model="fisheye", fisheye_terms=3))
+    assert three.camera.dist[3] == 0.0
+    assert three.uncertainty is not None and three.uncertainty.outside_fraction < 0.005
+    assert three.holdout_rms_px < 1.05 * four.holdout_rms_px  # the same prediction of views left out
+    assert three.verdict.value != "poor"

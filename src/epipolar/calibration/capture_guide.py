@@ -38,7 +38,7 @@ from epipolar.calibration.capture_poses import (
 )
 from epipolar.calibration.capture_rules import Target
 from epipolar.calibration.information import CalibrationInformation
-from epipolar.calibration.mono import pinhole_flags
+from epipolar.calibration.mono import fisheye_flags, pinhole_flags
 from epipolar.calibration.rig_information import RigSolve
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
@@ -316,6 +316,8 @@ def _free(options: CalibrationOptions) -> np.ndarray:
             free[6:8] = False
         if options.fix_k3:
             free[8] = False
+    else:
+        free[4 + options.fisheye_terms :] = False
     return free
 
 
@@ -345,9 +347,12 @@ def quick_solve(detections: Sequence[Detection], board: Board, start: CameraMode
                      | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS)
             if options.fix_principal_point:
                 flags |= cv2.fisheye.CALIB_FIX_PRINCIPAL_POINT
+            flags |= fisheye_flags(options.fisheye_terms)
+            D0 = start.dist.reshape(4, 1).copy()
+            D0[options.fisheye_terms :] = 0.0
             rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(
                 [o.reshape(-1, 1, 3) for o in objs], [i.reshape(-1, 1, 2) for i in imgs], size.cv, start.K.copy(),
-                start.dist.reshape(4, 1).copy(), flags=flags, criteria=crit)
+                D0, flags=flags, criteria=crit)
         else:
             flags = pinhole_flags(_with_model(options, start.model)) | cv2.CALIB_USE_INTRINSIC_GUESS
             rms, K, D, rvecs, tvecs = cv2.calibrateCamera(

@@ -302,7 +302,8 @@ def judge_richness(model: str, simpler: SimplerModel, *, rich: UncertaintyMap, s
                        and rich.worst_px > th.richer_model_factor * simple.worst_px)
     if not costly:
         return []
-    cost = (f"it maps no ray to {_share(rich.outside_fraction)} of the image ({rich.outside_where}) and is "
+    of = "of the image" if rich.image_circle is None else "of the lens's image circle"
+    cost = (f"it maps no ray to {_share(rich.outside_fraction)} {of} ({rich.outside_where}) and is "
             f"uncertain by {rich.worst_px:.2f} px at {rich.worst_where}" if folds else
             f"it extrapolates to {rich.worst_px:.2f} px at {rich.worst_where}")
     need = (f"; to determine it, add views with the board in the {_names(list(uncovered))} of the image"

@@ -34,7 +34,7 @@ from epipolar.core.quality import Reason, verdict_of
 from epipolar.detection.types import Detection
 from epipolar.targets.board import Board
 
-__all__ = ["calibrate_camera", "pinhole_flags"]
+__all__ = ["calibrate_camera", "fisheye_flags", "pinhole_flags"]
 
 
 @dataclass
@@ -77,7 +77,15 @@ def _free_intrinsics(options: CalibrationOptions) -> np.ndarray:
         free[4 + 2 : 4 + 4] = False
     if options.fix_k3 and model is not LensModel.FISHEYE:
         free[4 + 4] = False
+    if model is LensModel.FISHEYE:
+        free[4 + options.fisheye_terms :] = False
     return free
+
+
+def fisheye_flags(terms: int) -> int:
+    """cv2.fisheye's flags that fit the first ``terms`` Kannala-Brandt terms and hold the rest (at their guesses)."""
+    fix = (cv2.fisheye.CALIB_FIX_K2, cv2.fisheye.CALIB_FIX_K3, cv2.fisheye.CALIB_FIX_K4)
+    return sum(fix[max(terms, 1) - 1 :])
 
 
 @overload
@@ -113,7 +121,8 @@ def _solve(model: LensModel, objs: Sequence[np.ndarray], imgs: Sequence[np.ndarr
     also started from the standard model's solution; the best fit is kept.
     """
     if model is LensModel.FISHEYE:
-        return _solve_fisheye(objs, imgs, size, init, fix_principal_point=options.fix_principal_point)
+        return _solve_fisheye(objs, imgs, size, init, fix_principal_point=options.fix_principal_point,
+                              terms=options.fisheye_terms)
     if init is not None:
         return _solve_pinhole(model, objs, imgs, size, options, init)
     fits, error = [], None
@@ -177,7 +186,7 @@ def _fisheye_once(objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], size: 
 
 
 def _solve_fisheye(objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], size: ImageSize, init: _Fit | None, *,
-                   fix_principal_point: bool = False) -> _Fit:
+                   fix_principal_point: bool = False, terms: int = 4) -> _Fit:
     """``cv2.fisheye.calibrate`` with the starting guesses it needs and will not make itself.
 
     Without a guess it fails in its extrinsic initialisation on real lenses. We start from
@@ -187,9 +196,12 @@ def _solve_fisheye(objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], size:
     flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW | cv2.fisheye.CALIB_USE_INTRINSIC_GUESS
     if fix_principal_point:  # at the image centre, as OpenCV's pinhole solver does
         flags |= cv2.fisheye.CALIB_FIX_PRINCIPAL_POINT
+    flags |= fisheye_flags(terms)
     if init is not None:
+        D0 = init.dist.copy().reshape(4, 1)
+        D0[terms:] = 0.0  # the terms held keep their guess
         try:
-            return _fisheye_once(objs, imgs, size, init.K.copy(), init.dist.copy().reshape(4, 1), flags)
+            return _fisheye_once(objs, imgs, size, init.K.copy(), D0, flags)
         except cv2.error:
             pass
     half_diag = 0.5 * math.hypot(*size.cv)
@@ -216,7 +228,7 @@ def _solve_fisheye(objs: Sequence[np.ndarray], imgs: Sequence[np.ndarray], size:
         near = np.argsort(reach)[: max(3, len(objs) // 2)]
         try:
             inner = _solve_fisheye([objs[k] for k in near], [imgs[k] for k in near], size, None,
-                                   fix_principal_point=fix_principal_point)
+                                   fix_principal_point=fix_principal_point, terms=terms)
             fit = _fisheye_once(objs, imgs, size, inner.K.copy(), inner.dist.copy().reshape(4, 1),
                                 flags & ~cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC)
             if np.isfinite(fit.rms_px) and (best is None or fit.rms_px < best.rms_px):
@@ -671,6 +683,10 @@ def _simpler(camera: CameraModel, umap: UncertaintyMap | None, fit: _Fit, objs: 
     if model is LensModel.STANDARD and not options.fix_k3:
         simpler, label, how, terms = LensModel.STANDARD, "4-parameter (k3 held at 0)", "--fix-k3", "k3 term is"
         simple_opts = replace(options, fix_k3=True)
+    elif model is LensModel.FISHEYE and options.fisheye_terms > 1:
+        n = options.fisheye_terms - 1
+        simpler, label, how, terms = LensModel.FISHEYE, f"{n}-term fisheye", f"--fisheye-terms {n}", f"k{n + 1} term is"
+        simple_opts = replace(options, fisheye_terms=n)
     elif model in _SIMPLER:
         simpler, label, how = _SIMPLER[model]
         terms = "extra terms are"
@@ -680,6 +696,8 @@ def _simpler(camera: CameraModel, umap: UncertaintyMap | None, fit: _Fit, objs: 
     dist0 = fit.dist[: simpler.n_dist].copy()
     if simple_opts.fix_k3:
         dist0[4] = 0.0
+    if simpler is LensModel.FISHEYE:
+        dist0[simple_opts.fisheye_terms :] = 0.0
     fits = []
     for init in (_Fit(fit.K, dist0, fit.poses, fit.rms_px), None):  # from this solution, else OpenCV's own start
         try:

@@ -86,6 +86,8 @@ def free_intrinsics_mask(model: LensModel, mode: IntrinsicsMode, mono: Calibrati
         free[2:4] = False
     if mode is not IntrinsicsMode.FIXED and mono.fix_k3 and model is not LensModel.FISHEYE:
         free[4 + 4] = False
+    if model is LensModel.FISHEYE:  # the Kannala-Brandt terms held (fisheye_terms): at 0, as the mono solves left them
+        free[4 + mono.fisheye_terms :] = False
     return free
 
 

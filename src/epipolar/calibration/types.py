@@ -296,6 +296,11 @@ class CalibrationOptions:
     distance_m : float or None
         The working distance the projection uncertainty is judged at, metres (``--distance``);
         None: at infinity (the rotation part only, the largest for most uses).
+    fisheye_terms : int
+        The fisheye model's Kannala-Brandt terms fitted, 1 to 4 (k1..k4); the rest are held at 0
+        (``cv2.fisheye.CALIB_FIX_K4`` and the like). Fewer terms extrapolate more tamely beyond the
+        views: on the fisheye set the 4-term fit folds at 90.8° (338 px) inside a lens circle of
+        389 px, the 3-term fit at 113° (403 px), at the same held-out error.
     image_circle : ImageCircle or None
         The disc the lens lights, when known beforehand (a simulation's truth); None: measured
         from the detections' thumbnails (a circular fisheye's dark outside), or none.
@@ -315,6 +320,7 @@ class CalibrationOptions:
     fix_principal_point: bool = False
     zero_tangent_dist: bool = False
     fix_k3: bool = False
+    fisheye_terms: int = 4
     thresholds: VerdictThresholds = field(default_factory=VerdictThresholds)
     use_region: UseRegion | None = None
     distance_m: float | None = None
@@ -334,6 +340,10 @@ class CalibrationOptions:
         if self.fix_aspect_ratio and model is LensModel.FISHEYE:
             raise InputError("fix_aspect_ratio: the fisheye model (cv2.fisheye) cannot fix the aspect ratio; "
                              "leave it free or use a pinhole model")
+        check_int(self.fisheye_terms, "fisheye_terms", low=1, high=4)
+        if self.fisheye_terms != 4 and model is not LensModel.FISHEYE:
+            raise InputError(f"fisheye_terms: the fisheye model's number of Kannala-Brandt terms; the {model} "
+                             "model has none (use fix_k3 for its radial k3)")
         if self.fix_k3 and model is LensModel.FISHEYE:
             raise InputError("fix_k3: the fisheye model's k1..k4 are Kannala-Brandt terms, not the radial k3 of "
                              "the pinhole models; leave fix_k3 out, or use a pinhole model")

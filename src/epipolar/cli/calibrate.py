@@ -200,6 +200,9 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
 @click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
 @click.option("--fix-k3", is_flag=True,
               help="Keep the radial k3 at 0 (OpenCV's CALIB_FIX_K3, Bouguet's default; Kalibr's radtan has no k3).")
+@click.option("--fisheye-terms", "fisheye_terms", type=click.IntRange(1, 4), default=4, show_default=True,
+              help="With --model fisheye: the Kannala-Brandt terms fitted (k1..kN), the rest held at 0; fewer "
+                   "extrapolate more tamely towards a lens's rim (the verdict says when the views call for it).")
 @click.option("--folds", type=click.IntRange(min=2), default=10, show_default=True,
               help="k of the k-fold cross-validation behind the held-out RMS.")
 @rms_options(usable_note=" (raise it for 4K images)")
@@ -211,7 +214,8 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
               help="With --pixels: the size of the images the pixels were measured in.")
 @exclude_option()
 def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, model: str, fix_aspect_ratio: bool,
-              fix_principal_point: bool, zero_tangent: bool, fix_k3: bool, folds: int, rms_good: float,
+              fix_principal_point: bool, zero_tangent: bool, fix_k3: bool, fisheye_terms: int, folds: int,
+              rms_good: float,
               rms_usable: float, use_region: UseRegion | None, distance_m: float | None, fail_on: str | None,
               as_json: bool, workers: int | None, no_cache: bool, report_path: str | None, pixels: str | None,
               image_size: ImageSize | None, exclude: tuple[str, ...], quiet: bool) -> int:
@@ -259,10 +263,12 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
     auto = model == "auto"
     if auto and fix_k3:
         raise click.UsageError("--model auto chooses whether k3 is held at 0 itself; leave --fix-k3 out, or name a model")
+    if fisheye_terms != 4 and model != "fisheye":
+        raise click.UsageError("--fisheye-terms goes with --model fisheye")
     options = CalibrationOptions(
         model=LensModel.STANDARD if auto else LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
         fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent, fix_k3=fix_k3,
-        thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)),
+        fisheye_terms=fisheye_terms, thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)),
         use_region=use_region, distance_m=distance_m)
     from epipolar.targets.points3d import PointTarget
 

@@ -183,6 +183,8 @@ def _image_inputs(inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
               help="With two videos: use every n-th frame pair.")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True)
 @click.option("--fix-k3", is_flag=True, help="Keep each camera's radial k3 at 0 (OpenCV's CALIB_FIX_K3).")
+@click.option("--fisheye-terms", "fisheye_terms", type=click.IntRange(1, 4), default=4, show_default=True,
+              help="With --model fisheye: the Kannala-Brandt terms fitted in each camera (k1..kN), the rest held at 0.")
 @click.option("--intrinsics", type=click.Choice([m.value for m in IntrinsicsMode]), default="refine",
               show_default=True, help="; ".join(f"{k}: {v}" for k, v in INTRINSICS_HELP.items()))
 @click.option("--left-camera", type=click.Path(dir_okay=False), default=None,
@@ -198,7 +200,7 @@ def _image_inputs(inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
 @exclude_option(what="pair")
 def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
                          old_right: tuple[str, ...], output: str, every: int, model: str, fix_k3: bool,
-                         intrinsics: str, left_camera: str | None, right_camera: str | None,
+                         fisheye_terms: int, intrinsics: str, left_camera: str | None, right_camera: str | None,
                          expect_baseline: float | None, alpha: float, use_region: UseRegion | None,
                          distance_m: float | None, fail_on: str | None, as_json: bool,
                          workers: int | None, no_cache: bool, report_path: str | None, exclude: tuple[str, ...],
@@ -272,6 +274,7 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
             options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
                                     expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
                                     mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3,
+                                                            fisheye_terms=fisheye_terms,
                                                             use_region=use_region, distance_m=distance_m))
             cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
             with status("calibrating the rig", enabled=not quiet) as update:
