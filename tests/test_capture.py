@@ -241,6 +241,15 @@ def test_cli_capture_then_calibrate_session(sweep, tmp_path, capsys):
     _, calib = calibrate_session(Session.open(out), target=Target.parse("1px@90%", distance_m=1.5))
     assert calib.uncertainty is not None and calib.uncertainty.distance_m == 1.5
     assert load_camera(out / "camera.json").image_size == sweep.camera.image_size
+    # --model: the running and the written calibration fit that lens model
+    fish = tmp_path / "fisheye-session"
+    code = main(["capture", "--board", BOARD.spec, str(sweep.path), "-o", str(fish), "--max-frames", "60", "-q",
+                 "--model", "fisheye", "--fisheye-terms", "2"])
+    assert code == 0
+    cam = load_camera(fish / "camera.json")
+    assert cam.is_fisheye and np.all(cam.dist[2:] == 0.0)
+    assert main(["capture", "--board", BOARD.spec, str(sweep.path), "-o", str(tmp_path / "x"), "--fisheye-terms",
+                 "3"]) == 2
 
 
 # --- stereo capture, end to end -------------------------------------------------------------

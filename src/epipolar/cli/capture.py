@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from epipolar.calibration.session import Session
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.cli._common import BOARD, LENGTH, console, err_console, guard_outputs
 from epipolar.cli._vocabulary import QUIET, Command, pair_sources
+from epipolar.core.camera import LensModel
 from epipolar.core.errors import CalibrationError, InputError
 from epipolar.detection.detect import detect_images
 from epipolar.detection.types import DetectOptions
@@ -45,24 +47,29 @@ def _progress_line(capture: Capture, out: FrameOutcome) -> str:
 
 
 def calibrate_session(session: Session, *, progress: Callable[[str], None] | None = None,
-                      target: Target | None = None) -> tuple[Path, Any]:
+                      target: Target | None = None, lens: CalibrationOptions | None = None) -> tuple[Path, Any]:
     """Calibrate a session's kept views as ``calibrate`` (``calibrate-stereo``) would, with their default
-    options: writes camera.json (mono, graded at a projection target's ``--distance`` as ``calibrate
-    --distance`` grades) or rig.json (stereo, with a depth target's range in its depth table) into it."""
+    options and ``lens``'s model (``--model``, ``--fisheye-terms``): writes camera.json (mono, graded at a
+    projection target's ``--distance`` as ``calibrate --distance`` grades) or rig.json (stereo, with a depth
+    target's range in its depth table) into it."""
     board = session.board
+    lens = lens if lens is not None else CalibrationOptions()
     if len(session.cameras) == 1:
         dets = detect_images(session.image_paths(), board, options=DetectOptions(), workers=1)
         at = None if target is None else target.distance_m
-        calib = calibrate_camera(dets, board, options=CalibrationOptions(distance_m=at))
+        calib = calibrate_camera(dets, board, options=CalibrationOptions(model=lens.model,
+                                                                         fisheye_terms=lens.fisheye_terms,
+                                                                         distance_m=at))
         return save_camera(session.folder / "camera.json", calib), calib
     from epipolar.calibration.stereo import calibrate_stereo
     from epipolar.calibration.stereo_types import StereoOptions
 
     left = detect_images(session.image_paths("left"), board, options=DetectOptions(), workers=1)
     right = detect_images(session.image_paths("right"), board, options=DetectOptions(), workers=1)
-    options = StereoOptions()
+    mono = CalibrationOptions(model=lens.model, fisheye_terms=lens.fisheye_terms)
+    options = StereoOptions(model=lens.model, mono=mono)
     if target is not None and target.range_m is not None:
-        options = StereoOptions(ranges_m=tuple(sorted({*options.ranges_m, float(target.range_m)})))
+        options = replace(options, ranges_m=tuple(sorted({*options.ranges_m, float(target.range_m)})))
     res = calibrate_stereo(left, right, board, options=options)
     return save_rig(session.folder / "rig.json", res), res
 
@@ -80,6 +87,11 @@ def calibrate_session(session: Session, *, progress: Callable[[str], None] | Non
                    "intrinsics std (0.2px), or depth error at a range (1cm@2m; for a rig, its depth σ there).")
 @click.option("--distance", "distance_m", type=LENGTH, default=None,
               help="With a projection target: of points at this distance (default: at infinity).")
+@click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
+              help="The lens model the running and the final calibration fit (fisheye for a fisheye lens; with "
+                   "--simulate the truth's model is taken).")
+@click.option("--fisheye-terms", "fisheye_terms", type=click.IntRange(1, 4), default=4, show_default=True,
+              help="With --model fisheye: the Kannala-Brandt terms fitted (k1..kN), the rest held at 0.")
 @click.option("--guide", type=click.Choice(["auto", "on", "off", "fixed"]), default="auto", show_default=True,
               help="Suggest the next pose (a ghost outline and words) and keep the frame when the board matches it; "
                    "off: keep any still, new view (ROS's rule). auto: on for a camera device and --simulate. "
@@ -101,7 +113,8 @@ def calibrate_session(session: Session, *, progress: Callable[[str], None] | Non
 @click.option("--no-calibrate", is_flag=True, help="Only capture; calibrate later with `epipolar calibrate SESSION`.")
 @QUIET
 def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str | None, resume: str | None,
-            target_text: str | None, distance_m: float | None, guide: str, max_frames: int | None,
+            target_text: str | None, distance_m: float | None, model: str, fisheye_terms: int, guide: str,
+            max_frames: int | None,
             simulate: str | None, seed: int, as_json: bool, ui: bool, host: str, port: int, allow_remote: bool,
             width_px: int | None, height_px: int | None, fps: float | None, no_calibrate: bool, quiet: bool) -> int:
     """Capture calibration views, keeping only still, sharp, new ones, into a session folder.
@@ -130,7 +143,12 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
         raise click.BadParameter(str(exc), param_hint="--target") from None
     if distance_m is not None and target is None:
         raise click.UsageError("--distance goes with a projection --target like 0.3px@95%")
+    if fisheye_terms != 4 and model != "fisheye":
+        raise click.UsageError("--fisheye-terms goes with --model fisheye")
     if simulate is not None:
+        if model != "standard" or fisheye_terms != 4:
+            raise click.UsageError("--simulate calibrates the truth file's lens model; leave --model and "
+                                   "--fisheye-terms out")
         return _simulate(simulate, board, output, target, guide, max_frames, seed, as_json, quiet,
                          given=bool(inputs or sbs or resume or ui))
     if as_json:
@@ -202,7 +220,8 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
         if resume is None:
             session.discard()
         raise click.UsageError("--guide on: photos already taken cannot follow a suggestion; leave --guide out")
-    running = CalibrationOptions(holdout_folds=5, distance_m=None if target is None else target.distance_m)
+    lens = CalibrationOptions(model=LensModel(model), fisheye_terms=fisheye_terms)
+    running = replace(lens, holdout_folds=5, distance_m=None if target is None else target.distance_m)
     cap = Capture(session, options=CaptureOptions(target=target, guide=guided, stills=stills, calibration=running))
     server = None
     why = "interrupted"
@@ -257,7 +276,7 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
     if no_calibrate:
         return 0
     try:
-        path, result = calibrate_session(session, target=target)
+        path, result = calibrate_session(session, target=target, lens=lens)
     except CalibrationError as exc:
         err_console.print(f"not calibrated yet: {exc}", markup=False, highlight=False)
         console.print(f"continue with: epipolar capture --resume {session.folder} ...")
