@@ -29,7 +29,7 @@ from common import (
     table,
     times_x,
 )
-from epipolar.calibration.lens_field import field_limit
+from epipolar.calibration.lens_field import field_limit, field_radius_px
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.core.camera import LensModel
@@ -174,9 +174,7 @@ def _fisheye_terms(ctx: Context, key: str, folder: Path, board: Board) -> list[s
             cal = calibrate_camera(dets, board, options=CalibrationOptions(model=LensModel.FISHEYE,
                                                                            fisheye_terms=terms))
             cam, u = cal.camera, cal.uncertainty
-            theta = field_limit(cam)
-            t2, k = theta * theta, cam.dist
-            reach = min(cam.fx, cam.fy) * theta * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
+            theta, reach = field_limit(cam), field_radius_px(cam)
             circle = cam.image_circle
             codes = ", ".join(f"{r.code} ({r.severity})" for r in cal.reasons if r.severity.value != "info") or "–"
             rows.append([side, str(terms), num(cal.rms_px), num(cal.holdout_rms_px),

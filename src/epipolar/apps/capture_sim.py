@@ -49,7 +49,7 @@ from epipolar.calibration.capture_guide import (
 )
 from epipolar.calibration.capture_poses import SPAN_FAR, SPAN_NEAR, in_view, outline_px, place_board, sheet_outline
 from epipolar.calibration.capture_rules import KeepRule, Target, may_stop, novelty, view_features
-from epipolar.calibration.lens_field import field_limit
+from epipolar.calibration.lens_field import field_radius_px
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.rig_information import RigSolve, quick_rig_solve, triangulated_depth_m
 from epipolar.calibration.stereo import calibrate_stereo
@@ -300,10 +300,7 @@ def lit_disc(truth: CameraModel) -> ImageCircle | None:
     where that is smaller."""
     if not truth.is_fisheye:
         return truth.image_circle
-    theta = field_limit(truth)
-    t2 = theta * theta
-    k = truth.dist
-    radius = min(truth.fx, truth.fy) * theta * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
+    radius = field_radius_px(truth)
     disc = ImageCircle(np.array([truth.cx, truth.cy]), radius)
     if truth.image_circle is not None and truth.image_circle.radius_px < radius:
         disc = truth.image_circle

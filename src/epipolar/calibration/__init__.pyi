@@ -12,6 +12,7 @@ from . import dlt_types as dlt_types
 from . import grading as grading
 from . import health as health
 from . import health_timeline as health_timeline
+from . import image_circle as image_circle
 from . import lens_field as lens_field
 from . import model_choice as model_choice
 from . import mono as mono
@@ -70,6 +71,7 @@ from .capture_rules import ViewFeatures as ViewFeatures
 from .capture_rules import advice as advice
 from .capture_rules import board_motion as board_motion
 from .capture_rules import coverage_of as coverage_of
+from .capture_rules import may_stop as may_stop
 from .capture_rules import view_features as view_features
 from .correction import CORRECTION_KIND as CORRECTION_KIND
 from .correction import NOT_OBSERVABLE as NOT_OBSERVABLE
@@ -122,7 +124,9 @@ from .health_timeline import DEFAULT_CONFIRM as DEFAULT_CONFIRM
 from .health_timeline import HealthChange as HealthChange
 from .health_timeline import HealthTimeline as HealthTimeline
 from .health_timeline import health_changes as health_changes
+from .image_circle import image_circle_of as image_circle_of
 from .lens_field import field_limit as field_limit
+from .lens_field import field_radius_px as field_radius_px
 from .lens_field import forward_with_jacobian as forward_with_jacobian
 from .lens_field import project_in_field as project_in_field
 from .lens_field import unproject_in_field as unproject_in_field
@@ -130,6 +134,8 @@ from .model_choice import AUTO_MODELS as AUTO_MODELS
 from .model_choice import calibrate_auto as calibrate_auto
 from .model_choice import model_label as model_label
 from .mono import calibrate_camera as calibrate_camera
+from .mono import estimated_intrinsics as estimated_intrinsics
+from .mono import fisheye_flags as fisheye_flags
 from .mono import pinhole_flags as pinhole_flags
 from .mono_verdict import corner_coverage as corner_coverage
 from .mono_verdict import judge_camera as judge_camera

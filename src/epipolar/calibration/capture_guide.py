@@ -38,7 +38,7 @@ from epipolar.calibration.capture_poses import (
 )
 from epipolar.calibration.capture_rules import Target
 from epipolar.calibration.information import CalibrationInformation
-from epipolar.calibration.mono import fisheye_flags, pinhole_flags
+from epipolar.calibration.mono import estimated_intrinsics, fisheye_flags, pinhole_flags
 from epipolar.calibration.rig_information import RigSolve
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
@@ -306,21 +306,6 @@ class QuickSolve:
     corners_px: np.ndarray  # (N, 2): every corner of the views, pixels
 
 
-def _free(options: CalibrationOptions) -> np.ndarray:
-    model = options.model
-    free = np.ones(4 + model.n_dist, dtype=bool)
-    if options.fix_principal_point:
-        free[2:4] = False
-    if model is not LensModel.FISHEYE:
-        if options.zero_tangent_dist:
-            free[6:8] = False
-        if options.fix_k3:
-            free[8] = False
-    else:
-        free[4 + options.fisheye_terms :] = False
-    return free
-
-
 def quick_solve(detections: Sequence[Detection], board: Board, start: CameraModel, *,
                 options: CalibrationOptions = CalibrationOptions()) -> QuickSolve:
     """One least-squares calibration of found views from ``start`` (OpenCV's solvers, no outlier rounds,
@@ -366,7 +351,7 @@ def quick_solve(detections: Sequence[Detection], board: Board, start: CameraMode
         raise CalibrationError("the running solve diverged from its start")
     camera = CameraModel(size, start.model, K, D, image_circle=start.image_circle)
     poses = tuple(Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs))
-    free = _free(_with_model(options, start.model))
+    free = estimated_intrinsics(_with_model(options, start.model))
     ssr = sum(float(np.sum((i - camera.project(p.apply(o))) ** 2)) for o, i, p in zip(objs, imgs, poses))
     n_obs = sum(i.size for i in imgs)
     dof = max(n_obs - int(free.sum()) - 6 * len(objs), 1)

@@ -24,7 +24,7 @@ from epipolar.core.geometry import as_points
 if TYPE_CHECKING:
     from epipolar.calibration.types import MonoCalibration
 
-__all__ = ["field_limit", "forward_with_jacobian", "project_in_field", "unproject_in_field"]
+__all__ = ["field_limit", "field_radius_px", "forward_with_jacobian", "project_in_field", "unproject_in_field"]
 
 _ROUND_TRIP_PX = 0.01  # a ray must project back onto its pixel within this
 
@@ -54,6 +54,22 @@ def field_limit(camera: CameraModel) -> float:
         Normalised radius (pinhole models, at most 20, 87° from the axis) or angle in radians (fisheye).
     """
     return _field_limit(bool(camera.is_fisheye), tuple(float(v) for v in camera.dist), max(camera.fx, camera.fy))
+
+
+def field_radius_px(camera: CameraModel) -> float:
+    """How far from the principal point a fisheye model's field reaches, pixels: θ(1 + k1 θ² + … + k4 θ⁸) at
+    :func:`field_limit`, times the smaller focal length.
+
+    Raises
+    ------
+    InputError
+        For a pinhole model (its field is a normalised radius, :func:`field_limit`).
+    """
+    if not camera.is_fisheye:
+        raise InputError(f"field_radius_px: the {camera.model} model's field is a normalised radius (field_limit)")
+    t = field_limit(camera)
+    t2, k = t * t, camera.dist
+    return float(min(camera.fx, camera.fy) * t * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])))))
 
 
 @functools.lru_cache(maxsize=64)

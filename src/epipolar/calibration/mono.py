@@ -34,7 +34,7 @@ from epipolar.core.quality import Reason, verdict_of
 from epipolar.detection.types import Detection
 from epipolar.targets.board import Board
 
-__all__ = ["calibrate_camera", "fisheye_flags", "pinhole_flags"]
+__all__ = ["calibrate_camera", "estimated_intrinsics", "fisheye_flags", "pinhole_flags"]
 
 
 @dataclass
@@ -67,7 +67,7 @@ def pinhole_flags(options: CalibrationOptions) -> int:
     return flags
 
 
-def _free_intrinsics(options: CalibrationOptions) -> np.ndarray:
+def estimated_intrinsics(options: CalibrationOptions) -> np.ndarray:
     """Mask over [fx, fy, cx, cy, dist...] of the parameters the solver estimates."""
     model = options.model
     free = np.ones(4 + model.n_dist, dtype=bool)
@@ -554,7 +554,7 @@ def calibrate_camera(
     rms = math.sqrt(float(np.mean(np.sum(all_res**2, axis=1))))
 
     say("estimating uncertainty")
-    free = _free_intrinsics(options)
+    free = estimated_intrinsics(options)
     # views of one board pose count once (a photo saved 13 times is one view)
     groups = same_pose_groups([imgs_all[i] for i in sel], [usable[i].ids for i in sel],
                               tolerance_px=th.same_pose_px)
@@ -713,7 +713,7 @@ def _simpler(camera: CameraModel, umap: UncertaintyMap | None, fit: _Fit, objs: 
     simple, simple_cam = min(fits, key=lambda f: f[0].rms_px if np.isfinite(f[0].rms_px) else np.inf)
     first = np.unique(groups, return_index=True)[1]
     simple_cam = _with_covariance(simple_cam, [objs[k] for k in first], [imgs[k] for k in first],
-                                  [simple.poses[k] for k in first], _free_intrinsics(simple_opts), simple_opts)
+                                  [simple.poses[k] for k in first], estimated_intrinsics(simple_opts), simple_opts)
     if simple_cam.covariance is None:
         return None
     record = SimplerModel(camera=simple_cam, label=label, how=how, terms=terms, holdout_rms_px=math.nan,

@@ -9,6 +9,7 @@ from . import quality as quality
 from . import units as units
 from . import version as version
 from .camera import CameraModel as CameraModel
+from .camera import ImageCircle as ImageCircle
 from .camera import ImageSize as ImageSize
 from .camera import LensModel as LensModel
 from .camera import ProjectionCovariance as ProjectionCovariance
