@@ -66,7 +66,8 @@ def field_radius_px(camera: CameraModel) -> float:
         For a pinhole model (its field is a normalised radius, :func:`field_limit`).
     """
     if not camera.is_fisheye:
-        raise InputError(f"field_radius_px: the {camera.model} model's field is a normalised radius (field_limit)")
+        raise InputError(f"only a fisheye's field ends at a radius in pixels; the {camera.model} model's field is "
+                         "a normalised radius")
     t = field_limit(camera)
     t2, k = t * t, camera.dist
     return float(min(camera.fx, camera.fy) * t * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])))))
