@@ -267,3 +267,81 @@ def test_the_fisheye_sets_four_terms_are_too_rich_and_three_cover_its_disc():
     assert three.uncertainty is not None and three.uncertainty.outside_fraction < 0.005
     assert three.holdout_rms_px < 1.05 * four.holdout_rms_px  # the same prediction of views left out
     assert three.verdict.value != "poor"
+
+
+def test_fisheye_terms_auto_walks_down_to_the_terms_whose_field_covers_the_disc():
+    """The fisheye set's right camera: 4 and 3 terms fold inside its disc, and the 4-term verdict names no simpler
+    fit (its nested 3-term one folds too); --fisheye-terms auto walks on down."""
+    from epipolar.calibration.model_choice import calibrate_auto
+    from epipolar.detection.detect import detect_images
+
+    folder = data_dir("fisheye_stereo_sourishg")
+    board = parse_board("chessboard:9x6:24.23mm")
+    dets = detect_images(sorted(glob.glob(str(folder / "right*.jpg"))), board, workers=1)
+    opts = CalibrationOptions(model="fisheye", holdout_folds=3)
+    said: list[str] = []
+    chosen = calibrate_auto(dets, board, options=opts, progress=said.append)
+    assert "--fisheye-terms auto: trying the fisheye model" in said
+    note = next(r for r in chosen.reasons if r.code == "model-auto")
+    assert note.message.startswith("--fisheye-terms auto chose the fisheye model with ")
+    assert "the fisheye model maps no ray to " in note.message  # why 4 terms were passed over
+    assert chosen.camera.dist[3] == 0.0 and chosen.camera.dist[2] == 0.0
+    assert chosen.uncertainty is not None and chosen.uncertainty.outside_fraction <= 0.005
+    assert chosen.verdict.value != "poor"
+    assert not any(r.code == "outside-field" and r.severity.value != "info" for r in chosen.reasons)
+
+
+def test_auto_keeps_the_candidate_with_the_most_field_when_every_one_folds(monkeypatch):
+    """The choice rule alone: passed over for model-too-rich or an outside-field warning; when no candidate is
+    left, the one that maps rays to the most of the region, said so."""
+    from epipolar.calibration import model_choice
+    from epipolar.core.quality import Reason, Severity
+
+    board = parse_board("chessboard:9x6:30mm")
+    real = calibrate_camera(truth_detections(camera("fisheye", SIZE), board,
+                                             poses("fisheye", "chessboard:9x6:30mm", 12, 3, SIZE),
+                                             np.random.default_rng(4), 0.1), board,
+                            options=CalibrationOptions(model="fisheye", holdout_folds=3))
+    assert real.uncertainty is not None
+    share = {4: 0.20, 3: 0.04, 2: 0.09, 1: 0.06}  # every one above the 0.5 % warning
+
+    def folding(dets, board, *, options, progress=None):
+        u = replace(real.uncertainty, outside_fraction=share[options.fisheye_terms])
+        fold = Reason("outside-field", Severity.WARNING, "the lens model is not valid in part of the disc")
+        return replace(real, uncertainty=u, reasons=(fold,), simpler_model=None)
+
+    monkeypatch.setattr(model_choice, "calibrate_camera", folding)
+    tried: list[str] = []
+    chosen = model_choice.calibrate_auto([], board, options=CalibrationOptions(model="fisheye"),
+                                         progress=tried.append)
+    assert len(tried) == 4 and chosen.uncertainty.outside_fraction == 0.04
+    note = next(r for r in chosen.reasons if r.code == "model-auto")
+    assert "chose the fisheye model with 3 terms (k1..k3)" in note.message
+    assert "maps rays to the most of it" in note.message and "maps no ray to 20.0 %" in note.message
+    # a candidate with only a sliver of no ray (a note) is not passed over
+    share[4] = 0.001
+
+    def sliver(dets, board, *, options, progress=None):
+        out = folding(dets, board, options=options)
+        if options.fisheye_terms == 4:
+            return replace(out, reasons=(Reason("outside-field", Severity.INFO, "a sliver"),))
+        return out
+
+    monkeypatch.setattr(model_choice, "calibrate_camera", sliver)
+    tried.clear()
+    first = model_choice.calibrate_auto([], board, options=CalibrationOptions(model="fisheye"), progress=tried.append)
+    assert len(tried) == 1 and "chose the fisheye model:" in next(r.message for r in first.reasons
+                                                                  if r.code == "model-auto")
+
+
+def test_fisheye_terms_auto_on_the_command_line_goes_with_a_fisheye_and_a_board(tmp_path, capsys):
+    assert main(["calibrate", "--board", "chessboard:9x6:30mm", "--fisheye-terms", "auto", "-o",
+                 str(tmp_path / "c.json"), "x.png"]) == 2
+    assert "--fisheye-terms goes with --model fisheye" in capsys.readouterr().err
+    pts = tmp_path / "cube.csv"  # units in the column names
+    pts.write_text("id,x_mm,y_mm,z_mm\n" + "".join(f"{k},{k % 2},{k // 2 % 2},{k // 4}\n" for k in range(8)))
+    assert main(["calibrate", "--board", f"points3d:{pts}", "--model", "fisheye", "--fisheye-terms", "auto", "-o",
+                 str(tmp_path / "c.json"), "x.png"]) == 2
+    assert "--fisheye-terms auto chooses among board calibrations" in capsys.readouterr().err
+    assert main(["calibrate", "--board", "chessboard:9x6:30mm", "--fisheye-terms", "5", "-o",
+                 str(tmp_path / "c.json"), "x.png"]) == 2

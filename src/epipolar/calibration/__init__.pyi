@@ -131,6 +131,7 @@ from .lens_field import forward_with_jacobian as forward_with_jacobian
 from .lens_field import project_in_field as project_in_field
 from .lens_field import unproject_in_field as unproject_in_field
 from .model_choice import AUTO_MODELS as AUTO_MODELS
+from .model_choice import FISHEYE_AUTO_TERMS as FISHEYE_AUTO_TERMS
 from .model_choice import calibrate_auto as calibrate_auto
 from .model_choice import model_label as model_label
 from .mono import calibrate_camera as calibrate_camera

@@ -200,9 +200,12 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
 @click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
 @click.option("--fix-k3", is_flag=True,
               help="Keep the radial k3 at 0 (OpenCV's CALIB_FIX_K3, Bouguet's default; Kalibr's radtan has no k3).")
-@click.option("--fisheye-terms", "fisheye_terms", type=click.IntRange(1, 4), default=4, show_default=True,
+@click.option("--fisheye-terms", "fisheye_terms", type=click.Choice(["1", "2", "3", "4", "auto"]), default="4",
+              show_default=True,
               help="With --model fisheye: the Kannala-Brandt terms fitted (k1..kN), the rest held at 0; fewer "
-                   "extrapolate more tamely towards a lens's rim (the verdict says when the views call for it).")
+                   "extrapolate more tamely towards a lens's rim (the verdict says when the views call for it). "
+                   "auto: the most terms the views determine whose field covers the image (or the lens's image "
+                   "circle), from 4 down to 1 (the verdict says which and why).")
 @click.option("--folds", type=click.IntRange(min=2), default=10, show_default=True,
               help="k of the k-fold cross-validation behind the held-out RMS.")
 @rms_options(usable_note=" (raise it for 4K images)")
@@ -214,7 +217,7 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
               help="With --pixels: the size of the images the pixels were measured in.")
 @exclude_option()
 def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, model: str, fix_aspect_ratio: bool,
-              fix_principal_point: bool, zero_tangent: bool, fix_k3: bool, fisheye_terms: int, folds: int,
+              fix_principal_point: bool, zero_tangent: bool, fix_k3: bool, fisheye_terms: str, folds: int,
               rms_good: float,
               rms_usable: float, use_region: UseRegion | None, distance_m: float | None, fail_on: str | None,
               as_json: bool, workers: int | None, no_cache: bool, report_path: str | None, pixels: str | None,
@@ -243,6 +246,7 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --json --fail-on poor
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --exclude 3 --exclude IMG_0042.jpg
       epipolar calibrate --board chessboard:9x6:25mm --model auto -o camera.json photos/
+      epipolar calibrate --board chessboard:9x6:24.23mm --model fisheye --fisheye-terms auto -o fisheye.json 'left*.jpg'
       epipolar calibrate --board chessboard:9x6:25mm -o camera.json photos/ --use-region 80,60,559,419 --distance 2m
       epipolar calibrate --board points3d:cube.yaml -o camera.json cube_shots/
       epipolar calibrate --board points3d:survey.csv --pixels clicked.csv --image-size 1920x1080 -o camera.json
@@ -260,21 +264,23 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
     if to_stdout and as_json:
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
     out = Path(output)
-    auto = model == "auto"
-    if auto and fix_k3:
-        raise click.UsageError("--model auto chooses whether k3 is held at 0 itself; leave --fix-k3 out, or name a model")
-    if fisheye_terms != 4 and model != "fisheye":
+    if fisheye_terms != "4" and model != "fisheye":
         raise click.UsageError("--fisheye-terms goes with --model fisheye")
+    auto = model == "auto" or fisheye_terms == "auto"
+    if model == "auto" and fix_k3:
+        raise click.UsageError("--model auto chooses whether k3 is held at 0 itself; leave --fix-k3 out, or name a model")
     options = CalibrationOptions(
-        model=LensModel.STANDARD if auto else LensModel(model), holdout_folds=folds, fix_aspect_ratio=fix_aspect_ratio,
-        fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent, fix_k3=fix_k3,
-        fisheye_terms=fisheye_terms, thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)),
+        model=LensModel.STANDARD if model == "auto" else LensModel(model), holdout_folds=folds,
+        fix_aspect_ratio=fix_aspect_ratio, fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent,
+        fix_k3=fix_k3, fisheye_terms=4 if fisheye_terms == "auto" else int(fisheye_terms),
+        thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)),
         use_region=use_region, distance_m=distance_m)
     from epipolar.targets.points3d import PointTarget
 
     if isinstance(board, PointTarget):
         if auto:
-            raise click.UsageError("--model auto chooses among board calibrations; a 3-D object takes a named model")
+            raise click.UsageError(f"{'--model' if model == 'auto' else '--fisheye-terms'} auto chooses among board "
+                                   "calibrations; a 3-D object takes a named model")
         if exclude:
             raise click.UsageError("--exclude goes with a board's photos (leave the point out of --pixels instead)")
         return _calibrate_object_files(board, images, pixels, image_size, output, options, as_json=as_json,
