@@ -22,12 +22,19 @@ THUMBNAIL_PX = 160
 
 
 def thumbnail_of(gray: np.ndarray) -> np.ndarray:
-    """The grey image shrunk to :data:`THUMBNAIL_PX` on its long side (areas averaged; smaller ones kept)."""
+    """The grey image shrunk to :data:`THUMBNAIL_PX` on its long side (areas averaged; smaller ones kept).
+
+    An image longer than 8 thumbnails is halved by Gaussian pyramid steps first (``pyrDown``,
+    which keeps the geometry): OpenCV's area averaging by a large factor that is not a whole
+    number takes 14 ms at 6 MP, the steps and the last averaging 2 ms.
+    """
     h, w = gray.shape[:2]
     scale = THUMBNAIL_PX / max(h, w)
     if scale >= 1:
         return np.ascontiguousarray(gray, dtype=np.uint8)
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    while max(gray.shape[:2]) > 8 * THUMBNAIL_PX:
+        gray = cv2.pyrDown(gray)
     return np.asarray(cv2.resize(gray, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
 
 
