@@ -21,10 +21,12 @@ from epipolar.apps.capture_sim import (
     predicted_worst_draws,
     simulate_capture,
     simulate_rig_capture,
+    truth_lens,
 )
 from epipolar.calibration.capture import Capture, CaptureOptions, run_capture
 from epipolar.calibration.capture_guide import Guide
 from epipolar.calibration.capture_rules import Target
+from epipolar.calibration.model_choice import calibrate_auto
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
 from epipolar.calibration.stereo import calibrate_stereo
@@ -144,6 +146,10 @@ def _sweep_as_stills(ctx) -> str:
 
 
 def _truths(ctx):
+    """(label, truth camera, board) of the real sets the simulation takes as truth: the OpenCV sample's left
+    camera; the fisheye set's left camera with the default 4 terms (the lens's 389-px disc, where that model folds
+    at 338 px: the simulated lens lights only that much); and the same camera with the terms
+    `--fisheye-terms auto` chooses (2 on this set), whose field covers the whole disc."""
     out = []
     for label, folder, pattern, spec, model in (
             ("OpenCV sample, left camera", "opencv_stereo_sample", "left*.jpg", "chessboard:9x6:25mm", LensModel.STANDARD),
@@ -153,9 +159,13 @@ def _truths(ctx):
         if not path.is_dir():
             continue
         board = parse_board(spec)
-        calib = calibrate_camera(detect_images([str(p) for p in images(path, pattern)], board, workers=1), board,
-                                 options=CalibrationOptions(model=model))
+        dets = detect_images([str(p) for p in images(path, pattern)], board, workers=1)
+        calib = calibrate_camera(dets, board, options=CalibrationOptions(model=model))
         out.append((label, calib.camera, board))
+        if model is LensModel.FISHEYE:
+            auto = calibrate_auto(dets, board, options=CalibrationOptions(model=model))
+            terms = truth_lens(auto.camera)[1]
+            out.append((f"{label}, {terms} terms (`--fisheye-terms auto`)", auto.camera, board))
     return out
 
 
@@ -351,6 +361,7 @@ def section_speed(ctx, key: str, *, cmd, num, table, met) -> list[str]:
 
 HONESTY_TRIALS = 100  # fresh noise on one fixed set of views
 HONESTY_SESSIONS = 60  # guided sessions, seeds 0..59 (the first five are 7c's)
+HONESTY_SESSIONS_FISHEYE = 30  # a fisheye's guided sessions
 
 
 def _cells(size: ImageSize) -> np.ndarray:
@@ -390,7 +401,7 @@ def _normalised(calib, truth, true_poses, rng: np.random.Generator) -> dict:
             float(worst_direction(S).max()), "noise": cam.covariance.noise_px}
 
 
-def _fixed_views(truth, board, poses, model, trials: int) -> list[dict]:
+def _fixed_views(truth, board, poses, lens, trials: int) -> list[dict]:
     out = []
     for trial in range(trials):
         rng = np.random.default_rng([trial, 21])
@@ -399,7 +410,9 @@ def _fixed_views(truth, board, poses, model, trials: int) -> list[dict]:
             ids, px = board_corners_px(truth, board, pose)
             dets.append(Detection(name=f"v{k:03d}", status=DetectionStatus.FOUND, image_size=truth.image_size,
                                   ids=ids, corners_px=px + rng.normal(0.0, 0.1, px.shape)))
-        calib = calibrate_camera(dets, board, options=CalibrationOptions(model=model, holdout_folds=2))
+        model, terms = truth_lens(lens)  # the truth's model and terms
+        calib = calibrate_camera(dets, board, options=CalibrationOptions(model=model, fisheye_terms=terms,
+                                                                         holdout_folds=2))
         if calib.camera.covariance is None:
             continue
         used = [poses[int(v.name[1:])] for v in calib.used_views]
@@ -435,29 +448,31 @@ def section_honesty(ctx, key: str, *, cmd, num, table, met) -> list[str]:
     if not truths:
         return lines + skipped("opencv_stereo_sample", ctx.data / "opencv_stereo_sample")
     target = Target.parse("0.3px@95%")
-    rows, sessions = [], []
+    rows = []
     t0 = time.perf_counter()
     for label, truth, board in truths:
-        if truth.model is LensModel.FISHEYE:  # its guided sessions run 80 frames each: random poses instead
+        fisheye = truth.model is LensModel.FISHEYE
+        if fisheye:  # fixed views of the whole board in view (guided sessions' poses reach the rim)
             poses = random_board_poses(truth, board, 20, rng=np.random.default_rng(1))
             what = "20 fixed views (`random_board_poses`, rng 1, the whole board in view)"
         else:
             r = simulate_capture(truth, board, options=SimulationOptions(guide=True, seed=1, target=target))
             poses = list(r.true_poses)
             what = f"{len(poses)} fixed views: guided session seed 1's kept poses (7c's 1.68x)"
-        runs = _fixed_views(truth, board, poses, truth.model, HONESTY_TRIALS)
+        runs = _fixed_views(truth, board, poses, truth, HONESTY_TRIALS)
         rows.append(_honesty_row(label, what, runs, cmd(key)))
-        if truth.model is not LensModel.FISHEYE:
-            for seed in range(HONESTY_SESSIONS):
-                r = simulate_capture(truth, board, options=SimulationOptions(guide=True, seed=seed, target=target))
-                calib = r.calibration
-                if calib is None or calib.camera.covariance is None:
-                    continue
-                true_of = dict(zip((v.name for v in calib.views), r.true_poses))  # the views in the order kept
-                sessions.append(_normalised(calib, truth, [true_of[v.name] for v in calib.used_views],
-                                            np.random.default_rng([seed, 21])))
-            rows.append(_honesty_row(label, f"{len(sessions)} guided sessions (seeds 0-{HONESTY_SESSIONS - 1}, "
-                                     "views chosen and stopped on the running estimate)", sessions, cmd(key)))
+        n_sessions = HONESTY_SESSIONS_FISHEYE if fisheye else HONESTY_SESSIONS
+        sessions = []
+        for seed in range(n_sessions):
+            r = simulate_capture(truth, board, options=SimulationOptions(guide=True, seed=seed, target=target))
+            calib = r.calibration
+            if calib is None or calib.camera.covariance is None:
+                continue
+            true_of = dict(zip((v.name for v in calib.views), r.true_poses))  # the views in the order kept
+            sessions.append(_normalised(calib, truth, [true_of[v.name] for v in calib.used_views],
+                                        np.random.default_rng([seed, 21])))
+        rows.append(_honesty_row(label, f"{len(sessions)} guided sessions (seeds 0-{n_sessions - 1}, "
+                                 "views chosen and stopped on the running estimate)", sessions, cmd(key)))
     dt = time.perf_counter() - t0
     lines += table(["truth", "views", "calibrations", "noise estimate px (truth 0.1)",
                     "parameter chi² ÷ k (KS p vs chi²_k)", "cells' mean d² (chi²₂: 2) ± model sd",

@@ -31,7 +31,7 @@ from epipolar.calibration.types import CalibrationOptions
 from epipolar.calibration.uncertainty import view_jacobian
 from epipolar.calibration.uncertainty_types import UseRegion
 from epipolar.cli import main
-from epipolar.core.camera import ImageSize, LensModel
+from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import InputError
 from epipolar.core.geometry import Pose
 from epipolar.detection.detect import detect_board
@@ -333,6 +333,15 @@ def test_simulation_of_a_fisheye_keeps_to_what_its_lens_sees():
     assert r.calibration is not None and r.calibration.camera.is_fisheye and r.views >= 3
     assert math.isfinite(r.actual_worst_px) and math.isfinite(r.predicted_worst_px)
     assert quad_px(fish, BOARD, place_board(fish, BOARD, (0.5, 0.5), 0.5, 0, 0).cam_from_board).shape == (4, 2)
+    # the truth's lens is taken whole: a fisheye with two Kannala-Brandt terms is calibrated with two
+    from epipolar.apps.capture_sim import truth_lens
+
+    two = CameraModel(fish.image_size, LensModel.FISHEYE, fish.K, np.array([fish.dist[0], fish.dist[1], 0.0, 0.0]))
+    assert truth_lens(two) == (LensModel.FISHEYE, 2) and truth_lens(fish) == (LensModel.FISHEYE, 4)
+    assert truth_lens(demo_camera(image_size=SIZE)) == (LensModel.STANDARD, 4)
+    r2 = simulate_capture(two, BOARD, options=SimulationOptions(target=Target.parse("1px@90%"), max_frames=12, seed=0))
+    assert r2.calibration is not None and np.all(r2.calibration.camera.dist[2:] == 0.0)
+    assert np.all(r2.calibration.camera.dist[:2] != 0.0)
 
 
 def test_the_fixed_plan_puts_the_board_into_corners_and_edges_and_is_for_simulation_only(tmp_path, camera):

@@ -44,6 +44,7 @@ from .capture_sim import actual_projection_vectors as actual_projection_vectors
 from .capture_sim import predicted_worst_draws as predicted_worst_draws
 from .capture_sim import simulate_capture as simulate_capture
 from .capture_sim import simulate_rig_capture as simulate_rig_capture
+from .capture_sim import truth_lens as truth_lens
 from .capture_web import GHOST_BGR as GHOST_BGR
 from .capture_web import MATCHED_BGR as MATCHED_BGR
 from .capture_web import PAGE as PAGE

@@ -18,7 +18,8 @@ frame is one pose the person holds still:
   in any direction, rolled up to 20°, at distances where it spans 25-70 % of the width; kept
   by ROS's novelty rule (``capture_rules.novelty``), as the live capture keeps them.
 
-After each kept view a running solve (:func:`~epipolar.calibration.capture_guide.quick_solve`)
+Every calibration of the session fits the truth's lens model, a fisheye's with the truth's number
+of Kannala-Brandt terms (:func:`truth_lens`). After each kept view a running solve (:func:`~epipolar.calibration.capture_guide.quick_solve`)
 gives the predicted figure; once it reaches the target, the full calibration
 (:func:`~epipolar.calibration.mono.calibrate_camera`, what ``calibrate`` runs) decides, and its
 verdict and figure are the ones reported and written.
@@ -67,7 +68,8 @@ from epipolar.synth.boards import board_corners_px
 from epipolar.targets.board import Board
 
 __all__ = ["RigSimulationResult", "SimulationOptions", "SimulationResult", "actual_projection_error",
-           "actual_projection_vectors", "predicted_worst_draws", "simulate_capture", "simulate_rig_capture"]
+           "actual_projection_vectors", "predicted_worst_draws", "simulate_capture", "simulate_rig_capture",
+           "truth_lens"]
 
 _TRIES = 3  # holds of one suggestion before the person skips it
 _FORGET = 3  # kept views after which a skipped place may be proposed again (the estimate has moved)
@@ -291,6 +293,15 @@ def disc_thumbnail(camera: CameraModel) -> np.ndarray | None:
     return np.where(disc.contains(centres), 200, 8).astype(np.uint8).reshape(th, tw)
 
 
+def truth_lens(truth: CameraModel) -> tuple[LensModel, int]:
+    """The truth's lens model and, for a fisheye, the Kannala-Brandt terms it uses (up to its last coefficient
+    that is not 0: a truth fitted with ``--fisheye-terms 2`` is calibrated with 2; 4 for any other model)."""
+    if not truth.is_fisheye:
+        return truth.model, 4
+    used = np.flatnonzero(np.asarray(truth.dist, dtype=np.float64)[:4] != 0.0)
+    return truth.model, int(used[-1]) + 1 if len(used) else 1
+
+
 def lit_disc(truth: CameraModel) -> ImageCircle | None:
     """The image circle of the synthetic world: the lens lights the pixels the truth maps rays to, and no
     more than its own image circle; None when that is the whole image (a pinhole truth).
@@ -400,7 +411,9 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
     world = _World(truth, board, o)
     target = o.target
     disc = lit_disc(truth)
-    calib_opts = CalibrationOptions(model=truth.model, holdout_folds=5, image_circle=disc, distance_m=target.distance_m)
+    model, terms = truth_lens(truth)
+    calib_opts = CalibrationOptions(model=model, fisheye_terms=terms, holdout_folds=5, image_circle=disc,
+                                    distance_m=target.distance_m)
     guide = Guide(board, truth.image_size, target=target, model=truth.model)
     dets: list[Detection] = []
     true_poses: list[Pose] = []
@@ -473,7 +486,8 @@ def simulate_capture(truth: CameraModel, board: Board, *, options: SimulationOpt
     final: MonoCalibration | None = None
     if len(dets) >= 3:
         try:  # what `calibrate` gives on the kept views: its options, its verdict
-            final = calibrate_camera(dets, board, options=CalibrationOptions(model=truth.model, image_circle=disc,
+            final = calibrate_camera(dets, board, options=CalibrationOptions(model=model, fisheye_terms=terms,
+                                                                             image_circle=disc,
                                                                              distance_m=target.distance_m))
         except CalibrationError:
             final = None
@@ -575,8 +589,9 @@ def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationO
     left_world = _World(truth.left, board, o)
     rl_true = truth.right_from_left
     ranges = tuple(sorted({*StereoOptions().ranges_m, range_m}))
+    terms = max(truth_lens(truth.left)[1], truth_lens(truth.right)[1])
     stereo_opts = StereoOptions(model=truth.left.model, ranges_m=ranges,
-                                mono=CalibrationOptions(model=truth.left.model, holdout_folds=5))
+                                mono=CalibrationOptions(model=truth.left.model, fisheye_terms=terms, holdout_folds=5))
     guide = RigGuide(board, truth.left.image_size, target=target, model=truth.left.model)
     lefts: list[Detection] = []
     rights: list[Detection] = []
@@ -650,8 +665,9 @@ def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationO
     final: StereoCalibration | None = None
     if len(lefts) >= 3:
         try:  # what `calibrate-stereo` gives on the kept pairs, with the range in its depth table
-            final = calibrate_stereo(lefts, rights, board, options=StereoOptions(model=truth.left.model,
-                                                                                ranges_m=ranges))
+            final = calibrate_stereo(lefts, rights, board, options=StereoOptions(
+                model=truth.left.model, ranges_m=ranges, mono=CalibrationOptions(model=truth.left.model,
+                                                                                 fisheye_terms=terms)))
         except (CalibrationError, InputError):
             final = None
     if final is None:
