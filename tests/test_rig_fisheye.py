@@ -51,6 +51,22 @@ def test_the_running_rig_solve_takes_two_fisheyes_and_finds_the_rig():
     assert np.all(more <= sigma * (1 + 1e-9))
 
 
+def test_the_running_rig_solve_holds_the_fisheye_terms_past_those_asked_for():
+    from dataclasses import replace
+
+    rig = demo_rig("fisheye", image_size=SIZE)
+    two = [replace(c, dist=np.array([c.dist[0], c.dist[1], 0.0, 0.0]), covariance=None) for c in (rig.left, rig.right)]
+    truth = replace(rig, left=two[0], right=two[1])
+    poses, left, right = _pairs(truth, 10, 5)
+    solve = quick_rig_solve(left, right, BOARD, *two, truth.right_from_left, fisheye_terms=2)
+    assert np.all(solve.left.dist[2:] == 0.0) and np.all(solve.right.dist[2:] == 0.0)
+    assert solve.information.n_left == 6 and solve.information.n_right == 6
+    free = quick_rig_solve(left, right, BOARD, *two, truth.right_from_left)
+    assert free.information.n_left == 8 and np.any(free.left.dist[2:] != 0.0)
+    # two terms fewer to estimate: the same pairs pin the depth down at least as well
+    assert solve.information.depth_sigma_m(2.0) <= free.information.depth_sigma_m(2.0) * (1 + 1e-6)
+
+
 def test_a_rig_of_a_fisheye_and_a_pinhole_is_refused_in_words():
     fish = demo_camera("fisheye", image_size=SIZE)
     pin = demo_camera("standard", image_size=SIZE)

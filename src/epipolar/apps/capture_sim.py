@@ -19,7 +19,8 @@ frame is one pose the person holds still:
   by ROS's novelty rule (``capture_rules.novelty``), as the live capture keeps them.
 
 Every calibration of the session fits the truth's lens model, a fisheye's with the truth's number
-of Kannala-Brandt terms (:func:`truth_lens`). After each kept view a running solve (:func:`~epipolar.calibration.capture_guide.quick_solve`)
+of Kannala-Brandt terms (:func:`truth_lens`). After each kept view a running solve
+(:func:`~epipolar.calibration.capture_guide.quick_solve`)
 gives the predicted figure; once it reaches the target, the full calibration
 (:func:`~epipolar.calibration.mono.calibrate_camera`, what ``calibrate`` runs) decides, and its
 verdict and figure are the ones reported and written.
@@ -648,7 +649,7 @@ def simulate_rig_capture(truth: StereoRig, board: Board, *, options: SimulationO
                     start = (full.rig.left, full.rig.right, full.rig.right_from_left)
                 else:
                     start = (solve.left, solve.right, solve.right_from_left)
-                solve = quick_rig_solve(lefts, rights, board, *start)
+                solve = quick_rig_solve(lefts, rights, board, *start, fisheye_terms=terms)
                 figure = solve.information.depth_sigma_m(range_m)
             except (CalibrationError, InputError, np.linalg.LinAlgError):
                 solve = None

@@ -565,7 +565,8 @@ class Capture:
         except (CalibrationError, InputError):
             return None, None
         try:
-            solve = quick_rig_solve(lefts, rights, self.board, rig.rig.left, rig.rig.right, rig.rig.right_from_left)
+            solve = quick_rig_solve(lefts, rights, self.board, rig.rig.left, rig.rig.right, rig.rig.right_from_left,
+                                    fisheye_terms=self.options.calibration.fisheye_terms)
         except (CalibrationError, InputError, np.linalg.LinAlgError):
             solve = None
         return rig, solve

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from epipolar.calibration.information import equilibrated_inverse
+from epipolar.calibration.mono import fisheye_flags
 from epipolar.calibration.uncertainty import view_jacobian
 from epipolar.core.camera import CameraModel
 from epipolar.core.errors import CalibrationError, InputError
@@ -59,6 +60,8 @@ class RigInformation:
         ``left_from_board`` of each pair.
     noise_px : float
         Corner noise, one standard deviation per axis.
+    fisheye_terms : int
+        For two fisheyes: the Kannala-Brandt terms free (k1..kN); the rest are held (no parameters).
 
     Raises
     ------
@@ -67,7 +70,7 @@ class RigInformation:
     """
 
     def __init__(self, left: CameraModel, right: CameraModel, right_from_left: Pose, objs: Sequence[np.ndarray],
-                 poses: Sequence[Pose], *, noise_px: float) -> None:
+                 poses: Sequence[Pose], *, noise_px: float, fisheye_terms: int = 4) -> None:
         if left.is_fisheye != right.is_fisheye:
             raise InputError("the rig's depth information needs both cameras fisheye, or both pinhole")
         if len(objs) != len(poses):
@@ -76,7 +79,8 @@ class RigInformation:
             raise InputError(f"noise_px: expected a positive number, got {noise_px!r}")
         self.left, self.right, self.right_from_left = left, right, right_from_left
         self.noise_px = float(noise_px)
-        self.n_left, self.n_right = 4 + left.model.n_dist, 4 + right.model.n_dist
+        self.n_left, self.n_right = (4 + min(c.model.n_dist, fisheye_terms) if c.is_fisheye else 4 + c.model.n_dist
+                                     for c in (left, right))
         parts = [self._parts(np.asarray(o, dtype=np.float64).reshape(-1, 3), p) for o, p in zip(objs, poses)]
         n = self.n_global
         self._S = np.zeros((n, n))
@@ -109,14 +113,14 @@ class RigInformation:
         point = ray / ray[2] * range_m
         ql = left.project(point[None])
         qr = right.project(rl.apply(point[None]))
-        theta0 = np.concatenate([[left.fx, left.fy, left.cx, left.cy], left.dist,
-                                 [right.fx, right.fy, right.cx, right.cy], right.dist, np.zeros(6)])
         nl, nr = self.n_left, self.n_right
+        theta0 = np.concatenate([[left.fx, left.fy, left.cx, left.cy], left.dist[: nl - 4],
+                                 [right.fx, right.fy, right.cx, right.cy], right.dist[: nr - 4], np.zeros(6)])
 
         def depth(theta: np.ndarray) -> float:
             def cam(c: CameraModel, t: np.ndarray) -> CameraModel:
                 K = np.array([[t[0], c.skew, t[2]], [0.0, t[1], t[3]], [0.0, 0.0, 1.0]])
-                return replace(c, K=K, dist=t[4:], covariance=None)
+                return replace(c, K=K, dist=np.concatenate([t[4:], c.dist[len(t) - 4 :]]), covariance=None)
 
             motion = theta[nl + nr :]
             R = cv2.Rodrigues(motion[:3].reshape(3, 1))[0]
@@ -168,10 +172,11 @@ class RigSolve:
 
 
 def quick_rig_solve(left: Sequence[Detection], right: Sequence[Detection], board: Board, start_left: CameraModel,
-                    start_right: CameraModel, start_right_from_left: Pose) -> RigSolve:
+                    start_right: CameraModel, start_right_from_left: Pose, *, fisheye_terms: int = 4) -> RigSolve:
     """One joint least-squares solve of a rig from a start (``cv2.stereoCalibrateExtended``, or
-    ``cv2.fisheye.stereoCalibrate`` for two fisheyes; intrinsics refined), with its information: what
-    planning needs between full calibrations.
+    ``cv2.fisheye.stereoCalibrate`` for two fisheyes, their Kannala-Brandt terms past
+    ``fisheye_terms`` held at their start; intrinsics refined), with its information: what planning
+    needs between full calibrations.
 
     Raises
     ------
@@ -206,7 +211,8 @@ def quick_rig_solve(left: Sequence[Detection], right: Sequence[Detection], board
                 [p.reshape(-1, 1, 2).astype(np.float64) for p in ir], start_left.K.copy(),
                 start_left.dist.reshape(4, 1).copy(), start_right.K.copy(), start_right.dist.reshape(4, 1).copy(),
                 start_left.image_size.cv, R0, T0,
-                flags=cv2.fisheye.CALIB_USE_INTRINSIC_GUESS | cv2.fisheye.CALIB_FIX_SKEW, criteria=crit)
+                flags=cv2.fisheye.CALIB_USE_INTRINSIC_GUESS | cv2.fisheye.CALIB_FIX_SKEW | fisheye_flags(fisheye_terms),
+                criteria=crit)
             rms, K1, D1, K2, D2, R, T, rvecs, tvecs = fout[:9]
         else:
             out = cv2.stereoCalibrateExtended(objs, il, ir, start_left.K.copy(), start_left.dist.copy(),
@@ -232,9 +238,12 @@ def quick_rig_solve(left: Sequence[Detection], right: Sequence[Detection], board
         o64 = o.astype(np.float64)
         ssr += float(np.sum((pl - lcam.project(p.apply(o64))) ** 2) + np.sum((pr - rcam.project((rl @ p).apply(o64))) ** 2))
         n_obs += 2 * pl.size
+    if start_left.is_fisheye:
+        n_l, n_r = min(n_l, fisheye_terms), min(n_r, fisheye_terms)
     dof = max(n_obs - (4 + n_l) - (4 + n_r) - 6 - 6 * len(objs), 1)
     noise = math.sqrt(ssr / dof)
     if not (math.isfinite(noise) and noise > 0):
         raise CalibrationError("the running rig solve has no residuals to estimate the corner noise from")
-    info = RigInformation(lcam, rcam, rl, [o.astype(np.float64) for o in objs], poses, noise_px=noise)
+    info = RigInformation(lcam, rcam, rl, [o.astype(np.float64) for o in objs], poses, noise_px=noise,
+                          fisheye_terms=fisheye_terms)
     return RigSolve(lcam, rcam, rl, poses, float(rms), info)
