@@ -236,7 +236,10 @@ def section_simulate(ctx, key: str, *, cmd, num, table, met) -> list[str]:
                      f"0-100). Time: guided {t_arm['on']:.0f} s, unguided {t_arm['off']:.0f} s, fixed plan "
                      f"{t_arm['fixed']:.0f} s for the {len(SEEDS)} seeds.")
     lines += ["", "The truths are the calibrations of the real sets (`calibrate` on the OpenCV sample's left images; on "
-              "the fisheye set's left images with `--model fisheye`). Corners: the synthetic world's projection "
+              "the fisheye set's left images with `--model fisheye`, whose 4-term polynomial folds at 338 px inside "
+              "the lens's 389-px disc, so that its simulated lens lights only 338 px; and with `--model fisheye "
+              "--fisheye-terms auto`, whose field covers the whole disc). Every calibration of a session fits the "
+              "truth's model, a fisheye's with the truth's number of terms. Corners: the synthetic world's projection "
               "through the truth plus 0.1 px of Gaussian noise per coordinate. Guided: the person holds the pose "
               "whose true image is the ghost, off by 5 % of the field of view in direction, 5 % in distance and 5° "
               "of tilt, and holds it again (a frame spent) until it matches; a pose not matched in three holds is "

@@ -289,6 +289,13 @@ def test_fisheye_terms_auto_walks_down_to_the_terms_whose_field_covers_the_disc(
     assert chosen.uncertainty is not None and chosen.uncertainty.outside_fraction <= 0.005
     assert chosen.verdict.value != "poor"
     assert not any(r.code == "outside-field" and r.severity.value != "info" for r in chosen.reasons)
+    # the 4-term verdict alone: poor for its field, and it says how to ask for fewer terms
+    four = calibrate_camera(dets, board, options=opts)
+    field = next(r for r in four.reasons if r.code == "outside-field")
+    assert four.verdict.value == "poor" and "use fewer fisheye terms (--fisheye-terms N; calibrate --fisheye-terms " \
+        "auto finds how many)" in field.message
+    corners = next(r for r in four.reasons if r.code == "corners-uncovered")
+    assert "uncertain by no ray" not in corners.message and "the model maps no ray to the rim" in corners.message
 
 
 def test_auto_keeps_the_candidate_with_the_most_field_when_every_one_folds(monkeypatch):

@@ -154,7 +154,7 @@ def _names(names: Sequence[str]) -> str:
 
 
 def judge_region(umap: UncertaintyMap | None, points_px: np.ndarray | None, th: VerdictThresholds, *,
-                 size: ImageSize, region: UseRegion | None = None) -> list[Reason]:
+                 size: ImageSize, region: UseRegion | None = None, simpler: str = "a simpler model") -> list[Reason]:
     """The findings of the projection over the use region: the camera rule's first part.
 
     Parameters
@@ -168,6 +168,8 @@ def judge_region(umap: UncertaintyMap | None, points_px: np.ndarray | None, th: 
     size : ImageSize
     region : UseRegion, optional
         Without a map, the region the coverage is judged over (default: the whole image).
+    simpler : str
+        How the ``outside-field`` finding says to ask for a simpler model of the camera's kind.
 
     Returns
     -------
@@ -203,7 +205,7 @@ def judge_region(umap: UncertaintyMap | None, points_px: np.ndarray | None, th: 
                         f"{umap.outside_where or 'its outer part'}: it maps no ray to those pixels (the fitted "
                         f"distortion folds over, or its field ends, before the {'image' if circle is None else 'disc'} does), so "
                         "nothing measured "
-                        "there can be trusted; add views with the board there, use a simpler model, or keep to "
+                        f"there can be trusted; add views with the board there, use {simpler}, or keep to "
                         "the part of the image the views cover (--use-region)"))
     elif umap.outside_fraction > 0:
         R.append(Reason("outside-field", Severity.INFO,
@@ -228,20 +230,26 @@ def judge_region(umap: UncertaintyMap | None, points_px: np.ndarray | None, th: 
     dark_corner = [False] * 4 if circle is None else list(~circle.contains(use.corners_px))
     if uncovered:
 
-        def figure(k: str) -> str:
+        def place(k: str) -> str:
             dark = dark_corner[CORNER_NAMES.index(k)]
-            at = f"the rim of the lens's image circle nearest the {k}" if dark else f"the {k}"
-            if not math.isfinite(corners[k]):
-                return f"no ray at {at}"
+            return f"the rim of the lens's image circle nearest the {k}" if dark else f"the {k}"
+
+        def figure(k: str) -> str:
             exact = math.isfinite(umap.corner_sigma_px[CORNER_NAMES.index(k)])
-            return (f"{corners[k]:.2f} px at {at}" if exact else
-                    f"{corners[k]:.2f} px near {at} (the model maps no ray to the {'rim' if dark else 'corner'} itself)")
-        figures = ", ".join(figure(k) for k in uncovered)
+            dark = dark_corner[CORNER_NAMES.index(k)]
+            return (f"{corners[k]:.2f} px at {place(k)}" if exact else
+                    f"{corners[k]:.2f} px near {place(k)} (the model maps no ray to the {'rim' if dark else 'corner'} "
+                    "itself)")
+        known = [figure(k) for k in uncovered if math.isfinite(corners[k])]
+        rayless = [place(k) for k in uncovered if not math.isfinite(corners[k])]
+        said = " and ".join(part for part in (
+            f"the projection there is uncertain by {', '.join(known)}" if known else "",
+            f"the model maps no ray to {', '.join(rayless)}" if rayless else "") if part)
         R.append(Reason("corners-uncovered", Severity.WARNING,
                         f"no board corners reached the {_names(uncovered)} of the "
-                        f"{'image' if umap.region is None else 'use region'}: the projection there is uncertain by "
-                        f"{figures} ({centre:.2f} px at the centre){' ' + on.strip() if umap.distance_m else ''}, the "
-                        "distortion extrapolated; add views with the board near those corners"))
+                        f"{'image' if umap.region is None else 'use region'}: {said} ({centre:.2f} px at the "
+                        f"centre){' ' + on.strip() if umap.distance_m else ''}, the distortion extrapolated; add views "
+                        "with the board near those corners"))
     above = {k: v for k, v in corners.items() if k not in uncovered and math.isfinite(v) and v > limit}
     if umap.median_px > th.projection_poor_px:
         return R  # uncertain everywhere: a corner's figure says nothing more
@@ -373,12 +381,19 @@ def grade_camera(calib: MonoCalibration, options: GradeOptions, *, camera: Camer
     else:
         pts = _used_points(calib)
         region_reasons = judge_region(umap, pts, options.thresholds, size=cam.image_size,
-                                      region=options.region(cam.image_size))
+                                      region=options.region(cam.image_size), simpler=_simpler_words(cam))
         region_reasons += _richness(calib, cam, umap, pts, options)
     reasons = own + region_reasons
     if all(r.severity is Severity.INFO for r in reasons):
         reasons.insert(0, _camera_ok(calib, umap))
     return verdict_of(reasons, base=_floor(calib)), order_reasons(reasons), umap
+
+
+def _simpler_words(camera: CameraModel) -> str:
+    """How to ask for a simpler model of ``camera``'s kind, in the words of the outside-field finding."""
+    if camera.is_fisheye:
+        return "fewer fisheye terms (--fisheye-terms N; calibrate --fisheye-terms auto finds how many)"
+    return "a simpler model (calibrate --model auto finds one)"
 
 
 def _richness(calib: MonoCalibration, cam: CameraModel, umap: UncertaintyMap | None, pts: np.ndarray | None,
