@@ -29,7 +29,9 @@ from common import (
     table,
     times_x,
 )
+from epipolar.apps.capture_sim import truth_lens
 from epipolar.calibration.lens_field import field_limit, field_radius_px
+from epipolar.calibration.model_choice import calibrate_auto
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.core.camera import LensModel
@@ -170,9 +172,13 @@ def _fisheye_terms(ctx: Context, key: str, folder: Path, board: Board) -> list[s
     rows = []
     for side in ("left", "right"):
         dets = detect_images([str(p) for p in images(folder, f"{side}*.jpg")], board, workers=1)
-        for terms in (4, 3, 2):
-            cal = calibrate_camera(dets, board, options=CalibrationOptions(model=LensModel.FISHEYE,
-                                                                           fisheye_terms=terms))
+        for terms in (4, 3, 2, 1, "auto"):
+            if terms == "auto":  # the walk from 4 terms down that --fisheye-terms auto makes
+                cal = calibrate_auto(dets, board, options=CalibrationOptions(model=LensModel.FISHEYE))
+                terms = f"auto (chose {truth_lens(cal.camera)[1]})"
+            else:
+                cal = calibrate_camera(dets, board, options=CalibrationOptions(model=LensModel.FISHEYE,
+                                                                               fisheye_terms=terms))
             cam, u = cal.camera, cal.uncertainty
             theta, reach = field_limit(cam), field_radius_px(cam)
             circle = cam.image_circle
@@ -182,7 +188,7 @@ def _fisheye_terms(ctx: Context, key: str, folder: Path, board: Board) -> list[s
                          "–" if circle is None else f"{circle.radius_px:.0f} px",
                          "–" if u is None else f"{100 * u.outside_fraction:.1f}",
                          "–" if u is None else num(u.p95_px, 2), cal.verdict.value, codes,
-                         f"`epipolar calibrate --board {board.spec} --model fisheye --fisheye-terms {terms} "
+                         f"`epipolar calibrate --board {board.spec} --model fisheye --fisheye-terms {str(terms).split()[0]} "
                          f"'{side}*.jpg'`"])
     lines = ["The fisheye model's terms on the same detections (`--fisheye-terms`; epipolar only):", ""]
     lines += table(["camera", "terms", "fit RMS px", "held-out RMS px", "field ends", "image circle radius",
@@ -190,7 +196,8 @@ def _fisheye_terms(ctx: Context, key: str, folder: Path, board: Board) -> list[s
     lines += ["", "The field ends where the fitted θ(1 + k1 θ² + …) stops growing; beyond it the model maps no ray. "
               "The image circle is measured from the views (their brightest values fall to black at its rim). "
               "`model-too-rich` names the nested fit with one term fewer when it predicts the held-out views as "
-              "well and covers more of the disc.", ""]
+              "well and covers more of the disc, or extrapolates more tamely; `--fisheye-terms auto` keeps the most "
+              "terms that are neither too rich nor without a ray over more than 0.5 % of the disc.", ""]
     return lines
 
 
