@@ -250,6 +250,19 @@ def test_cli_capture_then_calibrate_session(sweep, tmp_path, capsys):
     assert cam.is_fisheye and np.all(cam.dist[2:] == 0.0)
     assert main(["capture", "--board", BOARD.spec, str(sweep.path), "-o", str(tmp_path / "x"), "--fisheye-terms",
                  "3"]) == 2
+    # --fisheye-terms auto: the written camera's terms chosen as `calibrate --fisheye-terms auto` chooses them
+    from epipolar.calibration.types import CalibrationOptions
+    from epipolar.io.camera_file import load_calibration
+
+    path, chosen = calibrate_session(Session.open(fish), lens=CalibrationOptions(model="fisheye"), choose_model=True)
+    note = next(r for r in chosen.reasons if r.code == "model-auto")
+    assert note.message.startswith("--fisheye-terms auto chose the fisheye model")
+    assert any(r.code == "model-auto" for r in load_calibration(path).reasons)
+    assert main(["capture", "--board", BOARD.spec, str(sweep.path), str(sweep.path), "-o", str(tmp_path / "y"),
+                 "--model", "fisheye", "--fisheye-terms", "auto"]) == 2
+    assert not (tmp_path / "y").exists()
+    with pytest.raises(InputError, match="for one camera; a rig's capture takes a named model"):
+        Capture(Session.create(tmp_path / "rig", BOARD, ["left", "right"]), options=CaptureOptions(choose_model=True))
 
 
 # --- stereo capture, end to end -------------------------------------------------------------

@@ -62,6 +62,7 @@ from epipolar.calibration.capture_rules import (
 from epipolar.calibration.capture_sharpness import edge_widths
 from epipolar.calibration.capture_status import CaptureStatus, depth_figure, finite_or_none, same_pose, what_is_seen
 from epipolar.calibration.information import view_influence
+from epipolar.calibration.model_choice import calibrate_auto
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.rig_information import RigSolve, quick_rig_solve
 from epipolar.calibration.session import KeptView, Session
@@ -110,6 +111,10 @@ class CaptureOptions:
     match_tolerance : float
         A live board matches the ghost when its outer corners lie within this fraction of the image
         diagonal of the ghost's (``capture_guide.ghost_distance``).
+    choose_model : bool
+        One camera: each running calibration chooses its lens model within the family of
+        ``calibration.model`` (``calibrate --model auto`` for a pinhole model, ``--fisheye-terms
+        auto`` for a fisheye: :func:`~epipolar.calibration.model_choice.calibrate_auto`).
     """
 
     rule: KeepRule = field(default_factory=KeepRule)
@@ -122,6 +127,7 @@ class CaptureOptions:
     guide: bool = False
     stills: bool = False
     match_tolerance: float = MATCH_TOLERANCE
+    choose_model: bool = False
 
     def __post_init__(self) -> None:
         for name, low in (("calibrate_every", 1), ("min_views", 3)):
@@ -156,6 +162,9 @@ class Capture:
     """
 
     def __init__(self, session: Session, *, options: CaptureOptions = CaptureOptions()) -> None:
+        if options.choose_model and len(session.cameras) > 1:
+            raise InputError("choosing the lens model as the capture goes is for one camera; a rig's capture takes a "
+                             "named model")
         self.session = session
         self.board = session.board
         self.options = options
@@ -528,8 +537,9 @@ class Capture:
             rig, solve = self._calibrate_rig([d[cams[0]] for d in dets], [d[cams[1]] for d in dets])
             calib = rig.left_calibration if rig is not None else None
         else:
+            solve_mono = calibrate_auto if self.options.choose_model else calibrate_camera
             try:
-                calib = calibrate_camera([d[cams[0]] for d in dets], self.board, options=self.options.calibration)
+                calib = solve_mono([d[cams[0]] for d in dets], self.board, options=self.options.calibration)
             except (CalibrationError, InputError):
                 calib = None
         influence = {v.name: v.growth for v in view_influence(calib)} if calib is not None else {}

@@ -47,19 +47,25 @@ def _progress_line(capture: Capture, out: FrameOutcome) -> str:
 
 
 def calibrate_session(session: Session, *, progress: Callable[[str], None] | None = None,
-                      target: Target | None = None, lens: CalibrationOptions | None = None) -> tuple[Path, Any]:
+                      target: Target | None = None, lens: CalibrationOptions | None = None,
+                      choose_model: bool = False) -> tuple[Path, Any]:
     """Calibrate a session's kept views as ``calibrate`` (``calibrate-stereo``) would, with their default
-    options and ``lens``'s model (``--model``, ``--fisheye-terms``): writes camera.json (mono, graded at a
-    projection target's ``--distance`` as ``calibrate --distance`` grades) or rig.json (stereo, with a depth
-    target's range in its depth table) into it."""
+    options and ``lens``'s model (``--model``, ``--fisheye-terms``; with ``choose_model`` the model of its
+    family the views determine, as ``--model auto`` and ``--fisheye-terms auto`` choose it): writes
+    camera.json (mono, graded at a projection target's ``--distance`` as ``calibrate --distance`` grades) or
+    rig.json (stereo, with a depth target's range in its depth table) into it."""
     board = session.board
     lens = lens if lens is not None else CalibrationOptions()
     if len(session.cameras) == 1:
         dets = detect_images(session.image_paths(), board, options=DetectOptions(), workers=1)
         at = None if target is None else target.distance_m
-        calib = calibrate_camera(dets, board, options=CalibrationOptions(model=lens.model,
-                                                                         fisheye_terms=lens.fisheye_terms,
-                                                                         distance_m=at))
+        one = CalibrationOptions(model=lens.model, fisheye_terms=lens.fisheye_terms, distance_m=at)
+        if choose_model:
+            from epipolar.calibration.model_choice import calibrate_auto
+
+            calib = calibrate_auto(dets, board, options=one)
+        else:
+            calib = calibrate_camera(dets, board, options=one)
         return save_camera(session.folder / "camera.json", calib), calib
     from epipolar.calibration.stereo import calibrate_stereo
     from epipolar.calibration.stereo_types import StereoOptions
@@ -87,11 +93,16 @@ def calibrate_session(session: Session, *, progress: Callable[[str], None] | Non
                    "intrinsics std (0.2px), or depth error at a range (1cm@2m; for a rig, its depth σ there).")
 @click.option("--distance", "distance_m", type=LENGTH, default=None,
               help="With a projection target: of points at this distance (default: at infinity).")
-@click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True,
+@click.option("--model", type=click.Choice([m.value for m in LensModel] + ["auto"]), default="standard",
+              show_default=True,
               help="The lens model the running and the final calibration fit (fisheye for a fisheye lens; with "
-                   "--simulate the truth's model is taken).")
-@click.option("--fisheye-terms", "fisheye_terms", type=click.IntRange(1, 4), default=4, show_default=True,
-              help="With --model fisheye: the Kannala-Brandt terms fitted (k1..kN), the rest held at 0.")
+                   "--simulate the truth's model is taken). auto (one camera): each calibration takes the richest "
+                   "of rational, standard and standard with k3 held at 0 that the views determine, as calibrate's.")
+@click.option("--fisheye-terms", "fisheye_terms", type=click.Choice(["1", "2", "3", "4", "auto"]), default="4",
+              show_default=True,
+              help="With --model fisheye: the Kannala-Brandt terms fitted (k1..kN), the rest held at 0. auto (one "
+                   "camera): each calibration takes the most terms the views determine whose field covers the "
+                   "lens's image circle, as calibrate's.")
 @click.option("--guide", type=click.Choice(["auto", "on", "off", "fixed"]), default="auto", show_default=True,
               help="Suggest the next pose (a ghost outline and words) and keep the frame when the board matches it; "
                    "off: keep any still, new view (ROS's rule). auto: on for a camera device and --simulate. "
@@ -113,7 +124,7 @@ def calibrate_session(session: Session, *, progress: Callable[[str], None] | Non
 @click.option("--no-calibrate", is_flag=True, help="Only capture; calibrate later with `epipolar calibrate SESSION`.")
 @QUIET
 def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str | None, resume: str | None,
-            target_text: str | None, distance_m: float | None, model: str, fisheye_terms: int, guide: str,
+            target_text: str | None, distance_m: float | None, model: str, fisheye_terms: str, guide: str,
             max_frames: int | None,
             simulate: str | None, seed: int, as_json: bool, ui: bool, host: str, port: int, allow_remote: bool,
             width_px: int | None, height_px: int | None, fps: float | None, no_calibrate: bool, quiet: bool) -> int:
@@ -143,10 +154,11 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
         raise click.BadParameter(str(exc), param_hint="--target") from None
     if distance_m is not None and target is None:
         raise click.UsageError("--distance goes with a projection --target like 0.3px@95%")
-    if fisheye_terms != 4 and model != "fisheye":
+    if fisheye_terms != "4" and model != "fisheye":
         raise click.UsageError("--fisheye-terms goes with --model fisheye")
+    choose = model == "auto" or fisheye_terms == "auto"
     if simulate is not None:
-        if model != "standard" or fisheye_terms != 4:
+        if model != "standard" or fisheye_terms != "4":
             raise click.UsageError("--simulate calibrates the truth file's lens model; leave --model and "
                                    "--fisheye-terms out")
         return _simulate(simulate, board, output, target, guide, max_frames, seed, as_json, quiet,
@@ -167,6 +179,9 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
     if (output is None) == (resume is None):
         raise click.UsageError("give either -o SESSION_DIR (new) or --resume SESSION_DIR")
     cameras = ["cam"] if camera is not None else ["left", "right"]
+    if choose and camera is None:
+        raise click.UsageError(f"{'--model' if model == 'auto' else '--fisheye-terms'} auto chooses one camera's lens "
+                               "model; a rig's capture takes a named model")
     guard_outputs(folders=[output], inputs=[camera, left, right, sbs_source])
     if resume is not None:
         session = Session.open(resume)
@@ -220,9 +235,11 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
         if resume is None:
             session.discard()
         raise click.UsageError("--guide on: photos already taken cannot follow a suggestion; leave --guide out")
-    lens = CalibrationOptions(model=LensModel(model), fisheye_terms=fisheye_terms)
+    lens = CalibrationOptions(model=LensModel.STANDARD if model == "auto" else LensModel(model),
+                              fisheye_terms=4 if fisheye_terms == "auto" else int(fisheye_terms))
     running = replace(lens, holdout_folds=5, distance_m=None if target is None else target.distance_m)
-    cap = Capture(session, options=CaptureOptions(target=target, guide=guided, stills=stills, calibration=running))
+    cap = Capture(session, options=CaptureOptions(target=target, guide=guided, stills=stills, calibration=running,
+                                                  choose_model=choose))
     server = None
     why = "interrupted"
     if ui:
@@ -276,7 +293,7 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
     if no_calibrate:
         return 0
     try:
-        path, result = calibrate_session(session, target=target, lens=lens)
+        path, result = calibrate_session(session, target=target, lens=lens, choose_model=choose)
     except CalibrationError as exc:
         err_console.print(f"not calibrated yet: {exc}", markup=False, highlight=False)
         console.print(f"continue with: epipolar capture --resume {session.folder} ...")
