@@ -19,7 +19,7 @@ from epipolar.calibration.array import calibrate_array
 from epipolar.calibration.array_types import ArrayOptions, ArraySolver, check_camera_name, pose_name
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.cli import main
-from epipolar.core.camera import ImageSize
+from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.errors import CalibrationError, FileFormatError, InputError
 from epipolar.core.geometry import Pose
 from epipolar.detection.types import Detection, DetectionStatus
@@ -162,6 +162,22 @@ def test_array_file_hostile(tmp_path):
     with pytest.raises(InputError, match="expected an ArrayCalibration"):
         save_array(tmp_path / "x.json", object())
     assert not (tmp_path / "x.json").exists()
+
+
+def test_the_joint_solve_holds_what_the_mono_options_hold(bar):
+    from dataclasses import replace
+
+    from epipolar.calibration.array import free_intrinsics
+
+    _, dets, _ = bar
+    held = calibrate_array(dets, BOARD, options=ArrayOptions(mono=replace(FAST, fix_k3=True), jackknife_groups=0))
+    for cam in held.cameras:
+        assert cam.camera.dist[4] == 0.0
+    assert list(free_intrinsics(LensModel.STANDARD, CalibrationOptions(fix_k3=True))) == [True] * 8 + [False]
+    fish = CalibrationOptions(model=LensModel.FISHEYE, fisheye_terms=2, fix_principal_point=True)
+    assert list(free_intrinsics(LensModel.FISHEYE, fish)) == [True, True, False, False, True, True, False, False]
+    # a pinhole camera in an array whose mono options are a fisheye's keeps its own terms free
+    assert free_intrinsics(LensModel.STANDARD, fish).sum() == 7
 
 
 def test_rig_from_two_cameras(bar):

@@ -17,6 +17,7 @@ from epipolar.calibration.dlt import (
     flatness,
     pose_from_points3d,
 )
+from epipolar.calibration.types import CalibrationOptions
 from epipolar.cli import main
 from epipolar.core.camera import CameraModel, ImageSize, LensModel
 from epipolar.core.errors import CalibrationError, FileFormatError, InputError
@@ -66,6 +67,14 @@ def test_refined_calibration_with_corner_noise():
     assert calib.board is TARGET and calib.n_used == 8 and calib.holdout_rms_px is None
     for v, truth in zip(calib.views, world.views):
         assert np.linalg.norm(v.cam_from_board.t - truth.cam_from_object.t) < 2e-3
+
+
+def test_the_refinement_holds_k3_when_asked():
+    world = render_cube_set(CAMERA, None, n_views=8, seed=3)
+    dets = cube_detections(world, TARGET, noise_px=0.2, rng=np.random.default_rng(3))
+    held = calibrate_object(dets, TARGET, options=CalibrationOptions(fix_k3=True))  # calibrate --fix-k3 points3d:
+    assert held.camera.dist[4] == 0.0 and held.dist_std[4] == 0.0
+    assert abs(held.camera.dist[0] - CAMERA.dist[0]) < 3 * held.dist_std[0]
 
 
 def test_one_view_is_enough_for_a_first_camera():

@@ -49,12 +49,19 @@ class _Obs:
 
 
 def free_intrinsics(model: LensModel, mono: CalibrationOptions) -> np.ndarray:
-    """Mask over [fx, fy, cx, cy, dist...] of what the joint solve may change, from the mono options."""
+    """Mask over [fx, fy, cx, cy, dist...] of what the joint solve may change, from the mono options: what
+    ``mono.estimated_intrinsics`` estimates, for a camera of ``model`` (an array's cameras may differ)."""
     free = np.ones(4 + model.n_dist, dtype=bool)
     if mono.fix_principal_point:
         free[2:4] = False
-    if mono.zero_tangent_dist and model is not LensModel.FISHEYE:
+    if model is LensModel.FISHEYE:
+        if mono.model is LensModel.FISHEYE:
+            free[4 + mono.fisheye_terms :] = False
+        return free
+    if mono.zero_tangent_dist:
         free[6:8] = False
+    if mono.fix_k3:
+        free[8] = False
     return free
 
 
