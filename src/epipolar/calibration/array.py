@@ -24,7 +24,7 @@ from epipolar.calibration.array_types import (
 from epipolar.calibration.array_verdict import judge_array, pair_figures, view_fit_ratio
 from epipolar.calibration.bundle import BundleResult, Observation, bundle_adjust
 from epipolar.calibration.grading import REGION_CODES, GradeOptions, grade_calibration
-from epipolar.calibration.mono import calibrate_camera
+from epipolar.calibration.mono import calibrate_camera, estimated_intrinsics
 from epipolar.calibration.types import CalibrationOptions, MonoCalibration, ViewResult
 from epipolar.calibration.uncertainty import uncertainty_map
 from epipolar.core.camera import CameraModel, LensModel, ProjectionCovariance
@@ -49,20 +49,9 @@ class _Obs:
 
 
 def free_intrinsics(model: LensModel, mono: CalibrationOptions) -> np.ndarray:
-    """Mask over [fx, fy, cx, cy, dist...] of what the joint solve may change, from the mono options: what
-    ``mono.estimated_intrinsics`` estimates, for a camera of ``model`` (an array's cameras may differ)."""
-    free = np.ones(4 + model.n_dist, dtype=bool)
-    if mono.fix_principal_point:
-        free[2:4] = False
-    if model is LensModel.FISHEYE:
-        if mono.model is LensModel.FISHEYE:
-            free[4 + mono.fisheye_terms :] = False
-        return free
-    if mono.zero_tangent_dist:
-        free[6:8] = False
-    if mono.fix_k3:
-        free[8] = False
-    return free
+    """Mask over [fx, fy, cx, cy, dist...] of what the joint solve may change: what the mono solve estimates
+    (``mono.estimated_intrinsics``) for a camera of ``model``."""
+    return estimated_intrinsics(mono, model)
 
 
 def _check_inputs(detections: Mapping[str, Sequence[Detection]], options: ArrayOptions) -> tuple[list[str], str, int]:

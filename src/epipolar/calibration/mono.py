@@ -67,9 +67,10 @@ def pinhole_flags(options: CalibrationOptions) -> int:
     return flags
 
 
-def estimated_intrinsics(options: CalibrationOptions) -> np.ndarray:
-    """Mask over [fx, fy, cx, cy, dist...] of the parameters the solver estimates."""
-    model = options.model
+def estimated_intrinsics(options: CalibrationOptions, model: LensModel | None = None) -> np.ndarray:
+    """Mask over [fx, fy, cx, cy, dist...] of the parameters the solver estimates, for a camera of ``model``
+    (default: the options'; an array's cameras may differ)."""
+    model = options.model if model is None else model
     free = np.ones(4 + model.n_dist, dtype=bool)
     if options.fix_principal_point:
         free[2:4] = False
