@@ -351,7 +351,7 @@ def quick_solve(detections: Sequence[Detection], board: Board, start: CameraMode
         raise CalibrationError("the running solve diverged from its start")
     camera = CameraModel(size, start.model, K, D, image_circle=start.image_circle)
     poses = tuple(Pose.from_rvec_tvec(r, t) for r, t in zip(rvecs, tvecs))
-    free = estimated_intrinsics(_with_model(options, start.model))
+    free = estimated_intrinsics(options, start.model)
     ssr = sum(float(np.sum((i - camera.project(p.apply(o))) ** 2)) for o, i, p in zip(objs, imgs, poses))
     n_obs = sum(i.size for i in imgs)
     dof = max(n_obs - int(free.sum()) - 6 * len(objs), 1)

@@ -11,6 +11,7 @@ from typing import Literal, overload
 import cv2
 import numpy as np
 
+from epipolar.calibration.mono import estimated_intrinsics
 from epipolar.calibration.mono import pinhole_flags as mono_flags
 from epipolar.calibration.stereo_bundle import (
     StereoSolve,
@@ -81,14 +82,12 @@ def stereo_pinhole_flags(mode: IntrinsicsMode, mono: CalibrationOptions) -> int:
 
 
 def free_intrinsics_mask(model: LensModel, mode: IntrinsicsMode, mono: CalibrationOptions) -> np.ndarray:
-    free = np.full(n_intrinsics(model), mode is not IntrinsicsMode.FIXED)
-    if mode is not IntrinsicsMode.FIXED and mono.fix_principal_point:
-        free[2:4] = False
-    if mode is not IntrinsicsMode.FIXED and mono.fix_k3 and model is not LensModel.FISHEYE:
-        free[4 + 4] = False
-    if model is LensModel.FISHEYE:  # the Kannala-Brandt terms held (fisheye_terms): at 0, as the mono solves left them
-        free[4 + mono.fisheye_terms :] = False
-    return free
+    """What the joint rig solve may change of a camera of ``model``: nothing with fixed intrinsics, else what
+    the mono solve estimates (``mono.estimated_intrinsics``; a fisheye's terms past ``fisheye_terms`` held at
+    0, as the mono solves left them)."""
+    if mode is IntrinsicsMode.FIXED:
+        return np.zeros(n_intrinsics(model), dtype=bool)
+    return estimated_intrinsics(mono, model)
 
 
 def solve_stereo(pairs: StereoPairs, left: CameraModel, right: CameraModel, mode: IntrinsicsMode,
