@@ -325,6 +325,7 @@ def test_auto_keeps_the_candidate_with_the_most_field_when_every_one_folds(monke
     note = next(r for r in chosen.reasons if r.code == "model-auto")
     assert "chose the fisheye model with 3 terms (k1..k3)" in note.message
     assert "maps rays to the most of it" in note.message and "maps no ray to 20.0 %" in note.message
+    assert "with 1 term (k1) maps no ray to 6.0 %" in note.message  # every candidate passed over is said
     # a candidate with only a sliver of no ray (a note) is not passed over
     share[4] = 0.001
 

@@ -103,11 +103,11 @@ def calibrate_auto(detections: Sequence[Detection], board: Board, *,
         tried.append((label, calib))
         if not _passed_over(calib):
             break
-    chosen = next((k for k, (_, c) in enumerate(tried) if not _passed_over(c)), None)
-    if chosen is None:  # every candidate folds or is too rich: the one that maps rays to the most of the region
+    chosen = len(tried) - 1  # the loop stopped at the first candidate not passed over ...
+    if _passed_over(tried[chosen][1]):  # ... or every one folds or is too rich: the one with the most field
         chosen = min(range(len(tried)), key=lambda k: _outside(tried[k][1]))
     label, calib = tried[chosen]
-    why = "; ".join(_rejected(lb, c) for lb, c in tried[:chosen])
+    why = "; ".join(_rejected(lb, c) for k, (lb, c) in enumerate(tried) if k != chosen)
     why += "; " if why else ""
     held = f"held-out RMS {calib.holdout_rms_px:.3f} px, " if calib.holdout_rms_px is not None else ""
     worst = calib.uncertainty.worst_px if calib.uncertainty is not None else float("nan")
