@@ -261,6 +261,10 @@ def test_cli_capture_then_calibrate_session(sweep, tmp_path, capsys):
     assert main(["capture", "--board", BOARD.spec, str(sweep.path), str(sweep.path), "-o", str(tmp_path / "y"),
                  "--model", "fisheye", "--fisheye-terms", "auto"]) == 2
     assert not (tmp_path / "y").exists()
+    auto = tmp_path / "auto-session"
+    assert main(["capture", "--board", BOARD.spec, str(sweep.path), "-o", str(auto), "--max-frames", "30", "-q",
+                 "--model", "auto"]) == 0
+    assert any(r.code == "model-auto" for r in load_calibration(auto / "camera.json").reasons)
     with pytest.raises(InputError, match="for one camera; a rig's capture takes a named model"):
         Capture(Session.create(tmp_path / "rig", BOARD, ["left", "right"]), options=CaptureOptions(choose_model=True))
 
