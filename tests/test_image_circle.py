@@ -292,8 +292,8 @@ def test_fisheye_terms_auto_walks_down_to_the_terms_whose_field_covers_the_disc(
     # the 4-term verdict alone: poor for its field, and it says how to ask for fewer terms
     four = calibrate_camera(dets, board, options=opts)
     field = next(r for r in four.reasons if r.code == "outside-field")
-    assert four.verdict.value == "poor" and "use fewer fisheye terms (--fisheye-terms N; calibrate --fisheye-terms " \
-        "auto finds how many)" in field.message
+    assert four.verdict.value == "poor" and "use fewer fisheye terms (--fisheye-terms N, or auto to find how " \
+        "many)" in field.message
     corners = next(r for r in four.reasons if r.code == "corners-uncovered")
     assert "uncertain by no ray" not in corners.message and "the model maps no ray to the rim" in corners.message
 

@@ -67,6 +67,31 @@ def test_the_running_rig_solve_holds_the_fisheye_terms_past_those_asked_for():
     assert solve.information.depth_sigma_m(2.0) <= free.information.depth_sigma_m(2.0) * (1 + 1e-6)
 
 
+def test_each_camera_of_a_fisheye_rig_keeps_the_terms_its_own_views_choose():
+    from dataclasses import replace
+
+    from epipolar.calibration.stereo import calibrate_stereo
+    from epipolar.calibration.stereo_types import StereoOptions
+    from epipolar.calibration.types import CalibrationOptions
+
+    rig = demo_rig("fisheye", image_size=SIZE)
+    two = replace(rig, left=replace(rig.left, dist=np.array([rig.left.dist[0], rig.left.dist[1], 0.0, 0.0])),
+                  right=replace(rig.right, dist=np.array([rig.right.dist[0], 0.0, 0.0, 0.0])))
+    _, left, right = _pairs(two, 14, 6)
+    options = StereoOptions(model="fisheye", mono=CalibrationOptions(model="fisheye", holdout_folds=3),
+                            choose_fisheye_terms=True)
+    calib = calibrate_stereo(left, right, BOARD, options=options)
+    for side, mono, cam in (("left", calib.left_calibration, calib.rig.left),
+                            ("right", calib.right_calibration, calib.rig.right)):
+        note = next(r for r in mono.reasons if r.code == "model-auto")
+        assert note.message.startswith("--fisheye-terms auto chose the fisheye model"), side
+        n = mono.camera.fisheye_terms
+        assert cam.fisheye_terms <= n and np.all(cam.dist[n:] == 0.0), side  # the rig solve held the rest
+    with pytest.raises(InputError, match="choose_fisheye_terms"):
+        StereoOptions(choose_fisheye_terms=True)
+    assert two.left.fisheye_terms == 2 and two.right.fisheye_terms == 1 and demo_camera().fisheye_terms == 4
+
+
 def test_a_rig_of_a_fisheye_and_a_pinhole_is_refused_in_words():
     fish = demo_camera("fisheye", image_size=SIZE)
     pin = demo_camera("standard", image_size=SIZE)

@@ -297,10 +297,7 @@ def disc_thumbnail(camera: CameraModel) -> np.ndarray | None:
 def truth_lens(truth: CameraModel) -> tuple[LensModel, int]:
     """The truth's lens model and, for a fisheye, the Kannala-Brandt terms it uses (up to its last coefficient
     that is not 0: a truth fitted with ``--fisheye-terms 2`` is calibrated with 2; 4 for any other model)."""
-    if not truth.is_fisheye:
-        return truth.model, 4
-    used = np.flatnonzero(np.asarray(truth.dist, dtype=np.float64)[:4] != 0.0)
-    return truth.model, int(used[-1]) + 1 if len(used) else 1
+    return truth.model, truth.fisheye_terms
 
 
 def lit_disc(truth: CameraModel) -> ImageCircle | None:

@@ -392,7 +392,7 @@ def grade_camera(calib: MonoCalibration, options: GradeOptions, *, camera: Camer
 def _simpler_words(camera: CameraModel) -> str:
     """How to ask for a simpler model of ``camera``'s kind, in the words of the outside-field finding."""
     if camera.is_fisheye:
-        return "fewer fisheye terms (--fisheye-terms N; calibrate --fisheye-terms auto finds how many)"
+        return "fewer fisheye terms (--fisheye-terms N, or auto to find how many)"
     return "a simpler model (calibrate --model auto finds one)"
 
 

@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from epipolar.calibration.grading import grade_calibration
+from epipolar.calibration.model_choice import calibrate_auto
 from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.stereo_bundle import StereoSolve
 from epipolar.calibration.stereo_pairs import (
@@ -124,10 +125,11 @@ def calibrate_stereo(
         mode = IntrinsicsMode.FIXED
         pairs = pre
     else:
+        solve_mono = calibrate_auto if options.choose_fisheye_terms else calibrate_camera  # each its own terms
         say("calibrating the left camera")
-        mono_l = calibrate_camera(left, board, options=mono_opts, progress=lambda m: say(f"left: {m}"))
+        mono_l = solve_mono(left, board, options=mono_opts, progress=lambda m: say(f"left: {m}"))
         say("calibrating the right camera")
-        mono_r = calibrate_camera(right, board, options=mono_opts, progress=lambda m: say(f"right: {m}"))
+        mono_r = solve_mono(right, board, options=mono_opts, progress=lambda m: say(f"right: {m}"))
         cam_l, cam_r = mono_l.camera, mono_r.camera
         if cam_l.image_size != cam_r.image_size:
             raise InputError(f"the left images are {cam_l.image_size} and the right images {cam_r.image_size}: "

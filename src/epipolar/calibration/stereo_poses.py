@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Literal, overload
 
 import cv2
@@ -93,10 +94,12 @@ def free_intrinsics_mask(model: LensModel, mode: IntrinsicsMode, mono: Calibrati
 def solve_stereo(pairs: StereoPairs, left: CameraModel, right: CameraModel, mode: IntrinsicsMode,
                   mono: CalibrationOptions, rig0: Pose, poses0: list[Pose | None]) -> StereoSolve:
     model = left.model
-    if model is LensModel.FISHEYE:
-        free = free_intrinsics_mask(model, mode, mono)
+    if model is LensModel.FISHEYE:  # each camera's terms past those it uses held at 0, as its mono solve left them
+        free_l, free_r = (free_intrinsics_mask(model, mode, replace(mono, fisheye_terms=min(mono.fisheye_terms,
+                                                                                          c.fisheye_terms)))
+                          for c in (left, right))
         return bundle_adjust_rig(model, pairs.objs, pairs.left_px, pairs.right_px, left, right, rig0, poses0,
-                       free_left=free, free_right=free.copy(), same_focal=mode is IntrinsicsMode.SAME_FOCAL)
+                       free_left=free_l, free_right=free_r, same_focal=mode is IntrinsicsMode.SAME_FOCAL)
     flags = stereo_pinhole_flags(mode, mono)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     try:

@@ -314,6 +314,10 @@ class StereoOptions:
     mono : CalibrationOptions or None
         Options of the two mono calibrations that start the solve (default:
         ``CalibrationOptions(model=model)``); their model must be ``model``.
+    choose_fisheye_terms : bool
+        Two fisheyes: each camera's Kannala-Brandt terms are those its own views determine
+        (``calibrate --fisheye-terms auto``: :func:`~epipolar.calibration.model_choice.calibrate_auto`
+        from ``mono``'s), and the rig solve holds each camera's others at 0.
 
     Raises
     ------
@@ -335,6 +339,7 @@ class StereoOptions:
     ranges_m: tuple[float, ...] = (1.0, 2.0, 3.0, 5.0, 10.0)
     thresholds: StereoThresholds = field(default_factory=StereoThresholds)
     mono: CalibrationOptions | None = None
+    choose_fisheye_terms: bool = False
 
     @property
     def mono_options(self) -> CalibrationOptions:
@@ -367,4 +372,6 @@ class StereoOptions:
         mono = self.mono if self.mono is not None else CalibrationOptions(model=model)
         if mono.model is not model:
             raise InputError(f"mono: its model is {mono.model}, the stereo model is {model}; use the same model")
+        if self.choose_fisheye_terms and model is not LensModel.FISHEYE:
+            raise InputError(f"choose_fisheye_terms: the terms of a fisheye's model; the {model} model has none")
         object.__setattr__(self, "mono", mono)

@@ -183,8 +183,11 @@ def _image_inputs(inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
               help="With two videos: use every n-th frame pair.")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True)
 @click.option("--fix-k3", is_flag=True, help="Keep each camera's radial k3 at 0 (OpenCV's CALIB_FIX_K3).")
-@click.option("--fisheye-terms", "fisheye_terms", type=click.IntRange(1, 4), default=4, show_default=True,
-              help="With --model fisheye: the Kannala-Brandt terms fitted in each camera (k1..kN), the rest held at 0.")
+@click.option("--fisheye-terms", "fisheye_terms", type=click.Choice(["1", "2", "3", "4", "auto"]), default="4",
+              show_default=True,
+              help="With --model fisheye: the Kannala-Brandt terms fitted in each camera (k1..kN), the rest held at 0. "
+                   "auto: each camera the most terms its own views determine whose field covers its image circle, "
+                   "as calibrate --fisheye-terms auto chooses them (the verdict says which and why).")
 @click.option("--intrinsics", type=click.Choice([m.value for m in IntrinsicsMode]), default="refine",
               show_default=True, help="; ".join(f"{k}: {v}" for k, v in INTRINSICS_HELP.items()))
 @click.option("--left-camera", type=click.Path(dir_okay=False), default=None,
@@ -200,7 +203,7 @@ def _image_inputs(inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
 @exclude_option(what="pair")
 def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
                          old_right: tuple[str, ...], output: str, every: int, model: str, fix_k3: bool,
-                         fisheye_terms: int, intrinsics: str, left_camera: str | None, right_camera: str | None,
+                         fisheye_terms: str, intrinsics: str, left_camera: str | None, right_camera: str | None,
                          expect_baseline: float | None, alpha: float, use_region: UseRegion | None,
                          distance_m: float | None, fail_on: str | None, as_json: bool,
                          workers: int | None, no_cache: bool, report_path: str | None, exclude: tuple[str, ...],
@@ -220,7 +223,7 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
     \b
     Examples:
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json 'left*.jpg' 'right*.jpg'
-      epipolar calibrate-stereo --board chessboard:9x6:24.23mm --model fisheye -o rig.json \\
+      epipolar calibrate-stereo --board chessboard:9x6:24.23mm --model fisheye --fisheye-terms auto -o rig.json \\
           'imgs/left*.jpg' 'imgs/right*.jpg'
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json --sbs sbs/
       epipolar calibrate-stereo --board chessboard:9x6:25mm -o rig.json L.mp4 R.mp4 --every 30
@@ -232,6 +235,8 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
     Exit codes: 0 done, 1 error, 2 usage, 3 verdict at or below --fail-on.
     """
     left, right = _image_inputs(inputs, sbs, old_left, old_right)
+    if fisheye_terms != "4" and model != "fisheye":
+        raise click.UsageError("--fisheye-terms goes with --model fisheye")
     to_stdout = is_stdout(output)
     if to_stdout and as_json:
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
@@ -274,8 +279,10 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
             options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
                                     expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
                                     mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3,
-                                                            fisheye_terms=fisheye_terms,
-                                                            use_region=use_region, distance_m=distance_m))
+                                                            fisheye_terms=4 if fisheye_terms == "auto" else
+                                                            int(fisheye_terms),
+                                                            use_region=use_region, distance_m=distance_m),
+                                    choose_fisheye_terms=fisheye_terms == "auto")
             cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
             with status("calibrating the rig", enabled=not quiet) as update:
                 calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,

@@ -288,6 +288,15 @@ class CameraModel:
     def is_fisheye(self) -> bool:
         return self.model is LensModel.FISHEYE
 
+    @property
+    def fisheye_terms(self) -> int:
+        """The Kannala-Brandt terms a fisheye uses: up to its last coefficient that is not 0 (one fitted
+        with ``--fisheye-terms 2`` has k3 = k4 = 0 exactly); 4 for any other model."""
+        if not self.is_fisheye:
+            return 4
+        used = np.flatnonzero(np.asarray(self.dist, dtype=np.float64)[:4] != 0.0)
+        return int(used[-1]) + 1 if len(used) else 1
+
     def fov_deg(self) -> tuple[float, float]:
         """Horizontal and vertical field of view through the image centre lines, degrees."""
         w, h = self.image_size.cv
