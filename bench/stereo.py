@@ -162,9 +162,9 @@ def _plain_row(label: str, corners: str, res: PlainStereo, inp: StereoInputs, *,
 
 
 def _epipolar_row(res: StereoCalibration, inp: StereoInputs, model: LensModel, *, squares: bool, target: str,
-                  ok: bool | None, key: str) -> list[str]:
+                  ok: bool | None, key: str, how: str = "defaults") -> list[str]:
     v = res.vertical_error_px
-    return [f"**epipolar**: detect_images + calibrate_stereo (model {model}, defaults)", "epipolar's",
+    return [f"**epipolar**: detect_images + calibrate_stereo (model {model}, {how})", "epipolar's",
             f"{res.n_used}/{inp.n}", num(res.rms_px), num(res.epipolar_error_px.mean),
             f"{num(v.median)} / {num(v.p95)}", _baseline_text(res.rig.baseline_m, inp.board, squares),
             f"{res.verdict}", target, met(ok), cmd(key)]
@@ -279,6 +279,11 @@ def section_stereo_fisheye(ctx: Context, key: str) -> list[str]:
     rows.append(_plain_row(f"epipolar corners + the same {what}", "epipolar's", epi_corners, inp, squares=False,
                            key=key))
     rows.append(_epipolar_row(res, inp, model, squares=False, ok=ok, key=key, target=f"{n}/{n}, RMS ≤ 0.40 px"))
+    auto = calibrate_stereo(inp.dets_left, inp.dets_right, board,
+                            options=StereoOptions(model=model, choose_fisheye_terms=True))
+    terms = f"--fisheye-terms auto: left {auto.rig.left.fisheye_terms}, right {auto.rig.right.fisheye_terms} terms"
+    rows.append(_epipolar_row(auto, inp, model, squares=False, ok=auto.n_used == n and auto.rms_px <= 0.40, key=key,
+                              target=f"{n}/{n}, RMS ≤ 0.40 px", how=terms))
     out += table(STEREO_HEADER, rows) + [""]
     out.append(
         "Corners and pairs as in 4a. Quoted in issue 3 for the plain pipeline: 0.53 px with (5,5), 3.0 px with the "
@@ -296,6 +301,12 @@ def section_stereo_fisheye(ctx: Context, key: str) -> list[str]:
         out.append("")
     out.append(f"epipolar verdict: **{res.verdict}**. Reasons:")
     out += _reason_lines(res)
+    out.append("")
+    out.append(f"With `--fisheye-terms auto` (left {auto.rig.left.fisheye_terms}, right {auto.rig.right.fisheye_terms} "
+               f"terms; `epipolar calibrate-stereo --board {board.spec} --model fisheye "
+               f"--fisheye-terms auto -o rig.json 'left*.jpg' 'right*.jpg'`): verdict **{auto.verdict}**; its findings "
+               "above a note: " + "; ".join(f"`{r.code}` ({r.severity})" for r in auto.reasons
+                                             if r.severity is not Severity.INFO) + ".")
     out.append("")
     p5, p11 = plain[5].fit, plain[11].fit
     plain11 = (f"fails ({short_error(p11.error)})" if p11.error else f"gives {num(p11.rms_px, 2)} px")
