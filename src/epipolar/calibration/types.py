@@ -342,8 +342,8 @@ class CalibrationOptions:
                              "leave it free or use a pinhole model")
         check_int(self.fisheye_terms, "fisheye_terms", low=1, high=4)
         if self.fisheye_terms != 4 and model is not LensModel.FISHEYE:
-            raise InputError(f"fisheye_terms: the fisheye model's number of Kannala-Brandt terms; the {model} "
-                             "model has none (use fix_k3 for its radial k3)")
+            raise InputError(f"the number of Kannala-Brandt terms (fisheye_terms) goes with the fisheye model; the "
+                             f"{model} model has none (use fix_k3 for its radial k3)")
         if self.fix_k3 and model is LensModel.FISHEYE:
             raise InputError("fix_k3: the fisheye model's k1..k4 are Kannala-Brandt terms, not the radial k3 of "
                              "the pinhole models; leave fix_k3 out, or use a pinhole model")

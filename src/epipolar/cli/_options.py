@@ -17,6 +17,7 @@ import click
 from epipolar.calibration.uncertainty_types import UseRegion
 from epipolar.cli._common import LENGTH, RANGE, ParsedType
 from epipolar.cli._vocabulary import QUIET
+from epipolar.core.camera import LensModel
 from epipolar.core.errors import InputError
 from epipolar.depth.disparity import LRCheck, Matcher, Preset, SgbmMode
 from epipolar.depth.settings import DEFAULT_RANGE_M, MATCHER_KNOBS, DepthSettings, parse_disparities, parse_speckle
@@ -219,6 +220,30 @@ def calibration_run_options(*, what: str) -> Callable[[F], F]:
                      help=f"Also write an HTML report (one self-contained file) of the {what}."),
         QUIET,
     )
+
+
+def lens_model_option(*, help: str) -> Callable[[F], F]:
+    """``--model NAME|auto``: the lens model fitted, or ``auto`` for the richest of the pinhole models that the
+    views determine (``help`` says it for this command)."""
+    return click.option("--model", type=click.Choice([m.value for m in LensModel] + ["auto"]), default="standard",
+                        show_default=True, help=help)
+
+
+def fisheye_terms_option(*, auto: str) -> Callable[[F], F]:
+    """``--fisheye-terms N|auto``: the Kannala-Brandt terms fitted with ``--model fisheye``; ``auto`` says
+    what ``auto`` chooses in this command."""
+    return click.option(
+        "--fisheye-terms", "fisheye_terms", type=click.Choice(["1", "2", "3", "4", "auto"]), default="4",
+        show_default=True,
+        help="With --model fisheye: the Kannala-Brandt terms fitted (k1..kN), the rest held at 0; fewer extrapolate "
+             f"more tamely towards a lens's rim (the verdict says when the views call for it). auto: {auto}")
+
+
+def fisheye_terms_of(text: str, model: str) -> tuple[int, bool]:
+    """``--fisheye-terms``' value as (the terms to fit, whether auto chooses them); refused without a fisheye."""
+    if text != "4" and model != "fisheye":
+        raise click.UsageError("--fisheye-terms goes with --model fisheye")
+    return (4, True) if text == "auto" else (int(text), False)
 
 
 def exclude_option(*, what: str = "view") -> Callable[[F], F]:

@@ -30,7 +30,16 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
-from epipolar.cli._options import calibration_run_options, exclude_option, excluded_views, grading_options, rms_options
+from epipolar.cli._options import (
+    calibration_run_options,
+    exclude_option,
+    excluded_views,
+    fisheye_terms_of,
+    fisheye_terms_option,
+    grading_options,
+    lens_model_option,
+    rms_options,
+)
 from epipolar.core.camera import ImageSize, LensModel
 from epipolar.core.files import PathLike
 from epipolar.core.quality import Reason, Severity, Verdict
@@ -190,9 +199,7 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
 @click.argument("images", nargs=-1)
 @click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), required=True,
               help="Camera file to write (JSON); '-' writes it to standard output.")
-@click.option("--model", type=click.Choice([m.value for m in LensModel] + ["auto"]), default="standard",
-              show_default=True,
-              help="standard (k1 k2 p1 p2 k3), rational (8), thin-prism (12), tilted (14), fisheye (Kannala-Brandt); "
+@lens_model_option(help="standard (k1 k2 p1 p2 k3), rational (8), thin-prism (12), tilted (14), fisheye (Kannala-Brandt); "
                    "auto: the richest of rational, standard and standard with k3 held at 0 that the views "
                    "determine (the verdict says which and why).")
 @click.option("--fix-aspect-ratio", is_flag=True, help="Constrain fx/fy to its initial value (square pixels).")
@@ -200,12 +207,8 @@ def print_verdict(verdict: Verdict, reasons: Iterable[Reason]) -> None:
 @click.option("--zero-tangent", is_flag=True, help="No tangential distortion (p1 = p2 = 0).")
 @click.option("--fix-k3", is_flag=True,
               help="Keep the radial k3 at 0 (OpenCV's CALIB_FIX_K3, Bouguet's default; Kalibr's radtan has no k3).")
-@click.option("--fisheye-terms", "fisheye_terms", type=click.Choice(["1", "2", "3", "4", "auto"]), default="4",
-              show_default=True,
-              help="With --model fisheye: the Kannala-Brandt terms fitted (k1..kN), the rest held at 0; fewer "
-                   "extrapolate more tamely towards a lens's rim (the verdict says when the views call for it). "
-                   "auto: the most terms the views determine whose field covers the image (or the lens's image "
-                   "circle), from 4 down to 1 (the verdict says which and why).")
+@fisheye_terms_option(auto="the most terms the views determine whose field covers the image (or the lens's "
+                          "image circle), from 4 down to 1 (the verdict says which and why).")
 @click.option("--folds", type=click.IntRange(min=2), default=10, show_default=True,
               help="k of the k-fold cross-validation behind the held-out RMS.")
 @rms_options(usable_note=" (raise it for 4K images)")
@@ -264,15 +267,14 @@ def calibrate(board: Board | PointTarget, images: tuple[str, ...], output: str, 
     if to_stdout and as_json:
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
     out = Path(output)
-    if fisheye_terms != "4" and model != "fisheye":
-        raise click.UsageError("--fisheye-terms goes with --model fisheye")
-    auto = model == "auto" or fisheye_terms == "auto"
+    terms, auto_terms = fisheye_terms_of(fisheye_terms, model)
+    auto = model == "auto" or auto_terms
     if model == "auto" and fix_k3:
         raise click.UsageError("--model auto chooses whether k3 is held at 0 itself; leave --fix-k3 out, or name a model")
     options = CalibrationOptions(
         model=LensModel.STANDARD if model == "auto" else LensModel(model), holdout_folds=folds,
         fix_aspect_ratio=fix_aspect_ratio, fix_principal_point=fix_principal_point, zero_tangent_dist=zero_tangent,
-        fix_k3=fix_k3, fisheye_terms=4 if fisheye_terms == "auto" else int(fisheye_terms),
+        fix_k3=fix_k3, fisheye_terms=terms,
         thresholds=VerdictThresholds(rms_good_px=rms_good, rms_usable_px=max(rms_usable, rms_good)),
         use_region=use_region, distance_m=distance_m)
     from epipolar.targets.points3d import PointTarget

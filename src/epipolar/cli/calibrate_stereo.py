@@ -32,7 +32,14 @@ from epipolar.cli._common import (
     status,
     text_output,
 )
-from epipolar.cli._options import calibration_run_options, exclude_option, excluded_views, grading_options
+from epipolar.cli._options import (
+    calibration_run_options,
+    exclude_option,
+    excluded_views,
+    fisheye_terms_of,
+    fisheye_terms_option,
+    grading_options,
+)
 from epipolar.cli._vocabulary import Command, deprecated, output_option, stereo_inputs, stereo_sources
 from epipolar.cli.calibrate import (
     exclude_detections,
@@ -183,11 +190,8 @@ def _image_inputs(inputs: tuple[str, ...], sbs: bool, old_left: tuple[str, ...],
               help="With two videos: use every n-th frame pair.")
 @click.option("--model", type=click.Choice([m.value for m in LensModel]), default="standard", show_default=True)
 @click.option("--fix-k3", is_flag=True, help="Keep each camera's radial k3 at 0 (OpenCV's CALIB_FIX_K3).")
-@click.option("--fisheye-terms", "fisheye_terms", type=click.Choice(["1", "2", "3", "4", "auto"]), default="4",
-              show_default=True,
-              help="With --model fisheye: the Kannala-Brandt terms fitted in each camera (k1..kN), the rest held at 0. "
-                   "auto: each camera the most terms its own views determine whose field covers its image circle, "
-                   "as calibrate --fisheye-terms auto chooses them (the verdict says which and why).")
+@fisheye_terms_option(auto="each camera the most terms its own views determine whose field covers its image "
+                          "circle, as calibrate --fisheye-terms auto chooses them (the verdict says which and why).")
 @click.option("--intrinsics", type=click.Choice([m.value for m in IntrinsicsMode]), default="refine",
               show_default=True, help="; ".join(f"{k}: {v}" for k, v in INTRINSICS_HELP.items()))
 @click.option("--left-camera", type=click.Path(dir_okay=False), default=None,
@@ -235,8 +239,7 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
     Exit codes: 0 done, 1 error, 2 usage, 3 verdict at or below --fail-on.
     """
     left, right = _image_inputs(inputs, sbs, old_left, old_right)
-    if fisheye_terms != "4" and model != "fisheye":
-        raise click.UsageError("--fisheye-terms goes with --model fisheye")
+    terms, auto_terms = fisheye_terms_of(fisheye_terms, model)
     to_stdout = is_stdout(output)
     if to_stdout and as_json:
         raise click.UsageError("-o - and --json both write to standard output; give -o a file name")
@@ -279,10 +282,9 @@ def calibrate_stereo_cmd(board: Board, inputs: tuple[str, ...], sbs: bool, old_l
             options = StereoOptions(model=LensModel(model), intrinsics=IntrinsicsMode(intrinsics), alpha=alpha,
                                     expect_baseline_m=expect_baseline, thresholds=StereoThresholds(),
                                     mono=CalibrationOptions(model=LensModel(model), fix_k3=fix_k3,
-                                                            fisheye_terms=4 if fisheye_terms == "auto" else
-                                                            int(fisheye_terms),
-                                                            use_region=use_region, distance_m=distance_m),
-                                    choose_fisheye_terms=fisheye_terms == "auto")
+                                                            fisheye_terms=terms, use_region=use_region,
+                                                            distance_m=distance_m),
+                                    choose_fisheye_terms=auto_terms)
             cams = {k: (load_camera(v) if v else None) for k, v in (("left", left_camera), ("right", right_camera))}
             with status("calibrating the rig", enabled=not quiet) as update:
                 calib = calibrate_stereo(detections["left"], detections["right"], board, options=options,

@@ -16,6 +16,7 @@ from epipolar.calibration.mono import calibrate_camera
 from epipolar.calibration.session import Session
 from epipolar.calibration.types import CalibrationOptions
 from epipolar.cli._common import BOARD, LENGTH, console, err_console, guard_outputs
+from epipolar.cli._options import fisheye_terms_of, fisheye_terms_option, lens_model_option
 from epipolar.cli._vocabulary import QUIET, Command, pair_sources
 from epipolar.core.camera import LensModel
 from epipolar.core.errors import CalibrationError, InputError
@@ -93,16 +94,11 @@ def calibrate_session(session: Session, *, progress: Callable[[str], None] | Non
                    "intrinsics std (0.2px), or depth error at a range (1cm@2m; for a rig, its depth σ there).")
 @click.option("--distance", "distance_m", type=LENGTH, default=None,
               help="With a projection target: of points at this distance (default: at infinity).")
-@click.option("--model", type=click.Choice([m.value for m in LensModel] + ["auto"]), default="standard",
-              show_default=True,
-              help="The lens model the running and the final calibration fit (fisheye for a fisheye lens; with "
+@lens_model_option(help="The lens model the running and the final calibration fit (fisheye for a fisheye lens; with "
                    "--simulate the truth's model is taken). auto (one camera): each calibration takes the richest "
                    "of rational, standard and standard with k3 held at 0 that the views determine, as calibrate's.")
-@click.option("--fisheye-terms", "fisheye_terms", type=click.Choice(["1", "2", "3", "4", "auto"]), default="4",
-              show_default=True,
-              help="With --model fisheye: the Kannala-Brandt terms fitted (k1..kN), the rest held at 0. auto (one "
-                   "camera): each calibration takes the most terms the views determine whose field covers the "
-                   "lens's image circle, as calibrate's.")
+@fisheye_terms_option(auto="(one camera) each calibration takes the most terms the views determine whose field "
+                          "covers the lens's image circle, as calibrate's.")
 @click.option("--guide", type=click.Choice(["auto", "on", "off", "fixed"]), default="auto", show_default=True,
               help="Suggest the next pose (a ghost outline and words) and keep the frame when the board matches it; "
                    "off: keep any still, new view (ROS's rule). auto: on for a camera device and --simulate. "
@@ -154,9 +150,8 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
         raise click.BadParameter(str(exc), param_hint="--target") from None
     if distance_m is not None and target is None:
         raise click.UsageError("--distance goes with a projection --target like 0.3px@95%")
-    if fisheye_terms != "4" and model != "fisheye":
-        raise click.UsageError("--fisheye-terms goes with --model fisheye")
-    choose = model == "auto" or fisheye_terms == "auto"
+    terms, auto_terms = fisheye_terms_of(fisheye_terms, model)
+    choose = model == "auto" or auto_terms
     if simulate is not None:
         if model != "standard" or fisheye_terms != "4":
             raise click.UsageError("--simulate calibrates the truth file's lens model; leave --model and "
@@ -236,7 +231,7 @@ def capture(board: Board | None, inputs: tuple[str, ...], sbs: bool, output: str
             session.discard()
         raise click.UsageError("--guide on: photos already taken cannot follow a suggestion; leave --guide out")
     lens = CalibrationOptions(model=LensModel.STANDARD if model == "auto" else LensModel(model),
-                              fisheye_terms=4 if fisheye_terms == "auto" else int(fisheye_terms))
+                              fisheye_terms=terms)
     running = replace(lens, holdout_folds=5, distance_m=None if target is None else target.distance_m)
     cap = Capture(session, options=CaptureOptions(target=target, guide=guided, stills=stills, calibration=running,
                                                   choose_model=choose))
